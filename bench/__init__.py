@@ -1,0 +1,1 @@
+"""The virtual bench: a MuJoCo hexapod with hidden geometric errors, driven and measured."""

@@ -1,0 +1,185 @@
+"""The hexapod's geometric parameters and their vectors in the paper's order.
+
+Leg `i` runs from its U-joint centre `b_i` (base frame) to its S-joint centre `a_i`
+(platform frame); its length is `L_i = L0_i + q_i` with `q_i` the drive displacement.
+
+    theta    = [a_1 b_1 a_2 b_2 ... a_6 b_6]   (36,) chain by chain, x y z each
+    theta_42 = theta followed by [L0_1 .. L0_6] (42,)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.errors import DesignError
+
+Array = NDArray[np.float64]
+Model = Literal[36, 42]
+N_LEGS = 6
+MODELS: tuple[int, ...] = (36, 42)
+
+# Joints closer than this are "coincident": far below any machining tolerance, far above
+# round-off for metre-scale and millimetre-scale machines alike.
+_MIN_JOINT_SEPARATION = 1e-9  # [m]
+
+
+def _vectors(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise DesignError(f"{name}: not an array of numbers ({exc})") from None
+    if arr.shape != shape:
+        raise DesignError(f"{name}: expected shape {shape}, got {arr.shape}")
+    bad = np.argwhere(~np.isfinite(arr))
+    if bad.size:
+        raise DesignError(f"{name}: non-finite value at index {tuple(int(i) for i in bad[0])}")
+    arr.setflags(write=False)
+    return arr
+
+
+def _check_distinct(name: str, joints: Array) -> None:
+    for i in range(N_LEGS):
+        for j in range(i + 1, N_LEGS):
+            if np.linalg.norm(joints[i] - joints[j]) < _MIN_JOINT_SEPARATION:
+                raise DesignError(f"{name}: joints of legs {i + 1} and {j + 1} coincide")
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A hexapod geometry, validated on construction (arrays are read-only copies).
+
+    Attributes:
+        base_joints: (6, 3) U-joint centres b_i in the base frame [m].
+        platform_joints: (6, 3) S-joint centres a_i in the platform frame [m].
+        leg_offsets: (6,) leg length L0_i at zero drive displacement [m], > 0.
+        stroke: (q_min, q_max) drive displacement limits [m], or None when unlimited.
+    """
+
+    base_joints: Array
+    platform_joints: Array
+    leg_offsets: Array
+    stroke: tuple[float, float] | None = field(default=None)
+
+    def __post_init__(self) -> None:
+        b = _vectors("base_joints", self.base_joints, (N_LEGS, 3))
+        a = _vectors("platform_joints", self.platform_joints, (N_LEGS, 3))
+        L0 = _vectors("leg_offsets", self.leg_offsets, (N_LEGS,))
+        _check_distinct("base_joints", b)
+        _check_distinct("platform_joints", a)
+        for i in range(N_LEGS):
+            if not L0[i] > 0:
+                raise DesignError(f"leg_offsets: leg {i + 1} has non-positive offset {L0[i]!r} m")
+        stroke = self.stroke
+        if stroke is not None:
+            s = _vectors("stroke", stroke, (2,))
+            if not s[0] < s[1]:
+                raise DesignError(f"stroke: q_min {s[0]!r} must be below q_max {s[1]!r}")
+            if not s[0] + L0.min() > 0:
+                raise DesignError("stroke: q_min would make a leg length zero or negative")
+            stroke = (float(s[0]), float(s[1]))
+        object.__setattr__(self, "base_joints", b)
+        object.__setattr__(self, "platform_joints", a)
+        object.__setattr__(self, "leg_offsets", L0)
+        object.__setattr__(self, "stroke", stroke)
+
+    def to_theta(self, model: Model = 36) -> Array:
+        """Parameter vector (36,) or (42,) in the paper's order."""
+        check_model(model)
+        theta = np.concatenate([self.platform_joints, self.base_joints], axis=1).reshape(-1)
+        if model == 42:
+            theta = np.concatenate([theta, self.leg_offsets])
+        return theta
+
+    def with_theta(self, theta: ArrayLike) -> Design:
+        """A copy whose joints (and offsets, for a (42,) vector) are taken from `theta`."""
+        t = np.asarray(theta, dtype=float)
+        if t.shape not in ((36,), (42,)):
+            raise DesignError(f"theta: expected shape (36,) or (42,), got {t.shape}")
+        chains = t[:36].reshape(N_LEGS, 6)
+        offsets = t[36:] if t.shape[0] == 42 else self.leg_offsets
+        return Design(chains[:, 3:], chains[:, :3], offsets, self.stroke)
+
+    def with_stroke(self, stroke: tuple[float, float] | None) -> Design:
+        """A copy with another stroke."""
+        return Design(self.base_joints, self.platform_joints, self.leg_offsets, stroke)
+
+    def allclose(self, other: Design, atol: float = 0.0) -> bool:
+        """True when all joints and offsets agree to `atol` [m] and the strokes are equal."""
+        return bool(
+            np.allclose(self.to_theta(42), other.to_theta(42), rtol=0.0, atol=atol)
+            and self.stroke == other.stroke
+        )
+
+
+def check_model(model: int) -> None:
+    """Raise unless `model` is 36 or 42."""
+    if model not in MODELS:
+        raise DesignError(f"model: expected 36 or 42, got {model!r}")
+
+
+def parameter_names(model: Model = 36) -> tuple[str, ...]:
+    """Names of the entries of theta, e.g. 'a1x', 'b3z', 'L0_6'."""
+    check_model(model)
+    names = [f"{j}{i}{c}" for i in range(1, N_LEGS + 1) for j in "ab" for c in "xyz"]
+    if model == 42:
+        names += [f"L0_{i}" for i in range(1, N_LEGS + 1)]
+    return tuple(names)
+
+
+def chain_indices(leg: int, model: Model = 36) -> Array:
+    """Indices into theta of leg `leg`'s parameters (0-based leg): a (3), b (3)[, L0]."""
+    idx = list(range(6 * leg, 6 * leg + 6))
+    if model == 42:
+        idx.append(36 + leg)
+    return np.array(idx)
+
+
+def _paired_circle(radius: float, centres_deg: Array, half_gap_deg: float) -> Array:
+    angles = np.deg2rad(np.repeat(centres_deg, 2) + np.tile([-half_gap_deg, half_gap_deg], 3))
+    return np.stack([radius * np.cos(angles), radius * np.sin(angles), np.zeros(6)], axis=1)
+
+
+def hexapod_design(
+    base_radius: float = 0.5,
+    platform_radius: float = 0.3,
+    base_pair_angle: float = 20.0,
+    platform_pair_angle: float = 20.0,
+    home_height: float = 0.6,
+    stroke_length: float = 0.2,
+) -> Design:
+    """A symmetric hexapod with paired joints, from a few named dimensions.
+
+    Base joints sit in three pairs on a circle of `base_radius` [m], `base_pair_angle`
+    [deg] apart within a pair; platform joints likewise, the platform pairs turned by
+    60 deg so each leg crosses from one base pair to the neighbouring platform pair.
+    Joints lie in the z = 0 plane of their frame. The leg offsets put home (platform
+    origin `home_height` [m] above the base origin, no rotation) at mid-stroke of a
+    `stroke_length` [m] stroke starting at q = 0.
+    """
+    for name, value in (
+        ("base_radius", base_radius),
+        ("platform_radius", platform_radius),
+        ("home_height", home_height),
+        ("stroke_length", stroke_length),
+    ):
+        if not (math.isfinite(value) and value > 0):
+            raise DesignError(f"{name}: must be a positive number of metres, got {value!r}")
+    b = _paired_circle(base_radius, np.array([0.0, 120.0, 240.0]), base_pair_angle / 2)
+    # Base pair k (legs 2k, 2k+1) reaches the platform pairs centred at 120k -/+ 60 deg.
+    a_pairs = _paired_circle(
+        platform_radius, np.array([60.0, 180.0, 300.0]), platform_pair_angle / 2
+    )
+    a = np.roll(a_pairs, 1, axis=0)
+    home_lengths = np.linalg.norm(np.array([0.0, 0.0, home_height]) + a - b, axis=1)
+    offsets = home_lengths - stroke_length / 2
+    return Design(b, a, offsets, (0.0, stroke_length))
+
+
+def default_design() -> Design:
+    """The project's reference machine: base radius 0.5 m, platform radius 0.3 m, home 0.6 m."""
+    return hexapod_design()

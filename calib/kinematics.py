@@ -1,0 +1,110 @@
+"""Inverse kinematics and Jacobians, batched over poses (no Python loop over poses).
+
+Poses: positions `p` (n, 3) [m] of the platform origin in the base frame and rotations
+`R` (n, 3, 3) mapping platform coordinates into base coordinates.
+
+    leg vector   l_i = p + R a_i - b_i          (n, 6, 3)
+    leg length   L_i = |l_i| = L0_i + q_i       (n, 6)
+    residual     r_ij = q_ij(measured) - (|l_ij| - L0_i)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.geometry import N_LEGS, Design, Model, check_model
+
+Array = NDArray[np.float64]
+
+
+def _poses(p: ArrayLike, R: ArrayLike) -> tuple[Array, Array]:
+    p_arr = np.asarray(p, dtype=float)
+    R_arr = np.asarray(R, dtype=float)
+    if p_arr.ndim != 2 or p_arr.shape[1] != 3:
+        raise ValueError(f"p: expected shape (n, 3), got {p_arr.shape}")
+    if R_arr.shape != (p_arr.shape[0], 3, 3):
+        raise ValueError(f"R: expected shape ({p_arr.shape[0]}, 3, 3), got {R_arr.shape}")
+    return p_arr, R_arr
+
+
+def platform_joints_in_base(design: Design, R: ArrayLike) -> Array:
+    """R a_i: the platform joints rotated into base axes (n, 6, 3) [m]."""
+    out: Array = np.einsum("njk,ik->nij", np.asarray(R, dtype=float), design.platform_joints)
+    return out
+
+
+def leg_vectors(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
+    """Leg vectors l_i = p + R a_i - b_i (n, 6, 3) [m], base frame."""
+    p_arr, R_arr = _poses(p, R)
+    out: Array = (
+        p_arr[:, None, :] + platform_joints_in_base(design, R_arr) - design.base_joints[None]
+    )
+    return out
+
+
+def leg_lengths(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
+    """Leg lengths |l_i| (n, 6) [m]."""
+    out: Array = np.linalg.norm(leg_vectors(design, p, R), axis=-1)
+    return out
+
+
+def inverse_kinematics(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
+    """Drive displacements q_i = |l_i| - L0_i (n, 6) [m] that put the platform at (p, R)."""
+    out: Array = leg_lengths(design, p, R) - design.leg_offsets[None, :]
+    return out
+
+
+def residuals(design: Design, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+    """r_ij = q_ij - IK_i(p_j, R_j) (n, 6) [m] for measured displacements q (n, 6)."""
+    out: Array = np.asarray(q, dtype=float) - inverse_kinematics(design, p, R)
+    return out
+
+
+def inverse_jacobian(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
+    """J_x (n, 6, 6): dL/dx for a pose increment x = (dp [m], dphi [rad]) in base axes.
+
+    Row i is [u_i^T, (R a_i x u_i)^T]; dphi rotates the platform about base axes, R <- exp(dphi) R.
+    """
+    p_arr, R_arr = _poses(p, R)
+    Ra = platform_joints_in_base(design, R_arr)
+    legs = p_arr[:, None, :] + Ra - design.base_joints[None]
+    u = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
+    out: Array = np.concatenate([u, np.cross(Ra, u)], axis=-1)
+    return out
+
+
+def residual_jacobian_blocks(
+    design: Design, p: ArrayLike, R: ArrayLike, model: Model = 36
+) -> Array:
+    """Per-leg residual Jacobians (n, 6, 6|7): dr_ij / d(a_i, b_i[, L0_i]).
+
+    dr/da_i = -u_ij^T R_j, dr/db_i = +u_ij^T, dr/dL0_i = +1. Each leg depends on its own
+    parameters only, so these blocks are the whole Jacobian (see `residual_jacobian`).
+    """
+    check_model(model)
+    p_arr, R_arr = _poses(p, R)
+    legs = leg_vectors(design, p_arr, R_arr)
+    u = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
+    d_a = -np.einsum("nik,nkj->nij", u, R_arr)
+    blocks = [d_a, u]
+    if model == 42:
+        blocks.append(np.ones((*u.shape[:2], 1)))
+    out: Array = np.concatenate(blocks, axis=-1)
+    return out
+
+
+def assemble_jacobian(blocks: Array, model: Model = 36) -> Array:
+    """Dense residual Jacobian (n, 6, model) from per-leg blocks (n, 6, 6|7), theta order."""
+    n = blocks.shape[0]
+    J = np.zeros((n, N_LEGS, model))
+    for i in range(N_LEGS):
+        J[:, i, 6 * i : 6 * i + 6] = blocks[:, i, :6]
+        if model == 42:
+            J[:, i, 36 + i] = blocks[:, i, 6]
+    return J
+
+
+def residual_jacobian(design: Design, p: ArrayLike, R: ArrayLike, model: Model = 36) -> Array:
+    """Dense residual Jacobian dr/dtheta (n, 6, 36|42) in the paper's parameter order."""
+    return assemble_jacobian(residual_jacobian_blocks(design, p, R, model), model)

@@ -1,0 +1,187 @@
+"""Measurements: tracked platform poses and encoder readings, and their CSV file.
+
+CSV (DESIGN.md), one row per pose, header required, extra columns allowed:
+
+    x,y,z,qw,qx,qy,qz,q1,q2,q3,q4,q5,q6
+
+Metadata (seeds, tracker and encoder configuration) travels in a sidecar JSON file
+`<name>.meta.json` so the CSV itself stays plain for external tools.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.atomic import atomic_write_text
+from calib.errors import InputError
+from calib.rotations import quat_to_matrix
+
+Array = NDArray[np.float64]
+COLUMNS: tuple[str, ...] = (
+    "x", "y", "z", "qw", "qx", "qy", "qz", "q1", "q2", "q3", "q4", "q5", "q6",
+)  # fmt: skip
+# A tracker's quaternion is unit to its print precision; beyond this it is not a rotation.
+QUAT_NORM_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True, eq=False)
+class Measurements:
+    """One measurement set.
+
+    Attributes:
+        positions: (n, 3) platform origin in the base frame [m].
+        quaternions: (n, 4) unit wxyz orientation of the platform in the base frame.
+        encoders: (n, 6) drive displacements read by the encoders [m].
+        metadata: seeds, configurations and provenance (JSON-serialisable).
+    """
+
+    positions: Array
+    quaternions: Array
+    encoders: Array
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        p = np.array(self.positions, dtype=float)
+        qt = np.array(self.quaternions, dtype=float)
+        e = np.array(self.encoders, dtype=float)
+        n = p.shape[0] if p.ndim == 2 else -1
+        for name, arr, width in (("positions", p, 3), ("quaternions", qt, 4), ("encoders", e, 6)):
+            if arr.shape != (n, width):
+                raise InputError(
+                    f"measurements {name}: expected shape ({n}, {width}), got {arr.shape}"
+                )
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"measurements {name}: non-finite value")
+            arr.setflags(write=False)
+        object.__setattr__(self, "positions", p)
+        object.__setattr__(self, "quaternions", qt)
+        object.__setattr__(self, "encoders", e)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    def __len__(self) -> int:
+        return int(self.positions.shape[0])
+
+    @property
+    def rotations(self) -> Array:
+        """(n, 3, 3) rotation matrices of the measured orientations."""
+        return quat_to_matrix(self.quaternions)
+
+    def subset(self, rows: ArrayLike) -> Measurements:
+        """The measurements at the given row indices (or boolean mask)."""
+        idx = np.asarray(rows)
+        return Measurements(
+            self.positions[idx], self.quaternions[idx], self.encoders[idx], self.metadata
+        )
+
+
+def metadata_path(csv_path: str | Path) -> Path:
+    """The sidecar metadata file of a measurement CSV: `M.csv` -> `M.meta.json`."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".meta.json")
+
+
+def to_csv_text(m: Measurements) -> str:
+    """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(COLUMNS)
+    for row in np.concatenate([m.positions, m.quaternions, m.encoders], axis=1):
+        writer.writerow([repr(float(v)) for v in row])
+    return buf.getvalue()
+
+
+def write_csv(m: Measurements, path: str | Path) -> None:
+    """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
+    atomic_write_text(path, to_csv_text(m))
+    if m.metadata:
+        atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
+
+
+def _cell(path: Path, line: int, column: str, text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{path}: line {line}, column {column}: not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise InputError(f"{path}: line {line}, column {column}: non-finite value {text!r}")
+    return value
+
+
+def read_csv(path: str | Path) -> Measurements:
+    """Read a measurement CSV (and its sidecar metadata if present), validating every cell."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise InputError(f"{path}: empty file, expected a header with columns {','.join(COLUMNS)}")
+    header = [c.strip() for c in rows[0]]
+    missing = [c for c in COLUMNS if c not in header]
+    if missing:
+        raise InputError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
+    dupes = sorted({c for c in COLUMNS if header.count(c) > 1})
+    if dupes:
+        raise InputError(f"{path}: line 1: duplicated column(s) {', '.join(dupes)}")
+    where = [header.index(c) for c in COLUMNS]
+    values: list[list[float]] = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not any(c.strip() for c in row):
+            continue
+        if len(row) != len(header):
+            raise InputError(
+                f"{path}: line {line}: {len(row)} fields, the header has {len(header)}"
+            )
+        values.append(
+            [_cell(path, line, c, row[k].strip()) for c, k in zip(COLUMNS, where, strict=True)]
+        )
+    if not values:
+        raise InputError(f"{path}: no measurement rows after the header")
+    data = np.array(values)
+    norms = np.linalg.norm(data[:, 3:7], axis=1)
+    bad = np.flatnonzero(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE)
+    if bad.size:
+        line = _data_line(rows, int(bad[0]))
+        raise InputError(
+            f"{path}: line {line}, columns qw..qz: quaternion norm {norms[bad[0]]:.6g} "
+            f"is not 1 (tolerance {QUAT_NORM_TOLERANCE})"
+        )
+    # Kept as written (no renormalisation) so a write-read round trip is bit-identical;
+    # quat_to_matrix normalises where a rotation is needed.
+    return Measurements(data[:, :3], data[:, 3:7], data[:, 7:], _read_metadata(metadata_path(path)))
+
+
+def _data_line(rows: list[list[str]], index: int) -> int:
+    """The 1-based file line of the `index`-th non-blank data row."""
+    seen = -1
+    for line, row in enumerate(rows[1:], start=2):
+        if any(c.strip() for c in row):
+            seen += 1
+            if seen == index:
+                return line
+    return -1
+
+
+def _read_metadata(path: Path) -> dict[str, Any]:
+    if not path.exists():
+        return {}
+    try:
+        meta = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: unreadable metadata JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{path}: metadata must be a JSON object")
+    return meta

@@ -1,0 +1,113 @@
+"""Rotations, batched on the leading axis.
+
+Quaternions are scalar-first `wxyz` (MuJoCo's order) everywhere in the project;
+`wxyz_to_xyzw` / `xyzw_to_wxyz` are the only crossings to scipy's and Rerun's order.
+A rotation matrix `R` maps platform coordinates into base coordinates.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Array = NDArray[np.float64]
+
+
+def wxyz_to_xyzw(quat: ArrayLike) -> Array:
+    """(..., 4) wxyz -> (..., 4) xyzw."""
+    q = np.asarray(quat, dtype=float)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def xyzw_to_wxyz(quat: ArrayLike) -> Array:
+    """(..., 4) xyzw -> (..., 4) wxyz."""
+    q = np.asarray(quat, dtype=float)
+    return np.concatenate([q[..., 3:], q[..., :3]], axis=-1)
+
+
+def quat_to_matrix(quat: ArrayLike) -> Array:
+    """Unit quaternions (..., 4) wxyz -> rotation matrices (..., 3, 3). Normalises its input."""
+    q = np.asarray(quat, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    R = np.empty((*q.shape[:-1], 3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def matrix_to_quat(R: ArrayLike) -> Array:
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) wxyz with w >= 0."""
+    from scipy.spatial.transform import Rotation
+
+    M = np.asarray(R, dtype=float)
+    flat = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_quat()
+    q = xyzw_to_wxyz(flat).reshape(*M.shape[:-2], 4)
+    return np.where(q[..., :1] < 0, -q, q)
+
+
+def skew(v: ArrayLike) -> Array:
+    """Cross-product matrices (..., 3, 3) of vectors (..., 3): skew(v) @ w = v x w."""
+    v = np.asarray(v, dtype=float)
+    S = np.zeros((*v.shape, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+def rotvec_to_matrix(rotvec: ArrayLike) -> Array:
+    """Rotation vectors (..., 3) [rad] -> matrices (..., 3, 3) by Rodrigues' formula."""
+    w = np.asarray(rotvec, dtype=float)
+    theta = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    # Taylor series below 1e-8 rad keeps full precision where sin(t)/t loses it.
+    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
+    eye = np.broadcast_to(np.eye(3), K.shape)
+    out: Array = eye + a * K + b * (K @ K)
+    return out
+
+
+def matrix_to_rotvec(R: ArrayLike) -> Array:
+    """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3) [rad]."""
+    from scipy.spatial.transform import Rotation
+
+    M = np.asarray(R, dtype=float)
+    out: Array = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_rotvec().reshape(*M.shape[:-2], 3)
+    return out
+
+
+def rpy_to_matrix(rpy: ArrayLike) -> Array:
+    """Roll-pitch-yaw (..., 3) [rad], fixed axes X then Y then Z: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    a = np.asarray(rpy, dtype=float)
+    cr, sr = np.cos(a[..., 0]), np.sin(a[..., 0])
+    cp, sp = np.cos(a[..., 1]), np.sin(a[..., 1])
+    cy, sy = np.cos(a[..., 2]), np.sin(a[..., 2])
+    R = np.empty((*a.shape[:-1], 3, 3))
+    R[..., 0, 0] = cy * cp
+    R[..., 0, 1] = cy * sp * sr - sy * cr
+    R[..., 0, 2] = cy * sp * cr + sy * sr
+    R[..., 1, 0] = sy * cp
+    R[..., 1, 1] = sy * sp * sr + cy * cr
+    R[..., 1, 2] = sy * sp * cr - cy * sr
+    R[..., 2, 0] = -sp
+    R[..., 2, 1] = cp * sr
+    R[..., 2, 2] = cp * cr
+    return R
+
+
+def pose_error(p: ArrayLike, R: ArrayLike, p_ref: ArrayLike, R_ref: ArrayLike) -> Array:
+    """Pose error (n, 6): p - p_ref [m] and the rotation vector of R R_ref^T [rad], base axes."""
+    dp = np.asarray(p, dtype=float) - np.asarray(p_ref, dtype=float)
+    dR = np.asarray(R, dtype=float) @ np.swapaxes(np.asarray(R_ref, dtype=float), -1, -2)
+    return np.concatenate([dp, matrix_to_rotvec(dR)], axis=-1)

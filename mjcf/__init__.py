@@ -1,0 +1,1 @@
+"""MJCF models of a hexapod design, built with mujoco.MjSpec."""
