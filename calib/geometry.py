@@ -101,7 +101,7 @@ class Design:
         if t.shape not in ((36,), (42,)):
             raise DesignError(f"theta: expected shape (36,) or (42,), got {t.shape}")
         chains = t[:36].reshape(N_LEGS, 6)
-        offsets = t[36:] if t.shape[0] == 42 else self.leg_offsets
+        offsets = t[36:] if t.size == 42 else self.leg_offsets
         return Design(chains[:, 3:], chains[:, :3], offsets, self.stroke)
 
     def with_stroke(self, stroke: tuple[float, float] | None) -> Design:

@@ -1,0 +1,96 @@
+"""Geometry JSON (DESIGN.md): read and write a `Design`.
+
+{"base_joints":     [[x, y, z], ...6],   # b_i, base frame, m
+ "platform_joints": [[x, y, z], ...6],   # a_i, platform frame, m
+ "leg_offsets":     [L0_1, ..., L0_6],   # m
+ "stroke":          [q_min, q_max]}      # m, optional
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from calib.atomic import atomic_write_text
+from calib.errors import DesignError, InputError
+from calib.geometry import N_LEGS, Design
+
+
+def design_to_dict(design: Design) -> dict[str, Any]:
+    """The JSON object of `design` (plain lists of floats)."""
+    out: dict[str, Any] = {
+        "base_joints": design.base_joints.tolist(),
+        "platform_joints": design.platform_joints.tolist(),
+        "leg_offsets": design.leg_offsets.tolist(),
+    }
+    if design.stroke is not None:
+        out["stroke"] = list(design.stroke)
+    return out
+
+
+def _numbers(source: str, field: str, value: Any, shape: tuple[int, ...]) -> Any:
+    """Check that `value` is a nested list of finite numbers of `shape`; name the offender."""
+    if len(shape) == 0:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise InputError(f"{source}: field {field}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise InputError(f"{source}: field {field}: non-finite value {value!r}")
+        return float(value)
+    if not isinstance(value, list):
+        raise InputError(f"{source}: field {field}: expected a list, got {type(value).__name__}")
+    if len(value) != shape[0]:
+        what = "joints" if field.endswith("joints") else "entries"
+        raise InputError(f"{source}: field {field}: expected {shape[0]} {what}, got {len(value)}")
+    return [_numbers(source, f"{field}[{k}]", v, shape[1:]) for k, v in enumerate(value)]
+
+
+def design_from_dict(data: Any, source: str = "design") -> Design:
+    """Validate a JSON object and build the `Design`; errors name `source` and the field."""
+    if not isinstance(data, dict):
+        raise InputError(f"{source}: expected a JSON object with the geometry fields")
+    for key in ("base_joints", "platform_joints", "leg_offsets"):
+        if key not in data:
+            raise InputError(f"{source}: missing field {key}")
+    b = _numbers(source, "base_joints", data["base_joints"], (N_LEGS, 3))
+    a = _numbers(source, "platform_joints", data["platform_joints"], (N_LEGS, 3))
+    L0 = _numbers(source, "leg_offsets", data["leg_offsets"], (N_LEGS,))
+    stroke = data.get("stroke")
+    if stroke is not None:
+        stroke = tuple(_numbers(source, "stroke", stroke, (2,)))
+    try:
+        return Design(b, a, L0, stroke)
+    except DesignError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+def read_json(path: str | Path) -> Any:
+    """Parse a JSON file; unreadable or malformed files raise InputError naming the file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not a UTF-8 text file") from None
+    if not text.strip():
+        raise InputError(f"{path}: empty file")
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except ValueError as exc:
+        raise InputError(f"{path}: invalid JSON ({exc})") from None
+
+
+def _reject_constant(name: str) -> float:
+    raise ValueError(f"non-finite number {name} is not allowed")
+
+
+def read_design(path: str | Path) -> Design:
+    """Read a geometry JSON file."""
+    return design_from_dict(read_json(path), str(path))
+
+
+def write_design(design: Design, path: str | Path) -> None:
+    """Write a geometry JSON file atomically."""
+    atomic_write_text(path, json.dumps(design_to_dict(design), indent=2) + "\n")
