@@ -1,0 +1,287 @@
+"""A hexapod design becomes an MJCF model (mujoco.MjSpec).
+
+Tree: world-fixed base; per leg a cylinder body at b_i carrying the U joint (two
+orthogonal hinges at its origin, its z axis along the leg at home) and a rod body with
+the slide; a free-joint platform carrying the S-joint sites a_i and the tracker target.
+Each loop is closed by a site-form <connect> equality (rod top to platform a_i).
+
+The rod-top site sits L0_i along z from b_i, so slide qpos equals the drive displacement
+q_i exactly and the encoder (slide jointpos) reads q_i.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import DesignError
+from calib.fk import home_pose
+from calib.geometry import N_LEGS, Design
+from calib.kinematics import inverse_jacobian, leg_vectors
+from calib.rotations import matrix_to_quat
+from mjcf.options import ModelOptions
+
+Array = NDArray[np.float64]
+
+# A leg shorter than this at home has no direction: the U-joint frame is undefined.
+_MIN_LEG_LENGTH = 1e-6  # [m]
+LEG_CLASS = "leg"
+PLATFORM_CLASS = "platform"
+HOME_KEY = "home"
+
+
+def leg_name(i: int, role: str) -> str:
+    """Element name of leg i (0-based) for a role: 'cylinder', 'u1', 'slide', 'top', ..."""
+    return f"leg{i + 1}_{role}"
+
+
+def encoder_name(i: int) -> str:
+    """Sensor name of leg i's encoder (0-based leg)."""
+    return f"encoder_{i + 1}"
+
+
+def gap_sensor_name(i: int) -> str:
+    """Sensor name of leg i's loop-closure gap: rod top in the frame of platform a_i."""
+    return f"loop_gap_{i + 1}"
+
+
+TRACKER_SITE = "tracker_target"
+TRACKER_POS = "tracker_pos"
+TRACKER_QUAT = "tracker_quat"
+PLATFORM_BODY = "platform"
+PLATFORM_JOINT = "platform_free"
+
+
+def _frame_with_z(u: Array) -> Array:
+    """A rotation (3, 3) whose third column is the unit vector u (3,)."""
+    helper = np.array([1.0, 0.0, 0.0]) if abs(u[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(helper, u)
+    x /= np.linalg.norm(x)
+    y = np.cross(u, x)
+    return np.stack([x, y, u], axis=1)
+
+
+def home_state(design: Design) -> tuple[Array, Array, Array]:
+    """Home pose p (3,), R (3, 3) (FK of mid-stroke) and the home displacements q (6,) [m]."""
+    p, R = home_pose(design)
+    q_mid = 0.0 if design.stroke is None else 0.5 * (design.stroke[0] + design.stroke[1])
+    return p, R, np.full(N_LEGS, q_mid)
+
+
+def platform_plate_size(design: Design) -> tuple[float, float]:
+    """Radius and half-height [m] of the platform plate, the body that carries its mass."""
+    radius = float(np.max(np.linalg.norm(design.platform_joints[:, :2], axis=1)))
+    return 1.1 * radius, 0.01
+
+
+def reflected_mass(design: Design, options: ModelOptions) -> Array:
+    """Leg-space mass matrix at home (6, 6) [kg]: J_x^-T M_x J_x^-1 plus the rod links."""
+    p, R, _ = home_state(design)
+    J = inverse_jacobian(design, p[None], R[None])[0]
+    m = options.platform_mass
+    radius, half_height = platform_plate_size(design)
+    transverse = m * (3.0 * radius**2 + (2.0 * half_height) ** 2) / 12.0
+    inertia = np.array([transverse, transverse, 0.5 * m * radius**2])
+    M_x = np.diag(np.concatenate([np.full(3, m), inertia]))
+    J_inv = np.linalg.inv(J)
+    rod = options.link_mass + options.drive_armature
+    M_q: Array = J_inv.T @ M_x @ J_inv + rod * np.eye(N_LEGS)
+    return M_q
+
+
+def servo_gains(design: Design, options: ModelOptions) -> tuple[float, float]:
+    """Position-servo gains (kp [N/m], kv [N s/m]) from the heaviest leg-space mode.
+
+    MuJoCo's dampratio would use the slide's own (tree) inertia and miss the platform
+    hanging on it through the loop; so the gains come from the largest eigenvalue m of
+    the reflected mass. Under implicitfast the spring is explicit and the damper
+    implicit: v' = (v - dt kp/m x) / (1 + d), d = kv dt / m. Its two eigenvalues
+    coincide (discrete critical damping) at kp dt^2 / m = 2 + d - 2 sqrt(1 + d), where
+    they are 1 / sqrt(1 + d): 0.5 per step for d = 3.
+    """
+    m_max = float(np.max(np.linalg.eigvalsh(reflected_mass(design, options))))
+    dt = options.timestep
+    d = options.servo_bandwidth
+    a = 2.0 + d - 2.0 * np.sqrt(1.0 + d)
+    return float(a * m_max / dt**2), d * m_max / dt
+
+
+def _set_link_inertia(body: mujoco.MjsBody, mass: float, length: float) -> None:
+    """A slender rod of `mass` [kg] and `length` [m] along the body's z axis from its origin."""
+    body.mass = mass
+    body.ipos = [0.0, 0.0, 0.5 * length]
+    axial = mass * 1e-4  # [kg m^2] a thin rod spins freely; only positivity matters
+    transverse = mass * length**2 / 12.0
+    body.inertia = [transverse, transverse, axial]
+    body.explicitinertial = True
+
+
+def check_design(design: Design) -> None:
+    """Reject a design MuJoCo cannot represent: a leg of (near) zero length at home."""
+    p, R = home_pose(design)
+    lengths = np.linalg.norm(leg_vectors(design, p[None], R[None])[0], axis=1)
+    for i, length in enumerate(lengths):
+        if not length > _MIN_LEG_LENGTH:
+            raise DesignError(f"leg {i + 1}: length {length:.3g} m at home; b_i and a_i coincide")
+
+
+def build_spec(design: Design, options: ModelOptions | None = None) -> mujoco.MjSpec:
+    """The MjSpec of `design` at its home pose, with the `home` keyframe closing every loop."""
+    opts = ModelOptions() if options is None else options
+    check_design(design)
+    p_home, R_home, q_home = home_state(design)
+    legs = leg_vectors(design, p_home[None], R_home[None])[0]
+    kp, kv = servo_gains(design, opts)
+    dt = opts.timestep
+
+    spec = mujoco.MjSpec()
+    spec.modelname = "hexapod"
+    spec.compiler.degree = False
+    spec.option.timestep = dt
+    spec.option.gravity = opts.gravity_vector
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.solver = mujoco.mjtSolver.mjSOL_NEWTON
+    spec.option.tolerance = opts.tolerance
+    spec.option.iterations = opts.iterations
+    spec.option.ls_tolerance = 1e-6
+    # Links never touch in a calibration bench; collisions would only cost time.
+    spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
+
+    main = spec.default
+    main.geom.contype = 0
+    main.geom.conaffinity = 0
+    main.geom.group = 1
+    main.geom.mass = 0.0
+    main.site.group = 4
+    main.site.size = [0.005, 0.005, 0.005]
+    leg_class = spec.add_default(LEG_CLASS, main)
+    leg_class.geom.rgba = [0.6, 0.6, 0.65, 1.0]
+    platform_class = spec.add_default(PLATFORM_CLASS, main)
+    platform_class.geom.rgba = [0.2, 0.4, 0.8, 1.0]
+
+    base_radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
+    spec.worldbody.add_geom(
+        name="base_plate",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[base_radius * 1.1, 0.01, 0.0],
+        pos=[0.0, 0.0, float(design.base_joints[:, 2].min()) - 0.01],
+        rgba=[0.3, 0.3, 0.3, 1.0],
+    )
+
+    q_mid = float(q_home[0])
+    stroke = design.stroke
+    for i in range(N_LEGS):
+        length = float(np.linalg.norm(legs[i]))
+        frame = _frame_with_z(legs[i] / length)
+        L0 = float(design.leg_offsets[i])
+        cyl = spec.worldbody.add_body(
+            name=leg_name(i, "cylinder"),
+            pos=design.base_joints[i],
+            quat=matrix_to_quat(frame),
+            childclass=LEG_CLASS,
+        )
+        cyl.add_joint(name=leg_name(i, "u1"), type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0])
+        cyl.add_joint(name=leg_name(i, "u2"), type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
+        _set_link_inertia(cyl, opts.link_mass, 0.5 * L0)
+        cyl.add_geom(
+            name=leg_name(i, "cylinder_geom"),
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0, 0, 0, 0.5 * L0],
+            size=[0.02, 0, 0],
+        )
+        rod = cyl.add_body(name=leg_name(i, "rod"))
+        rod.add_joint(
+            name=leg_name(i, "slide"),
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[0, 0, 1],
+            armature=opts.drive_armature,
+        )
+        _set_link_inertia(rod, opts.link_mass, L0)
+        rod.add_geom(
+            name=leg_name(i, "rod_geom"),
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, 0.25 * L0, 0, 0, L0],
+            size=[0.012, 0, 0],
+        )
+        rod.add_site(name=leg_name(i, "top"), pos=[0, 0, L0])
+
+    plat = spec.worldbody.add_body(
+        name=PLATFORM_BODY, pos=p_home, quat=matrix_to_quat(R_home), childclass=PLATFORM_CLASS
+    )
+    plat.add_freejoint(name=PLATFORM_JOINT)
+    radius, half_height = platform_plate_size(design)
+    # The plate carries the platform mass, so its inertia is the solid cylinder's.
+    plat.add_geom(
+        name="platform_plate",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[radius, half_height, 0.0],
+        mass=opts.platform_mass,
+    )
+    for i in range(N_LEGS):
+        plat.add_site(name=leg_name(i, "platform_joint"), pos=design.platform_joints[i])
+    plat.add_site(name=TRACKER_SITE, pos=[0, 0, 0], quat=[1, 0, 0, 0])
+
+    for i in range(N_LEGS):
+        spec.add_equality(
+            name=leg_name(i, "loop"),
+            type=mujoco.mjtEq.mjEQ_CONNECT,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            name1=leg_name(i, "top"),
+            name2=leg_name(i, "platform_joint"),
+            solref=[opts.solref_timeconst * dt, opts.solref_dampratio],
+            solimp=[opts.impedance, opts.impedance, 0.001, 0.5, 2.0],
+        )
+
+    for i in range(N_LEGS):
+        act = spec.add_actuator(
+            name=leg_name(i, "drive"),
+            target=leg_name(i, "slide"),
+            trntype=mujoco.mjtTrn.mjTRN_JOINT,
+        )
+        act.set_to_position(kp=kp, kv=kv)
+        if stroke is not None:
+            act.ctrllimited = True
+            act.ctrlrange = list(stroke)
+
+    for i in range(N_LEGS):
+        spec.add_sensor(
+            name=encoder_name(i),
+            type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+            objtype=mujoco.mjtObj.mjOBJ_JOINT,
+            objname=leg_name(i, "slide"),
+        )
+    spec.add_sensor(
+        name=TRACKER_POS,
+        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=TRACKER_SITE,
+    )
+    spec.add_sensor(
+        name=TRACKER_QUAT,
+        type=mujoco.mjtSensor.mjSENS_FRAMEQUAT,
+        objtype=mujoco.mjtObj.mjOBJ_SITE,
+        objname=TRACKER_SITE,
+    )
+    for i in range(N_LEGS):
+        spec.add_sensor(
+            name=gap_sensor_name(i),
+            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
+            objtype=mujoco.mjtObj.mjOBJ_SITE,
+            objname=leg_name(i, "top"),
+            reftype=mujoco.mjtObj.mjOBJ_SITE,
+            refname=leg_name(i, "platform_joint"),
+        )
+
+    qpos = np.zeros(7 + 3 * N_LEGS)
+    for i in range(N_LEGS):
+        qpos[3 * i + 2] = q_mid
+    qpos[3 * N_LEGS : 3 * N_LEGS + 3] = p_home
+    qpos[3 * N_LEGS + 3 :] = matrix_to_quat(R_home)
+    spec.add_key(name=HOME_KEY, qpos=qpos, ctrl=np.full(N_LEGS, q_mid))
+    return spec
+
+
+def build_model(design: Design, options: ModelOptions | None = None) -> mujoco.MjModel:
+    """The compiled MjModel of `design` (see `build_spec`)."""
+    return build_spec(design, options).compile()

@@ -1,0 +1,122 @@
+"""MJCF text of a design (hexapod.xml) and its viewing scene (scene.xml), written atomically."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from calib.atomic import atomic_write_text
+from calib.geometry import Design
+from mjcf.builder import build_spec
+from mjcf.options import ModelOptions
+
+MODEL_FILE = "hexapod.xml"
+SCENE_FILE = "scene.xml"
+
+# MjSpec.to_xml drops comments; these are placed before the first tag of each section.
+_COMMENTS = {
+    "<equality>": (
+        "Site-form connects close the six loops (rod top to platform joint a_i). solref has "
+        "the shortest time constant refsafe allows (2 steps) and damping ratio 0.5, which "
+        "makes the gap correction dead-beat; solimp 0.9999 keeps 99.99 % of the constraint "
+        "force stiff, so the gap is ~1e-16 m without load and F * compliance with gravity."
+    ),
+    "<actuator>": (
+        "Position servos on the slides, ctrlrange = stroke. kp, kv come from the heaviest "
+        "leg-space mode of the reflected mass (platform through J_x plus rod and drive "
+        "armature) for discrete critical damping under implicitfast (mjcf.builder.servo_gains)."
+    ),
+    "<sensor>": (
+        "encoder_i: slide position = drive displacement q_i [m]. tracker_pos/quat: platform "
+        "pose. loop_gap_i: rod top in the frame of platform joint a_i, the loop-closure gap."
+    ),
+}
+
+
+def _with_comments(xml: str) -> str:
+    for tag, text in _COMMENTS.items():
+        at = xml.find(tag)
+        if at >= 0:
+            indent = xml[xml.rfind("\n", 0, at) + 1 : at]
+            xml = f"{xml[:at]}<!-- {text} -->\n{indent}{xml[at:]}"
+    return xml
+
+
+def _fmt(values: object) -> str:
+    return " ".join(repr(float(v)) for v in np.ravel(np.asarray(values, dtype=float)))
+
+
+def _full_precision(spec: mujoco.MjSpec, xml: str) -> str:
+    """Rewrite the geometry of `xml` at repr precision (to_xml prints 6 digits, ~1e-7 m)."""
+    root = ET.fromstring(xml)
+    for elem in root.iter("body"):
+        body = spec.body(elem.get("name", ""))
+        if body is not None:
+            elem.set("pos", _fmt(body.pos))
+            elem.set("quat", _fmt(body.quat))
+    for elem in root.iter("site"):
+        site = spec.site(elem.get("name", ""))
+        if site is not None:
+            elem.set("pos", _fmt(site.pos))
+    for elem in root.iter("key"):
+        key = spec.key(elem.get("name", ""))
+        if key is not None:
+            elem.set("qpos", _fmt(key.qpos))
+            elem.set("ctrl", _fmt(key.ctrl))
+    ET.indent(root, space="  ")
+    return ET.tostring(root, encoding="unicode") + "\n"
+
+
+def model_xml(design: Design, options: ModelOptions | None = None) -> str:
+    """The MJCF text of the hexapod model of `design`, with comments on the tuned values."""
+    spec = build_spec(design, options)
+    spec.compile()
+    return _with_comments(_full_precision(spec, spec.to_xml()))
+
+
+def scene_xml(design: Design) -> str:
+    """A scene (floor, light, sky) that includes hexapod.xml."""
+    extent = float(np.max(np.abs(design.base_joints))) * 3.0
+    return f"""<mujoco model="hexapod scene">
+  <include file="{MODEL_FILE}"/>
+
+  <statistic center="0 0 0.4" extent="{extent:.3g}"/>
+
+  <visual>
+    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
+    <global azimuth="120" elevation="-20"/>
+  </visual>
+
+  <asset>
+    <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512"
+      height="3072"/>
+    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
+      rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
+    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="5 5"
+      reflectance="0.2"/>
+  </asset>
+
+  <worldbody>
+    <light pos="0 0 3" dir="0 0 -1" directional="true"/>
+    <geom name="floor" pos="0 0 -0.02" size="0 0 0.05" type="plane" material="groundplane"
+      contype="0" conaffinity="0"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+def export(out_dir: str | Path, design: Design, options: ModelOptions | None = None) -> list[Path]:
+    """Write hexapod.xml and scene.xml into `out_dir`; return their paths."""
+    out = Path(out_dir)
+    model_path, scene_path = out / MODEL_FILE, out / SCENE_FILE
+    atomic_write_text(model_path, model_xml(design, options))
+    atomic_write_text(scene_path, scene_xml(design))
+    return [model_path, scene_path]
+
+
+def load_scene(scene_path: str | Path) -> mujoco.MjModel:
+    """Compile an exported scene (checks that the files stand on their own)."""
+    return mujoco.MjModel.from_xml_path(str(scene_path))
