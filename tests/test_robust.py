@@ -1,0 +1,73 @@
+"""Robust GLS (calib.robust): outlier poses are rejected, reported by row, and harmless."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from calib.errors import CalibError
+from calib.geometry import Design, default_design
+from calib.gls import identify_gls
+from calib.kinematics import inverse_kinematics
+from calib.measurements import Measurements
+from calib.noise import PoseNoise, sample_measurements
+from calib.robust import RobustOptions, identify_robust
+from calib.rotations import rpy_to_matrix
+
+Array = NDArray[np.float64]
+NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
+
+
+def noisy(seed: int, n: int = 60) -> tuple[Design, Design, Measurements]:
+    rng = np.random.default_rng(seed)
+    nominal = default_design()
+    true = nominal.with_theta(nominal.to_theta(36) + rng.normal(0.0, 1e-3, 36))
+    p = np.array([0.0, 0.0, 0.6]) + rng.uniform(-0.04, 0.04, (n, 3))
+    R = rpy_to_matrix(rng.uniform(-0.1, 0.1, (n, 3)))
+    return nominal, true, sample_measurements(p, R, inverse_kinematics(true, p, R), NOISE, rng)
+
+
+def test_clean_data_gives_the_gls_estimate() -> None:
+    nominal, _, m = noisy(1)
+    robust = identify_robust(nominal, m, 36, NOISE)
+    gls = identify_gls(nominal, m, 36, NOISE)
+    assert robust.outliers == ()
+    assert robust.method == "gls-robust"
+    # Same minimum of the same cost, reached from another start: round-off apart.
+    assert np.allclose(robust.theta, gls.theta, rtol=0, atol=1e-12)
+    assert np.allclose(robust.covariance, gls.covariance, rtol=1e-6)
+
+
+def test_outlier_poses_are_reported_by_row_and_do_not_bias() -> None:
+    nominal, true, m = noisy(2)
+    rows = [7, 30, 51]
+    pos = m.positions.copy()
+    # 20 to 50 sigma blunders: a mis-read tracker target.
+    pos[rows] += np.array([[5e-4, 0, 0], [0, -3e-4, 2e-4], [0, 0, 2e-4]])
+    bad = Measurements(pos, m.quaternions, m.encoders)
+    robust = identify_robust(nominal, bad, 36, NOISE)
+    assert robust.outliers == tuple(rows)
+    assert any("7, 30, 51" in note for note in robust.notes)
+    clean = identify_gls(nominal, m.subset(np.setdiff1d(np.arange(60), rows)), 36, NOISE)
+    # Rejection leaves exactly the clean-row problem: the same estimate.
+    assert np.allclose(robust.theta, clean.theta, rtol=0, atol=1e-12)
+    naive = identify_gls(nominal, bad, 36, NOISE)
+    truth = true.to_theta(36)
+    err_naive = np.sqrt(np.mean((naive.theta - truth) ** 2))
+    err_robust = np.sqrt(np.mean((robust.theta - truth) ** 2))
+    assert err_robust < 0.5 * err_naive
+    assert err_robust < 3 * np.sqrt(np.mean(robust.parameter_std**2))
+
+
+def test_noise_assumed_far_too_small_is_an_error_not_a_purge() -> None:
+    nominal, _, m = noisy(3)
+    with pytest.raises(CalibError, match="too small for these data"):
+        identify_robust(nominal, m, 36, NOISE.scaled(0.1))
+
+
+def test_robust_options_are_validated() -> None:
+    with pytest.raises(CalibError, match="false_alarm"):
+        RobustOptions(false_alarm=0.0)
+    with pytest.raises(CalibError, match="reweight_rounds"):
+        RobustOptions(reweight_rounds=0)
