@@ -1,0 +1,305 @@
+"""A measurement session: command legs, settle the servo dynamics, read the sensors.
+
+Every pose is reached by simulated dynamics from home (never by writing a state computed
+from the hidden geometry). Poses are independent, so they are settled in parallel with
+mujoco.rollout; each trajectory depends only on its own command, which makes the result
+bit-identical whatever the number of threads.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+from mujoco import rollout
+from numpy.typing import ArrayLike, NDArray
+
+from bench.errors import SimulationError
+from bench.real import RealPlatform
+from bench.sensors import EncoderModel, TrackerModel
+from calib.errors import ConvergenceError, InputError, WorkspaceError
+from calib.geometry import N_LEGS
+from calib.kinematics import inverse_kinematics
+from calib.measurements import Measurements
+from calib.rotations import quat_to_matrix
+from mjcf.builder import HOME_KEY, build_model
+from mjcf.options import ModelOptions
+
+Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+_STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
+# Sensor layout of mjcf.builder: 6 encoders, tracker pos (3) and quat (4), 6 gaps (3 each).
+_ENC = slice(0, 6)
+_POS = slice(6, 9)
+_QUAT = slice(9, 13)
+_GAP = slice(13, 31)
+
+
+@dataclass(frozen=True)
+class SettleCriterion:
+    """When a pose counts as settled, checked at every step.
+
+    Settled when every joint speed is below velocity_tol and, with gravity off, every
+    loop gap and every leg's tracking error |q - command| is below position_tol (with
+    gravity on both carry a static load sag, so only the speeds are checked). The modes
+    contract by ~0.55 per step, so the distance still to travel is about one step of
+    motion: velocity_tol defaults to position_tol / timestep.
+
+    Attributes:
+        position_tol: [m]. velocity_tol: [m/s, rad/s] or None for position_tol / timestep.
+        first_chunk: steps simulated before the first check (a typical settle).
+        chunk: steps added per round for the poses not yet settled.
+        max_steps: beyond this the pose raises ConvergenceError.
+    """
+
+    position_tol: float = 1e-13
+    velocity_tol: float | None = None
+    first_chunk: int = 56
+    chunk: int = 16
+    max_steps: int = 4000
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.position_tol) and self.position_tol > 0):
+            raise InputError(
+                f"SettleCriterion.position_tol: must be > 0 m, got {self.position_tol!r}"
+            )
+        if self.velocity_tol is not None and not self.velocity_tol > 0:
+            raise InputError(
+                f"SettleCriterion.velocity_tol: must be > 0, got {self.velocity_tol!r}"
+            )
+        for name in ("first_chunk", "chunk", "max_steps"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value > 0):
+                raise InputError(
+                    f"SettleCriterion.{name}: must be a positive integer, got {value!r}"
+                )
+
+    @classmethod
+    def for_noise(
+        cls, tracker: TrackerModel, encoder: EncoderModel, fraction: float = 1e-3
+    ) -> SettleCriterion:
+        """Settled to `fraction` of the smallest non-zero noise (1e-13 m if all ideal)."""
+        sigmas = [
+            s for s in (tracker.position_sigma, encoder.noise_sigma, encoder.resolution) if s > 0
+        ]
+        tol = max(1e-13, fraction * min(sigmas)) if sigmas else 1e-13
+        return cls(position_tol=tol)
+
+
+@dataclass(frozen=True, eq=False)
+class Settled:
+    """The noise-free settled state of n commanded poses.
+
+    Attributes:
+        positions: (n, 3) true platform origin [m]. quaternions: (n, 4) true wxyz.
+        encoders: (n, 6) true slide positions q_i [m]. commands: (n, 6) [m].
+        steps: (n,) steps to settle. sim_time: (n,) simulated time [s].
+        loop_gap: (n,) largest loop-closure gap [m].
+        states: (n, nstate) MuJoCo full-physics states (mjSTATE_FULLPHYSICS).
+    """
+
+    positions: Array
+    quaternions: Array
+    encoders: Array
+    commands: Array
+    steps: IntArray
+    sim_time: Array
+    loop_gap: Array
+    states: Array = field(repr=False)
+
+
+def _state_offsets(model: mujoco.MjModel) -> tuple[int, int]:
+    qpos_at = mujoco.mj_stateSize(model, mujoco.mjtState.mjSTATE_TIME)
+    qvel_at = mujoco.mj_stateSize(
+        model, mujoco.mjtState.mjSTATE_TIME | mujoco.mjtState.mjSTATE_QPOS
+    )
+    return qpos_at, qvel_at
+
+
+class Session:
+    """Drives one real platform: commands in, settled noise-free state and measurements out.
+
+    Args:
+        platform: nominal (for the commands) and true (simulated) designs.
+        options: model options (gravity, timestep, ...).
+        criterion: settle criterion.
+        threads: MuJoCo threads for the rollouts (results do not depend on it).
+    """
+
+    def __init__(
+        self,
+        platform: RealPlatform,
+        options: ModelOptions | None = None,
+        criterion: SettleCriterion | None = None,
+        threads: int = 2,
+    ) -> None:
+        if not (isinstance(threads, int) and threads > 0):
+            raise InputError(f"threads: must be a positive integer, got {threads!r}")
+        self.platform = platform
+        self.options = ModelOptions() if options is None else options
+        self.criterion = SettleCriterion() if criterion is None else criterion
+        self.model = build_model(platform.true, self.options)
+        self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
+        data = self.datas[0]
+        mujoco.mj_resetDataKeyframe(self.model, data, self.model.key(HOME_KEY).id)
+        mujoco.mj_forward(self.model, data)
+        self._raise_on_warning("home")
+        self.home_state = np.empty(mujoco.mj_stateSize(self.model, _STATE))
+        mujoco.mj_getState(self.model, data, self.home_state, _STATE)
+        self._qvel_at = _state_offsets(self.model)[1]
+
+    def nominal_commands(self, positions: ArrayLike, quaternions: ArrayLike) -> Array:
+        """Leg commands (n, 6) [m]: the nominal inverse kinematics of target poses."""
+        p = np.atleast_2d(np.asarray(positions, dtype=float))
+        R = quat_to_matrix(np.atleast_2d(np.asarray(quaternions, dtype=float)))
+        return inverse_kinematics(self.platform.nominal, p, R)
+
+    def check_commands(self, commands: ArrayLike) -> Array:
+        """Commands as (n, 6) [m]; WorkspaceError naming pose, leg and limit if outside stroke."""
+        c = np.atleast_2d(np.asarray(commands, dtype=float))
+        if c.ndim != 2 or c.shape[1] != N_LEGS:
+            raise InputError(f"commands: expected shape (n, 6), got {c.shape}")
+        bad = np.argwhere(~np.isfinite(c))
+        if bad.size:
+            raise InputError(f"pose {bad[0][0]}, leg {bad[0][1] + 1}: non-finite command")
+        stroke = self.platform.true.stroke
+        if stroke is not None:
+            lo, hi = stroke
+            for j, i in np.argwhere((c < lo) | (c > hi)):
+                v = c[j, i]
+                where = f"above stroke max {hi:g} m" if v > hi else f"below stroke min {lo:g} m"
+                raise WorkspaceError(f"pose {j}, leg {i + 1}: command {v:.6g} m {where}")
+        return c
+
+    def _raise_on_warning(self, what: str) -> None:
+        for data in self.datas:
+            for k, w in enumerate(data.warning):
+                if w.number > 0:
+                    name = mujoco.mjtWarning(k).name
+                    raise SimulationError(
+                        f"{what}: MuJoCo warning {name} ({w.number}x, last info {w.lastinfo})"
+                    )
+
+    def _clear_warnings(self) -> None:
+        for data in self.datas:
+            for w in data.warning:
+                w.number = 0
+
+    def _settled_mask(self, states: Array, sensors: Array, commands: Array) -> NDArray[np.bool_]:
+        """(m, k) per-step criterion for m rollouts of k steps."""
+        c = self.criterion
+        vtol = (
+            c.velocity_tol if c.velocity_tol is not None else c.position_tol / self.options.timestep
+        )
+        qvel = states[:, :, self._qvel_at : self._qvel_at + self.model.nv]
+        ok: NDArray[np.bool_] = np.max(np.abs(qvel), axis=2) <= vtol
+        if not self.options.gravity:
+            gap = np.max(np.abs(sensors[:, :, _GAP]), axis=2)
+            track = np.max(np.abs(sensors[:, :, _ENC] - commands[:, None, :]), axis=2)
+            ok &= (gap <= c.position_tol) & (track <= c.position_tol)
+        return ok
+
+    def settle(self, commands: ArrayLike) -> Settled:
+        """Settle each command (n, 6) [m] from home; the noise-free state at settling."""
+        cmd = self.check_commands(commands)
+        n = cmd.shape[0]
+        nstate = self.home_state.size
+        state = np.tile(self.home_state, (n, 1))
+        out_state = np.empty((n, nstate))
+        out_sens = np.empty((n, self.model.nsensordata))
+        steps = np.zeros(n, dtype=np.int64)
+        active = np.arange(n)
+        nstep = self.criterion.first_chunk
+        while active.size:
+            self._clear_warnings()
+            st, sens = rollout.rollout(
+                self.model,
+                self.datas,
+                state[active],
+                cmd[active][:, None, :],
+                nstep=nstep,
+                initial_warmstart=np.zeros((active.size, self.model.nv)),
+            )
+            self._raise_on_warning(f"settling pose {int(active[0])}..")
+            expected = state[active, 0] + nstep * self.options.timestep
+            reset = np.abs(st[:, -1, 0] - expected) > 0.5 * self.options.timestep
+            if np.any(reset):
+                raise SimulationError(f"pose {int(active[np.argmax(reset)])}: simulation reset")
+            ok = self._settled_mask(st, sens, cmd[active])
+            done = np.any(ok, axis=1)
+            first = np.argmax(ok, axis=1)
+            rows = np.flatnonzero(done)
+            idx = active[rows]
+            out_state[idx] = st[rows, first[rows]]
+            out_sens[idx] = sens[rows, first[rows]]
+            steps[idx] += first[rows] + 1
+            pending = np.flatnonzero(~done)
+            state[active[pending]] = st[pending, -1]
+            steps[active[pending]] += nstep
+            active = active[pending]
+            if active.size and steps[active[0]] >= self.criterion.max_steps:
+                j = int(active[0])
+                gap = np.max(np.abs(st[pending[0], -1, :]))
+                raise ConvergenceError(
+                    f"pose {j}: not settled after {steps[j]} steps ({active.size} poses"
+                    f" unsettled; criterion {self.criterion}; last |state| {gap:.3g})"
+                )
+            nstep = self.criterion.chunk
+        return Settled(
+            positions=out_sens[:, _POS].copy(),
+            quaternions=out_sens[:, _QUAT].copy(),
+            encoders=out_sens[:, _ENC].copy(),
+            commands=cmd,
+            steps=steps,
+            sim_time=out_state[:, 0].copy(),
+            loop_gap=np.max(np.abs(out_sens[:, _GAP]), axis=1),
+            states=out_state,
+        )
+
+    def settle_poses(self, positions: ArrayLike, quaternions: ArrayLike) -> Settled:
+        """Settle target poses (n, 3) [m], (n, 4) wxyz commanded by nominal IK."""
+        return self.settle(self.nominal_commands(positions, quaternions))
+
+    def metadata(self) -> dict[str, Any]:
+        """Provenance of this session (options, criterion, hidden-error seed)."""
+        return {
+            **self.platform.metadata(),
+            "model_options": asdict(self.options),
+            "settle_criterion": asdict(self.criterion),
+        }
+
+    def measure_settled(
+        self,
+        settled: Settled,
+        tracker: TrackerModel,
+        encoder: EncoderModel,
+        seed: int,
+    ) -> Measurements:
+        """Draw sensor noise on a settled state (rng from `seed`: tracker then encoders)."""
+        rng = np.random.default_rng(seed)
+        p, q = tracker.sample(settled.positions, settled.quaternions, rng)
+        e = encoder.read(settled.encoders, rng)
+        meta = {
+            **self.metadata(),
+            "noise_seed": seed,
+            "tracker": tracker.metadata(),
+            "encoder": encoder.metadata(),
+            "settle_steps_max": int(settled.steps.max()),
+        }
+        return Measurements(p, q, e, meta)
+
+    def measure(
+        self,
+        positions: ArrayLike,
+        quaternions: ArrayLike,
+        tracker: TrackerModel,
+        encoder: EncoderModel,
+        seed: int,
+    ) -> Measurements:
+        """Settle target poses and measure them (see measure_settled)."""
+        return self.measure_settled(
+            self.settle_poses(positions, quaternions), tracker, encoder, seed
+        )
