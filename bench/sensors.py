@@ -89,7 +89,7 @@ class TrackerModel:
         sigma = self.position_sigma + self.distance_coefficient * distance
         p_meas = p + rng.normal(0.0, 1.0, (n, 3)) * sigma[:, None]
         dphi = rng.normal(0.0, self.orientation_sigma, (n, 3))
-        outlier = rng.random(n) < self.outlier_rate
+        outlier: NDArray[np.bool_] = np.asarray(rng.random(n) < self.outlier_rate)
         p_meas += outlier[:, None] * rng.normal(0.0, self.outlier_magnitude, (n, 3))
         if self.orientation_sigma == 0:
             return p_meas, q.copy()

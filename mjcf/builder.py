@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
 from calib.fk import home_pose
 from calib.geometry import N_LEGS, Design
-from calib.kinematics import inverse_jacobian, leg_vectors
+from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_vectors
 from calib.rotations import matrix_to_quat
 from mjcf.options import ModelOptions
 
@@ -62,11 +62,19 @@ def _frame_with_z(u: Array) -> Array:
     return np.stack([x, y, u], axis=1)
 
 
-def home_state(design: Design) -> tuple[Array, Array, Array]:
-    """Home pose p (3,), R (3, 3) (FK of mid-stroke) and the home displacements q (6,) [m]."""
-    p, R = home_pose(design)
-    q_mid = 0.0 if design.stroke is None else 0.5 * (design.stroke[0] + design.stroke[1])
-    return p, R, np.full(N_LEGS, q_mid)
+def home_state(
+    design: Design, home: tuple[ArrayLike, ArrayLike] | None = None
+) -> tuple[Array, Array, Array]:
+    """Home pose p (3,), R (3, 3) and its displacements q (6,) [m] = IK(home).
+
+    The default home is the FK of mid-stroke (q = 0 without a stroke).
+    """
+    if home is None:
+        p, R = home_pose(design)
+    else:
+        p, R = np.asarray(home[0], dtype=float), np.asarray(home[1], dtype=float)
+    q = inverse_kinematics(design, p[None], R[None])[0]
+    return p, R, q
 
 
 def platform_plate_size(design: Design) -> tuple[float, float]:
@@ -117,20 +125,27 @@ def _set_link_inertia(body: mujoco.MjsBody, mass: float, length: float) -> None:
     body.explicitinertial = True
 
 
-def check_design(design: Design) -> None:
+def check_design(design: Design, home: tuple[ArrayLike, ArrayLike] | None = None) -> None:
     """Reject a design MuJoCo cannot represent: a leg of (near) zero length at home."""
-    p, R = home_pose(design)
+    p, R, _ = home_state(design, home)
     lengths = np.linalg.norm(leg_vectors(design, p[None], R[None])[0], axis=1)
     for i, length in enumerate(lengths):
         if not length > _MIN_LEG_LENGTH:
             raise DesignError(f"leg {i + 1}: length {length:.3g} m at home; b_i and a_i coincide")
 
 
-def build_spec(design: Design, options: ModelOptions | None = None) -> mujoco.MjSpec:
-    """The MjSpec of `design` at its home pose, with the `home` keyframe closing every loop."""
+def build_spec(
+    design: Design,
+    options: ModelOptions | None = None,
+    home: tuple[ArrayLike, ArrayLike] | None = None,
+) -> mujoco.MjSpec:
+    """The MjSpec of `design` at its home pose, with the `home` keyframe closing every loop.
+
+    `home` (p (3,) [m], R (3, 3)) overrides the default home, the FK of mid-stroke.
+    """
     opts = ModelOptions() if options is None else options
-    check_design(design)
-    p_home, R_home, q_home = home_state(design)
+    check_design(design, home)
+    p_home, R_home, q_home = home_state(design, home)
     legs = leg_vectors(design, p_home[None], R_home[None])[0]
     kp, kv = servo_gains(design, opts)
     dt = opts.timestep
@@ -169,7 +184,6 @@ def build_spec(design: Design, options: ModelOptions | None = None) -> mujoco.Mj
         rgba=[0.3, 0.3, 0.3, 1.0],
     )
 
-    q_mid = float(q_home[0])
     stroke = design.stroke
     for i in range(N_LEGS):
         length = float(np.linalg.norm(legs[i]))
@@ -274,14 +288,17 @@ def build_spec(design: Design, options: ModelOptions | None = None) -> mujoco.Mj
         )
 
     qpos = np.zeros(7 + 3 * N_LEGS)
-    for i in range(N_LEGS):
-        qpos[3 * i + 2] = q_mid
+    qpos[2 : 3 * N_LEGS : 3] = q_home
     qpos[3 * N_LEGS : 3 * N_LEGS + 3] = p_home
     qpos[3 * N_LEGS + 3 :] = matrix_to_quat(R_home)
-    spec.add_key(name=HOME_KEY, qpos=qpos, ctrl=np.full(N_LEGS, q_mid))
+    spec.add_key(name=HOME_KEY, qpos=qpos, ctrl=q_home)
     return spec
 
 
-def build_model(design: Design, options: ModelOptions | None = None) -> mujoco.MjModel:
+def build_model(
+    design: Design,
+    options: ModelOptions | None = None,
+    home: tuple[ArrayLike, ArrayLike] | None = None,
+) -> mujoco.MjModel:
     """The compiled MjModel of `design` (see `build_spec`)."""
-    return build_spec(design, options).compile()
+    return build_spec(design, options, home).compile()

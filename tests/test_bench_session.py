@@ -1,0 +1,119 @@
+"""The virtual bench: fidelity, determinism, stroke limits, measurement files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.fidelity import gravity_floor, ik_residuals
+from bench.real import HiddenErrors, RealPlatform
+from bench.sensors import EncoderModel, TrackerModel
+from bench.session import Session
+from bench.workspace import Workspace
+from calib.errors import InputError, WorkspaceError
+from calib.geometry import default_design
+from calib.measurements import read_csv, write_csv
+from mjcf import ModelOptions
+
+
+@pytest.fixture(scope="module")
+def real() -> RealPlatform:
+    return RealPlatform.from_seed(default_design(), 7)
+
+
+@pytest.fixture(scope="module")
+def poses() -> tuple[np.ndarray, np.ndarray]:
+    return Workspace().sample(default_design(), 300, np.random.default_rng(3))
+
+
+def test_hidden_errors_are_seeded(real: RealPlatform) -> None:
+    again = RealPlatform.from_seed(default_design(), 7)
+    assert again.true.allclose(real.true)
+    deviation = np.abs(real.true.to_theta() - real.nominal.to_theta())
+    assert 1e-5 < deviation.max() < 5e-3
+    assert real.metadata()["hidden_seed"] == 7
+
+
+def test_gravity_off_settled_poses_satisfy_hidden_geometry(
+    real: RealPlatform, poses: tuple[np.ndarray, np.ndarray]
+) -> None:
+    settled = Session(real).settle_poses(*poses)
+    assert np.max(np.abs(ik_residuals(real.true, settled))) <= 1e-12
+    # The nominal command is not what the true machine reaches: the errors are visible.
+    assert np.max(np.abs(settled.positions - poses[0])) > 1e-5
+    assert np.all(settled.steps < 200)
+
+
+def test_gravity_on_floor_is_bounded_by_compliance(real: RealPlatform) -> None:
+    report = gravity_floor(real, n=30, seed=1)
+    print(f"gravity-on floor {report.measured:.3e} m (compliance bound {report.predicted:.3e} m)")
+    assert 0 < report.measured <= report.predicted * (1 + 1e-3) + 1e-13
+
+
+def test_bit_identical_whatever_the_threads(
+    real: RealPlatform, poses: tuple[np.ndarray, np.ndarray]
+) -> None:
+    p, q = poses[0][:60], poses[1][:60]
+    tracker, encoder = TrackerModel(), EncoderModel(resolution=1e-7, noise_sigma=1e-7)
+    one = Session(real, threads=1).measure(p, q, tracker, encoder, seed=11)
+    two = Session(real, threads=2).measure(p, q, tracker, encoder, seed=11)
+    for a, b in ((one.positions, two.positions), (one.quaternions, two.quaternions)):
+        assert np.array_equal(a, b)
+    assert np.array_equal(one.encoders, two.encoders)
+
+
+def test_command_outside_stroke_names_leg_and_limit(real: RealPlatform) -> None:
+    session = Session(real)
+    commands = np.full((4, 6), 0.1)
+    commands[3, 4] = 0.213
+    with pytest.raises(
+        WorkspaceError, match=r"pose 3, leg 5: command 0\.213 m above stroke max 0\.2 m"
+    ):
+        session.settle(commands)
+    commands[3, 4] = -0.01
+    with pytest.raises(WorkspaceError, match=r"leg 5.*below stroke min 0 m"):
+        session.settle(commands)
+
+
+def test_measurements_round_trip(real: RealPlatform, tmp_path: Path) -> None:
+    session = Session(real)
+    p, q = Workspace().sample(real.nominal, 20, np.random.default_rng(5))
+    m = session.measure(p, q, TrackerModel(outlier_rate=0.1), EncoderModel(1e-6), seed=2)
+    path = tmp_path / "m.csv"
+    write_csv(m, path)
+    back = read_csv(path)
+    assert np.array_equal(back.positions, m.positions)
+    assert np.array_equal(back.quaternions, m.quaternions)
+    assert np.array_equal(back.encoders, m.encoders)
+    assert back.metadata["noise_seed"] == 2 and back.metadata["hidden_seed"] == 7
+
+
+def test_noise_is_drawn_on_top_of_one_settle(real: RealPlatform) -> None:
+    session = Session(real)
+    p, q = Workspace().sample(real.nominal, 10, np.random.default_rng(5))
+    settled = session.settle_poses(p, q)
+    ideal = session.measure_settled(settled, TrackerModel.ideal(), EncoderModel(), seed=0)
+    assert np.array_equal(ideal.positions, settled.positions)
+    noisy = [
+        session.measure_settled(settled, TrackerModel(), EncoderModel(), seed=s) for s in (1, 2)
+    ]
+    spread = noisy[0].positions - settled.positions
+    assert 1e-7 < np.std(spread) < 1e-4
+    assert not np.array_equal(noisy[0].positions, noisy[1].positions)
+
+
+def test_configs_validate_fields() -> None:
+    with pytest.raises(InputError, match="joint_sigma"):
+        HiddenErrors(joint_sigma=-1.0)
+    with pytest.raises(InputError, match="position_sigma"):
+        TrackerModel(position_sigma=float("nan"))
+    with pytest.raises(InputError, match="outlier_rate"):
+        TrackerModel(outlier_rate=2.0)
+    with pytest.raises(InputError, match="resolution"):
+        EncoderModel(resolution=-1e-6)
+    with pytest.raises(InputError, match="timestep"):
+        ModelOptions(timestep=0.0)
+    with pytest.raises(InputError, match="margin"):
+        Workspace(margin=-1.0)
