@@ -13,10 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, IdentifiabilityError
-from calib.geometry import N_LEGS, Design, Model, check_model, parameter_names
+from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
+from calib.geometry import N_LEGS, Design, Model, chain_indices, check_model, parameter_names
 from calib.identifiability import check_rank
-from calib.kinematics import residual_jacobian_blocks, residuals
 from calib.measurements import Measurements
 from calib.result import IdentificationResult, IterationRecord
 
@@ -46,8 +45,7 @@ class SolverOptions:
 def chain_names(leg: int, model: Model) -> tuple[str, ...]:
     """Parameter names of one chain (0-based leg)."""
     names = parameter_names(model)
-    idx = list(range(6 * leg, 6 * leg + 6)) + ([36 + leg] if model == 42 else [])
-    return tuple(names[k] for k in idx)
+    return tuple(names[k] for k in chain_indices(leg, model))
 
 
 def check_distinct_poses(m: Measurements, needed: int) -> None:
@@ -74,6 +72,35 @@ def _design_from_chains(chains: Array, template: Design) -> Design:
     return Design(chains[:, 3:6], chains[:, :3], offsets, template.stroke)
 
 
+def _linearise(chains: Array, offsets: Array, p: Array, R: Array, q: Array) -> tuple[Array, Array]:
+    """Residuals r (6, n) and per-chain Jacobians J (6, n, 6|7) at chain parameters (6, 6|7).
+
+    Works on arrays, not on a Design, so the iterations skip Design validation.
+    """
+    a, b = chains[:, :3], chains[:, 3:6]
+    L0 = chains[:, 6] if chains.shape[1] == 7 else offsets
+    legs = np.swapaxes(a @ np.swapaxes(R, -1, -2), 0, 1) + (p[None] - b[:, None])  # (6, n, 3)
+    lengths = np.sqrt(np.einsum("inc,inc->in", legs, legs))
+    r = q.T - (lengths - L0[:, None])
+    u = legs / lengths[..., None]
+    blocks = [-np.einsum("inc,ncd->ind", u, R), u]
+    if chains.shape[1] == 7:
+        blocks.append(np.ones((*u.shape[:2], 1)))
+    return r, np.concatenate(blocks, axis=-1)
+
+
+def _qr_steps(J: Array, r: Array) -> tuple[Array, Array]:
+    """Least-squares steps (6, k) minimising |J_i s_i + r_i| per chain, and the R factors.
+
+    Batched Householder QR of the six (n, k) chains: as accurate as lstsq for full-rank
+    chains (rank is checked once, before iterating) and without its per-call overhead.
+    """
+    Q, Rf = np.linalg.qr(J)
+    rhs = -np.einsum("ink,in->ik", Q, r)
+    step: Array = np.linalg.solve(Rf, rhs[..., None])[..., 0]
+    return step, Rf
+
+
 def identify_paper(
     nominal: Design,
     measurements: Measurements,
@@ -83,8 +110,9 @@ def identify_paper(
     """Identify the geometry from measurements by per-chain iterative least squares.
 
     Starts from `nominal`; parameter standard deviations are the per-chain residual
-    variance times (J_i^T J_i)^-1. Raises IdentifiabilityError when the poses cannot
-    determine some parameter direction, naming it.
+    variance times (J_i^T J_i)^-1 at the solution. Raises IdentifiabilityError when the
+    poses cannot determine some parameter direction, naming it, and ConvergenceError
+    when the iteration diverges.
     """
     check_model(model)
     opts = options or SolverOptions()
@@ -92,48 +120,54 @@ def identify_paper(
     check_distinct_poses(measurements, n_chain)
     p, R, q = measurements.positions, measurements.rotations, measurements.encoders
     chains = _chain_theta(nominal, model)
-    design = nominal
+    offsets = nominal.leg_offsets
+    r, J = _linearise(chains, offsets, p, R, q)
+    for i in range(N_LEGS):
+        check_rank(J[i], chain_names(i, model), f"leg {i + 1}")
     trace: list[IterationRecord] = []
     status = "max_iterations"
     for it in range(1, opts.max_iter + 1):
-        r = residuals(design, p, R, q)
-        J = residual_jacobian_blocks(design, p, R, model)
-        step = np.empty_like(chains)
-        for i in range(N_LEGS):
-            if it == 1:
-                check_rank(J[:, i, :], chain_names(i, model), f"leg {i + 1}")
-            step[i] = np.linalg.lstsq(J[:, i, :], -r[:, i], rcond=None)[0]
+        step, _ = _qr_steps(J, r)
         step_norm = float(np.linalg.norm(step))
+        if not np.isfinite(step_norm):
+            raise ConvergenceError(
+                f"identification diverged at iteration {it}: the parameter step is not finite"
+            )
         trace.append(
             IterationRecord(it, float(np.sqrt(np.mean(r**2))), step_norm, float(np.sum(r**2)))
         )
         chains = chains + step
-        design = _design_from_chains(chains, nominal)
+        r, J = _linearise(chains, offsets, p, R, q)
         if step_norm <= opts.xtol:
             status = "converged"
             break
-    r = residuals(design, p, R, q)
-    J = residual_jacobian_blocks(design, p, R, model)
+    if not np.all(np.isfinite(r)):
+        raise ConvergenceError("identification diverged: the residuals are not finite")
+    design = _design_from_chains(chains, nominal)
+    _, Rf = np.linalg.qr(J)
     n = len(measurements)
+    dof = n - n_chain
+    # Per-chain residual variance; with exactly as many poses as parameters it is unknown.
+    variance = np.einsum("in,in->i", r, r) / dof if dof > 0 else np.full(N_LEGS, np.nan)
+    Rinv = np.linalg.inv(Rf)
+    chain_cov = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
     cov = np.zeros((model, model))
-    singular_values = []
     for i in range(N_LEGS):
-        singular_values.append(check_rank(J[:, i, :], chain_names(i, model), f"leg {i + 1}"))
-        dof = n - n_chain
-        variance = float(r[:, i] @ r[:, i]) / dof if dof > 0 else np.nan
-        idx = list(range(6 * i, 6 * i + 6)) + ([36 + i] if model == 42 else [])
-        cov[np.ix_(idx, idx)] = variance * np.linalg.inv(J[:, i, :].T @ J[:, i, :])
-    s = np.concatenate(singular_values)
+        idx = [int(k) for k in chain_indices(i, model)]
+        cov[np.ix_(idx, idx)] = chain_cov[i]
+    # The full Jacobian is block diagonal in the chains: its singular values are theirs.
+    s = np.linalg.svd(Rf, compute_uv=False)
+    r_nj = r.T
     return IdentificationResult(
         design=design,
         model=model,
         method="paper-ils",
         status=status,
         iterations=len(trace),
-        residual_rms=float(np.sqrt(np.mean(r**2))),
+        residual_rms=float(np.sqrt(np.mean(r_nj**2))),
         parameter_std=np.sqrt(np.diag(cov)),
         covariance=cov,
         condition_number=float(s.max() / s.min()),
-        residuals=r,
+        residuals=np.ascontiguousarray(r_nj),
         trace=tuple(trace),
     )

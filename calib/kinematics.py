@@ -28,9 +28,25 @@ def _poses(p: ArrayLike, R: ArrayLike) -> tuple[Array, Array]:
     return p_arr, R_arr
 
 
+def vector_norms(v: Array) -> Array:
+    """Euclidean norms over the last axis (..., 3) -> (...)."""
+    out: Array = np.sqrt(np.einsum("...k,...k->...", v, v))
+    return out
+
+
+def cross3(x: Array, y: Array) -> Array:
+    """x x y over the last axis (..., 3); cheaper than np.cross for many small vectors."""
+    out = np.empty(np.broadcast_shapes(x.shape, y.shape))
+    out[..., 0] = x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1]
+    out[..., 1] = x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2]
+    out[..., 2] = x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]
+    return out
+
+
 def platform_joints_in_base(design: Design, R: ArrayLike) -> Array:
     """R a_i: the platform joints rotated into base axes (n, 6, 3) [m]."""
-    out: Array = np.einsum("njk,ik->nij", np.asarray(R, dtype=float), design.platform_joints)
+    # matmul broadcasts (6, 3) @ (n, 3, 3) and is several times faster than einsum here.
+    out: Array = design.platform_joints @ np.swapaxes(np.asarray(R, dtype=float), -1, -2)
     return out
 
 
@@ -45,8 +61,7 @@ def leg_vectors(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
 
 def leg_lengths(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
     """Leg lengths |l_i| (n, 6) [m]."""
-    out: Array = np.linalg.norm(leg_vectors(design, p, R), axis=-1)
-    return out
+    return vector_norms(leg_vectors(design, p, R))
 
 
 def inverse_kinematics(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
@@ -69,8 +84,8 @@ def inverse_jacobian(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
     p_arr, R_arr = _poses(p, R)
     Ra = platform_joints_in_base(design, R_arr)
     legs = p_arr[:, None, :] + Ra - design.base_joints[None]
-    u = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
-    out: Array = np.concatenate([u, np.cross(Ra, u)], axis=-1)
+    u = legs / vector_norms(legs)[..., None]
+    out: Array = np.concatenate([u, cross3(Ra, u)], axis=-1)
     return out
 
 
@@ -85,8 +100,8 @@ def residual_jacobian_blocks(
     check_model(model)
     p_arr, R_arr = _poses(p, R)
     legs = leg_vectors(design, p_arr, R_arr)
-    u = legs / np.linalg.norm(legs, axis=-1, keepdims=True)
-    d_a = -np.einsum("nik,nkj->nij", u, R_arr)
+    u = legs / vector_norms(legs)[..., None]
+    d_a = -(u @ R_arr)
     blocks = [d_a, u]
     if model == 42:
         blocks.append(np.ones((*u.shape[:2], 1)))

@@ -1,0 +1,184 @@
+"""`python -m calib identify`: a good run, and every bad input giving one line and exit 2."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.cli import main
+from calib.fk import home_pose
+from calib.geometry import default_design
+from calib.geometry_io import design_to_dict, write_design
+from calib.kinematics import inverse_kinematics
+from calib.measurements import COLUMNS, Measurements, write_csv
+from calib.rotations import matrix_to_quat, rotvec_to_matrix
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def files(tmp_path: Path) -> tuple[Path, Path, Path]:
+    """A nominal JSON, noise-free measurements of a perturbed machine, and the output path."""
+    rng = np.random.default_rng(90)
+    nominal = default_design()
+    truth = nominal.with_theta(nominal.to_theta(42) + rng.normal(0, 3e-4, 42))
+    p0, R0 = home_pose(nominal)
+    p = p0 + rng.uniform(-0.03, 0.03, (40, 3))
+    R = rotvec_to_matrix(rng.uniform(-0.1, 0.1, (40, 3))) @ R0
+    m = Measurements(p, matrix_to_quat(R), inverse_kinematics(truth, p, R))
+    write_design(nominal, tmp_path / "nominal.json")
+    write_csv(m, tmp_path / "m.csv")
+    (tmp_path / "truth.json").write_text(json.dumps(design_to_dict(truth)))
+    return tmp_path / "nominal.json", tmp_path / "m.csv", tmp_path / "out" / "r.json"
+
+
+def run(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = main(argv, out, err)
+    return code, out.getvalue(), err.getvalue()
+
+
+def args(nominal: Path, meas: Path, out: Path, *extra: str) -> list[str]:
+    base = ["identify", "--nominal", str(nominal), "--measurements", str(meas), "--out", str(out)]
+    return [*base, *extra]
+
+
+def test_identify_writes_the_result_json(files: tuple[Path, Path, Path]) -> None:
+    nominal, meas, out = files
+    code, stdout, stderr = run(args(nominal, meas, out, "--model", "42"))
+    assert (code, stderr) == (0, "")
+    result = json.loads(out.read_text())
+    for key in (
+        "base_joints",
+        "platform_joints",
+        "leg_offsets",
+        "stroke",
+        "model",
+        "method",
+        "iterations",
+        "residual_rms",
+        "parameter_std",
+        "condition_number",
+    ):
+        assert key in result, key
+    assert result["model"] == 42 and len(result["parameter_std"]) == 42
+    truth = json.loads((nominal.parent / "truth.json").read_text())
+    # Noise-free data: the 42 parameters come back to round-off (see test_identify).
+    np.testing.assert_allclose(result["base_joints"], truth["base_joints"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(result["leg_offsets"], truth["leg_offsets"], rtol=0, atol=1e-12)
+    assert f"{result['iterations']} iterations" in stdout
+    assert "residual RMS" in stdout and " um" in stdout and "condition number" in stdout
+    assert "status converged" in stdout and f"wrote {out}" in stdout
+
+
+def test_entry_point_runs_as_a_module(files: tuple[Path, Path, Path]) -> None:
+    nominal, meas, out = files
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    done = subprocess.run(
+        [sys.executable, "-m", "calib", *args(nominal, meas, out)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(out.read_text())["model"] == 36
+    bad = subprocess.run(
+        [sys.executable, "-m", "calib", *args(nominal, nominal, out.with_name("x.json"))],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        check=False,
+    )
+    assert bad.returncode == 2
+    assert bad.stderr.count("\n") == 1 and bad.stderr.startswith(f"error: {nominal}")
+    assert not out.with_name("x.json").exists()
+
+
+def _csv_with(meas: Path, column: str, value: str, line: int = 3) -> None:
+    lines = meas.read_text().splitlines()
+    cells = lines[line - 1].split(",")
+    cells[COLUMNS.index(column)] = value
+    lines[line - 1] = ",".join(cells)
+    meas.write_text("\n".join(lines) + "\n")
+
+
+def _json_with(nominal: Path, **over: object) -> None:
+    data = json.loads(nominal.read_text())
+    data.update(over)
+    nominal.write_text(json.dumps(data))
+
+
+def _drop_column(meas: Path) -> None:
+    lines = [",".join(line.split(",")[:-1]) for line in meas.read_text().splitlines()]
+    meas.write_text("\n".join(lines) + "\n")
+
+
+Spoil = Callable[[Path, Path], object]
+
+CASES: dict[str, tuple[Spoil, str]] = {
+    "missing column": (lambda n, m: _drop_column(m), "m.csv: line 1: missing column(s) q6"),
+    "non-numeric": (lambda n, m: _csv_with(m, "q2", "1.2.3"), "m.csv: line 3, column q2: not a"),
+    "quaternion": (lambda n, m: _csv_with(m, "qx", "0.3"), "m.csv: line 3, columns qw..qz"),
+    "nan": (lambda n, m: _csv_with(m, "z", "NaN", 5), "m.csv: line 5, column z: non-finite"),
+    "infinity": (lambda n, m: _csv_with(m, "q1", "-inf"), "m.csv: line 3, column q1: non-fin"),
+    "empty csv": (lambda n, m: m.write_text(""), "m.csv: empty file"),
+    "empty json": (lambda n, m: n.write_text(""), "nominal.json: empty file"),
+    "joints": (
+        lambda n, m: _json_with(n, base_joints=[[0, 0, 0]] * 5),
+        "nominal.json: field base_joints: expected 6 joints, got 5",
+    ),
+    "json nan": (
+        lambda n, m: n.write_text(n.read_text().replace("0.5", "NaN", 1)),
+        "nominal.json: invalid JSON (non-finite number NaN",
+    ),
+    "units": (
+        lambda n, m: _json_with(n, leg_offsets=[600.0] * 6),
+        "m.csv: data row 1, column q1: leg length",
+    ),
+    "too few poses": (
+        lambda n, m: m.write_text("\n".join(m.read_text().splitlines()[:5]) + "\n"),
+        "4 distinct pose(s) (4 rows) cannot identify 6 parameters",
+    ),
+    "missing file": (lambda n, m: m.unlink(), "m.csv: cannot read"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_input_gives_one_line_exit_2_and_no_output(
+    files: tuple[Path, Path, Path], case: str
+) -> None:
+    nominal, meas, out = files
+    spoil, message = CASES[case]
+    spoil(nominal, meas)
+    code, stdout, stderr = run(args(nominal, meas, out))
+    assert code == 2
+    assert stderr.startswith("error: ") and stderr.count("\n") == 1, stderr
+    assert message in stderr, stderr
+    assert stdout == ""
+    assert not out.exists()
+    assert not out.parent.exists() or not any(out.parent.iterdir())  # no temporary either
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [],
+        ["identify", "--nominal", "n.json"],
+        ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--model", "40"],
+        ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--method", "x"],
+    ],
+)
+def test_usage_errors_exit_2(argv: list[str]) -> None:
+    code, stdout, stderr = run(argv)
+    assert code == 2 and stdout == "" and "usage:" in stderr

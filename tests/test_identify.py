@@ -1,0 +1,164 @@
+"""The paper's per-chain iterative least squares: exact recovery, statistics, and refusals."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from calib.errors import IdentifiabilityError
+from calib.fk import home_pose
+from calib.geometry import Design, Model, default_design, hexapod_design
+from calib.identify import SolverOptions, identify_paper
+from calib.kinematics import inverse_kinematics, residual_jacobian
+from calib.measurements import Measurements
+from calib.rotations import matrix_to_quat, rotvec_to_matrix
+
+Array = np.ndarray
+
+DESIGNS = {
+    "default": default_design(),
+    "micro": hexapod_design(0.025, 0.015, 20.0, 20.0, 0.03, 0.01),
+    "large": hexapod_design(1.5, 0.9, 20.0, 20.0, 1.8, 0.6),
+}
+
+
+def radius(design: Design) -> float:
+    return float(np.max(np.linalg.norm(design.platform_joints, axis=1)))
+
+
+def perturbed(design: Design, model: Model, rng: np.random.Generator) -> Design:
+    """The 'real' machine: joints (and offsets for 42) off by ~1e-3 of the platform radius."""
+    theta = design.to_theta(42)
+    delta = rng.normal(0.0, 1e-3 * radius(design), 42)
+    if model == 36:
+        delta[36:] = 0.0
+    return design.with_theta(theta + delta)
+
+
+def poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
+    """n poses around home: +-10 % of the platform radius, +-0.1 rad."""
+    p0, R0 = home_pose(design)
+    p = p0 + rng.uniform(-0.1, 0.1, (n, 3)) * radius(design)
+    return p, rotvec_to_matrix(rng.uniform(-0.1, 0.1, (n, 3))) @ R0
+
+
+def measure(truth: Design, p: Array, R: Array) -> Measurements:
+    return Measurements(p, matrix_to_quat(R), inverse_kinematics(truth, p, R))
+
+
+@pytest.mark.parametrize("model", [36, 42])
+@pytest.mark.parametrize("name", sorted(DESIGNS))
+def test_noise_free_data_gives_the_parameters_back(name: str, model: Model) -> None:
+    nominal = DESIGNS[name]
+    rng = np.random.default_rng(20 + model)
+    truth = perturbed(nominal, model, rng)
+    m = measure(truth, *poses(nominal, 60, rng))
+    result = identify_paper(nominal, m, model)
+    assert result.status == "converged"
+    # Round-off floor: leg lengths carry ~1e-16 relative error, amplified by the chain
+    # condition number (< 1e4 here) over ~1 m: 1e-12 m holds with a margin.
+    assert np.abs(result.theta - truth.to_theta(model)).max() <= 1e-12
+    assert result.residual_rms <= 1e-14 * max(1.0, float(np.mean(nominal.leg_offsets)))
+    assert result.iterations == len(result.trace) <= 10
+    assert result.trace[0].residual_rms > 1e-6 * radius(nominal)
+    assert result.trace[-1].step_norm <= SolverOptions().xtol
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        result.trace[0].step_norm = 0.0  # type: ignore[misc]
+
+
+def test_statistics_match_the_dense_problem() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(30)
+    truth = perturbed(nominal, 42, rng)
+    p, R = poses(nominal, 80, rng)
+    m = measure(truth, p + rng.normal(0, 1e-5, p.shape), R)
+    result = identify_paper(nominal, m, 42)
+    # The same quantities from the dense (480, 42) Jacobian at the solution.
+    J = residual_jacobian(result.design, m.positions, m.rotations, 42).reshape(-1, 42)
+    np.testing.assert_allclose(result.condition_number, np.linalg.cond(J), rtol=1e-9)
+    r = result.residuals
+    var = np.sum(r**2, axis=0) / (len(m) - 7)
+    cov = np.linalg.inv(J.T @ J)
+    for i in range(6):
+        idx = [*range(6 * i, 6 * i + 6), 36 + i]
+        np.testing.assert_allclose(
+            result.parameter_std[idx], np.sqrt(var[i] * np.diag(cov)[idx]), rtol=1e-8
+        )
+    np.testing.assert_allclose(result.covariance, result.covariance.T, rtol=0, atol=0)
+
+
+def test_noisy_parameter_errors_agree_with_reported_std() -> None:
+    """Monte Carlo: z = (theta_hat - theta) / std must look standard normal."""
+    nominal = default_design()
+    rng = np.random.default_rng(40)
+    truth = perturbed(nominal, 36, rng)
+    p, R = poses(nominal, 100, rng)
+    q = inverse_kinematics(truth, p, R)
+    trials = 300
+    z = np.empty((trials, 36))
+    for t in range(trials):
+        # Tracker-like noise on the measured pose: 10 um and 20 urad per axis.
+        p_meas = p + rng.normal(0.0, 10e-6, p.shape)
+        R_meas = rotvec_to_matrix(rng.normal(0.0, 20e-6, p.shape)) @ R
+        result = identify_paper(nominal, Measurements(p_meas, matrix_to_quat(R_meas), q), 36)
+        z[t] = (result.theta - truth.to_theta(36)) / result.parameter_std
+    # Trials are independent, parameters within one trial are not (shared pose noise), so
+    # count only `trials` independent samples: mean(z^2) over a trial has sd <= sqrt(2);
+    # averaged over trials, sd <= sqrt(2 / trials) = 0.08. Allow 4 sd, and the same for
+    # the bias |mean z| per parameter (sd 1/sqrt(trials)).
+    assert abs(np.mean(z**2) - 1.0) <= 4 * np.sqrt(2.0 / trials)
+    assert np.abs(z.mean(axis=0)).max() <= 4.5 / np.sqrt(trials)
+
+
+def test_translation_only_poses_name_the_lost_directions() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(50)
+    p0, _ = home_pose(nominal)
+    p = p0 + rng.uniform(-0.03, 0.03, (40, 3))
+    m = measure(perturbed(nominal, 36, rng), p, np.broadcast_to(np.eye(3), (40, 3, 3)))
+    with pytest.raises(
+        IdentifiabilityError, match=r"leg 1: 3 unidentifiable .*(a1x \+ b1x|b1x \+ a1x)"
+    ):
+        identify_paper(nominal, m, 36)
+
+
+def test_too_few_poses_are_refused() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(51)
+    m = measure(nominal, *poses(nominal, 6, rng))
+    identify_paper(nominal, m, 36)  # exactly 6 distinct poses: determined
+    with pytest.raises(IdentifiabilityError, match=r"6 distinct pose.*7 parameters per chain"):
+        identify_paper(nominal, m, 42)
+    with pytest.raises(IdentifiabilityError, match="5 distinct pose"):
+        identify_paper(nominal, m.subset(np.arange(5)), 36)
+
+
+def test_duplicated_poses_are_refused() -> None:
+    nominal = default_design()
+    m = measure(nominal, *poses(nominal, 4, np.random.default_rng(52)))
+    doubled = m.subset(np.tile(np.arange(4), 5))
+    with pytest.raises(IdentifiabilityError, match=r"4 distinct pose\(s\) \(20 rows\)"):
+        identify_paper(nominal, doubled, 36)
+
+
+def test_translation_only_in_42_loses_a_plus_b_but_not_the_offset() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(53)
+    p0, _ = home_pose(nominal)
+    p = p0 + rng.uniform(-0.03, 0.03, (40, 3))
+    m = measure(nominal, p, np.broadcast_to(np.eye(3), (40, 3, 3)))
+    # Without rotation only a_i - b_i and L0_i enter |p + a_i - b_i| - L0_i: three lost
+    # directions (a_i + b_i), while the offset stays determined (a sphere fit).
+    with pytest.raises(IdentifiabilityError, match="leg 1: 3 unidentifiable") as info:
+        identify_paper(nominal, m, 42)
+    assert "L0_1" not in str(info.value)
+
+
+def test_iteration_limit_is_reported() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(54)
+    m = measure(perturbed(nominal, 36, rng), *poses(nominal, 30, rng))
+    result = identify_paper(nominal, m, 36, SolverOptions(max_iter=1))
+    assert result.status == "max_iterations" and result.iterations == 1
