@@ -57,7 +57,7 @@ class SettleCriterion:
 
     position_tol: float = 1e-13
     velocity_tol: float | None = None
-    first_chunk: int = 56
+    first_chunk: int = 52
     chunk: int = 16
     max_steps: int = 4000
 
