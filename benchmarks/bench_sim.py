@@ -52,13 +52,14 @@ def main() -> None:
     fidelity = float(np.max(np.abs(ik_residuals(real.true, settled))))
     steps = raw_step_rate(session, 20000)
     floor = gravity_floor(real, n=100, seed=args.seed)
+    ideal = steps * args.threads / settled.steps.mean()
     rows = [
         ("poses measured", f"{len(m)}"),
         ("threads", f"{args.threads}"),
         ("poses per second", f"{len(m) / elapsed:.0f}"),
         ("raw mj_step per second (1 thread)", f"{steps:.0f}"),
         ("steps per pose (mean / max)", f"{settled.steps.mean():.1f} / {settled.steps.max()}"),
-        ("ideal poses/s at raw rate x threads", f"{steps * args.threads / settled.steps.mean():.0f}"),
+        ("ideal poses/s at raw rate x threads", f"{ideal:.0f}"),
         ("gravity-off max |IK_true - encoder| [m]", f"{fidelity:.2e}"),
         ("gravity-on floor [m]", f"{floor.measured:.2e}"),
         ("gravity-on compliance bound [m]", f"{floor.predicted:.2e}"),
