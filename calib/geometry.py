@@ -73,12 +73,16 @@ class Design:
         _check_distinct("platform_joints", a)
         for i in range(N_LEGS):
             if not L0[i] > 0:
-                raise DesignError(f"leg_offsets: leg {i + 1} has non-positive offset {L0[i]!r} m")
+                raise DesignError(
+                    f"leg_offsets: leg {i + 1} has non-positive offset {float(L0[i])!r} m"
+                )
         stroke = self.stroke
         if stroke is not None:
             s = _vectors("stroke", stroke, (2,))
             if not s[0] < s[1]:
-                raise DesignError(f"stroke: q_min {s[0]!r} must be below q_max {s[1]!r}")
+                raise DesignError(
+                    f"stroke: q_min {float(s[0])!r} must be below q_max {float(s[1])!r}"
+                )
             if not s[0] + L0.min() > 0:
                 raise DesignError("stroke: q_min would make a leg length zero or negative")
             stroke = (float(s[0]), float(s[1]))
