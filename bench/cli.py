@@ -1,0 +1,182 @@
+"""Command line of the bench.
+
+    python -m bench run [--seed S] [--poses N] [--validation M] [--noise-pos SIGMA]
+                        [--noise-rot SIGMA] [--gravity | --no-gravity] [--model 36|42]
+                        [--method NAME] [--save recordings/NAME.rrd] [--summary FILE.json]
+
+Subcommands register themselves in `SUBCOMMANDS` (name -> (add_arguments, handler)), so
+another experiment is added with one entry. User errors print `error: <message>` on one
+line to stderr and exit with code 2, and no output file is written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TextIO
+
+from calib.errors import CalibError, InputError
+
+AddArguments = Callable[[argparse.ArgumentParser], None]
+Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that writes its messages to injected streams (exit code 2 on misuse)."""
+
+    def __init__(self, *args: object, out: TextIO, err: TextIO, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self._out, self._err = out, err
+
+    def _print_message(self, message: str, file: object = None) -> None:
+        if message:
+            (self._err if file is sys.stderr else self._out).write(message)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _sigma(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench.run import RunConfig
+
+    d = RunConfig()
+    parser.add_argument(
+        "--seed", type=int, default=d.seed, help="master seed (default %(default)s)"
+    )
+    parser.add_argument(
+        "--poses",
+        type=_positive_int,
+        default=d.poses,
+        help="calibration poses (default %(default)s)",
+    )
+    parser.add_argument(
+        "--validation",
+        type=_positive_int,
+        default=d.validation,
+        help="fresh validation poses (default %(default)s)",
+    )
+    parser.add_argument(
+        "--noise-pos",
+        type=_sigma,
+        default=d.noise_pos,
+        metavar="SIGMA",
+        help="tracker position noise per axis [m] (default %(default)g)",
+    )
+    parser.add_argument(
+        "--noise-rot",
+        type=_sigma,
+        default=d.noise_rot,
+        metavar="SIGMA",
+        help="tracker orientation noise per axis [rad] (default %(default)g)",
+    )
+    parser.add_argument(
+        "--gravity",
+        action=argparse.BooleanOptionalAction,
+        default=d.gravity,
+        help="simulate gravity; off by default: the pure geometric case, where noise-free "
+        "data gives the hidden parameters back to round-off (with gravity the platform "
+        "sags under the servo stiffness, a non-geometric error)",
+    )
+    parser.add_argument("--model", type=int, choices=(36, 42), default=d.model)
+    parser.add_argument(
+        "--method", default=d.method, help="identification method (default %(default)s)"
+    )
+    parser.add_argument(
+        "--save",
+        type=Path,
+        default=d.recording,
+        metavar="FILE.rrd",
+        help="recording to write; the measurement CSV, nominal and result JSON go beside "
+        "it with the same stem (default %(default)s)",
+    )
+    parser.add_argument(
+        "--summary",
+        type=Path,
+        default=None,
+        metavar="FILE.json",
+        help="summary JSON to write (default: beside the recording, <stem>.summary.json)",
+    )
+
+
+def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from bench.progress import Progress
+    from bench.run import RunConfig, run_experiment
+
+    if args.save.suffix != ".rrd":
+        raise InputError(f"--save: expected a .rrd file name, got {str(args.save)!r}")
+    config = RunConfig(
+        seed=args.seed,
+        poses=args.poses,
+        validation=args.validation,
+        noise_pos=args.noise_pos,
+        noise_rot=args.noise_rot,
+        gravity=args.gravity,
+        model=args.model,
+        method=args.method,
+        recording=args.save,
+        summary=args.summary,
+    )
+    result = run_experiment(config, Progress(err))
+    out.write(result.table)
+    out.write("\n")
+    for kind, path in result.files.items():
+        out.write(f"wrote {kind}: {path}\n")
+    return 0
+
+
+SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
+    "run": (
+        "one calibration experiment: measure, identify, validate, record",
+        _add_run_arguments,
+        _handle_run,
+    ),
+}
+
+
+def build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
+    """The parser with one subparser per entry of SUBCOMMANDS."""
+    parser = _Parser(prog="python -m bench", description=__doc__.splitlines()[0], out=out, err=err)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for name, (help_text, add_arguments, _) in SUBCOMMANDS.items():
+        add_arguments(sub.add_parser(name, help=help_text, description=help_text, out=out, err=err))
+    return parser
+
+
+def main(
+    argv: Sequence[str] | None = None,
+    stdout: TextIO | None = None,
+    stderr: TextIO | None = None,
+) -> int:
+    """Run the command line; returns the exit code (0 ok, 2 user error)."""
+    out = sys.stdout if stdout is None else stdout
+    err = sys.stderr if stderr is None else stderr
+    parser = build_parser(out, err)
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    handler = SUBCOMMANDS[args.command][2]
+    try:
+        return handler(args, out, err)
+    except CalibError as exc:
+        err.write(f"error: {' '.join(str(exc).split())}\n")
+        return 2

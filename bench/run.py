@@ -1,0 +1,415 @@
+"""One calibration experiment on the virtual bench (`python -m bench run`).
+
+1. The real platform: the nominal design plus hidden errors drawn from a seed.
+2. Calibration: N poses sampled in the workspace, commanded through the nominal inverse
+   kinematics, settled by the simulated servos, measured by tracker and encoders.
+3. Identification through the same code as `python -m calib identify` (the plausibility
+   check, then `calib.methods.METHODS[method]`), from the measurements alone.
+4. Validation on M fresh poses: (a) the paper's FK comparison, (b) on the bench, targets
+   commanded through the nominal and the identified inverse kinematics, the platform
+   settles, and the error of the (noise-free, true) pose it reaches is taken.
+5. Outputs, all written after everything succeeded, each atomically: the measurement CSV
+   (+ metadata), the nominal geometry and the result JSON beside the recording (so that
+   `python -m calib identify --nominal <stem>.nominal.json --measurements <stem>.csv`
+   reproduces the identification), the `.rrd` recording and the summary JSON.
+
+Seeds: the master seed is expanded by numpy's SeedSequence into one child seed per
+random stream (hidden errors, calibration poses, validation poses, sensor noise); all are
+recorded in the summary and the measurement metadata.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bench.progress import NullProgress, ProgressLike
+from bench.real import HiddenErrors, RealPlatform
+from bench.sensors import EncoderModel, TrackerModel
+from bench.session import Session, Settled
+from bench.validation import (
+    ParameterErrors,
+    Validation,
+    bench_validation,
+    fk_validation,
+    format_table,
+    parameter_errors,
+    parameter_figures,
+    validation_figures,
+)
+from bench.workspace import Workspace
+from calib.atomic import atomic_write_text
+from calib.cli import check_consistent
+from calib.errors import InputError
+from calib.geometry import Design, Model, check_model, default_design
+from calib.geometry_io import write_design
+from calib.kinematics import inverse_kinematics
+from calib.measurements import Measurements, write_csv
+from calib.methods import METHODS
+from calib.result import IdentificationResult, write_result
+from calib.rotations import quat_to_matrix
+from mjcf.options import ModelOptions
+
+Array = NDArray[np.float64]
+SEED_STREAMS: tuple[str, ...] = ("hidden", "calibration_poses", "validation_poses", "noise")
+DEFAULT_RECORDING = Path("recordings/run.rrd")
+# Joint-centre errors of a few mm give pose errors of the magnitude the paper starts from
+# (2-3 mm, 1e-3 rad before calibration).
+DEFAULT_JOINT_SIGMA = 3e-3  # [m]
+# Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
+# separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
+CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
+# Poses are settled in about this many batches so the console shows progress; the
+# result does not depend on the batching (each rollout depends on its own command only).
+_PROGRESS_BATCHES = 10
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Configuration of one experiment.
+
+    Attributes:
+        seed: master seed.
+        poses: calibration poses N (>= 7, the per-chain parameter count of model 42).
+        validation: validation poses M (>= 1).
+        noise_pos: tracker position noise per axis [m].
+        noise_rot: tracker orientation noise per axis [rad].
+        gravity: simulate gravity (off: the pure geometric case).
+        model: 36 (joint centres) or 42 (also the leg offsets).
+        method: a key of calib.methods.METHODS.
+        joint_sigma: hidden error std of each joint-centre coordinate [m].
+        offset_sigma: hidden error std of each leg offset [m] (only model 42 can fit it).
+        workspace: the sampler of calibration and validation poses.
+        recording: the `.rrd` path; the CSV, nominal and result JSON go beside it with the
+            same stem. None: write no files at all (library use).
+        summary: summary JSON path; None: `<stem>.summary.json` beside the recording.
+    """
+
+    seed: int = 0
+    poses: int = 50
+    validation: int = 20
+    noise_pos: float = TrackerModel().position_sigma
+    noise_rot: float = TrackerModel().orientation_sigma
+    gravity: bool = False
+    model: int = 36
+    method: str = "paper"
+    joint_sigma: float = DEFAULT_JOINT_SIGMA
+    offset_sigma: float = HiddenErrors().offset_sigma
+    workspace: Workspace = field(default_factory=lambda: CALIBRATION_WORKSPACE)
+    recording: Path | None = DEFAULT_RECORDING
+    summary: Path | None = None
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise InputError(f"seed: must be a whole number >= 0, got {self.seed!r}")
+        if not (isinstance(self.poses, int) and self.poses >= 7):
+            raise InputError(f"poses: need at least 7 calibration poses, got {self.poses!r}")
+        if not (isinstance(self.validation, int) and self.validation >= 1):
+            raise InputError(f"validation: need at least 1 pose, got {self.validation!r}")
+        for name in ("noise_pos", "noise_rot"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise InputError(f"{name}: must be a finite number >= 0, got {value!r}")
+        check_model(self.model)
+        if self.method not in METHODS:
+            raise InputError(
+                f"method: unknown {self.method!r}; choose from {', '.join(sorted(METHODS))}"
+            )
+        HiddenErrors(self.joint_sigma, self.offset_sigma)
+        if self.recording is not None:
+            object.__setattr__(self, "recording", Path(self.recording))
+        if self.summary is not None:
+            object.__setattr__(self, "summary", Path(self.summary))
+
+    @property
+    def tracker(self) -> TrackerModel:
+        """The tracker with this run's noise."""
+        return TrackerModel(position_sigma=self.noise_pos, orientation_sigma=self.noise_rot)
+
+    @property
+    def encoder(self) -> EncoderModel:
+        """Ideal encoders (the paper's case: the drives are read exactly)."""
+        return EncoderModel()
+
+    def output_paths(self) -> dict[str, Path]:
+        """The files this run writes (empty when `recording` is None)."""
+        if self.recording is None:
+            return {}
+        rec = self.recording
+        stem = rec.with_suffix("")
+        return {
+            "measurements": stem.with_name(stem.name + ".csv"),
+            "nominal": stem.with_name(stem.name + ".nominal.json"),
+            "result": stem.with_name(stem.name + ".result.json"),
+            "recording": rec,
+            "summary": self.summary or stem.with_name(stem.name + ".summary.json"),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable configuration."""
+        out = asdict(self)
+        out["recording"] = None if self.recording is None else str(self.recording)
+        out["summary"] = None if self.summary is None else str(self.summary)
+        return out
+
+
+def derive_seeds(seed: int) -> dict[str, int]:
+    """One child seed (uint32) per random stream of SEED_STREAMS, from the master seed."""
+    state = np.random.SeedSequence(seed).generate_state(len(SEED_STREAMS))
+    return {name: int(s) for name, s in zip(SEED_STREAMS, state, strict=True)}
+
+
+@dataclass(frozen=True, eq=False)
+class Timings:
+    """Wall time of the phases [s]."""
+
+    simulation: float
+    identification: float
+    validation: float
+    logging: float
+
+    @property
+    def total(self) -> float:
+        """Sum of the phases [s]."""
+        return self.simulation + self.identification + self.validation + self.logging
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    """Everything one experiment produced.
+
+    Attributes:
+        config, seeds: what was run.
+        platform: nominal and hidden true design (the bench's truth).
+        calibration: the settled calibration poses (noise-free truth).
+        measurements: what the tracker and encoders read at them.
+        identification: the calib result.
+        fk, bench: validations (a) and (b).
+        parameters: parameter errors against the truth.
+        table: the printed table.
+        files: the files written (kind -> path).
+        recording_rows: rows logged per Rerun entity (empty without a recording).
+        timings: wall time per phase.
+    """
+
+    config: RunConfig
+    seeds: dict[str, int]
+    platform: RealPlatform
+    calibration: Settled
+    measurements: Measurements
+    identification: IdentificationResult
+    fk: Validation
+    bench: Validation
+    parameters: ParameterErrors
+    table: str
+    files: dict[str, Path]
+    recording_rows: dict[str, int]
+    timings: Timings
+
+    def figures(self) -> dict[str, Any]:
+        """Every figure of the printed table (report units: mm, rad)."""
+        return {
+            "validation": {
+                "fk": validation_figures(self.fk),
+                "bench": validation_figures(self.bench),
+            },
+            "parameters": parameter_figures(self.parameters),
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """The summary JSON object: configuration, seeds, figures, identification, files."""
+        ident = self.identification
+        return {
+            "config": self.config.to_dict(),
+            "seeds": {"master": self.config.seed, **self.seeds},
+            "figures": self.figures(),
+            "identification": {
+                "method": ident.method,
+                "model": ident.model,
+                "status": ident.status,
+                "iterations": ident.iterations,
+                "residual_rms_m": ident.residual_rms,
+                "condition_number": ident.condition_number,
+            },
+            "bench": {
+                "settle_steps_max": int(self.calibration.steps.max()),
+                "loop_gap_max_m": float(self.calibration.loop_gap.max()),
+            },
+            "files": {k: str(v) for k, v in self.files.items()},
+            "recording_rows": self.recording_rows,
+            "timings_s": {**asdict(self.timings), "total": self.timings.total},
+        }
+
+
+def _settle(session: Session, commands: Array, progress: ProgressLike, label: str) -> Settled:
+    """Settle commands (n, 6) in a few batches, advancing `progress`; one Settled back."""
+    n = commands.shape[0]
+    size = max(1, math.ceil(n / _PROGRESS_BATCHES))
+    parts: list[Settled] = []
+    progress.start(label, n)
+    for lo in range(0, n, size):
+        parts.append(session.settle(commands[lo : lo + size]))
+        progress.advance(parts[-1].commands.shape[0])
+    progress.finish()
+    return Settled(*(np.concatenate([getattr(p, f) for p in parts]) for f in _SETTLED_FIELDS))
+
+
+_SETTLED_FIELDS = (
+    "positions", "quaternions", "encoders", "commands", "steps", "sim_time", "loop_gap", "states",
+)  # fmt: skip
+
+
+def identify(
+    nominal: Design, measurements: Measurements, model: int, method: str
+) -> IdentificationResult:
+    """What `python -m calib identify` does with the files: plausibility check, then METHODS."""
+    check_consistent(nominal, measurements, "measurements")
+    return METHODS[method](nominal, measurements, cast(Model, model))
+
+
+def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> RunResult:
+    """Run one experiment (see the module docstring); prints nothing."""
+    prog = NullProgress() if progress is None else progress
+    seeds = derive_seeds(config.seed)
+    t0 = time.perf_counter()
+    nominal = default_design()
+    platform = RealPlatform.from_seed(
+        nominal, seeds["hidden"], HiddenErrors(config.joint_sigma, config.offset_sigma)
+    )
+    session = Session(platform, ModelOptions(gravity=config.gravity))
+    cal_p, cal_q = config.workspace.sample(
+        nominal, config.poses, np.random.default_rng(seeds["calibration_poses"])
+    )
+    val_p, val_q = config.workspace.sample(
+        nominal, config.validation, np.random.default_rng(seeds["validation_poses"])
+    )
+    val_R = quat_to_matrix(val_q)
+    calibration = _settle(
+        session, session.nominal_commands(cal_p, cal_q), prog, "measuring calibration poses"
+    )
+    measurements = session.measure_settled(
+        calibration, config.tracker, config.encoder, seeds["noise"]
+    )
+    measurements = Measurements(
+        measurements.positions,
+        measurements.quaternions,
+        measurements.encoders,
+        {**measurements.metadata, "seeds": {"master": config.seed, **seeds}},
+    )
+    t1 = time.perf_counter()
+    result = identify(nominal, measurements, config.model, config.method)
+    t2 = time.perf_counter()
+    fk = fk_validation(platform.true, nominal, result.design, val_p, val_R)
+    t3 = time.perf_counter()
+    commands = np.concatenate(
+        [inverse_kinematics(nominal, val_p, val_R), inverse_kinematics(result.design, val_p, val_R)]
+    )
+    reached = _settle(session, commands, prog, "validating on the bench")
+    m = config.validation
+    reached_R = quat_to_matrix(reached.quaternions)
+    bench = bench_validation(
+        val_p,
+        val_R,
+        (reached.positions[:m], reached_R[:m]),
+        (reached.positions[m:], reached_R[m:]),
+    )
+    params = parameter_errors(platform.true, nominal, result.design, cast(Model, config.model))
+    table = format_table((fk, bench), params)
+    t4 = time.perf_counter()
+
+    files = config.output_paths()
+    rows: dict[str, int] = {}
+    if files:
+        rows = _record(
+            files["recording"],
+            config,
+            platform,
+            calibration,
+            measurements,
+            result,
+            fk,
+            bench,
+            reached,
+            val_p,
+            params,
+            table,
+        )
+        write_csv(measurements, files["measurements"])
+        write_design(nominal, files["nominal"])
+        write_result(result, files["result"])
+    t5 = time.perf_counter()
+    timings = Timings(
+        simulation=(t1 - t0) + (t4 - t3),
+        identification=t2 - t1,
+        validation=t3 - t2,
+        logging=t5 - t4,
+    )
+    out = RunResult(
+        config, seeds, platform, calibration, measurements, result, fk, bench, params,
+        table, files, rows, timings,
+    )  # fmt: skip
+    if files:
+        atomic_write_text(files["summary"], json.dumps(out.summary(), indent=2) + "\n")
+    return out
+
+
+def _record(
+    path: Path,
+    config: RunConfig,
+    platform: RealPlatform,
+    calibration: Settled,
+    measurements: Measurements,
+    result: IdentificationResult,
+    fk: Validation,
+    bench: Validation,
+    reached: Settled,
+    val_p: Array,
+    params: ParameterErrors,
+    table: str,
+) -> dict[str, int]:
+    """Log the experiment into the `.rrd` at `path`; rows logged per entity."""
+    from bench.recording import Recorder
+
+    n, m = config.poses, config.validation
+    # One bench clock: the poses are visited one after the other, each settled from home.
+    clock = np.cumsum(np.concatenate([calibration.sim_time, reached.sim_time[m:]]))
+    with Recorder(path) as rec:
+        rec.log_text("config", "configuration\n" + json.dumps(config.to_dict(), indent=2))
+        rec.log_designs(
+            {"nominal": platform.nominal, "true": platform.true, "identified": result.design}
+        )
+        rec.log_poses(
+            0,
+            platform.true,
+            calibration.positions,
+            quat_to_matrix(calibration.quaternions),
+            clock[:n],
+            measurements.positions,
+            measurements.rotations,
+        )
+        rec.log_measured_cloud(measurements.positions)
+        rec.log_iterations(
+            [r.residual_rms for r in result.trace], [r.step_norm for r in result.trace]
+        )
+        rec.log_parameter_errors(params.before, params.after, result.iterations)
+        rec.log_residuals(0, result.residuals)
+        rec.log_poses(
+            n,
+            platform.true,
+            reached.positions[m:],
+            quat_to_matrix(reached.quaternions[m:]),
+            clock[n:],
+            label="validation ",
+        )
+        rec.log_validation("fk", n, val_p, fk.before.errors, fk.after.errors)
+        rec.log_validation("bench", n, val_p, bench.before.errors, bench.after.errors)
+        rec.log_text("table", table)
+        info = rec.close()
+    return info.rows
