@@ -100,7 +100,11 @@ def condition_numbers(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
     The 1-norm condition number is within a factor 6 of the 2-norm one and costs an LU
     inverse instead of an SVD; singular or non-finite Jacobians give inf.
     """
-    J = inverse_jacobian(design, p, R)
+    return _condition(design, inverse_jacobian(design, p, R))
+
+
+def _condition(design: Design, J: Array) -> Array:
+    """`condition_numbers` of given inverse Jacobians (n, 6, 6) (scaled in place)."""
     J[..., 3:] /= _rotation_scale(design)
     out: Array = np.full(J.shape[0], np.inf)
     finite = np.all(np.isfinite(J), axis=(1, 2))
@@ -176,16 +180,21 @@ def forward_kinematics(
             Ra_s = a @ np.swapaxes(R_s, -1, -2)
             legs_s = p_s[:, None, :] + Ra_s - b
             lengths_s = vector_norms(legs_s)
-        p[sel], R[sel], Ra[sel], legs[sel], lengths[sel] = p_s, R_s, Ra_s, legs_s, lengths_s
-        iterations[sel] += 1
         err_s = target[sel] - lengths_s
-        err[sel] = err_s
+        if idx.size == n:
+            p, R, Ra, legs, lengths, err = p_s, R_s, Ra_s, legs_s, lengths_s, err_s
+        else:
+            p[sel], R[sel], Ra[sel], legs[sel], lengths[sel] = p_s, R_s, Ra_s, legs_s, lengths_s
+            err[sel] = err_s
+        iterations[sel] += 1
         with np.errstate(invalid="ignore"):
             active[sel] = np.all(np.isfinite(err_s), axis=1) & (np.max(np.abs(err_s), axis=1) > tol)
     leg_error = np.max(np.abs(err), axis=1)
     converged = np.isfinite(leg_error) & (leg_error <= tol)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        cond = condition_numbers(design, np.nan_to_num(p), np.nan_to_num(R))
+        # J_x at the final poses from the leg vectors already at hand.
+        u = legs / lengths[..., None]
+        cond = _condition(design, np.concatenate([u, cross3(Ra, u)], axis=-1))
     singular = cond > SINGULAR_CONDITION
     return FKResult(p, R, converged, singular, iterations, np.nan_to_num(leg_error, nan=np.inf))
 
