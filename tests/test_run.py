@@ -1,0 +1,205 @@
+"""`python -m bench run`: the experiment end to end on the MuJoCo bench (fixed seeds)."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.cli import main
+from bench.recording import TIMELINES, read_rows
+from bench.run import RunConfig, RunResult, derive_seeds, run_experiment
+from bench.validation import AXES, Validation
+from calib.cli import main as calib_main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pooled_rms(errors: np.ndarray) -> tuple[float, float]:
+    """RMS over poses and axes of the position [m] and rotation [rad] parts of (n, 6)."""
+    return float(np.sqrt(np.mean(errors[:, :3] ** 2))), float(np.sqrt(np.mean(errors[:, 3:] ** 2)))
+
+
+@pytest.fixture(scope="module")
+def noise_free() -> RunResult:
+    return run_experiment(
+        RunConfig(seed=0, poses=30, validation=10, noise_pos=0.0, noise_rot=0.0, recording=None)
+    )
+
+
+@pytest.fixture(scope="module")
+def default_noise() -> RunResult:
+    return run_experiment(RunConfig(recording=None))
+
+
+def test_noise_free_run_recovers_the_geometry_to_round_off(noise_free: RunResult) -> None:
+    for v in (noise_free.fk, noise_free.bench):
+        # Before: mm-level pose errors from the mm-level hidden joint errors.
+        assert 1e-4 < v.before.max_abs[:3].max() < 2e-2, v.name
+        assert 1e-4 < v.before.max_abs[3:].max() < 5e-2, v.name
+        # After: round-off. The settle criterion closes loops and servo errors to 1e-13 m
+        # and FK solves leg lengths to 1e-13 m; cond(J_x) of a few spreads that into the
+        # pose, so 1e-12 m (the issue's 1e-9 mm) and 1e-12 rad are the honest bounds.
+        assert v.after.max_abs[:3].max() <= 1e-12, v.name
+        assert v.after.max_abs[3:].max() <= 1e-12, v.name
+    assert np.max(np.abs(noise_free.parameters.after)) <= 1e-10
+    assert noise_free.identification.status == "converged"
+
+
+def test_default_noise_brings_the_error_to_the_tracker_level(default_noise: RunResult) -> None:
+    cfg = default_noise.config
+    for v in (default_noise.fk, default_noise.bench):
+        before_p, before_r = _pooled_rms(v.before.errors)
+        after_p, after_r = _pooled_rms(v.after.errors)
+        # At the tracker noise level: 50 poses average the per-pose noise down, so the
+        # identified model predicts poses to better than one tracker sigma...
+        assert after_p <= cfg.noise_pos, v.name
+        assert after_r <= cfg.noise_rot, v.name
+        # ...but not to round-off: the noise is really there.
+        assert after_p > 1e-2 * cfg.noise_pos, v.name
+        # And at least 100 times below the uncalibrated error.
+        assert before_p >= 100 * after_p, v.name
+        assert before_r >= 100 * after_r, v.name
+
+
+def test_the_two_validations_are_mirror_images_before_calibration(
+    default_noise: RunResult,
+) -> None:
+    # (a) is where the nominal model believes the truly-commanded platform is, (b) where
+    # the nominally-commanded platform really goes: to first order in the geometric error
+    # e, (a) = -J e and (b) = +J e. They differ at second order, relative ~ e / leg length
+    # (mm over ~0.6 m), so 2 % of the largest error is a safe bound.
+    a, b = default_noise.fk.before.errors, default_noise.bench.before.errors
+    assert np.allclose(a, -b, rtol=0.0, atol=2e-2 * np.abs(a).max())
+    assert not np.allclose(a, b, rtol=0.0, atol=2e-2 * np.abs(a).max())
+
+
+def test_seeds_are_derived_and_reproducible() -> None:
+    s0 = derive_seeds(0)
+    assert s0 == derive_seeds(0)
+    assert len(set(s0.values())) == len(s0)
+    assert s0 != derive_seeds(1)
+
+
+def _table_rows(text: str) -> list[list[float]]:
+    rows = []
+    for line in text.splitlines():
+        if line.startswith(("before", "after")):
+            rows.append([float(x) for x in line[12:].split()])
+    return rows
+
+
+def _figure_rows(figures: dict[str, object]) -> list[list[float]]:
+    rows: list[list[float]] = []
+    validation = figures["validation"]
+    assert isinstance(validation, dict)
+    for name in ("fk", "bench"):
+        v = validation[name]
+        for when in ("before", "after"):
+            for stat in ("max", "rms"):
+                keys = [f"{a}_{'mm' if k < 3 else 'rad'}" for k, a in enumerate(AXES)]
+                rows.append([v[when][stat][key] for key in keys])
+    params = figures["parameters"]
+    assert isinstance(params, dict)
+    rows += [[params[w]["max"], params[w]["rms"]] for w in ("before", "after")]
+    return rows
+
+
+def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path: Path) -> None:
+    rrd = tmp_path / "out" / "exp.rrd"
+    out, err = io.StringIO(), io.StringIO()
+    code = main(["run", "--poses", "20", "--validation", "5", "--seed", "3", "--save", str(rrd)],
+                out, err)  # fmt: skip
+    assert code == 0, err.getvalue()
+    text = out.getvalue()
+    assert "Pose error, (a)" in text and "Pose error, (b)" in text
+    assert "measuring calibration poses: 20/20 done" in err.getvalue()
+
+    folder = rrd.parent
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "exp.csv", "exp.meta.json", "exp.nominal.json", "exp.result.json", "exp.rrd",
+        "exp.summary.json",
+    ]  # fmt: skip
+    summary = json.loads((folder / "exp.summary.json").read_text())
+    # The printed table holds the summary's figures to its print precision (%.3e).
+    printed, stored = _table_rows(text), _figure_rows(summary["figures"])
+    assert len(printed) == len(stored) == 10
+    for p_row, s_row in zip(printed, stored, strict=True):
+        assert p_row == pytest.approx(s_row, rel=5e-4, abs=0.0)
+    assert summary["seeds"] == {"master": 3, **derive_seeds(3)}
+    assert summary["config"]["poses"] == 20
+
+    # The recording holds what the run logged: entities, rows and timelines.
+    rows, timelines = read_rows(rrd)
+    assert rows == summary["recording_rows"]
+    assert set(TIMELINES) <= timelines
+    assert rows["/world/legs"] == 20 + 5
+    assert rows["/world/tracker"] == 20
+    assert rows["/identify/residual_rms_um"] == summary["identification"]["iterations"]
+    for entity in ("/world/base/joints/nominal", "/world/base/joints/true",
+                   "/world/base/joints/identified", "/world/validation_fk/after",
+                   "/log/table", "/log/config", "/parameters/error_after_um"):  # fmt: skip
+        assert rows[entity] == 1, entity
+
+    # The written measurements reproduce the identification through `python -m calib`.
+    again = tmp_path / "again.json"
+    code = calib_main(
+        ["identify", "--nominal", str(folder / "exp.nominal.json"),
+         "--measurements", str(folder / "exp.csv"), "--out", str(again)],
+        io.StringIO(), io.StringIO(),
+    )  # fmt: skip
+    assert code == 0
+    first = json.loads((folder / "exp.result.json").read_text())
+    second = json.loads(again.read_text())
+    for key in ("base_joints", "platform_joints", "leg_offsets", "iterations", "residual_rms"):
+        assert first[key] == second[key], key
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--poses", "3"], "poses: need at least 7"),
+        (["--method", "nope"], "method: unknown 'nope'"),
+        (["--save", "x.txt"], "--save: expected a .rrd"),
+    ],
+)
+def test_cli_user_errors_exit_2_with_one_line_and_no_files(
+    tmp_path: Path, args: list[str], message: str
+) -> None:
+    out, err = io.StringIO(), io.StringIO()
+    argv = ["run", "--save", str(tmp_path / "r.rrd"), *args]
+    assert main(argv, out, err) == 2
+    lines = err.getvalue().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_cli_rejects_bad_numbers_through_argparse() -> None:
+    err = io.StringIO()
+    assert main(["run", "--noise-pos", "-1"], io.StringIO(), err) == 2
+    assert "must be a finite number >= 0" in err.getvalue()
+
+
+def test_python_m_bench_run_as_a_new_user(tmp_path: Path) -> None:
+    """The README's main command runs `python -m bench run` with defaults from a fresh folder."""
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench", "run"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "Parameter error vs hidden truth" in proc.stdout
+    assert (tmp_path / "recordings" / "run.rrd").stat().st_size > 0
+    summary = json.loads((tmp_path / "recordings" / "run.summary.json").read_text())
+    assert summary["config"] == RunConfig().to_dict()
+
+
+def test_validation_titles_name_the_method(default_noise: RunResult) -> None:
+    assert isinstance(default_noise.fk, Validation)
+    assert default_noise.fk.name == "fk" and default_noise.bench.name == "bench"
