@@ -135,12 +135,12 @@ def parameter_names(model: Model = 36) -> tuple[str, ...]:
     return tuple(names)
 
 
-def chain_indices(leg: int, model: Model = 36) -> Array:
+def chain_indices(leg: int, model: Model = 36) -> NDArray[np.intp]:
     """Indices into theta of leg `leg`'s parameters (0-based leg): a (3), b (3)[, L0]."""
     idx = list(range(6 * leg, 6 * leg + 6))
     if model == 42:
         idx.append(36 + leg)
-    return np.array(idx)
+    return np.array(idx, dtype=np.intp)
 
 
 def _paired_circle(radius: float, centres_deg: Array, half_gap_deg: float) -> Array:
