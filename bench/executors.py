@@ -1,0 +1,162 @@
+"""Where sweep tasks run: in this process, on a local process pool, or on a Dask cluster.
+
+An executor maps a picklable top-level function over tasks and yields results as they
+finish, in any order. Results never depend on the executor: every task carries its own
+seed key, so the caller sorts them by key before aggregating.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from typing import Any, Protocol, TypeVar
+
+from calib.errors import InputError
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class Executor(Protocol):
+    """Runs `fn` on each task, yielding results as they complete (any order)."""
+
+    name: str
+    workers: int
+
+    def map_unordered(self, fn: Callable[[T], R], tasks: Iterable[T]) -> Iterator[R]: ...
+
+    def close(self) -> None: ...
+
+
+class SerialExecutor:
+    """In this process, one task after another."""
+
+    name = "serial"
+    workers = 1
+
+    def map_unordered(self, fn: Callable[[T], R], tasks: Iterable[T]) -> Iterator[R]:
+        for task in tasks:
+            yield fn(task)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class LocalExecutor:
+    """A pool of `workers` processes (default: all local cores), spawned fresh.
+
+    Spawned rather than forked so workers start from a clean interpreter (no inherited
+    threads or locks), and limited to one BLAS thread each so they do not oversubscribe.
+    At most `2 * workers` tasks are in flight, so an interruption loses little work.
+    """
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None) -> None:
+        count = (os.cpu_count() or 1) if workers is None else workers
+        if count < 1:
+            raise InputError(f"workers: must be >= 1, got {workers!r}")
+        self.workers = count
+        self._pool = ProcessPoolExecutor(
+            max_workers=count,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_single_threaded_blas,
+        )
+
+    def map_unordered(self, fn: Callable[[T], R], tasks: Iterable[T]) -> Iterator[R]:
+        pending: set[Future[R]] = set()
+        queue = iter(tasks)
+        exhausted = False
+        while True:
+            while not exhausted and len(pending) < 2 * self.workers:
+                try:
+                    pending.add(self._pool.submit(fn, next(queue)))
+                except StopIteration:
+                    exhausted = True
+            if not pending:
+                return
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                yield future.result()
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _single_threaded_blas() -> None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
+class DaskExecutor:
+    """Tasks on a Dask distributed cluster (`distributed.Client(address)`).
+
+    Workers must import this project (same code on their path). Pass `client` to reuse an
+    existing client (tests with a LocalCluster); otherwise one is opened on `address`.
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str | None = None, client: Any = None) -> None:
+        try:
+            import distributed
+        except ImportError:
+            raise InputError(
+                "dask: the 'distributed' package is not installed (pip install hexbench[cluster])"
+            ) from None
+        if client is None:
+            if not address:
+                raise InputError("dask: give the scheduler address, e.g. tcp://host:8786")
+            try:
+                client = distributed.Client(address, timeout=30)  # type: ignore[no-untyped-call]
+            except (OSError, TimeoutError) as exc:
+                raise InputError(f"dask: cannot connect to {address} ({exc})") from None
+            self._owned = True
+        else:
+            self._owned = False
+        self._client = client
+        self._as_completed = distributed.as_completed
+        self.workers = max(1, len(client.scheduler_info().get("workers", {})))
+
+    def map_unordered(self, fn: Callable[[T], R], tasks: Iterable[T]) -> Iterator[R]:
+        futures = [self._client.submit(fn, task, pure=False) for task in tasks]
+        for future in self._as_completed(futures):  # type: ignore[no-untyped-call]
+            yield future.result()
+
+    def close(self) -> None:
+        if self._owned:
+            self._client.close()
+
+
+@dataclass(frozen=True)
+class ExecutorSpec:
+    """Which executor to build.
+
+    Attributes:
+        kind: "serial", "local" or "dask".
+        workers: local pool size (None: all cores); ignored otherwise.
+        address: Dask scheduler address (kind "dask").
+    """
+
+    kind: str = "local"
+    workers: int | None = None
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("serial", "local", "dask"):
+            raise InputError(f"executor: expected serial, local or dask, got {self.kind!r}")
+        if self.workers is not None and self.workers < 1:
+            raise InputError(f"workers: must be >= 1, got {self.workers!r}")
+        if self.kind == "dask" and not self.address:
+            raise InputError("executor dask: needs the scheduler address")
+
+    def build(self) -> Executor:
+        """A ready executor (close it when done)."""
+        if self.kind == "serial" or (self.kind == "local" and self.workers == 1):
+            return SerialExecutor()
+        if self.kind == "local":
+            return LocalExecutor(self.workers)
+        return DaskExecutor(self.address)

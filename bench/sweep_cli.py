@@ -1,0 +1,161 @@
+"""`python -m bench sweep`: the Monte Carlo noise sweep from the command line."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any, TextIO
+
+from bench.executors import ExecutorSpec
+from bench.progress import Progress
+from bench.sweep import SIMULATORS, SweepConfig, SweepOutcome, log_levels, run_sweep
+from bench.workspace import Workspace
+from calib.errors import CalibError, InputError
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated numbers, got {text!r}"
+        ) from None
+
+
+def _ints(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated integers, got {text!r}"
+        ) from None
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register the `sweep` sub-command."""
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "sweep",
+        help="Monte Carlo noise sweep: paper's method vs the efficient estimator vs the bound",
+        description=(
+            "Noise levels x trials x numbers of poses, all seeded; writes sweep.json, "
+            "sweep.csv, sweep.rrd and a resumable journal into --out."
+        ),
+    )
+    p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
+    levels = p.add_mutually_exclusive_group(required=True)
+    levels.add_argument("--sigma-pos", type=_floats, help="position sigmas [m], e.g. 1e-6,1e-5")
+    levels.add_argument(
+        "--sigma-pos-range",
+        nargs=3,
+        metavar=("FIRST", "LAST", "COUNT"),
+        help="log-spaced position sigmas [m]: first, last, count",
+    )
+    p.add_argument(
+        "--rot-per-pos",
+        type=float,
+        default=5.0,
+        help="orientation sigma per position sigma [rad/m] (5 = 5 urad per um; default)",
+    )
+    p.add_argument("--sigma-enc", type=float, default=0.0, help="encoder sigma [m] (default 0)")
+    p.add_argument("--trials", type=int, default=20, help="trials per level (default 20)")
+    p.add_argument("--poses", type=_ints, default=(60,), help="numbers of poses, e.g. 30,60")
+    p.add_argument("--draws", type=int, default=1, help="hidden-error draws (default 1)")
+    p.add_argument("--validation-poses", type=int, default=20)
+    p.add_argument("--model", type=int, choices=(36, 42), default=36)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--joint-sigma", type=float, default=1e-3, help="hidden joint errors [m]")
+    p.add_argument("--offset-sigma", type=float, default=0.0, help="hidden L0 errors [m] (42)")
+    p.add_argument("--translation", type=float, default=Workspace().translation, help="[m]")
+    p.add_argument("--rotation", type=float, default=Workspace().rotation, help="[rad]")
+    p.add_argument("--simulator", choices=SIMULATORS, default="mujoco")
+    p.add_argument("--executor", choices=("serial", "local", "dask"), default="local")
+    p.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    p.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address (implies dask)")
+    p.add_argument("--chunk", type=int, default=4, help="trials per task (scheduling only)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> SweepConfig:
+    """The SweepConfig of parsed arguments (raises InputError on bad values)."""
+    if args.sigma_pos_range:
+        first, last, count = args.sigma_pos_range
+        try:
+            levels = log_levels(float(first), float(last), int(count))
+        except ValueError:
+            raise InputError(
+                "--sigma-pos-range: expected FIRST LAST COUNT, got "
+                + " ".join(args.sigma_pos_range)
+            ) from None
+    else:
+        levels = args.sigma_pos
+    workspace = Workspace(translation=args.translation, rotation=args.rotation)
+    return SweepConfig(
+        sigma_positions=levels,
+        rotation_per_position=args.rot_per_pos,
+        sigma_encoder=args.sigma_enc,
+        trials=args.trials,
+        poses=args.poses,
+        draws=args.draws,
+        validation_poses=args.validation_poses,
+        model=args.model,
+        seed=args.seed,
+        joint_sigma=args.joint_sigma,
+        offset_sigma=args.offset_sigma,
+        workspace=workspace,
+        simulator=args.simulator,
+    )
+
+
+def format_table(outcome: SweepOutcome) -> str:
+    """A console summary in um (parameters, validation) and urad."""
+    head = (
+        f"{'poses':>5} {'sigma_p um':>10} {'estimator':>9} {'RMSE um':>10} {'bound um':>10} "
+        f"{'ratio':>6} {'z RMS':>6} {'val pos um':>10} {'val rot urad':>12}"
+    )
+    lines = [head]
+    for r in outcome.rows or []:
+        lines.append(
+            f"{r['n_poses']:>5} {r['sigma_position'] * 1e6:>10.4g} {r['estimator']:>9} "
+            f"{r['rmse'] * 1e6:>10.4g} {r['bound_std'] * 1e6:>10.4g} {r['ratio']:>6.3f} "
+            f"{r['z_rms']:>6.3f} {r['val_position_rms'] * 1e6:>10.4g} "
+            f"{r['val_rotation_rms'] * 1e6:>12.4g}"
+        )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
+    """Run the sweep; 0 on success, 2 on a user error (one line on stderr)."""
+    try:
+        config = config_from_args(args)
+        kind = "dask" if args.dask else args.executor
+        executor = ExecutorSpec(kind, args.workers, args.dask).build()
+        try:
+            outcome = run_sweep(
+                config, args.out, executor, Progress(stderr), chunk=max(1, args.chunk)
+            )
+        finally:
+            executor.close()
+    except CalibError as exc:
+        stderr.write(f"error: {exc}\n")
+        return 2
+    stdout.write(format_table(outcome) + "\n")
+    rate = outcome.ran / outcome.trial_seconds if outcome.trial_seconds > 0 else float("nan")
+    stdout.write(
+        f"{outcome.ran} trials run ({outcome.resumed} resumed from the journal) on "
+        f"{outcome.executor}: {rate:.3g} trials/s\n"
+        f"wrote {outcome.paths.json}, {outcome.paths.csv}, {outcome.paths.rrd}\n"
+    )
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (until bench/cli.py wires the sub-command)."""
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m bench")
+    sub = parser.add_subparsers(dest="command", required=True)
+    add_parser(sub)
+    return run(parser.parse_args(argv), sys.stdout, sys.stderr)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

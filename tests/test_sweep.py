@@ -1,0 +1,155 @@
+"""The noise sweep (bench.sweep): statistics, determinism across executors, resume."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from bench.executors import DaskExecutor, LocalExecutor, SerialExecutor
+from bench.recording import read_rows
+from bench.sweep import SweepConfig, make_scene, run_sweep
+from bench.sweep_cli import add_parser, run
+from calib.errors import InputError
+from calib.fisher import cramer_rao_bound
+from calib.kinematics import inverse_kinematics
+from calib.rotations import quat_to_matrix
+
+SMALL = SweepConfig(sigma_positions=(1e-6, 1e-5), trials=3, poses=(30,), simulator="analytic")
+
+
+def files(folder: Path) -> tuple[bytes, bytes]:
+    return (folder / "sweep.csv").read_bytes(), (folder / "sweep.json").read_bytes()
+
+
+def test_identical_tables_serial_local_and_dask(tmp_path: Path) -> None:
+    distributed = pytest.importorskip("distributed")
+    serial = run_sweep(SMALL, tmp_path / "serial", SerialExecutor(), chunk=1)
+    assert serial.rows is not None and len(serial.rows) == 4
+    local = LocalExecutor(2)
+    try:
+        run_sweep(SMALL, tmp_path / "local", local, chunk=2)
+    finally:
+        local.close()
+    with (
+        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        run_sweep(SMALL, tmp_path / "dask", DaskExecutor(client=client), chunk=3)
+    ref = files(tmp_path / "serial")
+    assert files(tmp_path / "local") == ref
+    assert files(tmp_path / "dask") == ref
+
+
+class _CrashError(Exception):
+    pass
+
+
+class _CrashErroringProgress:
+    """Raises inside the run after `after` finished trials: an interruption."""
+
+    def __init__(self, after: int) -> None:
+        self.after, self.done = after, 0
+
+    def start(self, label: str, total: int) -> None:
+        pass
+
+    def advance(self, count: int = 1) -> None:
+        self.done += count
+        if self.done >= self.after:
+            raise _CrashError
+
+    def finish(self, message: str = "") -> None:
+        pass
+
+
+def test_interrupted_sweep_resumes_and_matches_an_uninterrupted_one(tmp_path: Path) -> None:
+    run_sweep(SMALL, tmp_path / "ref", SerialExecutor())
+    out = tmp_path / "resumed"
+    with pytest.raises(_CrashError):
+        run_sweep(SMALL, out, SerialExecutor(), _CrashErroringProgress(2), chunk=1)
+    assert not (out / "sweep.csv").exists() and not (out / "sweep.json").exists()
+    journal = out / "sweep.journal.jsonl"
+    assert len(journal.read_text().splitlines()) == 1 + 2
+    stopped = run_sweep(SMALL, out, SerialExecutor(), chunk=1, stop_after=1)
+    assert stopped.rows is None and stopped.resumed == 2 and stopped.ran == 1
+    # A torn final line (crash mid-write) is dropped and that trial redone.
+    with open(journal, "a", encoding="utf-8") as fh:
+        fh.write('{"key": [0, 1, 0')
+    final = run_sweep(SMALL, out, SerialExecutor(), chunk=2)
+    assert final.resumed == 3 and final.ran == 3
+    assert files(out) == files(tmp_path / "ref")
+    again = run_sweep(SMALL, out, SerialExecutor())
+    assert again.ran == 0 and files(out) == files(tmp_path / "ref")
+
+
+def test_journal_of_another_configuration_is_refused(tmp_path: Path) -> None:
+    run_sweep(SMALL, tmp_path, SerialExecutor(), stop_after=1)
+    other = SweepConfig(sigma_positions=(1e-6,), trials=3, poses=(30,), simulator="analytic")
+    with pytest.raises(InputError, match="another sweep configuration"):
+        run_sweep(other, tmp_path, SerialExecutor())
+
+
+def test_gls_attains_the_bound_in_a_sweep(tmp_path: Path) -> None:
+    trials = 40
+    config = SweepConfig(
+        sigma_positions=(1e-6, 1e-4), trials=trials, poses=(60,), simulator="analytic", seed=5
+    )
+    outcome = run_sweep(config, tmp_path, SerialExecutor())
+    assert outcome.rows is not None
+    scene = make_scene(config, 0, 0)
+    R = quat_to_matrix(scene.quaternions)
+    for row in outcome.rows:
+        level = config.sigma_positions.index(row["sigma_position"])
+        crb = cramer_rao_bound(scene.true, scene.positions, R, config.noise(level), 36)
+        # The mean over T trials of |e|^2 (e ~ N(0, CRB)) has relative std
+        # sqrt(2 tr(CRB^2) / T) / tr(CRB); ratio^2 must lie within 4 of them of 1.
+        rel = 4 * np.sqrt(2 * np.trace(crb @ crb) / trials) / np.trace(crb)
+        if row["estimator"] == "gls":
+            assert abs(row["ratio"] ** 2 - 1) < rel
+            assert abs(row["rmse_over_predicted"] ** 2 - 1) < rel
+        else:
+            assert abs(row["rmse_over_predicted"] ** 2 - 1) < rel
+            assert row["ratio"] > 1.0
+        assert row["converged_fraction"] == 1.0
+        # Validation error follows the noise: far below the 1 mm hidden errors.
+        assert row["val_position_rms"] < 100 * row["sigma_position"]
+    rows, timelines = read_rows(tmp_path / "sweep.rrd")
+    assert "log10_sigma_position_mdec" in timelines
+    assert rows["/sweep/n60/rmse/gls"] == 2 and rows["/sweep/n60/rmse/bound"] == 4
+
+
+def test_mujoco_scene_matches_the_true_kinematics() -> None:
+    config = SweepConfig(sigma_positions=(1e-6,), poses=(8,), validation_poses=2)
+    scene = make_scene(config, 0, 0)
+    q = inverse_kinematics(scene.true, scene.positions, quat_to_matrix(scene.quaternions))
+    # Settled to the session's 1e-13 m criterion; the tracker sensor reads the settled pose.
+    assert np.max(np.abs(scene.encoders - q)) < 1e-9
+
+
+def _args(*argv: str) -> Any:
+    parser = argparse.ArgumentParser()
+    add_parser(parser.add_subparsers(dest="command"))
+    return parser.parse_args(["sweep", *argv])
+
+
+def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
+    out, err = io.StringIO(), io.StringIO()
+    args = _args(
+        *("--out", str(tmp_path), "--sigma-pos-range", "1e-6", "1e-5", "2", "--trials", "2"),
+        *("--poses", "30", "--simulator", "analytic", "--executor", "serial"),
+    )
+    assert run(args, out, err) == 0
+    doc = json.loads((tmp_path / "sweep.json").read_text())
+    assert [r["estimator"] for r in doc["rows"]] == ["paper", "gls"] * 2
+    assert "trials/s" in out.getvalue()
+    bad = _args("--out", str(tmp_path / "b"), "--sigma-pos=-1e-6", "--executor", "serial")
+    err = io.StringIO()
+    assert run(bad, io.StringIO(), err) == 2
+    assert err.getvalue().count("\n") == 1 and "sigma_positions" in err.getvalue()
+    assert not (tmp_path / "b" / "sweep.csv").exists()
