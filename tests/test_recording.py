@@ -53,6 +53,10 @@ def test_recording_reads_back_with_the_logged_rows(tmp_path: Path) -> None:
     assert logged["/residuals/legs_um"] == n + 1  # the static series names row, then n rows
     assert logged["/validation/fk/after/position_mm"] == m + 1
     assert logged["/log/table"] == 1
+    # The default blueprint travels in the same file, in its own store.
+    from rerun.chunk import RrdReader
+
+    assert len(RrdReader(path).blueprints()) == 1
     # No temporary file is left beside the recording.
     assert sorted(p.name for p in path.parent.iterdir()) == ["run.rrd"]
 
