@@ -30,16 +30,18 @@ def _ints(text: str) -> tuple[int, ...]:
         ) from None
 
 
+HELP = "Monte Carlo noise sweep: paper's method vs the efficient estimator vs the bound"
+
+
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register the `sweep` sub-command."""
-    p: argparse.ArgumentParser = subparsers.add_parser(
-        "sweep",
-        help="Monte Carlo noise sweep: paper's method vs the efficient estimator vs the bound",
-        description=(
-            "Noise levels x trials x numbers of poses, all seeded; writes sweep.json, "
-            "sweep.csv, sweep.rrd and a resumable journal into --out."
-        ),
-    )
+    """Register the `sweep` sub-command on an argparse subparsers object."""
+    p: argparse.ArgumentParser = subparsers.add_parser("sweep", help=HELP, description=HELP)
+    add_arguments(p)
+    return p
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The sweep's options (bench.cli SUBCOMMANDS entry: (HELP, add_arguments, run))."""
     p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument("--sigma-pos", type=_floats, help="position sigmas [m], e.g. 1e-6,1e-5")
@@ -71,7 +73,6 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
     p.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address (implies dask)")
     p.add_argument("--chunk", type=int, default=4, help="trials per task (scheduling only)")
-    return p
 
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:

@@ -1,0 +1,56 @@
+"""Sweep throughput: trials per second, serial and on all local cores, in the same run.
+
+    python benchmarks/bench_sweep.py [--trials 40] [--workers N]
+
+Both runs do the same trials (same seed) into fresh folders, and their tables are checked
+to be identical, so the speed-up is of the same work. Process start-up is included in
+the parallel time, as a user sees it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.executors import LocalExecutor, SerialExecutor
+from bench.sweep import SweepConfig, run_sweep
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trials", type=int, default=40)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    args = parser.parse_args()
+    config = SweepConfig(
+        sigma_positions=(1e-6, 1e-5, 1e-4), trials=args.trials, poses=(60,), simulator="analytic"
+    )
+    total = len(config.trial_keys())
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_sweep(config, Path(tmp) / "serial", SerialExecutor())
+        serial = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pool = LocalExecutor(args.workers)
+        try:
+            run_sweep(config, Path(tmp) / "local", pool)
+        finally:
+            pool.close()
+        parallel = time.perf_counter() - t0
+        same = (Path(tmp) / "serial" / "sweep.csv").read_bytes() == (
+            Path(tmp) / "local" / "sweep.csv"
+        ).read_bytes()
+    print(f"{total} trials (3 levels x {args.trials}, 60 poses, paper + GLS each)")
+    print(f"serial:              {total / serial:8.2f} trials/s  ({serial:.2f} s)")
+    print(f"local x{args.workers} processes: {total / parallel:8.2f} trials/s  ({parallel:.2f} s)")
+    print(f"speed-up: {serial / parallel:.2f}x; tables identical: {same}")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
