@@ -153,7 +153,7 @@ def identify_paper(
     chain_cov = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
     cov = np.zeros((model, model))
     for i in range(N_LEGS):
-        idx = [int(k) for k in chain_indices(i, model)]
+        idx = chain_indices(i, model)
         cov[np.ix_(idx, idx)] = chain_cov[i]
     # The full Jacobian is block diagonal in the chains: its singular values are theirs.
     s = np.linalg.svd(Rf, compute_uv=False)
