@@ -49,8 +49,11 @@ class LocalExecutor:
     """A pool of `workers` processes (default: all local cores), spawned fresh.
 
     Spawned rather than forked so workers start from a clean interpreter (no inherited
-    threads or locks), and limited to one BLAS thread each so they do not oversubscribe.
-    At most `2 * workers` tasks are in flight, so an interruption loses little work.
+    threads or locks), with one BLAS thread each: spinning BLAS threads of several
+    processes on shared cores made the pool ten times slower than serial. Workers read
+    the thread count from the environment when they start (on the first tasks), so it
+    is set in this process's environment until `close`. At most `2 * workers` tasks
+    are in flight, so an interruption loses little work.
     """
 
     name = "local"
@@ -60,10 +63,10 @@ class LocalExecutor:
         if count < 1:
             raise InputError(f"workers: must be >= 1, got {workers!r}")
         self.workers = count
+        self._saved_env = {var: os.environ.get(var) for var in _BLAS_THREAD_VARS}
+        os.environ.update(dict.fromkeys(_BLAS_THREAD_VARS, "1"))
         self._pool = ProcessPoolExecutor(
-            max_workers=count,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_single_threaded_blas,
+            max_workers=count, mp_context=multiprocessing.get_context("spawn")
         )
 
     def map_unordered(self, fn: Callable[[T], R], tasks: Iterable[T]) -> Iterator[R]:
@@ -84,11 +87,14 @@ class LocalExecutor:
 
     def close(self) -> None:
         self._pool.shutdown(wait=True, cancel_futures=True)
+        for var, value in self._saved_env.items():
+            if value is None:
+                os.environ.pop(var, None)
+            else:
+                os.environ[var] = value
 
 
-def _single_threaded_blas() -> None:
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+_BLAS_THREAD_VARS: tuple[str, ...] = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class DaskExecutor:
