@@ -17,46 +17,16 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
+from calib.cli import StreamParser, positive_int, sigma
 from calib.errors import CalibError, InputError
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
 Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that writes its messages to injected streams (exit code 2 on misuse)."""
-
-    def __init__(self, *args: object, out: TextIO, err: TextIO, **kwargs: object) -> None:
-        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
-        self._out, self._err = out, err
-
-    def _print_message(self, message: str, file: object = None) -> None:
-        if message:
-            (self._err if file is sys.stderr else self._out).write(message)
-
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _sigma(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not (value >= 0 and value != float("inf")):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
-
-
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     from bench.run import RunConfig
+    from calib.methods import METHODS
 
     d = RunConfig()
     parser.add_argument(
@@ -64,26 +34,26 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--poses",
-        type=_positive_int,
+        type=positive_int,
         default=d.poses,
         help="calibration poses (default %(default)s)",
     )
     parser.add_argument(
         "--validation",
-        type=_positive_int,
+        type=positive_int,
         default=d.validation,
         help="fresh validation poses (default %(default)s)",
     )
     parser.add_argument(
         "--noise-pos",
-        type=_sigma,
+        type=sigma,
         default=d.noise_pos,
         metavar="SIGMA",
         help="tracker position noise per axis [m] (default %(default)g)",
     )
     parser.add_argument(
         "--noise-rot",
-        type=_sigma,
+        type=sigma,
         default=d.noise_rot,
         metavar="SIGMA",
         help="tracker orientation noise per axis [rad] (default %(default)g)",
@@ -98,7 +68,26 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--model", type=int, choices=(36, 42), default=d.model)
     parser.add_argument(
-        "--method", default=d.method, help="identification method (default %(default)s)"
+        "--method",
+        choices=sorted(METHODS),
+        default=d.method,
+        help="identification method (default %(default)s, the efficient estimator; "
+        "paper: the paper's per-chain iterative least squares)",
+    )
+    parser.add_argument(
+        "--joint-error",
+        type=sigma,
+        default=d.joint_sigma,
+        metavar="SIGMA",
+        help="std of the hidden error of each joint-centre coordinate [m] (default %(default)g)",
+    )
+    parser.add_argument(
+        "--offset-error",
+        type=sigma,
+        default=d.offset_sigma,
+        metavar="SIGMA",
+        help="std of the hidden leg-offset errors [m] (default %(default)g; only --model 42 "
+        "can identify them)",
     )
     parser.add_argument(
         "--save",
@@ -132,6 +121,8 @@ def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         gravity=args.gravity,
         model=args.model,
         method=args.method,
+        joint_sigma=args.joint_error,
+        offset_sigma=args.offset_error,
         recording=args.save,
         summary=args.summary,
     )
@@ -143,19 +134,39 @@ def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return 0
 
 
+def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench.sweep_cli import add_arguments
+
+    add_arguments(parser)
+
+
+def _handle_sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from bench.sweep_cli import run
+
+    return run(args, out, err)
+
+
 SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
     "run": (
         "one calibration experiment: measure, identify, validate, record",
         _add_run_arguments,
         _handle_run,
     ),
+    "sweep": (
+        "Monte Carlo noise sweep: the paper's method and the efficient estimator against "
+        "the Cramer-Rao bound",
+        _add_sweep_arguments,
+        _handle_sweep,
+    ),
 }
 
 
 def build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     """The parser with one subparser per entry of SUBCOMMANDS."""
-    parser = _Parser(prog="python -m bench", description=__doc__.splitlines()[0], out=out, err=err)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = StreamParser(
+        prog="python -m bench", description=__doc__.splitlines()[0], out=out, err=err
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=StreamParser)
     for name, (help_text, add_arguments, _) in SUBCOMMANDS.items():
         add_arguments(sub.add_parser(name, help=help_text, description=help_text, out=out, err=err))
     return parser

@@ -46,13 +46,13 @@ from bench.validation import (
 )
 from bench.workspace import Workspace
 from calib.atomic import atomic_write_text
-from calib.cli import check_consistent
 from calib.errors import InputError
 from calib.geometry import Design, Model, check_model, default_design
 from calib.geometry_io import write_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
-from calib.methods import METHODS
+from calib.methods import DEFAULT_METHOD, METHODS
+from calib.procedure import identify_measurements, resolve_noise
 from calib.result import IdentificationResult, write_result
 from calib.rotations import quat_to_matrix
 from mjcf.options import ModelOptions
@@ -99,7 +99,7 @@ class RunConfig:
     noise_rot: float = TrackerModel().orientation_sigma
     gravity: bool = False
     model: int = 36
-    method: str = "paper"
+    method: str = DEFAULT_METHOD
     joint_sigma: float = DEFAULT_JOINT_SIGMA
     offset_sigma: float = HiddenErrors().offset_sigma
     workspace: Workspace = field(default_factory=lambda: CALIBRATION_WORKSPACE)
@@ -269,9 +269,9 @@ _SETTLED_FIELDS = (
 def identify(
     nominal: Design, measurements: Measurements, model: int, method: str
 ) -> IdentificationResult:
-    """What `python -m calib identify` does with the files: plausibility check, then METHODS."""
-    check_consistent(nominal, measurements, "measurements")
-    return METHODS[method](nominal, measurements, cast(Model, model))
+    """What `python -m calib identify` does (calib.procedure), weighting by the metadata noise."""
+    noise = resolve_noise(measurements, "measurement metadata")
+    return identify_measurements(nominal, measurements, cast(Model, model), method, noise)
 
 
 def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> RunResult:

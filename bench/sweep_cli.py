@@ -1,9 +1,9 @@
-"""`python -m bench sweep`: the Monte Carlo noise sweep from the command line."""
+"""`python -m bench sweep`: the options and handler of the Monte Carlo noise sweep."""
 
 from __future__ import annotations
 
 import argparse
-from typing import Any, TextIO
+from typing import TextIO
 
 from bench.executors import ExecutorSpec
 from bench.progress import Progress
@@ -30,18 +30,8 @@ def _ints(text: str) -> tuple[int, ...]:
         ) from None
 
 
-HELP = "Monte Carlo noise sweep: paper's method vs the efficient estimator vs the bound"
-
-
-def add_parser(subparsers: Any) -> argparse.ArgumentParser:
-    """Register the `sweep` sub-command on an argparse subparsers object."""
-    p: argparse.ArgumentParser = subparsers.add_parser("sweep", help=HELP, description=HELP)
-    add_arguments(p)
-    return p
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The sweep's options (bench.cli SUBCOMMANDS entry: (HELP, add_arguments, run))."""
+    """The sweep's options (registered in bench.cli SUBCOMMANDS)."""
     p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument("--sigma-pos", type=_floats, help="position sigmas [m], e.g. 1e-6,1e-5")
@@ -146,17 +136,3 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
         f"wrote {outcome.paths.json}, {outcome.paths.csv}, {outcome.paths.rrd}\n"
     )
     return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Stand-alone entry (until bench/cli.py wires the sub-command)."""
-    import sys
-
-    parser = argparse.ArgumentParser(prog="python -m bench")
-    sub = parser.add_subparsers(dest="command", required=True)
-    add_parser(sub)
-    return run(parser.parse_args(argv), sys.stdout, sys.stderr)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,7 +1,8 @@
 """Command line of the calibration package.
 
     python -m calib identify --nominal N.json --measurements M.csv --out R.json
-                             [--model 36|42] [--method paper]
+                             [--model 36|42] [--method gls|gls-robust|paper]
+                             [--noise-pos M] [--noise-rot RAD] [--noise-enc M]
 
 User errors print `error: <message>` on one line to stderr and exit with code 2;
 no output file is written then (results are written atomically, last).
@@ -12,26 +13,19 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from typing import TextIO, cast
+from typing import NoReturn, TextIO, cast
 
-import numpy as np
-
-from calib.errors import CalibError, InputError
-from calib.geometry import Design, Model
+from calib.errors import CalibError
+from calib.geometry import Model
 from calib.geometry_io import read_design
-from calib.kinematics import leg_lengths
-from calib.measurements import Measurements, read_csv
-from calib.methods import METHODS
+from calib.measurements import metadata_path, read_csv
+from calib.methods import ASSUMED_NOISE, DEFAULT_METHOD, METHODS
+from calib.procedure import identify_measurements, resolve_noise
 from calib.result import write_result
 
-# A measured leg length (L0 + q) further than this fraction from the length the nominal
-# design gives at the measured pose is not a geometric error but a wrong file, unit
-# (mm vs m) or leg order: real joint errors are a few per mille of a leg at most.
-PLAUSIBLE_LENGTH_MISMATCH = 0.25
 
-
-class _Parser(argparse.ArgumentParser):
-    """argparse that writes its messages to injected streams and exits with code 2."""
+class StreamParser(argparse.ArgumentParser):
+    """argparse that writes to injected streams; a usage error is one line and exit code 2."""
 
     def __init__(self, *args: object, out: TextIO, err: TextIO, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
@@ -41,10 +35,37 @@ class _Parser(argparse.ArgumentParser):
         if message:
             (self._err if file is sys.stderr else self._out).write(message)
 
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
+
+
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def sigma(text: str) -> float:
+    """argparse type: a finite number >= 0 (a noise standard deviation)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (value >= 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
 
 def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m calib", description=__doc__.splitlines()[0], out=out, err=err)
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = StreamParser(
+        prog="python -m calib", description=__doc__.splitlines()[0], out=out, err=err
+    )
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=StreamParser)
     ident = sub.add_parser(
         "identify",
         help="identify the geometric parameters from measurements",
@@ -55,32 +76,39 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     ident.add_argument("--measurements", required=True, help="measurement CSV")
     ident.add_argument("--out", required=True, help="result JSON to write")
     ident.add_argument("--model", type=int, choices=(36, 42), default=36)
-    ident.add_argument("--method", choices=sorted(METHODS), default="paper")
+    ident.add_argument(
+        "--method",
+        choices=sorted(METHODS),
+        default=DEFAULT_METHOD,
+        help=f"estimator (default {DEFAULT_METHOD}: efficient GLS; paper: the paper's per-chain"
+        " iterative least squares; gls-robust: GLS that rejects outlier poses)",
+    )
+    noise = ident.add_argument_group(
+        "noise to weight by (each defaults to the measurement metadata, else to an assumed"
+        f" tracker: {ASSUMED_NOISE.describe()})"
+    )
+    noise.add_argument("--noise-pos", type=sigma, metavar="M", help="tracker position sigma [m]")
+    noise.add_argument("--noise-rot", type=sigma, metavar="RAD", help="tracker rotation sigma")
+    noise.add_argument("--noise-enc", type=sigma, metavar="M", help="encoder sigma [m]")
     return parser
-
-
-def check_consistent(design: Design, m: Measurements, source: str) -> None:
-    """Raise InputError when measured leg lengths are implausible for the nominal design."""
-    measured = m.encoders + design.leg_offsets[None, :]
-    nominal = leg_lengths(design, m.positions, m.rotations)
-    mismatch = np.abs(measured - nominal) / nominal
-    bad = np.argwhere(mismatch > PLAUSIBLE_LENGTH_MISMATCH)
-    if bad.size:
-        row, leg = int(bad[0, 0]), int(bad[0, 1])  # the first offender in file order
-        raise InputError(
-            f"{source}: data row {row + 1}, column q{leg + 1}: leg length L0+q ="
-            f" {measured[row, leg]:.6g} m but the nominal design gives"
-            f" {nominal[row, leg]:.6g} m at the measured pose (off by more than"
-            f" {PLAUSIBLE_LENGTH_MISMATCH:.0%}; wrong units, file or leg order?)"
-        )
 
 
 def _identify(args: argparse.Namespace, out: TextIO) -> None:
     nominal = read_design(args.nominal)
     measurements = read_csv(args.measurements)
-    check_consistent(nominal, measurements, str(args.measurements))
-    result = METHODS[args.method](nominal, measurements, cast(Model, args.model))
+    source = str(args.measurements)
+    noise = resolve_noise(
+        measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
+    )
+    result = identify_measurements(
+        nominal, measurements, cast(Model, args.model), args.method, noise, source
+    )
     write_result(result, args.out)
+    if args.method != "paper":
+        out.write(f"{noise.origin}\n")
+    if result.outliers:
+        rows = ", ".join(str(k + 1) for k in result.outliers)
+        out.write(f"outlier poses rejected (data rows): {rows}\n")
     out.write(
         f"identified {result.model} parameters ({args.method}) from {len(measurements)} poses:"
         f" {result.iterations} iterations, status {result.status},"

@@ -1,16 +1,49 @@
-"""The identification methods selectable by name (the command line's `--method`)."""
+"""The identification methods selectable by name (the command line's `--method`).
+
+Every method takes the nominal design, the measurements, the model (36 or 42) and the
+measurement noise; the paper's unweighted method ignores the noise.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from calib.geometry import Design, Model
+from calib.gls import identify_gls
 from calib.identify import identify_paper
 from calib.measurements import Measurements
+from calib.noise import PoseNoise
 from calib.result import IdentificationResult
+from calib.robust import identify_robust
 
-Method = Callable[[Design, Measurements, Model], IdentificationResult]
+Method = Callable[[Design, Measurements, Model, PoseNoise | None], IdentificationResult]
+
+
+def _paper(
+    nominal: Design, m: Measurements, model: Model, noise: PoseNoise | None
+) -> IdentificationResult:
+    return identify_paper(nominal, m, model)
+
+
+def _gls(
+    nominal: Design, m: Measurements, model: Model, noise: PoseNoise | None
+) -> IdentificationResult:
+    return identify_gls(nominal, m, model, noise)
+
+
+def _gls_robust(
+    nominal: Design, m: Measurements, model: Model, noise: PoseNoise | None
+) -> IdentificationResult:
+    return identify_robust(nominal, m, model, noise)
+
 
 METHODS: dict[str, Method] = {
-    "paper": identify_paper,
+    "gls": _gls,
+    "gls-robust": _gls_robust,
+    "paper": _paper,
 }
+# The efficient estimator (it attains the Cramer-Rao bound); "paper" is the paper's method.
+DEFAULT_METHOD = "gls"
+# What `calib identify` weights by when neither options nor metadata give the noise:
+# a laser tracker of the class the bench simulates by default (bench.sensors.TrackerModel).
+ASSUMED_NOISE = PoseNoise(sigma_position=10e-6, sigma_rotation=50e-6, sigma_encoder=0.0)

@@ -171,14 +171,22 @@ def test_bad_input_gives_one_line_exit_2_and_no_output(
 
 
 @pytest.mark.parametrize(
-    "argv",
+    ("argv", "message"),
     [
-        [],
-        ["identify", "--nominal", "n.json"],
-        ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--model", "40"],
-        ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--method", "x"],
+        ([], "required: command"),
+        (["identify", "--nominal", "n.json"], "required: --measurements, --out"),
+        (
+            ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--model", "40"],
+            "--model: invalid choice: 40",
+        ),
+        (
+            ["identify", "--nominal", "n", "--measurements", "m", "--out", "o", "--method", "x"],
+            "--method: invalid choice: 'x'",
+        ),
     ],
 )
-def test_usage_errors_exit_2(argv: list[str]) -> None:
+def test_usage_errors_exit_2_with_one_line(argv: list[str], message: str) -> None:
     code, stdout, stderr = run(argv)
-    assert code == 2 and stdout == "" and "usage:" in stderr
+    assert code == 2 and stdout == ""
+    assert stderr.count("\n") == 1 and stderr.startswith("error: python -m calib")
+    assert message in stderr

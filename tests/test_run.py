@@ -165,7 +165,7 @@ def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path
     ("args", "message"),
     [
         (["--poses", "3"], "poses: need at least 7"),
-        (["--method", "nope"], "method: unknown 'nope'"),
+        (["--method", "nope"], "argument --method: invalid choice: 'nope'"),
         (["--save", "x.txt"], "--save: expected a .rrd"),
     ],
 )

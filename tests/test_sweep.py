@@ -2,19 +2,17 @@
 
 from __future__ import annotations
 
-import argparse
 import io
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pytest
 
+from bench.cli import main as bench_main
 from bench.executors import DaskExecutor, LocalExecutor, SerialExecutor
 from bench.recording import read_rows
 from bench.sweep import SweepConfig, make_scene, run_sweep
-from bench.sweep_cli import add_parser, run
 from calib.errors import InputError
 from calib.fisher import cramer_rao_bound
 from calib.kinematics import inverse_kinematics
@@ -129,27 +127,21 @@ def test_mujoco_scene_matches_the_true_kinematics() -> None:
     scene = make_scene(config, 0, 0)
     q = inverse_kinematics(scene.true, scene.positions, quat_to_matrix(scene.quaternions))
     # Settled to the session's 1e-13 m criterion; the tracker sensor reads the settled pose.
-    assert np.max(np.abs(scene.encoders - q)) < 1e-9
-
-
-def _args(*argv: str) -> Any:
-    parser = argparse.ArgumentParser()
-    add_parser(parser.add_subparsers(dest="command"))
-    return parser.parse_args(["sweep", *argv])
+    assert np.max(np.abs(scene.encoders - q)) <= 1e-12
 
 
 def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
     out, err = io.StringIO(), io.StringIO()
-    args = _args(
-        *("--out", str(tmp_path), "--sigma-pos-range", "1e-6", "1e-5", "2", "--trials", "2"),
-        *("--poses", "30", "--simulator", "analytic", "--executor", "serial"),
-    )
-    assert run(args, out, err) == 0
+    args = [
+        *("sweep", "--out", str(tmp_path), "--sigma-pos-range", "1e-6", "1e-5", "2"),
+        *("--trials", "2", "--poses", "30", "--simulator", "analytic", "--executor", "serial"),
+    ]
+    assert bench_main(args, out, err) == 0
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert [r["estimator"] for r in doc["rows"]] == ["paper", "gls"] * 2
     assert "trials/s" in out.getvalue()
-    bad = _args("--out", str(tmp_path / "b"), "--sigma-pos=-1e-6", "--executor", "serial")
+    bad = ["sweep", "--out", str(tmp_path / "b"), "--sigma-pos=-1e-6", "--executor", "serial"]
     err = io.StringIO()
-    assert run(bad, io.StringIO(), err) == 2
+    assert bench_main(bad, io.StringIO(), err) == 2
     assert err.getvalue().count("\n") == 1 and "sigma_positions" in err.getvalue()
     assert not (tmp_path / "b" / "sweep.csv").exists()

@@ -1,0 +1,106 @@
+"""What `python -m calib identify` does with its inputs, shared with the bench's experiments.
+
+A plausibility check of the measurements against the nominal design, the noise to weight
+by (options, else the measurement metadata, else an assumption that is stated), then the
+chosen method. The bench calls the same function, so a recorded run reproduces exactly
+through the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.errors import CalibError, InputError
+from calib.geometry import Design, Model, check_model
+from calib.kinematics import leg_lengths
+from calib.measurements import Measurements
+from calib.methods import ASSUMED_NOISE, METHODS
+from calib.noise import PoseNoise, noise_from_metadata
+from calib.result import IdentificationResult
+
+# A measured leg length (L0 + q) further than this fraction from the length the nominal
+# design gives at the measured pose is not a geometric error but a wrong file, unit
+# (mm vs m) or leg order: real joint errors are a few per mille of a leg at most.
+PLAUSIBLE_LENGTH_MISMATCH = 0.25
+
+
+def check_consistent(design: Design, m: Measurements, source: str) -> None:
+    """Raise InputError when measured leg lengths are implausible for the nominal design."""
+    measured = m.encoders + design.leg_offsets[None, :]
+    nominal = leg_lengths(design, m.positions, m.rotations)
+    mismatch = np.abs(measured - nominal) / nominal
+    bad = np.argwhere(mismatch > PLAUSIBLE_LENGTH_MISMATCH)
+    if bad.size:
+        row, leg = int(bad[0, 0]), int(bad[0, 1])  # the first offender in file order
+        raise InputError(
+            f"{source}: data row {row + 1}, column q{leg + 1}: leg length L0+q ="
+            f" {measured[row, leg]:.6g} m but the nominal design gives"
+            f" {nominal[row, leg]:.6g} m at the measured pose (off by more than"
+            f" {PLAUSIBLE_LENGTH_MISMATCH:.0%}; wrong units, file or leg order?)"
+        )
+
+
+@dataclass(frozen=True)
+class NoiseChoice:
+    """The noise an identification weights by, and a sentence saying where it came from."""
+
+    noise: PoseNoise
+    origin: str
+
+
+def resolve_noise(
+    measurements: Measurements,
+    source: str,
+    sigma_position: float | None = None,
+    sigma_rotation: float | None = None,
+    sigma_encoder: float | None = None,
+) -> NoiseChoice:
+    """Each sigma from its option if given, else from the metadata, else from ASSUMED_NOISE.
+
+    A noise that cannot weight the residuals (all pose sigmas zero and ideal encoders:
+    noise-free data) is replaced by ASSUMED_NOISE, and the origin says so: on exact data
+    every positive weighting gives the same exact solution.
+    """
+    recorded = noise_from_metadata(measurements.metadata, source)
+    base, origin = (ASSUMED_NOISE, "assumed") if recorded is None else (recorded, "metadata")
+    given = {
+        "sigma_position": sigma_position,
+        "sigma_rotation": sigma_rotation,
+        "sigma_encoder": sigma_encoder,
+    }
+    overrides = {k: v for k, v in given.items() if v is not None}
+    noise = dataclasses.replace(base, **overrides)
+    if overrides:
+        origin = "options" if len(overrides) == 3 else f"options and {origin}"
+    if not noise.can_weight:
+        return NoiseChoice(
+            ASSUMED_NOISE,
+            f"{noise.describe()} ({origin}) cannot weight residuals; assumed "
+            f"{ASSUMED_NOISE.describe()} instead (any positive weighting solves noise-free "
+            "data exactly)",
+        )
+    if origin == "assumed":
+        return NoiseChoice(noise, f"noise not given, assumed {noise.describe()}")
+    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}")
+
+
+def identify_measurements(
+    nominal: Design,
+    measurements: Measurements,
+    model: Model,
+    method: str,
+    noise: NoiseChoice,
+    source: str = "measurements",
+) -> IdentificationResult:
+    """Check plausibility, then identify with METHODS[method]; the noise origin goes in notes."""
+    check_model(model)
+    if method not in METHODS:
+        raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
+    check_consistent(nominal, measurements, source)
+    result = METHODS[method](nominal, measurements, model, noise.noise)
+    if method == "paper":
+        return result
+    return dataclasses.replace(result, notes=(noise.origin, *result.notes))

@@ -1,0 +1,102 @@
+"""The noise an identification weights by, and `calib identify --method/--noise-*`."""
+
+from __future__ import annotations
+
+import io
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from calib.cli import main
+from calib.fk import home_pose
+from calib.geometry import default_design
+from calib.geometry_io import write_design
+from calib.kinematics import inverse_kinematics
+from calib.measurements import Measurements, write_csv
+from calib.methods import ASSUMED_NOISE
+from calib.noise import PoseNoise, sample_measurements
+from calib.procedure import resolve_noise
+from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+
+
+def _measurements(metadata: Mapping[str, Any] | None = None) -> Measurements:
+    rng = np.random.default_rng(5)
+    nominal = default_design()
+    truth = nominal.with_theta(nominal.to_theta(36) + rng.normal(0, 1e-3, 36))
+    p0, R0 = home_pose(nominal)
+    p = p0 + rng.uniform(-0.05, 0.05, (40, 3))
+    R = rotvec_to_matrix(rng.uniform(-0.15, 0.15, (40, 3))) @ R0
+    return Measurements(p, matrix_to_quat(R), inverse_kinematics(truth, p, R), metadata or {})
+
+
+def test_noise_comes_from_options_then_metadata_then_an_assumption() -> None:
+    bench_meta = {"tracker": {"position_sigma": 2e-6, "orientation_sigma": 7e-6}}
+    m = _measurements(bench_meta)
+    from_meta = resolve_noise(m, "m.meta.json")
+    assert from_meta.noise == PoseNoise(2e-6, 7e-6, 0.0)
+    assert from_meta.origin.startswith("noise from metadata")
+    mixed = resolve_noise(m, "m.meta.json", sigma_encoder=1e-7)
+    assert mixed.noise == PoseNoise(2e-6, 7e-6, 1e-7)
+    assert "options and metadata" in mixed.origin
+    assumed = resolve_noise(_measurements(), "m.meta.json")
+    assert assumed.noise == ASSUMED_NOISE and "noise not given, assumed" in assumed.origin
+    given = resolve_noise(_measurements(), "m.meta.json", 1e-6, 1e-6, 0.0)
+    assert given.noise == PoseNoise(1e-6, 1e-6, 0.0) and "from options" in given.origin
+
+
+def test_noise_free_metadata_is_weighted_by_the_assumption_and_says_so() -> None:
+    m = _measurements({"tracker": {"position_sigma": 0.0, "orientation_sigma": 0.0}})
+    choice = resolve_noise(m, "m.meta.json")
+    assert choice.noise == ASSUMED_NOISE
+    assert "cannot weight residuals" in choice.origin
+
+
+def test_cli_default_is_gls_and_states_the_assumed_noise(tmp_path: Path) -> None:
+    write_design(default_design(), tmp_path / "n.json")
+    write_csv(_measurements(), tmp_path / "m.csv")
+    out, err = io.StringIO(), io.StringIO()
+    argv = ["identify", "--nominal", str(tmp_path / "n.json")]
+    argv += ["--measurements", str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json")]
+    assert main(argv, out, err) == 0, err.getvalue()
+    assert "noise not given, assumed" in out.getvalue()
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["method"] == "gls"
+    assert any("assumed" in note for note in result["notes"])
+
+
+def test_cli_weights_by_the_noise_given_and_reports_it(tmp_path: Path) -> None:
+    rng = np.random.default_rng(11)
+    clean = _measurements()
+    noise = PoseNoise(5e-6, 25e-6, 0.0)
+    noisy = sample_measurements(
+        clean.positions, quat_to_matrix(clean.quaternions), clean.encoders, noise, rng
+    )
+    write_design(default_design(), tmp_path / "n.json")
+    write_csv(Measurements(noisy.positions, noisy.quaternions, noisy.encoders), tmp_path / "m.csv")
+    argv = ["identify", "--nominal", str(tmp_path / "n.json")]
+    argv += ["--measurements", str(tmp_path / "m.csv")]
+    stds = {}
+    for scale in (1.0, 2.0):
+        out = tmp_path / f"r{scale}.json"
+        extra = ["--noise-pos", str(5e-6 * scale), "--noise-rot", str(25e-6 * scale)]
+        assert main([*argv, "--out", str(out), *extra], io.StringIO(), io.StringIO()) == 0
+        stds[scale] = np.array(json.loads(out.read_text())["parameter_std"])
+    # The GLS covariance is the inverse Fisher information: it scales with sigma^2,
+    # so the reported std doubles exactly (up to the estimate, which is scale-invariant).
+    np.testing.assert_allclose(stds[2.0], 2.0 * stds[1.0], rtol=1e-9)
+
+
+@pytest.mark.parametrize("option", ["--noise-pos", "--noise-rot", "--noise-enc"])
+def test_cli_rejects_a_negative_noise_in_one_line(tmp_path: Path, option: str) -> None:
+    write_design(default_design(), tmp_path / "n.json")
+    write_csv(_measurements(), tmp_path / "m.csv")
+    err = io.StringIO()
+    argv = ["identify", "--nominal", str(tmp_path / "n.json"), "--measurements"]
+    argv += [str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), f"{option}=-1e-6"]
+    assert main(argv, io.StringIO(), err) == 2
+    assert err.getvalue().count("\n") == 1 and "must be a finite number >= 0" in err.getvalue()
+    assert not (tmp_path / "r.json").exists()
