@@ -28,6 +28,8 @@ Array = NDArray[np.float64]
 _MIN_LEG_LENGTH = 1e-6  # [m]
 LEG_CLASS = "leg"
 PLATFORM_CLASS = "platform"
+# Slide joints and their position servos: armature, gains and ctrlrange live in this class.
+DRIVE_CLASS = "leg_drive"
 HOME_KEY = "home"
 
 
@@ -106,7 +108,7 @@ def servo_gains(design: Design, options: ModelOptions) -> tuple[float, float]:
     the reflected mass. Under implicitfast the spring is explicit and the damper
     implicit: v' = (v - dt kp/m x) / (1 + d), d = kv dt / m. Its two eigenvalues
     coincide (discrete critical damping) at kp dt^2 / m = 2 + d - 2 sqrt(1 + d), where
-    they are 1 / sqrt(1 + d): 0.5 per step for d = 3.
+    they are 1 / sqrt(1 + d): 0.41 per step for the default d = 5 (see ModelOptions).
     """
     m_max = float(np.max(np.linalg.eigvalsh(reflected_mass(design, options))))
     dt = options.timestep
@@ -132,6 +134,42 @@ def check_design(design: Design, home: tuple[ArrayLike, ArrayLike] | None = None
     for i, length in enumerate(lengths):
         if not length > _MIN_LEG_LENGTH:
             raise DesignError(f"leg {i + 1}: length {length:.3g} m at home; b_i and a_i coincide")
+
+
+# Layout of mjData.sensordata written by _add_sensors (the session reads it by these).
+ENCODER_SLICE = slice(0, N_LEGS)  # (6,) slide positions q_i [m]
+TRACKER_POS_SLICE = slice(N_LEGS, N_LEGS + 3)  # (3,) target position [m]
+TRACKER_QUAT_SLICE = slice(N_LEGS + 3, N_LEGS + 7)  # (4,) target quaternion wxyz
+GAP_SLICE = slice(N_LEGS + 7, 4 * N_LEGS + 7)  # (6 * 3,) rod top in a_i's frame [m]
+
+
+def _add_sensors(spec: mujoco.MjSpec) -> None:
+    """Encoders, tracker pose and loop gaps, in the order of the *_SLICE constants."""
+    site, joint = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_JOINT
+    kind = mujoco.mjtSensor
+    rows: list[tuple[str, mujoco.mjtSensor, mujoco.mjtObj, str, str]] = [
+        (encoder_name(i), kind.mjSENS_JOINTPOS, joint, leg_name(i, "slide"), "")
+        for i in range(N_LEGS)
+    ]
+    rows += [
+        (TRACKER_POS, kind.mjSENS_FRAMEPOS, site, TRACKER_SITE, ""),
+        (TRACKER_QUAT, kind.mjSENS_FRAMEQUAT, site, TRACKER_SITE, ""),
+    ]
+    rows += [
+        (
+            gap_sensor_name(i),
+            kind.mjSENS_FRAMEPOS,
+            site,
+            leg_name(i, "top"),
+            leg_name(i, "platform_joint"),
+        )
+        for i in range(N_LEGS)
+    ]
+    for name, sensor_type, objtype, objname, refname in rows:
+        sensor = spec.add_sensor(name=name, type=sensor_type, objtype=objtype, objname=objname)
+        if refname:
+            sensor.reftype = site
+            sensor.refname = refname
 
 
 def build_spec(
@@ -172,6 +210,13 @@ def build_spec(
     main.site.size = [0.005, 0.005, 0.005]
     leg_class = spec.add_default(LEG_CLASS, main)
     leg_class.geom.rgba = [0.6, 0.6, 0.65, 1.0]
+    drive_class = spec.add_default(DRIVE_CLASS, leg_class)
+    drive_class.joint.type = mujoco.mjtJoint.mjJNT_SLIDE
+    drive_class.joint.armature = opts.drive_armature
+    drive_class.actuator.set_to_position(kp=kp, kv=kv)
+    if design.stroke is not None:
+        drive_class.actuator.ctrllimited = True
+        drive_class.actuator.ctrlrange = list(design.stroke)
     platform_class = spec.add_default(PLATFORM_CLASS, main)
     platform_class.geom.rgba = [0.2, 0.4, 0.8, 1.0]
 
@@ -184,7 +229,6 @@ def build_spec(
         rgba=[0.3, 0.3, 0.3, 1.0],
     )
 
-    stroke = design.stroke
     for i in range(N_LEGS):
         length = float(np.linalg.norm(legs[i]))
         frame = _frame_with_z(legs[i] / length)
@@ -205,12 +249,7 @@ def build_spec(
             size=[0.02, 0, 0],
         )
         rod = cyl.add_body(name=leg_name(i, "rod"))
-        rod.add_joint(
-            name=leg_name(i, "slide"),
-            type=mujoco.mjtJoint.mjJNT_SLIDE,
-            axis=[0, 0, 1],
-            armature=opts.drive_armature,
-        )
+        rod.add_joint(drive_class, name=leg_name(i, "slide"), axis=[0, 0, 1])
         _set_link_inertia(rod, opts.link_mass, L0)
         rod.add_geom(
             name=leg_name(i, "rod_geom"),
@@ -248,44 +287,14 @@ def build_spec(
         )
 
     for i in range(N_LEGS):
-        act = spec.add_actuator(
+        spec.add_actuator(
+            drive_class,
             name=leg_name(i, "drive"),
             target=leg_name(i, "slide"),
             trntype=mujoco.mjtTrn.mjTRN_JOINT,
         )
-        act.set_to_position(kp=kp, kv=kv)
-        if stroke is not None:
-            act.ctrllimited = True
-            act.ctrlrange = list(stroke)
 
-    for i in range(N_LEGS):
-        spec.add_sensor(
-            name=encoder_name(i),
-            type=mujoco.mjtSensor.mjSENS_JOINTPOS,
-            objtype=mujoco.mjtObj.mjOBJ_JOINT,
-            objname=leg_name(i, "slide"),
-        )
-    spec.add_sensor(
-        name=TRACKER_POS,
-        type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-        objtype=mujoco.mjtObj.mjOBJ_SITE,
-        objname=TRACKER_SITE,
-    )
-    spec.add_sensor(
-        name=TRACKER_QUAT,
-        type=mujoco.mjtSensor.mjSENS_FRAMEQUAT,
-        objtype=mujoco.mjtObj.mjOBJ_SITE,
-        objname=TRACKER_SITE,
-    )
-    for i in range(N_LEGS):
-        spec.add_sensor(
-            name=gap_sensor_name(i),
-            type=mujoco.mjtSensor.mjSENS_FRAMEPOS,
-            objtype=mujoco.mjtObj.mjOBJ_SITE,
-            objname=leg_name(i, "top"),
-            reftype=mujoco.mjtObj.mjOBJ_SITE,
-            refname=leg_name(i, "platform_joint"),
-        )
+    _add_sensors(spec)
 
     qpos = np.zeros(7 + 3 * N_LEGS)
     qpos[2 : 3 * N_LEGS : 3] = q_home

@@ -80,6 +80,8 @@ def model_xml(design: Design, options: ModelOptions | None = None) -> str:
 def scene_xml(design: Design) -> str:
     """A scene (floor, light, sky) that includes hexapod.xml."""
     extent = float(np.max(np.abs(design.base_joints))) * 3.0
+    # Just below the base plate (mjcf.builder: 0.02 m thick under the lowest base joint).
+    floor_z = float(design.base_joints[:, 2].min()) - 0.02
     return f"""<mujoco model="hexapod scene">
   <include file="{MODEL_FILE}"/>
 
@@ -100,8 +102,9 @@ def scene_xml(design: Design) -> str:
   </asset>
 
   <worldbody>
+    <!-- The floor is visual only (no contacts): the bench never touches it. -->
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" pos="0 0 -0.02" size="0 0 0.05" type="plane" material="groundplane"
+    <geom name="floor" pos="0 0 {floor_z!r}" size="0 0 0.05" type="plane" material="groundplane"
       contype="0" conaffinity="0"/>
   </worldbody>
 </mujoco>
@@ -109,14 +112,13 @@ def scene_xml(design: Design) -> str:
 
 
 def export(out_dir: str | Path, design: Design, options: ModelOptions | None = None) -> list[Path]:
-    """Write hexapod.xml and scene.xml into `out_dir`; return their paths."""
+    """Write hexapod.xml and scene.xml into `out_dir`; return their paths.
+
+    Both texts are built (and the design checked) before either file is written, so a
+    bad design leaves no output.
+    """
     out = Path(out_dir)
-    model_path, scene_path = out / MODEL_FILE, out / SCENE_FILE
-    atomic_write_text(model_path, model_xml(design, options))
-    atomic_write_text(scene_path, scene_xml(design))
-    return [model_path, scene_path]
-
-
-def load_scene(scene_path: str | Path) -> mujoco.MjModel:
-    """Compile an exported scene (checks that the files stand on their own)."""
-    return mujoco.MjModel.from_xml_path(str(scene_path))
+    texts = {out / MODEL_FILE: model_xml(design, options), out / SCENE_FILE: scene_xml(design)}
+    for path, text in texts.items():
+        atomic_write_text(path, text)
+    return list(texts)

@@ -1,23 +1,19 @@
 """Physical and numerical options of the MJCF hexapod model.
 
 The defaults were tuned on the linearised step map (mujoco.mjd_transitionFD at home):
-with them every mode of the closed-loop machine contracts by about 0.55 per step, so a
-0.1 m move settles to 1e-13 m in ~50 steps whatever the timestep (all rates are per step).
+with them every mode of the closed-loop machine contracts by about 0.5 per step, so a
+workspace move (<= 0.1 m) settles to 1e-13 m in ~42 steps whatever the timestep (all
+rates are per step).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from calib.errors import InputError
+from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
-
-
-def _positive(name: str, value: object) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-        raise InputError(f"ModelOptions.{name}: must be a positive finite number, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -29,11 +25,19 @@ class ModelOptions:
         timestep: integration step [s].
         platform_mass: moving platform mass [kg]; inertia of a disc of the joints' radius.
         link_mass: mass of each leg link (cylinder and rod) [kg].
-        drive_armature: reflected drive inertia on each slide [kg] (rotor inertia times the
-            squared screw ratio). It makes the slide heavy in its own direction without
-            weight, which keeps the explicit servo spring stable against the light rod.
-        servo_bandwidth: servo damping per step, kv dt / m [-] for the heaviest leg-space
-            mode m; kp then follows for discrete critical damping (see servo_gains).
+        drive_armature: reflected drive inertia on each slide [kg]: rotor inertia times the
+            squared screw ratio, J (2 pi / lead)^2. 30 kg is J = 1.9e-5 kg m^2 (rotor and
+            coupling of a few-hundred-watt AC servo) through a 5 mm lead ball screw:
+            1.9e-5 * (2 pi / 0.005)^2 = 30. Numerically it dominates the leg-space mass
+            (platform 1 kg, links 0.1 kg), so the leg-space modes have nearly equal mass
+            and one (kp, kv) pair damps them all; it has no weight, so gravity sag is set
+            by the platform alone.
+        servo_bandwidth: servo damping per step, d = kv dt / m [-] for the heaviest
+            leg-space mode m; kp then follows for discrete critical damping (servo_gains),
+            where both eigenvalues of the step map are 1 / sqrt(1 + d) (0.41 per step for d = 5).
+            The lighter modes get a larger kp / m and overshoot as d grows; measured mean
+            settle steps to 1e-13 m on 300 workspace poses: d = 3: 48.6, 4: 44.4, 5: 41.9,
+            6: 39.9, 8: 43.7. 5 keeps a margin from where the lighter modes take over.
         solref_timeconst: loop-closure time constant in steps (>= 2: MuJoCo's refsafe).
         solref_dampratio: loop-closure damping ratio; 0.5 with a 2-step time constant
             makes the gap correction dead-beat (b dt = 1, k dt^2 = 1).
@@ -47,7 +51,7 @@ class ModelOptions:
     platform_mass: float = 1.0
     link_mass: float = 0.1
     drive_armature: float = 30.0
-    servo_bandwidth: float = 3.0
+    servo_bandwidth: float = 5.0
     solref_timeconst: float = 2.0
     solref_dampratio: float = 0.5
     impedance: float = 0.9999
@@ -65,21 +69,15 @@ class ModelOptions:
             "solref_dampratio",
             "tolerance",
         ):
-            _positive(name, getattr(self, name))
-        if not (isinstance(self.drive_armature, int | float) and self.drive_armature >= 0):
-            raise InputError(
-                f"ModelOptions.drive_armature: must be >= 0 kg, got {self.drive_armature!r}"
-            )
+            require_positive("ModelOptions", name, getattr(self, name))
+        require_nonnegative("ModelOptions", "drive_armature", self.drive_armature)
+        require_positive_int("ModelOptions", "iterations", self.iterations)
         if not (isinstance(self.solref_timeconst, int | float) and self.solref_timeconst >= 2):
             raise InputError(
                 f"ModelOptions.solref_timeconst: must be >= 2 steps, got {self.solref_timeconst!r}"
             )
         if not (isinstance(self.impedance, float) and 0 < self.impedance < 1):
             raise InputError(f"ModelOptions.impedance: must be in (0, 1), got {self.impedance!r}")
-        if not (isinstance(self.iterations, int) and self.iterations > 0):
-            raise InputError(
-                f"ModelOptions.iterations: must be a positive integer, got {self.iterations!r}"
-            )
 
     @property
     def gravity_vector(self) -> tuple[float, float, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import mujoco
@@ -10,8 +11,24 @@ import pytest
 
 from calib.errors import DesignError
 from calib.geometry import default_design, hexapod_design
+from calib.geometry_io import design_to_dict, write_design
 from mjcf import ModelOptions, build_model, export
 from mjcf.__main__ import main
+from mjcf.builder import (
+    ENCODER_SLICE,
+    GAP_SLICE,
+    TRACKER_POS,
+    TRACKER_POS_SLICE,
+    TRACKER_QUAT,
+    TRACKER_QUAT_SLICE,
+    encoder_name,
+    gap_sensor_name,
+)
+
+
+def _no_warnings(data: mujoco.MjData) -> None:
+    fired = {mujoco.mjtWarning(k).name: w.number for k, w in enumerate(data.warning) if w.number}
+    assert not fired, fired
 
 
 def _home(model: mujoco.MjModel) -> mujoco.MjData:
@@ -25,8 +42,8 @@ def _home(model: mujoco.MjModel) -> mujoco.MjData:
 def test_compiles_without_warnings_and_home_closes_loops(gravity: bool) -> None:
     model = build_model(default_design(), ModelOptions(gravity=gravity))
     data = _home(model)
-    assert all(w.number == 0 for w in data.warning)
-    gaps = data.sensordata[13:31]
+    _no_warnings(data)
+    gaps = data.sensordata[GAP_SLICE]
     assert np.max(np.abs(gaps)) <= 1e-12
     assert model.neq == 6 and model.nu == 6
     assert np.all(model.geom_contype == 0) and np.all(model.geom_conaffinity == 0)
@@ -36,8 +53,19 @@ def test_encoders_read_drive_displacement_at_home() -> None:
     design = hexapod_design(stroke_length=0.3)
     model = build_model(design)
     data = _home(model)
-    assert np.allclose(data.sensordata[:6], 0.15, rtol=0, atol=1e-15)
-    assert np.allclose(data.sensordata[6:9], [0.0, 0.0, 0.6], rtol=0, atol=1e-12)
+    assert np.allclose(data.sensordata[ENCODER_SLICE], 0.15, rtol=0, atol=1e-15)
+    assert np.allclose(data.sensordata[TRACKER_POS_SLICE], [0.0, 0.0, 0.6], rtol=0, atol=1e-12)
+
+
+def test_sensor_layout_constants_match_the_model() -> None:
+    model = build_model(default_design())
+    names = [encoder_name(i) for i in range(6)] + [TRACKER_POS, TRACKER_QUAT]
+    names += [gap_sensor_name(i) for i in range(6)]
+    addresses = [int(model.sensor(name).adr[0]) for name in names]
+    starts = [ENCODER_SLICE.start + i for i in range(6)]
+    starts += [TRACKER_POS_SLICE.start, TRACKER_QUAT_SLICE.start]
+    starts += [GAP_SLICE.start + 3 * i for i in range(6)]
+    assert addresses == starts and model.nsensordata == GAP_SLICE.stop
 
 
 def test_zero_length_leg_is_rejected_before_mujoco() -> None:
@@ -48,18 +76,56 @@ def test_zero_length_leg_is_rejected_before_mujoco() -> None:
         build_model(d, home=(p_home, np.eye(3)))
 
 
-def test_export_writes_model_and_scene_that_compile(tmp_path: Path) -> None:
+def test_exported_scene_loads_and_holds_home_closed(tmp_path: Path) -> None:
+    """The files stand on their own: load scene.xml, step 300 steps at home, loops stay shut."""
     paths = export(tmp_path, default_design())
     assert [p.name for p in paths] == ["hexapod.xml", "scene.xml"]
     text = paths[0].read_text()
-    assert "<!--" in text and "solref" in text
+    assert "<!--" in text and "solref" in text and 'class="leg_drive"' in text
     model = mujoco.MjModel.from_xml_path(str(paths[1]))
+    assert model.ngeom == build_model(default_design()).ngeom + 1  # the floor
     data = _home(model)
-    assert all(w.number == 0 for w in data.warning)
-    assert np.max(np.abs(data.sensordata[13:31])) <= 1e-12
+    for _ in range(300):
+        mujoco.mj_step(model, data)
+    _no_warnings(data)
+    # Gravity off, commands = home: the exported 17-digit geometry keeps the loops at
+    # round-off (1e-12 m is ~1e4 ulp at 0.6 m) and the platform where the keyframe put it.
+    assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-12
+    assert np.max(np.abs(data.qpos - model.key("home").qpos)) <= 1e-12
 
 
 def test_cli_export(tmp_path: Path) -> None:
     assert main(["export", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "scene.xml").exists()
-    assert main(["export", "--out", str(tmp_path), "--design", str(tmp_path / "none.json")]) == 2
+
+
+def _bad_designs(tmp_path: Path) -> dict[str, Path]:
+    """Design files the exporter must refuse, with a piece of the expected message."""
+    d = default_design()
+    write_design(d, tmp_path / "ok.json")
+    cases: dict[str, str] = {
+        "missing file": "",
+        "joints": (tmp_path / "ok.json").read_text().replace('"base_joints"', '"base"', 1),
+    }
+    coincident = design_to_dict(d)
+    coincident["base_joints"][1] = coincident["base_joints"][0]
+    cases["coincident"] = json.dumps(coincident)
+    files = {}
+    for i, (label, text) in enumerate(cases.items()):
+        path = tmp_path / f"bad{i}.json"
+        if text:
+            path.write_text(text)
+        files[label] = path
+    return files
+
+
+def test_cli_export_bad_design_is_one_line_exit_2_no_output(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    for label, design_file in _bad_designs(tmp_path).items():
+        out = tmp_path / f"out_{label.replace(' ', '_')}"
+        assert main(["export", "--out", str(out), "--design", str(design_file)]) == 2, label
+        err = capsys.readouterr().err
+        assert err.startswith("error: ") and err.count("\n") == 1, (label, err)
+        assert design_file.name in err, (label, err)
+        assert not out.exists(), label
