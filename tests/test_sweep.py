@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 from bench.cli import main as bench_main
-from bench.executors import DaskExecutor, LocalExecutor, SerialExecutor
+from bench.executors import LocalExecutor, SerialExecutor
 from bench.recording import read_rows
 from bench.sweep import SweepConfig, make_scene, run_sweep
 from calib.errors import InputError
-from calib.fisher import cramer_rao_bound
+from calib.fisher import cramer_rao_bound, ols_covariance
 from calib.kinematics import inverse_kinematics
 from calib.rotations import quat_to_matrix
 
+REPO = Path(__file__).resolve().parents[1]
 SMALL = SweepConfig(sigma_positions=(1e-6, 1e-5), trials=3, poses=(30,), simulator="analytic")
 
 
@@ -25,20 +26,33 @@ def files(folder: Path) -> tuple[bytes, bytes]:
     return (folder / "sweep.csv").read_bytes(), (folder / "sweep.json").read_bytes()
 
 
-def test_identical_tables_serial_local_and_dask(tmp_path: Path) -> None:
+def test_identical_tables_serial_all_local_cores_and_a_dask_cluster(tmp_path: Path) -> None:
     distributed = pytest.importorskip("distributed")
+    dask = pytest.importorskip("dask")
     serial = run_sweep(SMALL, tmp_path / "serial", SerialExecutor(), chunk=1)
     assert serial.rows is not None and len(serial.rows) == 4
-    local = LocalExecutor(2)
+    local = LocalExecutor()  # all local cores, the CLI's default
     try:
         run_sweep(SMALL, tmp_path / "local", local, chunk=2)
     finally:
         local.close()
+    # Process workers reached through the scheduler address, as on a real cluster, via the
+    # CLI. Workers must import the project: PYTHONPATH is set before they spawn, so this
+    # holds whether or not the project is installed in the interpreter.
     with (
-        distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False) as cluster,
-        distributed.Client(cluster) as client,
+        dask.config.set({"distributed.nanny.pre-spawn-environ.PYTHONPATH": str(REPO)}),
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
     ):
-        run_sweep(SMALL, tmp_path / "dask", DaskExecutor(client=client), chunk=3)
+        out, err = io.StringIO(), io.StringIO()
+        argv = [
+            *("sweep", "--out", str(tmp_path / "dask"), "--sigma-pos", "1e-6,1e-5"),
+            *("--trials", "3", "--poses", "30", "--simulator", "analytic", "--chunk", "3"),
+            *("--dask", cluster.scheduler_address),
+        ]
+        assert bench_main(argv, out, err) == 0, err.getvalue()
+        assert "on dask x2" in out.getvalue()
     ref = files(tmp_path / "serial")
     assert files(tmp_path / "local") == ref
     assert files(tmp_path / "dask") == ref
@@ -93,7 +107,18 @@ def test_journal_of_another_configuration_is_refused(tmp_path: Path) -> None:
         run_sweep(other, tmp_path, SerialExecutor())
 
 
+def _mean_square_band(cov: np.ndarray, trials: int) -> float:
+    """Four standard deviations of mean(|e|^2) / E|e|^2 over `trials` draws e ~ N(0, cov).
+
+    |e|^2 has mean tr(cov) and variance 2 tr(cov^2), so its trial mean has relative std
+    sqrt(2 tr(cov^2) / trials) / tr(cov).
+    """
+    return float(4 * np.sqrt(2 * np.trace(cov @ cov) / trials) / np.trace(cov))
+
+
 def test_gls_attains_the_bound_in_a_sweep(tmp_path: Path) -> None:
+    # The analytic simulator: the MuJoCo scene is the true kinematics to 1e-12 m
+    # (test_mujoco_scene_matches_the_true_kinematics), far below the 1 um noise floor.
     trials = 40
     config = SweepConfig(
         sigma_positions=(1e-6, 1e-4), trials=trials, poses=(60,), simulator="analytic", seed=5
@@ -103,23 +128,33 @@ def test_gls_attains_the_bound_in_a_sweep(tmp_path: Path) -> None:
     scene = make_scene(config, 0, 0)
     R = quat_to_matrix(scene.quaternions)
     for row in outcome.rows:
-        level = config.sigma_positions.index(row["sigma_position"])
-        crb = cramer_rao_bound(scene.true, scene.positions, R, config.noise(level), 36)
-        # The mean over T trials of |e|^2 (e ~ N(0, CRB)) has relative std
-        # sqrt(2 tr(CRB^2) / T) / tr(CRB); ratio^2 must lie within 4 of them of 1.
-        rel = 4 * np.sqrt(2 * np.trace(crb @ crb) / trials) / np.trace(crb)
+        noise = config.noise(config.sigma_positions.index(row["sigma_position"]))
+        crb = cramer_rao_bound(scene.true, scene.positions, R, noise, 36)
+        ols = ols_covariance(scene.true, scene.positions, R, noise, 36)
         if row["estimator"] == "gls":
-            assert abs(row["ratio"] ** 2 - 1) < rel
-            assert abs(row["rmse_over_predicted"] ** 2 - 1) < rel
+            # Efficient: its errors are N(0, CRB) to first order, so ratio^2 is a trial
+            # mean of |e|^2 / tr(CRB), within the band of 1.
+            assert abs(row["ratio"] ** 2 - 1) < _mean_square_band(crb, trials)
+            # Honest z-scores: z = e / std is N(0, C) with C the CRB's correlation matrix.
+            d = 1 / np.sqrt(np.diag(crb))
+            corr = crb * d[:, None] * d[None, :]
+            assert abs(row["z_rms"] ** 2 - 1) < _mean_square_band(corr, trials)
         else:
-            assert abs(row["rmse_over_predicted"] ** 2 - 1) < rel
-            assert row["ratio"] > 1.0
+            # The paper's errors follow the least-squares sandwich covariance, whose trace
+            # exceeds the bound's by more than the band here: visibly not efficient.
+            band = _mean_square_band(ols, trials)
+            assert abs(row["rmse_over_predicted"] ** 2 - 1) < band
+            assert row["ratio"] ** 2 > 1 + _mean_square_band(crb, trials)
         assert row["converged_fraction"] == 1.0
         # Validation error follows the noise: far below the 1 mm hidden errors.
         assert row["val_position_rms"] < 100 * row["sigma_position"]
     rows, timelines = read_rows(tmp_path / "sweep.rrd")
     assert "log10_sigma_position_mdec" in timelines
-    assert rows["/sweep/n60/rmse/gls"] == 2 and rows["/sweep/n60/rmse/bound"] == 4
+    # One point per level: each estimator's RMSE, z RMS and validation, the bound twice.
+    for name in ("paper", "gls"):
+        for series in ("rmse", "z_rms", "validation"):
+            assert rows[f"/sweep/n60/{series}/{name}"] == 2
+    assert rows["/sweep/n60/rmse/bound"] == 4
 
 
 def test_mujoco_scene_matches_the_true_kinematics() -> None:
