@@ -23,208 +23,45 @@ Every random draw comes from numpy.random.SeedSequence(seed, spawn_key=key) with
 naming what it is for, never from execution order, so the tables are identical whatever
 the executor and the number of workers. Each finished trial is appended (flushed and
 fsynced) to a journal beside the outputs; a rerun on the same output resumes from it.
+
+Modules: bench.sweep_config (configuration, seeding), bench.sweep_scene (the simulated
+truth), bench.sweep_journal (resume), bench.sweep_table (statistics), bench.recording
+(the `.rrd`), bench.executors (where trials run), bench.sweep_cli (the command line).
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
-import math
 import os
 import time
-from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from bench.executors import Executor, SerialExecutor
 from bench.progress import NullProgress, ProgressLike
-from bench.real import HiddenErrors
 from bench.sensors import EncoderModel, TrackerModel
-from bench.workspace import Workspace
+from bench.sweep_config import KEY_NOISE, SIMULATORS, SweepConfig, log_levels, rng_for
+from bench.sweep_journal import Journal
+from bench.sweep_scene import Scene, make_scene
+from bench.sweep_table import DEFINITIONS, ESTIMATORS, aggregate, csv_text
 from calib.atomic import atomic_write_text
-from calib.errors import CalibError, InputError
-from calib.fisher import cramer_rao_bound, ols_covariance
+from calib.errors import CalibError
 from calib.fk import forward_kinematics
-from calib.geometry import Design, Model, check_model, default_design
-from calib.geometry_io import design_to_dict
+from calib.geometry import Design, Model, default_design
 from calib.gls import identify_gls
 from calib.identify import identify_paper
-from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
-from calib.rotations import pose_error, quat_to_matrix
+from calib.rotations import pose_error
 
-Array = NDArray[np.float64]
-ESTIMATORS: tuple[str, ...] = ("paper", "gls")
-SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
-JOURNAL_VERSION = 1
-# Seed-key namespaces: what a draw is for, so draws never collide or depend on order.
-_KEY_TRUTH, _KEY_POSES, _KEY_VALIDATION, _KEY_NOISE = 1, 2, 3, 4
-CSV_COLUMNS: tuple[str, ...] = (
-    "n_poses", "sigma_position", "sigma_rotation", "sigma_encoder", "estimator", "trials",
-    "rmse", "bound_std", "ratio", "predicted_std", "rmse_over_predicted", "z_rms",
-    "val_position_rms", "val_rotation_rms", "mean_iterations", "converged_fraction",
-)  # fmt: skip
-
-
-def log_levels(first: float, last: float, count: int) -> tuple[float, ...]:
-    """`count` levels from `first` to `last`, evenly spaced in log10 (both > 0)."""
-    if not (first > 0 and last > 0 and math.isfinite(first) and math.isfinite(last)):
-        raise InputError(f"log range: bounds must be positive, got {first!r}..{last!r}")
-    if count < 1:
-        raise InputError(f"log range: count must be >= 1, got {count!r}")
-    if count == 1:
-        return (float(first),)
-    return tuple(float(v) for v in np.logspace(math.log10(first), math.log10(last), count))
-
-
-@dataclass(frozen=True)
-class SweepConfig:
-    """Everything that determines a sweep's results (its hash guards the journal).
-
-    Attributes:
-        sigma_positions: tracker position sigmas [m], one per level (> 0).
-        rotation_per_position: orientation sigma per position sigma [rad/m]
-            (5 urad per um = 5.0).
-        sigma_encoder: encoder noise [m], the same at every level (>= 0).
-        trials: Monte Carlo trials per level, per draw and per number of poses.
-        poses: numbers of calibration poses (each a separate scene).
-        draws: hidden-error draws (scenes) per number of poses.
-        validation_poses: fresh poses for the after-calibration pose error.
-        model: 36 or 42 parameters.
-        seed: root seed of every draw.
-        joint_sigma, offset_sigma: hidden errors of the joints and leg offsets [m].
-        workspace: the pose sampler (translation [m], rotation [rad] half-ranges).
-        simulator: "mujoco" (the bench session settles every pose) or "analytic" (true
-            inverse kinematics, the paper's simulation).
-    """
-
-    sigma_positions: tuple[float, ...]
-    rotation_per_position: float = 5.0
-    sigma_encoder: float = 0.0
-    trials: int = 20
-    poses: tuple[int, ...] = (60,)
-    draws: int = 1
-    validation_poses: int = 20
-    model: int = 36
-    seed: int = 0
-    joint_sigma: float = 1e-3
-    offset_sigma: float = 0.0
-    workspace: Workspace = field(default_factory=Workspace)
-    simulator: str = "mujoco"
-
-    def __post_init__(self) -> None:
-        levels = tuple(float(s) for s in self.sigma_positions)
-        if not levels or not all(math.isfinite(s) and s > 0 for s in levels):
-            raise InputError(f"sweep sigma_positions: need positive values, got {levels!r}")
-        object.__setattr__(self, "sigma_positions", levels)
-        object.__setattr__(self, "poses", tuple(int(n) for n in self.poses))
-        if not (math.isfinite(self.rotation_per_position) and self.rotation_per_position > 0):
-            raise InputError("sweep rotation_per_position: must be > 0 rad/m")
-        if not (math.isfinite(self.sigma_encoder) and self.sigma_encoder >= 0):
-            raise InputError("sweep sigma_encoder: must be >= 0 m")
-        for name in ("trials", "draws", "validation_poses"):
-            if getattr(self, name) < 1:
-                raise InputError(f"sweep {name}: must be >= 1, got {getattr(self, name)!r}")
-        check_model(self.model)
-        need = 7 if self.model == 42 else 6
-        if not self.poses or min(self.poses) < need:
-            raise InputError(f"sweep poses: each count must be >= {need}, got {self.poses!r}")
-        if self.model == 36 and self.offset_sigma > 0:
-            raise InputError(
-                "sweep offset_sigma: the 36-parameter model cannot absorb leg-offset errors; "
-                "use model 42"
-            )
-        HiddenErrors(self.joint_sigma, self.offset_sigma)
-        if self.simulator not in SIMULATORS:
-            raise InputError(
-                f"sweep simulator: expected one of {SIMULATORS}, got {self.simulator!r}"
-            )
-
-    def noise(self, level: int) -> PoseNoise:
-        """The noise of level `level` (0-based)."""
-        sp = self.sigma_positions[level]
-        return PoseNoise(sp, sp * self.rotation_per_position, self.sigma_encoder)
-
-    def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["sigma_positions"] = list(self.sigma_positions)
-        out["poses"] = list(self.poses)
-        return out
-
-    def digest(self) -> str:
-        """SHA-256 of the canonical JSON of the configuration and the nominal design."""
-        text = json.dumps(
-            {"config": self.to_dict(), "nominal": design_to_dict(default_design())},
-            sort_keys=True,
-        )
-        return hashlib.sha256(text.encode()).hexdigest()
-
-    def trial_keys(self) -> list[tuple[int, int, int, int]]:
-        """Every trial key (pose-count index, level, draw, trial), in table order."""
-        return [
-            (n, level, draw, trial)
-            for n in range(len(self.poses))
-            for level in range(len(self.sigma_positions))
-            for draw in range(self.draws)
-            for trial in range(self.trials)
-        ]
-
-
-def rng_for(seed: int, *key: int) -> np.random.Generator:
-    """A generator determined by (seed, key) alone."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
-
-
-@dataclass(frozen=True, eq=False)
-class Scene:
-    """One simulated hidden-error draw and pose set: the noise-free truth.
-
-    Attributes:
-        n_index, draw: which scene.
-        true: the hidden true design.
-        positions (n, 3) [m], quaternions (n, 4) wxyz, encoders (n, 6) [m]: settled
-            calibration poses and readings, noise-free.
-        val_positions (v, 3) [m], val_rotations (v, 3, 3), val_encoders (v, 6) [m]:
-            validation poses and their true leg displacements.
-    """
-
-    n_index: int
-    draw: int
-    true: Design
-    positions: Array
-    quaternions: Array
-    encoders: Array
-    val_positions: Array
-    val_rotations: Array
-    val_encoders: Array
-
-
-def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
-    """Simulate scene (n_index, draw) once: draw the truth, sample and settle the poses."""
-    nominal = default_design()
-    errors = HiddenErrors(config.joint_sigma, config.offset_sigma)
-    true = errors.draw(nominal, rng_for(config.seed, _KEY_TRUTH, draw))
-    n = config.poses[n_index]
-    p, quat = config.workspace.sample(nominal, n, rng_for(config.seed, _KEY_POSES, draw, n))
-    vp, vquat = config.workspace.sample(
-        nominal, config.validation_poses, rng_for(config.seed, _KEY_VALIDATION, draw)
-    )
-    vR = quat_to_matrix(vquat)
-    if config.simulator == "mujoco":
-        from bench.real import RealPlatform
-        from bench.session import Session
-
-        session = Session(RealPlatform(nominal, true, config.seed, errors), threads=1)
-        settled = session.settle_poses(p, quat)
-        p, quat, q = settled.positions, settled.quaternions, settled.encoders
-    else:
-        q = inverse_kinematics(true, p, quat_to_matrix(quat))
-    return Scene(n_index, draw, true, p, quat, q, vp, vR, inverse_kinematics(true, vp, vR))
+__all__ = [
+    "SIMULATORS", "Scene", "SweepConfig", "SweepOutcome", "SweepPaths", "SweepStoppedError",
+    "TrialTask", "log_levels", "make_scene", "run_sweep", "run_trials",
+]  # fmt: skip
 
 
 @dataclass(frozen=True, eq=False)
@@ -257,7 +94,7 @@ def run_trials(task: TrialTask) -> list[dict[str, Any]]:
     records = []
     for trial in task.trials:
         key = (scene.n_index, task.level, scene.draw, trial)
-        rng = rng_for(config.seed, _KEY_NOISE, *key)
+        rng = rng_for(config.seed, KEY_NOISE, *key)
         p, quat = tracker.sample(scene.positions, scene.quaternions, rng)
         m = Measurements(p, quat, encoder.read(scene.encoders, rng))
         out: dict[str, Any] = {"key": list(key)}
@@ -280,168 +117,22 @@ def run_trials(task: TrialTask) -> list[dict[str, Any]]:
     return records
 
 
-# --- journal -------------------------------------------------------------------------
-
-
-class Journal:
-    """Append-only JSON lines beside the outputs: a header, then one line per trial.
-
-    Each line is flushed and fsynced before the trial counts as done; a torn last line
-    (a crash mid-write) is ignored on reading.
-    """
-
-    def __init__(self, path: Path, config: SweepConfig) -> None:
-        self.path = path
-        self.digest = config.digest()
-        self.done: dict[tuple[int, ...], dict[str, Any]] = {}
-        if path.exists():
-            self._read(config)
-        else:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            header = {"journal": JOURNAL_VERSION, "digest": self.digest, "config": config.to_dict()}
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(json.dumps(header) + "\n")
-                fh.flush()
-                os.fsync(fh.fileno())
-        self._fh = open(path, "a", encoding="utf-8")  # noqa: SIM115 (closed in close())
-
-    def _read(self, config: SweepConfig) -> None:
-        lines = self.path.read_text(encoding="utf-8").split("\n")
-        try:
-            header = json.loads(lines[0])
-        except ValueError:
-            raise InputError(f"{self.path}: not a sweep journal (unreadable header)") from None
-        if not isinstance(header, dict) or header.get("journal") != JOURNAL_VERSION:
-            raise InputError(f"{self.path}: not a sweep journal of version {JOURNAL_VERSION}")
-        if header.get("digest") != self.digest:
-            raise InputError(
-                f"{self.path}: journal of another sweep configuration; use a new output "
-                "folder or delete the journal to start over"
-            )
-        valid = set(map(tuple, config.trial_keys()))
-        body = lines[1:]
-        for k, line in enumerate(body):
-            if not line.strip():
-                continue
-            try:
-                record = json.loads(line)
-            except ValueError:
-                if all(not rest.strip() for rest in body[k + 1 :]):
-                    break  # torn final line: that trial is simply redone
-                raise InputError(f"{self.path}: line {k + 2}: corrupt journal record") from None
-            key = tuple(record["key"])
-            if key not in valid:
-                raise InputError(f"{self.path}: line {k + 2}: trial key {key} not in this sweep")
-            self.done[key] = record
-        # Drop a torn tail so later appends start on a fresh line.
-        text = "\n".join(json.dumps(r) for r in [header, *self.done.values()]) + "\n"
-        atomic_write_text(self.path, text)
-
-    def append(self, records: Iterable[dict[str, Any]]) -> None:
-        for record in records:
-            self._fh.write(json.dumps(record) + "\n")
-            self.done[tuple(record["key"])] = record
-        self._fh.flush()
-        os.fsync(self._fh.fileno())
-
-    def close(self) -> None:
-        self._fh.close()
-
-
-# --- aggregation ---------------------------------------------------------------------
-
-
-def aggregate(
-    config: SweepConfig, scenes: dict[tuple[int, int], Scene], done: dict[tuple[int, ...], Any]
-) -> list[dict[str, Any]]:
-    """The table: one row per (number of poses, level, estimator), in a fixed order."""
-    model: Model = 42 if config.model == 42 else 36
-    rows = []
-    for n_index, n_poses in enumerate(config.poses):
-        for level in range(len(config.sigma_positions)):
-            noise = config.noise(level)
-            crb_tr, ols_tr = [], []
-            for draw in range(config.draws):
-                s = scenes[(n_index, draw)]
-                R = quat_to_matrix(s.quaternions)
-                crb_tr.append(np.trace(cramer_rao_bound(s.true, s.positions, R, noise, model)))
-                ols_tr.append(np.trace(ols_covariance(s.true, s.positions, R, noise, model)))
-            keys = [
-                (n_index, level, d, t) for d in range(config.draws) for t in range(config.trials)
-            ]
-            records = [done[k] for k in keys]
-            bound = math.sqrt(float(np.mean(crb_tr)) / model)
-            for name in ESTIMATORS:
-                err = np.array([r[name]["error"] for r in records])
-                z = np.array([r[name]["z"] for r in records])
-                rmse = math.sqrt(float(np.mean(err**2)))
-                traces = crb_tr if name == "gls" else ols_tr
-                predicted = math.sqrt(float(np.mean(traces)) / model)
-                rows.append(
-                    {
-                        "n_poses": n_poses,
-                        "sigma_position": noise.sigma_position,
-                        "sigma_rotation": noise.sigma_rotation,
-                        "sigma_encoder": noise.sigma_encoder,
-                        "estimator": name,
-                        "trials": len(records),
-                        "rmse": rmse,
-                        "bound_std": bound,
-                        "ratio": rmse / bound,
-                        "predicted_std": predicted,
-                        "rmse_over_predicted": rmse / predicted,
-                        "z_rms": math.sqrt(float(np.mean(z**2))),
-                        "val_position_rms": math.sqrt(
-                            float(np.mean([r[name]["val_position_ms"] for r in records]))
-                        ),
-                        "val_rotation_rms": math.sqrt(
-                            float(np.mean([r[name]["val_rotation_ms"] for r in records]))
-                        ),
-                        "mean_iterations": float(np.mean([r[name]["iterations"] for r in records])),
-                        "converged_fraction": float(
-                            np.mean([r[name]["converged"] for r in records])
-                        ),
-                    }
-                )
-    return rows
-
-
-def csv_text(rows: list[dict[str, Any]]) -> str:
-    """The table as CSV (floats in repr precision)."""
-    lines = [",".join(CSV_COLUMNS)]
-    for row in rows:
-        lines.append(
-            ",".join(
-                repr(row[c]) if isinstance(row[c], float) else str(row[c]) for c in CSV_COLUMNS
-            )
-        )
-    return "\n".join(lines) + "\n"
-
-
 # --- running -------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
 class SweepPaths:
-    """The files of a sweep in `folder`: table JSON and CSV, recording, journal."""
+    """The files of a sweep in one folder: table JSON and CSV, recording, journal."""
 
-    folder: Path
+    json: Path
+    csv: Path
+    rrd: Path
+    journal: Path
 
-    @property
-    def json(self) -> Path:
-        return self.folder / "sweep.json"
-
-    @property
-    def csv(self) -> Path:
-        return self.folder / "sweep.csv"
-
-    @property
-    def rrd(self) -> Path:
-        return self.folder / "sweep.rrd"
-
-    @property
-    def journal(self) -> Path:
-        return self.folder / "sweep.journal.jsonl"
+    @classmethod
+    def in_folder(cls, folder: Path) -> SweepPaths:
+        """sweep.json, sweep.csv, sweep.rrd and sweep.journal.jsonl in `folder`."""
+        return cls(*(folder / f"sweep.{ext}" for ext in ("json", "csv", "rrd", "journal.jsonl")))
 
 
 @dataclass(frozen=True, eq=False)
@@ -498,7 +189,7 @@ def run_sweep(
             and staged runs); outputs are then not written, the journal keeps them.
         record: writes the `.rrd` (default bench.recording.record_sweep).
     """
-    paths = SweepPaths(Path(folder))
+    paths = SweepPaths.in_folder(Path(folder))
     ex = executor or SerialExecutor()
     bar = progress or NullProgress()
     journal = Journal(paths.journal, config)
@@ -556,14 +247,3 @@ def _scene_task(args: tuple[SweepConfig, int, int]) -> Scene:
         raise CalibError(
             f"sweep scene (poses {args[0].poses[args[1]]}, draw {args[2]}): {exc}"
         ) from exc
-
-
-DEFINITIONS: dict[str, str] = {
-    "rmse": "sqrt(mean over trials and parameters of (theta_hat - theta_true)^2) [m]",
-    "bound_std": "sqrt(mean over trials of trace(CRB)/p), CRB at the truth [m]",
-    "ratio": "rmse / bound_std",
-    "predicted_std": "estimator's own theory: CRB (gls), least-squares sandwich (paper) [m]",
-    "z_rms": "sqrt(mean of (error / reported std)^2) over trials and parameters",
-    "val_position_rms": "RMS position error on the validation poses after calibration [m]",
-    "val_rotation_rms": "RMS rotation error on the validation poses after calibration [rad]",
-}
