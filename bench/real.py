@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import InputError
 from calib.geometry import N_LEGS, Design
+from mjcf.checks import require_nonnegative
 
 
 @dataclass(frozen=True)
@@ -25,9 +24,7 @@ class HiddenErrors:
 
     def __post_init__(self) -> None:
         for name in ("joint_sigma", "offset_sigma"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"HiddenErrors.{name}: must be >= 0 m, got {value!r}")
+            require_nonnegative("HiddenErrors", name, getattr(self, name))
 
     def draw(self, nominal: Design, rng: np.random.Generator) -> Design:
         """A true design: nominal plus errors (a (6, 3), b (6, 3), L0 (6,) drawn in order)."""

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -10,13 +9,9 @@ from numpy.typing import NDArray
 
 from calib.errors import InputError
 from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from mjcf.checks import require_nonnegative
 
 Array = NDArray[np.float64]
-
-
-def _nonneg(owner: str, name: str, value: object) -> None:
-    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-        raise InputError(f"{owner}.{name}: must be a finite number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -48,7 +43,7 @@ class TrackerModel:
             "distance_coefficient",
             "outlier_magnitude",
         ):
-            _nonneg("TrackerModel", name, getattr(self, name))
+            require_nonnegative("TrackerModel", name, getattr(self, name))
         if not (isinstance(self.outlier_rate, int | float) and 0 <= self.outlier_rate <= 1):
             raise InputError(
                 f"TrackerModel.outlier_rate: must be in [0, 1], got {self.outlier_rate!r}"
@@ -114,8 +109,8 @@ class EncoderModel:
     noise_sigma: float = 0.0
 
     def __post_init__(self) -> None:
-        _nonneg("EncoderModel", "resolution", self.resolution)
-        _nonneg("EncoderModel", "noise_sigma", self.noise_sigma)
+        require_nonnegative("EncoderModel", "resolution", self.resolution)
+        require_nonnegative("EncoderModel", "noise_sigma", self.noise_sigma)
 
     def read(self, q: Array, rng: np.random.Generator) -> Array:
         """Readings (n, 6) [m] of true displacements q (n, 6) [m]; draws (n, 6) normals."""

@@ -1,16 +1,23 @@
 """A measurement session: command legs, settle the servo dynamics, read the sensors.
 
-Every pose is reached by simulated dynamics from home (never by writing a state computed
-from the hidden geometry). Poses are independent, so they are settled in parallel with
-mujoco.rollout; each trajectory depends only on its own command, which makes the result
-bit-identical whatever the number of threads.
+Every pose is reached by simulated dynamics (never by writing a state computed from the
+hidden geometry), in one of two ways:
+
+- from home (default): every pose starts from the home keyframe, so poses are independent
+  and are settled in parallel with mujoco.rollout; each trajectory depends only on its
+  own command, which makes the result bit-identical whatever the number of threads;
+- sequential: each pose starts from the state in which the previous one settled, as a
+  real machine moves along a path (serial by nature, one thread).
+
+Without gravity the settled pose is the true FK of the command either way, so both modes
+agree to the settle tolerance.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -25,17 +32,33 @@ from calib.geometry import N_LEGS
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements
 from calib.rotations import quat_to_matrix
-from mjcf.builder import HOME_KEY, build_model
+from mjcf.builder import (
+    ENCODER_SLICE,
+    GAP_SLICE,
+    HOME_KEY,
+    TRACKER_POS_SLICE,
+    TRACKER_QUAT_SLICE,
+    build_model,
+)
+from mjcf.checks import require_positive, require_positive_int
 from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+Start = Literal["home", "sequential"]
 _STATE = mujoco.mjtState.mjSTATE_FULLPHYSICS
-# Sensor layout of mjcf.builder: 6 encoders, tracker pos (3) and quat (4), 6 gaps (3 each).
-_ENC = slice(0, 6)
-_POS = slice(6, 9)
-_QUAT = slice(9, 13)
-_GAP = slice(13, 31)
+# Largest workspace move [m] and per-step contraction of the slowest mode (mjcf.options):
+# a move settles to tol in about log(tol / move) / log(rate) steps.
+_MOVE = 0.1
+_RATE = 0.5
+# Steps beyond that estimate before the first check: the measured spread (max - mean) of
+# the settle step count over 300 workspace poses is 1-2 steps.
+_SPREAD = 4
+
+
+def expected_settle_steps(position_tol: float) -> int:
+    """Steps a workspace move takes to settle to position_tol [m] (first-chunk length)."""
+    return math.ceil(math.log(position_tol / _MOVE) / math.log(_RATE)) + _SPREAD
 
 
 @dataclass(frozen=True)
@@ -45,48 +68,44 @@ class SettleCriterion:
     Settled when every joint speed is below velocity_tol and, with gravity off, every
     loop gap and every leg's tracking error |q - command| is below position_tol (with
     gravity on both carry a static load sag, so only the speeds are checked). The modes
-    contract by ~0.55 per step, so the distance still to travel is about one step of
-    motion: velocity_tol defaults to position_tol / timestep.
+    contract by ~0.5 per step, so the distance still to travel is about one step of
+    motion: velocity_tol defaults to position_tol / timestep. The chunking only sets how
+    much is simulated between checks; the state recorded is the first settled step.
 
     Attributes:
         position_tol: [m]. velocity_tol: [m/s, rad/s] or None for position_tol / timestep.
-        first_chunk: steps simulated before the first check (a typical settle).
+        first_chunk: steps simulated before the first check (expected_settle_steps).
         chunk: steps added per round for the poses not yet settled.
         max_steps: beyond this the pose raises ConvergenceError.
     """
 
     position_tol: float = 1e-13
     velocity_tol: float | None = None
-    first_chunk: int = 52
-    chunk: int = 16
+    first_chunk: int = expected_settle_steps(1e-13)
+    chunk: int = 8
     max_steps: int = 4000
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.position_tol) and self.position_tol > 0):
-            raise InputError(
-                f"SettleCriterion.position_tol: must be > 0 m, got {self.position_tol!r}"
-            )
-        if self.velocity_tol is not None and not self.velocity_tol > 0:
-            raise InputError(
-                f"SettleCriterion.velocity_tol: must be > 0, got {self.velocity_tol!r}"
-            )
+        require_positive("SettleCriterion", "position_tol", self.position_tol)
+        if self.velocity_tol is not None:
+            require_positive("SettleCriterion", "velocity_tol", self.velocity_tol)
         for name in ("first_chunk", "chunk", "max_steps"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and value > 0):
-                raise InputError(
-                    f"SettleCriterion.{name}: must be a positive integer, got {value!r}"
-                )
+            require_positive_int("SettleCriterion", name, getattr(self, name))
 
     @classmethod
     def for_noise(
         cls, tracker: TrackerModel, encoder: EncoderModel, fraction: float = 1e-3
     ) -> SettleCriterion:
-        """Settled to `fraction` of the smallest non-zero noise (1e-13 m if all ideal)."""
+        """Settled to `fraction` of the smallest non-zero noise (1e-13 m if all ideal).
+
+        With every sensor ideal this is the default criterion, so the noise-free fidelity
+        bar is untouched; with noise the first check comes earlier (fewer steps per pose).
+        """
         sigmas = [
             s for s in (tracker.position_sigma, encoder.noise_sigma, encoder.resolution) if s > 0
         ]
         tol = max(1e-13, fraction * min(sigmas)) if sigmas else 1e-13
-        return cls(position_tol=tol)
+        return cls(position_tol=tol, first_chunk=expected_settle_steps(tol))
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,7 +115,8 @@ class Settled:
     Attributes:
         positions: (n, 3) true platform origin [m]. quaternions: (n, 4) true wxyz.
         encoders: (n, 6) true slide positions q_i [m]. commands: (n, 6) [m].
-        steps: (n,) steps to settle. sim_time: (n,) simulated time [s].
+        steps: (n,) steps to settle. sim_time: (n,) simulated time at settling [s] (from
+            home: the time this pose took; sequential: since the start of the path).
         loop_gap: (n,) largest loop-closure gap [m].
         states: (n, nstate) MuJoCo full-physics states (mjSTATE_FULLPHYSICS).
     """
@@ -136,8 +156,7 @@ class Session:
         criterion: SettleCriterion | None = None,
         threads: int = 2,
     ) -> None:
-        if not (isinstance(threads, int) and threads > 0):
-            raise InputError(f"threads: must be a positive integer, got {threads!r}")
+        require_positive_int("Session", "threads", threads)
         self.platform = platform
         self.options = ModelOptions() if options is None else options
         self.criterion = SettleCriterion() if criterion is None else criterion
@@ -197,71 +216,107 @@ class Session:
         qvel = states[:, :, self._qvel_at : self._qvel_at + self.model.nv]
         ok: NDArray[np.bool_] = np.max(np.abs(qvel), axis=2) <= vtol
         if not self.options.gravity:
-            gap = np.max(np.abs(sensors[:, :, _GAP]), axis=2)
-            track = np.max(np.abs(sensors[:, :, _ENC] - commands[:, None, :]), axis=2)
+            gap = np.max(np.abs(sensors[:, :, GAP_SLICE]), axis=2)
+            track = np.max(np.abs(sensors[:, :, ENCODER_SLICE] - commands[:, None, :]), axis=2)
             ok &= (gap <= c.position_tol) & (track <= c.position_tol)
         return ok
 
-    def settle(self, commands: ArrayLike) -> Settled:
-        """Settle each command (n, 6) [m] from home; the noise-free state at settling."""
-        cmd = self.check_commands(commands)
-        n = cmd.shape[0]
-        nstate = self.home_state.size
-        state = np.tile(self.home_state, (n, 1))
-        out_state = np.empty((n, nstate))
-        out_sens = np.empty((n, self.model.nsensordata))
-        steps = np.zeros(n, dtype=np.int64)
-        active = np.arange(n)
+    def _settle_from(self, start: Array, cmd: Array, first: int) -> tuple[Array, Array, IntArray]:
+        """Roll start states (m, nstate) under commands (m, 6) until each settles.
+
+        Returns the state (m, nstate) and sensordata (m, nsensordata) at the first settled
+        step and the step counts (m,); `first` is the index of pose 0 in messages.
+        """
+        m = cmd.shape[0]
+        state = start.copy()
+        out_state = np.empty_like(state)
+        out_sens = np.empty((m, self.model.nsensordata))
+        steps = np.zeros(m, dtype=np.int64)
+        active = np.arange(m)
+        datas = self.datas if m > 1 else self.datas[:1]
         nstep = self.criterion.first_chunk
         while active.size:
             self._clear_warnings()
             st, sens = rollout.rollout(
                 self.model,
-                self.datas,
+                datas,
                 state[active],
                 cmd[active][:, None, :],
                 nstep=nstep,
                 initial_warmstart=np.zeros((active.size, self.model.nv)),
             )
-            self._raise_on_warning(f"settling pose {int(active[0])}..")
             expected = state[active, 0] + nstep * self.options.timestep
             reset = np.abs(st[:, -1, 0] - expected) > 0.5 * self.options.timestep
             if np.any(reset):
-                raise SimulationError(f"pose {int(active[np.argmax(reset)])}: simulation reset")
+                j = first + int(active[np.argmax(reset)])
+                # MuJoCo warns on a bad qpos, qvel or qacc and then resets the data, which
+                # clears the warning; the clock going back is what is left of it. Checked
+                # first as it names the pose (warnings are per thread, not per pose).
+                raise SimulationError(
+                    f"pose {j}: MuJoCo warning (NaN, Inf or huge qpos/qvel/qacc) reset the"
+                    " simulation"
+                )
+            self._raise_on_warning(
+                f"settling poses {first + int(active[0])}..{first + int(active[-1])}"
+            )
             ok = self._settled_mask(st, sens, cmd[active])
             done = np.any(ok, axis=1)
-            first = np.argmax(ok, axis=1)
+            at = np.argmax(ok, axis=1)
             rows = np.flatnonzero(done)
             idx = active[rows]
-            out_state[idx] = st[rows, first[rows]]
-            out_sens[idx] = sens[rows, first[rows]]
-            steps[idx] += first[rows] + 1
+            out_state[idx] = st[rows, at[rows]]
+            out_sens[idx] = sens[rows, at[rows]]
+            steps[idx] += at[rows] + 1
             pending = np.flatnonzero(~done)
             state[active[pending]] = st[pending, -1]
             steps[active[pending]] += nstep
             active = active[pending]
             if active.size and steps[active[0]] >= self.criterion.max_steps:
                 j = int(active[0])
-                gap = np.max(np.abs(st[pending[0], -1, :]))
                 raise ConvergenceError(
-                    f"pose {j}: not settled after {steps[j]} steps ({active.size} poses"
-                    f" unsettled; criterion {self.criterion}; last |state| {gap:.3g})"
+                    f"pose {first + j}: not settled after {steps[j]} steps ({active.size}"
+                    f" poses unsettled; criterion {self.criterion})"
                 )
             nstep = self.criterion.chunk
+        return out_state, out_sens, steps
+
+    def settle(self, commands: ArrayLike, start: Start = "home") -> Settled:
+        """Settle each command (n, 6) [m]; the noise-free state at settling.
+
+        start: "home" (every pose from the home keyframe, in parallel) or "sequential"
+        (pose j from the state where pose j - 1 settled; pose 0 from home).
+        """
+        cmd = self.check_commands(commands)
+        n = cmd.shape[0]
+        if start == "home":
+            out_state, out_sens, steps = self._settle_from(np.tile(self.home_state, (n, 1)), cmd, 0)
+        elif start == "sequential":
+            out_state = np.empty((n, self.home_state.size))
+            out_sens = np.empty((n, self.model.nsensordata))
+            steps = np.empty(n, dtype=np.int64)
+            state = self.home_state[None]
+            for j in range(n):
+                s, sens, k = self._settle_from(state, cmd[j : j + 1], j)
+                out_state[j], out_sens[j], steps[j] = s[0], sens[0], k[0]
+                state = s
+        else:
+            raise InputError(f"start: must be 'home' or 'sequential', got {start!r}")
         return Settled(
-            positions=out_sens[:, _POS].copy(),
-            quaternions=out_sens[:, _QUAT].copy(),
-            encoders=out_sens[:, _ENC].copy(),
+            positions=out_sens[:, TRACKER_POS_SLICE].copy(),
+            quaternions=out_sens[:, TRACKER_QUAT_SLICE].copy(),
+            encoders=out_sens[:, ENCODER_SLICE].copy(),
             commands=cmd,
             steps=steps,
             sim_time=out_state[:, 0].copy(),
-            loop_gap=np.max(np.abs(out_sens[:, _GAP]), axis=1),
+            loop_gap=np.max(np.abs(out_sens[:, GAP_SLICE]), axis=1),
             states=out_state,
         )
 
-    def settle_poses(self, positions: ArrayLike, quaternions: ArrayLike) -> Settled:
-        """Settle target poses (n, 3) [m], (n, 4) wxyz commanded by nominal IK."""
-        return self.settle(self.nominal_commands(positions, quaternions))
+    def settle_poses(
+        self, positions: ArrayLike, quaternions: ArrayLike, start: Start = "home"
+    ) -> Settled:
+        """Settle target poses (n, 3) [m], (n, 4) wxyz commanded by nominal IK (see settle)."""
+        return self.settle(self.nominal_commands(positions, quaternions), start)
 
     def metadata(self) -> dict[str, Any]:
         """Provenance of this session (options, criterion, hidden-error seed)."""
@@ -298,8 +353,9 @@ class Session:
         tracker: TrackerModel,
         encoder: EncoderModel,
         seed: int,
+        start: Start = "home",
     ) -> Measurements:
-        """Settle target poses and measure them (see measure_settled)."""
+        """Settle target poses and measure them (see settle and measure_settled)."""
         return self.measure_settled(
-            self.settle_poses(positions, quaternions), tracker, encoder, seed
+            self.settle_poses(positions, quaternions, start), tracker, encoder, seed
         )

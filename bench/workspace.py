@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -13,6 +12,7 @@ from calib.fk import home_pose
 from calib.geometry import Design
 from calib.kinematics import inverse_kinematics
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from mjcf.checks import require_nonnegative, require_positive_int
 
 Array = NDArray[np.float64]
 
@@ -35,13 +35,8 @@ class Workspace:
 
     def __post_init__(self) -> None:
         for name in ("translation", "rotation", "margin"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"Workspace.{name}: must be a finite number >= 0, got {value!r}")
-        if not (isinstance(self.max_draws, int) and self.max_draws > 0):
-            raise InputError(
-                f"Workspace.max_draws: must be a positive integer, got {self.max_draws!r}"
-            )
+            require_nonnegative("Workspace", name, getattr(self, name))
+        require_positive_int("Workspace", "max_draws", self.max_draws)
 
     def sample(self, design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
         """n poses: positions (n, 3) [m] and wxyz quaternions (n, 4), nominal legs in stroke.

@@ -7,14 +7,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.errors import SimulationError
 from bench.fidelity import gravity_floor, ik_residuals
 from bench.real import HiddenErrors, RealPlatform
 from bench.sensors import EncoderModel, TrackerModel
-from bench.session import Session
+from bench.session import Session, SettleCriterion, expected_settle_steps
 from bench.workspace import Workspace
 from calib.errors import InputError, WorkspaceError
+from calib.fk import forward_kinematics
 from calib.geometry import default_design
+from calib.kinematics import inverse_jacobian
 from calib.measurements import read_csv, write_csv
+from calib.rotations import quat_to_matrix
 from mjcf import ModelOptions
 
 
@@ -49,7 +53,32 @@ def test_gravity_off_settled_poses_satisfy_hidden_geometry(
 def test_gravity_on_floor_is_bounded_by_compliance(real: RealPlatform) -> None:
     report = gravity_floor(real, n=30, seed=1)
     print(f"gravity-on floor {report.measured:.3e} m (compliance bound {report.predicted:.3e} m)")
-    assert 0 < report.measured <= report.predicted * (1 + 1e-3) + 1e-13
+    # The bound is the static gap f R / (K I); the settled state still moves by < 1e-13 m
+    # per step (the criterion's velocity bound), hence the 1e-13 m allowance. The floor
+    # is the sag of a 1 kg platform on six stiff loops: nm-level, far above round-off.
+    assert 1e-10 < report.measured <= report.predicted + 1e-13
+
+
+def test_sequential_path_agrees_with_from_home(
+    real: RealPlatform, poses: tuple[np.ndarray, np.ndarray]
+) -> None:
+    """Each pose from the previous one, as a machine moves along a path: same settled poses."""
+    p, q = poses[0][:40], poses[1][:40]
+    session = Session(real)
+    home = session.settle_poses(p, q)
+    path = session.settle_poses(p, q, start="sequential")
+    assert np.max(np.abs(ik_residuals(real.true, path))) <= 1e-12
+    assert np.all(np.diff(path.sim_time) > 0)  # one clock along the path
+    # Both are the true FK of the same leg lengths to within the settle tolerance on each
+    # leg (1e-13 m), so they differ by at most |J_x^-1| (|dq_home| + |dq_path|) per pose.
+    R = quat_to_matrix(home.quaternions)
+    J_inv_norm = np.linalg.norm(
+        np.linalg.inv(inverse_jacobian(real.true, home.positions, R)), ord=2, axis=(1, 2)
+    )
+    bound = J_inv_norm * 2 * np.sqrt(6) * 1e-12
+    assert np.all(np.linalg.norm(path.positions - home.positions, axis=1) <= bound)
+    fk = forward_kinematics(real.true, path.encoders)
+    assert np.max(np.abs(fk.positions - path.positions)) <= np.max(bound)
 
 
 def test_bit_identical_whatever_the_threads(
@@ -62,6 +91,26 @@ def test_bit_identical_whatever_the_threads(
     for a, b in ((one.positions, two.positions), (one.quaternions, two.quaternions)):
         assert np.array_equal(a, b)
     assert np.array_equal(one.encoders, two.encoders)
+
+
+def test_a_mujoco_warning_raises() -> None:
+    """Commands MuJoCo flags, on a machine without stroke (so nothing stops them earlier)."""
+    session = Session(RealPlatform.perfect(default_design().with_stroke(None)))
+    commands = np.zeros((3, 6))
+    commands[1, 2] = 1e11  # |ctrl| > mjMAXVAL: mjWARN_BADCTRL, then a bad qacc and a reset
+    with pytest.raises(SimulationError, match=r"pose 1: MuJoCo warning .* reset the simulation"):
+        session.settle(commands)
+    commands[1, 2] = 50.0  # finite but 50 m: the servo force blows the step up
+    with pytest.raises(SimulationError, match=r"pose 1: MuJoCo warning"):
+        session.settle(commands)
+
+
+def test_noise_tied_criterion_keeps_the_noise_free_bar() -> None:
+    ideal = SettleCriterion.for_noise(TrackerModel.ideal(), EncoderModel())
+    assert ideal == SettleCriterion()
+    noisy = SettleCriterion.for_noise(TrackerModel(), EncoderModel())
+    assert noisy.position_tol == 1e-8 and noisy.first_chunk == expected_settle_steps(1e-8)
+    assert noisy.first_chunk < ideal.first_chunk
 
 
 def test_command_outside_stroke_names_leg_and_limit(real: RealPlatform) -> None:
