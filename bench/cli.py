@@ -25,39 +25,35 @@ Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]
 
 
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.run import RunConfig
+    from bench.run import JOINT_SIGMA_NOTE, RunConfig
     from calib.methods import METHODS
 
     d = RunConfig()
-    parser.add_argument(
-        "--seed", type=int, default=d.seed, help="master seed (default %(default)s)"
+    numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
+        ("--seed", int, d.seed, "S", "master seed"),
+        ("--poses", positive_int, d.poses, "N", "calibration poses"),
+        ("--validation", positive_int, d.validation, "M", "fresh validation poses"),
+        ("--noise-pos", sigma, d.noise_pos, "SIGMA", "tracker position noise per axis [m]"),
+        ("--noise-rot", sigma, d.noise_rot, "SIGMA", "tracker orientation noise per axis [rad]"),
+        (
+            "--joint-error",
+            sigma,
+            d.joint_sigma,
+            "SIGMA",
+            f"std of the hidden error of each joint-centre coordinate [m]; {JOINT_SIGMA_NOTE}",
+        ),
+        (
+            "--offset-error",
+            sigma,
+            d.offset_sigma,
+            "SIGMA",
+            "std of the hidden leg-offset errors [m]; only --model 42 can identify them",
+        ),
     )
-    parser.add_argument(
-        "--poses",
-        type=positive_int,
-        default=d.poses,
-        help="calibration poses (default %(default)s)",
-    )
-    parser.add_argument(
-        "--validation",
-        type=positive_int,
-        default=d.validation,
-        help="fresh validation poses (default %(default)s)",
-    )
-    parser.add_argument(
-        "--noise-pos",
-        type=sigma,
-        default=d.noise_pos,
-        metavar="SIGMA",
-        help="tracker position noise per axis [m] (default %(default)g)",
-    )
-    parser.add_argument(
-        "--noise-rot",
-        type=sigma,
-        default=d.noise_rot,
-        metavar="SIGMA",
-        help="tracker orientation noise per axis [rad] (default %(default)g)",
-    )
+    for flag, kind, default, metavar, text in numeric:
+        parser.add_argument(
+            flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
+        )
     parser.add_argument(
         "--gravity",
         action=argparse.BooleanOptionalAction,
@@ -73,21 +69,6 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
         default=d.method,
         help="identification method (default %(default)s, the efficient estimator; "
         "paper: the paper's per-chain iterative least squares)",
-    )
-    parser.add_argument(
-        "--joint-error",
-        type=sigma,
-        default=d.joint_sigma,
-        metavar="SIGMA",
-        help="std of the hidden error of each joint-centre coordinate [m] (default %(default)g)",
-    )
-    parser.add_argument(
-        "--offset-error",
-        type=sigma,
-        default=d.offset_sigma,
-        metavar="SIGMA",
-        help="std of the hidden leg-offset errors [m] (default %(default)g; only --model 42 "
-        "can identify them)",
     )
     parser.add_argument(
         "--save",

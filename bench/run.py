@@ -61,8 +61,14 @@ Array = NDArray[np.float64]
 SEED_STREAMS: tuple[str, ...] = ("hidden", "calibration_poses", "validation_poses", "noise")
 DEFAULT_RECORDING = Path("recordings/run.rrd")
 # Joint-centre errors of a few mm give pose errors of the magnitude the paper starts from
-# (2-3 mm, 1e-3 rad before calibration).
+# (2-3 mm, 1e-3 rad before calibration). The bench's own default (HiddenErrors) is 1 mm;
+# JOINT_SIGMA_NOTE says so in --help, the summary and the recording.
 DEFAULT_JOINT_SIGMA = 3e-3  # [m]
+JOINT_SIGMA_NOTE = (
+    f"the run's default hidden joint-centre error, {DEFAULT_JOINT_SIGMA * 1e3:g} mm std per "
+    "coordinate, is chosen for paper-scale before-calibration errors (a few mm); the bench's "
+    f"own default (bench.real.HiddenErrors) is {HiddenErrors().joint_sigma * 1e3:g} mm"
+)
 # Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
 # separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
 CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
@@ -228,6 +234,7 @@ class RunResult:
         ident = self.identification
         return {
             "config": self.config.to_dict(),
+            "notes": [JOINT_SIGMA_NOTE],
             "seeds": {"master": self.config.seed, **self.seeds},
             "figures": self.figures(),
             "identification": {
@@ -381,7 +388,10 @@ def _record(
     # One bench clock: the poses are visited one after the other, each settled from home.
     clock = np.cumsum(np.concatenate([calibration.sim_time, reached.sim_time[m:]]))
     with Recorder(path) as rec:
-        rec.log_text("config", "configuration\n" + json.dumps(config.to_dict(), indent=2))
+        rec.log_text(
+            "config",
+            f"configuration ({JOINT_SIGMA_NOTE})\n" + json.dumps(config.to_dict(), indent=2),
+        )
         rec.log_designs(
             {"nominal": platform.nominal, "true": platform.true, "identified": result.design}
         )
