@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from bench.cli import main
 from bench.recording import TIMELINES, read_rows
-from bench.run import RunConfig, RunResult, derive_seeds, run_experiment
+from bench.run import JOINT_SIGMA_NOTE, RunConfig, RunResult, derive_seeds, run_experiment
 from bench.validation import AXES, Validation
 from calib.cli import main as calib_main
 
@@ -134,6 +136,10 @@ def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path
         assert p_row == pytest.approx(s_row, rel=5e-4, abs=0.0)
     assert summary["seeds"] == {"master": 3, **derive_seeds(3)}
     assert summary["config"]["poses"] == 20
+    # The run's 3 mm default hidden joint error differs from the bench's 1 mm: said so.
+    assert summary["config"]["joint_sigma"] == 3e-3
+    assert summary["notes"] == [JOINT_SIGMA_NOTE]
+    assert "3 mm" in JOINT_SIGMA_NOTE and "1 mm" in JOINT_SIGMA_NOTE
 
     # The recording holds what the run logged: entities, rows and timelines.
     rows, timelines = read_rows(rrd)
@@ -161,6 +167,76 @@ def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path
         assert first[key] == second[key], key
 
 
+def _column(rrd: Path, entity: str, column: str) -> list[Any]:
+    """All values of one column of one entity in the recording, in logging order."""
+    from rerun.chunk import RrdReader
+
+    values: list[Any] = []
+    for chunk in RrdReader(rrd).stream().filter(content=entity):
+        batch = chunk.to_record_batch()
+        if column in batch.schema.names:
+            values += batch.column(column).to_pylist()
+    return values
+
+
+def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> None:
+    from rerun.chunk import RrdReader
+
+    from bench.recording import magnification
+    from calib.rotations import quat_to_matrix
+
+    rrd = tmp_path / "exp.rrd"
+    n, m = 12, 4
+    r = run_experiment(RunConfig(seed=2, poses=n, validation=m, recording=rrd))
+    rows, _ = read_rows(rrd)
+    assert rows == r.recording_rows
+    # Per-entity timelines: the scene moves on pose and sim_time, identification on
+    # iteration.
+    per_entity: dict[str, set[str]] = {}
+    for chunk in RrdReader(rrd).stream():
+        per_entity.setdefault(chunk.entity_path, set()).update(chunk.timeline_names)
+    for entity in ("/world/legs", "/world/platform", "/world/tracker"):
+        assert {"pose", "sim_time"} <= per_entity[entity], entity
+    assert "iteration" in per_entity["/identify/residual_rms_um"]
+    assert "pose" in per_entity["/residuals/legs_um"]
+
+    # The legs move through the measurement: one row of six strips b_i -> p + R a_i per
+    # pose, calibration poses 0..n-1 then validation poses, on a growing bench clock.
+    assert _column(rrd, "/world/legs", "pose") == list(range(n + m))
+    clock = _column(rrd, "/world/legs", "sim_time")
+    assert all(b > a for a, b in itertools.pairwise(clock))
+    strips = np.array(_column(rrd, "/world/legs", "LineStrips3D:strips"))
+    assert strips.shape == (n + m, 6, 2, 3)
+    true = r.platform.true
+    R = quat_to_matrix(r.calibration.quaternions)
+    tops = r.calibration.positions[:, None, :] + np.einsum("njk,ik->nij", R, true.platform_joints)
+    # Geometry is stored as float32: 6e-8 relative on metre-scale coordinates.
+    assert np.allclose(strips[:n, :, 1], tops, rtol=0, atol=1e-6)
+    assert np.allclose(strips[:n, :, 0], true.base_joints[None], rtol=0, atol=1e-6)
+    # Tracker readings, one per calibration pose, at the measured (noisy) positions.
+    translations = np.array(_column(rrd, "/world/tracker", "Transform3D:translation"))
+    translations = translations.reshape(-1, 3)
+    assert np.allclose(translations, r.measurements.positions, rtol=0, atol=1e-6)
+    # Joint centres of all three designs.
+    for name, design in (("nominal", r.platform.nominal), ("true", true),
+                         ("identified", r.identification.design)):  # fmt: skip
+        (points,) = _column(rrd, f"/world/base/joints/{name}", "Points3D:positions")
+        assert np.allclose(points, design.base_joints, rtol=0, atol=1e-6), name
+    # Error arrows carry their magnification in the label.
+    (labels,) = _column(rrd, "/world/validation_bench/before", "Arrows3D:labels")
+    factor = magnification(r.bench.before.errors[:, :3])
+    assert isinstance(labels, list) and labels[0] == f"bench before x{factor:g}"
+    # Micrometre-level series are float64 Scalars, exactly what the identification traced.
+    rms = [v[0] for v in _column(rrd, "/identify/residual_rms_um", "Scalars:scalars")]
+    assert rms == [t.residual_rms * 1e6 for t in r.identification.trace]
+    after_x = _column(rrd, "/validation/fk/after/position_mm", "Scalars:scalars")
+    assert [v[0] for v in after_x] == list(r.fk.after.errors[:, 0] * 1e3)
+    # The text log holds the configuration (with the joint-error note) and the table.
+    assert _column(rrd, "/log/table", "TextLog:text") == [[r.table]]
+    ((config,),) = _column(rrd, "/log/config", "TextLog:text")
+    assert isinstance(config, str) and JOINT_SIGMA_NOTE in config
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -178,6 +254,13 @@ def test_cli_user_errors_exit_2_with_one_line_and_no_files(
     lines = err.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_help_states_the_default_hidden_joint_error() -> None:
+    out = io.StringIO()
+    assert main(["run", "--help"], out, io.StringIO()) == 0
+    # argparse re-wraps the text (also at hyphens): compare without whitespace.
+    assert "".join(JOINT_SIGMA_NOTE.split()) in "".join(out.getvalue().split())
 
 
 def test_cli_rejects_bad_numbers_through_argparse() -> None:
