@@ -45,17 +45,30 @@ def cross3(x: Array, y: Array) -> Array:
 
 def platform_joints_in_base(design: Design, R: ArrayLike) -> Array:
     """R a_i: the platform joints rotated into base axes (n, 6, 3) [m]."""
-    # matmul broadcasts (6, 3) @ (n, 3, 3) and is several times faster than einsum here.
-    out: Array = design.platform_joints @ np.swapaxes(np.asarray(R, dtype=float), -1, -2)
+    return rotate_points(design.platform_joints, np.asarray(R, dtype=float))
+
+
+def rotate_points(points: Array, R: Array) -> Array:
+    """R_j x_i for fixed points x (k, 3) and rotations R (n, 3, 3) -> (n, k, 3).
+
+    One (n, 9) @ (9, 3k) matrix product: with the points folded into a constant matrix
+    BLAS does the work in one call, ~10x faster than a broadcast batched matmul of 3x3s.
+    """
+    k = points.shape[0]
+    # M[r, c, i, s] = x_i[c] if s == r: then (R.reshape(n, 9) @ M)[j, i, r] = (R_j x_i)[r].
+    M = np.zeros((3, 3, k, 3))
+    for r in range(3):
+        M[r, :, :, r] = points.T
+    out: Array = (R.reshape(-1, 9) @ M.reshape(9, 3 * k)).reshape(*R.shape[:-2], k, 3)
     return out
 
 
 def leg_vectors(design: Design, p: ArrayLike, R: ArrayLike) -> Array:
     """Leg vectors l_i = p + R a_i - b_i (n, 6, 3) [m], base frame."""
     p_arr, R_arr = _poses(p, R)
-    out: Array = (
-        p_arr[:, None, :] + platform_joints_in_base(design, R_arr) - design.base_joints[None]
-    )
+    out = platform_joints_in_base(design, R_arr)
+    out -= design.base_joints[None]
+    out += p_arr[:, None, :]
     return out
 
 

@@ -64,18 +64,32 @@ def skew(v: ArrayLike) -> Array:
 
 
 def rotvec_to_matrix(rotvec: ArrayLike) -> Array:
-    """Rotation vectors (..., 3) [rad] -> matrices (..., 3, 3) by Rodrigues' formula."""
+    """Rotation vectors (..., 3) [rad] -> matrices (..., 3, 3) by Rodrigues' formula.
+
+    R = I + a K + b K^2 with K = skew(w), a = sin(t)/t and b = (1 - cos t)/t^2 written as
+    sinc(t/2)^2 / 2, which keeps full precision at small angles (no cancellation in
+    1 - cos t, no branch at t = 0). Element by element: no (..., 3, 3) temporaries.
+    """
     w = np.asarray(rotvec, dtype=float)
-    theta = np.linalg.norm(w, axis=-1)[..., None, None]
-    K = skew(w)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    # Taylor series below 1e-8 rad keeps full precision where sin(t)/t loses it.
-    a = np.where(small, 1.0 - theta**2 / 6.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24.0, (1.0 - np.cos(safe)) / safe**2)
-    eye = np.broadcast_to(np.eye(3), K.shape)
-    out: Array = eye + a * K + b * (K @ K)
-    return out
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    xx, yy, zz = x * x, y * y, z * z
+    theta = np.sqrt(xx + yy + zz)
+    a = np.sinc(theta / np.pi)  # numpy's sinc is sin(pi u) / (pi u), 1 at u = 0
+    half = np.sinc(theta / (2.0 * np.pi))
+    b = 0.5 * half * half
+    R = np.empty((*w.shape[:-1], 3, 3))
+    bxy, bxz, byz = b * x * y, b * x * z, b * y * z
+    ax, ay, az = a * x, a * y, a * z
+    R[..., 0, 0] = 1.0 - b * (yy + zz)
+    R[..., 1, 1] = 1.0 - b * (xx + zz)
+    R[..., 2, 2] = 1.0 - b * (xx + yy)
+    R[..., 0, 1] = bxy - az
+    R[..., 1, 0] = bxy + az
+    R[..., 0, 2] = bxz + ay
+    R[..., 2, 0] = bxz - ay
+    R[..., 1, 2] = byz - ax
+    R[..., 2, 1] = byz + ax
+    return R
 
 
 def matrix_to_rotvec(R: ArrayLike) -> Array:

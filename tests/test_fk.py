@@ -6,9 +6,16 @@ import numpy as np
 import pytest
 
 from calib.errors import ConvergenceError, WorkspaceError
-from calib.fk import DEFAULT_TOLERANCE, condition_numbers, forward_kinematics, home_pose
+from calib.fk import (
+    DEFAULT_TOLERANCE,
+    SINGULAR_CONDITION,
+    _condition_from_inverse,
+    condition_numbers,
+    forward_kinematics,
+    home_pose,
+)
 from calib.geometry import Design, default_design, hexapod_design
-from calib.kinematics import inverse_kinematics, leg_lengths
+from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
 from calib.rotations import pose_error, rotvec_to_matrix
 
 Array = np.ndarray
@@ -108,3 +115,52 @@ def test_condition_number_does_not_depend_on_size() -> None:
     c_large = condition_numbers(large, home_pose(large)[0] + dp, w)
     # Same shape scaled by 20: J_x is the same once rotations are scaled by the platform size.
     np.testing.assert_allclose(c_small, c_large, rtol=1e-9)
+
+
+def test_condition_from_a_nearby_inverse_is_a_tight_upper_bound() -> None:
+    """FK reuses the inverse of its last inversion for the singularity check.
+
+    With E = X J - I, |J^-1|_1 <= |X|_1 / (1 - |E|_1), so the reused value is never below
+    the exact one and at most (1 + eta) / (1 - eta) <= 1.23 above it (eta < 0.1); a stale
+    inverse (eta >= 0.1) must fall back to the exact inverse.
+    """
+    design = default_design()
+    p, R = workspace_poses(design, 200, np.random.default_rng(14))
+    J = inverse_jacobian(design, p, R)
+    exact = condition_numbers(design, p, R)
+    rng = np.random.default_rng(15)
+    # Inverses of Jacobians perturbed by 1e-6 (fresh-looking) and by 0.3 (stale).
+    near: Array = np.linalg.inv(J + 1e-6 * rng.normal(size=J.shape))
+    stale: Array = np.linalg.inv(J + 0.3 * rng.normal(size=J.shape))
+    has = np.ones(len(p), dtype=bool)
+    bound = _condition_from_inverse(design, J.copy(), near, has)
+    assert np.all(bound >= exact * (1 - 1e-12))  # an upper bound, up to round-off
+    # eta ~ 1e-6 * |X| * 6: the bound is within 1e-4 of the exact value here.
+    np.testing.assert_allclose(bound, exact, rtol=1e-4)
+    fallback = _condition_from_inverse(design, J.copy(), stale, has)
+    np.testing.assert_allclose(fallback, exact, rtol=1e-12)
+    none = _condition_from_inverse(design, J.copy(), near, np.zeros(len(p), dtype=bool))
+    np.testing.assert_allclose(none, exact, rtol=1e-12)
+
+
+def test_fk_singular_flags_match_the_exact_condition_at_the_solution() -> None:
+    # From home down to the platform-in-base-plane singularity (heights 1e-9..0.5 m):
+    # FK iterates through its inverting / chord path, and the flags it reports must be
+    # those of the exact condition number at the poses it returns.
+    design = default_design()
+    h = np.logspace(-9, -0.3, 30)
+    p = np.stack([np.zeros(30), np.zeros(30), h], axis=1)
+    R = np.broadcast_to(np.eye(3), (30, 3, 3))
+    fk = forward_kinematics(design, inverse_kinematics(design, p, R))
+    exact = condition_numbers(design, fk.positions, fk.rotations)
+    np.testing.assert_array_equal(fk.singular, exact > SINGULAR_CONDITION)
+    assert fk.singular[:5].all() and not fk.singular[-5:].any()
+    # What the flag protects against: leg lengths met to 1e-13 m, yet the pose is wrong
+    # by far more than 1e-12 m where cond is large (|dz| ~ cond * leg error).
+    assert np.all(fk.converged[:5])
+    assert np.abs(fk.positions[0, 2] - h[0]) > 1e-9
+    # First order, |dx|_1 <= |J^-1|_1 |dL|_1 <= (cond / 2) * 6 * tol: |J|_1 >= 2 because
+    # each row holds a unit vector in the first three columns.
+    ok = ~fk.singular
+    dp = np.abs(fk.positions[ok] - p[ok]).sum(axis=1)
+    assert np.all(dp <= 3 * exact[ok] * DEFAULT_TOLERANCE)

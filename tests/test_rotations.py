@@ -36,6 +36,9 @@ def test_rotvec_matches_scipy_including_tiny_angles() -> None:
     w *= (np.logspace(-12, 0.4, 40) / np.linalg.norm(w, axis=1))[:, None]  # angles below pi
     np.testing.assert_allclose(rotvec_to_matrix(w), Rotation.from_rotvec(w).as_matrix(), atol=2e-16)
     np.testing.assert_allclose(matrix_to_rotvec(rotvec_to_matrix(w)), w, rtol=1e-9, atol=1e-16)
+    np.testing.assert_array_equal(
+        rotvec_to_matrix(np.zeros((2, 3))), np.broadcast_to(np.eye(3), (2, 3, 3))
+    )
 
 
 def test_rpy_and_skew() -> None:
