@@ -77,12 +77,9 @@ class Validation:
                 f"{self.after.errors.shape} errors differ in shape"
             )
 
-    @property
-    def improvement(self) -> Array:
-        """(6,) RMS before / RMS after per axis (inf where after is exactly zero)."""
-        with np.errstate(divide="ignore"):
-            out: Array = self.before.rms / self.after.rms
-        return out
+    def pairs(self) -> tuple[tuple[str, PoseErrors], tuple[str, PoseErrors]]:
+        """(('before', errors), ('after', errors)), in table order."""
+        return (("before", self.before), ("after", self.after))
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,10 +90,12 @@ class ParameterErrors:
     before: Array
     after: Array
 
-    @staticmethod
-    def stats(values: Array) -> tuple[float, float]:
-        """(max |e|, RMS) [m] of a parameter error vector."""
-        return float(np.max(np.abs(values))), float(np.sqrt(np.mean(values**2)))
+    def stats(self) -> dict[str, tuple[float, float]]:
+        """{"before": (max |e|, RMS), "after": (max |e|, RMS)} [m]."""
+        return {
+            when: (float(np.max(np.abs(e))), float(np.sqrt(np.mean(e**2))))
+            for when, e in (("before", self.before), ("after", self.after))
+        }
 
 
 def fk_validation(
@@ -154,25 +153,22 @@ def _axis_dict(values: Array) -> dict[str, float]:
 
 def validation_figures(v: Validation) -> dict[str, Any]:
     """The table figures of one validation (report units, keys like 'x_mm', 'rz_rad')."""
-    return {
-        "title": v.title,
-        "poses": int(v.before.errors.shape[0]),
-        "before": {"max": _axis_dict(v.before.max_abs), "rms": _axis_dict(v.before.rms)},
-        "after": {"max": _axis_dict(v.after.max_abs), "rms": _axis_dict(v.after.rms)},
-    }
+    out: dict[str, Any] = {"title": v.title, "poses": int(v.before.errors.shape[0])}
+    for when, e in v.pairs():
+        out[when] = {"max": _axis_dict(e.max_abs), "rms": _axis_dict(e.rms)}
+    return out
 
 
 def parameter_figures(e: ParameterErrors) -> dict[str, Any]:
     """Parameter error figures (report unit mm) before and after."""
     out: dict[str, Any] = {"model": e.model, "unit": PARAMETER_UNIT}
-    for key, values in (("before", e.before), ("after", e.after)):
-        mx, rms = ParameterErrors.stats(values)
-        out[key] = {"max": mx * 1e3, "rms": rms * 1e3}
+    for when, (mx, rms) in e.stats().items():
+        out[when] = {"max": mx * 1e3, "rms": rms * 1e3}
     return out
 
 
 def _row(label: str, values: Array) -> str:
-    return f"{label:<12}" + "".join(f"{v:>12.3e}" for v in values * _TO_REPORT)
+    return f"{label:<12}" + "".join(f"{v:>12.3e}" for v in values)
 
 
 def format_table(validations: tuple[Validation, ...], params: ParameterErrors) -> str:
@@ -188,15 +184,12 @@ def format_table(validations: tuple[Validation, ...], params: ParameterErrors) -
     for v in validations:
         lines.append(f"Pose error, {v.title} ({v.before.errors.shape[0]} poses)")
         lines.append(header)
-        lines.append(_row("before max", v.before.max_abs))
-        lines.append(_row("before rms", v.before.rms))
-        lines.append(_row("after max", v.after.max_abs))
-        lines.append(_row("after rms", v.after.rms))
+        for when, e in v.pairs():
+            lines.append(_row(f"{when} max", e.max_abs * _TO_REPORT))
+            lines.append(_row(f"{when} rms", e.rms * _TO_REPORT))
         lines.append("")
-    b_max, b_rms = ParameterErrors.stats(params.before)
-    a_max, a_rms = ParameterErrors.stats(params.after)
     lines.append(f"Parameter error vs hidden truth ({params.model} parameters) [mm]")
     lines.append(f"{'':<12}{'max':>12}{'rms':>12}")
-    lines.append(f"{'before':<12}{b_max * 1e3:>12.3e}{b_rms * 1e3:>12.3e}")
-    lines.append(f"{'after':<12}{a_max * 1e3:>12.3e}{a_rms * 1e3:>12.3e}")
+    for when, stats in params.stats().items():
+        lines.append(_row(when, np.array(stats) * 1e3))
     return "\n".join(lines) + "\n"
