@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from typing import TextIO
+from collections.abc import Callable
+from typing import TextIO, TypeVar
 
 from bench.executors import ExecutorSpec
 from bench.progress import Progress
@@ -11,23 +12,25 @@ from bench.sweep import SIMULATORS, SweepConfig, SweepOutcome, log_levels, run_s
 from bench.workspace import Workspace
 from calib.errors import CalibError, InputError
 
-
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated numbers, got {text!r}"
-        ) from None
+T = TypeVar("T")
 
 
-def _ints(text: str) -> tuple[int, ...]:
-    try:
-        return tuple(int(v) for v in text.split(",") if v.strip())
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated integers, got {text!r}"
-        ) from None
+def _comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T, ...]]:
+    """argparse type: comma-separated values of `kind` (`what` names them in the error)."""
+
+    def parse(text: str) -> tuple[T, ...]:
+        try:
+            return tuple(kind(v) for v in text.split(",") if v.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated {what}, got {text!r}"
+            ) from None
+
+    return parse
+
+
+_floats = _comma_list(float, "numbers")
+_ints = _comma_list(int, "integers")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -129,10 +132,14 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
         stderr.write(f"error: {exc}\n")
         return 2
     stdout.write(format_table(outcome) + "\n")
-    rate = outcome.ran / outcome.trial_seconds if outcome.trial_seconds > 0 else float("nan")
+    rate = (
+        f": {outcome.ran / outcome.trial_seconds:.3g} trials/s"
+        if outcome.ran and outcome.trial_seconds > 0
+        else ""
+    )
     stdout.write(
         f"{outcome.ran} trials run ({outcome.resumed} resumed from the journal) on "
-        f"{outcome.executor}: {rate:.3g} trials/s\n"
+        f"{outcome.executor}{rate}\n"
         f"wrote {outcome.paths.json}, {outcome.paths.csv}, {outcome.paths.rrd}\n"
     )
     return 0
