@@ -467,6 +467,7 @@ def record_sweep(path: str | os.PathLike[str], config: Any, rows: list[dict[str,
     rec.save(tmp, default_blueprint=_sweep_blueprint(pose_counts))
     try:
         rec.log("log/sweep_config", rr.TextLog(json.dumps(config.to_dict(), indent=2)), static=True)
+        bounds_logged: set[tuple[str, int]] = set()
         for row in rows:
             rec.reset_time()
             x = round(1000 * math.log10(row["sigma_position"]))
@@ -474,7 +475,9 @@ def record_sweep(path: str | os.PathLike[str], config: Any, rows: list[dict[str,
             base = f"sweep/n{row['n_poses']}"
             name = row["estimator"]
             rec.log(f"{base}/rmse/{name}", rr.Scalars(math.log10(row["rmse"])))
-            rec.log(f"{base}/rmse/bound", rr.Scalars(math.log10(row["bound_std"])))
+            if (base, x) not in bounds_logged:  # the bound is shared by the estimators' rows
+                bounds_logged.add((base, x))
+                rec.log(f"{base}/rmse/bound", rr.Scalars(math.log10(row["bound_std"])))
             rec.log(f"{base}/z_rms/{name}", rr.Scalars(row["z_rms"]))
             rec.log(f"{base}/validation/{name}", rr.Scalars(math.log10(row["val_position_rms"])))
         rec.flush()

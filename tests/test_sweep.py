@@ -150,11 +150,10 @@ def test_gls_attains_the_bound_in_a_sweep(tmp_path: Path) -> None:
         assert row["val_position_rms"] < 100 * row["sigma_position"]
     rows, timelines = read_rows(tmp_path / "sweep.rrd")
     assert "log10_sigma_position_mdec" in timelines
-    # One point per level: each estimator's RMSE, z RMS and validation, the bound twice.
-    for name in ("paper", "gls"):
-        for series in ("rmse", "z_rms", "validation"):
+    # One point per level: each estimator's RMSE, z RMS and validation, and the bound.
+    for name in ("paper", "gls", "bound"):
+        for series in ("rmse", "z_rms", "validation") if name != "bound" else ("rmse",):
             assert rows[f"/sweep/n60/{series}/{name}"] == 2
-    assert rows["/sweep/n60/rmse/bound"] == 4
 
 
 def test_mujoco_scene_matches_the_true_kinematics() -> None:
