@@ -21,6 +21,7 @@ from calib.errors import InputError
 from calib.geometry import check_model, default_design
 from calib.geometry_io import design_to_dict
 from calib.noise import PoseNoise
+from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
 # Seed-key namespaces: what a draw is for, so draws never collide or depend on order.
@@ -79,13 +80,12 @@ class SweepConfig:
             raise InputError(f"sweep sigma_positions: need positive values, got {levels!r}")
         object.__setattr__(self, "sigma_positions", levels)
         object.__setattr__(self, "poses", tuple(int(n) for n in self.poses))
-        if not (math.isfinite(self.rotation_per_position) and self.rotation_per_position > 0):
-            raise InputError("sweep rotation_per_position: must be > 0 rad/m")
-        if not (math.isfinite(self.sigma_encoder) and self.sigma_encoder >= 0):
-            raise InputError("sweep sigma_encoder: must be >= 0 m")
+        require_positive("SweepConfig", "rotation_per_position", self.rotation_per_position)
+        require_nonnegative("SweepConfig", "sigma_encoder", self.sigma_encoder)
         for name in ("trials", "draws", "validation_poses"):
-            if getattr(self, name) < 1:
-                raise InputError(f"sweep {name}: must be >= 1, got {getattr(self, name)!r}")
+            require_positive_int("SweepConfig", name, getattr(self, name))
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise InputError(f"SweepConfig.seed: must be a whole number >= 0, got {self.seed!r}")
         check_model(self.model)
         need = 7 if self.model == 42 else 6
         if not self.poses or min(self.poses) < need:
