@@ -1,10 +1,12 @@
 """Sweep throughput: trials per second, serial and on all local cores, in the same run.
 
-    python benchmarks/bench_sweep.py [--trials 40] [--workers N]
+    python benchmarks/bench_sweep.py [--trials 100] [--workers N]
 
 Both runs do the same trials (same seed) into fresh folders, and their tables are checked
-to be identical, so the speed-up is of the same work. Process start-up is included in
-the parallel time, as a user sees it.
+to be identical, so the speed-up is of the same work. Process start-up (about a second:
+each spawned worker imports numpy, scipy and calib) is included in the parallel time, as
+a user sees it, so small sweeps gain little: at 40 trials per level the pool only broke
+even on this 2-core machine, at 100 it ran 1.8x faster.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from bench.sweep import SweepConfig, run_sweep
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--trials", type=int, default=40)
+    parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args()
     config = SweepConfig(
