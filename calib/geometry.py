@@ -43,10 +43,11 @@ def _vectors(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
 
 
 def _check_distinct(name: str, joints: Array) -> None:
-    for i in range(N_LEGS):
-        for j in range(i + 1, N_LEGS):
-            if np.linalg.norm(joints[i] - joints[j]) < _MIN_JOINT_SEPARATION:
-                raise DesignError(f"{name}: joints of legs {i + 1} and {j + 1} coincide")
+    d = joints[:, None, :] - joints[None, :, :]
+    close = np.argwhere(np.triu(np.einsum("ijk,ijk->ij", d, d) < _MIN_JOINT_SEPARATION**2, 1))
+    if close.size:
+        i, j = (int(k) for k in close[0])  # the first pair in (i, j) order
+        raise DesignError(f"{name}: joints of legs {i + 1} and {j + 1} coincide")
 
 
 @dataclass(frozen=True, eq=False)
