@@ -29,9 +29,18 @@ Array = NDArray[np.float64]
 
 def residual_covariance(design: Design, p: ArrayLike, R: ArrayLike, noise: PoseNoise) -> Array:
     """C_j = J_x Sigma_pose J_x^T + sigma_q^2 I (n, 6, 6) [m^2] at poses p (n, 3), R (n, 3, 3)."""
-    Jx = inverse_jacobian(design, p, R)
-    S = noise.pose_covariance()
-    C: Array = np.einsum("nik,kl,njl->nij", Jx, S, Jx)
+    return covariance_from_inverse_jacobian(inverse_jacobian(design, p, R), noise)
+
+
+def covariance_from_inverse_jacobian(Jx: Array, noise: PoseNoise) -> Array:
+    """C_j (n, 6, 6) [m^2] from inverse Jacobians J_x (n, 6, 6) (rows [u_i, R a_i x u_i]).
+
+    Sigma_pose is diagonal (sp^2 on dp, sr^2 on dphi), so C = sp^2 U U^T + sr^2 W W^T
+    + sq^2 I with U, W the two column blocks of J_x.
+    """
+    U, W = Jx[..., :3], Jx[..., 3:]
+    C: Array = noise.sigma_position**2 * (U @ np.swapaxes(U, -1, -2))
+    C += noise.sigma_rotation**2 * (W @ np.swapaxes(W, -1, -2))
     C += noise.sigma_encoder**2 * np.eye(6)[None]
     return C
 

@@ -13,11 +13,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.fisher import inverse_from_whitened, residual_covariance, whitening
-from calib.geometry import Design, Model, check_model, parameter_names
+from calib.fisher import covariance_from_inverse_jacobian, inverse_from_whitened, whitening
+from calib.geometry import N_LEGS, Design, Model, check_model, parameter_names
 from calib.identifiability import check_rank
 from calib.identify import SolverOptions, check_distinct_poses
-from calib.kinematics import residual_jacobian, residuals
+from calib.kinematics import cross3, platform_joints_in_base, vector_norms
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.result import IdentificationResult, IterationRecord
@@ -30,14 +30,33 @@ def whitened_problem(
     measurements: Measurements,
     noise: PoseNoise,
     model: Model,
+    rotations: Array | None = None,
 ) -> tuple[Array, Array, Array]:
-    """Residuals r (n, 6) [m], whitened residuals (n, 6) and whitened Jacobian (n, 6, model)."""
-    p, R, q = measurements.positions, measurements.rotations, measurements.encoders
-    r = residuals(design, p, R, q)
-    J = residual_jacobian(design, p, R, model)
-    L = whitening(residual_covariance(design, p, R, noise))
-    w = np.asarray(np.linalg.solve(L, r[..., None])[..., 0], dtype=float)
-    W = np.asarray(np.linalg.solve(L, J), dtype=float)
+    """Residuals r (n, 6) [m], whitened residuals (n, 6) and whitened Jacobian (n, 6, model).
+
+    `rotations` (n, 3, 3) of the measured quaternions may be passed to skip recomputing
+    them each iteration. The leg vectors are formed once for the residual, both Jacobians
+    and the covariance. Leg i's Jacobian row is non-zero in its own chain only, so
+    L^-1 J_theta is the outer product of column i of L^-1 with that row, chain by chain.
+    """
+    p, q = measurements.positions, measurements.encoders
+    R = measurements.rotations if rotations is None else rotations
+    Ra = platform_joints_in_base(design, R)
+    legs = Ra - design.base_joints[None]
+    legs += p[:, None, :]
+    lengths = vector_norms(legs)
+    r: Array = q - (lengths - design.leg_offsets[None, :])
+    u = legs / lengths[..., None]
+    Jx = np.concatenate([u, cross3(Ra, u)], axis=-1)
+    L = whitening(covariance_from_inverse_jacobian(Jx, noise))
+    Linv = np.linalg.inv(L)  # (n, 6, 6) lower triangular
+    w: Array = np.einsum("nij,nj->ni", Linv, r)
+    blocks = np.concatenate([-(u @ R), u], axis=-1)  # (n, 6, 6): dr_i / d(a_i, b_i)
+    n = len(measurements)
+    W = np.zeros((n, N_LEGS, model))
+    W[..., :36] = (Linv[..., None] * blocks[:, None, :, :]).reshape(n, N_LEGS, 36)
+    if model == 42:
+        W[..., 36:] = Linv  # dr_i / dL0_i = 1
     return r, w, W
 
 
@@ -60,15 +79,18 @@ def gauss_newton(
     theta = nominal.to_theta(model)
     trace: list[IterationRecord] = []
     status = "max_iterations"
+    R = measurements.rotations
     for it in range(1, options.max_iter + 1):
-        r, w, W = whitened_problem(design, measurements, noise, model)
+        r, w, W = whitened_problem(design, measurements, noise, model, R)
         if sqrt_w is not None:
             w = w * sqrt_w
             W = W * sqrt_w[..., None]
         A = W.reshape(-1, model)
         if it == 1:
             check_rank(A, names, "measurements (joint GLS)")
-        step = np.linalg.lstsq(A, -w.reshape(-1), rcond=None)[0]
+        # Full column rank is checked above, so QR solves the step as accurately as lstsq.
+        Q, Rf = np.linalg.qr(A)
+        step = np.linalg.solve(Rf, -(Q.T @ w.reshape(-1)))
         step_norm = float(np.linalg.norm(step))
         trace.append(
             IterationRecord(it, float(np.sqrt(np.mean(r**2))), step_norm, float(np.sum(w**2)))

@@ -39,11 +39,14 @@ def check_rank(J: Array, names: tuple[str, ...], where: str) -> Array:
             f"{where}: {m} residuals cannot identify {p} parameters ({', '.join(names)}); "
             f"measure at least {p} distinct poses"
         )
-    _, s, Vt = np.linalg.svd(J, full_matrices=False)
-    if not np.all(np.isfinite(s)) or s[0] == 0:
+    if not np.all(np.isfinite(J)):
+        raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
+    s = np.linalg.svd(J, compute_uv=False)  # the singular vectors only when needed
+    if s[0] == 0:
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
     lost = np.flatnonzero(s < RANK_TOLERANCE * s[0])
     if lost.size:
+        _, s, Vt = np.linalg.svd(J, full_matrices=False)
         dirs = "; ".join(describe_direction(Vt[k], names) for k in lost)
         raise IdentifiabilityError(
             f"{where}: {lost.size} unidentifiable parameter direction(s): {dirs} "
