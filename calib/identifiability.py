@@ -41,7 +41,7 @@ def check_rank(J: Array, names: tuple[str, ...], where: str) -> Array:
         )
     if not np.all(np.isfinite(J)):
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
-    s = np.linalg.svd(J, compute_uv=False)  # the singular vectors only when needed
+    s: Array = np.asarray(np.linalg.svd(J, compute_uv=False), dtype=np.float64)  # no vectors yet
     if s[0] == 0:
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
     lost = np.flatnonzero(s < RANK_TOLERANCE * s[0])
