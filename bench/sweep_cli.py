@@ -37,28 +37,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """The sweep's options (registered in bench.cli SUBCOMMANDS)."""
     p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
     levels = p.add_mutually_exclusive_group(required=True)
-    levels.add_argument("--sigma-pos", type=_floats, help="position sigmas [m], e.g. 1e-6,1e-5")
     levels.add_argument(
-        "--sigma-pos-range",
+        "--noise-pos",
+        type=_floats,
+        metavar="LIST",
+        help="tracker position sigmas [m], e.g. 1e-6,1e-5",
+    )
+    levels.add_argument(
+        "--noise-pos-range",
         nargs=3,
         metavar=("FIRST", "LAST", "COUNT"),
-        help="log-spaced position sigmas [m]: first, last, count",
+        help="log-spaced tracker position sigmas [m]: first, last, count",
     )
     p.add_argument(
         "--rot-per-pos",
         type=float,
         default=5.0,
-        help="orientation sigma per position sigma [rad/m] (5 = 5 urad per um; default)",
+        help="tracker orientation sigma per position sigma [rad/m] (default 5: 5 urad per um)",
     )
-    p.add_argument("--sigma-enc", type=float, default=0.0, help="encoder sigma [m] (default 0)")
+    p.add_argument("--noise-enc", type=float, default=0.0, help="encoder sigma [m] (default 0)")
     p.add_argument("--trials", type=int, default=20, help="trials per level (default 20)")
     p.add_argument("--poses", type=_ints, default=(60,), help="numbers of poses, e.g. 30,60")
     p.add_argument("--draws", type=int, default=1, help="hidden-error draws (default 1)")
     p.add_argument("--validation-poses", type=int, default=20)
     p.add_argument("--model", type=int, choices=(36, 42), default=36)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--joint-sigma", type=float, default=1e-3, help="hidden joint errors [m]")
-    p.add_argument("--offset-sigma", type=float, default=0.0, help="hidden L0 errors [m] (42)")
+    p.add_argument(
+        "--joint-error", type=float, default=1e-3, help="std of the hidden joint errors [m]"
+    )
+    p.add_argument(
+        "--offset-error", type=float, default=0.0, help="std of the hidden L0 errors [m] (42)"
+    )
     p.add_argument("--translation", type=float, default=Workspace().translation, help="[m]")
     p.add_argument("--rotation", type=float, default=Workspace().rotation, help="[rad]")
     p.add_argument("--simulator", choices=SIMULATORS, default="mujoco")
@@ -70,30 +79,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:
     """The SweepConfig of parsed arguments (raises InputError on bad values)."""
-    if args.sigma_pos_range:
-        first, last, count = args.sigma_pos_range
+    if args.noise_pos_range:
+        first, last, count = args.noise_pos_range
         try:
             levels = log_levels(float(first), float(last), int(count))
         except ValueError:
             raise InputError(
-                "--sigma-pos-range: expected FIRST LAST COUNT, got "
-                + " ".join(args.sigma_pos_range)
+                "--noise-pos-range: expected FIRST LAST COUNT, got "
+                + " ".join(args.noise_pos_range)
             ) from None
     else:
-        levels = args.sigma_pos
+        levels = args.noise_pos
     workspace = Workspace(translation=args.translation, rotation=args.rotation)
     return SweepConfig(
         sigma_positions=levels,
         rotation_per_position=args.rot_per_pos,
-        sigma_encoder=args.sigma_enc,
+        sigma_encoder=args.noise_enc,
         trials=args.trials,
         poses=args.poses,
         draws=args.draws,
         validation_poses=args.validation_poses,
         model=args.model,
         seed=args.seed,
-        joint_sigma=args.joint_sigma,
-        offset_sigma=args.offset_sigma,
+        joint_sigma=args.joint_error,
+        offset_sigma=args.offset_error,
         workspace=workspace,
         simulator=args.simulator,
     )

@@ -47,7 +47,7 @@ def test_identical_tables_serial_all_local_cores_and_a_dask_cluster(tmp_path: Pa
     ):
         out, err = io.StringIO(), io.StringIO()
         argv = [
-            *("sweep", "--out", str(tmp_path / "dask"), "--sigma-pos", "1e-6,1e-5"),
+            *("sweep", "--out", str(tmp_path / "dask"), "--noise-pos", "1e-6,1e-5"),
             *("--trials", "3", "--poses", "30", "--simulator", "analytic", "--chunk", "3"),
             *("--dask", cluster.scheduler_address),
         ]
@@ -167,20 +167,20 @@ def test_mujoco_scene_matches_the_true_kinematics() -> None:
 def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
     out, err = io.StringIO(), io.StringIO()
     args = [
-        *("sweep", "--out", str(tmp_path), "--sigma-pos-range", "1e-6", "1e-5", "2"),
+        *("sweep", "--out", str(tmp_path), "--noise-pos-range", "1e-6", "1e-5", "2"),
         *("--trials", "2", "--poses", "30", "--simulator", "analytic", "--executor", "serial"),
     ]
     assert bench_main(args, out, err) == 0
     doc = json.loads((tmp_path / "sweep.json").read_text())
     assert [r["estimator"] for r in doc["rows"]] == ["paper", "gls"] * 2
     assert "trials/s" in out.getvalue()
-    bad = ["sweep", "--out", str(tmp_path / "b"), "--sigma-pos=-1e-6", "--executor", "serial"]
+    bad = ["sweep", "--out", str(tmp_path / "b"), "--noise-pos=-1e-6", "--executor", "serial"]
     err = io.StringIO()
     assert bench_main(bad, io.StringIO(), err) == 2
     assert err.getvalue().count("\n") == 1 and "sigma_positions" in err.getvalue()
     assert not (tmp_path / "b" / "sweep.csv").exists()
     err = io.StringIO()
-    zero = ["sweep", "--out", str(tmp_path / "z"), "--sigma-pos", "1e-6", "--trials", "0"]
+    zero = ["sweep", "--out", str(tmp_path / "z"), "--noise-pos", "1e-6", "--trials", "0"]
     assert bench_main(zero, io.StringIO(), err) == 2
     assert err.getvalue() == "error: SweepConfig.trials: must be a positive integer, got 0\n"
     assert not (tmp_path / "z").exists()
