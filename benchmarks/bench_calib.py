@@ -3,12 +3,15 @@
     python benchmarks/bench_calib.py [--poses 10000] [--repeat 5] [--seed 0]
 
 Figures, not tests: each line gives our time, the scipy baseline's, their ratio, and the
-target where the issue sets one. Run from the repository root.
+target where the issue sets one. Run from the repository root. On a loaded machine,
+multi-threaded OpenBLAS makes small LAPACK calls (the (600, 36) QR of identification)
+erratic, up to 10x slower: `OPENBLAS_NUM_THREADS=1` gives stable figures for both sides.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -22,6 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calib.fk import forward_kinematics, home_pose
 from calib.geometry import Design, default_design
+from calib.gls import identify_gls, whitened_problem
 from calib.identify import identify_paper
 from calib.kinematics import (
     inverse_jacobian,
@@ -32,6 +36,7 @@ from calib.kinematics import (
     residuals,
 )
 from calib.measurements import Measurements
+from calib.noise import PoseNoise, sample_measurements
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 Array = NDArray[np.float64]
@@ -163,6 +168,44 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
     )
 
 
+def bench_gls(design: Design, n: int, repeat: int, rng: np.random.Generator) -> None:
+    truth = design.with_theta(design.to_theta(36) + rng.normal(0, 3e-4, 36))
+    p, R = poses(design, n, rng)
+    noise = PoseNoise(10e-6, 50e-6, 0.0)  # the bench's default tracker
+    m = sample_measurements(p, R, inverse_kinematics(truth, p, R), noise, rng)
+    Rm = m.rotations
+    result = identify_gls(design, m, 36, noise)
+    ours = best_time(lambda: identify_gls(design, m, 36, noise), repeat * 10)
+
+    # The same whitened problem: residuals whitened by C_j evaluated at the current theta,
+    # Jacobian L^-1 J_theta (the weights' own derivative left out, as in ours).
+    def fun(theta: Array) -> Array:
+        return whitened_problem(design.with_theta(theta), m, noise, 36, Rm)[1].ravel()
+
+    def jac(theta: Array) -> Array:
+        return whitened_problem(design.with_theta(theta), m, noise, 36, Rm)[2].reshape(-1, 36)
+
+    def scipy() -> Array:
+        sol = least_squares(
+            fun, design.to_theta(36), jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
+        )
+        out: Array = sol.x
+        return out
+
+    base = best_time(scipy, repeat * 2)
+    diff = np.abs(scipy() - result.theta).max()
+    std = float(np.min(result.parameter_std))
+    row(
+        f"GLS 36 params, {n} poses",
+        ours,
+        base,
+        f"least_squares lm, same whitened problem (|dtheta| {diff:.1e} m,"
+        f" {diff / std:.1e} of the smallest std)",
+        "-",
+        "",
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=10_000, help="poses for IK and FK")
@@ -172,11 +215,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     design = default_design()
-    print(f"calib benchmarks (seed {args.seed}); ratio = scipy time / our time")
+    blas = os.environ.get("OPENBLAS_NUM_THREADS", "unset (all cores)")
+    print(f"calib benchmarks (seed {args.seed}, OPENBLAS_NUM_THREADS {blas});")
+    print("ratio = scipy time / our time")
     print(f"{'problem':<34} {'ours':>13} {'scipy':>15} {'ratio':>9}  {'target':<22} met")
     bench_ik_jacobian(design, args.poses, args.repeat, rng)
     bench_fk(design, args.poses, args.repeat, rng)
     bench_identify(design, args.id_poses, args.repeat, rng)
+    bench_gls(design, args.id_poses, args.repeat, rng)
     return 0
 
 
