@@ -42,9 +42,9 @@ def _ensure_env() -> Path:
     return python
 
 
-def _run(cmd: list[str]) -> int:
+def _run(cmd: list[str], env: dict[str, str] | None = None) -> int:
     print("dev.py: $ " + " ".join(cmd[2:] if cmd[1] == "-m" else cmd), flush=True)
-    return subprocess.run(cmd, cwd=ROOT).returncode
+    return subprocess.run(cmd, cwd=ROOT, env=env).returncode
 
 
 def main(argv: list[str]) -> int:
@@ -55,6 +55,9 @@ def main(argv: list[str]) -> int:
     job, rest = argv[0], argv[1:]
     if job == "run":
         return _run([python, "-m", "bench", "run", *rest])
+    # The tests' matrices are small (at most a few hundred rows): BLAS threads only
+    # oversubscribe the cores that the tests' process pools and Dask workers also use.
+    test_env = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
     steps = [
         [python, "-m", "ruff", "check", "."],
         [python, "-m", "ruff", "format", "--check", "."],
@@ -62,7 +65,7 @@ def main(argv: list[str]) -> int:
         [python, "-m", "pytest", *rest],
     ]
     for step in steps:
-        code = _run(step)
+        code = _run(step, test_env)
         if code != 0:
             return code
     return 0
