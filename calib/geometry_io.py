@@ -16,6 +16,7 @@ from typing import Any
 from calib.atomic import atomic_write_text
 from calib.errors import DesignError, InputError
 from calib.geometry import N_LEGS, Design
+from calib.textfile import read_json
 
 
 def design_to_dict(design: Design) -> dict[str, Any]:
@@ -63,27 +64,6 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
         return Design(b, a, L0, stroke)
     except DesignError as exc:
         raise InputError(f"{source}: {exc}") from None
-
-
-def read_json(path: str | Path) -> Any:
-    """Parse a JSON file; unreadable or malformed files raise InputError naming the file."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    if not text.strip():
-        raise InputError(f"{path}: empty file")
-    try:
-        return json.loads(text, parse_constant=_reject_constant)
-    except ValueError as exc:
-        raise InputError(f"{path}: invalid JSON ({exc})") from None
-
-
-def _reject_constant(name: str) -> float:
-    raise ValueError(f"non-finite number {name} is not allowed")
 
 
 def read_design(path: str | Path) -> Design:

@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.rotations import quat_to_matrix
+from calib.textfile import read_json, read_text
 
 Array = NDArray[np.float64]
 COLUMNS: tuple[str, ...] = (
@@ -120,13 +121,7 @@ def _cell(path: Path, line: int, column: str, text: str) -> float:
 def read_csv(path: str | Path) -> Measurements:
     """Read a measurement CSV (and its sidecar metadata if present), validating every cell."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not a UTF-8 text file") from None
-    rows = list(csv.reader(io.StringIO(text)))
+    rows = list(csv.reader(io.StringIO(read_text(path))))
     if not rows or not any(c.strip() for c in rows[0]):
         raise InputError(f"{path}: empty file, expected a header with columns {','.join(COLUMNS)}")
     header = [c.strip() for c in rows[0]]
@@ -178,10 +173,7 @@ def _data_line(rows: list[list[str]], index: int) -> int:
 def _read_metadata(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
-    try:
-        meta = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(f"{path}: unreadable metadata JSON ({exc})") from None
+    meta = read_json(path)
     if not isinstance(meta, dict):
         raise InputError(f"{path}: metadata must be a JSON object")
     return meta
