@@ -134,6 +134,13 @@ def bench_fk(design: Design, n: int, repeat: int, rng: np.random.Generator) -> N
     print(f"{'  (our rate)':<34} {rate:>10.3g} poses/s")
 
 
+def scipy_lm(fun: Callable[[Array], Array], jac: Callable[[Array], Array], x0: Array) -> Array:
+    """scipy's Levenberg-Marquardt to round-off (tolerances 1e-15): the baseline solver."""
+    sol = least_squares(fun, x0, jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    out: Array = sol.x
+    return out
+
+
 def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator) -> None:
     truth = design.with_theta(design.to_theta(36) + rng.normal(0, 3e-4, 36))
     p, R = poses(design, n, rng)
@@ -150,11 +157,7 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
         return J.reshape(-1, 36)
 
     def scipy() -> Array:
-        sol = least_squares(
-            fun, design.to_theta(36), jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
-        )
-        out: Array = sol.x
-        return out
+        return scipy_lm(fun, jac, design.to_theta(36))
 
     base = best_time(scipy, repeat * 2)
     diff = np.abs(scipy() - result.theta).max()
@@ -186,11 +189,7 @@ def bench_gls(design: Design, n: int, repeat: int, rng: np.random.Generator) -> 
         return whitened_problem(design.with_theta(theta), m, noise, 36, Rm)[2].reshape(-1, 36)
 
     def scipy() -> Array:
-        sol = least_squares(
-            fun, design.to_theta(36), jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15
-        )
-        out: Array = sol.x
-        return out
+        return scipy_lm(fun, jac, design.to_theta(36))
 
     base = best_time(scipy, repeat * 2)
     diff = np.abs(scipy() - result.theta).max()
