@@ -12,16 +12,14 @@ line to stderr and exit with code 2, and no output file is written.
 from __future__ import annotations
 
 import argparse
-import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from calib.cli import StreamParser, positive_int, sigma
-from calib.errors import CalibError, InputError
+from calib.cli import Handler, StreamParser, positive_int, run_cli, sigma
+from calib.errors import InputError
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
-Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]
 
 
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
@@ -153,22 +151,14 @@ def build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     return parser
 
 
+def _dispatch(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    return SUBCOMMANDS[args.command][2](args, out, err)
+
+
 def main(
     argv: Sequence[str] | None = None,
     stdout: TextIO | None = None,
     stderr: TextIO | None = None,
 ) -> int:
     """Run the command line; returns the exit code (0 ok, 2 user error)."""
-    out = sys.stdout if stdout is None else stdout
-    err = sys.stderr if stderr is None else stderr
-    parser = build_parser(out, err)
-    try:
-        args = parser.parse_args(None if argv is None else list(argv))
-    except SystemExit as exc:
-        return int(exc.code) if isinstance(exc.code, int) else 2
-    handler = SUBCOMMANDS[args.command][2]
-    try:
-        return handler(args, out, err)
-    except CalibError as exc:
-        err.write(f"error: {' '.join(str(exc).split())}\n")
-        return 2
+    return run_cli(build_parser, _dispatch, argv, stdout, stderr)

@@ -4,13 +4,21 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable
+from pathlib import Path
 from typing import TextIO, TypeVar
 
 from bench.executors import ExecutorSpec
 from bench.progress import Progress
-from bench.sweep import SIMULATORS, SweepConfig, SweepOutcome, log_levels, run_sweep
+from bench.sweep import (
+    SIMULATORS,
+    SweepConfig,
+    SweepOutcome,
+    SweepPaths,
+    log_levels,
+    run_sweep,
+)
 from bench.workspace import Workspace
-from calib.errors import CalibError, InputError
+from calib.errors import InputError
 
 T = TypeVar("T")
 
@@ -126,20 +134,24 @@ def format_table(outcome: SweepOutcome) -> str:
 
 
 def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
-    """Run the sweep; 0 on success, 2 on a user error (one line on stderr)."""
+    """Run the sweep; 0 on success, 130 when interrupted (finished trials are kept).
+
+    User errors raise CalibError, which bench.cli turns into one line and exit code 2.
+    """
+    config = config_from_args(args)
+    kind = "dask" if args.dask else args.executor
+    executor = ExecutorSpec(kind, args.workers, args.dask).build()
     try:
-        config = config_from_args(args)
-        kind = "dask" if args.dask else args.executor
-        executor = ExecutorSpec(kind, args.workers, args.dask).build()
-        try:
-            outcome = run_sweep(
-                config, args.out, executor, Progress(stderr), chunk=max(1, args.chunk)
-            )
-        finally:
-            executor.close()
-    except CalibError as exc:
-        stderr.write(f"error: {exc}\n")
-        return 2
+        outcome = run_sweep(config, args.out, executor, Progress(stderr), chunk=max(1, args.chunk))
+    except KeyboardInterrupt:
+        journal = SweepPaths.in_folder(Path(args.out)).journal
+        stderr.write(
+            f"\ninterrupted: finished trials are kept in {journal}; "
+            "run the same command again to resume\n"
+        )
+        return 130
+    finally:
+        executor.close()
     stdout.write(format_table(outcome) + "\n")
     rate = (
         f": {outcome.ran / outcome.trial_seconds:.3g} trials/s"

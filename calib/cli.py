@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import NoReturn, TextIO, cast
 
 from calib.errors import CalibError
@@ -118,23 +118,44 @@ def _identify(args: argparse.Namespace, out: TextIO) -> None:
     )
 
 
+Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]
+
+
+def run_cli(
+    build_parser: Callable[[TextIO, TextIO], argparse.ArgumentParser],
+    handle: Handler,
+    argv: Sequence[str] | None,
+    stdout: TextIO | None,
+    stderr: TextIO | None,
+) -> int:
+    """Parse, handle, and turn a CalibError into one `error: ...` line and exit code 2.
+
+    Shared by the project's command lines (calib, bench); streams default to sys's.
+    """
+    out = sys.stdout if stdout is None else stdout
+    err = sys.stderr if stderr is None else stderr
+    parser = build_parser(out, err)
+    try:
+        args = parser.parse_args(None if argv is None else list(argv))
+    except SystemExit as exc:
+        return int(exc.code) if isinstance(exc.code, int) else 2
+    try:
+        return handle(args, out, err)
+    except CalibError as exc:
+        err.write(f"error: {' '.join(str(exc).split())}\n")
+        return 2
+
+
+def _handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    if args.command == "identify":
+        _identify(args, out)
+    return 0
+
+
 def main(
     argv: Sequence[str] | None = None,
     stdout: TextIO | None = None,
     stderr: TextIO | None = None,
 ) -> int:
     """Run the command line; returns the exit code (0 ok, 2 user error)."""
-    out = sys.stdout if stdout is None else stdout
-    err = sys.stderr if stderr is None else stderr
-    parser = _build_parser(out, err)
-    try:
-        args = parser.parse_args(None if argv is None else list(argv))
-    except SystemExit as exc:
-        return int(exc.code) if isinstance(exc.code, int) else 2
-    try:
-        if args.command == "identify":
-            _identify(args, out)
-    except CalibError as exc:
-        err.write(f"error: {' '.join(str(exc).split())}\n")
-        return 2
-    return 0
+    return run_cli(_build_parser, _handle, argv, stdout, stderr)

@@ -60,9 +60,9 @@ def resolve_noise(
 ) -> NoiseChoice:
     """Each sigma from its option if given, else from the metadata, else from ASSUMED_NOISE.
 
-    A noise that cannot weight the residuals (all pose sigmas zero and ideal encoders:
-    noise-free data) is replaced by ASSUMED_NOISE, and the origin says so: on exact data
-    every positive weighting gives the same exact solution.
+    Recorded metadata that cannot weight the residuals (a noise-free bench run) is replaced
+    by ASSUMED_NOISE, and the origin says so: on exact data every positive weighting gives
+    the same exact solution. Options that cannot weight raise CalibError.
     """
     recorded = noise_from_metadata(measurements.metadata, source)
     base, origin = (ASSUMED_NOISE, "assumed") if recorded is None else (recorded, "metadata")
@@ -75,6 +75,12 @@ def resolve_noise(
     noise = dataclasses.replace(base, **overrides)
     if overrides:
         origin = "options" if len(overrides) == 3 else f"options and {origin}"
+    if not noise.can_weight and overrides:
+        raise CalibError(
+            f"noise options: {noise.describe()} cannot weight residuals; give a positive "
+            "encoder sigma, or positive position and orientation sigmas (or use the paper's "
+            "unweighted method)"
+        )
     if not noise.can_weight:
         return NoiseChoice(
             ASSUMED_NOISE,

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from calib.cli import main
+from calib.errors import CalibError
 from calib.fk import home_pose
 from calib.geometry import default_design
 from calib.geometry_io import write_design
@@ -53,6 +54,8 @@ def test_noise_free_metadata_is_weighted_by_the_assumption_and_says_so() -> None
     choice = resolve_noise(m, "m.meta.json")
     assert choice.noise == ASSUMED_NOISE
     assert "cannot weight residuals" in choice.origin
+    with pytest.raises(CalibError, match=r"noise options: .* cannot weight residuals"):
+        resolve_noise(_measurements(), "m.meta.json", 0.0, 0.0, 0.0)
 
 
 def test_cli_default_is_gls_and_states_the_assumed_noise(tmp_path: Path) -> None:

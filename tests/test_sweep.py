@@ -184,3 +184,34 @@ def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
     assert bench_main(zero, io.StringIO(), err) == 2
     assert err.getvalue() == "error: SweepConfig.trials: must be a positive integer, got 0\n"
     assert not (tmp_path / "z").exists()
+
+
+def test_ctrl_c_keeps_finished_trials_and_the_same_command_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import bench.sweep_cli
+    from bench.progress import Progress
+
+    class _CtrlCAfterTwo(Progress):
+        def advance(self, count: int = 1) -> None:
+            super().advance(count)
+            self.seen = getattr(self, "seen", 0) + count
+            if self.seen >= 2:
+                raise KeyboardInterrupt
+
+    argv = [
+        *("sweep", "--noise-pos", "1e-6,1e-5", "--trials", "3", "--poses", "30"),
+        *("--simulator", "analytic", "--executor", "serial", "--chunk", "1"),
+    ]
+    assert bench_main([*argv, "--out", str(tmp_path / "ref")], io.StringIO(), io.StringIO()) == 0
+    out = tmp_path / "cut"
+    with monkeypatch.context() as patch:
+        patch.setattr(bench.sweep_cli, "Progress", _CtrlCAfterTwo)
+        err = io.StringIO()
+        assert bench_main([*argv, "--out", str(out)], io.StringIO(), err) == 130
+    assert "run the same command again to resume" in err.getvalue()
+    assert not (out / "sweep.csv").exists()
+    stdout = io.StringIO()
+    assert bench_main([*argv, "--out", str(out)], stdout, io.StringIO()) == 0
+    assert "(2 resumed from the journal)" in stdout.getvalue()
+    assert files(out) == files(tmp_path / "ref")
