@@ -7,10 +7,10 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, IdentifiabilityError
-from calib.fisher import cramer_rao_bound, ols_covariance
+from calib.fisher import cramer_rao_bound, ols_covariance, residual_covariance, whitening
 from calib.geometry import Design, Model, default_design
-from calib.gls import identify_gls
-from calib.identify import identify_paper
+from calib.gls import identify_gls, whitened_problem
+from calib.identify import SolverOptions, identify_paper
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements
 from calib.noise import PoseNoise, sample_measurements
@@ -41,11 +41,32 @@ def test_noise_free_data_gives_back_the_truth(model: Model) -> None:
     result = identify_gls(nominal, m, model, PoseNoise(1e-6, 5e-6, 1e-7))
     assert result.status == "converged"
     assert result.method == "gls"
-    # DESIGN.md bar for noise-free data.
-    assert np.max(np.abs(result.theta - true.to_theta(model))) < 1e-9
+    # Round-off floor, as for the paper's method (tests/test_identify.py): each residual
+    # carries round-off of std <= eps * 1 m (a few half-ulps of the 0.6-0.8 m leg lengths),
+    # and the solution maps a residual perturbation dr to G dr, G = (L^-1 J)^+ L^-1, so
+    # each parameter's round-off has std <= |G|_2 eps * 1 m. The gain is computed here
+    # (about 130 for 36, 520 for 42 parameters): 1e-12 m is then >= 8 of those std (the
+    # measured error is ~3e-14 m). The stopping rule adds nothing comparable: the last
+    # step is <= xtol = 1e-13 m and Gauss-Newton leaves only a second-order error behind
+    # it. (DESIGN.md's 1e-9 m is the bar for MuJoCo bench data; this is analytic data.)
+    assert result.trace[-1].step_norm <= SolverOptions().xtol
+    gain = round_off_gain(true, m, model, PoseNoise(1e-6, 5e-6, 1e-7))
+    assert 8 * gain * np.finfo(float).eps * 1.0 <= 1e-12
+    assert np.max(np.abs(result.theta - true.to_theta(model))) <= 1e-12
     costs = [r.cost for r in result.trace]
     assert costs[-1] < 1e-6 * costs[0]
     assert any("weighted by" in note for note in result.notes)
+
+
+def round_off_gain(design: Design, m: Measurements, model: Model, noise: PoseNoise) -> float:
+    """|G|_2 of the GLS map from residuals (6n,) [m] to parameters (model,) [m] at `design`."""
+    _, _, W = whitened_problem(design, m, noise, model)
+    Linv = np.linalg.inv(whitening(residual_covariance(design, m.positions, m.rotations, noise)))
+    n = len(m)
+    blocks = np.zeros((n, 6, n, 6))
+    blocks[np.arange(n), :, np.arange(n), :] = Linv
+    G = np.linalg.pinv(W.reshape(-1, model)) @ blocks.reshape(6 * n, 6 * n)
+    return float(np.linalg.norm(G, 2))
 
 
 def standardised_mse_tolerance(cov: Array, trials: int) -> float:
