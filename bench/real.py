@@ -68,12 +68,3 @@ class RealPlatform:
     def perfect(cls, design: Design) -> RealPlatform:
         """A machine built exactly to its design."""
         return cls(design, design)
-
-    def metadata(self) -> dict[str, object]:
-        """JSON-serialisable provenance (seed and error model, never the truth itself)."""
-        return {
-            "hidden_seed": self.seed,
-            "hidden_errors": None
-            if self.errors is None
-            else {"joint_sigma": self.errors.joint_sigma, "offset_sigma": self.errors.offset_sigma},
-        }

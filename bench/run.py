@@ -15,7 +15,9 @@
 
 Seeds: the master seed is expanded by numpy's SeedSequence into one child seed per
 random stream (hidden errors, calibration poses, validation poses, sensor noise); all are
-recorded in the summary and the measurement metadata.
+recorded in the summary. The measurement metadata mirrors a real machine's data: it keeps
+the sensor configuration and the calibration-pose and noise seeds, never the master or
+hidden-error seed nor the error model, from which the truth could be rebuilt.
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
 SEED_STREAMS: tuple[str, ...] = ("hidden", "calibration_poses", "validation_poses", "noise")
+# The streams a real machine's measurement file could know of (see the module docstring).
+MEASUREMENT_SEEDS: tuple[str, ...] = ("calibration_poses", "noise")
 DEFAULT_RECORDING = Path("recordings/run.rrd")
 # Joint-centre errors of a few mm give pose errors of the magnitude the paper starts from
 # (2-3 mm, 1e-3 rad before calibration). The bench's own default (HiddenErrors) is 1 mm;
@@ -308,7 +312,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         measurements.positions,
         measurements.quaternions,
         measurements.encoders,
-        {**measurements.metadata, "seeds": {"master": config.seed, **seeds}},
+        {**measurements.metadata, "seeds": {k: seeds[k] for k in MEASUREMENT_SEEDS}},
     )
     t1 = time.perf_counter()
     result = identify(nominal, measurements, config.model, config.method)

@@ -319,9 +319,12 @@ class Session:
         return self.settle(self.nominal_commands(positions, quaternions), start)
 
     def metadata(self) -> dict[str, Any]:
-        """Provenance of this session (options, criterion, hidden-error seed)."""
+        """Provenance of this session (model options, settle criterion).
+
+        Nothing about the hidden truth (its seed, error model or geometry): this goes into
+        measurement files, which mirror what a real machine's data can carry.
+        """
         return {
-            **self.platform.metadata(),
             "model_options": asdict(self.options),
             "settle_criterion": asdict(self.criterion),
         }

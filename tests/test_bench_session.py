@@ -37,7 +37,7 @@ def test_hidden_errors_are_seeded(real: RealPlatform) -> None:
     assert again.true.allclose(real.true)
     deviation = np.abs(real.true.to_theta() - real.nominal.to_theta())
     assert 1e-5 < deviation.max() < 5e-3
-    assert real.metadata()["hidden_seed"] == 7
+    assert real.seed == 7
 
 
 def test_gravity_off_settled_poses_satisfy_hidden_geometry(
@@ -136,7 +136,10 @@ def test_measurements_round_trip(real: RealPlatform, tmp_path: Path) -> None:
     assert np.array_equal(back.positions, m.positions)
     assert np.array_equal(back.quaternions, m.quaternions)
     assert np.array_equal(back.encoders, m.encoders)
-    assert back.metadata["noise_seed"] == 2 and back.metadata["hidden_seed"] == 7
+    assert back.metadata["noise_seed"] == 2
+    # A measurement file mirrors a real machine's data: nothing about the hidden truth.
+    assert not any("hidden" in key or "true" in key for key in back.metadata)
+    assert 7 not in back.metadata.values()
 
 
 def test_noise_is_drawn_on_top_of_one_settle(real: RealPlatform) -> None:

@@ -6,6 +6,7 @@ import io
 import itertools
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -15,10 +16,12 @@ import numpy as np
 import pytest
 
 from bench.cli import main
+from bench.real import HiddenErrors, RealPlatform
 from bench.recording import TIMELINES, read_rows
 from bench.run import JOINT_SIGMA_NOTE, RunConfig, RunResult, derive_seeds, run_experiment
 from bench.validation import AXES, Validation
 from calib.cli import main as calib_main
+from calib.geometry import default_design
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -113,6 +116,51 @@ def _figure_rows(figures: dict[str, object]) -> list[list[float]]:
     return rows
 
 
+def _leaves(obj: Any, key: str = "") -> list[tuple[str, Any]]:
+    """(key path, value) of every leaf of a JSON object."""
+    if isinstance(obj, dict):
+        return [leaf for k, v in obj.items() for leaf in _leaves(v, f"{key}/{k}")]
+    if isinstance(obj, list):
+        return [leaf for i, v in enumerate(obj) for leaf in _leaves(v, f"{key}/{i}")]
+    return [(key, obj)]
+
+
+_NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def _assert_measurement_files_hold_no_truth(csv: Path, meta: Path, summary: dict[str, Any]) -> None:
+    """Neither the measurement CSV nor its metadata lets one rebuild the hidden truth.
+
+    The truth is rebuilt here from the summary (which is meant to hold it), then looked
+    for in the measurement files: the hidden-error and master seeds (the master expands
+    into the hidden seed), the error model, and every true geometry coordinate that
+    differs from the (public) nominal one.
+    """
+    seeds, cfg = summary["seeds"], summary["config"]
+    errors = HiddenErrors(cfg["joint_sigma"], cfg["offset_sigma"])
+    real = RealPlatform.from_seed(default_design(), seeds["hidden"], errors)
+    true, nominal = real.true.to_theta(42), real.nominal.to_theta(42)
+    secret_coords = true[true != nominal]
+    assert secret_coords.size >= 36  # every joint coordinate carries an error
+    leaves = _leaves(json.loads(meta.read_text()))
+    for key, _ in leaves:
+        assert not any(word in key for word in ("hidden", "true", "master")), key
+    values = [v for _, v in leaves if isinstance(v, int | float) and not isinstance(v, bool)]
+    for secret in (seeds["hidden"], seeds["master"]):
+        assert secret not in values
+    for sigma in (errors.joint_sigma, errors.offset_sigma):
+        assert sigma == 0.0 or sigma not in values
+    for path in (csv, meta):
+        text = path.read_text()
+        assert str(seeds["hidden"]) not in text, path
+        numbers = np.array([float(x) for x in _NUMBER.findall(text)])
+        # A leaked coordinate would be written at full float64 precision (repr), so an
+        # equality to 1e-12 relative finds it; by chance, a few hundred measured values
+        # against 36 windows 2e-12 wide (relative) match with probability ~1e-8.
+        hit = np.isclose(numbers[:, None], secret_coords[None, :], rtol=1e-12, atol=0.0)
+        assert not hit.any(), (path, numbers[hit.any(axis=1)])
+
+
 def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path: Path) -> None:
     rrd = tmp_path / "out" / "exp.rrd"
     out, err = io.StringIO(), io.StringIO()
@@ -135,6 +183,7 @@ def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path
     for p_row, s_row in zip(printed, stored, strict=True):
         assert p_row == pytest.approx(s_row, rel=5e-4, abs=0.0)
     assert summary["seeds"] == {"master": 3, **derive_seeds(3)}
+    _assert_measurement_files_hold_no_truth(folder / "exp.csv", folder / "exp.meta.json", summary)
     assert summary["config"]["poses"] == 20
     # The run's 3 mm default hidden joint error differs from the bench's 1 mm: said so.
     assert summary["config"]["joint_sigma"] == 3e-3
