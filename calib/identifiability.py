@@ -15,18 +15,22 @@ Array = NDArray[np.float64]
 RANK_TOLERANCE = 1e-10
 
 
-def describe_direction(vector: Array, names: tuple[str, ...]) -> str:
-    """A null-space direction as a readable combination, e.g. 'a1x + b1x'."""
+def describe_direction(vector: Array, names: tuple[str, ...], most: int = 6) -> str:
+    """A parameter direction as a readable combination, e.g. 'a1x + b1x'.
+
+    Terms below 5% of the largest are dropped; beyond the `most` largest, '+ ...' says so.
+    """
     v = vector / np.abs(vector).max()
     if v[np.argmax(np.abs(v))] < 0:
         v = -v
+    order = [k for k in np.argsort(-np.abs(v), kind="stable") if abs(v[k]) >= 0.05]
     terms = []
-    for k in np.argsort(-np.abs(v)):
+    for k in order[:most]:
         c = v[k]
-        if abs(c) < 0.05:
-            break
         coef = "" if abs(abs(c) - 1) < 0.005 else f"{abs(c):.2f}*"
         terms.append(("- " if c < 0 else "+ ") + coef + names[k])
+    if len(order) > most:
+        terms.append("+ ...")
     text = " ".join(terms)
     return text[2:] if text.startswith("+ ") else "-" + text[2:]
 
@@ -54,3 +58,35 @@ def check_rank(J: Array, names: tuple[str, ...], where: str) -> Array:
             "duplicated poses cannot separate these)"
         )
     return s
+
+
+# The identification linearises the kinematics about the estimate; the Jacobian changes
+# by O(1) when a joint moves by O(platform radius). A direction whose standard deviation
+# exceeds this fraction of the platform radius is outside the range where the linear
+# error model (and its std) holds: the poses do not determine it at this noise. Good
+# calibration sets sit far below (60 poses, +-0.1 rad, 100 um tracker: 2% of the radius);
+# translation-only poses with tracker jitter sit far above (> 100 radii).
+DETERMINED_FRACTION = 0.1
+
+
+def check_determined(covariance: Array, names: tuple[str, ...], scale: float, where: str) -> None:
+    """Raise IdentifiabilityError if some direction's std exceeds DETERMINED_FRACTION * scale.
+
+    Args:
+        covariance: (p, p) parameter covariance [m^2] (e.g. the Cramer-Rao bound).
+        names: the p parameter names.
+        scale: the machine's size [m] (the platform radius).
+        where: what the message names (file or data set).
+    """
+    values, vectors = np.linalg.eigh(covariance)
+    limit = DETERMINED_FRACTION * scale
+    weak = np.flatnonzero(np.sqrt(np.maximum(values, 0.0)) > limit)
+    if weak.size:
+        worst = int(np.argmax(values))
+        raise IdentifiabilityError(
+            f"{where}: {weak.size} parameter direction(s) are not determined at this noise; "
+            f"the weakest, {describe_direction(vectors[:, worst], names)}, only to "
+            f"+-{np.sqrt(values[worst]) * 1e3:.3g} mm (limit {limit * 1e3:.3g} mm, "
+            f"{DETERMINED_FRACTION:.0%} of the platform radius): use poses with more varied "
+            "rotations, more poses or a better tracker"
+        )

@@ -13,8 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.errors import CalibError, InputError
-from calib.geometry import Design, Model, check_model
+from calib.errors import CalibError, ConvergenceError, InputError
+from calib.fisher import inverse_from_whitened, whitened_system
+from calib.geometry import Design, Model, check_model, parameter_names
+from calib.identifiability import check_determined, check_rank
+from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
 from calib.measurements import Measurements
 from calib.methods import ASSUMED_NOISE, METHODS
@@ -106,7 +109,33 @@ def identify_measurements(
     if method not in METHODS:
         raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
     check_consistent(nominal, measurements, source)
+    check_poses_determine(nominal, measurements, model, noise.noise, source)
     result = METHODS[method](nominal, measurements, model, noise.noise)
+    if result.status != "converged":
+        last = result.trace[-1]
+        raise ConvergenceError(
+            f"{source}: {method} identification did not converge in {result.iterations} "
+            f"iterations (last step {last.step_norm:.3g} m, condition number "
+            f"{result.condition_number:.3g}); no result written"
+        )
     if method == "paper":
         return result
     return dataclasses.replace(result, notes=(noise.origin, *result.notes))
+
+
+def check_poses_determine(
+    nominal: Design, measurements: Measurements, model: Model, noise: PoseNoise, source: str
+) -> None:
+    """Raise IdentifiabilityError unless the poses determine every parameter direction.
+
+    Exactly lost directions are named by the rank check; directions whose Cramer-Rao std at
+    the nominal design exceeds DETERMINED_FRACTION of the platform radius (e.g.
+    translation-only poses with tracker jitter) by check_determined.
+    """
+    check_distinct_poses(measurements, 7 if model == 42 else 6)
+    p, R = measurements.positions, measurements.rotations
+    names = parameter_names(model)
+    W = whitened_system(nominal, p, R, noise, model)
+    check_rank(W, names, source)
+    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    check_determined(inverse_from_whitened(W), names, radius, source)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -12,15 +13,16 @@ import numpy as np
 import pytest
 
 from calib.cli import main
-from calib.errors import CalibError
+from calib.errors import CalibError, ConvergenceError
 from calib.fk import home_pose
-from calib.geometry import default_design
+from calib.geometry import Design, Model, default_design
 from calib.geometry_io import write_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
 from calib.methods import ASSUMED_NOISE
 from calib.noise import PoseNoise, sample_measurements
-from calib.procedure import resolve_noise
+from calib.procedure import identify_measurements, resolve_noise
+from calib.result import IdentificationResult
 from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 
 
@@ -103,3 +105,54 @@ def test_cli_rejects_a_negative_noise_in_one_line(tmp_path: Path, option: str) -
     assert main(argv, io.StringIO(), err) == 2
     assert err.getvalue().count("\n") == 1 and "must be a finite number >= 0" in err.getvalue()
     assert not (tmp_path / "r.json").exists()
+
+
+def _translation_only_with_tracker_jitter() -> Measurements:
+    """Poses that differ by translation only, measured by a 10 um / 50 urad tracker."""
+    rng = np.random.default_rng(8)
+    nominal = default_design()
+    truth = nominal.with_theta(nominal.to_theta(36) + rng.normal(0, 1e-3, 36))
+    p0, R0 = home_pose(nominal)
+    p = p0 + rng.uniform(-0.05, 0.05, (60, 3))
+    R = np.broadcast_to(R0, (60, 3, 3))
+    clean = inverse_kinematics(truth, p, R)
+    noise = PoseNoise(10e-6, 50e-6, 0.0)
+    return sample_measurements(p, R, clean, noise, rng)
+
+
+@pytest.mark.parametrize("method", ["paper", "gls", "gls-robust"])
+def test_poses_that_cannot_determine_the_parameters_are_refused(
+    tmp_path: Path, method: str
+) -> None:
+    write_design(default_design(), tmp_path / "n.json")
+    write_csv(_translation_only_with_tracker_jitter(), tmp_path / "m.csv")
+    err = io.StringIO()
+    argv = ["identify", "--nominal", str(tmp_path / "n.json"), "--measurements"]
+    argv += [str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--method", method]
+    assert main(argv, io.StringIO(), err) == 2
+    message = err.getvalue()
+    assert message.count("\n") == 1 and "not determined at this noise" in message
+    # The rotations only jitter by 50 urad, so a_i and b_i move together: the weakest
+    # direction leads with one joint coordinate and the same coordinate of its partner.
+    lead = re.search(
+        r"the weakest, -?([ab])(\d)([xyz]) [+-] (?:[\d.]+\*)?([ab])(\d)([xyz])", message
+    )
+    assert lead is not None and lead[1] != lead[4] and lead.group(2, 3) == lead.group(5, 6)
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_an_identification_that_does_not_converge_is_refused(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import calib.methods
+    from calib.identify import SolverOptions, identify_paper
+
+    def one_step(
+        nominal: Design, m: Measurements, model: Model, noise: PoseNoise | None
+    ) -> IdentificationResult:
+        return identify_paper(nominal, m, model, SolverOptions(max_iter=1))
+
+    monkeypatch.setitem(calib.methods.METHODS, "paper", one_step)
+    m = _measurements()
+    with pytest.raises(ConvergenceError, match="did not converge in 1 iterations"):
+        identify_measurements(default_design(), m, 36, "paper", resolve_noise(m, "meta"))
