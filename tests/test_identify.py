@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError
+from calib.fisher import ols_covariance, residual_covariance
 from calib.fk import home_pose
-from calib.geometry import Design, Model, default_design, hexapod_design
+from calib.geometry import Design, Model, chain_indices, default_design, hexapod_design
 from calib.identify import SolverOptions, identify_paper
 from calib.kinematics import inverse_kinematics, residual_jacobian
 from calib.measurements import Measurements
+from calib.noise import PoseNoise
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 Array = np.ndarray
@@ -89,27 +91,67 @@ def test_statistics_match_the_dense_problem() -> None:
     np.testing.assert_allclose(result.covariance, result.covariance.T, rtol=0, atol=0)
 
 
+def expected_z_square(truth: Design, p: Array, R: Array, noise: PoseNoise) -> tuple[Array, Array]:
+    """E[z_k^2] (36,) for z_k = e_k / reported std_k, and the correlation (36, 36) of e.
+
+    The reported std of parameter k in chain i is s_i sqrt(G_kk), G = (J_i^T J_i)^-1 and
+    s_i^2 = |r_i|^2 / nu, nu = n - 6. Leg i's residual noise (n,) is Gaussian, independent
+    over poses with variances D_j = C_j,ii (calib.fisher), so to first order
+    E[s_i^2] = sum_j M_jj D_j / nu (M = I - J_i G J_i^T) and e_k has the true variance V_kk
+    of the sandwich covariance (calib.fisher.ols_covariance, cross-leg terms included).
+    If D were constant, s_i would be independent of e and z_k Student-t with nu degrees
+    of freedom, E z^2 = nu / (nu - 2); D varies little over these poses, so
+    E[z_k^2] = nu / (nu - 2) * V_kk / (E[s_i^2] G_kk), the last factor within 0.3 % of 1
+    (a quadrature of E[e_k^2 / s_i^2] agrees to 5e-4).
+    """
+    V = ols_covariance(truth, p, R, noise, 36)
+    C = residual_covariance(truth, p, R, noise)
+    J = residual_jacobian(truth, p, R, 36)
+    nu = len(p) - 6
+    ez2 = np.empty(36)
+    for i in range(6):
+        idx = chain_indices(i, 36)
+        Ji = J[:, i, idx]
+        G = np.linalg.inv(Ji.T @ Ji)
+        leverage = np.einsum("jk,kl,jl->j", Ji, G, Ji)  # H_jj, so M_jj = 1 - H_jj
+        s2 = float(np.sum((1 - leverage) * C[:, i, i])) / nu
+        ez2[idx] = nu / (nu - 2) * np.diag(V)[idx] / (s2 * np.diag(G))
+    d = np.sqrt(np.diag(V))
+    return ez2, V / np.outer(d, d)
+
+
 def test_noisy_parameter_errors_agree_with_reported_std() -> None:
-    """Monte Carlo: z = (theta_hat - theta) / std must look standard normal."""
+    """Monte Carlo: z = (theta_hat - theta) / reported std follows its stated law."""
     nominal = default_design()
     rng = np.random.default_rng(40)
     truth = perturbed(nominal, 36, rng)
-    p, R = poses(nominal, 100, rng)
+    n = 100
+    p, R = poses(nominal, n, rng)
     q = inverse_kinematics(truth, p, R)
+    # Tracker-like noise on the measured pose: 10 um and 20 urad per axis.
+    noise = PoseNoise(10e-6, 20e-6)
     trials = 300
     z = np.empty((trials, 36))
     for t in range(trials):
-        # Tracker-like noise on the measured pose: 10 um and 20 urad per axis.
-        p_meas = p + rng.normal(0.0, 10e-6, p.shape)
-        R_meas = rotvec_to_matrix(rng.normal(0.0, 20e-6, p.shape)) @ R
+        p_meas = p + rng.normal(0.0, noise.sigma_position, p.shape)
+        R_meas = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ R
         result = identify_paper(nominal, Measurements(p_meas, matrix_to_quat(R_meas), q), 36)
         z[t] = (result.theta - truth.to_theta(36)) / result.parameter_std
-    # Trials are independent, parameters within one trial are not (shared pose noise), so
-    # count only `trials` independent samples: mean(z^2) over a trial has sd <= sqrt(2);
-    # averaged over trials, sd <= sqrt(2 / trials) = 0.08. Allow 4 sd, and the same for
-    # the bias |mean z| per parameter (sd 1/sqrt(trials)).
-    assert abs(np.mean(z**2) - 1.0) <= 4 * np.sqrt(2.0 / trials)
-    assert np.abs(z.mean(axis=0)).max() <= 4.5 / np.sqrt(trials)
+    ez2, rho = expected_z_square(truth, p, R, noise)
+    # For Gaussian z with correlation rho, mean(z^2) over a trial has variance
+    # 2 tr(rho^2) / 36^2. With the reported std, z_k = e_k / s_i (s_i^2 ~ chi2_nu / nu,
+    # shared within a chain) and Cov(z_k^2, z_l^2) = 2 rho_kl^2 E[s^-4] + (E[s^-4] -
+    # E[s^-2]^2); E[s^-4] = a = nu^2 / ((nu - 2)(nu - 4)) = 1.045, the second term
+    # 1e-3 (negligible); across chains the factor E[s_i^-2 s_j^-2] is at most a. So the
+    # trial mean has sd <= sqrt(2 a tr(rho^2) / trials) / 36 = 0.035 (tr(rho^2) = 226:
+    # the z-scores are far from independent, 36, but far from fully correlated, 1296).
+    # 4 sd around E[mean z^2] = 1.021 (not 1): a std misstated by 8 % fails.
+    nu = n - 6
+    a = nu**2 / ((nu - 2) * (nu - 4))
+    sd = np.sqrt(2 * a * np.trace(rho @ rho) / trials) / 36
+    assert abs(np.mean(z**2) - np.mean(ez2)) <= 4 * sd
+    # Bias: each parameter's mean z has sd sqrt(E z_k^2 / trials); 4.5 sd over 36.
+    assert np.all(np.abs(z.mean(axis=0)) <= 4.5 * np.sqrt(ez2 / trials))
 
 
 def test_translation_only_poses_name_the_lost_directions() -> None:
