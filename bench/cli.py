@@ -60,7 +60,14 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
         "data gives the hidden parameters back to round-off (with gravity the platform "
         "sags under the servo stiffness, a non-geometric error)",
     )
-    parser.add_argument("--model", type=int, choices=(36, 42), default=d.model)
+    parser.add_argument(
+        "--model",
+        type=int,
+        choices=(36, 42),
+        default=d.model,
+        help="parameters to identify: 36, the joint centres a_i, b_i; 42, also the leg "
+        "offsets L0_i (default %(default)s)",
+    )
     parser.add_argument(
         "--method",
         choices=sorted(METHODS),
@@ -91,6 +98,8 @@ def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     if args.save.suffix != ".rrd":
         raise InputError(f"--save: expected a .rrd file name, got {str(args.save)!r}")
+    if args.summary is not None and args.summary.suffix != ".json":
+        raise InputError(f"--summary: expected a .json file name, got {str(args.summary)!r}")
     config = RunConfig(
         seed=args.seed,
         poses=args.poses,

@@ -18,6 +18,7 @@ from bench.sweep import (
     run_sweep,
 )
 from bench.workspace import Workspace
+from calib.cli import positive_int, sigma
 from calib.errors import InputError
 
 T = TypeVar("T")
@@ -38,11 +39,34 @@ def _comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T,
 
 
 _floats = _comma_list(float, "numbers")
-_ints = _comma_list(int, "integers")
+
+
+def _whole(text: str) -> int:
+    """argparse type: a whole number >= 0 (a seed)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    value = sigma(text)
+    if value == 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return value
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The sweep's options (registered in bench.cli SUBCOMMANDS)."""
+    """The sweep's options (registered in bench.cli SUBCOMMANDS).
+
+    Numbers are checked by argparse types (one-line error, exit 2); --trials and the
+    noise levels are checked by SweepConfig, whose messages the sweep tests pin.
+    """
+    d, ws = SweepConfig(sigma_positions=(1.0,)), Workspace()
     p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument(
@@ -59,30 +83,118 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--rot-per-pos",
-        type=float,
-        default=5.0,
-        help="tracker orientation sigma per position sigma [rad/m] (default 5: 5 urad per um)",
-    )
-    p.add_argument("--noise-enc", type=float, default=0.0, help="encoder sigma [m] (default 0)")
-    p.add_argument("--trials", type=int, default=20, help="trials per level (default 20)")
-    p.add_argument("--poses", type=_ints, default=(60,), help="numbers of poses, e.g. 30,60")
-    p.add_argument("--draws", type=int, default=1, help="hidden-error draws (default 1)")
-    p.add_argument("--validation-poses", type=int, default=20)
-    p.add_argument("--model", type=int, choices=(36, 42), default=36)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument(
-        "--joint-error", type=float, default=1e-3, help="std of the hidden joint errors [m]"
+        type=_positive,
+        default=d.rotation_per_position,
+        metavar="RAD_PER_M",
+        help="tracker orientation sigma per position sigma [rad/m] "
+        "(default %(default)s: 5 urad per um)",
     )
     p.add_argument(
-        "--offset-error", type=float, default=0.0, help="std of the hidden L0 errors [m] (42)"
+        "--noise-enc",
+        type=sigma,
+        default=d.sigma_encoder,
+        metavar="SIGMA",
+        help="encoder noise sigma [m], the same at every level (default %(default)s)",
     )
-    p.add_argument("--translation", type=float, default=Workspace().translation, help="[m]")
-    p.add_argument("--rotation", type=float, default=Workspace().rotation, help="[rad]")
-    p.add_argument("--simulator", choices=SIMULATORS, default="mujoco")
-    p.add_argument("--executor", choices=("serial", "local", "dask"), default="local")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: cores)")
+    p.add_argument(
+        "--trials", type=int, default=d.trials, help="trials per level (default %(default)s)"
+    )
+    p.add_argument(
+        "--poses",
+        type=_comma_list(positive_int, "whole numbers >= 1"),
+        default=d.poses,
+        metavar="LIST",
+        help="numbers of calibration poses, e.g. 30,60 (default "
+        + ",".join(str(n) for n in d.poses)
+        + ")",
+    )
+    p.add_argument(
+        "--draws",
+        type=positive_int,
+        default=d.draws,
+        help="hidden-error draws per number of poses (default %(default)s)",
+    )
+    p.add_argument(
+        "--validation-poses",
+        type=positive_int,
+        default=d.validation_poses,
+        metavar="M",
+        help="fresh poses for the after-calibration pose error (default %(default)s)",
+    )
+    p.add_argument(
+        "--model",
+        type=int,
+        choices=(36, 42),
+        default=d.model,
+        help="36: the joint centres a_i, b_i; 42: also the leg offsets L0_i (default %(default)s)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_whole,
+        default=d.seed,
+        metavar="S",
+        help="root seed of every draw (hidden errors, poses, noise) (default %(default)s)",
+    )
+    p.add_argument(
+        "--joint-error",
+        type=sigma,
+        default=d.joint_sigma,
+        metavar="SIGMA",
+        help="std of the hidden error of each joint-centre coordinate [m] (default %(default)s)",
+    )
+    p.add_argument(
+        "--offset-error",
+        type=sigma,
+        default=d.offset_sigma,
+        metavar="SIGMA",
+        help="std of the hidden leg-offset errors [m]; needs --model 42 (default %(default)s)",
+    )
+    p.add_argument(
+        "--translation",
+        type=sigma,
+        default=ws.translation,
+        metavar="M",
+        help="workspace half-range of the sampled poses' x, y, z around home [m] "
+        "(default %(default)s)",
+    )
+    p.add_argument(
+        "--rotation",
+        type=sigma,
+        default=ws.rotation,
+        metavar="RAD",
+        help="workspace half-range of the sampled poses' rotation-vector components around "
+        "home [rad] (default %(default)s)",
+    )
+    p.add_argument(
+        "--simulator",
+        choices=SIMULATORS,
+        default=d.simulator,
+        help="mujoco: every pose settled by the simulated servos on the MuJoCo bench; "
+        "analytic: encoder readings from the true inverse kinematics of the exact target "
+        "poses (the paper's simulation, much faster) (default %(default)s)",
+    )
+    p.add_argument(
+        "--executor",
+        choices=("serial", "local", "dask"),
+        default="local",
+        help="where trials run: in this process, a local process pool, or a Dask cluster "
+        "(default %(default)s)",
+    )
+    p.add_argument(
+        "--workers",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="local pool processes (default: all cores)",
+    )
     p.add_argument("--dask", metavar="ADDRESS", help="Dask scheduler address (implies dask)")
-    p.add_argument("--chunk", type=int, default=4, help="trials per task (scheduling only)")
+    p.add_argument(
+        "--chunk",
+        type=positive_int,
+        default=4,
+        metavar="N",
+        help="trials per task; scheduling only, results do not depend on it (default %(default)s)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> SweepConfig:
@@ -142,7 +254,7 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     kind = "dask" if args.dask else args.executor
     executor = ExecutorSpec(kind, args.workers, args.dask).build()
     try:
-        outcome = run_sweep(config, args.out, executor, Progress(stderr), chunk=max(1, args.chunk))
+        outcome = run_sweep(config, args.out, executor, Progress(stderr), chunk=args.chunk)
     except KeyboardInterrupt:
         journal = SweepPaths.in_folder(Path(args.out)).journal
         stderr.write(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import io
 import itertools
 import json
@@ -15,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bench.cli import main
+from bench.cli import build_parser, main
 from bench.real import HiddenErrors, RealPlatform
 from bench.recording import TIMELINES, read_rows
 from bench.run import JOINT_SIGMA_NOTE, RunConfig, RunResult, derive_seeds, run_experiment
@@ -292,6 +293,7 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
         (["--poses", "3"], "poses: need at least 7"),
         (["--method", "nope"], "argument --method: invalid choice: 'nope'"),
         (["--save", "x.txt"], "--save: expected a .rrd"),
+        (["--summary", "x.txt"], "--summary: expected a .json file name, got 'x.txt'"),
     ],
 )
 def test_cli_user_errors_exit_2_with_one_line_and_no_files(
@@ -310,6 +312,24 @@ def test_help_states_the_default_hidden_joint_error() -> None:
     assert main(["run", "--help"], out, io.StringIO()) == 0
     # argparse re-wraps the text (also at hyphens): compare without whitespace.
     assert "".join(JOINT_SIGMA_NOTE.split()) in "".join(out.getvalue().split())
+
+
+def _options(command: str) -> list[argparse.Action]:
+    """The options of one `python -m bench` subcommand (without -h)."""
+    parser = build_parser(io.StringIO(), io.StringIO())
+    (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return [a for a in sub.choices[command]._actions if a.option_strings and a.dest != "help"]
+
+
+def test_help_says_what_each_option_means() -> None:
+    out = io.StringIO()
+    assert main(["run", "--help"], out, io.StringIO()) == 0
+    text = " ".join(out.getvalue().split())
+    assert "36, the joint centres a_i, b_i; 42, also the leg offsets L0_i (default 36)" in text
+    for action in _options("run"):
+        assert action.help, action.option_strings
+        if action.default is not None:
+            assert "default" in action.help, action.option_strings
 
 
 def test_cli_rejects_bad_numbers_through_argparse() -> None:
