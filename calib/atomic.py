@@ -8,24 +8,36 @@ import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from calib.errors import InputError
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success it replaces `path`, on error it is removed.
 
-    A crash therefore never leaves a half-written file under the final name.
+    A crash therefore never leaves a half-written file under the final name. The folder
+    must exist (a mistyped path is an error, not a new folder tree); the file gets the
+    permissions of an ordinary new file (0666 less the umask), not mkstemp's 0600.
     """
     final = Path(path)
-    final.parent.mkdir(parents=True, exist_ok=True)
+    if not final.parent.is_dir():
+        raise InputError(f"{final}: cannot write, folder {final.parent} does not exist")
     fd, tmp_name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
     os.close(fd)
     tmp = Path(tmp_name)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, final)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

@@ -108,7 +108,7 @@ def _identify(args: argparse.Namespace, out: TextIO) -> None:
         out.write(f"{noise.origin}\n")
     if result.outliers:
         rows = ", ".join(str(k + 1) for k in result.outliers)
-        out.write(f"outlier poses rejected (data rows): {rows}\n")
+        out.write(f"outlier poses rejected (data rows, 1 = first after the header): {rows}\n")
     out.write(
         f"identified {result.model} parameters ({args.method}) from {len(measurements)} poses:"
         f" {result.iterations} iterations, status {result.status},"

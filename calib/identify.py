@@ -170,4 +170,10 @@ def identify_paper(
         condition_number=float(s.max() / s.min()),
         residuals=np.ascontiguousarray(r_nj),
         trace=tuple(trace),
+        notes=()
+        if dof > 0
+        else (
+            f"parameter_std unknown: {n} poses for {n_chain} parameters per chain fit exactly "
+            "and leave no residual to estimate the noise from; measure more poses",
+        ),
     )

@@ -74,7 +74,10 @@ class IdentificationResult:
         return self.design.to_theta(36 if self.model == 36 else 42)
 
     def to_dict(self) -> dict[str, Any]:
-        """The result JSON object of DESIGN.md (plus the trace and outliers)."""
+        """The result JSON object of DESIGN.md (plus status, trace, outliers and notes).
+
+        An unknown standard deviation (no residual degrees of freedom) is written as null.
+        """
         out = design_to_dict(self.design)
         out.update(
             model=self.model,
@@ -82,9 +85,10 @@ class IdentificationResult:
             status=self.status,
             iterations=self.iterations,
             residual_rms=self.residual_rms,
-            parameter_std=self.parameter_std.tolist(),
+            parameter_std=[float(v) if np.isfinite(v) else None for v in self.parameter_std],
             condition_number=self.condition_number,
-            outlier_rows=list(self.outliers),
+            # Data rows as users count them (1 = first row after the CSV header).
+            outlier_rows=[i + 1 for i in self.outliers],
             notes=list(self.notes),
             trace=[
                 {
@@ -101,4 +105,4 @@ class IdentificationResult:
 
 def write_result(result: IdentificationResult, path: str | Path) -> None:
     """Write the identification result JSON atomically."""
-    atomic_write_text(path, json.dumps(result.to_dict(), indent=2) + "\n")
+    atomic_write_text(path, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")

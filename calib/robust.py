@@ -117,7 +117,8 @@ def identify_robust(
         f"false-alarm probability {ropts.false_alarm} per data set)",
     )
     if flagged.size:
-        notes += (f"rejected rows (0-based): {', '.join(str(int(i)) for i in flagged)}",)
+        rows = ", ".join(str(int(i) + 1) for i in flagged)
+        notes += (f"rejected poses (data rows, 1 = first row after the header): {rows}",)
     inliers = np.setdiff1d(np.arange(n), flagged)
     kept = measurements.subset(inliers)
     check_distinct_poses(kept, 7 if model == 42 else 6)

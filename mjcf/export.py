@@ -119,6 +119,7 @@ def export(out_dir: str | Path, design: Design, options: ModelOptions | None = N
     """
     out = Path(out_dir)
     texts = {out / MODEL_FILE: model_xml(design, options), out / SCENE_FILE: scene_xml(design)}
+    out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
     for path, text in texts.items():
         atomic_write_text(path, text)
     return list(texts)

@@ -37,6 +37,7 @@ def files(tmp_path: Path) -> tuple[Path, Path, Path]:
     write_design(nominal, tmp_path / "nominal.json")
     write_csv(m, tmp_path / "m.csv")
     (tmp_path / "truth.json").write_text(json.dumps(design_to_dict(truth)))
+    (tmp_path / "out").mkdir()
     return tmp_path / "nominal.json", tmp_path / "m.csv", tmp_path / "out" / "r.json"
 
 
@@ -190,3 +191,36 @@ def test_usage_errors_exit_2_with_one_line(argv: list[str], message: str) -> Non
     assert code == 2 and stdout == ""
     assert stderr.count("\n") == 1 and stderr.startswith("error: python -m calib")
     assert message in stderr
+
+
+def test_as_many_poses_as_parameters_writes_null_std_and_says_why(
+    files: tuple[Path, Path, Path],
+) -> None:
+    nominal, meas, out = files
+    meas.write_text("\n".join(meas.read_text().splitlines()[:7]) + "\n")  # header + 6 poses
+    code, _, stderr = run(args(nominal, meas, out, "--method", "paper"))
+    assert (code, stderr) == (0, "")
+    text = out.read_text()
+    assert "NaN" not in text  # strict JSON: an unknown std is null, never a bare NaN
+    result = json.loads(text)
+    assert result["parameter_std"] == [None] * 36
+    assert any("parameter_std unknown" in note for note in result["notes"])
+
+
+def test_output_into_a_missing_folder_is_refused_and_creates_nothing(
+    files: tuple[Path, Path, Path], tmp_path: Path
+) -> None:
+    nominal, meas, _ = files
+    target = tmp_path / "typo" / "deeper" / "r.json"
+    code, stdout, stderr = run(args(nominal, meas, target))
+    assert code == 2 and stdout == "" and stderr.count("\n") == 1
+    assert f"folder {target.parent} does not exist" in stderr
+    assert not (tmp_path / "typo").exists()
+
+
+def test_result_file_has_ordinary_permissions(files: tuple[Path, Path, Path]) -> None:
+    nominal, meas, out = files
+    assert run(args(nominal, meas, out))[0] == 0
+    umask = os.umask(0)
+    os.umask(umask)
+    assert out.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600

@@ -48,7 +48,9 @@ def test_outlier_poses_are_reported_by_row_and_do_not_bias() -> None:
     bad = Measurements(pos, m.quaternions, m.encoders)
     robust = identify_robust(nominal, bad, 36, NOISE)
     assert robust.outliers == tuple(rows)
-    assert any("7, 30, 51" in note for note in robust.notes)
+    # Users count data rows from 1 (the first row after the CSV header).
+    assert any("data rows, 1 = first row after the header): 8, 31, 52" in n for n in robust.notes)
+    assert robust.to_dict()["outlier_rows"] == [8, 31, 52]
     clean = identify_gls(nominal, m.subset(np.setdiff1d(np.arange(60), rows)), 36, NOISE)
     # Rejection leaves exactly the clean-row problem: the same estimate.
     assert np.allclose(robust.theta, clean.theta, rtol=0, atol=1e-12)
