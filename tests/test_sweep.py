@@ -1,4 +1,8 @@
-"""The noise sweep (bench.sweep): statistics, determinism across executors, resume."""
+"""The noise sweep (bench.sweep): determinism across executors, resume, the simulated scene.
+
+The statistics (issue 5's bar: the efficient estimator attains the bound, the paper's
+method does not) are in tests/test_sweep_bar.py.
+"""
 
 from __future__ import annotations
 
@@ -11,10 +15,8 @@ import pytest
 
 from bench.cli import main as bench_main
 from bench.executors import LocalExecutor, SerialExecutor
-from bench.recording import read_rows
 from bench.sweep import SweepConfig, make_scene, run_sweep
 from calib.errors import InputError
-from calib.fisher import cramer_rao_bound, ols_covariance
 from calib.kinematics import inverse_kinematics
 from calib.rotations import quat_to_matrix
 
@@ -105,55 +107,6 @@ def test_journal_of_another_configuration_is_refused(tmp_path: Path) -> None:
     other = SweepConfig(sigma_positions=(1e-6,), trials=3, poses=(30,), simulator="analytic")
     with pytest.raises(InputError, match="another sweep configuration"):
         run_sweep(other, tmp_path, SerialExecutor())
-
-
-def _mean_square_band(cov: np.ndarray, trials: int) -> float:
-    """Four standard deviations of mean(|e|^2) / E|e|^2 over `trials` draws e ~ N(0, cov).
-
-    |e|^2 has mean tr(cov) and variance 2 tr(cov^2), so its trial mean has relative std
-    sqrt(2 tr(cov^2) / trials) / tr(cov).
-    """
-    return float(4 * np.sqrt(2 * np.trace(cov @ cov) / trials) / np.trace(cov))
-
-
-def test_gls_attains_the_bound_in_a_sweep(tmp_path: Path) -> None:
-    # The analytic simulator: the MuJoCo scene is the true kinematics to 1e-12 m
-    # (test_mujoco_scene_matches_the_true_kinematics), far below the 1 um noise floor.
-    trials = 40
-    config = SweepConfig(
-        sigma_positions=(1e-6, 1e-4), trials=trials, poses=(60,), simulator="analytic", seed=5
-    )
-    outcome = run_sweep(config, tmp_path, SerialExecutor())
-    assert outcome.rows is not None
-    scene = make_scene(config, 0, 0)
-    R = quat_to_matrix(scene.quaternions)
-    for row in outcome.rows:
-        noise = config.noise(config.sigma_positions.index(row["sigma_position"]))
-        crb = cramer_rao_bound(scene.true, scene.positions, R, noise, 36)
-        ols = ols_covariance(scene.true, scene.positions, R, noise, 36)
-        if row["estimator"] == "gls":
-            # Efficient: its errors are N(0, CRB) to first order, so ratio^2 is a trial
-            # mean of |e|^2 / tr(CRB), within the band of 1.
-            assert abs(row["ratio"] ** 2 - 1) < _mean_square_band(crb, trials)
-            # Honest z-scores: z = e / std is N(0, C) with C the CRB's correlation matrix.
-            d = 1 / np.sqrt(np.diag(crb))
-            corr = crb * d[:, None] * d[None, :]
-            assert abs(row["z_rms"] ** 2 - 1) < _mean_square_band(corr, trials)
-        else:
-            # The paper's errors follow the least-squares sandwich covariance, whose trace
-            # exceeds the bound's by more than the band here: visibly not efficient.
-            band = _mean_square_band(ols, trials)
-            assert abs(row["rmse_over_predicted"] ** 2 - 1) < band
-            assert row["ratio"] ** 2 > 1 + _mean_square_band(crb, trials)
-        assert row["converged_fraction"] == 1.0
-        # Validation error follows the noise: far below the 1 mm hidden errors.
-        assert row["val_position_rms"] < 100 * row["sigma_position"]
-    rows, timelines = read_rows(tmp_path / "sweep.rrd")
-    assert "log10_sigma_position_mdec" in timelines
-    # One point per level: each estimator's RMSE, z RMS and validation, and the bound.
-    for name in ("paper", "gls", "bound"):
-        for series in ("rmse", "z_rms", "validation") if name != "bound" else ("rmse",):
-            assert rows[f"/sweep/n60/{series}/{name}"] == 2
 
 
 def test_mujoco_scene_matches_the_true_kinematics() -> None:
