@@ -75,7 +75,13 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     ident.add_argument("--nominal", required=True, help="nominal geometry JSON")
     ident.add_argument("--measurements", required=True, help="measurement CSV")
     ident.add_argument("--out", required=True, help="result JSON to write")
-    ident.add_argument("--model", type=int, choices=(36, 42), default=36)
+    ident.add_argument(
+        "--model",
+        type=int,
+        choices=(36, 42),
+        default=36,
+        help="36: the joint centres a_i, b_i; 42: also the leg offsets L0_i (default 36)",
+    )
     ident.add_argument(
         "--method",
         choices=sorted(METHODS),
@@ -88,7 +94,9 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
         f" tracker: {ASSUMED_NOISE.describe()})"
     )
     noise.add_argument("--noise-pos", type=sigma, metavar="M", help="tracker position sigma [m]")
-    noise.add_argument("--noise-rot", type=sigma, metavar="RAD", help="tracker rotation sigma")
+    noise.add_argument(
+        "--noise-rot", type=sigma, metavar="RAD", help="tracker orientation sigma [rad]"
+    )
     noise.add_argument("--noise-enc", type=sigma, metavar="M", help="encoder sigma [m]")
     return parser
 

@@ -18,6 +18,24 @@ from calib.errors import DesignError, InputError
 from calib.geometry import N_LEGS, Design
 from calib.textfile import read_json
 
+GEOMETRY_FIELDS = frozenset({"base_joints", "platform_joints", "leg_offsets", "stroke"})
+# An identification result is a geometry JSON too (it can be the next run's nominal):
+# its own fields are accepted and ignored when a design is read.
+RESULT_FIELDS = frozenset(
+    {
+        "model",
+        "method",
+        "status",
+        "iterations",
+        "residual_rms",
+        "parameter_std",
+        "condition_number",
+        "outlier_rows",
+        "notes",
+        "trace",
+    }
+)
+
 
 def design_to_dict(design: Design) -> dict[str, Any]:
     """The JSON object of `design` (plain lists of floats)."""
@@ -54,6 +72,12 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
     for key in ("base_joints", "platform_joints", "leg_offsets"):
         if key not in data:
             raise InputError(f"{source}: missing field {key}")
+    unknown = sorted(set(data) - GEOMETRY_FIELDS - RESULT_FIELDS)
+    if unknown:
+        raise InputError(
+            f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "
+            f"{', '.join(sorted(GEOMETRY_FIELDS))})"
+        )
     b = _numbers(source, "base_joints", data["base_joints"], (N_LEGS, 3))
     a = _numbers(source, "platform_joints", data["platform_joints"], (N_LEGS, 3))
     L0 = _numbers(source, "leg_offsets", data["leg_offsets"], (N_LEGS,))

@@ -16,7 +16,7 @@ import pytest
 from calib.cli import main
 from calib.fk import home_pose
 from calib.geometry import default_design
-from calib.geometry_io import design_to_dict, write_design
+from calib.geometry_io import design_to_dict, read_design, write_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import COLUMNS, Measurements, write_csv
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
@@ -224,3 +224,23 @@ def test_result_file_has_ordinary_permissions(files: tuple[Path, Path, Path]) ->
     umask = os.umask(0)
     os.umask(umask)
     assert out.stat().st_mode & 0o777 == 0o666 & ~umask  # not mkstemp's private 0600
+
+
+def test_a_result_reads_back_as_the_next_nominal(files: tuple[Path, Path, Path]) -> None:
+    nominal, meas, out = files
+    assert run(args(nominal, meas, out, "--model", "42"))[0] == 0
+    identified = read_design(out)  # every result field is known to the geometry reader
+    truth = read_design(nominal.parent / "truth.json")
+    assert identified.allclose(truth, atol=1e-12)
+    code, _, stderr = run(args(out, meas, out.with_name("again.json"), "--model", "42"))
+    assert (code, stderr) == (0, "")
+
+
+def test_an_unknown_geometry_field_is_named(files: tuple[Path, Path, Path]) -> None:
+    nominal, meas, out = files
+    data = json.loads(nominal.read_text())
+    data["strok"] = data.pop("stroke")
+    nominal.write_text(json.dumps(data))
+    code, _, stderr = run(args(nominal, meas, out))
+    assert code == 2 and stderr.count("\n") == 1
+    assert "unknown field(s) strok (a typo?" in stderr and not out.exists()
