@@ -16,7 +16,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TextIO
 
-from calib.cli import Handler, StreamParser, positive_int, run_cli, sigma
+from calib.cli import Handler, StreamParser, positive_int, run_cli, sigma, whole_number
 from calib.errors import InputError
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
@@ -28,7 +28,7 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
     d = RunConfig()
     numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
-        ("--seed", int, d.seed, "S", "master seed"),
+        ("--seed", whole_number, d.seed, "S", "master seed"),
         ("--poses", positive_int, d.poses, "N", "calibration poses"),
         ("--validation", positive_int, d.validation, "M", "fresh validation poses"),
         ("--noise-pos", sigma, d.noise_pos, "SIGMA", "tracker position noise per axis [m]"),

@@ -18,7 +18,7 @@ from bench.sweep import (
     run_sweep,
 )
 from bench.workspace import Workspace
-from calib.cli import positive_int, sigma
+from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
 
 T = TypeVar("T")
@@ -39,17 +39,6 @@ def _comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T,
 
 
 _floats = _comma_list(float, "numbers")
-
-
-def _whole(text: str) -> int:
-    """argparse type: a whole number >= 0 (a seed)."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def _positive(text: str) -> float:
@@ -130,7 +119,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--seed",
-        type=_whole,
+        type=whole_number,
         default=d.seed,
         metavar="S",
         help="root seed of every draw (hidden errors, poses, noise) (default %(default)s)",
