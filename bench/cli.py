@@ -23,7 +23,7 @@ AddArguments = Callable[[argparse.ArgumentParser], None]
 
 
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.run import JOINT_SIGMA_NOTE, RunConfig
+    from bench.run_config import JOINT_SIGMA_NOTE, RunConfig
     from calib.methods import METHODS
 
     d = RunConfig()
@@ -94,7 +94,8 @@ def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from bench.progress import Progress
-    from bench.run import RunConfig, run_experiment
+    from bench.run import run_experiment
+    from bench.run_config import RunConfig
 
     if args.save.suffix != ".rrd":
         raise InputError(f"--save: expected a .rrd file name, got {str(args.save)!r}")

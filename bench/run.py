@@ -13,11 +13,11 @@
    `python -m calib identify --nominal <stem>.nominal.json --measurements <stem>.csv`
    reproduces the identification), the `.rrd` recording and the summary JSON.
 
-Seeds: the master seed is expanded by numpy's SeedSequence into one child seed per
-random stream (hidden errors, calibration poses, validation poses, sensor noise); all are
-recorded in the summary. The measurement metadata mirrors a real machine's data: it keeps
-the sensor configuration and the calibration-pose and noise seeds, never the master or
-hidden-error seed nor the error model, from which the truth could be rebuilt.
+Seeds (bench.run_config): the master seed is expanded into one child seed per random
+stream; all are recorded in the summary. The measurement metadata mirrors a real
+machine's data: it keeps the sensor configuration and the calibration-pose and noise
+seeds, never the master or hidden-error seed nor the error model, from which the truth
+could be rebuilt.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, cast
 
@@ -34,7 +34,12 @@ from numpy.typing import NDArray
 
 from bench.progress import NullProgress, ProgressLike
 from bench.real import HiddenErrors, RealPlatform
-from bench.sensors import EncoderModel, TrackerModel
+from bench.run_config import (
+    JOINT_SIGMA_NOTE,
+    MEASUREMENT_SEEDS,
+    RunConfig,
+    derive_seeds,
+)
 from bench.session import Session, Settled
 from bench.validation import (
     ParameterErrors,
@@ -46,134 +51,20 @@ from bench.validation import (
     parameter_figures,
     validation_figures,
 )
-from bench.workspace import Workspace
 from calib.atomic import atomic_write_text
-from calib.errors import InputError
-from calib.geometry import Design, Model, check_model, default_design
+from calib.geometry import Design, Model, default_design
 from calib.geometry_io import write_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
-from calib.methods import DEFAULT_METHOD, METHODS
 from calib.procedure import identify_measurements, resolve_noise
 from calib.result import IdentificationResult, write_result
 from calib.rotations import quat_to_matrix
 from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
-SEED_STREAMS: tuple[str, ...] = ("hidden", "calibration_poses", "validation_poses", "noise")
-# The streams a real machine's measurement file could know of (see the module docstring).
-MEASUREMENT_SEEDS: tuple[str, ...] = ("calibration_poses", "noise")
-DEFAULT_RECORDING = Path("recordings/run.rrd")
-# Joint-centre errors of a few mm give pose errors of the magnitude the paper starts from
-# (2-3 mm, 1e-3 rad before calibration). The bench's own default (HiddenErrors) is 1 mm;
-# JOINT_SIGMA_NOTE says so in --help, the summary and the recording.
-DEFAULT_JOINT_SIGMA = 3e-3  # [m]
-JOINT_SIGMA_NOTE = (
-    f"the run's default hidden joint-centre error, {DEFAULT_JOINT_SIGMA * 1e3:g} mm std per "
-    "coordinate, is chosen for paper-scale before-calibration errors (a few mm); the bench's "
-    f"own default (bench.real.HiddenErrors) is {HiddenErrors().joint_sigma * 1e3:g} mm"
-)
-# Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
-# separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
-CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
 # Poses are settled in about this many batches so the console shows progress; the
 # result does not depend on the batching (each rollout depends on its own command only).
 _PROGRESS_BATCHES = 10
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """Configuration of one experiment.
-
-    Attributes:
-        seed: master seed.
-        poses: calibration poses N (>= 7, the per-chain parameter count of model 42).
-        validation: validation poses M (>= 1).
-        noise_pos: tracker position noise per axis [m].
-        noise_rot: tracker orientation noise per axis [rad].
-        gravity: simulate gravity (off: the pure geometric case).
-        model: 36 (joint centres) or 42 (also the leg offsets).
-        method: a key of calib.methods.METHODS.
-        joint_sigma: hidden error std of each joint-centre coordinate [m].
-        offset_sigma: hidden error std of each leg offset [m] (only model 42 can fit it).
-        workspace: the sampler of calibration and validation poses.
-        recording: the `.rrd` path; the CSV, nominal and result JSON go beside it with the
-            same stem. None: write no files at all (library use).
-        summary: summary JSON path; None: `<stem>.summary.json` beside the recording.
-    """
-
-    seed: int = 0
-    poses: int = 50
-    validation: int = 20
-    noise_pos: float = TrackerModel().position_sigma
-    noise_rot: float = TrackerModel().orientation_sigma
-    gravity: bool = False
-    model: int = 36
-    method: str = DEFAULT_METHOD
-    joint_sigma: float = DEFAULT_JOINT_SIGMA
-    offset_sigma: float = HiddenErrors().offset_sigma
-    workspace: Workspace = field(default_factory=lambda: CALIBRATION_WORKSPACE)
-    recording: Path | None = DEFAULT_RECORDING
-    summary: Path | None = None
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"seed: must be a whole number >= 0, got {self.seed!r}")
-        if not (isinstance(self.poses, int) and self.poses >= 7):
-            raise InputError(f"poses: need at least 7 calibration poses, got {self.poses!r}")
-        if not (isinstance(self.validation, int) and self.validation >= 1):
-            raise InputError(f"validation: need at least 1 pose, got {self.validation!r}")
-        for name in ("noise_pos", "noise_rot"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"{name}: must be a finite number >= 0, got {value!r}")
-        check_model(self.model)
-        if self.method not in METHODS:
-            raise InputError(
-                f"method: unknown {self.method!r}; choose from {', '.join(sorted(METHODS))}"
-            )
-        HiddenErrors(self.joint_sigma, self.offset_sigma)
-        if self.recording is not None:
-            object.__setattr__(self, "recording", Path(self.recording))
-        if self.summary is not None:
-            object.__setattr__(self, "summary", Path(self.summary))
-
-    @property
-    def tracker(self) -> TrackerModel:
-        """The tracker with this run's noise."""
-        return TrackerModel(position_sigma=self.noise_pos, orientation_sigma=self.noise_rot)
-
-    @property
-    def encoder(self) -> EncoderModel:
-        """Ideal encoders (the paper's case: the drives are read exactly)."""
-        return EncoderModel()
-
-    def output_paths(self) -> dict[str, Path]:
-        """The files this run writes (empty when `recording` is None)."""
-        if self.recording is None:
-            return {}
-        rec = self.recording
-        stem = rec.with_suffix("")
-        return {
-            "measurements": stem.with_name(stem.name + ".csv"),
-            "nominal": stem.with_name(stem.name + ".nominal.json"),
-            "result": stem.with_name(stem.name + ".result.json"),
-            "recording": rec,
-            "summary": self.summary or stem.with_name(stem.name + ".summary.json"),
-        }
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-serialisable configuration."""
-        out = asdict(self)
-        out["recording"] = None if self.recording is None else str(self.recording)
-        out["summary"] = None if self.summary is None else str(self.summary)
-        return out
-
-
-def derive_seeds(seed: int) -> dict[str, int]:
-    """One child seed (uint32) per random stream of SEED_STREAMS, from the master seed."""
-    state = np.random.SeedSequence(seed).generate_state(len(SEED_STREAMS))
-    return {name: int(s) for name, s in zip(SEED_STREAMS, state, strict=True)}
 
 
 @dataclass(frozen=True, eq=False)

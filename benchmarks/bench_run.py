@@ -33,7 +33,8 @@ t1 = time.perf_counter()
 import bench.recording
 t2 = time.perf_counter()
 from pathlib import Path
-from bench.run import RunConfig, run_experiment
+from bench.run import run_experiment
+from bench.run_config import RunConfig
 r = run_experiment(RunConfig(recording=Path(sys.argv[1]) / "run.rrd"))
 t = r.timings
 print(json.dumps({"imports (core)": t1 - t0, "imports (rerun)": t2 - t1,

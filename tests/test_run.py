@@ -19,7 +19,8 @@ import pytest
 from bench.cli import build_parser, main
 from bench.real import HiddenErrors, RealPlatform
 from bench.recording import TIMELINES, read_rows
-from bench.run import JOINT_SIGMA_NOTE, RunConfig, RunResult, derive_seeds, run_experiment
+from bench.run import RunResult, run_experiment
+from bench.run_config import JOINT_SIGMA_NOTE, RunConfig, derive_seeds
 from bench.validation import AXES, Validation
 from calib.cli import main as calib_main
 from calib.geometry import default_design
