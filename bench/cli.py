@@ -116,6 +116,10 @@ def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         summary=args.summary,
     )
     result = run_experiment(config, Progress(err))
+    out.write(f"{result.identification.describe()}\n")
+    for note in result.identification.notes[:1]:  # what the estimator weighted by
+        out.write(f"{note}\n")
+    out.write("\n")
     out.write(result.table)
     out.write("\n")
     for kind, path in result.files.items():

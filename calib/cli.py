@@ -122,13 +122,7 @@ def _identify(args: argparse.Namespace, out: TextIO) -> None:
     if result.outliers:
         rows = ", ".join(str(k + 1) for k in result.outliers)
         out.write(f"outlier poses rejected (data rows, 1 = first after the header): {rows}\n")
-    out.write(
-        f"identified {result.model} parameters ({args.method}) from {len(measurements)} poses:"
-        f" {result.iterations} iterations, status {result.status},"
-        f" residual RMS {result.residual_rms * 1e6:.6g} um,"
-        f" condition number {result.condition_number:.4g}\n"
-        f"wrote {args.out}\n"
-    )
+    out.write(f"{result.describe()}\nwrote {args.out}\n")
 
 
 Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]

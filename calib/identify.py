@@ -161,7 +161,7 @@ def identify_paper(
     return IdentificationResult(
         design=design,
         model=model,
-        method="paper-ils",
+        method="paper",
         status=status,
         iterations=len(trace),
         residual_rms=float(np.sqrt(np.mean(r_nj**2))),

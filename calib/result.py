@@ -41,7 +41,7 @@ class IdentificationResult:
     Attributes:
         design: the identified geometry.
         model: 36 or 42 parameters.
-        method: the estimator's name (e.g. "paper-ils", "gls").
+        method: the estimator, as named by `--method` ("paper", "gls", "gls-robust").
         status: "converged" or "max_iterations".
         iterations: Gauss-Newton steps taken.
         residual_rms: RMS of the final inverse-kinematic residuals [m].
@@ -72,6 +72,15 @@ class IdentificationResult:
     def theta(self) -> Array:
         """(model,) identified parameters."""
         return self.design.to_theta(36 if self.model == 36 else 42)
+
+    def describe(self) -> str:
+        """A one-line summary in report units: iterations, status, residual RMS, condition."""
+        return (
+            f"identified {self.model} parameters ({self.method}) from {self.residuals.shape[0]}"
+            f" poses: {self.iterations} iterations, status {self.status},"
+            f" residual RMS {self.residual_rms * 1e6:.6g} um,"
+            f" condition number {self.condition_number:.4g}"
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """The result JSON object of DESIGN.md (plus status, trace, outliers and notes).

@@ -244,3 +244,13 @@ def test_an_unknown_geometry_field_is_named(files: tuple[Path, Path, Path]) -> N
     code, _, stderr = run(args(nominal, meas, out))
     assert code == 2 and stderr.count("\n") == 1
     assert "unknown field(s) strok (a typo?" in stderr and not out.exists()
+
+
+@pytest.mark.parametrize("method", ["paper", "gls", "gls-robust"])
+def test_the_result_names_the_method_as_the_option_does(
+    files: tuple[Path, Path, Path], method: str
+) -> None:
+    nominal, meas, out = files
+    code, stdout, _ = run(args(nominal, meas, out, "--method", method))
+    assert code == 0 and f"({method})" in stdout
+    assert json.loads(out.read_text())["method"] == method
