@@ -14,17 +14,12 @@ from calib.fk import (
     forward_kinematics,
     home_pose,
 )
-from calib.geometry import Design, default_design, hexapod_design
+from calib.geometry import Design, default_design
 from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
 from calib.rotations import pose_error, rotvec_to_matrix
+from tests.designs import DESIGNS
 
 Array = np.ndarray
-
-DESIGNS = {
-    "default": default_design(),
-    "micro": hexapod_design(0.025, 0.015, 20.0, 20.0, 0.03, 0.01),
-    "large": hexapod_design(1.5, 0.9, 20.0, 20.0, 1.8, 0.6),
-}
 
 
 def workspace_poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
@@ -109,7 +104,7 @@ def test_near_singular_pose_is_flagged() -> None:
 def test_condition_number_does_not_depend_on_size() -> None:
     rng = np.random.default_rng(13)
     w = rotvec_to_matrix(rng.uniform(-0.1, 0.1, (5, 3)))
-    small, large = hexapod_design(0.025, 0.015, 20, 20, 0.03, 0.01), default_design()
+    small, large = DESIGNS["micro"], DESIGNS["default"]
     dp = rng.uniform(-0.01, 0.01, (5, 3))
     c_small = condition_numbers(small, home_pose(small)[0] + dp * 0.05, w)
     c_large = condition_numbers(large, home_pose(large)[0] + dp, w)

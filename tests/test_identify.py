@@ -10,20 +10,15 @@ import pytest
 from calib.errors import IdentifiabilityError
 from calib.fisher import ols_covariance, residual_covariance
 from calib.fk import home_pose
-from calib.geometry import Design, Model, chain_indices, default_design, hexapod_design
+from calib.geometry import Design, Model, chain_indices, default_design
 from calib.identify import SolverOptions, identify_paper
 from calib.kinematics import inverse_kinematics, residual_jacobian
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from tests.designs import DESIGNS
 
 Array = np.ndarray
-
-DESIGNS = {
-    "default": default_design(),
-    "micro": hexapod_design(0.025, 0.015, 20.0, 20.0, 0.03, 0.01),
-    "large": hexapod_design(1.5, 0.9, 20.0, 20.0, 1.8, 0.6),
-}
 
 
 def radius(design: Design) -> float:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.geometry import Design, default_design, hexapod_design
+from calib.geometry import Design, default_design
 from calib.kinematics import (
     assemble_jacobian,
     inverse_jacobian,
@@ -16,14 +16,9 @@ from calib.kinematics import (
     residuals,
 )
 from calib.rotations import rotvec_to_matrix
+from tests.designs import DESIGNS
 
 Array = np.ndarray
-
-DESIGNS = {
-    "default": default_design(),
-    "micro": hexapod_design(0.025, 0.015, 20.0, 20.0, 0.03, 0.01),
-    "large": hexapod_design(1.5, 0.9, 20.0, 20.0, 1.8, 0.6),
-}
 
 
 def random_poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
