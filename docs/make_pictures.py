@@ -11,7 +11,8 @@
    docs/pictures/run.png and docs/pictures/sweep.png.
 
 The headless viewer draws in software and takes its time to load a recording, so each
-screenshot waits `--wait` seconds (default 150): the whole takes several minutes.
+screenshot waits `--wait` seconds (default 240; more on a busy machine): the whole
+takes about ten minutes.
 """
 
 from __future__ import annotations
@@ -29,15 +30,19 @@ RRD_SHOT = ROOT.parent / "shared" / "tools" / "rrd-shot"
 # The sweep of the README's "Rehearsing a calibration", fewer trials and the analytic
 # scene: the picture is about the layout, the figures come out the same to a few %.
 SWEEP_ARGS = [
-    "--noise-pos-range", "1e-6", "1e-4", "5", "--trials", "100", "--poses", "30,60",
+    "--noise-pos-range", "1e-6", "1e-4", "5", "--trials", "50", "--poses", "30,60",
     "--simulator", "analytic",
 ]  # fmt: skip
 
 
 def _run(command: list[str]) -> None:
+    """Run from the repository root (rrd-shot needs it); its output only if it fails."""
     print("+", " ".join(command), flush=True)
     env = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
-    subprocess.run(command, cwd=ROOT, env=env, check=True, stdout=subprocess.DEVNULL)
+    done = subprocess.run(command, cwd=ROOT, env=env, capture_output=True, text=True)
+    if done.returncode != 0:
+        sys.stderr.write(done.stdout + done.stderr)
+        raise SystemExit(f"failed ({done.returncode}): {' '.join(command)}")
 
 
 def _check(path: Path) -> None:
@@ -52,7 +57,7 @@ def _check(path: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--wait", type=float, default=150.0, help="seconds per screenshot")
+    parser.add_argument("--wait", type=float, default=240.0, help="seconds per screenshot")
     parser.add_argument("--rrd-shot", type=Path, default=RRD_SHOT, help="the screenshot tool")
     parser.add_argument("--out", type=Path, default=OUT, help="where the PNGs go")
     args = parser.parse_args(argv)

@@ -247,7 +247,7 @@ def run_blueprint(layout: RunLayout) -> rrb.Blueprint:
                                        name="run"), *layout.extra_tabs)  # fmt: skip
     return rrb.Blueprint(
         root,
-        rrb.TimePanel(state="collapsed", timeline=POSE_TIMELINE),
+        rrb.TimePanel(state="collapsed", timeline=POSE_TIMELINE, play_state="following"),
         collapse_panels=True,
     )
 

@@ -42,13 +42,13 @@ def _text(text: str) -> tuple[Any, Any]:
 
 
 def table_text(rows: list[dict[str, Any]]) -> str:
-    """The sweep's table in report units, 48 characters wide (it stands in a narrow
+    """The sweep's table in report units, 47 characters wide (it stands in a narrow
     panel): poses, sigma [um], estimator, RMSE and bound [um], their ratio, z-score RMS."""
-    lines = ["poses  sigma est.     RMSE    bound ratio z RMS"]
+    lines = ["poses  sigma est.     RMSE   bound ratio z RMS"]
     for r in rows:
         lines.append(
             f"{r['n_poses']:5d} {r['sigma_position'] * 1e6:6.3g} {r['estimator'][:5]:5s}"
-            f" {r['rmse'] * 1e6:8.4g} {r['bound_std'] * 1e6:8.4g} {r['ratio']:5.2f}"
+            f" {r['rmse'] * 1e6:8.4g} {r['bound_std'] * 1e6:7.4g} {r['ratio']:5.2f}"
             f" {r['z_rms']:5.2f}"
         )
     return "\n".join(lines)
@@ -135,7 +135,7 @@ class _SweepFile(RecordingFile):
         v_values = np.concatenate([np.asarray(s.y, float) for s in val])
         charts.append((
             "validation",
-            f"validation position RMS [µm], {n} poses",
+            f"validation RMS [µm], {n} poses",
             Chart(x_axis, Axis.fit("µm", v_values, log=True), val,
                   caption="after calibration, on fresh poses"),
         ))  # fmt: skip
