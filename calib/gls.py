@@ -272,7 +272,7 @@ def identify_gls(
             of a target frame in the tracker's frame: both frames identified too, from a
             closed-form start, calib.registration).
         chunk: poses per chunk of accumulated normal equations (calib.gls_large); None:
-            chunks above calib.gls_large.LARGE poses, the dense QR path below; 0: dense.
+            chunks from calib.gls_large.LARGE poses on, the dense QR path below; 0: dense.
 
     Raises IdentifiabilityError when the poses cannot determine some parameter direction
     and CalibError when the noise cannot weight the residuals.
@@ -286,7 +286,7 @@ def identify_gls(
     noise.require_weighting()
     opts = options or SolverOptions()
     check_distinct_poses(measurements, minimum_poses(model, frame))
-    if chunk or (chunk is None and len(measurements) > LARGE):
+    if chunk or (chunk is None and len(measurements) >= LARGE):
         start = start_estimate(nominal, measurements, noise, frame)
         return identify_gls_large(
             nominal, (start.design, start.frames), measurements, model, noise, opts,

@@ -43,8 +43,10 @@ from calib.small_cholesky import cholesky_inverse
 
 Array = NDArray[np.float64]
 CHUNK = 4096  # poses per chunk: 4096 x 6 x 60 doubles = 12 MB of Jacobian at most
-# Above this many poses identify_gls takes this path (the dense one holds 6 n P doubles).
-LARGE = 20000
+# From this many poses on identify_gls takes this path: the dense one holds 6 n P doubles
+# and is 3-4x slower already at 2000 poses (benchmarks/bench_gls_scale.py); below, its QR
+# keeps the full precision on ill-conditioned sets (N squares the condition number).
+LARGE = 2000
 # Singular values from eigenvalues of N are resolved to ~sqrt(eps) of the largest: a
 # direction below 1e-7 of it is lost (the dense path's 1e-10 cannot be resolved here).
 NORMAL_RANK_TOLERANCE = 1e-7

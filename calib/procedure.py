@@ -358,7 +358,7 @@ def check_poses_determine(
     check_distinct_poses(measurements, chain_size(model))
     names = parameter_names(model)
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-    if len(measurements) > LARGE:
+    if len(measurements) >= LARGE:
         # Many poses: the information accumulated in chunks, not the stacked Jacobian.
         U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
         N = normal_equations(nominal, frames, measurements, model, noise, U)[0]
