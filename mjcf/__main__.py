@@ -1,19 +1,41 @@
 """python -m mjcf export --out DIR [--design FILE] [--gravity] [--timestep S]
 
-`main` pins the BLAS thread pools first (calib.threads), as every entry point does.
+Writes DIR/hexapod.xml and DIR/scene.xml (DIR is created if missing), both or neither.
+A bad option or design is one `error:` line naming the option or the file and field,
+exit code 2. `main` pins the BLAS thread pools first (calib.threads), as every entry
+point does.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
-from calib.errors import CalibError
+from calib.errors import CalibError, InputError
 from calib.geometry import default_design
 from calib.geometry_io import read_design
 from calib.threads import pin_blas_threads
-from mjcf.export import export
-from mjcf.options import ModelOptions
+from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export
+from mjcf.options import ModelOptions, check_timestep
+
+
+def _export(args: argparse.Namespace) -> list[Path]:
+    # Options and paths first: a bad one costs no design read and writes nothing.
+    check_timestep("--timestep", args.timestep)
+    out = check_output_folder(args.out, "--out")
+    if args.design is None:
+        return export(out, default_design(), ModelOptions(args.gravity, args.timestep))
+    source = Path(args.design)
+    for name in (MODEL_FILE, SCENE_FILE):
+        if source.exists() and (out / name).exists() and source.samefile(out / name):
+            raise InputError(f"--out {args.out}: would overwrite the design {source}")
+    design = read_design(source)
+    try:
+        return export(out, design, ModelOptions(args.gravity, args.timestep))
+    except CalibError as exc:
+        # The design was read fine but cannot be built: say which file the fields are in.
+        raise type(exc)(f"{source}: {exc}") from None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,15 +44,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m mjcf", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     exp = sub.add_parser("export", help="write hexapod.xml and scene.xml")
-    exp.add_argument("--out", required=True, help="output folder")
+    exp.add_argument("--out", required=True, help="output folder (created if missing)")
     exp.add_argument("--design", help="geometry JSON (default: the reference design)")
     exp.add_argument("--gravity", action="store_true", help="gravity on (default off)")
     exp.add_argument("--timestep", type=float, default=ModelOptions().timestep, help="[s]")
     args = parser.parse_args(argv)
     try:
-        design = default_design() if args.design is None else read_design(args.design)
-        options = ModelOptions(gravity=args.gravity, timestep=args.timestep)
-        for path in export(args.out, design, options):
+        for path in _export(args):
             sys.stdout.write(f"{path}\n")
     except CalibError as exc:
         sys.stderr.write(f"error: {exc}\n")

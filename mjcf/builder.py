@@ -31,53 +31,56 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
-from calib.fk import home_pose
 from calib.frames import Frames
 from calib.geometry import N_LEGS, Design
-from calib.kinematics import inverse_jacobian, leg_vectors
+from calib.kinematics import leg_vectors
 from calib.rotations import matrix_to_quat
+from mjcf.home import check_design, home_state
+from mjcf.names import (
+    BASE_CLASS,
+    DRIVE_CLASS,
+    ENCODER_SLICE,
+    GAP_SLICE,
+    HOME_KEY,
+    LEG_CLASS,
+    PLATFORM_BODY,
+    PLATFORM_CLASS,
+    PLATFORM_JOINT,
+    PLATFORM_POS,
+    PLATFORM_POS_SLICE,
+    PLATFORM_QUAT,
+    PLATFORM_QUAT_SLICE,
+    PLATFORM_SITE,
+    POINT_SENSOR,
+    POINT_TARGET_SITE,
+    TRACKER_FRAME_SITE,
+    TRACKER_POS,
+    TRACKER_POS_SLICE,
+    TRACKER_QUAT,
+    TRACKER_QUAT_SLICE,
+    TRACKER_SITE,
+    encoder_name,
+    gap_sensor_name,
+    leg_name,
+    points_slice,
+)
 from mjcf.options import ModelOptions
-from mjcf.physical import physical_design, slide_travel, true_displacements, true_poses
+from mjcf.physical import slide_travel
+from mjcf.servo import platform_plate_size, reflected_mass, servo_gains
 
 Array = NDArray[np.float64]
 
-# A leg shorter than this at home has no direction: the U-joint frame is undefined.
-_MIN_LEG_LENGTH = 1e-6  # [m]
-LEG_CLASS = "leg"
-PLATFORM_CLASS = "platform"
-# Slide joints and their position servos: armature, gains and ctrlrange live in this class.
-DRIVE_CLASS = "leg_drive"
-HOME_KEY = "home"
-
-
-def leg_name(i: int, role: str) -> str:
-    """Element name of leg i (0-based) for a role: 'cylinder', 'u1', 'slide', 'top', ..."""
-    return f"leg{i + 1}_{role}"
-
-
-def encoder_name(i: int) -> str:
-    """Sensor name of leg i's encoder (0-based leg)."""
-    return f"encoder_{i + 1}"
-
-
-def gap_sensor_name(i: int) -> str:
-    """Sensor name of leg i's loop-closure gap: rod top in the frame of platform a_i."""
-    return f"loop_gap_{i + 1}"
-
-
-TRACKER_SITE = "tracker_target"
-# Where the tracker stands (world site), present when the model is built with frames.
-TRACKER_FRAME_SITE = "tracker"
-TRACKER_POS = "tracker_pos"
-TRACKER_QUAT = "tracker_quat"
-# The platform frame itself (true pose in the base frame), whatever the tracker sees.
-PLATFORM_SITE = "platform_origin"
-PLATFORM_POS = "platform_pos"
-PLATFORM_QUAT = "platform_quat"
-PLATFORM_BODY = "platform"
-POINT_TARGET_SITE = "point_target_{k}"  # k = 1..m, a reflector of the point tracker
-POINT_SENSOR = "point_{k}_pos"
-PLATFORM_JOINT = "platform_free"
+# Names and the sensordata layout live in mjcf.names, the servo in mjcf.servo; bench and
+# tests import them from here too.
+__all__ = [
+    "BASE_CLASS", "DRIVE_CLASS", "ENCODER_SLICE", "GAP_SLICE", "HOME_KEY", "LEG_CLASS",
+    "PLATFORM_BODY", "PLATFORM_CLASS", "PLATFORM_JOINT", "PLATFORM_POS", "PLATFORM_POS_SLICE",
+    "PLATFORM_QUAT", "PLATFORM_QUAT_SLICE", "PLATFORM_SITE", "POINT_SENSOR",
+    "POINT_TARGET_SITE", "TRACKER_FRAME_SITE", "TRACKER_POS", "TRACKER_POS_SLICE",
+    "TRACKER_QUAT", "TRACKER_QUAT_SLICE", "TRACKER_SITE", "build_model", "build_spec",
+    "check_design", "encoder_name", "gap_sensor_name", "home_state", "leg_name",
+    "platform_plate_size", "points_slice", "reflected_mass", "servo_gains",
+]  # fmt: skip
 
 
 def _frame_with_z(u: Array) -> Array:
@@ -89,97 +92,16 @@ def _frame_with_z(u: Array) -> Array:
     return np.stack([x, y, u], axis=1)
 
 
-def home_state(
-    design: Design, home: tuple[ArrayLike, ArrayLike] | None = None
-) -> tuple[Array, Array, Array]:
-    """Home pose p (3,), R (3, 3) and its displacements q (6,) [m] = IK(home).
-
-    The default home is the FK of mid-stroke (q = 0 without a stroke); q are commanded
-    displacements, the slides stand at s q (mjcf.physical).
-    """
-    if home is None:
-        p, R = home_pose(physical_design(design))
-        q_mid = 0.0 if design.stroke is None else 0.5 * (design.stroke[0] + design.stroke[1])
-        if q_mid != 0.0 and np.any(design.leg_scales != 1.0):
-            # Mid-stroke commands move the slides by s q_mid, not q_mid.
-            fk = true_poses(design, np.full((1, N_LEGS), q_mid), p, R).raise_on_failure()
-            p, R = fk.positions[0], fk.rotations[0]
-    else:
-        p, R = np.asarray(home[0], dtype=float), np.asarray(home[1], dtype=float)
-    q = true_displacements(design, p[None], R[None])[0]
-    return p, R, q
-
-
-def platform_plate_size(design: Design) -> tuple[float, float]:
-    """Radius and half-height [m] of the platform plate, the body that carries its mass."""
-    radius = float(np.max(np.linalg.norm(design.platform_joints[:, :2], axis=1)))
-    return 1.1 * radius, 0.01
-
-
-def reflected_mass(design: Design, options: ModelOptions) -> Array:
-    """Leg-space mass matrix at home (6, 6) [kg]: J_x^-T M_x J_x^-1 plus the rod links."""
-    p, R, _ = home_state(design)
-    J = inverse_jacobian(design, p[None], R[None])[0]
-    m = options.platform_mass
-    radius, half_height = platform_plate_size(design)
-    transverse = m * (3.0 * radius**2 + (2.0 * half_height) ** 2) / 12.0
-    inertia = np.array([transverse, transverse, 0.5 * m * radius**2])
-    M_x = np.diag(np.concatenate([np.full(3, m), inertia]))
-    J_inv = np.linalg.inv(J)
-    rod = options.link_mass + options.drive_armature
-    M_q: Array = J_inv.T @ M_x @ J_inv + rod * np.eye(N_LEGS)
-    return M_q
-
-
-def servo_gains(design: Design, options: ModelOptions) -> tuple[float, float]:
-    """Position-servo gains (kp [N/m], kv [N s/m]) from the heaviest leg-space mode.
-
-    MuJoCo's dampratio would use the slide's own (tree) inertia and miss the platform
-    hanging on it through the loop; so the gains come from the largest eigenvalue m of
-    the reflected mass. Under implicitfast the spring is explicit and the damper
-    implicit: v' = (v - dt kp/m x) / (1 + d), d = kv dt / m. Its two eigenvalues
-    coincide (discrete critical damping) at kp dt^2 / m = 2 + d - 2 sqrt(1 + d), where
-    they are 1 / sqrt(1 + d): 0.41 per step for the default d = 5 (see ModelOptions).
-    """
-    m_max = float(np.max(np.linalg.eigvalsh(reflected_mass(design, options))))
-    dt = options.timestep
-    d = options.servo_bandwidth
-    a = 2.0 + d - 2.0 * np.sqrt(1.0 + d)
-    return float(a * m_max / dt**2), d * m_max / dt
-
-
 def _set_link_inertia(body: mujoco.MjsBody, mass: float, length: float) -> None:
     """A slender rod of `mass` [kg] and `length` [m] along the body's z axis from its origin."""
     body.mass = mass
     body.ipos = [0.0, 0.0, 0.5 * length]
-    axial = mass * 1e-4  # [kg m^2] a thin rod spins freely; only positivity matters
     transverse = mass * length**2 / 12.0
+    # [kg m^2] a thin rod spins freely, only positivity matters; at most the transverse
+    # inertia, else a short leg (a 50 mm hexapod) breaks MuJoCo's A + B >= C.
+    axial = min(mass * 1e-4, transverse)
     body.inertia = [transverse, transverse, axial]
     body.explicitinertial = True
-
-
-def check_design(design: Design, home: tuple[ArrayLike, ArrayLike] | None = None) -> None:
-    """Reject a design MuJoCo cannot represent: a leg of (near) zero length at home."""
-    p, R, _ = home_state(design, home)
-    lengths = np.linalg.norm(leg_vectors(design, p[None], R[None])[0], axis=1)
-    for i, length in enumerate(lengths):
-        if not length > _MIN_LEG_LENGTH:
-            raise DesignError(f"leg {i + 1}: length {length:.3g} m at home; b_i and a_i coincide")
-
-
-# Layout of mjData.sensordata written by _add_sensors (the session reads it by these).
-ENCODER_SLICE = slice(0, N_LEGS)  # (6,) drive displacements q_i [m] (actuator lengths)
-TRACKER_POS_SLICE = slice(N_LEGS, N_LEGS + 3)  # (3,) target position, tracker frame [m]
-TRACKER_QUAT_SLICE = slice(N_LEGS + 3, N_LEGS + 7)  # (4,) target quaternion wxyz, tracker frame
-GAP_SLICE = slice(N_LEGS + 7, 4 * N_LEGS + 7)  # (6 * 3,) rod top in a_i's frame [m]
-PLATFORM_POS_SLICE = slice(4 * N_LEGS + 7, 4 * N_LEGS + 10)  # (3,) platform origin, base [m]
-PLATFORM_QUAT_SLICE = slice(4 * N_LEGS + 10, 4 * N_LEGS + 14)  # (4,) platform wxyz, base
-_POINTS_AT = 4 * N_LEGS + 14
-
-
-def points_slice(m: int) -> slice:
-    """(3 m,) reflector positions [m], target k at 3 (k - 1): tracker frame, else base."""
-    return slice(_POINTS_AT, _POINTS_AT + 3 * m)
 
 
 def _add_sensors(spec: mujoco.MjSpec, tracker_frame: bool, n_points: int) -> None:

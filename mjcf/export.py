@@ -1,137 +1,145 @@
-"""MJCF text of a design (hexapod.xml) and its viewing scene (scene.xml), written atomically."""
+"""MJCF text of a design (hexapod.xml) and its viewing scene (scene.xml), written atomically.
+
+hexapod.xml is the spec the bench simulates (mjcf.builder), saved as written and tidied
+(mjcf.style): it compiles to the same model to round-off, so a calibrated design exported
+here is the machine the bench rehearsed.
+"""
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
+import contextlib
+import os
 from pathlib import Path
 
-import mujoco
 import numpy as np
 
-from calib.atomic import atomic_write_text
+from calib.atomic import atomic_path
+from calib.errors import InputError
 from calib.geometry import Design
-from mjcf.builder import build_spec
+from mjcf.builder import build_spec, servo_gains
+from mjcf.names import PLATFORM_BODY
 from mjcf.options import ModelOptions
+from mjcf.scene import MODEL_FILE, design_size, scene_text
+from mjcf.style import tidy
 
-MODEL_FILE = "hexapod.xml"
 SCENE_FILE = "scene.xml"
 
-# MjSpec.to_xml drops comments; these are placed before the first tag of each section.
-_COMMENTS = {
-    "<equality>": (
-        "Site-form connects close the six loops (rod top to platform joint a_i). solref has "
-        "the shortest time constant refsafe allows (2 steps) and damping ratio 0.5, which "
-        "makes the gap correction dead-beat; solimp 0.9999 keeps 99.99 % of the constraint "
-        "force stiff, so the gap is ~1e-16 m without load and F * compliance with gravity."
-    ),
-    "<actuator>": (
-        "Position servos on the slides, ctrlrange = stroke. kp, kv come from the heaviest "
-        "leg-space mode of the reflected mass (platform through J_x plus rod and drive "
-        "armature) for discrete critical damping under implicitfast (mjcf.builder.servo_gains). "
-        "A leg with scale s (L = L0 + s q) has gear 1/s, so the actuator length is the "
-        "commanded q while the slide travels s q, and gains kp s^2, kv s^2, so the servo "
-        "acts on the slide as with s = 1."
-    ),
-    "<sensor>": (
-        "encoder_i: actuator length = drive displacement q_i [m] (slide travel / s_i). "
-        "tracker_pos/quat: the target site, in the tracker site's frame when there is one "
-        "(else the platform pose in the base frame). loop_gap_i: rod top in the frame of "
-        "platform joint a_i, the loop-closure gap. platform_pos/quat: the platform pose."
-    ),
-}
+__all__ = ["MODEL_FILE", "SCENE_FILE", "check_output_folder", "export", "model_xml", "scene_xml"]
 
 
-def _with_comments(xml: str) -> str:
-    for tag, text in _COMMENTS.items():
-        at = xml.find(tag)
-        if at >= 0:
-            indent = xml[xml.rfind("\n", 0, at) + 1 : at]
-            xml = f"{xml[:at]}<!-- {text} -->\n{indent}{xml[at:]}"
-    return xml
-
-
-def _fmt(values: object) -> str:
-    return " ".join(repr(float(v)) for v in np.ravel(np.asarray(values, dtype=float)))
-
-
-def _full_precision(spec: mujoco.MjSpec, xml: str) -> str:
-    """Rewrite the geometry of `xml` at repr precision (to_xml prints 6 digits, ~1e-7 m)."""
-    root = ET.fromstring(xml)
-    for elem in root.iter("body"):
-        body = spec.body(elem.get("name", ""))
-        if body is not None:
-            elem.set("pos", _fmt(body.pos))
-            elem.set("quat", _fmt(body.quat))
-    for elem in root.iter("site"):
-        site = spec.site(elem.get("name", ""))
-        if site is not None:
-            elem.set("pos", _fmt(site.pos))
-            if elem.get("quat") is not None:
-                elem.set("quat", _fmt(site.quat))
-    for elem in root.iter("general"):
-        # A leg scale's gear 1/s sets what the encoder reads: 6 digits would be 1e-7 of q.
-        actuator = spec.actuator(elem.get("name", ""))
-        if actuator is not None and elem.get("gear") is not None:
-            elem.set("gear", _fmt(actuator.gear[:1]))
-    for elem in root.iter("key"):
-        key = spec.key(elem.get("name", ""))
-        if key is not None:
-            elem.set("qpos", _fmt(key.qpos))
-            elem.set("ctrl", _fmt(key.ctrl))
-    ET.indent(root, space="  ")
-    return ET.tostring(root, encoding="unicode") + "\n"
+def _comments(design: Design, options: ModelOptions) -> dict[str, str]:
+    """Where the numbers come from, keyed by the element they precede (mjcf.style.tidy)."""
+    kp, kv = servo_gains(design, options)
+    s = design.leg_scales
+    stroke = "no stroke: ctrl unlimited" if design.stroke is None else "ctrlrange = the stroke"
+    return {
+        "": (
+            "A Gough-Stewart hexapod made by `python -m mjcf export` (mjcf.builder) from a "
+            "design: base joints b_i, platform joints a_i, leg offsets L0_i, leg scales s_i "
+            "and the stroke. Numbers carry the fewest digits that read back within 1e-15 "
+            "of their scale, so this file is the bench's model to round-off."
+        ),
+        "option": (
+            f"timestep {options.timestep:g} s, Newton tolerance and iterations: "
+            "mjcf.options.ModelOptions (the loops' and servos' rates are per step); contacts "
+            "off: the links of a calibration bench never touch."
+        ),
+        "default/default/default": (
+            f"Slides and their position servos. armature {options.drive_armature:g} kg: "
+            "rotor inertia times the squared screw ratio, J (2 pi / lead)^2. "
+            f"kp {kp:.4g} N/m, kv {kv:.4g} N s/m: discrete critical damping of the heaviest "
+            "leg-space mode of the reflected mass under implicitfast (mjcf.servo), "
+            f"{options.servo_bandwidth:g} damping per step. {stroke}."
+        ),
+        "worldbody/body": (
+            "Leg i: a cylinder at b_i, its z axis along the leg at home, carries the U joint "
+            "(hinges u1, u2); the rod slides along z and its top site, L0_i from b_i, meets "
+            f"platform joint a_i. Links {options.link_mass:g} kg each, slender-rod inertia."
+        ),
+        f"worldbody/body[@name='{PLATFORM_BODY}']": (
+            "The platform at home, the forward kinematics of mid-stroke; its plate carries "
+            f"the {options.platform_mass:g} kg platform mass; sites at the platform joints a_i."
+        ),
+        "equality": (
+            "Site-form connects close the six loops (rod top to platform joint a_i). solref "
+            f"has a {options.solref_timeconst:g}-step time constant (refsafe allows no less "
+            f"than 2) and damping ratio {options.solref_dampratio:g}, which makes the gap "
+            f"correction dead-beat; solimp {options.impedance:g} keeps that fraction of the "
+            "constraint force stiff, so the gap is round-off without load and (1 - solimp) "
+            "a (solref[0] / 2)^2 under an acceleration a (mjcf.options.max_timestep)."
+        ),
+        "actuator": (
+            "Position servos on the slides. A leg with scale s (L = L0 + s q) has gear 1/s, "
+            "so the actuator length is the commanded q while the slide travels s q, and "
+            "gains kp s^2, kv s^2, so the servo acts on the slide as with s = 1"
+            + (" (all s_i = 1 here)." if np.all(s == 1.0) else ".")
+        ),
+        "sensor": (
+            "legi_encoder: actuator length = drive displacement q_i [m] (slide travel / s_i). "
+            "tracker_pos/quat: the target site, in the tracker site's frame when there is one "
+            "(else the platform pose in the base frame). legi_gap: rod top in the frame of "
+            "platform joint a_i, the loop-closure gap. platform_pos/quat: the platform pose. "
+            "pointk_pos: reflector k of a point tracker, if any."
+        ),
+        "keyframe": (
+            "home: slides at s_i q_i and the platform at the home pose, which closes every "
+            "loop; ctrl = q_i, mid-stroke."
+        ),
+    }
 
 
 def model_xml(design: Design, options: ModelOptions | None = None) -> str:
     """The MJCF text of the hexapod model of `design`, with comments on the tuned values."""
-    spec = build_spec(design, options)
-    spec.compile()
-    return _with_comments(_full_precision(spec, spec.to_xml()))
+    opts = ModelOptions() if options is None else options
+    spec = build_spec(design, opts)
+    # As written: exact numbers, fromto and <position> kept (MuJoCo manual, savecompiled).
+    spec.compiler.savecompiled = False
+    spec.compiler.savecanonical = False
+    return tidy(spec.to_xml(), design_size(design), _comments(design, opts))
 
 
 def scene_xml(design: Design) -> str:
-    """A scene (floor, light, sky) that includes hexapod.xml."""
-    extent = float(np.max(np.abs(design.base_joints))) * 3.0
-    # Just below the base plate (mjcf.builder: 0.02 m thick under the lowest base joint).
-    floor_z = float(design.base_joints[:, 2].min()) - 0.02
-    return f"""<mujoco model="hexapod scene">
-  <include file="{MODEL_FILE}"/>
+    """A scene (floor, light, sky, camera) that includes hexapod.xml, scaled to the design."""
+    return scene_text(design)
 
-  <statistic center="0 0 0.4" extent="{extent:.3g}"/>
 
-  <visual>
-    <headlight diffuse="0.6 0.6 0.6" ambient="0.3 0.3 0.3" specular="0 0 0"/>
-    <global azimuth="120" elevation="-20"/>
-  </visual>
-
-  <asset>
-    <texture type="skybox" builtin="gradient" rgb1="0.3 0.5 0.7" rgb2="0 0 0" width="512"
-      height="3072"/>
-    <texture type="2d" name="groundplane" builtin="checker" mark="edge" rgb1="0.2 0.3 0.4"
-      rgb2="0.1 0.2 0.3" markrgb="0.8 0.8 0.8" width="300" height="300"/>
-    <material name="groundplane" texture="groundplane" texuniform="true" texrepeat="5 5"
-      reflectance="0.2"/>
-  </asset>
-
-  <worldbody>
-    <!-- The floor is visual only (no contacts): the bench never touches it. -->
-    <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" pos="0 0 {floor_z!r}" size="0 0 0.05" type="plane" material="groundplane"
-      contype="0" conaffinity="0"/>
-  </worldbody>
-</mujoco>
-"""
+def check_output_folder(out_dir: str | os.PathLike[str], option: str = "--out") -> Path:
+    """The output folder, or a one-line InputError: empty, an existing file, or under one."""
+    text = os.fspath(out_dir)
+    if not text.strip():
+        raise InputError(f"{option}: empty path; give a folder for {MODEL_FILE} and {SCENE_FILE}")
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{option} {text}: is a file, not a folder")
+    for parent in out.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"{option} {text}: {parent} is a file, not a folder")
+            break
+    return out
 
 
 def export(out_dir: str | Path, design: Design, options: ModelOptions | None = None) -> list[Path]:
-    """Write hexapod.xml and scene.xml into `out_dir`; return their paths.
+    """Write hexapod.xml and scene.xml into `out_dir` (created if missing); return their paths.
 
-    Both texts are built (and the design checked) before either file is written, so a
-    bad design leaves no output.
+    Both texts are built (and the design checked) before anything is written, and both
+    files are complete in temporary files before either is renamed into place, so a bad
+    design or a failed write leaves neither file (and no new folder).
     """
-    out = Path(out_dir)
+    out = check_output_folder(out_dir, "out_dir")
     texts = {out / MODEL_FILE: model_xml(design, options), out / SCENE_FILE: scene_xml(design)}
-    out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
-    for path, text in texts.items():
-        atomic_write_text(path, text)
+    missing = [folder for folder in (out, *out.parents) if not folder.exists()]
+    try:
+        out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
+        with contextlib.ExitStack() as stack:
+            for path, text in texts.items():
+                tmp = stack.enter_context(atomic_path(path))
+                tmp.write_text(text, encoding="utf-8")
+    except (OSError, InputError) as exc:
+        for folder in missing:  # innermost first; only the empty folders made here
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"{out}: cannot write ({exc.strerror or exc})") from None
     return list(texts)

@@ -14,6 +14,44 @@ from calib.errors import InputError
 from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
+# Largest loop-closure gap [m] a 1 g load may open: a tenth of the finest tracker noise the
+# bench rehearses (1 um), so the loops stay rigid next to what the tracker can see.
+LOOP_GAP_LIMIT = 1e-7
+
+
+def max_timestep(
+    timeconst: float = 2.0, dampratio: float = 0.5, impedance: float = 0.9999
+) -> float:
+    """The largest timestep [s] at which the loop closures stay stiff (gap <= LOOP_GAP_LIMIT).
+
+    The loops' solref time constant is `timeconst` steps, at least 2 (MuJoCo's refsafe
+    clamps solref[0] >= 2 timestep), so their stiffness falls with the timestep: under an
+    acceleration a a soft constraint settles at the gap (1 - d0) a (tau zeta)^2 (stiffness
+    1 / (tau zeta)^2, the force scaled by the impedance d0), measured within 2 % on the
+    default design under gravity at 1-100 ms. At 1 g and the defaults the bound is 10 ms.
+    """
+    per_g = (1.0 - impedance) * STANDARD_GRAVITY * (timeconst * dampratio) ** 2
+    return float((LOOP_GAP_LIMIT / per_g) ** 0.5)
+
+
+def check_timestep(
+    label: str,
+    value: object,
+    timeconst: float = 2.0,
+    dampratio: float = 0.5,
+    impedance: float = 0.9999,
+) -> None:
+    """Raise InputError (one line, naming `label`) unless `value` is a timestep that keeps
+    the loops stiff (see max_timestep)."""
+    if not (isinstance(value, int | float) and not isinstance(value, bool) and value > 0):
+        raise InputError(f"{label}: must be a positive finite number [s], got {value!r}")
+    bound = max_timestep(timeconst, dampratio, impedance)
+    if not value <= bound:
+        raise InputError(
+            f"{label}: {value:g} s is above {bound:.3g} s, where the loop closures turn soft "
+            f"(their time constant is {timeconst:g} steps, refsafe's minimum being 2, so a 1 g "
+            f"load would open them by more than {LOOP_GAP_LIMIT:g} m)"
+        )
 
 
 @dataclass(frozen=True)
@@ -78,6 +116,13 @@ class ModelOptions:
             )
         if not (isinstance(self.impedance, float) and 0 < self.impedance < 1):
             raise InputError(f"ModelOptions.impedance: must be in (0, 1), got {self.impedance!r}")
+        check_timestep(
+            "ModelOptions.timestep",
+            self.timestep,
+            self.solref_timeconst,
+            self.solref_dampratio,
+            self.impedance,
+        )
 
     @property
     def gravity_vector(self) -> tuple[float, float, float]:

@@ -1,0 +1,51 @@
+"""Position-servo gains of the legs, from the leg-space mass the platform reflects onto them."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.geometry import N_LEGS, Design
+from calib.kinematics import inverse_jacobian
+from mjcf.home import home_state
+from mjcf.options import ModelOptions
+
+Array = NDArray[np.float64]
+
+
+def platform_plate_size(design: Design) -> tuple[float, float]:
+    """Radius and half-height [m] of the platform plate, the body that carries its mass."""
+    radius = float(np.max(np.linalg.norm(design.platform_joints[:, :2], axis=1)))
+    return 1.1 * radius, 0.01
+
+
+def reflected_mass(design: Design, options: ModelOptions) -> Array:
+    """Leg-space mass matrix at home (6, 6) [kg]: J_x^-T M_x J_x^-1 plus the rod links."""
+    p, R, _ = home_state(design)
+    J = inverse_jacobian(design, p[None], R[None])[0]
+    m = options.platform_mass
+    radius, half_height = platform_plate_size(design)
+    transverse = m * (3.0 * radius**2 + (2.0 * half_height) ** 2) / 12.0
+    inertia = np.array([transverse, transverse, 0.5 * m * radius**2])
+    M_x = np.diag(np.concatenate([np.full(3, m), inertia]))
+    J_inv = np.linalg.inv(J)
+    rod = options.link_mass + options.drive_armature
+    M_q: Array = J_inv.T @ M_x @ J_inv + rod * np.eye(N_LEGS)
+    return M_q
+
+
+def servo_gains(design: Design, options: ModelOptions) -> tuple[float, float]:
+    """Position-servo gains (kp [N/m], kv [N s/m]) from the heaviest leg-space mode.
+
+    MuJoCo's dampratio would use the slide's own (tree) inertia and miss the platform
+    hanging on it through the loop; so the gains come from the largest eigenvalue m of
+    the reflected mass. Under implicitfast the spring is explicit and the damper
+    implicit: v' = (v - dt kp/m x) / (1 + d), d = kv dt / m. Its two eigenvalues
+    coincide (discrete critical damping) at kp dt^2 / m = 2 + d - 2 sqrt(1 + d), where
+    they are 1 / sqrt(1 + d): 0.41 per step for the default d = 5 (see ModelOptions).
+    """
+    m_max = float(np.max(np.linalg.eigvalsh(reflected_mass(design, options))))
+    dt = options.timestep
+    d = options.servo_bandwidth
+    a = 2.0 + d - 2.0 * np.sqrt(1.0 + d)
+    return float(a * m_max / dt**2), d * m_max / dt
