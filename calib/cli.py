@@ -37,6 +37,7 @@ from calib.point_measurements import is_point_file, read_point_csv
 from calib.point_procedure import identify_point_measurements, resolve_point_noise
 from calib.procedure import identify_measurements, resolve_noise
 from calib.result import write_result
+from calib.textfile import csv_line
 from calib.threads import pin_blas_threads
 
 
@@ -213,8 +214,8 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
     if result.adequacy is not None:
         out.write(f"{result.adequacy.describe()}\n")
     if result.outliers:
-        rows = ", ".join(str(k + 1) for k in result.outliers)
-        out.write(f"outlier poses rejected (data rows, 1 = first after the header): {rows}\n")
+        rows = ", ".join(str(csv_line(k)) for k in result.outliers)
+        out.write(f"outlier poses rejected (their file lines): {rows}\n")
     out.write(f"{result.describe()}\nwrote {args.out}\n")
     for warning in result.warnings:
         text = warning if warning.startswith("warning: ") else f"warning: {warning}"

@@ -1,5 +1,5 @@
 """Checks that real data needs: quaternion order, readings outside the stroke, joints far
-from nominal. Each names the row (data rows, 1 = first after the header) or the leg.
+from nominal. Each names the row (by its line in the file) or the leg.
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from calib.geometry import N_LEGS, Design
 from calib.measurements import Measurements
 from calib.registration import HANDEYE_MISFIT_LIMIT, handeye_rotation
 from calib.rotations import quat_to_matrix
+from calib.textfile import csv_line
 
 Array = NDArray[np.float64]
 # Real joint errors are a few per mille of the platform radius; a joint this far from its
@@ -72,7 +73,7 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
     row, leg = int(bad[0, 0]), int(bad[0, 1])
     return (
         f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} m (by more "
-        f"than {STROKE_MARGIN:.0%} of it), first at data row {row + 1}, column q{leg + 1}: "
+        f"than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column q{leg + 1}: "
         f"{q[row, leg]:.6g} m (units, offset or columns?)",
     )
 

@@ -30,6 +30,7 @@ from calib.problem import base_poses
 from calib.procedure import check_consistent
 from calib.registration import register_frames
 from calib.rotations import pose_error
+from calib.textfile import csv_line
 
 Array = NDArray[np.float64]
 AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
@@ -94,7 +95,7 @@ def evaluate(
     bad = np.flatnonzero(~fk.ok)
     if bad.size:
         raise WorkspaceError(
-            f"{source}: forward kinematics fails at data row {int(bad[0]) + 1} "
+            f"{source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
             f"({bad.size} of {len(measurements)} poses): legs outside the workspace?"
         )
     return Holdout(r, pose_error(fk.positions, fk.rotations, p, R), frames)

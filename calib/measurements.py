@@ -13,7 +13,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +24,14 @@ from numpy.typing import ArrayLike, NDArray
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.rotations import quat_to_matrix
-from calib.textfile import read_json, read_text
+from calib.textfile import (
+    csv_line,
+    data_rows,
+    parse_cell,
+    plain_number_text,
+    read_json,
+    read_text,
+)
 
 Array = NDArray[np.float64]
 COLUMNS: tuple[str, ...] = (
@@ -108,16 +114,6 @@ def write_csv(m: Measurements, path: str | Path) -> None:
         atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
 
 
-def _cell(path: Path, line: int, column: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"{path}: line {line}, column {column}: not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise InputError(f"{path}: line {line}, column {column}: non-finite value {text!r}")
-    return value
-
-
 def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     """Read a measurement CSV (and its sidecar metadata if present and `metadata`),
     validating every cell."""
@@ -143,9 +139,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     if dupes:
         raise InputError(f"{path}: line 1: duplicated column(s) {', '.join(dupes)}")
     where = [header.index(c) for c in COLUMNS]
-    body = [
-        (line, row) for line, row in enumerate(rows[1:], start=2) if any(c.strip() for c in row)
-    ]
+    body = data_rows(path, rows)
     for line, row in body:
         if len(row) != len(header):
             raise InputError(
@@ -155,19 +149,19 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
         raise InputError(f"{path}: no measurement rows after the header")
     data = _fast_cells([[row[k] for k in where] for _, row in body])
     if data is None:  # a bad cell somewhere: find and name it, cell by cell
+        named = list(zip(COLUMNS, where, strict=True))
         data = np.array(
-            [[_cell(path, line, c, row[k].strip()) for c, k in zip(COLUMNS, where, strict=True)]
-             for line, row in body]
-        )  # fmt: skip
+            [[parse_cell(path, line, c, row[k].strip()) for c, k in named] for line, row in body]
+        )
     norms = np.linalg.norm(data[:, 3:7], axis=1)
     bad = np.flatnonzero(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE)
     if bad.size:
-        line = _data_line(rows, int(bad[0]))
+        line = csv_line(int(bad[0]))
         raise InputError(
             f"{path}: line {line}, columns qw..qz: quaternion norm {norms[bad[0]]:.6g} "
             f"is not 1 (tolerance {QUAT_NORM_TOLERANCE})"
         )
-    _check_magnitudes(path, rows, data)
+    _check_magnitudes(path, data)
     # Kept as written (no renormalisation) so a write-read round trip is bit-identical;
     # quat_to_matrix normalises where a rotation is needed.
     return Measurements(
@@ -183,12 +177,12 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
 PLAUSIBLE_MAGNITUDE = 1e3  # [m]
 
 
-def _check_magnitudes(path: Path, rows: list[list[str]], data: Array) -> None:
+def _check_magnitudes(path: Path, data: Array) -> None:
     big = np.argwhere(np.abs(data) > PLAUSIBLE_MAGNITUDE)
     if big.size:
         row, col = int(big[0, 0]), int(big[0, 1])
         raise InputError(
-            f"{path}: line {_data_line(rows, row)}, column {COLUMNS[col]}: "
+            f"{path}: line {csv_line(row)}, column {COLUMNS[col]}: "
             f"{data[row, col]:.6g} m is not a plausible value (more than "
             f"{PLAUSIBLE_MAGNITUDE:g} m; units?)"
         )
@@ -206,7 +200,8 @@ def _fast_read(text: str) -> Array | None:
     if any(header.count(c) != 1 for c in COLUMNS) or '"' in text:
         return None
     where = [header.index(c) for c in COLUMNS]
-    if not rest.strip():
+    # numpy's parser skips empty lines, which would unhinge rows from their line numbers.
+    if not rest.strip() or "\n\n" in rest.strip().replace("\r", ""):
         return None
     try:
         raw = np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2, dtype=np.float64)
@@ -222,22 +217,13 @@ def _fast_read(text: str) -> Array | None:
 def _fast_cells(cells: list[list[str]]) -> Array | None:
     """All cells as floats in one numpy conversion (~10x faster than float() per cell for
     large files), or None when some cell is not a finite number (the slow path names it)."""
+    if any(not plain_number_text(c.strip()) for row in cells for c in row):
+        return None
     try:
         data = np.array(cells, dtype=str).astype(np.float64)
     except ValueError:
         return None
     return data if np.all(np.isfinite(data)) else None
-
-
-def _data_line(rows: list[list[str]], index: int) -> int:
-    """The 1-based file line of the `index`-th non-blank data row."""
-    seen = -1
-    for line, row in enumerate(rows[1:], start=2):
-        if any(c.strip() for c in row):
-            seen += 1
-            if seen == index:
-                return line
-    return -1
 
 
 def _read_metadata(path: Path) -> dict[str, Any]:

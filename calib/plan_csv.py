@@ -31,6 +31,7 @@ from calib.plan_candidates import PoseSet
 from calib.point_measurements import is_point_file, read_point_csv
 from calib.registration import register_frames
 from calib.rotations import matrix_to_quat
+from calib.textfile import csv_line
 
 METADATA_KEY = "plan"
 
@@ -106,7 +107,7 @@ def read_pose_set(
         bad = np.flatnonzero(~fk.ok)
         if bad.size:
             raise WorkspaceError(
-                f"{path}: data row {int(bad[0]) + 1}: forward kinematics of the encoders by "
+                f"{path}: line {csv_line(int(bad[0]))}: forward kinematics of the encoders by "
                 f"the nominal design fails ({bad.size} of {len(points)} rows)"
             )
         poses = PoseSet(fk.positions, fk.rotations)

@@ -47,6 +47,7 @@ from calib.point_problem import (
     update_point_estimate,
 )
 from calib.result import IdentificationResult, IterationRecord
+from calib.textfile import csv_line
 from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
@@ -81,7 +82,7 @@ def start_estimate(
     if not np.all(fk.ok):
         row = int(np.flatnonzero(~fk.ok)[0])
         raise IdentifiabilityError(
-            f"{source}: data row {row + 1}: forward kinematics of the nominal design fails "
+            f"{source}: line {csv_line(row)}: forward kinematics of the nominal design fails "
             "(wrong encoder units or columns?)"
         )
     p, R = fk.positions, fk.rotations

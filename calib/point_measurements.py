@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.measurements import metadata_path
-from calib.textfile import read_json, read_text
+from calib.textfile import data_rows, parse_cell, read_json, read_text
 
 Array = NDArray[np.float64]
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
@@ -188,15 +188,13 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
         raise InputError(f"{path}: line 1: duplicated column(s) {', '.join(dupes)}")
     where = [header.index(c) for c in columns]
     values: list[list[float]] = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not any(c.strip() for c in row):
-            continue
+    for line, row in data_rows(path, rows):
         if len(row) != len(header):
             raise InputError(
                 f"{path}: line {line}: {len(row)} fields, the header has {len(header)}"
             )
         values.append(
-            [_cell(path, line, c, row[k].strip()) for c, k in zip(columns, where, strict=True)]
+            [parse_cell(path, line, c, row[k].strip()) for c, k in zip(columns, where, strict=True)]
         )
     if not values:
         raise InputError(f"{path}: no measurement rows after the header")
@@ -209,13 +207,3 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
             raise InputError(f"{side}: metadata must be a JSON object")
         meta = loaded
     return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta)
-
-
-def _cell(path: Path, line: int, column: str, text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise InputError(f"{path}: line {line}, column {column}: not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise InputError(f"{path}: line {line}, column {column}: non-finite value {text!r}")
-    return value

@@ -33,6 +33,7 @@ from calib.geometry import Design, Model
 from calib.kinematics import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.rotations import rotvec_to_matrix, skew
+from calib.textfile import csv_line
 from calib.whiten import whitening
 
 Array = NDArray[np.float64]
@@ -82,7 +83,7 @@ def point_linearise(
 
     `base_in_tracker` None: the points are measured in the base frame. `start`: poses
     (n, 3), (n, 3, 3) to warm-start the forward kinematics from. Raises ConvergenceError
-    naming the first data row whose forward kinematics fails.
+    naming the line of the first data row whose forward kinematics fails.
     """
     q = m.encoders
     n, k = len(m), m.n_targets
@@ -90,7 +91,7 @@ def point_linearise(
     if not np.all(fk.ok):
         row = int(np.flatnonzero(~fk.ok)[0])
         raise ConvergenceError(
-            f"data row {row + 1}: forward kinematics of the encoder readings fails "
+            f"line {csv_line(row)}: forward kinematics of the encoder readings fails "
             f"({int(np.sum(~fk.ok))} of {n} poses; legs outside the workspace?)"
         )
     p, R = fk.positions, fk.rotations

@@ -26,6 +26,7 @@ from calib.point_measurements import PointMeasurements, PointNoise, point_noise_
 from calib.point_problem import point_linearise
 from calib.procedure import scale_by_variance_factor
 from calib.result import IdentificationResult
+from calib.textfile import csv_line
 from calib.variance import estimate_components
 
 Array = NDArray[np.float64]
@@ -209,13 +210,13 @@ def _robust(
         return plain, (), []
     kept = m.subset(np.setdiff1d(np.arange(n), flagged))
     refit = identify_points(nominal, targets, kept, model, noise, frame, source=source)
-    rows = ", ".join(str(int(i) + 1) for i in flagged)
+    rows = ", ".join(str(csv_line(int(i))) for i in flagged)
     return (
         dataclasses.replace(
             refit,
             notes=(
                 *refit.notes,
-                f"rejected poses (data rows, 1 = first row after the header): {rows}",
+                f"rejected poses (their file lines): {rows}",
             ),
         ),
         tuple(int(i) for i in flagged),

@@ -24,6 +24,7 @@ from calib.identify import SolverOptions
 from calib.point_identify import check_start_fits, gauss_newton_points
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import N_TRACKER, PointEstimate, point_linearise
+from calib.textfile import csv_line
 
 Array = NDArray[np.float64]
 
@@ -63,7 +64,7 @@ def register_points(
     if not np.all(fk.ok):
         row = int(np.flatnonzero(~fk.ok)[0])
         raise ConvergenceError(
-            f"{source}: data row {row + 1}: forward kinematics of the encoder readings fails"
+            f"{source}: line {csv_line(row)}: forward kinematics of the encoder readings fails"
         )
     world = np.einsum("nab,kb->nka", fk.rotations, targets) + fk.positions[:, None, :]
     start = PointEstimate(design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets)

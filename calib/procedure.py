@@ -35,7 +35,8 @@ from calib.noise_estimate import estimate_noise
 from calib.problem import N_FRAME, linearise
 from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.result import IdentificationResult
-from calib.robust import RobustOptions, model_error_trends
+from calib.robust import RobustOptions, model_error_trends, standing_out_warning
+from calib.textfile import csv_line
 from calib.whiten import inverse_from_whitened
 
 # A measured leg length (L0 + s q) further than this fraction from the length the nominal
@@ -64,7 +65,7 @@ def check_consistent(
         # encoder, are wrong (every row off is a unit or design mismatch, named below).
         row = int(whole[0])
         raise InputError(
-            f"{source}: data row {row + 1}, columns x..qz: the measured pose is far from "
+            f"{source}: line {csv_line(row)}, columns x..qz: the measured pose is far from "
             "where the legs put the platform (every leg off by more than "
             f"{PLAUSIBLE_LENGTH_MISMATCH:.0%}; a wrong or mistyped pose"
             + (", or poses in the tracker's frame (--frame tracker)?)" if frames is None else ")")
@@ -79,7 +80,7 @@ def check_consistent(
                 "wrong units, file or leg order, or poses in the tracker's frame (--frame tracker)?"
             )
         raise InputError(
-            f"{source}: data row {row + 1}, column q{leg + 1}: leg length L0+s*q ="
+            f"{source}: line {csv_line(row)}, column q{leg + 1}: leg length L0+s*q ="
             f" {measured[row, leg]:.6g} m but the nominal design gives"
             f" {nominal[row, leg]:.6g} m {where} (off by more than"
             f" {PLAUSIBLE_LENGTH_MISMATCH:.0%}; {hint})"
@@ -209,6 +210,9 @@ def identify_measurements(
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
         warnings.append(adequacy_warning(fit, model, method, frame, noise))
+        if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
+            estimate = Estimate(result.design, result.frames)
+            warnings.append(standing_out_warning(estimate, measurements, weights, model) or "")
     if fit is not None and noise.estimate:
         notes.append(
             "the adequacy test is no test here: the noise was estimated from these "

@@ -35,6 +35,7 @@ from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.problem import linearise
 from calib.result import IdentificationResult
+from calib.textfile import csv_line
 from calib.trends import LegTrend, critical_t, leg_trends
 
 Array = NDArray[np.float64]
@@ -86,6 +87,36 @@ def mahalanobis2(
     lin = linearise(estimate.design, measurements, model, noise, estimate.frames)
     out: Array = np.sum(lin.whitened**2, axis=1)
     return out
+
+
+def standing_out_warning(
+    estimate: Estimate,
+    measurements: Measurements,
+    noise: PoseNoise,
+    model: Model,
+    ropts: RobustOptions | None = None,
+) -> str | None:
+    """One line naming the worst pose when some stand out at `estimate` by the rejection
+    rule of identify_robust (robust scale, at most max_outlier_fraction), else None.
+
+    For a plain GLS fit that failed the adequacy test: a blunder in one row shows there
+    as a failed test, and the line of the row is what the user needs to look at.
+    """
+    ropts = ropts or RobustOptions()
+    n = len(measurements)
+    d2 = mahalanobis2(estimate, measurements, noise, model)
+    scale = robust_scale(d2, model)
+    flagged = np.flatnonzero(d2 > scale * rejection_threshold(n, ropts.false_alarm))
+    if flagged.size == 0 or flagged.size > ropts.max_outlier_fraction * n:
+        return None
+    # A blunder drags the fit, so other poses stand out too: the worst one is named.
+    worst = int(flagged[np.argmax(d2[flagged])])
+    return (
+        f"the largest pose residual is at line {csv_line(worst)}, "
+        f"{math.sqrt(d2[worst] / (scale * DOF)):.3g}x the median pose's ({flagged.size} "
+        "pose(s) stand out at this fit): a blunder there? --method gls-robust rejects "
+        "such poses and fits again"
+    )
 
 
 def rejection_threshold(n: int, false_alarm: float) -> float:
@@ -219,8 +250,8 @@ def identify_robust(
     if trends:
         return declined("; ".join(trends))
     if flagged.size:
-        rows = ", ".join(str(int(i) + 1) for i in flagged)
-        notes += (f"rejected poses (data rows, 1 = first row after the header): {rows}",)
+        rows = ", ".join(str(csv_line(int(i))) for i in flagged)
+        notes += (f"rejected poses (their file lines): {rows}",)
     return finish(
         nominal,
         estimate,

@@ -6,6 +6,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import IdentifiabilityError
+from calib.textfile import csv_line
 
 Array = NDArray[np.float64]
 
@@ -13,7 +14,8 @@ Array = NDArray[np.float64]
 def whitening(C: Array, rows: ArrayLike | None = None) -> Array:
     """Lower Cholesky factors L_j (n, 6, 6) with L_j L_j^T = C_j; L^-1 r is white.
 
-    Raises IdentifiabilityError naming the first pose (index into `rows` when given) where
+    Raises IdentifiabilityError naming the file line of the first pose (`rows`: the poses'
+    data rows, when a subset) where
     C_j is not positive definite (noise model that cannot weight, or a singular pose).
     """
     try:
@@ -27,7 +29,7 @@ def whitening(C: Array, rows: ArrayLike | None = None) -> Array:
         if not (np.all(np.isfinite(eig)) and eig.min() > 0):
             row = j if rows is None else int(np.asarray(rows)[j])
             raise IdentifiabilityError(
-                f"pose {row}: residual covariance is not positive definite (smallest "
+                f"line {csv_line(row)}: residual covariance is not positive definite (smallest "
                 f"eigenvalue {eig.min():.3g} m^2): the noise model gives no weight there"
             )
     raise IdentifiabilityError("residual covariance: Cholesky factorisation failed")

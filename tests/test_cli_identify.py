@@ -145,7 +145,7 @@ CASES: dict[str, tuple[Spoil, str]] = {
     ),
     "units": (
         lambda n, m: _json_with(n, leg_offsets=[600.0] * 6),
-        "m.csv: data row 1, column q1: leg length",
+        "m.csv: line 2, column q1: leg length",
     ),
     "too few poses": (
         lambda n, m: m.write_text("\n".join(m.read_text().splitlines()[:5]) + "\n"),

@@ -33,7 +33,7 @@ def test_round_trip_is_bit_identical(tmp_path: Path) -> None:
     assert path.read_text().splitlines()[0] == ",".join(COLUMNS)
 
 
-def test_extra_columns_any_order_and_blank_lines(tmp_path: Path) -> None:
+def test_extra_columns_any_order_and_empty_rows_at_the_end(tmp_path: Path) -> None:
     m = sample(3)
     cols = ["t", *reversed(COLUMNS)]
     rows = np.concatenate([m.positions, m.quaternions, m.encoders], axis=1)[:, ::-1]
@@ -41,10 +41,15 @@ def test_extra_columns_any_order_and_blank_lines(tmp_path: Path) -> None:
         ",".join([str(k), *(repr(float(v)) for v in r)]) for k, r in enumerate(rows)
     ]
     path = tmp_path / "m.csv"
-    path.write_text("\n".join([lines[0], lines[1], "", lines[2], lines[3]]) + "\n")
+    # Spreadsheets end their exports with rows of separators; they hold nothing.
+    path.write_text("\n".join([*lines, "", "," * len(COLUMNS), ""]) + "\n")
     back = read_csv(path)
     np.testing.assert_array_equal(back.encoders, m.encoders)
     np.testing.assert_array_equal(back.quaternions, m.quaternions)
+
+
+def _with_line(lines: list[str], k: int, text: str) -> str:
+    return "\n".join([*lines[:k], text, *lines[k:]]) + "\n"
 
 
 def _good_lines() -> list[str]:
@@ -74,7 +79,14 @@ def _bad(lines: list[str], k: int, column: str, value: str) -> str:
         (_bad(_good_lines(), 2, "q3", "abc"), "line 3, column q3: not a number: 'abc'"),
         (_bad(_good_lines(), 1, "y", "nan"), "line 2, column y: non-finite value 'nan'"),
         (_bad(_good_lines(), 2, "q6", "inf"), "line 3, column q6: non-finite value 'inf'"),
-        (_bad(_good_lines(), 2, "q6", ""), "line 3, column q6: not a number"),
+        (_bad(_good_lines(), 2, "q6", ""), "line 3, column q6: empty cell"),
+        # float() reads "0.08_5" as 0.085 and other scripts' digits as numbers: typos here.
+        (_bad(_good_lines(), 2, "z", "0.6_1"), "line 3, column z: not a number: '0.6_1'"),
+        (_bad(_good_lines(), 1, "q2", "\u0661"), "line 2, column q2: not a number"),
+        (_bad(_good_lines(), 1, "x", "1e999"), "line 2, column x: '1e999' overflows"),
+        # Rows are named by their file line, so no empty row may shift them.
+        (_with_line(_good_lines(), 2, ""), "line 3: empty row between data rows"),
+        (_with_line(_good_lines(), 2, "," * 12), "line 3: empty row between data rows"),
         (_bad(_good_lines(), 2, "qw", "1.1"), "line 3, columns qw..qz: quaternion norm 1.1"),
         ("\n".join([*_good_lines(), "1,2,3"]) + "\n", "line 4: 3 fields, the header has 13"),
     ],
@@ -99,6 +111,14 @@ def test_measurements_validate_shapes_and_values() -> None:
         Measurements(np.zeros((2, 3)), np.ones((2, 4)), np.zeros((2, 5)))
     with pytest.raises(InputError, match="positions: non-finite value"):
         Measurements(np.full((1, 3), np.nan), np.ones((1, 4)), np.zeros((1, 6)))
+
+
+def test_a_duplicated_json_key_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "m.csv"
+    write_csv(sample(2), path)
+    metadata_path(path).write_text('{"noise": {"sigma_position": 1e-5, "sigma_position": 2e-5}}')
+    with pytest.raises(InputError, match=r"invalid JSON .duplicate key 'sigma_position'"):
+        read_csv(path)
 
 
 def test_bad_metadata_sidecar(tmp_path: Path) -> None:

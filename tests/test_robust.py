@@ -50,8 +50,8 @@ def test_outlier_poses_are_reported_by_row_and_do_not_bias() -> None:
     bad = Measurements(pos, m.quaternions, m.encoders)
     robust = identify_robust(nominal, bad, 36, NOISE)
     assert robust.outliers == tuple(rows)
-    # Users count data rows from 1 (the first row after the CSV header).
-    assert any("data rows, 1 = first row after the header): 8, 31, 52" in n for n in robust.notes)
+    # Rows are named by their line in the CSV (the header is line 1).
+    assert any("(their file lines): 9, 32, 53" in n for n in robust.notes)
     assert robust.to_dict()["outlier_rows"] == [8, 31, 52]
     clean = identify_gls(nominal, m.subset(np.setdiff1d(np.arange(60), rows)), 36, NOISE)
     # Rejection leaves exactly the clean-row problem: the same estimate.
