@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -119,7 +120,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     validating every cell."""
     path = Path(path)
     text = read_text(path)
-    fast = _fast_read(text)
+    fast = _fast_read(path, text)
     if fast is not None and not np.any(np.abs(fast) > PLAUSIBLE_MAGNITUDE):
         return Measurements(
             fast[:, :3],
@@ -188,23 +189,27 @@ def _check_magnitudes(path: Path, data: Array) -> None:
         )
 
 
-def _fast_read(text: str) -> Array | None:
+def _fast_read(path: Path, text: str) -> Array | None:
     """The (n, 13) columns of a clean file by numpy's C parser, or None for the careful path.
 
     Clean: a header with every column once, then rows of plain numbers with as many
     fields, all finite, every quaternion of unit norm. Anything else (quotes, a bad cell,
     a short row, ...) goes through the cell-by-cell reader, which names the offence.
+    numpy parses the file itself, in chunks: a copy of the text in memory would be 4 bytes
+    a character (10^6 poses: 1.1 GB).
     """
-    first, _, rest = text.partition("\n")
-    header = [c.strip().lstrip("\ufeff").strip() for c in first.split(",")]
-    if any(header.count(c) != 1 for c in COLUMNS) or '"' in text:
+    end = text.find("\n")
+    header = [c.strip().lstrip("\ufeff").strip() for c in text[: max(end, 0)].split(",")]
+    if end < 0 or any(header.count(c) != 1 for c in COLUMNS) or '"' in text:
         return None
     where = [header.index(c) for c in COLUMNS]
     # numpy's parser skips empty lines, which would unhinge rows from their line numbers.
-    if not rest.strip() or "\n\n" in rest.strip().replace("\r", ""):
+    if _CONTENT.search(text, end) is None or _INNER_BLANK.search(text, end) is not None:
         return None
     try:
-        raw = np.loadtxt(io.StringIO(rest), delimiter=",", ndmin=2, dtype=np.float64)
+        raw = np.loadtxt(
+            path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64, encoding="utf-8"
+        )
     except ValueError:
         return None
     if raw.shape[0] == 0 or raw.shape[1] != len(header) or not np.all(np.isfinite(raw)):
@@ -212,6 +217,10 @@ def _fast_read(text: str) -> Array | None:
     data: Array = raw[:, where]
     norms = np.linalg.norm(data[:, 3:7], axis=1)
     return None if np.any(np.abs(norms - 1.0) > QUAT_NORM_TOLERANCE) else data
+
+
+_CONTENT = re.compile(r"\S")
+_INNER_BLANK = re.compile(r"\n[ \t\r]*\n\s*\S")
 
 
 def _fast_cells(cells: list[list[str]]) -> Array | None:
