@@ -3,6 +3,11 @@
 
     python3 dev.py run  [ARGS...]   # set up, then the main job: python -m bench run ARGS
     python3 dev.py test [ARGS...]   # set up, then ruff, mypy and the pytest suite (ARGS to pytest)
+    python3 dev.py test --quick [ARGS...]   # the same without the tests marked slow
+
+`test` runs every test, the slow ones included (@pytest.mark.slow: the long Monte Carlo
+and end-to-end runs); that is what CI runs (.ci/run). `--quick` passes `-m "not slow"`
+to pytest, for the edit-test loop of development; ruff and mypy still run in full.
 
 The environment lives in `.venv/` at the repository root and is refreshed whenever
 `pyproject.toml` changes, so a fresh clone needs nothing but Python >= 3.11.
@@ -49,7 +54,7 @@ def _run(cmd: list[str], env: dict[str, str] | None = None) -> int:
 
 def main(argv: list[str]) -> int:
     if not argv or argv[0] not in ("run", "test"):
-        print("usage: python3 dev.py run|test [ARGS...]", file=sys.stderr)
+        print("usage: python3 dev.py run|test [--quick] [ARGS...]", file=sys.stderr)
         return 2
     python = str(_ensure_env())
     job, rest = argv[0], argv[1:]
@@ -58,6 +63,8 @@ def main(argv: list[str]) -> int:
     # The tests' matrices are small (at most a few hundred rows): BLAS threads only
     # oversubscribe the cores that the tests' process pools and Dask workers also use.
     test_env = {**os.environ, "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS", "1")}
+    if "--quick" in rest:
+        rest = ["-m", "not slow", *[arg for arg in rest if arg != "--quick"]]
     steps = [
         [python, "-m", "ruff", "check", "."],
         [python, "-m", "ruff", "format", "--check", "."],

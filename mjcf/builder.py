@@ -204,12 +204,14 @@ def build_spec(
     platform_class.geom.rgba = [0.2, 0.4, 0.8, 1.0]
 
     base_radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
+    base_class = spec.add_default(BASE_CLASS, main)
+    base_class.geom.rgba = [0.3, 0.3, 0.3, 1.0]
     spec.worldbody.add_geom(
+        base_class,
         name="base_plate",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
         size=[base_radius * 1.1, 0.01, 0.0],
         pos=[0.0, 0.0, float(design.base_joints[:, 2].min()) - 0.01],
-        rgba=[0.3, 0.3, 0.3, 1.0],
     )
 
     for i in range(N_LEGS):

@@ -14,24 +14,27 @@ from calib.errors import InputError
 from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
-# Largest loop-closure gap [m] a 1 g load may open: a tenth of the finest tracker noise the
-# bench rehearses (1 um), so the loops stay rigid next to what the tracker can see.
+# Largest loop-closure gap [m] the design load may open: a tenth of the finest tracker
+# noise the bench rehearses (1 um), so the loops stay rigid next to what a tracker sees.
 LOOP_GAP_LIMIT = 1e-7
+# The design load of the loops [m/s^2]: 2 g, the platform's weight (which the loops feel
+# as ~1.1 g with the rods swinging on their U joints) and as much again for motion.
+LOOP_LOAD = 2.0 * STANDARD_GRAVITY
 
 
 def max_timestep(
     timeconst: float = 2.0, dampratio: float = 0.5, impedance: float = 0.9999
 ) -> float:
-    """The largest timestep [s] at which the loop closures stay stiff (gap <= LOOP_GAP_LIMIT).
+    """The largest timestep [s] at which the loop closures stay stiff: 7.1 ms by default.
 
     The loops' solref time constant is `timeconst` steps, at least 2 (MuJoCo's refsafe
     clamps solref[0] >= 2 timestep), so their stiffness falls with the timestep: under an
     acceleration a a soft constraint settles at the gap (1 - d0) a (tau zeta)^2 (stiffness
-    1 / (tau zeta)^2, the force scaled by the impedance d0), measured within 2 % on the
-    default design under gravity at 1-100 ms. At 1 g and the defaults the bound is 10 ms.
+    1 / (tau zeta)^2, the force scaled by the impedance d0; measured within 10 % on three
+    sizes under gravity). The bound keeps that gap under LOOP_LOAD below LOOP_GAP_LIMIT.
     """
-    per_g = (1.0 - impedance) * STANDARD_GRAVITY * (timeconst * dampratio) ** 2
-    return float((LOOP_GAP_LIMIT / per_g) ** 0.5)
+    per_load = (1.0 - impedance) * LOOP_LOAD * (timeconst * dampratio) ** 2
+    return float((LOOP_GAP_LIMIT / per_load) ** 0.5)
 
 
 def check_timestep(
@@ -49,7 +52,7 @@ def check_timestep(
     if not value <= bound:
         raise InputError(
             f"{label}: {value:g} s is above {bound:.3g} s, where the loop closures turn soft "
-            f"(their time constant is {timeconst:g} steps, refsafe's minimum being 2, so a 1 g "
+            f"(their time constant is {timeconst:g} steps, refsafe's minimum being 2, so a 2 g "
             f"load would open them by more than {LOOP_GAP_LIMIT:g} m)"
         )
 

@@ -111,6 +111,6 @@ def tidy(xml: str, size: float, comments: Mapping[str, str]) -> str:
     ET.indent(root, space="  ")
     # A blank line between top-level sections, none between a comment and its element.
     for child in root[:-1]:
-        if child.tag is not ET.Comment:
+        if isinstance(child.tag, str):  # a comment's tag is the ET.Comment factory
             child.tail = "\n\n  "
     return ET.tostring(root, encoding="unicode") + "\n"

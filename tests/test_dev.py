@@ -179,10 +179,33 @@ def test_test_stops_at_the_first_failure_and_returns_its_code(
     assert steps == [[machine.python, "-m", *s] for s in TEST_STEPS[: failing + 1]]
 
 
+@pytest.mark.parametrize(
+    ("argv", "pytest_args"),
+    [
+        (["test", "--quick"], ["-m", "not slow"]),
+        (["test", "--quick", "-k", "fast"], ["-m", "not slow", "-k", "fast"]),
+        (["test", "-x", "--quick"], ["-m", "not slow", "-x"]),
+    ],
+)
+def test_quick_deselects_the_slow_tests_and_keeps_the_other_arguments(
+    machine: Machine, argv: list[str], pytest_args: list[str]
+) -> None:
+    assert machine.dev.main(argv) == 0
+    steps = machine.commands()[len(machine.installs()) :]
+    # Lint, format and types in full; only pytest is told to skip the slow marker.
+    assert steps[:3] == [[machine.python, "-m", *s] for s in TEST_STEPS[:3]]
+    assert steps[3] == [machine.python, "-m", "pytest", *pytest_args]
+
+
+def test_without_quick_every_test_runs_the_slow_ones_too(machine: Machine) -> None:
+    assert machine.dev.main(["test"]) == 0
+    assert machine.commands()[-1] == [machine.python, "-m", "pytest"]
+
+
 @pytest.mark.parametrize("argv", [[], ["build"], ["--help"]])
 def test_no_or_unknown_job_prints_usage_and_returns_2(
     machine: Machine, argv: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert machine.dev.main(argv) == 2
-    assert "usage: python3 dev.py run|test" in capsys.readouterr().err
+    assert "usage: python3 dev.py run|test [--quick]" in capsys.readouterr().err
     assert machine.calls == [] and machine.created == []

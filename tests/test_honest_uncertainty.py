@@ -22,6 +22,7 @@ NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
 TRIALS = 200
 
 
+@pytest.mark.slow
 def test_gls_with_frames_attains_the_gauge_fixed_bound_and_the_test_rarely_fires() -> None:
     rng = np.random.default_rng(77)
     nominal = default_design()

@@ -141,6 +141,7 @@ def test_a_singular_information_gives_infinite_figures() -> None:
     assert np.all(np.isfinite(cov[0])) and np.all(np.isinf(cov[1]))
 
 
+@pytest.mark.slow
 def test_each_criterion_wins_on_its_own_objective(base: tuple[PlanContext, Plan]) -> None:
     context_d, plan_d = base
     options = PlanOptions(box=BOX, seed=3, criterion="a")

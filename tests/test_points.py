@@ -105,6 +105,7 @@ def test_noise_free_recovery_from_points(name: str, model: Model, k: int) -> Non
     assert np.abs(got.rotation - tb.rotation).max() <= 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("k", [1, 3])
 def test_point_gls_attains_the_gauge_fixed_bound(k: int) -> None:
     rng = np.random.default_rng(60 + k)
