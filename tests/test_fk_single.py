@@ -7,6 +7,7 @@ import pytest
 
 from calib.errors import ConvergenceError, WorkspaceError
 from calib.fk import forward_kinematics, home_pose
+from calib.fk_kernel import OK, compiled, tick
 from calib.fk_single import SinglePoseFK
 from calib.kinematics import inverse_kinematics
 from calib.rotations import rotvec_to_matrix
@@ -37,11 +38,12 @@ def test_a_trajectory_agrees_with_the_batched_solver(name: str) -> None:
     assert batched.ok.all()
     P = np.array([o[0] for o in out])
     RR = np.array([o[1] for o in out])
-    # Both stop at leg errors <= 1e-13 m; with cond(J_x) ~ 10 the poses agree to ~1e-12 m
-    # (the issue's 1e-13 holds for the metre-scale machines; scaled by size here).
+    # Both stop at leg errors <= 1e-13 m, and agree to 1e-13 m (issue 11) per metre of leg
+    # (measured 8e-14 m on the default machine, 1.1e-13 m on the 3 m one with 1.8 m legs).
     # Rotations are known to (leg error / platform size), hence the radius factor.
-    assert np.abs(P - batched.positions).max() <= 1e-12 * max(1.0, r)
-    assert np.abs(RR - batched.rotations).max() * r <= 1e-12
+    legs = max(1.0, float(np.mean(design.leg_offsets)))
+    assert np.abs(P - batched.positions).max() <= 1e-13 * legs
+    assert np.abs(RR - batched.rotations).max() * r <= 1e-13 * legs
     # The warm start stays a rotation: no drift along the trajectory.
     assert np.abs(RR[-1] @ RR[-1].T - np.eye(3)).max() <= 1e-15
 
@@ -62,3 +64,28 @@ def test_unreachable_and_singular_poses_raise() -> None:
     fk.reset(p0, R0)
     p, _ = fk.solve(inverse_kinematics(design, p0[None], R0[None])[0])
     assert np.abs(p - p0).max() <= 1e-12
+
+
+def test_the_kernel_is_compiled_and_equals_its_python_source() -> None:
+    # numba is a dependency: a silent fallback to the (1000x slower) plain function would
+    # still pass every other test.
+    assert compiled()
+    design = DESIGNS["default"]
+    fk = SinglePoseFK(design)
+    p0, R0 = home_pose(design)
+    rng = np.random.default_rng(3)
+    p = p0 + rng.uniform(-0.02, 0.02, 3)
+    R = rotvec_to_matrix(rng.uniform(-0.05, 0.05, 3)) @ R0
+    q = inverse_kinematics(design, p[None], R[None])[0]
+    p_fast, R_fast = fk.solve(q)
+    # The plain Python function on the same inputs (as SinglePoseFK passes them).
+    target = design.leg_offsets + design.leg_scales * q
+    pp, RR = p0.copy(), R0.copy()
+    state = fk._state.copy()
+    state[3] = 0.0
+    out = np.zeros(2)
+    args = (np.array(design.platform_joints), np.array(design.base_joints), target)
+    assert tick(*args, pp, RR, np.zeros(3), np.eye(3), state, out) == OK
+    assert np.abs(pp - p_fast).max() <= 1e-15
+    assert np.abs(RR - R_fast).max() <= 1e-15
+    assert np.abs(pp - p).max() <= 1e-13
