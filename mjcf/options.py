@@ -20,6 +20,11 @@ LOOP_GAP_LIMIT = 1e-7
 # The design load of the loops [m/s^2]: 2 g, the platform's weight (which the loops feel
 # as ~1.1 g with the rods swinging on their U joints) and as much again for motion.
 LOOP_LOAD = 2.0 * STANDARD_GRAVITY
+# The smallest timestep [s]. The servos and loops are tuned per step, so accelerations grow
+# as 1 / timestep^2: a 1 cm command step (the most the bench's ramp commands per step)
+# peaks near 1.6e-3 / timestep^2 m/s^2 and MuJoCo declares divergence at 1e10 (mjMAXVAL),
+# measured at 3 us; 10 us keeps a factor 6.
+MIN_TIMESTEP = 1e-5
 
 
 def max_timestep(
@@ -44,10 +49,15 @@ def check_timestep(
     dampratio: float = 0.5,
     impedance: float = 0.9999,
 ) -> None:
-    """Raise InputError (one line, naming `label`) unless `value` is a timestep that keeps
-    the loops stiff (see max_timestep)."""
+    """Raise InputError (one line, naming `label`) unless `value` is a timestep from
+    MIN_TIMESTEP up to the one that keeps the loops stiff (max_timestep)."""
     if not (isinstance(value, int | float) and not isinstance(value, bool) and value > 0):
         raise InputError(f"{label}: must be a positive finite number [s], got {value!r}")
+    if value < MIN_TIMESTEP:
+        raise InputError(
+            f"{label}: {value:g} s is below {MIN_TIMESTEP:g} s, where the per-step tuned servos' "
+            "accelerations near MuJoCo's divergence limit (a 1 cm command step diverges at 3 us)"
+        )
     bound = max_timestep(timeconst, dampratio, impedance)
     if not value <= bound:
         raise InputError(

@@ -13,8 +13,8 @@ from numpy.typing import NDArray
 from calib.errors import InputError
 from mjcf import ModelOptions, build_model, export
 from mjcf.__main__ import main
-from mjcf.builder import GAP_SLICE, PLATFORM_POS_SLICE, PLATFORM_QUAT_SLICE
-from mjcf.options import LOOP_GAP_LIMIT, max_timestep
+from mjcf.builder import ENCODER_SLICE, GAP_SLICE, PLATFORM_POS_SLICE, PLATFORM_QUAT_SLICE
+from mjcf.options import LOOP_GAP_LIMIT, MIN_TIMESTEP, max_timestep
 from tests.designs import DESIGNS
 
 Array = NDArray[np.float64]
@@ -108,7 +108,20 @@ def test_a_timestep_that_softens_the_loops_is_refused() -> None:
         ModelOptions(timestep=0.01)
 
 
-@pytest.mark.parametrize("value", ["1e9", "0.008", "0", "-0.001", "nan", "inf"])
+def test_the_smallest_timestep_takes_a_one_centimetre_command_step() -> None:
+    """At MIN_TIMESTEP the servos' per-step gains (1 / timestep^2) still leave MuJoCo's
+    divergence limit a margin: a 1 cm step on every leg settles without a warning."""
+    with pytest.raises(InputError, match=r"^ModelOptions\.timestep: 1e-06 s is below 1e-05 s"):
+        ModelOptions(timestep=1e-6)
+    for gravity in (False, True):
+        model = build_model(DESIGNS["default"], ModelOptions(gravity, timestep=MIN_TIMESTEP))
+        step = model.key("home").ctrl + np.array([0.01, -0.01, 0.01, -0.01, 0.01, -0.01])
+        data = _run(model, np.tile(step, (300, 1)), settle=0)
+        assert _warnings(data) == {}
+        assert np.allclose(data.sensordata[ENCODER_SLICE], step, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("value", ["1e9", "0.008", "1e-6", "0", "-0.001", "nan", "inf"])
 def test_cli_refuses_a_bad_timestep_in_one_line_writing_nothing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], value: str
 ) -> None:
