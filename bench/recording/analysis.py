@@ -59,7 +59,9 @@ class AnalysisContent(RecordingFile):
     ) -> None:
         super().__init__(path, blueprint, recording_id)
         self.layout = RunLayout()
-        self._displacements: dict[int, Array] = {}
+        # Blocks (first pose index, q (n, 6) [m]): drawn by log_poses, given by the caller.
+        self._drawn_q: list[tuple[int, Array]] = []
+        self._given_q: list[tuple[int, Array]] = []
         self._trace: tuple[Array, Array] | None = None
         self._parameter_rms: tuple[float, float, int] | None = None
         self._leg_residuals: tuple[int, Array] | None = None
@@ -78,8 +80,7 @@ class AnalysisContent(RecordingFile):
         Optional: log_poses already keeps the true displacement of every pose it draws,
         which the residual chart uses unless this gives the readings themselves.
         """
-        for k, row in enumerate(np.asarray(q, dtype=float)):
-            self._displacements[first_index + k] = row
+        self._given_q.append((first_index, np.asarray(q, dtype=float)))
 
     def log_accuracy_map(
         self, positions: ArrayLike, position_std: ArrayLike, orientation_std: ArrayLike
@@ -118,8 +119,20 @@ class AnalysisContent(RecordingFile):
     # --- gathered by the Recorder's methods ---------------------------------------------
 
     def _keep_displacements(self, first_index: int, q: Array) -> None:
-        for k, row in enumerate(q):
-            self._displacements.setdefault(first_index + k, row)
+        self._drawn_q.append((first_index, q))
+
+    def _displacements(self, first_index: int, n: int) -> Array | None:
+        """q (n, 6) [m] of poses first_index..: the readings given where given (the last
+        given wins), else the first drawn; None when a pose has neither."""
+        out = np.zeros((n, N_LEGS))
+        known = np.zeros(n, dtype=bool)
+        # Blocks as arrays, not a dict per pose: a large run has 1e5 poses.
+        for first, q in [*reversed(self._drawn_q), *self._given_q]:
+            lo, hi = max(first, first_index), min(first + q.shape[0], first_index + n)
+            if lo < hi:
+                out[lo - first_index : hi - first_index] = q[lo - first : hi - first]
+                known[lo - first_index : hi - first_index] = True
+        return out if known.all() else None
 
     def _finish_charts(self) -> None:
         """Log the charts whose data came in several calls (at close)."""
@@ -184,10 +197,10 @@ class AnalysisContent(RecordingFile):
     def _leg_residual_chart(self) -> None:
         assert self._leg_residuals is not None
         first, r = self._leg_residuals
-        idx = [first + k for k in range(r.shape[0])]
-        if not all(i in self._displacements for i in idx):
+        q_m = self._displacements(first, r.shape[0])
+        if q_m is None:
             return
-        q = np.stack([self._displacements[i] for i in idx]) * 1e3  # [mm]
+        q = q_m * 1e3  # [mm]
         r_um = r * 1e6
         series = []
         for i in range(N_LEGS):

@@ -21,6 +21,7 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
 from bench.recording.blueprint import RunLayout, run_blueprint
+from bench.recording.columns import leg_columns, pose_indexes, reading_columns, transform_columns
 from bench.recording.common import (
     DESIGN_COLORS,
     ITERATION_TIMELINE,
@@ -191,38 +192,23 @@ class Recorder(TrackerContent):
         R_arr = np.asarray(R, dtype=float)
         n = p_arr.shape[0]
         times = None if sim_times is None else np.asarray(sim_times, dtype=float)
-        quats = xyzw(R_arr)
         tops = p_arr[:, None, :] + np.einsum("njk,ik->nij", R_arr, design.platform_joints)
-        m_quats = None if measured_R is None else xyzw(np.asarray(measured_R, dtype=float))
-        m_p = None if measured_p is None else np.asarray(measured_p, dtype=float)
+        if n == 0:
+            return
         self._keep_displacements(first_index, inverse_kinematics(design, p_arr, R_arr))
         if self.layout.look_at is None:
             self.layout.look_at = p_arr.mean(axis=0)
-        for k in range(n):
-            self._at_pose(first_index + k, None if times is None else float(times[k]))
-            self._log(
-                "world/platform",
-                rr.Transform3D(translation=p_arr[k], quaternion=rr.Quaternion(xyzw=quats[k])),
-            )
-            strips = np.stack([design.base_joints, tops[k]], axis=1)
-            self._log(
-                "world/legs",
-                rr.LineStrips3D(
-                    strips,
-                    colors=LEG_COLORS,
-                    radii=0.004,
-                    labels=[f"{label}leg {i + 1}" for i in range(N_LEGS)],
-                    show_labels=False,
-                ),
-            )
-            if m_p is not None and m_quats is not None:
-                self._log(
-                    measured_entity,
-                    rr.Points3D([[0.0, 0.0, 0.0]], colors=[(250, 250, 0)], radii=0.008),
-                    rr.Transform3D(translation=m_p[k], quaternion=rr.Quaternion(xyzw=m_quats[k])),
-                    rr.TransformAxes3D(axis_length=0.08),
-                )
-        self._rec.reset_time()
+        # The whole batch in one call per entity (bench.recording.columns): the rows of a
+        # per-pose `rr.log` loop (bench.recording.rows) at a few microseconds a pose.
+        indexes = pose_indexes(first_index, n, times)
+        self._columns("world/platform", indexes, transform_columns(p_arr, xyzw(R_arr)), n)
+        strips = np.stack([np.broadcast_to(design.base_joints, tops.shape), tops], axis=2)
+        legs = [f"{label}leg {i + 1}" for i in range(N_LEGS)]
+        self._columns("world/legs", indexes, leg_columns(strips, LEG_COLORS, legs), n)
+        if measured_p is not None and measured_R is not None:
+            m_p = np.asarray(measured_p, dtype=float)
+            m_quats = xyzw(np.asarray(measured_R, dtype=float))
+            self._columns(measured_entity, indexes, reading_columns(m_p, m_quats), n)
 
     def log_iterations(self, residual_rms: ArrayLike, step_norm: ArrayLike) -> None:
         """Per identification iteration 1..k: residual RMS and step norm (k,) [m], in um."""

@@ -20,6 +20,7 @@ import rerun as rr
 from numpy.typing import ArrayLike, NDArray
 
 from bench.recording.analysis import AnalysisContent
+from bench.recording.columns import point_columns, pose_indexes
 from bench.recording.common import (
     DESIGN_COLORS,
     ITERATION_TIMELINE,
@@ -34,7 +35,7 @@ TRACKER_FRAME = "world/tracker_frame"
 TARGETS = "world/platform/targets"
 
 
-def _target_colors(m: int) -> list[tuple[int, int, int]]:
+def target_colors(m: int) -> list[tuple[int, int, int]]:
     return [LEG_COLORS[k % len(LEG_COLORS)] for k in range(m)]
 
 
@@ -105,16 +106,13 @@ class TrackerContent(AnalysisContent):
         of them at `<entity>_all`. sim_times (n,) [s]."""
         y = np.asarray(points, dtype=float)
         n, m = y.shape[0], y.shape[1]
-        colors = _target_colors(m)
+        colors = target_colors(m)
         labels = [f"target {k + 1}" for k in range(m)]
         times = None if sim_times is None else np.asarray(sim_times, dtype=float)
-        for k in range(n):
-            self._at_pose(first_index + k, None if times is None else float(times[k]))
-            self._log(
-                entity,
-                rr.Points3D(y[k], colors=colors, radii=0.008, labels=labels, show_labels=False),
-            )
-        self._rec.reset_time()
+        if n:
+            # One call for all poses (bench.recording.columns), not one `rr.log` per pose.
+            indexes = pose_indexes(first_index, n, times)
+            self._columns(entity, indexes, point_columns(y, colors, labels), n)
         self._log(
             f"{entity}_all",
             rr.Points3D(y.reshape(-1, 3), colors=colors * n, radii=0.003),
