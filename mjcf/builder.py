@@ -22,6 +22,10 @@ reports T_tm. Without frames the target is the platform frame seen from the base
 Point tracker (optional `targets`, (m, 3) in the platform frame): one site per reflector on
 the platform and a framepos sensor of each, referred to the tracker site when there are
 frames (MuJoCo reports the points in the tracker frame), else to the world (base) frame.
+
+The rest of mjcf, by concept: names and the sensordata layout (mjcf.names), the home pose
+(mjcf.home), the servo gains (mjcf.servo), the options (mjcf.options) and the files
+(mjcf.export, written as Menagerie writes MJCF by mjcf.style, with mjcf.scene around it).
 """
 
 from __future__ import annotations

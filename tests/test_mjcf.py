@@ -93,8 +93,9 @@ def test_exported_scene_loads_and_holds_home_closed(tmp_path: Path) -> None:
     for _ in range(300):
         mujoco.mj_step(model, data)
     _no_warnings(data)
-    # Gravity off, commands = home: the exported 17-digit geometry keeps the loops at
-    # round-off (1e-12 m is ~1e4 ulp at 0.6 m) and the platform where the keyframe put it.
+    # Gravity off, commands = home: the exported geometry (within 1e-15 of the built one,
+    # mjcf.style) keeps the loops at round-off (1e-12 m is ~1e4 ulp at 0.6 m) and the
+    # platform where the keyframe put it.
     assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-12
     assert np.max(np.abs(data.qpos - model.key("home").qpos)) <= 1e-12
 
