@@ -17,7 +17,7 @@ from calib.atomic import atomic_path
 from calib.errors import InputError
 from calib.geometry import Design
 from mjcf.builder import build_spec, servo_gains
-from mjcf.names import PLATFORM_BODY
+from mjcf.names import DRIVE_CLASS, PLATFORM_BODY
 from mjcf.options import ModelOptions
 from mjcf.scene import MODEL_FILE, design_size, scene_text
 from mjcf.style import tidy
@@ -44,7 +44,7 @@ def _comments(design: Design, options: ModelOptions) -> dict[str, str]:
             "mjcf.options.ModelOptions (the loops' and servos' rates are per step); contacts "
             "off: the links of a calibration bench never touch."
         ),
-        "default/default/default": (
+        f"default/default/default[@class='{DRIVE_CLASS}']": (
             f"Slides and their position servos. armature {options.drive_armature:g} kg: "
             "rotor inertia times the squared screw ratio, J (2 pi / lead)^2. "
             f"kp {kp:.4g} N/m, kv {kv:.4g} N s/m: discrete critical damping of the heaviest "
