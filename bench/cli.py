@@ -11,292 +11,41 @@
 Subcommands register themselves in `SUBCOMMANDS` (name -> (add_arguments, handler)), so
 another experiment is added with one entry. User errors print `error: <message>` on one
 line to stderr and exit with code 2, and no output file is written. `main` pins the BLAS
-thread pools first (bench.threads).
+thread pools first (bench.common.threads).
 """
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import TextIO
 
-from bench.threads import pin_threads
-from calib.cli import Handler, StreamParser, positive_int, run_cli, sigma, whole_number
-from calib.errors import InputError
+from bench.common.threads import pin_threads
+from calib.cli import Handler, StreamParser, run_cli
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
 
 
-def scale_sigma(text: str) -> float:
-    """argparse type: a leg-scale error std, a finite number in [0, MAX_SCALE_SIGMA]."""
-    from bench.real import MAX_SCALE_SIGMA
-
-    value = sigma(text)
-    if value > MAX_SCALE_SIGMA:
-        raise argparse.ArgumentTypeError(
-            f"at most {MAX_SCALE_SIGMA:g} (a leg scale is a drive error near 1), got {text}"
-        )
-    return value
-
-
-def add_point_options(parser: argparse.ArgumentParser, targets: int, sigma_m: float) -> None:
-    """--targets and --target-error, which only a point tracker takes (see point_options).
-
-    Their defaults are None, so that giving one without `--tracker points` is refused
-    rather than ignored; `targets` and `sigma_m` [m] are the values used when not given.
-    """
-    parser.add_argument(
-        "--targets",
-        type=positive_int,
-        default=None,
-        metavar="M",
-        help=f"--tracker points: reflectors on the platform (default {targets})",
-    )
-    parser.add_argument(
-        "--target-error",
-        type=sigma,
-        default=None,
-        metavar="SIGMA",
-        help="--tracker points: std of the error of the reflectors' nominal positions [m] "
-        f"(default {sigma_m:g})",
-    )
-
-
-def point_options(args: argparse.Namespace, targets: int, sigma_m: float) -> tuple[int, float]:
-    """(targets, target error [m]) of parsed arguments; InputError when given without
-    `--tracker points`."""
-    if args.tracker != "points":
-        for flag, value in (("--targets", args.targets), ("--target-error", args.target_error)):
-            if value is not None:
-                raise InputError(
-                    f"{flag}: only a point tracker has reflectors; add --tracker points"
-                )
-    return (
-        targets if args.targets is None else args.targets,
-        sigma_m if args.target_error is None else args.target_error,
-    )
-
-
 def _add_run_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.run_config import JOINT_SIGMA_NOTE, TRACKER_KINDS, RunConfig
-    from bench.sensors import TrackerModel
-    from calib.frames import FRAME_KINDS
-    from calib.geometry import MODELS
-    from calib.methods import METHODS
+    from bench.run.cli import add_arguments
 
-    d = RunConfig()
-    numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
-        ("--seed", whole_number, d.seed, "S", "master seed"),
-        ("--validation", positive_int, d.validation, "M", "fresh validation poses"),
-        (
-            "--noise-pos",
-            sigma,
-            d.noise_pos,
-            "SIGMA",
-            "tracker position noise per axis [m] (of each reflector with --tracker points)",
-        ),
-        (
-            "--noise-dist",
-            sigma,
-            d.noise_dist,
-            "COEF",
-            "--tracker points: noise growing with range [m per m], the std per coordinate "
-            "is noise-pos + COEF * range",
-        ),
-        (
-            "--joint-error",
-            sigma,
-            d.joint_sigma,
-            "SIGMA",
-            f"std of the hidden error of each joint-centre coordinate [m]; {JOINT_SIGMA_NOTE}",
-        ),
-        (
-            "--offset-error",
-            sigma,
-            d.offset_sigma,
-            "SIGMA",
-            "std of the hidden leg-offset errors [m]; only --model 42 or 48 can identify them",
-        ),
-        (
-            "--scale-error",
-            scale_sigma,
-            d.scale_sigma,
-            "SIGMA",
-            "std of the hidden leg-scale errors s_i - 1 [-] (drive pitch, encoder "
-            "counts-to-metres; 0.01 is 1 %%, at most 0.1); only --model 48 can identify them",
-        ),
-    )
-    parser.add_argument(
-        "--poses",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help=f"random calibration poses (default {d.poses}; with --plan or --plan-poses "
-        "the plan's size)",
-    )
-    for flag, kind, default, metavar, text in numeric:
-        parser.add_argument(
-            flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
-        )
-    plan = parser.add_mutually_exclusive_group()
-    plan.add_argument(
-        "--plan",
-        type=Path,
-        default=None,
-        metavar="PLAN.csv",
-        help="command the poses of a plan CSV (`python -m calib plan`) instead of random "
-        "ones, through the nominal IK; validation poses stay random. Refused: rows whose q "
-        "columns are not the nominal IK of their pose (a plan for another design), outside "
-        "the stroke, or unreachable. The table and summary set the planner's predicted "
-        "accuracy beside the achieved one",
-    )
-    plan.add_argument(
-        "--plan-poses",
-        type=positive_int,
-        default=None,
-        metavar="K",
-        help="plan K D-optimal calibration poses in the run (calib.plan_poses, over the "
-        "workspace box, for the run's noise, model, frame and tracker) and command them "
-        "as --plan does; the plan goes to <stem>.plan.csv",
-    )
-    parser.add_argument(
-        "--noise-rot",
-        type=sigma,
-        default=None,
-        metavar="SIGMA",
-        help="tracker orientation noise per axis [rad] (default "
-        f"{TrackerModel().orientation_sigma:g}; a point tracker measures no orientation)",
-    )
-    parser.add_argument(
-        "--tracker",
-        choices=TRACKER_KINDS,
-        default=d.tracker,
-        help="pose: the tracker measures the pose of a target frame; points: a laser tracker "
-        "reads the positions of --targets reflectors on the platform (hidden positions, "
-        "their nominal ones in <stem>.nominal.json), identified with the geometry "
-        "(methods gls, gls-robust) (default %(default)s)",
-    )
-    add_point_options(parser, d.targets, d.target_sigma)
-    parser.add_argument(
-        "--gravity",
-        action=argparse.BooleanOptionalAction,
-        default=d.gravity,
-        help="simulate gravity; off by default: the pure geometric case, where noise-free "
-        "data gives the hidden parameters back to round-off (with gravity the platform "
-        "sags under the servo stiffness, a non-geometric error)",
-    )
-    parser.add_argument(
-        "--model",
-        type=int,
-        choices=MODELS,
-        default=d.model,
-        help="parameters to identify: 36, the joint centres a_i, b_i; 42, also the leg "
-        "offsets L0_i; 48, also the leg scales s_i (default %(default)s)",
-    )
-    parser.add_argument(
-        "--frame",
-        choices=FRAME_KINDS,
-        default=d.frame,
-        help="base: the tracker measures the platform frame in the base frame (the ideal "
-        "instrument); tracker: it stands somewhere in the room (hidden, seeded) and "
-        "measures a target fixed to the platform at a hidden offset, in its own frame; "
-        "both frames are identified and the geometry is reported in the gauge of "
-        "DESIGN.md (default %(default)s)",
-    )
-    parser.add_argument(
-        "--method",
-        choices=sorted(METHODS),
-        default=d.method,
-        help="identification method (default %(default)s, the efficient estimator; "
-        "paper: the paper's per-chain iterative least squares)",
-    )
-    parser.add_argument(
-        "--save",
-        type=Path,
-        default=d.recording,
-        metavar="FILE.rrd",
-        help="recording to write; the measurement CSV, nominal and result JSON go beside "
-        "it with the same stem (default %(default)s)",
-    )
-    parser.add_argument(
-        "--summary",
-        type=Path,
-        default=None,
-        metavar="FILE.json",
-        help="summary JSON to write (default: beside the recording, <stem>.summary.json)",
-    )
+    add_arguments(parser)
 
 
 def _handle_run(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from bench.progress import Progress
-    from bench.run import run_experiment
-    from bench.run_config import RunConfig
+    from bench.run.cli import handle
 
-    if args.save.suffix != ".rrd":
-        raise InputError(f"--save: expected a .rrd file name, got {str(args.save)!r}")
-    if args.summary is not None and args.summary.suffix != ".json":
-        raise InputError(f"--summary: expected a .json file name, got {str(args.summary)!r}")
-    d = RunConfig()
-    targets, target_sigma = point_options(args, d.targets, d.target_sigma)
-    plan = None
-    if args.plan is not None:
-        from bench.campaign import read_plan
-        from calib.geometry import default_design
-
-        plan = read_plan(args.plan, default_design())
-    size = len(plan) if plan is not None else args.plan_poses
-    if args.poses is not None and size is not None and args.poses != size:
-        given = f"--plan {args.plan} has" if plan is not None else "--plan-poses plans"
-        raise InputError(f"--poses: {given} {size} poses, not {args.poses}; drop --poses")
-    config = RunConfig(
-        seed=args.seed,
-        poses=d.poses if args.poses is None else args.poses,
-        validation=args.validation,
-        noise_pos=args.noise_pos,
-        noise_rot=args.noise_rot,
-        gravity=args.gravity,
-        model=args.model,
-        method=args.method,
-        joint_sigma=args.joint_error,
-        offset_sigma=args.offset_error,
-        scale_sigma=args.scale_error,
-        frame=args.frame,
-        tracker=args.tracker,
-        targets=targets,
-        target_sigma=target_sigma,
-        noise_dist=args.noise_dist,
-        recording=args.save,
-        summary=args.summary,
-        plan=plan,
-        plan_poses=args.plan_poses,
-    )
-    result = run_experiment(config, Progress(err))
-    ident = result.identification
-    out.write(f"{ident.describe()}\n")
-    for note in ident.notes[:1]:  # what the estimator weighted by
-        out.write(f"{note}\n")
-    if ident.adequacy is not None:
-        out.write(f"{ident.adequacy.describe()}\n")
-    for warning in ident.warnings:  # as `calib identify` prints them: one line each
-        text = warning if warning.startswith("warning: ") else f"warning: {warning}"
-        err.write(" ".join(text.split()) + "\n")
-    out.write("\n")
-    out.write(result.table)
-    out.write("\n")
-    for kind, path in result.files.items():
-        out.write(f"wrote {kind}: {path}\n")
-    return 0
+    return handle(args, out, err)
 
 
 def _add_sweep_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.sweep_cli import add_arguments
+    from bench.sweep.cli import add_arguments
 
     add_arguments(parser)
 
 
 def _handle_sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
-    from bench.sweep_cli import run
+    from bench.sweep.cli import run
 
     return run(args, out, err)
 

@@ -11,7 +11,7 @@ Each measurement runs in a fresh interpreter so the imports are cold as for a us
     real-machine rehearsal (REAL_MACHINE: leg scales, tracker in its own frame) and for
     a laser tracker with three reflectors (POINTS).
 Everything runs in the default environment: the bench pins its BLAS pools itself
-(bench.threads), the split below as its command line does.
+(bench.common.threads), the split below as its command line does.
 The best of K repeats is reported (the machine is shared; the minimum is the least noisy).
 """
 
@@ -35,15 +35,15 @@ POINTS = [*REAL_MACHINE, "--tracker", "points", "--targets", "3"]
 _SPLIT = """
 import json, sys, time
 t0 = time.perf_counter()
-import bench.cli, bench.run
+import bench.cli, bench.run.experiment
 t1 = time.perf_counter()
 import bench.recording
 t2 = time.perf_counter()
-from bench.threads import pin_threads
+from bench.common.threads import pin_threads
 pin_threads()
 from pathlib import Path
-from bench.run import run_experiment
-from bench.run_config import RunConfig
+from bench.run.experiment import run_experiment
+from bench.run.config import RunConfig
 r = run_experiment(RunConfig(recording=Path(sys.argv[1]) / "run.rrd"))
 t = r.timings
 print(json.dumps({"imports (core)": t1 - t0, "imports (rerun)": t2 - t1,

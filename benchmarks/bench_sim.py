@@ -45,12 +45,12 @@ from mujoco import rollout
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.fidelity import gravity_floor, ik_residuals
-from bench.real import HiddenErrors, HiddenFrames, RealPlatform
-from bench.sensors import EncoderModel, TrackerModel
-from bench.session import Session, SettleCriterion, Start
-from bench.threads import pin_threads
-from bench.workspace import Workspace
+from bench.common.threads import pin_threads
+from bench.sim.fidelity import gravity_floor, ik_residuals
+from bench.sim.real import HiddenErrors, HiddenFrames, RealPlatform
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.session import Session, SettleCriterion, Start
+from bench.sim.workspace import Workspace
 from calib.geometry import default_design
 
 Array = np.ndarray
@@ -59,14 +59,14 @@ ROOT = Path(__file__).resolve().parents[1]
 CHILD = r"""
 import json, sys, time
 sys.path.insert(0, sys.argv[1])
-from bench.threads import pin_threads
+from bench.common.threads import pin_threads
 pin_threads()
 import numpy as np
 from mujoco import rollout
-from bench.real import HiddenErrors, RealPlatform
-from bench.run_config import CALIBRATION_WORKSPACE, DEFAULT_JOINT_SIGMA
-from bench.sensors import EncoderModel, TrackerModel
-from bench.session import Session
+from bench.sim.real import HiddenErrors, RealPlatform
+from bench.run.config import CALIBRATION_WORKSPACE, DEFAULT_JOINT_SIGMA
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.session import Session
 from calib.geometry import default_design
 n, mode, threads, seed, nstep = (int(a) if a.isdigit() else a for a in sys.argv[2:7])
 nominal = default_design()

@@ -12,7 +12,7 @@ imported everything already, so start-up counts against the pool only. Parallel
 efficiency = speed-up / workers (issue 11: >= 0.8 on 2 cores at 320 trials). The local
 executor forks its workers where it can (a spawned one imports numpy, scipy, mujoco and
 calib again: 0.95 s of CPU) and computes in this process too
-(bench.executors.LocalExecutor). Both runs pin their BLAS pools as the command line
+(bench.sweep.executors.LocalExecutor). Both runs pin their BLAS pools as the command line
 does, in the default environment; the recording is not written (the same serial step in
 both; `bench sweep` writes it after the trials).
 Best of K repeats each (a shared machine: the fastest repeat is the least disturbed).
@@ -34,9 +34,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.executors import Executor, LocalExecutor, SerialExecutor
-from bench.sweep import SweepConfig, log_levels, run_sweep
-from bench.threads import pin_threads
+from bench.common.threads import pin_threads
+from bench.sweep.executors import Executor, LocalExecutor, SerialExecutor
+from bench.sweep.experiment import SweepConfig, log_levels, run_sweep
 
 
 def _no_recording(*_: object) -> None:

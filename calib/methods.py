@@ -49,6 +49,6 @@ METHODS: dict[str, Method] = {
 # The efficient estimator (it attains the Cramer-Rao bound); "paper" is the paper's method.
 DEFAULT_METHOD = "gls"
 # What `calib identify` weights by when neither options nor metadata give the noise:
-# a laser tracker of the class the bench simulates by default (bench.sensors.TrackerModel).
+# a laser tracker of the class the bench simulates by default (bench.sim.sensors.TrackerModel).
 # parameter_std is then scaled by the a-posteriori variance factor (calib.procedure).
 ASSUMED_NOISE = PoseNoise(sigma_position=10e-6, sigma_rotation=50e-6, sigma_encoder=0.0)

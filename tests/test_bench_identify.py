@@ -7,10 +7,10 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.real import RealPlatform
-from bench.sensors import EncoderModel, TrackerModel
-from bench.session import Session
-from bench.workspace import Workspace
+from bench.sim.real import RealPlatform
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.session import Session
+from bench.sim.workspace import Workspace
 from calib.cli import main
 from calib.geometry import default_design
 from calib.geometry_io import write_design

@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from bench.points import PointTrackerModel, measure_points
-from bench.real import HiddenErrors, HiddenFrames, HiddenTargets, PointTargets, RealPlatform
-from bench.sensors import EncoderModel
-from bench.session import Session
-from bench.workspace import Workspace
+from bench.sim.points import PointTrackerModel, measure_points
+from bench.sim.real import HiddenErrors, HiddenFrames, HiddenTargets, PointTargets, RealPlatform
+from bench.sim.sensors import EncoderModel
+from bench.sim.session import Session
+from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import Frames, Transform
 from calib.geometry import default_design

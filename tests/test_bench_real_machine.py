@@ -6,9 +6,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from bench.real import HiddenErrors, HiddenFrames, RealPlatform
-from bench.session import Session, Settled
-from bench.workspace import Workspace
+from bench.sim.real import HiddenErrors, HiddenFrames, RealPlatform
+from bench.sim.session import Session, Settled
+from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import Frames, platform_in_tracker
 from calib.geometry import default_design
@@ -112,7 +112,7 @@ def test_the_base_frame_session_reads_the_platform_pose(real: RealPlatform) -> N
 def test_measurements_say_the_frame_and_nothing_of_the_truth(
     real: RealPlatform, settled: tuple[Session, Settled]
 ) -> None:
-    from bench.sensors import EncoderModel, TrackerModel
+    from bench.sim.sensors import EncoderModel, TrackerModel
 
     session, s = settled
     m = session.measure_settled(s, TrackerModel(location=(0.0, 0.0, 0.0)), EncoderModel(), 1)

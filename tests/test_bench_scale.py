@@ -17,12 +17,12 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.errors import SimulationError
-from bench.fidelity import predicted_gaps
-from bench.real import HiddenErrors, RealPlatform
-from bench.run_config import CALIBRATION_WORKSPACE
-from bench.sensors import EncoderModel, TrackerModel
-from bench.session import SETTLED_FIELDS, Session, SettleCriterion
+from bench.common.errors import SimulationError
+from bench.run.config import CALIBRATION_WORKSPACE
+from bench.sim.fidelity import predicted_gaps
+from bench.sim.real import HiddenErrors, RealPlatform
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.session import SETTLED_FIELDS, Session, SettleCriterion
 from calib.errors import InputError
 from calib.geometry import default_design
 from calib.measurements import read_csv

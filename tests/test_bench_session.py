@@ -7,13 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.errors import SimulationError
-from bench.fidelity import gravity_floor, ik_residuals
-from bench.real import HiddenErrors, RealPlatform
-from bench.sensors import EncoderModel, TrackerModel
-from bench.session import Session, SettleCriterion, expected_settle_steps
-from bench.settled import ramp_controls, ramp_steps
-from bench.workspace import Workspace
+from bench.common.errors import SimulationError
+from bench.sim.fidelity import gravity_floor, ik_residuals
+from bench.sim.real import HiddenErrors, RealPlatform
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.session import Session, SettleCriterion, expected_settle_steps
+from bench.sim.settled import ramp_controls, ramp_steps
+from bench.sim.workspace import Workspace
 from calib.errors import InputError, WorkspaceError
 from calib.fk import forward_kinematics
 from calib.geometry import default_design

@@ -25,7 +25,7 @@ print(json.dumps([i["num_threads"] for i in threadpool_info() if i["user_api"] =
 """
 _POOL = """
 import json
-from bench.executors import LocalExecutor, SerialExecutor
+from bench.sweep.executors import LocalExecutor, SerialExecutor
 from tests.test_bench_threads import blas_threads
 if __name__ == "__main__":
     pool = LocalExecutor(2)

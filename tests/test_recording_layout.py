@@ -25,8 +25,8 @@ from bench.recording.readback import (
 )
 from bench.recording.recorder import TRACKER_FRAME
 from bench.recording.stream import RecordingFile
-from bench.run import run_experiment
-from bench.run_config import RunConfig
+from bench.run.config import RunConfig
+from bench.run.experiment import run_experiment
 from calib.geometry import default_design
 from calib.kinematics import inverse_kinematics
 from calib.rotations import rpy_to_matrix

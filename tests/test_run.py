@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from bench.cli import build_parser, main
-from bench.real import HiddenErrors, RealPlatform
 from bench.recording import TIMELINES, read_rows
-from bench.run import RunResult, run_experiment
-from bench.run_config import JOINT_SIGMA_NOTE, RunConfig, derive_seeds
-from bench.validation import AXES, Validation
+from bench.run.config import JOINT_SIGMA_NOTE, RunConfig, derive_seeds
+from bench.run.experiment import RunResult, run_experiment
+from bench.run.validation import AXES, Validation
+from bench.sim.real import HiddenErrors, RealPlatform
 from calib.cli import main as calib_main
 from calib.geometry import default_design
 from calib.measurements import Measurements

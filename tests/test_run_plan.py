@@ -17,11 +17,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bench.campaign import read_plan
 from bench.cli import main
 from bench.recording import read_rows
-from bench.run import run_experiment
-from bench.run_config import PlannedPoses, RunConfig
+from bench.run.campaign import read_plan
+from bench.run.config import PlannedPoses, RunConfig
+from bench.run.experiment import run_experiment
 from calib.cli import main as calib_main
 from calib.fk import forward_kinematics
 from calib.geometry import default_design

@@ -1,7 +1,7 @@
 """On the MuJoCo bench, the achieved parameter error of planned poses is the predicted one.
 
 One plan (24 D-optimal poses of the default design), one run of it (`RunConfig(plan=...)`:
-the hidden machine, the settled poses, the prediction of bench.campaign.predict), then T
+the hidden machine, the settled poses, the prediction of bench.run.campaign.predict), then T
 noise draws on the same settled poses, each measured and identified as the run does.
 
 Band derivation. To first order the error of trial t, e_t = identified - true parameters
@@ -32,10 +32,10 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from bench.campaign import identify, measure
-from bench.run import RunResult, run_experiment
-from bench.run_config import PlannedPoses, RunConfig, derive_seeds
-from bench.session import Session
+from bench.run.campaign import identify, measure
+from bench.run.config import PlannedPoses, RunConfig, derive_seeds
+from bench.run.experiment import RunResult, run_experiment
+from bench.sim.session import Session
 from calib.geometry import Model, default_design
 from calib.noise import PoseNoise
 from calib.plan_candidates import PoseBox, PoseSet

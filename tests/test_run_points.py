@@ -20,8 +20,8 @@ import pytest
 
 from bench.cli import main
 from bench.recording import read_rows
-from bench.run import RunResult, run_experiment
-from bench.run_config import RunConfig
+from bench.run.config import RunConfig
+from bench.run.experiment import RunResult, run_experiment
 from calib.cli import main as calib_main
 from calib.point_measurements import PointMeasurements
 

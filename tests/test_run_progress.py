@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from bench.progress import NullProgress, Progress
+from bench.common.progress import NullProgress, Progress
 
 
 class _Clock:

@@ -18,10 +18,10 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.gauge_truth import TruthInGauge
 from bench.recording import read_rows
-from bench.run import RunResult, run_experiment
-from bench.run_config import RunConfig, derive_seeds
+from bench.run.config import RunConfig, derive_seeds
+from bench.run.experiment import RunResult, run_experiment
+from bench.sim.gauge_truth import TruthInGauge
 from calib.cli import main as calib_main
 from calib.frames import transform_from_dict
 from calib.geometry import default_design

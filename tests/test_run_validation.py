@@ -7,7 +7,7 @@ import re
 import numpy as np
 import pytest
 
-from bench.validation import (
+from bench.run.validation import (
     AXES,
     PoseErrors,
     bench_validation,
@@ -99,7 +99,7 @@ def test_table_prints_the_figures() -> None:
 
 
 def test_table_of_model_48_has_scales_in_ppm_and_the_registration_block() -> None:
-    from bench.gauge_truth import RegistrationErrors
+    from bench.sim.gauge_truth import RegistrationErrors
 
     rng = np.random.default_rng(3)
     nominal = default_design()

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from bench.cli import main as bench_main
-from bench.executors import LocalExecutor, SerialExecutor, start_method
-from bench.sweep import SweepConfig, make_scene, run_sweep
+from bench.sweep.executors import LocalExecutor, SerialExecutor, start_method
+from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.errors import InputError
 from calib.kinematics import inverse_kinematics
 from calib.rotations import quat_to_matrix
@@ -169,8 +169,8 @@ def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
 def test_ctrl_c_keeps_finished_trials_and_the_same_command_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import bench.sweep_cli
-    from bench.progress import Progress
+    import bench.sweep.cli
+    from bench.common.progress import Progress
 
     class _CtrlCAfterTwo(Progress):
         def advance(self, count: int = 1) -> None:
@@ -186,7 +186,7 @@ def test_ctrl_c_keeps_finished_trials_and_the_same_command_resumes(
     assert bench_main([*argv, "--out", str(tmp_path / "ref")], io.StringIO(), io.StringIO()) == 0
     out = tmp_path / "cut"
     with monkeypatch.context() as patch:
-        patch.setattr(bench.sweep_cli, "Progress", _CtrlCAfterTwo)
+        patch.setattr(bench.sweep.cli, "Progress", _CtrlCAfterTwo)
         err = io.StringIO()
         assert bench_main([*argv, "--out", str(out)], io.StringIO(), err) == 130
     assert "run the same command again to resume" in err.getvalue()

@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.executors import SerialExecutor
 from bench.recording import read_rows
-from bench.sweep import SweepConfig, log_levels, make_scene, run_sweep
+from bench.sweep.executors import SerialExecutor
+from bench.sweep.experiment import SweepConfig, log_levels, make_scene, run_sweep
 from calib.fisher import cramer_rao_bound, ols_covariance
 from calib.rotations import quat_to_matrix
 

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from bench.cli import main
-from bench.executors import LocalExecutor
-from bench.gauge_truth import TruthInGauge
-from bench.sweep import SweepConfig, make_scene, run_sweep
+from bench.sim.gauge_truth import TruthInGauge
+from bench.sweep.executors import LocalExecutor
+from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.geometry import default_design
 from calib.point_fisher import point_cramer_rao_bound
 from calib.rotations import quat_to_matrix

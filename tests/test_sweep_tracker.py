@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from bench.executors import LocalExecutor
-from bench.gauge_truth import TruthInGauge
-from bench.sweep import SweepConfig, make_scene, run_sweep
+from bench.sim.gauge_truth import TruthInGauge
+from bench.sweep.executors import LocalExecutor
+from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.fisher import cramer_rao_bound
 from calib.frames import platform_in_tracker
 from calib.geometry import default_design

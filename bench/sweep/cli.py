@@ -7,10 +7,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO, TypeVar
 
-from bench.cli import add_point_options, point_options, scale_sigma
-from bench.executors import ExecutorSpec
-from bench.progress import Progress
-from bench.sweep import (
+from bench.common.options import add_point_options, point_options, scale_sigma
+from bench.common.progress import Progress
+from bench.sim.workspace import Workspace
+from bench.sweep.executors import ExecutorSpec
+from bench.sweep.experiment import (
     SIMULATORS,
     TRACKER_KINDS,
     SweepConfig,
@@ -19,7 +20,6 @@ from bench.sweep import (
     log_levels,
     run_sweep,
 )
-from bench.workspace import Workspace
 from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.frames import FRAME_KINDS

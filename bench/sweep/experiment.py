@@ -4,7 +4,7 @@ For each number of poses and each hidden-error draw, one *scene* is simulated on
 true design is drawn, the calibration and validation poses are sampled and settled on the
 bench (MuJoCo, or the analytic inverse kinematics), and the noise-free true poses and
 encoder readings are kept. Then, for each noise level and trial, tracker and encoder
-noise are drawn on top (bench.sensors), both estimators identify, and each trial records
+noise are drawn on top (bench.sim.sensors), both estimators identify, and each trial records
 per estimator the parameter error against the truth, its z-scores with the estimator's
 own reported covariance, and the validation pose error (FK of the validation poses'
 true leg lengths through the identified model against the true poses).
@@ -24,10 +24,10 @@ draw, their nominal positions a few mm off) instead of a pose; only GLS can use 
 (calib.point_identify: the paper's method needs full poses), the targets are identified
 with the geometry and the bound is the gauge-fixed one of point data
 (calib.point_fisher); even in the base frame the platform frame is then a gauge
-(bench.gauge_truth). With `frame="tracker"` the tracker stands somewhere in the room
+(bench.sim.gauge_truth). With `frame="tracker"` the tracker stands somewhere in the room
 (hidden frames drawn per draw) and both estimators identify the frames too; errors,
 bound and validation are then those of the gauge-fixed parameters against the truth in
-the same gauge (bench.gauge_truth), and the paper's method registers the frames in
+the same gauge (bench.sim.gauge_truth), and the paper's method registers the frames in
 alternation with its chains (calib.alternation: its reported std take the frames as
 known). With model 48,
 rmse / bound_std / ratio are of the joints and offsets [m] and scale_rmse /
@@ -38,9 +38,9 @@ naming what it is for, never from execution order, so the tables are identical w
 the executor and the number of workers. Each finished trial is appended (flushed and
 fsynced) to a journal beside the outputs; a rerun on the same output resumes from it.
 
-Modules: bench.sweep_config (configuration, seeding), bench.sweep_scene (the simulated
-truth), bench.sweep_journal (resume), bench.sweep_table (statistics), bench.recording
-(the `.rrd`), bench.executors (where trials run), bench.sweep_cli (the command line).
+Modules: bench.sweep.config (configuration, seeding), bench.sweep.scene (the simulated
+truth), bench.sweep.journal (resume), bench.sweep.table (statistics), bench.recording
+(the `.rrd`), bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
 """
 
 from __future__ import annotations
@@ -56,12 +56,11 @@ from typing import Any
 
 import numpy as np
 
-from bench.executors import Executor, SerialExecutor
-from bench.gauge_truth import TruthInGauge
-from bench.points import PointTrackerModel
-from bench.progress import NullProgress, ProgressLike
-from bench.sensors import EncoderModel, TrackerModel
-from bench.sweep_config import (
+from bench.common.progress import NullProgress, ProgressLike
+from bench.sim.gauge_truth import TruthInGauge
+from bench.sim.points import PointTrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sweep.config import (
     KEY_NOISE,
     SIMULATORS,
     TRACKER_KINDS,
@@ -69,9 +68,10 @@ from bench.sweep_config import (
     log_levels,
     rng_for,
 )
-from bench.sweep_journal import Journal
-from bench.sweep_scene import Scene, make_scene
-from bench.sweep_table import DEFINITIONS, aggregate, csv_text
+from bench.sweep.executors import Executor, SerialExecutor
+from bench.sweep.journal import Journal
+from bench.sweep.scene import Scene, make_scene
+from bench.sweep.table import DEFINITIONS, aggregate, csv_text
 from calib.atomic import atomic_write_text
 from calib.errors import CalibError
 from calib.fk import forward_kinematics

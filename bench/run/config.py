@@ -8,7 +8,7 @@ the planner's stream (PLAN_STREAM, the word after them) is derived only by runs 
 plan, so the seeds of every other run stay as they were.
 
 Calibration poses from a plan (issue 10): `PlannedPoses` replaces the random calibration
-poses (bench.campaign.read_plan reads and checks a plan CSV; `plan_poses` plans them in
+poses (bench.run.campaign.read_plan reads and checks a plan CSV; `plan_poses` plans them in
 the run), and its size replaces `poses`.
 """
 
@@ -22,10 +22,10 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.points import PointTrackerModel
-from bench.real import HiddenErrors, HiddenTargets
-from bench.sensors import EncoderModel, TrackerModel
-from bench.workspace import Workspace
+from bench.sim.points import PointTrackerModel
+from bench.sim.real import HiddenErrors, HiddenTargets
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
 from calib.geometry import Model, chain_size, check_model
@@ -49,7 +49,7 @@ DEFAULT_JOINT_SIGMA = 3e-3  # [m]
 JOINT_SIGMA_NOTE = (
     f"the run's default hidden joint-centre error, {DEFAULT_JOINT_SIGMA * 1e3:g} mm std per "
     "coordinate, is chosen for paper-scale before-calibration errors (a few mm); the bench's "
-    f"own default (bench.real.HiddenErrors) is {HiddenErrors().joint_sigma * 1e3:g} mm"
+    f"own default (bench.sim.real.HiddenErrors) is {HiddenErrors().joint_sigma * 1e3:g} mm"
 )
 # Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
 # separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
@@ -154,7 +154,7 @@ class RunConfig:
         recording: the `.rrd` path; the CSV, nominal and result JSON go beside it with the
             same stem. None: write no files at all (library use).
         summary: summary JSON path; None: `<stem>.summary.json` beside the recording.
-        plan: calibration poses from a plan (bench.campaign.read_plan); its size
+        plan: calibration poses from a plan (bench.run.campaign.read_plan); its size
             replaces `poses`. Validation poses stay random.
         plan_poses: plan this many calibration poses in the run (D-optimal over the
             workspace box, calib.plan_poses); replaces `poses`. Not with `plan`.

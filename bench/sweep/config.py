@@ -1,4 +1,4 @@
-"""The configuration of a noise sweep and its seeding (see bench.sweep).
+"""The configuration of a noise sweep and its seeding (see bench.sweep.experiment).
 
 Every random draw of a sweep comes from `rng_for(seed, *key)`: numpy's SeedSequence with a
 spawn key naming what the draw is for, never from execution order, so results do not
@@ -15,8 +15,8 @@ from typing import Any, cast
 
 import numpy as np
 
-from bench.real import HiddenErrors, HiddenTargets
-from bench.workspace import Workspace
+from bench.sim.real import HiddenErrors, HiddenTargets
+from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
 from calib.geometry import Model, chain_size, check_model, default_design
@@ -68,7 +68,7 @@ class SweepConfig:
         frame: "base" (the tracker measures the platform frame in the base frame) or
             "tracker" (a target on the platform in the tracker's own frame; both frames
             hidden, drawn per draw, and identified: errors, bound and validation are then
-            those of the gauge-fixed parameters, bench.gauge_truth).
+            those of the gauge-fixed parameters, bench.sim.gauge_truth).
         workspace: the pose sampler (translation [m], rotation [rad] half-ranges).
         simulator: "mujoco" (the bench session settles every pose) or "analytic" (true
             inverse kinematics, the paper's simulation).

@@ -14,7 +14,7 @@ Without gravity the settled pose is the true FK of the command either way, so bo
 agree to the settle tolerance.
 
 The controller ramps each command from where the machine stands to its target, at most
-SettleCriterion.command_step per step (bench.settled.COMMAND_STEP): a command given as
+SettleCriterion.command_step per step (bench.sim.settled.COMMAND_STEP): a command given as
 a step threw the platform through tenths of a radian per step with the loop closures
 centimetres open, and about 1 pose in 1000 blew up or came to rest in another assembly
 mode. Every settled pose is still checked against the forward kinematics of its command
@@ -27,7 +27,7 @@ when asked). Messages number poses from `first`, the caller's numbering (the run
 
 The tracker reads what MuJoCo's frame sensors report: the platform frame in the base
 frame, or, on a platform with measuring frames, the target frame in the tracker frame;
-a point tracker its reflectors' positions in the same frame (bench.points draws its noise).
+a point tracker its reflectors' positions in the same frame (bench.sim.points draws its noise).
 """
 
 from __future__ import annotations
@@ -40,10 +40,10 @@ import numpy as np
 from mujoco import rollout
 from numpy.typing import ArrayLike, NDArray
 
-from bench.errors import SimulationError
-from bench.real import RealPlatform
-from bench.sensors import EncoderModel, TrackerModel
-from bench.settled import (
+from bench.common.errors import SimulationError
+from bench.sim.real import RealPlatform
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.settled import (
     COMMAND_STEP,
     SETTLED_FIELDS,
     SettleCriterion,

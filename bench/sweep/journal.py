@@ -8,7 +8,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from bench.sweep_config import SweepConfig
+from bench.sweep.config import SweepConfig
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 

@@ -1,8 +1,8 @@
-"""The recording of one run (`python -m bench run`): what bench.run logs into its `.rrd`.
+"""The recording of one run (`python -m bench run`): what bench.run.experiment logs into its `.rrd`.
 
 The scene is drawn in the true base frame; the identified geometry, frames and targets,
 which live in the gauge frames when the frames or a point tracker's targets are
-identified, are moved back into the true ones (bench.gauge_truth). rerun is imported
+identified, are moved back into the true ones (bench.sim.gauge_truth). rerun is imported
 only here, when a recording is written. A run with a plan records through
 bench.recording.plan.PlanRecorder: the planned poses, the exchange's criterion per
 iteration (or a note that the plan CSV came without one) and the predicted/achieved table.
@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.run_config import JOINT_SIGMA_NOTE
+from bench.run.config import JOINT_SIGMA_NOTE
 from calib.frames import Frames
 from calib.measurements import Measurements
 from calib.point_measurements import PointMeasurements
@@ -25,8 +25,8 @@ from calib.rotations import quat_to_matrix
 
 if TYPE_CHECKING:
     from bench.recording import Recorder
-    from bench.run import RunResult
-    from bench.session import Settled
+    from bench.run.experiment import RunResult
+    from bench.sim.session import Settled
 
 Array = NDArray[np.float64]
 

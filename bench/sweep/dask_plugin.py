@@ -1,4 +1,4 @@
-"""The Dask worker plugin that pins each worker's BLAS pools (bench.threads).
+"""The Dask worker plugin that pins each worker's BLAS pools (bench.common.threads).
 
 A module of its own because it subclasses distributed's WorkerPlugin: only imported when
 a Dask executor is built, and importable by the workers, which unpickle the plugin.
@@ -10,7 +10,7 @@ from typing import Any
 
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from bench.threads import pin_threads
+from bench.common.threads import pin_threads
 
 PLUGIN_NAME = "hexbench-pin-blas-threads"
 

@@ -4,7 +4,7 @@ An executor maps a picklable top-level function over tasks and yields results as
 finish, in any order. Results never depend on the executor: every task carries its own
 seed key, so the caller sorts them by key before aggregating.
 
-Every process that runs tasks pins its BLAS pools to one thread first (bench.threads:
+Every process that runs tasks pins its BLAS pools to one thread first (bench.common.threads:
 small matrices, several processes on shared cores), unless the usual environment
 variables say otherwise: this one for the serial and the local executor, each pool
 worker in its initialiser, each Dask worker through a worker plugin.
@@ -21,7 +21,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar, cast
 
-from bench.threads import pin_threads
+from bench.common.threads import pin_threads
 from calib.errors import InputError
 
 T = TypeVar("T")
@@ -161,7 +161,7 @@ class DaskExecutor:
         else:
             self._owned = False
         self._client = client
-        from bench.dask_plugin import PLUGIN_NAME, PinThreadsPlugin
+        from bench.sweep.dask_plugin import PLUGIN_NAME, PinThreadsPlugin
 
         # Workers that join later run it too; registering again under the name replaces it.
         client.register_plugin(PinThreadsPlugin(), name=PLUGIN_NAME)

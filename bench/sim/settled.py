@@ -1,6 +1,6 @@
 """How a pose is approached, when it counts as settled, and what a settle produces.
 
-bench.session runs the simulation; this module holds its plain types and array helpers.
+bench.sim.session runs the simulation; this module holds its plain types and array helpers.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.sensors import EncoderModel, TrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel
 from calib.errors import InputError, WorkspaceError
 from calib.geometry import N_LEGS
 from mjcf.builder import (

@@ -1,6 +1,6 @@
 """The measuring campaign of one run: the machine drawn, measured, identified, its files.
 
-Both trackers go through here (bench.run orchestrates): a pose tracker's measurements
+Both trackers go through here (bench.run.experiment orchestrates): a pose tracker's measurements
 (calib.measurements) or a point tracker's (calib.point_measurements), identified by
 exactly what `python -m calib identify` runs on the run's files (calib.procedure or
 calib.point_procedure, the noise from the file's metadata), and written in the formats of
@@ -24,16 +24,16 @@ from typing import Any, cast
 
 import numpy as np
 
-from bench.points import measure_points
-from bench.real import HiddenFrames, PointTargets, RealPlatform
-from bench.run_config import (
+from bench.run.config import (
     MEASUREMENT_SEEDS,
     PLANNED_IN_RUN,
     PlannedPoses,
     PlanTrace,
     RunConfig,
 )
-from bench.session import Session, Settled
+from bench.sim.points import measure_points
+from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
+from bench.sim.session import Session, Settled
 from calib.atomic import atomic_write_text
 from calib.errors import InputError, WorkspaceError
 from calib.fk import forward_kinematics

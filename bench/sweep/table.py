@@ -1,6 +1,6 @@
 """The sweep's table: per number of poses, level and estimator, error against the bound.
 
-Definitions are in DEFINITIONS (also written into the sweep JSON) and in bench.sweep.
+Definitions are in DEFINITIONS (also written into the sweep JSON) and in bench.sweep.experiment.
 """
 
 from __future__ import annotations
@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from bench.gauge_truth import TruthInGauge
-from bench.sweep_config import SweepConfig
-from bench.sweep_scene import Scene
+from bench.sim.gauge_truth import TruthInGauge
+from bench.sweep.config import SweepConfig
+from bench.sweep.scene import Scene
 from calib.fisher import cramer_rao_bound, ols_covariance
 from calib.geometry import default_design
 from calib.point_fisher import point_cramer_rao_bound

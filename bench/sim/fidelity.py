@@ -15,9 +15,9 @@ import mujoco
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.real import RealPlatform
-from bench.session import Session, Settled
-from bench.workspace import Workspace
+from bench.sim.real import RealPlatform
+from bench.sim.session import Session, Settled
+from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.geometry import N_LEGS, Design
 from calib.rotations import quat_to_matrix

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.real import HiddenFrames, PointTargets
-from bench.sweep_config import (
+from bench.sim.real import HiddenFrames, PointTargets
+from bench.sweep.config import (
     KEY_FRAMES,
     KEY_POSES,
     KEY_TARGETS,
@@ -77,7 +77,7 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
     targets = None
     if config.tracker == "points":
         targets = config.hidden_targets().draw(nominal, rng_for(config.seed, KEY_TARGETS, draw))
-        if frames is not None:  # reflectors, no target frame (as bench.campaign)
+        if frames is not None:  # reflectors, no target frame (as bench.run.campaign)
             frames = Frames(frames.base_in_tracker, Transform.identity())
     n = config.poses[n_index]
     p, quat = config.workspace.sample(nominal, n, rng_for(config.seed, KEY_POSES, draw, n))
@@ -86,8 +86,8 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
     )
     vR = quat_to_matrix(vquat)
     if config.simulator == "mujoco":
-        from bench.real import RealPlatform
-        from bench.session import Session
+        from bench.sim.real import RealPlatform
+        from bench.sim.session import Session
 
         platform = RealPlatform(nominal, true, config.seed, errors, frames, targets)
         settled = Session(platform, threads=1).settle_poses(p, quat)

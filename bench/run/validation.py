@@ -19,7 +19,7 @@ validation the RMS and largest length of the position and orientation error vect
 Errors are `calib.rotations.pose_error(pose, reference)`: along X, Y, Z [m] and the
 rotation vector about X, Y, Z [rad], base axes. When the identification reports in the
 gauge frames (tracker mode), the reference poses are the true poses in those frames
-(bench.gauge_truth), for the nominal and the identified model alike.
+(bench.sim.gauge_truth), for the nominal and the identified model alike.
 """
 
 from __future__ import annotations
@@ -177,7 +177,7 @@ def parameter_errors(
 ) -> ParameterErrors:
     """Nominal and identified parameters minus the true ones, (model,) [SI].
 
-    `true` must be in the frames `identified` is reported in (bench.gauge_truth).
+    `true` must be in the frames `identified` is reported in (bench.sim.gauge_truth).
     """
     check_model(model)
     ref = true.to_theta(model)

@@ -3,7 +3,7 @@
 1. The real platform: the nominal design plus hidden errors drawn from a seed (joint
    centres, leg offsets, leg scales) and, with `frame="tracker"`, the hidden measuring
    frames (where the tracker stands, where its target sits on the platform); with
-   `tracker="points"` the hidden reflector positions (bench.campaign).
+   `tracker="points"` the hidden reflector positions (bench.run.campaign).
 2. Calibration: N poses sampled in the workspace (or a plan's poses: `config.plan`, or
    `config.plan_poses` planned here), commanded through the nominal inverse
    kinematics, settled by the simulated servos, measured by tracker and encoders (a pose
@@ -14,18 +14,18 @@
    commanded through the nominal and the identified inverse kinematics, the platform
    settles, and the error of the (noise-free, true) pose it reaches is taken. In the
    tracker's frame (and for a point tracker's platform frame) the identified model lives
-   in the gauge frames (bench.gauge_truth): true poses are expressed in them before they
+   in the gauge frames (bench.sim.gauge_truth): true poses are expressed in them before they
    are compared, parameters and targets are compared with the truth in the gauge, and the
    identified frames with the true ones. With a plan, the planner's predicted figures
-   for the poses commanded (bench.campaign.predict) are set beside the achieved ones.
+   for the poses commanded (bench.run.campaign.predict) are set beside the achieved ones.
 5. Outputs, all written after everything succeeded, each atomically: the measurement CSV
    (+ metadata), the nominal geometry (with the nominal `targets` of a point tracker) and
    the result JSON beside the recording (so that `python -m calib identify --nominal
    <stem>.nominal.json --measurements <stem>.csv` reproduces the identification), the
-   `.rrd` recording (bench.run_record) and the summary JSON; with `plan_poses`, the plan
+   `.rrd` recording (bench.run.record) and the summary JSON; with `plan_poses`, the plan
    made (`<stem>.plan.csv` and its sidecar, which `--plan` commands again).
 
-Seeds (bench.run_config): the master seed is expanded into one child seed per random
+Seeds (bench.run.config): the master seed is expanded into one child seed per random
 stream; all are recorded in the summary. The measurement metadata mirrors a real
 machine's data: it keeps the sensor configuration and the calibration-pose and noise
 seeds, never the master or hidden-error seed nor the error model, from which the truth
@@ -45,7 +45,8 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.campaign import (
+from bench.common.progress import NullProgress, ProgressLike
+from bench.run.campaign import (
     AnyMeasurements,
     Prediction,
     draw_platform,
@@ -56,10 +57,7 @@ from bench.campaign import (
     write_inputs,
     write_run_plan,
 )
-from bench.gauge_truth import RegistrationErrors, TargetErrors, TruthInGauge
-from bench.progress import NullProgress, ProgressLike
-from bench.real import RealPlatform
-from bench.run_config import (
+from bench.run.config import (
     JOINT_SIGMA_NOTE,
     PLANNED_IN_RUN,
     PlannedPoses,
@@ -67,9 +65,8 @@ from bench.run_config import (
     derive_seeds,
     plan_seed,
 )
-from bench.run_record import record_run
-from bench.session import Session, Settled, concatenate_settled
-from bench.validation import (
+from bench.run.record import record_run
+from bench.run.validation import (
     ParameterErrors,
     Validation,
     bench_validation,
@@ -81,6 +78,9 @@ from bench.validation import (
     plan_table,
     validation_figures,
 )
+from bench.sim.gauge_truth import RegistrationErrors, TargetErrors, TruthInGauge
+from bench.sim.real import RealPlatform
+from bench.sim.session import Session, Settled, concatenate_settled
 from calib.atomic import atomic_write_text
 from calib.errors import CalibError
 from calib.geometry import Model, default_design
@@ -262,7 +262,8 @@ def _settle(session: Session, commands: Array, progress: ProgressLike, label: st
     progress.start(label, n)
     for lo in range(0, n, size):
         try:
-            parts.append(session.settle(commands[lo : lo + size], first=lo))
+            # Nothing reads the MuJoCo states of a run (only fidelity checks do): not kept.
+            parts.append(session.settle(commands[lo : lo + size], first=lo, keep_states=False))
         except CalibError as exc:
             raise type(exc)(f"{label}: {exc}") from exc
         progress.advance(parts[-1].commands.shape[0])

@@ -1,6 +1,6 @@
 """The bench's point tracker: a laser tracker following reflectors on the platform.
 
-MuJoCo's position sensors report the reflectors noise-free (bench.session: the `targets`
+MuJoCo's position sensors report the reflectors noise-free (bench.sim.session: the `targets`
 sites of mjcf.builder, in the tracker frame or the base frame); `PointTrackerModel` draws
 the tracker's noise on top and `measure_points` makes the point measurements a real
 machine's file would hold (calib.point_measurements), metadata included.
@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.sensors import EncoderModel
-from bench.settled import Settled
+from bench.sim.sensors import EncoderModel
+from bench.sim.settled import Settled
 from calib.point_measurements import PointMeasurements, PointNoise
 from mjcf.checks import require_nonnegative
 
