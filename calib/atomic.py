@@ -41,7 +41,9 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
     """Raise InputError (one line) unless `path` can be written as a file; checked before
     any work so that a bad output never costs a computation or leaves a partial result.
 
-    Refused: an empty name, an existing directory, a missing or unwritable folder.
+    Refused: an empty name, an existing directory, a missing or unwritable folder (tried
+    by creating and removing a file there: permission bits do not tell, e.g. for root or
+    in /proc).
     """
     text = os.fspath(path)
     if not text.strip():
@@ -56,6 +58,12 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
         final.exists() and not os.access(final, os.W_OK)
     ):
         raise InputError(f"{option} {text}: not writable")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".probe", dir=folder)
+    except OSError as exc:
+        raise InputError(f"{option} {text}: cannot write in {folder} ({exc.strerror})") from None
+    os.close(fd)
+    os.unlink(probe)
     return final
 
 

@@ -123,7 +123,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO) -> None:
     regist = ", tracker re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(points)} poses of {source}{regist}"
     out.write(format_point_holdout(before, after, title) + "\n")
-    if args.out:
+    if args.out is not None:
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()
@@ -133,7 +133,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO) -> None:
 
 def validate_campaign(args: argparse.Namespace, out: TextIO) -> None:
     inputs = [args.geometry, args.measurements] + ([args.nominal] if args.nominal else [])
-    if args.out:
+    if args.out is not None:
         check_outputs(args.out, inputs)
     if is_point_file(str(args.measurements)):
         _validate_points(args, out)
@@ -151,7 +151,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO) -> None:
     regist = ", frames re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(measurements)} poses of {source}{regist}"
     out.write(format_holdout(before, after, title) + "\n")
-    if args.out:
+    if args.out is not None:
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()

@@ -177,6 +177,7 @@ def _metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
 
 def _checked_outputs(args: argparse.Namespace) -> list[Path]:
     """The plan files to write (CSV per size), each checked writable and not the nominal."""
+    check_output_path(args.out)  # first: an empty name or a folder has no stem to extend
     paths = _out_paths(args.out, args.poses)
     nominal = Path(args.nominal).resolve()
     for path in paths:

@@ -1,0 +1,77 @@
+"""The output rule in every calib command: a bad --out is one line before any work.
+
+`identify`, `plan`, `register` and `validate` with an output that is a folder, empty,
+in a folder that cannot take files (/proc) or an input: exit 2, one `error:` line,
+nothing on stdout (no table printed before the failure), nothing new in the folder.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.atomic import check_output_path
+from calib.cli import main
+from calib.errors import InputError
+from calib.frames import Frames
+from calib.geometry import default_design
+from calib.geometry_io import design_to_dict, write_design
+from calib.measurements import to_csv_text
+from tests.tracker_data import campaign, perturbed, poses
+
+PROC = Path("/proc/hexbench-out.json")
+
+
+@pytest.fixture
+def folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    rng = np.random.default_rng(12)
+    nominal = default_design()
+    m = campaign(perturbed(nominal, 36, rng), Frames.identity(), *poses(nominal, 30, rng))
+    write_design(nominal, tmp_path / "n.json")
+    (tmp_path / "m.csv").write_text(to_csv_text(m))
+    # A geometry result file for register / validate: the nominal in the result format.
+    (tmp_path / "g.json").write_text(json.dumps({**design_to_dict(nominal), "model": 36}))
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+COMMANDS = {
+    "identify": ["identify", "--nominal", "n.json", "--measurements", "m.csv"],
+    "plan": ["plan", "--nominal", "n.json", "--poses", "12"],
+    "register": ["register", "--geometry", "g.json", "--measurements", "m.csv"],
+    "validate": ["validate", "--geometry", "g.json", "--measurements", "m.csv"],
+}
+BAD = {
+    "folder": (".", "is a directory"),
+    "empty": ("", "empty path"),
+    "proc": (str(PROC), "cannot write in /proc"),
+    "input": ("m.csv", "input"),
+}
+# The input each command reads that --out could overwrite.
+INPUT = {"identify": "m.csv", "plan": "n.json", "register": "m.csv", "validate": "g.json"}
+
+
+@pytest.mark.parametrize("bad", sorted(BAD))
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_bad_out_is_one_line_before_any_work(folder: Path, command: str, bad: str) -> None:
+    out_path, message = (INPUT[command], "input") if bad == "input" else BAD[bad]
+    before = {p.name: p.stat().st_mtime_ns for p in folder.iterdir()}
+    out, err = io.StringIO(), io.StringIO()
+    code = main([*COMMANDS[command], "--out", out_path], out, err)
+    assert code == 2, err.getvalue()
+    assert out.getvalue() == ""
+    assert err.getvalue().startswith("error: ") and err.getvalue().count("\n") == 1
+    assert message in err.getvalue()
+    assert {p.name: p.stat().st_mtime_ns for p in folder.iterdir()} == before
+
+
+def test_a_folder_that_cannot_take_files_is_found_by_trying(tmp_path: Path) -> None:
+    # Permission bits say yes to root everywhere; creating a file is the real test.
+    with pytest.raises(InputError, match="cannot write in /proc"):
+        check_output_path(PROC)
+    assert check_output_path(tmp_path / "r.json") == tmp_path / "r.json"
+    assert list(tmp_path.iterdir()) == []
