@@ -16,14 +16,13 @@ import dataclasses
 import numpy as np
 
 from calib.frames import platform_in_base
-from calib.geometry import Design, Model
+from calib.geometry import Design, Model, chain_size, check_model
 from calib.gls import Estimate, regauge
-from calib.identify import SolverOptions, identify_paper
+from calib.identify import SolverOptions, check_distinct_poses, identify_chains
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.registration import register_frames
 from calib.result import IdentificationResult, IterationRecord
-from calib.rotations import matrix_to_quat
 
 # Block coordinate descent converges linearly; a few hundred rounds reach round-off on
 # the designs tested (the rate is set by how strongly frames and joints correlate).
@@ -39,6 +38,10 @@ def identify_paper_tracker(
 ) -> IdentificationResult:
     """The paper's method with the frames registered in alternation (module docstring)."""
     opts = options or SolverOptions()
+    check_model(model)
+    # Once: a rigid change of frame keeps distinct poses distinct, so the rounds below
+    # solve the chains directly from the converted poses (calib.identify.identify_chains).
+    check_distinct_poses(measurements, chain_size(model))
     estimate = Estimate(nominal, register_frames(nominal, measurements, noise).frames)
     theta = nominal.to_theta(model)
     trace: list[IterationRecord] = []
@@ -48,8 +51,7 @@ def identify_paper_tracker(
     assert estimate.frames is not None
     for k in range(1, MAX_ROUNDS + 1):
         p, R = platform_in_base(estimate.frames, measurements.positions, measurements.rotations)
-        in_base = Measurements(p, matrix_to_quat(R), measurements.encoders)
-        result = identify_paper(estimate.design, in_base, model, opts)
+        result = identify_chains(estimate.design, p, R, measurements.encoders, model, opts)
         moved = regauge(nominal, Estimate(result.design, estimate.frames))
         assert moved.frames is not None
         frames = register_frames(moved.design, measurements, noise, opts, moved.frames).frames

@@ -75,9 +75,14 @@ def chain_names(leg: int, model: Model) -> tuple[str, ...]:
 
 
 def check_distinct_poses(m: Measurements, needed: int) -> None:
-    """Raise if fewer than `needed` distinct poses are present (duplicates add nothing)."""
-    poses = np.concatenate([m.positions, m.quaternions], axis=1)
-    distinct = np.unique(np.round(poses, 12), axis=0).shape[0]
+    """Raise if fewer than `needed` distinct poses are present (duplicates add nothing).
+
+    Poses are compared rounded to 1e-12 (m, quaternion units): sorted lexicographically,
+    distinct rows are the changes between neighbours (np.unique(axis=0) costs 5x more).
+    """
+    keys = np.round(np.concatenate([m.positions, m.quaternions], axis=1), 12)
+    ordered = keys[np.lexsort(keys.T[::-1])]
+    distinct = int(len(ordered) > 0) + int(np.count_nonzero(np.any(ordered[1:] != ordered[:-1], 1)))
     if distinct < needed:
         raise IdentifiabilityError(
             f"measurements: {distinct} distinct pose(s) ({len(m)} rows) cannot identify "
@@ -102,39 +107,100 @@ def _design_from_chains(chains: Array, template: Design) -> Design:
     return Design(chains[:, 3:6], chains[:, :3], offsets, template.stroke, scales)
 
 
-def _linearise(
-    chains: Array, template: Design, p: Array, R: Array, q: Array
-) -> tuple[Array, Array]:
-    """Residuals r (6, n) and per-chain Jacobians J (6, n, 6|7|8) at chain parameters.
+class _Chains:
+    """The six chains' residuals and Jacobians at given chain parameters, for fixed poses.
 
-    Works on arrays, not on a Design, so the iterations skip Design validation.
+    Everything that depends on the poses alone is arranged once per identification:
+    R^T as one (3, 3n) matrix so that R_j a_i for all legs and poses is one BLAS product,
+    and the constant Jacobian columns (L0: ones, s: q) are written once. Arrays are laid
+    out (leg, component, pose) so each operation runs over contiguous rows of n.
+
+    Args:
+        p: (n, 3) positions [m]; R: (n, 3, 3) rotations; q: (n, 6) displacements [m].
+        template: the design supplying L0 and s where the model does not estimate them.
+        k: parameters per chain (6, 7 or 8).
     """
-    k = chains.shape[1]
-    a, b = chains[:, :3], chains[:, 3:6]
-    L0 = chains[:, 6] if k >= 7 else template.leg_offsets
-    s = chains[:, 7] if k == 8 else template.leg_scales
-    legs = np.swapaxes(a @ np.swapaxes(R, -1, -2), 0, 1) + (p[None] - b[:, None])  # (6, n, 3)
-    lengths = np.sqrt(np.einsum("inc,inc->in", legs, legs))
-    r = L0[:, None] + s[:, None] * q.T - lengths
-    u = legs / lengths[..., None]
-    blocks = [-np.einsum("inc,ncd->ind", u, R), u]
-    if k >= 7:
-        blocks.append(np.ones((*u.shape[:2], 1)))
-    if k == 8:
-        blocks.append(q.T[..., None])
-    return r, np.concatenate(blocks, axis=-1)
+
+    def __init__(self, p: Array, R: Array, q: Array, template: Design, k: int) -> None:
+        n = p.shape[0]
+        self.n, self.k = n, k
+        self._Rt = np.ascontiguousarray(R.transpose(2, 1, 0)).reshape(3, 3 * n)  # [d, c*n + j]
+        self._minus_Rc = -np.ascontiguousarray(R.transpose(1, 2, 0))  # (3, 3, n): [c, d, j]
+        self._pT = np.ascontiguousarray(p.T)  # (3, n)
+        self._qT = np.ascontiguousarray(q.T)  # (6, n)
+        self._L0, self._s = template.leg_offsets, template.leg_scales
+        self.JT = np.empty((N_LEGS, k, n))  # (leg, parameter, pose): the transposed blocks
+        if k >= 7:
+            self.JT[:, 6] = 1.0
+        if k == 8:
+            self.JT[:, 7] = self._qT
+
+    def linearise(self, chains: Array) -> Array:
+        """Residuals r (6, n) [m] at chain parameters (6, k); fills self.JT (6, k, n).
+
+        r_ij = L0_i + s_i q_ij - |p_j + R_j a_i - b_i|; dr/da_i = -u^T R_j, dr/db_i = u^T.
+        """
+        k, n, JT = self.k, self.n, self.JT
+        legs = (chains[:, :3] @ self._Rt).reshape(N_LEGS, 3, n)  # R_j a_i
+        legs += self._pT
+        legs -= chains[:, 3:6, None]
+        lengths = np.sqrt(np.einsum("icj,icj->ij", legs, legs))
+        L0 = chains[:, 6] if k >= 7 else self._L0
+        s = chains[:, 7] if k == 8 else self._s
+        r: Array = L0[:, None] - lengths
+        r += s[:, None] * self._qT
+        u = np.divide(legs, lengths[:, None, :], out=JT[:, 3:6])
+        np.einsum("icj,cdj->idj", u, self._minus_Rc, out=JT[:, :3])
+        return r
 
 
-def _qr_steps(J: Array, r: Array) -> tuple[Array, Array]:
-    """Least-squares steps (6, k) minimising |J_i s_i + r_i| per chain, and the R factors.
+def _normal_matrices(JT: Array) -> Array:
+    """J_i^T J_i (6, k, k) of the chains' transposed Jacobians JT (6, k, n)."""
+    out: Array = JT @ np.swapaxes(JT, 1, 2)
+    return out
 
-    Batched Householder QR of the six (n, k) chains: as accurate as lstsq for full-rank
-    chains (rank is checked once, before iterating) and without its per-call overhead.
+
+def _normal_steps(N: Array, JT: Array, r: Array) -> Array:
+    """Gauss-Newton steps (6, k) minimising |J_i s_i + r_i| per chain, N = J^T J (6, k, k).
+
+    By the normal equations (one batched product and one batched solve for the six
+    chains): with per-chain condition numbers ~1e3 a step is off by ~1e-10 of itself,
+    which the next iteration removes, so the iteration converges to the same least
+    squares solution as by QR (the fixed point J^T r = 0 does not depend on the solver).
     """
-    Q, Rf = np.linalg.qr(J)
-    rhs = -np.einsum("ink,in->ik", Q, r)
-    step: Array = np.linalg.solve(Rf, rhs[..., None])[..., 0]
-    return step, Rf
+    step: Array = np.asarray(np.linalg.solve(N, JT @ r[..., None])[..., 0], dtype=np.float64)
+    return -step
+
+
+def _certainly_full_rank(N: Array) -> bool:
+    """True when every chain's J (J^T J = N, (6, k, k)) has s_min / s_max >= RANK_TOLERANCE.
+
+    cond_2(J)^2 = cond_2(N) <= |N|_F |N^-1|_F; below 1e12 the inverse is accurate to 1e-4
+    and the round-off of forming N (~n eps |J|^2) cannot close a gap of 1e-12, so J is
+    certainly far above the 1e-10 tolerance. False means "check exactly" (SVD), not
+    "rank deficient".
+    """
+    with np.errstate(all="ignore"):
+        try:
+            inverse = np.linalg.inv(N)
+        except np.linalg.LinAlgError:
+            return False
+        bound = np.sqrt(np.sum(N**2, axis=(1, 2)) * np.sum(inverse**2, axis=(1, 2)))
+    return bool(np.all(bound <= 1e12))
+
+
+# (rows, columns) into the (model, model) covariance of the six (k, k) chain blocks.
+_BLOCKS: dict[int, tuple[NDArray[np.intp], NDArray[np.intp]]] = {}
+
+
+def _block_indices(model: Model) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    if model not in _BLOCKS:
+        idx = np.stack([chain_indices(i, model) for i in range(N_LEGS)])  # (6, k)
+        k = idx.shape[1]
+        rows = np.broadcast_to(idx[:, :, None], (N_LEGS, k, k)).ravel()
+        cols = np.broadcast_to(idx[:, None, :], (N_LEGS, k, k)).ravel()
+        _BLOCKS[model] = (rows, cols)
+    return _BLOCKS[model]
 
 
 def identify_paper(
@@ -151,32 +217,55 @@ def identify_paper(
     when the iteration diverges.
     """
     check_model(model)
+    check_distinct_poses(measurements, chain_size(model))
+    m = measurements
+    return identify_chains(nominal, m.positions, m.rotations, m.encoders, model, options)
+
+
+def identify_chains(
+    nominal: Design,
+    p: Array,
+    R: Array,
+    q: Array,
+    model: Model = 36,
+    options: SolverOptions | None = None,
+) -> IdentificationResult:
+    """`identify_paper` of poses p (n, 3) [m], R (n, 3, 3) and displacements q (n, 6) [m].
+
+    For callers that repeat it on poses already checked for distinctness (the tracker
+    frame's alternation): no Measurements, no quaternion round trip, no distinctness check.
+    """
     opts = options or SolverOptions()
     n_chain = chain_size(model)
-    check_distinct_poses(measurements, n_chain)
-    p, R, q = measurements.positions, measurements.rotations, measurements.encoders
+    n = p.shape[0]
+    system = _Chains(p, R, q, nominal, n_chain)
     chains = _chain_theta(nominal, model)
-    r, J = _linearise(chains, nominal, p, R, q)
-    # One batched SVD of the six chains; the named check only for a chain that fails it.
-    s_all = np.linalg.svd(J, compute_uv=False) if J.shape[1] >= J.shape[2] else None
-    for i in range(N_LEGS):
-        if s_all is None or not s_all[i, -1] >= RANK_TOLERANCE * s_all[i, 0]:
-            check_rank(J[i], chain_names(i, model), f"leg {i + 1}")
+    r = system.linearise(chains)
+    JT = system.JT
+    N = _normal_matrices(JT)
+    if n < n_chain or not _certainly_full_rank(N):
+        # The exact check: one batched SVD; the named check only for a chain that fails it.
+        J = np.swapaxes(JT, 1, 2)
+        s_all = np.linalg.svd(J, compute_uv=False) if n >= n_chain else None
+        for i in range(N_LEGS):
+            if s_all is None or not s_all[i, -1] >= RANK_TOLERANCE * s_all[i, 0]:
+                check_rank(J[i], chain_names(i, model), f"leg {i + 1}")
     trace: list[IterationRecord] = []
     status = "max_iterations"
     previous = np.inf
     for it in range(1, opts.max_iter + 1):
-        step, _ = _qr_steps(J, r)
-        step_norm = float(np.linalg.norm(step))
+        if it > 1:
+            N = _normal_matrices(JT)
+        step = _normal_steps(N, JT, r)
+        step_norm = float(np.sqrt(np.sum(step**2)))
         if not np.isfinite(step_norm):
             raise ConvergenceError(
                 f"identification diverged at iteration {it}: the parameter step is not finite"
             )
-        trace.append(
-            IterationRecord(it, float(np.sqrt(np.mean(r**2))), step_norm, float(np.sum(r**2)))
-        )
+        sum_sq = float(np.sum(r**2))
+        trace.append(IterationRecord(it, float(np.sqrt(sum_sq / r.size)), step_norm, sum_sq))
         chains = chains + step
-        r, J = _linearise(chains, nominal, p, R, q)
+        r = system.linearise(chains)
         if opts.stop(step_norm, previous):
             status = "converged"
             break
@@ -190,20 +279,18 @@ def identify_paper(
             f"identification diverged ({exc}): the data do not fit the nominal design "
             "(swapped or mislabelled encoder columns, wrong units, wrong nominal?)"
         ) from None
-    _, Rf = np.linalg.qr(J)
-    n = len(measurements)
+    # The statistics from the R factor of QR at the solution (as accurate as the data).
+    Rf = np.linalg.qr(np.swapaxes(JT, 1, 2), mode="r")
     dof = n - n_chain
     # Per-chain residual variance; with exactly as many poses as parameters it is unknown.
     variance = np.einsum("in,in->i", r, r) / dof if dof > 0 else np.full(N_LEGS, np.nan)
     Rinv = np.linalg.inv(Rf)
     chain_cov = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
     cov = np.zeros((model, model))
-    for i in range(N_LEGS):
-        idx = chain_indices(i, model)
-        cov[np.ix_(idx, idx)] = chain_cov[i]
+    cov[_block_indices(model)] = chain_cov.ravel()
     # The full Jacobian is block diagonal in the chains: its singular values are theirs.
     s = np.linalg.svd(Rf, compute_uv=False)
-    r_nj = r.T
+    r_nj = np.ascontiguousarray(r.T)
     return IdentificationResult(
         design=design,
         model=model,
@@ -214,7 +301,7 @@ def identify_paper(
         parameter_std=np.sqrt(np.diag(cov)),
         covariance=cov,
         condition_number=float(s.max() / s.min()),
-        residuals=np.ascontiguousarray(r_nj),
+        residuals=r_nj,
         trace=tuple(trace),
         notes=()
         if dof > 0
