@@ -1,4 +1,5 @@
-"""The identification methods selectable by name (the command line's `--method`).
+"""The identification methods selectable by name: the one registry (REGISTRY) that
+`calib identify --method`, `bench run --method` and `bench sweep`'s estimators use.
 
 Every method takes the nominal design, the measurements, the model (36, 42 or 48), the
 measurement noise and the frame the poses are measured in ("base" or "tracker"); the
@@ -8,6 +9,8 @@ paper's unweighted method uses the noise only to register the frames.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from enum import StrEnum
 
 from calib.alternation import identify_paper_tracker
 from calib.geometry import Design, Model
@@ -17,6 +20,15 @@ from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.result import IdentificationResult
 from calib.robust import identify_robust
+
+
+class Status(StrEnum):
+    """How an iterative estimate ended (IdentificationResult.status, the result JSON's
+    "status"). A StrEnum: equal to the strings results and files carry."""
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
+
 
 Method = Callable[[Design, Measurements, Model, PoseNoise, str], IdentificationResult]
 
@@ -41,11 +53,45 @@ def _gls_robust(
     return identify_robust(nominal, m, model, noise, frame=frame)
 
 
-METHODS: dict[str, Method] = {
-    "gls": _gls,
-    "gls-robust": _gls_robust,
-    "paper": _paper,
+@dataclass(frozen=True)
+class MethodInfo:
+    """One entry of the registry.
+
+    Attributes:
+        identify: the pose-measurement estimator (Method).
+        points: also takes point measurements (calib.point_procedure identifies them).
+        description: one line for a command's --help.
+    """
+
+    identify: Method
+    points: bool
+    description: str
+
+
+# The one registry of methods: calib's command line, `bench run` and `bench sweep` take
+# their names, help and what they apply to from here.
+REGISTRY: dict[str, MethodInfo] = {
+    "gls": MethodInfo(_gls, True, "generalised least squares, the efficient estimator"),
+    "gls-robust": MethodInfo(
+        _gls_robust, True, "gls that rejects poses standing out from the others"
+    ),
+    "paper": MethodInfo(_paper, False, "the paper's per-chain iterative least squares"),
 }
+METHODS: dict[str, Method] = {name: info.identify for name, info in REGISTRY.items()}
+# The methods that take point measurements (a laser tracker's reflectors).
+POINT_METHODS: tuple[str, ...] = tuple(name for name, info in REGISTRY.items() if info.points)
+
+
+def methods_for(tracker: str) -> tuple[str, ...]:
+    """The method names that apply to a "pose" or a "points" tracker, sorted."""
+    return tuple(sorted(POINT_METHODS if tracker == "points" else METHODS))
+
+
+def describe_methods() -> str:
+    """'name: description; ...' of every method (for --help)."""
+    return "; ".join(f"{name}: {info.description}" for name, info in sorted(REGISTRY.items()))
+
+
 # The efficient estimator (it attains the Cramer-Rao bound); "paper" is the paper's method.
 DEFAULT_METHOD = "gls"
 # What `calib identify` weights by when neither options nor metadata give the noise:

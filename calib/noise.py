@@ -8,6 +8,9 @@ displacement with independent noise `N(0, sigma_encoder^2)` [m].
 Metadata (a measurement file's sidecar JSON) carries it under the key `"noise"`:
 
     {"noise": {"sigma_position": 1e-6, "sigma_rotation": 5e-6, "sigma_encoder": 1e-7}}
+
+That key is the only one read: whoever writes the file (the bench included) states the
+noise in this vocabulary; other keys (a simulator's sensor settings) are provenance.
 """
 
 from __future__ import annotations
@@ -99,7 +102,7 @@ def noise_from_metadata(metadata: Mapping[str, Any], source: str = "metadata") -
     """
     entry = metadata.get(METADATA_KEY)
     if entry is None:
-        return _from_bench_sensors(metadata, source)
+        return None
     if not isinstance(entry, Mapping):
         raise InputError(f"{source}: '{METADATA_KEY}' must be an object with {', '.join(FIELDS)}")
     unknown = sorted(set(entry) - set(FIELDS))
@@ -110,40 +113,6 @@ def noise_from_metadata(metadata: Mapping[str, Any], source: str = "metadata") -
         raise InputError(f"{source}: '{METADATA_KEY}' lacks field(s) {', '.join(missing)}")
     try:
         return PoseNoise(**{k: entry[k] for k in FIELDS if k in entry})
-    except InputError as exc:
-        raise InputError(f"{source}: {exc}") from None
-
-
-def _number(source: str, owner: str, entry: Mapping[str, Any], name: str) -> float:
-    value = entry.get(name, 0.0)
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"{source}: '{owner}.{name}' must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _from_bench_sensors(metadata: Mapping[str, Any], source: str) -> PoseNoise | None:
-    """The noise of the bench's sensor metadata ("tracker", "encoder"), or None.
-
-    An encoder quantisation step s adds variance s^2 / 12 (uniform rounding error).
-    """
-    tracker = metadata.get("tracker")
-    if not isinstance(tracker, Mapping):
-        return None
-    sp = _number(source, "tracker", tracker, "position_sigma")
-    sr = _number(source, "tracker", tracker, "orientation_sigma")
-    if _number(source, "tracker", tracker, "distance_coefficient") != 0:
-        raise InputError(
-            f"{source}: the tracker noise grows with distance (tracker.distance_coefficient), "
-            "which the GLS weighting does not model; give the noise explicitly"
-        )
-    encoder = metadata.get("encoder")
-    sq = 0.0
-    if isinstance(encoder, Mapping):
-        noise = _number(source, "encoder", encoder, "noise_sigma")
-        step = _number(source, "encoder", encoder, "resolution")
-        sq = math.sqrt(noise**2 + step**2 / 12.0)
-    try:
-        return PoseNoise(sp, sr, sq)
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
 

@@ -10,7 +10,7 @@ import pytest
 from bench.common.errors import SimulationError
 from bench.sim.fidelity import gravity_floor, ik_residuals
 from bench.sim.real import HiddenErrors, RealPlatform
-from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel, pose_noise
 from bench.sim.session import Session, SettleCriterion, expected_settle_steps
 from bench.sim.settled import ramp_controls, ramp_steps
 from bench.sim.workspace import Workspace
@@ -19,6 +19,7 @@ from calib.fk import forward_kinematics
 from calib.geometry import default_design
 from calib.kinematics import inverse_jacobian
 from calib.measurements import read_csv, write_csv
+from calib.noise import PoseNoise, noise_from_metadata
 from calib.rotations import quat_to_matrix
 from mjcf import ModelOptions
 
@@ -149,6 +150,22 @@ def test_measurements_round_trip(real: RealPlatform, tmp_path: Path) -> None:
     # A measurement file mirrors a real machine's data: nothing about the hidden truth.
     assert not any("hidden" in key or "true" in key for key in back.metadata)
     assert 7 not in back.metadata.values()
+
+
+def test_the_sidecar_states_the_noise_in_calibs_vocabulary(
+    real: RealPlatform, tmp_path: Path
+) -> None:
+    # calib reads only "noise"; the sensor settings stay beside it as provenance.
+    session = Session(real)
+    p, q = Workspace().sample(real.nominal, 3, np.random.default_rng(4))
+    tracker = TrackerModel(position_sigma=1e-5, orientation_sigma=5e-5)
+    encoder = EncoderModel(resolution=4e-7 * np.sqrt(12), noise_sigma=3e-7)
+    write_csv(session.measure(p, q, tracker, encoder, seed=2), tmp_path / "m.csv")
+    back = read_csv(tmp_path / "m.csv")
+    assert noise_from_metadata(back.metadata) == PoseNoise(1e-5, 5e-5, 5e-7)
+    assert back.metadata["tracker"]["position_sigma"] == 1e-5
+    # Noise growing with distance is beyond calib's model: no "noise" rather than a wrong one.
+    assert pose_noise(TrackerModel(distance_coefficient=1e-6), encoder) is None
 
 
 def test_noise_is_drawn_on_top_of_one_settle(real: RealPlatform) -> None:

@@ -27,7 +27,9 @@ def test_every_option_has_help_and_shows_its_default() -> None:
     assert main(["sweep", "--help"], out, io.StringIO()) == 0
     text = " ".join(out.getvalue().split())
     for phrase in (
-        "numbers of calibration poses, e.g. 30,60 (default 60)",
+        "numbers of calibration poses, e.g. 30,60; each at least one pose more than the "
+        "identification needs: 7, 8, 9 for models 36, 42, 48 (a point tracker: more, by the "
+        "reflectors) (default 60)",
         "workspace half-range of the sampled poses' x, y, z around home [m] (default 0.05)",
         "around home [rad] (default 0.1)",
         "mujoco: every pose settled by the simulated servos",
@@ -60,12 +62,15 @@ def test_every_option_has_help_and_shows_its_default() -> None:
         (["--poses", "30,x"], "argument --poses: expected a whole number, got 'x'"),
         # Checked by SweepConfig: the same one-line error and exit code.
         (["--trials", "0"], "SweepConfig.trials: must be a positive integer, got 0"),
-        (["--poses", "5"], "sweep poses: each count must be >= 6"),
-        (["--model", "48", "--poses", "7"], "sweep poses: each count must be >= 8"),
+        (["--poses", "6"], "sweep poses: each count must be >= 7"),
+        (["--model", "48", "--poses", "8"], "sweep poses: each count must be >= 9"),
         (["--model", "47"], "argument --model: invalid choice: 47"),
         (["--frame", "world"], "argument --frame: invalid choice: 'world'"),
         (["--scale-error", "0.2"], "argument --scale-error: at most 0.1"),
-        (["--scale-error", "0.01"], "sweep scale_sigma: the 36-parameter model cannot absorb"),
+        (
+            ["--scale-error", "0.01"],
+            "sweep scale_sigma (--scale-error): the 36-parameter model cannot absorb",
+        ),
     ],
 )
 def test_nonsense_numbers_exit_2_with_one_line_and_no_output(

@@ -107,15 +107,9 @@ def test_pose_noise_validation_and_metadata() -> None:
     noise = PoseNoise(1e-6, 5e-6, 1e-7)
     assert noise_from_metadata(noise.to_metadata()) == noise
     assert noise_from_metadata({"seed": 3}) is None
-    # The bench's sensor metadata: quantisation step s adds s^2 / 12 to the variance.
-    bench = {
-        "tracker": {"position_sigma": 1e-5, "orientation_sigma": 5e-5, "distance_coefficient": 0},
-        "encoder": {"noise_sigma": 3e-7, "resolution": 4e-7 * np.sqrt(12)},
-    }
-    assert noise_from_metadata(bench) == PoseNoise(1e-5, 5e-5, 5e-7)
-    bench["tracker"]["distance_coefficient"] = 1e-6
-    with pytest.raises(InputError, match="distance"):
-        noise_from_metadata(bench, "m.meta.json")
+    # Only calib's own key is read: a simulator's sensor settings are provenance.
+    sensors = {"tracker": {"position_sigma": 1e-5, "orientation_sigma": 5e-5}}
+    assert noise_from_metadata(sensors) is None
     with pytest.raises(InputError, match="sigma_position"):
         PoseNoise(-1e-6, 0.0)
     with pytest.raises(InputError, match="sigma_rotation"):

@@ -37,8 +37,7 @@ def _measurements(metadata: Mapping[str, Any] | None = None) -> Measurements:
 
 
 def test_noise_comes_from_options_then_metadata_then_an_assumption() -> None:
-    bench_meta = {"tracker": {"position_sigma": 2e-6, "orientation_sigma": 7e-6}}
-    m = _measurements(bench_meta)
+    m = _measurements(PoseNoise(2e-6, 7e-6).to_metadata())
     from_meta = resolve_noise(m, "m.meta.json")
     assert from_meta.noise == PoseNoise(2e-6, 7e-6, 0.0)
     assert from_meta.origin.startswith("noise from metadata")
@@ -52,7 +51,7 @@ def test_noise_comes_from_options_then_metadata_then_an_assumption() -> None:
 
 
 def test_noise_free_metadata_is_weighted_by_the_assumption_and_says_so() -> None:
-    m = _measurements({"tracker": {"position_sigma": 0.0, "orientation_sigma": 0.0}})
+    m = _measurements(PoseNoise(0.0, 0.0).to_metadata())
     choice = resolve_noise(m, "m.meta.json")
     assert choice.noise == ASSUMED_NOISE
     assert "cannot weight residuals" in choice.origin

@@ -186,7 +186,8 @@ def test_plan_poses_plans_in_the_run_and_writes_a_plan_that_repeats_it(tmp_path:
     rrd = tmp_path / "run.rrd"
     r = run_experiment(RunConfig(plan_poses=16, validation=3, recording=rrd, seed=4))
     assert r.plan is not None and r.plan.trace is not None and r.plan.trace.exchanges is not None
-    assert r.config.poses == 16 and r.files["plan"] == tmp_path / "run.plan.csv"
+    assert r.files is not None and r.files.plan == tmp_path / "run.plan.csv"
+    assert r.config.poses == 16
     # Planned by calib.plan_poses for the run's noise: the prediction's parameter std is
     # the figure the exchange reached (reported D-criterion is not it; the figures are).
     again = read_plan(tmp_path / "run.plan.csv", default_design())
@@ -212,7 +213,7 @@ def _write(path: Path, p: np.ndarray, R: np.ndarray, design: Any = None) -> Path
         ("measurements", "is not a plan (measurements?)"),
         ("count", "says 99 poses"),
         ("trace", "plan.trace[1]: expected numbers restart, iteration, criterion"),
-        ("model", "the plan's 7 poses: need at least 8 calibration poses for model 48"),
+        ("model", "the plan's 7 poses: need at least 9 calibration poses for model 48"),
         ("poses", "--poses: --plan"),
         ("both", "argument --plan-poses: not allowed with argument --plan"),
         ("overwrite", "the run would overwrite the plan with its measurements file"),

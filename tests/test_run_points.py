@@ -22,6 +22,7 @@ from bench.cli import main
 from bench.recording import read_rows
 from bench.run.config import RunConfig
 from bench.run.experiment import RunResult, run_experiment
+from bench.run.paths import RunPaths
 from calib.cli import main as calib_main
 from calib.point_measurements import PointMeasurements
 
@@ -29,6 +30,12 @@ REAL: dict[str, Any] = {
     "model": 48, "frame": "tracker", "scale_sigma": 0.02, "offset_sigma": 1e-3,
     "tracker": "points", "noise_pos": 0.0,
 }  # fmt: skip
+
+
+def _files(run: RunResult) -> RunPaths:
+    """The files of a run saved to disk (the fixture's is)."""
+    assert run.files is not None
+    return run.files
 
 
 @pytest.fixture(scope="module", params=[1, 3], ids=["1 target", "3 targets"])
@@ -65,7 +72,7 @@ def test_table_and_summary_show_the_targets_and_the_registration(run: RunResult)
     assert "Target error vs hidden truth (in the gauge) [mm]" in run.table
     assert "base_in_tracker" in run.table and "marker_in_platform" not in run.table
     assert run.targets is not None
-    summary = json.loads(run.files["summary"].read_text())
+    summary = json.loads(_files(run).summary.read_text())
     figures = summary["figures"]["targets"]
     assert figures["unit"] == "mm" and len(figures["targets"]) == run.config.targets
     (_, before, after, _) = run.targets.rows()[0]
@@ -83,16 +90,16 @@ def test_table_and_summary_show_the_targets_and_the_registration(run: RunResult)
 
 def test_files_hold_the_nominal_targets_and_no_truth(run: RunResult) -> None:
     assert run.platform.targets is not None and run.platform.frames is not None
-    nominal = json.loads(run.files["nominal"].read_text())
+    nominal = json.loads(_files(run).nominal.read_text())
     assert nominal["targets"] == run.platform.targets.nominal.tolist()
-    header = run.files["measurements"].read_text().splitlines()[0]
+    header = _files(run).measurements.read_text().splitlines()[0]
     assert header.startswith("x1,y1,z1,") and "qw" not in header
-    meta = json.loads(run.files["measurements"].with_suffix(".meta.json").read_text())
+    meta = json.loads(_files(run).measurements.with_suffix(".meta.json").read_text())
     assert meta["frame"] == "tracker" and "point_tracker" in meta
-    text = run.files["measurements"].with_suffix(".meta.json").read_text()
+    text = _files(run).measurements.with_suffix(".meta.json").read_text()
     for secret in [*run.platform.targets.true.ravel(), *run.platform.true.leg_scales]:
         assert repr(float(secret)) not in text
-    result = json.loads(run.files["result"].read_text())
+    result = json.loads(_files(run).result.read_text())
     assert run.identification.targets is not None
     assert np.array_equal(result["targets"], run.identification.targets)
     assert "marker_in_platform" not in result
@@ -101,18 +108,18 @@ def test_files_hold_the_nominal_targets_and_no_truth(run: RunResult) -> None:
 def test_calib_identify_reproduces_the_run_from_its_files(run: RunResult, tmp_path: Path) -> None:
     again = tmp_path / "again.json"
     argv = [
-        "identify", "--nominal", str(run.files["nominal"]),
-        "--measurements", str(run.files["measurements"]), "--out", str(again),
+        "identify", "--nominal", str(_files(run).nominal),
+        "--measurements", str(_files(run).measurements), "--out", str(again),
         "--model", "48", "--frame", "tracker",
     ]  # fmt: skip
     assert calib_main(argv, io.StringIO(), io.StringIO()) == 0
-    first, second = (json.loads(p.read_text()) for p in (run.files["result"], again))
+    first, second = (json.loads(p.read_text()) for p in (_files(run).result, again))
     for key in ("base_joints", "platform_joints", "leg_scales", "targets", "base_in_tracker"):
         assert first[key] == second[key], key
 
 
 def test_recording_shows_the_points_and_the_targets(run: RunResult) -> None:
-    rows, _ = read_rows(run.files["recording"])
+    rows, _ = read_rows(_files(run).recording)
     n = run.config.poses
     assert rows["/world/tracker_frame/true/points"] == n  # each pose's readings
     assert rows["/world/tracker_frame/true/points_all"] == 1  # the cloud
@@ -125,7 +132,7 @@ def test_recording_shows_the_points_and_the_targets(run: RunResult) -> None:
 
     assert run.platform.targets is not None and run.identification.targets is not None
     (chunk,) = (
-        RrdReader(run.files["recording"])
+        RrdReader(_files(run).recording)
         .stream()
         .filter(content="/world/platform/targets/identified")
     )
@@ -133,7 +140,7 @@ def test_recording_shows_the_points_and_the_targets(run: RunResult) -> None:
     # Moved back from the gauge onto the true platform (float32 geometry): on the truth.
     assert np.allclose(np.reshape(positions, (-1, 3)), run.platform.targets.true, atol=1e-6)
     (cloud,) = (
-        RrdReader(run.files["recording"])
+        RrdReader(_files(run).recording)
         .stream()
         .filter(content="/world/tracker_frame/true/points_all")
     )
@@ -193,7 +200,7 @@ def test_cli_run_with_a_noisy_point_tracker(tmp_path: Path) -> None:
         (["--noise-dist", "1e-6"], "noise_dist: the pose tracker's weighting does not model"),
         (
             ["--tracker", "points", "--frame", "tracker", "--model", "48", "--poses", "14"],
-            "poses: need at least 15 calibration poses for model 48 and 1 target(s), got 14",
+            "poses: need at least 16 calibration poses for model 48 and 1 target(s)",
         ),
         (["--tracker", "points", "--target-error", "-1"], "argument --target-error: must be"),
         (

@@ -6,7 +6,7 @@ import io
 
 import pytest
 
-from bench.common.progress import NullProgress, Progress
+from bench.common.progress import NullProgress, Progress, ProgressLike
 
 
 class _Clock:
@@ -62,8 +62,11 @@ def test_negative_total_is_rejected() -> None:
         Progress(io.StringIO()).start("x", -1)
 
 
-def test_null_progress_accepts_calls() -> None:
-    progress = NullProgress()
+def test_null_progress_writes_nothing(capsys: pytest.CaptureFixture[str]) -> None:
+    # What library calls without a console get: the protocol's calls, and no output.
+    progress: ProgressLike = NullProgress()
     progress.start("x", 3)
     progress.advance()
     progress.finish("done")
+    captured = capsys.readouterr()
+    assert (captured.out, captured.err) == ("", "")

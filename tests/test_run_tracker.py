@@ -21,6 +21,7 @@ from bench.cli import main
 from bench.recording import read_rows
 from bench.run.config import RunConfig, derive_seeds
 from bench.run.experiment import RunResult, run_experiment
+from bench.run.paths import RunPaths
 from bench.sim.gauge_truth import TruthInGauge
 from calib.cli import main as calib_main
 from calib.frames import transform_from_dict
@@ -28,6 +29,12 @@ from calib.geometry import default_design
 
 NOISE_FREE: dict[str, Any] = {"noise_pos": 0.0, "noise_rot": 0.0}
 REAL: dict[str, Any] = {"model": 48, "frame": "tracker", "scale_sigma": 0.02, "offset_sigma": 1e-3}
+
+
+def _files(run: RunResult) -> RunPaths:
+    """The files of a run saved to disk (the fixture's is)."""
+    assert run.files is not None
+    return run.files
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +85,7 @@ def test_truth_in_gauge_is_the_truth_seen_through_the_gauge(run: RunResult) -> N
 def test_table_summary_and_result_carry_the_registration_and_scales(run: RunResult) -> None:
     assert "Registration error vs hidden truth (in the gauge)" in run.table
     assert "Leg-scale error vs hidden truth (6 parameters) [ppm]" in run.table
-    summary = json.loads(run.files["summary"].read_text())
+    summary = json.loads(_files(run).summary.read_text())
     reg = summary["figures"]["registration"]
     assert reg["position_unit"] == "mm" and reg["rotation_unit"] == "urad"
     assert run.registration is not None
@@ -91,7 +98,7 @@ def test_table_summary_and_result_carry_the_registration_and_scales(run: RunResu
     assert summary["seeds"]["frames"] == derive_seeds(5)["frames"]
     assert run.platform.frames is not None
     assert summary["truth"]["frames"] == run.platform.frames.to_dict()
-    result = json.loads(run.files["result"].read_text())
+    result = json.loads(_files(run).result.read_text())
     found = transform_from_dict(result["base_in_tracker"], "result", "base_in_tracker")
     assert run.identification.frames is not None
     assert np.allclose(found.position, run.identification.frames.base_in_tracker.position)
@@ -99,7 +106,7 @@ def test_table_summary_and_result_carry_the_registration_and_scales(run: RunResu
 
 
 def test_measurement_files_say_the_frame_and_hold_none_of_it(run: RunResult) -> None:
-    meta = json.loads((run.files["measurements"].with_suffix(".meta.json")).read_text())
+    meta = json.loads((_files(run).measurements.with_suffix(".meta.json")).read_text())
     assert meta["frame"] == "tracker"
     assert meta["tracker"]["location"] == [0.0, 0.0, 0.0]  # the tracker's own origin
     frames = run.platform.frames
@@ -109,7 +116,7 @@ def test_measurement_files_say_the_frame_and_hold_none_of_it(run: RunResult) -> 
         + [np.abs(t.quaternion) for t in (frames.base_in_tracker, frames.marker_in_platform)]
         + [run.platform.true.leg_scales]
     )
-    for path in (run.files["measurements"], run.files["measurements"].with_suffix(".meta.json")):
+    for path in (_files(run).measurements, _files(run).measurements.with_suffix(".meta.json")):
         numbers = np.abs([float(x) for x in re.findall(r"[-+]?\d+\.?\d*(?:[eE][-+]?\d+)?",
                                                         path.read_text())])  # fmt: skip
         hit = np.isclose(numbers[:, None], secrets[None, :], rtol=1e-12, atol=0.0)
@@ -117,7 +124,7 @@ def test_measurement_files_say_the_frame_and_hold_none_of_it(run: RunResult) -> 
 
 
 def test_recording_shows_the_tracker_and_target_frames(run: RunResult) -> None:
-    rows, _ = read_rows(run.files["recording"])
+    rows, _ = read_rows(_files(run).recording)
     for entity in (
         "/world/tracker_frame/true",
         "/world/tracker_frame/identified",
@@ -143,7 +150,7 @@ def test_recording_shows_the_tracker_and_target_frames(run: RunResult) -> None:
         "/world/platform/marker/identified": frames.marker_in_platform.position,
     }
     for entity, position in expected.items():
-        (chunk,) = RrdReader(run.files["recording"]).stream().filter(content=entity)
+        (chunk,) = RrdReader(_files(run).recording).stream().filter(content=entity)
         (translation,) = chunk.to_record_batch().column("Transform3D:translation").to_pylist()
         assert np.allclose(np.ravel(translation), position, rtol=0, atol=1e-6), entity
 
@@ -151,12 +158,12 @@ def test_recording_shows_the_tracker_and_target_frames(run: RunResult) -> None:
 def test_calib_identify_reproduces_the_run_from_its_files(run: RunResult, tmp_path: Path) -> None:
     again = tmp_path / "again.json"
     argv = [
-        "identify", "--nominal", str(run.files["nominal"]),
-        "--measurements", str(run.files["measurements"]), "--out", str(again),
+        "identify", "--nominal", str(_files(run).nominal),
+        "--measurements", str(_files(run).measurements), "--out", str(again),
         "--model", "48", "--frame", "tracker",
     ]  # fmt: skip
     assert calib_main(argv, io.StringIO(), io.StringIO()) == 0
-    first = json.loads(run.files["result"].read_text())
+    first = json.loads(_files(run).result.read_text())
     second = json.loads(again.read_text())
     for key in ("base_joints", "platform_joints", "leg_offsets", "leg_scales", "iterations"):
         assert first[key] == second[key], key

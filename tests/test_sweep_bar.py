@@ -39,14 +39,14 @@ def test_efficient_estimator_attains_the_bound_at_every_level(tmp_path: Path) ->
     assert config.simulator == "mujoco"
     outcome = run_sweep(config, tmp_path, SerialExecutor())
     assert outcome.rows is not None
-    rows = {(r["sigma_position"], r["estimator"]): r for r in outcome.rows}
+    rows = {(r.sigma_position, r.estimator): r for r in outcome.rows}
     assert len(rows) == len(outcome.rows) == 2 * len(LEVELS)
     scene = make_scene(config, 0, 0)  # the same seeded scene the sweep simulated
     R = quat_to_matrix(scene.quaternions)
     for level, sigma in enumerate(LEVELS):
         gls, paper = rows[(sigma, "gls")], rows[(sigma, "paper")]
-        assert gls["sigma_rotation"] == paper["sigma_rotation"] == 5.0 * sigma
-        assert gls["trials"] == paper["trials"] == TRIALS
+        assert gls.sigma_rotation == paper.sigma_rotation == 5.0 * sigma
+        assert gls.trials == paper.trials == TRIALS
         noise = config.noise(level)
         crb = cramer_rao_bound(scene.true, scene.positions, R, noise, 36)
         ols = ols_covariance(scene.true, scene.positions, R, noise, 36)
@@ -57,22 +57,23 @@ def test_efficient_estimator_attains_the_bound_at_every_level(tmp_path: Path) ->
         # |e|^2 / tr(CRB), and z_rms^2 one of |z|^2 / 36 with z ~ N(0, corr): 4 sd of
         # them are 0.17 and 0.15 on this scene, so 1.1^2 - 1 = 0.21 and 1 - 0.9^2 = 0.19
         # sit about 5 sd out: a pass is not luck and a failure is not Monte Carlo noise.
-        assert gls["ratio"] <= 1.1
-        assert 0.9 <= gls["z_rms"] <= 1.1
+        assert gls.ratio <= 1.1
+        assert 0.9 <= gls.z_rms <= 1.1
         # Tighter than the bar: within 4 sd of 1 on both sides (below 1 would mean the
         # bound or the reported covariance is wrong).
-        assert abs(gls["ratio"] ** 2 - 1) < mean_square_band(crb, TRIALS)
-        assert abs(gls["z_rms"] ** 2 - 1) < mean_square_band(corr, TRIALS)
+        assert abs(gls.ratio**2 - 1) < mean_square_band(crb, TRIALS)
+        assert abs(gls.z_rms**2 - 1) < mean_square_band(corr, TRIALS)
         # The paper's method beside it: its errors follow the least-squares sandwich
         # covariance, whose trace is 1.7 x the bound's here, far beyond the band: it is
         # visibly not efficient.
-        assert paper["ratio"] > gls["ratio"]
-        assert paper["ratio"] ** 2 > 1 + mean_square_band(crb, TRIALS)
-        assert abs(paper["rmse_over_predicted"] ** 2 - 1) < mean_square_band(ols, TRIALS)
+        assert paper.ratio > gls.ratio
+        assert paper.ratio**2 > 1 + mean_square_band(crb, TRIALS)
+        assert paper.rmse_over_predicted is not None
+        assert abs(paper.rmse_over_predicted**2 - 1) < mean_square_band(ols, TRIALS)
         for row in (gls, paper):
-            assert row["converged_fraction"] == 1.0
+            assert row.converged_fraction == 1.0
             # Validation error follows the noise, far below the 1 mm hidden errors.
-            assert row["val_position_rms"] < 100 * sigma
+            assert row.val_position_rms < 100 * sigma
     series, timelines = read_rows(tmp_path / "sweep.rrd")
     assert "log10_sigma_position_mdec" in timelines
     # One point per level: each estimator's RMSE, z RMS and validation, and the bound.

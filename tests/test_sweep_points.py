@@ -48,7 +48,7 @@ def test_gls_from_points_attains_the_gauge_fixed_point_bound(case: str, tmp_path
         pool.close()
     assert outcome.rows is not None
     (row,) = outcome.rows  # GLS alone: the paper's method needs full poses
-    assert row["estimator"] == "gls" and row["sigma_rotation"] is None
+    assert row.estimator == "gls" and row.sigma_rotation is None
     scene = make_scene(config, 0, 0)  # the scene the sweep simulated
     assert scene.targets is not None
     nominal = default_design()
@@ -59,19 +59,19 @@ def test_gls_from_points_attains_the_gauge_fixed_point_bound(case: str, tmp_path
     crb = point_cramer_rao_bound(
         truth.design, truth.targets, p, R, config.point_noise(0), 36, tb, nominal
     )
-    assert np.isclose(row["bound_std"], np.sqrt(np.trace(crb) / 36), rtol=1e-9)
-    assert row["predicted_std"] == row["bound_std"]
+    assert np.isclose(row.bound_std, np.sqrt(np.trace(crb) / 36), rtol=1e-9)
+    assert row.predicted_std == row.bound_std
     d = 1 / np.sqrt(np.diag(crb))
     # Errors are N(0, CRB) to first order: the mean squares within 4 sd of their
     # expectation, the band from the trial count and this scene's bound.
-    assert abs(row["ratio"] ** 2 - 1) < mean_square_band(crb, TRIALS), row
-    assert abs(row["z_rms"] ** 2 - 1) < mean_square_band(crb * d[:, None] * d, TRIALS), row
-    assert row["converged_fraction"] == 1.0
+    assert abs(row.ratio**2 - 1) < mean_square_band(crb, TRIALS), row
+    assert abs(row.z_rms**2 - 1) < mean_square_band(crb * d[:, None] * d, TRIALS), row
+    assert row.converged_fraction == 1.0
 
 
 def test_mujoco_point_scene_reads_what_the_analytic_one_computes() -> None:
     config = SweepConfig(
-        sigma_positions=(1e-6,), poses=(8,), validation_poses=2, tracker="points", targets=2,
+        sigma_positions=(1e-6,), poses=(9,), validation_poses=2, tracker="points", targets=2,
         frame="tracker", model=48, scale_sigma=0.01,
     )  # fmt: skip
     scene = make_scene(config, 0, 0)
@@ -106,7 +106,7 @@ def test_a_pose_sweeps_digest_does_not_see_the_point_options() -> None:
         (["--target-error", "1e-3"], "--target-error: only a point tracker has reflectors"),
         (
             ["--tracker", "points", "--frame", "tracker", "--model", "48", "--poses", "14"],
-            "sweep poses: each count must be >= 15",
+            "sweep poses: each count must be >= 16",
         ),
     ],
 )

@@ -40,7 +40,7 @@ def test_gls_attains_the_gauge_fixed_bound_with_frames_and_scales(tmp_path: Path
     finally:
         pool.close()
     assert outcome.rows is not None
-    rows = {(r["sigma_position"], r["estimator"]): r for r in outcome.rows}
+    rows = {(r.sigma_position, r.estimator): r for r in outcome.rows}
     scene = make_scene(config, 0, 0)  # the scene the sweep simulated
     nominal = default_design()
     truth = TruthInGauge.of(scene.true, nominal, scene.frames)
@@ -51,24 +51,25 @@ def test_gls_attains_the_gauge_fixed_bound_with_frames_and_scales(tmp_path: Path
         d = 1 / np.sqrt(np.diag(crb))
         corr = crb * d[:, None] * d[None, :]
         # The table's bound is this one (joints and offsets [m], scales [-] apart).
-        assert np.isclose(gls["bound_std"], np.sqrt(np.trace(crb[:42, :42]) / 42), rtol=1e-9)
-        assert np.isclose(gls["scale_bound_std"], np.sqrt(np.trace(crb[42:, 42:]) / 6), rtol=1e-9)
+        assert np.isclose(gls.bound_std, np.sqrt(np.trace(crb[:42, :42]) / 42), rtol=1e-9)
+        assert gls.scale_bound_std is not None and gls.scale_ratio is not None
+        assert np.isclose(gls.scale_bound_std, np.sqrt(np.trace(crb[42:, 42:]) / 6), rtol=1e-9)
         # GLS errors are N(0, CRB) to first order: each mean square within 4 sd of its
         # expectation (the band from the trial count and this scene's bound).
-        assert abs(gls["ratio"] ** 2 - 1) < mean_square_band(crb[:42, :42], TRIALS), gls
-        assert abs(gls["scale_ratio"] ** 2 - 1) < mean_square_band(crb[42:, 42:], TRIALS), gls
-        assert abs(gls["z_rms"] ** 2 - 1) < mean_square_band(corr, TRIALS), gls
-        assert gls["converged_fraction"] == paper["converged_fraction"] == 1.0
+        assert abs(gls.ratio**2 - 1) < mean_square_band(crb[:42, :42], TRIALS), gls
+        assert abs(gls.scale_ratio**2 - 1) < mean_square_band(crb[42:, 42:], TRIALS), gls
+        assert abs(gls.z_rms**2 - 1) < mean_square_band(corr, TRIALS), gls
+        assert gls.converged_fraction == paper.converged_fraction == 1.0
         # The paper's method (frames registered in alternation) is not efficient.
-        assert paper["ratio"] > gls["ratio"]
-        assert paper["predicted_std"] is None and gls["predicted_std"] == gls["bound_std"]
+        assert paper.ratio > gls.ratio
+        assert paper.predicted_std is None and gls.predicted_std == gls.bound_std
     csv = (tmp_path / "sweep.csv").read_text().splitlines()
     assert csv[0].endswith("scale_rmse,scale_bound_std,scale_ratio")
     assert ",paper," in csv[1] and ",," in csv[1]  # the paper's null prediction: empty cells
 
 
 def test_mujoco_tracker_scene_reads_the_target_in_the_tracker_frame() -> None:
-    config = SweepConfig(sigma_positions=(1e-6,), poses=(8,), validation_poses=2, **REAL)
+    config = SweepConfig(sigma_positions=(1e-6,), poses=(9,), validation_poses=2, **REAL)
     scene = make_scene(config, 0, 0)
     assert scene.frames is not None and np.any(scene.true.leg_scales != 1.0)
     R = quat_to_matrix(scene.quaternions)

@@ -31,6 +31,7 @@ from bench.run.config import (
     PlanTrace,
     RunConfig,
 )
+from bench.run.paths import RunPaths
 from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled
@@ -127,20 +128,20 @@ def identify(
 
 
 def write_inputs(
-    files: dict[str, Path],
+    files: RunPaths,
     measurements: AnyMeasurements,
     nominal: Design,
     targets: PointTargets | None,
 ) -> None:
     """The measurement CSV (+ sidecar) and the nominal geometry JSON, each atomically."""
     if isinstance(measurements, PointMeasurements):
-        write_point_csv(measurements, files["measurements"])
+        write_point_csv(measurements, files.measurements)
     else:
-        write_csv(measurements, files["measurements"])
+        write_csv(measurements, files.measurements)
     doc = design_to_dict(nominal)
     if targets is not None:
         doc["targets"] = targets.nominal.tolist()
-    atomic_write_text(files["nominal"], json.dumps(doc, indent=2) + "\n")
+    atomic_write_text(files.nominal, json.dumps(doc, indent=2) + "\n")
 
 
 def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:

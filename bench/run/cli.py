@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import TextIO
 
 from bench.common.options import add_point_options, point_options, scale_sigma
+from bench.common.rules import RULE
 from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
 
@@ -20,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bench.sim.sensors import TrackerModel
     from calib.frames import FRAME_KINDS
     from calib.geometry import MODELS
-    from calib.methods import METHODS
+    from calib.methods import METHODS, POINT_METHODS, describe_methods
 
     d = RunConfig()
     numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
@@ -53,7 +54,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             sigma,
             d.offset_sigma,
             "SIGMA",
-            "std of the hidden leg-offset errors [m]; only --model 42 or 48 can identify them",
+            "std of the hidden leg-offset errors [m]; needs --model 42 or 48, which identify them",
         ),
         (
             "--scale-error",
@@ -61,7 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             d.scale_sigma,
             "SIGMA",
             "std of the hidden leg-scale errors s_i - 1 [-] (drive pitch, encoder "
-            "counts-to-metres; 0.01 is 1 %%, at most 0.1); only --model 48 can identify them",
+            "counts-to-metres; 0.01 is 1 %%, at most 0.1); needs --model 48, which identifies them",
         ),
     )
     parser.add_argument(
@@ -69,8 +70,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=None,
         metavar="N",
-        help=f"random calibration poses (default {d.poses}; with --plan or --plan-poses "
-        "the plan's size)",
+        help=f"random calibration poses, {RULE} (default {d.poses}; with --plan or "
+        "--plan-poses the plan's size)",
     )
     for flag, kind, default, metavar, text in numeric:
         parser.add_argument(
@@ -145,8 +146,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--method",
         choices=sorted(METHODS),
         default=d.method,
-        help="identification method (default %(default)s, the efficient estimator; "
-        "paper: the paper's per-chain iterative least squares)",
+        help=f"identification method: {describe_methods()}; a point tracker takes "
+        f"{' or '.join(POINT_METHODS)} (default %(default)s)",
     )
     parser.add_argument(
         "--save",
@@ -221,6 +222,6 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     out.write("\n")
     out.write(result.table)
     out.write("\n")
-    for kind, path in result.files.items():
+    for kind, path in () if result.files is None else result.files.items():
         out.write(f"wrote {kind}: {path}\n")
     return 0

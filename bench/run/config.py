@@ -22,17 +22,17 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from bench.common.rules import check_hidden_errors, minimum_poses
+from bench.run.paths import RunPaths
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
-from calib.geometry import Model, chain_size, check_model
+from calib.geometry import Model, check_model
 from calib.measurements import metadata_path
-from calib.methods import DEFAULT_METHOD, METHODS
-from calib.point_identify import minimum_point_poses
-from calib.point_procedure import POINT_METHODS
+from calib.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 
 SEED_STREAMS: tuple[str, ...] = (
     "hidden", "calibration_poses", "validation_poses", "noise", "frames", "targets",
@@ -126,7 +126,7 @@ class RunConfig:
 
     Attributes:
         seed: master seed.
-        poses: calibration poses N (>= 7, and >= 8 for model 48: the per-chain count).
+        poses: calibration poses N (bench.common.rules: >= 7, 8, 9 for models 36, 42, 48).
         validation: validation poses M (>= 1).
         noise_pos: tracker position noise per axis [m] (in the tracker's axes); of each
             reflector's coordinates with a point tracker.
@@ -189,9 +189,8 @@ class RunConfig:
         check_frame(self.frame)
         self._check_tracker()
         self._check_plan()
-        need = max(7, chain_size(cast(Model, self.model)))
-        if self.tracker == "points":
-            need = max(need, minimum_point_poses(cast(Model, self.model), self.targets, self.frame))
+        model = cast(Model, self.model)
+        need = minimum_poses(model, self.tracker, self.targets, self.frame)
         if not (isinstance(self.poses, int) and self.poses >= need):
             targets = f" and {self.targets} target(s)" if self.tracker == "points" else ""
             where = "plan_poses" if self.plan_poses is not None else "poses"
@@ -199,7 +198,7 @@ class RunConfig:
                 where = f"{self.plan.source}: the plan's {self.poses} poses"
             raise InputError(
                 f"{where}: need at least {need} calibration poses for model {self.model}"
-                f"{targets}, got {self.poses!r}"
+                f"{targets} (one more than the identification needs), got {self.poses!r}"
             )
         if not (isinstance(self.validation, int) and self.validation >= 1):
             raise InputError(f"validation: need at least 1 pose, got {self.validation!r}")
@@ -215,6 +214,7 @@ class RunConfig:
                 f"method: unknown {self.method!r}; choose from {', '.join(sorted(METHODS))}"
             )
         HiddenErrors(self.joint_sigma, self.offset_sigma, self.scale_sigma)
+        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma, "")
         if self.recording is not None:
             object.__setattr__(self, "recording", Path(self.recording))
         if self.summary is not None:
@@ -229,7 +229,8 @@ class RunConfig:
                 raise InputError(f"plan: expected PlannedPoses, got {type(self.plan).__name__}")
             object.__setattr__(self, "poses", len(self.plan))
             source = Path(self.plan.source).resolve()
-            for kind, path in self.output_paths().items():
+            paths = self.output_paths()
+            for kind, path in () if paths is None else paths.items():
                 if source in (path.resolve(), metadata_path(path).resolve()):
                     raise InputError(
                         f"{self.plan.source}: the run would overwrite the plan with its "
@@ -296,22 +297,12 @@ class RunConfig:
         """Ideal encoders (the paper's case: the drives are read exactly)."""
         return EncoderModel()
 
-    def output_paths(self) -> dict[str, Path]:
-        """The files this run writes (empty when `recording` is None)."""
+    def output_paths(self) -> RunPaths | None:
+        """The files this run writes (None when `recording` is None)."""
         if self.recording is None:
-            return {}
-        rec = Path(self.recording)
-        stem = rec.with_suffix("")
-        out = {
-            "measurements": stem.with_name(stem.name + ".csv"),
-            "nominal": stem.with_name(stem.name + ".nominal.json"),
-            "result": stem.with_name(stem.name + ".result.json"),
-            "recording": rec,
-            "summary": Path(self.summary or stem.with_name(stem.name + ".summary.json")),
-        }
-        if self.plan_poses is not None:  # the plan made in the run, for `--plan` to repeat
-            out["plan"] = stem.with_name(stem.name + ".plan.csv")
-        return out
+            return None
+        # The plan made in the run goes beside it, for `--plan` to repeat.
+        return RunPaths.beside(Path(self.recording), self.summary, self.plan_poses is not None)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-serialisable configuration."""

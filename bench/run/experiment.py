@@ -65,6 +65,7 @@ from bench.run.config import (
     derive_seeds,
     plan_seed,
 )
+from bench.run.paths import RunPaths
 from bench.run.record import record_run
 from bench.run.validation import (
     ParameterErrors,
@@ -128,7 +129,7 @@ class RunResult:
         registration: identified measuring frames against the truth (tracker frame only).
         targets: a point tracker's nominal and identified reflectors against the truth.
         table: the printed table.
-        files: the files written (kind -> path).
+        files: the files written (None: none, library use).
         recording_rows: rows logged per Rerun entity (empty without a recording).
         timings: wall time per phase.
         plan: the planned calibration poses (None: random poses).
@@ -149,7 +150,7 @@ class RunResult:
     registration: RegistrationErrors | None
     targets: TargetErrors | None
     table: str
-    files: dict[str, Path]
+    files: RunPaths | None
     recording_rows: dict[str, int]
     timings: Timings
     plan: PlannedPoses | None = None
@@ -197,7 +198,7 @@ class RunResult:
                 "validation_left_out": list(self.validation_left_out),
             },
             "truth": self._truth(),
-            "files": {k: str(v) for k, v in self.files.items()},
+            "files": {} if self.files is None else self.files.to_dict(),
             "recording_rows": self.recording_rows,
             "timings_s": {**asdict(self.timings), "total": self.timings.total},
         }
@@ -274,6 +275,9 @@ def _settle(session: Session, commands: Array, progress: ProgressLike, label: st
 def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> RunResult:
     """Run one experiment (see the module docstring); prints nothing."""
     prog = NullProgress() if progress is None else progress
+    files = config.output_paths()
+    if files is not None:  # the output rule: every path checked before any work
+        files.check(() if config.plan is None else (Path(config.plan.source),))
     seeds = derive_seeds(config.seed)
     t0 = time.perf_counter()
     nominal = default_design()
@@ -357,19 +361,18 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         )
     t4 = time.perf_counter()
 
-    files = config.output_paths()
     out = RunResult(
         config, seeds, platform, truth, calibration, measurements, result, fk, bench, params,
         left_out, registration, targets, table, files, {}, Timings(0.0, 0.0, 0.0, 0.0),
         plan, prediction,
     )  # fmt: skip
     rows: dict[str, int] = {}
-    if files:
-        rows = record_run(files["recording"], out, reached, val_p)
+    if files is not None:
+        rows = record_run(files.recording, out, reached, val_p)
         write_inputs(files, measurements, nominal, platform.targets)
-        write_result(result, files["result"])
-        if plan is not None and "plan" in files:
-            write_run_plan(files["plan"], nominal, plan)
+        write_result(result, files.result)
+        if plan is not None and files.plan is not None:
+            write_run_plan(files.plan, nominal, plan)
     t5 = time.perf_counter()
     timings = Timings(
         simulation=(t1 - t0) + (t4 - t3),
@@ -378,6 +381,6 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         logging=t5 - t4,
     )
     out = dataclasses.replace(out, recording_rows=rows, timings=timings)
-    if files:
-        atomic_write_text(files["summary"], json.dumps(out.summary(), indent=2) + "\n")
+    if files is not None:
+        atomic_write_text(files.summary, json.dumps(out.summary(), indent=2) + "\n")
     return out

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import InputError
+from calib.noise import PoseNoise
 from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 from mjcf.checks import require_nonnegative
 
@@ -125,3 +127,15 @@ class EncoderModel:
 
     def metadata(self) -> dict[str, object]:
         return asdict(self)
+
+
+def pose_noise(tracker: TrackerModel, encoder: EncoderModel) -> PoseNoise | None:
+    """The sensors' noise in calib's vocabulary (the sidecar's "noise", calib.noise), or
+    None when calib's model cannot express it (noise growing with distance, outliers).
+
+    An encoder quantisation step s adds variance s^2 / 12 (uniform rounding error).
+    """
+    if tracker.distance_coefficient != 0 or tracker.outlier_rate != 0:
+        return None
+    sq = math.sqrt(encoder.noise_sigma**2 + encoder.resolution**2 / 12.0)
+    return PoseNoise(tracker.position_sigma, tracker.orientation_sigma, sq)

@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.common.errors import SimulationError
 from bench.sim.real import RealPlatform
-from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel, pose_noise
 from bench.sim.settled import (
     COMMAND_STEP,
     SETTLED_FIELDS,
@@ -347,12 +347,15 @@ class Session:
         rng = np.random.default_rng(seed)
         p, q = tracker.sample(settled.measured_positions, settled.measured_quaternions, rng)
         e = encoder.read(settled.encoders, rng)
+        # The sensors for the record, their noise in calib's vocabulary for the weighting.
+        noise = pose_noise(tracker, encoder)
         meta = {
             **self.metadata(),
             "noise_seed": seed,
             "tracker": tracker.metadata(),
             "encoder": encoder.metadata(),
             "settle_steps_max": int(settled.steps.max()),
+            **({} if noise is None else noise.to_metadata()),
         }
         return Measurements(p, q, e, meta)
 

@@ -9,6 +9,7 @@ from typing import TextIO, TypeVar
 
 from bench.common.options import add_point_options, point_options, scale_sigma
 from bench.common.progress import Progress
+from bench.common.rules import RULE
 from bench.sim.workspace import Workspace
 from bench.sweep.executors import ExecutorSpec
 from bench.sweep.experiment import (
@@ -60,7 +61,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     noise levels are checked by SweepConfig, whose messages the sweep tests pin.
     """
     d, ws = SweepConfig(sigma_positions=(1.0,)), Workspace()
-    p.add_argument("--out", required=True, help="output folder (rerun on it to resume)")
+    p.add_argument(
+        "--out",
+        required=True,
+        help="output folder, created if missing: sweep.json, sweep.csv, sweep.rrd and the "
+        "journal sweep.journal.jsonl (the same command on it again resumes)",
+    )
+    p.add_argument(
+        "--restart",
+        action="store_true",
+        help="discard the journal in --out (an earlier or failed sweep's trials) and start "
+        "afresh (default: resume from it)",
+    )
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument(
         "--noise-pos",
@@ -114,7 +126,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=_comma_list(positive_int, "whole numbers >= 1"),
         default=d.poses,
         metavar="LIST",
-        help="numbers of calibration poses, e.g. 30,60 (default "
+        help="numbers of calibration poses, e.g. 30,60; each "
+        + RULE
+        + " (default "
         + ",".join(str(n) for n in d.poses)
         + ")",
     )
@@ -167,7 +181,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=sigma,
         default=d.offset_sigma,
         metavar="SIGMA",
-        help="std of the hidden leg-offset errors [m]; needs --model 42 (default %(default)s)",
+        help="std of the hidden leg-offset errors [m]; needs --model 42 or 48 "
+        "(default %(default)s)",
     )
     p.add_argument(
         "--scale-error",
@@ -270,7 +285,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
 def format_table(outcome: SweepOutcome) -> str:
     """A console summary in um (parameters, validation) and urad; leg scales in ppm."""
     rows = outcome.rows or []
-    scales = any(r["scale_rmse"] is not None for r in rows)
+    scales = any(r.scale_rmse is not None for r in rows)
     head = (
         f"{'poses':>5} {'sigma_p um':>10} {'estimator':>9} {'RMSE um':>10} {'bound um':>10} "
         f"{'ratio':>6} {'z RMS':>6} {'val pos um':>10} {'val rot urad':>12}"
@@ -280,15 +295,15 @@ def format_table(outcome: SweepOutcome) -> str:
     lines = [head]
     for r in rows:
         line = (
-            f"{r['n_poses']:>5} {r['sigma_position'] * 1e6:>10.4g} {r['estimator']:>9} "
-            f"{r['rmse'] * 1e6:>10.4g} {r['bound_std'] * 1e6:>10.4g} {r['ratio']:>6.3f} "
-            f"{r['z_rms']:>6.3f} {r['val_position_rms'] * 1e6:>10.4g} "
-            f"{r['val_rotation_rms'] * 1e6:>12.4g}"
+            f"{r.n_poses:>5} {r.sigma_position * 1e6:>10.4g} {r.estimator:>9} "
+            f"{r.rmse * 1e6:>10.4g} {r.bound_std * 1e6:>10.4g} {r.ratio:>6.3f} "
+            f"{r.z_rms:>6.3f} {r.val_position_rms * 1e6:>10.4g} "
+            f"{r.val_rotation_rms * 1e6:>12.4g}"
         )
-        if scales:
+        if r.scale_rmse is not None and r.scale_bound_std is not None and r.scale_ratio is not None:
             line += (
-                f" {r['scale_rmse'] * 1e6:>10.4g} {r['scale_bound_std'] * 1e6:>11.4g}"
-                f" {r['scale_ratio']:>7.3f}"
+                f" {r.scale_rmse * 1e6:>10.4g} {r.scale_bound_std * 1e6:>11.4g}"
+                f" {r.scale_ratio:>7.3f}"
             )
         lines.append(line)
     return "\n".join(lines)
@@ -300,10 +315,13 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     User errors raise CalibError, which bench.cli turns into one line and exit code 2.
     """
     config = config_from_args(args)
+    SweepPaths.prepared(args.out)  # the output rule, before any worker starts
     kind = "dask" if args.dask else args.executor
     executor = ExecutorSpec(kind, args.workers, args.dask).build()
     try:
-        outcome = run_sweep(config, args.out, executor, Progress(stderr), chunk=args.chunk)
+        outcome = run_sweep(
+            config, args.out, executor, Progress(stderr), chunk=args.chunk, restart=args.restart
+        )
     except KeyboardInterrupt:
         journal = SweepPaths.in_folder(Path(args.out)).journal
         stderr.write(

@@ -15,18 +15,21 @@ from typing import Any, cast
 
 import numpy as np
 
+from bench.common.rules import check_hidden_errors, minimum_poses
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
-from calib.geometry import Model, chain_size, check_model, default_design
+from calib.geometry import Model, check_model, default_design
 from calib.geometry_io import design_to_dict
+from calib.methods import methods_for
 from calib.noise import PoseNoise
-from calib.point_identify import minimum_point_poses
 from calib.point_measurements import PointNoise
 from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
+# What a sweep compares, in table order: the paper's method, then the efficient estimator.
+SWEEP_ESTIMATORS: tuple[str, ...] = ("paper", "gls")
 # Seed-key namespaces: what a draw is for, so draws never collide or depend on order
 # (a new namespace leaves every earlier draw as it was).
 KEY_TRUTH, KEY_POSES, KEY_VALIDATION, KEY_NOISE, KEY_FRAMES, KEY_TARGETS = 1, 2, 3, 4, 5, 6
@@ -114,31 +117,24 @@ class SweepConfig:
             raise InputError(f"SweepConfig.seed: must be a whole number >= 0, got {self.seed!r}")
         check_model(self.model)
         check_frame(self.frame)
-        need = chain_size(self.calib_model)
         if self.tracker not in TRACKER_KINDS:
             raise InputError(f"sweep tracker: expected 'pose' or 'points', got {self.tracker!r}")
         require_nonnegative("SweepConfig", "distance_coefficient", self.distance_coefficient)
         if self.tracker == "points":
             require_positive_int("SweepConfig", "targets", self.targets)
             self.hidden_targets()
-            need = max(need, minimum_point_poses(self.calib_model, self.targets, self.frame))
         elif self.distance_coefficient != 0:
             raise InputError(
                 "sweep distance_coefficient: the pose tracker's weighting does not model noise "
                 "growing with range; use the point tracker"
             )
+        need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
         if not self.poses or min(self.poses) < need:
-            raise InputError(f"sweep poses: each count must be >= {need}, got {self.poses!r}")
-        if self.model == 36 and self.offset_sigma > 0:
             raise InputError(
-                "sweep offset_sigma: the 36-parameter model cannot absorb leg-offset errors; "
-                "use model 42 or 48"
+                f"sweep poses: each count must be >= {need} (one more than the identification "
+                f"needs), got {self.poses!r}"
             )
-        if self.model != 48 and self.scale_sigma > 0:
-            raise InputError(
-                f"sweep scale_sigma: the {self.model}-parameter model cannot absorb leg-scale "
-                "errors; use model 48"
-            )
+        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma, "sweep ")
         self.hidden_errors()
         if self.simulator not in SIMULATORS:
             raise InputError(
@@ -160,8 +156,9 @@ class SweepConfig:
 
     @property
     def estimators(self) -> tuple[str, ...]:
-        """The estimators compared: the paper's needs full poses, so points get GLS alone."""
-        return ("gls",) if self.tracker == "points" else ("paper", "gls")
+        """The estimators compared (names of calib.methods.REGISTRY): the paper's method
+        against GLS; the paper's needs full poses, so points get GLS alone."""
+        return tuple(name for name in SWEEP_ESTIMATORS if name in methods_for(self.tracker))
 
     def noise(self, level: int) -> PoseNoise:
         """The pose tracker's noise of level `level` (0-based)."""

@@ -12,8 +12,10 @@ worker in its initialiser, each Dask worker through a worker plugin.
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
+import signal
 import sys
 import threading
 from collections.abc import Callable, Iterable, Iterator
@@ -72,6 +74,38 @@ def start_method() -> str:
     return "spawn"
 
 
+# prctl(2) option: the signal the kernel sends this process when its parent dies.
+_PR_SET_PDEATHSIG = 1
+
+
+def start_worker(parent: int) -> None:
+    """A local pool worker's initialiser: end with the parent `parent` (pid), then pin
+    the BLAS pools.
+
+    A pool's workers wait on a pipe whose write end they inherited themselves, so a
+    parent killed by SIGKILL (no atexit, no shutdown) never closes it: they would finish
+    their tasks and linger. On Linux the kernel kills them with the parent
+    (PR_SET_PDEATHSIG); elsewhere a daemon thread watches the parent's pid.
+    """
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    else:
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # the parent died before the death signal was armed
+        os._exit(1)
+    pin_threads()
+
+
+def _watch_parent(parent: int) -> None:
+    """Exit this worker once its parent is gone (reparented: another parent pid)."""
+    import time
+
+    while os.getppid() == parent:
+        time.sleep(1.0)
+    os._exit(1)
+
+
 class LocalExecutor:
     """`workers` processes on this machine (default: all local cores): this one and
     `workers - 1` started when the executor is built (start_method).
@@ -96,7 +130,8 @@ class LocalExecutor:
             self._pool = ProcessPoolExecutor(
                 max_workers=count - 1,
                 mp_context=multiprocessing.get_context(start_method()),
-                initializer=pin_threads,
+                initializer=start_worker,
+                initargs=(os.getpid(),),
             )
             # Start them now, while no thread of the pool's own runs yet: a spawning pool
             # starts a process per submitted task, a forking one all at the first.

@@ -56,6 +56,7 @@ from typing import Any
 
 import numpy as np
 
+from bench.common.outputs import Output, check_outputs, prepare_folder
 from bench.common.progress import NullProgress, ProgressLike
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sim.points import PointTrackerModel
@@ -70,6 +71,7 @@ from bench.sweep.config import (
 )
 from bench.sweep.executors import Executor, SerialExecutor
 from bench.sweep.journal import Journal
+from bench.sweep.records import EstimatorTrial, SweepRow, TrialRecord
 from bench.sweep.scene import Scene, make_scene
 from bench.sweep.table import DEFINITIONS, aggregate, csv_text
 from calib.atomic import atomic_write_text
@@ -77,7 +79,7 @@ from calib.errors import CalibError
 from calib.fk import forward_kinematics
 from calib.geometry import default_design
 from calib.measurements import Measurements
-from calib.methods import METHODS
+from calib.methods import METHODS, Status
 from calib.point_identify import identify_points
 from calib.point_measurements import PointMeasurements
 from calib.result import IdentificationResult
@@ -131,8 +133,8 @@ def _identify_trial(
     }
 
 
-def run_trials(task: TrialTask) -> list[dict[str, Any]]:
-    """Run a task's trials; one journal record per trial (plain JSON data)."""
+def run_trials(task: TrialTask) -> list[TrialRecord]:
+    """Run a task's trials; one journal record per trial."""
     config, scene = task.config, task.scene
     model = config.calib_model
     nominal = default_design()
@@ -144,21 +146,21 @@ def run_trials(task: TrialTask) -> list[dict[str, Any]]:
     for trial in task.trials:
         key = (scene.n_index, task.level, scene.draw, trial)
         rng = rng_for(config.seed, KEY_NOISE, *key)
-        out: dict[str, Any] = {"key": list(key)}
+        estimators: dict[str, EstimatorTrial] = {}
         for name, result in _identify_trial(config, scene, task.level, rng).items():
             err = result.theta - truth
             fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
             fk.raise_on_failure()
             pe = pose_error(fk.positions, fk.rotations, val_p, val_R)
-            out[name] = {
-                "error": err.tolist(),
-                "z": (err / result.parameter_std).tolist(),
-                "val_position_ms": float(np.mean(np.sum(pe[:, :3] ** 2, axis=1))),
-                "val_rotation_ms": float(np.mean(np.sum(pe[:, 3:] ** 2, axis=1))),
-                "iterations": result.iterations,
-                "converged": result.status == "converged",
-            }
-        records.append(out)
+            estimators[name] = EstimatorTrial(
+                error=tuple(err.tolist()),
+                z=tuple((err / result.parameter_std).tolist()),
+                val_position_ms=float(np.mean(np.sum(pe[:, :3] ** 2, axis=1))),
+                val_rotation_ms=float(np.mean(np.sum(pe[:, 3:] ** 2, axis=1))),
+                iterations=result.iterations,
+                converged=result.status == Status.CONVERGED,
+            )
+        records.append(TrialRecord(key, estimators))
     return records
 
 
@@ -179,6 +181,16 @@ class SweepPaths:
         """sweep.json, sweep.csv, sweep.rrd and sweep.journal.jsonl in `folder`."""
         return cls(*(folder / f"sweep.{ext}" for ext in ("json", "csv", "rrd", "journal.jsonl")))
 
+    @classmethod
+    def prepared(cls, folder: str | os.PathLike[str], option: str = "--out") -> SweepPaths:
+        """The paths in `folder`, created if missing, each checked by the output rule
+        (bench.common.outputs) before any work."""
+        paths = cls.in_folder(prepare_folder(folder, option))
+        check_outputs(
+            [Output(option, p) for p in (paths.json, paths.csv, paths.rrd, paths.journal)]
+        )
+        return paths
+
 
 @dataclass(frozen=True, eq=False)
 class SweepOutcome:
@@ -192,7 +204,7 @@ class SweepOutcome:
         executor: its name and worker count.
     """
 
-    rows: list[dict[str, Any]] | None
+    rows: list[SweepRow] | None
     resumed: int
     ran: int
     trial_seconds: float
@@ -223,6 +235,7 @@ def run_sweep(
     chunk: int = 4,
     stop_after: int | None = None,
     record: Callable[[Path, SweepConfig, list[dict[str, Any]]], None] | None = None,
+    restart: bool = False,
 ) -> SweepOutcome:
     """Run (or resume) a sweep into `folder`; write the table JSON, CSV and recording.
 
@@ -233,8 +246,11 @@ def run_sweep(
         stop_after: stop once this many trials have finished in this run (for tests
             and staged runs); outputs are then not written, the journal keeps them.
         record: writes the `.rrd` (default bench.recording.record_sweep).
+        restart: discard the folder's journal (finished trials of an earlier sweep).
     """
-    paths = SweepPaths.in_folder(Path(folder))
+    paths = SweepPaths.prepared(folder)
+    if restart:
+        paths.journal.unlink(missing_ok=True)
     ex = executor or SerialExecutor()
     bar = progress or NullProgress()
     journal = Journal(paths.journal, config)
@@ -271,13 +287,14 @@ def run_sweep(
         "config": config.to_dict(),
         "digest": config.digest(),
         "definitions": DEFINITIONS,
-        "rows": rows,
+        "rows": [r.to_dict() for r in rows],
     }
     if record is None:
         from bench.recording import record_sweep
 
         record = record_sweep
-    record(paths.rrd, config, rows)
+    # bench.recording reads the rows by key: plain dicts at that boundary.
+    record(paths.rrd, config, [r.to_dict() for r in rows])
     atomic_write_text(paths.csv, csv_text(rows))
     atomic_write_text(paths.json, json.dumps(doc, indent=2) + "\n")
     return SweepOutcome(rows, resumed, ran, seconds, f"{ex.name} x{ex.workers}", paths)

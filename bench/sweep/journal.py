@@ -6,13 +6,15 @@ import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
 from bench.sweep.config import SweepConfig
+from bench.sweep.records import TrialKey, TrialRecord
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 
 JOURNAL_VERSION = 1
+# How to get past a journal that does not belong to this command.
+_AFRESH = "; add --restart to discard it and start afresh, or choose another --out"
 
 
 class Journal:
@@ -25,8 +27,8 @@ class Journal:
     def __init__(self, path: Path, config: SweepConfig) -> None:
         self.path = path
         self.digest = config.digest()
-        self.done: dict[tuple[int, ...], dict[str, Any]] = {}
-        if path.exists():
+        self.done: dict[TrialKey, TrialRecord] = {}
+        if path.exists() and not self._unused(path):
             self._read(config)
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -37,18 +39,30 @@ class Journal:
                 os.fsync(fh.fileno())
         self._fh = open(path, "a", encoding="utf-8")  # noqa: SIM115 (closed in close())
 
+    @staticmethod
+    def _unused(path: Path) -> bool:
+        """True for a journal without a finished trial (a sweep that failed or was
+        stopped before its first): replacing it loses nothing, so it blocks no command."""
+        with open(path, encoding="utf-8") as fh:
+            fh.readline()
+            return not any(line.strip() for line in fh)
+
     def _read(self, config: SweepConfig) -> None:
         lines = self.path.read_text(encoding="utf-8").split("\n")
         try:
             header = json.loads(lines[0])
         except ValueError:
-            raise InputError(f"{self.path}: not a sweep journal (unreadable header)") from None
+            raise InputError(
+                f"{self.path}: not a sweep journal (unreadable header){_AFRESH}"
+            ) from None
         if not isinstance(header, dict) or header.get("journal") != JOURNAL_VERSION:
-            raise InputError(f"{self.path}: not a sweep journal of version {JOURNAL_VERSION}")
+            raise InputError(
+                f"{self.path}: not a sweep journal of version {JOURNAL_VERSION}{_AFRESH}"
+            )
         if header.get("digest") != self.digest:
             raise InputError(
-                f"{self.path}: journal of another sweep configuration; use a new output "
-                "folder or delete the journal to start over"
+                f"{self.path}: holds the finished trials of another sweep configuration (an "
+                f"earlier or failed command){_AFRESH}"
             )
         valid = set(map(tuple, config.trial_keys()))
         body = lines[1:]
@@ -60,19 +74,25 @@ class Journal:
             except ValueError:
                 if all(not rest.strip() for rest in body[k + 1 :]):
                     break  # torn final line: that trial is simply redone
-                raise InputError(f"{self.path}: line {k + 2}: corrupt journal record") from None
-            key = tuple(record["key"])
-            if key not in valid:
-                raise InputError(f"{self.path}: line {k + 2}: trial key {key} not in this sweep")
-            self.done[key] = record
+                raise InputError(
+                    f"{self.path}: line {k + 2}: corrupt journal record{_AFRESH}"
+                ) from None
+            trial = TrialRecord.from_json(record, f"{self.path}: line {k + 2}")
+            if trial.key not in valid:
+                raise InputError(
+                    f"{self.path}: line {k + 2}: trial key {trial.key} not in this sweep{_AFRESH}"
+                )
+            self.done[trial.key] = trial
         # Drop a torn tail so later appends start on a fresh line.
-        text = "\n".join(json.dumps(r) for r in [header, *self.done.values()]) + "\n"
+        lines = [json.dumps(header), *(json.dumps(r.to_json()) for r in self.done.values())]
+        text = "\n".join(lines) + "\n"
         atomic_write_text(self.path, text)
 
-    def append(self, records: Iterable[dict[str, Any]]) -> None:
+    def append(self, records: Iterable[TrialRecord]) -> None:
+        """Write finished trials, then flush and fsync: only then do they count as done."""
         for record in records:
-            self._fh.write(json.dumps(record) + "\n")
-            self.done[tuple(record["key"])] = record
+            self._fh.write(json.dumps(record.to_json()) + "\n")
+            self.done[record.key] = record
         self._fh.flush()
         os.fsync(self._fh.fileno())
 

@@ -6,26 +6,20 @@ Definitions are in DEFINITIONS (also written into the sweep JSON) and in bench.s
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.config import SweepConfig
+from bench.sweep.records import CSV_COLUMNS, SweepRow, TrialKey, TrialRecord
 from bench.sweep.scene import Scene
 from calib.fisher import cramer_rao_bound, ols_covariance
 from calib.geometry import default_design
 from calib.point_fisher import point_cramer_rao_bound
 from calib.rotations import quat_to_matrix
 
-# The pose tracker's estimators (a point tracker's: SweepConfig.estimators, GLS alone).
-ESTIMATORS: tuple[str, ...] = ("paper", "gls")
-CSV_COLUMNS: tuple[str, ...] = (
-    "n_poses", "sigma_position", "sigma_rotation", "sigma_encoder", "estimator", "trials",
-    "rmse", "bound_std", "ratio", "predicted_std", "rmse_over_predicted", "z_rms",
-    "val_position_rms", "val_rotation_rms", "mean_iterations", "converged_fraction",
-    "scale_rmse", "scale_bound_std", "scale_ratio",
-)  # fmt: skip
 # theta entries in metres (joints, offsets); model 48's leg scales follow, dimensionless.
 _N_LENGTHS = 42
 DEFINITIONS: dict[str, str] = {
@@ -48,8 +42,8 @@ DEFINITIONS: dict[str, str] = {
 
 
 def aggregate(
-    config: SweepConfig, scenes: dict[tuple[int, int], Scene], done: dict[tuple[int, ...], Any]
-) -> list[dict[str, Any]]:
+    config: SweepConfig, scenes: dict[tuple[int, int], Scene], done: Mapping[TrialKey, TrialRecord]
+) -> list[SweepRow]:
     """The table: one row per (number of poses, level, estimator), in a fixed order."""
     model = config.calib_model
     lengths = min(model, _N_LENGTHS)
@@ -87,48 +81,43 @@ def aggregate(
             records = [done[k] for k in keys]
             bound = _mean_std(crbs, slice(0, lengths))
             for name in config.estimators:
-                err = np.array([r[name]["error"] for r in records])
-                z = np.array([r[name]["z"] for r in records])
+                trials = [r.estimators[name] for r in records]
+                err = np.array([t.error for t in trials])
+                z = np.array([t.z for t in trials])
                 rmse = math.sqrt(float(np.mean(err[:, :lengths] ** 2)))
                 theory = crbs if name == "gls" else ols
                 predicted = _mean_std(theory, slice(0, lengths)) if theory else None
-                scales: dict[str, float | None] = dict.fromkeys(
-                    ("scale_rmse", "scale_bound_std", "scale_ratio")
-                )
+                scale_rmse = scale_bound = scale_ratio = None
                 if model == 48:
                     scale_rmse = math.sqrt(float(np.mean(err[:, _N_LENGTHS:] ** 2)))
                     scale_bound = _mean_std(crbs, slice(_N_LENGTHS, model))
-                    scales = {
-                        "scale_rmse": scale_rmse,
-                        "scale_bound_std": scale_bound,
-                        "scale_ratio": scale_rmse / scale_bound,
-                    }
+                    scale_ratio = scale_rmse / scale_bound
                 rows.append(
-                    {
-                        "n_poses": n_poses,
-                        "sigma_position": noise.sigma_position,
-                        "sigma_rotation": None if points else noise.sigma_rotation,
-                        "sigma_encoder": noise.sigma_encoder,
-                        "estimator": name,
-                        "trials": len(records),
-                        "rmse": rmse,
-                        "bound_std": bound,
-                        "ratio": rmse / bound,
-                        "predicted_std": predicted,
-                        "rmse_over_predicted": None if predicted is None else rmse / predicted,
-                        "z_rms": math.sqrt(float(np.mean(z**2))),
-                        "val_position_rms": math.sqrt(
-                            float(np.mean([r[name]["val_position_ms"] for r in records]))
+                    SweepRow(
+                        n_poses=n_poses,
+                        sigma_position=noise.sigma_position,
+                        sigma_rotation=None if points else noise.sigma_rotation,
+                        sigma_encoder=noise.sigma_encoder,
+                        estimator=name,
+                        trials=len(records),
+                        rmse=rmse,
+                        bound_std=bound,
+                        ratio=rmse / bound,
+                        predicted_std=predicted,
+                        rmse_over_predicted=None if predicted is None else rmse / predicted,
+                        z_rms=math.sqrt(float(np.mean(z**2))),
+                        val_position_rms=math.sqrt(
+                            float(np.mean([t.val_position_ms for t in trials]))
                         ),
-                        "val_rotation_rms": math.sqrt(
-                            float(np.mean([r[name]["val_rotation_ms"] for r in records]))
+                        val_rotation_rms=math.sqrt(
+                            float(np.mean([t.val_rotation_ms for t in trials]))
                         ),
-                        "mean_iterations": float(np.mean([r[name]["iterations"] for r in records])),
-                        "converged_fraction": float(
-                            np.mean([r[name]["converged"] for r in records])
-                        ),
-                        **scales,
-                    }
+                        mean_iterations=float(np.mean([t.iterations for t in trials])),
+                        converged_fraction=float(np.mean([t.converged for t in trials])),
+                        scale_rmse=scale_rmse,
+                        scale_bound_std=scale_bound,
+                        scale_ratio=scale_ratio,
+                    )
                 )
     return rows
 
@@ -140,11 +129,11 @@ def _mean_std(covariances: list[Any], block: slice) -> float:
     return math.sqrt(float(np.mean(traces)) / size)
 
 
-def csv_text(rows: list[dict[str, Any]]) -> str:
+def csv_text(rows: list[SweepRow]) -> str:
     """The table as CSV (floats in repr precision; an empty cell where a figure is null)."""
     lines = [",".join(CSV_COLUMNS)]
     for row in rows:
-        lines.append(",".join(_cell(row[c]) for c in CSV_COLUMNS))
+        lines.append(",".join(_cell(getattr(row, c)) for c in CSV_COLUMNS))
     return "\n".join(lines) + "\n"
 
 
