@@ -86,6 +86,7 @@ from calib.atomic import atomic_write_text
 from calib.errors import CalibError
 from calib.geometry import Model, default_design
 from calib.kinematics import inverse_kinematics
+from calib.measurements import metadata_path
 from calib.result import IdentificationResult, write_result
 from calib.rotations import quat_to_matrix
 from mjcf.options import ModelOptions
@@ -277,7 +278,8 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     prog = NullProgress() if progress is None else progress
     files = config.output_paths()
     if files is not None:  # the output rule: every path checked before any work
-        files.check(() if config.plan is None else (Path(config.plan.source),))
+        plan_files = () if config.plan is None else (Path(config.plan.source),)
+        files.check((*plan_files, *(metadata_path(p) for p in plan_files)))
     seeds = derive_seeds(config.seed)
     t0 = time.perf_counter()
     nominal = default_design()
