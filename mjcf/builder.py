@@ -70,7 +70,17 @@ from mjcf.names import (
 )
 from mjcf.options import ModelOptions
 from mjcf.physical import slide_travel
-from mjcf.servo import platform_plate_size, reflected_mass, servo_gains
+from mjcf.servo import reflected_mass, servo_gains
+from mjcf.sizes import (
+    CYLINDER_RADIUS,
+    ROD_RADIUS,
+    SITE_SIZE,
+    TRACKER_SITE_SIZE,
+    base_plate_half,
+    base_radius,
+    drawing_scale,
+    platform_plate_size,
+)
 
 Array = NDArray[np.float64]
 
@@ -194,7 +204,8 @@ def build_spec(
     main.geom.group = 1
     main.geom.mass = 0.0
     main.site.group = 4
-    main.site.size = [0.005, 0.005, 0.005]
+    draw = drawing_scale(design)  # visual sizes only (mjcf.sizes)
+    main.site.size = [SITE_SIZE * draw] * 3
     leg_class = spec.add_default(LEG_CLASS, main)
     leg_class.geom.rgba = [0.6, 0.6, 0.65, 1.0]
     drive_class = spec.add_default(DRIVE_CLASS, leg_class)
@@ -207,15 +218,15 @@ def build_spec(
     platform_class = spec.add_default(PLATFORM_CLASS, main)
     platform_class.geom.rgba = [0.2, 0.4, 0.8, 1.0]
 
-    base_radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
+    plate_half = base_plate_half(design)
     base_class = spec.add_default(BASE_CLASS, main)
     base_class.geom.rgba = [0.3, 0.3, 0.3, 1.0]
     spec.worldbody.add_geom(
         base_class,
         name="base_plate",
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[base_radius * 1.1, 0.01, 0.0],
-        pos=[0.0, 0.0, float(design.base_joints[:, 2].min()) - 0.01],
+        size=[base_radius(design) * 1.1, plate_half, 0.0],
+        pos=[0.0, 0.0, float(design.base_joints[:, 2].min()) - plate_half],
     )
 
     for i in range(N_LEGS):
@@ -235,7 +246,7 @@ def build_spec(
             name=leg_name(i, "cylinder_geom"),
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=[0, 0, 0, 0, 0, 0.5 * L0],
-            size=[0.02, 0, 0],
+            size=[CYLINDER_RADIUS * draw, 0, 0],
         )
         rod = cyl.add_body(name=leg_name(i, "rod"))
         rod.add_joint(drive_class, name=leg_name(i, "slide"), axis=[0, 0, 1])
@@ -244,7 +255,7 @@ def build_spec(
             name=leg_name(i, "rod_geom"),
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=[0, 0, 0.25 * L0, 0, 0, L0],
-            size=[0.012, 0, 0],
+            size=[ROD_RADIUS * draw, 0, 0],
         )
         rod.add_site(name=leg_name(i, "top"), pos=[0, 0, L0])
 
@@ -270,7 +281,10 @@ def build_spec(
         plat.add_site(name=TRACKER_SITE, pos=marker.position, quat=marker.quaternion)
         stand = frames.base_in_tracker.inverse()  # the tracker's pose in the base frame
         spec.worldbody.add_site(
-            name=TRACKER_FRAME_SITE, pos=stand.position, quat=stand.quaternion, size=[0.03] * 3
+            name=TRACKER_FRAME_SITE,
+            pos=stand.position,
+            quat=stand.quaternion,
+            size=[TRACKER_SITE_SIZE * draw] * 3,
         )
     for k, c in enumerate(points, start=1):
         plat.add_site(name=POINT_TARGET_SITE.format(k=k), pos=c)

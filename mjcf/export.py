@@ -19,7 +19,8 @@ from calib.geometry import Design
 from mjcf.builder import build_spec, servo_gains
 from mjcf.names import DRIVE_CLASS, PLATFORM_BODY
 from mjcf.options import ModelOptions
-from mjcf.scene import MODEL_FILE, design_size, scene_text
+from mjcf.scene import MODEL_FILE, scene_text
+from mjcf.sizes import design_size
 from mjcf.style import tidy
 
 SCENE_FILE = "scene.xml"

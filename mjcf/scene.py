@@ -14,19 +14,10 @@ import numpy as np
 
 from calib.geometry import Design
 from mjcf.home import home_state
+from mjcf.sizes import base_plate_half
 from mjcf.style import short_number
 
 MODEL_FILE = "hexapod.xml"
-# The base plate is 0.02 m thick under the lowest base joint (mjcf.builder).
-_PLATE_DEPTH = 0.02
-
-
-def design_size(design: Design) -> float:
-    """The model's size [m]: the largest distance of a base joint or the platform from the
-    base origin (the scale of its lengths, and of the scene)."""
-    p, _, _ = home_state(design)
-    reach = np.linalg.norm(design.base_joints, axis=1).max()
-    return float(max(reach, np.linalg.norm(p)))
 
 
 def _nice(value: float) -> float:
@@ -43,16 +34,17 @@ def _f(size: float, *values: float) -> str:
 def scene_text(design: Design) -> str:
     """The scene.xml text of `design` (it includes hexapod.xml)."""
     p_home, _, _ = home_state(design)
-    floor_z = float(design.base_joints[:, 2].min()) - _PLATE_DEPTH
+    floor_z = float(design.base_joints[:, 2].min()) - 2.0 * base_plate_half(design)
     top_z = float(p_home[2])
     base_radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
     centre = np.array([0.0, 0.0, 0.5 * (floor_z + top_z)])
-    # Half the diagonal of the box holding base and platform: what the free camera frames.
-    extent = 0.5 * math.hypot(2.0 * base_radius, top_z - floor_z)
+    # The diagonal of the box holding base and platform: the free camera stands 1.5
+    # extents from the centre (mjv_defaultFreeCamera), which frames the whole machine.
+    extent = math.hypot(2.0 * base_radius, top_z - floor_z)
     tile = _nice(0.2 * base_radius)
     floor_half = 10.0 * base_radius
-    # A camera 3.5 extents away, 20 degrees above the horizon, looking at the centre.
-    azimuth, elevation, distance = math.radians(120.0), math.radians(20.0), 3.5 * extent
+    # A camera 1.75 extents away, 20 degrees above the horizon, looking at the centre.
+    azimuth, elevation, distance = math.radians(120.0), math.radians(20.0), 1.75 * extent
     camera = centre + distance * np.array(
         [
             -math.cos(elevation) * math.cos(azimuth),
@@ -60,11 +52,11 @@ def scene_text(design: Design) -> str:
             math.sin(elevation),
         ]
     )
-    light = centre + np.array([0.0, 0.0, 4.0 * extent])
+    light = centre + np.array([0.0, 0.0, 2.0 * extent])
     floor_size = _f(extent, floor_half, floor_half)
     return f"""<mujoco model="hexapod scene">
   <!-- Placements from the design at home (mjcf.scene): centre halfway between floor and
-       platform, extent half the diagonal of the box holding base and platform, camera and
+       platform, extent the diagonal of the box holding base and platform, camera and
        light a few extents away, checker squares {_f(tile, tile)} m. -->
   <include file="{MODEL_FILE}"/>
 

@@ -9,14 +9,9 @@ from calib.geometry import N_LEGS, Design
 from calib.kinematics import inverse_jacobian
 from mjcf.home import home_state
 from mjcf.options import ModelOptions
+from mjcf.sizes import platform_plate_size
 
 Array = NDArray[np.float64]
-
-
-def platform_plate_size(design: Design) -> tuple[float, float]:
-    """Radius and half-height [m] of the platform plate, the body that carries its mass."""
-    radius = float(np.max(np.linalg.norm(design.platform_joints[:, :2], axis=1)))
-    return 1.1 * radius, 0.01
 
 
 def reflected_mass(design: Design, options: ModelOptions) -> Array:

@@ -146,16 +146,16 @@ def test_scene_is_centred_on_the_design_and_scaled_to_it(tmp_path: Path, size: s
     mujoco.mj_forward(model, data)
     platform = data.xpos[model.body("platform").id]
     floor = model.geom("floor")
-    # Centre halfway between the floor and the platform, extent the half diagonal.
+    # Centre halfway between the floor and the platform, extent the box's diagonal.
     mid = 0.5 * (platform[2] + floor.pos[2])
     radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
     assert np.allclose(model.stat.center, [0.0, 0.0, mid], rtol=0, atol=2e-3 * radius)
     assert model.stat.extent == pytest.approx(
-        0.5 * np.hypot(2 * radius, platform[2] - floor.pos[2]), rel=2e-3
+        np.hypot(2 * radius, platform[2] - floor.pos[2]), rel=2e-3
     )
     camera = data.cam_xpos[model.camera("overview").id]
     distance = np.linalg.norm(camera - model.stat.center)
-    assert distance == pytest.approx(3.5 * model.stat.extent, rel=5e-3)
+    assert distance == pytest.approx(1.75 * model.stat.extent, rel=5e-3)
     assert model.light("top").pos[2] > platform[2] + model.stat.extent
     assert floor.size[0] == pytest.approx(10.0 * radius, rel=1e-3)
     assert floor.pos[2] < design.base_joints[:, 2].min()
@@ -249,3 +249,20 @@ def test_a_failed_write_removes_the_folders_it_made(
     with pytest.raises(InputError, match=r"cannot write \(No space left on device\)"):
         export(tmp_path / "new" / "out", default_design())
     assert len(calls) == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_drawn_sizes_scale_with_the_base_and_the_reference_keeps_its_numbers() -> None:
+    """Capsules, plates and sites follow the base radius (a 50 mm hexapod is not hidden in
+    2 cm capsules); the reference design keeps the reference sizes exactly."""
+    reference = build_model(DESIGNS["default"])
+    assert reference.geom("leg1_cylinder_geom").size[0] == 0.02
+    assert reference.geom("base_plate").size[1] == 0.01
+    assert reference.geom("platform_plate").size[1] == 0.01
+    for design in DESIGNS.values():
+        model = build_model(design)
+        radius = float(np.max(np.linalg.norm(design.base_joints[:, :2], axis=1)))
+        ratio = model.geom("leg1_cylinder_geom").size[0] / radius
+        assert ratio == pytest.approx(0.04, rel=5e-3)
+        assert model.site("leg1_top").size[0] / radius == pytest.approx(0.01, rel=5e-3)
+        plate = model.geom("platform_plate").size
+        assert plate[1] <= plate[0] / 33.0 + 1e-15  # a plate, not a block
