@@ -39,8 +39,9 @@ the executor and the number of workers. Each finished trial is appended (flushed
 fsynced) to a journal beside the outputs; a rerun on the same output resumes from it.
 
 Modules: bench.sweep.config (configuration, seeding), bench.sweep.scene (the simulated
-truth), bench.sweep.journal (resume), bench.sweep.table (statistics), bench.recording
-(the `.rrd`), bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
+truth), bench.sweep.records (trial records and table rows), bench.sweep.journal (resume),
+bench.sweep.table (statistics), bench.recording (the `.rrd`, given the rows as dicts),
+bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
 """
 
 from __future__ import annotations
