@@ -2,17 +2,19 @@
 
     .venv/bin/python docs/make_pictures.py            # from the repository root
 
-1. Records the default run (`python -m bench run`) and a noise sweep (`python -m bench
+1. Records the default run (`python -m bench run`), a run with the tracker in its own
+   frame (`python -m bench run --frame tracker`) and a noise sweep (`python -m bench
    sweep`, the analytic scene so that it takes seconds) into a temporary folder.
 2. Refuses a recording whose default layout has a view that would be empty at first
    sight (bench.recording.readback.layout_problems).
 3. Screenshots each with `../shared/tools/rrd-shot` (the project's Rerun web viewer in
    headless Chromium; `apt-get install -y chromium` if it is missing) into
-   docs/pictures/run.png and docs/pictures/sweep.png.
+   docs/pictures/run.png, tracker.png and sweep.png, then re-encodes each as a 256-colour
+   PNG with Pillow when it is installed (a third of the size, the same to the eye).
 
 The headless viewer draws in software and takes its time to load a recording, so each
 screenshot waits `--wait` seconds (default 240; more on a busy machine): the whole
-takes about ten minutes.
+takes about a quarter of an hour.
 """
 
 from __future__ import annotations
@@ -55,6 +57,18 @@ def _check(path: Path) -> None:
         raise SystemExit(f"{path}: " + "; ".join(problems))
 
 
+def _shrink(picture: Path) -> None:
+    """Re-encode as a 256-colour PNG when Pillow is there: the viewer's flat colours
+    survive, the file is a third of the size (the README carries it)."""
+    try:
+        from PIL import Image
+    except ImportError:
+        return
+    with Image.open(picture) as image:
+        small = image.convert("RGB").quantize(256, method=Image.Quantize.MEDIANCUT)
+    small.save(picture, optimize=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--wait", type=float, default=240.0, help="seconds per screenshot")
@@ -64,14 +78,20 @@ def main(argv: list[str] | None = None) -> int:
     python = str(ROOT / ".venv" / "bin" / "python")
     args.out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="hexbench-pictures-") as tmp:
-        run = Path(tmp) / "run.rrd"
+        run, tracker = Path(tmp) / "run" / "run.rrd", Path(tmp) / "tracker" / "run.rrd"
         sweep = Path(tmp) / "sweep"
+        for folder in (run.parent, tracker.parent):
+            folder.mkdir()
         _run([python, "-m", "bench", "run", "--save", str(run)])
+        _run([python, "-m", "bench", "run", "--frame", "tracker", "--save", str(tracker)])
         _run([python, "-m", "bench", "sweep", "--out", str(sweep), *SWEEP_ARGS])
-        for name, recording in (("run", run), ("sweep", sweep / "sweep.rrd")):
+        recordings = (("run", run), ("tracker", tracker), ("sweep", sweep / "sweep.rrd"))
+        for _, recording in recordings:
             _check(recording)
+        for name, recording in recordings:
             picture = args.out / f"{name}.png"
             _run([str(args.rrd_shot), str(recording), str(picture), f"{args.wait:g}"])
+            _shrink(picture)
             print(f"wrote {picture.relative_to(ROOT) if picture.is_relative_to(ROOT) else picture}")
     return 0
 

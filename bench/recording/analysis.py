@@ -232,9 +232,14 @@ class AnalysisContent(RecordingFile):
             series.append(Series(label, x, norm, color, line=line, marker=2.8 if line else 3.5))
         xs = np.concatenate([np.asarray(s.x, float) for s in series])
         ys = np.concatenate([np.asarray(s.y, float) for s in series])
+        # In the tracker's frame the errors are absolute in the base frame the identified
+        # joints define, which is itself known only to their std: larger than in a base-
+        # frame run at the same noise, and a new user should not take them for a failure.
+        caption = "in the identified base frame (known to the joints' std)"
         chart = Chart(
             Axis("validation pose", 0.5, float(xs.max()) + 0.5),
             Axis.fit("µm", ys, log=True),
             series,
+            caption=caption if self.layout.tracker_frame else "",
         )
         self.log_chart(VALIDATION, "validation position error [µm, log]", chart)

@@ -32,6 +32,7 @@ ACCURACY = "accuracy"
 CHARTS = "charts"
 # Views drawing one of these names as a chart (bench.recording.chart) under CHARTS/<name>.
 CONVERGENCE, LEG_RESIDUALS, VALIDATION = "convergence", "leg_residuals", "validation"
+PLAN_CHART = "plan_criterion"  # a run with a plan: the exchange's criterion per pass
 _VALIDATION_NAMES = {"fk": "(a) FK", "bench": "(b) bench"}
 
 
@@ -58,6 +59,8 @@ class RunLayout:
         accuracy: (position title, orientation title) of the accuracy map, if logged.
         accuracy_extent: half the size of the map's grid [m] (frames its views).
         tracker_frame: the tracker's own frame is drawn (the tracker stands in the room).
+        plan: (planned, random validation) pose counts when a plan's poses were drawn
+            (under /world/plan, shown in their own tab, not over the bench).
         extra_tabs: containers or views a subclass of the Recorder adds (e.g. a plan's):
             the run's layout becomes the first tab beside them.
     """
@@ -75,6 +78,7 @@ class RunLayout:
     accuracy: tuple[str, str] | None = None
     accuracy_extent: float = 0.05
     tracker_frame: bool = False
+    plan: tuple[int, int] | None = None
     extra_tabs: list[rrb.Container | rrb.View] = field(default_factory=list)
 
     @classmethod
@@ -105,22 +109,54 @@ def _scene_title(layout: RunLayout) -> str:
     return title
 
 
-def _scene_view(layout: RunLayout) -> rrb.Spatial3DView:
+def _bench_eye(layout: RunLayout) -> rrb.EyeControls3D:
     """The bench framed on the platform from the front right, a little above it."""
     platform = np.zeros(3) if layout.look_at is None else np.asarray(layout.look_at, float)
     # Aimed a little below the platform, so that the legs and the base are in the picture.
     target = platform * np.array([1.0, 1.0, 0.6])
     eye = target + np.array([0.8, -0.95, 0.55])
+    return rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target, eye_up=[0, 0, 1]
+    )
+
+
+def _scene_view(layout: RunLayout) -> rrb.Spatial3DView:
+    """The bench, framed on the platform (_bench_eye)."""
     return rrb.Spatial3DView(
         origin="/world",
-        # The validation arrows sit on top of each other at the platform: their own tab.
-        contents=["+ /world/**", "- /world/validation_fk/**", "- /world/validation_bench/**"],
+        # The validation arrows sit on top of each other at the platform, and so do the
+        # planned poses: their own tabs.
+        contents=[
+            "+ /world/**",
+            "- /world/validation_fk/**",
+            "- /world/validation_bench/**",
+            "- /world/plan/**",
+        ],
         name=_scene_title(layout),
-        eye_controls=rrb.EyeControls3D(
-            kind=rrb.Eye3DKind.Orbital, position=eye, look_target=target, eye_up=[0, 0, 1]
-        ),
+        eye_controls=_bench_eye(layout),
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
     )
+
+
+def _plan_views(layout: RunLayout) -> list[rrb.View]:
+    """The planned poses against the random validation targets, over the base, and the
+    exchange's criterion chart (when the plan came with a trace)."""
+    if layout.plan is None:
+        return []
+    planned, random = layout.plan
+    views: list[rrb.View] = [
+        rrb.Spatial3DView(
+            origin="/world",
+            contents=["+ /world/plan/**", "+ /world/base/outline", "+ /world/base/joints/nominal"],
+            name=f"plan [m]: {planned} planned poses (magenta), {random} random validation (cyan)",
+            eye_controls=_bench_eye(layout),
+            line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
+        )
+    ]
+    chart = _chart(layout, PLAN_CHART)
+    if chart is not None:
+        views.append(chart)
+    return views
 
 
 def _validation_scene(layout: RunLayout) -> rrb.Spatial3DView:
@@ -142,7 +178,7 @@ def _texts(layout: RunLayout) -> list[rrb.View]:
         "config": "configuration [m, rad]",
         "registration": "registration [mm, µrad]",
         "targets": "reflectors [mm]",
-        "plan": "plan",
+        "plan": "plan [m, rad]",
     }
     order: list[str] = [n for n in ("table", "registration", "targets", "config")
                         if n in layout.texts]  # fmt: skip
@@ -213,7 +249,9 @@ def _tabs_or_view(views: Sequence[rrb.View]) -> rrb.Container | rrb.View | None:
 def run_blueprint(layout: RunLayout) -> rrb.Blueprint:
     """The run's layout: the bench and the table on the left, the analysis on the right."""
     left: list[rrb.Container | rrb.View] = []
-    scene = [_scene_view(layout)] if layout.scene else []
+    scene: list[rrb.View] = [_scene_view(layout)] if layout.scene else []
+    if layout.scene:
+        scene += _plan_views(layout)
     if layout.scene and layout.validations:
         scene.append(_validation_scene(layout))
     texts = _texts(layout)
@@ -272,6 +310,8 @@ def sweep_blueprint(
         columns.append(rrb.Vertical(*text_views) if len(text_views) > 1 else text_views[0])
     return rrb.Blueprint(
         rrb.Horizontal(*columns, column_shares=[3, 1][: len(columns)]),
-        rrb.TimePanel(state="collapsed", timeline=timeline),
+        # Every view is static (charts, text): the time panel would only show the series'
+        # timeline (log10 of sigma in millidecades), which no view of the layout needs.
+        rrb.TimePanel(state="hidden", timeline=timeline),
         collapse_panels=True,
     )

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import os
+import re
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +53,39 @@ def magnification(
     power = float(10.0 ** np.floor(np.log10(ratio)))
     # Round-off: a ratio of exactly 10^k must give 10^k, not 10^(k-1).
     return max(m * power for m in steps if m * power <= ratio * (1 + 1e-12))
+
+
+# A decimal number written with more than 6 significant digits (repr of a float:
+# 9.999999999999999e-06, 3.1622776601683795e-05), not part of a word or of another number.
+_LONG_NUMBER = re.compile(r"(?<![\w.])-?\d+\.\d{6,}(?:[eE][-+]?\d+)?(?![\w.])")
+
+
+def tidy_numbers(text: str) -> str:
+    """`text` with every decimal of more than 6 significant digits written with 6
+    (9.999999999999999e-06 as 1e-05, 0.30000000000000004 as 0.3): configurations dumped
+    as JSON show the floats' round-off, which reads as noise on the first screen. The
+    exact values are in the run's and the sweep's JSON files."""
+
+    def short(match: re.Match[str]) -> str:
+        digits = match.group(0).lstrip("-").split("e")[0].split("E")[0].replace(".", "")
+        if len(digits.lstrip("0")) <= 6:
+            return match.group(0)
+        return f"{float(match.group(0)):.6g}"
+
+    return _LONG_NUMBER.sub(short, text)
+
+
+_FLAT_LIST = re.compile(r"\[\s+([^\[\]{}]*?)\s+\]")
+
+
+def config_text(config: dict[str, object]) -> str:
+    """A configuration as indented JSON that reads at a glance: numbers tidied
+    (tidy_numbers) and each list of plain values on one line."""
+    text = json.dumps(config, indent=2)
+    text = _FLAT_LIST.sub(
+        lambda m: "[" + ", ".join(v.strip() for v in m.group(1).split(",")) + "]", text
+    )
+    return tidy_numbers(text)
 
 
 def xyzw(R: ArrayLike) -> Array:

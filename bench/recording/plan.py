@@ -3,9 +3,12 @@
 A Recorder that also draws the planned poses in the 3D scene, distinct from the random
 validation poses, and logs the planner's criterion per exchange iteration on its own
 timeline (`exchange`, sequence: the pass, 0 the start design; one series per start).
-The layout is the run's (the text under /log/plan is one of its text blocks); the series
-are on the `exchange` timeline for anyone who switches to it. A run without a plan never
-uses this class.
+The layout is the run's with two more tabs beside the bench: the planned poses against
+the random validation targets (drawn there, not over the bench's platform, with labels on
+hover only), and the criterion per pass as a static chart (bench.recording.chart: a view
+cannot switch to the `exchange` timeline, where the series stay for anyone who does);
+the text under /log/plan is one of its text blocks. A run without a plan never uses this
+class.
 """
 
 from __future__ import annotations
@@ -14,7 +17,9 @@ import numpy as np
 import rerun as rr
 from numpy.typing import ArrayLike, NDArray
 
-from bench.recording.common import closed
+from bench.recording.blueprint import PLAN_CHART
+from bench.recording.chart import Axis, Chart, Series
+from bench.recording.common import LEG_COLORS, closed
 from bench.recording.recorder import Recorder
 
 Array = NDArray[np.float64]
@@ -27,6 +32,7 @@ PLANNED_COLOR = (230, 40, 200)
 RANDOM_COLOR = (40, 200, 230)
 _AXIS_COLORS = ((230, 30, 30), (30, 200, 30), (40, 80, 240))
 _AXIS_LENGTH = 0.04  # [m] the triad drawn at each planned pose
+_LEGEND_STARTS = 6  # more starts than this: no legend (it would cover the chart)
 
 
 class PlanRecorder(Recorder):
@@ -50,6 +56,7 @@ class PlanRecorder(Recorder):
                 colors=[PLANNED_COLOR],
                 radii=0.007,
                 labels=[f"planned {j + 1}" for j in range(k)],
+                show_labels=False,
             ),
             static=True,
         )
@@ -75,9 +82,11 @@ class PlanRecorder(Recorder):
                 colors=[RANDOM_COLOR],
                 radii=0.007,
                 labels=[f"validation {j + 1} (random)" for j in range(v.shape[0])],
+                show_labels=False,
             ),
             static=True,
         )
+        self.layout.plan = (k, v.shape[0])
 
     def log_plan_trace(
         self,
@@ -94,6 +103,7 @@ class PlanRecorder(Recorder):
         it = np.asarray(iteration, dtype=np.int64)
         c = np.asarray(criterion, dtype=float) * 1e6
         x = None if exchanges is None else np.asarray(exchanges, dtype=float)
+        self._criterion_chart(kind, r, it, c)
         for start in np.unique(r):
             rows = r == start
             series: list[tuple[str, Array, str]] = [
@@ -110,3 +120,27 @@ class PlanRecorder(Recorder):
                     rr.Scalars.columns(scalars=values),
                     int(values.size),
                 )
+
+    def _criterion_chart(self, kind: str, restart: NDArray[np.int64], iteration: NDArray[np.int64],
+                         criterion_um: Array) -> None:  # fmt: skip
+        """The criterion [um] per pass, one line per start, as a static chart."""
+        starts = np.unique(restart)
+        series = [
+            Series(
+                f"start {start}" if starts.size <= _LEGEND_STARTS else "",
+                iteration[restart == start].astype(float),
+                criterion_um[restart == start],
+                LEG_COLORS[j % len(LEG_COLORS)],
+                marker=2.5,
+            )
+            for j, start in enumerate(starts)
+        ]
+        positive = bool(np.all(criterion_um > 0.0))
+        chart = Chart(
+            Axis("exchange pass (0: start design)", -0.3, float(iteration.max()) + 0.3),
+            Axis.fit("µm", criterion_um, log=positive),
+            series,
+            caption=f"{starts.size} starts of the exchange, one line each",
+        )
+        scale = ", log" if positive else ""
+        self.log_chart(PLAN_CHART, f"planner: {kind.upper()}-criterion [µm{scale}] per pass", chart)

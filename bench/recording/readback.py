@@ -72,18 +72,10 @@ class _Entity:
 
 def read_layout(path: str | os.PathLike[str]) -> tuple[list[View], str | None]:
     """The views of the recording's last blueprint and the time panel's timeline."""
-    from rerun.chunk import RrdReader
 
-    reader = RrdReader(Path(path))
-    stores = reader.blueprints()
-    if not stores:
+    fields = _blueprint_fields(path)
+    if not fields:
         return [], None
-    fields: dict[str, dict[str, list[object]]] = defaultdict(dict)
-    for chunk in reader.stream(store=stores[-1]):
-        batch = chunk.to_record_batch()
-        for column in batch.schema.names:
-            if ":" in column:
-                fields[chunk.entity_path][column] = batch.column(column).to_pylist()
     views = []
     for entity, values in fields.items():
         if "ViewBlueprint:class_identifier" not in values:
@@ -99,6 +91,32 @@ def read_layout(path: str | os.PathLike[str]) -> tuple[list[View], str | None]:
         )
     timeline = fields.get("/time_panel", {}).get("TimePanelBlueprint:timeline")
     return sorted(views, key=lambda v: v.name), (_last(timeline) if timeline else None)
+
+
+def _blueprint_fields(path: str | os.PathLike[str]) -> dict[str, dict[str, list[object]]]:
+    """Per blueprint entity, its component columns (values in logging order) in the
+    recording's last blueprint; empty without one."""
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(Path(path))
+    stores = reader.blueprints()
+    fields: dict[str, dict[str, list[object]]] = defaultdict(dict)
+    if not stores:
+        return fields
+    for chunk in reader.stream(store=stores[-1]):
+        batch = chunk.to_record_batch()
+        for column in batch.schema.names:
+            if ":" in column:
+                fields[chunk.entity_path][column] = batch.column(column).to_pylist()
+    return fields
+
+
+def time_panel(path: str | os.PathLike[str]) -> dict[str, str]:
+    """The time panel's settings in the recording's blueprint (the last value of each),
+    e.g. {"timeline": "pose", "state": "1"} (the panel state's enum value: 1 hidden,
+    2 collapsed, 3 expanded)."""
+    panel = _blueprint_fields(path).get("/time_panel", {})
+    return {k.split(":", 1)[1]: _last(v) for k, v in panel.items() if _lasts(v)}
 
 
 def _lasts(column: list[object]) -> list[str]:

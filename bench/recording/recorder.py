@@ -29,6 +29,7 @@ from bench.recording.common import (
     POSE_TIMELINE,
     closed,
     magnification,
+    tidy_numbers,
     xyzw,
 )
 from bench.recording.tracker import TARGETS, TRACKER_FRAME, TrackerContent
@@ -73,6 +74,7 @@ class Recorder(TrackerContent):
     def log_text(self, name: str, text: str) -> None:
         """A static text block under /log/<name> (configuration, result table): a TextLog,
         and in the same row a TextDocument (monospaced) that the layout shows as text."""
+        text = tidy_numbers(text)  # a configuration's 9.999999999999999e-06 reads as 1e-05
         document = rr.TextDocument(f"```\n{text}\n```", media_type=rr.MediaType.MARKDOWN)
         self._log(f"log/{name}", rr.TextLog(text), document, static=True)
         if name not in self.layout.texts:

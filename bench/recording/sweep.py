@@ -12,7 +12,6 @@ table and the configuration as text. Written atomically (bench.recording.stream)
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from typing import Any
@@ -23,7 +22,7 @@ import rerun.blueprint as rrb
 
 from bench.recording.blueprint import sweep_blueprint
 from bench.recording.chart import Axis, Chart, Series
-from bench.recording.common import SIGMA
+from bench.recording.common import SIGMA, config_text
 from bench.recording.stream import RecordingFile
 
 SWEEP_TIMELINE = "log10_sigma_position_mdec"
@@ -163,7 +162,7 @@ def record_sweep(path: str | os.PathLike[str], config: Any, rows: list[dict[str,
     """
     with _SweepFile(path, f"sweep-{config.digest()[:16]}") as rec:
         rec.text("sweep_table", "sweep table [µm]", table_text(rows))
-        rec.text("sweep_config", "configuration [m, rad]", json.dumps(config.to_dict(), indent=2))
+        rec.text("sweep_config", "configuration [m, rad]", config_text(config.to_dict()))
         rec.series(rows)
         trials = int(getattr(config, "trials", 0)) or max(int(r["trials"]) for r in rows)
         for n in sorted({int(r["n_poses"]) for r in rows}):

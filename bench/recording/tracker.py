@@ -43,10 +43,31 @@ class TrackerContent(AnalysisContent):
     """Tracker frames, registration, point readings and reflectors (module docstring)."""
 
     def log_measured_cloud(self, measured_p: ArrayLike, entity: str = "world/tracker_all") -> None:
-        """All tracker positions (n, 3) [m] at once, static, for the workspace overview."""
+        """All tracker positions (n, 3) [m] at once, static, for the workspace overview;
+        in a tracker's own frame also its line of sight (`_line_of_sight`)."""
+        cloud = np.asarray(measured_p, dtype=float)
+        self._log(entity, rr.Points3D(cloud, colors=[(250, 250, 0)], radii=0.003), static=True)
+        self._line_of_sight(entity, cloud)
+
+    def _line_of_sight(self, cloud_entity: str, cloud: Array) -> None:
+        """A thin static line from the tracker to the middle of what it measured, under
+        <parent>/line_of_sight, when the cloud was measured in the tracker's own frame:
+        it says at first sight that the instrument in the corner measures the platform.
+        Static, not per pose: validation poses have no reading, so a per-pose line would
+        point away from the platform at the default cursor."""
+        parent = cloud_entity.rsplit("/", 1)[0]
+        if not parent.startswith(TRACKER_FRAME) or cloud.size == 0:
+            return
+        middle = cloud.reshape(-1, 3).mean(axis=0)
         self._log(
-            entity,
-            rr.Points3D(np.asarray(measured_p, dtype=float), colors=[(250, 250, 0)], radii=0.003),
+            f"{parent}/line_of_sight",
+            rr.LineStrips3D(
+                [[[0.0, 0.0, 0.0], middle]],
+                colors=[(200, 170, 0)],
+                radii=rr.Radius.ui_points(1.0),
+                labels=["line of sight"],
+                show_labels=False,
+            ),
             static=True,
         )
 
@@ -62,9 +83,9 @@ class TrackerContent(AnalysisContent):
         logged under TRACKER_FRAME/true. markers: name -> the target's pose in the
         platform frame, under /world/platform/marker/<name> (it rides on the platform).
         """
-        for root, poses, length in (
-            (TRACKER_FRAME, stands, 0.3),
-            ("world/platform/marker", markers, 0.08),
+        for root, what, poses, length in (
+            (TRACKER_FRAME, "tracker", stands, 0.3),
+            ("world/platform/marker", "target", markers, 0.08),
         ):
             for name, (position, rotation) in poses.items():
                 color = DESIGN_COLORS.get(name, (255, 255, 255))
@@ -80,10 +101,11 @@ class TrackerContent(AnalysisContent):
                         [[0.0, 0.0, 0.0]],
                         colors=[color],
                         radii=0.012,
-                        labels=[f"{root.rsplit('/', 1)[-1]} ({name})"],
-                        # The tracker's label says where it stands in the room; the
-                        # target's would cover the platform.
-                        show_labels=root == TRACKER_FRAME,
+                        labels=[f"{what} ({name})"],
+                        # The tracker's label says where it stands in the room, once: the
+                        # identified triad sits on the true one (the labels would overlap)
+                        # and the target's would cover the platform.
+                        show_labels=root == TRACKER_FRAME and name == "true",
                     ),
                     static=True,
                 )
@@ -118,6 +140,7 @@ class TrackerContent(AnalysisContent):
             rr.Points3D(y.reshape(-1, 3), colors=colors * n, radii=0.003),
             static=True,
         )
+        self._line_of_sight(f"{entity}_all", y)
 
     def log_targets(self, targets: Mapping[str, ArrayLike]) -> float:
         """Static reflectors (m, 3) [m] of the platform frame per name ("nominal", "true",
