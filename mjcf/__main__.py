@@ -17,7 +17,7 @@ from calib.geometry import default_design
 from calib.geometry_io import read_design
 from calib.threads import pin_blas_threads
 from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export
-from mjcf.options import ModelOptions, check_timestep
+from mjcf.options import MIN_TIMESTEP, ModelOptions, check_timestep, max_timestep
 
 
 def _export(args: argparse.Namespace) -> list[Path]:
@@ -47,7 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     exp.add_argument("--out", required=True, help="output folder (created if missing)")
     exp.add_argument("--design", help="geometry JSON (default: the reference design)")
     exp.add_argument("--gravity", action="store_true", help="gravity on (default off)")
-    exp.add_argument("--timestep", type=float, default=ModelOptions().timestep, help="[s]")
+    exp.add_argument(
+        "--timestep",
+        type=float,
+        default=ModelOptions().timestep,
+        help=f"[s], {MIN_TIMESTEP:g} to {max_timestep():.3g} (above, the loop closures turn soft)",
+    )
     args = parser.parse_args(argv)
     try:
         for path in _export(args):
