@@ -41,7 +41,8 @@ def _comments(design: Design, options: ModelOptions) -> dict[str, str]:
             "of their scale, so this file is the bench's model to round-off."
         ),
         "option": (
-            f"timestep {options.timestep:g} s, Newton tolerance and iterations: "
+            f"timestep {options.timestep:g} s, Newton tolerance and iterations, gravity "
+            f"{'on (MuJoCo default -9.81 m/s^2 along z)' if options.gravity else 'off'}: "
             "mjcf.options.ModelOptions (the loops' and servos' rates are per step); contacts "
             "off: the links of a calibration bench never touch."
         ),
