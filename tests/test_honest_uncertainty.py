@@ -84,9 +84,11 @@ def test_adequacy_fires_at_ten_times_the_noise_and_on_one_outlier() -> None:
     )
     result = identify_measurements(nominal, planted, 36, "gls", noise, "m.csv")
     assert result.adequacy is not None and not result.adequacy.passed
-    assert len(result.warnings) == 1
+    assert len(result.warnings) == 2
     assert "larger than the noise model" in result.warnings[0]
     assert "--method gls-robust" in result.warnings[0]
+    # The blunder's row is named by its file line (data row 17 is line 19).
+    assert result.warnings[1].startswith("the largest pose residual is at line 19,")
     robust = identify_measurements(nominal, planted, 36, "gls-robust", noise, "m.csv")
     assert robust.outliers == (17,)
     assert robust.warnings == ()
