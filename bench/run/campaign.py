@@ -20,7 +20,7 @@ import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from calib.atomic import atomic_write_text
 from calib.errors import InputError, WorkspaceError
 from calib.fk import forward_kinematics
 from calib.frames import Frames, Transform
-from calib.geometry import Design, Model
+from calib.geometry import Design
 from calib.geometry_io import design_to_dict
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, metadata_path, read_csv, write_csv
@@ -112,7 +112,7 @@ def identify(
 
     `targets`: the reflectors, of which the identification sees the nominal positions only.
     """
-    model = cast(Model, config.model)
+    model = config.calib_model
     if isinstance(measurements, PointMeasurements):
         if targets is None:
             raise ValueError("identify: point measurements need the nominal targets")
@@ -227,7 +227,7 @@ def _options(config: RunConfig, noise: PoseNoise | PointNoise, seed: int) -> Pla
     """Planner options: the run's workspace as the box, its model, frame and tracker."""
     ws = config.workspace
     return PlanOptions(
-        box=PoseBox(ws.translation, ws.rotation), noise=noise, model=cast(Model, config.model),
+        box=PoseBox(ws.translation, ws.rotation), noise=noise, model=config.calib_model,
         frame=config.frame, tracker=config.tracker, seed=seed,
     )  # fmt: skip
 

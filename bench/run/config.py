@@ -189,8 +189,7 @@ class RunConfig:
         check_frame(self.frame)
         self._check_tracker()
         self._check_plan()
-        model = cast(Model, self.model)
-        need = minimum_poses(model, self.tracker, self.targets, self.frame)
+        need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
         if not (isinstance(self.poses, int) and self.poses >= need):
             targets = f" and {self.targets} target(s)" if self.tracker == "points" else ""
             where = "plan_poses" if self.plan_poses is not None else "poses"
@@ -268,6 +267,11 @@ class RunConfig:
             raise InputError(
                 "noise_rot: a point tracker measures no orientation; leave --noise-rot unset"
             )
+
+    @property
+    def calib_model(self) -> Model:
+        """`model` as the calib type (checked on construction)."""
+        return cast(Model, self.model)
 
     @property
     def hidden_errors(self) -> HiddenErrors:

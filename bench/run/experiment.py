@@ -40,7 +40,7 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -84,7 +84,7 @@ from bench.sim.real import RealPlatform
 from bench.sim.session import Session, Settled, concatenate_settled
 from calib.atomic import atomic_write_text
 from calib.errors import CalibError
-from calib.geometry import Model, default_design
+from calib.geometry import default_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import metadata_path
 from calib.result import IdentificationResult, write_result
@@ -337,7 +337,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     bench = bench_validation(
         val_p, val_R, (reached_p[:m], reached_R[:m]), (reached_p[m:], reached_R[m:])
     )
-    params = parameter_errors(truth.design, nominal, result.design, cast(Model, config.model))
+    params = parameter_errors(truth.design, nominal, result.design, config.calib_model)
     registration = None
     points = config.tracker == "points"
     if truth.frames is not None and result.frames is not None:
