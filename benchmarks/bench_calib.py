@@ -1,9 +1,11 @@
 """Speed of the calib core beside scipy on the same problems, measured in the same run.
 
-    python benchmarks/bench_calib.py [--poses 10000] [--repeat 5] [--seed 0]
+    python benchmarks/bench_calib.py [--poses 10000] [--id-poses 50] [--repeat 5] [--seed 0]
 
-Figures, not tests: each line gives our time, the scipy baseline's, their ratio, and the
-target where the issue sets one. Run from the repository root. On a loaded machine,
+Figures, not tests: each line gives our time, the baseline's (scipy, or for forward
+kinematics a plain batched numpy Newton), their ratio, and the target where the issue
+sets one. Times are medians of repeated calls (the machine is shared). Run from the
+repository root. On a loaded machine,
 multi-threaded OpenBLAS makes small LAPACK calls (the (600, 36) QR of identification)
 erratic, up to 10x slower: the script pins BLAS to one thread as calib's entry points do
 (calib.threads; the usual environment variables override), for both sides.
@@ -19,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import least_squares, root
+from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -35,22 +37,34 @@ from calib.kinematics import (
     residual_jacobian_blocks,
     residuals,
 )
-from calib.measurements import Measurements
 from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.rotations import rotvec_to_matrix
 from calib.threads import pin_blas_threads, user_set_threads
 
 Array = NDArray[np.float64]
 
 
 def best_time(fn: Callable[[], object], repeat: int) -> float:
-    """Best wall time of `repeat` calls [s] (best-of filters out the other users' load)."""
+    """Median wall time of `repeat` calls [s] (the median resists the other users' load)."""
     times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return min(times)
+    return float(np.median(times))
+
+
+def paired_times(
+    ours: Callable[[], object], base: Callable[[], object], repeat: int
+) -> tuple[float, float]:
+    """Median wall times [s] of `repeat` calls each, alternating, so both see the same load."""
+    times: tuple[list[float], list[float]] = ([], [])
+    for _ in range(repeat):
+        for fn, out in ((ours, times[0]), (base, times[1])):
+            t0 = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - t0)
+    return float(np.median(times[0])), float(np.median(times[1]))
 
 
 def poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
@@ -95,44 +109,49 @@ def bench_ik_jacobian(design: Design, n: int, repeat: int, rng: np.random.Genera
     print(f"{'  (dense (n, 6, 36) Jacobian)':<34} {ours_dense * 1e3:>10.3f} ms")
 
 
+def plain_newton_fk(design: Design, q: Array, tol: float = 1e-13) -> tuple[Array, Array]:
+    """The baseline: batched Newton from home, one np.linalg.solve of (n, 6, 6) per step.
+
+    Every pose is stepped until the worst leg error is below tol (no active set, no chord
+    steps, no condition check): what a numpy user writes first.
+    """
+    p_home, R_home = home_pose(design)
+    target = design.leg_offsets + design.leg_scales * q
+    p = np.repeat(p_home[None], len(q), axis=0)
+    R = np.repeat(R_home[None], len(q), axis=0)
+    for _ in range(30):
+        err = target - leg_lengths(design, p, R)
+        if np.max(np.abs(err)) <= tol:
+            break
+        step = np.linalg.solve(inverse_jacobian(design, p, R), err[..., None])[..., 0]
+        p, R = p + step[:, :3], rotvec_to_matrix(step[:, 3:]) @ R
+    return p, R
+
+
 def bench_fk(design: Design, n: int, repeat: int, rng: np.random.Generator) -> None:
     p, R = poses(design, n, rng)
     q = inverse_kinematics(design, p, R)
-    ours = best_time(lambda: forward_kinematics(design, q).raise_on_failure(), repeat)
-    p_home, R_home = home_pose(design)
-    subset = min(n, 200)
-
-    def solve_one(k: int) -> None:
-        def fun(x: Array) -> Array:
-            P, Rk = p_home[None] + x[None, :3], rotvec_to_matrix(x[3:])[None] @ R_home[None]
-            out: Array = leg_lengths(design, P, Rk)[0] - q[k] - design.leg_offsets
-            return out
-
-        def jac(x: Array) -> Array:
-            P, Rk = p_home[None] + x[None, :3], rotvec_to_matrix(x[3:])[None] @ R_home[None]
-            out: Array = inverse_jacobian(design, P, Rk)[0]
-            return out
-
-        # The Jacobian is for base-axis increments, only approximate for the rotation
-        # vector; hybr updates it by Broyden steps anyway.
-        root(fun, np.zeros(6), jac=jac, method="hybr", options={"xtol": 1e-14})
-
-    def solve_subset() -> None:
-        for k in range(subset):
-            solve_one(k)
-
-    base_subset = best_time(solve_subset, 1)
-    base = base_subset * n / subset
+    ours, base = paired_times(
+        lambda: forward_kinematics(design, q).raise_on_failure(),
+        lambda: plain_newton_fk(design, q),
+        2 * repeat + 1,
+    )
+    ours_p = forward_kinematics(design, q).positions
+    diff = float(np.abs(ours_p - plain_newton_fk(design, q)[0]).max())
     rate = n / ours
     row(
         f"FK (Newton), {n} poses",
         ours,
         base,
-        f"scipy.optimize.root per pose, {subset} timed x{n // subset}",
-        ">= 1e5 poses/s",
-        "yes" if rate >= 1e5 else "NO",
+        f"plain batched numpy Newton (|dp| {diff:.1e} m)",
+        ">= 3e5 poses/s",
+        "yes" if rate >= 3e5 else "NO",
     )
-    print(f"{'  (our rate)':<34} {rate:>10.3g} poses/s")
+    # About 2.8 kflop per pose (four Newton steps of legs, J_x, a 6x6 solve, the update,
+    # and the condition check); at 1 Gflop/s, a conservative single-core rate:
+    limit = 1e9 / 2.8e3
+    print(f"{'  (our rate)':<34} {rate:>10.3g} poses/s, {rate / limit:.2f} of the flop limit")
+    print(f"{'  (flop limit: 2.8 kflop @ 1 Gflop/s)':<34} {limit:>10.3g} poses/s")
 
 
 def scipy_lm(fun: Callable[[Array], Array], jac: Callable[[Array], Array], x0: Array) -> Array:
@@ -145,10 +164,10 @@ def scipy_lm(fun: Callable[[Array], Array], jac: Callable[[Array], Array], x0: A
 def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator) -> None:
     truth = design.with_theta(design.to_theta(36) + rng.normal(0, 3e-4, 36))
     p, R = poses(design, n, rng)
-    m = Measurements(p, matrix_to_quat(R), inverse_kinematics(truth, p, R))
+    # The bench's default tracker noise (noise-free data would take one step fewer).
+    m = sample_measurements(p, R, inverse_kinematics(truth, p, R), PoseNoise(10e-6, 50e-6), rng)
     Rm = m.rotations
     result = identify_paper(design, m, 36)
-    ours = best_time(lambda: identify_paper(design, m, 36), repeat * 10)
 
     def fun(theta: Array) -> Array:
         return residuals(design.with_theta(theta), m.positions, Rm, m.encoders).ravel()
@@ -160,15 +179,15 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
     def scipy() -> Array:
         return scipy_lm(fun, jac, design.to_theta(36))
 
-    base = best_time(scipy, repeat * 2)
+    ours, base = paired_times(lambda: identify_paper(design, m, 36), scipy, repeat * 10)
     diff = np.abs(scipy() - result.theta).max()
     row(
-        f"identify 36 params, {n} poses",
+        f"paper method 36 params, {n} poses",
         ours,
         base,
-        f"least_squares lm, analytic jac (|dtheta| {diff:.1e} m)",
-        "<= 5 ms",
-        "yes" if ours <= 5e-3 else "NO",
+        f"stacked least_squares lm, analytic jac (|dtheta| {diff:.1e} m)",
+        "<= 1 ms (50 poses)",
+        "yes" if ours <= 1e-3 else "NO",
     )
 
 
@@ -208,8 +227,8 @@ def bench_gls(design: Design, n: int, repeat: int, rng: np.random.Generator) -> 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--poses", type=int, default=10_000, help="poses for IK and FK")
-    parser.add_argument("--id-poses", type=int, default=100, help="poses for identification")
-    parser.add_argument("--repeat", type=int, default=5, help="timed repetitions (best kept)")
+    parser.add_argument("--id-poses", type=int, default=50, help="poses for identification")
+    parser.add_argument("--repeat", type=int, default=5, help="timed repetitions (median kept)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -217,8 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     pin_blas_threads()
     blas = "set by the environment" if user_set_threads() else "1 (calib.threads)"
     print(f"calib benchmarks (seed {args.seed}, BLAS threads {blas});")
-    print("ratio = scipy time / our time")
-    print(f"{'problem':<34} {'ours':>13} {'scipy':>15} {'ratio':>9}  {'target':<22} met")
+    print("ratio = baseline time / our time")
+    print(f"{'problem':<34} {'ours':>13} {'baseline':>15} {'ratio':>9}  {'target':<22} met")
     bench_ik_jacobian(design, args.poses, args.repeat, rng)
     bench_fk(design, args.poses, args.repeat, rng)
     bench_identify(design, args.id_poses, args.repeat, rng)

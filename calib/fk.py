@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from calib import fk_newton as fkn
 from calib.errors import ConvergenceError, WorkspaceError
 from calib.geometry import N_LEGS, Design
-from calib.kinematics import cross3, inverse_jacobian, rotate_points, vector_norms
-from calib.rotations import rotvec_to_matrix
+from calib.kinematics import inverse_jacobian
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -149,189 +149,65 @@ def forward_kinematics(
     (all legs at mid-stroke), from which Newton converges for poses inside the workspace.
     A pose whose step is not finite (singular J_x) stops and is reported unconverged.
 
-    Cost: far from the solution a step is a batched LU solve; once a pose's leg error is
-    below `_INVERT_BELOW` of the leg length, its J_x is inverted once and the inverse is
-    reused for the remaining (chord) steps, which then contract by ~1e-5 per step, and
-    for the condition check at the solution (see `_condition_from_inverse`).
+    Cost: poses are iterated together, in chunks, in a poses-last layout
+    (calib.fk_newton: a Newton step is ~50 whole-batch operations, no LAPACK call per
+    pose), and a pose leaves the batch once converged. From the shared default start the
+    first step shares one J_x. Near the solution J_x is inverted once and the inverse
+    serves the remaining (chord) steps and the condition check (an upper bound within
+    ~1e-4 of the exact value, the exact value wherever the bound exceeds
+    SINGULAR_CONDITION, so `singular` is decided as by the exact condition number).
     """
     q_arr = np.atleast_2d(np.asarray(q, dtype=float))
     if q_arr.ndim != 2 or q_arr.shape[1] != N_LEGS:
         raise ValueError(f"q: expected shape (n, {N_LEGS}), got {q_arr.shape}")
     n = q_arr.shape[0]
-    target = design.leg_offsets[None, :] + design.leg_scales[None, :] * q_arr
+    target = design.leg_offsets[:, None] + design.leg_scales[:, None] * q_arr.T  # (6, n)
     shared_start = p0 is None and R0 is None
     if p0 is None or R0 is None:
         guess_p, guess_R = _home_or_guess(design)
-    p = np.array(np.broadcast_to(guess_p if p0 is None else p0, (n, 3)), dtype=float)
-    R = np.array(np.broadcast_to(guess_R if R0 is None else R0, (n, 3, 3)), dtype=float)
+    p_in = np.broadcast_to(np.asarray(guess_p if p0 is None else p0, dtype=float), (n, 3))
+    R_in = np.broadcast_to(np.asarray(guess_R if R0 is None else R0, dtype=float), (n, 3, 3))
+    # Legs in the pivot order of J_x at the first start: the Gaussian eliminations then
+    # rarely exchange rows (leg order changes neither leg errors nor condition numbers).
+    J_start = inverse_jacobian(design, p_in[:1], R_in[:1])[0] if n else np.eye(N_LEGS)
+    order = fkn.pivot_order(J_start)
+    A, b = fkn.joint_matrix(design.platform_joints[order]), design.base_joints[order]
+    # All poses start at one pose, so the first Newton step shares one J_x^-1.
+    X0 = _solve(J_start[order][None], np.eye(N_LEGS)[None])[0] if shared_start else None
+    scale = _rotation_scale(design)
+    p, R = np.empty((3, n)), np.empty((3, 3, n))
+    err_max, cond = np.empty(n), np.empty(n)
     iterations = np.zeros(n, dtype=np.int64)
-    a, b = design.platform_joints, design.base_joints
-    Ra = rotate_points(a, R)
-    legs = Ra - b
-    legs += p[:, None, :]
-    lengths = vector_norms(legs)
-    err = target - lengths
-    with np.errstate(invalid="ignore"):
-        err_max = np.max(np.abs(err), axis=1)
-        active = err_max > tol
-    invert_below = _INVERT_BELOW * float(np.mean(np.abs(target))) if n else 0.0
-    inverse = np.empty((n, N_LEGS, N_LEGS))  # J_x^-1 of the last inversion, where has_inverse
-    has_inverse = np.zeros(n, dtype=bool)
-    for it in range(max_iter):
-        idx = np.flatnonzero(active)
-        if idx.size == 0:
-            break
-        # While most poses are active, update all of them (a zero step leaves a finished
-        # pose bit-identical: exp(0) = I exactly) to save the gathers and scatters.
-        dense = 2 * idx.size > n
-        sel: slice | NDArray[np.intp] = slice(None) if dense else idx
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            if shared_start and it == 0:
-                # All poses start at one pose, so the first Newton step shares one J_x.
-                J0 = inverse_jacobian(design, p[:1], R[:1])
-                step = err[sel] @ _solve(J0, np.eye(N_LEGS)[None])[0].T
-            else:
-                step = _newton_or_chord_steps(
-                    idx, legs, lengths, Ra, err, err_max, invert_below, inverse, has_inverse
-                )
-                if dense and idx.size < n:
-                    full = np.zeros((n, N_LEGS))
-                    full[idx] = step
-                    step = full
-            p_s = p[sel] + step[:, :3]
-            R_s = rotvec_to_matrix(step[:, 3:]) @ R[sel]
-            Ra_s = rotate_points(a, R_s)
-            legs_s = Ra_s - b
-            legs_s += p_s[:, None, :]
-            lengths_s = vector_norms(legs_s)
-            err_s = target[sel] - lengths_s
-            err_max_s = np.max(np.abs(err_s), axis=1)
-        if dense:
-            p, R, Ra, legs, lengths, err = p_s, R_s, Ra_s, legs_s, lengths_s, err_s
-            err_max_s = err_max_s[idx]
-        else:
-            p[sel], R[sel], Ra[sel], legs[sel], lengths[sel] = p_s, R_s, Ra_s, legs_s, lengths_s
-            err[sel] = err_s
-        with np.errstate(invalid="ignore"):
-            # A chord step that did not contract well means the inverse is stale: refresh.
-            stale = err_max_s > _CHORD_CONTRACTION * err_max[idx]
-            has_inverse[idx[stale]] = False
-            err_max[idx] = err_max_s
-            iterations[idx] += 1
-            active[idx] = np.isfinite(err_max_s) & (err_max_s > tol)
+    # In chunks whose arrays stay in cache (a pose's state is ~1 KB).
+    for lo in range(0, n, _CHUNK):
+        c = slice(lo, min(lo + _CHUNK, n))
+        p[:, c], R[:, :, c], err_max[c], iterations[c], cond[c] = fkn.newton(
+            A,
+            b,
+            target[order, c],
+            p_in[c].T,
+            R_in[c].transpose(1, 2, 0),
+            X0,
+            tol,
+            max_iter,
+            scale,
+            SINGULAR_CONDITION,
+        )
     leg_error = np.nan_to_num(err_max, nan=np.inf)
     converged = leg_error <= tol
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        # J_x at the final poses from the leg vectors already at hand.
-        u = legs / lengths[..., None]
-        J = np.concatenate([u, cross3(Ra, u)], axis=-1)
-        cond = _condition_from_inverse(design, J, inverse, has_inverse)
     singular = cond > SINGULAR_CONDITION
-    return FKResult(p, R, converged, singular, iterations, leg_error)
+    positions = np.ascontiguousarray(p.T)
+    rotations = np.ascontiguousarray(R.transpose(2, 0, 1))
+    return FKResult(positions, rotations, converged, singular, iterations, leg_error)
 
 
-# Invert J_x (instead of solving) once the leg error is below this fraction of the leg
-# length: the next Newton step then lands ~(1e-4)^2 * cond from the solution, and the
-# inverse formed here is within ~1e-4 * cond of the final J_x^-1, so chord steps with it
-# contract by that factor and it bounds the final condition number tightly.
-_INVERT_BELOW = 1e-4
-# A chord step must shrink the leg error at least this much, else J_x is inverted afresh.
-_CHORD_CONTRACTION = 1e-2
-# The inverse bounds the final condition number when |X J - I|_1 is below this (the bound
-# is then within a factor (1 + eta) / (1 - eta) <= 1.23 of the exact value).
-_NEUMANN_LIMIT = 0.1
-
-
-def _newton_or_chord_steps(
-    idx: NDArray[np.intp],
-    legs: Array,
-    lengths: Array,
-    Ra: Array,
-    err: Array,
-    err_max: Array,
-    invert_below: float,
-    inverse: Array,
-    has_inverse: BoolArray,
-) -> Array:
-    """Pose steps (m, 6) for the active poses `idx` (m,); updates `inverse` in place.
-
-    Poses holding an inverse take a chord step with it; the others linearise afresh and
-    either solve (far from the solution) or invert J_x (near it) and keep the inverse.
-    """
-    step = np.empty((idx.size, N_LEGS))
-    chord = has_inverse[idx]
-    if chord.any():
-        ci = _subset(idx, chord)
-        step[chord] = _matvec(_rows(inverse, ci), _rows(err, ci))
-    fresh = ~chord
-    if fresh.any():
-        fi = _subset(idx, fresh)
-        u = _rows(legs, fi) / _rows(lengths, fi)[..., None]
-        J = np.concatenate([u, cross3(_rows(Ra, fi), u)], axis=-1)
-        near = _rows(err_max, fi) <= invert_below
-        fresh_step = np.empty((fi.size, N_LEGS))
-        if near.any():
-            ni = _subset(fi, near)
-            X = _inverse(J if near.all() else J[near])
-            inverse[ni] = X
-            has_inverse[ni] = np.all(np.isfinite(X), axis=(1, 2))
-            fresh_step[near] = _matvec(X, _rows(err, ni))
-        far = ~near
-        if far.any():
-            fresh_step[far] = _solve(J if far.all() else J[far], _rows(err, _subset(fi, far)))
-        step[fresh] = fresh_step
-    return step
-
-
-def _subset(idx: NDArray[np.intp], mask: BoolArray) -> NDArray[np.intp]:
-    return idx if mask.all() else idx[mask]
-
-
-def _rows(arr: Array, idx: NDArray[np.intp]) -> Array:
-    """arr[idx] for sorted distinct indices; no copy when they are all the rows."""
-    return arr if idx.size == arr.shape[0] else arr[idx]
-
-
-def _matvec(M: Array, v: Array) -> Array:
-    """Batched M @ v: (m, k, k), (m, k) -> (m, k)."""
-    out: Array = np.einsum("nij,nj->ni", M, v)
-    return out
+# Poses iterated together: ~1 MB of state, within a core's L2 cache.
+_CHUNK = 1024
 
 
 def _inverse(J: Array) -> Array:
     """Batched inverse (m, 6, 6); a singular or non-finite J gives NaN for its pose."""
     return _solve(J, np.broadcast_to(np.eye(N_LEGS), J.shape))
-
-
-def _condition_from_inverse(
-    design: Design, J: Array, inverse: Array, has_inverse: BoolArray
-) -> Array:
-    """Scaled 1-norm condition numbers (n,) of J (n, 6, 6), reusing approximate inverses.
-
-    For X close to J^-1, J^-1 = (I + E)^-1 X with E = X J - I, so |J^-1| <= |X| / (1 - |E|)
-    whenever |E| < 1: with `_NEUMANN_LIMIT` this is a rigorous upper bound within 23 % of
-    the exact value (in practice |E| ~ 1e-10). The other poses are inverted exactly.
-    """
-    s = _rotation_scale(design)
-    out: Array = np.full(J.shape[0], np.inf)
-    idx = np.flatnonzero(has_inverse)
-    exact = ~has_inverse
-    if idx.size:
-        Js = J[idx] if idx.size < J.shape[0] else J.copy()
-        Js[..., 3:] /= s
-        Xs = inverse[idx]
-        Xs[:, 3:, :] *= s  # (J D)^-1 = D^-1 J^-1, D = diag(1, 1, 1, 1/s, 1/s, 1/s)
-        E = Xs @ Js
-        E[:, np.arange(N_LEGS), np.arange(N_LEGS)] -= 1.0
-        eta = _norm_1(E)
-        good = eta < _NEUMANN_LIMIT
-        with np.errstate(invalid="ignore", divide="ignore"):
-            out[idx[good]] = (_norm_1(Js) * _norm_1(Xs))[good] / (1.0 - eta[good])
-        exact[idx[~good]] = True
-    rest = np.flatnonzero(exact)
-    if rest.size:
-        out[rest] = _condition(design, J[rest])
-    return out
 
 
 def _solve(J: Array, rhs: Array) -> Array:

@@ -9,11 +9,12 @@ from calib.errors import ConvergenceError, WorkspaceError
 from calib.fk import (
     DEFAULT_TOLERANCE,
     SINGULAR_CONDITION,
-    _condition_from_inverse,
+    _rotation_scale,
     condition_numbers,
     forward_kinematics,
     home_pose,
 )
+from calib.fk_newton import condition_from_inverse
 from calib.geometry import Design, default_design
 from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
 from calib.rotations import pose_error, rotvec_to_matrix
@@ -131,9 +132,9 @@ def test_condition_number_does_not_depend_on_size() -> None:
 def test_condition_from_a_nearby_inverse_is_a_tight_upper_bound() -> None:
     """FK reuses the inverse of its last inversion for the singularity check.
 
-    With E = X J - I, |J^-1|_1 <= |X|_1 / (1 - |E|_1), so the reused value is never below
-    the exact one and at most (1 + eta) / (1 - eta) <= 1.23 above it (eta < 0.1); a stale
-    inverse (eta >= 0.1) must fall back to the exact inverse.
+    X = JX^-1 for a nearby JX: with E = X J - I, |J^-1|_1 <= |X|_1 / (1 - |E|_1), and
+    |E|_1 <= |X|_1 |J - JX|_1 + round-off, so the reused value is never below the exact
+    one and close above it; a stale inverse (eta >= 0.1) gives NaN (computed exactly).
     """
     design = default_design()
     p, R = workspace_poses(design, 200, np.random.default_rng(14))
@@ -141,17 +142,19 @@ def test_condition_from_a_nearby_inverse_is_a_tight_upper_bound() -> None:
     exact = condition_numbers(design, p, R)
     rng = np.random.default_rng(15)
     # Inverses of Jacobians perturbed by 1e-6 (fresh-looking) and by 0.3 (stale).
-    near: Array = np.linalg.inv(J + 1e-6 * rng.normal(size=J.shape))
-    stale: Array = np.linalg.inv(J + 0.3 * rng.normal(size=J.shape))
-    has = np.ones(len(p), dtype=bool)
-    bound = _condition_from_inverse(design, J.copy(), near, has)
+    near_J = J + 1e-6 * rng.normal(size=J.shape)
+    stale_J = J + 0.3 * rng.normal(size=J.shape)
+
+    def soa(M: Array) -> Array:  # (n, 6, 6) -> (6, 6, n), the layout of calib.fk_newton
+        return np.ascontiguousarray(M.transpose(1, 2, 0))
+
+    s = _rotation_scale(design)
+    bound = condition_from_inverse(soa(J), soa(np.linalg.inv(near_J)), soa(near_J), s)
     assert np.all(bound >= exact * (1 - 1e-12))  # an upper bound, up to round-off
-    # eta ~ 1e-6 * |X| * 6: the bound is within 1e-4 of the exact value here.
+    # eta ~ 1e-6 * |X| * |dJ|: the bound is within 1e-4 of the exact value here.
     np.testing.assert_allclose(bound, exact, rtol=1e-4)
-    fallback = _condition_from_inverse(design, J.copy(), stale, has)
-    np.testing.assert_allclose(fallback, exact, rtol=1e-12)
-    none = _condition_from_inverse(design, J.copy(), near, np.zeros(len(p), dtype=bool))
-    np.testing.assert_allclose(none, exact, rtol=1e-12)
+    stale = condition_from_inverse(soa(J), soa(np.linalg.inv(stale_J)), soa(stale_J), s)
+    assert np.all(np.isnan(stale))
 
 
 def test_fk_singular_flags_match_the_exact_condition_at_the_solution() -> None:
