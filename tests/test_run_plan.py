@@ -207,9 +207,9 @@ def _write(path: Path, p: np.ndarray, R: np.ndarray, design: Any = None) -> Path
 @pytest.mark.parametrize(
     ("case", "message"),
     [
-        ("stroke", "data row 3: leg "),
-        ("design", "data row 1: q1 = "),
-        ("other_mode", "data row 2: not reachable from home"),
+        ("stroke", "line 4: leg "),
+        ("design", "line 2: q1 = "),
+        ("other_mode", "line 3: not reachable from home"),
         ("measurements", "is not a plan (measurements?)"),
         ("count", "says 99 poses"),
         ("trace", "plan.trace[1]: expected numbers restart, iteration, criterion"),

@@ -12,6 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bench.recording import read_rows
 from bench.sweep.executors import SerialExecutor
@@ -32,6 +33,7 @@ def mean_square_band(cov: np.ndarray, trials: int) -> float:
     return float(4 * np.sqrt(2 * np.trace(cov @ cov) / trials) / np.trace(cov))
 
 
+@pytest.mark.slow
 def test_efficient_estimator_attains_the_bound_at_every_level(tmp_path: Path) -> None:
     config = SweepConfig(
         sigma_positions=LEVELS, rotation_per_position=5.0, trials=TRIALS, poses=(60,)

@@ -35,6 +35,7 @@ CASES: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_gls_from_points_attains_the_gauge_fixed_point_bound(case: str, tmp_path: Path) -> None:
     config = SweepConfig(

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.executors import LocalExecutor
@@ -30,6 +31,7 @@ LEVELS = (1e-6, 1e-4)
 REAL: dict[str, Any] = {"model": 48, "frame": "tracker", "scale_sigma": 0.01, "offset_sigma": 1e-3}
 
 
+@pytest.mark.slow
 def test_gls_attains_the_gauge_fixed_bound_with_frames_and_scales(tmp_path: Path) -> None:
     config = SweepConfig(
         sigma_positions=LEVELS, trials=TRIALS, poses=(60,), simulator="analytic", **REAL

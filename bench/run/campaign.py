@@ -57,6 +57,7 @@ from calib.point_procedure import (
 from calib.procedure import identify_measurements, resolve_noise
 from calib.result import IdentificationResult
 from calib.rotations import matrix_to_quat, pose_error, quat_to_matrix
+from calib.textfile import csv_line
 
 AnyMeasurements = Measurements | PointMeasurements
 _SOURCE = "measurement metadata"
@@ -147,7 +148,7 @@ def write_inputs(
 def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:
     """The poses of a plan CSV (DESIGN.md "Pose plan CSV") and its sidecar, checked.
 
-    Refused, naming the file and data row (1-based): a row whose q columns are not the
+    Refused, naming the file and the row's line: a row whose q columns are not the
     nominal inverse kinematics of its pose (a plan for another nominal design), a command
     outside the stroke, a pose the nominal forward kinematics from home does not reach;
     a sidecar without the "plan" key (a measurement file), or whose pose count or trace
@@ -163,7 +164,7 @@ def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:
     off = np.abs(q - m.encoders)
     for j, i in np.argwhere(off > PLAN_Q_TOLERANCE)[:1]:
         raise InputError(
-            f"{path}: data row {j + 1}: q{i + 1} = {m.encoders[j, i]:.9g} m, but the nominal "
+            f"{path}: line {csv_line(j)}: q{i + 1} = {m.encoders[j, i]:.9g} m, but the nominal "
             f"inverse kinematics of the row's pose gives {q[j, i]:.9g} m: a plan made for "
             "another nominal design"
         )
@@ -172,13 +173,13 @@ def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:
         for j, i in np.argwhere((q < lo) | (q > hi))[:1]:
             limit = f"above stroke max {hi:g} m" if q[j, i] > hi else f"below stroke min {lo:g} m"
             raise WorkspaceError(
-                f"{path}: data row {j + 1}: leg {i + 1} command {q[j, i]:.6g} m {limit}"
+                f"{path}: line {csv_line(j)}: leg {i + 1} command {q[j, i]:.6g} m {limit}"
             )
     fk = forward_kinematics(nominal, q)
     miss = np.abs(pose_error(fk.positions, fk.rotations, p, R)).max(axis=1, initial=0.0)
     for j in np.flatnonzero(~fk.ok | ~(miss <= _REACH_TOLERANCE))[:1]:
         raise WorkspaceError(
-            f"{path}: data row {j + 1}: not reachable from home: the nominal forward "
+            f"{path}: line {csv_line(j)}: not reachable from home: the nominal forward "
             "kinematics of its commands does not return to the pose (singular or in "
             "another assembly mode)"
         )

@@ -306,7 +306,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     except CalibError as exc:
         if plan is None or plan.source == PLANNED_IN_RUN:
             raise
-        raise type(exc)(f"{plan.source} (pose k is data row k + 1): {exc}") from exc
+        raise type(exc)(f"{plan.source} (pose k is on line k + 2): {exc}") from exc
     measurements = measure(session, calibration, config, seeds)
     t1 = time.perf_counter()
     result = identify(nominal, measurements, config, platform.targets)
