@@ -55,7 +55,9 @@ def evaluate(A: Array, b: Array, p: Array, R: Array, target: Array) -> LegState:
     legs = Ra + p
     legs -= b[:, :, None]
     sq = legs * legs
-    lengths = np.sqrt(sq[:, 0] + sq[:, 1] + sq[:, 2])
+    lengths = sq[:, 0] + sq[:, 1]
+    lengths += sq[:, 2]
+    np.sqrt(lengths, out=lengths)
     return LegState(Ra, legs, lengths, target - lengths)
 
 
@@ -122,27 +124,42 @@ def solve_batched(M: Array) -> Array:
 
 
 def rotate(w: Array, R: Array) -> Array:
-    """exp([w]x) R (3, 3, m) for rotation vectors w (3, m) [rad], as calib.rotations."""
+    """exp([w]x) R (3, 3, m) for rotation vectors w (3, m) [rad] (Rodrigues' formula).
+
+    exp([w]x) = I + a K + b K^2 with a = sin(t)/t, b = (1 - cos t)/t^2 written as
+    2 (sin(t/2)/t)^2 (no cancellation at small t); t is floored at 1e-300, where sin(t)/t
+    is exactly 1, so t = 0 needs no branch.
+    """
     x, y, z = w
     xx, yy, zz = x * x, y * y, z * z
-    theta = np.sqrt(xx + yy + zz)
-    a = np.sinc(theta / np.pi)
-    half = np.sinc(theta / (2.0 * np.pi))
-    bb = 0.5 * half * half
+    t = np.sqrt(xx + yy + zz)
+    np.maximum(t, 1e-300, out=t)
+    a = np.sin(t)
+    a /= t
+    t *= 0.5
+    half = np.sin(t)
+    half /= t
+    bb = half
+    bb *= bb
+    bb *= 0.5
     E = np.empty((3, 3, w.shape[1]))
     bxy, bxz, byz = bb * x * y, bb * x * z, bb * y * z
     ax, ay, az = a * x, a * y, a * z
-    E[0, 0] = 1.0 - bb * (yy + zz)
-    E[1, 1] = 1.0 - bb * (xx + zz)
-    E[2, 2] = 1.0 - bb * (xx + yy)
-    E[0, 1], E[1, 0] = bxy - az, bxy + az
-    E[0, 2], E[2, 0] = bxz + ay, bxz - ay
-    E[1, 2], E[2, 1] = byz - ax, byz + ax
+    np.subtract(1.0, bb * (yy + zz), out=E[0, 0])
+    np.subtract(1.0, bb * (xx + zz), out=E[1, 1])
+    np.subtract(1.0, bb * (xx + yy), out=E[2, 2])
+    np.subtract(bxy, az, out=E[0, 1])
+    np.add(bxy, az, out=E[1, 0])
+    np.add(bxz, ay, out=E[0, 2])
+    np.subtract(bxz, ay, out=E[2, 0])
+    np.subtract(byz, ax, out=E[1, 2])
+    np.add(byz, ax, out=E[2, 1])
     out = np.empty_like(R)
+    tmp = np.empty_like(R[0])
     for c in range(3):
-        out[c] = E[c, 0] * R[0]
-        out[c] += E[c, 1] * R[1]
-        out[c] += E[c, 2] * R[2]
+        np.multiply(E[c, 0], R[0], out=out[c])
+        out[c] += np.multiply(E[c, 1], R[1], out=tmp)
+        out[c] += np.multiply(E[c, 2], R[2], out=tmp)
     return out
 
 
