@@ -6,7 +6,9 @@ sweep (bench.recording.sweep); bench.recording.common holds what both share. Eac
 recording carries a default layout built from what was logged (bench.recording.blueprint,
 static charts of bench.recording.chart); bench.recording.readback reads it back and says
 which views would be empty at first sight; bench.recording.accuracy computes the
-workspace accuracy map's predicted std.
+workspace accuracy map's predicted std. Per-pose content goes out as columns, one
+`send_columns` call per entity and batch (bench.recording.columns), holding the rows of
+the per-pose `rr.log` loop that bench.recording.rows keeps as their reference.
 
 Rerun stores geometry as float32 (about 1e-7 relative, so 0.1 um on a metre-scale scene),
 so micrometre-level figures are logged as Scalars (float64), never read off the geometry.

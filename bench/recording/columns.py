@@ -38,6 +38,13 @@ def duration_ns(seconds: Array) -> NDArray[Any]:
     return np.round(1e9 * np.asarray(seconds, dtype=float)).astype(np.int64).astype("m8[ns]")
 
 
+def platform_tops(p: Array, R: Array, platform_joints: Array) -> Array:
+    """The legs' top ends p + R a_i (n, 6, 3) [m] of poses p (n, 3), R (n, 3, 3) and the
+    platform joints a_i (6, 3): a matrix product (einsum took 2 us a pose)."""
+    out: Array = p[:, None, :] + np.matmul(R, platform_joints.T).transpose(0, 2, 1)
+    return out
+
+
 def pose_indexes(first_index: int, n: int, sim_times: Array | None) -> list[rr.TimeColumn]:
     """The time columns of poses first_index .. first_index + n - 1: the pose number and,
     if given, the simulated time (n,) [s] at which each settled."""
@@ -58,8 +65,13 @@ def strip_array(strips: Array) -> Any:
 
 
 def repeated_labels(labels: Sequence[str], n: int) -> Any:
-    """`labels` n times over as an Arrow string array (rerun would convert them one by one)."""
-    return pa.array(np.tile(np.asarray(labels, dtype=str), n), type=pa.utf8())
+    """`labels` n times over as an Arrow string array, from its buffers: rerun, or
+    pyarrow from a numpy array, converts the strings one by one (0.4 us each)."""
+    encoded = [label.encode() for label in labels]
+    lengths = np.tile([len(e) for e in encoded], n)
+    offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int32)
+    data = b"".join(encoded) * n
+    return pa.StringArray.from_buffers(len(encoded) * n, pa.py_buffer(offsets), pa.py_buffer(data))
 
 
 def _per_row(k: int, n: int, columns: Any) -> list[Any]:

@@ -12,8 +12,6 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.rotations import matrix_to_quat, wxyz_to_xyzw
-
 Array = NDArray[np.float64]
 
 APPLICATION_ID = "hexbench"
@@ -89,7 +87,42 @@ def config_text(config: dict[str, object]) -> str:
 
 
 def xyzw(R: ArrayLike) -> Array:
-    return wxyz_to_xyzw(matrix_to_quat(np.asarray(R, dtype=float)))
+    """Rotation matrices (..., 3, 3) as unit quaternions (..., 4) xyzw with w >= 0 (Rerun's
+    order), by Shepperd's method from the largest of the trace and the diagonal (no
+    cancellation). The matrices are rotations (the bench's), so scipy's general fit
+    (calib.rotations.matrix_to_quat: orthogonality checks, a determinant) is not needed:
+    at 1e5 poses it was a quarter of the logging time."""
+    M = np.asarray(R, dtype=float)
+    m = M.reshape(-1, 3, 3)
+    d = np.stack([m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]], axis=1)
+    trace = d.sum(axis=1)
+    pick = np.argmax(np.concatenate([trace[:, None], d], axis=1), axis=1)
+    q = np.empty((m.shape[0], 4))  # x y z w
+    # Each branch: 4 q_k^2 = 1 + 2 m_kk - trace (k = x, y, z) or 1 + trace (w), for the
+    # largest; the others from the off-diagonal sums and differences.
+    for branch in range(4):
+        rows = pick == branch
+        if not rows.any():
+            continue
+        r = m[rows]
+        if branch == 0:
+            s = 2.0 * np.sqrt(1.0 + trace[rows])
+            q[rows] = np.stack([(r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
+                                (r[:, 1, 0] - r[:, 0, 1]) / s, 0.25 * s], axis=1)  # fmt: skip
+            continue
+        i = branch - 1
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + 2.0 * r[:, i, i] - trace[rows])
+        part = np.empty((r.shape[0], 4))
+        part[:, i] = 0.25 * s
+        part[:, j] = (r[:, j, i] + r[:, i, j]) / s
+        part[:, k] = (r[:, k, i] + r[:, i, k]) / s
+        part[:, 3] = (r[:, k, j] - r[:, j, k]) / s
+        q[rows] = part
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q = np.where(q[:, 3:] < 0.0, -q, q)
+    out: Array = q.reshape(*M.shape[:-2], 4)
+    return out
 
 
 def closed(points: Array) -> Array:

@@ -80,7 +80,7 @@ class PlanRecorder(Recorder):
             rr.Points3D(
                 v,
                 colors=[RANDOM_COLOR],
-                radii=0.007,
+                radii=rr.Radius.ui_points(4.5),  # seen through the planned outlines
                 labels=[f"validation {j + 1} (random)" for j in range(v.shape[0])],
                 show_labels=False,
             ),

@@ -21,7 +21,13 @@ import rerun.blueprint as rrb
 from numpy.typing import ArrayLike, NDArray
 
 from bench.recording.blueprint import RunLayout, run_blueprint
-from bench.recording.columns import leg_columns, pose_indexes, reading_columns, transform_columns
+from bench.recording.columns import (
+    leg_columns,
+    platform_tops,
+    pose_indexes,
+    reading_columns,
+    transform_columns,
+)
 from bench.recording.common import (
     DESIGN_COLORS,
     ITERATION_TIMELINE,
@@ -194,7 +200,7 @@ class Recorder(TrackerContent):
         R_arr = np.asarray(R, dtype=float)
         n = p_arr.shape[0]
         times = None if sim_times is None else np.asarray(sim_times, dtype=float)
-        tops = p_arr[:, None, :] + np.einsum("njk,ik->nij", R_arr, design.platform_joints)
+        tops = platform_tops(p_arr, R_arr, design.platform_joints)
         if n == 0:
             return
         self._keep_displacements(first_index, inverse_kinematics(design, p_arr, R_arr))

@@ -19,6 +19,7 @@ from bench.recording.columns import (
     READING_AXIS_LENGTH,
     READING_COLOR,
     READING_RADIUS,
+    platform_tops,
 )
 from bench.recording.common import LEG_COLORS, xyzw
 from bench.recording.recorder import Recorder
@@ -45,7 +46,7 @@ def log_poses_by_row(
     R_arr = np.asarray(R, dtype=float)
     times = None if sim_times is None else np.asarray(sim_times, dtype=float)
     quats = xyzw(R_arr)
-    tops = p_arr[:, None, :] + np.einsum("njk,ik->nij", R_arr, design.platform_joints)
+    tops = platform_tops(p_arr, R_arr, design.platform_joints)
     m_quats = None if measured_R is None else xyzw(np.asarray(measured_R, dtype=float))
     m_p = None if measured_p is None else np.asarray(measured_p, dtype=float)
     for k in range(p_arr.shape[0]):
