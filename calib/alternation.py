@@ -22,7 +22,7 @@ from calib.identify import SolverOptions, check_distinct_poses, identify_chains
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.registration import register_frames
-from calib.result import IdentificationResult, IterationRecord
+from calib.result import IdentificationResult, IterationRecord, Status
 
 # Block coordinate descent converges linearly; a few hundred rounds reach round-off on
 # the designs tested (the rate is set by how strongly frames and joints correlate).
@@ -45,7 +45,7 @@ def identify_paper_tracker(
     estimate = Estimate(nominal, register_frames(nominal, measurements, noise).frames)
     theta = nominal.to_theta(model)
     trace: list[IterationRecord] = []
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     result: IdentificationResult | None = None
     assert estimate.frames is not None
@@ -63,7 +63,7 @@ def identify_paper_tracker(
             IterationRecord(k, result.residual_rms, change, float(np.sum(result.residuals**2)))
         )
         if opts.stop(change, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = change
     assert result is not None

@@ -21,14 +21,14 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import NoReturn, TextIO, cast
+from typing import NoReturn, TextIO
 
 import numpy as np
 
 from calib.cli_later import register_campaign, validate_campaign
 from calib.cli_outputs import check_outputs
 from calib.errors import CalibError, InputError
-from calib.geometry import MODELS, Model
+from calib.geometry import MODELS, as_model
 from calib.geometry_io import read_design, read_targets
 from calib.measurements import Measurements, metadata_path, read_csv
 from calib.methods import ASSUMED_NOISE, DEFAULT_METHOD, METHODS
@@ -189,7 +189,7 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
     source = str(args.measurements)
     noise_args = (args.noise_pos, args.noise_rot, args.noise_enc)
     estimate = args.noise == "estimate"
-    model = cast(Model, args.model)
+    model = as_model(args.model)
     if is_point_file(source):
         points = read_point_csv(source)
         targets = read_targets(args.nominal)

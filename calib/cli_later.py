@@ -27,6 +27,7 @@ from calib.point_procedure import resolve_point_noise
 from calib.point_register import evaluate_points, format_point_holdout, register_points
 from calib.procedure import resolve_noise
 from calib.registration import register_frames
+from calib.result import Status
 from calib.textfile import read_json
 
 CAMPAIGN_FIELDS = frozenset(
@@ -49,7 +50,7 @@ def register_campaign(args: argparse.Namespace, out: TextIO) -> None:
     )
     check_quaternion_order(design, measurements, source)
     reg = register_frames(design, measurements, noise.noise, source=source)
-    if reg.status != "converged":
+    if reg.status != Status.CONVERGED:
         raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
     # The geometry and its uncertainty carry over; the calibration campaign's own fit
     # figures do not describe this campaign and are left out.

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, cast, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -142,6 +142,14 @@ class Design:
             np.allclose(self.to_theta(48), other.to_theta(48), rtol=0.0, atol=atol)
             and self.stroke == other.stroke
         )
+
+
+def as_model(value: int) -> Model:
+    """`value` as the parameter-model type (36, 42 or 48), checked: no cast needed."""
+    for model in get_args(Model):
+        if value == model:
+            return cast(Model, model)
+    raise DesignError(f"model: expected 36, 42 or 48, got {value!r}")
 
 
 def check_model(model: int) -> None:

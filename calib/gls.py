@@ -32,7 +32,7 @@ from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.problem import N_FRAME, Linearisation, linearise, update_frames
 from calib.registration import FRAME_PARAMETER_NAMES, register_frames
-from calib.result import IdentificationResult, IterationRecord
+from calib.result import IdentificationResult, IterationRecord, Status
 from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
@@ -76,7 +76,7 @@ def gauss_newton(
     noise: PoseNoise,
     options: SolverOptions,
     weights: Array | None = None,
-) -> tuple[Estimate, str, tuple[IterationRecord, ...]]:
+) -> tuple[Estimate, Status, tuple[IterationRecord, ...]]:
     """Iterate weighted GLS steps from `start`; optional per-pose weights (n,) in [0, 1].
 
     `reference` is the nominal design whose gauge the frames-free steps keep (`start`
@@ -91,7 +91,7 @@ def gauss_newton(
     rows = None if weights is None else np.repeat(np.sqrt(weights), 6)
     design = start.design
     trace: list[IterationRecord] = []
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     lin = linearise(design, measurements, model, noise, frames)
     for it in range(1, options.max_iter + 1):
@@ -116,7 +116,7 @@ def gauss_newton(
             design, frames, step, lin, cost, measurements, model, noise, rows, options, it
         )
         if options.stop(step_norm, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = step_norm
     return Estimate(design, frames), status, tuple(trace)
@@ -201,7 +201,7 @@ def finish(
     model: Model,
     noise: PoseNoise,
     method: str,
-    status: str,
+    status: Status,
     trace: tuple[IterationRecord, ...],
     inliers: NDArray[np.intp] | None = None,
     outliers: tuple[int, ...] = (),
@@ -314,7 +314,7 @@ def solve(
     options: SolverOptions,
     frame: str,
     weights: Array | None = None,
-) -> tuple[Estimate, str, tuple[IterationRecord, ...]]:
+) -> tuple[Estimate, Status, tuple[IterationRecord, ...]]:
     """GLS from the nominal (frames registered first in the tracker frame), in the gauge."""
     start = start_estimate(nominal, measurements, noise, frame)
     estimate, status, trace = gauss_newton(

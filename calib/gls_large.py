@@ -38,7 +38,7 @@ from calib.problem import (
     update_frames,
 )
 from calib.registration import FRAME_PARAMETER_NAMES
-from calib.result import IdentificationResult, IterationRecord
+from calib.result import IdentificationResult, IterationRecord, Status
 from calib.small_cholesky import cholesky_inverse
 
 Array = NDArray[np.float64]
@@ -154,7 +154,7 @@ def identify_gls_large(
     U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
     names = parameter_names(model) + (FRAME_PARAMETER_NAMES if frames is not None else ())
     trace: list[IterationRecord] = []
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     N, g, cost, rss = normal_equations(design, frames, m, model, noise, U, chunk)
     check_normal_rank(N, names, "measurements (joint GLS)", U)
@@ -188,7 +188,7 @@ def identify_gls_large(
         design, frames = trial_design, trial_frames
         N, g, cost, rss = new
         if options.stop(norm, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = norm
     return _finish(
@@ -203,7 +203,7 @@ def _finish(
     m: Measurements,
     model: Model,
     noise: PoseNoise,
-    status: str,
+    status: Status,
     trace: tuple[IterationRecord, ...],
     U: Array | None,
     chunk: int,

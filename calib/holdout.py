@@ -29,6 +29,7 @@ from calib.noise import PoseNoise
 from calib.problem import base_poses
 from calib.procedure import check_consistent
 from calib.registration import register_frames
+from calib.result import Status
 from calib.rotations import pose_error
 from calib.textfile import csv_line
 
@@ -82,7 +83,7 @@ def evaluate(
     check_quaternion_order(design, measurements, source)
     if frame == "tracker":
         reg = register_frames(design, measurements, noise, source=source)
-        if reg.status != "converged":
+        if reg.status != Status.CONVERGED:
             raise ConvergenceError(
                 f"{source}: registering the frames to the geometry did not converge in "
                 f"{reg.iterations} steps; no validation"

@@ -17,6 +17,7 @@ identifies both jointly and reports honest gauge-fixed std).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +35,7 @@ from calib.geometry import (
 )
 from calib.identifiability import RANK_TOLERANCE, check_rank
 from calib.measurements import Measurements
-from calib.result import IdentificationResult, IterationRecord
+from calib.result import IdentificationResult, IterationRecord, Status
 
 Array = NDArray[np.float64]
 
@@ -251,23 +252,25 @@ def identify_chains(
             if s_all is None or not s_all[i, -1] >= RANK_TOLERANCE * s_all[i, 0]:
                 check_rank(J[i], chain_names(i, model), f"leg {i + 1}")
     trace: list[IterationRecord] = []
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     for it in range(1, opts.max_iter + 1):
         if it > 1:
             N = _normal_matrices(JT)
         step = _normal_steps(N, JT, r)
-        step_norm = float(np.sqrt(np.sum(step**2)))
-        if not np.isfinite(step_norm):
+        flat = step.ravel()
+        step_norm = math.sqrt(float(flat @ flat))
+        if not math.isfinite(step_norm):
             raise ConvergenceError(
                 f"identification diverged at iteration {it}: the parameter step is not finite"
             )
-        sum_sq = float(np.sum(r**2))
+        r_flat = r.ravel()
+        sum_sq = float(r_flat @ r_flat)
         trace.append(IterationRecord(it, float(np.sqrt(sum_sq / r.size)), step_norm, sum_sq))
         chains = chains + step
         r = system.linearise(chains)
         if opts.stop(step_norm, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = step_norm
     if not np.all(np.isfinite(r)):

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import StrEnum
 
 from calib.alternation import identify_paper_tracker
 from calib.geometry import Design, Model
@@ -20,15 +19,6 @@ from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.result import IdentificationResult
 from calib.robust import identify_robust
-
-
-class Status(StrEnum):
-    """How an iterative estimate ended (IdentificationResult.status, the result JSON's
-    "status"). A StrEnum: equal to the strings results and files carry."""
-
-    CONVERGED = "converged"
-    MAX_ITERATIONS = "max_iterations"
-
 
 Method = Callable[[Design, Measurements, Model, PoseNoise, str], IdentificationResult]
 

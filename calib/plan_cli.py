@@ -16,13 +16,13 @@ import argparse
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, TextIO, cast
+from typing import Any, TextIO
 
 import numpy as np
 
 from calib.atomic import check_output_path
 from calib.errors import InputError
-from calib.geometry import Design, Model
+from calib.geometry import Design, as_model
 from calib.geometry_io import read_design, read_targets
 from calib.measurements import metadata_path
 from calib.methods import ASSUMED_NOISE
@@ -99,7 +99,7 @@ def _options(
         box=PoseBox(translation, args.rotation),
         limits=CandidateLimits(args.stroke_margin, args.max_condition),
         noise=noise,
-        model=cast(Model, args.model),
+        model=as_model(args.model),
         frame=args.frame,
         tracker=args.tracker,
         criterion=args.criterion,

@@ -30,6 +30,7 @@ from calib.noise import PoseNoise
 from calib.plan_candidates import PoseSet
 from calib.point_measurements import is_point_file, read_point_csv
 from calib.registration import register_frames
+from calib.result import Status
 from calib.rotations import matrix_to_quat
 from calib.textfile import csv_line
 
@@ -119,7 +120,7 @@ def read_pose_set(
     if noise is None:
         raise InputError(f"{path}: registering tracker-frame poses needs a pose-tracker noise")
     reg = register_frames(design, m, noise, source=str(path))
-    if reg.status != "converged":
+    if reg.status != Status.CONVERGED:
         raise ConvergenceError(
             f"{path}: registration of the tracker frames did not converge in {reg.iterations} steps"
         )

@@ -46,7 +46,7 @@ from calib.point_problem import (
     point_linearise,
     update_point_estimate,
 )
-from calib.result import IdentificationResult, IterationRecord
+from calib.result import IdentificationResult, IterationRecord, Status
 from calib.textfile import csv_line
 from calib.whiten import inverse_from_whitened
 
@@ -152,7 +152,7 @@ def gauss_newton_points(
     options: SolverOptions,
     weights: Array | None = None,
     basis: Array | None = None,
-) -> tuple[PointEstimate, str, tuple[IterationRecord, ...], PointLinearisation]:
+) -> tuple[PointEstimate, Status, tuple[IterationRecord, ...], PointLinearisation]:
     """GLS steps in the gauge subspace, halved when a full step raises the cost.
 
     `weights` (n,) in [0, 1] down-weight poses (robust reweighting). `basis` (P, p)
@@ -167,7 +167,7 @@ def gauss_newton_points(
         estimate.design, estimate.targets, estimate.base_in_tracker, m, model, noise
     )
     trace: list[IterationRecord] = []
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     for it in range(1, options.max_iter + 1):
         A = lin.whitened_jacobian.reshape(-1, U.shape[0]) @ U
@@ -183,7 +183,7 @@ def gauss_newton_points(
         trace.append(IterationRecord(it, float(np.sqrt(np.mean(lin.residuals**2))), norm, cost))
         estimate, lin = _accept(estimate, lin, step, cost, m, model, noise, options, it, rows)
         if options.stop(norm, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = norm
     return estimate, status, tuple(trace), lin

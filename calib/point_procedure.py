@@ -21,18 +21,18 @@ from calib.errors import CalibError, ConvergenceError
 from calib.geometry import Design, Model, check_model, parameter_names
 from calib.guards import far_joint_warnings, stroke_warnings
 from calib.identifiability import check_determined
+from calib.methods import POINT_METHODS
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
 from calib.procedure import scale_by_variance_factor
-from calib.result import IdentificationResult
+from calib.result import IdentificationResult, Status
 from calib.textfile import csv_line
 from calib.variance import estimate_components
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sensors); encoders exact.
 ASSUMED_POINT_NOISE = PointNoise(sigma_point=10e-6, distance_coefficient=0.0, sigma_encoder=0.0)
-POINT_METHODS: tuple[str, ...] = ("gls", "gls-robust")
 _FALSE_ALARM = 0.01  # per data set, as calib.robust
 _LARGE_EVERYWHERE = 4.0
 _MAX_OUTLIER_FRACTION = 0.25
@@ -155,7 +155,7 @@ def identify_point_measurements(
 
 
 def _converged(result: IdentificationResult) -> IdentificationResult:
-    if result.status != "converged":
+    if result.status != Status.CONVERGED:
         last = result.trace[-1]
         raise ConvergenceError(
             f"point identification did not converge in {result.iterations} iterations "

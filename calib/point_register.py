@@ -24,6 +24,7 @@ from calib.identify import SolverOptions
 from calib.point_identify import check_start_fits, gauss_newton_points
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import N_TRACKER, PointEstimate, point_linearise
+from calib.result import Status
 from calib.textfile import csv_line
 
 Array = NDArray[np.float64]
@@ -75,7 +76,7 @@ def register_points(
     estimate, status, trace, lin = gauss_newton_points(
         design, start, m, model, noise, SolverOptions(), basis=basis
     )
-    if status != "converged" or estimate.base_in_tracker is None:
+    if status != Status.CONVERGED or estimate.base_in_tracker is None:
         raise ConvergenceError(f"{source}: registering the tracker did not converge")
     return PointRegistration(estimate.base_in_tracker, len(trace), lin.residuals)
 

@@ -34,7 +34,7 @@ from calib.noise import PoseNoise, noise_from_metadata
 from calib.noise_estimate import estimate_noise
 from calib.problem import N_FRAME, linearise
 from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
-from calib.result import IdentificationResult
+from calib.result import IdentificationResult, Status
 from calib.robust import RobustOptions, model_error_trends, standing_out_warning
 from calib.textfile import csv_line
 from calib.whiten import inverse_from_whitened
@@ -267,7 +267,7 @@ def evenly_spaced(m: Measurements, most: int) -> Measurements:
 
 
 def _converged(result: IdentificationResult, source: str) -> IdentificationResult:
-    if result.status != "converged":
+    if result.status != Status.CONVERGED:
         last = result.trace[-1]
         raise ConvergenceError(
             f"{source}: {result.method} identification did not converge in "

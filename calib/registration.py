@@ -32,6 +32,7 @@ from calib.identify import SolverOptions
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
 from calib.problem import N_FRAME, Linearisation, linearise, update_frames
+from calib.result import Status
 from calib.rotations import matrix_to_rotvec
 from calib.whiten import inverse_from_whitened
 
@@ -52,7 +53,7 @@ class Registration:
 
     Attributes:
         frames: base_in_tracker and marker_in_platform.
-        status: "converged" or "max_iterations".
+        status: how the iterations ended (calib.result.Status).
         iterations: Gauss-Newton steps.
         residual_rms: RMS leg residual at the solution [m].
         covariance: (12, 12) of the frame increments (calib.problem's parametrisation).
@@ -60,7 +61,7 @@ class Registration:
     """
 
     frames: Frames
-    status: str
+    status: Status
     iterations: int
     residual_rms: float
     covariance: Array
@@ -171,7 +172,7 @@ def register_frames(
     """
     opts = options or SolverOptions()
     frames = closed_form_frames(design, measurements, source) if start is None else start
-    status = "max_iterations"
+    status = Status.MAX_ITERATIONS
     previous = np.inf
     it = 0
     lin = linearise(design, measurements, 36, noise, frames)
@@ -186,7 +187,7 @@ def register_frames(
             raise ConvergenceError(f"{source}: registration diverged at iteration {it}")
         frames, lin = _halved(design, measurements, noise, frames, lin, step, float(w @ w), source)
         if opts.stop(norm, previous):
-            status = "converged"
+            status = Status.CONVERGED
             break
         previous = norm
     A = lin.whitened_jacobian[..., 36:].reshape(-1, N_FRAME)

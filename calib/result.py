@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.atomic import atomic_write_text
 from calib.frames import Frames
-from calib.geometry import Design, Model
+from calib.geometry import Design, as_model
 from calib.geometry_io import design_to_dict
 from calib.noise import PoseNoise
 
@@ -20,6 +21,14 @@ if TYPE_CHECKING:
     from calib.adequacy import Adequacy
 
 Array = NDArray[np.float64]
+
+
+class Status(StrEnum):
+    """How an iterative estimate ended (IdentificationResult.status, the result JSON's
+    "status"). A StrEnum: equal to the strings results and files carry."""
+
+    CONVERGED = "converged"
+    MAX_ITERATIONS = "max_iterations"
 
 
 @dataclass(frozen=True)
@@ -47,7 +56,7 @@ class IdentificationResult:
         design: the identified geometry.
         model: 36, 42 or 48 parameters.
         method: the estimator, as named by `--method` ("paper", "gls", "gls-robust").
-        status: "converged" or "max_iterations".
+        status: how the iterations ended (Status).
         iterations: Gauss-Newton steps taken.
         residual_rms: RMS of the final inverse-kinematic residuals [m].
         parameter_std: (model,) standard deviations of theta [SI], in theta order (of the
@@ -71,7 +80,7 @@ class IdentificationResult:
     design: Design
     model: int
     method: str
-    status: str
+    status: Status
     iterations: int
     residual_rms: float
     parameter_std: Array
@@ -92,7 +101,7 @@ class IdentificationResult:
     @property
     def theta(self) -> Array:
         """(model,) identified parameters."""
-        return self.design.to_theta(cast(Model, self.model))
+        return self.design.to_theta(as_model(self.model))
 
     def describe(self) -> str:
         """A one-line summary in report units: iterations, status, residual RMS, condition."""

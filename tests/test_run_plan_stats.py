@@ -26,7 +26,7 @@ the estimator's nonlinearity is ~1e-4 relative.
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,7 +36,7 @@ from bench.run.campaign import identify, measure
 from bench.run.config import PlannedPoses, RunConfig, derive_seeds
 from bench.run.experiment import RunResult, run_experiment
 from bench.sim.session import Session
-from calib.geometry import Model, default_design
+from calib.geometry import default_design
 from calib.noise import PoseNoise
 from calib.plan_candidates import PoseBox, PoseSet
 from calib.plan_exchange import ExchangeOptions
@@ -73,7 +73,7 @@ def _trials(run: RunResult) -> np.ndarray:
     session = Session(run.platform, ModelOptions(gravity=config.gravity))
     seeds = derive_seeds(config.seed)
     noise_seeds = np.random.default_rng(2026).integers(0, 2**32, TRIALS)
-    truth = run.truth.design.to_theta(cast(Model, config.model))
+    truth = run.truth.design.to_theta(config.calib_model)
     errors = []
     for s in noise_seeds:
         m = measure(session, run.calibration, config, {**seeds, "noise": int(s)})
@@ -88,7 +88,7 @@ def _covariance(run: RunResult, plan: PlannedPoses) -> np.ndarray:
     config = run.config
     assert run.prediction is not None and isinstance(run.prediction.noise, PoseNoise)
     space = information_space(
-        run.platform.nominal, run.prediction.noise, cast(Model, config.model), config.frame,
+        run.platform.nominal, run.prediction.noise, config.calib_model, config.frame,
         run.identification.frames,
     )  # fmt: skip
     B = information_blocks(space, PoseSet(plan.positions, quat_to_matrix(plan.quaternions)))

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,7 +30,7 @@ from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
-from calib.geometry import Model, check_model
+from calib.geometry import Model, as_model, check_model
 from calib.measurements import metadata_path
 from calib.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 
@@ -271,7 +271,7 @@ class RunConfig:
     @property
     def calib_model(self) -> Model:
         """`model` as the calib type (checked on construction)."""
-        return cast(Model, self.model)
+        return as_model(self.model)
 
     @property
     def hidden_errors(self) -> HiddenErrors:

@@ -11,7 +11,7 @@ import hashlib
 import json
 import math
 from dataclasses import asdict, dataclass, field
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
-from calib.geometry import Model, check_model, default_design
+from calib.geometry import Model, as_model, check_model, default_design
 from calib.geometry_io import design_to_dict
 from calib.methods import methods_for
 from calib.noise import PoseNoise
@@ -144,7 +144,7 @@ class SweepConfig:
     @property
     def calib_model(self) -> Model:
         """`model` as the calib type (validated on construction)."""
-        return cast(Model, self.model)
+        return as_model(self.model)
 
     def hidden_errors(self) -> HiddenErrors:
         """The error model of the hidden true designs."""

@@ -80,10 +80,10 @@ from calib.errors import CalibError
 from calib.fk import forward_kinematics
 from calib.geometry import default_design
 from calib.measurements import Measurements
-from calib.methods import METHODS, Status
+from calib.methods import METHODS
 from calib.point_identify import identify_points
 from calib.point_measurements import PointMeasurements
-from calib.result import IdentificationResult
+from calib.result import IdentificationResult, Status
 from calib.rotations import pose_error
 
 __all__ = [
