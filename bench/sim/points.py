@@ -17,8 +17,8 @@ from numpy.typing import NDArray
 
 from bench.sim.sensors import EncoderModel
 from bench.sim.settled import Settled
+from calib.checks import require_nonnegative
 from calib.point_measurements import PointMeasurements, PointNoise
-from mjcf.checks import require_nonnegative
 
 Array = NDArray[np.float64]
 

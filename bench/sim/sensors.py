@@ -8,10 +8,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.checks import require_nonnegative
 from calib.errors import InputError
 from calib.noise import PoseNoise
 from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
-from mjcf.checks import require_nonnegative
 
 Array = NDArray[np.float64]
 

@@ -56,6 +56,7 @@ from bench.sim.settled import (
     ramp_controls,
     ramp_steps,
 )
+from calib.checks import require_positive_int
 from calib.errors import ConvergenceError, InputError, WorkspaceError
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements
@@ -68,7 +69,6 @@ from mjcf.builder import (
     PLATFORM_QUAT_SLICE,
     build_model,
 )
-from mjcf.checks import require_positive_int
 from mjcf.options import ModelOptions
 from mjcf.physical import true_poses
 

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bench.sim.sensors import EncoderModel, TrackerModel
+from calib.checks import require_positive, require_positive_int
 from calib.errors import InputError, WorkspaceError
 from calib.geometry import N_LEGS
 from mjcf.builder import (
@@ -23,7 +24,6 @@ from mjcf.builder import (
     TRACKER_QUAT_SLICE,
     points_slice,
 )
-from mjcf.checks import require_positive, require_positive_int
 
 Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -7,12 +7,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.checks import require_nonnegative, require_positive_int
 from calib.errors import InputError, WorkspaceError
 from calib.fk import home_pose
 from calib.geometry import Design
 from calib.kinematics import inverse_kinematics
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
-from mjcf.checks import require_nonnegative, require_positive_int
 
 Array = NDArray[np.float64]
 

@@ -18,6 +18,7 @@ import numpy as np
 from bench.common.rules import check_hidden_errors, minimum_poses
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.workspace import Workspace
+from calib.checks import require_nonnegative, require_positive, require_positive_int
 from calib.errors import InputError
 from calib.frames import check_frame
 from calib.geometry import Model, as_model, check_model, default_design
@@ -25,7 +26,6 @@ from calib.geometry_io import design_to_dict
 from calib.methods import methods_for
 from calib.noise import PoseNoise
 from calib.point_measurements import PointNoise
-from mjcf.checks import require_nonnegative, require_positive, require_positive_int
 
 SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
 # What a sweep compares, in table order: the paper's method, then the efficient estimator.

@@ -1,4 +1,4 @@
-"""Field checks shared by the frozen configuration types of mjcf and bench.
+"""Field checks of the frozen configuration types of calib, mjcf and bench (one place).
 
 Each raises calib.errors.InputError naming `Owner.field`, the rule and the value.
 """
