@@ -200,9 +200,9 @@ class Recorder(TrackerContent):
         R_arr = np.asarray(R, dtype=float)
         n = p_arr.shape[0]
         times = None if sim_times is None else np.asarray(sim_times, dtype=float)
-        tops = platform_tops(p_arr, R_arr, design.platform_joints)
         if n == 0:
             return
+        tops = platform_tops(p_arr, R_arr, design.platform_joints)
         self._keep_displacements(first_index, inverse_kinematics(design, p_arr, R_arr))
         if self.layout.look_at is None:
             self.layout.look_at = p_arr.mean(axis=0)

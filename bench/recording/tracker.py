@@ -137,7 +137,9 @@ class TrackerContent(AnalysisContent):
             self._columns(entity, indexes, point_columns(y, colors, labels), n)
         self._log(
             f"{entity}_all",
-            rr.Points3D(y.reshape(-1, 3), colors=colors * n, radii=0.003),
+            rr.Points3D(
+                y.reshape(-1, 3), colors=np.tile(np.asarray(colors, np.uint8), (n, 1)), radii=0.003
+            ),
             static=True,
         )
         self._line_of_sight(f"{entity}_all", y)
