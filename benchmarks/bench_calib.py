@@ -40,6 +40,7 @@ from calib.kinematics import (
 from calib.noise import PoseNoise, sample_measurements
 from calib.rotations import rotvec_to_matrix
 from calib.threads import pin_blas_threads, user_set_threads
+from tests.test_identify_equivalence import previous_paper
 
 Array = NDArray[np.float64]
 
@@ -180,6 +181,13 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
         return scipy_lm(fun, jac, design.to_theta(36))
 
     ours, base = paired_times(lambda: identify_paper(design, m, 36), scipy, repeat * 10)
+    # The previous implementation (per-chain QR steps), kept by the equivalence test.
+    pos, enc = m.positions, m.encoders
+    _, before = paired_times(
+        lambda: identify_paper(design, m, 36),
+        lambda: previous_paper(design, pos, Rm, enc, 36),
+        repeat * 10,
+    )
     diff = np.abs(scipy() - result.theta).max()
     row(
         f"paper method 36 params, {n} poses",
@@ -188,6 +196,9 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
         f"stacked least_squares lm, analytic jac (|dtheta| {diff:.1e} m)",
         "<= 1 ms (50 poses)",
         "yes" if ours <= 1e-3 else "NO",
+    )
+    print(
+        f"{'  (previous implementation)':<34} {before * 1e3:>10.3f} ms  ratio {before / ours:.1f}x"
     )
 
 

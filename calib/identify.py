@@ -173,21 +173,21 @@ def _normal_steps(N: Array, JT: Array, r: Array) -> Array:
     return -step
 
 
-def _certainly_full_rank(N: Array) -> bool:
-    """True when every chain's J (J^T J = N, (6, k, k)) has s_min / s_max >= RANK_TOLERANCE.
+def _rank_bound(N: Array) -> Array | None:
+    """N^-1 (6, k, k) when every chain's J (J^T J = N) certainly has s_min / s_max >=
+    RANK_TOLERANCE, else None ("check exactly" by SVD, not "rank deficient").
 
     cond_2(J)^2 = cond_2(N) <= |N|_F |N^-1|_F; below 1e12 the inverse is accurate to 1e-4
     and the round-off of forming N (~n eps |J|^2) cannot close a gap of 1e-12, so J is
-    certainly far above the 1e-10 tolerance. False means "check exactly" (SVD), not
-    "rank deficient".
+    certainly far above the 1e-10 tolerance. The inverse also gives the first step.
     """
     with np.errstate(all="ignore"):
         try:
-            inverse = np.linalg.inv(N)
+            inverse: Array = np.asarray(np.linalg.inv(N), dtype=np.float64)
         except np.linalg.LinAlgError:
-            return False
+            return None
         bound = np.sqrt(np.sum(N**2, axis=(1, 2)) * np.sum(inverse**2, axis=(1, 2)))
-    return bool(np.all(bound <= 1e12))
+    return inverse if bool(np.all(bound <= 1e12)) else None
 
 
 # (rows, columns) into the (model, model) covariance of the six (k, k) chain blocks.
@@ -244,7 +244,8 @@ def identify_chains(
     r = system.linearise(chains)
     JT = system.JT
     N = _normal_matrices(JT)
-    if n < n_chain or not _certainly_full_rank(N):
+    N_inv = _rank_bound(N) if n >= n_chain else None
+    if N_inv is None:
         # The exact check: one batched SVD; the named check only for a chain that fails it.
         J = np.swapaxes(JT, 1, 2)
         s_all = np.linalg.svd(J, compute_uv=False) if n >= n_chain else None
@@ -256,8 +257,11 @@ def identify_chains(
     previous = np.inf
     for it in range(1, opts.max_iter + 1):
         if it > 1:
-            N = _normal_matrices(JT)
-        step = _normal_steps(N, JT, r)
+            step = _normal_steps(_normal_matrices(JT), JT, r)
+        elif N_inv is not None:
+            step = -(N_inv @ (JT @ r[..., None]))[..., 0]
+        else:
+            step = _normal_steps(N, JT, r)
         flat = step.ravel()
         step_norm = math.sqrt(float(flat @ flat))
         if not math.isfinite(step_norm):
