@@ -201,8 +201,8 @@ def forward_kinematics(
     return FKResult(positions, rotations, converged, singular, iterations, leg_error)
 
 
-# Poses iterated together: ~1 MB of state, within a core's L2 cache.
-_CHUNK = 1024
+# Poses iterated together: ~2 MB of state and temporaries, about a core's L2 cache.
+_CHUNK = 2048
 
 
 def _inverse(J: Array) -> Array:

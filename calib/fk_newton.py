@@ -263,12 +263,17 @@ def newton(
             idx = np.flatnonzero(active)
             if idx.size == 0:
                 break
-            every = idx.size == m
+            # While most poses are active, step all of them (finished ones by exactly
+            # zero, which leaves them bit-identical: exp(0) = I) to save the gathers.
+            every = 2 * idx.size > m
             part = state if every else state.take(idx)
             if X0 is not None and it == 0:
                 step = X0 @ part.err
             else:
-                step = _steps(idx, part, err_max, invert_below, X, JX, has_inverse)
+                work = np.arange(m) if every else idx
+                step = _steps(work, part, err_max, invert_below, X, JX, has_inverse)
+            if every and idx.size < m:
+                step[:, ~active] = 0.0
             p_s = (p if every else p[:, idx]) + step[:3]
             R_s = rotate(step[3:], R if every else R[:, :, idx])
             new = evaluate(A, b, p_s, R_s, target if every else target[:, idx])
@@ -278,6 +283,8 @@ def newton(
                 p[:, idx], R[:, :, idx] = p_s, R_s
                 state.put(idx, new)
             e_s = np.max(np.abs(new.err), axis=0)
+            if every and idx.size < m:
+                e_s = e_s[idx]
             # A chord step that did not contract well means the inverse is stale: refresh.
             has_inverse[idx[e_s > CHORD_CONTRACTION * err_max[idx]]] = False
             err_max[idx] = e_s
