@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError, InputError
 from calib.fk import forward_kinematics
-from calib.geometry import N_LEGS, Design
+from calib.geometry import N_LEGS, Design, Model, chain_size
 from calib.measurements import Measurements
 from calib.registration import HANDEYE_MISFIT_LIMIT, handeye_rotation
 from calib.rotations import quat_to_matrix
@@ -75,6 +75,29 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
         f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} m (by more "
         f"than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column q{leg + 1}: "
         f"{q[row, leg]:.6g} m (units, offset or columns?)",
+    )
+
+
+def duplicate_warnings(m: Measurements) -> tuple[str, ...]:
+    """One line when rows repeat exactly: they count as independent measurements."""
+    rows = np.concatenate([m.positions, m.quaternions, m.encoders], axis=1)
+    distinct = np.unique(rows, axis=0).shape[0]
+    if distinct == len(m):
+        return ()
+    return (
+        f"{len(m) - distinct} row(s) repeat another exactly; repeated rows count as "
+        "independent measurements and shrink the std (remove them if they are copies)",
+    )
+
+
+def exact_fit_warning(n_poses: int, model: Model) -> str:
+    """The warning for residuals without degrees of freedom (as few poses as unknowns)."""
+    k = chain_size(model)
+    return (
+        f"{n_poses} poses for {k} parameters per chain leave the residuals no degrees of "
+        "freedom: the fit is exact, nothing tests the model or the noise and the std rest "
+        f"on the noise figures alone; measure at least {k + 1} poses (bench experiments "
+        "require them)"
     )
 
 

@@ -24,7 +24,13 @@ from calib.gauge import allowed_directions
 from calib.geometry import Design, Model, chain_size, check_model, parameter_names
 from calib.gls import Estimate
 from calib.gls_large import LARGE, check_normal_rank, normal_equations
-from calib.guards import check_quaternion_order, far_joint_warnings, stroke_warnings
+from calib.guards import (
+    check_quaternion_order,
+    duplicate_warnings,
+    exact_fit_warning,
+    far_joint_warnings,
+    stroke_warnings,
+)
 from calib.identifiability import check_determined, check_rank
 from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
@@ -213,6 +219,8 @@ def identify_measurements(
         if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
             estimate = Estimate(result.design, result.frames)
             warnings.append(standing_out_warning(estimate, measurements, weights, model) or "")
+    if fit is None:
+        warnings.append(exact_fit_warning(len(measurements), model))
     if fit is not None and noise.estimate:
         notes.append(
             "the adequacy test is no test here: the noise was estimated from these "
@@ -304,18 +312,6 @@ def scale_by_variance_factor(result: IdentificationResult, factor: float) -> Ide
         if result.frame_covariance is None
         else result.frame_covariance * factor,
         target_std=None if result.target_std is None else result.target_std * root,
-    )
-
-
-def duplicate_warnings(m: Measurements) -> tuple[str, ...]:
-    """One line when rows repeat exactly: they count as independent measurements."""
-    rows = np.concatenate([m.positions, m.quaternions, m.encoders], axis=1)
-    distinct = np.unique(rows, axis=0).shape[0]
-    if distinct == len(m):
-        return ()
-    return (
-        f"{len(m) - distinct} row(s) repeat another exactly; repeated rows count as "
-        "independent measurements and shrink the std (remove them if they are copies)",
     )
 
 

@@ -199,7 +199,9 @@ def test_as_many_poses_as_parameters_writes_null_std_and_says_why(
     nominal, meas, out = files
     meas.write_text("\n".join(meas.read_text().splitlines()[:7]) + "\n")  # header + 6 poses
     code, _, stderr = run(args(nominal, meas, out, "--method", "paper"))
-    assert (code, stderr) == (0, "")
+    assert code == 0
+    assert stderr.startswith("warning: 6 poses for 6 parameters per chain leave the residuals no")
+    assert stderr.count("\n") == 1
     text = out.read_text()
     assert "NaN" not in text  # strict JSON: an unknown std is null, never a bare NaN
     result = json.loads(text)

@@ -97,3 +97,23 @@ def test_point_robust_finds_one_blunder() -> None:
     )
     assert bad.outliers == (6,)
     assert bad.adequacy is not None and bad.adequacy.passed
+
+
+@pytest.mark.parametrize(("model", "method"), [(36, "gls"), (42, "paper"), (48, "gls")])
+def test_as_few_poses_as_unknowns_is_an_exact_fit_and_says_so(model: int, method: str) -> None:
+    rng = np.random.default_rng(22)
+    nominal = default_design()
+    truth = perturbed(nominal, model, rng)  # type: ignore[arg-type]
+    # A fine tracker: with as few poses as unknowns the std must still pass the
+    # determinedness check (5 % of the radius) for the fit to go ahead.
+    noise = PoseNoise(1e-7, 5e-7, 1e-8)
+    k = {36: 6, 42: 7, 48: 8}[model]
+    for n, exact in ((k, True), (k + 1, False)):
+        m = _plain(campaign(truth, Frames.identity(), *poses(nominal, n, rng), noise, rng))
+        choice = resolve_noise(m, "m", 1e-7, 5e-7, 1e-8)
+        result = identify_measurements(nominal, m, model, method, choice, "m.csv")  # type: ignore[arg-type]
+        said = [w for w in result.warnings if "no degrees of freedom" in w]
+        assert (result.adequacy is None) == exact
+        assert len(said) == (1 if exact else 0), result.warnings
+        if exact:
+            assert said[0].startswith(f"{k} poses for {k} parameters per chain")
