@@ -178,7 +178,7 @@ def forward_kinematics(
     p, R = np.empty((3, n)), np.empty((3, 3, n))
     err_max, cond = np.empty(n), np.empty(n)
     iterations = np.zeros(n, dtype=np.int64)
-    # In chunks whose arrays stay in cache (a pose's state is ~1 KB).
+    # In chunks whose arrays stay in cache (`_CHUNK`).
     for lo in range(0, n, _CHUNK):
         c = slice(lo, min(lo + _CHUNK, n))
         p[:, c], R[:, :, c], err_max[c], iterations[c], cond[c] = fkn.newton(
