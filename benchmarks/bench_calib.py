@@ -181,7 +181,8 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
         return scipy_lm(fun, jac, design.to_theta(36))
 
     ours, base = paired_times(lambda: identify_paper(design, m, 36), scipy, repeat * 10)
-    # The previous implementation (per-chain QR steps), kept by the equivalence test.
+    # The previous implementation's iteration alone (per-chain QR steps, no checks, no
+    # result), kept by the equivalence test: what the fixed costs weigh beside it.
     pos, enc = m.positions, m.encoders
     _, before = paired_times(
         lambda: identify_paper(design, m, 36),
