@@ -198,9 +198,8 @@ def bench_identify(design: Design, n: int, repeat: int, rng: np.random.Generator
         "<= 1 ms (50 poses)",
         "yes" if ours <= 1e-3 else "NO",
     )
-    print(
-        f"{'  (previous implementation)':<34} {before * 1e3:>10.3f} ms  ratio {before / ours:.1f}x"
-    )
+    label = "  (previous QR iteration only)"
+    print(f"{label:<34} {before * 1e3:>10.3f} ms  ratio {before / ours:.1f}x")
 
 
 def bench_gls(design: Design, n: int, repeat: int, rng: np.random.Generator) -> None:
