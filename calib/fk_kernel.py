@@ -241,10 +241,11 @@ def load_tick() -> Callable[..., int]:
             _loaded.append(tick)
             _is_compiled.append(False)
         else:
-            jit: Any = numba.njit(cache=True, nogil=True)
+            njit: Any = numba.njit
+            # The helpers inlined into the one compiled tick (numba's IR inlining).
             for helper in (_inverse, _legs, _jacobian, _rotate):
-                globals()[helper.__name__] = jit(helper)
-            _loaded.append(jit(tick))
+                globals()[helper.__name__] = njit(cache=True, inline="always")(helper)
+            _loaded.append(njit(cache=True, nogil=True)(tick))
             _is_compiled.append(True)
     return _loaded[0]
 
