@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from calib.fk import forward_kinematics
+from calib.fk import forward_kinematics, home_pose
 from calib.fk_newton import solve_batched
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
+from calib.geometry import Design, default_design
+from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
+from calib.rotations import rotvec_to_matrix
+from tests.designs import DESIGNS
 from tests.test_fk import workspace_poses
+
+Array = np.ndarray
 
 
 def test_batched_elimination_equals_numpy_and_pivots() -> None:
@@ -49,3 +54,30 @@ def test_a_pose_does_not_depend_on_the_poses_solved_with_it() -> None:
         assert np.abs(alone.positions[0] - together.positions[k]).max() <= 1e-15
         assert np.abs(alone.rotations[0] - together.rotations[k]).max() <= 1e-15
         assert alone.iterations[0] == together.iterations[k]
+
+
+def plain_newton(design: Design, q: Array) -> tuple[Array, Array]:
+    """Reference: batched Newton from home with numpy's solve, run to round-off."""
+    p0, R0 = home_pose(design)
+    target = design.leg_offsets + design.leg_scales * q
+    p, R = np.repeat(p0[None], len(q), axis=0), np.repeat(R0[None], len(q), axis=0)
+    for _ in range(8):
+        err = target - leg_lengths(design, p, R)
+        step = np.linalg.solve(inverse_jacobian(design, p, R), err[..., None])[..., 0]
+        p, R = p + step[:, :3], rotvec_to_matrix(step[:, 3:]) @ R
+    return p, R
+
+
+@pytest.mark.parametrize("name", sorted(DESIGNS))
+def test_poses_agree_with_a_plain_newton_to_1e13_m(name: str) -> None:
+    design = DESIGNS[name]
+    p, R = workspace_poses(design, 3000, np.random.default_rng(22))
+    q = inverse_kinematics(design, p, R)
+    fk = forward_kinematics(design, q)
+    assert fk.ok.all()
+    p_ref, R_ref = plain_newton(design, q)
+    # Per metre of leg (the tolerance is on leg lengths); rotations per platform radius.
+    legs = max(1.0, float(np.mean(design.leg_offsets)))
+    radius = float(np.max(np.linalg.norm(design.platform_joints, axis=1)))
+    assert np.abs(fk.positions - p_ref).max() <= 1e-13 * legs
+    assert np.abs(fk.rotations - R_ref).max() * radius <= 1e-13 * legs
