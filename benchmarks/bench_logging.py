@@ -94,7 +94,7 @@ def main() -> int:
         "--baseline-max",
         type=int,
         default=100000,
-        help="largest size the per-pose loop is timed at (about 0.5 ms a pose)",
+        help="largest size the per-pose loop is timed at (1-4 ms a pose: minutes at 1e5)",
     )
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
@@ -106,6 +106,10 @@ def main() -> int:
     print(header + f"{'loop s':>10}{'us/pose':>9}{'loop/columns':>14}  target")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        # Warm-up: rerun converts some components through modules it imports on first use.
+        for calls in _cases(_poses(10)).values():
+            for call in calls:
+                _time(call, folder)
         for n in sizes:
             data = _poses(n)
             for kind, (columns, loop) in _cases(data).items():
