@@ -149,10 +149,11 @@ def bench_fk(design: Design, n: int, repeat: int, rng: np.random.Generator) -> N
         "yes" if rate >= 3e5 else "NO",
     )
     # About 2.8 kflop per pose (four Newton steps of legs, J_x, a 6x6 solve, the update,
-    # and the condition check); at 1 Gflop/s, a conservative single-core rate:
-    limit = 1e9 / 2.8e3
-    print(f"{'  (our rate)':<34} {rate:>10.3g} poses/s, {rate / limit:.2f} of the flop limit")
-    print(f"{'  (flop limit: 2.8 kflop @ 1 Gflop/s)':<34} {limit:>10.3g} poses/s")
+    # and the condition check): the rate as effective flop/s, against 1 Gflop/s (a
+    # conservative scalar rate); a core's AVX-512 FMA peak is up to 32 flop per cycle.
+    gflops = rate * 2.8e3 / 1e9
+    print(f"{'  (our rate)':<34} {rate:>10.3g} poses/s = {gflops:.2f} Gflop/s at 2.8 kflop/pose")
+    print(f"{'  (at 1 Gflop/s)':<34} {1e9 / 2.8e3:>10.3g} poses/s")
 
 
 def scipy_lm(fun: Callable[[Array], Array], jac: Callable[[Array], Array], x0: Array) -> Array:

@@ -163,13 +163,15 @@ def main() -> None:
         import_numba = min(fresh_process(TIMED.format("import numba"), {}) for _ in range(3))
         cold = fresh_process(TIMED.format(FIRST_TICK), empty)
         cached = min(fresh_process(TIMED.format(FIRST_TICK), empty) for _ in range(3))
-    flop_limit = 2.8e3 / 1e9  # [s] at 1 Gflop/s, a conservative single-core rate
+    # [s] at 1 Gflop/s, a conservative scalar rate (AVX-512 FMA: up to 32 flop per cycle):
+    # a tick is bound by call overhead and dependent 6x6 arithmetic, not by flops.
+    flop_limit = 2.8e3 / 1e9
     print(f"single-pose FK, {args.ticks} ticks, median of {args.repeat} passes")
 
     def line(name: str, value: float, extra: str = "") -> None:
         print(f"{name:<44} {value * 1e6:10.1f} us/call {extra}")
 
-    line("ours: numba kernel, warm start", ours, f"  {ours / flop_limit:.1f}x the flop limit")
+    line("ours: numba kernel, warm start", ours, f"  = {2.8e3 / ours / 1e9:.2f} Gflop/s effective")
     line(
         "baseline: numpy warm start (same algorithm)",
         numpy_warm,
@@ -178,7 +180,7 @@ def main() -> None:
     line(
         "baseline: batched FK, one pose per call", batched_one, f"  ratio {batched_one / ours:.1f}x"
     )
-    line("flop limit (2.8 kflop @ 1 Gflop/s)", flop_limit)
+    line("2.8 kflop at 1 Gflop/s (conservative scalar)", flop_limit)
     print(f"{'max |p_single - p_batched|':<44} {diff:10.2e} m (test bar 1e-13 m)")
     print(f"{'process: import numba':<44} {import_numba:10.3f} s")
     print(f"{'process: constructor, empty numba cache':<44} {cold:10.3f} s (compiles the kernel)")
