@@ -43,8 +43,8 @@ def _vectors(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
         raise DesignError(f"{name}: not an array of numbers ({exc})") from None
     if arr.shape != shape:
         raise DesignError(f"{name}: expected shape {shape}, got {arr.shape}")
-    bad = np.argwhere(~np.isfinite(arr))
-    if bad.size:
+    if not np.isfinite(arr).all():  # the index only on failure: designs are built per step
+        bad = np.argwhere(~np.isfinite(arr))
         raise DesignError(f"{name}: non-finite value at index {tuple(int(i) for i in bad[0])}")
     arr.setflags(write=False)
     return arr
@@ -52,8 +52,9 @@ def _vectors(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
 
 def _check_distinct(name: str, joints: Array) -> None:
     d = joints[:, None, :] - joints[None, :, :]
-    close = np.argwhere(np.triu(np.einsum("ijk,ijk->ij", d, d) < _MIN_JOINT_SEPARATION**2, 1))
-    if close.size:
+    near = np.einsum("ijk,ijk->ij", d, d) < _MIN_JOINT_SEPARATION**2
+    if np.count_nonzero(near) > N_LEGS:  # more than the diagonal
+        close = np.argwhere(np.triu(near, 1))
         i, j = (int(k) for k in close[0])  # the first pair in (i, j) order
         raise DesignError(f"{name}: joints of legs {i + 1} and {j + 1} coincide")
 
@@ -82,18 +83,19 @@ class Design:
         L0 = _vectors("leg_offsets", self.leg_offsets, (N_LEGS,))
         _check_distinct("base_joints", b)
         _check_distinct("platform_joints", a)
-        for i in range(N_LEGS):
-            if not L0[i] > 0:
-                raise DesignError(
-                    f"leg_offsets: leg {i + 1} has non-positive offset {float(L0[i])!r} m"
-                )
+        if not (L0 > 0).all():
+            i = int(np.argmin(L0 > 0))
+            raise DesignError(
+                f"leg_offsets: leg {i + 1} has non-positive offset {float(L0[i])!r} m"
+            )
         scales = _vectors("leg_scales", self.leg_scales, (N_LEGS,))
-        for i in range(N_LEGS):
-            if not _SCALE_RANGE[0] <= scales[i] <= _SCALE_RANGE[1]:
-                raise DesignError(
-                    f"leg_scales: leg {i + 1} has scale {float(scales[i])!r}, outside "
-                    f"{_SCALE_RANGE[0]}..{_SCALE_RANGE[1]} (a unit or sign mistake?)"
-                )
+        inside = (scales >= _SCALE_RANGE[0]) & (scales <= _SCALE_RANGE[1])
+        if not inside.all():
+            i = int(np.argmin(inside))
+            raise DesignError(
+                f"leg_scales: leg {i + 1} has scale {float(scales[i])!r}, outside "
+                f"{_SCALE_RANGE[0]}..{_SCALE_RANGE[1]} (a unit or sign mistake?)"
+            )
         stroke = self.stroke
         if stroke is not None:
             s = _vectors("stroke", stroke, (2,))

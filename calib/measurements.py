@@ -11,6 +11,7 @@ Metadata (seeds, tracker and encoder configuration) travels in a sidecar JSON fi
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import re
@@ -79,10 +80,13 @@ class Measurements:
     def __len__(self) -> int:
         return int(self.positions.shape[0])
 
-    @property
+    @functools.cached_property
     def rotations(self) -> Array:
-        """(n, 3, 3) rotation matrices of the measured orientations."""
-        return quat_to_matrix(self.quaternions)
+        """(n, 3, 3) rotation matrices of the measured orientations (computed once, read-only:
+        every estimator iteration reads them)."""
+        R = quat_to_matrix(self.quaternions)
+        R.setflags(write=False)
+        return R
 
     def subset(self, rows: ArrayLike) -> Measurements:
         """The measurements at the given row indices (or boolean mask)."""
