@@ -19,7 +19,10 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     must exist (a mistyped path is an error, not a new folder tree); the file gets the
     permissions of an ordinary new file (0666 less the umask), not mkstemp's 0600.
     """
-    final = Path(path)
+    # Through a symbolic link to its target: replacing the link would leave the target stale.
+    final = Path(path).resolve() if Path(path).is_symlink() else Path(path)
+    if final.exists() and not final.is_file():
+        raise InputError(f"{path}: exists and is not a regular file; cannot replace it")
     if not final.parent.is_dir():
         raise InputError(f"{final}: cannot write, folder {final.parent} does not exist")
     try:
@@ -41,9 +44,10 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
     """Raise InputError (one line) unless `path` can be written as a file; checked before
     any work so that a bad output never costs a computation or leaves a partial result.
 
-    Refused: an empty name, an existing directory, a missing or unwritable folder (tried
-    by creating and removing a file there: permission bits do not tell, e.g. for root or
-    in /proc).
+    Refused: an empty name, an existing directory or other non-regular file (a device such
+    as /dev/null, a pipe: the atomic rename would replace it), a missing or unwritable
+    folder (tried by creating and removing a file there: permission bits do not tell, e.g.
+    for root or in /proc). A symbolic link is written through to its target.
     """
     text = os.fspath(path)
     if not text.strip():
@@ -51,6 +55,11 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
     final = Path(text)
     if final.is_dir():
         raise InputError(f"{option} {text}: is a directory; give a file name inside it")
+    if final.exists() and not final.is_file():
+        raise InputError(
+            f"{option} {text}: exists and is not a regular file (a device or pipe); give a file"
+        )
+    final = final.resolve() if final.is_symlink() else final
     folder = final.parent
     if not folder.is_dir():
         raise InputError(f"{option} {text}: folder {folder} does not exist")

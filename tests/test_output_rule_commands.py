@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import stat
 from pathlib import Path
 
 import numpy as np
@@ -75,3 +77,18 @@ def test_a_folder_that_cannot_take_files_is_found_by_trying(tmp_path: Path) -> N
         check_output_path(PROC)
     assert check_output_path(tmp_path / "r.json") == tmp_path / "r.json"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_device_or_pipe_is_refused_and_a_link_written_through(folder: Path) -> None:
+    # A FIFO stands in for /dev/null: the atomic rename would replace either with a file.
+    fifo = folder / "pipe.json"
+    os.mkfifo(fifo)
+    out, err = io.StringIO(), io.StringIO()
+    code = main([*COMMANDS["identify"], "--out", str(fifo)], out, err)
+    assert code == 2 and "is not a regular file" in err.getvalue()
+    assert stat.S_ISFIFO(fifo.stat().st_mode)
+    target, link = folder / "target.json", folder / "link.json"
+    link.symlink_to(target)
+    code = main([*COMMANDS["identify"], "--out", str(link)], out, err)
+    assert code == 0
+    assert link.is_symlink() and json.loads(target.read_text())["model"] == 36
