@@ -136,17 +136,27 @@ def cramer_rao_bound(
 
 
 def ols_covariance(
-    design: Design, p: ArrayLike, R: ArrayLike, noise: PoseNoise, model: Model = 36
+    design: Design,
+    p: ArrayLike,
+    R: ArrayLike,
+    noise: PoseNoise,
+    model: Model = 36,
+    q: ArrayLike | None = None,
 ) -> Array:
     """True covariance (model, model) [m^2] of unweighted least squares (the paper's method).
 
     The per-chain problems together are one least-squares problem whose normal matrix is
     block diagonal, so their joint covariance is the sandwich
-    `(J^T J)^-1 (sum_j J_j^T C_j J_j) (J^T J)^-1`, cross-chain terms included.
+    `(J^T J)^-1 (sum_j J_j^T C_j J_j) (J^T J)^-1`, cross-chain terms included. q (n, 6) [m]:
+    the encoder readings at the poses, which model 48's leg-scale columns need (default:
+    the design's inverse kinematics there); encoder noise enters as `s_i e_q`.
     """
     check_model(model)
-    J = residual_jacobian(design, p, R, model)
-    C = residual_covariance(design, p, R, noise)
+    p_arr, R_arr = np.asarray(p, dtype=float), np.asarray(R, dtype=float)
+    q_arr = inverse_kinematics(design, p_arr, R_arr) if q is None else np.asarray(q, dtype=float)
+    J = residual_jacobian(design, p_arr, R_arr, model, q_arr)
+    C = residual_covariance(design, p_arr, R_arr, noise)
+    C += noise.sigma_encoder**2 * np.diag(design.leg_scales**2 - 1.0)[None]
     A = np.linalg.inv(np.einsum("nik,nil->kl", J, J))
     meat = np.einsum("nik,nij,njl->kl", J, C, J)
     out: Array = A @ meat @ A

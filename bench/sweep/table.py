@@ -74,7 +74,7 @@ def aggregate(
                     cramer_rao_bound(truth.design, p, R, noise, model, truth.frames, nominal)
                 )
                 if not tracker:
-                    ols.append(ols_covariance(truth.design, p, R, noise, model))
+                    ols.append(ols_covariance(truth.design, p, R, noise, model, s.encoders))
             keys = [
                 (n_index, level, d, t) for d in range(config.draws) for t in range(config.trials)
             ]
