@@ -88,6 +88,12 @@ class Measurements:
         R.setflags(write=False)
         return R
 
+    def evenly_spaced(self, most: int) -> Measurements:
+        """These measurements, or `most` of their rows evenly spread over the file."""
+        if len(self) <= most:
+            return self
+        return self.subset(np.linspace(0, len(self) - 1, most).round().astype(np.intp))
+
     def subset(self, rows: ArrayLike) -> Measurements:
         """The measurements at the given row indices (or boolean mask)."""
         idx = np.asarray(rows)

@@ -190,7 +190,7 @@ def identify_measurements(
     check_distinct_poses(measurements, chain_size(model))
     # The guards and the closed-form start judge the data as a whole: an evenly spread
     # sample of a large set says the same at a fraction of the cost.
-    sample = evenly_spaced(measurements, GUARD_SAMPLE)
+    sample = measurements.evenly_spaced(GUARD_SAMPLE)
     check_quaternion_order(nominal, sample, source)
     frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
     check_consistent(nominal, measurements, source, frames)
@@ -199,13 +199,13 @@ def identify_measurements(
         found = estimate_noise(nominal, measurements, model, frame)
         weights, notes = found.noise, [found.describe()]
     check_poses_determine(nominal, measurements, model, weights, source, frames)
-    result = _converged(METHODS[method](nominal, measurements, model, weights, frame), source)
+    result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
     if noise.estimate and result.outliers:
         # The outliers inflated the estimate: estimate again on the poses kept.
         kept = measurements.subset(np.setdiff1d(np.arange(len(measurements)), result.outliers))
         found = estimate_noise(nominal, kept, model, frame)
         weights, notes = found.noise, [found.describe() + " (on the poses kept)"]
-        result = _converged(METHODS[method](nominal, measurements, model, weights, frame), source)
+        result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
     if result.adequacy is None:  # the paper's method: the test at its own solution
         result = dataclasses.replace(
             result, adequacy=_adequacy_at(result, measurements, model, weights)
@@ -248,7 +248,7 @@ def identify_measurements(
     if not any("model error suspected" in w for w in warnings):
         trends = model_error_trends(
             Estimate(result.design, result.frames),
-            evenly_spaced(_inliers(measurements, result), TREND_SAMPLE), weights, model,
+            _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
             RobustOptions().trend_alpha,
         )  # fmt: skip
         if trends:
@@ -267,22 +267,37 @@ GUARD_SAMPLE = 2000
 TREND_SAMPLE = 20000
 
 
-def evenly_spaced(m: Measurements, most: int) -> Measurements:
-    """m itself, or `most` of its rows evenly spread over the file."""
-    if len(m) <= most:
-        return m
-    return m.subset(np.linspace(0, len(m) - 1, most).round().astype(np.intp))
-
-
-def _converged(result: IdentificationResult, source: str) -> IdentificationResult:
-    if result.status != Status.CONVERGED:
-        last = result.trace[-1]
-        raise ConvergenceError(
-            f"{source}: {result.method} identification did not converge in "
-            f"{result.iterations} iterations (last step {last.step_norm:.3g}, condition "
-            f"number {result.condition_number:.3g}); no result written"
+def _identified(
+    nominal: Design,
+    m: Measurements,
+    model: Model,
+    method: str,
+    noise: PoseNoise,
+    frame: str,
+    frames: Frames | None,
+    source: str,
+) -> IdentificationResult:
+    """METHODS[method]'s result, or ConvergenceError naming the file and, when one pose
+    stands out at the nominal design (a blunder usually is why), its line."""
+    try:
+        result = METHODS[method](nominal, m, model, noise, frame)
+        if result.status == Status.CONVERGED:
+            return result
+        why = (
+            f"{result.method} identification did not converge in {result.iterations} "
+            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+            f"{result.condition_number:.3g})"
         )
-    return result
+    except ConvergenceError as exc:
+        why = str(exc).removeprefix(f"{source}: ").removesuffix("; no result written")
+    hint = (
+        standing_out_warning(Estimate(nominal, frames), m, noise, model)
+        if len(m) <= TREND_SAMPLE
+        else None
+    )
+    raise ConvergenceError(
+        f"{source}: {why}; no result written" + (f"; at the nominal design {hint}" if hint else "")
+    ) from None
 
 
 def _inliers(m: Measurements, result: IdentificationResult) -> Measurements:
@@ -379,15 +394,3 @@ def check_poses_determine(
     check_rank(W @ U, names + FRAME_PARAMETER_NAMES, source, U)
     cov = (U @ inverse_from_whitened(W @ U) @ U.T)[:model, :model]
     check_determined(cov, names, radius, source)
-
-
-def frame_error(frames: Frames, reference: Frames) -> dict[str, float]:
-    """Position [m] and rotation [rad] differences of both frames (for reports and tests)."""
-    out: dict[str, float] = {}
-    for name in ("base_in_tracker", "marker_in_platform"):
-        a, b = getattr(frames, name), getattr(reference, name)
-        dR = a.rotation @ b.rotation.T
-        angle = float(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
-        out[f"{name}_position"] = float(np.linalg.norm(a.position - b.position))
-        out[f"{name}_rotation"] = angle
-    return out

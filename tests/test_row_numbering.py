@@ -82,3 +82,12 @@ def test_a_bad_cell_in_the_same_row_names_the_same_line(tmp_path: Path, cell: st
     assert code == 2
     assert err.startswith(f"error: {csv}: line {BLUNDER_ROW + 2}, column q1: ")
     assert err.count("\n") == 1
+
+
+def test_a_fit_that_fails_on_a_blunder_names_its_line(tmp_path: Path) -> None:
+    nominal, csv = _write(tmp_path, 0.09)  # 9 cm on one encoder: the fit runs away
+    code, out, err = _identify(nominal, csv, "--model", "42")
+    assert code != 0 and out == ""
+    assert err.startswith(f"error: {csv}: ") and err.count("\n") == 1
+    assert f"the largest pose residual is at line {BLUNDER_ROW + 2}," in err
+    assert "no result written" in err and not csv.with_name("r.json").exists()
