@@ -232,7 +232,8 @@ def run_cli(
     stdout: TextIO | None,
     stderr: TextIO | None,
 ) -> int:
-    """Parse, handle, and turn a CalibError into one `error: ...` line and exit code 2.
+    """Parse, handle, and turn a CalibError into one `error: ...` line and exit code 2,
+    Ctrl-C into one `interrupted` line and 130 (outputs are atomic: none is half written).
 
     Shared by the project's command lines (calib, bench); streams default to sys's.
     """
@@ -248,6 +249,9 @@ def run_cli(
     except CalibError as exc:
         err.write(f"error: {' '.join(str(exc).split())}\n")
         return 2
+    except KeyboardInterrupt:
+        err.write("interrupted: no output of this command was written or left half-written\n")
+        return 130
 
 
 def _handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from calib.atomic import check_output_path
-from calib.cli import main
+from calib.cli import _build_parser, main, run_cli
 from calib.errors import InputError
 from calib.frames import Frames
 from calib.geometry import default_design
@@ -92,3 +92,14 @@ def test_a_device_or_pipe_is_refused_and_a_link_written_through(folder: Path) ->
     code = main([*COMMANDS["identify"], "--out", str(link)], out, err)
     assert code == 0
     assert link.is_symlink() and json.loads(target.read_text())["model"] == 36
+
+
+def test_ctrl_c_is_one_line_and_exit_130() -> None:
+    def interrupted(args: object, out: object, err: object) -> int:
+        raise KeyboardInterrupt
+
+    out, err = io.StringIO(), io.StringIO()
+    code = run_cli(_build_parser, interrupted, ["identify", "--nominal", "n", "--measurements",
+                                               "m", "--out", "o"], out, err)  # fmt: skip
+    assert code == 130 and out.getvalue() == ""
+    assert err.getvalue().startswith("interrupted: ") and err.getvalue().count("\n") == 1
