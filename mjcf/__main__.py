@@ -16,26 +16,29 @@ from calib.errors import CalibError, InputError
 from calib.geometry import default_design
 from calib.geometry_io import read_design
 from calib.threads import pin_blas_threads
-from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export
+from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export_texts, write_texts
 from mjcf.options import MIN_TIMESTEP, ModelOptions, check_timestep, max_timestep
 
 
 def _export(args: argparse.Namespace) -> list[Path]:
-    # Options and paths first: a bad one costs no design read and writes nothing.
+    # Options and paths first (both files): a bad one costs no design read or build and
+    # writes nothing; the errors name --out.
     check_timestep("--timestep", args.timestep)
     out = check_output_folder(args.out, "--out")
+    options = ModelOptions(args.gravity, args.timestep)
     if args.design is None:
-        return export(out, default_design(), ModelOptions(args.gravity, args.timestep))
+        return write_texts(out, export_texts(default_design(), options), "--out")
     source = Path(args.design)
     for name in (MODEL_FILE, SCENE_FILE):
         if source.exists() and (out / name).exists() and source.samefile(out / name):
             raise InputError(f"--out {args.out}: would overwrite the design {source}")
     design = read_design(source)
     try:
-        return export(out, design, ModelOptions(args.gravity, args.timestep))
+        texts = export_texts(design, options)
     except CalibError as exc:
         # The design was read fine but cannot be built: say which file the fields are in.
         raise type(exc)(f"{source}: {exc}") from None
+    return write_texts(out, texts, "--out")
 
 
 def main(argv: list[str] | None = None) -> int:

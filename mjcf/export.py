@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
 
-from calib.atomic import atomic_path
+from calib.atomic import check_output_path
 from calib.errors import InputError
 from calib.geometry import Design
 from mjcf.builder import build_spec, servo_gains
@@ -25,7 +28,16 @@ from mjcf.style import tidy
 
 SCENE_FILE = "scene.xml"
 
-__all__ = ["MODEL_FILE", "SCENE_FILE", "check_output_folder", "export", "model_xml", "scene_xml"]
+__all__ = [
+    "MODEL_FILE",
+    "SCENE_FILE",
+    "check_output_folder",
+    "export",
+    "export_texts",
+    "model_xml",
+    "scene_xml",
+    "write_texts",
+]
 
 
 def _comments(design: Design, options: ModelOptions) -> dict[str, str]:
@@ -106,42 +118,138 @@ def scene_xml(design: Design) -> str:
 
 
 def check_output_folder(out_dir: str | os.PathLike[str], option: str = "--out") -> Path:
-    """The output folder, or a one-line InputError: empty, an existing file, or under one."""
+    """The output folder, checked before any work, or a one-line InputError naming `option`.
+
+    Refused: an empty name, an existing file or a path under one, a missing folder that
+    cannot be created (tried by creating and removing a folder in its nearest existing
+    parent: permission bits say nothing of /proc or of root), and hexapod.xml or
+    scene.xml inside it that cannot be replaced (calib.atomic.check_output_path: a
+    folder, a device, an unwritable file or folder). Nothing is left behind.
+    """
     text = os.fspath(out_dir)
     if not text.strip():
         raise InputError(f"{option}: empty path; give a folder for {MODEL_FILE} and {SCENE_FILE}")
     out = Path(text)
     if out.exists() and not out.is_dir():
         raise InputError(f"{option} {text}: is a file, not a folder")
-    for parent in out.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise InputError(f"{option} {text}: {parent} is a file, not a folder")
-            break
+    if out.is_dir():
+        for name in (MODEL_FILE, SCENE_FILE):
+            path = out / name
+            if path.is_dir():
+                raise InputError(
+                    f"{option} {text}: {path} is a folder; remove it or give another folder"
+                )
+            check_output_path(path, option)
+        return out
+    parent = next(p for p in out.parents if p.exists())  # "." or "/" at the latest
+    if not parent.is_dir():
+        raise InputError(f"{option} {text}: {parent} is a file, not a folder")
+    try:
+        probe = tempfile.mkdtemp(prefix=".mjcf-export.", dir=parent)
+    except OSError as exc:
+        raise InputError(
+            f"{option} {text}: cannot create the folder in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.rmdir(probe)
     return out
 
 
-def export(out_dir: str | Path, design: Design, options: ModelOptions | None = None) -> list[Path]:
-    """Write hexapod.xml and scene.xml into `out_dir` (created if missing); return their paths.
+def export_texts(design: Design, options: ModelOptions | None = None) -> dict[str, str]:
+    """The two files' texts by name (the design checked by building it); writes nothing."""
+    return {MODEL_FILE: model_xml(design, options), SCENE_FILE: scene_xml(design)}
 
-    Both texts are built (and the design checked) before anything is written, and both
-    files are complete in temporary files before either is renamed into place, so a bad
-    design or a failed write leaves neither file (and no new folder).
+
+def write_texts(out_dir: str | Path, texts: dict[str, str], option: str = "out_dir") -> list[Path]:
+    """Write texts (name -> text) into `out_dir` (created if missing), all or none.
+
+    The paths are checked first (check_output_folder); every file is complete in a
+    temporary file before the first is renamed into place, and should a rename still
+    fail, the files already renamed are put back as they were (a file that did not exist
+    is removed) and the folders made here are removed. Errors name `option`.
     """
-    out = check_output_folder(out_dir, "out_dir")
-    texts = {out / MODEL_FILE: model_xml(design, options), out / SCENE_FILE: scene_xml(design)}
+    out = check_output_folder(out_dir, option)
     missing = [folder for folder in (out, *out.parents) if not folder.exists()]
+    paths = [out / name for name in texts]
     try:
         out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
         with contextlib.ExitStack() as stack:
-            for path, text in texts.items():
-                tmp = stack.enter_context(atomic_path(path))
+            temporaries = []
+            for path, text in zip(paths, texts.values(), strict=True):
+                tmp = stack.enter_context(_temporary(path))
                 tmp.write_text(text, encoding="utf-8")
+                temporaries.append(tmp)
+            _replace_all(paths, temporaries)
     except (OSError, InputError) as exc:
         for folder in missing:  # innermost first; only the empty folders made here
             with contextlib.suppress(OSError):
                 folder.rmdir()
         if isinstance(exc, InputError):
             raise
-        raise InputError(f"{out}: cannot write ({exc.strerror or exc})") from None
-    return list(texts)
+        raise InputError(f"{option} {out}: cannot write ({exc.strerror or exc})") from None
+    return paths
+
+
+@contextlib.contextmanager
+def _temporary(path: Path) -> Iterator[Path]:
+    """A new empty temporary file beside `path`, removed on exit unless renamed away."""
+    fd, name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(name)
+    try:
+        yield tmp
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _replace_all(paths: list[Path], temporaries: list[Path]) -> None:
+    """Rename each temporary onto its path; on a failure undo the renames already made.
+
+    Each existing file is first kept under a hard link beside it (removed at the end), so
+    that undoing puts the old contents back.
+    """
+    backups: dict[Path, Path | None] = {}
+    done: list[Path] = []
+    try:
+        for path, tmp in zip(paths, temporaries, strict=True):
+            backup = None
+            if path.is_file():
+                backup = path.with_name(f".{path.name}.{os.getpid()}.bak")
+                backup.unlink(missing_ok=True)
+                try:
+                    os.link(path, backup)
+                except OSError:  # a file system without hard links
+                    shutil.copy2(path, backup)
+            backups[path] = backup
+            os.chmod(tmp, 0o666 & ~_umask())
+            os.replace(tmp, path)
+            done.append(path)
+    except BaseException:
+        for path in done:
+            old = backups[path]
+            with contextlib.suppress(OSError):
+                if old is None:
+                    path.unlink()
+                else:
+                    os.replace(old, path)
+        raise
+    finally:
+        for backup in backups.values():
+            if backup is not None:
+                backup.unlink(missing_ok=True)
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def export(out_dir: str | Path, design: Design, options: ModelOptions | None = None) -> list[Path]:
+    """Write hexapod.xml and scene.xml into `out_dir` (created if missing); return their paths.
+
+    The paths are checked and both texts built (the design checked) before anything is
+    written, and the files are written both or neither (write_texts), so a bad path or
+    design or a failed write leaves neither file (and no new folder).
+    """
+    check_output_folder(out_dir, "out_dir")
+    return write_texts(out_dir, export_texts(design, options))

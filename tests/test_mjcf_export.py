@@ -17,7 +17,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from calib.atomic import atomic_path
 from calib.errors import InputError
 from calib.frames import Frames, Transform
 from calib.geometry import Design, default_design
@@ -225,8 +224,8 @@ def test_cli_names_the_file_and_fields_of_a_design_whose_legs_cannot_reach_home(
 def test_a_failed_write_leaves_neither_file(tmp_path: Path) -> None:
     out = tmp_path / "a"
     out.mkdir()
-    (out / "scene.xml").mkdir()  # the scene cannot replace a folder: the second rename fails
-    with pytest.raises(InputError, match=r"cannot write"):
+    (out / "scene.xml").mkdir()  # the scene cannot replace a folder: refused before writing
+    with pytest.raises(InputError, match=r"scene.xml is a folder"):
         export(out, default_design())
     assert sorted(os.listdir(out)) == ["scene.xml"] and (out / "scene.xml").is_dir()
 
@@ -235,20 +234,72 @@ def test_a_failed_write_removes_the_folders_it_made(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     calls = []
+    real = sys.modules["mjcf.export"]._temporary
 
     @contextlib.contextmanager
     def full_disk(path: Path) -> Iterator[Path]:
         calls.append(path)
         if len(calls) == 2:
             raise OSError(errno.ENOSPC, "No space left on device")
-        with atomic_path(path) as tmp:
+        with real(path) as tmp:
             yield tmp
 
     # mjcf.export the module (the package re-exports the function under that name).
-    monkeypatch.setattr(sys.modules["mjcf.export"], "atomic_path", full_disk)
+    monkeypatch.setattr(sys.modules["mjcf.export"], "_temporary", full_disk)
     with pytest.raises(InputError, match=r"cannot write \(No space left on device\)"):
         export(tmp_path / "new" / "out", default_design())
     assert len(calls) == 2 and list(tmp_path.iterdir()) == []
+
+
+def test_a_folder_in_place_of_the_model_is_refused_naming_out_and_nothing_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "mm" / "hexapod.xml").mkdir(parents=True)
+    err = _refused(capsys, ["export", "--out", "mm"])
+    assert err == "error: --out mm: mm/hexapod.xml is a folder; remove it or give another folder\n"
+    assert os.listdir(tmp_path / "mm") == ["hexapod.xml"]
+    assert os.listdir(tmp_path / "mm" / "hexapod.xml") == []
+
+
+def test_an_out_that_cannot_be_created_is_named_before_the_design_is_read(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    design = tmp_path / "d.json"
+    design.write_text("{}")  # not a design: reading it would be the error
+    err = _refused(capsys, ["export", "--out", "/proc/m", "--design", str(design)])
+    assert err.startswith("error: --out /proc/m: cannot create the folder in /proc")
+    assert str(design) not in err
+
+
+def test_a_rename_that_fails_after_the_first_puts_the_first_file_back(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    module = sys.modules["mjcf.export"]
+    (tmp_path / "hexapod.xml").write_text("old model")
+    renames: list[str] = []
+    real_replace = os.replace
+
+    def failing_replace(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> None:
+        renames.append(Path(dst).name)
+        if Path(dst).name == "scene.xml":
+            raise OSError(errno.EIO, "Input/output error")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(module.os, "replace", failing_replace)
+    with pytest.raises(InputError, match=r"out_dir .*: cannot write \(Input/output error\)"):
+        export(tmp_path, default_design())
+    monkeypatch.undo()
+    assert renames[:2] == ["hexapod.xml", "scene.xml"]
+    assert os.listdir(tmp_path) == ["hexapod.xml"]  # no temporaries, no backup, no scene
+    assert (tmp_path / "hexapod.xml").read_text() == "old model"
+    # Without an old file the first one is removed.
+    new = tmp_path / "new"
+    monkeypatch.setattr(module.os, "replace", failing_replace)
+    with pytest.raises(InputError):
+        export(new, default_design())
+    monkeypatch.undo()
+    assert not new.exists()
 
 
 def test_drawn_sizes_scale_with_the_base_and_the_reference_keeps_its_numbers() -> None:
