@@ -21,6 +21,7 @@ from typing import Any, TextIO
 import numpy as np
 
 from calib.atomic import check_output_path
+from calib.cli_outputs import check_not_sidecar
 from calib.errors import InputError
 from calib.geometry import Design, as_model
 from calib.geometry_io import read_design, read_targets
@@ -178,6 +179,7 @@ def _metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
 def _checked_outputs(args: argparse.Namespace) -> list[Path]:
     """The plan files to write (CSV per size), each checked writable and not the nominal."""
     check_output_path(args.out)  # first: an empty name or a folder has no stem to extend
+    check_not_sidecar(args.out)
     paths = _out_paths(args.out, args.poses)
     nominal = Path(args.nominal).resolve()
     for path in paths:

@@ -52,6 +52,7 @@ BAD = {
     "empty": ("", "empty path"),
     "proc": (str(PROC), "cannot write in /proc"),
     "input": ("m.csv", "input"),
+    "sidecar": ("other.meta.json", "named like the metadata sidecar of other.csv"),
 }
 # The input each command reads that --out could overwrite.
 INPUT = {"identify": "m.csv", "plan": "n.json", "register": "m.csv", "validate": "g.json"}
