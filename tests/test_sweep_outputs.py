@@ -103,3 +103,50 @@ def test_pool_workers_end_with_a_killed_parent() -> None:
         os.close(fd)
         if not ready:
             os.kill(worker, signal.SIGKILL)
+
+
+@pytest.mark.parametrize(
+    ("content", "problem"),
+    [
+        (b"\xff\xfe", "not a sweep journal (byte 0 is not UTF-8 text)"),
+        (b"garbage\n", "not a sweep journal (unreadable header)"),
+        (b"garbage", "not a sweep journal (unreadable header)"),
+        (b'{"journal": 99}\n', "not a sweep journal of version 1"),
+    ],
+)
+def test_a_file_that_is_not_a_journal_is_one_line_with_the_restart_hint(
+    tmp_path: Path, content: bytes, problem: str
+) -> None:
+    path = tmp_path / "sweep.journal.jsonl"
+    path.write_bytes(content)
+    code, stdout, stderr = _sweep(tmp_path)
+    assert code == 2 and stdout == ""
+    assert stderr == (
+        f"error: {path}: {problem}; add --restart to discard it and start afresh, "
+        "or choose another --out\n"
+    )
+    assert path.read_bytes() == content  # not replaced silently
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.journal.jsonl"]
+    code, _, stderr = _sweep(tmp_path, "--restart")
+    assert code == 0, stderr
+
+
+def test_a_malformed_journal_record_says_how_to_start_afresh(tmp_path: Path) -> None:
+    config = SweepConfig(sigma_positions=(1e-6,), trials=2, poses=(30,), simulator="analytic")
+    run_sweep(config, tmp_path, SerialExecutor(), stop_after=1)
+    path = tmp_path / "sweep.journal.jsonl"
+    lines = path.read_text().splitlines()
+    record = json.loads(lines[1])
+    short = {**record["gls"], "error": [0.0], "z": [0.0]}  # well-formed, one parameter
+    for broken in (
+        {"key": [0, 0, 0]},
+        {**record, "gls": {"error": [0.0]}},
+        {**record, "gls": short},
+    ):
+        path.write_text("\n".join([lines[0], json.dumps(broken), lines[1]]) + "\n")
+        code, stdout, stderr = _sweep(tmp_path)
+        assert code == 2 and stdout == "" and stderr.count("\n") == 1
+        assert stderr.startswith(f"error: {path}: line 2: malformed journal record")
+        assert stderr.endswith(
+            "add --restart to discard it and start afresh, or choose another --out\n"
+        )

@@ -6,6 +6,7 @@ import json
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 from bench.sweep.config import SweepConfig
 from bench.sweep.records import TrialKey, TrialRecord
@@ -28,8 +29,9 @@ class Journal:
         self.path = path
         self.digest = config.digest()
         self.done: dict[TrialKey, TrialRecord] = {}
-        if path.exists() and not self._unused(path):
-            self._read(config)
+        lines = self._lines(path) if path.exists() else None
+        if lines is not None and not self._unused(lines):
+            self._read(lines, config)
         else:
             path.parent.mkdir(parents=True, exist_ok=True)
             header = {"journal": JOURNAL_VERSION, "digest": self.digest, "config": config.to_dict()}
@@ -39,18 +41,32 @@ class Journal:
                 os.fsync(fh.fileno())
         self._fh = open(path, "a", encoding="utf-8")  # noqa: SIM115 (closed in close())
 
-    @staticmethod
-    def _unused(path: Path) -> bool:
-        """True for a journal without a finished trial (a sweep that failed or was
-        stopped before its first): replacing it loses nothing, so it blocks no command."""
-        with open(path, encoding="utf-8") as fh:
-            fh.readline()
-            return not any(line.strip() for line in fh)
-
-    def _read(self, config: SweepConfig) -> None:
-        lines = self.path.read_text(encoding="utf-8").split("\n")
+    def _lines(self, path: Path) -> list[str]:
+        """The journal's lines; InputError (with the --restart hint) unless UTF-8 text."""
         try:
-            header = json.loads(lines[0])
+            return path.read_bytes().decode("utf-8").split("\n")
+        except UnicodeDecodeError as exc:
+            raise InputError(
+                f"{path}: not a sweep journal (byte {exc.start} is not UTF-8 text){_AFRESH}"
+            ) from None
+        except OSError as exc:
+            raise InputError(f"{path}: cannot read ({exc.strerror or exc}){_AFRESH}") from None
+
+    def _unused(self, lines: list[str]) -> bool:
+        """True for an empty file or a journal header without a finished trial (a sweep
+        that failed or was stopped before its first): replacing it loses nothing, so it
+        blocks no command. Anything else, a file that is not a journal included, is read
+        (and refused when it is not this sweep's journal)."""
+        if not "".join(lines).strip():
+            return True
+        if any(line.strip() for line in lines[1:]):
+            return False
+        self._header(lines[0])  # a file that is not a journal is not replaced silently
+        return True
+
+    def _header(self, line: str) -> dict[str, Any]:
+        try:
+            header = json.loads(line)
         except ValueError:
             raise InputError(
                 f"{self.path}: not a sweep journal (unreadable header){_AFRESH}"
@@ -59,28 +75,39 @@ class Journal:
             raise InputError(
                 f"{self.path}: not a sweep journal of version {JOURNAL_VERSION}{_AFRESH}"
             )
+        return header
+
+    def _read(self, lines: list[str], config: SweepConfig) -> None:
+        header = self._header(lines[0])
         if header.get("digest") != self.digest:
             raise InputError(
                 f"{self.path}: holds the finished trials of another sweep configuration (an "
                 f"earlier or failed command){_AFRESH}"
             )
         valid = set(map(tuple, config.trial_keys()))
+        names = set(config.estimators)
         body = lines[1:]
         for k, line in enumerate(body):
             if not line.strip():
                 continue
+            where = f"{self.path}: line {k + 2}"
             try:
                 record = json.loads(line)
             except ValueError:
                 if all(not rest.strip() for rest in body[k + 1 :]):
                     break  # torn final line: that trial is simply redone
-                raise InputError(
-                    f"{self.path}: line {k + 2}: corrupt journal record{_AFRESH}"
-                ) from None
-            trial = TrialRecord.from_json(record, f"{self.path}: line {k + 2}")
+                raise InputError(f"{where}: corrupt journal record{_AFRESH}") from None
+            try:
+                trial = TrialRecord.from_json(record, where)
+            except InputError as exc:
+                raise InputError(f"{exc}{_AFRESH}") from None
             if trial.key not in valid:
+                raise InputError(f"{where}: trial key {trial.key} not in this sweep{_AFRESH}")
+            sizes = {len(t.error) for t in trial.estimators.values()}
+            if set(trial.estimators) != names or sizes != {config.calib_model}:
                 raise InputError(
-                    f"{self.path}: line {k + 2}: trial key {trial.key} not in this sweep{_AFRESH}"
+                    f"{where}: malformed journal record (estimators or parameter count "
+                    f"not this sweep's){_AFRESH}"
                 )
             self.done[trial.key] = trial
         # Drop a torn tail so later appends start on a fresh line.
