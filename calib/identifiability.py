@@ -44,8 +44,7 @@ def check_rank(J: Array, names: tuple[str, ...], where: str, basis: Array | None
     m, p = J.shape
     if m < p:
         raise IdentifiabilityError(
-            f"{where}: {m} residuals cannot identify {p} parameters ({', '.join(names)}); "
-            f"measure at least {p} distinct poses"
+            f"{where}: {m} residuals cannot identify {p} parameters; measure more distinct poses"
         )
     if not np.all(np.isfinite(J)):
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")

@@ -75,7 +75,7 @@ def chain_names(leg: int, model: Model) -> tuple[str, ...]:
     return tuple(names[k] for k in chain_indices(leg, model))
 
 
-def check_distinct_poses(m: Measurements, needed: int) -> None:
+def check_distinct_poses(m: Measurements, needed: int, source: str = "measurements") -> None:
     """Raise if fewer than `needed` distinct poses are present (duplicates add nothing).
 
     Poses are compared rounded to 1e-12 (m, quaternion units): sorted lexicographically,
@@ -86,7 +86,7 @@ def check_distinct_poses(m: Measurements, needed: int) -> None:
     distinct = int(len(ordered) > 0) + int(np.count_nonzero(np.any(ordered[1:] != ordered[:-1], 1)))
     if distinct < needed:
         raise IdentifiabilityError(
-            f"measurements: {distinct} distinct pose(s) ({len(m)} rows) cannot identify "
+            f"{source}: {distinct} distinct pose(s) ({len(m)} rows) cannot identify "
             f"{needed} parameters per chain; measure at least {needed} distinct poses"
         )
 

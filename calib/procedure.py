@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from calib.adequacy import Adequacy, adequacy_test
+from calib.adequacy import Adequacy, adequacy_test, too_small_warnings
 from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
 from calib.fisher import whitened_system
 from calib.frames import Frames, check_frame, platform_in_base
@@ -187,7 +187,7 @@ def identify_measurements(
     check_frame(frame)
     if method not in METHODS:
         raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
-    check_distinct_poses(measurements, chain_size(model))
+    check_distinct_poses(measurements, chain_size(model), source)
     # The guards and the closed-form start judge the data as a whole: an evenly spread
     # sample of a large set says the same at a fraction of the cost.
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
@@ -254,6 +254,9 @@ def identify_measurements(
         if trends:
             warnings.append("model error suspected: " + "; ".join(trends))
     warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
+    warnings += too_small_warnings(
+        fit, not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    )
     return dataclasses.replace(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
@@ -370,7 +373,7 @@ def check_poses_determine(
     translation-only poses with tracker jitter) by check_determined. With `frames` (the
     closed-form registration) the gauge-fixed parameters are checked.
     """
-    check_distinct_poses(measurements, chain_size(model))
+    check_distinct_poses(measurements, chain_size(model), source)
     names = parameter_names(model)
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     if len(measurements) >= LARGE:

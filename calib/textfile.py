@@ -73,7 +73,8 @@ def read_text(path: str | Path) -> str:
 
 def read_json(path: str | Path) -> Any:
     """Parse a JSON file; empty, malformed or non-finite (NaN, Infinity) input raises InputError."""
-    text = read_text(path)
+    # A UTF-8 byte-order mark (Windows editors write one) is not part of the JSON text.
+    text = read_text(path).removeprefix("\ufeff")
     if not text.strip():
         raise InputError(f"{path}: empty file")
     try:

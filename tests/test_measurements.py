@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.measurements import COLUMNS, Measurements, metadata_path, read_csv, write_csv
+from calib.measurements import (
+    COLUMNS,
+    Measurements,
+    metadata_path,
+    read_csv,
+    to_csv_text,
+    write_csv,
+)
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 
@@ -127,3 +134,13 @@ def test_bad_metadata_sidecar(tmp_path: Path) -> None:
     metadata_path(path).write_text("[1]")
     with pytest.raises(InputError, match="metadata must be a JSON object"):
         read_csv(path)
+
+
+def test_a_byte_order_mark_is_accepted_in_json_as_in_csv(tmp_path: Path) -> None:
+    path = tmp_path / "m.csv"
+    m = sample(3)
+    path.write_text("\ufeff" + to_csv_text(m))
+    metadata_path(path).write_text('\ufeff{"seed": 3}')
+    back = read_csv(path)
+    assert back.metadata == {"seed": 3}
+    assert back.encoders.tobytes() == m.encoders.tobytes()
