@@ -30,6 +30,7 @@ from calib.cli_outputs import check_outputs
 from calib.errors import CalibError, InputError
 from calib.geometry import MODELS, as_model
 from calib.geometry_io import read_design, read_targets
+from calib.guards import check_not_a_plan
 from calib.measurements import Measurements, metadata_path, read_csv
 from calib.methods import ASSUMED_NOISE, DEFAULT_METHOD, METHODS
 from calib.plan_cli import add_plan_parser, run_plan
@@ -204,6 +205,7 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
         )
     else:
         measurements = _read_measurements(source, noise_args, err)
+        check_not_a_plan(measurements.metadata, source)
         noise = resolve_noise(measurements, str(metadata_path(source)), *noise_args, estimate)
         result = identify_measurements(
             nominal, measurements, model, args.method, noise, source, args.frame
@@ -211,7 +213,12 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
     write_result(result, args.out)
     if args.method != "paper":
         out.write(f"{result.notes[0]}\n")
-    if result.adequacy is not None:
+    if result.adequacy is not None and estimate:
+        out.write(
+            "model adequacy: not tested (the noise was estimated from these residuals, so "
+            "chi-square / dof is 1 by construction); the per-leg trend test checks the model\n"
+        )
+    elif result.adequacy is not None:
         out.write(f"{result.adequacy.describe()}\n")
     if result.outliers:
         rows = ", ".join(str(csv_line(k)) for k in result.outliers)
@@ -258,9 +265,9 @@ def _handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     if args.command == "identify":
         _identify(args, out, err)
     elif args.command == "register":
-        register_campaign(args, out)
+        register_campaign(args, out, err)
     elif args.command == "validate":
-        validate_campaign(args, out)
+        validate_campaign(args, out, err)
     elif args.command == "plan":
         run_plan(args, out)
     return 0

@@ -224,7 +224,8 @@ def identify_measurements(
     if fit is not None and noise.estimate:
         notes.append(
             "the adequacy test is no test here: the noise was estimated from these "
-            "residuals (chi-square / dof = 1 by construction); the leg trend test is"
+            "residuals (chi-square / dof = 1 by construction); the per-leg trend test checks "
+            "the model instead"
         )
     if fit is not None and noise.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)

@@ -19,6 +19,7 @@ from calib.geometry import default_design
 from calib.geometry_io import design_to_dict, read_design, write_design
 from calib.kinematics import inverse_kinematics
 from calib.measurements import COLUMNS, Measurements, write_csv
+from calib.noise import PoseNoise, sample_measurements
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -256,3 +257,23 @@ def test_the_result_names_the_method_as_the_option_does(
     code, stdout, _ = run(args(nominal, meas, out, "--method", method))
     assert code == 0 and f"({method})" in stdout
     assert json.loads(out.read_text())["method"] == method
+
+
+def test_estimated_noise_is_not_reported_as_a_passed_test(tmp_path: Path) -> None:
+    rng = np.random.default_rng(91)
+    nominal = default_design()
+    truth = nominal.with_theta(nominal.to_theta(36) + rng.normal(0, 3e-4, 36))
+    p0, R0 = home_pose(nominal)
+    p = p0 + rng.uniform(-0.03, 0.03, (60, 3))
+    R = rotvec_to_matrix(rng.uniform(-0.1, 0.1, (60, 3))) @ R0
+    m = sample_measurements(p, R, inverse_kinematics(truth, p, R), PoseNoise(1e-5, 5e-5), rng)
+    write_design(nominal, tmp_path / "n.json")
+    write_csv(Measurements(m.positions, m.quaternions, m.encoders), tmp_path / "m.csv")
+    code, stdout, _ = run(
+        args(tmp_path / "n.json", tmp_path / "m.csv", tmp_path / "r.json", "--noise", "estimate")
+    )
+    assert code == 0
+    assert "model adequacy: not tested (the noise was estimated" in stdout
+    assert "passed at alpha" not in stdout
+    notes = json.loads((tmp_path / "r.json").read_text())["notes"]
+    assert any(n.endswith("the per-leg trend test checks the model instead") for n in notes)
