@@ -58,17 +58,18 @@ class FKResult:
         return out
 
     def raise_on_failure(self) -> FKResult:
-        """Return self, or raise naming the first poses that failed."""
+        """Return self, or raise naming the first poses that failed by their 0-based index
+        in the batch (the caller knows which file line or trial a pose came from)."""
         bad = np.flatnonzero(~self.ok)
         if bad.size:
             first = ", ".join(str(int(i)) for i in bad[:5])
             if np.any(self.singular[bad]):
                 raise WorkspaceError(
-                    f"forward kinematics: near-singular Jacobian at pose(s) {first}"
+                    f"forward kinematics: near-singular Jacobian at pose index(es) {first}"
                     f" ({bad.size} of {self.ok.size} poses failed)"
                 )
             raise ConvergenceError(
-                f"forward kinematics did not converge at pose(s) {first}"
+                f"forward kinematics did not converge at pose index(es) {first}"
                 f" (max leg error {self.leg_error[bad].max():.3g} m;"
                 f" {bad.size} of {self.ok.size} poses failed)"
             )
