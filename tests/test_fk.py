@@ -102,7 +102,7 @@ def test_unreachable_lengths_are_reported_not_returned() -> None:
     fk = forward_kinematics(design, q)
     np.testing.assert_array_equal(fk.ok, [True, False, False])
     assert fk.leg_error[1] > 1e-3
-    with pytest.raises((ConvergenceError, WorkspaceError), match=r"pose\(s\) 1, 2"):
+    with pytest.raises((ConvergenceError, WorkspaceError), match=r"pose index\(es\) 1, 2"):
         fk.raise_on_failure()
 
 
