@@ -142,3 +142,24 @@ def adequacy_from_chi2(chi2: float, dof: int, alpha: float = ALPHA) -> Adequacy:
         chi2=chi2, dof=dof, p_value=p, variance_factor=chi2 / dof, passed=p >= alpha,
         alpha=float(alpha),
     )  # fmt: skip
+
+
+# Residuals this far below the noise model (variance factor; residuals ~0.3x the noise)
+# are not a pessimistic noise figure of a few tens of per cent: the noise figures are
+# off by a large factor, or the rows are not measurements (a plan, simulated exact data).
+TOO_SMALL_VARIANCE_FACTOR = 0.1
+
+
+def too_small_warnings(fit: Adequacy | None, stated: bool) -> tuple[str, ...]:
+    """One line when the residuals are far below a stated noise model (chi2 / dof < 0.1).
+
+    `stated`: the noise figures were given (options or sidecar) and can weight the data;
+    an assumed or estimated noise claims no level, so nothing is said then.
+    """
+    if fit is None or not stated or fit.variance_factor >= TOO_SMALL_VARIANCE_FACTOR:
+        return ()
+    return (
+        f"the residuals are {fit.residual_factor:.2g}x the noise model (chi-square "
+        f"{fit.chi2:.4g} on {fit.dof} dof): the noise figures are too large, or the data are "
+        "not measurements (a plan, or simulated exact poses?); the std rest on those figures",
+    )

@@ -4,29 +4,53 @@ A later campaign (the tracker moved, or held-out poses) is measured against a ca
 geometry: `register` finds its frames with the geometry fixed, `validate` prints the
 held-out residuals before (nominal) and after (result), the frames re-registered to
 each geometry in the tracker frame. Pose CSVs and point CSVs alike.
+
+Both say when the data do not fit: the chi-square of the whitened residuals against the
+noise model (calib.adequacy; stored as "adequacy"), the line of a pose that stands out,
+and for `validate` an "after" worse than the "before". Warnings are `warning: ...` lines
+on `err` and a "warnings" list in the JSON; the exit code stays 0.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any, TextIO
 
 import numpy as np
 
+from calib.adequacy import Adequacy
 from calib.atomic import atomic_write_text
 from calib.cli_outputs import check_outputs
 from calib.errors import CalibError, InputError
 from calib.geometry import Design
 from calib.geometry_io import read_design, read_targets
-from calib.guards import check_quaternion_order
-from calib.holdout import evaluate, format_holdout
-from calib.measurements import metadata_path, read_csv
+from calib.guards import check_not_a_plan, check_quaternion_order
+from calib.holdout import (
+    evaluate,
+    format_holdout,
+    geometry_allowance,
+    holdout_adequacy,
+    standing_out_line,
+    validate_warnings,
+)
+from calib.kinematics import residuals
+from calib.measurements import Measurements, metadata_path, read_csv
+from calib.methods import ASSUMED_NOISE
 from calib.point_measurements import is_point_file, read_point_csv
-from calib.point_procedure import resolve_point_noise
-from calib.point_register import evaluate_points, format_point_holdout, register_points
+from calib.point_problem import N_TRACKER
+from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
+from calib.point_register import (
+    evaluate_points,
+    format_point_holdout,
+    point_label,
+    point_validate_warnings,
+    register_points,
+)
+from calib.problem import N_FRAME, base_poses
 from calib.procedure import resolve_noise
-from calib.registration import register_frames
+from calib.registration import Registration, register_frames
 from calib.result import Status
 from calib.textfile import read_json
 
@@ -36,15 +60,38 @@ CAMPAIGN_FIELDS = frozenset(
 )  # fmt: skip
 
 
-def register_campaign(args: argparse.Namespace, out: TextIO) -> None:
+def _warn(err: TextIO | None, warnings: list[str]) -> None:
+    stream = sys.stderr if err is None else err
+    for w in warnings:
+        stream.write("warning: " + " ".join(w.split()) + "\n")
+
+
+def _register_warnings(fit: Adequacy, line: str | None, what: str) -> list[str]:
+    out = []
+    if not fit.passed:
+        p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
+        out.append(
+            f"the {what} residuals are {fit.residual_factor:.3g}x the noise model after "
+            f"registration (chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}): the "
+            "geometry does not describe this campaign's machine (a nominal or another "
+            "machine's result, the machine changed, a blunder) or the noise figures are too "
+            "small; the frames are written but rest on a geometry that does not fit"
+        )
+    if line is not None:
+        out.append(line)
+    return out
+
+
+def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None = None) -> None:
     check_outputs(args.out, [args.geometry, args.measurements])
     design = read_design(args.geometry)
     data = read_json(args.geometry)
     source = str(args.measurements)
     if is_point_file(source):
-        _register_points(args, out, design, data)
+        _register_points(args, out, design, data, err)
         return
     measurements = read_csv(args.measurements)
+    check_not_a_plan(measurements.metadata, source)
     noise = resolve_noise(
         measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
     )
@@ -61,18 +108,31 @@ def register_campaign(args: argparse.Namespace, out: TextIO) -> None:
     }
     result.update(reg.frames.to_dict())
     result["frame"] = "tracker"
+    fit = reg.adequacy(geometry_allowance(data))
+    line = standing_out_line(reg.whitened, reg_residuals(design, measurements, reg), N_FRAME,
+                             lambda c: f"leg {c + 1}", "residual")  # fmt: skip
+    warnings = _register_warnings(fit, line, "leg")
     result["registration"] = {
         "measurements": source,
         "iterations": reg.iterations,
         "residual_rms": reg.residual_rms,
         "noise": noise.origin,
+        "adequacy": fit.to_dict(),
+        "warnings": warnings,
     }
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
     out.write(
         f"registered the frames of {len(measurements)} poses with the geometry of "
         f"{args.geometry} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um\nwrote {args.out}\n"
+        f"{reg.residual_rms * 1e6:.4g} um\n{fit.describe()}\nwrote {args.out}\n"
     )
+    _warn(err, warnings)
+
+
+def reg_residuals(design: Design, measurements: Measurements, reg: Registration) -> Any:
+    """The leg residuals (n, 6) [m] at the registered frames."""
+    p, R = base_poses(measurements, reg.frames)
+    return residuals(design, p, R, measurements.encoders)
 
 
 def _targets_of(path: str) -> Any:
@@ -85,9 +145,12 @@ def _targets_of(path: str) -> Any:
     return np.array(targets)
 
 
-def _register_points(args: argparse.Namespace, out: TextIO, design: Design, data: object) -> None:
+def _register_points(
+    args: argparse.Namespace, out: TextIO, design: Design, data: object, err: TextIO | None
+) -> None:
     source = str(args.measurements)
     points = read_point_csv(source)
+    check_not_a_plan(points.metadata, source)
     noise = resolve_point_noise(
         points, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
     )
@@ -99,21 +162,33 @@ def _register_points(args: argparse.Namespace, out: TextIO, design: Design, data
     }
     result["base_in_tracker"] = reg.base_in_tracker.to_dict()
     result["frame"] = "tracker"
+    assert reg.whitened is not None
+    fit = holdout_adequacy(reg.whitened, N_TRACKER, geometry_allowance(data))
+    line = standing_out_line(reg.whitened, reg.residuals, N_TRACKER, point_label, "residual")
+    warnings = [] if fit is None else _register_warnings(fit, line, "point")
     result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin}
     del result["registration"]["base_in_tracker"]
+    if fit is not None:
+        result["registration"]["adequacy"] = fit.to_dict()
+    result["registration"]["warnings"] = warnings
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
+    describe = "" if fit is None else f"\n{fit.describe()}"
     out.write(
         f"registered the tracker of {len(points)} poses with the geometry and targets of "
-        f"{args.geometry} fixed: point residual RMS {reg.rms * 1e6:.4g} um\nwrote {args.out}\n"
+        f"{args.geometry} fixed: point residual RMS {reg.rms * 1e6:.4g} um{describe}\n"
+        f"wrote {args.out}\n"
     )
+    _warn(err, warnings)
 
 
-def _validate_points(args: argparse.Namespace, out: TextIO) -> None:
+def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) -> None:
     source = str(args.measurements)
     points = read_point_csv(source)
-    noise = resolve_point_noise(
+    check_not_a_plan(points.metadata, source)
+    choice = resolve_point_noise(
         points, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    ).noise
+    )
+    noise = choice.noise
     design = read_design(args.geometry)
     after = evaluate_points(design, _targets_of(args.geometry), points, args.frame, noise, source)
     before = None
@@ -123,38 +198,64 @@ def _validate_points(args: argparse.Namespace, out: TextIO) -> None:
         )
     regist = ", tracker re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(points)} poses of {source}{regist}"
+    stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
+    allowance = geometry_allowance(read_json(args.geometry))
+    fit, warnings = point_validate_warnings(before, after, args.frame, stated, allowance)
     out.write(format_point_holdout(before, after, title) + "\n")
+    out.write(_fit_text(fit, choice.origin))
     if args.out is not None:
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()
+        _report_fit(report, fit, warnings)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
+    _warn(err, warnings)
 
 
-def validate_campaign(args: argparse.Namespace, out: TextIO) -> None:
+def _fit_text(fit: Adequacy | None, origin: str) -> str:
+    if fit is None:
+        return f"held-out model adequacy not tested: {origin}\n"
+    return f"held-out {fit.describe()}\n"
+
+
+def _report_fit(report: dict[str, Any], fit: Adequacy | None, warnings: list[str]) -> None:
+    if fit is not None:
+        report["adequacy"] = fit.to_dict()
+    report["warnings"] = warnings
+
+
+def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None = None) -> None:
     inputs = [args.geometry, args.measurements] + ([args.nominal] if args.nominal else [])
     if args.out is not None:
         check_outputs(args.out, inputs)
     if is_point_file(str(args.measurements)):
-        _validate_points(args, out)
+        _validate_points(args, out, err)
         return
     design = read_design(args.geometry)
     measurements = read_csv(args.measurements)
     source = str(args.measurements)
-    noise = resolve_noise(
+    check_not_a_plan(measurements.metadata, source)
+    choice = resolve_noise(
         measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    ).noise
+    )
+    noise = choice.noise
     after = evaluate(design, measurements, args.frame, noise, source)
     before = None
     if args.nominal:
         before = evaluate(read_design(args.nominal), measurements, args.frame, noise, source)
     regist = ", frames re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(measurements)} poses of {source}{regist}"
+    stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
+    allowance = geometry_allowance(read_json(args.geometry))
+    fit, warnings = validate_warnings(before, after, args.frame, stated, allowance)
     out.write(format_holdout(before, after, title) + "\n")
+    out.write(_fit_text(fit, choice.origin))
     if args.out is not None:
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()
+        _report_fit(report, fit, warnings)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
+    _warn(err, warnings)

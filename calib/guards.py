@@ -4,6 +4,9 @@ from nominal. Each names the row (by its line in the file) or the leg.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -101,15 +104,64 @@ def exact_fit_warning(n_poses: int, model: Model) -> str:
     )
 
 
+# The sidecar key of a pose plan (calib.plan_csv.METADATA_KEY; not imported: the plan
+# modules import the measurement readers this module's callers use).
+PLAN_KEY = "plan"
+
+
+def check_not_a_plan(metadata: Mapping[str, Any], source: str) -> None:
+    """Raise InputError when the measurement file's sidecar is a plan's (key "plan").
+
+    A plan holds commanded poses and their nominal IK, not measurements: identifying from
+    it gives the nominal back with residuals of round-off and a test that "passes".
+    """
+    if PLAN_KEY in metadata:
+        raise InputError(
+            f"{source}: its sidecar has the key {PLAN_KEY!r}: this is a pose plan (commanded "
+            "poses and their nominal leg commands), not measurements; measure it (on the "
+            "bench: python -m bench run --plan FILE) and identify from the measured file"
+        )
+
+
+def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]:
+    """One line when identified legs sit at other legs' nominal joints (permuted q columns).
+
+    A permuted leg order fits exactly (the legs are only relabelled), so no residual shows
+    it; the identified joints of column k then coincide with the nominal joints of the leg
+    whose length it reads. Leg k "behaves as" leg j when j's nominal joints are within the
+    far-joint limit (or a tenth of the distance to leg k's own) and k's own are not.
+    """
+    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    limit = FAR_JOINT_FRACTION * radius
+    da = np.linalg.norm(identified.platform_joints[:, None] - nominal.platform_joints[None], axis=2)
+    db = np.linalg.norm(identified.base_joints[:, None] - nominal.base_joints[None], axis=2)
+    dist = np.maximum(da, db)  # (identified leg, nominal leg) [m]
+    moves = []
+    for k in range(N_LEGS):
+        j = int(np.argmin(dist[k]))
+        own = float(dist[k, k])
+        if j != k and own > limit and dist[k, j] <= max(limit, 0.1 * own):
+            moves.append((k, j))
+    if not moves:
+        return ()
+    said = ", ".join(f"q{k + 1} behaves as leg {j + 1}'s" for k, j in moves)
+    return (
+        f"encoder columns look permuted: {said} (the identified joints of each lie at that "
+        "leg's nominal joints); reorder the q columns (q_k must read leg k) or check the "
+        "leg numbering of the nominal; the result describes the legs relabelled",
+    )
+
+
 def far_joint_warnings(
     nominal: Design, identified: Design, std: Array | None = None
 ) -> tuple[str, ...]:
     """One line per leg whose identified joints moved more than FAR_JOINT_FRACTION of the
     platform radius, and (given the parameter std (>= 36,)) more than 4 std: a move the
-    poses do not even determine is not evidence of swapped columns."""
+    poses do not even determine is not evidence of swapped columns. A permutation of the
+    legs (permutation_warnings) comes first, in one line naming it."""
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     limit = FAR_JOINT_FRACTION * radius
-    out = []
+    out = list(permutation_warnings(nominal, identified))
     for i in range(N_LEGS):
         da = float(np.linalg.norm(identified.platform_joints[i] - nominal.platform_joints[i]))
         db = float(np.linalg.norm(identified.base_joints[i] - nominal.base_joints[i]))

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri
 
+from calib.adequacy import too_small_warnings
 from calib.errors import CalibError, ConvergenceError
 from calib.geometry import Design, Model, check_model, parameter_names
 from calib.guards import far_joint_warnings, stroke_warnings
@@ -136,6 +137,10 @@ def identify_point_measurements(
             f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
             f"(chi-square {fit.chi2:.4g} on {fit.dof} dof); try {', '.join(tries)}"
         )
+        if method != "gls-robust":
+            line = point_standing_out(result, m, model, weights)
+            if line is not None:
+                warnings.append(line)
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(
@@ -145,6 +150,8 @@ def identify_point_measurements(
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
     warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_POINT_NOISE)
+    warnings += too_small_warnings(fit, stated)
     return dataclasses.replace(
         result,
         method=method,
@@ -221,6 +228,27 @@ def _robust(
         ),
         tuple(int(i) for i in flagged),
         [],
+    )
+
+
+def point_standing_out(
+    result: IdentificationResult, m: PointMeasurements, model: Model, noise: PointNoise
+) -> str | None:
+    """The line of the worst pose when some stand out at a plain fit by _robust's rule
+    (robust median scale, chi-square(3m) quantile at 1 % / n, at most a quarter of the
+    poses), else None: a blunder in one row fails the adequacy test of all of them."""
+    n, dof = len(m), 3 * m.n_targets
+    d2 = _mahalanobis2(result, m, model, noise)
+    scale = max(1.0, float(np.median(d2)) / float(chdtri(dof, 0.5)))
+    flagged = np.flatnonzero(d2 > scale * float(chdtri(dof, _FALSE_ALARM / n)))
+    if flagged.size == 0 or flagged.size > _MAX_OUTLIER_FRACTION * n:
+        return None
+    worst = int(flagged[np.argmax(d2[flagged])])
+    return (
+        f"the largest pose residual is at line {csv_line(worst)}, "
+        f"{math.sqrt(d2[worst] / (scale * dof)):.3g}x the median pose's ({flagged.size} "
+        "pose(s) stand out at this fit): a blunder there? --method gls-robust rejects "
+        "such poses and fits again"
     )
 
 

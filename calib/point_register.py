@@ -15,11 +15,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.adequacy import Adequacy
 from calib.errors import ConvergenceError
 from calib.fk import forward_kinematics
 from calib.frames import Transform
 from calib.gauge import kabsch
 from calib.geometry import Design, Model
+from calib.holdout import fit_warnings, holdout_adequacy, standing_out_line
 from calib.identify import SolverOptions
 from calib.point_identify import check_start_fits, gauss_newton_points
 from calib.point_measurements import PointMeasurements, PointNoise
@@ -32,11 +34,12 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True, eq=False)
 class PointRegistration:
-    """base_in_tracker of a campaign and its point residuals (n, 3m) [m]."""
+    """base_in_tracker of a campaign, its point residuals (n, 3m) [m] and whitened ones."""
 
     base_in_tracker: Transform
     iterations: int
     residuals: Array
+    whitened: Array | None = None
 
     @property
     def rms(self) -> float:
@@ -78,7 +81,7 @@ def register_points(
     )
     if status != Status.CONVERGED or estimate.base_in_tracker is None:
         raise ConvergenceError(f"{source}: registering the tracker did not converge")
-    return PointRegistration(estimate.base_in_tracker, len(trace), lin.residuals)
+    return PointRegistration(estimate.base_in_tracker, len(trace), lin.residuals, lin.whitened)
 
 
 def evaluate_points(
@@ -94,7 +97,28 @@ def evaluate_points(
     if frame == "tracker":
         return register_points(design, targets, m, noise, source)
     lin = point_linearise(design, targets, None, m, 36, noise)
-    return PointRegistration(Transform.identity(), 0, lin.residuals)
+    return PointRegistration(Transform.identity(), 0, lin.residuals, lin.whitened)
+
+
+def point_label(column: int) -> str:
+    """A point residual column named: "target 2 y"."""
+    return f"target {column // 3 + 1} {'xyz'[column % 3]}"
+
+
+def point_validate_warnings(
+    before: PointRegistration | None,
+    after: PointRegistration,
+    frame: str,
+    stated: bool,
+    allowance: float,
+) -> tuple[Adequacy | None, list[str]]:
+    """The adequacy of `after` (None without stated noise) and calib.holdout's warnings."""
+    assert after.whitened is not None
+    unknowns = N_TRACKER if frame == "tracker" else 0
+    fit = holdout_adequacy(after.whitened, unknowns, allowance) if stated else None
+    line = standing_out_line(after.whitened, after.residuals, unknowns, point_label)
+    before_rms = None if before is None else before.rms
+    return fit, fit_warnings(before_rms, after.rms, fit, line, what="point")
 
 
 def format_point_holdout(
