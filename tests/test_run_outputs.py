@@ -103,7 +103,22 @@ def test_the_recording_folder_is_made_only_when_every_other_output_passes(
     paths = RunConfig(recording=save).output_paths()
     assert paths is not None
     paths.check()
+    assert list(tmp_path.iterdir()) == []  # checked, made only when the run writes
+    assert paths.make_folder() == [save.parent]
     assert save.parent.is_dir() and list(save.parent.iterdir()) == []
+
+
+def test_a_run_that_fails_leaves_no_folder_behind(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    # 10 mm of tracker noise: the identification refuses the data after the simulation.
+    err = io.StringIO()
+    argv = ["run", "--poses", "20", "--noise-pos", "1e-2", "--save", "deep/er/x.rrd"]
+    assert main(argv, io.StringIO(), err) == 2
+    errors = [line for line in err.getvalue().splitlines() if line.startswith("error: ")]
+    assert len(errors) == 1 and "not determined at this noise" in errors[0]
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_one_method_registry_for_calib_run_and_sweep() -> None:

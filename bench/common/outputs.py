@@ -3,7 +3,9 @@
 1. Every output path is checked before any work (a bad path never costs a simulation).
 2. An output that is an input of the command, or another output of it (the same file
    named twice, or one output's metadata sidecar), is refused.
-3. Everything is written at the end, each file atomically (calib.atomic).
+3. Everything is written at the end, each file atomically (calib.atomic); a missing
+   output folder is only checked at first (check_folder) and made when the command
+   writes (make_folder), so a refused or failed command leaves no empty folder.
 
 A bad path (empty, a directory, a missing or unwritable folder, a file system that takes
 no files such as /proc) is a one-line InputError naming the option, never a traceback.
@@ -11,6 +13,7 @@ no files such as /proc) is a one-line InputError naming the option, never a trac
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from collections.abc import Iterable, Sequence
@@ -29,12 +32,21 @@ class Output:
     path: Path
 
 
-def check_outputs(outputs: Sequence[Output], inputs: Iterable[str | os.PathLike[str]] = ()) -> None:
+def check_outputs(
+    outputs: Sequence[Output],
+    inputs: Iterable[str | os.PathLike[str]] = (),
+    new_folders: Iterable[Path] = (),
+) -> None:
     """Raise InputError unless every output can be written and all are distinct files
-    that are not inputs (compared after resolving links and `..`)."""
+    that are not inputs (compared after resolving links and `..`).
+
+    Outputs inside `new_folders` (missing folders that check_folder found creatable) are
+    not probed one by one: their folder does not exist yet and nothing is created here.
+    """
+    pending = {Path(f) for f in new_folders}
     for out in outputs:
-        check_output_path(out.path, out.option)
-        _probe(out)
+        if out.path.parent not in pending:
+            check_output_path(out.path, out.option)  # probes the folder by a temporary file
     seen: dict[Path, Output] = {}
     for out in outputs:
         key = out.path.resolve()
@@ -54,23 +66,14 @@ def check_outputs(outputs: Sequence[Output], inputs: Iterable[str | os.PathLike[
             )
 
 
-def _probe(out: Output) -> None:
-    """Create and remove a temporary file beside the output: write permission bits say
-    nothing of read-only or pseudo file systems (/proc, /sys), and root passes them all."""
-    folder = out.path.parent
-    try:
-        fd, name = tempfile.mkstemp(prefix=f".{out.path.name}.", suffix=".probe", dir=folder)
-    except OSError as exc:
-        raise InputError(f"{out.option} {out.path}: cannot write ({exc.strerror})") from None
-    os.close(fd)
-    Path(name).unlink(missing_ok=True)
+def check_folder(text: str | os.PathLike[str], option: str) -> Path:
+    """An output folder that exists or can be created, checked before any work; creates
+    nothing (make_folder does, when the command writes).
 
-
-def prepare_folder(text: str | os.PathLike[str], option: str) -> Path:
-    """An output folder, created when missing (with its parents), before any work.
-
-    Raises InputError (one line) for an empty name, an existing file, or a folder that
-    cannot be created.
+    Raises InputError (one line, naming `option`) for an empty name, an existing file or
+    a path under one, or a missing folder whose nearest existing parent takes no new
+    folder (tried by creating and removing one: permission bits say nothing of /proc or
+    of root).
     """
     name = os.fspath(text)
     if not name.strip():
@@ -78,8 +81,31 @@ def prepare_folder(text: str | os.PathLike[str], option: str) -> Path:
     folder = Path(name)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{option} {name}: is a file, not a folder; give a folder")
+    if folder.is_dir():
+        return folder
+    parent = next(p for p in folder.absolute().parents if p.exists())
+    if not parent.is_dir():
+        raise InputError(f"{option} {name}: {parent} is a file, not a folder; give a folder")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=".probe.", dir=parent)
     except OSError as exc:
-        raise InputError(f"{option} {name}: cannot create the folder ({exc.strerror})") from None
+        raise InputError(
+            f"{option} {name}: cannot create the folder ({exc.strerror or exc})"
+        ) from None
+    os.rmdir(probe)
     return folder
+
+
+def make_folder(folder: Path) -> list[Path]:
+    """Create `folder` with its missing parents; return those created, innermost first
+    (for remove_folders when the command then fails)."""
+    missing = [f for f in (folder, *folder.parents) if not f.exists()]
+    folder.mkdir(parents=True, exist_ok=True)
+    return missing
+
+
+def remove_folders(created: Iterable[Path]) -> None:
+    """Remove the folders make_folder created, innermost first, those still empty only."""
+    for folder in created:
+        with contextlib.suppress(OSError):
+            folder.rmdir()

@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bench.common.outputs import remove_folders
 from bench.common.progress import NullProgress, ProgressLike
 from bench.run.campaign import (
     AnyMeasurements,
@@ -369,20 +370,28 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         plan, prediction,
     )  # fmt: skip
     rows: dict[str, int] = {}
-    if files is not None:
+    if files is None:
+        return dataclasses.replace(out, timings=_timings(t0, t1, t2, t3, t4))
+    created = files.make_folder()  # only now that the run writes
+    try:
         rows = record_run(files.recording, out, reached, val_p)
         write_inputs(files, measurements, nominal, platform.targets)
         write_result(result, files.result)
         if plan is not None and files.plan is not None:
             write_run_plan(files.plan, nominal, plan)
-    t5 = time.perf_counter()
-    timings = Timings(
+        out = dataclasses.replace(out, recording_rows=rows, timings=_timings(t0, t1, t2, t3, t4))
+        atomic_write_text(files.summary, json.dumps(out.summary(), indent=2) + "\n")
+    except BaseException:
+        remove_folders(created)  # those still empty: a failed first write leaves none
+        raise
+    return out
+
+
+def _timings(t0: float, t1: float, t2: float, t3: float, t4: float) -> Timings:
+    """The phases' wall times; logging runs from t4 to now."""
+    return Timings(
         simulation=(t1 - t0) + (t4 - t3),
         identification=t2 - t1,
         validation=t3 - t2,
-        logging=t5 - t4,
+        logging=time.perf_counter() - t4,
     )
-    out = dataclasses.replace(out, recording_rows=rows, timings=timings)
-    if files is not None:
-        atomic_write_text(files.summary, json.dumps(out.summary(), indent=2) + "\n")
-    return out

@@ -6,7 +6,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from bench.common.outputs import Output, check_outputs, prepare_folder
+from bench.common.outputs import Output, check_folder, check_outputs, make_folder
 from calib.measurements import metadata_path
 
 
@@ -81,12 +81,14 @@ class RunPaths:
     def check(self, inputs: tuple[Path, ...] = ()) -> None:
         """The output rule (bench.common.outputs), before any work.
 
-        The recording's folder is made when missing (`recordings/` on a first run), but
-        only once the outputs elsewhere passed: a refused command creates nothing. Any
+        The recording's folder may be missing (`recordings/` on a first run): it is then
+        checked to be creatable, and made only when the run writes (make_folder). Any
         other folder must exist (a mistyped --summary is an error, not a new tree).
         """
         folder = self.recording.parent
-        if not folder.is_dir():
-            check_outputs([o for o in self.outputs() if o.path.parent != folder], inputs)
-            prepare_folder(folder, "--save")
-        check_outputs(self.outputs(), inputs)
+        new = () if folder.is_dir() else (check_folder(folder, "--save"),)
+        check_outputs(self.outputs(), inputs, new)
+
+    def make_folder(self) -> list[Path]:
+        """Create the recording's folder if missing; the folders created (innermost first)."""
+        return make_folder(self.recording.parent)

@@ -315,19 +315,23 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     User errors raise CalibError, which bench.cli turns into one line and exit code 2.
     """
     config = config_from_args(args)
-    SweepPaths.prepared(args.out)  # the output rule, before any worker starts
     kind = "dask" if args.dask else args.executor
-    executor = ExecutorSpec(kind, args.workers, args.dask).build()
+    spec = ExecutorSpec(kind, args.workers, args.dask)  # options first: a bad one makes nothing
+    SweepPaths.prepared(args.out)  # the output rule (creates nothing), before any worker starts
+    executor = spec.build()
     try:
         outcome = run_sweep(
             config, args.out, executor, Progress(stderr), chunk=args.chunk, restart=args.restart
         )
     except KeyboardInterrupt:
         journal = SweepPaths.in_folder(Path(args.out)).journal
-        stderr.write(
-            f"\ninterrupted: finished trials are kept in {journal}; "
-            "run the same command again to resume\n"
-        )
+        if journal.exists():
+            stderr.write(
+                f"\ninterrupted: finished trials are kept in {journal}; "
+                "run the same command again to resume\n"
+            )
+        else:
+            stderr.write("\ninterrupted before any trial finished; nothing was kept\n")
         return 130
     finally:
         executor.close()

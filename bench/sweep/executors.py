@@ -229,11 +229,13 @@ class ExecutorSpec:
 
     def __post_init__(self) -> None:
         if self.kind not in ("serial", "local", "dask"):
-            raise InputError(f"executor: expected serial, local or dask, got {self.kind!r}")
+            raise InputError(f"--executor: expected serial, local or dask, got {self.kind!r}")
         if self.workers is not None and self.workers < 1:
-            raise InputError(f"workers: must be >= 1, got {self.workers!r}")
+            raise InputError(f"--workers: must be >= 1, got {self.workers!r}")
         if self.kind == "dask" and not self.address:
-            raise InputError("executor dask: needs the scheduler address")
+            raise InputError(
+                "--executor dask: needs the scheduler address; give it with --dask ADDRESS"
+            )
 
     def build(self) -> Executor:
         """A ready executor (close it when done)."""

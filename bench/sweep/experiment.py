@@ -47,6 +47,7 @@ bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import time
@@ -57,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from bench.common.outputs import Output, check_outputs, prepare_folder
+from bench.common.outputs import Output, check_folder, check_outputs, make_folder, remove_folders
 from bench.common.progress import NullProgress, ProgressLike
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sim.points import PointTrackerModel
@@ -76,8 +77,8 @@ from bench.sweep.records import EstimatorTrial, SweepRow, TrialRecord
 from bench.sweep.scene import Scene, make_scene
 from bench.sweep.table import DEFINITIONS, aggregate, csv_text
 from calib.atomic import atomic_write_text
-from calib.errors import CalibError
-from calib.fk import forward_kinematics
+from calib.errors import CalibError, WorkspaceError
+from calib.fk import FKResult, forward_kinematics
 from calib.geometry import default_design
 from calib.measurements import Measurements
 from calib.methods import METHODS
@@ -104,9 +105,10 @@ class TrialTask:
 
 def _identify_trial(
     config: SweepConfig, scene: Scene, level: int, rng: np.random.Generator
-) -> dict[str, IdentificationResult]:
-    """Draw one trial's noise on the scene (tracker, then encoders) and identify it with
-    each estimator of the configuration."""
+) -> dict[str, Callable[[], IdentificationResult]]:
+    """Draw one trial's noise on the scene (tracker, then encoders); per estimator of the
+    configuration, the identification of it (called by run_trials, which names the
+    trial when one fails)."""
     nominal = default_design()
     encoder = EncoderModel(noise_sigma=config.sigma_encoder)
     if config.tracker == "points":
@@ -117,7 +119,9 @@ def _identify_trial(
         pm = PointMeasurements(y, encoder.read(scene.encoders, rng))
         c = np.array(scene.targets.nominal)
         return {
-            "gls": identify_points(nominal, c, pm, config.calib_model, point_noise, config.frame)
+            "gls": lambda: identify_points(
+                nominal, c, pm, config.calib_model, point_noise, config.frame
+            )
         }
     noise = config.noise(level)
     tracker = TrackerModel(
@@ -129,7 +133,7 @@ def _identify_trial(
     p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
     m = Measurements(p, quat, encoder.read(scene.encoders, rng))
     return {
-        name: METHODS[name](nominal, m, config.calib_model, noise, config.frame)
+        name: functools.partial(METHODS[name], nominal, m, config.calib_model, noise, config.frame)
         for name in config.estimators
     }
 
@@ -148,10 +152,18 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
         key = (scene.n_index, task.level, scene.draw, trial)
         rng = rng_for(config.seed, KEY_NOISE, *key)
         estimators: dict[str, EstimatorTrial] = {}
-        for name, result in _identify_trial(config, scene, task.level, rng).items():
+        for name, identify in _identify_trial(config, scene, task.level, rng).items():
+            where = _trial_label(config, scene, task.level, trial, name)
+            try:
+                result = identify()
+            except CalibError as exc:
+                raise _trial_error(exc, f"{where}, identification: {exc}") from None
             err = result.theta - truth
             fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
-            fk.raise_on_failure()
+            if not np.all(fk.ok):
+                raise _trial_error(
+                    WorkspaceError(""), f"{where}, validation: {_fk_failure(fk)}"
+                ) from None
             pe = pose_error(fk.positions, fk.rotations, val_p, val_R)
             estimators[name] = EstimatorTrial(
                 error=tuple(err.tolist()),
@@ -163,6 +175,42 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
             )
         records.append(TrialRecord(key, estimators))
     return records
+
+
+# The likely cause of a failed trial, said once at the end of its message.
+_LIKELY = (
+    "; likely cause: the noise is too large for the design (the identified model is far "
+    "off), or the noise is not given in metres (--noise-pos) and radians"
+)
+
+
+def _trial_label(config: SweepConfig, scene: Scene, level: int, trial: int, name: str) -> str:
+    """Which trial: its noise level (the --noise-pos value), poses, draw, trial, estimator."""
+    return (
+        f"sweep trial at --noise-pos {config.sigma_positions[level]:g} m (level "
+        f"{level + 1} of {len(config.sigma_positions)}), {config.poses[scene.n_index]} poses, "
+        f"draw {scene.draw + 1}, trial {trial + 1} of {config.trials}, estimator {name}"
+    )
+
+
+def _trial_error(exc: CalibError, message: str) -> CalibError:
+    """`exc`'s kind with `message` and the likely cause (CalibError when its kind takes
+    more than a message)."""
+    try:
+        return type(exc)(message + _LIKELY)
+    except TypeError:
+        return CalibError(message + _LIKELY)
+
+
+def _fk_failure(fk: FKResult) -> str:
+    """Which validation poses the identified model's forward kinematics failed at (1-based)."""
+    bad = np.flatnonzero(~fk.ok)
+    first = ", ".join(str(int(i) + 1) for i in bad[:5])
+    why = "near-singular Jacobian" if np.any(fk.singular[bad]) else "no convergence"
+    return (
+        f"forward kinematics of the identified model failed ({why}) at {bad.size} of "
+        f"{fk.ok.size} validation poses (first: {first}, counting from 1)"
+    )
 
 
 # --- running -------------------------------------------------------------------------
@@ -184,13 +232,19 @@ class SweepPaths:
 
     @classmethod
     def prepared(cls, folder: str | os.PathLike[str], option: str = "--out") -> SweepPaths:
-        """The paths in `folder`, created if missing, each checked by the output rule
-        (bench.common.outputs) before any work."""
-        paths = cls.in_folder(prepare_folder(folder, option))
+        """The paths in `folder`, each checked by the output rule (bench.common.outputs)
+        before any work; a missing folder is checked to be creatable, not created."""
+        out = check_folder(folder, option)
+        paths = cls.in_folder(out)
         check_outputs(
-            [Output(option, p) for p in (paths.json, paths.csv, paths.rrd, paths.journal)]
+            [Output(option, p) for p in (paths.json, paths.csv, paths.rrd, paths.journal)],
+            new_folders=() if out.is_dir() else (out,),
         )
         return paths
+
+    def outputs(self) -> tuple[Path, Path, Path]:
+        """The table JSON and CSV and the recording (what a finished sweep wrote)."""
+        return self.json, self.csv, self.rrd
 
 
 @dataclass(frozen=True, eq=False)
@@ -250,11 +304,17 @@ def run_sweep(
         restart: discard the folder's journal (finished trials of an earlier sweep).
     """
     paths = SweepPaths.prepared(folder)
-    if restart:
-        paths.journal.unlink(missing_ok=True)
+    if restart:  # the earlier sweep's journal and outputs: none stays beside the new one
+        for path in (paths.journal, *paths.outputs()):
+            path.unlink(missing_ok=True)
     ex = executor or SerialExecutor()
     bar = progress or NullProgress()
-    journal = Journal(paths.journal, config)
+    created = make_folder(paths.journal.parent)
+    try:
+        journal = Journal(paths.journal, config)
+    except BaseException:
+        remove_folders(created)
+        raise
     resumed = len(journal.done)
     try:
         scene_keys = [(n, d) for n in range(len(config.poses)) for d in range(config.draws)]
@@ -278,11 +338,17 @@ def run_sweep(
                 if stop_after is not None and ran >= stop_after:
                     raise SweepStoppedError
         except SweepStoppedError:
+            journal.close()
             return SweepOutcome(None, resumed, ran, time.perf_counter() - started, ex.name, paths)
         seconds = time.perf_counter() - started
         bar.finish(f"({resumed} resumed)" if resumed else "")
-    finally:
+    except BaseException:
         journal.close()
+        if not journal.done:  # nothing finished: nothing to resume, nothing left behind
+            paths.journal.unlink(missing_ok=True)
+            remove_folders(created)
+        raise
+    journal.close()
     rows = aggregate(config, scenes, journal.done)
     doc = {
         "config": config.to_dict(),
