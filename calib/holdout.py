@@ -194,7 +194,9 @@ def fit_warnings(
 ) -> list[str]:
     """The validation's warnings (module docstring); `fit` None: the noise is not known."""
     out = []
-    if before_rms is not None and after_rms > WORSE_FACTOR * before_rms:
+    # Worse but within the noise (a nominal already exact, the result's own std): silent.
+    within_noise = fit is not None and fit.passed
+    if before_rms is not None and after_rms > WORSE_FACTOR * before_rms and not within_noise:
         out.append(
             f"the result fits these held-out poses worse than the nominal ({what} residual "
             f"RMS {after_rms * 1e3:.4g} mm after, {before_rms * 1e3:.4g} mm before): the "

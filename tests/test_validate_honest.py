@@ -12,10 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calib.adequacy import adequacy_from_chi2
 from calib.cli import main
 from calib.frames import Frames, Transform
 from calib.geometry import default_design
 from calib.geometry_io import design_to_dict, write_design
+from calib.holdout import fit_warnings
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
 from calib.noise import PoseNoise
@@ -233,3 +235,12 @@ def test_rows_at_the_noise_level_do_not_warn_of_small_residuals(tmp_path: Path) 
         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"),
     )  # fmt: skip
     assert (code, err) == (0, "")
+
+
+def test_worse_than_before_within_the_noise_is_not_a_warning() -> None:
+    passed = adequacy_from_chi2(100.0, 100)
+    assert fit_warnings(10e-6, 12e-6, passed, None) == []
+    failed = adequacy_from_chi2(1000.0, 100)
+    lines = fit_warnings(10e-6, 12e-6, failed, None)
+    assert len(lines) == 2 and "worse than the nominal" in lines[0]
+    assert "worse than the nominal" in fit_warnings(10e-6, 12e-6, None, None)[0]
