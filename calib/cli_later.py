@@ -108,7 +108,8 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     }
     result.update(reg.frames.to_dict())
     result["frame"] = "tracker"
-    fit = reg.adequacy(geometry_allowance(data))
+    allowance = geometry_allowance(data)
+    fit = reg.adequacy(allowance)
     line = standing_out_line(reg.whitened, reg_residuals(design, measurements, reg), N_FRAME,
                              lambda c: f"leg {c + 1}", "residual")  # fmt: skip
     warnings = _register_warnings(fit, line, "leg")
@@ -118,6 +119,7 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         "residual_rms": reg.residual_rms,
         "noise": noise.origin,
         "adequacy": fit.to_dict(),
+        "geometry_allowance": allowance,
         "warnings": warnings,
     }
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
@@ -163,13 +165,15 @@ def _register_points(
     result["base_in_tracker"] = reg.base_in_tracker.to_dict()
     result["frame"] = "tracker"
     assert reg.whitened is not None
-    fit = holdout_adequacy(reg.whitened, N_TRACKER, geometry_allowance(data))
+    allowance = geometry_allowance(data)
+    fit = holdout_adequacy(reg.whitened, N_TRACKER, allowance)
     line = standing_out_line(reg.whitened, reg.residuals, N_TRACKER, point_label, "residual")
     warnings = [] if fit is None else _register_warnings(fit, line, "point")
     result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin}
     del result["registration"]["base_in_tracker"]
     if fit is not None:
         result["registration"]["adequacy"] = fit.to_dict()
+    result["registration"]["geometry_allowance"] = allowance
     result["registration"]["warnings"] = warnings
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
     describe = "" if fit is None else f"\n{fit.describe()}"

@@ -131,9 +131,17 @@ def geometry_allowance(data: object) -> float:
     With the later poses spread like the calibration's, the geometry error adds about
     p / m_c of the noise variance (p = model - 12 directions the frames do not absorb,
     m_c = the calibration's residual count ~ its dof + model). 1 when the geometry is
-    not a result with an adequacy entry (a nominal: taken as exact).
+    not a result with an adequacy entry (a nominal: taken as exact); a re-registered
+    result carries its geometry's figure in "registration".
     """
     if not isinstance(data, dict):
+        return 1.0
+    carried = data.get("registration")
+    if "adequacy" not in data and isinstance(carried, dict):
+        # A re-registered result (calib register): the calibration's figure, carried over.
+        value = carried.get("geometry_allowance")
+        if isinstance(value, float) and np.isfinite(value) and value >= 1.0:
+            return value
         return 1.0
     fit, model = data.get("adequacy"), data.get("model")
     if not isinstance(fit, dict) or not isinstance(model, int) or isinstance(model, bool):

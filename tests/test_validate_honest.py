@@ -17,7 +17,7 @@ from calib.cli import main
 from calib.frames import Frames, Transform
 from calib.geometry import default_design
 from calib.geometry_io import design_to_dict, write_design
-from calib.holdout import fit_warnings
+from calib.holdout import fit_warnings, geometry_allowance
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
 from calib.noise import PoseNoise
@@ -88,6 +88,11 @@ def test_register_tests_the_fit_and_warns_when_the_geometry_does_not_fit(machine
     entry = reg["registration"]
     assert isinstance(entry, dict)
     assert entry["adequacy"]["passed"] is True and entry["warnings"] == []
+    # The calibration's share of the expected chi-square: 1 + 36 / (6 * 50), carried over
+    # so that the re-registered result, used as a geometry, still allows for it.
+    assert entry["geometry_allowance"] == pytest.approx(1 + 36 / 300)
+    assert geometry_allowance(reg) == entry["geometry_allowance"]
+    assert geometry_allowance(json.loads((machine / "nominal.json").read_text())) == 1.0
 
 
 def _validate(d: Path, geometry: Path, csv: Path) -> tuple[int, str, str, dict[str, object]]:
