@@ -175,10 +175,18 @@ def test_in_order_columns_give_no_permutation_line(tmp_path: Path) -> None:
     assert code == 0 and "permuted" not in err
 
 
-def test_a_point_blunder_is_named_by_its_line(tmp_path: Path) -> None:
+POINT_SIDECAR = {
+    "point_noise": {"sigma_point": 10e-6, "distance_coefficient": 0.0, "sigma_encoder": 0.0}
+}
+
+
+def _point_files(tmp_path: Path, blunder: bool, joint_error: float = 0.0) -> None:
+    """n.json (nominal and targets) and p.csv: 30 poses of 3 reflectors, 10 um noise, the
+    tracker in its own frame; `blunder`: x1 of data row 11 (line 13) off by 5 cm."""
     rng = np.random.default_rng(3)
     nominal = default_design()
     truth = perturbed(nominal, 36, rng)
+    truth = truth.with_theta(truth.to_theta(36) + rng.normal(0.0, joint_error, 36))
     c = rng.uniform(-0.8, 0.8, (3, 3)) * radius(nominal)
     c[:, 2] = np.abs(c[:, 2]) * 0.6
     tb = Transform(np.array([1.5, -0.4, 0.8]), rotvec_to_matrix([0.3, -0.2, 1.1]))
@@ -186,12 +194,32 @@ def test_a_point_blunder_is_named_by_its_line(tmp_path: Path) -> None:
     q = inverse_kinematics(truth, p, R)
     y = (np.einsum("nab,kb->nka", R, c) + p[:, None, :]) @ tb.rotation.T + tb.position
     y = y + rng.normal(0.0, 10e-6, y.shape)
-    y[11, 0, 0] += 0.05  # data row 11: line 13
-    meta = {"point_noise": {"sigma_point": 10e-6, "distance_coefficient": 0.0,
-                            "sigma_encoder": 0.0}}  # fmt: skip
-    write_point_csv(PointMeasurements(y, q, meta), tmp_path / "p.csv")
+    if blunder:
+        y[11, 0, 0] += 0.05
+    write_point_csv(PointMeasurements(y, q, POINT_SIDECAR), tmp_path / "p.csv")
     doc = {**design_to_dict(nominal), "targets": c.tolist()}
     (tmp_path / "n.json").write_text(json.dumps(doc))
+
+
+def test_point_register_and_validate_test_the_fit(tmp_path: Path) -> None:
+    _point_files(tmp_path, blunder=False, joint_error=2e-3)
+    code, out, err = run(
+        "register", "--geometry", str(tmp_path / "n.json"), "--measurements",
+        str(tmp_path / "p.csv"), "--out", str(tmp_path / "reg.json"),
+    )  # fmt: skip
+    assert code == 0 and "FAILED" in out
+    assert err.count("\n") == 1 and "point residuals are" in err
+    entry = json.loads((tmp_path / "reg.json").read_text())["registration"]
+    assert entry["adequacy"]["dof"] == 30 * 9 - 6 and entry["adequacy"]["passed"] is False
+    code, _, err = run(
+        "validate", "--geometry", str(tmp_path / "n.json"), "--measurements",
+        str(tmp_path / "p.csv"), "--frame", "tracker",
+    )  # fmt: skip
+    assert code == 0 and "held-out point residuals are" in err
+
+
+def test_a_point_blunder_is_named_by_its_line(tmp_path: Path) -> None:
+    _point_files(tmp_path, blunder=True)
     code, _, err = run(
         "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
         str(tmp_path / "p.csv"), "--out", str(tmp_path / "r.json"), "--frame", "tracker",
