@@ -61,15 +61,15 @@ def test_every_option_has_help_and_shows_its_default() -> None:
         (["--poses", "30,0"], "argument --poses: must be >= 1, got 0"),
         (["--poses", "30,x"], "argument --poses: expected a whole number, got 'x'"),
         # Checked by SweepConfig: the same one-line error and exit code.
-        (["--trials", "0"], "SweepConfig.trials: must be a positive integer, got 0"),
-        (["--poses", "6"], "sweep poses: each count must be >= 7"),
-        (["--model", "48", "--poses", "8"], "sweep poses: each count must be >= 9"),
+        (["--trials", "0"], "--trials: must be a whole number >= 1, got 0"),
+        (["--poses", "6"], "--poses: each count must be >= 7 (one more than the identification"),
+        (["--model", "48", "--poses", "8,30"], "--poses: each count must be >= 9 (one more"),
         (["--model", "47"], "argument --model: invalid choice: 47"),
         (["--frame", "world"], "argument --frame: invalid choice: 'world'"),
         (["--scale-error", "0.2"], "argument --scale-error: at most 0.1"),
         (
             ["--scale-error", "0.01"],
-            "sweep scale_sigma (--scale-error): the 36-parameter model cannot absorb",
+            "--scale-error: the 36-parameter model cannot absorb",
         ),
     ],
 )

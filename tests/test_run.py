@@ -294,10 +294,10 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--poses", "3"], "poses: need at least 7"),
+        (["--poses", "3"], "--poses: need at least 7"),
         (
             ["--poses", "7", "--model", "48"],
-            "poses: need at least 9 calibration poses for model 48",
+            "--poses: need at least 9 calibration poses for model 48",
         ),
         (["--model", "40"], "argument --model: invalid choice: 40"),
         (["--frame", "room"], "argument --frame: invalid choice: 'room'"),

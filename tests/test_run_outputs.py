@@ -49,7 +49,7 @@ def test_the_summary_in_a_missing_folder_is_refused_before_any_output(tmp_path: 
 
 @pytest.mark.parametrize(
     ("save", "message"),
-    [("", "--save: expected a .rrd"), ("{tmp}/d.rrd", "is a directory")],
+    [("", "--save: empty path; give a .rrd file name"), ("{tmp}/d.rrd", "is a directory")],
 )
 def test_bad_save_paths(tmp_path: Path, save: str, message: str) -> None:
     (tmp_path / "d.rrd").mkdir()
@@ -61,16 +61,12 @@ def test_offset_and_scale_errors_the_model_cannot_absorb_are_refused_by_both_com
     tmp_path: Path,
 ) -> None:
     run = ["run", "--save", str(tmp_path / "r.rrd")]
-    assert "offset_sigma (--offset-error): the 36-parameter model" in _fails(
-        [*run, "--offset-error", "1e-3"]
-    )
-    assert "scale_sigma (--scale-error): the 42-parameter model" in _fails(
+    assert "--offset-error: the 36-parameter model" in _fails([*run, "--offset-error", "1e-3"])
+    assert "--scale-error: the 42-parameter model" in _fails(
         [*run, "--model", "42", "--scale-error", "0.01"]
     )
     sweep = ["sweep", "--out", str(tmp_path / "s"), "--noise-pos", "1e-6"]
-    assert "offset_sigma (--offset-error): the 36-parameter model" in _fails(
-        [*sweep, "--offset-error", "1e-3"]
-    )
+    assert "--offset-error: the 36-parameter model" in _fails([*sweep, "--offset-error", "1e-3"])
     assert list(tmp_path.iterdir()) == []
 
 

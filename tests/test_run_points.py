@@ -190,17 +190,17 @@ def test_cli_run_with_a_noisy_point_tracker(tmp_path: Path) -> None:
         (["--tracker", "laser"], "argument --tracker: invalid choice: 'laser'"),
         (
             ["--tracker", "points", "--method", "paper"],
-            "method: 'paper' needs full poses (the inverse-kinematic residual); --tracker "
+            "--method: 'paper' needs full poses (the inverse-kinematic residual); --tracker "
             "points takes gls or gls-robust",
         ),
         (
             ["--tracker", "points", "--noise-rot", "1e-5"],
-            "noise_rot: a point tracker measures no orientation; leave --noise-rot unset",
+            "--noise-rot: a point tracker measures no orientation; leave it unset",
         ),
-        (["--noise-dist", "1e-6"], "noise_dist: the pose tracker's weighting does not model"),
+        (["--noise-dist", "1e-6"], "--noise-dist: the pose tracker's weighting does not model"),
         (
             ["--tracker", "points", "--frame", "tracker", "--model", "48", "--poses", "14"],
-            "poses: need at least 16 calibration poses for model 48 and 1 target(s)",
+            "--poses: need at least 16 calibration poses for model 48 and 1 target(s)",
         ),
         (["--tracker", "points", "--target-error", "-1"], "argument --target-error: must be"),
         (

@@ -157,12 +157,12 @@ def test_cli_writes_the_outputs_and_refuses_bad_input(tmp_path: Path) -> None:
     bad = ["sweep", "--out", str(tmp_path / "b"), "--noise-pos=-1e-6", "--executor", "serial"]
     err = io.StringIO()
     assert bench_main(bad, io.StringIO(), err) == 2
-    assert err.getvalue().count("\n") == 1 and "sigma_positions" in err.getvalue()
+    assert err.getvalue() == "error: --noise-pos: need positive values, got -1e-06\n"
     assert not (tmp_path / "b" / "sweep.csv").exists()
     err = io.StringIO()
     zero = ["sweep", "--out", str(tmp_path / "z"), "--noise-pos", "1e-6", "--trials", "0"]
     assert bench_main(zero, io.StringIO(), err) == 2
-    assert err.getvalue() == "error: SweepConfig.trials: must be a positive integer, got 0\n"
+    assert err.getvalue() == "error: --trials: must be a whole number >= 1, got 0\n"
     assert not (tmp_path / "z").exists()
 
 

@@ -103,11 +103,11 @@ def test_a_pose_sweeps_digest_does_not_see_the_point_options() -> None:
             ["--tracker", "points", "--rot-per-pos", "5"],
             "--rot-per-pos: a point tracker measures no orientation",
         ),
-        (["--noise-dist", "1e-6"], "sweep distance_coefficient: the pose tracker's weighting"),
+        (["--noise-dist", "1e-6"], "--noise-dist: the pose tracker's weighting"),
         (["--target-error", "1e-3"], "--target-error: only a point tracker has reflectors"),
         (
             ["--tracker", "points", "--frame", "tracker", "--model", "48", "--poses", "14"],
-            "sweep poses: each count must be >= 16",
+            "--poses: each count must be >= 16",
         ),
     ],
 )

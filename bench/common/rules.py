@@ -9,13 +9,24 @@ tracker.
 Hidden errors: only those the model identifies (leg offsets: models 42 and 48; leg
 scales: model 48). An error the model cannot absorb turns the comparison with the truth
 and with the Cramer-Rao bound into a measure of that model error.
+
+Noise: a tracker or encoder sigma above 5 % of the platform radius, or an orientation
+sigma above 0.1 rad, is refused up front naming the option (a unit mistake, or noise at
+which the identification fails with a message about data the user never wrote).
 """
 
 from __future__ import annotations
 
+import numpy as np
+
 from calib.errors import InputError
-from calib.geometry import Model, chain_size
+from calib.geometry import Design, Model, chain_size
 from calib.point_identify import minimum_point_poses
+
+# Plausible noise: a sigma above this fraction of the platform radius (15 mm on the
+# reference design, 300 times a poor laser tracker's) is a unit mistake, not a tracker.
+MAX_NOISE_FRACTION = 0.05
+MAX_ROTATION_NOISE = 0.1  # [rad]
 
 RULE = (
     "at least one pose more than the identification needs: 7, 8, 9 for models 36, 42, 48 "
@@ -33,16 +44,44 @@ def minimum_poses(
     return need + 1
 
 
-def check_hidden_errors(model: int, offset_sigma: float, scale_sigma: float, owner: str) -> None:
+def check_hidden_errors(model: int, offset_sigma: float, scale_sigma: float) -> None:
     """Refuse hidden leg-offset or leg-scale errors the model cannot identify (one line,
-    naming the field, its option and the models that can); `owner` prefixes the field."""
+    naming the option and the models that can)."""
     if model == 36 and offset_sigma > 0:
         raise InputError(
-            f"{owner}offset_sigma (--offset-error): the 36-parameter model cannot absorb "
-            "leg-offset errors; use model 42 or 48"
+            "--offset-error: the 36-parameter model cannot absorb leg-offset errors; use "
+            "--model 42 or 48"
         )
     if model != 48 and scale_sigma > 0:
         raise InputError(
-            f"{owner}scale_sigma (--scale-error): the {model}-parameter model cannot absorb "
-            "leg-scale errors; use model 48"
+            f"--scale-error: the {model}-parameter model cannot absorb leg-scale errors; use "
+            "--model 48"
+        )
+
+
+def platform_radius(design: Design) -> float:
+    """The largest distance of a platform joint from the platform's centre line [m]."""
+    a = design.platform_joints
+    return float(np.max(np.linalg.norm(a[:, :2] - a[:, :2].mean(axis=0), axis=1)))
+
+
+def check_plausible_noise(option: str, sigma: float, design: Design) -> None:
+    """Refuse a length sigma [m] above MAX_NOISE_FRACTION of the platform radius, before
+    any work: no tracker or encoder is that poor, so it is a unit mistake (mm or um for
+    m) or a typo, and the experiment would only fail later with a message about data."""
+    radius = platform_radius(design)
+    bound = MAX_NOISE_FRACTION * radius
+    if sigma > bound:
+        raise InputError(
+            f"{option}: {sigma:g} m is implausible noise; at most {bound:g} m "
+            f"({MAX_NOISE_FRACTION:.0%} of the platform radius {radius:g} m); give metres"
+        )
+
+
+def check_plausible_rotation(option: str, sigma: float) -> None:
+    """Refuse an orientation sigma [rad] above MAX_ROTATION_NOISE (a unit mistake)."""
+    if sigma > MAX_ROTATION_NOISE:
+        raise InputError(
+            f"{option}: {sigma:g} rad is implausible noise; at most {MAX_ROTATION_NOISE:g} rad "
+            "(about 6 degrees); give radians"
         )

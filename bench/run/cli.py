@@ -151,19 +151,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--save",
-        type=Path,
-        default=d.recording,
+        default=str(d.recording),
         metavar="FILE.rrd",
         help="recording to write; the measurement CSV, nominal and result JSON go beside "
         "it with the same stem (default %(default)s)",
     )
     parser.add_argument(
         "--summary",
-        type=Path,
         default=None,
         metavar="FILE.json",
         help="summary JSON to write (default: beside the recording, <stem>.summary.json)",
     )
+
+
+def _file_name(option: str, text: str, suffix: str) -> Path:
+    """The path of an output option, or InputError: empty, or not ending in `suffix`."""
+    if not text.strip():
+        raise InputError(f"{option}: empty path; give a {suffix} file name")
+    path = Path(text)
+    if path.suffix != suffix:
+        raise InputError(f"{option}: expected a {suffix} file name, got {text!r}")
+    return path
 
 
 def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
@@ -171,10 +179,8 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     from bench.run.config import RunConfig
     from bench.run.experiment import run_experiment
 
-    if args.save.suffix != ".rrd":
-        raise InputError(f"--save: expected a .rrd file name, got {str(args.save)!r}")
-    if args.summary is not None and args.summary.suffix != ".json":
-        raise InputError(f"--summary: expected a .json file name, got {str(args.summary)!r}")
+    save = _file_name("--save", args.save, ".rrd")
+    summary = None if args.summary is None else _file_name("--summary", args.summary, ".json")
     d = RunConfig()
     targets, target_sigma = point_options(args, d.targets, d.target_sigma)
     plan = None
@@ -204,8 +210,8 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         targets=targets,
         target_sigma=target_sigma,
         noise_dist=args.noise_dist,
-        recording=args.save,
-        summary=args.summary,
+        recording=save,
+        summary=summary,
         plan=plan,
         plan_poses=args.plan_poses,
     )

@@ -22,7 +22,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.common.rules import check_hidden_errors, minimum_poses
+from bench.common.rules import (
+    check_hidden_errors,
+    check_plausible_noise,
+    check_plausible_rotation,
+    minimum_poses,
+)
 from bench.run.paths import RunPaths
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
@@ -30,7 +35,7 @@ from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
 from calib.frames import check_frame
-from calib.geometry import Model, as_model, check_model
+from calib.geometry import Model, as_model, check_model, default_design
 from calib.measurements import metadata_path
 from calib.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 
@@ -57,6 +62,13 @@ CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
 
 
 Array = NDArray[np.float64]
+
+
+def _option(name: str) -> str:
+    """The command-line option of a field (`noise_pos` -> `--noise-pos`)."""
+    return "--" + name.replace("_", "-")
+
+
 # Words of SeedSequence(master).generate_state: the streams, then the planner's.
 PLAN_STREAM = len(SEED_STREAMS)
 
@@ -184,7 +196,7 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"seed: must be a whole number >= 0, got {self.seed!r}")
+            raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
         check_model(self.model)
         check_frame(self.frame)
         self._check_tracker()
@@ -192,7 +204,7 @@ class RunConfig:
         need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
         if not (isinstance(self.poses, int) and self.poses >= need):
             targets = f" and {self.targets} target(s)" if self.tracker == "points" else ""
-            where = "plan_poses" if self.plan_poses is not None else "poses"
+            where = "--plan-poses" if self.plan_poses is not None else "--poses"
             if self.plan is not None:
                 where = f"{self.plan.source}: the plan's {self.poses} poses"
             raise InputError(
@@ -200,20 +212,22 @@ class RunConfig:
                 f"{targets} (one more than the identification needs), got {self.poses!r}"
             )
         if not (isinstance(self.validation, int) and self.validation >= 1):
-            raise InputError(f"validation: need at least 1 pose, got {self.validation!r}")
+            raise InputError(f"--validation: need at least 1 pose, got {self.validation!r}")
         if self.noise_rot is None:
             rot = TrackerModel().orientation_sigma if self.tracker == "pose" else 0.0
             object.__setattr__(self, "noise_rot", rot)
         for name in ("noise_pos", "noise_rot", "noise_dist"):
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"{name}: must be a finite number >= 0, got {value!r}")
+                raise InputError(f"{_option(name)}: must be a finite number >= 0, got {value!r}")
+        check_plausible_noise("--noise-pos", self.noise_pos, default_design())
+        check_plausible_rotation("--noise-rot", float(self.noise_rot or 0.0))
         if self.method not in METHODS:
             raise InputError(
-                f"method: unknown {self.method!r}; choose from {', '.join(sorted(METHODS))}"
+                f"--method: unknown {self.method!r}; choose from {', '.join(sorted(METHODS))}"
             )
         HiddenErrors(self.joint_sigma, self.offset_sigma, self.scale_sigma)
-        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma, "")
+        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
         if self.recording is not None:
             object.__setattr__(self, "recording", Path(self.recording))
         if self.summary is not None:
@@ -222,10 +236,10 @@ class RunConfig:
     def _check_plan(self) -> None:
         """A plan or plan_poses replaces `poses`; a plan file is no output of the run."""
         if self.plan is not None and self.plan_poses is not None:
-            raise InputError("plan_poses: a plan is given already; give one or the other")
+            raise InputError("--plan-poses: --plan gives the poses already; give one or the other")
         if self.plan is not None:
             if not isinstance(self.plan, PlannedPoses):
-                raise InputError(f"plan: expected PlannedPoses, got {type(self.plan).__name__}")
+                raise InputError(f"--plan: expected PlannedPoses, got {type(self.plan).__name__}")
             object.__setattr__(self, "poses", len(self.plan))
             source = Path(self.plan.source).resolve()
             paths = self.output_paths()
@@ -237,17 +251,17 @@ class RunConfig:
                     )
         elif self.plan_poses is not None:
             if isinstance(self.plan_poses, bool) or not isinstance(self.plan_poses, int):
-                raise InputError(f"plan_poses: expected a whole number, got {self.plan_poses!r}")
+                raise InputError(f"--plan-poses: expected a whole number, got {self.plan_poses!r}")
             object.__setattr__(self, "poses", self.plan_poses)
 
     def _check_tracker(self) -> None:
         """The tracker kind and the options that go with it (one-line errors)."""
         if self.tracker not in TRACKER_KINDS:
-            raise InputError(f"tracker: expected 'pose' or 'points', got {self.tracker!r}")
+            raise InputError(f"--tracker: expected 'pose' or 'points', got {self.tracker!r}")
         if self.tracker == "pose":
             if self.noise_dist != 0:
                 raise InputError(
-                    "noise_dist: the pose tracker's weighting does not model noise growing "
+                    "--noise-dist: the pose tracker's weighting does not model noise growing "
                     "with range; use --tracker points"
                 )
             return
@@ -256,17 +270,15 @@ class RunConfig:
             and not isinstance(self.targets, bool)
             and self.targets > 0
         ):
-            raise InputError(f"targets: must be a whole number >= 1, got {self.targets!r}")
+            raise InputError(f"--targets: must be a whole number >= 1, got {self.targets!r}")
         HiddenTargets(self.targets, nominal_sigma=self.target_sigma)
         if self.method not in POINT_METHODS:
             raise InputError(
-                f"method: {self.method!r} needs full poses (the inverse-kinematic residual); "
+                f"--method: {self.method!r} needs full poses (the inverse-kinematic residual); "
                 f"--tracker points takes {' or '.join(POINT_METHODS)}"
             )
         if self.noise_rot not in (None, 0, 0.0):
-            raise InputError(
-                "noise_rot: a point tracker measures no orientation; leave --noise-rot unset"
-            )
+            raise InputError("--noise-rot: a point tracker measures no orientation; leave it unset")
 
     @property
     def calib_model(self) -> Model:

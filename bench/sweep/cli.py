@@ -60,7 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     Numbers are checked by argparse types (one-line error, exit 2); --trials and the
     noise levels are checked by SweepConfig, whose messages the sweep tests pin.
     """
-    d, ws = SweepConfig(sigma_positions=(1.0,)), Workspace()
+    d, ws = SweepConfig(sigma_positions=(1e-5,)), Workspace()
     p.add_argument(
         "--out",
         required=True,

@@ -15,10 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from bench.common.rules import check_hidden_errors, minimum_poses
+from bench.common.rules import (
+    check_hidden_errors,
+    check_plausible_noise,
+    check_plausible_rotation,
+    minimum_poses,
+)
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.workspace import Workspace
-from calib.checks import require_nonnegative, require_positive, require_positive_int
 from calib.errors import InputError
 from calib.frames import check_frame
 from calib.geometry import Model, as_model, check_model, default_design
@@ -39,15 +43,52 @@ TRACKER_KINDS: tuple[str, ...] = ("pose", "points")
 _POINT_FIELDS: tuple[str, ...] = ("tracker", "targets", "distance_coefficient", "target_sigma")
 
 
-def log_levels(first: float, last: float, count: int) -> tuple[float, ...]:
-    """`count` levels from `first` to `last`, evenly spaced in log10 (both > 0)."""
+def log_levels(
+    first: float, last: float, count: int, option: str = "--noise-pos-range"
+) -> tuple[float, ...]:
+    """`count` levels from `first` to `last`, evenly spaced in log10 (both > 0); errors
+    name `option`."""
     if not (first > 0 and last > 0 and math.isfinite(first) and math.isfinite(last)):
-        raise InputError(f"log range: bounds must be positive, got {first!r}..{last!r}")
+        raise InputError(
+            f"{option}: FIRST and LAST must be positive finite numbers, got {first!r} {last!r}"
+        )
     if count < 1:
-        raise InputError(f"log range: count must be >= 1, got {count!r}")
+        raise InputError(f"{option}: COUNT must be a whole number >= 1, got {count!r}")
     if count == 1:
         return (float(first),)
     return tuple(float(v) for v in np.logspace(math.log10(first), math.log10(last), count))
+
+
+# The command-line option of each field a user can get wrong (messages name the option).
+OPTIONS: dict[str, str] = {
+    "sigma_positions": "--noise-pos",
+    "rotation_per_position": "--rot-per-pos",
+    "sigma_encoder": "--noise-enc",
+    "trials": "--trials",
+    "poses": "--poses",
+    "draws": "--draws",
+    "validation_poses": "--validation-poses",
+    "seed": "--seed",
+    "tracker": "--tracker",
+    "targets": "--targets",
+    "distance_coefficient": "--noise-dist",
+    "simulator": "--simulator",
+}
+
+
+def _listed(values: tuple[Any, ...]) -> str:
+    """Values as the option takes them: comma-separated."""
+    return ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in values)
+
+
+def _positive_int(name: str, value: object) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise InputError(f"{OPTIONS[name]}: must be a whole number >= 1, got {value!r}")
+
+
+def _nonnegative(name: str, value: object) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+        raise InputError(f"{OPTIONS[name]}: must be a finite number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -106,39 +147,58 @@ class SweepConfig:
     def __post_init__(self) -> None:
         levels = tuple(float(s) for s in self.sigma_positions)
         if not levels or not all(math.isfinite(s) and s > 0 for s in levels):
-            raise InputError(f"sweep sigma_positions: need positive values, got {levels!r}")
+            raise InputError(f"--noise-pos: need positive values, got {_listed(levels) or 'none'}")
         object.__setattr__(self, "sigma_positions", levels)
         object.__setattr__(self, "poses", tuple(int(n) for n in self.poses))
-        require_positive("SweepConfig", "rotation_per_position", self.rotation_per_position)
-        require_nonnegative("SweepConfig", "sigma_encoder", self.sigma_encoder)
+        if not (
+            isinstance(self.rotation_per_position, int | float)
+            and math.isfinite(self.rotation_per_position)
+            and self.rotation_per_position > 0
+        ):
+            raise InputError(
+                f"--rot-per-pos: must be a positive finite number, got "
+                f"{self.rotation_per_position!r}"
+            )
+        _nonnegative("sigma_encoder", self.sigma_encoder)
         for name in ("trials", "draws", "validation_poses"):
-            require_positive_int("SweepConfig", name, getattr(self, name))
+            _positive_int(name, getattr(self, name))
         if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"SweepConfig.seed: must be a whole number >= 0, got {self.seed!r}")
+            raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
         check_model(self.model)
         check_frame(self.frame)
         if self.tracker not in TRACKER_KINDS:
-            raise InputError(f"sweep tracker: expected 'pose' or 'points', got {self.tracker!r}")
-        require_nonnegative("SweepConfig", "distance_coefficient", self.distance_coefficient)
+            raise InputError(f"--tracker: expected 'pose' or 'points', got {self.tracker!r}")
+        _nonnegative("distance_coefficient", self.distance_coefficient)
         if self.tracker == "points":
-            require_positive_int("SweepConfig", "targets", self.targets)
+            _positive_int("targets", self.targets)
             self.hidden_targets()
         elif self.distance_coefficient != 0:
             raise InputError(
-                "sweep distance_coefficient: the pose tracker's weighting does not model noise "
-                "growing with range; use the point tracker"
+                "--noise-dist: the pose tracker's weighting does not model noise growing "
+                "with range; use --tracker points"
             )
         need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
         if not self.poses or min(self.poses) < need:
             raise InputError(
-                f"sweep poses: each count must be >= {need} (one more than the identification "
-                f"needs), got {self.poses!r}"
+                f"--poses: each count must be >= {need} (one more than the identification "
+                f"needs), got {_listed(self.poses) or 'none'}"
             )
-        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma, "sweep ")
+        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
         self.hidden_errors()
         if self.simulator not in SIMULATORS:
             raise InputError(
-                f"sweep simulator: expected one of {SIMULATORS}, got {self.simulator!r}"
+                f"--simulator: expected one of {', '.join(SIMULATORS)}, got {self.simulator!r}"
+            )
+        nominal = default_design()
+        for sp in self.sigma_positions:
+            check_plausible_noise("--noise-pos", sp, nominal)
+        check_plausible_noise("--noise-enc", self.sigma_encoder, nominal)
+        if self.tracker == "pose":
+            rot = max(self.sigma_positions) * self.rotation_per_position
+            check_plausible_rotation(
+                f"--rot-per-pos {self.rotation_per_position:g} times --noise-pos "
+                f"{max(self.sigma_positions):g}",
+                rot,
             )
 
     @property
