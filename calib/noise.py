@@ -29,6 +29,12 @@ from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 Array = NDArray[np.float64]
 METADATA_KEY = "noise"
+# The command-line options of the three sigmas (calib identify, bench run and sweep).
+OPTION_NAMES = {
+    "sigma_position": "--noise-pos",
+    "sigma_rotation": "--noise-rot",
+    "sigma_encoder": "--noise-enc",
+}
 FIELDS: tuple[str, ...] = ("sigma_position", "sigma_rotation", "sigma_encoder")
 
 
@@ -115,6 +121,29 @@ def noise_from_metadata(metadata: Mapping[str, Any], source: str = "metadata") -
         return PoseNoise(**{k: entry[k] for k in FIELDS if k in entry})
     except InputError as exc:
         raise InputError(f"{source}: {exc}") from None
+
+
+def check_plausible(
+    noise: PoseNoise, positions: Array, encoders: Array, names: Mapping[str, str]
+) -> None:
+    """Refuse a sigma larger than the motion it measures: the tracker position sigma above
+    the spread (std) of the measured positions (n, 3) [m], the orientation sigma above 0.5
+    rad, the encoder sigma above the spread of the readings (n, 6) [m]. Such a figure is a
+    unit mistake (mm given as m), and the fit would blame the poses instead. `names` says
+    where each sigma came from (an option or a file's field), for the message.
+    """
+    limits = {
+        "sigma_position": float(np.sqrt(np.mean(np.var(positions, axis=0) * 3))),
+        "sigma_rotation": 0.5,
+        "sigma_encoder": float(np.sqrt(np.mean(np.var(encoders, axis=0)))),
+    }
+    for field_name, limit in limits.items():
+        value = float(getattr(noise, field_name))
+        if limit > 0 and value > limit:
+            raise InputError(
+                f"{names.get(field_name, field_name)}: {value:.3g} is larger than the motion "
+                f"it measures ({limit:.3g}); units? (SI: m and rad)"
+            )
 
 
 def sample_measurements(

@@ -36,7 +36,7 @@ from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
 from calib.measurements import Measurements
 from calib.methods import ASSUMED_NOISE, METHODS
-from calib.noise import PoseNoise, noise_from_metadata
+from calib.noise import OPTION_NAMES, PoseNoise, check_plausible, noise_from_metadata
 from calib.noise_estimate import estimate_noise
 from calib.problem import N_FRAME, linearise
 from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
@@ -118,13 +118,12 @@ def resolve_noise(
     sigma_encoder: float | None = None,
     estimate: bool = False,
 ) -> NoiseChoice:
-    """Each sigma from its option if given, else from the metadata, else from ASSUMED_NOISE.
+    """Each sigma from its option if given, else from the metadata, else ASSUMED_NOISE.
 
-    Recorded metadata that cannot weight the residuals (a noise-free bench run) is replaced
-    by ASSUMED_NOISE, and the origin says so: on exact data every positive weighting gives
-    the same exact solution. Options that cannot weight raise CalibError. With `estimate`
-    the sigmas are estimated from the residuals (calib.noise_estimate) and no option may
-    give them.
+    Recorded noise that cannot weight (a noise-free bench run) is replaced by ASSUMED_NOISE
+    (on exact data every weighting gives the same solution); options that cannot weight,
+    or sigmas larger than the motion (calib.noise.check_plausible), raise CalibError. With
+    `estimate` the sigmas are estimated from the residuals and no option may give them.
     """
     given = {
         "sigma_position": sigma_position,
@@ -157,6 +156,8 @@ def resolve_noise(
             f"{ASSUMED_NOISE.describe()} instead (any positive weighting solves noise-free "
             "data exactly)",
         )
+    names = {k: OPTION_NAMES[k] if k in overrides else f"{source}: noise.{k}" for k in given}
+    check_plausible(noise, measurements.positions, measurements.encoders, names)
     if origin == "assumed":
         return NoiseChoice(noise, f"noise not given, assumed {noise.describe()}", assumed=True)
     if recorded is None and not {"sigma_position", "sigma_rotation"} <= set(overrides):
@@ -188,8 +189,7 @@ def identify_measurements(
     if method not in METHODS:
         raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
     check_distinct_poses(measurements, chain_size(model), source)
-    # The guards and the closed-form start judge the data as a whole: an evenly spread
-    # sample of a large set says the same at a fraction of the cost.
+    # The guards judge the data as a whole: an even sample says the same, for less.
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
     check_quaternion_order(nominal, sample, source)
     frames = None if frame == "base" else closed_form_frames(nominal, sample, source)

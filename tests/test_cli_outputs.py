@@ -57,7 +57,9 @@ def test_an_input_as_out_is_refused(inputs: tuple[Path, Path], which: str) -> No
     code, _, err = run(
         "identify", "--nominal", str(nominal), "--measurements", str(meas), "--out", str(target)
     )
-    assert code == 2 and "is an input" in err
+    # A sidecar's name is refused as such, before asking whether it is an input.
+    expected = "named like the metadata sidecar" if which == "sidecar" else "is an input"
+    assert code == 2 and expected in err
 
 
 def test_a_byte_order_mark_is_accepted(inputs: tuple[Path, Path]) -> None:
