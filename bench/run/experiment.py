@@ -331,8 +331,10 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         platform.true, nominal, result.design, val_p, val_R, truth.poses(val_p, val_R)
     )
     t3 = time.perf_counter()
-    reached = _settle(session, commands, prog, "validating on the bench")
     m = val_p.shape[0]
+    # Each validation pose is commanded twice: through the nominal and the identified model.
+    label = f"validating on the bench, {m} poses x 2 models"
+    reached = _settle(session, commands, prog, label)
     # The targets are in the frame the model is in; the reached poses are in the true one.
     reached_p, reached_R = truth.poses(reached.positions, quat_to_matrix(reached.quaternions))
     bench = bench_validation(

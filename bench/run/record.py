@@ -2,10 +2,12 @@
 
 The scene is drawn in the true base frame; the identified geometry, frames and targets,
 which live in the gauge frames when the frames or a point tracker's targets are
-identified, are moved back into the true ones (bench.sim.gauge_truth). rerun is imported
-only here, when a recording is written. A run with a plan records through
-bench.recording.plan.PlanRecorder: the planned poses, the exchange's criterion per
-iteration (or a note that the plan CSV came without one) and the predicted/achieved table.
+identified, are moved back into the true ones (bench.sim.gauge_truth). Only
+bench.recording imports rerun (DESIGN.md); this module imports bench.recording lazily,
+when a recording is written, so a run without one never loads rerun. A run with a plan
+records through bench.recording.plan.PlanRecorder: the planned poses, the exchange's
+criterion per iteration (or a note that the plan CSV came without one) and the
+predicted/achieved table.
 """
 
 from __future__ import annotations

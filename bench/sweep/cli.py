@@ -16,11 +16,11 @@ from bench.sweep.experiment import (
     SIMULATORS,
     TRACKER_KINDS,
     SweepConfig,
-    SweepOutcome,
     SweepPaths,
     log_levels,
     run_sweep,
 )
+from bench.sweep.table import format_table
 from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.frames import FRAME_KINDS
@@ -282,33 +282,6 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     )
 
 
-def format_table(outcome: SweepOutcome) -> str:
-    """A console summary in um (parameters, validation) and urad; leg scales in ppm."""
-    rows = outcome.rows or []
-    scales = any(r.scale_rmse is not None for r in rows)
-    head = (
-        f"{'poses':>5} {'sigma_p um':>10} {'estimator':>9} {'RMSE um':>10} {'bound um':>10} "
-        f"{'ratio':>6} {'z RMS':>6} {'val pos um':>10} {'val rot urad':>12}"
-    )
-    if scales:
-        head += f" {'s RMSE ppm':>10} {'s bound ppm':>11} {'s ratio':>7}"
-    lines = [head]
-    for r in rows:
-        line = (
-            f"{r.n_poses:>5} {r.sigma_position * 1e6:>10.4g} {r.estimator:>9} "
-            f"{r.rmse * 1e6:>10.4g} {r.bound_std * 1e6:>10.4g} {r.ratio:>6.3f} "
-            f"{r.z_rms:>6.3f} {r.val_position_rms * 1e6:>10.4g} "
-            f"{r.val_rotation_rms * 1e6:>12.4g}"
-        )
-        if r.scale_rmse is not None and r.scale_bound_std is not None and r.scale_ratio is not None:
-            line += (
-                f" {r.scale_rmse * 1e6:>10.4g} {r.scale_bound_std * 1e6:>11.4g}"
-                f" {r.scale_ratio:>7.3f}"
-            )
-        lines.append(line)
-    return "\n".join(lines)
-
-
 def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     """Run the sweep; 0 on success, 130 when interrupted (finished trials are kept).
 
@@ -335,7 +308,7 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
         return 130
     finally:
         executor.close()
-    stdout.write(format_table(outcome) + "\n")
+    stdout.write(format_table(outcome.rows or []) + "\n")
     rate = (
         f": {outcome.ran / outcome.trial_seconds:.3g} trials/s"
         if outcome.ran and outcome.trial_seconds > 0

@@ -141,3 +141,30 @@ def _cell(value: Any) -> str:
     if value is None:
         return ""
     return repr(value) if isinstance(value, float) else str(value)
+
+
+def format_table(rows: list[SweepRow]) -> str:
+    """The console summary of the table: um (parameters, validation) and urad; leg scales
+    in ppm."""
+    scales = any(r.scale_rmse is not None for r in rows)
+    head = (
+        f"{'poses':>5} {'sigma_p um':>10} {'estimator':>9} {'RMSE um':>10} {'bound um':>10} "
+        f"{'ratio':>6} {'z RMS':>6} {'val pos um':>10} {'val rot urad':>12}"
+    )
+    if scales:
+        head += f" {'s RMSE ppm':>10} {'s bound ppm':>11} {'s ratio':>7}"
+    lines = [head]
+    for r in rows:
+        line = (
+            f"{r.n_poses:>5} {r.sigma_position * 1e6:>10.4g} {r.estimator:>9} "
+            f"{r.rmse * 1e6:>10.4g} {r.bound_std * 1e6:>10.4g} {r.ratio:>6.3f} "
+            f"{r.z_rms:>6.3f} {r.val_position_rms * 1e6:>10.4g} "
+            f"{r.val_rotation_rms * 1e6:>12.4g}"
+        )
+        if r.scale_rmse is not None and r.scale_bound_std is not None and r.scale_ratio is not None:
+            line += (
+                f" {r.scale_rmse * 1e6:>10.4g} {r.scale_bound_std * 1e6:>11.4g}"
+                f" {r.scale_ratio:>7.3f}"
+            )
+        lines.append(line)
+    return "\n".join(lines)
