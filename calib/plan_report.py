@@ -56,17 +56,20 @@ def comparison_rows(
 
 
 def _ratio(random: float, planned: float) -> str:
-    if not (math.isfinite(random) and math.isfinite(planned) and planned > 0):
+    """"2.5x smaller" or, when the set is worse than the random median, "1.33x larger"."""
+    if not (math.isfinite(random) and math.isfinite(planned) and planned > 0 and random > 0):
         return "n/a"
-    return f"{random / planned:.3g}x"
+    if random >= planned:
+        return f"{random / planned:.3g}x smaller"
+    return f"{planned / random:.3g}x larger"
 
 
 def gain_line(size: int, figures: PlanFigures, random: RandomComparison, what: str) -> str:
-    """How many times smaller the set's figures are than the random median's."""
+    """How many times smaller (or larger) the set's figures are than the random median's."""
     m = random.median
     return (
         f"{size} poses, {what} against the random median: rms parameter std "
-        f"{_ratio(m.rms_parameter_std, figures.rms_parameter_std)} smaller, worst position std "
+        f"{_ratio(m.rms_parameter_std, figures.rms_parameter_std)}, worst position std "
         f"{_ratio(m.worst_position_std, figures.worst_position_std)}, worst orientation std "
         f"{_ratio(m.worst_orientation_std, figures.worst_orientation_std)}"
     )

@@ -247,3 +247,11 @@ def test_a_missing_nominal_is_named(tmp_path: Path) -> None:
     missing = tmp_path / "none.json"
     code, _, stderr = run(["--nominal", str(missing), "--evaluate", str(missing)])
     assert code == 2 and str(missing) in stderr and stderr.count("\n") == 1
+
+
+def test_the_gain_line_says_larger_when_the_set_is_worse() -> None:
+    from calib.plan_report import _ratio
+
+    assert _ratio(3.0, 1.5) == "2x smaller"
+    assert _ratio(1.0, 1.5) == "1.5x larger"
+    assert _ratio(float("nan"), 1.0) == "n/a"
