@@ -24,6 +24,7 @@ from calib.fk import forward_kinematics
 from calib.frames import Frames, platform_in_base
 from calib.geometry import Design
 from calib.geometry_io import design_fingerprint
+from calib.guards import check_quaternion_order
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, metadata_path, read_csv, to_csv_text
 from calib.noise import PoseNoise
@@ -115,6 +116,8 @@ def read_pose_set(
         return PoseFile(poses, None, "poses from the nominal forward kinematics of its encoders")
     m = read_csv(path)
     check_plan_design(path, m.metadata, design)
+    if METADATA_KEY not in m.metadata:  # measured poses: their encoders tell the quaternion order
+        check_quaternion_order(design, m.evenly_spaced(2000), str(path))
     if frame != "tracker":
         return PoseFile(PoseSet(m.positions, m.rotations), None, "encoders ignored")
     if noise is None:
