@@ -84,12 +84,17 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
 def duplicate_warnings(m: Measurements) -> tuple[str, ...]:
     """One line when rows repeat exactly: they count as independent measurements."""
     rows = np.concatenate([m.positions, m.quaternions, m.encoders], axis=1)
-    distinct = np.unique(rows, axis=0).shape[0]
-    if distinct == len(m):
+    _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    repeats = np.flatnonzero(first[inverse.reshape(-1)] != np.arange(len(m)))
+    if repeats.size == 0:
         return ()
+    pairs = ", ".join(
+        f"{csv_line(j)} = {csv_line(first[inverse.reshape(-1)[j]])}" for j in repeats[:5]
+    )
     return (
-        f"{len(m) - distinct} row(s) repeat another exactly; repeated rows count as "
-        "independent measurements and shrink the std (remove them if they are copies)",
+        f"{repeats.size} row(s) repeat another exactly (lines {pairs}"
+        f"{', ...' if repeats.size > 5 else ''}); repeated rows count as independent "
+        "measurements and shrink the std (remove them if they are copies)",
     )
 
 

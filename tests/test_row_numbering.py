@@ -91,3 +91,12 @@ def test_a_fit_that_fails_on_a_blunder_names_its_line(tmp_path: Path) -> None:
     assert err.startswith(f"error: {csv}: ") and err.count("\n") == 1
     assert f"the largest pose residual is at line {BLUNDER_ROW + 2}," in err
     assert "no result written" in err and not csv.with_name("r.json").exists()
+
+
+def test_repeated_rows_are_named_by_their_lines(tmp_path: Path) -> None:
+    nominal, csv = _write(tmp_path, 0.0)
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join([*lines, lines[2], lines[6]]) + "\n")  # data rows 1 and 5 again
+    code, _, err = _identify(nominal, csv)
+    assert code == 0
+    assert "2 row(s) repeat another exactly (lines 52 = 3, 53 = 7)" in err
