@@ -114,6 +114,7 @@ def test_a_run_that_fails_leaves_no_folder_behind(
     assert main(argv, io.StringIO(), err) == 2
     errors = [line for line in err.getvalue().splitlines() if line.startswith("error: ")]
     assert len(errors) == 1 and "not determined at this noise" in errors[0]
+    assert errors[0].startswith("error: the simulated measurements (--noise-pos 0.01 m): ")
     assert list(tmp_path.iterdir()) == []
 
 

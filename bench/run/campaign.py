@@ -120,12 +120,18 @@ def identify(
         choice = resolve_point_noise(measurements, _SOURCE)
         return identify_point_measurements(
             nominal, np.array(targets.nominal), measurements, model, config.method, choice,
-            "measurements", config.frame,
+            _simulated(config), config.frame,
         )  # fmt: skip
     noise = resolve_noise(measurements, _SOURCE)
     return identify_measurements(
-        nominal, measurements, model, config.method, noise, frame=config.frame
+        nominal, measurements, model, config.method, noise, _simulated(config), config.frame
     )
+
+
+def _simulated(config: RunConfig) -> str:
+    """What the identification's messages name: the run's data, by the noise that made them
+    (no file is written before the end)."""
+    return f"the simulated measurements (--noise-pos {config.noise_pos:g} m)"
 
 
 def write_inputs(

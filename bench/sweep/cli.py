@@ -64,14 +64,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--out",
         required=True,
-        help="output folder, created if missing: sweep.json, sweep.csv, sweep.rrd and the "
-        "journal sweep.journal.jsonl (the same command on it again resumes)",
+        help="output folder, created if missing (once the sweep runs): sweep.json, sweep.csv, "
+        "sweep.rrd and the journal sweep.journal.jsonl (the same command on it again resumes)",
     )
     p.add_argument(
         "--restart",
         action="store_true",
-        help="discard the journal in --out (an earlier or failed sweep's trials) and start "
-        "afresh (default: resume from it)",
+        help="discard the journal in --out (an earlier or failed sweep's trials) and the "
+        "earlier sweep's sweep.json, sweep.csv and sweep.rrd, and start afresh (default: "
+        "resume from the journal)",
     )
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument(
