@@ -172,13 +172,16 @@ def write_texts(out_dir: str | Path, texts: dict[str, str], option: str = "out_d
     paths = [out / name for name in texts]
     try:
         out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
+        # Through a symbolic link to its target (as calib.atomic): replacing the link
+        # would leave the target stale.
+        finals = [p.resolve() if p.is_symlink() else p for p in paths]
         with contextlib.ExitStack() as stack:
             temporaries = []
-            for path, text in zip(paths, texts.values(), strict=True):
+            for path, text in zip(finals, texts.values(), strict=True):
                 tmp = stack.enter_context(_temporary(path))
                 tmp.write_text(text, encoding="utf-8")
                 temporaries.append(tmp)
-            _replace_all(paths, temporaries)
+            _replace_all(finals, temporaries)
     except (OSError, InputError) as exc:
         for folder in missing:  # innermost first; only the empty folders made here
             with contextlib.suppress(OSError):

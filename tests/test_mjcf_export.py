@@ -317,3 +317,13 @@ def test_drawn_sizes_scale_with_the_base_and_the_reference_keeps_its_numbers() -
         assert model.site("leg1_top").size[0] / radius == pytest.approx(0.01, rel=5e-3)
         plate = model.geom("platform_plate").size
         assert plate[1] <= plate[0] / 33.0 + 1e-15  # a plate, not a block
+
+
+def test_a_linked_model_is_written_through_the_link(tmp_path: Path) -> None:
+    target = tmp_path / "elsewhere.xml"
+    target.write_text("old")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "hexapod.xml").symlink_to(target)
+    export(out, default_design())
+    assert (out / "hexapod.xml").is_symlink() and "<mujoco" in target.read_text()
