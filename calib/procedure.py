@@ -135,7 +135,7 @@ def resolve_noise(
         if overrides:
             raise CalibError(
                 "noise options: --noise estimate estimates every sigma; do not also give "
-                + ", ".join(sorted(overrides))
+                + ", ".join(OPTION_NAMES[k] for k in sorted(overrides))
             )
         return NoiseChoice(ASSUMED_NOISE, "noise estimated from the residuals", estimate=True)
     recorded = noise_from_metadata(measurements.metadata, source)

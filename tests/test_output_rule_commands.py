@@ -123,3 +123,10 @@ def test_a_sigma_in_the_wrong_unit_is_named(folder: Path, extra: list[str], mess
     code = main([*COMMANDS["identify"], "--out", "r.json"], out, err)
     assert code == 2 and "m.meta.json: noise.sigma_position: 5 is larger" in err.getvalue()
     assert not (folder / "r.json").exists()
+
+
+def test_estimate_with_a_sigma_names_the_option(folder: Path) -> None:
+    out, err = io.StringIO(), io.StringIO()
+    argv = [*COMMANDS["identify"], "--out", "r.json", "--noise", "estimate", "--noise-rot", "1e-4"]
+    assert main(argv, out, err) == 2
+    assert err.getvalue().endswith("do not also give --noise-rot\n")
