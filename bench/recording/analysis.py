@@ -28,7 +28,8 @@ from bench.recording.blueprint import (
 from bench.recording.chart import Axis, Chart, Series, colour_scale
 from bench.recording.common import LEG_COLORS
 from bench.recording.stream import RecordingFile
-from calib.geometry import N_LEGS
+from calib.geometry import N_LEGS, Design
+from calib.kinematics import inverse_kinematics
 
 Array = NDArray[np.float64]
 _VALIDATION_STYLE = {
@@ -59,8 +60,10 @@ class AnalysisContent(RecordingFile):
     ) -> None:
         super().__init__(path, blueprint, recording_id)
         self.layout = RunLayout()
-        # Blocks (first pose index, q (n, 6) [m]): drawn by log_poses, given by the caller.
-        self._drawn_q: list[tuple[int, Array]] = []
+        # Blocks of poses drawn by log_poses (first pose index, design, p (n, 3), R (n, 3, 3)),
+        # whose leg displacements are solved only if a chart needs them, and of leg
+        # displacements given by the caller (first pose index, q (n, 6) [m]).
+        self._drawn: list[tuple[int, Design, Array, Array]] = []
         self._given_q: list[tuple[int, Array]] = []
         self._trace: tuple[Array, Array] | None = None
         self._parameter_rms: tuple[float, float, int] | None = None
@@ -77,8 +80,8 @@ class AnalysisContent(RecordingFile):
     def log_leg_displacements(self, first_index: int, q: ArrayLike) -> None:
         """Leg displacements q (n, 6) [m] of poses first_index.. (the encoder readings).
 
-        Optional: log_poses already keeps the true displacement of every pose it draws,
-        which the residual chart uses unless this gives the readings themselves.
+        Optional: log_poses keeps the poses it draws, whose true displacements (their IK)
+        the residual chart uses unless this gives the readings themselves.
         """
         self._given_q.append((first_index, np.asarray(q, dtype=float)))
 
@@ -118,20 +121,34 @@ class AnalysisContent(RecordingFile):
 
     # --- gathered by the Recorder's methods ---------------------------------------------
 
-    def _keep_displacements(self, first_index: int, q: Array) -> None:
-        self._drawn_q.append((first_index, q))
+    def _keep_poses(self, first_index: int, design: Design, p: Array, R: Array) -> None:
+        self._drawn.append((first_index, design, p, R))
 
     def _displacements(self, first_index: int, n: int) -> Array | None:
         """q (n, 6) [m] of poses first_index..: the readings given where given (the last
-        given wins), else the first drawn; None when a pose has neither."""
+        given wins), else the inverse kinematics of the first drawn; None when a pose
+        has neither."""
         out = np.zeros((n, N_LEGS))
         known = np.zeros(n, dtype=bool)
-        # Blocks as arrays, not a dict per pose: a large run has 1e5 poses.
-        for first, q in [*reversed(self._drawn_q), *self._given_q]:
-            lo, hi = max(first, first_index), min(first + q.shape[0], first_index + n)
+
+        def overlap(first: int, count: int) -> tuple[int, int]:
+            """The block's rows lo:hi (its own numbering) that fall in the range."""
+            return max(first_index - first, 0), min(first_index + n - first, count)
+
+        # Blocks as arrays, not a dict per pose: a large run has 1e5 poses. Drawn poses
+        # are solved here, for the overlap only (the validation poses never are).
+        for first, design, p, R in reversed(self._drawn):
+            lo, hi = overlap(first, p.shape[0])
             if lo < hi:
-                out[lo - first_index : hi - first_index] = q[lo - first : hi - first]
-                known[lo - first_index : hi - first_index] = True
+                out[first + lo - first_index : first + hi - first_index] = inverse_kinematics(
+                    design, p[lo:hi], R[lo:hi]
+                )
+                known[first + lo - first_index : first + hi - first_index] = True
+        for first, q in self._given_q:
+            lo, hi = overlap(first, q.shape[0])
+            if lo < hi:
+                out[first + lo - first_index : first + hi - first_index] = q[lo:hi]
+                known[first + lo - first_index : first + hi - first_index] = True
         return out if known.all() else None
 
     def _finish_charts(self) -> None:

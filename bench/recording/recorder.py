@@ -40,7 +40,6 @@ from bench.recording.common import (
 )
 from bench.recording.tracker import TARGETS, TRACKER_FRAME, TrackerContent
 from calib.geometry import N_LEGS, Design
-from calib.kinematics import inverse_kinematics
 
 __all__ = ["TARGETS", "TRACKER_FRAME", "Recorder", "default_blueprint"]
 
@@ -203,7 +202,7 @@ class Recorder(TrackerContent):
         if n == 0:
             return
         tops = platform_tops(p_arr, R_arr, design.platform_joints)
-        self._keep_displacements(first_index, inverse_kinematics(design, p_arr, R_arr))
+        self._keep_poses(first_index, design, p_arr, R_arr)
         if self.layout.look_at is None:
             self.layout.look_at = p_arr.mean(axis=0)
         # The whole batch in one call per entity (bench.recording.columns): the rows of a
