@@ -382,3 +382,21 @@ def test_validation_poses_the_identified_model_cannot_command_are_left_out() -> 
     assert r.fk.before.errors.shape[0] == r.bench.after.errors.shape[0] == 9
     assert "validation poses 9 (of 0..9) left out" in r.table
     assert r.summary()["bench"]["validation_left_out"] == [9]
+
+
+def test_a_run_records_the_workspace_accuracy_map_of_its_identified_model(tmp_path: Path) -> None:
+    from bench.recording.accuracy import workspace_accuracy
+    from bench.recording.readback import layout_problems, shown_entities
+
+    rrd = tmp_path / "acc.rrd"
+    r = run_experiment(RunConfig(seed=3, poses=12, validation=4, recording=rrd))
+    p, position_std, _ = workspace_accuracy(
+        r.identification.design, r.identification.covariance, 36, r.config.workspace.translation
+    )
+    labels = _column(rrd, "/accuracy/position/poses", "Points3D:labels")
+    assert len(labels) == 1 and len(labels[0]) == p.shape[0]
+    # The label of each grid point is its predicted position std in um (3 digits).
+    assert labels[0][0] == f"{position_std[0] * 1e6:.3g} µm"
+    shown = {e for entities in shown_entities(rrd).values() for e in entities}
+    assert any(e.startswith("/accuracy/position") for e in shown)
+    assert layout_problems(rrd) == []

@@ -88,6 +88,12 @@ def record_run(path: Path, run: RunResult, reached: Settled, val_p: Array) -> di
         )
         rec.log_validation("fk", n, val_p, run.fk.before.errors, run.fk.after.errors)
         rec.log_validation("bench", n, val_p, run.bench.before.errors, run.bench.after.errors)
+        if np.all(np.isfinite(result.covariance)):  # unknown std (an exact fit): no map
+            from bench.recording.accuracy import workspace_accuracy
+
+            rec.log_accuracy_map(*workspace_accuracy(
+                result.design, result.covariance, config.calib_model, config.workspace.translation
+            ))  # fmt: skip
         rec.log_text("table", run.table)
         if run.plan is not None:
             _record_plan(rec, run, val_p)
