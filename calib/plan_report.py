@@ -56,7 +56,7 @@ def comparison_rows(
 
 
 def _ratio(random: float, planned: float) -> str:
-    """"2.5x smaller" or, when the set is worse than the random median, "1.33x larger"."""
+    """E.g. '2.5x smaller', or '1.33x larger' when the set is worse than the random median."""
     if not (math.isfinite(random) and math.isfinite(planned) and planned > 0 and random > 0):
         return "n/a"
     if random >= planned:
