@@ -295,12 +295,12 @@ def _identified(
     except ConvergenceError as exc:
         why = str(exc).removeprefix(f"{source}: ").removesuffix("; no result written")
     hint = (
-        standing_out_warning(Estimate(nominal, frames), m, noise, model)
+        standing_out_warning(Estimate(nominal, frames), m, noise, model, fitted=False)
         if len(m) <= TREND_SAMPLE
         else None
     )
     raise ConvergenceError(
-        f"{source}: {why}; no result written" + (f"; at the nominal design {hint}" if hint else "")
+        f"{source}: {why}; no result written" + (f"; {hint}" if hint else "")
     ) from None
 
 

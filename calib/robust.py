@@ -95,12 +95,15 @@ def standing_out_warning(
     noise: PoseNoise,
     model: Model,
     ropts: RobustOptions | None = None,
+    fitted: bool = True,
 ) -> str | None:
     """One line naming the worst pose when some stand out at `estimate` by the rejection
     rule of identify_robust (robust scale, at most max_outlier_fraction), else None.
 
     For a plain GLS fit that failed the adequacy test: a blunder in one row shows there
-    as a failed test, and the line of the row is what the user needs to look at.
+    as a failed test, and the line of the row is what the user needs to look at. With
+    `fitted` False, `estimate` is the nominal design of a fit that failed: the advice is
+    then to check the row (gls-robust starts from the same fit and fails alike).
     """
     ropts = ropts or RobustOptions()
     n = len(measurements)
@@ -111,11 +114,16 @@ def standing_out_warning(
         return None
     # A blunder drags the fit, so other poses stand out too: the worst one is named.
     worst = int(flagged[np.argmax(d2[flagged])])
+    where = "at this fit" if fitted else "at the nominal design"
+    advice = (
+        "--method gls-robust rejects such poses and fits again"
+        if fitted
+        else "check that row, or remove it"
+    )
     return (
         f"the largest pose residual is at line {csv_line(worst)}, "
         f"{math.sqrt(d2[worst] / (scale * DOF)):.3g}x the median pose's ({flagged.size} "
-        "pose(s) stand out at this fit): a blunder there? --method gls-robust rejects "
-        "such poses and fits again"
+        f"pose(s) stand out {where}): a blunder there? {advice}"
     )
 
 

@@ -90,6 +90,9 @@ def test_a_fit_that_fails_on_a_blunder_names_its_line(tmp_path: Path) -> None:
     assert code != 0 and out == ""
     assert err.startswith(f"error: {csv}: ") and err.count("\n") == 1
     assert f"the largest pose residual is at line {BLUNDER_ROW + 2}," in err
+    assert "stand out at the nominal design" in err and "check that row" in err
+    # gls-robust starts from the same fit and fails alike: it is not what to try.
+    assert "--method gls-robust" not in err
     assert "no result written" in err and not csv.with_name("r.json").exists()
 
 
