@@ -126,23 +126,33 @@ def noise_from_metadata(metadata: Mapping[str, Any], source: str = "metadata") -
 def check_plausible(
     noise: PoseNoise, positions: Array, encoders: Array, names: Mapping[str, str]
 ) -> None:
-    """Refuse a sigma larger than the motion it measures: the tracker position sigma above
-    the spread (std) of the measured positions (n, 3) [m], the orientation sigma above 0.5
-    rad, the encoder sigma above the spread of the readings (n, 6) [m]. Such a figure is a
-    unit mistake (mm given as m), and the fit would blame the poses instead. `names` says
-    where each sigma came from (an option or a file's field), for the message.
+    """Refuse a sigma ten times larger than the motion it measures: the tracker position
+    sigma against the spread (std) of the measured positions (n, 3) [m], the orientation
+    sigma against 0.5 rad, the encoder sigma against the spread of the readings (n, 6) [m].
+    Such a figure is a unit mistake (mm given as m: a factor 1000), and the fit would blame
+    the poses instead; the margin of ten lets a repeatability campaign (poses that hardly
+    move, sigma near the spread) through. `names` says where each sigma came from (an
+    option or a file's field), for the message.
     """
+    spread_p = float(np.sqrt(np.mean(np.var(positions, axis=0) * 3)))
+    spread_q = float(np.sqrt(np.mean(np.var(encoders, axis=0))))
     limits = {
-        "sigma_position": float(np.sqrt(np.mean(np.var(positions, axis=0) * 3))),
-        "sigma_rotation": 0.5,
-        "sigma_encoder": float(np.sqrt(np.mean(np.var(encoders, axis=0)))),
+        "sigma_position": (
+            10 * spread_p,
+            f"ten times the spread of the positions ({spread_p:.3g} m)",
+        ),
+        "sigma_rotation": (0.5, "0.5 rad"),
+        "sigma_encoder": (
+            10 * spread_q,
+            f"ten times the spread of the readings ({spread_q:.3g} m)",
+        ),
     }
-    for field_name, limit in limits.items():
+    for field_name, (limit, what) in limits.items():
         value = float(getattr(noise, field_name))
         if limit > 0 and value > limit:
             raise InputError(
-                f"{names.get(field_name, field_name)}: {value:.3g} is larger than the motion "
-                f"it measures ({limit:.3g}); units? (SI: m and rad)"
+                f"{names.get(field_name, field_name)}: {value:.3g} is more than {what}; units? "
+                "(SI: m and rad)"
             )
 
 

@@ -109,9 +109,9 @@ def test_ctrl_c_is_one_line_and_exit_130() -> None:
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--noise-pos", "10"], "--noise-pos: 10 is larger than the motion it measures"),
-        (["--noise-rot", "2"], "--noise-rot: 2 is larger than the motion it measures"),
-        (["--noise-enc", "5"], "--noise-enc: 5 is larger than the motion it measures"),
+        (["--noise-pos", "10"], "--noise-pos: 10 is more than ten times the spread of the pos"),
+        (["--noise-rot", "2"], "--noise-rot: 2 is more than 0.5 rad"),
+        (["--noise-enc", "5"], "--noise-enc: 5 is more than ten times the spread of the rea"),
     ],
 )
 def test_a_sigma_in_the_wrong_unit_is_named(folder: Path, extra: list[str], message: str) -> None:
@@ -121,7 +121,10 @@ def test_a_sigma_in_the_wrong_unit_is_named(folder: Path, extra: list[str], mess
     sidecar = '{"noise": {"sigma_position": 5.0, "sigma_rotation": 1e-4}}'
     (folder / "m.meta.json").write_text(sidecar)  # 5 m: millimetres written as metres
     code = main([*COMMANDS["identify"], "--out", "r.json"], out, err)
-    assert code == 2 and "m.meta.json: noise.sigma_position: 5 is larger" in err.getvalue()
+    assert (
+        code == 2
+        and "m.meta.json: noise.sigma_position: 5 is more than ten times" in err.getvalue()
+    )
     assert not (folder / "r.json").exists()
 
 
