@@ -136,6 +136,19 @@ def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]
     whose length it reads. Leg k "behaves as" leg j when j's nominal joints are within the
     far-joint limit (or a tenth of the distance to leg k's own) and k's own are not.
     """
+    moves = permuted_legs(nominal, identified)
+    if not moves:
+        return ()
+    said = ", ".join(f"q{k + 1} behaves as leg {j + 1}'s" for k, j in moves)
+    return (
+        f"encoder columns look permuted: {said} (the identified joints of each lie at that "
+        "leg's nominal joints); reorder the q columns (q_k must read leg k) or check the "
+        "leg numbering of the nominal; the result describes the legs relabelled",
+    )
+
+
+def permuted_legs(nominal: Design, identified: Design) -> list[tuple[int, int]]:
+    """(k, j) for each identified leg k that sits at nominal leg j's joints (0-based)."""
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     limit = FAR_JOINT_FRACTION * radius
     da = np.linalg.norm(identified.platform_joints[:, None] - nominal.platform_joints[None], axis=2)
@@ -147,14 +160,7 @@ def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]
         own = float(dist[k, k])
         if j != k and own > limit and dist[k, j] <= max(limit, 0.1 * own):
             moves.append((k, j))
-    if not moves:
-        return ()
-    said = ", ".join(f"q{k + 1} behaves as leg {j + 1}'s" for k, j in moves)
-    return (
-        f"encoder columns look permuted: {said} (the identified joints of each lie at that "
-        "leg's nominal joints); reorder the q columns (q_k must read leg k) or check the "
-        "leg numbering of the nominal; the result describes the legs relabelled",
-    )
+    return moves
 
 
 def far_joint_warnings(
@@ -167,7 +173,8 @@ def far_joint_warnings(
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     limit = FAR_JOINT_FRACTION * radius
     out = list(permutation_warnings(nominal, identified))
-    for i in range(N_LEGS):
+    permuted = {k for k, _ in permuted_legs(nominal, identified)}  # said in that one line
+    for i in (i for i in range(N_LEGS) if i not in permuted):
         da = float(np.linalg.norm(identified.platform_joints[i] - nominal.platform_joints[i]))
         db = float(np.linalg.norm(identified.base_joints[i] - nominal.base_joints[i]))
         if std is not None and np.all(np.isfinite(std[6 * i : 6 * i + 6])):

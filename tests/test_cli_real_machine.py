@@ -152,9 +152,10 @@ def test_swapped_encoder_columns_warn_naming_the_legs(tmp_path: Path, frame: str
         assert not (tmp_path / "r.json").exists()
         return
     assert code == 0, err
-    lines = [line for line in err.splitlines() if "from nominal" in line]
-    assert [line.split(":")[1] for line in lines] == [" leg 1", " leg 2"]
-    assert all("swapped encoder columns" in line for line in lines)
+    # One line names the permutation; the legs it names get no far-joint line of their own.
+    lines = [line for line in err.splitlines() if "permuted" in line or "from nominal" in line]
+    assert len(lines) == 1, err
+    assert "q1 behaves as leg 2's, q2 behaves as leg 1's" in lines[0]
 
 
 def test_legs_swapped_across_base_pairs_are_relabelled_and_named(tmp_path: Path) -> None:
@@ -169,5 +170,6 @@ def test_legs_swapped_across_base_pairs_are_relabelled_and_named(tmp_path: Path)
         "--out", str(tmp_path / "r.json"), "--model", "42",
     )  # fmt: skip
     assert code == 0
-    lines = [line for line in err.splitlines() if "from nominal" in line]
-    assert [line.split(":")[1] for line in lines] == [" leg 2", " leg 3"]
+    lines = [line for line in err.splitlines() if "permuted" in line or "from nominal" in line]
+    assert len(lines) == 1, err
+    assert "q2 behaves as leg 3's, q3 behaves as leg 2's" in lines[0]
