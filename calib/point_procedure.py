@@ -23,6 +23,7 @@ from calib.geometry import Design, Model, check_model, parameter_names
 from calib.guards import far_joint_warnings, stroke_warnings
 from calib.identifiability import check_determined
 from calib.methods import POINT_METHODS
+from calib.noise import PoseNoise, check_plausible
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
@@ -86,6 +87,16 @@ def resolve_point_noise(
         base.sigma_encoder if sigma_encoder is None else sigma_encoder,
     )
     noise.require_weighting()
+    names = {
+        "sigma_position": "--noise-pos"
+        if sigma_point is not None
+        else f"{source}: point_noise.sigma_point",
+        "sigma_encoder": "--noise-enc"
+        if sigma_encoder is not None
+        else f"{source}: point_noise.sigma_encoder",
+    }
+    as_pose = PoseNoise(noise.sigma_point, 0.0, noise.sigma_encoder)  # the same bounds
+    check_plausible(as_pose, m.points[:, 0], m.encoders, names)  # one target's motion
     given = sigma_point is not None or sigma_encoder is not None
     if recorded is None and not given:
         return PointNoiseChoice(noise, f"noise not given, assumed {noise.describe()}", assumed=True)

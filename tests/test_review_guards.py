@@ -117,3 +117,16 @@ def test_as_few_poses_as_unknowns_is_an_exact_fit_and_says_so(model: int, method
         assert len(said) == (1 if exact else 0), result.warnings
         if exact:
             assert said[0].startswith(f"{k} poses for {k} parameters per chain")
+
+
+def test_a_point_sigma_in_the_wrong_unit_is_named() -> None:
+    from calib.frames import Transform
+    from calib.point_procedure import resolve_point_noise
+
+    rng = np.random.default_rng(23)
+    nominal = default_design()
+    c = targets_for(nominal, 2, rng)
+    m = measure(nominal, c, Transform.identity(), *poses(nominal, 20, rng))
+    with pytest.raises(InputError, match=r"--noise-pos: 0\.5 is more than ten times the spread"):
+        resolve_point_noise(m, "m.meta.json", sigma_point=0.5)
+    assert resolve_point_noise(m, "m.meta.json", sigma_point=1e-5).noise.sigma_point == 1e-5
