@@ -17,6 +17,7 @@ from bench.sweep.experiment import (
     TRACKER_KINDS,
     SweepConfig,
     SweepPaths,
+    kept_outputs_note,
     log_levels,
     run_sweep,
 )
@@ -70,9 +71,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--restart",
         action="store_true",
-        help="discard the journal in --out (an earlier or failed sweep's trials) and the "
-        "earlier sweep's sweep.json, sweep.csv and sweep.rrd, and start afresh (default: "
-        "resume from the journal)",
+        help="discard the journal in --out (an earlier or failed sweep's trials) and start "
+        "afresh; an earlier sweep's sweep.json, sweep.csv and sweep.rrd stay until this "
+        "sweep finishes and replaces them, so if it fails or is interrupted they are kept "
+        "(the earlier configuration's) (default: resume from the journal)",
     )
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument(
@@ -298,14 +300,16 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
             config, args.out, executor, Progress(stderr), chunk=args.chunk, restart=args.restart
         )
     except KeyboardInterrupt:
-        journal = SweepPaths.in_folder(Path(args.out)).journal
-        if journal.exists():
+        paths = SweepPaths.in_folder(Path(args.out))
+        note = kept_outputs_note(paths, args.restart)
+        if paths.journal.exists():
+            again = "without --restart " if args.restart else ""
             stderr.write(
-                f"\ninterrupted: finished trials are kept in {journal}; "
-                "run the same command again to resume\n"
+                f"\ninterrupted: finished trials are kept in {paths.journal}; "
+                f"run the same command again {again}to resume{note}\n"
             )
         else:
-            stderr.write("\ninterrupted before any trial finished; nothing was kept\n")
+            stderr.write(f"\ninterrupted before any trial finished; no trial was kept{note}\n")
         return 130
     finally:
         executor.close()

@@ -38,6 +38,15 @@ naming what it is for, never from execution order, so the tables are identical w
 the executor and the number of workers. Each finished trial is appended (flushed and
 fsynced) to a journal beside the outputs; a rerun on the same output resumes from it.
 
+Outputs (sweep.json, sweep.csv, sweep.rrd) are written only when every trial has
+finished, all three to temporaries first and then renamed over the old ones. A restart
+(`restart=True`, `--restart`) discards the journal at the start but not an earlier
+sweep's outputs: those stay until the new sweep replaces them, so a restart that fails
+or is interrupted leaves them unchanged, and its message says they are kept and are the
+earlier configuration's (their own sweep.json names it). A failed trial's message blames
+the noise only when some sigma is near the bench's plausibility bound (above
+NEAR_BOUND_FRACTION of it, bench.common.rules); otherwise it gives no guess.
+
 Modules: bench.sweep.config (configuration, seeding), bench.sweep.scene (the simulated
 truth), bench.sweep.records (trial records and table rows), bench.sweep.journal (resume),
 bench.sweep.table (statistics), bench.recording (the `.rrd`, given the rows as dicts),
@@ -46,6 +55,7 @@ bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -60,6 +70,7 @@ import numpy as np
 
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder, remove_folders
 from bench.common.progress import NullProgress, ProgressLike
+from bench.common.rules import MAX_NOISE_FRACTION, MAX_ROTATION_NOISE, platform_radius
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sim.points import PointTrackerModel
 from bench.sim.sensors import EncoderModel, TrackerModel
@@ -76,7 +87,7 @@ from bench.sweep.journal import Journal
 from bench.sweep.records import EstimatorTrial, SweepRow, TrialRecord
 from bench.sweep.scene import Scene, make_scene
 from bench.sweep.table import DEFINITIONS, aggregate, csv_text
-from calib.atomic import atomic_write_text
+from calib.atomic import atomic_path
 from calib.errors import CalibError, WorkspaceError
 from calib.fk import FKResult, forward_kinematics
 from calib.geometry import default_design
@@ -147,6 +158,7 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
     gauge = TruthInGauge.of(scene.true, nominal, scene.frames, true_targets)
     truth = gauge.design.to_theta(model)
     val_p, val_R = gauge.poses(scene.val_positions, scene.val_rotations)
+    likely = noise_near_bound(config, task.level)
     records = []
     for trial in task.trials:
         key = (scene.n_index, task.level, scene.draw, trial)
@@ -157,12 +169,12 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
             try:
                 result = identify()
             except CalibError as exc:
-                raise _trial_error(exc, f"{where}, identification: {exc}") from None
+                raise _trial_error(exc, f"{where}, identification: {exc}", likely) from None
             err = result.theta - truth
             fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
             if not np.all(fk.ok):
                 raise _trial_error(
-                    WorkspaceError(""), f"{where}, validation: {_fk_failure(fk)}"
+                    WorkspaceError(""), f"{where}, validation: {_fk_failure(fk)}", likely
                 ) from None
             pe = pose_error(fk.positions, fk.rotations, val_p, val_R)
             estimators[name] = EstimatorTrial(
@@ -177,11 +189,27 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
     return records
 
 
-# The likely cause of a failed trial, said once at the end of its message.
+# The likely cause of a failed trial, said once at the end of its message, and only when
+# some sigma of the trial is near the bench's plausibility bound (bench.common.rules):
+# above this fraction of it. Far below the bound the noise is no likely cause, and no
+# guess is given.
+NEAR_BOUND_FRACTION = 0.2
 _LIKELY = (
     "; likely cause: the noise is too large for the design (the identified model is far "
     "off), or the noise is not given in metres (--noise-pos) and radians"
 )
+
+
+def noise_near_bound(config: SweepConfig, level: int) -> bool:
+    """True when a sigma of level `level` (tracker position, encoder, tracker orientation)
+    exceeds NEAR_BOUND_FRACTION of its plausibility bound (bench.common.rules)."""
+    length_bound = MAX_NOISE_FRACTION * platform_radius(default_design())
+    lengths = (config.sigma_positions[level], config.sigma_encoder)
+    if any(s > NEAR_BOUND_FRACTION * length_bound for s in lengths):
+        return True
+    if config.tracker == "points":
+        return False
+    return config.noise(level).sigma_rotation > NEAR_BOUND_FRACTION * MAX_ROTATION_NOISE
 
 
 def _trial_label(config: SweepConfig, scene: Scene, level: int, trial: int, name: str) -> str:
@@ -193,13 +221,18 @@ def _trial_label(config: SweepConfig, scene: Scene, level: int, trial: int, name
     )
 
 
-def _trial_error(exc: CalibError, message: str) -> CalibError:
-    """`exc`'s kind with `message` and the likely cause (CalibError when its kind takes
-    more than a message)."""
+def _trial_error(exc: CalibError, message: str, likely: bool) -> CalibError:
+    """`exc`'s kind with `message`, and the likely cause when `likely` (the noise near its
+    bound: noise_near_bound)."""
+    return _reworded(exc, message + (_LIKELY if likely else ""))
+
+
+def _reworded(exc: CalibError, message: str) -> CalibError:
+    """`exc`'s kind with `message` (CalibError when its kind takes more than a message)."""
     try:
-        return type(exc)(message + _LIKELY)
+        return type(exc)(message)
     except TypeError:
-        return CalibError(message + _LIKELY)
+        return CalibError(message)
 
 
 def _fk_failure(fk: FKResult) -> str:
@@ -301,12 +334,52 @@ def run_sweep(
         stop_after: stop once this many trials have finished in this run (for tests
             and staged runs); outputs are then not written, the journal keeps them.
         record: writes the `.rrd` (default bench.recording.record_sweep).
-        restart: discard the folder's journal (finished trials of an earlier sweep).
+        restart: discard the folder's journal (finished trials of an earlier sweep) at
+            the start; an earlier sweep's outputs are replaced only when this one writes.
+
+    The outputs are written together at the end: each to a temporary file beside it, and
+    only when all three are written do they replace the old ones. A sweep that fails or
+    is stopped therefore leaves an earlier sweep's outputs unchanged, and its error says
+    they are kept (after a restart: the previous configuration's; kept_outputs_note).
     """
     paths = SweepPaths.prepared(folder)
-    if restart:  # the earlier sweep's journal and outputs: none stays beside the new one
-        for path in (paths.journal, *paths.outputs()):
-            path.unlink(missing_ok=True)
+    if restart:  # only the journal; the earlier outputs stay until the new ones replace them
+        paths.journal.unlink(missing_ok=True)
+    try:
+        return _run(config, paths, executor, progress, chunk, stop_after, record)
+    except CalibError as exc:
+        note = kept_outputs_note(paths, restart)
+        raise (_reworded(exc, f"{exc}{note}") if note else exc) from None
+
+
+def kept_outputs_note(paths: SweepPaths, restart: bool) -> str:
+    """For the message of a sweep that failed or was stopped: the outputs in its folder
+    (an earlier sweep's, since a sweep writes its own only once it has finished), kept
+    unchanged; after a restart, of the previous configuration; "" when there are none."""
+    kept = [p.name for p in paths.outputs() if p.exists()]
+    if not kept:
+        return ""
+    whose = (
+        "the previous configuration's, named in its sweep.json, not this command's"
+        if restart
+        else "its sweep.json names its configuration"
+    )
+    return (
+        f"; the earlier sweep's {', '.join(kept)} in {paths.json.parent} are kept unchanged "
+        f"({whose})"
+    )
+
+
+def _run(
+    config: SweepConfig,
+    paths: SweepPaths,
+    executor: Executor | None,
+    progress: ProgressLike | None,
+    chunk: int,
+    stop_after: int | None,
+    record: Callable[[Path, SweepConfig, list[dict[str, Any]]], None] | None,
+) -> SweepOutcome:
+    """run_sweep once the paths are prepared (and a restart's journal discarded)."""
     ex = executor or SerialExecutor()
     bar = progress or NullProgress()
     created = make_folder(paths.journal.parent)
@@ -360,10 +433,14 @@ def run_sweep(
         from bench.recording import record_sweep
 
         record = record_sweep
-    # bench.recording reads the rows by key: plain dicts at that boundary.
-    record(paths.rrd, config, [r.to_dict() for r in rows])
-    atomic_write_text(paths.csv, csv_text(rows))
-    atomic_write_text(paths.json, json.dumps(doc, indent=2) + "\n")
+    # All three to temporaries first: the old outputs are replaced only once every new one
+    # is written (atomic_path replaces on leaving, and removes its temporary on an error).
+    with contextlib.ExitStack() as stack:
+        table, csv, rrd = (stack.enter_context(atomic_path(p)) for p in paths.outputs())
+        # bench.recording reads the rows by key: plain dicts at that boundary.
+        record(rrd, config, [r.to_dict() for r in rows])
+        csv.write_text(csv_text(rows), encoding="utf-8")
+        table.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     return SweepOutcome(rows, resumed, ran, seconds, f"{ex.name} x{ex.workers}", paths)
 
 
