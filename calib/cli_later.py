@@ -20,7 +20,7 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from calib.adequacy import Adequacy
+from calib.adequacy import Adequacy, too_small_warnings
 from calib.atomic import atomic_write_text
 from calib.cli_outputs import check_outputs
 from calib.errors import CalibError, InputError
@@ -30,8 +30,9 @@ from calib.guards import check_not_a_plan, check_quaternion_order
 from calib.holdout import (
     evaluate,
     format_holdout,
-    geometry_allowance,
+    geometry_variances,
     holdout_adequacy,
+    pose_share,
     standing_out_line,
     validate_warnings,
 )
@@ -47,6 +48,7 @@ from calib.point_register import (
     point_label,
     point_validate_warnings,
     register_points,
+    with_share,
 )
 from calib.problem import N_FRAME, base_poses
 from calib.procedure import resolve_noise
@@ -66,9 +68,12 @@ def _warn(err: TextIO | None, warnings: list[str]) -> None:
         stream.write("warning: " + " ".join(w.split()) + "\n")
 
 
-def _register_warnings(fit: Adequacy, line: str | None, what: str) -> list[str]:
+def _register_warnings(
+    fit: Adequacy | None, line: str | None, what: str, stated: bool
+) -> list[str]:
+    """`fit` None: the noise is only assumed, nothing is tested (as validate)."""
     out = []
-    if not fit.passed:
+    if fit is not None and not fit.passed:
         p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
         out.append(
             f"the {what} residuals are {fit.residual_factor:.3g}x the noise model after "
@@ -79,7 +84,11 @@ def _register_warnings(fit: Adequacy, line: str | None, what: str) -> list[str]:
         )
     if line is not None:
         out.append(line)
-    return out
+    return out + list(too_small_warnings(fit, stated))
+
+
+def _describe(fit: Adequacy | None, origin: str) -> str:
+    return f"model adequacy not tested: {origin}" if fit is None else fit.describe()
 
 
 def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None = None) -> None:
@@ -108,25 +117,29 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     }
     result.update(reg.frames.to_dict())
     result["frame"] = "tracker"
-    allowance = geometry_allowance(data)
-    fit = reg.adequacy(allowance)
+    # With assumed noise nothing is tested (the rule of validate and identify).
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    share = pose_share(design, measurements, reg.frames, noise.noise, geometry_variances(data))
+    fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
     line = standing_out_line(reg.whitened, reg_residuals(design, measurements, reg), N_FRAME,
-                             lambda c: f"leg {c + 1}", "residual")  # fmt: skip
-    warnings = _register_warnings(fit, line, "leg")
-    result["registration"] = {
+                             lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
+    warnings = _register_warnings(fit, line, "leg", stated)
+    entry: dict[str, Any] = {
         "measurements": source,
         "iterations": reg.iterations,
         "residual_rms": reg.residual_rms,
         "noise": noise.origin,
-        "adequacy": fit.to_dict(),
-        "geometry_allowance": allowance,
-        "warnings": warnings,
     }
+    if fit is not None:
+        entry["adequacy"] = fit.to_dict()
+    entry["geometry_allowance"] = share.allowance
+    entry["warnings"] = warnings
+    result["registration"] = entry
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
     out.write(
         f"registered the frames of {len(measurements)} poses with the geometry of "
         f"{args.geometry} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um\n{fit.describe()}\nwrote {args.out}\n"
+        f"{reg.residual_rms * 1e6:.4g} um\n{_describe(fit, noise.origin)}\nwrote {args.out}\n"
     )
     _warn(err, warnings)
 
@@ -156,7 +169,9 @@ def _register_points(
     noise = resolve_point_noise(
         points, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
     )
-    reg = register_points(design, _targets_of(args.geometry), points, noise.noise, source)
+    targets = _targets_of(args.geometry)
+    reg = register_points(design, targets, points, noise.noise, source)
+    reg = with_share(design, targets, points, reg, "tracker", noise.noise, geometry_variances(data))
     result = {
         k: v
         for k, v in (data.items() if isinstance(data, dict) else ())
@@ -164,11 +179,14 @@ def _register_points(
     }
     result["base_in_tracker"] = reg.base_in_tracker.to_dict()
     result["frame"] = "tracker"
-    assert reg.whitened is not None
-    allowance = geometry_allowance(data)
-    fit = holdout_adequacy(reg.whitened, N_TRACKER, allowance)
-    line = standing_out_line(reg.whitened, reg.residuals, N_TRACKER, point_label, "residual")
-    warnings = [] if fit is None else _register_warnings(fit, line, "point")
+    assert reg.whitened is not None and reg.share is not None
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_POINT_NOISE)
+    allowance = reg.share.allowance
+    fit = holdout_adequacy(reg.whitened, N_TRACKER, reg.share) if stated else None
+    line = standing_out_line(
+        reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
+    )
+    warnings = _register_warnings(fit, line, "point", stated)
     result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin}
     del result["registration"]["base_in_tracker"]
     if fit is not None:
@@ -176,7 +194,7 @@ def _register_points(
     result["registration"]["geometry_allowance"] = allowance
     result["registration"]["warnings"] = warnings
     atomic_write_text(args.out, json.dumps(result, indent=2, allow_nan=False) + "\n")
-    describe = "" if fit is None else f"\n{fit.describe()}"
+    describe = f"\n{_describe(fit, noise.origin)}"
     out.write(
         f"registered the tracker of {len(points)} poses with the geometry and targets of "
         f"{args.geometry} fixed: point residual RMS {reg.rms * 1e6:.4g} um{describe}\n"
@@ -194,7 +212,10 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
     )
     noise = choice.noise
     design = read_design(args.geometry)
-    after = evaluate_points(design, _targets_of(args.geometry), points, args.frame, noise, source)
+    targets = _targets_of(args.geometry)
+    after = evaluate_points(design, targets, points, args.frame, noise, source)
+    variances = geometry_variances(read_json(args.geometry))
+    after = with_share(design, targets, points, after, args.frame, noise, variances)
     before = None
     if args.nominal:
         before = evaluate_points(
@@ -203,8 +224,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
     regist = ", tracker re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(points)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
-    allowance = geometry_allowance(read_json(args.geometry))
-    fit, warnings = point_validate_warnings(before, after, args.frame, stated, allowance)
+    fit, warnings = point_validate_warnings(before, after, args.frame, stated)
     out.write(format_point_holdout(before, after, title) + "\n")
     out.write(_fit_text(fit, choice.origin))
     if args.out is not None:
@@ -244,15 +264,15 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
     )
     noise = choice.noise
-    after = evaluate(design, measurements, args.frame, noise, source)
+    variances = geometry_variances(read_json(args.geometry))
+    after = evaluate(design, measurements, args.frame, noise, source, variances)
     before = None
     if args.nominal:
         before = evaluate(read_design(args.nominal), measurements, args.frame, noise, source)
     regist = ", frames re-registered to each geometry" if args.frame == "tracker" else ""
     title = f"held-out validation on {len(measurements)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
-    allowance = geometry_allowance(read_json(args.geometry))
-    fit, warnings = validate_warnings(before, after, args.frame, stated, allowance)
+    fit, warnings = validate_warnings(before, after, args.frame, stated)
     out.write(format_holdout(before, after, title) + "\n")
     out.write(_fit_text(fit, choice.origin))
     if args.out is not None:

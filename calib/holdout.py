@@ -12,8 +12,9 @@ measurements, none of which the identification saw:
 And whether the held-out data fit (fit_warnings): the "after" geometry worse than the
 "before" (the geometry does not describe this machine), the whitened residuals' chi-square
 against the stated noise (6n - 12 dof with the frames registered, 6n in the base frame;
-the geometry's own uncertainty allowed for by geometry_allowance), and the line of the
-largest residual when one pose stands out from the others (the rule of calib.robust).
+the geometry's own uncertainty allowed for: GeometryShare, computed on these poses from
+the result's std), and the line of the largest residual when one pose stands out from
+the others (the rule of calib.robust, with the same allowance per pose).
 """
 
 from __future__ import annotations
@@ -27,11 +28,11 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri
 
-from calib.adequacy import Adequacy, adequacy_from_chi2
-from calib.errors import ConvergenceError, WorkspaceError
+from calib.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
+from calib.errors import CalibError, ConvergenceError, WorkspaceError
 from calib.fk import forward_kinematics
 from calib.frames import Frames
-from calib.geometry import N_LEGS, Design
+from calib.geometry import N_LEGS, Design, Model, as_model
 from calib.guards import check_quaternion_order
 from calib.kinematics import residuals
 from calib.measurements import Measurements
@@ -60,6 +61,7 @@ class Holdout:
     pose_errors: Array
     frames: Frames | None
     whitened: Array | None = None
+    share: GeometryShare | None = None
 
     @property
     def leg_rms(self) -> Array:
@@ -87,9 +89,15 @@ class Holdout:
 
 
 def evaluate(
-    design: Design, measurements: Measurements, frame: str, noise: PoseNoise, source: str
+    design: Design,
+    measurements: Measurements,
+    frame: str,
+    noise: PoseNoise,
+    source: str,
+    variances: tuple[Model, Array, Array | None] | None = None,
 ) -> Holdout:
-    """Leg residuals and pose errors of `design` on the campaign (module docstring)."""
+    """Leg residuals and pose errors of `design` on the campaign (module docstring);
+    `variances` (geometry_variances): the geometry's own uncertainty (None: exact)."""
     frames = None
     check_quaternion_order(design, measurements, source)
     whitened = None
@@ -113,7 +121,8 @@ def evaluate(
         )
     if whitened is None:
         whitened = linearise(design, measurements, 36, noise, None).whitened
-    return Holdout(r, pose_error(fk.positions, fk.rotations, p, R), frames, whitened)
+    share = pose_share(design, measurements, frames, noise, variances)
+    return Holdout(r, pose_error(fk.positions, fk.rotations, p, R), frames, whitened, share)
 
 
 # "after" worse than "before" by more than this factor (leg residual RMS) is not noise.
@@ -124,40 +133,150 @@ _LARGE_EVERYWHERE = 4.0  # robust variance scale: as calib.robust.RobustOptions
 _FAR_OUT = 10.0  # then only a pose 10x the median pose's Mahalanobis residual is named
 
 
-def geometry_allowance(data: object) -> float:
-    """The factor by which an identified geometry's own uncertainty raises the expected
-    chi-square of a later campaign's residuals, from the result's stored adequacy.
+def geometry_variances(data: object) -> tuple[Model, Array, Array | None] | None:
+    """The result's (model, theta variances (model,), target variances (3k,) or None), from
+    its `parameter_std` and `target_std`; None for a nominal (no `parameter_std`: taken as
+    exact). A re-registered result (calib register) keeps its geometry's std, so it needs
+    nothing carried over.
 
-    With the later poses spread like the calibration's, the geometry error adds about
-    p / m_c of the noise variance (p = model - 12 directions the frames do not absorb,
-    m_c = the calibration's residual count ~ its dof + model). 1 when the geometry is
-    not a result with an adequacy entry (a nominal: taken as exact); a re-registered
-    result carries its geometry's figure in "registration".
+    The result JSON stores the std, not the covariance: the geometry's covariance is taken
+    as diag(std^2), an approximation that leaves out the correlations. An unknown std
+    (null: no residual degrees of freedom) counts as 0.
     """
     if not isinstance(data, dict):
-        return 1.0
-    carried = data.get("registration")
-    if "adequacy" not in data and isinstance(carried, dict):
-        # A re-registered result (calib register): the calibration's figure, carried over.
-        value = carried.get("geometry_allowance")
-        if isinstance(value, float) and np.isfinite(value) and value >= 1.0:
-            return value
-        return 1.0
-    fit, model = data.get("adequacy"), data.get("model")
-    if not isinstance(fit, dict) or not isinstance(model, int) or isinstance(model, bool):
-        return 1.0
-    dof = fit.get("dof")
-    if not isinstance(dof, int) or dof <= 0:
-        return 1.0
-    return 1.0 + max(model - 12, 0) / (dof + model)
+        return None
+    std, model = data.get("parameter_std"), data.get("model")
+    if not isinstance(std, list) or not isinstance(model, int) or isinstance(model, bool):
+        return None
+    try:
+        as_model_ = as_model(model)
+    except CalibError:
+        return None
+    if len(std) != model:
+        return None
+    var = np.array([v if isinstance(v, (int, float)) else 0.0 for v in std], dtype=float)
+    var = np.where(np.isfinite(var), var, 0.0) ** 2
+    targets = data.get("target_std")
+    tvar = None
+    if isinstance(targets, list) and targets:
+        t = np.array(
+            [[v if isinstance(v, (int, float)) else 0.0 for v in row] for row in targets],
+            dtype=float,
+        ).reshape(-1)
+        tvar = np.where(np.isfinite(t), t, 0.0) ** 2
+    return as_model_, var, tvar
 
 
-def holdout_adequacy(whitened: Array, frame_unknowns: int, allowance: float) -> Adequacy | None:
-    """The chi-square of the whitened residuals (n, d) over `allowance`, on nd - unknowns."""
+@dataclass(frozen=True, eq=False)
+class GeometryShare:
+    """What the geometry's own uncertainty adds to a later campaign's whitened residuals.
+
+    First order: the held-out residual is P (e + W dtheta), e white, dtheta ~ (0, S) the
+    geometry's error, independent of e (W the whitened residual Jacobian w.r.t. the
+    geometry at that geometry, P the projector off the frame columns the registration
+    fits; none in the base frame). So chi2 = chi2(dof) + sum_i lambda_i chi2(1), lambda
+    the eigenvalues of P W S W^T P, with mean dof + sum(lambda).
+
+    Attributes:
+        allowance: 1 + sum(lambda) / dof: the expected chi-square over dof. 1: exact.
+        eigenvalues: lambda (the nonzero ones).
+        per_pose: (n, d, d) W_j S W_j^T: pose j's whitened residual covariance is at most
+            I + per_pose[j] (the frames absorb part of it).
+    """
+
+    allowance: float
+    eigenvalues: Array
+    per_pose: Array | None
+
+
+EXACT = GeometryShare(1.0, np.zeros(0), None)
+
+
+# The quantile of the per-parameter information ratios taken as the calibration's (above).
+_INFORMATION_QUANTILE = 25.0
+
+
+def geometry_share(
+    whitened_jacobian: Array, variances: Array, frame_columns: Array | None
+) -> GeometryShare:
+    """GeometryShare from the whitened Jacobian (n, d, P) of the geometry's columns, their
+    variances (P,) (the result's std squared) and the whitened frame columns (n, d, u)
+    the registration fits (None in the base frame: nothing absorbs anything).
+
+    The result JSON has the std, not the covariance S, and diag(std^2) is no use: the
+    geometry's parameters are strongly correlated (a leg offset and its joints along the
+    leg: the diagonal overstates the share a hundredfold). So S is estimated as
+    (c H)^+, H = (P W)^T (P W) the information of these poses: the calibration's poses
+    taken to see the geometry as these do, c the lower quartile of the ratios of diag(H^+)
+    to std^2 (the calibration's information over these poses'; the quartile, not the
+    median, errs on the large side). An approximation, and equal eigenvalues understate
+    the spread of the geometry's share: on simulated clean campaigns identified from 12
+    to 50 poses the median matched the full covariance's share within about 20 % but
+    failed 2 of 10 held-out campaigns from 12 poses; the quartile failed none.
+    """
+    n, d, _ = whitened_jacobian.shape
+    A = whitened_jacobian.reshape(n * d, -1)
+    unknowns = 0
+    if frame_columns is not None:
+        F = frame_columns.reshape(n * d, -1)
+        Q, s, _ = np.linalg.svd(F, full_matrices=False)
+        Q = Q[:, s > 1e-10 * s[0]] if s.size and s[0] > 0 else Q[:, :0]
+        unknowns = F.shape[1]
+        A = A - Q @ (Q.T @ A)
+    dof = n * d - unknowns
+    if dof <= 0 or not np.all(np.isfinite(A)) or not np.any(variances > 0):
+        return EXACT
+    ev, V = np.linalg.eigh(A.T @ A)
+    keep = ev > 1e-10 * ev[-1] if ev[-1] > 0 else ev > np.inf
+    if not keep.any():
+        return EXACT
+    H_plus = (V[:, keep] / ev[keep]) @ V[:, keep].T
+    used = (variances > 0) & (np.diag(H_plus) > 0)
+    if not used.any():
+        return EXACT
+    c = float(np.percentile(np.diag(H_plus)[used] / variances[used], _INFORMATION_QUANTILE))
+    S = H_plus / c
+    eigenvalues = np.full(int(keep.sum()), 1.0 / c)
+    Wj = whitened_jacobian
+    per_pose = np.einsum("nip,pq,njq->nij", Wj, S, Wj)
+    return GeometryShare(1.0 + float(eigenvalues.sum()) / dof, eigenvalues, per_pose)
+
+
+def pose_share(
+    design: Design,
+    measurements: Measurements,
+    frames: Frames | None,
+    noise: PoseNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> GeometryShare:
+    """GeometryShare of a pose campaign at `design` (and its registered `frames`)."""
+    if variances is None:
+        return EXACT
+    model, var, _ = variances
+    lin = linearise(design, measurements, model, noise, frames)
+    Wj = lin.whitened_jacobian
+    return geometry_share(Wj[..., :model], var, None if frames is None else Wj[..., model:])
+
+
+def holdout_adequacy(
+    whitened: Array, frame_unknowns: int, share: GeometryShare = EXACT
+) -> Adequacy | None:
+    """The chi-square test of the whitened residuals (n, d) on nd - unknowns dof, the
+    geometry's share allowed for (GeometryShare: chi2(dof) + sum lambda_i chi2(1)), by
+    Satterthwaite's scaled chi-square of the same mean and variance: g chi2(h), g = var /
+    (2 mean), h = 2 mean^2 / var. The Adequacy then has h (rounded) dof and the variance
+    factor chi2 / mean; an exact geometry: the plain test on nd - unknowns."""
     dof = int(whitened.size) - frame_unknowns
     if dof <= 0 or not np.all(np.isfinite(whitened)):
         return None
-    return adequacy_from_chi2(float(np.sum(whitened**2)) / allowance, dof)
+    chi2 = float(np.sum(whitened**2))
+    lam = share.eigenvalues
+    if lam.size == 0:
+        return adequacy_from_chi2(chi2, dof)
+    mean = dof + float(lam.sum())
+    var = 2.0 * dof + 2.0 * float(np.sum(lam**2))
+    h = max(1, round(2.0 * mean**2 / var))
+    return adequacy_from_chi2(chi2 / mean * h, h)
 
 
 def standing_out_line(
@@ -166,15 +285,25 @@ def standing_out_line(
     frame_unknowns: int,
     label: Callable[[int], str],
     what: str = "held-out residual",
+    share: GeometryShare | None = None,
 ) -> str | None:
     """The line of the pose whose Mahalanobis residual stands out from the others' (robust
     median scale, chi-square(d) quantile at 1 % / n), naming the largest residual's
     column by `label`; None when none, or too many, stand out, or the residuals are large
-    on the median pose (a model error, not a blunder)."""
+    on the median pose (a model error, not a blunder).
+
+    `share`: the geometry's own uncertainty (GeometryShare), the same the chi-square
+    allows for: pose j's Mahalanobis residual is taken in I + per_pose[j] (an upper bound
+    of its whitened covariance), so a pose the geometry predicts poorly is not a blunder.
+    """
     n, d = whitened.shape
     if n < 3:
         return None
-    d2 = np.sum(whitened**2, axis=1)
+    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
+        inflated = np.eye(d) + share.per_pose
+        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
+    else:
+        d2 = np.sum(whitened**2, axis=1)
     expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
     scale = max(1.0, float(np.median(d2)) / expected)
     flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
@@ -199,12 +328,18 @@ def fit_warnings(
     fit: Adequacy | None,
     standing_out: str | None,
     what: str = "leg",
+    allowance: float = 1.0,
 ) -> list[str]:
     """The validation's warnings (module docstring); `fit` None: the noise is not known."""
     out = []
     # Worse but within the noise (a nominal already exact, the result's own std): silent.
     within_noise = fit is not None and fit.passed
-    if before_rms is not None and after_rms > WORSE_FACTOR * before_rms and not within_noise:
+    # Without stated noise nothing says how much of "after" is the result's own scatter (an
+    # exact nominal and a result within its std: 0.022 mm after, 0.017 before): only an
+    # "after" beyond what that scatter allows warns, by a factor 2 or 1.5 sqrt(allowance)
+    # (the RMS grows as the square root of the chi-square's allowance), whichever is larger.
+    factor = WORSE_FACTOR if fit is not None else max(2.0, 1.5 * math.sqrt(allowance))
+    if before_rms is not None and after_rms > factor * before_rms and not within_noise:
         out.append(
             f"the result fits these held-out poses worse than the nominal ({what} residual "
             f"RMS {after_rms * 1e3:.4g} mm after, {before_rms * 1e3:.4g} mm before): the "
@@ -225,17 +360,20 @@ def fit_warnings(
 
 
 def validate_warnings(
-    before: Holdout | None, after: Holdout, frame: str, stated: bool, allowance: float
+    before: Holdout | None, after: Holdout, frame: str, stated: bool
 ) -> tuple[Adequacy | None, list[str]]:
-    """The adequacy of `after` (None without stated noise) and the warnings."""
+    """The adequacy of `after` (None without stated noise) and the warnings (with
+    residuals far below a stated noise model: calib.adequacy.too_small_warnings)."""
     assert after.whitened is not None
+    share = after.share or EXACT
     unknowns = N_FRAME if frame == "tracker" else 0
-    fit = holdout_adequacy(after.whitened, unknowns, allowance) if stated else None
+    fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
     line = standing_out_line(
-        after.whitened, after.leg_residuals, unknowns, lambda c: f"leg {c + 1}"
+        after.whitened, after.leg_residuals, unknowns, lambda c: f"leg {c + 1}", share=share
     )
     before_rms = None if before is None else before.leg_rms_all
-    return fit, fit_warnings(before_rms, after.leg_rms_all, fit, line)
+    warnings = fit_warnings(before_rms, after.leg_rms_all, fit, line, allowance=share.allowance)
+    return fit, warnings + list(too_small_warnings(fit, stated))
 
 
 def format_holdout(before: Holdout | None, after: Holdout, title: str) -> str:

@@ -15,13 +15,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.adequacy import Adequacy
+from calib.adequacy import Adequacy, too_small_warnings
 from calib.errors import ConvergenceError
 from calib.fk import forward_kinematics
 from calib.frames import Transform
 from calib.gauge import kabsch
 from calib.geometry import Design, Model
-from calib.holdout import fit_warnings, holdout_adequacy, standing_out_line
+from calib.holdout import (
+    EXACT,
+    GeometryShare,
+    fit_warnings,
+    geometry_share,
+    holdout_adequacy,
+    standing_out_line,
+)
 from calib.identify import SolverOptions
 from calib.point_identify import check_start_fits, gauss_newton_points
 from calib.point_measurements import PointMeasurements, PointNoise
@@ -40,6 +47,7 @@ class PointRegistration:
     iterations: int
     residuals: Array
     whitened: Array | None = None
+    share: GeometryShare | None = None
 
     @property
     def rms(self) -> float:
@@ -100,6 +108,53 @@ def evaluate_points(
     return PointRegistration(Transform.identity(), 0, lin.residuals, lin.whitened)
 
 
+def point_share(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    reg: PointRegistration,
+    frame: str,
+    noise: PointNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> GeometryShare:
+    """calib.holdout.GeometryShare of a point campaign: the theta columns and, when the
+    result has their std, the target columns; the tracker columns are the frame's."""
+    if variances is None:
+        return EXACT
+    model, var, tvar = variances
+    tracker = frame == "tracker"
+    lin = point_linearise(
+        design, targets, reg.base_in_tracker if tracker else None, m, model, noise
+    )
+    W = lin.whitened_jacobian
+    t0 = model + (N_TRACKER if tracker else 0)
+    columns, variances_ = [W[..., :model]], [var]
+    if tvar is not None and tvar.size == W.shape[-1] - t0:
+        columns.append(W[..., t0:])
+        variances_.append(tvar)
+    return geometry_share(
+        np.concatenate(columns, axis=-1),
+        np.concatenate(variances_),
+        W[..., model:t0] if tracker else None,
+    )
+
+
+def with_share(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    reg: PointRegistration,
+    frame: str,
+    noise: PointNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> PointRegistration:
+    """`reg` with its GeometryShare (point_share)."""
+    share = point_share(design, targets, m, reg, frame, noise, variances)
+    return PointRegistration(
+        reg.base_in_tracker, reg.iterations, reg.residuals, reg.whitened, share
+    )
+
+
 def point_label(column: int) -> str:
     """A point residual column named: "target 2 y"."""
     return f"target {column // 3 + 1} {'xyz'[column % 3]}"
@@ -110,15 +165,19 @@ def point_validate_warnings(
     after: PointRegistration,
     frame: str,
     stated: bool,
-    allowance: float,
 ) -> tuple[Adequacy | None, list[str]]:
-    """The adequacy of `after` (None without stated noise) and calib.holdout's warnings."""
+    """The adequacy of `after` (None without stated noise) and calib.holdout's warnings,
+    the geometry's own uncertainty allowed for by after.share."""
     assert after.whitened is not None
+    share = after.share or EXACT
     unknowns = N_TRACKER if frame == "tracker" else 0
-    fit = holdout_adequacy(after.whitened, unknowns, allowance) if stated else None
-    line = standing_out_line(after.whitened, after.residuals, unknowns, point_label)
+    fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
+    line = standing_out_line(after.whitened, after.residuals, unknowns, point_label, share=share)
     before_rms = None if before is None else before.rms
-    return fit, fit_warnings(before_rms, after.rms, fit, line, what="point")
+    warnings = fit_warnings(
+        before_rms, after.rms, fit, line, what="point", allowance=share.allowance
+    )
+    return fit, warnings + list(too_small_warnings(fit, stated))
 
 
 def format_point_holdout(

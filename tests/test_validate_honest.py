@@ -17,7 +17,7 @@ from calib.cli import main
 from calib.frames import Frames, Transform
 from calib.geometry import default_design
 from calib.geometry_io import design_to_dict, write_design
-from calib.holdout import fit_warnings, geometry_allowance
+from calib.holdout import fit_warnings, geometry_variances
 from calib.kinematics import inverse_kinematics
 from calib.measurements import Measurements, write_csv
 from calib.noise import PoseNoise
@@ -88,11 +88,14 @@ def test_register_tests_the_fit_and_warns_when_the_geometry_does_not_fit(machine
     entry = reg["registration"]
     assert isinstance(entry, dict)
     assert entry["adequacy"]["passed"] is True and entry["warnings"] == []
-    # The calibration's share of the expected chi-square: 1 + 36 / (6 * 50), carried over
-    # so that the re-registered result, used as a geometry, still allows for it.
-    assert entry["geometry_allowance"] == pytest.approx(1 + 36 / 300)
-    assert geometry_allowance(reg) == entry["geometry_allowance"]
-    assert geometry_allowance(json.loads((machine / "nominal.json").read_text())) == 1.0
+    # The geometry's share of the expected chi-square, from its std on these poses; the
+    # re-registered result keeps the std, so used as a geometry it still allows for it.
+    assert 1.0 < entry["geometry_allowance"] < 2.0
+    given = geometry_variances(json.loads((machine / "r.json").read_text()))
+    carried = geometry_variances(reg)
+    assert given is not None and carried is not None
+    assert np.array_equal(given[1], carried[1])
+    assert geometry_variances(json.loads((machine / "nominal.json").read_text())) is None
 
 
 def _validate(d: Path, geometry: Path, csv: Path) -> tuple[int, str, str, dict[str, object]]:
@@ -276,4 +279,90 @@ def test_worse_than_before_within_the_noise_is_not_a_warning() -> None:
     failed = adequacy_from_chi2(1000.0, 100)
     lines = fit_warnings(10e-6, 12e-6, failed, None)
     assert len(lines) == 2 and "worse than the nominal" in lines[0]
-    assert "worse than the nominal" in fit_warnings(10e-6, 12e-6, None, None)[0]
+    # Without stated noise: only beyond the scatter the result's own std allows (a factor
+    # 2, or 1.5 sqrt(allowance) when larger): an exact nominal and a result within its
+    # std (0.022 mm after, 0.017 before) is not a wrong file.
+    assert fit_warnings(17e-6, 22e-6, None, None) == []
+    assert "worse than the nominal" in fit_warnings(10e-6, 21e-6, None, None)[0]
+    assert fit_warnings(10e-6, 29e-6, None, None, allowance=4.0) == []
+    assert "worse than the nominal" in fit_warnings(10e-6, 31e-6, None, None, allowance=4.0)[0]
+
+
+@pytest.fixture(scope="module")
+def few(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A clean machine identified from 12 poses (10 um noise, sidecar, base frame) and
+    150 held-out poses: the geometry's own error is then several times the noise."""
+    d = tmp_path_factory.mktemp("few")
+    rng = np.random.default_rng(1)
+    nominal = default_design()
+    truth = perturbed(nominal, 36, rng)
+    write_design(nominal, d / "nominal.json")
+    write_csv(noisy(campaign(truth, Frames.identity(), *poses(nominal, 12, rng), NOISE, rng)),
+              d / "cal.csv")  # fmt: skip
+    write_csv(noisy(campaign(truth, Frames.identity(), *poses(nominal, 150, rng), NOISE, rng)),
+              d / "held.csv")  # fmt: skip
+    code, _, err = run(
+        "identify", "--nominal", str(d / "nominal.json"), "--measurements", str(d / "cal.csv"),
+        "--out", str(d / "r.json"), "--model", "36",
+    )  # fmt: skip
+    assert code == 0, err
+    return d
+
+
+def _validate_base(d: Path, geometry: str) -> tuple[str, str, dict[str, object]]:
+    code, out, err = run(
+        "validate", "--geometry", str(d / geometry), "--measurements", str(d / "held.csv"),
+        "--nominal", str(d / "nominal.json"), "--out", str(d / "v.json"),
+    )  # fmt: skip
+    assert code == 0, err
+    return out, err, json.loads((d / "v.json").read_text())
+
+
+def test_a_geometry_from_few_poses_validates_clean_held_out_data(few: Path) -> None:
+    # The old allowance 1 + 24 / 72 made these 150 clean poses fail (chi-square 5.7x its
+    # dof, and a "blunder" line): the geometry's share, from its std on these poses, is
+    # several times the noise.
+    out, err, report = _validate_base(few, "r.json")
+    assert err == "" and report["warnings"] == []
+    assert report["adequacy"]["passed"] is True  # type: ignore[index]
+    assert "held-out model adequacy" in out and "passed" in out
+    # A wrong geometry (platform joint 1 moved 3 mm) still fails and says so.
+    data = json.loads((few / "r.json").read_text())
+    data["platform_joints"][0][0] += 3e-3
+    (few / "wrong.json").write_text(json.dumps(data))
+    _, err, report = _validate_base(few, "wrong.json")
+    assert "held-out leg residuals are" in err and report["adequacy"]["passed"] is False  # type: ignore[index]
+
+
+def test_register_with_assumed_noise_does_not_test(few: Path) -> None:
+    plain = few / "plain.csv"
+    plain.write_text((few / "held.csv").read_text())  # no sidecar: the noise is assumed
+    code, out, err = run(
+        "register", "--geometry", str(few / "nominal.json"), "--measurements", str(plain),
+        "--out", str(few / "reg.json"),
+    )  # fmt: skip
+    assert code == 0 and "FAILED" not in out and "model adequacy not tested" in out
+    assert "does not describe" not in err
+    entry = json.loads((few / "reg.json").read_text())["registration"]
+    assert "adequacy" not in entry and entry["warnings"] == []
+
+
+def test_validate_and_register_warn_of_residuals_far_below_the_noise(few: Path) -> None:
+    loud = few / "loud.csv"
+    loud.write_text((few / "held.csv").read_text())
+    (few / "loud.meta.json").write_text(
+        json.dumps({"noise": {"sigma_position": 1e-3, "sigma_rotation": 5e-3, "sigma_encoder": 0}})
+    )
+    code, _, err = run(
+        "validate", "--geometry", str(few / "r.json"), "--measurements", str(loud),
+        "--out", str(few / "vl.json"),
+    )  # fmt: skip
+    assert code == 0 and "the noise figures are too large" in err
+    assert any("too large" in w for w in json.loads((few / "vl.json").read_text())["warnings"])
+    code, _, err = run(
+        "register", "--geometry", str(few / "r.json"), "--measurements", str(loud),
+        "--out", str(few / "rl.json"),
+    )  # fmt: skip
+    entry = json.loads((few / "rl.json").read_text())["registration"]
+    assert code == 0 and "the noise figures are too large" in err
+    assert any("too large" in w for w in entry["warnings"])
