@@ -14,7 +14,8 @@ import pytest
 from bench.cli import main
 from bench.sweep.config import SweepConfig
 from bench.sweep.executors import SerialExecutor
-from bench.sweep.experiment import NEAR_BOUND_FRACTION, noise_near_bound, run_sweep
+from bench.sweep.experiment import run_sweep
+from bench.sweep.trials import NEAR_BOUND_FRACTION, noise_near_bound
 from calib.errors import ConvergenceError
 from calib.methods import METHODS
 from calib.result import IdentificationResult

@@ -1,0 +1,173 @@
+"""One batch of a sweep's trials (run in a worker): draw the noise on a scene, identify
+with each estimator, compare with the truth in the gauge, validate on the scene's
+validation poses; a failed trial raises naming its level, poses, draw, trial, estimator
+and stage (and the likely cause only when the noise is near its plausibility bound).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.common.rules import MAX_NOISE_FRACTION, MAX_ROTATION_NOISE, platform_radius
+from bench.sim.gauge_truth import TruthInGauge
+from bench.sim.points import PointTrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sweep.config import KEY_NOISE, SweepConfig, rng_for
+from bench.sweep.records import EstimatorTrial, TrialRecord
+from bench.sweep.scene import Scene
+from calib.errors import CalibError, WorkspaceError
+from calib.fk import FKResult, forward_kinematics
+from calib.geometry import default_design
+from calib.measurements import Measurements
+from calib.methods import METHODS
+from calib.point_identify import identify_points
+from calib.point_measurements import PointMeasurements
+from calib.result import IdentificationResult, Status
+from calib.rotations import pose_error
+
+
+@dataclass(frozen=True, eq=False)
+class TrialTask:
+    """A batch of trials of one scene at one noise level (picklable, self-contained)."""
+
+    config: SweepConfig
+    scene: Scene
+    level: int
+    trials: tuple[int, ...]
+
+
+def _identify_trial(
+    config: SweepConfig, scene: Scene, level: int, rng: np.random.Generator
+) -> dict[str, Callable[[], IdentificationResult]]:
+    """Draw one trial's noise on the scene (tracker, then encoders); per estimator of the
+    configuration, the identification of it (called by run_trials, which names the
+    trial when one fails)."""
+    nominal = default_design()
+    encoder = EncoderModel(noise_sigma=config.sigma_encoder)
+    if config.tracker == "points":
+        assert scene.targets is not None and scene.measured_points is not None
+        point_noise = config.point_noise(level)
+        points = PointTrackerModel(point_noise.sigma_point, point_noise.distance_coefficient)
+        y = points.sample(scene.measured_points, rng)
+        pm = PointMeasurements(y, encoder.read(scene.encoders, rng))
+        c = np.array(scene.targets.nominal)
+        return {
+            "gls": lambda: identify_points(
+                nominal, c, pm, config.calib_model, point_noise, config.frame
+            )
+        }
+    noise = config.noise(level)
+    tracker = TrackerModel(
+        position_sigma=noise.sigma_position, orientation_sigma=noise.sigma_rotation
+    )
+    if config.frame == "tracker":
+        # In its own frame the tracker stands at the origin (the distance term's reference).
+        tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
+    p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
+    m = Measurements(p, quat, encoder.read(scene.encoders, rng))
+    return {
+        name: functools.partial(METHODS[name], nominal, m, config.calib_model, noise, config.frame)
+        for name in config.estimators
+    }
+
+
+def run_trials(task: TrialTask) -> list[TrialRecord]:
+    """Run a task's trials; one journal record per trial."""
+    config, scene = task.config, task.scene
+    model = config.calib_model
+    nominal = default_design()
+    true_targets = None if scene.targets is None else scene.targets.true
+    gauge = TruthInGauge.of(scene.true, nominal, scene.frames, true_targets)
+    truth = gauge.design.to_theta(model)
+    val_p, val_R = gauge.poses(scene.val_positions, scene.val_rotations)
+    likely = noise_near_bound(config, task.level)
+    records = []
+    for trial in task.trials:
+        key = (scene.n_index, task.level, scene.draw, trial)
+        rng = rng_for(config.seed, KEY_NOISE, *key)
+        estimators: dict[str, EstimatorTrial] = {}
+        for name, identify in _identify_trial(config, scene, task.level, rng).items():
+            where = _trial_label(config, scene, task.level, trial, name)
+            try:
+                result = identify()
+            except CalibError as exc:
+                raise _trial_error(exc, f"{where}, identification: {exc}", likely) from None
+            err = result.theta - truth
+            fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
+            if not np.all(fk.ok):
+                raise _trial_error(
+                    WorkspaceError(""), f"{where}, validation: {_fk_failure(fk)}", likely
+                ) from None
+            pe = pose_error(fk.positions, fk.rotations, val_p, val_R)
+            estimators[name] = EstimatorTrial(
+                error=tuple(err.tolist()),
+                z=tuple((err / result.parameter_std).tolist()),
+                val_position_ms=float(np.mean(np.sum(pe[:, :3] ** 2, axis=1))),
+                val_rotation_ms=float(np.mean(np.sum(pe[:, 3:] ** 2, axis=1))),
+                iterations=result.iterations,
+                converged=result.status == Status.CONVERGED,
+            )
+        records.append(TrialRecord(key, estimators))
+    return records
+
+
+# The likely cause of a failed trial, said once at the end of its message, and only when
+# some sigma of the trial is near the bench's plausibility bound (bench.common.rules):
+# above this fraction of it. Far below the bound the noise is no likely cause, and no
+# guess is given.
+NEAR_BOUND_FRACTION = 0.2
+_LIKELY = (
+    "; likely cause: the noise is too large for the design (the identified model is far "
+    "off), or the noise is not given in metres (--noise-pos) and radians"
+)
+
+
+def noise_near_bound(config: SweepConfig, level: int) -> bool:
+    """True when a sigma of level `level` (tracker position, encoder, tracker orientation)
+    exceeds NEAR_BOUND_FRACTION of its plausibility bound (bench.common.rules)."""
+    length_bound = MAX_NOISE_FRACTION * platform_radius(default_design())
+    lengths = (config.sigma_positions[level], config.sigma_encoder)
+    if any(s > NEAR_BOUND_FRACTION * length_bound for s in lengths):
+        return True
+    if config.tracker == "points":
+        return False
+    return config.noise(level).sigma_rotation > NEAR_BOUND_FRACTION * MAX_ROTATION_NOISE
+
+
+def _trial_label(config: SweepConfig, scene: Scene, level: int, trial: int, name: str) -> str:
+    """Which trial: its noise level (the --noise-pos value), poses, draw, trial, estimator."""
+    return (
+        f"sweep trial at --noise-pos {config.sigma_positions[level]:g} m (level "
+        f"{level + 1} of {len(config.sigma_positions)}), {config.poses[scene.n_index]} poses, "
+        f"draw {scene.draw + 1}, trial {trial + 1} of {config.trials}, estimator {name}"
+    )
+
+
+def _trial_error(exc: CalibError, message: str, likely: bool) -> CalibError:
+    """`exc`'s kind with `message`, and the likely cause when `likely` (the noise near its
+    bound: noise_near_bound)."""
+    return reworded(exc, message + (_LIKELY if likely else ""))
+
+
+def reworded(exc: CalibError, message: str) -> CalibError:
+    """`exc`'s kind with `message` (CalibError when its kind takes more than a message)."""
+    try:
+        return type(exc)(message)
+    except TypeError:
+        return CalibError(message)
+
+
+def _fk_failure(fk: FKResult) -> str:
+    """Which validation poses the identified model's forward kinematics failed at (1-based)."""
+    bad = np.flatnonzero(~fk.ok)
+    first = ", ".join(str(int(i) + 1) for i in bad[:5])
+    why = "near-singular Jacobian" if np.any(fk.singular[bad]) else "no convergence"
+    return (
+        f"forward kinematics of the identified model failed ({why}) at {bad.size} of "
+        f"{fk.ok.size} validation poses (first: {first}, counting from 1)"
+    )
