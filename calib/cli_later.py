@@ -28,6 +28,7 @@ from calib.geometry import Design
 from calib.geometry_io import read_design, read_targets
 from calib.guards import check_not_a_plan, check_quaternion_order
 from calib.holdout import (
+    EXACT,
     evaluate,
     format_holdout,
     geometry_variances,
@@ -231,7 +232,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()
-        _report_fit(report, fit, warnings)
+        _report_fit(report, fit, warnings, (after.share or EXACT).allowance)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
     _warn(err, warnings)
@@ -243,9 +244,12 @@ def _fit_text(fit: Adequacy | None, origin: str) -> str:
     return f"held-out {fit.describe()}\n"
 
 
-def _report_fit(report: dict[str, Any], fit: Adequacy | None, warnings: list[str]) -> None:
+def _report_fit(
+    report: dict[str, Any], fit: Adequacy | None, warnings: list[str], allowance: float
+) -> None:
     if fit is not None:
         report["adequacy"] = fit.to_dict()
+    report["geometry_allowance"] = allowance
     report["warnings"] = warnings
 
 
@@ -279,7 +283,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         report = {"measurements": source, "frame": args.frame, "after": after.to_dict()}
         if before is not None:
             report["before"] = before.to_dict()
-        _report_fit(report, fit, warnings)
+        _report_fit(report, fit, warnings, (after.share or EXACT).allowance)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
     _warn(err, warnings)

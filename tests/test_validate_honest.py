@@ -366,3 +366,23 @@ def test_validate_and_register_warn_of_residuals_far_below_the_noise(few: Path) 
     entry = json.loads((few / "rl.json").read_text())["registration"]
     assert code == 0 and "the noise figures are too large" in err
     assert any("too large" in w for w in entry["warnings"])
+
+
+def test_point_validate_allows_for_the_result_and_its_targets(tmp_path: Path) -> None:
+    _point_files(tmp_path, blunder=False)
+    code, _, err = run(
+        "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+        str(tmp_path / "p.csv"), "--out", str(tmp_path / "r.json"), "--frame", "tracker",
+    )  # fmt: skip
+    assert code == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert "target_std" in result
+    code, _, err = run(
+        "validate", "--geometry", str(tmp_path / "r.json"), "--measurements",
+        str(tmp_path / "p.csv"), "--frame", "tracker", "--out", str(tmp_path / "v.json"),
+    )  # fmt: skip
+    report = json.loads((tmp_path / "v.json").read_text())
+    assert (code, err) == (0, "") and report["adequacy"]["passed"] is True
+    assert report["geometry_allowance"] > 1.0
+    nominal = json.loads((tmp_path / "n.json").read_text())
+    assert geometry_variances(nominal) is None
