@@ -5,7 +5,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 from calib.errors import InputError
@@ -88,9 +88,3 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
         fh.write(text)
         fh.flush()
         os.fsync(fh.fileno())
-
-
-def atomic_write_with(path: str | os.PathLike[str], writer: Callable[[Path], None]) -> None:
-    """Call `writer(tmp_path)` and move the result to `path` atomically."""
-    with atomic_path(path) as tmp:
-        writer(tmp)

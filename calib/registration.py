@@ -23,7 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.adequacy import Adequacy, adequacy_from_chi2, adequacy_test
 from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
 from calib.fk import forward_kinematics
 from calib.frames import Frames, Transform
@@ -67,15 +66,6 @@ class Registration:
     residual_rms: float
     covariance: Array
     whitened: Array
-
-    def adequacy(self, variance_allowance: float = 1.0) -> Adequacy:
-        """The chi-square test of the whitened leg residuals on 6n - 12 dof (the twelve
-        frame unknowns), the geometry taken as exact; `variance_allowance` (>= 1) divides
-        chi2 by the share the geometry's own uncertainty adds (calib.holdout)."""
-        fit = adequacy_test(self.whitened, N_FRAME)
-        if variance_allowance == 1.0:
-            return fit
-        return adequacy_from_chi2(fit.chi2 / variance_allowance, fit.dof)
 
 
 def _project_rotation(M: Array) -> Array:
