@@ -19,19 +19,9 @@ from bench.recording.readback import layout_problems, read_layout, shown_entitie
 from bench.recording.tracker import TRACKER_FRAME
 from calib.geometry import default_design
 from calib.rotations import rpy_to_matrix
+from tests.rrd_read import rrd_column
 
 PANEL_HIDDEN = "1"  # rerun.blueprint.components.PanelState.Hidden
-
-
-def _column(path: Path, entity: str, column: str) -> list[Any]:
-    from rerun.chunk import RrdReader
-
-    values: list[Any] = []
-    for chunk in RrdReader(path).stream().filter(content=entity):
-        batch = chunk.to_record_batch()
-        if column in batch.schema.names:
-            values += batch.column(column).to_pylist()
-    return values
 
 
 def _run(rec: Recorder, rng: np.random.Generator, n: int = 12, m: int = 5) -> NDArray[np.float64]:
@@ -70,23 +60,23 @@ def test_a_tracker_frame_run_shows_one_tracker_label_and_its_line_of_sight(
     assert layout_problems(path) == []
     # The identified triad sits on the true one: only the true tracker's label is drawn.
     names = ("true", "identified")
-    labels = {n: _column(path, f"/{TRACKER_FRAME}/{n}", "Points3D:labels") for n in names}
+    labels = {n: rrd_column(path, f"/{TRACKER_FRAME}/{n}", "Points3D:labels") for n in names}
     assert labels == {"true": [["tracker (true)"]], "identified": [["tracker (identified)"]]}
-    shown = {n: _column(path, f"/{TRACKER_FRAME}/{n}", "Points3D:show_labels") for n in labels}
+    shown = {n: rrd_column(path, f"/{TRACKER_FRAME}/{n}", "Points3D:show_labels") for n in labels}
     assert shown == {"true": [[True]], "identified": [[False]]}
-    assert _column(path, "/world/platform/marker/true", "Points3D:show_labels") == [[False]]
+    assert rrd_column(path, "/world/platform/marker/true", "Points3D:show_labels") == [[False]]
     # The line of sight runs from the tracker to the middle of what it measured, static.
     sight = f"/{TRACKER_FRAME}/true/line_of_sight"
-    ((strip,),) = _column(path, sight, "LineStrips3D:strips")
+    ((strip,),) = rrd_column(path, sight, "LineStrips3D:strips")
     assert np.allclose(strip, [[0.0, 0.0, 0.0], readings.mean(axis=0)], atol=1e-6)
     views, _ = read_layout(path)
     scene = next(v for v in views if v.name.startswith("bench [m]"))
     assert sight in shown_entities(path)[scene.name]
     # The validation chart says in which frame its errors are absolute.
-    text = _column(path, "/charts/validation/text", "Points2D:labels")[0]
+    text = rrd_column(path, "/charts/validation/text", "Points2D:labels")[0]
     assert "in the identified base frame (known to the joints' std)" in text
     # The configuration reads 1e-05, not the float's round-off.
-    (config,) = _column(path, "/log/config", "TextDocument:text")
+    (config,) = rrd_column(path, "/log/config", "TextDocument:text")
     assert '"noise_pos": 1e-05' in config[0] and "9.99999" not in config[0]
 
 
@@ -103,7 +93,7 @@ def test_a_base_frame_run_has_no_line_of_sight_and_no_frame_caption(tmp_path: Pa
         rec.log_validation("fk", 0, p, np.full((6, 6), 1e-3), np.full((6, 6), 1e-6))
         rows = rec.close().rows
     assert not any(e.endswith("line_of_sight") for e in rows)
-    text = _column(path, "/charts/validation/text", "Points2D:labels")[0]
+    text = rrd_column(path, "/charts/validation/text", "Points2D:labels")[0]
     assert not any("base frame" in t for t in text)
 
 
@@ -132,10 +122,10 @@ def test_a_planned_run_shows_the_plan_in_its_own_tabs(tmp_path: Path) -> None:
     scene = next(v for v in views if v.name.startswith("bench [m]"))
     assert not any(e.startswith("/world/plan/") for e in shown[scene.name])
     for entity in ("/world/plan/planned/origins", "/world/plan/random_validation"):
-        assert _column(path, entity, "Points3D:show_labels") == [[False]], entity
+        assert rrd_column(path, entity, "Points3D:show_labels") == [[False]], entity
     # The criterion per pass, one line per start, in um on a log axis.
     assert "planner: D-criterion [µm, log] per pass" in names
-    text = _column(path, "/charts/plan_criterion/text", "Points2D:labels")[0]
+    text = rrd_column(path, "/charts/plan_criterion/text", "Points2D:labels")[0]
     assert {"start 0", "start 2", "3 starts of the exchange, one line each"} <= set(text)
     assert "plan [m, rad]" not in names  # no /log/plan text was logged here
 
@@ -161,7 +151,7 @@ def test_the_sweep_layout_needs_no_time_panel_and_its_configuration_reads_at_a_g
     record_sweep(path, Config(), rows)
     assert layout_problems(path) == []
     assert time_panel(path)["state"] == PANEL_HIDDEN
-    (config,) = _column(path, "/log/sweep_config", "TextLog:text")
+    (config,) = rrd_column(path, "/log/sweep_config", "TextLog:text")
     assert json.loads(config[0]) == json.loads(config_text(Config().to_dict()))
     assert '"sigma_positions": [1e-06, 3.16228e-06, 1e-05, 3.16228e-05, 0.0001]' in config[0]
     assert '"poses": [30, 60]' in config[0]

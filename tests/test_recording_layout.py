@@ -30,6 +30,7 @@ from bench.run.experiment import run_experiment
 from calib.geometry import default_design
 from calib.kinematics import inverse_kinematics
 from calib.rotations import rpy_to_matrix
+from tests.rrd_read import rrd_column
 
 TIMES = "\u00d7"  # the multiplication sign of the titles' factors
 UNITS = ("[m]", "[mm", "[µm", "[µrad", "[rad", "[-]", "[m,")
@@ -75,17 +76,6 @@ def run_rrd(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, A
     return path, logged
 
 
-def _text_column(path: Path, entity: str, column: str) -> list[Any]:
-    from rerun.chunk import RrdReader
-
-    values: list[Any] = []
-    for chunk in RrdReader(path).stream().filter(content=entity):
-        batch = chunk.to_record_batch()
-        if column in batch.schema.names:
-            values += batch.column(column).to_pylist()
-    return values
-
-
 def test_every_view_of_the_run_shows_data_at_the_default_cursor(
     run_rrd: tuple[Path, dict[str, Any]],
 ) -> None:
@@ -105,7 +95,7 @@ def test_every_view_of_the_run_shows_data_at_the_default_cursor(
     scene = next(n for n in names if n.startswith("bench [m]"))
     # The arrows' exaggerations, as logged, are in the 3D view's title.
     assert f"{TIMES}{run_rrd[1]['hidden']:g} nominal→true" in scene
-    (labels,) = _text_column(path, "/world/base/joint_errors_remaining", "Arrows3D:labels")
+    (labels,) = rrd_column(path, "/world/base/joint_errors_remaining", "Arrows3D:labels")
     remaining = float(labels[0].rsplit("x", 1)[1])
     assert f"{TIMES}{remaining:g} true→identified" in scene
     assert {"before/after calibration [mm, rad]", "configuration [m, rad]"} <= names
@@ -132,7 +122,7 @@ def test_the_3d_view_is_framed_on_the_platform_and_keeps_labels_off_the_model(
     assert len(bench) == 1 and len(eyes) == 3
     assert 1.0 < np.linalg.norm(bench[0][0] - bench[0][1]) < 2.0
     # Labels drawn: the leg numbers at the nominal base joints only.
-    shown = _text_column(path, "/world/base/joints/nominal", "Points3D:show_labels")
+    shown = rrd_column(path, "/world/base/joints/nominal", "Points3D:show_labels")
     assert shown == [[True]]
     for entity, column in (
         ("/world/legs", "LineStrips3D:show_labels"),
@@ -140,14 +130,14 @@ def test_the_3d_view_is_framed_on_the_platform_and_keeps_labels_off_the_model(
         ("/world/platform/joint_errors", "Arrows3D:show_labels"),
         ("/world/validation_fk/before", "Arrows3D:show_labels"),
     ):
-        values = _text_column(path, entity, column)
+        values = rrd_column(path, entity, column)
         assert values and all(v == [False] for v in values), entity
 
 
 def test_charts_hold_the_logged_figures(run_rrd: tuple[Path, dict[str, Any]]) -> None:
     path, logged = run_rrd
     # The leg-residual chart: one marker per pose and leg, where the data put it.
-    markers = _text_column(path, "/charts/leg_residuals/markers", "Points2D:positions")
+    markers = rrd_column(path, "/charts/leg_residuals/markers", "Points2D:positions")
     pts = np.array(markers[0])
     assert pts.shape == (30 * 6, 2)
     q_mm, r_um = logged["q"] * 1e3, logged["residuals"] * 1e6
@@ -157,14 +147,14 @@ def test_charts_hold_the_logged_figures(run_rrd: tuple[Path, dict[str, Any]]) ->
     expected = chart.canvas(q_mm.T.ravel(), r_um.T.ravel())
     assert np.allclose(pts, expected, atol=1e-3)
     # The slope of leg 2 (1 % of the displacement: 10 um per mm) is the fitted line's.
-    lines = _text_column(path, "/charts/leg_residuals/lines", "LineStrips2D:strips")[0]
+    lines = rrd_column(path, "/charts/leg_residuals/lines", "LineStrips2D:strips")[0]
     (a, b) = np.array(lines[1])
     data = [x_axis.lo + (x_axis.hi - x_axis.lo) * v[0] / 160.0 for v in (a, b)]
     height = 80.0
     values = [y_axis.lo + (y_axis.hi - y_axis.lo) * (1 - v[1] / height) for v in (a, b)]
     assert (values[1] - values[0]) / (data[1] - data[0]) == pytest.approx(10.0, rel=0.02)
     # The convergence chart's text has the decades of the log axis.
-    text = _text_column(path, "/charts/convergence/text", "Points2D:labels")[0]
+    text = rrd_column(path, "/charts/convergence/text", "Points2D:labels")[0]
     assert {"1", "100", "0.01", "residual RMS", "parameter error RMS"} <= set(text)
 
 
@@ -172,9 +162,9 @@ def test_accuracy_map_colours_the_predicted_std(run_rrd: tuple[Path, dict[str, A
     path, logged = run_rrd
     positions, position_std, orientation_std = logged["map"]
     assert positions.shape[0] == position_std.shape[0] > 50
-    labels = _text_column(path, "/accuracy/position/poses", "Points3D:labels")[0]
+    labels = rrd_column(path, "/accuracy/position/poses", "Points3D:labels")[0]
     assert labels == [f"{v * 1e6:.3g} µm" for v in position_std]
-    legend = _text_column(path, "/accuracy/orientation/legend", "Points3D:labels")[0]
+    legend = rrd_column(path, "/accuracy/orientation/legend", "Points3D:labels")[0]
     assert legend[0] == f"{orientation_std.min() * 1e6:.3g} µrad"
     assert legend[4] == f"{orientation_std.max() * 1e6:.3g} µrad"
     assert legend[5] == "grid ±50 mm, home orientation"
@@ -256,15 +246,13 @@ def test_sweep_layout_shows_log_log_charts_with_the_bound(tmp_path: Path) -> Non
     assert timeline == SWEEP_TIMELINE
     charts = [v for v in views if v.kind == "2D"]
     assert len(charts) == 6 and all(any(u in v.name for u in UNITS) for v in views)
-    text = _text_column(path, "/charts/n60/rmse/text", "Points2D:labels")[0]
+    text = rrd_column(path, "/charts/n60/rmse/text", "Points2D:labels")[0]
     # Decade ticks in um on both axes, and the bound in the legend.
     assert {"1", "10", "100", "Cramér-Rao bound", "GLS (efficient)"} <= set(text)
     assert "RMSE / bound: gls 1.00-1.00, paper 1.30-1.30 (20 trials per level)" in text
-    (table,) = _text_column(path, "/log/sweep_table", "TextDocument:text")
+    (table,) = rrd_column(path, "/log/sweep_table", "TextDocument:text")
     assert "   60      1 gls" in table[0]
-    assert json.loads(_text_column(path, "/log/sweep_config", "TextLog:text")[0][0]) == {
-        "trials": 20
-    }
+    assert json.loads(rrd_column(path, "/log/sweep_config", "TextLog:text")[0][0]) == {"trials": 20}
 
 
 @pytest.mark.parametrize(

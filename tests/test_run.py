@@ -25,6 +25,7 @@ from bench.sim.real import HiddenErrors, RealPlatform
 from calib.cli import main as calib_main
 from calib.geometry import default_design
 from calib.measurements import Measurements
+from tests.rrd_read import rrd_column
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -220,18 +221,6 @@ def test_cli_run_writes_table_recording_summary_and_reproducible_inputs(tmp_path
         assert first[key] == second[key], key
 
 
-def _column(rrd: Path, entity: str, column: str) -> list[Any]:
-    """All values of one column of one entity in the recording, in logging order."""
-    from rerun.chunk import RrdReader
-
-    values: list[Any] = []
-    for chunk in RrdReader(rrd).stream().filter(content=entity):
-        batch = chunk.to_record_batch()
-        if column in batch.schema.names:
-            values += batch.column(column).to_pylist()
-    return values
-
-
 def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> None:
     from rerun.chunk import RrdReader
 
@@ -255,10 +244,10 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
 
     # The legs move through the measurement: one row of six strips b_i -> p + R a_i per
     # pose, calibration poses 0..n-1 then validation poses, on a growing bench clock.
-    assert _column(rrd, "/world/legs", "pose") == list(range(n + m))
-    clock = _column(rrd, "/world/legs", "sim_time")
+    assert rrd_column(rrd, "/world/legs", "pose") == list(range(n + m))
+    clock = rrd_column(rrd, "/world/legs", "sim_time")
     assert all(b > a for a, b in itertools.pairwise(clock))
-    strips = np.array(_column(rrd, "/world/legs", "LineStrips3D:strips"))
+    strips = np.array(rrd_column(rrd, "/world/legs", "LineStrips3D:strips"))
     assert strips.shape == (n + m, 6, 2, 3)
     true = r.platform.true
     R = quat_to_matrix(r.calibration.quaternions)
@@ -267,27 +256,27 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
     assert np.allclose(strips[:n, :, 1], tops, rtol=0, atol=1e-6)
     assert np.allclose(strips[:n, :, 0], true.base_joints[None], rtol=0, atol=1e-6)
     # Tracker readings, one per calibration pose, at the measured (noisy) positions.
-    translations = np.array(_column(rrd, "/world/tracker", "Transform3D:translation"))
+    translations = np.array(rrd_column(rrd, "/world/tracker", "Transform3D:translation"))
     translations = translations.reshape(-1, 3)
     assert isinstance(r.measurements, Measurements)
     assert np.allclose(translations, r.measurements.positions, rtol=0, atol=1e-6)
     # Joint centres of all three designs.
     for name, design in (("nominal", r.platform.nominal), ("true", true),
                          ("identified", r.identification.design)):  # fmt: skip
-        (points,) = _column(rrd, f"/world/base/joints/{name}", "Points3D:positions")
+        (points,) = rrd_column(rrd, f"/world/base/joints/{name}", "Points3D:positions")
         assert np.allclose(points, design.base_joints, rtol=0, atol=1e-6), name
     # Error arrows carry their magnification in the label.
-    (labels,) = _column(rrd, "/world/validation_bench/before", "Arrows3D:labels")
+    (labels,) = rrd_column(rrd, "/world/validation_bench/before", "Arrows3D:labels")
     factor = magnification(r.bench.before.errors[:, :3])
     assert isinstance(labels, list) and labels[0] == f"bench before x{factor:g}"
     # Micrometre-level series are float64 Scalars, exactly what the identification traced.
-    rms = [v[0] for v in _column(rrd, "/identify/residual_rms_um", "Scalars:scalars")]
+    rms = [v[0] for v in rrd_column(rrd, "/identify/residual_rms_um", "Scalars:scalars")]
     assert rms == [t.residual_rms * 1e6 for t in r.identification.trace]
-    after_x = _column(rrd, "/validation/fk/after/position_mm", "Scalars:scalars")
+    after_x = rrd_column(rrd, "/validation/fk/after/position_mm", "Scalars:scalars")
     assert [v[0] for v in after_x] == list(r.fk.after.errors[:, 0] * 1e3)
     # The text log holds the configuration (with the joint-error note) and the table.
-    assert _column(rrd, "/log/table", "TextLog:text") == [[r.table]]
-    ((config,),) = _column(rrd, "/log/config", "TextLog:text")
+    assert rrd_column(rrd, "/log/table", "TextLog:text") == [[r.table]]
+    ((config,),) = rrd_column(rrd, "/log/config", "TextLog:text")
     assert isinstance(config, str) and JOINT_SIGMA_NOTE in config
 
 
@@ -393,7 +382,7 @@ def test_a_run_records_the_workspace_accuracy_map_of_its_identified_model(tmp_pa
     p, position_std, _ = workspace_accuracy(
         r.identification.design, r.identification.covariance, 36, r.config.workspace.translation
     )
-    labels = _column(rrd, "/accuracy/position/poses", "Points3D:labels")
+    labels = rrd_column(rrd, "/accuracy/position/poses", "Points3D:labels")
     assert len(labels) == 1 and len(labels[0]) == p.shape[0]
     # The label of each grid point is its predicted position std in um (3 digits).
     assert labels[0][0] == f"{position_std[0] * 1e6:.3g} µm"

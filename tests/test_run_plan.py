@@ -31,6 +31,7 @@ from calib.measurements import read_csv
 from calib.plan_candidates import PoseSet
 from calib.plan_csv import write_plan
 from calib.rotations import quat_to_matrix, rotvec_to_matrix
+from tests.rrd_read import rrd_column
 
 NOISE_FREE: dict[str, Any] = {"noise_pos": 0.0, "noise_rot": 0.0}
 # A pose of another assembly mode: its nominal legs are inside the stroke (10-19 cm of
@@ -56,18 +57,6 @@ def plan_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def plan(plan_dir: Path) -> PlannedPoses:
     return read_plan(plan_dir / "plan.csv", default_design())
-
-
-def _column(rrd: Path, entity: str, name: str) -> list[Any]:
-    """All values of one column of one entity in the recording, in logging order."""
-    from rerun.chunk import RrdReader
-
-    values: list[Any] = []
-    for chunk in RrdReader(rrd).stream().filter(content=entity):
-        batch = chunk.to_record_batch()
-        if name in batch.schema.names:
-            values += batch.column(name).to_pylist()
-    return values
 
 
 def _table_numbers(text: str, title: str) -> list[list[float]]:
@@ -146,17 +135,17 @@ def test_cli_plan_run_shows_predicted_beside_achieved_and_records_the_plan(
     for entity in [*(f"/world/plan/planned/{e}" for e in scene), "/world/plan/random_validation",
                    "/log/plan"]:  # fmt: skip
         assert rows[entity] == 1, entity
-    (origins,) = _column(rrd, "/world/plan/planned/origins", "Points3D:positions")
+    (origins,) = rrd_column(rrd, "/world/plan/planned/origins", "Points3D:positions")
     assert np.allclose(origins, read_csv(plan_dir / "plan.csv").positions, rtol=0, atol=1e-6)
     for start in sorted({t["restart"] for t in meta["trace"]}):
         entity = f"/plan/criterion_um/start_{start}"
-        recorded = [v[0] for v in _column(rrd, entity, "Scalars:scalars")]
+        recorded = [v[0] for v in rrd_column(rrd, entity, "Scalars:scalars")]
         expected = [t["criterion"] * 1e6 for t in meta["trace"] if t["restart"] == start]
         assert recorded == pytest.approx(expected, rel=1e-12)
-        assert _column(rrd, entity, "exchange") == [
+        assert rrd_column(rrd, entity, "exchange") == [
             t["iteration"] for t in meta["trace"] if t["restart"] == start
         ]
-    ((log,),) = _column(rrd, "/log/plan", "TextLog:text")
+    ((log,),) = rrd_column(rrd, "/log/plan", "TextLog:text")
     assert "exchange trace from the plan's sidecar" in log
 
 
@@ -169,7 +158,7 @@ def test_a_plan_csv_alone_is_commanded_and_the_recording_says_it_has_no_trace(
     rrd = tmp_path / "out" / "run.rrd"
     r = run_experiment(RunConfig(plan=plan, validation=3, recording=rrd))
     assert not any(e.startswith("/plan/") for e in r.recording_rows)
-    ((text,),) = _column(rrd, "/log/plan", "TextLog:text")
+    ((text,),) = rrd_column(rrd, "/log/plan", "TextLog:text")
     assert "no exchange trace: the run has only the plan CSV" in text
 
 
