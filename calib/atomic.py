@@ -76,6 +76,22 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
     return final
 
 
+def check_folder_creatable(folder: Path, what: str) -> None:
+    """Raise InputError (`what`: ...) unless the missing `folder` can be created: its nearest
+    existing parent is a folder that takes a new one (tried by creating and removing a
+    folder there: permission bits say nothing of /proc or of root). Creates nothing."""
+    parent = next(p for p in folder.absolute().parents if p.exists())  # "/" at the latest
+    if not parent.is_dir():
+        raise InputError(f"{what}: {parent} is a file, not a folder; give a folder")
+    try:
+        probe = tempfile.mkdtemp(prefix=".probe.", dir=parent)
+    except OSError as exc:
+        raise InputError(
+            f"{what}: cannot create the folder in {parent} ({exc.strerror or exc})"
+        ) from None
+    os.rmdir(probe)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

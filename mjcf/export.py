@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.atomic import check_output_path
+from calib.atomic import check_folder_creatable, check_output_path
 from calib.errors import InputError
 from calib.geometry import Design
 from mjcf.builder import build_spec, servo_gains
@@ -141,16 +141,7 @@ def check_output_folder(out_dir: str | os.PathLike[str], option: str = "--out") 
                 )
             check_output_path(path, option)
         return out
-    parent = next(p for p in out.parents if p.exists())  # "." or "/" at the latest
-    if not parent.is_dir():
-        raise InputError(f"{option} {text}: {parent} is a file, not a folder")
-    try:
-        probe = tempfile.mkdtemp(prefix=".mjcf-export.", dir=parent)
-    except OSError as exc:
-        raise InputError(
-            f"{option} {text}: cannot create the folder in {parent} ({exc.strerror or exc})"
-        ) from None
-    os.rmdir(probe)
+    check_folder_creatable(out, f"{option} {text}")
     return out
 
 

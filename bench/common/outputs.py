@@ -15,12 +15,11 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from calib.atomic import check_output_path
+from calib.atomic import check_folder_creatable, check_output_path
 from calib.errors import InputError
 
 
@@ -83,16 +82,7 @@ def check_folder(text: str | os.PathLike[str], option: str) -> Path:
         raise InputError(f"{option} {name}: is a file, not a folder; give a folder")
     if folder.is_dir():
         return folder
-    parent = next(p for p in folder.absolute().parents if p.exists())
-    if not parent.is_dir():
-        raise InputError(f"{option} {name}: {parent} is a file, not a folder; give a folder")
-    try:
-        probe = tempfile.mkdtemp(prefix=".probe.", dir=parent)
-    except OSError as exc:
-        raise InputError(
-            f"{option} {name}: cannot create the folder ({exc.strerror or exc})"
-        ) from None
-    os.rmdir(probe)
+    check_folder_creatable(folder, f"{option} {name}")
     return folder
 
 
