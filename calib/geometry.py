@@ -155,9 +155,8 @@ def as_model(value: int) -> Model:
 
 
 def check_model(model: int) -> None:
-    """Raise unless `model` is 36, 42 or 48."""
-    if model not in MODELS:
-        raise DesignError(f"model: expected 36, 42 or 48, got {model!r}")
+    """Raise unless `model` is 36, 42 or 48 (as_model's check, the value not needed)."""
+    as_model(model)
 
 
 def chain_size(model: Model) -> int:
