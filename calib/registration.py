@@ -37,6 +37,7 @@ from calib.rotations import matrix_to_rotvec
 from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
+Index = NDArray[np.intp]
 FRAME_PARAMETER_NAMES: tuple[str, ...] = tuple(
     f"{frame}_{part}{c}" for frame in ("tb", "pm") for part in "pr" for c in "xyz"
 )
@@ -76,16 +77,16 @@ def _project_rotation(M: Array) -> Array:
     return out
 
 
-def _relative(p: Array, R: Array, i: Array, j: Array) -> tuple[Array, Array]:
+def _relative(p: Array, R: Array, i: Index, j: Index) -> tuple[Array, Array]:
     """T_i^-1 T_j for index arrays i, j: positions (k, 3), rotations (k, 3, 3)."""
     RiT = np.swapaxes(R[i], -1, -2)
     return np.einsum("kab,kb->ka", RiT, p[j] - p[i]), RiT @ R[j]
 
 
-def relative_rotation_pairs(n: int) -> tuple[Array, Array]:
+def relative_rotation_pairs(n: int) -> tuple[Index, Index]:
     """Index pairs (i, j): every pose against the first, and consecutive poses."""
     k = np.arange(n)
-    i = np.concatenate([np.zeros(n - 1, dtype=int), k[:-1]])
+    i = np.concatenate([np.zeros(n - 1, dtype=np.intp), k[:-1]])
     j = np.concatenate([k[1:], k[1:]])
     return i, j
 

@@ -116,8 +116,8 @@ class Axis:
             with np.errstate(divide="ignore", invalid="ignore"):
                 out: Array = (np.log10(v) - math.log10(self.lo)) / math.log10(self.hi / self.lo)
             return out
-        out = (v - self.lo) / (self.hi - self.lo)
-        return out
+        linear: Array = (v - self.lo) / (self.hi - self.lo)
+        return linear
 
     def ticks(self) -> list[float]:
         """Tick values inside [lo, hi]."""

@@ -35,7 +35,8 @@ POINT_RADIUS = 0.008  # [m]
 def duration_ns(seconds: Array) -> NDArray[Any]:
     """Seconds (n,) as timedelta64[ns], rounded as `set_time(duration=...)` rounds one value
     (TimeColumn would truncate a float array, and the rows would differ by a nanosecond)."""
-    return np.round(1e9 * np.asarray(seconds, dtype=float)).astype(np.int64).astype("m8[ns]")
+    out: NDArray[Any] = np.round(1e9 * np.asarray(seconds, dtype=float)).astype(np.int64)
+    return out.astype("m8[ns]")
 
 
 def platform_tops(p: Array, R: Array, platform_joints: Array) -> Array:

@@ -120,7 +120,7 @@ class EncoderModel:
 
     def read(self, q: Array, rng: np.random.Generator) -> Array:
         """Readings (n, 6) [m] of true displacements q (n, 6) [m]; draws (n, 6) normals."""
-        out = np.asarray(q, dtype=float) + rng.normal(0.0, self.noise_sigma, np.shape(q))
+        out: Array = np.asarray(q, dtype=float) + rng.normal(0.0, self.noise_sigma, np.shape(q))
         if self.resolution > 0:
             out = np.round(out / self.resolution) * self.resolution
         return out
