@@ -40,6 +40,56 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
         raise
 
 
+# An output is written under a temporary name beside it (`.NAME.XXXXXXXX.tmp`, and the
+# probe of check_output_path `.NAME.XXXXXXXX.probe`): at most this many bytes longer.
+TEMPORARY_NAME_EXTRA = 16
+
+
+def _limits(path: Path) -> tuple[int, int]:
+    """(longest name, longest path) in bytes of the file system holding `path`'s nearest
+    existing folder (255 and 4096 where it cannot say)."""
+    for folder in path.parents:
+        try:
+            return os.pathconf(folder, "PC_NAME_MAX"), os.pathconf(folder, "PC_PATH_MAX")
+        except (OSError, ValueError):
+            continue  # a missing folder, or one whose own name is too long
+    return 255, 4096
+
+
+def _short(name: str) -> str:
+    return name if len(name) <= 40 else f"{name[:24]}...{name[-12:]}"
+
+
+def check_name_length(path: str | os.PathLike[str], what: str, extra: int = 0) -> None:
+    """InputError (`what`: ...) when a name in `path`, or the path itself, is longer than the
+    file system allows (its NAME_MAX and PATH_MAX, in bytes), `extra` bytes added to the
+    last name (TEMPORARY_NAME_EXTRA for a file written atomically). Looks at the text
+    only: a stat of such a path fails with "File name too long" rather than saying more.
+    """
+    full = Path(os.path.abspath(os.fspath(path)))
+    name_max, path_max = _limits(full)
+    parts = full.parts[1:]
+    for k, part in enumerate(parts):
+        size = len(os.fsencode(part))
+        allowed = name_max - (extra if k == len(parts) - 1 else 0)
+        if size > allowed:
+            why = (
+                f" ({name_max} less the {extra} of the temporary name an atomic write uses)"
+                if allowed < name_max
+                else ""
+            )
+            raise InputError(
+                f"{what}: the name {_short(part)!r} is {size} bytes, longer than the "
+                f"{allowed} this file system allows{why}; give a shorter name"
+            )
+    size = len(os.fsencode(str(full))) + extra
+    if size >= path_max:
+        raise InputError(
+            f"{what}: the path is {size} bytes, longer than the {path_max - 1} this file "
+            "system allows; give a shorter path"
+        )
+
+
 def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Path:
     """Raise InputError (one line) unless `path` can be written as a file; checked before
     any work so that a bad output never costs a computation or leaves a partial result.
@@ -52,6 +102,7 @@ def check_output_path(path: str | os.PathLike[str], option: str = "--out") -> Pa
     text = os.fspath(path)
     if not text.strip():
         raise InputError(f"{option}: empty path; give a file name")
+    check_name_length(text, option, TEMPORARY_NAME_EXTRA)
     final = Path(text)
     if final.is_dir():
         raise InputError(f"{option} {text}: is a directory; give a file name inside it")

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
+import stat
 from pathlib import Path
 from typing import Any
 
@@ -60,27 +62,98 @@ def data_rows(path: Path, rows: list[list[str]]) -> list[tuple[int, list[str]]]:
     return body
 
 
-def read_text(path: str | Path) -> str:
-    """The UTF-8 text of `path`; unreadable or non-UTF-8 files raise InputError naming it."""
+# What a text file may hold before it is refused instead of read (a file larger than this
+# is no measurement campaign of a hexapod but a wrong file, and reading it whole could
+# exhaust the memory): a CSV of about four million poses, a JSON far beyond any result.
+MAX_TEXT_BYTES = 2**30
+MAX_JSON_BYTES = 2**26
+# Project JSON files nest five levels at most (a result's trace); deeper is not ours, and
+# Python's parser recurses per level (a RecursionError, not a message, past about 1000).
+MAX_JSON_DEPTH = 64
+
+
+def check_readable(path: str | Path, limit: int = MAX_TEXT_BYTES) -> None:
+    """InputError naming `path` unless it is a regular file of at most `limit` bytes.
+
+    Refused before reading: a device (/dev/zero never ends), a pipe (opening one waits for
+    a writer), a socket, and a file larger than `limit` (the number is in the message).
+    """
     path = Path(path)
     try:
-        return path.read_text(encoding="utf-8")
+        info = os.stat(path)
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    if stat.S_ISDIR(info.st_mode):
+        raise InputError(f"{path}: cannot read (Is a directory)")
+    if not stat.S_ISREG(info.st_mode):
+        raise InputError(f"{path}: not a regular file (a device, pipe or socket); give a file")
+    if info.st_size > limit:
+        raise InputError(f"{path}: {info.st_size} bytes, more than the {limit} bytes allowed")
+
+
+def read_bytes(path: str | Path, limit: int = MAX_TEXT_BYTES) -> bytes:
+    """The bytes of the regular file `path` (check_readable), or InputError naming it."""
+    check_readable(path, limit)
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)  # bounded: the file may have grown since the check
+    except OSError as exc:
+        raise InputError(f"{Path(path)}: cannot read ({exc.strerror})") from None
+    if len(data) > limit:
+        raise InputError(f"{Path(path)}: more than the {limit} bytes allowed")
+    return data
+
+
+def read_text(path: str | Path, limit: int = MAX_TEXT_BYTES) -> str:
+    """The UTF-8 text of `path` (check_readable, universal newlines); unreadable or
+    non-UTF-8 files raise InputError naming it."""
+    path = Path(path)
+    check_readable(path, limit)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read(limit + 1)  # bounded: the file may have grown since the check
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     except UnicodeDecodeError:
         raise InputError(f"{path}: not a UTF-8 text file") from None
+    if len(text) > limit:
+        raise InputError(f"{path}: more than the {limit} bytes allowed")
+    return text
 
 
 def read_json(path: str | Path) -> Any:
-    """Parse a JSON file; empty, malformed or non-finite (NaN, Infinity) input raises InputError."""
+    """Parse a JSON file; empty, malformed or non-finite (NaN, Infinity) input, more than
+    MAX_JSON_BYTES or nested deeper than MAX_JSON_DEPTH raises InputError."""
     # A UTF-8 byte-order mark (Windows editors write one) is not part of the JSON text.
-    text = read_text(path).removeprefix("\ufeff")
+    text = read_text(path, MAX_JSON_BYTES).removeprefix("\ufeff")
     if not text.strip():
         raise InputError(f"{path}: empty file")
     try:
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique)
+        return loads_json(text)
     except ValueError as exc:
         raise InputError(f"{path}: invalid JSON ({exc})") from None
+
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"')
+_JSON_BRACKET = re.compile(r"[\[\]{}]")
+
+
+def check_json_depth(text: str) -> None:
+    """ValueError when the JSON `text` nests deeper than MAX_JSON_DEPTH (before parsing:
+    Python's parser recurses once per level)."""
+    depth = deepest = 0
+    for bracket in _JSON_BRACKET.findall(_JSON_STRING.sub("", text)):
+        depth += 1 if bracket in "[{" else -1
+        deepest = max(deepest, depth)
+        if deepest > MAX_JSON_DEPTH:
+            raise ValueError(f"nested deeper than {MAX_JSON_DEPTH} levels")
+
+
+def loads_json(text: str) -> Any:
+    """json.loads refusing duplicate keys, NaN and Infinity, and nesting deeper than
+    MAX_JSON_DEPTH; every refusal is a ValueError."""
+    check_json_depth(text)
+    return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_unique)
 
 
 def _unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:

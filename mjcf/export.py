@@ -16,7 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.atomic import check_folder_creatable, check_output_path
+from calib.atomic import (
+    TEMPORARY_NAME_EXTRA,
+    check_folder_creatable,
+    check_name_length,
+    check_output_path,
+)
 from calib.errors import InputError
 from calib.geometry import Design
 from mjcf.builder import build_spec, servo_gains
@@ -129,6 +134,7 @@ def check_output_folder(out_dir: str | os.PathLike[str], option: str = "--out") 
     text = os.fspath(out_dir)
     if not text.strip():
         raise InputError(f"{option}: empty path; give a folder for {MODEL_FILE} and {SCENE_FILE}")
+    check_name_length(Path(text) / MODEL_FILE, option, TEMPORARY_NAME_EXTRA)
     out = Path(text)
     if out.exists() and not out.is_dir():
         raise InputError(f"{option} {text}: is a file, not a folder")

@@ -19,7 +19,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from calib.atomic import check_folder_creatable, check_output_path
+from calib.atomic import check_folder_creatable, check_name_length, check_output_path
 from calib.errors import InputError
 
 
@@ -77,6 +77,7 @@ def check_folder(text: str | os.PathLike[str], option: str) -> Path:
     name = os.fspath(text)
     if not name.strip():
         raise InputError(f"{option}: empty path; give a folder")
+    check_name_length(name, option)
     folder = Path(name)
     if folder.exists() and not folder.is_dir():
         raise InputError(f"{option} {name}: is a file, not a folder; give a folder")

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder
+from calib.atomic import TEMPORARY_NAME_EXTRA, check_name_length
 from calib.measurements import metadata_path
 
 
@@ -85,6 +86,8 @@ class RunPaths:
         checked to be creatable, and made only when the run writes (make_folder). Any
         other folder must exist (a mistyped --summary is an error, not a new tree).
         """
+        for out in self.outputs():  # before any look at the folder: a stat fails on them
+            check_name_length(out.path, out.option, TEMPORARY_NAME_EXTRA)
         folder = self.recording.parent
         new = () if folder.is_dir() else (check_folder(folder, "--save"),)
         check_outputs(self.outputs(), inputs, new)

@@ -12,6 +12,7 @@ from bench.sweep.config import SweepConfig
 from bench.sweep.records import TrialKey, TrialRecord
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
+from calib.textfile import check_json_depth, read_bytes
 
 JOURNAL_VERSION = 1
 # How to get past a journal that does not belong to this command.
@@ -44,13 +45,13 @@ class Journal:
     def _lines(self, path: Path) -> list[str]:
         """The journal's lines; InputError (with the --restart hint) unless UTF-8 text."""
         try:
-            return path.read_bytes().decode("utf-8").split("\n")
+            return read_bytes(path).decode("utf-8").split("\n")
         except UnicodeDecodeError as exc:
             raise InputError(
                 f"{path}: not a sweep journal (byte {exc.start} is not UTF-8 text){_AFRESH}"
             ) from None
-        except OSError as exc:
-            raise InputError(f"{path}: cannot read ({exc.strerror or exc}){_AFRESH}") from None
+        except InputError as exc:
+            raise InputError(f"{exc}{_AFRESH}") from None
 
     def _unused(self, lines: list[str]) -> bool:
         """True for an empty file or a journal header without a finished trial (a sweep
@@ -66,6 +67,7 @@ class Journal:
 
     def _header(self, line: str) -> dict[str, Any]:
         try:
+            check_json_depth(line)
             header = json.loads(line)
         except ValueError:
             raise InputError(
@@ -92,6 +94,7 @@ class Journal:
                 continue
             where = f"{self.path}: line {k + 2}"
             try:
+                check_json_depth(line)
                 record = json.loads(line)
             except ValueError:
                 if all(not rest.strip() for rest in body[k + 1 :]):

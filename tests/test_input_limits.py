@@ -1,0 +1,119 @@
+"""Inputs and outputs the file system or the memory cannot take: names longer than the file
+system allows, devices and pipes as inputs, JSON nested without end, files too large.
+
+Each is one `error:` line before any work, exit 2, nothing written, inputs unchanged.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from calib.errors import InputError
+from calib.textfile import MAX_JSON_DEPTH, read_json, read_text
+from tests.cli_driver import one_error_line, run, snapshot, write_campaign
+
+LONG = "a" * 300  # bytes: more than any Linux file system's 255
+
+
+@pytest.fixture
+def folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    write_campaign(tmp_path)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+IDENTIFY = ["calib", "identify", "--nominal", "n.json", "--measurements", "m.csv"]
+VALIDATE = ["calib", "validate", "--geometry", "g.json", "--measurements", "m.csv"]
+REGISTER = ["calib", "register", "--geometry", "g.json", "--measurements", "m.csv"]
+PLAN = ["calib", "plan", "--nominal", "n.json", "--poses", "12"]
+OUTPUTS = {
+    "identify": [*IDENTIFY, "--out", f"{LONG}.json"],
+    "validate": [*VALIDATE, "--out", f"{LONG}.json"],
+    "register": [*REGISTER, "--out", f"{LONG}.json"],
+    "plan": [*PLAN, "--out", f"{LONG}.csv"],
+    "export": ["mjcf", "export", "--out", LONG],
+    "export-inside": ["mjcf", "export", "--out", f"{LONG}/x"],
+    "run": ["bench", "run", "--save", f"{LONG}.rrd"],
+    "run-folder": ["bench", "run", "--save", f"x/{LONG}/run.rrd"],
+    "run-summary": ["bench", "run", "--save", "r.rrd", "--summary", f"{LONG}.json"],
+    "sweep": ["bench", "sweep", "--noise-pos", "1e-5", "--out", LONG],
+}
+
+
+@pytest.mark.parametrize("case", sorted(OUTPUTS))
+def test_an_output_name_too_long_is_one_line_before_any_work(folder: Path, case: str) -> None:
+    before = snapshot(folder)
+    one_error_line(*run(OUTPUTS[case]), "bytes, longer than the", "give a shorter name")
+    assert snapshot(folder) == before
+
+
+def test_a_name_that_fits_only_without_the_temporary_suffix_is_refused(folder: Path) -> None:
+    # 250 bytes fit a file system of 255, but not the atomic write's `.NAME.XXXXXXXX.tmp`.
+    name = "b" * 245 + ".json"
+    one_error_line(*run([*IDENTIFY, "--out", name]), "250 bytes", "(255 less the 16")
+    assert not (folder / name).exists()
+
+
+DEVICES = {
+    "identify --nominal": [*IDENTIFY[:3], "DEV", *IDENTIFY[4:], "--out", "r.json"],
+    "identify --measurements": [*IDENTIFY[:5], "DEV", "--out", "r.json"],
+    "validate --geometry": [*VALIDATE[:3], "DEV", *VALIDATE[4:]],
+    "validate --measurements": [*VALIDATE[:5], "DEV"],
+    "validate --nominal": [*VALIDATE, "--nominal", "DEV"],
+    "register --geometry": [*REGISTER[:3], "DEV", *REGISTER[4:], "--out", "r.json"],
+    "register --measurements": [*REGISTER[:5], "DEV", "--out", "r.json"],
+    "plan --nominal": ["calib", "plan", "--nominal", "DEV", "--poses", "12", "--out", "p.csv"],
+    "plan --evaluate": ["calib", "plan", "--nominal", "n.json", "--evaluate", "DEV"],
+    "export --design": ["mjcf", "export", "--out", "x", "--design", "DEV"],
+    "run --plan": ["bench", "run", "--plan", "DEV", "--save", "r.rrd"],
+}
+
+
+@pytest.mark.parametrize("kind", ["zero", "fifo"])
+@pytest.mark.parametrize("case", sorted(DEVICES))
+def test_a_device_or_pipe_as_input_is_refused(folder: Path, case: str, kind: str) -> None:
+    # /dev/zero never ends; a FIFO without a writer would block the open for ever.
+    device = "/dev/zero"
+    if kind == "fifo":
+        device = str(folder / "pipe")
+        os.mkfifo(device)
+    before = snapshot(folder)
+    argv = [device if a == "DEV" else a for a in DEVICES[case]]
+    one_error_line(*run(argv), device, "not a regular file")
+    assert snapshot(folder) == before
+
+
+def test_a_sidecar_that_is_a_device_is_refused(folder: Path) -> None:
+    (folder / "m.meta.json").unlink()
+    (folder / "m.meta.json").symlink_to("/dev/zero")
+    one_error_line(*run([*IDENTIFY, "--out", "r.json"]), "m.meta.json", "not a regular file")
+    assert not (folder / "r.json").exists()
+
+
+def test_json_nested_without_end_is_refused_with_the_limit(folder: Path) -> None:
+    (folder / "deep.json").write_text("[" * 100000 + "]" * 100000)
+    argv = [*IDENTIFY[:3], "deep.json", *IDENTIFY[4:], "--out", "r.json"]
+    one_error_line(*run(argv), "deep.json", f"nested deeper than {MAX_JSON_DEPTH} levels")
+    # Brackets inside strings are text, not nesting; the limit itself is allowed.
+    (folder / "ok.json").write_text('{"a": "' + "[" * 100 + '"}')
+    assert read_json(folder / "ok.json") == {"a": "[" * 100}
+    (folder / "edge.json").write_text("[" * MAX_JSON_DEPTH + "]" * MAX_JSON_DEPTH)
+    assert isinstance(read_json(folder / "edge.json"), list)
+
+
+def test_a_file_larger_than_the_limit_is_refused_with_the_number(tmp_path: Path) -> None:
+    path = tmp_path / "big.csv"
+    path.write_text("x" * 101)
+    with pytest.raises(InputError, match=r"big.csv: 101 bytes, more than the 100 bytes allowed"):
+        read_text(path, limit=100)
+    assert read_text(path, limit=101) == "x" * 101
+
+
+def test_crlf_text_reads_as_before(tmp_path: Path) -> None:
+    # Universal newlines, as Path.read_text gave: CRLF and CR lines read as LF.
+    path = tmp_path / "t.csv"
+    path.write_bytes(b"a,b\r\n1,2\r3,4\n")
+    assert read_text(path) == "a,b\n1,2\n3,4\n"
