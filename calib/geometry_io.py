@@ -97,6 +97,10 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
             f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "
             f"{', '.join(sorted(GEOMETRY_FIELDS))})"
         )
+    # Imported here: calib.result_check imports calib.result, which imports this module.
+    from calib.result_check import check_result
+
+    check_result(data, source)
     b = _numbers(source, "base_joints", data["base_joints"], (N_LEGS, 3))
     a = _numbers(source, "platform_joints", data["platform_joints"], (N_LEGS, 3))
     L0 = _numbers(source, "leg_offsets", data["leg_offsets"], (N_LEGS,))
@@ -105,6 +109,8 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
     stroke = data.get("stroke")
     if stroke is not None:
         stroke = tuple(_numbers(source, "stroke", stroke, (2,)))
+    if "targets" in data:
+        _targets(source, data["targets"])
     try:
         return Design(b, a, L0, stroke, np.array(scales))
     except DesignError as exc:
@@ -129,10 +135,14 @@ def read_targets(path: str | Path) -> list[list[float]] | None:
     data = read_json(path)
     if not isinstance(data, dict) or "targets" not in data:
         return None
-    value = data["targets"]
+    return _targets(str(path), data["targets"])
+
+
+def _targets(source: str, value: Any) -> list[list[float]]:
+    """The `targets` field: a non-empty list of [x, y, z] [m]."""
     if not isinstance(value, list) or not value:
-        raise InputError(f"{path}: field targets: expected a non-empty list of [x, y, z]")
-    out: list[list[float]] = _numbers(str(path), "targets", value, (len(value), 3))
+        raise InputError(f"{source}: field targets: expected a non-empty list of [x, y, z]")
+    out: list[list[float]] = _numbers(source, "targets", value, (len(value), 3))
     return out
 
 
