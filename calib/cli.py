@@ -21,12 +21,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import NoReturn, TextIO
+from typing import TextIO
 
 import numpy as np
 
 from calib.cli_later import register_campaign, validate_campaign
 from calib.cli_outputs import check_outputs
+from calib.cli_repeats import UniqueOptionsParser
 from calib.errors import CalibError, InputError
 from calib.geometry import MODELS, as_model
 from calib.geometry_io import read_design, read_targets
@@ -42,8 +43,9 @@ from calib.textfile import csv_line
 from calib.threads import pin_blas_threads
 
 
-class StreamParser(argparse.ArgumentParser):
-    """argparse that writes to injected streams; a usage error is one line and exit code 2."""
+class StreamParser(UniqueOptionsParser):
+    """argparse that writes to injected streams; a usage error (a repeated option too) is
+    one line and exit code 2."""
 
     def __init__(self, *args: object, out: TextIO, err: TextIO, **kwargs: object) -> None:
         super().__init__(*args, **kwargs)  # type: ignore[arg-type]
@@ -52,9 +54,6 @@ class StreamParser(argparse.ArgumentParser):
     def _print_message(self, message: str, file: object = None) -> None:
         if message:
             (self._err if file is sys.stderr else self._out).write(message)
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"error: {self.prog}: {message} (see --help)\n")
 
 
 def whole_number(text: str, minimum: int = 0) -> int:

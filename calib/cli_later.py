@@ -26,7 +26,12 @@ from calib.cli_outputs import check_outputs
 from calib.errors import CalibError, InputError
 from calib.geometry import Design
 from calib.geometry_io import read_design, read_targets
-from calib.guards import check_not_a_plan, check_quaternion_order
+from calib.guards import (
+    check_not_a_plan,
+    check_quaternion_order,
+    duplicate_warnings,
+    repeated_rows_warnings,
+)
 from calib.holdout import (
     EXACT,
     evaluate,
@@ -40,7 +45,7 @@ from calib.holdout import (
 from calib.kinematics import residuals
 from calib.measurements import Measurements, metadata_path, read_csv
 from calib.methods import ASSUMED_NOISE
-from calib.point_measurements import is_point_file, read_point_csv
+from calib.point_measurements import PointMeasurements, is_point_file, read_point_csv
 from calib.point_problem import N_TRACKER
 from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.point_register import (
@@ -61,6 +66,16 @@ CAMPAIGN_FIELDS = frozenset(
     {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
      "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
 )  # fmt: skip
+
+
+# What rows repeated exactly do to each command's figures (calib.guards.duplicate_warnings).
+REPEATS_VALIDATE = "narrow the held-out test"
+REPEATS_REGISTER = "narrow the registration's test"
+
+
+def _point_rows(points: PointMeasurements) -> Any:
+    """The data rows (n, 3m + 6) of a point campaign."""
+    return np.concatenate([points.points.reshape(len(points), -1), points.encoders], axis=1)
 
 
 def _warn(err: TextIO | None, warnings: list[str]) -> None:
@@ -124,7 +139,8 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
     line = standing_out_line(reg.whitened, reg_residuals(design, measurements, reg), N_FRAME,
                              lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
-    warnings = _register_warnings(fit, line, "leg", stated)
+    warnings = list(duplicate_warnings(measurements, REPEATS_REGISTER))
+    warnings += _register_warnings(fit, line, "leg", stated)
     entry: dict[str, Any] = {
         "measurements": source,
         "iterations": reg.iterations,
@@ -187,7 +203,8 @@ def _register_points(
     line = standing_out_line(
         reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
     )
-    warnings = _register_warnings(fit, line, "point", stated)
+    warnings = list(repeated_rows_warnings(_point_rows(points), REPEATS_REGISTER))
+    warnings += _register_warnings(fit, line, "point", stated)
     result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin}
     del result["registration"]["base_in_tracker"]
     if fit is not None:
@@ -226,6 +243,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
     title = f"held-out validation on {len(points)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
     fit, warnings = point_validate_warnings(before, after, args.frame, stated)
+    warnings = [*repeated_rows_warnings(_point_rows(points), REPEATS_VALIDATE), *warnings]
     out.write(format_point_holdout(before, after, title) + "\n")
     out.write(_fit_text(fit, choice.origin))
     if args.out is not None:
@@ -277,6 +295,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     title = f"held-out validation on {len(measurements)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
     fit, warnings = validate_warnings(before, after, args.frame, stated)
+    warnings = [*duplicate_warnings(measurements, REPEATS_VALIDATE), *warnings]
     out.write(format_holdout(before, after, title) + "\n")
     out.write(_fit_text(fit, choice.origin))
     if args.out is not None:

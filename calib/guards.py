@@ -81,11 +81,18 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
     )
 
 
-def duplicate_warnings(m: Measurements) -> tuple[str, ...]:
-    """One line when rows repeat exactly: they count as independent measurements."""
-    rows = np.concatenate([m.positions, m.quaternions, m.encoders], axis=1)
+def duplicate_warnings(m: Measurements, effect: str = "shrink the std") -> tuple[str, ...]:
+    """One line when rows repeat exactly: they count as independent measurements and
+    `effect` (what that does to the command's figures)."""
+    return repeated_rows_warnings(
+        np.concatenate([m.positions, m.quaternions, m.encoders], 1), effect
+    )
+
+
+def repeated_rows_warnings(rows: Array, effect: str) -> tuple[str, ...]:
+    """duplicate_warnings of the data rows (n, k) of any measurement file."""
     _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
-    repeats = np.flatnonzero(first[inverse.reshape(-1)] != np.arange(len(m)))
+    repeats = np.flatnonzero(first[inverse.reshape(-1)] != np.arange(len(rows)))
     if repeats.size == 0:
         return ()
     pairs = ", ".join(
@@ -94,7 +101,7 @@ def duplicate_warnings(m: Measurements) -> tuple[str, ...]:
     return (
         f"{repeats.size} row(s) repeat another exactly (lines {pairs}"
         f"{', ...' if repeats.size > 5 else ''}); repeated rows count as independent "
-        "measurements and shrink the std (remove them if they are copies)",
+        f"measurements and {effect} (remove them if they are copies)",
     )
 
 

@@ -134,6 +134,12 @@ def check_plausible(
     move, sigma near the spread) through. `names` says where each sigma came from (an
     option or a file's field), for the message.
     """
+    if len(positions) > 1 and not (
+        np.ptp(positions, axis=0).any() or np.ptp(encoders, axis=0).any()
+    ):
+        # One pose repeated: no motion to judge a sigma by (every sigma would be "too
+        # large"); the callers' checks of distinct poses name the repetition instead.
+        return
     spread_p = float(np.sqrt(np.mean(np.var(positions, axis=0) * 3)))
     spread_q = float(np.sqrt(np.mean(np.var(encoders, axis=0))))
     limits = {

@@ -30,6 +30,7 @@ from calib.measurements import Measurements, metadata_path, read_csv, to_csv_tex
 from calib.noise import PoseNoise
 from calib.plan_candidates import PoseSet
 from calib.point_measurements import is_point_file, read_point_csv
+from calib.procedure import check_consistent
 from calib.registration import register_frames
 from calib.result import Status
 from calib.rotations import matrix_to_quat
@@ -119,6 +120,9 @@ def read_pose_set(
     if METADATA_KEY not in m.metadata:  # measured poses: their encoders tell the quaternion order
         check_quaternion_order(design, m.evenly_spaced(2000), str(path))
     if frame != "tracker":
+        # Ignored for the score, the encoders still tell poses in the wrong unit or frame
+        # (identify's check): scoring such poses would rate a box the plan never sees.
+        check_consistent(design, m, str(path), None, "--frame tracker --poses-frame tracker")
         return PoseFile(PoseSet(m.positions, m.rotations), None, "encoders ignored")
     if noise is None:
         raise InputError(f"{path}: registering tracker-frame poses needs a pose-tracker noise")
@@ -127,6 +131,7 @@ def read_pose_set(
         raise ConvergenceError(
             f"{path}: registration of the tracker frames did not converge in {reg.iterations} steps"
         )
+    check_consistent(design, m, str(path), reg.frames)
     p, R = platform_in_base(reg.frames, m.positions, m.rotations)
     origin = "encoders ignored, frames registered from its encoders"
     return PoseFile(PoseSet(p, R), reg.frames, origin)

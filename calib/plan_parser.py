@@ -92,13 +92,18 @@ def _margin(text: str) -> float:
     return value
 
 
-def _rotation(text: str) -> float:
-    value = _positive(text)
+def below_box_rotation(value: float, text: str) -> float:
+    """`value` [rad], or argparse's error unless it is below MAX_BOX_ROTATION (a box
+    half-width of rotation-vector components: beyond, two poses share one rotation)."""
     if value >= MAX_BOX_ROTATION:
         raise argparse.ArgumentTypeError(
             f"must be below {MAX_BOX_ROTATION:.4f} rad (pi/sqrt(3)), got {text}"
         )
     return value
+
+
+def _rotation(text: str) -> float:
+    return below_box_rotation(_positive(text), text)
 
 
 def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: TextIO) -> None:

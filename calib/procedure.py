@@ -52,11 +52,16 @@ PLAUSIBLE_LENGTH_MISMATCH = 0.25
 
 
 def check_consistent(
-    design: Design, m: Measurements, source: str, frames: Frames | None = None
+    design: Design,
+    m: Measurements,
+    source: str,
+    frames: Frames | None = None,
+    tracker_options: str = "--frame tracker",
 ) -> None:
     """Raise InputError when measured leg lengths are implausible for the nominal design.
 
-    With `frames` the measured poses are first taken into the base frame.
+    With `frames` the measured poses are first taken into the base frame; without, the
+    message suggests `tracker_options` (the command's way to read tracker-frame poses).
     """
     measured = design.leg_offsets[None, :] + design.leg_scales[None, :] * m.encoders
     p, R = m.positions, m.rotations
@@ -74,7 +79,11 @@ def check_consistent(
             f"{source}: line {csv_line(row)}, columns x..qz: the measured pose is far from "
             "where the legs put the platform (every leg off by more than "
             f"{PLAUSIBLE_LENGTH_MISMATCH:.0%}; a wrong or mistyped pose"
-            + (", or poses in the tracker's frame (--frame tracker)?)" if frames is None else ")")
+            + (
+                f", or poses in the tracker's frame ({tracker_options})?)"
+                if frames is None
+                else ")"
+            )
         )
     bad = np.argwhere(off)
     if bad.size:
@@ -83,7 +92,8 @@ def check_consistent(
         hint = "wrong units, file or leg order?"
         if frames is None:
             hint = (
-                "wrong units, file or leg order, or poses in the tracker's frame (--frame tracker)?"
+                "wrong units, file or leg order, or poses in the tracker's frame "
+                f"({tracker_options})?"
             )
         raise InputError(
             f"{source}: line {csv_line(row)}, column q{leg + 1}: leg length L0+s*q ="

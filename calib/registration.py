@@ -122,12 +122,24 @@ def handeye_rotation(R_t: Array, R_b: Array) -> tuple[Array, float, NDArray[np.b
 def closed_form_frames(design: Design, measurements: Measurements, source: str) -> Frames:
     """The frames from the design's FK of the encoders and the measured poses (module doc)."""
     fk = forward_kinematics(design, measurements.encoders)
-    good = np.flatnonzero(fk.ok)
+    # Exact copies of a row add no relative motion, only pairs of identical poses whose
+    # zero rotations would make the misfit's median meaningless: each row counts once.
+    rows = np.concatenate(
+        [measurements.positions, measurements.quaternions, measurements.encoders], 1
+    )
+    first = np.sort(np.unique(rows, axis=0, return_index=True)[1])
+    good = first[fk.ok[first]]
     if good.size < 3:
-        failed = len(measurements) - good.size
+        failed = first.size - good.size
+        copies = len(measurements) - first.size
         raise IdentifiabilityError(
-            f"{source}: registering the frames needs at least 3 poses whose nominal forward "
-            f"kinematics succeeds; {good.size} of {len(measurements)} do"
+            f"{source}: registering the frames needs at least 3 distinct poses whose nominal "
+            f"forward kinematics succeeds; {good.size} of the {len(measurements)} rows are"
+            + (
+                f", the other {copies} repeat them exactly (one pose measured again?)"
+                if copies
+                else ""
+            )
             + (" (wrong encoder units or columns?)" if failed else "")
         )
     p_b, R_b = fk.positions[good], fk.rotations[good]

@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from calib.cli_repeats import UniqueOptionsParser
 from calib.errors import CalibError, InputError
 from calib.geometry import default_design
 from calib.geometry_io import read_design
@@ -44,8 +45,8 @@ def _export(args: argparse.Namespace) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     # numpy (mjcf's only BLAS user) is loaded by the imports above, so the limit reaches it.
     pin_blas_threads()
-    parser = argparse.ArgumentParser(prog="python -m mjcf", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = UniqueOptionsParser(prog="python -m mjcf", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=UniqueOptionsParser)
     exp = sub.add_parser("export", help="write hexapod.xml and scene.xml")
     exp.add_argument("--out", required=True, help="output folder (created if missing)")
     exp.add_argument("--design", help="geometry JSON (default: the reference design)")

@@ -52,12 +52,12 @@ def write_campaign(folder: Path, poses_n: int = 30, seed: int = 12) -> None:
     (folder / "g.json").write_text(json.dumps(result))
 
 
-def snapshot(folder: Path) -> dict[str, bytes]:
-    """Every file under `folder` (relative name -> bytes): nothing written, nothing changed."""
+def snapshot(folder: Path) -> dict[str, bytes | None]:
+    """Every file (relative name -> bytes) and folder (-> None) under `folder`: nothing
+    written, nothing changed, no folder made. Links and pipes are named, not read."""
     return {
-        str(p.relative_to(folder)): p.read_bytes()
+        str(p.relative_to(folder)): p.read_bytes() if p.is_file() and not p.is_symlink() else None
         for p in sorted(folder.rglob("*"))
-        if p.is_file() and not p.is_symlink()
     }
 
 

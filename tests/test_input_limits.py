@@ -117,3 +117,32 @@ def test_crlf_text_reads_as_before(tmp_path: Path) -> None:
     path = tmp_path / "t.csv"
     path.write_bytes(b"a,b\r\n1,2\r3,4\n")
     assert read_text(path) == "a,b\n1,2\n3,4\n"
+
+
+SWEEP = ["bench", "sweep", "--out", "sw"]
+COUNTS = {
+    "run --poses": (["bench", "run", "--poses", "1000000000", "--save", "r.rrd"], "100000"),
+    "run --validation": (["bench", "run", "--validation", "1000000000"], "100000"),
+    "run --plan-poses": (["bench", "run", "--plan-poses", "1000000", "--save", "r.rrd"], "100000"),
+    "sweep --poses": ([*SWEEP, "--noise-pos", "1e-5", "--poses", "60,1000001"], "100000"),
+    "sweep --validation-poses": (
+        [*SWEEP, "--noise-pos", "1e-5", "--validation-poses", "1000000"],
+        "100000",
+    ),
+    "sweep --trials": ([*SWEEP, "--noise-pos", "1e-5,2e-5", "--trials", "100001"], "200000"),
+    "sweep --draws": (
+        [*SWEEP, "--noise-pos", "1e-5", "--draws", "1000", "--trials", "201"],
+        "200000",
+    ),
+    "sweep range": ([*SWEEP, "--noise-pos-range", "1e-6", "1e-5", "1000000000"], "200000"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(COUNTS))
+def test_a_count_that_would_exhaust_memory_is_refused_with_the_maximum(
+    folder: Path, case: str
+) -> None:
+    argv, maximum = COUNTS[case]
+    before = snapshot(folder)
+    one_error_line(*run(argv), case.split()[1] if "--" in case else "COUNT", f"the {maximum} ")
+    assert snapshot(folder) == before

@@ -216,7 +216,9 @@ def test_point_tracker_plans_and_evaluates_point_files(tmp_path: Path) -> None:
     assert "note:" not in stdout  # FK of the nominal commands gives back the planned poses
 
 
-def test_tracker_frame_poses_read_as_base_poses_get_a_hint(nominal: Path, tmp_path: Path) -> None:
+def test_tracker_frame_poses_read_as_base_poses_are_refused_with_a_hint(
+    nominal: Path, tmp_path: Path
+) -> None:
     rng = np.random.default_rng(10)
     p0, R0 = home_pose(DESIGN)
     p = p0 + rng.uniform(-0.04, 0.04, (20, 3))
@@ -228,9 +230,10 @@ def test_tracker_frame_poses_read_as_base_poses_get_a_hint(nominal: Path, tmp_pa
     code, stdout, stderr = run(
         ["--nominal", str(nominal), "--evaluate", str(tmp_path / "t.csv"), *FAST]
     )
-    assert (code, stderr) == (0, "")
-    assert "note: 20 of 20 poses lie outside the box" in stdout
-    assert "use --frame tracker --poses-frame tracker" in stdout
+    # As identify: the encoders say the poses are not base-frame poses of this design.
+    assert (code, stdout) == (2, "") and stderr.count("\n") == 1
+    assert f"{tmp_path / 't.csv'}: line 2" in stderr
+    assert "poses in the tracker's frame (--frame tracker --poses-frame tracker)?" in stderr
 
 
 def test_a_nominal_without_stroke_needs_the_box(tmp_path: Path) -> None:

@@ -10,6 +10,11 @@ Hidden errors: only those the model identifies (leg offsets: models 42 and 48; l
 scales: model 48). An error the model cannot absorb turns the comparison with the truth
 and with the Cramer-Rao bound into a measure of that model error.
 
+Size: at most MAX_POSES poses per set (calibration or validation, per run or per sweep
+scene) and MAX_TRIALS trials per sweep, refused up front with the number: each pose is a
+MuJoCo settle and a row of every array, each trial a journal line, so a count beyond
+these (a typo, 10^9) would run out of memory or time before saying anything.
+
 Noise: a tracker or encoder sigma above 5 % of the platform radius, or an orientation
 sigma above 0.1 rad, is refused up front naming the option (a unit mistake, or noise at
 which the identification fails with a message about data the user never wrote).
@@ -28,6 +33,9 @@ from calib.point_identify import minimum_point_poses
 MAX_NOISE_FRACTION = 0.05
 MAX_ROTATION_NOISE = 0.1  # [rad]
 
+MAX_POSES = 100_000
+MAX_TRIALS = 200_000
+
 RULE = (
     "at least one pose more than the identification needs: 7, 8, 9 for models 36, 42, 48 "
     "(a point tracker: more, by the reflectors)"
@@ -42,6 +50,23 @@ def minimum_poses(
     if tracker == "points":
         need = max(need, minimum_point_poses(model, targets, frame))
     return need + 1
+
+
+def check_pose_count(option: str, count: int) -> None:
+    """Refuse more than MAX_POSES poses (module docstring), naming `option`."""
+    if count > MAX_POSES:
+        raise InputError(
+            f"{option}: {count} poses is more than the {MAX_POSES} a bench experiment "
+            "simulates per set"
+        )
+
+
+def check_trial_count(option: str, count: int) -> None:
+    """Refuse more than MAX_TRIALS trials in one sweep (module docstring), naming `option`."""
+    if count > MAX_TRIALS:
+        raise InputError(
+            f"{option}: {count} trials in all is more than the {MAX_TRIALS} a sweep runs"
+        )
 
 
 def check_hidden_errors(model: int, offset_sigma: float, scale_sigma: float) -> None:

@@ -26,6 +26,7 @@ from bench.common.rules import (
     check_hidden_errors,
     check_plausible_noise,
     check_plausible_rotation,
+    check_pose_count,
     minimum_poses,
 )
 from bench.run.paths import RunPaths
@@ -202,17 +203,19 @@ class RunConfig:
         self._check_tracker()
         self._check_plan()
         need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
+        where = "--plan-poses" if self.plan_poses is not None else "--poses"
+        if self.plan is not None:
+            where = f"{self.plan.source}: the plan's {self.poses} poses"
         if not (isinstance(self.poses, int) and self.poses >= need):
             targets = f" and {self.targets} target(s)" if self.tracker == "points" else ""
-            where = "--plan-poses" if self.plan_poses is not None else "--poses"
-            if self.plan is not None:
-                where = f"{self.plan.source}: the plan's {self.poses} poses"
             raise InputError(
                 f"{where}: need at least {need} calibration poses for model {self.model}"
                 f"{targets} (one more than the identification needs), got {self.poses!r}"
             )
         if not (isinstance(self.validation, int) and self.validation >= 1):
             raise InputError(f"--validation: need at least 1 pose, got {self.validation!r}")
+        check_pose_count(where, self.poses)
+        check_pose_count("--validation", self.validation)
         if self.noise_rot is None:
             rot = TrackerModel().orientation_sigma if self.tracker == "pose" else 0.0
             object.__setattr__(self, "noise_rot", rot)

@@ -12,6 +12,7 @@ from calib.errors import InputError, WorkspaceError
 from calib.fk import home_pose
 from calib.geometry import Design
 from calib.kinematics import inverse_kinematics
+from calib.plan_candidates import MAX_BOX_ROTATION
 from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 Array = NDArray[np.float64]
@@ -36,6 +37,11 @@ class Workspace:
     def __post_init__(self) -> None:
         for name in ("translation", "rotation", "margin"):
             require_nonnegative("Workspace", name, getattr(self, name))
+        if self.rotation >= MAX_BOX_ROTATION:  # as calib plan's box: one rotation per vector
+            raise InputError(
+                f"Workspace.rotation: must be below {MAX_BOX_ROTATION:.4f} rad (pi/sqrt(3)), "
+                f"got {self.rotation!r}"
+            )
         require_positive_int("Workspace", "max_draws", self.max_draws)
 
     def sample(self, design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:

@@ -26,6 +26,7 @@ from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.frames import FRAME_KINDS
 from calib.geometry import MODELS
+from calib.plan_parser import below_box_rotation
 
 T = TypeVar("T")
 
@@ -53,6 +54,11 @@ def _positive(text: str) -> float:
     if value == 0:
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return value
+
+
+def _rotation(text: str) -> float:
+    """argparse type: a workspace rotation half-range, >= 0 and below calib plan's limit."""
+    return below_box_rotation(sigma(text), text)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -205,7 +211,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--rotation",
-        type=sigma,
+        type=_rotation,
         default=ws.rotation,
         metavar="RAD",
         help="workspace half-range of the sampled poses' rotation-vector components around "

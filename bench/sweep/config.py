@@ -16,9 +16,12 @@ from typing import Any
 import numpy as np
 
 from bench.common.rules import (
+    MAX_TRIALS,
     check_hidden_errors,
     check_plausible_noise,
     check_plausible_rotation,
+    check_pose_count,
+    check_trial_count,
     minimum_poses,
 )
 from bench.sim.real import HiddenErrors, HiddenTargets
@@ -54,6 +57,10 @@ def log_levels(
         )
     if count < 1:
         raise InputError(f"{option}: COUNT must be a whole number >= 1, got {count!r}")
+    if count > MAX_TRIALS:  # each level runs at least one trial
+        raise InputError(
+            f"{option}: COUNT {count} is more than the {MAX_TRIALS} trials a sweep runs"
+        )
     if count == 1:
         return (float(first),)
     return tuple(float(v) for v in np.logspace(math.log10(first), math.log10(last), count))
@@ -183,6 +190,14 @@ class SweepConfig:
                 f"--poses: each count must be >= {need} (one more than the identification "
                 f"needs), got {_listed(self.poses) or 'none'}"
             )
+        check_pose_count("--poses", max(self.poses))
+        check_pose_count("--validation-poses", self.validation_poses)
+        total = len(self.sigma_positions) * len(self.poses) * self.draws * self.trials
+        check_trial_count(
+            f"--trials {self.trials} x --draws {self.draws} x {len(self.sigma_positions)} "
+            f"noise level(s) x {len(self.poses)} pose count(s)",
+            total,
+        )
         check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
         self.hidden_errors()
         if self.simulator not in SIMULATORS:
