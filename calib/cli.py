@@ -67,6 +67,17 @@ def whole_number(text: str, minimum: int = 0) -> int:
     return value
 
 
+def comma_items(text: str) -> list[str]:
+    """The items of a comma-separated option value, stripped; an empty one (two commas in
+    a row, or one at an end) is an argparse error: a typo, never "no value"."""
+    items = [t.strip() for t in text.split(",")]
+    if not all(items):
+        raise argparse.ArgumentTypeError(
+            f"empty item in {text!r} (two commas in a row, or one at an end)"
+        )
+    return items
+
+
 def positive_int(text: str) -> int:
     """argparse type: a whole number >= 1 (a count)."""
     return whole_number(text, 1)

@@ -29,7 +29,7 @@ from calib.measurements import metadata_path
 from calib.methods import ASSUMED_NOISE
 from calib.noise import PoseNoise
 from calib.plan_candidates import CandidateLimits, PoseBox
-from calib.plan_csv import read_pose_set, write_plan
+from calib.plan_csv import METADATA_KEY, read_pose_set, write_plan
 from calib.plan_exchange import ExchangeOptions
 from calib.plan_parser import TRANSLATION_OF_STROKE, add_plan_parser
 from calib.plan_poses import (
@@ -50,6 +50,7 @@ from calib.plan_report import (
 )
 from calib.point_measurements import PointNoise
 from calib.point_procedure import ASSUMED_POINT_NOISE
+from calib.textfile import read_json
 
 __all__ = ["add_plan_parser", "main", "run_plan"]
 
@@ -187,7 +188,31 @@ def _checked_outputs(args: argparse.Namespace) -> list[Path]:
             check_output_path(target)
             if target.resolve() == nominal:
                 raise InputError(f"--out {path}: writes {target}, the --nominal input")
+        _check_replaces_a_plan(path)
     return paths
+
+
+def _check_replaces_a_plan(path: Path) -> None:
+    """InputError unless the plan CSV `path` and its sidecar are new or an earlier plan's.
+
+    A plan reads like measurements (the same columns): an existing CSV or sidecar is
+    replaced only when the sidecar says it is a plan (its "plan" key), never a
+    measurement campaign, which would be lost.
+    """
+    side = metadata_path(path)
+    if not path.exists() and not side.exists():
+        return
+    try:
+        meta = read_json(side) if side.exists() else None
+    except InputError:
+        meta = None
+    if not (isinstance(meta, dict) and METADATA_KEY in meta):
+        found = path if path.exists() else side
+        raise InputError(
+            f"--out {path}: {found} exists and is not a plan (its sidecar {side} is missing "
+            f"or has no {METADATA_KEY!r} key): measurements? calib plan replaces only an "
+            "earlier plan; choose another name"
+        )
 
 
 def _plan(

@@ -57,7 +57,9 @@ larger is better for all; the condition number is s_1 / s_m."""
 
 def pose_counts(text: str) -> tuple[int, ...]:
     """argparse type: K or K1,K2,... (whole numbers >= 1, distinct)."""
-    parts = [t.strip() for t in text.split(",")]
+    from calib.cli import comma_items
+
+    parts = comma_items(text)
     counts = []
     for part in parts:
         try:

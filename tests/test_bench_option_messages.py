@@ -34,7 +34,11 @@ SWEEP_CASES = [
         "--poses: each count must be >= 7 (one more than the identification needs), got 6,30",
     ),
     (["--noise-pos", "1e-6,-1e-6"], "--noise-pos: need positive values, got 1e-06,-1e-06"),
-    (["--noise-pos", ","], "--noise-pos: need positive values, got none"),
+    (
+        ["--noise-pos", ","],
+        "python -m bench sweep: argument --noise-pos: empty item in ',' (two commas in a row, "
+        "or one at an end) (see --help)",
+    ),
     (
         ["--noise-pos-range", "1e-6", "1e-5", "0"],
         "--noise-pos-range: COUNT must be a whole number >= 1, got 0",

@@ -22,7 +22,7 @@ from bench.sweep.experiment import (
     run_sweep,
 )
 from bench.sweep.table import format_table
-from calib.cli import positive_int, sigma, whole_number
+from calib.cli import comma_items, positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.frames import FRAME_KINDS
 from calib.geometry import MODELS
@@ -35,8 +35,9 @@ def _comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T,
     """argparse type: comma-separated values of `kind` (`what` names them in the error)."""
 
     def parse(text: str) -> tuple[T, ...]:
+        items = comma_items(text)
         try:
-            return tuple(kind(v) for v in text.split(",") if v.strip())
+            return tuple(kind(v) for v in items)
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"expected comma-separated {what}, got {text!r}"
