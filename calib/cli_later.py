@@ -57,7 +57,7 @@ from calib.point_register import (
     with_share,
 )
 from calib.problem import N_FRAME, base_poses
-from calib.procedure import resolve_noise
+from calib.procedure import check_consistent, resolve_noise
 from calib.registration import Registration, register_frames
 from calib.result import Status
 from calib.textfile import read_json
@@ -122,6 +122,8 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     )
     check_quaternion_order(design, measurements, source)
     reg = register_frames(design, measurements, noise.noise, source=source)
+    # Poses in another unit or frame make the registration fail: name the cause first.
+    check_consistent(design, measurements, source, reg.frames)
     if reg.status != Status.CONVERGED:
         raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
     # The geometry and its uncertainty carry over; the calibration campaign's own fit

@@ -101,15 +101,18 @@ def evaluate(
     frames = None
     check_quaternion_order(design, measurements, source)
     whitened = None
-    if frame == "tracker":
-        reg = register_frames(design, measurements, noise, source=source)
-        if reg.status != Status.CONVERGED:
-            raise ConvergenceError(
-                f"{source}: registering the frames to the geometry did not converge in "
-                f"{reg.iterations} steps; no validation"
-            )
+    reg = (
+        register_frames(design, measurements, noise, source=source) if frame == "tracker" else None
+    )
+    if reg is not None:
         frames, whitened = reg.frames, reg.whitened
+    # Before a failed registration's message: poses in another unit or frame are its cause.
     check_consistent(design, measurements, source, frames)
+    if reg is not None and reg.status != Status.CONVERGED:
+        raise ConvergenceError(
+            f"{source}: registering the frames to the geometry did not converge in "
+            f"{reg.iterations} steps; no validation"
+        )
     p, R = base_poses(measurements, frames)
     r = residuals(design, p, R, measurements.encoders)
     fk = forward_kinematics(design, measurements.encoders, p, R)

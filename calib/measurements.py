@@ -172,7 +172,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
             f"{path}: line {line}, columns qw..qz: quaternion norm {norms[bad[0]]:.6g} "
             f"is not 1 (tolerance {QUAT_NORM_TOLERANCE})"
         )
-    _check_magnitudes(path, data)
+    check_magnitudes(path, data)
     # Kept as written (no renormalisation) so a write-read round trip is bit-identical;
     # quat_to_matrix normalises where a rotation is needed.
     return Measurements(
@@ -188,12 +188,13 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
 PLAUSIBLE_MAGNITUDE = 1e3  # [m]
 
 
-def _check_magnitudes(path: Path, data: Array) -> None:
+def check_magnitudes(path: Path, data: Array, columns: tuple[str, ...] = COLUMNS) -> None:
+    """InputError at the first cell of `data` (n, len(columns)) beyond PLAUSIBLE_MAGNITUDE."""
     big = np.argwhere(np.abs(data) > PLAUSIBLE_MAGNITUDE)
     if big.size:
         row, col = int(big[0, 0]), int(big[0, 1])
         raise InputError(
-            f"{path}: line {csv_line(row)}, column {COLUMNS[col]}: "
+            f"{path}: line {csv_line(row)}, column {columns[col]}: "
             f"{data[row, col]:.6g} m is not a plausible value (more than "
             f"{PLAUSIBLE_MAGNITUDE:g} m; units?)"
         )

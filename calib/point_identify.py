@@ -119,15 +119,24 @@ def check_start_fits(
 ) -> None:
     """Raise InputError when the closed-form start does not come near the measured points."""
     lin = point_linearise(start.design, start.targets, start.base_in_tracker, m, model, noise)
-    rms = float(np.sqrt(np.mean(lin.residuals**2)))
-    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    check_point_misfit(nominal, lin.residuals, frame, source, "the nominal design", " at the start")
+
+
+def check_point_misfit(
+    design: Design, residuals: Array, frame: str, source: str, what: str, when: str = ""
+) -> None:
+    """InputError when point residuals (n, 3m) [m] of `design` (`what` names it) exceed
+    PLAUSIBLE_START_MISFIT of its platform radius: no geometry is that far off, the points
+    are in another unit or frame, or the targets are wrong."""
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    radius = float(np.mean(np.linalg.norm(design.platform_joints, axis=1)))
     if rms > PLAUSIBLE_START_MISFIT * radius:
         hint = "wrong units (mm vs m?), wrong targets"
         if frame == "base":
             hint += ", or points in the tracker's frame (--frame tracker)"
         raise InputError(
-            f"{source}: the points miss the nominal design by {rms * 1e3:.4g} mm RMS at the "
-            f"start (more than {PLAUSIBLE_START_MISFIT:.0%} of the platform radius): {hint}?"
+            f"{source}: the points miss {what} by {rms * 1e3:.4g} mm RMS{when} (more than "
+            f"{PLAUSIBLE_START_MISFIT:.0%} of the platform radius): {hint}?"
         )
 
 

@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
-from calib.measurements import metadata_path
+from calib.measurements import check_magnitudes, metadata_path
 from calib.textfile import data_rows, parse_cell, read_json, read_text
 
 Array = NDArray[np.float64]
@@ -89,10 +89,13 @@ def point_noise_from_metadata(metadata: Mapping[str, Any], source: str) -> Point
     entry = metadata.get(NOISE_KEY)
     if entry is None:
         return None
-    if not isinstance(entry, Mapping) or not set(entry) <= set(NOISE_FIELDS):
+    if not isinstance(entry, Mapping):
         raise InputError(
             f"{source}: '{NOISE_KEY}' must be an object with {', '.join(NOISE_FIELDS)}"
         )
+    unknown = sorted(set(entry) - set(NOISE_FIELDS))
+    if unknown:
+        raise InputError(f"{source}: '{NOISE_KEY}' has unknown field(s) {', '.join(unknown)}")
     try:
         return PointNoise(**dict(entry))
     except (InputError, TypeError) as exc:
@@ -199,6 +202,7 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
     if not values:
         raise InputError(f"{path}: no measurement rows after the header")
     data = np.array(values)
+    check_magnitudes(path, data, columns)
     meta: dict[str, Any] = {}
     side = metadata_path(path)
     if side.exists():

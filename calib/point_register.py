@@ -30,7 +30,7 @@ from calib.holdout import (
     standing_out_line,
 )
 from calib.identify import SolverOptions
-from calib.point_identify import check_start_fits, gauss_newton_points
+from calib.point_identify import check_point_misfit, check_start_fits, gauss_newton_points
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import N_TRACKER, PointEstimate, point_linearise
 from calib.result import Status
@@ -103,8 +103,9 @@ def evaluate_points(
     """Point residuals of `design` and `targets` on the campaign, re-registered in the
     tracker frame (in the base frame: as measured)."""
     if frame == "tracker":
-        return register_points(design, targets, m, noise, source)
+        return register_points(design, targets, m, noise, source)  # checks its start's fit
     lin = point_linearise(design, targets, None, m, 36, noise)
+    check_point_misfit(design, lin.residuals, frame, source, "the geometry")
     return PointRegistration(Transform.identity(), 0, lin.residuals, lin.whitened)
 
 

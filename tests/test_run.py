@@ -301,7 +301,8 @@ def test_cli_user_errors_exit_2_with_one_line_and_no_files(
     tmp_path: Path, args: list[str], message: str
 ) -> None:
     out, err = io.StringIO(), io.StringIO()
-    argv = ["run", "--save", str(tmp_path / "r.rrd"), *args]
+    save = [] if "--save" in args else ["--save", str(tmp_path / "r.rrd")]  # an option once
+    argv = ["run", *save, *args]
     assert main(argv, out, err) == 2
     lines = err.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and message in lines[0]
