@@ -188,6 +188,12 @@ def _csv(change: Callable[[list[list[str]]], object]) -> Callable[[bytes], bytes
     return edit
 
 
+def _copy_column(rows: list[list[str]], k: int) -> None:
+    """Column k once more at the end of every row (its header too)."""
+    for row in rows:
+        row.append(row[k])
+
+
 def _cell(line: int, column: str, text: str) -> Callable[[bytes], bytes]:
     def change(rows: list[list[str]]) -> None:
         rows[line - 1][rows[0].index(column)] = text
@@ -215,7 +221,7 @@ def _csv_cases(first: str, last: str) -> dict[str, Bad]:
             f"line 1: missing column(s) {last}",
         ),
         "duplicated column": Bad(
-            _csv(lambda r: [row.append(row[r[0].index(last)]) for row in r]),
+            _csv(lambda r: _copy_column(r, r[0].index(last))),
             f"line 1: duplicated column(s) {last}",
         ),
         "text cell": Bad(_cell(3, first, "abc"), f"line 3, column {first}: not a number"),
