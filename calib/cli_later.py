@@ -137,7 +137,9 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     result["frame"] = "tracker"
     # With assumed noise nothing is tested (the rule of validate and identify).
     stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
-    share = pose_share(design, measurements, reg.frames, noise.noise, geometry_variances(data))
+    share = pose_share(
+        design, measurements, reg.frames, noise.noise, geometry_variances(data, args.geometry)
+    )
     fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
     line = standing_out_line(reg.whitened, reg_residuals(design, measurements, reg), N_FRAME,
                              lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
@@ -190,7 +192,15 @@ def _register_points(
     )
     targets = _targets_of(args.geometry)
     reg = register_points(design, targets, points, noise.noise, source)
-    reg = with_share(design, targets, points, reg, "tracker", noise.noise, geometry_variances(data))
+    reg = with_share(
+        design,
+        targets,
+        points,
+        reg,
+        "tracker",
+        noise.noise,
+        geometry_variances(data, args.geometry),
+    )
     result = {
         k: v
         for k, v in (data.items() if isinstance(data, dict) else ())
@@ -234,7 +244,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
     design = read_design(args.geometry)
     targets = _targets_of(args.geometry)
     after = evaluate_points(design, targets, points, args.frame, noise, source)
-    variances = geometry_variances(read_json(args.geometry))
+    variances = geometry_variances(read_json(args.geometry), args.geometry)
     after = with_share(design, targets, points, after, args.frame, noise, variances)
     before = None
     if args.nominal:
@@ -288,7 +298,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
     )
     noise = choice.noise
-    variances = geometry_variances(read_json(args.geometry))
+    variances = geometry_variances(read_json(args.geometry), args.geometry)
     after = evaluate(design, measurements, args.frame, noise, source, variances)
     before = None
     if args.nominal:

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from scipy.special import chdtri
 
 from calib.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
-from calib.errors import CalibError, ConvergenceError, WorkspaceError
+from calib.errors import ConvergenceError, WorkspaceError
 from calib.fk import forward_kinematics
 from calib.frames import Frames
 from calib.geometry import N_LEGS, Design, Model, as_model
@@ -41,6 +41,7 @@ from calib.problem import N_FRAME, base_poses, linearise
 from calib.procedure import check_consistent
 from calib.registration import register_frames
 from calib.result import Status
+from calib.result_check import check_result
 from calib.rotations import pose_error
 from calib.textfile import csv_line
 
@@ -136,7 +137,9 @@ _LARGE_EVERYWHERE = 4.0  # robust variance scale: as calib.robust.RobustOptions
 _FAR_OUT = 10.0  # then only a pose 10x the median pose's Mahalanobis residual is named
 
 
-def geometry_variances(data: object) -> tuple[Model, Array, Array | None] | None:
+def geometry_variances(
+    data: object, source: str = "result"
+) -> tuple[Model, Array, Array | None] | None:
     """The result's (model, theta variances (model,), target variances (3k,) or None), from
     its `parameter_std` and `target_std`; None for a nominal (no `parameter_std`: taken as
     exact). A re-registered result (calib register) keeps its geometry's std, so it needs
@@ -144,30 +147,23 @@ def geometry_variances(data: object) -> tuple[Model, Array, Array | None] | None
 
     The result JSON stores the std, not the covariance: the geometry's covariance is taken
     as diag(std^2), an approximation that leaves out the correlations. An unknown std
-    (null: no residual degrees of freedom) counts as 0.
+    (null: no residual degrees of freedom) counts as 0. A malformed result field raises
+    InputError naming `source` (calib.result_check.check_result: the std, squared here,
+    within range).
     """
     if not isinstance(data, dict):
         return None
+    check_result(data, source)
     std, model = data.get("parameter_std"), data.get("model")
-    if not isinstance(std, list) or not isinstance(model, int) or isinstance(model, bool):
+    if std is None or model is None:
         return None
-    try:
-        as_model_ = as_model(model)
-    except CalibError:
-        return None
-    if len(std) != model:
-        return None
-    var = np.array([v if isinstance(v, (int, float)) else 0.0 for v in std], dtype=float)
-    var = np.where(np.isfinite(var), var, 0.0) ** 2
+    var = np.array([0.0 if v is None else v for v in std], dtype=float) ** 2
     targets = data.get("target_std")
     tvar = None
-    if isinstance(targets, list) and targets:
-        t = np.array(
-            [[v if isinstance(v, (int, float)) else 0.0 for v in row] for row in targets],
-            dtype=float,
-        ).reshape(-1)
-        tvar = np.where(np.isfinite(t), t, 0.0) ** 2
-    return as_model_, var, tvar
+    if targets:
+        t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
+        tvar = t.reshape(-1) ** 2
+    return as_model(model), var, tvar
 
 
 @dataclass(frozen=True, eq=False)

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 
 from calib.errors import InputError
+from calib.holdout import geometry_variances
 from calib.result_check import MAX_STD, check_result
 from tests.cli_driver import one_error_line, run, snapshot, write_campaign
 
@@ -122,3 +123,12 @@ def test_the_check_is_the_geometry_readers(folder: Path) -> None:
     with pytest.raises(InputError, match="parameter_std: needs field model"):
         check_result({"parameter_std": [0.0] * 36}, "f.json")
     assert not (folder / "x").exists() and not (folder / "x.json").exists()
+
+
+def test_the_readers_of_the_std_check_too(folder: Path) -> None:
+    # geometry_variances squares the std: the check is its own, not only the CLI's.
+    data = {**_result(folder), "parameter_std": [1e308] * 42}
+    with pytest.raises(InputError, match=r"r.json: field parameter_std\[0\]: 1e\+308"):
+        geometry_variances(data, "r.json")
+    model, var, tvar = geometry_variances(_result(folder), "r.json") or (0, None, None)
+    assert model == 42 and var is not None and var.shape == (42,) and tvar is None
