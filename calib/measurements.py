@@ -29,6 +29,7 @@ from calib.rotations import quat_to_matrix
 from calib.textfile import (
     csv_line,
     data_rows,
+    exists,
     parse_cell,
     plain_number_text,
     read_json,
@@ -247,7 +248,7 @@ def _fast_cells(cells: list[list[str]]) -> Array | None:
 
 
 def _read_metadata(path: Path) -> dict[str, Any]:
-    if not path.exists():
+    if not exists(path):
         return {}
     meta = read_json(path)
     if not isinstance(meta, dict):

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.measurements import check_magnitudes, metadata_path
-from calib.textfile import data_rows, parse_cell, read_json, read_text
+from calib.textfile import data_rows, exists, parse_cell, read_json, read_text
 
 Array = NDArray[np.float64]
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
@@ -205,7 +205,7 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
     check_magnitudes(path, data, columns)
     meta: dict[str, Any] = {}
     side = metadata_path(path)
-    if side.exists():
+    if exists(side):
         loaded = read_json(side)
         if not isinstance(loaded, dict):
             raise InputError(f"{side}: metadata must be a JSON object")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import os
@@ -70,6 +71,17 @@ MAX_JSON_BYTES = 2**26
 # Project JSON files nest five levels at most (a result's trace); deeper is not ours, and
 # Python's parser recurses per level (a RecursionError, not a message, past about 1000).
 MAX_JSON_DEPTH = 64
+
+
+def exists(path: str | Path) -> bool:
+    """Whether `path` names an entry (a sidecar, say). A name longer than the file system
+    allows names none (Path.exists raises for it); an entry that cannot be looked at
+    counts as there, so that reading it says why in one line."""
+    try:
+        os.stat(path)
+    except OSError as exc:
+        return exc.errno not in (errno.ENOENT, errno.ENOTDIR, errno.ENAMETOOLONG, errno.ELOOP)
+    return True
 
 
 def check_readable(path: str | Path, limit: int = MAX_TEXT_BYTES) -> None:

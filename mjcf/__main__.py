@@ -16,6 +16,7 @@ from calib.cli_repeats import UniqueOptionsParser
 from calib.errors import CalibError, InputError
 from calib.geometry import default_design
 from calib.geometry_io import read_design
+from calib.textfile import exists
 from calib.threads import pin_blas_threads
 from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export_texts, write_texts
 from mjcf.options import MIN_TIMESTEP, ModelOptions, check_timestep, max_timestep
@@ -31,7 +32,7 @@ def _export(args: argparse.Namespace) -> list[Path]:
         return write_texts(out, export_texts(default_design(), options), "--out")
     source = Path(args.design)
     for name in (MODEL_FILE, SCENE_FILE):
-        if source.exists() and (out / name).exists() and source.samefile(out / name):
+        if exists(source) and (out / name).exists() and source.samefile(out / name):
             raise InputError(f"--out {args.out}: would overwrite the design {source}")
     design = read_design(source)
     try:

@@ -146,3 +146,25 @@ def test_a_count_that_would_exhaust_memory_is_refused_with_the_maximum(
     before = snapshot(folder)
     one_error_line(*run(argv), case.split()[1] if "--" in case else "COUNT", f"the {maximum} ")
     assert snapshot(folder) == before
+
+
+@pytest.mark.parametrize("case", sorted(DEVICES))
+def test_an_input_name_too_long_is_one_line(folder: Path, case: str) -> None:
+    before = snapshot(folder)
+    argv = [f"{LONG}.json" if a == "DEV" else a for a in DEVICES[case]]
+    one_error_line(*run(argv), f"{LONG}.json: cannot read (File name too long)")
+    assert snapshot(folder) == before
+
+
+def test_a_csv_whose_sidecar_name_cannot_exist_reads_without_one(folder: Path) -> None:
+    # 250 bytes fit; its sidecar's name (246 + ".meta.json") would not: there is none.
+    name = "c" * 246 + ".csv"
+    (folder / name).write_bytes((folder / "m.csv").read_bytes())
+    code, _, err = run([*IDENTIFY[:5], name, "--out", "r.json"])
+    assert code == 0 and "noise not given, assumed" in err + (folder / "r.json").read_text()
+    for argv in (
+        [*VALIDATE[:5], name],
+        ["calib", "plan", "--nominal", "n.json", "--evaluate", name],
+    ):
+        code, _, err = run(argv)
+        assert code == 0 and "Traceback" not in err, err
