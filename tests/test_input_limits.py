@@ -134,6 +134,7 @@ COUNTS = {
         [*SWEEP, "--noise-pos", "1e-5", "--draws", "1000", "--trials", "201"],
         "200000",
     ),
+    "sweep --workers": ([*SWEEP, "--noise-pos", "1e-5", "--workers", "1000000"], "at most "),
     "sweep range": ([*SWEEP, "--noise-pos-range", "1e-6", "1e-5", "1000000000"], "200000"),
 }
 
@@ -144,7 +145,8 @@ def test_a_count_that_would_exhaust_memory_is_refused_with_the_maximum(
 ) -> None:
     argv, maximum = COUNTS[case]
     before = snapshot(folder)
-    one_error_line(*run(argv), case.split()[1] if "--" in case else "COUNT", f"the {maximum} ")
+    expected = maximum if maximum == "at most " else f"the {maximum} "
+    one_error_line(*run(argv), case.split()[1] if "--" in case else "COUNT", expected)
     assert snapshot(folder) == before
 
 

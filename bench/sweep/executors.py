@@ -42,6 +42,12 @@ class Executor(Protocol):
     def close(self) -> None: ...
 
 
+def max_workers() -> int:
+    """The largest local pool: 4 processes per core (beyond, they only share the cores and
+    the memory, which a typo such as 1000000 would exhaust)."""
+    return 4 * (os.cpu_count() or 1)
+
+
 class SerialExecutor:
     """In this process, one task after another."""
 
@@ -232,6 +238,11 @@ class ExecutorSpec:
             raise InputError(f"--executor: expected serial, local or dask, got {self.kind!r}")
         if self.workers is not None and self.workers < 1:
             raise InputError(f"--workers: must be >= 1, got {self.workers!r}")
+        if self.workers is not None and self.workers > max_workers():
+            raise InputError(
+                f"--workers: at most {max_workers()} (4 per core of this machine), got "
+                f"{self.workers}: each is a process with its own MuJoCo model"
+            )
         if self.kind == "dask" and not self.address:
             raise InputError(
                 "--executor dask: needs the scheduler address; give it with --dask ADDRESS"
