@@ -8,6 +8,7 @@ imports the plan command).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import Any, TextIO
 
 from calib.geometry import MODELS
@@ -74,6 +75,32 @@ def pose_counts(text: str) -> tuple[int, ...]:
     return tuple(counts)
 
 
+# The most of each count the planner holds in memory at once (each candidate or validation
+# pose a 6 x P Jacobian, each random set a P x P information): 10^5 candidates take about
+# 0.3 GB; a typo such as 10^9 would exhaust the memory before saying anything.
+COUNT_LIMITS = {
+    "--candidates": 100_000,
+    "--random-sets": 10_000,
+    "--validation": 100_000,
+    "--restarts": 1_000,
+    "--weakest": 100,
+}
+
+
+def _at_most(flag: str) -> Callable[[str], int]:
+    """argparse type: a whole number from 1 to COUNT_LIMITS[flag]."""
+
+    def parse(text: str) -> int:
+        from calib.cli import positive_int
+
+        value = positive_int(text)
+        if value > COUNT_LIMITS[flag]:
+            raise argparse.ArgumentTypeError(f"at most {COUNT_LIMITS[flag]}, got {value}")
+        return value
+
+    return parse
+
+
 def _positive(text: str) -> float:
     try:
         value = float(text)
@@ -110,7 +137,7 @@ def _rotation(text: str) -> float:
 
 def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: TextIO) -> None:
     """Add the `plan` subcommand to `sub` (made with parser_class=calib.cli.StreamParser)."""
-    from calib.cli import positive_int, sigma, whole_number
+    from calib.cli import sigma, whole_number
 
     p = sub.add_parser(
         "plan",
@@ -208,7 +235,11 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
     )
     for flag, default, text in counts:
         p.add_argument(
-            flag, type=positive_int, default=default, metavar="N", help=f"{text} ({default})"
+            flag,
+            type=_at_most(flag),
+            default=default,
+            metavar="N",
+            help=f"{text} ({default}; at most {COUNT_LIMITS[flag]})",
         )
     p.add_argument(
         "--seed", type=whole_number, default=0, help="seed of every random draw (default 0)"

@@ -135,6 +135,9 @@ COUNTS = {
         "200000",
     ),
     "sweep --workers": ([*SWEEP, "--noise-pos", "1e-5", "--workers", "1000000"], "at most "),
+    "plan --candidates": ([*PLAN, "--out", "p.csv", "--candidates", "1000000000"], "at most "),
+    "plan --random-sets": ([*PLAN, "--out", "p.csv", "--random-sets", "10001"], "at most "),
+    "plan --validation": ([*PLAN, "--out", "p.csv", "--validation", "100001"], "at most "),
     "sweep range": ([*SWEEP, "--noise-pos-range", "1e-6", "1e-5", "1000000000"], "200000"),
 }
 
