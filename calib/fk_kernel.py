@@ -8,8 +8,9 @@ numba is imported only when `load_tick` is first called (the forward kinematics 
 controller), never by `calib identify` or the bench, whose start-up it would double.
 `cache=True` keeps the compiled code in `__pycache__` beside this file (or numba's user
 cache directory when that is read-only), so only the first process ever compiles (a
-few seconds); later processes load it. Without numba the same function runs as plain
-Python (correct, ~1000x slower): `compiled()` says which.
+few seconds); later processes load it. With neither writable, each process compiles
+(`cached()` says so). Without numba the same function runs as plain Python (correct,
+~1000x slower): `compiled()` says which.
 
 The kernel is the algorithm of calib.fk (Newton steps, the inverse reused for chord steps
 while they contract by 1e-2, the scaled 1-norm condition number at the solution) from
@@ -34,6 +35,7 @@ _CHORD_CONTRACTION = 1e-2
 
 _loaded: list[Callable[..., int]] = []
 _is_compiled: list[bool] = []
+_is_cached: list[bool] = []
 
 
 def _inverse(J: Array, X: Array) -> bool:
@@ -232,6 +234,10 @@ def tick(
     return OK
 
 
+# The plain helpers, kept for `_jit` (which rebinds their module names to compiled ones).
+_HELPERS = (_inverse, _legs, _jacobian, _rotate)
+
+
 def load_tick() -> Callable[..., int]:
     """`tick` compiled by numba (imported here, on first use), or plain `tick` without it."""
     if not _loaded:
@@ -241,16 +247,35 @@ def load_tick() -> Callable[..., int]:
             _loaded.append(tick)
             _is_compiled.append(False)
         else:
-            njit: Any = numba.njit
-            # The helpers inlined into the one compiled tick (numba's IR inlining).
-            for helper in (_inverse, _legs, _jacobian, _rotate):
-                globals()[helper.__name__] = njit(cache=True, inline="always")(helper)
-            _loaded.append(njit(cache=True, nogil=True)(tick))
+            try:
+                kernel = _jit(numba.njit, cache=True)
+            except RuntimeError:
+                # No writable cache anywhere (a read-only install and no writable user
+                # cache folder): numba refuses `cache=True`; compile for this process only.
+                kernel = _jit(numba.njit, cache=False)
+                _is_cached.append(False)
+            else:
+                _is_cached.append(True)
+            _loaded.append(kernel)
             _is_compiled.append(True)
     return _loaded[0]
+
+
+def _jit(njit: Any, cache: bool) -> Callable[..., int]:
+    """`tick` with its helpers inlined (numba's IR inlining), compiled by `njit`."""
+    for helper in _HELPERS:
+        globals()[helper.__name__] = njit(cache=cache, inline="always")(helper)
+    compiled_tick: Callable[..., int] = njit(cache=cache, nogil=True)(tick)
+    return compiled_tick
 
 
 def compiled() -> bool:
     """True when `load_tick` returned numba-compiled code."""
     load_tick()
     return _is_compiled[0]
+
+
+def cached() -> bool:
+    """True when the compiled code is kept in numba's cache for the next process."""
+    load_tick()
+    return bool(_is_cached and _is_cached[0])

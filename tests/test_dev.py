@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import importlib.util
+import json
 import subprocess
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -37,19 +38,31 @@ class Machine:
     codes: Callable[[list[str]], int] = lambda cmd: 0
     calls: list[dict[str, Any]] = field(default_factory=list)
     created: list[tuple[dict[str, Any], Path]] = field(default_factory=list)
+    # What the fake pip leaves in the venv: the locked pins and the project itself.
+    installed: dict[str, str] = field(
+        default_factory=lambda: {"numpy": "2.4.6", "Jinja2": "3.1.6", "hexbench": "0.1.0"}
+    )
 
     @property
     def python(self) -> str:
         return str(self.dev._venv_python())
 
     def run(
-        self, cmd: Sequence[str], check: bool = False, cwd: Path | None = None, env: Any = None
-    ) -> subprocess.CompletedProcess[bytes]:
+        self,
+        cmd: Sequence[str],
+        check: bool = False,
+        cwd: Path | None = None,
+        env: Any = None,
+        capture_output: bool = False,
+        text: bool = False,
+    ) -> subprocess.CompletedProcess[str]:
         self.calls.append({"cmd": list(cmd), "check": check, "cwd": cwd, "env": env})
         code = self.codes(list(cmd))
         if check and code != 0:
             raise subprocess.CalledProcessError(code, list(cmd))
-        return subprocess.CompletedProcess(list(cmd), code)
+        # The one query dev.py reads the output of: the environment's distributions.
+        out = json.dumps(sorted(self.installed.items())) if cmd[1] == "-c" else ""
+        return subprocess.CompletedProcess(list(cmd), code, stdout=out)
 
     def env_builder(self, **options: Any) -> SimpleNamespace:
         def create(path: Path) -> None:
@@ -67,8 +80,13 @@ class Machine:
     def installs(self) -> list[list[str]]:
         return [c for c in self.commands() if c[1:4] == ["-m", "pip", "install"]]
 
+    def setup_calls(self) -> int:
+        """How many calls the set-up made (installs and the lock check), before the job."""
+        return sum(1 for c in self.commands() if c[1:4] == ["-m", "pip", "install"] or c[1] == "-c")
+
     def digest(self) -> str:
-        return hashlib.sha256((self.root / "pyproject.toml").read_bytes()).hexdigest()
+        files = (self.root / "pyproject.toml", self.root / "constraints.txt")
+        return hashlib.sha256(b"".join(f.read_bytes() for f in files)).hexdigest()
 
 
 @pytest.fixture
@@ -76,24 +94,31 @@ def machine(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Machine:
     dev = _load_dev()
     m = Machine(tmp_path, dev)
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "x"\n')
+    (tmp_path / "constraints.txt").write_text("# a lock\nnumpy==2.4.6\njinja2==3.1.6\n")
     monkeypatch.setattr(dev, "ROOT", tmp_path)
     monkeypatch.setattr(dev, "VENV", tmp_path / ".venv")
-    monkeypatch.setattr(dev, "STAMP", tmp_path / ".venv" / ".installed-pyproject-sha256")
+    monkeypatch.setattr(dev, "LOCK", tmp_path / "constraints.txt")
+    monkeypatch.setattr(dev, "STAMP", tmp_path / ".venv" / ".installed-sha256")
     monkeypatch.setattr(dev, "subprocess", SimpleNamespace(run=m.run))
     monkeypatch.setattr(dev, "venv", SimpleNamespace(EnvBuilder=m.env_builder))
     return m
 
 
-def test_a_fresh_folder_creates_the_venv_installs_once_and_stamps(machine: Machine) -> None:
+def test_a_fresh_folder_creates_the_venv_installs_from_the_lock_and_stamps(
+    machine: Machine,
+) -> None:
     assert machine.dev.main(["run"]) == 0
     assert machine.created == [({"with_pip": True}, machine.root / ".venv")]
-    (install,) = machine.installs()
-    assert install[0] == machine.python
-    assert install[-2:] == ["-e", f"{machine.root}[test]"]
-    first = machine.calls[0]
-    assert first["cmd"] == install and first["check"] is True and first["cwd"] == machine.root
-    assert machine.commands() == [install, [machine.python, "-m", "bench", "run"]]
-    stamp = machine.root / ".venv" / ".installed-pyproject-sha256"
+    tools, project = machine.installs()
+    lock = ["-c", str(machine.root / "constraints.txt")]
+    # The installer and the build back end first, pinned, then the project without build
+    # isolation (an isolated build would fetch the newest setuptools whatever the lock says).
+    assert tools[0] == machine.python and tools[-4:] == [*lock, "pip", "setuptools"]
+    assert project[-5:] == [*lock, "--no-build-isolation", "-e", f"{machine.root}[test]"]
+    for call in machine.calls[:2]:
+        assert call["check"] is True and call["cwd"] == machine.root
+    assert machine.commands()[-1] == [machine.python, "-m", "bench", "run"]
+    stamp = machine.root / ".venv" / ".installed-sha256"
     assert stamp.read_text().strip() == machine.digest()
 
 
@@ -106,14 +131,22 @@ def test_a_matching_stamp_skips_the_install(machine: Machine) -> None:
     assert machine.commands() == [[machine.python, "-m", "bench", "run"]]
 
 
-def test_a_changed_pyproject_reinstalls_into_the_existing_venv(machine: Machine) -> None:
+@pytest.mark.parametrize("changed", ["pyproject.toml", "constraints.txt"])
+def test_a_changed_pyproject_or_lock_rebuilds_the_venv_from_scratch(
+    machine: Machine, changed: str
+) -> None:
     assert machine.dev.main(["run"]) == 0
-    (machine.root / "pyproject.toml").write_text('[project]\nname = "x"\nversion = "2"\n')
+    leftover = machine.root / ".venv" / "lib" / "unlocked.py"
+    leftover.parent.mkdir(parents=True)
+    leftover.write_text("")
+    path = machine.root / changed
+    path.write_text(path.read_text() + "# changed\n")
     machine.calls.clear()
     assert machine.dev.main(["run"]) == 0
-    assert len(machine.created) == 1  # the venv is kept, only the install is redone
-    assert len(machine.installs()) == 1
-    stamp = machine.root / ".venv" / ".installed-pyproject-sha256"
+    assert len(machine.created) == 2  # a new venv: nothing of the old one lingers
+    assert not leftover.exists()
+    assert len(machine.installs()) == 2
+    stamp = machine.root / ".venv" / ".installed-sha256"
     assert stamp.read_text().strip() == machine.digest()
 
 
@@ -121,11 +154,53 @@ def test_a_failed_install_leaves_no_stamp_so_the_next_call_retries(machine: Mach
     machine.codes = lambda cmd: 1 if "pip" in cmd else 0
     with pytest.raises(subprocess.CalledProcessError):
         machine.dev.main(["run"])
-    assert not (machine.root / ".venv" / ".installed-pyproject-sha256").exists()
+    assert not (machine.root / ".venv" / ".installed-sha256").exists()
     machine.codes = lambda cmd: 0
     machine.calls.clear()
     assert machine.dev.main(["run"]) == 0
-    assert len(machine.installs()) == 1 and len(machine.created) == 1
+    assert len(machine.installs()) == 2 and len(machine.created) == 2
+
+
+@pytest.mark.parametrize(
+    ("installed", "message"),
+    [
+        ({"numpy": "2.5.0"}, "numpy 2.5.0 installed, 2.4.6 locked"),
+        ({"numpy": "2.4.6", "mypy": "2.5.0"}, "mypy 2.5.0 is not in the lock"),
+    ],
+)
+def test_an_environment_that_differs_from_the_lock_is_refused_without_a_stamp(
+    machine: Machine,
+    installed: dict[str, str],
+    message: str,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    machine.installed = installed
+    assert machine.dev.main(["test"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "dev.py: error:" in err and message in err
+    assert not (machine.root / ".venv" / ".installed-sha256").exists()
+    assert not any(c[2:4] == ["pytest"] or c[2:3] == ["ruff"] for c in machine.commands())
+
+
+def test_a_missing_lock_is_a_one_line_error(
+    machine: Machine, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (machine.root / "constraints.txt").unlink()
+    assert machine.dev.main(["run"]) == 2
+    assert "constraints.txt is missing" in capsys.readouterr().err
+    assert machine.calls == [] and machine.created == []
+
+
+def test_lock_names_compare_as_pip_compares_them(machine: Machine, tmp_path: Path) -> None:
+    lock = tmp_path / "some.txt"
+    lock.write_text("# header\nJinja2==3.1.6\nmypy_extensions==1.2.0  # why\n\n")
+    pins = machine.dev.read_lock(lock)
+    assert pins == {"jinja2": "3.1.6", "mypy-extensions": "1.2.0"}
+    installed = {"jinja2": "3.1.6", "Mypy.Extensions": "1.2.0", "hexbench": "0.1.0"}
+    assert machine.dev.lock_mismatches(installed, pins) == []
+    lock.write_text("numpy>=2\n")
+    with pytest.raises(machine.dev.SetupError, match=r"some.txt:1: not a `name==version` pin"):
+        machine.dev.read_lock(lock)
 
 
 def test_run_passes_its_arguments_to_bench_run_and_returns_its_code(machine: Machine) -> None:
@@ -150,7 +225,7 @@ def test_test_runs_lint_format_types_and_pytest_in_order(
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     monkeypatch.setenv("DEV_TEST_MARKER", "kept")
     assert machine.dev.main(["test", "-k", "fast"]) == 0
-    steps = machine.calls[len(machine.installs()) :]
+    steps = machine.calls[machine.setup_calls() :]
     assert [c["cmd"] for c in steps] == [[machine.python, "-m", *s] for s in TEST_STEPS]
     for call in steps:
         assert call["cwd"] == machine.root
@@ -175,7 +250,7 @@ def test_test_stops_at_the_first_failure_and_returns_its_code(
     bad = [machine.python, "-m", *TEST_STEPS[failing]]
     machine.codes = lambda cmd: 5 if cmd == bad else 0
     assert machine.dev.main(["test", "-k", "fast"]) == 5
-    steps = machine.commands()[len(machine.installs()) :]
+    steps = machine.commands()[machine.setup_calls() :]
     assert steps == [[machine.python, "-m", *s] for s in TEST_STEPS[: failing + 1]]
 
 
@@ -191,7 +266,7 @@ def test_quick_deselects_the_slow_tests_and_keeps_the_other_arguments(
     machine: Machine, argv: list[str], pytest_args: list[str]
 ) -> None:
     assert machine.dev.main(argv) == 0
-    steps = machine.commands()[len(machine.installs()) :]
+    steps = machine.commands()[machine.setup_calls() :]
     # Lint, format and types in full; only pytest is told to skip the slow marker.
     assert steps[:3] == [[machine.python, "-m", *s] for s in TEST_STEPS[:3]]
     assert steps[3] == [machine.python, "-m", "pytest", *pytest_args]
@@ -207,5 +282,41 @@ def test_no_or_unknown_job_prints_usage_and_returns_2(
     machine: Machine, argv: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert machine.dev.main(argv) == 2
-    assert "usage: python3 dev.py run|test [--quick]" in capsys.readouterr().err
+    assert "usage: python3 dev.py run|test [--quick] [ARGS...] | lock" in capsys.readouterr().err
     assert machine.calls == [] and machine.created == []
+
+
+def test_lock_resolves_the_newest_runs_the_whole_suite_and_writes_the_lock_when_green(
+    machine: Machine,
+) -> None:
+    machine.installed = {"numpy": "2.9.0", "Jinja2": "3.2.0", "hexbench": "0.1.0"}
+    assert machine.dev.main(["lock"]) == 0
+    (scratch_options, scratch), *_ = machine.created
+    assert scratch_options == {"with_pip": True}
+    assert not scratch.is_relative_to(machine.root)  # no second venv for ruff to lint
+    installs = machine.installs()
+    assert [c[-3:] for c in installs] == [
+        ["--upgrade", "pip", "setuptools"],
+        ["--no-build-isolation", "-e", f"{machine.root}[test]"],
+    ]
+    assert all("-c" not in c for c in installs)  # the newest, not the old lock
+    suite = [c for c in machine.calls if c["cmd"][1] == "-m" and c["cmd"][2] != "pip"]
+    assert [c["cmd"][2:] for c in suite] == [s for s in TEST_STEPS[:3]] + [["pytest"]]
+    # The suite checks the environment against the candidate, not the old lock.
+    assert all(c["env"][machine.dev.LOCK_ENV].endswith("constraints.txt") for c in suite)
+    lock = (machine.root / "constraints.txt").read_text()
+    assert lock.startswith("# ") and "hexbench" not in lock
+    assert machine.dev.read_lock(machine.root / "constraints.txt") == {
+        "jinja2": "3.2.0",
+        "numpy": "2.9.0",
+    }
+    assert not scratch.exists()
+
+
+def test_lock_keeps_the_old_lock_when_the_suite_fails(machine: Machine) -> None:
+    before = (machine.root / "constraints.txt").read_text()
+    machine.installed = {"numpy": "2.9.0"}
+    machine.codes = lambda cmd: 1 if cmd[2:3] == ["mypy"] else 0
+    assert machine.dev.main(["lock"]) == 1
+    assert (machine.root / "constraints.txt").read_text() == before
+    assert not any(c[2:3] == ["pytest"] for c in machine.commands())
