@@ -1,13 +1,13 @@
 """dev.py, the README's entry point: its set-up and job logic, without network or install.
 
-dev.py is loaded from the repository root as a module; its `subprocess` and `venv` are
-replaced by recorders and its paths (ROOT, VENV, STAMP) point into a temporary folder.
+dev.py is loaded from the repository root as a module (the `dev` fixture); its
+`subprocess` and `venv` are replaced by recorders and its paths (ROOT, VENV, LOCK, STAMP)
+point into a temporary folder.
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 import subprocess
 from collections.abc import Callable, Sequence
@@ -19,14 +19,6 @@ from typing import Any
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def _load_dev() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("dev_under_test", REPO / "dev.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 @dataclass
@@ -90,8 +82,7 @@ class Machine:
 
 
 @pytest.fixture
-def machine(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Machine:
-    dev = _load_dev()
+def machine(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, dev: ModuleType) -> Machine:
     m = Machine(tmp_path, dev)
     (tmp_path / "pyproject.toml").write_text('[project]\nname = "x"\n')
     (tmp_path / "constraints.txt").write_text("# a lock\nnumpy==2.4.6\njinja2==3.1.6\n")

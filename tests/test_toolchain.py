@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib.metadata
-import importlib.util
 import os
 import re
 import sys
@@ -15,22 +14,13 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _dev() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("dev_toolchain", REPO / "dev.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def _lock(dev: ModuleType) -> Path:
     """The lock under test: the candidate of `dev.py lock` while it runs, else the tracked one."""
     candidate = os.environ.get(dev.LOCK_ENV)
     return Path(candidate) if candidate else REPO / "constraints.txt"
 
 
-def test_the_running_environment_holds_exactly_the_locked_versions() -> None:
-    dev = _dev()
+def test_the_running_environment_holds_exactly_the_locked_versions(dev: ModuleType) -> None:
     in_dev_venv = Path(sys.prefix).resolve() == (REPO / ".venv").resolve()
     if dev.LOCK_ENV not in os.environ and not in_dev_venv:
         pytest.skip("not dev.py's environment (run the suite with python3 dev.py test)")
@@ -56,8 +46,7 @@ def test_ci_runs_exactly_the_readme_test_command() -> None:
     ]
 
 
-def test_the_lock_pins_every_package_exactly() -> None:
-    dev = _dev()
+def test_the_lock_pins_every_package_exactly(dev: ModuleType) -> None:
     pins = dev.read_lock(_lock(dev))
     # The installer and the build back end are locked too: dev.py installs them first.
     assert {"pip", "setuptools"} <= pins.keys()
