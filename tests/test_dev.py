@@ -18,8 +18,6 @@ from typing import Any
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-
 
 @dataclass
 class Machine:
