@@ -19,6 +19,7 @@ import sys
 from typing import Any, TextIO
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.adequacy import Adequacy, too_small_warnings
 from calib.atomic import atomic_write_text
@@ -73,7 +74,7 @@ REPEATS_VALIDATE = "narrow the held-out test"
 REPEATS_REGISTER = "narrow the registration's test"
 
 
-def _point_rows(points: PointMeasurements) -> Any:
+def _point_rows(points: PointMeasurements) -> NDArray[np.float64]:
     """The data rows (n, 3m + 6) of a point campaign."""
     return np.concatenate([points.points.reshape(len(points), -1), points.encoders], axis=1)
 
