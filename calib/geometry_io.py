@@ -138,10 +138,19 @@ def read_targets(path: str | Path) -> list[list[float]] | None:
     return _targets(str(path), data["targets"])
 
 
+# A laser tracker follows a handful of reflectors; each adds 3 unknowns and 3 columns
+# per pose, so thousands would exhaust the memory of the point estimators.
+MAX_TARGETS = 1000
+
+
 def _targets(source: str, value: Any) -> list[list[float]]:
-    """The `targets` field: a non-empty list of [x, y, z] [m]."""
+    """The `targets` field: a non-empty list of at most MAX_TARGETS [x, y, z] [m]."""
     if not isinstance(value, list) or not value:
         raise InputError(f"{source}: field targets: expected a non-empty list of [x, y, z]")
+    if len(value) > MAX_TARGETS:
+        raise InputError(
+            f"{source}: field targets: {len(value)} targets, more than the {MAX_TARGETS} allowed"
+        )
     out: list[list[float]] = _numbers(source, "targets", value, (len(value), 3))
     return out
 

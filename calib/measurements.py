@@ -33,7 +33,7 @@ from calib.textfile import (
     parse_cell,
     plain_number_text,
     read_json,
-    read_text,
+    read_table_text,
 )
 
 Array = NDArray[np.float64]
@@ -130,7 +130,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     """Read a measurement CSV (and its sidecar metadata if present and `metadata`),
     validating every cell."""
     path = Path(path)
-    text = read_text(path)
+    text = read_table_text(path)
     fast = _fast_read(path, text)
     if fast is not None and not np.any(np.abs(fast) > PLAUSIBLE_MAGNITUDE):
         return Measurements(

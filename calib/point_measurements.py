@@ -11,6 +11,7 @@ travels in the sidecar `<name>.meta.json` under `"point_noise"` (see PointNoise)
 
 from __future__ import annotations
 
+import collections
 import csv
 import io
 import json
@@ -25,8 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
+from calib.geometry_io import MAX_TARGETS
 from calib.measurements import check_magnitudes, metadata_path
-from calib.textfile import data_rows, exists, parse_cell, read_json, read_text
+from calib.textfile import data_rows, exists, parse_cell, read_json, read_table_text, read_text
 
 Array = NDArray[np.float64]
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
@@ -173,23 +175,27 @@ def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
 def read_point_csv(path: str | Path) -> PointMeasurements:
     """Read a point CSV (and its sidecar metadata), validating every cell."""
     path = Path(path)
-    rows = list(csv.reader(io.StringIO(read_text(path))))
+    rows = list(csv.reader(io.StringIO(read_table_text(path))))
     if not rows or not any(c.strip() for c in rows[0]):
         raise InputError(f"{path}: empty file, expected a header x1,y1,z1,...,q1,...,q6")
     header = [c.strip().lstrip("\ufeff") for c in rows[0]]
+    names = collections.Counter(header)  # counted once: a header may have many columns
     m = 0
-    while f"x{m + 1}" in header:
+    while f"x{m + 1}" in names and m <= MAX_TARGETS:
         m += 1
+    if m > MAX_TARGETS:
+        raise InputError(f"{path}: line 1: more than the {MAX_TARGETS} targets allowed")
     if m == 0:
         raise InputError(f"{path}: line 1: no target columns x1,y1,z1")
     columns = (*point_columns(m), *ENCODER_COLUMNS)
-    missing = [c for c in columns if c not in header]
+    missing = [c for c in columns if c not in names]
     if missing:
         raise InputError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
-    dupes = sorted({c for c in columns if header.count(c) > 1})
+    dupes = sorted({c for c in columns if names[c] > 1})
     if dupes:
         raise InputError(f"{path}: line 1: duplicated column(s) {', '.join(dupes)}")
-    where = [header.index(c) for c in columns]
+    first = {c: k for k, c in reversed(list(enumerate(header)))}
+    where = [first[c] for c in columns]
     values: list[list[float]] = []
     for line, row in data_rows(path, rows):
         if len(row) != len(header):

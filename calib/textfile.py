@@ -67,7 +67,10 @@ def data_rows(path: Path, rows: list[list[str]]) -> list[tuple[int, list[str]]]:
 # is no measurement campaign of a hexapod but a wrong file, and reading it whole could
 # exhaust the memory): a CSV of about four million poses, a JSON far beyond any result.
 MAX_TEXT_BYTES = 2**30
-MAX_JSON_BYTES = 2**26
+MAX_JSON_BYTES = 2**24
+# Rows of a measurement CSV: twice the million poses the benchmarks identify (1.35 GB at
+# 10^6); short rows within MAX_TEXT_BYTES could otherwise be forty million poses.
+MAX_ROWS = 2_000_000
 # Project JSON files nest five levels at most (a result's trace); deeper is not ours, and
 # Python's parser recurses per level (a RecursionError, not a message, past about 1000).
 MAX_JSON_DEPTH = 64
@@ -130,6 +133,16 @@ def read_text(path: str | Path, limit: int = MAX_TEXT_BYTES) -> str:
         raise InputError(f"{path}: not a UTF-8 text file") from None
     if len(text) > limit:
         raise InputError(f"{path}: more than the {limit} bytes allowed")
+    return text
+
+
+def read_table_text(path: str | Path) -> str:
+    """read_text of a measurement CSV, refused beyond MAX_ROWS data rows (the number in
+    the message) before anything is parsed."""
+    text = read_text(path)
+    rows = text.count("\n", text.find("\n") + 1) + (not text.endswith("\n"))
+    if rows > MAX_ROWS:
+        raise InputError(f"{path}: {rows} rows, more than the {MAX_ROWS} poses allowed")
     return text
 
 

@@ -6,11 +6,13 @@ Each is one `error:` line before any work, exit 2, nothing written, inputs uncha
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
 import pytest
 
+from calib import textfile
 from calib.errors import InputError
 from calib.textfile import MAX_JSON_DEPTH, read_json, read_text
 from tests.cli_driver import one_error_line, run, snapshot, write_campaign
@@ -173,3 +175,24 @@ def test_a_csv_whose_sidecar_name_cannot_exist_reads_without_one(folder: Path) -
     ):
         code, _, err = run(argv)
         assert code == 0 and "Traceback" not in err, err
+
+
+def test_a_csv_of_more_rows_than_allowed_is_refused_with_the_number(
+    folder: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Short rows could pack forty million poses into the byte limit: rows are counted too.
+    monkeypatch.setattr(textfile, "MAX_ROWS", 29)
+    one_error_line(*run([*IDENTIFY, "--out", "r.json"]), "m.csv: 30 rows, more than the 29 poses")
+    monkeypatch.setattr(textfile, "MAX_ROWS", 30)
+    assert run([*IDENTIFY, "--out", "r.json"])[0] == 0
+
+
+def test_more_targets_than_allowed_are_refused(folder: Path) -> None:
+    nominal = json.loads((folder / "n.json").read_text())
+    (folder / "t.json").write_text(json.dumps({**nominal, "targets": [[0, 0, 0]] * 1001}))
+    argv = ["calib", "identify", "--nominal", "t.json", "--measurements", "m.csv"]
+    one_error_line(*run([*argv, "--out", "r.json"]), "1001 targets, more than the 1000")
+    header = ",".join(f"{a}{k}" for k in range(1, 1002) for a in "xyz")
+    (folder / "p.csv").write_text(header + ",q1,q2,q3,q4,q5,q6\n")
+    argv = ["calib", "identify", "--nominal", "n.json", "--measurements", "p.csv"]
+    one_error_line(*run([*argv, "--out", "r.json"]), "p.csv: line 1: more than the 1000 targets")
