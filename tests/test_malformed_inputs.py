@@ -100,6 +100,7 @@ READERS: dict[str, dict[str, list[str]]] = {
                      "--out", "v.json"],
         "register": ["calib", "register", "--geometry", "nt.json", "--measurements", "FILE",
                      "--out", "r.json"],
+        "plan": ["calib", "plan", "--nominal", "nt.json", "--evaluate", "FILE"],
     },
     "p.csv": {
         "run": ["bench", "run", "--plan", "FILE", "--save", "out/run.rrd"],
@@ -111,7 +112,7 @@ READERS["m.meta.json"] = {k: v for k, v in READERS["m.csv"].items() if k != "pla
 for argv in READERS["m.meta.json"].values():
     argv[argv.index("FILE")] = "m.csv"
 READERS["pt.meta.json"] = {k: [a.replace("FILE", "pt.csv") for a in v]
-                           for k, v in READERS["pt.csv"].items()}  # fmt: skip
+                           for k, v in READERS["pt.csv"].items() if k != "plan"}  # fmt: skip
 READERS["p.meta.json"] = {"run": [a.replace("FILE", "p.csv") for a in READERS["p.csv"]["run"]]}
 
 
@@ -296,6 +297,7 @@ KINDS: dict[str, dict[str, Bad]] = {
 # Cases that are no error by design, and why.
 VALID_BY_DESIGN = {
     ("p.csv", "another design", "plan"): "plan --evaluate scores the poses; q columns ignored",
+    ("pt.csv", "millimetres", "plan"): "a point file's poses are its encoders' FK; points unused",
 }
 CASES = [
     (name, bad, command)
