@@ -40,6 +40,7 @@ from calib.procedure import identify_measurements, resolve_noise
 from calib.result import write_result
 from calib.textfile import csv_line
 from calib.threads import pin_blas_threads
+from calib.warning_records import print_warnings
 
 
 class StreamParser(argparse.ArgumentParser):
@@ -224,9 +225,7 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
         rows = ", ".join(str(csv_line(k)) for k in result.outliers)
         out.write(f"outlier poses rejected (their file lines): {rows}\n")
     out.write(f"{result.describe()}\nwrote {args.out}\n")
-    for warning in result.warnings:
-        text = warning if warning.startswith("warning: ") else f"warning: {warning}"
-        err.write(" ".join(text.split()) + "\n")
+    print_warnings(err, result.warnings)
 
 
 Handler = Callable[[argparse.Namespace, TextIO, TextIO], int]

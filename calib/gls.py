@@ -33,6 +33,7 @@ from calib.noise import PoseNoise
 from calib.problem import N_FRAME, Linearisation, linearise, update_frames
 from calib.registration import FRAME_PARAMETER_NAMES, register_frames
 from calib.result import IdentificationResult, IterationRecord, Status
+from calib.warning_records import WarningRecord
 from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
@@ -182,7 +183,7 @@ def _accepted_step(
         f"the residuals{last}; the data do not fit the nominal design (swapped or "
         "mislabelled encoder columns, wrong units, wrong nominal?) or the noise figures "
         "weight them far from their real accuracy (a guessed orientation sigma? try "
-        "--noise estimate); no result written"
+        "--noise estimate)"
     )
 
 
@@ -206,7 +207,7 @@ def finish(
     inliers: NDArray[np.intp] | None = None,
     outliers: tuple[int, ...] = (),
     notes: tuple[str, ...] = (),
-    warnings: tuple[str, ...] = (),
+    warnings: tuple[WarningRecord, ...] = (),
 ) -> IdentificationResult:
     """The result at `estimate`: covariance = inverse Fisher information over the inlier rows.
 

@@ -183,7 +183,7 @@ def identify_gls_large(
         else:
             raise ConvergenceError(
                 f"identification diverged at iteration {it}: no fraction of the step reduces "
-                "the residuals; no result written"
+                "the residuals"
             )
         design, frames = trial_design, trial_frames
         N, g, cost, rss = new

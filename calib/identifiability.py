@@ -82,15 +82,27 @@ def check_determined(covariance: Array, names: tuple[str, ...], scale: float, wh
         scale: the machine's size [m] (the platform radius).
         where: what the message names (file or data set).
     """
+    weak = undetermined(covariance, names, scale)
+    if weak is not None:
+        raise IdentifiabilityError(
+            f"{where}: {weak}: use poses with more varied rotations, more poses or a better tracker"
+        )
+
+
+def undetermined(covariance: Array, names: tuple[str, ...], scale: float) -> str | None:
+    """What check_determined refuses (how many directions, the weakest and its std), or None.
+
+    Args as check_determined's.
+    """
     values, vectors = np.linalg.eigh(covariance)
     limit = DETERMINED_FRACTION * scale
     weak = np.flatnonzero(np.sqrt(np.maximum(values, 0.0)) > limit)
-    if weak.size:
-        worst = int(np.argmax(values))
-        raise IdentifiabilityError(
-            f"{where}: {weak.size} parameter direction(s) are not determined at this noise; "
-            f"the weakest, {describe_direction(vectors[:, worst], names)}, only to "
-            f"+-{np.sqrt(values[worst]) * 1e3:.3g} mm (limit {limit * 1e3:.3g} mm, "
-            f"{DETERMINED_FRACTION:.0%} of the platform radius): use poses with more varied "
-            "rotations, more poses or a better tracker"
-        )
+    if not weak.size:
+        return None
+    worst = int(np.argmax(values))
+    return (
+        f"{weak.size} parameter direction(s) are not determined at this noise; "
+        f"the weakest, {describe_direction(vectors[:, worst], names)}, only to "
+        f"+-{np.sqrt(values[worst]) * 1e3:.3g} mm (limit {limit * 1e3:.3g} mm, "
+        f"{DETERMINED_FRACTION:.0%} of the platform radius)"
+    )

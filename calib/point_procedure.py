@@ -31,6 +31,7 @@ from calib.procedure import scale_by_variance_factor
 from calib.result import IdentificationResult, Status
 from calib.textfile import csv_line
 from calib.variance import estimate_components
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sensors); encoders exact.
@@ -132,7 +133,7 @@ def identify_point_measurements(
         weights, text = _estimate(nominal, targets, m, model, frame, source)
         notes = [text]
     result = _converged(identify_points(nominal, targets, m, model, weights, frame, source=source))
-    warnings: list[str] = list(stroke_warnings(nominal, m.encoders))
+    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders)))
     outliers: tuple[int, ...] = ()
     if method == "gls-robust":
         result, outliers, extra = _robust(
@@ -145,13 +146,15 @@ def identify_point_measurements(
                                    ("--model 48", model == 48)) if not used]  # fmt: skip
         tries.append("the real noise figures")
         warnings.append(
-            f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
-            f"(chi-square {fit.chi2:.4g} on {fit.dof} dof); try {', '.join(tries)}"
+            WarningRecord(
+                WarningCode.INADEQUATE,
+                f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
+                f"(chi-square {fit.chi2:.4g} on {fit.dof} dof); try {', '.join(tries)}",
+            )
         )
         if method != "gls-robust":
             line = point_standing_out(result, m, model, weights)
-            if line is not None:
-                warnings.append(line)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(
@@ -160,9 +163,10 @@ def identify_point_measurements(
         )
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
-    warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
+    far = far_joint_warnings(nominal, result.design, result.parameter_std)
+    warnings += records(WarningCode.FAR_JOINTS, far)
     stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_POINT_NOISE)
-    warnings += too_small_warnings(fit, stated)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(
         result,
         method=method,
@@ -191,7 +195,7 @@ def _robust(
     frame: str,
     source: str,
     plain: IdentificationResult,
-) -> tuple[IdentificationResult, tuple[int, ...], list[str]]:
+) -> tuple[IdentificationResult, tuple[int, ...], list[WarningRecord]]:
     """Reject poses standing out from the others; decline when the residuals are large
     everywhere or too many stand out (a model or noise error, not outliers)."""
     n, dof = len(m), 3 * m.n_targets
@@ -212,9 +216,12 @@ def _robust(
             plain,
             (),
             [
-                "model error suspected, no pose rejected: the residuals are "
-                f"{math.sqrt(scale):.3g}x the noise model on the median pose (try "
-                "--noise estimate, --model 48)"
+                WarningRecord(
+                    WarningCode.MODEL_ERROR,
+                    "model error suspected, no pose rejected: the residuals are "
+                    f"{math.sqrt(scale):.3g}x the noise model on the median pose (try "
+                    "--noise estimate, --model 48)",
+                )
             ],
         )
     flagged = np.flatnonzero(d2 > scale * float(chdtri(dof, _FALSE_ALARM / n)))
@@ -222,7 +229,13 @@ def _robust(
         return (
             plain,
             (),
-            [f"model error suspected, no pose rejected: {flagged.size} of {n} poses stand out"],
+            [
+                WarningRecord(
+                    WarningCode.MODEL_ERROR,
+                    f"model error suspected, no pose rejected: {flagged.size} of {n} poses "
+                    "stand out",
+                )
+            ],
         )
     if not flagged.size:
         return plain, (), []

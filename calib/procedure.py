@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.adequacy import Adequacy, adequacy_test, too_small_warnings
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
+from calib.errors import CalibError, ConvergenceError, InputError
 from calib.fisher import whitened_system
 from calib.frames import Frames, check_frame, platform_in_base
 from calib.gauge import allowed_directions
@@ -31,7 +31,7 @@ from calib.guards import (
     far_joint_warnings,
     stroke_warnings,
 )
-from calib.identifiability import check_determined, check_rank
+from calib.identifiability import check_determined, check_rank, undetermined
 from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
 from calib.measurements import Measurements
@@ -43,6 +43,7 @@ from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.result import IdentificationResult, Status
 from calib.robust import RobustOptions, model_error_trends, standing_out_warning
 from calib.textfile import csv_line
+from calib.warning_records import WarningCode, WarningRecord, records
 from calib.whiten import inverse_from_whitened
 
 # A measured leg length (L0 + s q) further than this fraction from the length the nominal
@@ -80,11 +81,9 @@ def check_consistent(
     if bad.size:
         row, leg = int(bad[0, 0]), int(bad[0, 1])  # the first offender in file order
         where = "at the measured pose" if frames is None else "at the registered pose"
-        hint = "wrong units, file or leg order?"
-        if frames is None:
-            hint = (
-                "wrong units, file or leg order, or poses in the tracker's frame (--frame tracker)?"
-            )
+        hint = "wrong units, file or leg order" + (
+            ", or poses in the tracker's frame (--frame tracker)?" if frames is None else "?"
+        )
         raise InputError(
             f"{source}: line {csv_line(row)}, column q{leg + 1}: leg length L0+s*q ="
             f" {measured[row, leg]:.6g} m but the nominal design gives"
@@ -210,17 +209,19 @@ def identify_measurements(
         result = dataclasses.replace(
             result, adequacy=_adequacy_at(result, measurements, model, weights)
         )
-    warnings = list(stroke_warnings(nominal, measurements.encoders))
-    warnings += duplicate_warnings(measurements)
-    warnings += list(result.warnings)
+    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders)))
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
-        warnings.append(adequacy_warning(fit, model, method, frame, noise))
+        text = adequacy_warning(fit, model, method, frame, noise)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
             estimate = Estimate(result.design, result.frames)
-            warnings.append(standing_out_warning(estimate, measurements, weights, model) or "")
+            line = standing_out_warning(estimate, measurements, weights, model)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
     if fit is None:
-        warnings.append(exact_fit_warning(len(measurements), model))
+        warnings += records(WarningCode.EXACT_FIT, [exact_fit_warning(len(measurements), model)])
     if fit is not None and noise.estimate:
         notes.append(
             "the adequacy test is no test here: the noise was estimated from these "
@@ -235,33 +236,32 @@ def identify_measurements(
             "noise was assumed, not given"
         )
         radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-        try:
-            check_determined(result.covariance, parameter_names(model), radius, source)
-        except IdentifiabilityError as exc:
+        weak = undetermined(result.covariance, parameter_names(model), radius)
+        if weak is not None:
             # At the residuals' own scale the parameters are not determined: whether from
             # noise or from a blunder, the user must not read the numbers as a calibration.
-            warnings.append(
-                "with the std rescaled to the residuals, the result is not determined: "
-                + str(exc).split(": ", 1)[-1].split(": use poses")[0]
-                + " (an outlier or a model error? see the other warnings, try --method "
-                "gls-robust, or give the real noise)"
-            )
-    if not any("model error suspected" in w for w in warnings):
+            text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+            text += " (an outlier or a model error? see the other warnings, try --method "
+            text += "gls-robust, or give the real noise)"
+            warnings.append(WarningRecord(WarningCode.UNDETERMINED, text))
+    if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         trends = model_error_trends(
             Estimate(result.design, result.frames),
             _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
             RobustOptions().trend_alpha,
         )  # fmt: skip
         if trends:
-            warnings.append("model error suspected: " + "; ".join(trends))
-    warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
-    warnings += too_small_warnings(
-        fit, not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+            text = "model error suspected: " + "; ".join(trends)
+            warnings.append(WarningRecord(WarningCode.MODEL_ERROR, text))
+    warnings += records(
+        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
     )
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
-        warnings=tuple(w for w in warnings if w),
+        warnings=tuple(warnings),
     )
 
 
@@ -293,7 +293,7 @@ def _identified(
             f"{result.condition_number:.3g})"
         )
     except ConvergenceError as exc:
-        why = str(exc).removeprefix(f"{source}: ").removesuffix("; no result written")
+        why = str(exc)
     hint = (
         standing_out_warning(Estimate(nominal, frames), m, noise, model, fitted=False)
         if len(m) <= TREND_SAMPLE

@@ -16,6 +16,7 @@ from calib.frames import Frames
 from calib.geometry import Design, as_model
 from calib.geometry_io import design_to_dict
 from calib.noise import PoseNoise
+from calib.warning_records import WarningRecord, messages
 
 if TYPE_CHECKING:
     from calib.adequacy import Adequacy
@@ -71,8 +72,8 @@ class IdentificationResult:
         frame_covariance: (12, 12) covariance of the frame increments (calib.problem), or None.
         adequacy: the model-adequacy test of the whitened residuals, None if not run.
         noise: the noise the residuals were weighted by (estimated with `--noise estimate`).
-        warnings: what the user must see (one line each): the data do not fit the model,
-            a joint far from nominal, readings outside the stroke...
+        warnings: what the user must see (calib.warning_records, one line each): the data
+            do not fit the model, a joint far from nominal, readings outside the stroke...
         targets: (m, 3) identified target points in the platform frame [m] (point
             trackers), or None. target_std: (m, 3) their std [m].
     """
@@ -94,7 +95,7 @@ class IdentificationResult:
     frame_covariance: Array | None = None
     adequacy: Adequacy | None = None
     noise: PoseNoise | None = None
-    warnings: tuple[str, ...] = field(default=())
+    warnings: tuple[WarningRecord, ...] = field(default=())
     targets: Array | None = None
     target_std: Array | None = None
 
@@ -129,7 +130,7 @@ class IdentificationResult:
             # Data rows as users count them (1 = first row after the CSV header).
             outlier_rows=[i + 1 for i in self.outliers],
             notes=list(self.notes),
-            warnings=list(self.warnings),
+            warnings=messages(self.warnings),
             trace=[
                 {
                     "iteration": r.iteration,

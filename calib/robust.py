@@ -37,6 +37,7 @@ from calib.problem import linearise
 from calib.result import IdentificationResult
 from calib.textfile import csv_line
 from calib.trends import LegTrend, critical_t, leg_trends
+from calib.warning_records import WarningCode, WarningRecord
 
 Array = NDArray[np.float64]
 DOF = 6  # residuals per pose
@@ -225,7 +226,9 @@ def identify_robust(
     def declined(reason: str) -> IdentificationResult:
         return finish(
             nominal, plain, measurements, model, noise, "gls-robust", status, trace,
-            notes=notes, warnings=(f"model error suspected, no pose rejected: {reason}",),
+            notes=notes, warnings=(WarningRecord(
+                WarningCode.MODEL_ERROR, f"model error suspected, no pose rejected: {reason}"
+            ),),
         )  # fmt: skip
 
     if scale > ropts.large_everywhere:

@@ -16,6 +16,7 @@ from calib.methods import ASSUMED_NOISE
 from calib.noise import PoseNoise
 from calib.noise_estimate import estimate_noise
 from calib.procedure import identify_measurements, resolve_noise
+from calib.warning_records import WarningCode
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
@@ -85,10 +86,12 @@ def test_adequacy_fires_at_ten_times_the_noise_and_on_one_outlier() -> None:
     result = identify_measurements(nominal, planted, 36, "gls", noise, "m.csv")
     assert result.adequacy is not None and not result.adequacy.passed
     assert len(result.warnings) == 2
-    assert "larger than the noise model" in result.warnings[0]
-    assert "--method gls-robust" in result.warnings[0]
+    codes = [w.code for w in result.warnings]
+    assert codes == [WarningCode.INADEQUATE, WarningCode.POSE_STANDS_OUT]
+    assert "larger than the noise model" in result.warnings[0].message
+    assert "--method gls-robust" in result.warnings[0].message
     # The blunder's row is named by its file line (data row 17 is line 19).
-    assert result.warnings[1].startswith("the largest pose residual is at line 19,")
+    assert result.warnings[1].message.startswith("the largest pose residual is at line 19,")
     robust = identify_measurements(nominal, planted, 36, "gls-robust", noise, "m.csv")
     assert robust.outliers == (17,)
     assert robust.warnings == ()
@@ -110,7 +113,7 @@ def test_assumed_noise_rescales_the_std_by_the_variance_factor() -> None:
         # chi-square on 324 dof: the variance factor has relative sd sqrt(2/324) = 8 %,
         # its root 4 %: 4 sd around 5 is 4.2..5.8.
         assert 4.2 <= result.adequacy.residual_factor <= 5.8
-        assert result.warnings[0].startswith(
+        assert result.warnings[0].message.startswith(
             f"the residuals are {result.adequacy.residual_factor:.3g}x larger"
         )
         e = result.theta - truth.to_theta(36)

@@ -15,6 +15,7 @@ from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_procedure import PointNoiseChoice, identify_point_measurements
 from calib.procedure import identify_measurements, resolve_noise
 from calib.registration import closed_form_frames
+from calib.warning_records import WarningCode
 from tests.test_points import measure, targets_for
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 
@@ -51,7 +52,10 @@ def test_noise_estimate_does_not_hide_a_scale_error() -> None:
         nominal, m, 42, "gls", resolve_noise(m, "m", estimate=True), "m.csv"
     )
     assert any("no test here" in n for n in result.notes)
-    assert any("leg 3" in w and "scale s_3" in w for w in result.warnings)
+    assert any(
+        w.code is WarningCode.MODEL_ERROR and "leg 3" in w.message and "scale s_3" in w.message
+        for w in result.warnings
+    )
 
 
 def test_swapped_encoder_columns_are_named_when_registering() -> None:
@@ -112,7 +116,7 @@ def test_as_few_poses_as_unknowns_is_an_exact_fit_and_says_so(model: int, method
         m = _plain(campaign(truth, Frames.identity(), *poses(nominal, n, rng), noise, rng))
         choice = resolve_noise(m, "m", 1e-7, 5e-7, 1e-8)
         result = identify_measurements(nominal, m, model, method, choice, "m.csv")  # type: ignore[arg-type]
-        said = [w for w in result.warnings if "no degrees of freedom" in w]
+        said = [w.message for w in result.warnings if w.code is WarningCode.EXACT_FIT]
         assert (result.adequacy is None) == exact
         assert len(said) == (1 if exact else 0), result.warnings
         if exact:

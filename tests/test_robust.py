@@ -16,6 +16,7 @@ from calib.measurements import Measurements
 from calib.noise import PoseNoise, sample_measurements
 from calib.robust import RobustOptions, identify_robust
 from calib.rotations import rpy_to_matrix
+from calib.warning_records import WarningCode
 
 Array = NDArray[np.float64]
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
@@ -70,10 +71,11 @@ def test_noise_assumed_far_too_small_is_a_warning_not_a_purge() -> None:
     # Residuals 10x the stated noise on every pose: nothing stands out, nothing goes.
     assert result.outliers == ()
     assert len(result.warnings) == 1
-    assert "model error suspected, no pose rejected" in result.warnings[0]
+    assert result.warnings[0].code is WarningCode.MODEL_ERROR
+    assert "model error suspected, no pose rejected" in result.warnings[0].message
     # The median pose's residual over the noise: 10 up to the median's scatter (~0.8 /
     # sqrt(60) of d^2, i.e. ~5 % of the factor; 4 of those is +-20 %).
-    factor = float(re.search(r"residuals are (\S+)x the noise", result.warnings[0])[1])  # type: ignore[index]
+    factor = float(re.search(r"residuals are (\S+)x the noise", result.warnings[0].message)[1])  # type: ignore[index]
     assert 8.0 <= factor <= 12.0
 
 
@@ -106,7 +108,8 @@ def test_a_pure_scale_error_is_named_not_rejected() -> None:
         result = identify_robust(nominal, m, model, NOISE)
         assert result.outliers == (), model
         assert len(result.warnings) == 1, model
-        warning = result.warnings[0]
+        assert result.warnings[0].code is WarningCode.MODEL_ERROR, model
+        warning = result.warnings[0].message
         assert "model error suspected" in warning
         assert "leg 4" in warning and "scale s_4" in warning and "--model 48" in warning
     # With the scale in the model the data fit: no warning, no rejection.

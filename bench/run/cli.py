@@ -14,6 +14,7 @@ from bench.common.options import add_point_options, point_options, scale_sigma
 from bench.common.rules import RULE
 from calib.cli import positive_int, sigma, whole_number
 from calib.errors import InputError
+from calib.warning_records import print_warnings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -222,9 +223,7 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         out.write(f"{note}\n")
     if ident.adequacy is not None:
         out.write(f"{ident.adequacy.describe()}\n")
-    for warning in ident.warnings:  # as `calib identify` prints them: one line each
-        text = warning if warning.startswith("warning: ") else f"warning: {warning}"
-        err.write(" ".join(text.split()) + "\n")
+    print_warnings(err, ident.warnings)  # as `calib identify` prints them: one line each
     out.write("\n")
     out.write(result.table)
     out.write("\n")
