@@ -23,22 +23,16 @@ import sys
 from collections.abc import Callable, Sequence
 from typing import NoReturn, TextIO
 
-import numpy as np
-
+from calib.api import identify, read_design, read_measurements
+from calib.api_types import Data, Noise
 from calib.cli_later import register_campaign, validate_campaign
 from calib.cli_outputs import check_outputs
-from calib.errors import CalibError, InputError
-from calib.geometry import MODELS, as_model
-from calib.geometry_io import read_design, read_targets
-from calib.guards import check_not_a_plan
-from calib.measurements import Measurements, metadata_path, read_csv
+from calib.errors import CalibError, SidecarError
+from calib.geometry import MODELS
+from calib.measurements import metadata_path
 from calib.methods import ASSUMED_NOISE, DEFAULT_METHOD, METHODS
 from calib.plan_cli import add_plan_parser, run_plan
-from calib.point_measurements import is_point_file, read_point_csv
-from calib.point_procedure import identify_point_measurements, resolve_point_noise
-from calib.procedure import identify_measurements, resolve_noise
-from calib.result import write_result
-from calib.textfile import csv_line
+from calib.point_measurements import is_point_file
 from calib.threads import pin_blas_threads
 from calib.warning_records import print_warnings
 
@@ -172,59 +166,34 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     return parser
 
 
-def _read_measurements(source: str, noise_args: tuple[object, ...], err: TextIO) -> Measurements:
-    """The CSV and its sidecar; a malformed sidecar only matters when the noise is not all
-    given on the command line (it is then the noise's source)."""
+def command_noise(args: argparse.Namespace) -> Noise:
+    """The noise options as calib.Noise (None where not given)."""
+    return Noise(
+        args.noise_pos, args.noise_rot, args.noise_enc, getattr(args, "noise", None) == "estimate"
+    )
+
+
+def _read_measurements(source: str, noise: Noise, err: TextIO) -> Data:
+    """The CSV and its sidecar; a malformed sidecar of pose data only matters when the
+    noise is not all given on the command line (it is then the noise's source)."""
     try:
-        return read_csv(source)
-    except InputError as exc:
-        side = str(metadata_path(source))
-        if side not in str(exc) or any(v is None for v in noise_args):
+        return read_measurements(source)
+    except SidecarError as exc:
+        if is_point_file(source) or not noise.complete:
             raise
+        side = metadata_path(source)
         err.write(f"warning: ignored {side} ({' '.join(str(exc).split())}): the noise is given\n")
-        return read_csv(source, metadata=False)
+        return read_measurements(source, metadata=False)
 
 
 def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
     check_outputs(args.out, [args.nominal, args.measurements])
     nominal = read_design(args.nominal)
-    source = str(args.measurements)
-    noise_args = (args.noise_pos, args.noise_rot, args.noise_enc)
-    estimate = args.noise == "estimate"
-    model = as_model(args.model)
-    if is_point_file(source):
-        points = read_point_csv(source)
-        targets = read_targets(args.nominal)
-        if targets is None:
-            raise InputError(
-                f"{args.nominal}: no field targets: point measurements need the nominal "
-                "target positions (platform frame, m), one [x, y, z] per measured target"
-            )
-        choice = resolve_point_noise(points, str(metadata_path(source)), *noise_args, estimate)
-        result = identify_point_measurements(
-            nominal, np.array(targets), points, model, args.method, choice, source, args.frame
-        )
-    else:
-        measurements = _read_measurements(source, noise_args, err)
-        check_not_a_plan(measurements.metadata, source)
-        noise = resolve_noise(measurements, str(metadata_path(source)), *noise_args, estimate)
-        result = identify_measurements(
-            nominal, measurements, model, args.method, noise, source, args.frame
-        )
-    write_result(result, args.out)
-    if args.method != "paper":
-        out.write(f"{result.notes[0]}\n")
-    if result.adequacy is not None and estimate:
-        out.write(
-            "model adequacy: not tested (the noise was estimated from these residuals, so "
-            "chi-square / dof is 1 by construction); the per-leg trend test checks the model\n"
-        )
-    elif result.adequacy is not None:
-        out.write(f"{result.adequacy.describe()}\n")
-    if result.outliers:
-        rows = ", ".join(str(csv_line(k)) for k in result.outliers)
-        out.write(f"outlier poses rejected (their file lines): {rows}\n")
-    out.write(f"{result.describe()}\nwrote {args.out}\n")
+    noise = command_noise(args)
+    data = _read_measurements(str(args.measurements), noise, err)
+    result = identify(nominal, data, args.model, args.frame, args.method, noise)
+    result.to_json(args.out)
+    out.write(f"{result.summary}\nwrote {args.out}\n")
     print_warnings(err, result.warnings)
 
 

@@ -11,6 +11,10 @@ class InputError(CalibError):
     """A file or value supplied by the user is malformed (names the file, line or field)."""
 
 
+class SidecarError(InputError):
+    """A measurement file's metadata sidecar (`NAME.meta.json`) is malformed."""
+
+
 class DesignError(CalibError):
     """A geometry is invalid: non-finite, coincident joints, non-positive offsets, bad stroke."""
 

@@ -126,13 +126,17 @@ def read_design(path: str | Path) -> Design:
 
 def read_targets(path: str | Path) -> list[list[float]] | None:
     """The nominal (or identified) `targets` of a geometry JSON, (m, 3) [m], or None."""
-    data = read_json(path)
+    return targets_from_dict(read_json(path), str(path))
+
+
+def targets_from_dict(data: Any, source: str) -> list[list[float]] | None:
+    """The `targets` of a geometry JSON object, (m, 3) [m], or None; errors name `source`."""
     if not isinstance(data, dict) or "targets" not in data:
         return None
     value = data["targets"]
     if not isinstance(value, list) or not value:
-        raise InputError(f"{path}: field targets: expected a non-empty list of [x, y, z]")
-    out: list[list[float]] = _numbers(str(path), "targets", value, (len(value), 3))
+        raise InputError(f"{source}: field targets: expected a non-empty list of [x, y, z]")
+    out: list[list[float]] = _numbers(source, "targets", value, (len(value), 3))
     return out
 
 

@@ -43,6 +43,7 @@ from calib.registration import register_frames
 from calib.result import Status
 from calib.rotations import pose_error
 from calib.textfile import csv_line
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
@@ -329,7 +330,7 @@ def fit_warnings(
     standing_out: str | None,
     what: str = "leg",
     allowance: float = 1.0,
-) -> list[str]:
+) -> list[WarningRecord]:
     """The validation's warnings (module docstring); `fit` None: the noise is not known."""
     out = []
     # Worse but within the noise (a nominal already exact, the result's own std): silent.
@@ -340,28 +341,28 @@ def fit_warnings(
     # (the RMS grows as the square root of the chi-square's allowance), whichever is larger.
     factor = WORSE_FACTOR if fit is not None else max(2.0, 1.5 * math.sqrt(allowance))
     if before_rms is not None and after_rms > factor * before_rms and not within_noise:
-        out.append(
+        text = (
             f"the result fits these held-out poses worse than the nominal ({what} residual "
             f"RMS {after_rms * 1e3:.4g} mm after, {before_rms * 1e3:.4g} mm before): the "
             "geometry does not describe this machine (a wrong file, another machine's "
             "result, or a changed leg order?)"
         )
+        out.append(WarningRecord(WarningCode.WORSE_THAN_NOMINAL, text))
     if fit is not None and not fit.passed:
         p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
-        out.append(
+        text = (
             f"the held-out {what} residuals are {fit.residual_factor:.3g}x the noise model "
             f"after calibration (chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}): "
             "the result does not predict these poses (an error outside the model, the "
             "machine changed, a blunder, or noise figures too small)"
         )
-    if standing_out is not None:
-        out.append(standing_out)
-    return out
+        out.append(WarningRecord(WarningCode.INADEQUATE, text))
+    return out + list(records(WarningCode.POSE_STANDS_OUT, [standing_out]))
 
 
 def validate_warnings(
     before: Holdout | None, after: Holdout, frame: str, stated: bool
-) -> tuple[Adequacy | None, list[str]]:
+) -> tuple[Adequacy | None, list[WarningRecord]]:
     """The adequacy of `after` (None without stated noise) and the warnings (with
     residuals far below a stated noise model: calib.adequacy.too_small_warnings)."""
     assert after.whitened is not None
@@ -373,7 +374,9 @@ def validate_warnings(
     )
     before_rms = None if before is None else before.leg_rms_all
     warnings = fit_warnings(before_rms, after.leg_rms_all, fit, line, allowance=share.allowance)
-    return fit, warnings + list(too_small_warnings(fit, stated))
+    return fit, warnings + list(
+        records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    )
 
 
 def format_holdout(before: Holdout | None, after: Holdout, title: str) -> str:

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.atomic import atomic_write_text
-from calib.errors import InputError
+from calib.errors import InputError, SidecarError
 from calib.rotations import quat_to_matrix
 from calib.textfile import (
     csv_line,
@@ -136,7 +136,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
             fast[:, :3],
             fast[:, 3:7],
             fast[:, 7:],
-            (_read_metadata(metadata_path(path)) if metadata else {}),
+            (read_metadata(metadata_path(path)) if metadata else {}),
         )
     rows = list(csv.reader(io.StringIO(text)))
     if not rows or not any(c.strip() for c in rows[0]):
@@ -179,7 +179,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
         data[:, :3],
         data[:, 3:7],
         data[:, 7:],
-        (_read_metadata(metadata_path(path)) if metadata else {}),
+        (read_metadata(metadata_path(path)) if metadata else {}),
     )
 
 
@@ -245,10 +245,14 @@ def _fast_cells(cells: list[list[str]]) -> Array | None:
     return data if np.all(np.isfinite(data)) else None
 
 
-def _read_metadata(path: Path) -> dict[str, Any]:
+def read_metadata(path: Path) -> dict[str, Any]:
+    """A sidecar's JSON object ({} when there is none); SidecarError when malformed."""
     if not path.exists():
         return {}
-    meta = read_json(path)
+    try:
+        meta = read_json(path)
+    except InputError as exc:
+        raise SidecarError(str(exc)) from None
     if not isinstance(meta, dict):
-        raise InputError(f"{path}: metadata must be a JSON object")
+        raise SidecarError(f"{path}: metadata must be a JSON object")
     return meta

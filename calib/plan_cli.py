@@ -51,28 +51,35 @@ from calib.plan_report import (
 from calib.point_measurements import PointNoise
 from calib.point_procedure import ASSUMED_POINT_NOISE
 
-__all__ = ["add_plan_parser", "main", "run_plan"]
+__all__ = ["add_plan_parser", "main", "out_paths", "plan_metadata", "plan_noise", "run_plan"]
 
 
 def _noise(args: argparse.Namespace) -> PoseNoise | PointNoise:
-    """The noise options over the assumed tracker (calib.methods, calib.point_procedure)."""
-    if args.tracker == "points":
-        if args.noise_rot is not None:
+    return plan_noise(args.tracker, args.noise_pos, args.noise_rot, args.noise_enc)
+
+
+def plan_noise(
+    tracker: str, position: float | None, rotation: float | None, encoder: float | None
+) -> PoseNoise | PointNoise:
+    """The sigmas given (None: not given) over the assumed tracker (calib.methods,
+    calib.point_procedure) of a "pose" or "points" tracker."""
+    if tracker == "points":
+        if rotation is not None:
             raise InputError(
                 "--noise-rot: does not apply to a point tracker (a reflector has no "
                 "orientation); give --noise-pos (per coordinate) and --noise-enc"
             )
         b = ASSUMED_POINT_NOISE
         return PointNoise(
-            b.sigma_point if args.noise_pos is None else args.noise_pos,
+            b.sigma_point if position is None else position,
             b.distance_coefficient,
-            b.sigma_encoder if args.noise_enc is None else args.noise_enc,
+            b.sigma_encoder if encoder is None else encoder,
         )
     a = ASSUMED_NOISE
     return PoseNoise(
-        a.sigma_position if args.noise_pos is None else args.noise_pos,
-        a.sigma_rotation if args.noise_rot is None else args.noise_rot,
-        a.sigma_encoder if args.noise_enc is None else args.noise_enc,
+        a.sigma_position if position is None else position,
+        a.sigma_rotation if rotation is None else rotation,
+        a.sigma_encoder if encoder is None else encoder,
     )
 
 
@@ -142,14 +149,16 @@ def _header(args: argparse.Namespace, context: PlanContext) -> str:
     )
 
 
-def _out_paths(out: str, sizes: Sequence[int]) -> list[Path]:
+def out_paths(out: str, sizes: Sequence[int]) -> list[Path]:
+    """The plan CSV of each size: `out` itself for one size, else `STEM.K<size>.csv`."""
     base = Path(out)
     if len(sizes) == 1:
         return [base]
     return [base.with_name(f"{base.stem}.K{k}{base.suffix}") for k in sizes]
 
 
-def _metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
+def plan_metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
+    """The plan sidecar's content (options, exchange trace, figures) of `plan`."""
     o = context.options
     return {
         "seed": o.seed,
@@ -180,7 +189,7 @@ def _checked_outputs(args: argparse.Namespace) -> list[Path]:
     """The plan files to write (CSV per size), each checked writable and not the nominal."""
     check_output_path(args.out)  # first: an empty name or a folder has no stem to extend
     check_not_sidecar(args.out)
-    paths = _out_paths(args.out, args.poses)
+    paths = out_paths(args.out, args.poses)
     nominal = Path(args.nominal).resolve()
     for path in paths:
         for target in (path, metadata_path(path)):
@@ -214,7 +223,7 @@ def _plan(
     for plan in plans:
         out.write(gain_line(plan.size, plan.figures, plan.random, "planned") + "\n")
     for plan, path in zip(plans, paths, strict=True):
-        written = write_plan(path, design, plan.poses, _metadata(context, plan))
+        written = write_plan(path, design, plan.poses, plan_metadata(context, plan))
         out.write(f"wrote {', '.join(str(w) for w in written)} ({plan.size} poses)\n")
 
 

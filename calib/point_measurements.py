@@ -25,8 +25,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
-from calib.measurements import metadata_path
-from calib.textfile import data_rows, parse_cell, read_json, read_text
+from calib.measurements import metadata_path, read_metadata
+from calib.textfile import data_rows, parse_cell, read_text
 
 Array = NDArray[np.float64]
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
@@ -167,8 +167,9 @@ def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
         atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
 
 
-def read_point_csv(path: str | Path) -> PointMeasurements:
-    """Read a point CSV (and its sidecar metadata), validating every cell."""
+def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements:
+    """Read a point CSV (and its sidecar metadata if present and `metadata`), validating
+    every cell."""
     path = Path(path)
     rows = list(csv.reader(io.StringIO(read_text(path))))
     if not rows or not any(c.strip() for c in rows[0]):
@@ -199,11 +200,5 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
     if not values:
         raise InputError(f"{path}: no measurement rows after the header")
     data = np.array(values)
-    meta: dict[str, Any] = {}
-    side = metadata_path(path)
-    if side.exists():
-        loaded = read_json(side)
-        if not isinstance(loaded, dict):
-            raise InputError(f"{side}: metadata must be a JSON object")
-        meta = loaded
+    meta = read_metadata(metadata_path(path)) if metadata else {}
     return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta)

@@ -35,6 +35,7 @@ from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import N_TRACKER, PointEstimate, point_linearise
 from calib.result import Status
 from calib.textfile import csv_line
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 
@@ -165,7 +166,7 @@ def point_validate_warnings(
     after: PointRegistration,
     frame: str,
     stated: bool,
-) -> tuple[Adequacy | None, list[str]]:
+) -> tuple[Adequacy | None, list[WarningRecord]]:
     """The adequacy of `after` (None without stated noise) and calib.holdout's warnings,
     the geometry's own uncertainty allowed for by after.share."""
     assert after.whitened is not None
@@ -177,7 +178,8 @@ def point_validate_warnings(
     warnings = fit_warnings(
         before_rms, after.rms, fit, line, what="point", allowance=share.allowance
     )
-    return fit, warnings + list(too_small_warnings(fit, stated))
+    small = records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    return fit, warnings + list(small)
 
 
 def format_point_holdout(

@@ -23,6 +23,7 @@ from calib.measurements import Measurements, write_csv
 from calib.noise import PoseNoise
 from calib.point_measurements import PointMeasurements, write_point_csv
 from calib.rotations import rotvec_to_matrix
+from calib.warning_records import WarningCode
 from tests.tracker_data import campaign, perturbed, poses, radius, random_frames
 
 NOISE = PoseNoise(sigma_position=10e-6, sigma_rotation=50e-6, sigma_encoder=0.0)
@@ -278,14 +279,16 @@ def test_worse_than_before_within_the_noise_is_not_a_warning() -> None:
     assert fit_warnings(10e-6, 12e-6, passed, None) == []
     failed = adequacy_from_chi2(1000.0, 100)
     lines = fit_warnings(10e-6, 12e-6, failed, None)
-    assert len(lines) == 2 and "worse than the nominal" in lines[0]
+    assert [w.code for w in lines] == [WarningCode.WORSE_THAN_NOMINAL, WarningCode.INADEQUATE]
+    assert "worse than the nominal" in lines[0].message
     # Without stated noise: only beyond the scatter the result's own std allows (a factor
     # 2, or 1.5 sqrt(allowance) when larger): an exact nominal and a result within its
     # std (0.022 mm after, 0.017 before) is not a wrong file.
     assert fit_warnings(17e-6, 22e-6, None, None) == []
-    assert "worse than the nominal" in fit_warnings(10e-6, 21e-6, None, None)[0]
+    assert "worse than the nominal" in fit_warnings(10e-6, 21e-6, None, None)[0].message
     assert fit_warnings(10e-6, 29e-6, None, None, allowance=4.0) == []
-    assert "worse than the nominal" in fit_warnings(10e-6, 31e-6, None, None, allowance=4.0)[0]
+    worse = fit_warnings(10e-6, 31e-6, None, None, allowance=4.0)
+    assert worse[0].code is WarningCode.WORSE_THAN_NOMINAL
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,245 @@
+"""calib as a library: read the files, identify, validate, re-register, plan.
+
+    import calib
+    nominal = calib.read_design("nominal.json")
+    data = calib.read_measurements("cal.csv")       # pose or point data, by the header
+    result = calib.identify(nominal, data, model=48, frame="tracker")
+    result.to_json("result.json")                   # what `calib identify --out` writes
+
+Each function is what the command of the same name does (calib.cli is a thin layer over
+them: the same inputs give the same files, byte for byte). Bad input raises a
+calib.CalibError subclass whose message names the file, field or row; warnings are typed
+records on what is returned (`result.warnings`), never only text on a stream.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from calib import geometry_io
+from calib.api_later import register, validate
+from calib.api_types import (
+    Data,
+    Design,
+    Frame,
+    Method,
+    Noise,
+    ParameterModel,
+    Result,
+    Tracker,
+    as_frame,
+    as_method,
+    as_parameter_model,
+    as_tracker,
+)
+from calib.errors import InputError
+from calib.guards import check_not_a_plan
+from calib.measurements import metadata_path, read_csv
+from calib.plan_candidates import (
+    DEFAULT_MAX_CONDITION,
+    DEFAULT_STROKE_MARGIN,
+    CandidateLimits,
+    PoseBox,
+)
+from calib.plan_cli import out_paths, plan_metadata, plan_noise
+from calib.plan_csv import write_plan
+from calib.plan_exchange import Criterion, ExchangeOptions
+from calib.plan_parser import DEFAULT_ROTATION, TRANSLATION_OF_STROKE
+from calib.plan_poses import Plan, PlanContext, PlanOptions, plan_poses, planning_context
+from calib.point_measurements import PointMeasurements, is_point_file, read_point_csv
+from calib.point_procedure import (
+    identify_point_measurements,
+    resolve_point_noise,
+)
+from calib.procedure import identify_measurements, resolve_noise
+from calib.result import IdentificationResult
+from calib.textfile import csv_line, read_json
+
+__all__ = [
+    "identify",
+    "plan",
+    "read_design",
+    "read_measurements",
+    "read_result",
+    "register",
+    "validate",
+]
+
+
+def read_design(path: str | Path) -> Design:
+    """A geometry JSON (a nominal design, or a result used as one) with its targets."""
+    content = read_json(path)
+    source = str(path)
+    geometry = geometry_io.design_from_dict(content, source)
+    targets = geometry_io.targets_from_dict(content, source)
+    return Design(geometry, None if targets is None else np.array(targets), source)
+
+
+def read_measurements(path: str | Path, metadata: bool = True) -> Data:
+    """A measurement CSV: point data when the header has `x1` and no `qw`, else poses.
+
+    The sidecar `<name>.meta.json` (its noise among the metadata) is read with it unless
+    `metadata` is False; a malformed sidecar raises calib.SidecarError.
+    """
+    source = str(path)
+    if is_point_file(source):
+        return Data(read_point_csv(source, metadata), source)
+    return Data(read_csv(source, metadata), source)
+
+
+def read_result(path: str | Path) -> Result:
+    """A result JSON written by `calib identify` or `calib register` (or Result.to_json)."""
+    content = read_json(path)
+    design = read_design(path)  # checks the content is a geometry object
+    return Result(dict(content), design)
+
+
+NoiseArgument = Noise | None | Literal["estimate"]
+
+
+def _noise(noise: NoiseArgument) -> Noise:
+    if noise is None:
+        return Noise()
+    if isinstance(noise, Noise):
+        return noise
+    if noise == "estimate":
+        return Noise(estimate=True)
+    raise InputError(f"noise: expected calib.Noise(...), None or 'estimate', got {noise!r}")
+
+
+def identify(
+    nominal: Design,
+    data: Data,
+    model: ParameterModel | int = ParameterModel.JOINTS,
+    frame: Frame | str = Frame.BASE,
+    method: Method | str = Method.GLS,
+    noise: NoiseArgument = None,
+) -> Result:
+    """`calib identify`: the geometry (and in the tracker frame the frames) from `data`.
+
+    Args:
+        nominal: the nominal design (read_design); point data need its targets.
+        data: the calibration campaign (read_measurements).
+        model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales).
+        frame: "base" (poses of the platform in the base frame) or "tracker" (in the
+            tracker's own frame: base_in_tracker and marker_in_platform identified too).
+        method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".
+        noise: calib.Noise (sigmas; None fields from the sidecar), None (all from the
+            sidecar, else an assumed tracker) or "estimate" (from the residuals).
+    Returns the Result: `to_json` writes the result file; `warnings` say when the data do
+    not fit the model.
+    """
+    kind, where, how = as_parameter_model(model), as_frame(frame), as_method(method)
+    request = _noise(noise)
+    source, side = data.source, str(metadata_path(data.source))
+    if isinstance(data.values, PointMeasurements):
+        targets = nominal.require_targets("point measurements need the nominal target positions")
+        point_choice = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
+        found = identify_point_measurements(
+            nominal.geometry, targets, data.values, kind.literal, how.value, point_choice,
+            source, where.value,
+        )  # fmt: skip
+    else:
+        check_not_a_plan(data.values.metadata, source)
+        choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
+        found = identify_measurements(
+            nominal.geometry, data.values, kind.literal, how.value, choice, source, where.value
+        )
+    identified = Design(found.design, found.targets, "the identification result")
+    summary = _identify_summary(found, how, request.estimate)
+    return Result(found.to_dict(), identified, found.warnings, summary, found)
+
+
+def _identify_summary(result: IdentificationResult, method: Method, estimate: bool) -> str:
+    lines = [] if method is Method.PAPER else [result.notes[0]]
+    if result.adequacy is not None and estimate:
+        lines.append(
+            "model adequacy: not tested (the noise was estimated from these residuals, so "
+            "chi-square / dof is 1 by construction); the per-leg trend test checks the model"
+        )
+    elif result.adequacy is not None:
+        lines.append(result.adequacy.describe())
+    if result.outliers:
+        rows = ", ".join(str(csv_line(k)) for k in result.outliers)
+        lines.append(f"outlier poses rejected (their file lines): {rows}")
+    return "\n".join([*lines, result.describe()])
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedPoses:
+    """The plans of `plan`, one per size, and their planning context.
+
+    Attributes:
+        plans: per size, the poses (base frame), the exchange and what they buy
+            (calib.plan_poses.Plan).
+        context: the candidates, box and options planned with.
+        nominal: the design planned for.
+    """
+
+    plans: tuple[Plan, ...]
+    context: PlanContext
+    nominal: Design
+
+    def to_csv(self, path: str | Path) -> list[Path]:
+        """Write the plan CSV(s) and sidecars as `calib plan --out PATH` does; the paths."""
+        sizes = [p.size for p in self.plans]
+        written: list[Path] = []
+        for plan, target in zip(self.plans, out_paths(str(path), sizes), strict=True):
+            meta = plan_metadata(self.context, plan)
+            written += write_plan(target, self.nominal.geometry, plan.poses, meta)
+        return written
+
+
+def plan(
+    nominal: Design,
+    poses: int | Sequence[int],
+    model: ParameterModel | int = ParameterModel.JOINTS,
+    frame: Frame | str = Frame.BASE,
+    tracker: Tracker | str = Tracker.POSE,
+    criterion: Criterion = "d",
+    noise: Noise | None = None,
+    translation: float | None = None,
+    rotation: float = DEFAULT_ROTATION,
+    seed: int = 0,
+) -> PlannedPoses:
+    """`calib plan --poses K[,K...]`: K calibration poses (per size) and what they buy.
+
+    Args:
+        nominal: the design (read_design; a point tracker needs its targets).
+        poses: the number of poses, or several sizes (the "how many poses" table).
+        criterion: "d" (D-optimal on the parameters) or "a" (A-optimal on the predicted
+            pose error). noise: the sigmas planned for (None fields: the assumed tracker's).
+        translation: box half-width about home [m] (None: 0.4 of the stroke).
+        rotation: box half-width of each rotation-vector component [rad].
+        seed: the seed of every random draw.
+    Other options as `calib plan`'s defaults.
+    """
+    sizes = (poses,) if isinstance(poses, int) else tuple(poses)
+    kind, where, what = as_parameter_model(model), as_frame(frame), as_tracker(tracker)
+    weights = plan_noise(what.value, *(Noise() if noise is None else noise).sigmas)
+    if translation is None:
+        stroke = nominal.geometry.stroke
+        if stroke is None:
+            raise InputError(f"{nominal.source}: no stroke; give the box with translation=")
+        translation = TRANSLATION_OF_STROKE * (stroke[1] - stroke[0])
+    options = PlanOptions(
+        box=PoseBox(translation, rotation),
+        limits=CandidateLimits(DEFAULT_STROKE_MARGIN, DEFAULT_MAX_CONDITION),
+        noise=weights,
+        model=kind.literal,
+        frame=where.value,
+        tracker=what.value,
+        criterion=criterion,
+        exchange=ExchangeOptions(),
+        seed=seed,
+    )
+    targets = None
+    if what is Tracker.POINTS:
+        targets = nominal.require_targets("a point tracker needs the nominal target positions")
+    context = planning_context(nominal.geometry, options, targets=targets)
+    return PlannedPoses(tuple(plan_poses(context, k) for k in sizes), context, nominal)

@@ -1,0 +1,276 @@
+"""Later campaigns through the API: validate a result on held-out poses, re-register it.
+
+`validate` is `calib validate`, `register` is `calib register` (calib.cli_later prints and
+writes what these return). A later campaign (the tracker moved, or held-out poses) is
+measured against a calibrated geometry: `register` finds its frames with the geometry
+fixed, `validate` gives the held-out residuals before (nominal) and after (result), the
+frames re-registered to each geometry in the tracker frame. Pose and point data alike.
+
+Both say when the data do not fit: the chi-square of the whitened residuals against the
+noise model (calib.adequacy; stored as "adequacy"), the line of a pose that stands out,
+and for `validate` an "after" worse than the "before". Warnings are typed records
+(calib.warning_records), their messages the JSON's "warnings".
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from calib.adequacy import Adequacy, too_small_warnings
+from calib.api_types import Data, Design, Frame, Noise, Report, Result, as_frame
+from calib.errors import CalibError, InputError
+from calib.guards import check_not_a_plan, check_quaternion_order
+from calib.holdout import (
+    EXACT,
+    evaluate,
+    format_holdout,
+    geometry_variances,
+    holdout_adequacy,
+    pose_share,
+    standing_out_line,
+    validate_warnings,
+)
+from calib.kinematics import residuals
+from calib.measurements import metadata_path
+from calib.methods import ASSUMED_NOISE
+from calib.point_measurements import PointMeasurements
+from calib.point_problem import N_TRACKER
+from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
+from calib.point_register import (
+    evaluate_points,
+    format_point_holdout,
+    point_label,
+    point_validate_warnings,
+    register_points,
+    with_share,
+)
+from calib.problem import N_FRAME, base_poses
+from calib.procedure import resolve_noise
+from calib.registration import register_frames
+from calib.result import Status
+from calib.warning_records import WarningCode, WarningRecord, messages, records
+
+# The calibration campaign's own fit figures, which do not describe a later campaign.
+CAMPAIGN_FIELDS = frozenset(
+    {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
+     "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
+)  # fmt: skip
+TARGETS_NEEDED = "point measurements need the target positions"
+
+
+def _given(noise: Noise | None, what: str) -> Noise:
+    if noise is None:
+        return Noise()
+    if noise.estimate:
+        raise InputError(f"noise: {what} weights by known noise; it cannot estimate it")
+    return noise
+
+
+def _register_warnings(
+    fit: Adequacy | None, line: str | None, what: str, stated: bool
+) -> list[WarningRecord]:
+    """`fit` None: the noise is only assumed, nothing is tested (as validate)."""
+    out = []
+    if fit is not None and not fit.passed:
+        p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
+        text = (
+            f"the {what} residuals are {fit.residual_factor:.3g}x the noise model after "
+            f"registration (chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}): the "
+            "geometry does not describe this campaign's machine (a nominal or another "
+            "machine's result, the machine changed, a blunder) or the noise figures are too "
+            "small; the frames are written but rest on a geometry that does not fit"
+        )
+        out.append(WarningRecord(WarningCode.INADEQUATE, text))
+    out += records(WarningCode.POSE_STANDS_OUT, [line])
+    return out + list(records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated)))
+
+
+def _describe(fit: Adequacy | None, origin: str) -> str:
+    return f"model adequacy not tested: {origin}" if fit is None else fit.describe()
+
+
+def _carried(result: Result) -> dict[str, Any]:
+    # The geometry and its uncertainty carry over; the calibration campaign's own fit
+    # figures do not describe this campaign and are left out.
+    return {k: v for k, v in result.content.items() if k not in CAMPAIGN_FIELDS}
+
+
+def register(result: Result, data: Data, noise: Noise | None = None) -> Result:
+    """`calib register`: the frames of a later campaign with the result's geometry fixed.
+
+    Args:
+        result: the calibration (calib.identify, or calib.read_result of its file).
+        data: the later campaign (calib.read_measurements), pose or point data.
+        noise: the noise to weight by (None: the sidecar's, else an assumed tracker).
+    Returns the result JSON with the new frames and a "registration" entry.
+    """
+    given = _given(noise, "registration")
+    if isinstance(data.values, PointMeasurements):
+        return _register_points(result, data.values, data.source, given)
+    m, source, design = data.values, data.source, result.design.geometry
+    check_not_a_plan(m.metadata, source)
+    choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
+    check_quaternion_order(design, m, source)
+    reg = register_frames(design, m, choice.noise, source=source)
+    if reg.status != Status.CONVERGED:
+        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
+    content = _carried(result)
+    content.update(reg.frames.to_dict())
+    content["frame"] = "tracker"
+    # With assumed noise nothing is tested (the rule of validate and identify).
+    stated = not (choice.assumed or choice.estimate or choice.noise is ASSUMED_NOISE)
+    variances = geometry_variances(result.content)
+    share = pose_share(design, m, reg.frames, choice.noise, variances)
+    fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
+    p, R = base_poses(m, reg.frames)
+    line = standing_out_line(reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
+                             lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
+    warnings = _register_warnings(fit, line, "leg", stated)
+    entry: dict[str, Any] = {
+        "measurements": source,
+        "iterations": reg.iterations,
+        "residual_rms": reg.residual_rms,
+        "noise": choice.origin,
+    }
+    if fit is not None:
+        entry["adequacy"] = fit.to_dict()
+    entry["geometry_allowance"] = share.allowance
+    entry["warnings"] = messages(warnings)
+    content["registration"] = entry
+    summary = (
+        f"registered the frames of {len(m)} poses with the geometry of "
+        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
+        f"{reg.residual_rms * 1e6:.4g} um\n{_describe(fit, choice.origin)}"
+    )
+    return Result(content, result.design, tuple(warnings), summary)
+
+
+def _register_points(result: Result, m: PointMeasurements, source: str, noise: Noise) -> Result:
+    check_not_a_plan(m.metadata, source)
+    choice = resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas)
+    design = result.design.geometry
+    targets = result.design.require_targets(TARGETS_NEEDED)
+    variances = geometry_variances(result.content)
+    reg = register_points(design, targets, m, choice.noise, source)
+    reg = with_share(design, targets, m, reg, "tracker", choice.noise, variances)
+    content = _carried(result)
+    content["base_in_tracker"] = reg.base_in_tracker.to_dict()
+    content["frame"] = "tracker"
+    if reg.whitened is None or reg.share is None:
+        raise CalibError(f"{source}: the registration gave no whitened residuals")
+    stated = not (choice.assumed or choice.estimate or choice.noise is ASSUMED_POINT_NOISE)
+    fit = holdout_adequacy(reg.whitened, N_TRACKER, reg.share) if stated else None
+    line = standing_out_line(
+        reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
+    )
+    warnings = _register_warnings(fit, line, "point", stated)
+    entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin}
+    del entry["base_in_tracker"]
+    if fit is not None:
+        entry["adequacy"] = fit.to_dict()
+    entry["geometry_allowance"] = reg.share.allowance
+    entry["warnings"] = messages(warnings)
+    content["registration"] = entry
+    summary = (
+        f"registered the tracker of {len(m)} poses with the geometry and targets of "
+        f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um\n"
+        f"{_describe(fit, choice.origin)}"
+    )
+    return Result(content, result.design, tuple(warnings), summary)
+
+
+def _fit_text(fit: Adequacy | None, origin: str) -> str:
+    if fit is None:
+        return f"held-out model adequacy not tested: {origin}"
+    return f"held-out {fit.describe()}"
+
+
+def _report(
+    source: str,
+    frame: Frame,
+    parts: tuple[dict[str, Any], dict[str, Any] | None],
+    fit: Adequacy | None,
+    warnings: list[WarningRecord],
+    allowance: float,
+) -> dict[str, Any]:
+    after, before = parts
+    report: dict[str, Any] = {"measurements": source, "frame": frame.value, "after": after}
+    if before is not None:
+        report["before"] = before
+    if fit is not None:
+        report["adequacy"] = fit.to_dict()
+    report["geometry_allowance"] = allowance
+    report["warnings"] = messages(warnings)
+    return report
+
+
+def validate(
+    result: Result,
+    held: Data,
+    nominal: Design | None = None,
+    frame: Frame | str = Frame.BASE,
+    noise: Noise | None = None,
+) -> Report:
+    """`calib validate`: held-out residuals after (result) and before (nominal, if given).
+
+    Args:
+        result: the calibration (calib.identify, or calib.read_result of its file).
+        held: poses the identification did not see (calib.read_measurements).
+        nominal: the nominal design (adds the "before" figures), or None.
+        frame: the frame `held` is measured in; "tracker": the frames are re-registered
+            to each geometry.
+        noise: the noise to weight by (None: the sidecar's, else an assumed tracker).
+    """
+    where = as_frame(frame)
+    given = _given(noise, "validation")
+    if isinstance(held.values, PointMeasurements):
+        return _validate_points(result, held.values, held.source, nominal, where, given)
+    m, source = held.values, held.source
+    check_not_a_plan(m.metadata, source)
+    choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
+    variances = geometry_variances(result.content)
+    after = evaluate(result.design.geometry, m, where.value, choice.noise, source, variances)
+    before = None
+    if nominal is not None:
+        before = evaluate(nominal.geometry, m, where.value, choice.noise, source)
+    regist = ", frames re-registered to each geometry" if where is Frame.TRACKER else ""
+    title = f"held-out validation on {len(m)} poses of {source}{regist}"
+    stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
+    fit, warnings = validate_warnings(before, after, where.value, stated)
+    summary = format_holdout(before, after, title) + "\n" + _fit_text(fit, choice.origin)
+    parts = (after.to_dict(), None if before is None else before.to_dict())
+    allowance = (after.share or EXACT).allowance
+    content = _report(source, where, parts, fit, warnings, allowance)
+    return Report(content, tuple(warnings), summary)
+
+
+def _validate_points(
+    result: Result,
+    m: PointMeasurements,
+    source: str,
+    nominal: Design | None,
+    frame: Frame,
+    noise: Noise,
+) -> Report:
+    check_not_a_plan(m.metadata, source)
+    choice = resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas)
+    design = result.design.geometry
+    targets = result.design.require_targets(TARGETS_NEEDED)
+    after = evaluate_points(design, targets, m, frame.value, choice.noise, source)
+    variances = geometry_variances(result.content)
+    after = with_share(design, targets, m, after, frame.value, choice.noise, variances)
+    before = None
+    if nominal is not None:
+        before = evaluate_points(
+            nominal.geometry, nominal.require_targets(TARGETS_NEEDED), m, frame.value,
+            choice.noise, source,
+        )  # fmt: skip
+    regist = ", tracker re-registered to each geometry" if frame is Frame.TRACKER else ""
+    title = f"held-out validation on {len(m)} poses of {source}{regist}"
+    stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
+    fit, warnings = point_validate_warnings(before, after, frame.value, stated)
+    summary = format_point_holdout(before, after, title) + "\n" + _fit_text(fit, choice.origin)
+    parts = (after.to_dict(), None if before is None else before.to_dict())
+    allowance = (after.share or EXACT).allowance
+    content = _report(source, frame, parts, fit, warnings, allowance)
+    return Report(content, tuple(warnings), summary)

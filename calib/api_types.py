@@ -1,0 +1,237 @@
+"""The types of calib's public API (calib.api): what a user hands in and gets back.
+
+The choices are enums, checked once at the API's boundary (`as_frame`, `as_method`,
+`as_parameter_model`, `as_tracker`: a plain string or int is accepted and turned into the enum, a
+wrong one is an InputError naming the argument); the files read are small frozen records
+that remember where they came from, so every message names the file.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from enum import IntEnum, StrEnum
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib import geometry
+from calib.atomic import atomic_write_text
+from calib.errors import InputError
+from calib.measurements import Measurements
+from calib.point_measurements import PointMeasurements
+from calib.result import IdentificationResult
+from calib.warning_records import WarningRecord
+
+Array = NDArray[np.float64]
+
+
+class Frame(StrEnum):
+    """The frame a tracker measures in: the base frame, or its own (frames identified too)."""
+
+    BASE = "base"
+    TRACKER = "tracker"
+
+
+class Tracker(StrEnum):
+    """What a measurement is: a full pose (6-DOF tracker) or reflector points."""
+
+    POSE = "pose"
+    POINTS = "points"
+
+
+class Method(StrEnum):
+    """The estimators (calib.methods)."""
+
+    GLS = "gls"
+    GLS_ROBUST = "gls-robust"
+    PAPER = "paper"
+
+
+class ParameterModel(IntEnum):
+    """The parameters identified per leg: joints (36), + leg offsets (42), + leg scales (48)."""
+
+    JOINTS = 36
+    OFFSETS = 42
+    SCALES = 48
+
+    @property
+    def literal(self) -> geometry.Model:
+        """The value as the kinematics modules type it."""
+        return geometry.as_model(int(self))
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The parameter names in theta order ('a1x', ..., 'L0_1', ..., 's_6')."""
+        return geometry.parameter_names(self.literal)
+
+
+E = TypeVar("E", Frame, Tracker, Method)
+
+
+def _choice(kind: type[E], what: str, value: str) -> E:
+    try:
+        return kind(value)
+    except ValueError:
+        allowed = ", ".join(repr(v.value) for v in kind)
+        raise InputError(f"{what}: expected one of {allowed}, got {value!r}") from None
+
+
+def as_frame(value: Frame | str) -> Frame:
+    """`value` as a Frame ('base' or 'tracker'); InputError otherwise."""
+    return _choice(Frame, "frame", value)
+
+
+def as_tracker(value: Tracker | str) -> Tracker:
+    """`value` as a Tracker ('pose' or 'points'); InputError otherwise."""
+    return _choice(Tracker, "tracker", value)
+
+
+def as_method(value: Method | str) -> Method:
+    """`value` as a Method ('gls', 'gls-robust' or 'paper'); InputError otherwise."""
+    return _choice(Method, "method", value)
+
+
+def as_parameter_model(value: ParameterModel | int) -> ParameterModel:
+    """`value` as a ParameterModel (36, 42 or 48); InputError otherwise."""
+    if isinstance(value, bool) or not isinstance(value, int) or value not in set(ParameterModel):
+        raise InputError(f"model: expected 36, 42 or 48, got {value!r}")
+    return ParameterModel(value)
+
+
+@dataclass(frozen=True)
+class Noise:
+    """The noise to weight by, as `calib identify`'s options give it.
+
+    A sigma left None comes from the measurement file's sidecar, else from the assumed
+    tracker (the std are then scaled by the a-posteriori variance factor); `estimate`
+    estimates all of them from the residuals (REML variance components; no sigma given).
+
+    Attributes:
+        position: tracker position sigma per coordinate [m] (a point tracker's per point
+            coordinate). rotation: tracker orientation sigma [rad] (pose trackers only).
+        encoder: encoder sigma per leg [m]. estimate: estimate the sigmas instead.
+    """
+
+    position: float | None = None
+    rotation: float | None = None
+    encoder: float | None = None
+    estimate: bool = False
+
+    def __post_init__(self) -> None:
+        for name in ("position", "rotation", "encoder"):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise InputError(f"noise {name}: expected a number, got {value!r}")
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"noise {name}: must be a finite number >= 0, got {value!r}")
+            object.__setattr__(self, name, float(value))
+
+    @property
+    def sigmas(self) -> tuple[float | None, float | None, float | None]:
+        """(position, rotation, encoder), None where not given."""
+        return self.position, self.rotation, self.encoder
+
+    @property
+    def complete(self) -> bool:
+        """Every sigma given: no sidecar needed."""
+        return all(v is not None for v in self.sigmas)
+
+
+@dataclass(frozen=True, eq=False)
+class Design:
+    """A geometry file read: the hexapod's kinematic geometry and, for a point tracker, the
+    targets on its platform.
+
+    Attributes:
+        geometry: the joints, leg offsets and scales, stroke (calib.geometry.Design).
+        targets: (m, 3) target points in the platform frame [m], or None.
+        source: the file it was read from (messages name it).
+    """
+
+    geometry: geometry.Design
+    targets: Array | None = None
+    source: str = "design"
+
+    def require_targets(self, why: str) -> Array:
+        """The targets, or InputError naming the file and `why` they are needed."""
+        if self.targets is None:
+            raise InputError(
+                f"{self.source}: no field targets: {why} (platform frame, m), one [x, y, z] "
+                "per measured target"
+            )
+        return self.targets
+
+
+@dataclass(frozen=True, eq=False)
+class Data:
+    """A measurement file read (pose or point data, by its header) with its sidecar.
+
+    Attributes:
+        values: the poses (calib.measurements.Measurements) or points
+            (calib.point_measurements.PointMeasurements), metadata from the sidecar.
+        source: the CSV it was read from (messages and reports name it).
+    """
+
+    values: Measurements | PointMeasurements
+    source: str = "measurements"
+
+    @property
+    def tracker(self) -> Tracker:
+        return Tracker.POINTS if isinstance(self.values, PointMeasurements) else Tracker.POSE
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+
+def json_text(content: dict[str, Any]) -> str:
+    """The text calib's command lines write for a JSON object (strict: no NaN)."""
+    return json.dumps(content, indent=2, allow_nan=False) + "\n"
+
+
+@dataclass(frozen=True, eq=False)
+class Result:
+    """An identification (or registration) result: the result JSON and what it rests on.
+
+    Attributes:
+        content: the result JSON object (DESIGN.md), as `to_json` writes it.
+        design: the identified geometry (and targets).
+        warnings: what the user must see (calib.warning_records), also in content.
+        summary: what `calib identify` or `calib register` prints (lines).
+        identification: the full estimate (covariances, residuals, trace) when identified
+            in this process; None for a result read from a file.
+    """
+
+    content: dict[str, Any]
+    design: Design
+    warnings: tuple[WarningRecord, ...] = ()
+    summary: str = ""
+    identification: IdentificationResult | None = field(default=None)
+
+    def to_json(self, path: str | Path) -> None:
+        """Write the result JSON atomically: the bytes the command line writes."""
+        atomic_write_text(path, json_text(self.content))
+
+
+@dataclass(frozen=True, eq=False)
+class Report:
+    """A validation on held-out poses (`calib validate`).
+
+    Attributes:
+        content: the validation JSON object, as `to_json` writes it.
+        warnings: what the user must see (calib.warning_records), also in content.
+        summary: the before/after table and the adequacy line `calib validate` prints.
+    """
+
+    content: dict[str, Any]
+    warnings: tuple[WarningRecord, ...] = ()
+    summary: str = ""
+
+    def to_json(self, path: str | Path) -> None:
+        """Write the validation JSON atomically: the bytes `calib validate --out` writes."""
+        atomic_write_text(path, json_text(self.content))
