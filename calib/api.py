@@ -40,17 +40,19 @@ from calib.api_types import (
 from calib.errors import InputError
 from calib.guards import check_not_a_plan
 from calib.measurements import metadata_path, read_csv
-from calib.plan_candidates import (
-    DEFAULT_MAX_CONDITION,
-    DEFAULT_STROKE_MARGIN,
-    CandidateLimits,
-    PoseBox,
-)
-from calib.plan_cli import out_paths, plan_metadata, plan_noise
+from calib.plan_candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
+from calib.plan_cli import out_paths, plan_metadata, plan_noise, plan_options
 from calib.plan_csv import write_plan
 from calib.plan_exchange import Criterion, ExchangeOptions
-from calib.plan_parser import DEFAULT_ROTATION, TRANSLATION_OF_STROKE
-from calib.plan_poses import Plan, PlanContext, PlanOptions, plan_poses, planning_context
+from calib.plan_parser import DEFAULT_ROTATION
+from calib.plan_poses import (
+    Plan,
+    PlanContext,
+    PlanOptions,
+    check_plan_size,
+    plan_poses,
+    planning_context,
+)
 from calib.point_measurements import PointMeasurements, is_point_file, read_point_csv
 from calib.point_procedure import (
     identify_point_measurements,
@@ -59,8 +61,10 @@ from calib.point_procedure import (
 from calib.procedure import identify_measurements, resolve_noise
 from calib.result import IdentificationResult
 from calib.textfile import csv_line, read_json
+from calib.threads import pinned
 
 __all__ = [
+    "PlannedPoses",
     "identify",
     "plan",
     "read_design",
@@ -112,6 +116,7 @@ def _noise(noise: NoiseArgument) -> Noise:
     raise InputError(f"noise: expected calib.Noise(...), None or 'estimate', got {noise!r}")
 
 
+@pinned
 def identify(
     nominal: Design,
     data: Data,
@@ -195,6 +200,7 @@ class PlannedPoses:
         return written
 
 
+@pinned
 def plan(
     nominal: Design,
     poses: int | Sequence[int],
@@ -206,6 +212,13 @@ def plan(
     translation: float | None = None,
     rotation: float = DEFAULT_ROTATION,
     seed: int = 0,
+    *,
+    stroke_margin: float = DEFAULT_STROKE_MARGIN,
+    max_condition: float = DEFAULT_MAX_CONDITION,
+    candidates: int = PlanOptions.candidates,
+    validation: int = PlanOptions.validation,
+    random_sets: int = PlanOptions.random_sets,
+    restarts: int = ExchangeOptions.restarts,
 ) -> PlannedPoses:
     """`calib plan --poses K[,K...]`: K calibration poses (per size) and what they buy.
 
@@ -217,29 +230,23 @@ def plan(
         translation: box half-width about home [m] (None: 0.4 of the stroke).
         rotation: box half-width of each rotation-vector component [rad].
         seed: the seed of every random draw.
-    Other options as `calib plan`'s defaults.
+        stroke_margin, max_condition, candidates, validation, random_sets, restarts: as
+            `calib plan`'s options of the same names (calib.plan_cli.plan_options).
     """
     sizes = (poses,) if isinstance(poses, int) else tuple(poses)
     kind, where, what = as_parameter_model(model), as_frame(frame), as_tracker(tracker)
     weights = plan_noise(what.value, *(Noise() if noise is None else noise).sigmas)
-    if translation is None:
-        stroke = nominal.geometry.stroke
-        if stroke is None:
-            raise InputError(f"{nominal.source}: no stroke; give the box with translation=")
-        translation = TRANSLATION_OF_STROKE * (stroke[1] - stroke[0])
-    options = PlanOptions(
-        box=PoseBox(translation, rotation),
-        limits=CandidateLimits(DEFAULT_STROKE_MARGIN, DEFAULT_MAX_CONDITION),
-        noise=weights,
-        model=kind.literal,
-        frame=where.value,
-        tracker=what.value,
-        criterion=criterion,
-        exchange=ExchangeOptions(),
-        seed=seed,
-    )
+    settings = plan_options(
+        nominal.geometry, nominal.source, weights, translation=translation, rotation=rotation,
+        model=kind.literal, frame=where.value, tracker=what.value, criterion=criterion,
+        seed=seed, stroke_margin=stroke_margin, max_condition=max_condition,
+        candidates=candidates, validation=validation, random_sets=random_sets,
+        restarts=restarts,
+    )  # fmt: skip
     targets = None
     if what is Tracker.POINTS:
         targets = nominal.require_targets("a point tracker needs the nominal target positions")
-    context = planning_context(nominal.geometry, options, targets=targets)
+    context = planning_context(nominal.geometry, settings, targets=targets)
+    for k in sizes:
+        check_plan_size(context, k)  # every size before the first exchange
     return PlannedPoses(tuple(plan_poses(context, k) for k in sizes), context, nominal)

@@ -48,6 +48,7 @@ from calib.problem import N_FRAME, base_poses
 from calib.procedure import resolve_noise
 from calib.registration import register_frames
 from calib.result import Status
+from calib.threads import pinned
 from calib.warning_records import WarningCode, WarningRecord, messages, records
 
 # The calibration campaign's own fit figures, which do not describe a later campaign.
@@ -95,6 +96,7 @@ def _carried(result: Result) -> dict[str, Any]:
     return {k: v for k, v in result.content.items() if k not in CAMPAIGN_FIELDS}
 
 
+@pinned
 def register(result: Result, data: Data, noise: Noise | None = None) -> Result:
     """`calib register`: the frames of a later campaign with the result's geometry fixed.
 
@@ -204,6 +206,7 @@ def _report(
     return report
 
 
+@pinned
 def validate(
     result: Result,
     held: Data,

@@ -23,15 +23,20 @@ import numpy as np
 from calib.atomic import check_output_path
 from calib.cli_outputs import check_not_sidecar
 from calib.errors import InputError
-from calib.geometry import Design, as_model
+from calib.geometry import Design, Model, as_model
 from calib.geometry_io import read_design, read_targets
 from calib.measurements import metadata_path
 from calib.methods import ASSUMED_NOISE
 from calib.noise import PoseNoise
-from calib.plan_candidates import CandidateLimits, PoseBox
+from calib.plan_candidates import (
+    DEFAULT_MAX_CONDITION,
+    DEFAULT_STROKE_MARGIN,
+    CandidateLimits,
+    PoseBox,
+)
 from calib.plan_csv import read_pose_set, write_plan
-from calib.plan_exchange import ExchangeOptions
-from calib.plan_parser import TRANSLATION_OF_STROKE, add_plan_parser
+from calib.plan_exchange import Criterion, ExchangeOptions
+from calib.plan_parser import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
 from calib.plan_poses import (
     Plan,
     PlanContext,
@@ -51,7 +56,10 @@ from calib.plan_report import (
 from calib.point_measurements import PointNoise
 from calib.point_procedure import ASSUMED_POINT_NOISE
 
-__all__ = ["add_plan_parser", "main", "out_paths", "plan_metadata", "plan_noise", "run_plan"]
+__all__ = [
+    "add_plan_parser", "main", "out_paths", "plan_metadata", "plan_noise", "plan_options",
+    "run_plan",
+]  # fmt: skip
 
 
 def _noise(args: argparse.Namespace) -> PoseNoise | PointNoise:
@@ -98,24 +106,53 @@ def _targets(args: argparse.Namespace) -> list[list[float]] | None:
 def _options(
     args: argparse.Namespace, design: Design, noise: PoseNoise | PointNoise
 ) -> PlanOptions:
-    translation = args.translation
+    return plan_options(
+        design, args.nominal, noise, translation=args.translation, rotation=args.rotation,
+        stroke_margin=args.stroke_margin, max_condition=args.max_condition,
+        model=as_model(args.model), frame=args.frame, tracker=args.tracker,
+        criterion=args.criterion, candidates=args.candidates, validation=args.validation,
+        random_sets=args.random_sets, restarts=args.restarts, seed=args.seed,
+    )  # fmt: skip
+
+
+def plan_options(
+    design: Design,
+    source: str,
+    noise: PoseNoise | PointNoise,
+    *,
+    translation: float | None = None,
+    rotation: float = DEFAULT_ROTATION,
+    stroke_margin: float = DEFAULT_STROKE_MARGIN,
+    max_condition: float = DEFAULT_MAX_CONDITION,
+    model: Model = 36,
+    frame: str = "base",
+    tracker: str = "pose",
+    criterion: Criterion = "d",
+    candidates: int = PlanOptions.candidates,
+    validation: int = PlanOptions.validation,
+    random_sets: int = PlanOptions.random_sets,
+    restarts: int = ExchangeOptions.restarts,
+    seed: int = 0,
+) -> PlanOptions:
+    """The options of `calib plan` (its defaults; `translation` None: TRANSLATION_OF_STROKE
+    of the stroke of `design`, read from `source`)."""
     if translation is None:
         if design.stroke is None:
-            raise InputError(f"{args.nominal}: no stroke; give the box with --translation")
+            raise InputError(f"{source}: no stroke; give the box with --translation")
         translation = TRANSLATION_OF_STROKE * (design.stroke[1] - design.stroke[0])
     return PlanOptions(
-        box=PoseBox(translation, args.rotation),
-        limits=CandidateLimits(args.stroke_margin, args.max_condition),
+        box=PoseBox(translation, rotation),
+        limits=CandidateLimits(stroke_margin, max_condition),
         noise=noise,
-        model=as_model(args.model),
-        frame=args.frame,
-        tracker=args.tracker,
-        criterion=args.criterion,
-        candidates=args.candidates,
-        validation=args.validation,
-        random_sets=args.random_sets,
-        exchange=ExchangeOptions(restarts=args.restarts),
-        seed=args.seed,
+        model=model,
+        frame=frame,
+        tracker=tracker,
+        criterion=criterion,
+        candidates=candidates,
+        validation=validation,
+        random_sets=random_sets,
+        exchange=ExchangeOptions(restarts=restarts),
+        seed=seed,
     )
 
 
