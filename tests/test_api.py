@@ -186,3 +186,36 @@ def test_the_public_names_resolve_and_import_calib_stays_light() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+def readme_example() -> str:
+    """The Python block of the README's section "calib as a library"."""
+    text = (ROOT / "README.md").read_text()
+    section = text.split("\n## calib as a library\n", 1)[1].split("\n## ", 1)[0]
+    return section.split("```python\n", 1)[1].split("```", 1)[0]
+
+
+@pytest.mark.parametrize("bench", ["pose"], indirect=True)
+def test_the_readme_example_runs_and_writes_the_command_lines_files(
+    bench: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.chdir(bench)
+    exec(compile(readme_example(), "README.md", "exec"), {})
+    printed = capsys.readouterr().out
+    assert "identified 48 parameters (gls) from 30 poses" in printed
+    assert "held-out validation on 10 poses of held.csv" in printed
+    noise = ("--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc", "0")
+    commands = (
+        ("identify", "--nominal", "nominal.json", "--measurements", "cal.csv", "--out",
+         "c_result.json", "--model", "48", "--frame", "tracker", "--method", "gls", *noise),
+        ("validate", "--geometry", "c_result.json", "--measurements", "held.csv",
+         "--nominal", "nominal.json", "--frame", "tracker", "--out", "c_validation.json"),
+        ("register", "--geometry", "c_result.json", "--measurements", "later.csv", "--out",
+         "c_result2.json"),
+        ("plan", "--nominal", "nominal.json", "--poses", "30", "--out", "c_plan.csv"),
+    )  # fmt: skip
+    for argv in commands:
+        code, _, err = cli(*argv)
+        assert code == 0, err
+    for name in ("result.json", "validation.json", "result2.json", "plan.csv", "plan.meta.json"):
+        assert (bench / name).read_bytes() == (bench / f"c_{name}").read_bytes(), name
