@@ -22,6 +22,7 @@ from calib.errors import CalibError, InputError
 from calib.guards import check_not_a_plan, check_quaternion_order
 from calib.holdout import (
     EXACT,
+    Holdout,
     evaluate,
     format_holdout,
     geometry_variances,
@@ -37,6 +38,7 @@ from calib.point_measurements import PointMeasurements
 from calib.point_problem import N_TRACKER
 from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.point_register import (
+    PointRegistration,
     evaluate_points,
     format_point_holdout,
     point_label,
@@ -134,16 +136,29 @@ def register(result: Result, data: Data, noise: Noise | None = None) -> Result:
         "residual_rms": reg.residual_rms,
         "noise": choice.origin,
     }
-    if fit is not None:
-        entry["adequacy"] = fit.to_dict()
-    entry["geometry_allowance"] = share.allowance
-    entry["warnings"] = messages(warnings)
-    content["registration"] = entry
     summary = (
         f"registered the frames of {len(m)} poses with the geometry of "
         f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
         f"{reg.residual_rms * 1e6:.4g} um\n{_describe(fit, choice.origin)}"
     )
+    return _registered(result, content, entry, fit, share.allowance, warnings, summary)
+
+
+def _registered(
+    result: Result,
+    content: dict[str, Any],
+    entry: dict[str, Any],
+    fit: Adequacy | None,
+    allowance: float,
+    warnings: list[WarningRecord],
+    summary: str,
+) -> Result:
+    """`content` with its "registration" entry (the fit, allowance and warnings added)."""
+    if fit is not None:
+        entry["adequacy"] = fit.to_dict()
+    entry["geometry_allowance"] = allowance
+    entry["warnings"] = messages(warnings)
+    content["registration"] = entry
     return Result(content, result.design, tuple(warnings), summary)
 
 
@@ -168,17 +183,12 @@ def _register_points(result: Result, m: PointMeasurements, source: str, noise: N
     warnings = _register_warnings(fit, line, "point", stated)
     entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin}
     del entry["base_in_tracker"]
-    if fit is not None:
-        entry["adequacy"] = fit.to_dict()
-    entry["geometry_allowance"] = reg.share.allowance
-    entry["warnings"] = messages(warnings)
-    content["registration"] = entry
     summary = (
         f"registered the tracker of {len(m)} poses with the geometry and targets of "
         f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um\n"
         f"{_describe(fit, choice.origin)}"
     )
-    return Result(content, result.design, tuple(warnings), summary)
+    return _registered(result, content, entry, fit, reg.share.allowance, warnings, summary)
 
 
 def _fit_text(fit: Adequacy | None, origin: str) -> str:
@@ -190,20 +200,26 @@ def _fit_text(fit: Adequacy | None, origin: str) -> str:
 def _report(
     source: str,
     frame: Frame,
-    parts: tuple[dict[str, Any], dict[str, Any] | None],
+    parts: tuple[Holdout | None, Holdout] | tuple[PointRegistration | None, PointRegistration],
     fit: Adequacy | None,
     warnings: list[WarningRecord],
-    allowance: float,
-) -> dict[str, Any]:
-    after, before = parts
-    report: dict[str, Any] = {"measurements": source, "frame": frame.value, "after": after}
+    table: str,
+    origin: str,
+) -> Report:
+    """The validation JSON object, its warnings and the printed table and adequacy line."""
+    before, after = parts
+    content: dict[str, Any] = {
+        "measurements": source,
+        "frame": frame.value,
+        "after": after.to_dict(),
+    }
     if before is not None:
-        report["before"] = before
+        content["before"] = before.to_dict()
     if fit is not None:
-        report["adequacy"] = fit.to_dict()
-    report["geometry_allowance"] = allowance
-    report["warnings"] = messages(warnings)
-    return report
+        content["adequacy"] = fit.to_dict()
+    content["geometry_allowance"] = (after.share or EXACT).allowance
+    content["warnings"] = messages(warnings)
+    return Report(content, tuple(warnings), table + "\n" + _fit_text(fit, origin))
 
 
 @pinned
@@ -240,11 +256,8 @@ def validate(
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
     fit, warnings = validate_warnings(before, after, where.value, stated)
-    summary = format_holdout(before, after, title) + "\n" + _fit_text(fit, choice.origin)
-    parts = (after.to_dict(), None if before is None else before.to_dict())
-    allowance = (after.share or EXACT).allowance
-    content = _report(source, where, parts, fit, warnings, allowance)
-    return Report(content, tuple(warnings), summary)
+    table = format_holdout(before, after, title)
+    return _report(source, where, (before, after), fit, warnings, table, choice.origin)
 
 
 def _validate_points(
@@ -272,8 +285,5 @@ def _validate_points(
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
     fit, warnings = point_validate_warnings(before, after, frame.value, stated)
-    summary = format_point_holdout(before, after, title) + "\n" + _fit_text(fit, choice.origin)
-    parts = (after.to_dict(), None if before is None else before.to_dict())
-    allowance = (after.share or EXACT).allowance
-    content = _report(source, frame, parts, fit, warnings, allowance)
-    return Report(content, tuple(warnings), summary)
+    table = format_point_holdout(before, after, title)
+    return _report(source, frame, (before, after), fit, warnings, table, choice.origin)

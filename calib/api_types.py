@@ -9,7 +9,6 @@ that remember where they came from, so every message names the file.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
 from pathlib import Path
@@ -22,6 +21,7 @@ from calib import geometry
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.measurements import Measurements
+from calib.noise import sigma_value
 from calib.point_measurements import PointMeasurements
 from calib.result import IdentificationResult
 from calib.warning_records import WarningRecord
@@ -124,13 +124,8 @@ class Noise:
     def __post_init__(self) -> None:
         for name in ("position", "rotation", "encoder"):
             value = getattr(self, name)
-            if value is None:
-                continue
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InputError(f"noise {name}: expected a number, got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"noise {name}: must be a finite number >= 0, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            if value is not None:
+                object.__setattr__(self, name, sigma_value(f"noise {name}", value))
 
     @property
     def sigmas(self) -> tuple[float | None, float | None, float | None]:

@@ -38,6 +38,15 @@ OPTION_NAMES = {
 FIELDS: tuple[str, ...] = ("sigma_position", "sigma_rotation", "sigma_encoder")
 
 
+def sigma_value(what: str, value: object) -> float:
+    """`value` as a standard deviation (a finite number >= 0), else InputError naming `what`."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise InputError(f"{what}: expected a number, got {value!r}")
+    if not (math.isfinite(value) and value >= 0):
+        raise InputError(f"{what}: must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class PoseNoise:
     """Standard deviations of the measurement noise.
@@ -54,12 +63,7 @@ class PoseNoise:
 
     def __post_init__(self) -> None:
         for name in FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InputError(f"noise {name}: expected a number, got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"noise {name}: must be a finite number >= 0, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            object.__setattr__(self, name, sigma_value(f"noise {name}", getattr(self, name)))
 
     @property
     def can_weight(self) -> bool:

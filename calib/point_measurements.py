@@ -14,7 +14,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.measurements import metadata_path, read_metadata
+from calib.noise import sigma_value
 from calib.textfile import data_rows, parse_cell, read_text
 
 Array = NDArray[np.float64]
@@ -54,12 +54,8 @@ class PointNoise:
 
     def __post_init__(self) -> None:
         for name in NOISE_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InputError(f"point noise {name}: expected a number, got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"point noise {name}: must be a finite number >= 0, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            value = sigma_value(f"point noise {name}", getattr(self, name))
+            object.__setattr__(self, name, value)
 
     @property
     def can_weight(self) -> bool:
