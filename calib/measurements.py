@@ -15,7 +15,7 @@ import functools
 import io
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,21 +108,33 @@ def metadata_path(csv_path: str | Path) -> Path:
     return p.with_name(p.stem + ".meta.json")
 
 
-def to_csv_text(m: Measurements) -> str:
-    """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
+def rows_csv_text(header: Sequence[str], rows: Array) -> str:
+    """The CSV text of a header and rows (n, k) (repr precision: a write-read round trip is
+    bit-identical). Pose and point files alike."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(COLUMNS)
-    for row in np.concatenate([m.positions, m.quaternions, m.encoders], axis=1):
+    writer.writerow(header)
+    for row in rows:
         writer.writerow([repr(float(v)) for v in row])
     return buf.getvalue()
 
 
+def write_campaign(path: str | Path, text: str, metadata: Mapping[str, Any]) -> None:
+    """Write a campaign's CSV text and, when there is metadata, its sidecar JSON; both
+    atomically."""
+    atomic_write_text(path, text)
+    if metadata:
+        atomic_write_text(metadata_path(path), json.dumps(metadata, indent=2) + "\n")
+
+
+def to_csv_text(m: Measurements) -> str:
+    """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
+    return rows_csv_text(COLUMNS, np.concatenate([m.positions, m.quaternions, m.encoders], 1))
+
+
 def write_csv(m: Measurements, path: str | Path) -> None:
     """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
-    atomic_write_text(path, to_csv_text(m))
-    if m.metadata:
-        atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
+    write_campaign(path, to_csv_text(m), m.metadata)
 
 
 def read_csv(path: str | Path, metadata: bool = True) -> Measurements:

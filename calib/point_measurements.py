@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,9 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.atomic import atomic_write_text
 from calib.errors import InputError
-from calib.measurements import metadata_path, read_metadata
+from calib.measurements import metadata_path, read_metadata, rows_csv_text, write_campaign
 from calib.noise import sigma_value
 from calib.textfile import data_rows, parse_cell, read_text
 
@@ -147,20 +145,13 @@ def is_point_file(path: str | Path) -> bool:
 
 def to_csv_text(m: PointMeasurements) -> str:
     """The CSV text (repr precision: a write-read round trip is bit-identical)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow((*point_columns(m.n_targets), *ENCODER_COLUMNS))
     rows = np.concatenate([m.points.reshape(len(m), -1), m.encoders], axis=1)
-    for row in rows:
-        writer.writerow([repr(float(v)) for v in row])
-    return buf.getvalue()
+    return rows_csv_text((*point_columns(m.n_targets), *ENCODER_COLUMNS), rows)
 
 
 def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
     """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
-    atomic_write_text(path, to_csv_text(m))
-    if m.metadata:
-        atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
+    write_campaign(path, to_csv_text(m), m.metadata)
 
 
 def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements:
