@@ -153,6 +153,17 @@ class Design:
     targets: Array | None = None
     source: str = "design"
 
+    def __post_init__(self) -> None:
+        if self.targets is None:
+            return
+        targets = np.array(self.targets, dtype=float)
+        if targets.ndim != 2 or targets.shape[1] != 3 or not len(targets):
+            raise InputError(f"{self.source}: targets: expected shape (m, 3), got {targets.shape}")
+        if not np.all(np.isfinite(targets)):
+            raise InputError(f"{self.source}: targets: non-finite value")
+        targets.setflags(write=False)
+        object.__setattr__(self, "targets", targets)
+
     def require_targets(self, why: str) -> Array:
         """The targets, or InputError naming the file and `why` they are needed."""
         if self.targets is None:
