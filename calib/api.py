@@ -77,8 +77,10 @@ __all__ = [
 
 def read_design(path: str | Path) -> Design:
     """A geometry JSON (a nominal design, or a result used as one) with its targets."""
-    content = read_json(path)
-    source = str(path)
+    return _design(read_json(path), str(path))
+
+
+def _design(content: object, source: str) -> Design:
     geometry = geometry_io.design_from_dict(content, source)
     targets = geometry_io.targets_from_dict(content, source)
     return Design(geometry, None if targets is None else np.array(targets), source)
@@ -99,7 +101,7 @@ def read_measurements(path: str | Path, metadata: bool = True) -> Data:
 def read_result(path: str | Path) -> Result:
     """A result JSON written by `calib identify` or `calib register` (or Result.to_json)."""
     content = read_json(path)
-    design = read_design(path)  # checks the content is a geometry object
+    design = _design(content, str(path))  # a geometry object, or InputError naming the field
     return Result(dict(content), design)
 
 

@@ -207,7 +207,8 @@ class Result:
     Attributes:
         content: the result JSON object (DESIGN.md), as `to_json` writes it.
         design: the identified geometry (and targets).
-        warnings: what the user must see (calib.warning_records), also in content.
+        warnings: what the user must see (calib.warning_records), also in content (a
+            result read from a file has only the messages, in content["warnings"]).
         summary: what `calib identify` or `calib register` prints (lines).
         identification: the full estimate (covariances, residuals, trace) when identified
             in this process; None for a result read from a file.
