@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.frames import Frames, platform_in_tracker
 from calib.gauge import allowed_directions
 from calib.geometry import Design, Model, check_model, parameter_names
-from calib.identifiability import check_rank
+from calib.identifiability import gauge_fixed_covariance
 from calib.kinematics import inverse_jacobian, inverse_kinematics, residual_jacobian
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
@@ -126,11 +126,9 @@ def cramer_rao_bound(
     W = whitened_system(design, p, R, noise, model, frames)
     names = parameter_names(model)
     if frames is None:
-        check_rank(W, names, "Fisher information")
-        return inverse_from_whitened(W)
+        return gauge_fixed_covariance(W, names, "Fisher information")[0]
     U = allowed_directions(design if reference is None else reference, model, N_FRAME)
-    check_rank(W @ U, names + FRAME_PARAMETER_NAMES, "Fisher information", U)
-    full = U @ inverse_from_whitened(W @ U) @ U.T
+    full, _ = gauge_fixed_covariance(W, names + FRAME_PARAMETER_NAMES, "Fisher information", U)
     out: Array = full[:model, :model]
     return out
 

@@ -26,7 +26,7 @@ from calib.frames import Frames, check_frame
 from calib.gauge import allowed_directions, design_in_gauge, frames_in_gauge, gauge_transforms
 from calib.geometry import Design, Model, chain_size, check_model, parameter_names
 from calib.gls_large import CHUNK, LARGE, identify_gls_large
-from calib.identifiability import check_rank
+from calib.identifiability import check_rank, gauge_fixed_covariance
 from calib.identify import SolverOptions, check_distinct_poses
 from calib.measurements import Measurements
 from calib.noise import PoseNoise
@@ -34,7 +34,6 @@ from calib.problem import N_FRAME, Linearisation, linearise, update_frames
 from calib.registration import FRAME_PARAMETER_NAMES, register_frames
 from calib.result import IdentificationResult, IterationRecord, Status
 from calib.warning_records import WarningRecord
-from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 
@@ -219,12 +218,11 @@ def finish(
     U = _gauge_basis(reference, model, frames)
     P = model + (0 if frames is None else N_FRAME)
     A = lin.whitened_jacobian[keep].reshape(-1, P)
-    A_u = A if U is None else A @ U
-    s = check_rank(A_u, variable_names(model, frames is not None), "measurements", U)
-    cov_u = inverse_from_whitened(A_u)
-    cov = cov_u if U is None else U @ cov_u @ U.T
-    dof = lin.whitened[keep].size - A_u.shape[1]
-    fit = adequacy_test(lin.whitened[keep], A_u.shape[1]) if dof > 0 else None
+    names = variable_names(model, frames is not None)
+    cov, s = gauge_fixed_covariance(A, names, "measurements", U)
+    unknowns = P if U is None else U.shape[1]
+    dof = lin.whitened[keep].size - unknowns
+    fit = adequacy_test(lin.whitened[keep], unknowns) if dof > 0 else None
     return IdentificationResult(
         design=estimate.design,
         model=model,

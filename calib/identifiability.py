@@ -1,4 +1,5 @@
-"""Rank checks that turn an unidentifiable problem into an error naming the lost directions."""
+"""Rank checks that turn an unidentifiable problem into an error naming the lost directions,
+and the covariance of what the data determine (one function for every instrument)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError
+from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 
@@ -62,6 +64,22 @@ def check_rank(J: Array, names: tuple[str, ...], where: str, basis: Array | None
             "duplicated poses cannot separate these)"
         )
     return s
+
+
+def gauge_fixed_covariance(
+    W: Array, names: tuple[str, ...], where: str, basis: Array | None = None
+) -> tuple[Array, Array]:
+    """The covariance (P, P) of the unknowns from a stacked whitened Jacobian W (N, P), and
+    the singular values of W (W U with a basis).
+
+    Whatever the instrument (pose residuals, reflector points): `(W^T W)^-1`, or with
+    `basis` U (P, p) of the steps the gauge allows `U (U^T W^T W U)^-1 U^T`, the bound of
+    the gauge-fixed unknowns. IdentifiabilityError (check_rank) names lost directions.
+    """
+    A = W if basis is None else W @ basis
+    s = check_rank(A, names, where, basis)
+    cov = inverse_from_whitened(A)
+    return (cov if basis is None else basis @ cov @ basis.T), s
 
 
 # The identification linearises the kinematics about the estimate; the Jacobian changes

@@ -14,12 +14,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.frames import Transform
 from calib.geometry import Design, Model, check_model
-from calib.identifiability import check_rank
+from calib.identifiability import gauge_fixed_covariance
 from calib.kinematics import inverse_kinematics
 from calib.point_identify import gauge_basis, point_names
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import point_linearise
-from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 
@@ -68,8 +67,9 @@ def point_cramer_rao_bound(
     k = B.shape[1] // 3
     tracker = base_in_tracker is not None
     U = gauge_basis(design if reference is None else reference, model, k, tracker)
-    W = B.reshape(-1, B.shape[-1]) @ U
-    check_rank(W, point_names(model, k, tracker), "point Fisher information", U)
-    full = U @ inverse_from_whitened(W) @ U.T
+    W = B.reshape(-1, B.shape[-1])
+    full, _ = gauge_fixed_covariance(
+        W, point_names(model, k, tracker), "point Fisher information", U
+    )
     out: Array = full[:model, :model]
     return out

@@ -35,7 +35,7 @@ from calib.gauge import (
     poses_in_gauge,
 )
 from calib.geometry import Design, Model, check_model, parameter_names
-from calib.identifiability import check_rank
+from calib.identifiability import check_rank, gauge_fixed_covariance
 from calib.identify import SolverOptions
 from calib.point_measurements import PointMeasurements, PointNoise
 from calib.point_problem import (
@@ -48,7 +48,6 @@ from calib.point_problem import (
 )
 from calib.result import IdentificationResult, IterationRecord, Status
 from calib.textfile import csv_line
-from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 _START_ROUNDS = 20
@@ -283,11 +282,10 @@ def identify_points(
         design, c, tb, m, model, noise, poses_in_gauge(lin.positions, lin.rotations, G, H)
     )
     U = gauge_basis(nominal, model, m.n_targets, tracker)
-    A = lin.whitened_jacobian.reshape(-1, U.shape[0]) @ U
-    s = check_rank(A, point_names(model, m.n_targets, tracker), source, U)
-    cov = U @ inverse_from_whitened(A) @ U.T
+    W = lin.whitened_jacobian.reshape(-1, U.shape[0])
+    cov, s = gauge_fixed_covariance(W, point_names(model, m.n_targets, tracker), source, U)
     w = lin.whitened.reshape(-1)
-    fit = adequacy_test(w, A.shape[1]) if w.size > A.shape[1] else None
+    fit = adequacy_test(w, U.shape[1]) if w.size > U.shape[1] else None
     frames = None if tb is None else Frames(tb, Transform.identity())
     return IdentificationResult(
         design=design,

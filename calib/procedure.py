@@ -31,7 +31,7 @@ from calib.guards import (
     far_joint_warnings,
     stroke_warnings,
 )
-from calib.identifiability import check_determined, check_rank, undetermined
+from calib.identifiability import check_determined, gauge_fixed_covariance, undetermined
 from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
 from calib.measurements import Measurements
@@ -44,7 +44,6 @@ from calib.result import IdentificationResult, Status
 from calib.robust import RobustOptions, model_error_trends, standing_out_warning
 from calib.textfile import csv_line
 from calib.warning_records import WarningCode, WarningRecord, records
-from calib.whiten import inverse_from_whitened
 
 # A measured leg length (L0 + s q) further than this fraction from the length the nominal
 # design gives at the measured pose is not a geometric error but a wrong file, unit
@@ -390,11 +389,7 @@ def check_poses_determine(
     if frames is not None:
         p, R = platform_in_base(frames, p, R)
     W = whitened_system(nominal, p, R, noise, model, frames)
-    if frames is None:
-        check_rank(W, names, source)
-        check_determined(inverse_from_whitened(W), names, radius, source)
-        return
-    U = allowed_directions(nominal, model, N_FRAME)
-    check_rank(W @ U, names + FRAME_PARAMETER_NAMES, source, U)
-    cov = (U @ inverse_from_whitened(W @ U) @ U.T)[:model, :model]
-    check_determined(cov, names, radius, source)
+    U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
+    every = names + (FRAME_PARAMETER_NAMES if frames else ())
+    cov = gauge_fixed_covariance(W, every, source, U)[0]
+    check_determined(cov[:model, :model], names, radius, source)
