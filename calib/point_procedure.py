@@ -27,7 +27,7 @@ from calib.noise import PoseNoise, check_plausible
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
-from calib.procedure import scale_by_variance_factor
+from calib.procedure import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.result import IdentificationResult, Status
 from calib.textfile import csv_line
 from calib.variance import estimate_components
@@ -142,25 +142,14 @@ def identify_point_measurements(
         warnings += extra
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
-        tries = [t for t, used in (("--method gls-robust", method == "gls-robust"),
-                                   ("--model 48", model == 48)) if not used]  # fmt: skip
-        tries.append("the real noise figures")
-        warnings.append(
-            WarningRecord(
-                WarningCode.INADEQUATE,
-                f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
-                f"(chi-square {fit.chi2:.4g} on {fit.dof} dof); try {', '.join(tries)}",
-            )
-        )
+        text = adequacy_warning(fit, model, method, frame)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust":
             line = point_standing_out(result, m, model, weights)
             warnings += records(WarningCode.POSE_STANDS_OUT, [line])
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(
-            f"parameter_std scaled by the a-posteriori variance factor "
-            f"{fit.variance_factor:.4g}: the noise was assumed, not given"
-        )
+        notes.append(variance_factor_note(fit.variance_factor))
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
     far = far_joint_warnings(nominal, result.design, result.parameter_std)

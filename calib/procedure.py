@@ -213,7 +213,7 @@ def identify_measurements(
     warnings += result.warnings
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
-        text = adequacy_warning(fit, model, method, frame, noise)
+        text = adequacy_warning(fit, model, method, frame)
         warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
             estimate = Estimate(result.design, result.frames)
@@ -229,11 +229,7 @@ def identify_measurements(
         )
     if fit is not None and noise.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(
-            f"parameter_std scaled by the a-posteriori variance factor "
-            f"{fit.variance_factor:.4g} (std x {np.sqrt(fit.variance_factor):.3g}): the "
-            "noise was assumed, not given"
-        )
+        notes.append(variance_factor_note(fit.variance_factor))
         radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
         weak = undetermined(result.covariance, parameter_names(model), radius)
         if weak is not None:
@@ -333,10 +329,17 @@ def scale_by_variance_factor(result: IdentificationResult, factor: float) -> Ide
     )
 
 
-def adequacy_warning(
-    fit: Adequacy, model: Model, method: str, frame: str, noise: NoiseChoice
-) -> str:
-    """The one-line warning of a failed adequacy test, suggesting only what was not tried."""
+def variance_factor_note(factor: float) -> str:
+    """The note of a result whose std were scaled by the variance factor (assumed noise)."""
+    return (
+        f"parameter_std scaled by the a-posteriori variance factor {factor:.4g} (std x "
+        f"{np.sqrt(factor):.3g}): the noise was assumed, not given"
+    )
+
+
+def adequacy_warning(fit: Adequacy, model: Model, method: str, frame: str) -> str:
+    """The one-line warning of a failed adequacy test (pose or point data; the noise was
+    stated or assumed, not estimated), suggesting only what was not tried."""
     tries = []
     if method != "gls-robust":
         tries.append("--method gls-robust (outlier poses)")
@@ -344,12 +347,11 @@ def adequacy_warning(
         tries.append("--model 48 (leg offsets and scales)")
     if frame != "tracker":
         tries.append("--frame tracker (the tracker measures in its own frame)")
-    if not noise.estimate:
-        tries.append(
-            "the real noise figures (--noise estimate only after the model fits: it "
-            "absorbs model error into the noise)"
-        )
-    advice = "try " + ", ".join(tries) if tries else "an error outside the model remains"
+    tries.append(
+        "the real noise figures (--noise estimate only after the model fits: it "
+        "absorbs model error into the noise)"
+    )
+    advice = "try " + ", ".join(tries)
     # chdtrc underflows to 0 below the smallest double: say so rather than "p = 0".
     p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
     return (
