@@ -9,9 +9,12 @@ the solution only to second order).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.errors import CalibError
 from calib.gauge import allowed_directions
@@ -23,6 +26,7 @@ from calib.noise import PoseNoise
 from calib.problem import N_FRAME, linearise
 from calib.variance import VarianceComponents, estimate_components
 
+Array = NDArray[np.float64]
 # Where the iteration starts: any positive figures of the right order (REML only needs
 # every component positive to be able to move it).
 START = PoseNoise(sigma_position=10e-6, sigma_rotation=50e-6, sigma_encoder=1e-6)
@@ -66,28 +70,55 @@ def estimate_noise(
 ) -> NoiseEstimate:
     """Alternate GLS and REML until the sigmas change by < RELATIVE_TOLERANCE."""
     opts = options or SolverOptions()
-    noise = start
-    sigma2 = np.array([start.sigma_position, start.sigma_rotation, start.sigma_encoder]) ** 2
-    components: VarianceComponents | None = None
-    rounds = 0
-    for rounds in range(1, MAX_ROUNDS + 1):  # noqa: B007
+
+    def fitted(noise: PoseNoise) -> tuple[Array, Array, Array]:
         estimate, _, _ = solve(nominal, measurements, model, noise, opts, frame)
         lin = linearise(estimate.design, measurements, model, noise, estimate.frames)
         J = lin.jacobian
         if estimate.frames is not None:
             J = J @ allowed_directions(nominal, model, N_FRAME)
-        components = estimate_components(lin.residuals, J, lin.cofactors(), sigma2)
-        new = components.variance
-        change = np.abs(new - sigma2) / np.maximum(new, 1e-300)
-        sigma2 = new
-        s = np.sqrt(sigma2)
-        noise = PoseNoise(float(s[0]), float(s[1]), float(s[2]))
+        return lin.residuals, J, lin.cofactors()
+
+    def weighting(sigma: Array) -> PoseNoise:
+        noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
         if not noise.can_weight:
             raise CalibError(
                 f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
                 "weight them (noise-free data? then any weighting solves them exactly)"
             )
-        if np.all(change[components.estimable] <= RELATIVE_TOLERANCE):
-            break
-    assert components is not None
+        return noise
+
+    sigma = np.array([start.sigma_position, start.sigma_rotation, start.sigma_encoder])
+    noise, components, rounds = alternate(fitted, weighting, start, sigma)
     return NoiseEstimate(noise, components, rounds)
+
+
+N = TypeVar("N")
+
+
+def alternate(
+    fitted: Callable[[N], tuple[Array, Array, Array]],
+    weighting: Callable[[Array], N],
+    start: N,
+    sigma: Array,
+) -> tuple[N, VarianceComponents, int]:
+    """GLS and REML in turn, for any instrument, until the sigmas change by less than
+    RELATIVE_TOLERANCE (at most MAX_ROUNDS rounds).
+
+    Args:
+        fitted: the GLS solution's residuals (n, d), Jacobian (n, d, p) over the free
+            directions and cofactors (k, n, d, d) of the k components, weighted by a noise.
+        weighting: the noise of the component sigmas (k,).
+        start: the first noise; sigma (k,): its component sigmas.
+    Returns the noise, the REML components and the rounds taken.
+    """
+    noise, sigma2 = start, sigma**2
+    for rounds in range(1, MAX_ROUNDS + 1):
+        residuals, J, Q = fitted(noise)
+        components = estimate_components(residuals, J, Q, sigma2)
+        change = np.abs(components.variance - sigma2) / np.maximum(components.variance, 1e-300)
+        sigma2 = components.variance
+        noise = weighting(np.sqrt(sigma2))
+        if np.all(change[components.estimable] <= RELATIVE_TOLERANCE) or rounds == MAX_ROUNDS:
+            return noise, components, rounds
+    raise CalibError("noise estimate: MAX_ROUNDS must be at least 1")

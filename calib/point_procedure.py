@@ -24,13 +24,13 @@ from calib.guards import far_joint_warnings, stroke_warnings
 from calib.identifiability import check_determined
 from calib.methods import POINT_METHODS
 from calib.noise import PoseNoise, check_plausible
+from calib.noise_estimate import alternate
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
 from calib.procedure import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.result import IdentificationResult, Status
 from calib.textfile import csv_line
-from calib.variance import estimate_components
 from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
@@ -40,7 +40,6 @@ _FALSE_ALARM = 0.01  # per data set, as calib.robust
 _LARGE_EVERYWHERE = 4.0
 _MAX_OUTLIER_FRACTION = 0.25
 _VCE_START = PointNoise(10e-6, 0.0, 1e-6)
-_VCE_ROUNDS = 10
 _HUBER_ROUNDS = 3
 
 
@@ -283,27 +282,27 @@ def _estimate(
     frame: str,
     source: str,
 ) -> tuple[PointNoise, str]:
-    """REML of the point and encoder sigmas (distance term held at 0), GLS in between."""
-    noise = _VCE_START
-    sigma2 = np.array([noise.sigma_point, noise.sigma_encoder]) ** 2
-    comps = None
-    for _ in range(_VCE_ROUNDS):
+    """REML of the point and encoder sigmas (distance term held at 0), GLS in between
+    (calib.noise_estimate.alternate, as for poses)."""
+
+    def fitted(noise: PointNoise) -> tuple[Array, Array, Array]:
         result = identify_points(nominal, targets, m, model, noise, frame, source=source)
         tb = None if result.frames is None else result.frames.base_in_tracker
-        assert result.targets is not None
+        if result.targets is None:
+            raise CalibError(f"{source}: the point identification returned no targets")
         lin = point_linearise(result.design, result.targets, tb, m, model, noise)
         J = lin.jacobian @ gauge_basis(nominal, model, m.n_targets, tb is not None)
         d = lin.residuals.shape[1]
         Q = np.empty((2, len(m), d, d))
         Q[0] = np.eye(d)[None]
         Q[1] = lin.encoder_lever @ np.swapaxes(lin.encoder_lever, -1, -2)
-        comps = estimate_components(lin.residuals, J, Q, sigma2)
-        change = np.abs(comps.variance - sigma2) / np.maximum(comps.variance, 1e-300)
-        sigma2 = comps.variance
-        noise = PointNoise(float(np.sqrt(sigma2[0])), 0.0, float(np.sqrt(sigma2[1])))
-        if np.all(change[comps.estimable] <= 1e-4):
-            break
-    assert comps is not None
+        return lin.residuals, J, Q
+
+    def weighting(sigma: Array) -> PointNoise:
+        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
+
+    start = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+    noise, comps, _ = alternate(fitted, weighting, _VCE_START, start)
     parts = []
     for k, name in enumerate(("point", "encoder")):
         err = f" +- {comps.std_error[k] * 1e6:.2g}" if comps.estimable[k] else " (not estimable)"
