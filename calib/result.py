@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from calib.atomic import atomic_write_text
 from calib.frames import Frames
-from calib.geometry import Design, as_model
+from calib.geometry import Design, Model
 from calib.geometry_io import design_to_dict
 from calib.noise import PoseNoise
 from calib.warning_records import WarningRecord, messages
@@ -79,7 +79,7 @@ class IdentificationResult:
     """
 
     design: Design
-    model: int
+    model: Model
     method: str
     status: Status
     iterations: int
@@ -102,7 +102,7 @@ class IdentificationResult:
     @property
     def theta(self) -> Array:
         """(model,) identified parameters."""
-        return self.design.to_theta(as_model(self.model))
+        return self.design.to_theta(self.model)
 
     def describe(self) -> str:
         """A one-line summary in report units: iterations, status, residual RMS, condition."""
