@@ -21,7 +21,7 @@ from typing import Literal
 
 import numpy as np
 
-from calib import geometry_io
+from calib import geometry, geometry_io
 from calib.api_later import register, validate
 from calib.api_types import (
     Data,
@@ -32,6 +32,8 @@ from calib.api_types import (
     ParameterModel,
     Result,
     Tracker,
+    as_data,
+    as_design,
     as_frame,
     as_method,
     as_parameter_model,
@@ -39,7 +41,7 @@ from calib.api_types import (
 )
 from calib.errors import InputError
 from calib.guards import check_not_a_plan
-from calib.measurements import metadata_path, read_csv
+from calib.measurements import Measurements, metadata_path, read_csv
 from calib.plan_candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
 from calib.plan_cli import out_paths, plan_metadata, plan_noise, plan_options
 from calib.plan_csv import write_plan
@@ -120,8 +122,8 @@ def _noise(noise: NoiseArgument) -> Noise:
 
 @pinned
 def identify(
-    nominal: Design,
-    data: Data,
+    nominal: Design | geometry.Design,
+    data: Data | Measurements | PointMeasurements,
     model: ParameterModel | int = ParameterModel.JOINTS,
     frame: Frame | str = Frame.BASE,
     method: Method | str = Method.GLS,
@@ -142,7 +144,7 @@ def identify(
     not fit the model.
     """
     kind, where, how = as_parameter_model(model), as_frame(frame), as_method(method)
-    request = _noise(noise)
+    nominal, data, request = as_design(nominal), as_data(data), _noise(noise)
     source, side = data.source, str(metadata_path(data.source))
     if isinstance(data.values, PointMeasurements):
         targets = nominal.require_targets("point measurements need the nominal target positions")
@@ -204,7 +206,7 @@ class PlannedPoses:
 
 @pinned
 def plan(
-    nominal: Design,
+    nominal: Design | geometry.Design,
     poses: int | Sequence[int],
     model: ParameterModel | int = ParameterModel.JOINTS,
     frame: Frame | str = Frame.BASE,
@@ -236,6 +238,7 @@ def plan(
             `calib plan`'s options of the same names (calib.plan_cli.plan_options).
     """
     sizes = (poses,) if isinstance(poses, int) else tuple(poses)
+    nominal = as_design(nominal)
     kind, where, what = as_parameter_model(model), as_frame(frame), as_tracker(tracker)
     weights = plan_noise(what.value, *(Noise() if noise is None else noise).sigmas)
     settings = plan_options(

@@ -16,8 +16,19 @@ from __future__ import annotations
 
 from typing import Any
 
+from calib import geometry
 from calib.adequacy import Adequacy, too_small_warnings
-from calib.api_types import Data, Design, Frame, Noise, Report, Result, as_frame
+from calib.api_types import (
+    Data,
+    Design,
+    Frame,
+    Noise,
+    Report,
+    Result,
+    as_data,
+    as_design,
+    as_frame,
+)
 from calib.errors import CalibError, InputError
 from calib.guards import check_not_a_plan, check_quaternion_order
 from calib.holdout import (
@@ -32,7 +43,7 @@ from calib.holdout import (
     validate_warnings,
 )
 from calib.kinematics import residuals
-from calib.measurements import metadata_path
+from calib.measurements import Measurements, metadata_path
 from calib.methods import ASSUMED_NOISE
 from calib.point_measurements import PointMeasurements
 from calib.point_problem import N_TRACKER
@@ -99,7 +110,9 @@ def _carried(result: Result) -> dict[str, Any]:
 
 
 @pinned
-def register(result: Result, data: Data, noise: Noise | None = None) -> Result:
+def register(
+    result: Result, data: Data | Measurements | PointMeasurements, noise: Noise | None = None
+) -> Result:
     """`calib register`: the frames of a later campaign with the result's geometry fixed.
 
     Args:
@@ -108,7 +121,7 @@ def register(result: Result, data: Data, noise: Noise | None = None) -> Result:
         noise: the noise to weight by (None: the sidecar's, else an assumed tracker).
     Returns the result JSON with the new frames and a "registration" entry.
     """
-    given = _given(noise, "registration")
+    given, data = _given(noise, "registration"), as_data(data)
     if isinstance(data.values, PointMeasurements):
         return _register_points(result, data.values, data.source, given)
     m, source, design = data.values, data.source, result.design.geometry
@@ -225,8 +238,8 @@ def _report(
 @pinned
 def validate(
     result: Result,
-    held: Data,
-    nominal: Design | None = None,
+    held: Data | Measurements | PointMeasurements,
+    nominal: Design | geometry.Design | None = None,
     frame: Frame | str = Frame.BASE,
     noise: Noise | None = None,
 ) -> Report:
@@ -240,7 +253,8 @@ def validate(
             to each geometry.
         noise: the noise to weight by (None: the sidecar's, else an assumed tracker).
     """
-    where = as_frame(frame)
+    where, held = as_frame(frame), as_data(held)
+    nominal = None if nominal is None else as_design(nominal)
     given = _given(noise, "validation")
     if isinstance(held.values, PointMeasurements):
         return _validate_points(result, held.values, held.source, nominal, where, given)

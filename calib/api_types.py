@@ -195,6 +195,26 @@ class Data:
         return len(self.values)
 
 
+def as_design(value: Design | geometry.Design) -> Design:
+    """`value` as a Design (a bare calib.geometry.Design has no targets)."""
+    if isinstance(value, Design):
+        return value
+    if isinstance(value, geometry.Design):
+        return Design(value)
+    raise InputError(f"design: expected calib.Design or calib.geometry.Design, got {value!r}")
+
+
+def as_data(value: Data | Measurements | PointMeasurements) -> Data:
+    """`value` as Data (measurements built in memory are named "measurements")."""
+    if isinstance(value, Data):
+        return value
+    if isinstance(value, Measurements | PointMeasurements):
+        return Data(value)
+    raise InputError(
+        f"measurements: expected calib.Data (read_measurements) or measurements, got {value!r}"
+    )
+
+
 def json_text(content: dict[str, Any]) -> str:
     """The text calib's command lines write for a JSON object (strict: no NaN)."""
     return json.dumps(content, indent=2, allow_nan=False) + "\n"

@@ -219,3 +219,14 @@ def test_the_readme_example_runs_and_writes_the_command_lines_files(
         assert code == 0, err
     for name in ("result.json", "validation.json", "result2.json", "plan.csv", "plan.meta.json"):
         assert (bench / name).read_bytes() == (bench / f"c_{name}").read_bytes(), name
+
+
+@pytest.mark.parametrize("bench", ["pose"], indirect=True)
+def test_designs_and_measurements_built_in_memory_are_taken_as_they_are(bench: Path) -> None:
+    nominal = calib.read_design(bench / "nominal.json")
+    data = calib.read_measurements(bench / "cal.csv")
+    from_files = calib.identify(nominal, data, 48, "tracker")
+    in_memory = calib.identify(nominal.geometry, data.values, 48, "tracker")
+    assert in_memory.content == from_files.content
+    with pytest.raises(calib.InputError, match=r"design: expected calib\.Design"):
+        calib.identify("nominal.json", data)  # type: ignore[arg-type]
