@@ -76,24 +76,19 @@ __all__ = [  # noqa: RUF022 (grouped by the module each name lives in)
     "WarningCode", "WarningRecord",
 ]  # fmt: skip
 
-# Where each public name lives (in the order of __all__).
-_HOME: dict[str, str] = dict(
-    zip(
-        __all__,
-        ["calib.api"] * 8 + ["calib.api_types"] * 9 + ["calib.errors"] * 7
-        + ["calib.warning_records"] * 2,
-        strict=True,
-    )
-)  # fmt: skip
+# Where the public names live, the lightest first (an error type loads calib.errors only).
+_HOMES: tuple[str, ...] = ("calib.errors", "calib.warning_records", "calib.api_types", "calib.api")
 
 
 def __getattr__(name: str) -> Any:
-    home = _HOME.get(name)
-    if home is None:
-        raise AttributeError(f"module 'calib' has no attribute {name!r}")
-    value = getattr(importlib.import_module(home), name)
-    globals()[name] = value  # once: later look-ups skip this function
-    return value
+    if name in __all__:
+        for home in _HOMES:
+            module = importlib.import_module(home)
+            if hasattr(module, name):
+                value = getattr(module, name)
+                globals()[name] = value  # once: later look-ups skip this function
+                return value
+    raise AttributeError(f"module 'calib' has no attribute {name!r}")
 
 
 def __dir__() -> list[str]:
