@@ -132,10 +132,14 @@ def read_design(path: str | Path) -> Design:
 
 def read_targets(path: str | Path) -> list[list[float]] | None:
     """The nominal (or identified) `targets` of a geometry JSON, (m, 3) [m], or None."""
-    data = read_json(path)
+    return targets_from_dict(read_json(path), str(path))
+
+
+def targets_from_dict(data: Any, source: str) -> list[list[float]] | None:
+    """The `targets` of a geometry JSON object, (m, 3) [m], or None; errors name `source`."""
     if not isinstance(data, dict) or "targets" not in data:
         return None
-    return _targets(str(path), data["targets"])
+    return _targets(source, data["targets"])
 
 
 # A laser tracker follows a handful of reflectors; each adds 3 unknowns and 3 columns

@@ -1,4 +1,5 @@
-"""Rank checks that turn an unidentifiable problem into an error naming the lost directions."""
+"""Rank checks that turn an unidentifiable problem into an error naming the lost directions,
+and the covariance of what the data determine (one function for every instrument)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError
+from calib.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 
@@ -64,6 +66,22 @@ def check_rank(J: Array, names: tuple[str, ...], where: str, basis: Array | None
     return s
 
 
+def gauge_fixed_covariance(
+    W: Array, names: tuple[str, ...], where: str, basis: Array | None = None
+) -> tuple[Array, Array]:
+    """The covariance (P, P) of the unknowns from a stacked whitened Jacobian W (N, P), and
+    the singular values of W (W U with a basis).
+
+    Whatever the instrument (pose residuals, reflector points): `(W^T W)^-1`, or with
+    `basis` U (P, p) of the steps the gauge allows `U (U^T W^T W U)^-1 U^T`, the bound of
+    the gauge-fixed unknowns. IdentifiabilityError (check_rank) names lost directions.
+    """
+    A = W if basis is None else W @ basis
+    s = check_rank(A, names, where, basis)
+    cov = inverse_from_whitened(A)
+    return (cov if basis is None else basis @ cov @ basis.T), s
+
+
 # The identification linearises the kinematics about the estimate; the Jacobian changes
 # by O(1) when a joint moves by O(platform radius). A direction whose standard deviation
 # exceeds this fraction of the platform radius is outside the range where the linear
@@ -82,15 +100,27 @@ def check_determined(covariance: Array, names: tuple[str, ...], scale: float, wh
         scale: the machine's size [m] (the platform radius).
         where: what the message names (file or data set).
     """
+    weak = undetermined(covariance, names, scale)
+    if weak is not None:
+        raise IdentifiabilityError(
+            f"{where}: {weak}: use poses with more varied rotations, more poses or a better tracker"
+        )
+
+
+def undetermined(covariance: Array, names: tuple[str, ...], scale: float) -> str | None:
+    """What check_determined refuses (how many directions, the weakest and its std), or None.
+
+    Args as check_determined's.
+    """
     values, vectors = np.linalg.eigh(covariance)
     limit = DETERMINED_FRACTION * scale
     weak = np.flatnonzero(np.sqrt(np.maximum(values, 0.0)) > limit)
-    if weak.size:
-        worst = int(np.argmax(values))
-        raise IdentifiabilityError(
-            f"{where}: {weak.size} parameter direction(s) are not determined at this noise; "
-            f"the weakest, {describe_direction(vectors[:, worst], names)}, only to "
-            f"+-{np.sqrt(values[worst]) * 1e3:.3g} mm (limit {limit * 1e3:.3g} mm, "
-            f"{DETERMINED_FRACTION:.0%} of the platform radius): use poses with more varied "
-            "rotations, more poses or a better tracker"
-        )
+    if not weak.size:
+        return None
+    worst = int(np.argmax(values))
+    return (
+        f"{weak.size} parameter direction(s) are not determined at this noise; "
+        f"the weakest, {describe_direction(vectors[:, worst], names)}, only to "
+        f"+-{np.sqrt(values[worst]) * 1e3:.3g} mm (limit {limit * 1e3:.3g} mm, "
+        f"{DETERMINED_FRACTION:.0%} of the platform radius)"
+    )

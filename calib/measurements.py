@@ -15,7 +15,7 @@ import functools
 import io
 import json
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.atomic import atomic_write_text
-from calib.errors import InputError
+from calib.errors import InputError, SidecarError
 from calib.rotations import quat_to_matrix
 from calib.textfile import (
     csv_line,
@@ -109,21 +109,33 @@ def metadata_path(csv_path: str | Path) -> Path:
     return p.with_name(p.stem + ".meta.json")
 
 
-def to_csv_text(m: Measurements) -> str:
-    """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
+def rows_csv_text(header: Sequence[str], rows: Array) -> str:
+    """The CSV text of a header and rows (n, k) (repr precision: a write-read round trip is
+    bit-identical). Pose and point files alike."""
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(COLUMNS)
-    for row in np.concatenate([m.positions, m.quaternions, m.encoders], axis=1):
+    writer.writerow(header)
+    for row in rows:
         writer.writerow([repr(float(v)) for v in row])
     return buf.getvalue()
 
 
+def write_campaign(path: str | Path, text: str, metadata: Mapping[str, Any]) -> None:
+    """Write a campaign's CSV text and, when there is metadata, its sidecar JSON; both
+    atomically."""
+    atomic_write_text(path, text)
+    if metadata:
+        atomic_write_text(metadata_path(path), json.dumps(metadata, indent=2) + "\n")
+
+
+def to_csv_text(m: Measurements) -> str:
+    """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
+    return rows_csv_text(COLUMNS, np.concatenate([m.positions, m.quaternions, m.encoders], 1))
+
+
 def write_csv(m: Measurements, path: str | Path) -> None:
     """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
-    atomic_write_text(path, to_csv_text(m))
-    if m.metadata:
-        atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
+    write_campaign(path, to_csv_text(m), m.metadata)
 
 
 def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
@@ -137,7 +149,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
             fast[:, :3],
             fast[:, 3:7],
             fast[:, 7:],
-            (_read_metadata(metadata_path(path)) if metadata else {}),
+            (read_metadata(metadata_path(path)) if metadata else {}),
         )
     rows = list(csv.reader(io.StringIO(text)))
     if not rows or not any(c.strip() for c in rows[0]):
@@ -180,7 +192,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
         data[:, :3],
         data[:, 3:7],
         data[:, 7:],
-        (_read_metadata(metadata_path(path)) if metadata else {}),
+        (read_metadata(metadata_path(path)) if metadata else {}),
     )
 
 
@@ -247,10 +259,14 @@ def _fast_cells(cells: list[list[str]]) -> Array | None:
     return data if np.all(np.isfinite(data)) else None
 
 
-def _read_metadata(path: Path) -> dict[str, Any]:
+def read_metadata(path: Path) -> dict[str, Any]:
+    """A sidecar's JSON object ({} when there is none); SidecarError when malformed."""
     if not exists(path):
         return {}
-    meta = read_json(path)
+    try:
+        meta = read_json(path)
+    except InputError as exc:
+        raise SidecarError(str(exc)) from None
     if not isinstance(meta, dict):
-        raise InputError(f"{path}: metadata must be a JSON object")
+        raise SidecarError(f"{path}: metadata must be a JSON object")
     return meta

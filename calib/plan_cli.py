@@ -23,15 +23,20 @@ import numpy as np
 from calib.atomic import check_output_path
 from calib.cli_outputs import check_not_sidecar
 from calib.errors import InputError
-from calib.geometry import Design, as_model
+from calib.geometry import Design, Model, as_model
 from calib.geometry_io import read_design, read_targets
 from calib.measurements import metadata_path
 from calib.methods import ASSUMED_NOISE
 from calib.noise import PoseNoise
-from calib.plan_candidates import CandidateLimits, PoseBox
+from calib.plan_candidates import (
+    DEFAULT_MAX_CONDITION,
+    DEFAULT_STROKE_MARGIN,
+    CandidateLimits,
+    PoseBox,
+)
 from calib.plan_csv import METADATA_KEY, read_pose_set, write_plan
-from calib.plan_exchange import ExchangeOptions
-from calib.plan_parser import TRANSLATION_OF_STROKE, add_plan_parser
+from calib.plan_exchange import Criterion, ExchangeOptions
+from calib.plan_parser import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
 from calib.plan_poses import (
     Plan,
     PlanContext,
@@ -52,28 +57,38 @@ from calib.point_measurements import PointNoise
 from calib.point_procedure import ASSUMED_POINT_NOISE
 from calib.textfile import read_json
 
-__all__ = ["add_plan_parser", "main", "run_plan"]
+__all__ = [
+    "add_plan_parser", "main", "out_paths", "plan_metadata", "plan_noise", "plan_options",
+    "run_plan",
+]  # fmt: skip
 
 
 def _noise(args: argparse.Namespace) -> PoseNoise | PointNoise:
-    """The noise options over the assumed tracker (calib.methods, calib.point_procedure)."""
-    if args.tracker == "points":
-        if args.noise_rot is not None:
+    return plan_noise(args.tracker, args.noise_pos, args.noise_rot, args.noise_enc)
+
+
+def plan_noise(
+    tracker: str, position: float | None, rotation: float | None, encoder: float | None
+) -> PoseNoise | PointNoise:
+    """The sigmas given (None: not given) over the assumed tracker (calib.methods,
+    calib.point_procedure) of a "pose" or "points" tracker."""
+    if tracker == "points":
+        if rotation is not None:
             raise InputError(
                 "--noise-rot: does not apply to a point tracker (a reflector has no "
                 "orientation); give --noise-pos (per coordinate) and --noise-enc"
             )
         b = ASSUMED_POINT_NOISE
         return PointNoise(
-            b.sigma_point if args.noise_pos is None else args.noise_pos,
+            b.sigma_point if position is None else position,
             b.distance_coefficient,
-            b.sigma_encoder if args.noise_enc is None else args.noise_enc,
+            b.sigma_encoder if encoder is None else encoder,
         )
     a = ASSUMED_NOISE
     return PoseNoise(
-        a.sigma_position if args.noise_pos is None else args.noise_pos,
-        a.sigma_rotation if args.noise_rot is None else args.noise_rot,
-        a.sigma_encoder if args.noise_enc is None else args.noise_enc,
+        a.sigma_position if position is None else position,
+        a.sigma_rotation if rotation is None else rotation,
+        a.sigma_encoder if encoder is None else encoder,
     )
 
 
@@ -92,24 +107,53 @@ def _targets(args: argparse.Namespace) -> list[list[float]] | None:
 def _options(
     args: argparse.Namespace, design: Design, noise: PoseNoise | PointNoise
 ) -> PlanOptions:
-    translation = args.translation
+    return plan_options(
+        design, args.nominal, noise, translation=args.translation, rotation=args.rotation,
+        stroke_margin=args.stroke_margin, max_condition=args.max_condition,
+        model=as_model(args.model), frame=args.frame, tracker=args.tracker,
+        criterion=args.criterion, candidates=args.candidates, validation=args.validation,
+        random_sets=args.random_sets, restarts=args.restarts, seed=args.seed,
+    )  # fmt: skip
+
+
+def plan_options(
+    design: Design,
+    source: str,
+    noise: PoseNoise | PointNoise,
+    *,
+    translation: float | None = None,
+    rotation: float = DEFAULT_ROTATION,
+    stroke_margin: float = DEFAULT_STROKE_MARGIN,
+    max_condition: float = DEFAULT_MAX_CONDITION,
+    model: Model = 36,
+    frame: str = "base",
+    tracker: str = "pose",
+    criterion: Criterion = "d",
+    candidates: int = PlanOptions.candidates,
+    validation: int = PlanOptions.validation,
+    random_sets: int = PlanOptions.random_sets,
+    restarts: int = ExchangeOptions.restarts,
+    seed: int = 0,
+) -> PlanOptions:
+    """The options of `calib plan` (its defaults; `translation` None: TRANSLATION_OF_STROKE
+    of the stroke of `design`, read from `source`)."""
     if translation is None:
         if design.stroke is None:
-            raise InputError(f"{args.nominal}: no stroke; give the box with --translation")
+            raise InputError(f"{source}: no stroke; give the box with --translation")
         translation = TRANSLATION_OF_STROKE * (design.stroke[1] - design.stroke[0])
     return PlanOptions(
-        box=PoseBox(translation, args.rotation),
-        limits=CandidateLimits(args.stroke_margin, args.max_condition),
+        box=PoseBox(translation, rotation),
+        limits=CandidateLimits(stroke_margin, max_condition),
         noise=noise,
-        model=as_model(args.model),
-        frame=args.frame,
-        tracker=args.tracker,
-        criterion=args.criterion,
-        candidates=args.candidates,
-        validation=args.validation,
-        random_sets=args.random_sets,
-        exchange=ExchangeOptions(restarts=args.restarts),
-        seed=args.seed,
+        model=model,
+        frame=frame,
+        tracker=tracker,
+        criterion=criterion,
+        candidates=candidates,
+        validation=validation,
+        random_sets=random_sets,
+        exchange=ExchangeOptions(restarts=restarts),
+        seed=seed,
     )
 
 
@@ -143,14 +187,16 @@ def _header(args: argparse.Namespace, context: PlanContext) -> str:
     )
 
 
-def _out_paths(out: str, sizes: Sequence[int]) -> list[Path]:
+def out_paths(out: str, sizes: Sequence[int]) -> list[Path]:
+    """The plan CSV of each size: `out` itself for one size, else `STEM.K<size>.csv`."""
     base = Path(out)
     if len(sizes) == 1:
         return [base]
     return [base.with_name(f"{base.stem}.K{k}{base.suffix}") for k in sizes]
 
 
-def _metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
+def plan_metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
+    """The plan sidecar's content (options, exchange trace, figures) of `plan`."""
     o = context.options
     return {
         "seed": o.seed,
@@ -181,7 +227,7 @@ def _checked_outputs(args: argparse.Namespace) -> list[Path]:
     """The plan files to write (CSV per size), each checked writable and not the nominal."""
     check_output_path(args.out)  # first: an empty name or a folder has no stem to extend
     check_not_sidecar(args.out)
-    paths = _out_paths(args.out, args.poses)
+    paths = out_paths(args.out, args.poses)
     nominal = Path(args.nominal).resolve()
     for path in paths:
         for target in (path, metadata_path(path)):
@@ -239,7 +285,7 @@ def _plan(
     for plan in plans:
         out.write(gain_line(plan.size, plan.figures, plan.random, "planned") + "\n")
     for plan, path in zip(plans, paths, strict=True):
-        written = write_plan(path, design, plan.poses, _metadata(context, plan))
+        written = write_plan(path, design, plan.poses, plan_metadata(context, plan))
         out.write(f"wrote {', '.join(str(w) for w in written)} ({plan.size} poses)\n")
 
 

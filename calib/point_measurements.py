@@ -14,8 +14,6 @@ from __future__ import annotations
 import collections
 import csv
 import io
-import json
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,11 +22,17 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.atomic import atomic_write_text
 from calib.errors import InputError
 from calib.geometry_io import MAX_TARGETS
-from calib.measurements import check_magnitudes, metadata_path
-from calib.textfile import data_rows, exists, parse_cell, read_json, read_table_text, read_text
+from calib.measurements import (
+    check_magnitudes,
+    metadata_path,
+    read_metadata,
+    rows_csv_text,
+    write_campaign,
+)
+from calib.noise import sigma_value
+from calib.textfile import data_rows, parse_cell, read_table_text, read_text
 
 Array = NDArray[np.float64]
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
@@ -56,12 +60,8 @@ class PointNoise:
 
     def __post_init__(self) -> None:
         for name in NOISE_FIELDS:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise InputError(f"point noise {name}: expected a number, got {value!r}")
-            if not (math.isfinite(value) and value >= 0):
-                raise InputError(f"point noise {name}: must be a finite number >= 0, got {value!r}")
-            object.__setattr__(self, name, float(value))
+            value = sigma_value(f"point noise {name}", getattr(self, name))
+            object.__setattr__(self, name, value)
 
     @property
     def can_weight(self) -> bool:
@@ -156,24 +156,18 @@ def is_point_file(path: str | Path) -> bool:
 
 def to_csv_text(m: PointMeasurements) -> str:
     """The CSV text (repr precision: a write-read round trip is bit-identical)."""
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow((*point_columns(m.n_targets), *ENCODER_COLUMNS))
     rows = np.concatenate([m.points.reshape(len(m), -1), m.encoders], axis=1)
-    for row in rows:
-        writer.writerow([repr(float(v)) for v in row])
-    return buf.getvalue()
+    return rows_csv_text((*point_columns(m.n_targets), *ENCODER_COLUMNS), rows)
 
 
 def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
     """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
-    atomic_write_text(path, to_csv_text(m))
-    if m.metadata:
-        atomic_write_text(metadata_path(path), json.dumps(m.metadata, indent=2) + "\n")
+    write_campaign(path, to_csv_text(m), m.metadata)
 
 
-def read_point_csv(path: str | Path) -> PointMeasurements:
-    """Read a point CSV (and its sidecar metadata), validating every cell."""
+def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements:
+    """Read a point CSV (and its sidecar metadata if present and `metadata`), validating
+    every cell."""
     path = Path(path)
     rows = list(csv.reader(io.StringIO(read_table_text(path))))
     if not rows or not any(c.strip() for c in rows[0]):
@@ -209,11 +203,5 @@ def read_point_csv(path: str | Path) -> PointMeasurements:
         raise InputError(f"{path}: no measurement rows after the header")
     data = np.array(values)
     check_magnitudes(path, data, columns)
-    meta: dict[str, Any] = {}
-    side = metadata_path(path)
-    if exists(side):
-        loaded = read_json(side)
-        if not isinstance(loaded, dict):
-            raise InputError(f"{side}: metadata must be a JSON object")
-        meta = loaded
+    meta = read_metadata(metadata_path(path)) if metadata else {}
     return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta)

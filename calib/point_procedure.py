@@ -24,13 +24,14 @@ from calib.guards import far_joint_warnings, stroke_warnings
 from calib.identifiability import check_determined
 from calib.methods import POINT_METHODS
 from calib.noise import PoseNoise, check_plausible
+from calib.noise_estimate import alternate
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
-from calib.procedure import scale_by_variance_factor
+from calib.procedure import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.result import IdentificationResult, Status
 from calib.textfile import csv_line
-from calib.variance import estimate_components
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sensors); encoders exact.
@@ -39,7 +40,6 @@ _FALSE_ALARM = 0.01  # per data set, as calib.robust
 _LARGE_EVERYWHERE = 4.0
 _MAX_OUTLIER_FRACTION = 0.25
 _VCE_START = PointNoise(10e-6, 0.0, 1e-6)
-_VCE_ROUNDS = 10
 _HUBER_ROUNDS = 3
 
 
@@ -132,7 +132,7 @@ def identify_point_measurements(
         weights, text = _estimate(nominal, targets, m, model, frame, source)
         notes = [text]
     result = _converged(identify_points(nominal, targets, m, model, weights, frame, source=source))
-    warnings: list[str] = list(stroke_warnings(nominal, m.encoders))
+    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders)))
     outliers: tuple[int, ...] = ()
     if method == "gls-robust":
         result, outliers, extra = _robust(
@@ -141,28 +141,20 @@ def identify_point_measurements(
         warnings += extra
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
-        tries = [t for t, used in (("--method gls-robust", method == "gls-robust"),
-                                   ("--model 48", model == 48)) if not used]  # fmt: skip
-        tries.append("the real noise figures")
-        warnings.append(
-            f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
-            f"(chi-square {fit.chi2:.4g} on {fit.dof} dof); try {', '.join(tries)}"
-        )
+        text = adequacy_warning(fit, model, method, frame)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust":
             line = point_standing_out(result, m, model, weights)
-            if line is not None:
-                warnings.append(line)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(
-            f"parameter_std scaled by the a-posteriori variance factor "
-            f"{fit.variance_factor:.4g}: the noise was assumed, not given"
-        )
+        notes.append(variance_factor_note(fit.variance_factor))
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
-    warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
+    far = far_joint_warnings(nominal, result.design, result.parameter_std)
+    warnings += records(WarningCode.FAR_JOINTS, far)
     stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_POINT_NOISE)
-    warnings += too_small_warnings(fit, stated)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(
         result,
         method=method,
@@ -191,7 +183,7 @@ def _robust(
     frame: str,
     source: str,
     plain: IdentificationResult,
-) -> tuple[IdentificationResult, tuple[int, ...], list[str]]:
+) -> tuple[IdentificationResult, tuple[int, ...], list[WarningRecord]]:
     """Reject poses standing out from the others; decline when the residuals are large
     everywhere or too many stand out (a model or noise error, not outliers)."""
     n, dof = len(m), 3 * m.n_targets
@@ -212,9 +204,12 @@ def _robust(
             plain,
             (),
             [
-                "model error suspected, no pose rejected: the residuals are "
-                f"{math.sqrt(scale):.3g}x the noise model on the median pose (try "
-                "--noise estimate, --model 48)"
+                WarningRecord(
+                    WarningCode.MODEL_ERROR,
+                    "model error suspected, no pose rejected: the residuals are "
+                    f"{math.sqrt(scale):.3g}x the noise model on the median pose (try "
+                    "--noise estimate, --model 48)",
+                )
             ],
         )
     flagged = np.flatnonzero(d2 > scale * float(chdtri(dof, _FALSE_ALARM / n)))
@@ -222,7 +217,13 @@ def _robust(
         return (
             plain,
             (),
-            [f"model error suspected, no pose rejected: {flagged.size} of {n} poses stand out"],
+            [
+                WarningRecord(
+                    WarningCode.MODEL_ERROR,
+                    f"model error suspected, no pose rejected: {flagged.size} of {n} poses "
+                    "stand out",
+                )
+            ],
         )
     if not flagged.size:
         return plain, (), []
@@ -281,27 +282,27 @@ def _estimate(
     frame: str,
     source: str,
 ) -> tuple[PointNoise, str]:
-    """REML of the point and encoder sigmas (distance term held at 0), GLS in between."""
-    noise = _VCE_START
-    sigma2 = np.array([noise.sigma_point, noise.sigma_encoder]) ** 2
-    comps = None
-    for _ in range(_VCE_ROUNDS):
+    """REML of the point and encoder sigmas (distance term held at 0), GLS in between
+    (calib.noise_estimate.alternate, as for poses)."""
+
+    def fitted(noise: PointNoise) -> tuple[Array, Array, Array]:
         result = identify_points(nominal, targets, m, model, noise, frame, source=source)
         tb = None if result.frames is None else result.frames.base_in_tracker
-        assert result.targets is not None
+        if result.targets is None:
+            raise CalibError(f"{source}: the point identification returned no targets")
         lin = point_linearise(result.design, result.targets, tb, m, model, noise)
         J = lin.jacobian @ gauge_basis(nominal, model, m.n_targets, tb is not None)
         d = lin.residuals.shape[1]
         Q = np.empty((2, len(m), d, d))
         Q[0] = np.eye(d)[None]
         Q[1] = lin.encoder_lever @ np.swapaxes(lin.encoder_lever, -1, -2)
-        comps = estimate_components(lin.residuals, J, Q, sigma2)
-        change = np.abs(comps.variance - sigma2) / np.maximum(comps.variance, 1e-300)
-        sigma2 = comps.variance
-        noise = PointNoise(float(np.sqrt(sigma2[0])), 0.0, float(np.sqrt(sigma2[1])))
-        if np.all(change[comps.estimable] <= 1e-4):
-            break
-    assert comps is not None
+        return lin.residuals, J, Q
+
+    def weighting(sigma: Array) -> PointNoise:
+        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
+
+    start = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+    noise, comps, _ = alternate(fitted, weighting, _VCE_START, start)
     parts = []
     for k, name in enumerate(("point", "encoder")):
         err = f" +- {comps.std_error[k] * 1e6:.2g}" if comps.estimable[k] else " (not estimable)"

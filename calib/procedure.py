@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from calib.adequacy import Adequacy, adequacy_test, too_small_warnings
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
+from calib.errors import CalibError, ConvergenceError, InputError
 from calib.fisher import whitened_system
 from calib.frames import Frames, check_frame, platform_in_base
 from calib.gauge import allowed_directions
@@ -31,7 +31,7 @@ from calib.guards import (
     far_joint_warnings,
     stroke_warnings,
 )
-from calib.identifiability import check_determined, check_rank
+from calib.identifiability import check_determined, gauge_fixed_covariance, undetermined
 from calib.identify import check_distinct_poses
 from calib.kinematics import leg_lengths
 from calib.measurements import Measurements
@@ -43,7 +43,7 @@ from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.result import IdentificationResult, Status
 from calib.robust import RobustOptions, model_error_trends, standing_out_warning
 from calib.textfile import csv_line
-from calib.whiten import inverse_from_whitened
+from calib.warning_records import WarningCode, WarningRecord, records
 
 # A measured leg length (L0 + s q) further than this fraction from the length the nominal
 # design gives at the measured pose is not a geometric error but a wrong file, unit
@@ -220,17 +220,19 @@ def identify_measurements(
         result = dataclasses.replace(
             result, adequacy=_adequacy_at(result, measurements, model, weights)
         )
-    warnings = list(stroke_warnings(nominal, measurements.encoders))
-    warnings += duplicate_warnings(measurements)
-    warnings += list(result.warnings)
+    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders)))
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
     fit = result.adequacy
     if fit is not None and not fit.passed and not noise.estimate:
-        warnings.append(adequacy_warning(fit, model, method, frame, noise))
+        text = adequacy_warning(fit, model, method, frame)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
             estimate = Estimate(result.design, result.frames)
-            warnings.append(standing_out_warning(estimate, measurements, weights, model) or "")
+            line = standing_out_warning(estimate, measurements, weights, model)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
     if fit is None:
-        warnings.append(exact_fit_warning(len(measurements), model))
+        warnings += records(WarningCode.EXACT_FIT, [exact_fit_warning(len(measurements), model)])
     if fit is not None and noise.estimate:
         notes.append(
             "the adequacy test is no test here: the noise was estimated from these "
@@ -239,39 +241,34 @@ def identify_measurements(
         )
     if fit is not None and noise.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(
-            f"parameter_std scaled by the a-posteriori variance factor "
-            f"{fit.variance_factor:.4g} (std x {np.sqrt(fit.variance_factor):.3g}): the "
-            "noise was assumed, not given"
-        )
+        notes.append(variance_factor_note(fit.variance_factor))
         radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-        try:
-            check_determined(result.covariance, parameter_names(model), radius, source)
-        except IdentifiabilityError as exc:
+        weak = undetermined(result.covariance, parameter_names(model), radius)
+        if weak is not None:
             # At the residuals' own scale the parameters are not determined: whether from
             # noise or from a blunder, the user must not read the numbers as a calibration.
-            warnings.append(
-                "with the std rescaled to the residuals, the result is not determined: "
-                + str(exc).split(": ", 1)[-1].split(": use poses")[0]
-                + " (an outlier or a model error? see the other warnings, try --method "
-                "gls-robust, or give the real noise)"
-            )
-    if not any("model error suspected" in w for w in warnings):
+            text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+            text += " (an outlier or a model error? see the other warnings, try --method "
+            text += "gls-robust, or give the real noise)"
+            warnings.append(WarningRecord(WarningCode.UNDETERMINED, text))
+    if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         trends = model_error_trends(
             Estimate(result.design, result.frames),
             _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
             RobustOptions().trend_alpha,
         )  # fmt: skip
         if trends:
-            warnings.append("model error suspected: " + "; ".join(trends))
-    warnings += far_joint_warnings(nominal, result.design, result.parameter_std)
-    warnings += too_small_warnings(
-        fit, not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+            text = "model error suspected: " + "; ".join(trends)
+            warnings.append(WarningRecord(WarningCode.MODEL_ERROR, text))
+    warnings += records(
+        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
     )
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
-        warnings=tuple(w for w in warnings if w),
+        warnings=tuple(warnings),
     )
 
 
@@ -303,7 +300,7 @@ def _identified(
             f"{result.condition_number:.3g})"
         )
     except ConvergenceError as exc:
-        why = str(exc).removeprefix(f"{source}: ").removesuffix("; no result written")
+        why = str(exc)
     hint = (
         standing_out_warning(Estimate(nominal, frames), m, noise, model, fitted=False)
         if len(m) <= TREND_SAMPLE
@@ -344,10 +341,17 @@ def scale_by_variance_factor(result: IdentificationResult, factor: float) -> Ide
     )
 
 
-def adequacy_warning(
-    fit: Adequacy, model: Model, method: str, frame: str, noise: NoiseChoice
-) -> str:
-    """The one-line warning of a failed adequacy test, suggesting only what was not tried."""
+def variance_factor_note(factor: float) -> str:
+    """The note of a result whose std were scaled by the variance factor (assumed noise)."""
+    return (
+        f"parameter_std scaled by the a-posteriori variance factor {factor:.4g} (std x "
+        f"{np.sqrt(factor):.3g}): the noise was assumed, not given"
+    )
+
+
+def adequacy_warning(fit: Adequacy, model: Model, method: str, frame: str) -> str:
+    """The one-line warning of a failed adequacy test (pose or point data; the noise was
+    stated or assumed, not estimated), suggesting only what was not tried."""
     tries = []
     if method != "gls-robust":
         tries.append("--method gls-robust (outlier poses)")
@@ -355,12 +359,11 @@ def adequacy_warning(
         tries.append("--model 48 (leg offsets and scales)")
     if frame != "tracker":
         tries.append("--frame tracker (the tracker measures in its own frame)")
-    if not noise.estimate:
-        tries.append(
-            "the real noise figures (--noise estimate only after the model fits: it "
-            "absorbs model error into the noise)"
-        )
-    advice = "try " + ", ".join(tries) if tries else "an error outside the model remains"
+    tries.append(
+        "the real noise figures (--noise estimate only after the model fits: it "
+        "absorbs model error into the noise)"
+    )
+    advice = "try " + ", ".join(tries)
     # chdtrc underflows to 0 below the smallest double: say so rather than "p = 0".
     p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
     return (
@@ -400,11 +403,7 @@ def check_poses_determine(
     if frames is not None:
         p, R = platform_in_base(frames, p, R)
     W = whitened_system(nominal, p, R, noise, model, frames)
-    if frames is None:
-        check_rank(W, names, source)
-        check_determined(inverse_from_whitened(W), names, radius, source)
-        return
-    U = allowed_directions(nominal, model, N_FRAME)
-    check_rank(W @ U, names + FRAME_PARAMETER_NAMES, source, U)
-    cov = (U @ inverse_from_whitened(W @ U) @ U.T)[:model, :model]
-    check_determined(cov, names, radius, source)
+    U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
+    every = names + (FRAME_PARAMETER_NAMES if frames else ())
+    cov = gauge_fixed_covariance(W, every, source, U)[0]
+    check_determined(cov[:model, :model], names, radius, source)
