@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from typing import TextIO
 
 from bench.common.threads import pin_threads
-from calib.cli import Handler, StreamParser, run_cli
+from calib.arguments import Handler, StreamParser, run_cli
 
 AddArguments = Callable[[argparse.ArgumentParser], None]
 

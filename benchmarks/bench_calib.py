@@ -25,11 +25,11 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.fk import forward_kinematics, home_pose
-from calib.geometry import Design, default_design
-from calib.gls import identify_gls, whitened_problem
-from calib.identify import identify_paper
-from calib.kinematics import (
+from calib.estimation.gls import identify_gls, whitened_problem
+from calib.estimation.paper import identify_paper
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.fk import forward_kinematics, home_pose
+from calib.mechanism.ik import (
     inverse_jacobian,
     inverse_kinematics,
     leg_lengths,
@@ -37,8 +37,8 @@ from calib.kinematics import (
     residual_jacobian_blocks,
     residuals,
 )
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import rotvec_to_matrix
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
 from calib.threads import pin_blas_threads, user_set_threads
 from tests.test_identify_equivalence import previous_paper
 

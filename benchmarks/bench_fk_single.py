@@ -3,9 +3,10 @@
     python benchmarks/bench_fk_single.py [--ticks 2000] [--repeat 7]
 
 A smooth 1 kHz-like trajectory; each tick solves one pose from the encoder readings.
-Ours: calib.fk_single.SinglePoseFK (warm start, extrapolated, numba-compiled kernel
-calib.fk_kernel). Baselines: the same warm-started algorithm written with numpy 6x6
-operations (the previous calib.fk_single), and the batched calib.fk.forward_kinematics
+Ours: calib.mechanism.fk_single.SinglePoseFK (warm start, extrapolated, numba-compiled kernel
+calib.mechanism.fk_kernel). Baselines: the same warm-started algorithm written with numpy 6x6
+operations (the previous calib.mechanism.fk_single), and the batched
+calib.mechanism.fk.forward_kinematics
 called with one pose per tick (home start each call). Times are medians of `repeat`
 passes over the trajectory (the machine is shared). Target (issue 11): <= 50 us per call.
 
@@ -31,11 +32,11 @@ from numpy.typing import NDArray
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from calib.fk import SINGULAR_CONDITION, forward_kinematics, home_pose  # noqa: E402
-from calib.fk_single import SinglePoseFK  # noqa: E402
-from calib.geometry import Design, default_design  # noqa: E402
-from calib.kinematics import inverse_kinematics  # noqa: E402
-from calib.rotations import rotvec_to_matrix  # noqa: E402
+from calib.mechanism.design import Design, default_design  # noqa: E402
+from calib.mechanism.fk import SINGULAR_CONDITION, forward_kinematics, home_pose  # noqa: E402
+from calib.mechanism.fk_single import SinglePoseFK  # noqa: E402
+from calib.mechanism.ik import inverse_kinematics  # noqa: E402
+from calib.mechanism.rotations import rotvec_to_matrix  # noqa: E402
 from calib.threads import pin_blas_threads  # noqa: E402
 
 Array = NDArray[np.float64]
@@ -125,7 +126,8 @@ def fresh_process(code: str, env: dict[str, str]) -> float:
 
 TIMED = "import time; t0 = time.perf_counter(); {}; print(time.perf_counter() - t0)"
 FIRST_TICK = (
-    "from calib.fk_single import SinglePoseFK; from calib.geometry import default_design;"
+    "from calib.mechanism.fk_single import SinglePoseFK;"
+    " from calib.mechanism.design import default_design;"
     " SinglePoseFK(default_design())"
 )
 

@@ -5,8 +5,8 @@ dense path in the same run.
 
 Each (size, path) runs in its own process (peak RSS is per process): it simulates the
 poses (base frame, model 36, 10 um / 50 urad / 1 um noise), then times identify_gls.
-The dense path (calib.gls, QR of the stacked whitened Jacobian) is the baseline; the
-chunked one (calib.gls_large) is what identify_gls uses from 2000 poses on. Targets
+The dense path (calib.estimation.gls, QR of the stacked whitened Jacobian) is the baseline; the
+chunked one (calib.estimation.gls_large) is what identify_gls uses from 2000 poses on. Targets
 (issue 11): 1e5 poses in <= 3 s and <= 0.5 GB peak; 1e6 must run.
 """
 
@@ -26,12 +26,12 @@ sys.path.insert(0, sys.argv[3])
 import numpy as np
 from calib.threads import pin_blas_threads
 pin_blas_threads()
-from calib.fk import home_pose
-from calib.geometry import default_design
-from calib.gls import identify_gls
-from calib.kinematics import inverse_kinematics
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import rotvec_to_matrix
+from calib.mechanism.fk import home_pose
+from calib.mechanism.design import default_design
+from calib.estimation.gls import identify_gls
+from calib.mechanism.ik import inverse_kinematics
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.mechanism.rotations import rotvec_to_matrix
 n, path = int(sys.argv[1]), sys.argv[2]
 rng = np.random.default_rng(0)
 nominal = default_design()

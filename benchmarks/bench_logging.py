@@ -37,8 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.recording import Recorder
 from bench.recording.rows import log_point_readings_by_row, log_poses_by_row
-from calib.geometry import default_design
-from calib.rotations import rpy_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import rpy_to_matrix
 from calib.threads import pin_blas_threads
 
 TARGET_US = 50.0

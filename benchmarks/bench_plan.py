@@ -37,10 +37,10 @@ from numpy.typing import NDArray  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.geometry import default_design  # noqa: E402
-from calib.plan_candidates import PoseBox  # noqa: E402
-from calib.plan_exchange import ExchangeState, exchange_design, greedy_design, ridge  # noqa: E402
-from calib.plan_poses import (  # noqa: E402
+from calib.mechanism.design import default_design  # noqa: E402
+from calib.planning.candidates import PoseBox  # noqa: E402
+from calib.planning.exchange import ExchangeState, exchange_design, greedy_design, ridge  # noqa: E402
+from calib.planning.poses import (  # noqa: E402
     PlanOptions,
     compare_random,
     planning_context,

@@ -2,10 +2,10 @@
 
     python benchmarks/bench_points.py [--poses 100] [--targets 1] [--repeat 10] [--seed 0]
 
-Ours: calib.point_identify (Gauss-Newton with step control in the gauge subspace). The
+Ours: calib.estimation.point_identify (Gauss-Newton with step control in the gauge subspace). The
 baseline: scipy.optimize.least_squares (Levenberg-Marquardt) on the same whitened
 residuals and the same analytic Jacobian in the same gauge-fixed coordinates, from the
-same start (calib.point_identify.start_estimate). Target (issue 9): <= 20 ms for 100
+same start (calib.estimation.point_identify.start_estimate). Target (issue 9): <= 20 ms for 100
 poses, one target, model 36, on one core, and faster than the baseline. BLAS is pinned
 to one thread as in calib's entry points (calib.threads; the environment overrides).
 """
@@ -24,14 +24,14 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.fk import home_pose
-from calib.frames import Transform
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
-from calib.point_identify import gauge_basis, identify_points, start_estimate
-from calib.point_measurements import PointMeasurements, PointNoise
-from calib.point_problem import point_linearise, update_point_estimate
-from calib.rotations import rotvec_to_matrix
+from calib.estimation.point_identify import gauge_basis, identify_points, start_estimate
+from calib.estimation.point_problem import point_linearise, update_point_estimate
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.frames import Transform
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.points import PointMeasurements, PointNoise
 from calib.threads import pin_blas_threads
 
 Array = NDArray[np.float64]

@@ -51,7 +51,7 @@ from bench.sim.real import HiddenErrors, HiddenFrames, RealPlatform
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.session import Session, SettleCriterion, Start
 from bench.sim.workspace import Workspace
-from calib.geometry import default_design
+from calib.mechanism.design import default_design
 
 Array = np.ndarray
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,7 +67,7 @@ from bench.sim.real import HiddenErrors, RealPlatform
 from bench.run.config import CALIBRATION_WORKSPACE, DEFAULT_JOINT_SIGMA
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.session import Session
-from calib.geometry import default_design
+from calib.mechanism.design import default_design
 n, mode, threads, seed, nstep = (int(a) if a.isdigit() else a for a in sys.argv[2:7])
 nominal = default_design()
 real = RealPlatform.from_seed(nominal, seed, HiddenErrors(DEFAULT_JOINT_SIGMA))

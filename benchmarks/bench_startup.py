@@ -21,13 +21,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from calib.fk import home_pose  # noqa: E402
-from calib.geometry import default_design  # noqa: E402
-from calib.geometry_io import write_design  # noqa: E402
-from calib.kinematics import inverse_kinematics  # noqa: E402
-from calib.measurements import write_csv  # noqa: E402
-from calib.noise import PoseNoise, sample_measurements  # noqa: E402
-from calib.rotations import rotvec_to_matrix  # noqa: E402
+from calib.files.design_json import write_design  # noqa: E402
+from calib.mechanism.design import default_design  # noqa: E402
+from calib.mechanism.fk import home_pose  # noqa: E402
+from calib.mechanism.ik import inverse_kinematics  # noqa: E402
+from calib.mechanism.rotations import rotvec_to_matrix  # noqa: E402
+from calib.observations.noise import PoseNoise, sample_measurements  # noqa: E402
+from calib.observations.poses import write_csv  # noqa: E402
 
 
 def best_wall(cmd: list[str], repeat: int) -> float:

@@ -18,15 +18,13 @@ The library API (each function is the command of the same name, same inputs, sam
     plan = calib.plan(nominal, poses=30)
     plan.to_csv("plan.csv")
 
-The names load on first use, so `import calib.fk` (or any module) costs no more than it did.
+The names load on first use, so `import calib.mechanism.fk` (or any module) costs no more than it
+did.
 """
 
 from __future__ import annotations
 
 import importlib
-import sys
-import types
-from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -93,26 +91,3 @@ def __getattr__(name: str) -> Any:
 
 def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))
-
-
-class _Package(types.ModuleType):
-    """calib's module type: `calib.identify` is the API function, not the module.
-
-    A module calib/identify.py (the paper's estimator) exists too; importing it makes the
-    import system bind it as the package's attribute `identify`, which would hide the
-    function. The property keeps the function (the module stays reachable as
-    sys.modules["calib.identify"] and by `from calib.identify import ...`).
-    """
-
-    @property
-    def identify(self) -> Callable[..., Any]:
-        from calib.api import identify
-
-        return identify
-
-    @identify.setter
-    def identify(self, value: object) -> None:
-        """The import system's binding of the module calib.identify: not the API's name."""
-
-
-sys.modules[__name__].__class__ = _Package

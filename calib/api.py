@@ -6,7 +6,7 @@
     result = calib.identify(nominal, data, model=48, frame="tracker")
     result.to_json("result.json")                   # what `calib identify --out` writes
 
-Each function is what the command of the same name does (calib.cli is a thin layer over
+Each function is what the command of the same name does (calib.cli.main is a thin layer over
 them: the same inputs give the same files, byte for byte). Bad input raises a
 calib.CalibError subclass whose message names the file, field or row; warnings are typed
 records on what is returned (`result.warnings`), never only text on a stream.
@@ -21,7 +21,6 @@ from typing import Literal
 
 import numpy as np
 
-from calib import geometry, geometry_io
 from calib.api_later import register, validate
 from calib.api_types import (
     Data,
@@ -39,15 +38,25 @@ from calib.api_types import (
     as_parameter_model,
     as_tracker,
 )
+from calib.cli.plan import out_paths, plan_metadata, plan_noise, plan_options
+from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
-from calib.guards import check_not_a_plan
-from calib.measurements import Measurements, metadata_path, read_csv
-from calib.plan_candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
-from calib.plan_cli import out_paths, plan_metadata, plan_noise, plan_options
-from calib.plan_csv import write_plan
-from calib.plan_exchange import Criterion, ExchangeOptions
-from calib.plan_parser import DEFAULT_ROTATION
-from calib.plan_poses import (
+from calib.estimation.point_procedure import (
+    identify_point_measurements,
+    resolve_point_noise,
+)
+from calib.estimation.procedure import identify_measurements, resolve_noise
+from calib.estimation.result import IdentificationResult
+from calib.files import design_json as geometry_io
+from calib.files.plan_csv import write_plan
+from calib.files.textfile import csv_line, read_json
+from calib.mechanism import design as geometry
+from calib.observations.plausibility import check_not_a_plan
+from calib.observations.points import PointMeasurements, is_point_file, read_point_csv
+from calib.observations.poses import Measurements, metadata_path, read_csv
+from calib.planning.candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
+from calib.planning.exchange import Criterion, ExchangeOptions
+from calib.planning.poses import (
     Plan,
     PlanContext,
     PlanOptions,
@@ -55,14 +64,6 @@ from calib.plan_poses import (
     plan_poses,
     planning_context,
 )
-from calib.point_measurements import PointMeasurements, is_point_file, read_point_csv
-from calib.point_procedure import (
-    identify_point_measurements,
-    resolve_point_noise,
-)
-from calib.procedure import identify_measurements, resolve_noise
-from calib.result import IdentificationResult
-from calib.textfile import csv_line, read_json
 from calib.threads import pinned
 
 __all__ = [
@@ -185,7 +186,7 @@ class PlannedPoses:
 
     Attributes:
         plans: per size, the poses (base frame), the exchange and what they buy
-            (calib.plan_poses.Plan).
+            (calib.planning.poses.Plan).
         context: the candidates, box and options planned with.
         nominal: the design planned for.
     """
@@ -235,7 +236,7 @@ def plan(
         rotation: box half-width of each rotation-vector component [rad].
         seed: the seed of every random draw.
         stroke_margin, max_condition, candidates, validation, random_sets, restarts: as
-            `calib plan`'s options of the same names (calib.plan_cli.plan_options).
+            `calib plan`'s options of the same names (calib.cli.plan.plan_options).
     """
     sizes = (poses,) if isinstance(poses, int) else tuple(poses)
     nominal = as_design(nominal)

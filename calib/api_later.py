@@ -1,13 +1,13 @@
 """Later campaigns through the API: validate a result on held-out poses, re-register it.
 
-`validate` is `calib validate`, `register` is `calib register` (calib.cli_later prints and
+`validate` is `calib validate`, `register` is `calib register` (calib.cli.later prints and
 writes what these return). A later campaign (the tracker moved, or held-out poses) is
 measured against a calibrated geometry: `register` finds its frames with the geometry
 fixed, `validate` gives the held-out residuals before (nominal) and after (result), the
 frames re-registered to each geometry in the tracker frame. Pose and point data alike.
 
 Both say when the data do not fit: the chi-square of the whitened residuals against the
-noise model (calib.adequacy; stored as "adequacy"), the line of a pose that stands out,
+noise model (calib.statistics.adequacy; stored as "adequacy"), the line of a pose that stands out,
 and for `validate` an "after" worse than the "before". Warnings are typed records
 (calib.warning_records), their messages the JSON's "warnings".
 """
@@ -19,8 +19,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calib import geometry
-from calib.adequacy import Adequacy, too_small_warnings
 from calib.api_types import (
     Data,
     Design,
@@ -33,13 +31,23 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
-from calib.guards import (
-    check_not_a_plan,
-    check_quaternion_order,
-    duplicate_warnings,
-    repeated_rows_warnings,
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.point_problem import N_TRACKER
+from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
+from calib.estimation.point_register import (
+    PointRegistration,
+    evaluate_points,
+    format_point_holdout,
+    point_label,
+    point_validate_warnings,
+    register_points,
+    with_share,
 )
-from calib.holdout import (
+from calib.estimation.problem import N_FRAME, base_poses
+from calib.estimation.procedure import resolve_noise
+from calib.estimation.registration import register_frames
+from calib.estimation.result import Status
+from calib.estimation.validation import (
     EXACT,
     Holdout,
     evaluate,
@@ -50,25 +58,18 @@ from calib.holdout import (
     standing_out_line,
     validate_warnings,
 )
-from calib.kinematics import residuals
-from calib.measurements import Measurements, metadata_path
-from calib.methods import ASSUMED_NOISE
-from calib.point_measurements import PointMeasurements
-from calib.point_problem import N_TRACKER
-from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
-from calib.point_register import (
-    PointRegistration,
-    evaluate_points,
-    format_point_holdout,
-    point_label,
-    point_validate_warnings,
-    register_points,
-    with_share,
+from calib.mechanism import design as geometry
+from calib.mechanism.ik import residuals
+from calib.observations.plausibility import (
+    check_consistent,
+    check_not_a_plan,
+    check_quaternion_order,
+    duplicate_warnings,
+    repeated_rows_warnings,
 )
-from calib.problem import N_FRAME, base_poses
-from calib.procedure import check_consistent, resolve_noise
-from calib.registration import register_frames
-from calib.result import Status
+from calib.observations.points import PointMeasurements
+from calib.observations.poses import Measurements, metadata_path
+from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.threads import pinned
 from calib.warning_records import WarningCode, WarningRecord, messages, records
 
@@ -78,7 +79,8 @@ CAMPAIGN_FIELDS = frozenset(
      "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
 )  # fmt: skip
 TARGETS_NEEDED = "point measurements need the target positions"
-# What rows repeated exactly do to each command's figures (calib.guards.duplicate_warnings).
+# What rows repeated exactly do to each command's figures
+# (calib.observations.plausibility.duplicate_warnings).
 REPEATS_VALIDATE = "narrow the held-out test"
 REPEATS_REGISTER = "narrow the registration's test"
 
@@ -136,7 +138,7 @@ def register(
     """`calib register`: the frames of a later campaign with the result's geometry fixed.
 
     Args:
-        result: the calibration (calib.identify, or calib.read_result of its file).
+        result: the calibration (calib.estimation.paper, or calib.read_result of its file).
         data: the later campaign (calib.read_measurements), pose or point data.
         noise: the noise to weight by (None: the sidecar's, else an assumed tracker).
     Returns the result JSON with the new frames and a "registration" entry.
@@ -270,7 +272,7 @@ def validate(
     """`calib validate`: held-out residuals after (result) and before (nominal, if given).
 
     Args:
-        result: the calibration (calib.identify, or calib.read_result of its file).
+        result: the calibration (calib.estimation.paper, or calib.read_result of its file).
         held: poses the identification did not see (calib.read_measurements).
         nominal: the nominal design (adds the "before" figures), or None.
         frame: the frame `held` is measured in; "tracker": the frames are re-registered

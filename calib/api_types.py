@@ -17,13 +17,13 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from calib import geometry
-from calib.atomic import atomic_write_text
 from calib.errors import InputError
-from calib.measurements import Measurements
-from calib.noise import sigma_value
-from calib.point_measurements import PointMeasurements
-from calib.result import IdentificationResult
+from calib.estimation.result import IdentificationResult
+from calib.files.atomic import atomic_write_text
+from calib.mechanism import design as geometry
+from calib.observations.noise import sigma_value
+from calib.observations.points import PointMeasurements
+from calib.observations.poses import Measurements
 from calib.warning_records import WarningRecord
 
 Array = NDArray[np.float64]
@@ -44,7 +44,7 @@ class Tracker(StrEnum):
 
 
 class Method(StrEnum):
-    """The estimators (calib.methods)."""
+    """The estimators (calib.estimation.methods)."""
 
     GLS = "gls"
     GLS_ROBUST = "gls-robust"
@@ -144,7 +144,7 @@ class Design:
     targets on its platform.
 
     Attributes:
-        geometry: the joints, leg offsets and scales, stroke (calib.geometry.Design).
+        geometry: the joints, leg offsets and scales, stroke (calib.mechanism.design.Design).
         targets: (m, 3) target points in the platform frame [m], or None.
         source: the file it was read from (messages name it).
     """
@@ -179,8 +179,8 @@ class Data:
     """A measurement file read (pose or point data, by its header) with its sidecar.
 
     Attributes:
-        values: the poses (calib.measurements.Measurements) or points
-            (calib.point_measurements.PointMeasurements), metadata from the sidecar.
+        values: the poses (calib.observations.poses.Measurements) or points
+            (calib.observations.points.PointMeasurements), metadata from the sidecar.
         source: the CSV it was read from (messages and reports name it).
     """
 
@@ -196,12 +196,14 @@ class Data:
 
 
 def as_design(value: Design | geometry.Design) -> Design:
-    """`value` as a Design (a bare calib.geometry.Design has no targets)."""
+    """`value` as a Design (a bare calib.mechanism.design.Design has no targets)."""
     if isinstance(value, Design):
         return value
     if isinstance(value, geometry.Design):
         return Design(value)
-    raise InputError(f"design: expected calib.Design or calib.geometry.Design, got {value!r}")
+    raise InputError(
+        f"design: expected calib.Design or calib.mechanism.design.Design, got {value!r}"
+    )
 
 
 def as_data(value: Data | Measurements | PointMeasurements) -> Data:

@@ -12,11 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from calib.cli_repeats import UniqueOptionsParser
+from calib.arguments import UniqueOptionsParser
 from calib.errors import CalibError, InputError
-from calib.geometry import default_design
-from calib.geometry_io import read_design
-from calib.textfile import exists
+from calib.files.design_json import read_design
+from calib.files.textfile import exists
+from calib.mechanism.design import default_design
 from calib.threads import pin_blas_threads
 from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export_texts, write_texts
 from mjcf.options import MIN_TIMESTEP, ModelOptions, check_timestep, max_timestep

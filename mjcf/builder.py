@@ -35,10 +35,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
-from calib.frames import Frames
-from calib.geometry import N_LEGS, Design
-from calib.kinematics import leg_vectors
-from calib.rotations import matrix_to_quat
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.frames import Frames
+from calib.mechanism.ik import leg_vectors
+from calib.mechanism.rotations import matrix_to_quat
 from mjcf.home import check_design, home_state
 from mjcf.names import (
     BASE_CLASS,

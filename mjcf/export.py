@@ -16,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from calib.atomic import (
+from calib.errors import InputError
+from calib.files.atomic import (
     TEMPORARY_NAME_EXTRA,
     check_folder_creatable,
     check_name_length,
     check_output_path,
 )
-from calib.errors import InputError
-from calib.geometry import Design
+from calib.mechanism.design import Design
 from mjcf.builder import build_spec, servo_gains
 from mjcf.names import DRIVE_CLASS, PLATFORM_BODY
 from mjcf.options import ModelOptions
@@ -128,7 +128,7 @@ def check_output_folder(out_dir: str | os.PathLike[str], option: str = "--out") 
     Refused: an empty name, an existing file or a path under one, a missing folder that
     cannot be created (tried by creating and removing a folder in its nearest existing
     parent: permission bits say nothing of /proc or of root), and hexapod.xml or
-    scene.xml inside it that cannot be replaced (calib.atomic.check_output_path: a
+    scene.xml inside it that cannot be replaced (calib.files.atomic.check_output_path: a
     folder, a device, an unwritable file or folder). Nothing is left behind.
     """
     text = os.fspath(out_dir)
@@ -169,7 +169,7 @@ def write_texts(out_dir: str | Path, texts: dict[str, str], option: str = "out_d
     paths = [out / name for name in texts]
     try:
         out.mkdir(parents=True, exist_ok=True)  # the output folder is named by the user
-        # Through a symbolic link to its target (as calib.atomic): replacing the link
+        # Through a symbolic link to its target (as calib.files.atomic): replacing the link
         # would leave the target stale.
         finals = [p.resolve() if p.is_symlink() else p for p in paths]
         with contextlib.ExitStack() as stack:

@@ -6,9 +6,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import ConvergenceError, DesignError, WorkspaceError
-from calib.fk import home_pose
-from calib.geometry import N_LEGS, Design
-from calib.kinematics import leg_vectors
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import leg_vectors
 from mjcf.physical import physical_design, true_displacements, true_poses
 
 Array = NDArray[np.float64]

@@ -8,7 +8,7 @@ Legs and points are numbered from 1 in names, as in the design files and the tab
 
 from __future__ import annotations
 
-from calib.geometry import N_LEGS
+from calib.mechanism.design import N_LEGS
 
 BASE_CLASS = "base"
 LEG_CLASS = "leg"

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from calib.checks import require_nonnegative, require_positive, require_positive_int
 from calib.errors import InputError
+from calib.files.fields import require_nonnegative, require_positive, require_positive_int
 
 STANDARD_GRAVITY = 9.81  # [m/s^2]
 # Largest loop-closure gap [m] the design load may open: a tenth of the finest tracker

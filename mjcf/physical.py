@@ -12,9 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.fk import FKResult, forward_kinematics
-from calib.geometry import Design
-from calib.kinematics import leg_lengths
+from calib.mechanism.design import Design
+from calib.mechanism.fk import FKResult, forward_kinematics
+from calib.mechanism.ik import leg_lengths
 
 Array = NDArray[np.float64]
 

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from calib.geometry import Design
+from calib.mechanism.design import Design
 from mjcf.home import home_state
 from mjcf.sizes import base_plate_half
 from mjcf.style import short_number

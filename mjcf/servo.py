@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.geometry import N_LEGS, Design
-from calib.kinematics import inverse_jacobian
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.ik import inverse_jacobian
 from mjcf.home import home_state
 from mjcf.options import ModelOptions
 from mjcf.sizes import platform_plate_size

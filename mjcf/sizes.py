@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from calib.geometry import Design
+from calib.mechanism.design import Design
 from mjcf.home import home_state
 
 REFERENCE_BASE_RADIUS = 0.5  # [m] the design the drawn sizes below were chosen on

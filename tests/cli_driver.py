@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 
 from bench.cli import main as bench_main
-from calib.cli import main as calib_main
-from calib.frames import Frames
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict, write_design
-from calib.measurements import to_csv_text
+from calib.cli.main import main as calib_main
+from calib.files.design_json import design_to_dict, write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames
+from calib.observations.poses import to_csv_text
 from mjcf.__main__ import main as mjcf_main
 from tests.tracker_data import campaign, perturbed, poses
 

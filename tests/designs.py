@@ -6,7 +6,7 @@ against scale: what holds for the default only by luck of its size fails on one 
 
 from __future__ import annotations
 
-from calib.geometry import Design, default_design, hexapod_design
+from calib.mechanism.design import Design, default_design, hexapod_design
 
 DESIGNS: dict[str, Design] = {
     "default": default_design(),

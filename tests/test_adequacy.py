@@ -1,4 +1,4 @@
-"""The model-adequacy test (calib.adequacy): false-alarm rate, power, and the p-value."""
+"""The model-adequacy test (calib.statistics.adequacy): false-alarm rate, power, and the p-value."""
 
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ import pytest
 from numpy.typing import NDArray
 from scipy.special import bdtr, bdtrc
 
-from calib.adequacy import ALPHA, adequacy_test
 from calib.errors import CalibError
+from calib.statistics.adequacy import ALPHA, adequacy_test
 
 Array = NDArray[np.float64]
 

@@ -18,9 +18,9 @@ import pytest
 import calib
 from bench.run.config import RunConfig
 from bench.run.experiment import run_experiment
-from calib.cli import main
-from calib.geometry import default_design
-from calib.geometry_io import write_design
+from calib.cli.main import main
+from calib.files.design_json import write_design
+from calib.mechanism.design import default_design
 from calib.warning_records import WarningCode
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -174,13 +174,14 @@ def test_the_public_names_resolve_and_import_calib_stays_light() -> None:
     assert set(calib.__all__) <= set(dir(calib))
     for name in calib.__all__:
         assert getattr(calib, name) is not None, name
-    # The module calib/identify.py (the paper's estimator) does not hide the function.
-    import calib.identify as _  # noqa: F401
+    # Importing every estimator module leaves the API's names the functions.
+    import calib.estimation.paper as _  # noqa: F401
 
     assert callable(calib.identify) and calib.identify.__module__ == "calib.api"
     code = (
-        "import sys, calib, calib.fk; "
-        "heavy = [m for m in ('calib.api', 'calib.procedure', 'numba', 'scipy.optimize') "
+        "import sys, calib, calib.mechanism.fk; "
+        "heavy = [m for m in ('calib.api', 'calib.estimation.procedure', 'numba', "
+        "'scipy.optimize') "
         "if m in sys.modules]; print(heavy)"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)

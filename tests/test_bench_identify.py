@@ -11,10 +11,10 @@ from bench.sim.real import RealPlatform
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.session import Session
 from bench.sim.workspace import Workspace
-from calib.cli import main
-from calib.geometry import default_design
-from calib.geometry_io import write_design
-from calib.measurements import write_csv
+from calib.cli.main import main
+from calib.files.design_json import write_design
+from calib.mechanism.design import default_design
+from calib.observations.poses import write_csv
 
 
 def test_noise_free_bench_data_identify_hidden_geometry(tmp_path: Path) -> None:

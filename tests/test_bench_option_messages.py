@@ -13,7 +13,7 @@ from bench.common.rules import platform_radius
 from bench.run.config import RunConfig
 from bench.sweep.config import SweepConfig
 from calib.errors import InputError
-from calib.geometry import default_design
+from calib.mechanism.design import default_design
 
 BOUND = "at most 0.015 m (5% of the platform radius 0.3 m); give metres"
 

@@ -21,9 +21,9 @@ from bench.sim.sensors import EncoderModel
 from bench.sim.session import Session
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
-from calib.frames import Frames, Transform
-from calib.geometry import default_design
-from calib.point_measurements import PointNoise, read_point_csv, write_point_csv
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames, Transform
+from calib.observations.points import PointNoise, read_point_csv, write_point_csv
 from mjcf.builder import POINT_SENSOR, TRACKER_FRAME_SITE, build_model
 from mjcf.physical import true_poses
 

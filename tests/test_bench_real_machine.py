@@ -10,9 +10,9 @@ from bench.sim.real import HiddenErrors, HiddenFrames, RealPlatform
 from bench.sim.session import Session, Settled
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
-from calib.frames import Frames, platform_in_tracker
-from calib.geometry import default_design
-from calib.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames, platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from mjcf.builder import ENCODER_SLICE, build_model, leg_name
 from mjcf.physical import true_displacements, true_poses
 

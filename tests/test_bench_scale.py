@@ -24,8 +24,8 @@ from bench.sim.real import HiddenErrors, RealPlatform
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.session import SETTLED_FIELDS, Session, SettleCriterion
 from calib.errors import InputError
-from calib.geometry import default_design
-from calib.measurements import read_csv
+from calib.mechanism.design import default_design
+from calib.observations.poses import read_csv
 
 
 @pytest.fixture(scope="module")

@@ -15,12 +15,12 @@ from bench.sim.session import Session, SettleCriterion, expected_settle_steps
 from bench.sim.settled import ramp_controls, ramp_steps
 from bench.sim.workspace import Workspace
 from calib.errors import InputError, WorkspaceError
-from calib.fk import forward_kinematics
-from calib.geometry import default_design
-from calib.kinematics import inverse_jacobian
-from calib.measurements import read_csv, write_csv
-from calib.noise import PoseNoise, noise_from_metadata
-from calib.rotations import quat_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.ik import inverse_jacobian
+from calib.mechanism.rotations import quat_to_matrix
+from calib.observations.noise import PoseNoise, noise_from_metadata
+from calib.observations.poses import read_csv, write_csv
 from mjcf import ModelOptions
 
 

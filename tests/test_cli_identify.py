@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
-from calib.fk import home_pose
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict, read_design, write_design
-from calib.kinematics import inverse_kinematics
-from calib.measurements import COLUMNS, Measurements, write_csv
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.cli.main import main
+from calib.files.design_json import design_to_dict, read_design, write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import COLUMNS, Measurements, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
-from calib.frames import Frames
-from calib.geometry import default_design
-from calib.geometry_io import write_design
-from calib.measurements import read_csv, to_csv_text
+from calib.cli.main import main
+from calib.files.design_json import write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames
+from calib.observations.poses import read_csv, to_csv_text
 from tests.tracker_data import campaign, perturbed, poses
 
 

@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
-from calib.frames import Frames, Transform, platform_in_tracker
-from calib.gauge import frames_in_gauge, to_gauge
-from calib.geometry import default_design
-from calib.geometry_io import read_design, read_frames, write_design
-from calib.measurements import Measurements, write_csv
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.cli.main import main
+from calib.estimation.gauge import frames_in_gauge, to_gauge
+from calib.files.design_json import read_design, read_frames, write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.poses import Measurements, write_csv
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 
 

@@ -1,4 +1,5 @@
-"""Residual covariance, Fisher information and Cramer-Rao bound (calib.fisher, calib.noise)."""
+"""Residual covariance, Fisher information and Cramer-Rao bound (calib.statistics.fisher,
+calib.observations.noise)."""
 
 from __future__ import annotations
 
@@ -7,17 +8,17 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, IdentifiabilityError, InputError
-from calib.fisher import (
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_jacobian, residuals
+from calib.mechanism.rotations import rpy_to_matrix
+from calib.observations.noise import PoseNoise, noise_from_metadata, sample_measurements
+from calib.statistics.fisher import (
     cramer_rao_bound,
     fisher_information,
     ols_covariance,
     residual_covariance,
     whitening,
 )
-from calib.geometry import Design, default_design
-from calib.kinematics import inverse_jacobian, inverse_kinematics, residual_jacobian, residuals
-from calib.noise import PoseNoise, noise_from_metadata, sample_measurements
-from calib.rotations import rpy_to_matrix
 
 Array = NDArray[np.float64]
 NOISE = PoseNoise(2e-5, 1e-4, 1e-6)

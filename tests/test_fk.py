@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from calib.errors import ConvergenceError, WorkspaceError
-from calib.fk import (
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.fk import (
     DEFAULT_TOLERANCE,
     SINGULAR_CONDITION,
     _rotation_scale,
@@ -14,10 +15,9 @@ from calib.fk import (
     forward_kinematics,
     home_pose,
 )
-from calib.fk_newton import condition_from_inverse
-from calib.geometry import Design, default_design
-from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
-from calib.rotations import pose_error, rotvec_to_matrix
+from calib.mechanism.fk_newton import condition_from_inverse
+from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, leg_lengths
+from calib.mechanism.rotations import pose_error, rotvec_to_matrix
 from tests.designs import DESIGNS
 
 Array = np.ndarray
@@ -145,7 +145,7 @@ def test_condition_from_a_nearby_inverse_is_a_tight_upper_bound() -> None:
     near_J = J + 1e-6 * rng.normal(size=J.shape)
     stale_J = J + 0.3 * rng.normal(size=J.shape)
 
-    def soa(M: Array) -> Array:  # (n, 6, 6) -> (6, 6, n), the layout of calib.fk_newton
+    def soa(M: Array) -> Array:  # (n, 6, 6) -> (6, 6, n), the layout of calib.mechanism.fk_newton
         return np.ascontiguousarray(M.transpose(1, 2, 0))
 
     s = _rotation_scale(design)

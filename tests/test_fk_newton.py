@@ -1,15 +1,16 @@
-"""calib.fk_newton: the batched elimination against numpy, and poses independent of their batch."""
+"""calib.mechanism.fk_newton: the batched elimination against numpy, and poses independent of their
+batch."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calib.fk import forward_kinematics, home_pose
-from calib.fk_newton import solve_batched
-from calib.geometry import Design, default_design
-from calib.kinematics import inverse_jacobian, inverse_kinematics, leg_lengths
-from calib.rotations import rotvec_to_matrix
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.fk import forward_kinematics, home_pose
+from calib.mechanism.fk_newton import solve_batched
+from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, leg_lengths
+from calib.mechanism.rotations import rotvec_to_matrix
 from tests.designs import DESIGNS
 from tests.test_fk import workspace_poses
 

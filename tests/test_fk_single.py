@@ -1,4 +1,4 @@
-"""calib.fk_single: one pose per call, warm-started, agrees with the batched solver."""
+"""calib.mechanism.fk_single: one pose per call, warm-started, agrees with the batched solver."""
 
 from __future__ import annotations
 
@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from calib.errors import ConvergenceError, WorkspaceError
-from calib.fk import forward_kinematics, home_pose
-from calib.fk_kernel import OK, compiled, tick
-from calib.fk_single import SinglePoseFK
-from calib.kinematics import inverse_kinematics
-from calib.rotations import rotvec_to_matrix
+from calib.mechanism.fk import forward_kinematics, home_pose
+from calib.mechanism.fk_kernel import OK, compiled, tick
+from calib.mechanism.fk_single import SinglePoseFK
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rotvec_to_matrix
 from tests.designs import DESIGNS
 
 

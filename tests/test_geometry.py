@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 
 from calib.errors import DesignError, InputError
-from calib.geometry import (
+from calib.files.design_json import design_to_dict, read_design, write_design
+from calib.mechanism.design import (
     Design,
     chain_indices,
     default_design,
     hexapod_design,
     parameter_names,
 )
-from calib.geometry_io import design_to_dict, read_design, write_design
 
 
 def test_theta_order_is_the_papers() -> None:

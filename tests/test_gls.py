@@ -1,4 +1,4 @@
-"""The efficient estimator (calib.gls): exactness, efficiency and honest covariance."""
+"""The efficient estimator (calib.estimation.gls): exactness, efficiency and honest covariance."""
 
 from __future__ import annotations
 
@@ -7,14 +7,14 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, IdentifiabilityError
-from calib.fisher import cramer_rao_bound, ols_covariance, residual_covariance, whitening
-from calib.geometry import Design, Model, default_design
-from calib.gls import identify_gls, whitened_problem
-from calib.identify import SolverOptions, identify_paper
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import matrix_to_quat, rpy_to_matrix
+from calib.estimation.gls import identify_gls, whitened_problem
+from calib.estimation.paper import SolverOptions, identify_paper
+from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rpy_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import Measurements
+from calib.statistics.fisher import cramer_rao_bound, ols_covariance, residual_covariance, whitening
 
 Array = NDArray[np.float64]
 

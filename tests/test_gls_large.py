@@ -1,15 +1,16 @@
-"""GLS by normal equations accumulated in chunks (calib.gls_large) equals the dense path."""
+"""GLS by normal equations accumulated in chunks (calib.estimation.gls_large) equals the dense
+path."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from calib.frames import Frames
-from calib.geometry import Model, default_design
-from calib.gls import identify_gls
-from calib.noise import PoseNoise
-from calib.small_cholesky import cholesky_inverse
+from calib.estimation.gls import identify_gls
+from calib.mechanism.design import Model, default_design
+from calib.mechanism.frames import Frames
+from calib.observations.noise import PoseNoise
+from calib.statistics.small_cholesky import cholesky_inverse
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)

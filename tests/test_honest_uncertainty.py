@@ -6,16 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.fisher import cramer_rao_bound
-from calib.frames import Frames
-from calib.gauge import frames_in_gauge, poses_in_gauge, to_gauge
-from calib.geometry import Design, default_design
-from calib.gls import identify_gls
-from calib.measurements import Measurements
-from calib.methods import ASSUMED_NOISE
-from calib.noise import PoseNoise
-from calib.noise_estimate import estimate_noise
-from calib.procedure import identify_measurements, resolve_noise
+from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
+from calib.estimation.gls import identify_gls
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.procedure import identify_measurements, resolve_noise
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.frames import Frames
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.fisher import cramer_rao_bound
+from calib.statistics.noise_estimate import estimate_noise
 from calib.warning_records import WarningCode
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 

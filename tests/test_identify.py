@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from calib.errors import IdentifiabilityError
-from calib.fisher import ols_covariance, residual_covariance
-from calib.fk import home_pose
-from calib.geometry import Design, Model, chain_indices, default_design
-from calib.identify import SolverOptions, identify_paper
-from calib.kinematics import inverse_kinematics, residual_jacobian
-from calib.measurements import Measurements
-from calib.noise import PoseNoise
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.estimation.paper import SolverOptions, identify_paper
+from calib.mechanism.design import Design, Model, chain_indices, default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics, residual_jacobian
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.fisher import ols_covariance, residual_covariance
 from tests.designs import DESIGNS
 
 Array = np.ndarray
@@ -94,9 +94,9 @@ def expected_z_square(truth: Design, p: Array, R: Array, noise: PoseNoise) -> tu
 
     The reported std of parameter k in chain i is s_i sqrt(G_kk), G = (J_i^T J_i)^-1 and
     s_i^2 = |r_i|^2 / nu, nu = n - 6. Leg i's residual noise (n,) is Gaussian, independent
-    over poses with variances D_j = C_j,ii (calib.fisher), so to first order
+    over poses with variances D_j = C_j,ii (calib.statistics.fisher), so to first order
     E[s_i^2] = sum_j M_jj D_j / nu (M = I - J_i G J_i^T) and e_k has the true variance V_kk
-    of the sandwich covariance (calib.fisher.ols_covariance, cross-leg terms included).
+    of the sandwich covariance (calib.statistics.fisher.ols_covariance, cross-leg terms included).
     If D were constant, s_i would be independent of e and z_k Student-t with nu degrees
     of freedom, E z^2 = nu / (nu - 2); D varies little over these poses, so
     E[z_k^2] = nu / (nu - 2) * V_kk / (E[s_i^2] G_kk), the last factor within 0.3 % of 1

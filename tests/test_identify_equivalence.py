@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.geometry import Design, Model, chain_indices, chain_size
-from calib.identify import SolverOptions, _chain_theta, check_distinct_poses, identify_paper
-from calib.kinematics import inverse_kinematics
-from calib.noise import PoseNoise, sample_measurements
+from calib.estimation.paper import SolverOptions, _chain_theta, check_distinct_poses, identify_paper
+from calib.mechanism.design import Design, Model, chain_indices, chain_size
+from calib.mechanism.ik import inverse_kinematics
+from calib.observations.noise import PoseNoise, sample_measurements
 from tests.designs import DESIGNS
 from tests.test_identify import perturbed, poses
 
@@ -19,7 +19,7 @@ Array = np.ndarray
 def _linearise(
     chains: Array, template: Design, p: Array, R: Array, q: Array
 ) -> tuple[Array, Array]:
-    """The previous calib.identify._linearise: r (6, n), J (6, n, k)."""
+    """The previous calib.estimation.paper._linearise: r (6, n), J (6, n, k)."""
     k = chains.shape[1]
     a, b = chains[:, :3], chains[:, 3:6]
     L0 = chains[:, 6] if k >= 7 else template.leg_offsets

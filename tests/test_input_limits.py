@@ -12,9 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from calib import textfile
 from calib.errors import InputError
-from calib.textfile import MAX_JSON_DEPTH, read_json, read_text
+from calib.files import textfile
+from calib.files.textfile import MAX_JSON_DEPTH, read_json, read_text
 from tests.cli_driver import one_error_line, run, snapshot, write_campaign
 
 LONG = "a" * 300  # bytes: more than any Linux file system's 255

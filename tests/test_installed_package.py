@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.fk import forward_kinematics
-from calib.geometry import default_design
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import forward_kinematics
 
 REPO = Path(__file__).resolve().parents[1]
 SOURCES = ("pyproject.toml", "README.md", "calib", "bench", "mjcf")
@@ -34,14 +34,14 @@ SOURCES = ("pyproject.toml", "README.md", "calib", "bench", "mjcf")
 pytestmark = pytest.mark.slow
 
 TICK = """
-import json, sys
+import json
 import numpy as np
-import calib.fk_kernel, calib.fk_single
-from calib.geometry import default_design
-fk = calib.fk_single.SinglePoseFK(default_design())
+from calib.mechanism import fk_kernel, fk_single
+from calib.mechanism.design import default_design
+fk = fk_single.SinglePoseFK(default_design())
 p, R = fk.solve(np.full(6, 1e-3))
-print(json.dumps({"module": calib.fk_single.__file__, "compiled": calib.fk_kernel.compiled(),
-                  "cached": calib.fk_kernel.cached(), "z": float(p[2])}))
+print(json.dumps({"module": fk_single.__file__, "compiled": fk_kernel.compiled(),
+                  "cached": fk_kernel.cached(), "z": float(p[2])}))
 """
 
 

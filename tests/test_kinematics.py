@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.geometry import Design, default_design
-from calib.kinematics import (
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.ik import (
     assemble_jacobian,
     inverse_jacobian,
     inverse_kinematics,
@@ -15,7 +15,7 @@ from calib.kinematics import (
     residual_jacobian_blocks,
     residuals,
 )
-from calib.rotations import rotvec_to_matrix
+from calib.mechanism.rotations import rotvec_to_matrix
 from tests.designs import DESIGNS
 
 Array = np.ndarray

@@ -23,14 +23,14 @@ import pytest
 from bench.cli import build_parser
 from bench.sweep.cli import config_from_args
 from bench.sweep.journal import Journal
-from calib.fk import home_pose
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict
-from calib.kinematics import inverse_kinematics
-from calib.plan_candidates import PoseSet
-from calib.plan_csv import write_plan
-from calib.point_measurements import PointMeasurements, write_point_csv
-from calib.rotations import rotvec_to_matrix
+from calib.files.design_json import design_to_dict
+from calib.files.plan_csv import write_plan
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.points import PointMeasurements, write_point_csv
+from calib.planning.candidates import PoseSet
 from tests.cli_driver import one_error_line, run, snapshot, write_campaign
 
 TARGETS = [[0.05, 0.02, 0.03], [-0.04, 0.05, 0.0], [0.0, -0.06, 0.02]]

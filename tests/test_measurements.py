@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.measurements import (
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.poses import (
     COLUMNS,
     Measurements,
     metadata_path,
@@ -17,7 +18,6 @@ from calib.measurements import (
     to_csv_text,
     write_csv,
 )
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
 
 
 def sample(n: int = 8, seed: int = 80) -> Measurements:

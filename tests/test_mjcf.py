@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from calib.errors import DesignError
-from calib.geometry import default_design, hexapod_design
-from calib.geometry_io import design_to_dict, write_design
+from calib.files.design_json import design_to_dict, write_design
+from calib.mechanism.design import default_design, hexapod_design
 from mjcf import ModelOptions, build_model, export
 from mjcf.__main__ import main
 from mjcf.builder import (

@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.frames import Frames, Transform
-from calib.geometry import Design, default_design
-from calib.geometry_io import design_to_dict, write_design
+from calib.files.design_json import design_to_dict, write_design
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.frames import Frames, Transform
 from mjcf import ModelOptions, build_model, export, model_xml
 from mjcf.__main__ import main
 from mjcf.style import short_number

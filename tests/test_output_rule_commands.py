@@ -16,13 +16,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.atomic import check_output_path
-from calib.cli import _build_parser, main, run_cli
+from calib.arguments import run_cli
+from calib.cli.main import _build_parser, main
 from calib.errors import InputError
-from calib.frames import Frames
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict, write_design
-from calib.measurements import to_csv_text
+from calib.files.atomic import check_output_path
+from calib.files.design_json import design_to_dict, write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames
+from calib.observations.poses import to_csv_text
 from tests.tracker_data import campaign, perturbed, poses
 
 PROC = Path("/proc/hexbench-out.json")

@@ -1,4 +1,4 @@
-"""Candidate poses of the planner (calib.plan_candidates): inside the box and the stroke."""
+"""Candidate poses of the planner (calib.planning.candidates): inside the box and the stroke."""
 
 from __future__ import annotations
 
@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError, WorkspaceError
-from calib.fk import condition_numbers, home_pose
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
-from calib.plan_candidates import (
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import condition_numbers, home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.planning.candidates import (
     FACE_FRACTION,
     MAX_BOX_ROTATION,
     CandidateLimits,

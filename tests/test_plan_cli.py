@@ -1,4 +1,4 @@
-"""`python -m calib plan`: plans, tables, evaluation, and one-line errors (calib.plan_cli)."""
+"""`python -m calib plan`: plans, tables, evaluation, and one-line errors (calib.cli.plan)."""
 
 from __future__ import annotations
 
@@ -9,16 +9,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.fk import home_pose
-from calib.frames import Frames, Transform, platform_in_tracker
-from calib.geometry import default_design
-from calib.geometry_io import write_design
-from calib.kinematics import inverse_kinematics
-from calib.measurements import COLUMNS, Measurements, read_csv, write_csv
-from calib.plan_candidates import CandidateLimits, PoseBox, PoseSet, feasible, in_box
-from calib.plan_cli import main
-from calib.point_measurements import PointMeasurements, write_point_csv
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.cli.plan import main
+from calib.files.design_json import write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.points import PointMeasurements, write_point_csv
+from calib.observations.poses import COLUMNS, Measurements, read_csv, write_csv
+from calib.planning.candidates import CandidateLimits, PoseBox, PoseSet, feasible, in_box
 
 DESIGN = default_design()
 TARGETS = np.array([[0.1, 0.0, 0.05], [-0.05, 0.087, 0.05], [-0.05, -0.087, 0.05]])  # [m]
@@ -253,7 +253,7 @@ def test_a_missing_nominal_is_named(tmp_path: Path) -> None:
 
 
 def test_the_gain_line_says_larger_when_the_set_is_worse() -> None:
-    from calib.plan_report import _ratio
+    from calib.planning.report import _ratio
 
     assert _ratio(3.0, 1.5) == "2x smaller"
     assert _ratio(1.0, 1.5) == "1.5x larger"

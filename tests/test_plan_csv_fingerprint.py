@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.fk import home_pose
-from calib.geometry import default_design
-from calib.plan_candidates import PoseSet
-from calib.plan_csv import read_pose_set, write_plan
-from calib.rotations import rotvec_to_matrix
+from calib.files.plan_csv import read_pose_set, write_plan
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.planning.candidates import PoseSet
 
 
 def test_a_plan_for_another_design_is_refused(tmp_path: Path) -> None:

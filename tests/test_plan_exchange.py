@@ -1,4 +1,5 @@
-"""The exchange algorithm (calib.plan_exchange) and its batched algebra (calib.plan_batched).
+"""The exchange algorithm (calib.planning.exchange) and its batched algebra
+(calib.statistics.batched_spd).
 
 Updates by Woodbury and the determinant lemma must equal a recomputation from the
 chosen blocks to round-off; the exchange must end in a design no single swap improves.
@@ -13,8 +14,7 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import InputError
-from calib.plan_batched import spd_logdet, spd_trace_solve, to_last
-from calib.plan_exchange import (
+from calib.planning.exchange import (
     ExchangeOptions,
     ExchangeRecord,
     ExchangeState,
@@ -24,6 +24,7 @@ from calib.plan_exchange import (
     report_criterion,
     ridge,
 )
+from calib.statistics.batched_spd import spd_logdet, spd_trace_solve, to_last
 
 Array = NDArray[np.float64]
 EPS = float(np.finfo(float).eps)

@@ -1,6 +1,6 @@
-"""Pose planning on the default design (calib.plan_poses): what the plan buys, checked.
+"""Pose planning on the default design (calib.planning.poses): what the plan buys, checked.
 
-The figures are cross-checked against calib.fisher's Cramer-Rao bound and against
+The figures are cross-checked against calib.statistics.fisher's Cramer-Rao bound and against
 forward kinematics; the plan must beat random sets of the same size from the same box.
 """
 
@@ -11,16 +11,17 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError, InputError
-from calib.fisher import cramer_rao_bound, whitened_system
-from calib.fk import forward_kinematics
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
-from calib.noise import PoseNoise
-from calib.plan_candidates import PoseBox, PoseSet, feasible, in_box
-from calib.plan_exchange import raw_criterion
-from calib.plan_figures import covariances, figures_batch, validation_grams
-from calib.plan_information import planning_frames, pose_sensitivity
-from calib.plan_poses import (
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import pose_error, rotvec_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.points import PointNoise
+from calib.planning.candidates import PoseBox, PoseSet, feasible, in_box
+from calib.planning.exchange import raw_criterion
+from calib.planning.figures import covariances, figures_batch, validation_grams
+from calib.planning.information import planning_frames, pose_sensitivity
+from calib.planning.poses import (
     Plan,
     PlanContext,
     PlanOptions,
@@ -28,9 +29,8 @@ from calib.plan_poses import (
     plan_poses,
     planning_context,
 )
-from calib.point_fisher import point_cramer_rao_bound
-from calib.point_measurements import PointNoise
-from calib.rotations import pose_error, rotvec_to_matrix
+from calib.statistics.fisher import cramer_rao_bound, whitened_system
+from calib.statistics.point_fisher import point_cramer_rao_bound
 
 Array = NDArray[np.float64]
 DESIGN = default_design()

@@ -11,17 +11,17 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from calib.cli import main
+from calib.cli.main import main
 from calib.errors import IdentifiabilityError
-from calib.frames import Transform
-from calib.gauge import frames_in_gauge, poses_in_gauge, to_gauge
-from calib.geometry import Design, Model, default_design
-from calib.geometry_io import design_to_dict
-from calib.kinematics import inverse_kinematics
-from calib.point_fisher import point_cramer_rao_bound
-from calib.point_identify import identify_points, minimum_point_poses
-from calib.point_measurements import PointMeasurements, PointNoise, read_point_csv, write_point_csv
-from calib.point_problem import PointEstimate, point_linearise, update_point_estimate
+from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
+from calib.estimation.point_identify import identify_points, minimum_point_poses
+from calib.estimation.point_problem import PointEstimate, point_linearise, update_point_estimate
+from calib.files.design_json import design_to_dict
+from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.frames import Transform
+from calib.mechanism.ik import inverse_kinematics
+from calib.observations.points import PointMeasurements, PointNoise, read_point_csv, write_point_csv
+from calib.statistics.point_fisher import point_cramer_rao_bound
 from tests.designs import DESIGNS
 from tests.tracker_data import perturbed, poses, radius, random_frames
 

@@ -12,18 +12,18 @@ from typing import Any
 import numpy as np
 import pytest
 
-from calib.cli import main
+from calib.cli.main import main
 from calib.errors import CalibError, ConvergenceError
-from calib.fk import home_pose
-from calib.geometry import Design, Model, default_design
-from calib.geometry_io import write_design
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements, write_csv
-from calib.methods import ASSUMED_NOISE
-from calib.noise import PoseNoise, sample_measurements
-from calib.procedure import identify_measurements, resolve_noise
-from calib.result import IdentificationResult
-from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.procedure import identify_measurements, resolve_noise
+from calib.estimation.result import IdentificationResult
+from calib.files.design_json import write_design
+from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import Measurements, write_csv
 
 
 def _measurements(metadata: Mapping[str, Any] | None = None) -> Measurements:
@@ -143,15 +143,15 @@ def test_poses_that_cannot_determine_the_parameters_are_refused(
 def test_an_identification_that_does_not_converge_is_refused(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import calib.methods
-    from calib.identify import SolverOptions, identify_paper
+    import calib.estimation.methods
+    from calib.estimation.paper import SolverOptions, identify_paper
 
     def one_step(
         nominal: Design, m: Measurements, model: Model, noise: PoseNoise | None, frame: str
     ) -> IdentificationResult:
         return identify_paper(nominal, m, model, SolverOptions(max_iter=1))
 
-    monkeypatch.setitem(calib.methods.METHODS, "paper", one_step)
+    monkeypatch.setitem(calib.estimation.methods.METHODS, "paper", one_step)
     m = _measurements()
     with pytest.raises(ConvergenceError, match="did not converge in 1 iterations"):
         identify_measurements(default_design(), m, 36, "paper", resolve_noise(m, "meta"))

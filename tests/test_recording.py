@@ -9,8 +9,8 @@ import pytest
 
 from bench.recording import TIMELINES, Recorder, magnification, read_rows
 from bench.recording.recorder import JOINT_ARROW_LENGTH
-from calib.geometry import default_design
-from calib.rotations import rpy_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import rpy_to_matrix
 
 
 def _log_everything(rec: Recorder, n: int, m: int) -> None:

@@ -10,8 +10,8 @@ import numpy as np
 
 from bench.recording import POSE_TIMELINE, SIM_TIMELINE, Recorder, read_rows
 from bench.recording.rows import log_point_readings_by_row, log_poses_by_row
-from calib.geometry import default_design
-from calib.rotations import rpy_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import rpy_to_matrix
 
 PER_POSE = ("/world/platform", "/world/legs", "/world/tracker_frame/true/measured", "/world/pts")
 # Rerun adds its wall clock to every `rr.log` row (not to columns): not the recording's.

@@ -17,8 +17,8 @@ from bench.recording.common import config_text, tidy_numbers
 from bench.recording.plan import PlanRecorder
 from bench.recording.readback import layout_problems, read_layout, shown_entities, time_panel
 from bench.recording.tracker import TRACKER_FRAME
-from calib.geometry import default_design
-from calib.rotations import rpy_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import rpy_to_matrix
 from tests.rrd_read import rrd_column
 
 PANEL_HIDDEN = "1"  # rerun.blueprint.components.PanelState.Hidden

@@ -27,9 +27,9 @@ from bench.recording.recorder import TRACKER_FRAME
 from bench.recording.stream import RecordingFile
 from bench.run.config import RunConfig
 from bench.run.experiment import run_experiment
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
-from calib.rotations import rpy_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rpy_to_matrix
 from tests.rrd_read import rrd_column
 
 TIMES = "\u00d7"  # the multiplication sign of the titles' factors
@@ -179,7 +179,7 @@ def test_predicted_std_is_the_pose_covariance_of_the_parameter_covariance() -> N
     cov = A @ A.T
     pos, rot = predicted_pose_std(design, cov, 36, p[:4], R[:4])
     # Monte Carlo on first-order FK: parameter draws through J_x^-1 dr/dtheta.
-    from calib.kinematics import inverse_jacobian, residual_jacobian
+    from calib.mechanism.ik import inverse_jacobian, residual_jacobian
 
     q = inverse_kinematics(design, p[:4], R[:4])
     S = np.linalg.solve(inverse_jacobian(design, p[:4], R[:4]),

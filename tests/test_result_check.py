@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 
 from calib.errors import InputError
-from calib.holdout import geometry_variances
-from calib.result_check import MAX_STD, check_result
+from calib.estimation.validation import geometry_variances
+from calib.files.result_check import MAX_STD, check_result
 from tests.cli_driver import one_error_line, run, snapshot, write_campaign
 
 

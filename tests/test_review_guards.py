@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from calib.errors import InputError
-from calib.frames import Frames
-from calib.geometry import default_design
-from calib.measurements import Measurements
-from calib.noise import PoseNoise
-from calib.point_measurements import PointMeasurements, PointNoise
-from calib.point_procedure import PointNoiseChoice, identify_point_measurements
-from calib.procedure import identify_measurements, resolve_noise
-from calib.registration import closed_form_frames
+from calib.estimation.point_procedure import PointNoiseChoice, identify_point_measurements
+from calib.estimation.procedure import identify_measurements, resolve_noise
+from calib.estimation.registration import closed_form_frames
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames
+from calib.observations.noise import PoseNoise
+from calib.observations.points import PointMeasurements, PointNoise
+from calib.observations.poses import Measurements
 from calib.warning_records import WarningCode
 from tests.test_points import measure, targets_for
 from tests.tracker_data import campaign, perturbed, poses, random_frames
@@ -124,8 +124,8 @@ def test_as_few_poses_as_unknowns_is_an_exact_fit_and_says_so(model: int, method
 
 
 def test_a_point_sigma_in_the_wrong_unit_is_named() -> None:
-    from calib.frames import Transform
-    from calib.point_procedure import resolve_point_noise
+    from calib.estimation.point_procedure import resolve_point_noise
+    from calib.mechanism.frames import Transform
 
     rng = np.random.default_rng(23)
     nominal = default_design()

@@ -1,4 +1,5 @@
-"""Robust GLS (calib.robust): outlier poses are rejected, reported by row, and harmless."""
+"""Robust GLS (calib.estimation.robust): outlier poses are rejected, reported by row, and
+harmless."""
 
 from __future__ import annotations
 
@@ -9,13 +10,13 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.geometry import Design, Model, default_design
-from calib.gls import identify_gls
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements
-from calib.noise import PoseNoise, sample_measurements
-from calib.robust import RobustOptions, identify_robust
-from calib.rotations import rpy_to_matrix
+from calib.estimation.gls import identify_gls
+from calib.estimation.robust import RobustOptions, identify_robust
+from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rpy_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import Measurements
 from calib.warning_records import WarningCode
 
 Array = NDArray[np.float64]

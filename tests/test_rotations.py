@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from calib.rotations import (
+from calib.mechanism.rotations import (
     matrix_to_quat,
     matrix_to_rotvec,
     pose_error,

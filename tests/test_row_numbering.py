@@ -13,14 +13,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.cli import main
-from calib.fk import home_pose
-from calib.geometry import default_design
-from calib.geometry_io import write_design
-from calib.kinematics import inverse_kinematics
-from calib.measurements import COLUMNS
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import rotvec_to_matrix
+from calib.cli.main import main
+from calib.files.design_json import write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import COLUMNS
 
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
 BLUNDER_ROW = 9  # 0-based data row; its line in the file is 11 (the header is line 1)

@@ -22,9 +22,9 @@ from bench.run.config import JOINT_SIGMA_NOTE, RunConfig, derive_seeds
 from bench.run.experiment import RunResult, run_experiment
 from bench.run.validation import AXES, Validation
 from bench.sim.real import HiddenErrors, RealPlatform
-from calib.cli import main as calib_main
-from calib.geometry import default_design
-from calib.measurements import Measurements
+from calib.cli.main import main as calib_main
+from calib.mechanism.design import default_design
+from calib.observations.poses import Measurements
 from tests.rrd_read import rrd_column
 
 REPO = Path(__file__).resolve().parents[1]
@@ -225,7 +225,7 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
     from rerun.chunk import RrdReader
 
     from bench.recording import magnification
-    from calib.rotations import quat_to_matrix
+    from calib.mechanism.rotations import quat_to_matrix
 
     rrd = tmp_path / "exp.rrd"
     n, m = 12, 4

@@ -15,7 +15,7 @@ from bench.common.rules import minimum_poses
 from bench.run.config import RunConfig
 from bench.sweep.config import SweepConfig
 from calib.errors import InputError
-from calib.methods import REGISTRY
+from calib.estimation.methods import REGISTRY
 
 
 def _fails(argv: list[str]) -> str:

@@ -22,15 +22,15 @@ from bench.recording import read_rows
 from bench.run.campaign import read_plan
 from bench.run.config import PlannedPoses, RunConfig
 from bench.run.experiment import run_experiment
-from calib.cli import main as calib_main
-from calib.fk import forward_kinematics
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict
-from calib.kinematics import inverse_kinematics
-from calib.measurements import read_csv
-from calib.plan_candidates import PoseSet
-from calib.plan_csv import write_plan
-from calib.rotations import quat_to_matrix, rotvec_to_matrix
+from calib.cli.main import main as calib_main
+from calib.files.design_json import design_to_dict
+from calib.files.plan_csv import write_plan
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import quat_to_matrix, rotvec_to_matrix
+from calib.observations.poses import read_csv
+from calib.planning.candidates import PoseSet
 from tests.rrd_read import rrd_column
 
 NOISE_FREE: dict[str, Any] = {"noise_pos": 0.0, "noise_rot": 0.0}
@@ -177,7 +177,7 @@ def test_plan_poses_plans_in_the_run_and_writes_a_plan_that_repeats_it(tmp_path:
     assert r.plan is not None and r.plan.trace is not None and r.plan.trace.exchanges is not None
     assert r.files is not None and r.files.plan == tmp_path / "run.plan.csv"
     assert r.config.poses == 16
-    # Planned by calib.plan_poses for the run's noise: the prediction's parameter std is
+    # Planned by calib.planning.poses for the run's noise: the prediction's parameter std is
     # the figure the exchange reached (reported D-criterion is not it; the figures are).
     again = read_plan(tmp_path / "run.plan.csv", default_design())
     assert np.array_equal(again.positions, r.plan.positions)

@@ -36,13 +36,13 @@ from bench.run.campaign import identify, measure
 from bench.run.config import PlannedPoses, RunConfig, derive_seeds
 from bench.run.experiment import RunResult, run_experiment
 from bench.sim.session import Session
-from calib.geometry import default_design
-from calib.noise import PoseNoise
-from calib.plan_candidates import PoseBox, PoseSet
-from calib.plan_exchange import ExchangeOptions
-from calib.plan_information import information_blocks, information_space
-from calib.plan_poses import PlanOptions, plan_poses, planning_context
-from calib.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.planning.candidates import PoseBox, PoseSet
+from calib.planning.exchange import ExchangeOptions
+from calib.planning.information import information_blocks, information_space
+from calib.planning.poses import PlanOptions, plan_poses, planning_context
 from mjcf.options import ModelOptions
 
 TRIALS = 40

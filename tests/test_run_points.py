@@ -2,7 +2,7 @@
 
 The tracker stands somewhere in the room and reads one or three reflectors at hidden
 positions on the platform (their nominal positions a few mm off); the legs carry hidden
-scale errors. Noise-free, identification through calib.point_procedure gives back the
+scale errors. Noise-free, identification through calib.estimation.point_procedure gives back the
 gauge-fixed parameters, base_in_tracker and the targets to round-off; the files hold
 what a real machine's would (the nominal targets, never the true ones), and
 `calib identify` reproduces the run from them.
@@ -23,8 +23,8 @@ from bench.recording import read_rows
 from bench.run.config import RunConfig
 from bench.run.experiment import RunResult, run_experiment
 from bench.run.paths import RunPaths
-from calib.cli import main as calib_main
-from calib.point_measurements import PointMeasurements
+from calib.cli.main import main as calib_main
+from calib.observations.points import PointMeasurements
 
 REAL: dict[str, Any] = {
     "model": 48, "frame": "tracker", "scale_sigma": 0.02, "offset_sigma": 1e-3,

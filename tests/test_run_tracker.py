@@ -23,9 +23,9 @@ from bench.run.config import RunConfig, derive_seeds
 from bench.run.experiment import RunResult, run_experiment
 from bench.run.paths import RunPaths
 from bench.sim.gauge_truth import TruthInGauge
-from calib.cli import main as calib_main
-from calib.frames import transform_from_dict
-from calib.geometry import default_design
+from calib.cli.main import main as calib_main
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import transform_from_dict
 
 NOISE_FREE: dict[str, Any] = {"noise_pos": 0.0, "noise_rot": 0.0}
 REAL: dict[str, Any] = {"model": 48, "frame": "tracker", "scale_sigma": 0.02, "offset_sigma": 1e-3}
@@ -65,8 +65,8 @@ def test_noise_free_recovers_gauge_fixed_parameters_and_frames(run: RunResult) -
 
 def test_truth_in_gauge_is_the_truth_seen_through_the_gauge(run: RunResult) -> None:
     """The gauge moves frames and poses together: the tracker sees the same readings."""
-    from calib.frames import platform_in_tracker
-    from calib.rotations import quat_to_matrix
+    from calib.mechanism.frames import platform_in_tracker
+    from calib.mechanism.rotations import quat_to_matrix
 
     truth, frames = run.truth, run.platform.frames
     assert frames is not None and truth.frames is not None

@@ -17,11 +17,11 @@ from bench.run.validation import (
     parameter_figures,
     validation_figures,
 )
-from calib.geometry import Design, default_design
-from calib.identify import identify_paper
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements
-from calib.rotations import matrix_to_quat, rpy_to_matrix
+from calib.estimation.paper import identify_paper
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rpy_to_matrix
+from calib.observations.poses import Measurements
 
 Array = np.ndarray
 

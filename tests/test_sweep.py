@@ -19,8 +19,8 @@ from bench.cli import main as bench_main
 from bench.sweep.executors import LocalExecutor, SerialExecutor, start_method
 from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.errors import InputError
-from calib.kinematics import inverse_kinematics
-from calib.rotations import quat_to_matrix
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import quat_to_matrix
 
 REPO = Path(__file__).resolve().parents[1]
 SMALL = SweepConfig(sigma_positions=(1e-6, 1e-5), trials=3, poses=(30,), simulator="analytic")

@@ -17,8 +17,8 @@ import pytest
 from bench.recording import read_rows
 from bench.sweep.executors import SerialExecutor
 from bench.sweep.experiment import SweepConfig, log_levels, make_scene, run_sweep
-from calib.fisher import cramer_rao_bound, ols_covariance
-from calib.rotations import quat_to_matrix
+from calib.mechanism.rotations import quat_to_matrix
+from calib.statistics.fisher import cramer_rao_bound, ols_covariance
 
 TRIALS = 200
 LEVELS = log_levels(1e-6, 1e-4, 5)

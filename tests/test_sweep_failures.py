@@ -17,8 +17,8 @@ from bench.sweep.executors import SerialExecutor
 from bench.sweep.experiment import run_sweep
 from bench.sweep.trials import NEAR_BOUND_FRACTION, noise_near_bound
 from calib.errors import ConvergenceError
-from calib.methods import METHODS
-from calib.result import IdentificationResult
+from calib.estimation.methods import METHODS
+from calib.estimation.result import IdentificationResult
 
 SMALL = ["--trials", "2", "--poses", "20", "--simulator", "analytic", "--executor", "serial"]
 HINT = (

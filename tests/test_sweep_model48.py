@@ -11,11 +11,11 @@ import numpy as np
 
 from bench.cli import main
 from bench.sim.workspace import Workspace
-from calib.fisher import ols_covariance
-from calib.geometry import Design, default_design
-from calib.kinematics import inverse_jacobian, inverse_kinematics, residual_jacobian
-from calib.noise import PoseNoise
-from calib.rotations import quat_to_matrix
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_jacobian
+from calib.mechanism.rotations import quat_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.statistics.fisher import ols_covariance
 
 
 def test_a_base_frame_model_48_sweep_reports_the_papers_prediction(tmp_path: Path) -> None:

@@ -19,10 +19,10 @@ import pytest
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.executors import LocalExecutor
 from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
-from calib.fisher import cramer_rao_bound
-from calib.frames import platform_in_tracker
-from calib.geometry import default_design
-from calib.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+from calib.statistics.fisher import cramer_rao_bound
 from mjcf.physical import true_displacements
 from tests.test_sweep_bar import mean_square_band
 

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 from numpy.typing import NDArray
 
-from calib.alternation import identify_paper_tracker
 from calib.errors import IdentifiabilityError
-from calib.frames import Frames
-from calib.gauge import frames_in_gauge, kabsch, to_gauge
-from calib.geometry import Design, Model, default_design
-from calib.gls import identify_gls
-from calib.noise import PoseNoise
-from calib.problem import linearise, update_frames
-from calib.registration import closed_form_frames, register_frames
-from calib.rotations import rotvec_to_matrix
+from calib.estimation.alternation import identify_paper_tracker
+from calib.estimation.gauge import frames_in_gauge, kabsch, to_gauge
+from calib.estimation.gls import identify_gls
+from calib.estimation.problem import linearise, update_frames
+from calib.estimation.registration import closed_form_frames, register_frames
+from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.frames import Frames
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.noise import PoseNoise
 from tests.designs import DESIGNS
 from tests.tracker_data import campaign, perturbed, poses, radius, random_frames
 

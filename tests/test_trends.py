@@ -1,4 +1,5 @@
-"""Per-leg residual trends (calib.trends): planted scale errors are found, clean data is quiet."""
+"""Per-leg residual trends (calib.statistics.leg_trends): planted scale errors are found, clean data
+is quiet."""
 
 from __future__ import annotations
 
@@ -8,7 +9,12 @@ from numpy.typing import NDArray
 from scipy.special import bdtr, bdtrc
 
 from calib.errors import CalibError
-from calib.trends import critical_t, leg_trends, significant_offsets, significant_trends
+from calib.statistics.leg_trends import (
+    critical_t,
+    leg_trends,
+    significant_offsets,
+    significant_trends,
+)
 
 Array = NDArray[np.float64]
 

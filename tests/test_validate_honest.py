@@ -12,17 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calib.adequacy import adequacy_from_chi2
-from calib.cli import main
-from calib.frames import Frames, Transform
-from calib.geometry import default_design
-from calib.geometry_io import design_to_dict, write_design
-from calib.holdout import fit_warnings, geometry_variances
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements, write_csv
-from calib.noise import PoseNoise
-from calib.point_measurements import PointMeasurements, write_point_csv
-from calib.rotations import rotvec_to_matrix
+from calib.cli.main import main
+from calib.estimation.validation import fit_warnings, geometry_variances
+from calib.files.design_json import design_to_dict, write_design
+from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.points import PointMeasurements, write_point_csv
+from calib.observations.poses import Measurements, write_csv
+from calib.statistics.adequacy import adequacy_from_chi2
 from calib.warning_records import WarningCode
 from tests.tracker_data import campaign, perturbed, poses, radius, random_frames
 

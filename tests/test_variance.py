@@ -1,4 +1,5 @@
-"""Variance-component estimation (calib.variance): blockwise algebra, accuracy, bias, zeros."""
+"""Variance-component estimation (calib.statistics.variance): blockwise algebra, accuracy, bias,
+zeros."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.variance import estimate_components, reml_information, reml_update
+from calib.statistics.variance import estimate_components, reml_information, reml_update
 
 Array = NDArray[np.float64]
 

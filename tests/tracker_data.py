@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.fk import home_pose
-from calib.frames import Frames, Transform, platform_in_tracker
-from calib.geometry import Design, Model
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements
-from calib.noise import PoseNoise, sample_measurements
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.mechanism.design import Design, Model
+from calib.mechanism.fk import home_pose
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.noise import PoseNoise, sample_measurements
+from calib.observations.poses import Measurements
 
 Array = NDArray[np.float64]
 

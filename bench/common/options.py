@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from calib.cli import positive_int, sigma
+from calib.arguments import positive_int, sigma
 from calib.errors import InputError
 
 

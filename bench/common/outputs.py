@@ -3,7 +3,7 @@
 1. Every output path is checked before any work (a bad path never costs a simulation).
 2. An output that is an input of the command, or another output of it (the same file
    named twice, or one output's metadata sidecar), is refused.
-3. Everything is written at the end, each file atomically (calib.atomic); a missing
+3. Everything is written at the end, each file atomically (calib.files.atomic); a missing
    output folder is only checked at first (check_folder) and made when the command
    writes (make_folder), so a refused or failed command leaves no empty folder.
 
@@ -19,8 +19,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from calib.atomic import check_folder_creatable, check_name_length, check_output_path
 from calib.errors import InputError
+from calib.files.atomic import check_folder_creatable, check_name_length, check_output_path
 
 
 @dataclass(frozen=True)

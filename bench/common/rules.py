@@ -25,8 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from calib.errors import InputError
-from calib.geometry import Design, Model, chain_size
-from calib.point_identify import minimum_point_poses
+from calib.estimation.point_identify import minimum_point_poses
+from calib.mechanism.design import Design, Model, chain_size
 
 # Plausible noise: a sigma above this fraction of the platform radius (15 mm on the
 # reference design, 300 times a poor laser tracker's) is a unit mistake, not a tracker.

@@ -1,9 +1,9 @@
 """The workspace accuracy map's figures: predicted pose std of an identified model.
 
 At commanded legs q the forward-kinematics pose x(theta) keeps the residual at zero, so
-`dx/dtheta = J_x^-1 dr/dtheta` (calib.plan_information.pose_sensitivity) and a parameter
+`dx/dtheta = J_x^-1 dr/dtheta` (calib.planning.information.pose_sensitivity) and a parameter
 covariance Sigma predicts the pose covariance `S Sigma S^T` (6, 6). As in calib plan
-(calib.plan_figures): position std = sqrt(trace of the position block) [m], orientation
+(calib.planning.figures): position std = sqrt(trace of the position block) [m], orientation
 std = sqrt(trace of the orientation block) [rad].
 
 Plain numpy on calib's kinematics; the Recorder only draws what this returns
@@ -15,9 +15,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.fk import home_pose
-from calib.geometry import Design, Model
-from calib.kinematics import inverse_jacobian, inverse_kinematics, residual_jacobian
+from calib.mechanism.design import Design, Model
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_jacobian
 
 Array = NDArray[np.float64]
 

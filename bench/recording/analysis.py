@@ -28,8 +28,8 @@ from bench.recording.blueprint import (
 from bench.recording.chart import Axis, Chart, Series, colour_scale
 from bench.recording.common import LEG_COLORS
 from bench.recording.stream import RecordingFile
-from calib.geometry import N_LEGS, Design
-from calib.kinematics import inverse_kinematics
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.ik import inverse_kinematics
 
 Array = NDArray[np.float64]
 _VALIDATION_STYLE = {

@@ -90,7 +90,7 @@ def xyzw(R: ArrayLike) -> Array:
     """Rotation matrices (..., 3, 3) as unit quaternions (..., 4) xyzw with w >= 0 (Rerun's
     order), by Shepperd's method from the largest of the trace and the diagonal (no
     cancellation). The matrices are rotations (the bench's), so scipy's general fit
-    (calib.rotations.matrix_to_quat: orthogonality checks, a determinant) is not needed:
+    (calib.mechanism.rotations.matrix_to_quat: orthogonality checks, a determinant) is not needed:
     at 1e5 poses it was a quarter of the logging time."""
     M = np.asarray(R, dtype=float)
     m = M.reshape(-1, 3, 3)

@@ -39,7 +39,7 @@ from bench.recording.common import (
     xyzw,
 )
 from bench.recording.tracker import TARGETS, TRACKER_FRAME, TrackerContent
-from calib.geometry import N_LEGS, Design
+from calib.mechanism.design import N_LEGS, Design
 
 __all__ = ["TARGETS", "TRACKER_FRAME", "Recorder", "default_blueprint"]
 

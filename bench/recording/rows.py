@@ -24,7 +24,7 @@ from bench.recording.columns import (
 from bench.recording.common import LEG_COLORS, xyzw
 from bench.recording.recorder import Recorder
 from bench.recording.tracker import target_colors
-from calib.geometry import N_LEGS, Design
+from calib.mechanism.design import N_LEGS, Design
 
 Array = NDArray[np.float64]
 

@@ -1,17 +1,17 @@
 """The measuring campaign of one run: the machine drawn, measured, identified, its files.
 
 Both trackers go through here (bench.run.experiment orchestrates): a pose tracker's measurements
-(calib.measurements) or a point tracker's (calib.point_measurements), identified by
-exactly what `python -m calib identify` runs on the run's files (calib.procedure or
-calib.point_procedure, the noise from the file's metadata), and written in the formats of
+(calib.observations.poses) or a point tracker's (calib.observations.points), identified by
+exactly what `python -m calib identify` runs on the run's files (calib.estimation.procedure or
+calib.estimation.point_procedure, the noise from the file's metadata), and written in the formats of
 DESIGN.md: the measurement CSV and sidecar, and the nominal geometry JSON, which for a
 point tracker carries the reflectors' nominal positions under `"targets"` (what the user
 believes, never where they are).
 
 With a plan (issue 10) the campaign's calibration poses are the plan's: `read_plan`
 reads a plan CSV and checks every row against the run's nominal design, `plan_in_run`
-plans them (calib.plan_poses), and `predict` gives the planner's figures for the poses
-commanded (calib.plan_poses.evaluate_poses), for the run to set beside what it achieved.
+plans them (calib.planning.poses), and `predict` gives the planner's figures for the poses
+commanded (calib.planning.poses.evaluate_poses), for the run to set beside what it achieved.
 """
 
 from __future__ import annotations
@@ -35,33 +35,39 @@ from bench.run.paths import RunPaths
 from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled
-from calib.atomic import atomic_write_text
 from calib.errors import InputError, WorkspaceError
-from calib.fk import forward_kinematics
-from calib.frames import Frames, Transform
-from calib.geometry import Design
-from calib.geometry_io import design_to_dict
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements, metadata_path, read_csv, write_csv
-from calib.methods import ASSUMED_NOISE
-from calib.noise import PoseNoise
-from calib.plan_candidates import PoseBox, PoseSet
-from calib.plan_csv import METADATA_KEY
-from calib.plan_poses import Evaluation, PlanOptions, evaluate_poses, plan_poses, planning_context
-from calib.point_measurements import PointMeasurements, PointNoise, write_point_csv
-from calib.point_procedure import (
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.point_procedure import (
     ASSUMED_POINT_NOISE,
     identify_point_measurements,
     resolve_point_noise,
 )
-from calib.procedure import identify_measurements, resolve_noise
-from calib.result import IdentificationResult
-from calib.rotations import matrix_to_quat, pose_error, quat_to_matrix
-from calib.textfile import csv_line
+from calib.estimation.procedure import identify_measurements, resolve_noise
+from calib.estimation.result import IdentificationResult
+from calib.files.atomic import atomic_write_text
+from calib.files.design_json import design_to_dict
+from calib.files.plan_csv import METADATA_KEY
+from calib.files.textfile import csv_line
+from calib.mechanism.design import Design
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, pose_error, quat_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
+from calib.observations.poses import Measurements, metadata_path, read_csv, write_csv
+from calib.planning.candidates import PoseBox, PoseSet
+from calib.planning.poses import (
+    Evaluation,
+    PlanOptions,
+    evaluate_poses,
+    plan_poses,
+    planning_context,
+)
 
 AnyMeasurements = Measurements | PointMeasurements
 _SOURCE = "measurement metadata"
-# A plan's q columns are the nominal IK of its poses at repr precision (calib.plan_csv):
+# A plan's q columns are the nominal IK of its poses at repr precision (calib.files.plan_csv):
 # recomputed they agree to ~1e-16 m. 1e-7 m also admits a file written with 7 decimals
 # of a metre, and is far below what another nominal design changes (mm-level joints).
 PLAN_Q_TOLERANCE = 1e-7  # [m]
@@ -74,7 +80,7 @@ def draw_platform(config: RunConfig, seeds: dict[str, int], nominal: Design) -> 
     """The real machine of a run: hidden design, frames (tracker frame), reflectors (points).
 
     A point tracker measures no target frame: its marker_in_platform is the identity, so
-    the truth's frames are what a point identification reports (calib.point_identify).
+    the truth's frames are what a point identification reports (calib.estimation.point_identify).
     """
     frames = None
     if config.frame == "tracker":
@@ -242,7 +248,7 @@ def _options(config: RunConfig, noise: PoseNoise | PointNoise, seed: int) -> Pla
 def plan_in_run(
     config: RunConfig, nominal: Design, targets: PointTargets | None, seed: int
 ) -> PlannedPoses:
-    """`config.plan_poses` D-optimal poses (calib.plan_poses) over the run's workspace box,
+    """`config.plan_poses` D-optimal poses (calib.planning.poses) over the run's workspace box,
     for its noise, model, frame (the planner's assumed tracker placement) and tracker."""
     assert config.plan_poses is not None
     options = _options(config, _plan_noise(config), seed)
@@ -258,7 +264,7 @@ def plan_in_run(
         np.array([r.criterion for r in ex.trace], dtype=float),
         np.array([r.exchanges for r in ex.trace], dtype=np.int64),
     )
-    # The keys of `calib plan`'s sidecar (calib.plan_cli), so both kinds of plan read alike.
+    # The keys of `calib plan`'s sidecar (calib.cli.plan), so both kinds of plan read alike.
     settings = {
         "seed": seed, "poses": plan.size, "criterion": options.criterion,
         "model": options.model, "frame": options.frame,
@@ -283,7 +289,7 @@ def write_run_plan(path: Path, nominal: Design, plan: PlannedPoses) -> None:
             {"restart": int(r), "iteration": int(i), "criterion": float(c)}
             for r, i, c in zip(t.restart, t.iteration, t.criterion, strict=True)
         ]
-    # The plan CSV of calib.plan_csv, written from the quaternions the run commanded (not
+    # The plan CSV of calib.files.plan_csv, written from the quaternions the run commanded (not
     # rebuilt from rotation matrices), so that `--plan` commands bit-identical poses.
     q = inverse_kinematics(nominal, plan.positions, quat_to_matrix(plan.quaternions))
     write_csv(Measurements(plan.positions, plan.quaternions, q, {METADATA_KEY: meta}), path)
@@ -291,7 +297,7 @@ def write_run_plan(path: Path, nominal: Design, plan: PlannedPoses) -> None:
 
 @dataclass(frozen=True, eq=False)
 class Prediction:
-    """What the planner predicts for the poses commanded (calib.plan_poses.evaluate_poses).
+    """What the planner predicts for the poses commanded (calib.planning.poses.evaluate_poses).
 
     Attributes:
         evaluation: figures, random sets of the same size, observability, weakest

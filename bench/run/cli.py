@@ -12,7 +12,7 @@ from typing import TextIO
 
 from bench.common.options import add_point_options, point_options, scale_sigma
 from bench.common.rules import RULE
-from calib.cli import positive_int, sigma, whole_number
+from calib.arguments import positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.warning_records import print_warnings
 
@@ -20,9 +20,9 @@ from calib.warning_records import print_warnings
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from bench.run.config import JOINT_SIGMA_NOTE, TRACKER_KINDS, RunConfig
     from bench.sim.sensors import TrackerModel
-    from calib.frames import FRAME_KINDS
-    from calib.geometry import MODELS
-    from calib.methods import METHODS, POINT_METHODS, describe_methods
+    from calib.estimation.methods import METHODS, POINT_METHODS, describe_methods
+    from calib.mechanism.design import MODELS
+    from calib.mechanism.frames import FRAME_KINDS
 
     d = RunConfig()
     numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
@@ -95,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=positive_int,
         default=None,
         metavar="K",
-        help="plan K D-optimal calibration poses in the run (calib.plan_poses, over the "
+        help="plan K D-optimal calibration poses in the run (calib.planning.poses, over the "
         "workspace box, for the run's noise, model, frame and tracker) and command them "
         "as --plan does; the plan goes to <stem>.plan.csv",
     )
@@ -187,7 +187,7 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     plan = None
     if args.plan is not None:
         from bench.run.campaign import read_plan
-        from calib.geometry import default_design
+        from calib.mechanism.design import default_design
 
         plan = read_plan(args.plan, default_design())
     size = len(plan) if plan is not None else args.plan_poses

@@ -35,10 +35,10 @@ from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
-from calib.frames import check_frame
-from calib.geometry import Model, as_model, check_model, default_design
-from calib.measurements import metadata_path
-from calib.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
+from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
+from calib.mechanism.design import Model, as_model, check_model, default_design
+from calib.mechanism.frames import check_frame
+from calib.observations.poses import metadata_path
 
 SEED_STREAMS: tuple[str, ...] = (
     "hidden", "calibration_poses", "validation_poses", "noise", "frames", "targets",
@@ -76,10 +76,10 @@ PLAN_STREAM = len(SEED_STREAMS)
 
 @dataclass(frozen=True, eq=False)
 class PlanTrace:
-    """The planner's criterion per exchange iteration (calib.plan_exchange.ExchangeRecord).
+    """The planner's criterion per exchange iteration (calib.planning.exchange.ExchangeRecord).
 
     Attributes:
-        kind: "d" or "a" (calib.plan_exchange: both reported in m, smaller is better).
+        kind: "d" or "a" (calib.planning.exchange: both reported in m, smaller is better).
         restart: (k,) which start (0: the greedy one). iteration: (k,) pass (0: the start).
         criterion: (k,) the criterion after that pass [m].
         exchanges: (k,) design points replaced in the pass, or None when not recorded
@@ -150,7 +150,7 @@ class RunConfig:
             weighting does not model it).
         gravity: simulate gravity (off: the pure geometric case).
         model: 36 (joint centres), 42 (also the leg offsets) or 48 (also the leg scales).
-        method: a key of calib.methods.METHODS.
+        method: a key of calib.estimation.methods.METHODS.
         joint_sigma: hidden error std of each joint-centre coordinate [m].
         offset_sigma: hidden error std of each leg offset [m] (models 42, 48 fit it).
         scale_sigma: hidden error std of each leg scale s_i - 1 [-] (only model 48 fits
@@ -170,7 +170,7 @@ class RunConfig:
         plan: calibration poses from a plan (bench.run.campaign.read_plan); its size
             replaces `poses`. Validation poses stay random.
         plan_poses: plan this many calibration poses in the run (D-optimal over the
-            workspace box, calib.plan_poses); replaces `poses`. Not with `plan`.
+            workspace box, calib.planning.poses); replaces `poses`. Not with `plan`.
     """
 
     seed: int = 0

@@ -8,8 +8,8 @@
    `config.plan_poses` planned here), commanded through the nominal inverse
    kinematics, settled by the simulated servos, measured by tracker and encoders (a pose
    tracker: the target frame's pose; a point tracker: the reflectors' positions).
-3. Identification through the same code as `python -m calib identify` (calib.procedure,
-   calib.point_procedure for points), from the measurements alone.
+3. Identification through the same code as `python -m calib identify` (calib.estimation.procedure,
+   calib.estimation.point_procedure for points), from the measurements alone.
 4. Validation on M fresh poses: (a) the paper's FK comparison, (b) on the bench, targets
    commanded through the nominal and the identified inverse kinematics, the platform
    settles, and the error of the (noise-free, true) pose it reaches is taken. In the
@@ -83,13 +83,13 @@ from bench.run.validation import (
 from bench.sim.gauge_truth import RegistrationErrors, TargetErrors, TruthInGauge
 from bench.sim.real import RealPlatform
 from bench.sim.session import Session, Settled, concatenate_settled
-from calib.atomic import atomic_write_text
 from calib.errors import CalibError
-from calib.geometry import default_design
-from calib.kinematics import inverse_kinematics
-from calib.measurements import metadata_path
-from calib.result import IdentificationResult, write_result
-from calib.rotations import quat_to_matrix
+from calib.estimation.result import IdentificationResult, write_result
+from calib.files.atomic import atomic_write_text
+from calib.mechanism.design import default_design
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import quat_to_matrix
+from calib.observations.poses import metadata_path
 from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]

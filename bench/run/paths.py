@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder
-from calib.atomic import TEMPORARY_NAME_EXTRA, check_name_length
-from calib.measurements import metadata_path
+from calib.files.atomic import TEMPORARY_NAME_EXTRA, check_name_length
+from calib.observations.poses import metadata_path
 
 
 @dataclass(frozen=True)

@@ -20,10 +20,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bench.run.config import JOINT_SIGMA_NOTE
-from calib.frames import Frames
-from calib.measurements import Measurements
-from calib.point_measurements import PointMeasurements
-from calib.rotations import quat_to_matrix
+from calib.mechanism.frames import Frames
+from calib.mechanism.rotations import quat_to_matrix
+from calib.observations.points import PointMeasurements
+from calib.observations.poses import Measurements
 
 if TYPE_CHECKING:
     from bench.recording import Recorder

@@ -11,12 +11,12 @@ model) and after (identified model):
     (`bench_validation` compares the reached poses with the targets).
 
 With planned calibration poses, `plan_table` sets the planner's predicted figures
-(calib.plan_figures: std of the parameters, and of the pose error over validation poses
+(calib.planning.figures: std of the parameters, and of the pose error over validation poses
 of the box) beside the achieved ones: the parameter error RMS against the truth, and per
 validation the RMS and largest length of the position and orientation error vectors
 (the same lengths whose expected squares the predicted std are).
 
-Errors are `calib.rotations.pose_error(pose, reference)`: along X, Y, Z [m] and the
+Errors are `calib.mechanism.rotations.pose_error(pose, reference)`: along X, Y, Z [m] and the
 rotation vector about X, Y, Z [rad], base axes. When the identification reports in the
 gauge frames (tracker mode), the reference poses are the true poses in those frames
 (bench.sim.gauge_truth), for the nominal and the identified model alike.
@@ -31,10 +31,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.fk import forward_kinematics
-from calib.geometry import Design, Model, check_model
-from calib.plan_figures import PlanFigures, RandomComparison
-from calib.rotations import pose_error
+from calib.mechanism.design import Design, Model, check_model
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.rotations import pose_error
+from calib.planning.figures import PlanFigures, RandomComparison
 from mjcf.physical import true_displacements
 
 Array = NDArray[np.float64]

@@ -19,8 +19,8 @@ from bench.sim.real import RealPlatform
 from bench.sim.session import Session, Settled
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
-from calib.geometry import N_LEGS, Design
-from calib.rotations import quat_to_matrix
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.rotations import quat_to_matrix
 from mjcf.options import ModelOptions
 from mjcf.physical import true_displacements
 

@@ -19,10 +19,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.frames import Frames, Transform
-from calib.gauge import design_in_gauge, frames_in_gauge, gauge_transforms, poses_in_gauge
-from calib.geometry import Design
-from calib.rotations import matrix_to_rotvec
+from calib.estimation.gauge import (
+    design_in_gauge,
+    frames_in_gauge,
+    gauge_transforms,
+    poses_in_gauge,
+)
+from calib.mechanism.design import Design
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import matrix_to_rotvec
 
 Array = NDArray[np.float64]
 # Report units of the registration errors: mm and urad.

@@ -3,7 +3,7 @@
 MuJoCo's position sensors report the reflectors noise-free (bench.sim.session: the `targets`
 sites of mjcf.builder, in the tracker frame or the base frame); `PointTrackerModel` draws
 the tracker's noise on top and `measure_points` makes the point measurements a real
-machine's file would hold (calib.point_measurements), metadata included.
+machine's file would hold (calib.observations.points), metadata included.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from numpy.typing import NDArray
 
 from bench.sim.sensors import EncoderModel
 from bench.sim.settled import Settled
-from calib.checks import require_nonnegative
-from calib.point_measurements import PointMeasurements, PointNoise
+from calib.files.fields import require_nonnegative
+from calib.observations.points import PointMeasurements, PointNoise
 
 Array = NDArray[np.float64]
 
@@ -31,7 +31,7 @@ class PointTrackerModel:
     range, the range being the point's distance from the origin of the frame the points
     are given in. In its own frame that is the tracker; in the base frame the ideal
     instrument stands at the base origin. Either way this is calib's point noise model
-    (calib.point_problem), so the weights the identification uses are the true ones.
+    (calib.estimation.point_problem), so the weights the identification uses are the true ones.
 
     Attributes:
         sigma_point: [m]. distance_coefficient: [m per m of range].
@@ -59,7 +59,7 @@ class PointTrackerModel:
         """What calib weights by, None for an ideal tracker (PointNoise needs a point sigma).
 
         An encoder quantisation step s adds variance s^2 / 12, as for the pose tracker
-        (calib.noise reads the bench's pose sensors the same way).
+        (calib.observations.noise reads the bench's pose sensors the same way).
         """
         if self.is_ideal:
             return None

@@ -14,11 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.checks import require_nonnegative, require_positive_int
 from calib.errors import InputError
-from calib.frames import Frames, Transform
-from calib.geometry import N_LEGS, Design
-from calib.rotations import quat_to_matrix
+from calib.files.fields import require_nonnegative, require_positive_int
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import quat_to_matrix
 
 Array = NDArray[np.float64]
 # Beyond this std a draw reaches the 0.5..2 scale range Design accepts within 5 sigma:

@@ -8,10 +8,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.checks import require_nonnegative
 from calib.errors import InputError
-from calib.noise import PoseNoise
-from calib.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from calib.files.fields import require_nonnegative
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
+from calib.observations.noise import PoseNoise
 
 Array = NDArray[np.float64]
 
@@ -130,7 +130,8 @@ class EncoderModel:
 
 
 def pose_noise(tracker: TrackerModel, encoder: EncoderModel) -> PoseNoise | None:
-    """The sensors' noise in calib's vocabulary (the sidecar's "noise", calib.noise), or
+    """The sensors' noise in calib's vocabulary (the sidecar's "noise", calib.observations.noise),
+    or
     None when calib's model cannot express it (noise growing with distance, outliers).
 
     An encoder quantisation step s adds variance s^2 / 12 (uniform rounding error).

@@ -56,11 +56,11 @@ from bench.sim.settled import (
     ramp_controls,
     ramp_steps,
 )
-from calib.checks import require_positive_int
 from calib.errors import ConvergenceError, InputError, WorkspaceError
-from calib.kinematics import inverse_kinematics
-from calib.measurements import Measurements
-from calib.rotations import quat_to_matrix
+from calib.files.fields import require_positive_int
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import quat_to_matrix
+from calib.observations.poses import Measurements
 from mjcf.builder import (
     ENCODER_SLICE,
     GAP_SLICE,

@@ -12,9 +12,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bench.sim.sensors import EncoderModel, TrackerModel
-from calib.checks import require_positive, require_positive_int
 from calib.errors import InputError, WorkspaceError
-from calib.geometry import N_LEGS
+from calib.files.fields import require_positive, require_positive_int
+from calib.mechanism.design import N_LEGS
 from mjcf.builder import (
     ENCODER_SLICE,
     GAP_SLICE,

@@ -7,13 +7,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.checks import require_nonnegative, require_positive_int
 from calib.errors import InputError, WorkspaceError
-from calib.fk import home_pose
-from calib.geometry import Design
-from calib.kinematics import inverse_kinematics
-from calib.plan_candidates import MAX_BOX_ROTATION
-from calib.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.files.fields import require_nonnegative, require_positive_int
+from calib.mechanism.design import Design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.planning.candidates import MAX_BOX_ROTATION
 
 Array = NDArray[np.float64]
 

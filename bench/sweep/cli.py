@@ -22,11 +22,10 @@ from bench.sweep.experiment import (
     run_sweep,
 )
 from bench.sweep.table import format_table
-from calib.cli import comma_items, positive_int, sigma, whole_number
+from calib.arguments import below_box_rotation, comma_items, positive_int, sigma, whole_number
 from calib.errors import InputError
-from calib.frames import FRAME_KINDS
-from calib.geometry import MODELS
-from calib.plan_parser import below_box_rotation
+from calib.mechanism.design import MODELS
+from calib.mechanism.frames import FRAME_KINDS
 
 T = TypeVar("T")
 

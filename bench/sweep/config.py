@@ -27,12 +27,12 @@ from bench.common.rules import (
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.workspace import Workspace
 from calib.errors import InputError
-from calib.frames import check_frame
-from calib.geometry import Model, as_model, check_model, default_design
-from calib.geometry_io import design_to_dict
-from calib.methods import methods_for
-from calib.noise import PoseNoise
-from calib.point_measurements import PointNoise
+from calib.estimation.methods import methods_for
+from calib.files.design_json import design_to_dict
+from calib.mechanism.design import Model, as_model, check_model, default_design
+from calib.mechanism.frames import check_frame
+from calib.observations.noise import PoseNoise
+from calib.observations.points import PointNoise
 
 SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
 # What a sweep compares, in table order: the paper's method, then the efficient estimator.
@@ -125,7 +125,7 @@ class SweepConfig:
             inverse kinematics, the paper's simulation).
         tracker: "pose" (the target frame's pose) or "points" (a laser tracker reading
             `targets` reflectors at hidden positions, drawn per draw; only GLS can use
-            them, judged against the gauge-fixed point bound, calib.point_fisher).
+            them, judged against the gauge-fixed point bound, calib.statistics.point_fisher).
         targets: reflectors (>= 1). distance_coefficient: point noise growing with range
             [m per m] (std per coordinate sigma + coefficient * range).
         target_sigma: error of the reflectors' nominal positions per coordinate [m].
@@ -231,7 +231,7 @@ class SweepConfig:
 
     @property
     def estimators(self) -> tuple[str, ...]:
-        """The estimators compared (names of calib.methods.REGISTRY): the paper's method
+        """The estimators compared (names of calib.estimation.methods.REGISTRY): the paper's method
         against GLS; the paper's needs full poses, so points get GLS alone."""
         return tuple(name for name in SWEEP_ESTIMATORS if name in methods_for(self.tracker))
 

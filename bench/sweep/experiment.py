@@ -14,21 +14,21 @@ Definitions (per number of poses, level and estimator; e = theta_hat - theta_tru
     bound_std     sqrt(mean over trials of trace(CRB) / p), CRB at the truth     [m]
     ratio         rmse / bound_std (>= 1 up to Monte Carlo error; 1 = efficient)
     predicted_std the estimator's own theory: the CRB for GLS, the least-squares
-                  sandwich covariance (calib.fisher.ols_covariance) for the paper  [m]
+                  sandwich covariance (calib.statistics.fisher.ols_covariance) for the paper  [m]
     z_rms         sqrt(mean of (e_k / reported std_k)^2): 1 when the reported
                   covariance is honest
     val_position_rms / val_rotation_rms  RMS pose error on the validation poses [m, rad]
 
 With `tracker="points"` a laser tracker reads reflectors at hidden positions (drawn per
 draw, their nominal positions a few mm off) instead of a pose; only GLS can use points
-(calib.point_identify: the paper's method needs full poses), the targets are identified
+(calib.estimation.point_identify: the paper's method needs full poses), the targets are identified
 with the geometry and the bound is the gauge-fixed one of point data
-(calib.point_fisher); even in the base frame the platform frame is then a gauge
+(calib.statistics.point_fisher); even in the base frame the platform frame is then a gauge
 (bench.sim.gauge_truth). With `frame="tracker"` the tracker stands somewhere in the room
 (hidden frames drawn per draw) and both estimators identify the frames too; errors,
 bound and validation are then those of the gauge-fixed parameters against the truth in
 the same gauge (bench.sim.gauge_truth), and the paper's method registers the frames in
-alternation with its chains (calib.alternation: its reported std take the frames as
+alternation with its chains (calib.estimation.alternation: its reported std take the frames as
 known). With model 48,
 rmse / bound_std / ratio are of the joints and offsets [m] and scale_rmse /
 scale_bound_std / scale_ratio of the leg scales [-]; z_rms is over all parameters.
@@ -78,8 +78,8 @@ from bench.sweep.records import SweepRow
 from bench.sweep.scene import Scene, make_scene
 from bench.sweep.table import DEFINITIONS, aggregate, csv_text
 from bench.sweep.trials import TrialTask, reworded, run_trials
-from calib.atomic import atomic_path
 from calib.errors import CalibError
+from calib.files.atomic import atomic_path
 
 __all__ = [
     "SIMULATORS", "TRACKER_KINDS", "Scene", "SweepConfig", "SweepOutcome", "SweepPaths",

@@ -10,9 +10,9 @@ from typing import Any
 
 from bench.sweep.config import SweepConfig
 from bench.sweep.records import TrialKey, TrialRecord
-from calib.atomic import atomic_write_text
 from calib.errors import InputError
-from calib.textfile import check_json_depth, read_bytes
+from calib.files.atomic import atomic_write_text
+from calib.files.textfile import check_json_depth, read_bytes
 
 JOURNAL_VERSION = 1
 # How to get past a journal that does not belong to this command.

@@ -22,9 +22,9 @@ from bench.sweep.config import (
     SweepConfig,
     rng_for,
 )
-from calib.frames import Frames, Transform, platform_in_tracker
-from calib.geometry import Design, default_design
-from calib.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from mjcf.physical import true_displacements
 
 Array = NDArray[np.float64]

@@ -15,10 +15,10 @@ from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.config import SweepConfig
 from bench.sweep.records import CSV_COLUMNS, SweepRow, TrialKey, TrialRecord
 from bench.sweep.scene import Scene
-from calib.fisher import cramer_rao_bound, ols_covariance
-from calib.geometry import default_design
-from calib.point_fisher import point_cramer_rao_bound
-from calib.rotations import quat_to_matrix
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import quat_to_matrix
+from calib.statistics.fisher import cramer_rao_bound, ols_covariance
+from calib.statistics.point_fisher import point_cramer_rao_bound
 
 # theta entries in metres (joints, offsets); model 48's leg scales follow, dimensionless.
 _N_LENGTHS = 42
@@ -27,7 +27,7 @@ DEFINITIONS: dict[str, str] = {
     "joints and offsets (leg scales apart: scale_rmse)",
     "bound_std": "sqrt(mean over trials of trace(CRB)/p), CRB at the truth [m], same "
     "parameters; in the tracker frame the bound of the gauge-fixed parameters; with a point "
-    "tracker the gauge-fixed bound of point data (calib.point_fisher)",
+    "tracker the gauge-fixed bound of point data (calib.statistics.point_fisher)",
     "ratio": "rmse / bound_std",
     "predicted_std": "estimator's own theory: CRB (gls), least-squares sandwich (paper; "
     "null in the tracker frame, where the frames are registered in alternation) [m]",

@@ -21,14 +21,14 @@ from bench.sweep.config import KEY_NOISE, SweepConfig, rng_for
 from bench.sweep.records import EstimatorTrial, TrialRecord
 from bench.sweep.scene import Scene
 from calib.errors import CalibError, WorkspaceError
-from calib.fk import FKResult, forward_kinematics
-from calib.geometry import default_design
-from calib.measurements import Measurements
-from calib.methods import METHODS
-from calib.point_identify import identify_points
-from calib.point_measurements import PointMeasurements
-from calib.result import IdentificationResult, Status
-from calib.rotations import pose_error
+from calib.estimation.methods import METHODS
+from calib.estimation.point_identify import identify_points
+from calib.estimation.result import IdentificationResult, Status
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import FKResult, forward_kinematics
+from calib.mechanism.rotations import pose_error
+from calib.observations.points import PointMeasurements
+from calib.observations.poses import Measurements
 
 
 @dataclass(frozen=True, eq=False)

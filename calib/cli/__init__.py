@@ -1,0 +1,1 @@
+"""The command line (`python -m calib ...`): a thin layer over the library."""

@@ -1,0 +1,210 @@
+"""Later campaigns of a point tracker: re-register the tracker, validate on held-out poses.
+
+Registration: the geometry and the targets fixed (a calibration result), only
+`base_in_tracker` is found: a Kabsch fit of the points predicted by forward kinematics
+to the measured ones, then Gauss-Newton on the six frame parameters
+(calib.estimation.point_identify with a basis of those columns only). Validation: the RMS of the
+point residuals (measured minus predicted) after that registration, per target.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import ConvergenceError
+from calib.estimation.gauge import kabsch
+from calib.estimation.paper import SolverOptions
+from calib.estimation.point_identify import (
+    check_point_misfit,
+    check_start_fits,
+    gauss_newton_points,
+)
+from calib.estimation.point_problem import N_TRACKER, PointEstimate, point_linearise
+from calib.estimation.result import Status
+from calib.estimation.validation import (
+    EXACT,
+    GeometryShare,
+    fit_warnings,
+    geometry_share,
+    holdout_adequacy,
+    standing_out_line,
+)
+from calib.files.textfile import csv_line
+from calib.mechanism.design import Design, Model
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.frames import Transform
+from calib.observations.points import PointMeasurements, PointNoise
+from calib.statistics.adequacy import Adequacy, too_small_warnings
+from calib.warning_records import WarningCode, WarningRecord, records
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class PointRegistration:
+    """base_in_tracker of a campaign, its point residuals (n, 3m) [m] and whitened ones."""
+
+    base_in_tracker: Transform
+    iterations: int
+    residuals: Array
+    whitened: Array | None = None
+    share: GeometryShare | None = None
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean(self.residuals**2)))
+
+    def to_dict(self) -> dict[str, Any]:
+        k = self.residuals.shape[1] // 3
+        per = np.sqrt(np.mean(self.residuals.reshape(-1, k, 3) ** 2, axis=(0, 2)))
+        return {
+            "point_rms_m": self.rms,
+            "point_rms_per_target_m": per.tolist(),
+            "point_max_abs_m": float(np.abs(self.residuals).max()),
+            "base_in_tracker": self.base_in_tracker.to_dict(),
+        }
+
+
+def register_points(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    noise: PointNoise,
+    source: str = "point measurements",
+) -> PointRegistration:
+    """base_in_tracker with the geometry and targets fixed (module docstring)."""
+    fk = forward_kinematics(design, m.encoders)
+    if not np.all(fk.ok):
+        row = int(np.flatnonzero(~fk.ok)[0])
+        raise ConvergenceError(
+            f"{source}: line {csv_line(row)}: forward kinematics of the encoder readings fails"
+        )
+    world = np.einsum("nab,kb->nka", fk.rotations, targets) + fk.positions[:, None, :]
+    start = PointEstimate(design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets)
+    model: Model = 36  # theta's columns are not used: only the frame moves
+    check_start_fits(design, start, m, model, noise, "tracker", source)
+    P = model + N_TRACKER + 3 * m.n_targets
+    basis = np.eye(P)[:, model : model + N_TRACKER]
+    estimate, status, trace, lin = gauss_newton_points(
+        design, start, m, model, noise, SolverOptions(), basis=basis
+    )
+    if status != Status.CONVERGED or estimate.base_in_tracker is None:
+        raise ConvergenceError(f"{source}: registering the tracker did not converge")
+    return PointRegistration(estimate.base_in_tracker, len(trace), lin.residuals, lin.whitened)
+
+
+def evaluate_points(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    frame: str,
+    noise: PointNoise,
+    source: str,
+) -> PointRegistration:
+    """Point residuals of `design` and `targets` on the campaign, re-registered in the
+    tracker frame (in the base frame: as measured)."""
+    if frame == "tracker":
+        return register_points(design, targets, m, noise, source)  # checks its start's fit
+    lin = point_linearise(design, targets, None, m, 36, noise)
+    check_point_misfit(design, lin.residuals, frame, source, "the geometry")
+    return PointRegistration(Transform.identity(), 0, lin.residuals, lin.whitened)
+
+
+def point_share(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    reg: PointRegistration,
+    frame: str,
+    noise: PointNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> GeometryShare:
+    """calib.estimation.validation.GeometryShare of a point campaign: the theta columns and, when
+    the
+    result has their std, the target columns; the tracker columns are the frame's."""
+    if variances is None:
+        return EXACT
+    model, var, tvar = variances
+    tracker = frame == "tracker"
+    lin = point_linearise(
+        design, targets, reg.base_in_tracker if tracker else None, m, model, noise
+    )
+    W = lin.whitened_jacobian
+    t0 = model + (N_TRACKER if tracker else 0)
+    columns, variances_ = [W[..., :model]], [var]
+    if tvar is not None and tvar.size == W.shape[-1] - t0:
+        columns.append(W[..., t0:])
+        variances_.append(tvar)
+    return geometry_share(
+        np.concatenate(columns, axis=-1),
+        np.concatenate(variances_),
+        W[..., model:t0] if tracker else None,
+    )
+
+
+def with_share(
+    design: Design,
+    targets: Array,
+    m: PointMeasurements,
+    reg: PointRegistration,
+    frame: str,
+    noise: PointNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> PointRegistration:
+    """`reg` with its GeometryShare (point_share)."""
+    share = point_share(design, targets, m, reg, frame, noise, variances)
+    return PointRegistration(
+        reg.base_in_tracker, reg.iterations, reg.residuals, reg.whitened, share
+    )
+
+
+def point_label(column: int) -> str:
+    """A point residual column named: "target 2 y"."""
+    return f"target {column // 3 + 1} {'xyz'[column % 3]}"
+
+
+def point_validate_warnings(
+    before: PointRegistration | None,
+    after: PointRegistration,
+    frame: str,
+    stated: bool,
+) -> tuple[Adequacy | None, list[WarningRecord]]:
+    """The adequacy of `after` (None without stated noise) and calib.estimation.validation's
+    warnings,
+    the geometry's own uncertainty allowed for by after.share."""
+    assert after.whitened is not None
+    share = after.share or EXACT
+    unknowns = N_TRACKER if frame == "tracker" else 0
+    fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
+    line = standing_out_line(after.whitened, after.residuals, unknowns, point_label, share=share)
+    before_rms = None if before is None else before.rms
+    warnings = fit_warnings(
+        before_rms, after.rms, fit, line, what="point", allowance=share.allowance
+    )
+    small = records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    return fit, warnings + list(small)
+
+
+def format_point_holdout(
+    before: PointRegistration | None, after: PointRegistration, title: str
+) -> str:
+    """Before/after point residual RMS per target [mm]."""
+    k = after.residuals.shape[1] // 3
+    lines = [
+        title,
+        f"{'':28}" + "".join(f"{'target ' + str(t + 1):>11}" for t in range(k)) + f"{'all':>11}",
+    ]
+    for name, r in (("before", before), ("after", after)):
+        if r is None:
+            continue
+        per = np.sqrt(np.mean(r.residuals.reshape(-1, k, 3) ** 2, axis=(0, 2)))
+        lines.append(
+            f"{'point residual RMS [mm] ' + name:<28}"
+            + "".join(f"{v * 1e3:11.4f}" for v in per)
+            + f"{r.rms * 1e3:11.4f}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,352 @@
+"""What `python -m calib identify` does with its inputs, shared with the bench's experiments.
+
+Guards on the data (quaternion order, plausibility against the nominal design, readings
+outside the stroke), the noise to weight by (options, else the measurement metadata, else
+an assumption that is stated, or estimated from the residuals), the chosen method, then
+honest uncertainty: the model-adequacy test in every result, a warning when it fails,
+parameter std scaled by the a-posteriori variance factor when the noise was assumed, and
+a warning for joints that moved implausibly far. The bench calls the same function, so a
+recorded run reproduces exactly through the command line.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from calib.errors import CalibError, ConvergenceError
+from calib.estimation.gauge import allowed_directions
+from calib.estimation.gls import Estimate
+from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
+from calib.estimation.methods import ASSUMED_NOISE, METHODS
+from calib.estimation.paper import check_distinct_poses
+from calib.estimation.problem import N_FRAME, linearise
+from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
+from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.robust import RobustOptions, model_error_trends, standing_out_warning
+from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
+from calib.mechanism.frames import Frames, check_frame, platform_in_base
+from calib.observations.noise import OPTION_NAMES, PoseNoise, check_plausible, noise_from_metadata
+from calib.observations.plausibility import (
+    check_consistent,
+    check_quaternion_order,
+    duplicate_warnings,
+    exact_fit_warning,
+    far_joint_warnings,
+    stroke_warnings,
+)
+from calib.observations.poses import Measurements
+from calib.statistics.adequacy import Adequacy, adequacy_test, too_small_warnings
+from calib.statistics.fisher import whitened_system
+from calib.statistics.noise_estimate import estimate_noise
+from calib.statistics.rank import check_determined, gauge_fixed_covariance, undetermined
+from calib.warning_records import WarningCode, WarningRecord, records
+
+
+@dataclass(frozen=True)
+class NoiseChoice:
+    """The noise an identification weights by, and a sentence saying where it came from.
+
+    Attributes:
+        noise: the sigmas (the starting values when `estimate`).
+        origin: one sentence for the summary.
+        assumed: neither options nor metadata gave it (std then scaled by the variance factor).
+        estimate: estimate the sigmas from the residuals (`--noise estimate`).
+    """
+
+    noise: PoseNoise
+    origin: str
+    assumed: bool = False
+    estimate: bool = False
+
+
+def resolve_noise(
+    measurements: Measurements,
+    source: str,
+    sigma_position: float | None = None,
+    sigma_rotation: float | None = None,
+    sigma_encoder: float | None = None,
+    estimate: bool = False,
+) -> NoiseChoice:
+    """Each sigma from its option if given, else from the metadata, else ASSUMED_NOISE.
+
+    Recorded noise that cannot weight (a noise-free bench run) is replaced by ASSUMED_NOISE
+    (on exact data every weighting gives the same solution); options that cannot weight,
+    or sigmas larger than the motion (calib.observations.noise.check_plausible), raise CalibError.
+    With
+    `estimate` the sigmas are estimated from the residuals and no option may give them.
+    """
+    given = {
+        "sigma_position": sigma_position,
+        "sigma_rotation": sigma_rotation,
+        "sigma_encoder": sigma_encoder,
+    }
+    overrides = {k: v for k, v in given.items() if v is not None}
+    if estimate:
+        if overrides:
+            raise CalibError(
+                "noise options: --noise estimate estimates every sigma; do not also give "
+                + ", ".join(OPTION_NAMES[k] for k in sorted(overrides))
+            )
+        return NoiseChoice(ASSUMED_NOISE, "noise estimated from the residuals", estimate=True)
+    recorded = noise_from_metadata(measurements.metadata, source)
+    base, origin = (ASSUMED_NOISE, "assumed") if recorded is None else (recorded, "metadata")
+    noise = dataclasses.replace(base, **overrides)
+    if overrides:
+        origin = "options" if len(overrides) == 3 else f"options and {origin}"
+    if not noise.can_weight and overrides:
+        raise CalibError(
+            f"noise options: {noise.describe()} cannot weight residuals; give a positive "
+            "encoder sigma, or positive position and orientation sigmas (or use the paper's "
+            "unweighted method)"
+        )
+    if not noise.can_weight:
+        return NoiseChoice(
+            ASSUMED_NOISE,
+            f"{noise.describe()} ({origin}) cannot weight residuals; assumed "
+            f"{ASSUMED_NOISE.describe()} instead (any positive weighting solves noise-free "
+            "data exactly)",
+        )
+    names = {k: OPTION_NAMES[k] if k in overrides else f"{source}: noise.{k}" for k in given}
+    check_plausible(noise, measurements.positions, measurements.encoders, names)
+    if origin == "assumed":
+        return NoiseChoice(noise, f"noise not given, assumed {noise.describe()}", assumed=True)
+    if recorded is None and not {"sigma_position", "sigma_rotation"} <= set(overrides):
+        # A tracker sigma is the assumed tracker's: the level is still a guess, so the
+        # std are rescaled by the variance factor as when nothing was given. (The assumed
+        # encoder sigma, 0, claims no level: giving both tracker sigmas is enough.)
+        return NoiseChoice(
+            noise, f"noise partly given ({origin}): {noise.describe()}", assumed=True
+        )
+    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}")
+
+
+def identify_measurements(
+    nominal: Design,
+    measurements: Measurements,
+    model: Model,
+    method: str,
+    noise: NoiseChoice,
+    source: str = "measurements",
+    frame: str = "base",
+) -> IdentificationResult:
+    """Guard the data, identify with METHODS[method], and report honestly (module doc).
+
+    `frame`: "base" (the poses are the platform frame in the base frame) or "tracker" (a
+    target frame in the tracker's own frame: both frames are identified too).
+    """
+    check_model(model)
+    check_frame(frame)
+    if method not in METHODS:
+        raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
+    check_distinct_poses(measurements, chain_size(model), source)
+    # The guards judge the data as a whole: an even sample says the same, for less.
+    sample = measurements.evenly_spaced(GUARD_SAMPLE)
+    check_quaternion_order(nominal, sample, source)
+    frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
+    check_consistent(nominal, measurements, source, frames)
+    weights, notes = noise.noise, [noise.origin]
+    if noise.estimate:
+        found = estimate_noise(nominal, measurements, model, frame)
+        weights, notes = found.noise, [found.describe()]
+    check_poses_determine(nominal, measurements, model, weights, source, frames)
+    result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
+    if noise.estimate and result.outliers:
+        # The outliers inflated the estimate: estimate again on the poses kept.
+        kept = measurements.subset(np.setdiff1d(np.arange(len(measurements)), result.outliers))
+        found = estimate_noise(nominal, kept, model, frame)
+        weights, notes = found.noise, [found.describe() + " (on the poses kept)"]
+        result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
+    if result.adequacy is None:  # the paper's method: the test at its own solution
+        result = dataclasses.replace(
+            result, adequacy=_adequacy_at(result, measurements, model, weights)
+        )
+    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders)))
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
+    fit = result.adequacy
+    if fit is not None and not fit.passed and not noise.estimate:
+        text = adequacy_warning(fit, model, method, frame)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
+        if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
+            estimate = Estimate(result.design, result.frames)
+            line = standing_out_warning(estimate, measurements, weights, model)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
+    if fit is None:
+        warnings += records(WarningCode.EXACT_FIT, [exact_fit_warning(len(measurements), model)])
+    if fit is not None and noise.estimate:
+        notes.append(
+            "the adequacy test is no test here: the noise was estimated from these "
+            "residuals (chi-square / dof = 1 by construction); the per-leg trend test checks "
+            "the model instead"
+        )
+    if fit is not None and noise.assumed and method != "paper":
+        result = scale_by_variance_factor(result, fit.variance_factor)
+        notes.append(variance_factor_note(fit.variance_factor))
+        radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+        weak = undetermined(result.covariance, parameter_names(model), radius)
+        if weak is not None:
+            # At the residuals' own scale the parameters are not determined: whether from
+            # noise or from a blunder, the user must not read the numbers as a calibration.
+            text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+            text += " (an outlier or a model error? see the other warnings, try --method "
+            text += "gls-robust, or give the real noise)"
+            warnings.append(WarningRecord(WarningCode.UNDETERMINED, text))
+    if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
+        trends = model_error_trends(
+            Estimate(result.design, result.frames),
+            _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
+            RobustOptions().trend_alpha,
+        )  # fmt: skip
+        if trends:
+            text = "model error suspected: " + "; ".join(trends)
+            warnings.append(WarningRecord(WarningCode.MODEL_ERROR, text))
+    warnings += records(
+        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
+    )
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    return dataclasses.replace(
+        result,
+        notes=tuple(notes) + result.notes if method != "paper" else result.notes,
+        warnings=tuple(warnings),
+    )
+
+
+# Poses the guards and the closed-form start look at (an even sample of larger sets), and
+# the poses the leg trend test uses (its power at 2e4 poses is far beyond any need).
+GUARD_SAMPLE = 2000
+TREND_SAMPLE = 20000
+
+
+def _identified(
+    nominal: Design,
+    m: Measurements,
+    model: Model,
+    method: str,
+    noise: PoseNoise,
+    frame: str,
+    frames: Frames | None,
+    source: str,
+) -> IdentificationResult:
+    """METHODS[method]'s result, or ConvergenceError naming the file and, when one pose
+    stands out at the nominal design (a blunder usually is why), its line."""
+    try:
+        result = METHODS[method](nominal, m, model, noise, frame)
+        if result.status == Status.CONVERGED:
+            return result
+        why = (
+            f"{result.method} identification did not converge in {result.iterations} "
+            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+            f"{result.condition_number:.3g})"
+        )
+    except ConvergenceError as exc:
+        why = str(exc)
+    hint = (
+        standing_out_warning(Estimate(nominal, frames), m, noise, model, fitted=False)
+        if len(m) <= TREND_SAMPLE
+        else None
+    )
+    raise ConvergenceError(
+        f"{source}: {why}; no result written" + (f"; {hint}" if hint else "")
+    ) from None
+
+
+def _inliers(m: Measurements, result: IdentificationResult) -> Measurements:
+    if not result.outliers:
+        return m
+    return m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
+
+
+def _adequacy_at(
+    result: IdentificationResult, m: Measurements, model: Model, noise: PoseNoise
+) -> Adequacy | None:
+    """The adequacy test of the weighted residuals at a (non-GLS) solution."""
+    lin = linearise(result.design, m, model, noise, result.frames)
+    if lin.whitened.size <= model:
+        return None
+    return adequacy_test(lin.whitened, model)
+
+
+def scale_by_variance_factor(result: IdentificationResult, factor: float) -> IdentificationResult:
+    """Every covariance and std of the result times the variance factor (std by its root)."""
+    root = float(np.sqrt(factor))
+    return dataclasses.replace(
+        result,
+        parameter_std=result.parameter_std * root,
+        covariance=result.covariance * factor,
+        frame_covariance=None
+        if result.frame_covariance is None
+        else result.frame_covariance * factor,
+        target_std=None if result.target_std is None else result.target_std * root,
+    )
+
+
+def variance_factor_note(factor: float) -> str:
+    """The note of a result whose std were scaled by the variance factor (assumed noise)."""
+    return (
+        f"parameter_std scaled by the a-posteriori variance factor {factor:.4g} (std x "
+        f"{np.sqrt(factor):.3g}): the noise was assumed, not given"
+    )
+
+
+def adequacy_warning(fit: Adequacy, model: Model, method: str, frame: str) -> str:
+    """The one-line warning of a failed adequacy test (pose or point data; the noise was
+    stated or assumed, not estimated), suggesting only what was not tried."""
+    tries = []
+    if method != "gls-robust":
+        tries.append("--method gls-robust (outlier poses)")
+    if model != 48:
+        tries.append("--model 48 (leg offsets and scales)")
+    if frame != "tracker":
+        tries.append("--frame tracker (the tracker measures in its own frame)")
+    tries.append(
+        "the real noise figures (--noise estimate only after the model fits: it "
+        "absorbs model error into the noise)"
+    )
+    advice = "try " + ", ".join(tries)
+    # chdtrc underflows to 0 below the smallest double: say so rather than "p = 0".
+    p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
+    return (
+        f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
+        f"(chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}); {advice}"
+    )
+
+
+def check_poses_determine(
+    nominal: Design,
+    measurements: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    source: str,
+    frames: Frames | None = None,
+) -> None:
+    """Raise IdentifiabilityError unless the poses determine every parameter direction.
+
+    Exactly lost directions are named by the rank check; directions whose Cramer-Rao std at
+    the nominal design exceeds DETERMINED_FRACTION of the platform radius (e.g.
+    translation-only poses with tracker jitter) by check_determined. With `frames` (the
+    closed-form registration) the gauge-fixed parameters are checked.
+    """
+    check_distinct_poses(measurements, chain_size(model), source)
+    names = parameter_names(model)
+    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    if len(measurements) >= LARGE:
+        # Many poses: the information accumulated in chunks, not the stacked Jacobian.
+        U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
+        N = normal_equations(nominal, frames, measurements, model, noise, U)[0]
+        check_normal_rank(N, names + (FRAME_PARAMETER_NAMES if frames else ()), source, U)
+        inv = np.asarray(np.linalg.inv(N), dtype=np.float64)
+        cov = inv if U is None else U @ inv @ U.T
+        check_determined(cov[:model, :model], names, radius, source)
+        return
+    p, R = measurements.positions, measurements.rotations
+    if frames is not None:
+        p, R = platform_in_base(frames, p, R)
+    W = whitened_system(nominal, p, R, noise, model, frames)
+    U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
+    every = names + (FRAME_PARAMETER_NAMES if frames else ())
+    cov = gauge_fixed_covariance(W, every, source, U)[0]
+    check_determined(cov[:model, :model], names, radius, source)

@@ -1,0 +1,395 @@
+"""Held-out validation of a geometry on a measurement campaign (`python -m calib validate`).
+
+For each geometry (the nominal before calibration, the result after) and the same
+measurements, none of which the identification saw:
+
+- in the tracker's frame the campaign's frames are registered to that geometry first
+  (calib.estimation.registration; the tracker may have moved since the calibration campaign);
+- leg residuals `L0 + s q - |l|` at the measured poses [m], per leg;
+- pose errors: forward kinematics of the measured legs against the measured pose, along
+  and about X, Y, Z of the base frame [m, rad].
+
+And whether the held-out data fit (fit_warnings): the "after" geometry worse than the
+"before" (the geometry does not describe this machine), the whitened residuals' chi-square
+against the stated noise (6n - 12 dof with the frames registered, 6n in the base frame;
+the geometry's own uncertainty allowed for: GeometryShare, computed on these poses from
+the result's std), and the line of the largest residual when one pose stands out from
+the others (the rule of calib.estimation.robust, with the same allowance per pose).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.special import chdtri
+
+from calib.errors import ConvergenceError, WorkspaceError
+from calib.estimation.problem import N_FRAME, base_poses, linearise
+from calib.estimation.registration import register_frames
+from calib.estimation.result import Status
+from calib.files.result_check import check_result
+from calib.files.textfile import csv_line
+from calib.mechanism.design import N_LEGS, Design, Model, as_model
+from calib.mechanism.fk import forward_kinematics
+from calib.mechanism.frames import Frames
+from calib.mechanism.ik import residuals
+from calib.mechanism.rotations import pose_error
+from calib.observations.noise import PoseNoise
+from calib.observations.plausibility import check_consistent, check_quaternion_order
+from calib.observations.poses import Measurements
+from calib.statistics.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
+from calib.warning_records import WarningCode, WarningRecord, records
+
+Array = NDArray[np.float64]
+AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
+
+
+@dataclass(frozen=True, eq=False)
+class Holdout:
+    """One geometry on one campaign.
+
+    Attributes:
+        leg_residuals: (n, 6) [m]. pose_errors: (n, 6) [m, rad].
+        frames: the campaign's frames registered to this geometry (tracker frame), or None.
+    """
+
+    leg_residuals: Array
+    pose_errors: Array
+    frames: Frames | None
+    whitened: Array | None = None
+    share: GeometryShare | None = None
+
+    @property
+    def leg_rms(self) -> Array:
+        """(6,) RMS leg residual per leg [m]."""
+        out: Array = np.sqrt(np.mean(self.leg_residuals**2, axis=0))
+        return out
+
+    @property
+    def leg_rms_all(self) -> float:
+        """RMS over all legs and poses [m]."""
+        return float(np.sqrt(np.mean(self.leg_residuals**2)))
+
+    def to_dict(self) -> dict[str, Any]:
+        e = self.pose_errors
+        out: dict[str, Any] = {
+            "leg_rms_m": self.leg_rms.tolist(),
+            "leg_rms_all_m": self.leg_rms_all,
+            "leg_max_abs_m": np.max(np.abs(self.leg_residuals), axis=0).tolist(),
+            "pose_rms": dict(zip(AXES, np.sqrt(np.mean(e**2, axis=0)).tolist(), strict=True)),
+            "pose_max_abs": dict(zip(AXES, np.max(np.abs(e), axis=0).tolist(), strict=True)),
+        }
+        if self.frames is not None:
+            out.update(self.frames.to_dict())
+        return out
+
+
+def evaluate(
+    design: Design,
+    measurements: Measurements,
+    frame: str,
+    noise: PoseNoise,
+    source: str,
+    variances: tuple[Model, Array, Array | None] | None = None,
+) -> Holdout:
+    """Leg residuals and pose errors of `design` on the campaign (module docstring);
+    `variances` (geometry_variances): the geometry's own uncertainty (None: exact)."""
+    frames = None
+    check_quaternion_order(design, measurements, source)
+    whitened = None
+    reg = (
+        register_frames(design, measurements, noise, source=source) if frame == "tracker" else None
+    )
+    if reg is not None:
+        frames, whitened = reg.frames, reg.whitened
+    # Before a failed registration's message: poses in another unit or frame are its cause.
+    check_consistent(design, measurements, source, frames)
+    if reg is not None and reg.status != Status.CONVERGED:
+        raise ConvergenceError(
+            f"{source}: registering the frames to the geometry did not converge in "
+            f"{reg.iterations} steps; no validation"
+        )
+    p, R = base_poses(measurements, frames)
+    r = residuals(design, p, R, measurements.encoders)
+    fk = forward_kinematics(design, measurements.encoders, p, R)
+    bad = np.flatnonzero(~fk.ok)
+    if bad.size:
+        raise WorkspaceError(
+            f"{source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
+            f"({bad.size} of {len(measurements)} poses): legs outside the workspace?"
+        )
+    if whitened is None:
+        whitened = linearise(design, measurements, 36, noise, None).whitened
+    share = pose_share(design, measurements, frames, noise, variances)
+    return Holdout(r, pose_error(fk.positions, fk.rotations, p, R), frames, whitened, share)
+
+
+# "after" worse than "before" by more than this factor (leg residual RMS) is not noise.
+WORSE_FACTOR = 1.1
+_FALSE_ALARM = 0.01  # per data set, as calib.estimation.robust
+_MAX_STANDING_OUT = 0.25
+_LARGE_EVERYWHERE = 4.0  # robust variance scale: as calib.estimation.robust.RobustOptions
+_FAR_OUT = 10.0  # then only a pose 10x the median pose's Mahalanobis residual is named
+
+
+def geometry_variances(
+    data: object, source: str = "result"
+) -> tuple[Model, Array, Array | None] | None:
+    """The result's (model, theta variances (model,), target variances (3k,) or None), from
+    its `parameter_std` and `target_std`; None for a nominal (no `parameter_std`: taken as
+    exact). A re-registered result (calib register) keeps its geometry's std, so it needs
+    nothing carried over.
+
+    The result JSON stores the std, not the covariance: the geometry's covariance is taken
+    as diag(std^2), an approximation that leaves out the correlations. An unknown std
+    (null: no residual degrees of freedom) counts as 0. A malformed result field raises
+    InputError naming `source` (calib.files.result_check.check_result: the std, squared here,
+    within range).
+    """
+    if not isinstance(data, dict):
+        return None
+    check_result(data, source)
+    std, model = data.get("parameter_std"), data.get("model")
+    if std is None or model is None:
+        return None
+    var = np.array([0.0 if v is None else v for v in std], dtype=float) ** 2
+    targets = data.get("target_std")
+    tvar = None
+    if targets:
+        t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
+        tvar = t.reshape(-1) ** 2
+    return as_model(model), var, tvar
+
+
+@dataclass(frozen=True, eq=False)
+class GeometryShare:
+    """What the geometry's own uncertainty adds to a later campaign's whitened residuals.
+
+    First order: the held-out residual is P (e + W dtheta), e white, dtheta ~ (0, S) the
+    geometry's error, independent of e (W the whitened residual Jacobian w.r.t. the
+    geometry at that geometry, P the projector off the frame columns the registration
+    fits; none in the base frame). So chi2 = chi2(dof) + sum_i lambda_i chi2(1), lambda
+    the eigenvalues of P W S W^T P, with mean dof + sum(lambda).
+
+    Attributes:
+        allowance: 1 + sum(lambda) / dof: the expected chi-square over dof. 1: exact.
+        eigenvalues: lambda (the nonzero ones).
+        per_pose: (n, d, d) W_j S W_j^T: pose j's whitened residual covariance is at most
+            I + per_pose[j] (the frames absorb part of it).
+    """
+
+    allowance: float
+    eigenvalues: Array
+    per_pose: Array | None
+
+
+EXACT = GeometryShare(1.0, np.zeros(0), None)
+
+
+# The quantile of the per-parameter information ratios taken as the calibration's (above).
+_INFORMATION_QUANTILE = 25.0
+
+
+def geometry_share(
+    whitened_jacobian: Array, variances: Array, frame_columns: Array | None
+) -> GeometryShare:
+    """GeometryShare from the whitened Jacobian (n, d, P) of the geometry's columns, their
+    variances (P,) (the result's std squared) and the whitened frame columns (n, d, u)
+    the registration fits (None in the base frame: nothing absorbs anything).
+
+    The result JSON has the std, not the covariance S, and diag(std^2) is no use: the
+    geometry's parameters are strongly correlated (a leg offset and its joints along the
+    leg: the diagonal overstates the share a hundredfold). So S is estimated as
+    (c H)^+, H = (P W)^T (P W) the information of these poses: the calibration's poses
+    taken to see the geometry as these do, c the lower quartile of the ratios of diag(H^+)
+    to std^2 (the calibration's information over these poses'; the quartile, not the
+    median, errs on the large side). An approximation, and equal eigenvalues understate
+    the spread of the geometry's share: on simulated clean campaigns identified from 12
+    to 50 poses the median matched the full covariance's share within about 20 % but
+    failed 2 of 10 held-out campaigns from 12 poses; the quartile failed none.
+    """
+    n, d, _ = whitened_jacobian.shape
+    A = whitened_jacobian.reshape(n * d, -1)
+    unknowns = 0
+    if frame_columns is not None:
+        F = frame_columns.reshape(n * d, -1)
+        Q, s, _ = np.linalg.svd(F, full_matrices=False)
+        Q = Q[:, s > 1e-10 * s[0]] if s.size and s[0] > 0 else Q[:, :0]
+        unknowns = F.shape[1]
+        A = A - Q @ (Q.T @ A)
+    dof = n * d - unknowns
+    if dof <= 0 or not np.all(np.isfinite(A)) or not np.any(variances > 0):
+        return EXACT
+    ev, V = np.linalg.eigh(A.T @ A)
+    keep = ev > 1e-10 * ev[-1] if ev[-1] > 0 else ev > np.inf
+    if not keep.any():
+        return EXACT
+    H_plus = (V[:, keep] / ev[keep]) @ V[:, keep].T
+    used = (variances > 0) & (np.diag(H_plus) > 0)
+    if not used.any():
+        return EXACT
+    c = float(np.percentile(np.diag(H_plus)[used] / variances[used], _INFORMATION_QUANTILE))
+    S = H_plus / c
+    eigenvalues = np.full(int(keep.sum()), 1.0 / c)
+    Wj = whitened_jacobian
+    per_pose = np.einsum("nip,pq,njq->nij", Wj, S, Wj)
+    return GeometryShare(1.0 + float(eigenvalues.sum()) / dof, eigenvalues, per_pose)
+
+
+def pose_share(
+    design: Design,
+    measurements: Measurements,
+    frames: Frames | None,
+    noise: PoseNoise,
+    variances: tuple[Model, Array, Array | None] | None,
+) -> GeometryShare:
+    """GeometryShare of a pose campaign at `design` (and its registered `frames`)."""
+    if variances is None:
+        return EXACT
+    model, var, _ = variances
+    lin = linearise(design, measurements, model, noise, frames)
+    Wj = lin.whitened_jacobian
+    return geometry_share(Wj[..., :model], var, None if frames is None else Wj[..., model:])
+
+
+def holdout_adequacy(
+    whitened: Array, frame_unknowns: int, share: GeometryShare = EXACT
+) -> Adequacy | None:
+    """The chi-square test of the whitened residuals (n, d) on nd - unknowns dof, the
+    geometry's share allowed for (GeometryShare: chi2(dof) + sum lambda_i chi2(1)), by
+    Satterthwaite's scaled chi-square of the same mean and variance: g chi2(h), g = var /
+    (2 mean), h = 2 mean^2 / var. The Adequacy then has h (rounded) dof and the variance
+    factor chi2 / mean; an exact geometry: the plain test on nd - unknowns."""
+    dof = int(whitened.size) - frame_unknowns
+    if dof <= 0 or not np.all(np.isfinite(whitened)):
+        return None
+    chi2 = float(np.sum(whitened**2))
+    lam = share.eigenvalues
+    if lam.size == 0:
+        return adequacy_from_chi2(chi2, dof)
+    mean = dof + float(lam.sum())
+    var = 2.0 * dof + 2.0 * float(np.sum(lam**2))
+    h = max(1, round(2.0 * mean**2 / var))
+    return adequacy_from_chi2(chi2 / mean * h, h)
+
+
+def standing_out_line(
+    whitened: Array,
+    residuals: Array,
+    frame_unknowns: int,
+    label: Callable[[int], str],
+    what: str = "held-out residual",
+    share: GeometryShare | None = None,
+) -> str | None:
+    """The line of the pose whose Mahalanobis residual stands out from the others' (robust
+    median scale, chi-square(d) quantile at 1 % / n), naming the largest residual's
+    column by `label`; None when none, or too many, stand out, or the residuals are large
+    on the median pose (a model error, not a blunder).
+
+    `share`: the geometry's own uncertainty (GeometryShare), the same the chi-square
+    allows for: pose j's Mahalanobis residual is taken in I + per_pose[j] (an upper bound
+    of its whitened covariance), so a pose the geometry predicts poorly is not a blunder.
+    """
+    n, d = whitened.shape
+    if n < 3:
+        return None
+    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
+        inflated = np.eye(d) + share.per_pose
+        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
+    else:
+        d2 = np.sum(whitened**2, axis=1)
+    expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
+    scale = max(1.0, float(np.median(d2)) / expected)
+    flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
+    if flagged.size == 0 or flagged.size > _MAX_STANDING_OUT * n:
+        return None
+    if scale > _LARGE_EVERYWHERE and d2[flagged].max() < _FAR_OUT**2 * np.median(d2):
+        # Large everywhere: a model error, unless one pose is far beyond even that (a
+        # blunder the registered frames spread over every pose: registration is not robust).
+        return None
+    worst = int(flagged[np.argmax(d2[flagged])])
+    col = int(np.argmax(np.abs(residuals[worst])))
+    return (
+        f"the largest {what} is at line {csv_line(worst)} ({label(col)}: "
+        f"{residuals[worst, col] * 1e3:.4g} mm; {math.sqrt(d2[worst] / (scale * d)):.3g}x "
+        f"the median pose's, {flagged.size} pose(s) stand out): a blunder in that row?"
+    )
+
+
+def fit_warnings(
+    before_rms: float | None,
+    after_rms: float,
+    fit: Adequacy | None,
+    standing_out: str | None,
+    what: str = "leg",
+    allowance: float = 1.0,
+) -> list[WarningRecord]:
+    """The validation's warnings (module docstring); `fit` None: the noise is not known."""
+    out = []
+    # Worse but within the noise (a nominal already exact, the result's own std): silent.
+    within_noise = fit is not None and fit.passed
+    # Without stated noise nothing says how much of "after" is the result's own scatter (an
+    # exact nominal and a result within its std: 0.022 mm after, 0.017 before): only an
+    # "after" beyond what that scatter allows warns, by a factor 2 or 1.5 sqrt(allowance)
+    # (the RMS grows as the square root of the chi-square's allowance), whichever is larger.
+    factor = WORSE_FACTOR if fit is not None else max(2.0, 1.5 * math.sqrt(allowance))
+    if before_rms is not None and after_rms > factor * before_rms and not within_noise:
+        text = (
+            f"the result fits these held-out poses worse than the nominal ({what} residual "
+            f"RMS {after_rms * 1e3:.4g} mm after, {before_rms * 1e3:.4g} mm before): the "
+            "geometry does not describe this machine (a wrong file, another machine's "
+            "result, or a changed leg order?)"
+        )
+        out.append(WarningRecord(WarningCode.WORSE_THAN_NOMINAL, text))
+    if fit is not None and not fit.passed:
+        p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
+        text = (
+            f"the held-out {what} residuals are {fit.residual_factor:.3g}x the noise model "
+            f"after calibration (chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}): "
+            "the result does not predict these poses (an error outside the model, the "
+            "machine changed, a blunder, or noise figures too small)"
+        )
+        out.append(WarningRecord(WarningCode.INADEQUATE, text))
+    return out + list(records(WarningCode.POSE_STANDS_OUT, [standing_out]))
+
+
+def validate_warnings(
+    before: Holdout | None, after: Holdout, frame: str, stated: bool
+) -> tuple[Adequacy | None, list[WarningRecord]]:
+    """The adequacy of `after` (None without stated noise) and the warnings (with
+    residuals far below a stated noise model: calib.statistics.adequacy.too_small_warnings)."""
+    assert after.whitened is not None
+    share = after.share or EXACT
+    unknowns = N_FRAME if frame == "tracker" else 0
+    fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
+    line = standing_out_line(
+        after.whitened, after.leg_residuals, unknowns, lambda c: f"leg {c + 1}", share=share
+    )
+    before_rms = None if before is None else before.leg_rms_all
+    warnings = fit_warnings(before_rms, after.leg_rms_all, fit, line, allowance=share.allowance)
+    return fit, warnings + list(
+        records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    )
+
+
+def format_holdout(before: Holdout | None, after: Holdout, title: str) -> str:
+    """The before/after table (mm, mrad), like `bench run`'s."""
+    lines = [title]
+    header = f"{'':24}" + "".join(f"{'leg ' + str(i + 1):>10}" for i in range(N_LEGS))
+    lines.append(header + f"{'all':>10}")
+    rows = [("after", after)] if before is None else [("before", before), ("after", after)]
+    for name, h in rows:
+        vals = "".join(f"{v * 1e3:10.4f}" for v in h.leg_rms)
+        lines.append(
+            f"{'leg residual RMS [mm] ' + name:<24}" + vals + f"{h.leg_rms_all * 1e3:10.4f}"
+        )
+    lines.append(f"{'':24}" + "".join(f"{a:>10}" for a in AXES))
+    for name, h in rows:
+        rms = np.sqrt(np.mean(h.pose_errors**2, axis=0)) * np.array([1e3] * 3 + [1e3] * 3)
+        lines.append(f"{'pose RMS [mm|mrad] ' + name:<24}" + "".join(f"{v:10.4f}" for v in rms))
+    return "\n".join(lines)

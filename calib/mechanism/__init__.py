@@ -1,0 +1,1 @@
+"""The machine: geometry (Design), inverse and forward kinematics, rotations, frames."""

@@ -1,0 +1,1 @@
+"""What a measurement is: pose and point campaigns, their noise, plausibility checks."""

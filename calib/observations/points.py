@@ -1,0 +1,207 @@
+"""Point measurements: reflector positions seen by a laser tracker, and encoder readings.
+
+CSV (DESIGN.md), one row per pose, header required, extra columns allowed:
+
+    x1,y1,z1,...,xm,ym,zm,q1,...,q6
+
+target k's position in the tracker frame (m) and the encoder readings (m). A file with a
+`qw` column is a pose file (calib.observations.poses), one with `x1` a point file. The noise
+travels in the sidecar `<name>.meta.json` under `"point_noise"` (see PointNoise).
+"""
+
+from __future__ import annotations
+
+import collections
+import csv
+import io
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.errors import InputError
+from calib.files.design_json import MAX_TARGETS
+from calib.files.textfile import data_rows, parse_cell, read_table_text, read_text
+from calib.observations.noise import sigma_value
+from calib.observations.poses import (
+    check_magnitudes,
+    metadata_path,
+    read_metadata,
+    rows_csv_text,
+    write_campaign,
+)
+
+Array = NDArray[np.float64]
+ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
+NOISE_KEY = "point_noise"
+NOISE_FIELDS: tuple[str, ...] = ("sigma_point", "distance_coefficient", "sigma_encoder")
+
+
+def point_columns(m: int) -> tuple[str, ...]:
+    """x1, y1, z1, ..., xm, ym, zm."""
+    return tuple(f"{c}{k}" for k in range(1, m + 1) for c in "xyz")
+
+
+@dataclass(frozen=True)
+class PointNoise:
+    """Noise of a point tracker and the encoders.
+
+    Per coordinate of each point, std `sigma_point + distance_coefficient * d` [m] with d
+    the distance from the tracker (a laser tracker's angular noise grows with range);
+    encoders `sigma_encoder` [m] per leg.
+    """
+
+    sigma_point: float
+    distance_coefficient: float = 0.0
+    sigma_encoder: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in NOISE_FIELDS:
+            value = sigma_value(f"point noise {name}", getattr(self, name))
+            object.__setattr__(self, name, value)
+
+    @property
+    def can_weight(self) -> bool:
+        """True when every point coordinate has a positive variance (noise-free data: no)."""
+        return self.sigma_point > 0 or self.distance_coefficient > 0
+
+    def require_weighting(self) -> None:
+        """Raise InputError unless `can_weight`."""
+        if not self.can_weight:
+            raise InputError(
+                "point noise: sigma_point and distance_coefficient are both 0; the points "
+                "cannot be weighted (give a positive point sigma)"
+            )
+
+    def describe(self) -> str:
+        text = f"point sigma {self.sigma_point * 1e6:.4g} um"
+        if self.distance_coefficient:
+            text += f" + {self.distance_coefficient * 1e6:.4g} um/m of range"
+        return text + f", encoder sigma {self.sigma_encoder * 1e6:.4g} um"
+
+    def to_metadata(self) -> dict[str, Any]:
+        return {NOISE_KEY: {name: getattr(self, name) for name in NOISE_FIELDS}}
+
+
+def point_noise_from_metadata(metadata: Mapping[str, Any], source: str) -> PointNoise | None:
+    """The noise recorded under "point_noise", or None; malformed entries name `source`."""
+    entry = metadata.get(NOISE_KEY)
+    if entry is None:
+        return None
+    if not isinstance(entry, Mapping):
+        raise InputError(
+            f"{source}: '{NOISE_KEY}' must be an object with {', '.join(NOISE_FIELDS)}"
+        )
+    unknown = sorted(set(entry) - set(NOISE_FIELDS))
+    if unknown:
+        raise InputError(f"{source}: '{NOISE_KEY}' has unknown field(s) {', '.join(unknown)}")
+    try:
+        return PointNoise(**dict(entry))
+    except (InputError, TypeError) as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+
+@dataclass(frozen=True, eq=False)
+class PointMeasurements:
+    """One campaign of point measurements.
+
+    Attributes:
+        points: (n, m, 3) target positions in the tracker frame [m].
+        encoders: (n, 6) drive displacements read by the encoders [m].
+        metadata: provenance (JSON-serialisable).
+    """
+
+    points: Array
+    encoders: Array
+    metadata: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        y = np.array(self.points, dtype=float)
+        q = np.array(self.encoders, dtype=float)
+        if y.ndim != 3 or y.shape[2] != 3 or y.shape[1] < 1:
+            raise InputError(f"point measurements: expected points (n, m, 3), got {y.shape}")
+        if q.shape != (y.shape[0], 6):
+            raise InputError(
+                f"point measurements: expected encoders ({y.shape[0]}, 6), got {q.shape}"
+            )
+        if not (np.all(np.isfinite(y)) and np.all(np.isfinite(q))):
+            raise InputError("point measurements: non-finite value")
+        y.setflags(write=False)
+        q.setflags(write=False)
+        object.__setattr__(self, "points", y)
+        object.__setattr__(self, "encoders", q)
+        object.__setattr__(self, "metadata", dict(self.metadata))
+
+    def __len__(self) -> int:
+        return int(self.points.shape[0])
+
+    @property
+    def n_targets(self) -> int:
+        return int(self.points.shape[1])
+
+    def subset(self, rows: ArrayLike) -> PointMeasurements:
+        idx = np.asarray(rows)
+        return PointMeasurements(self.points[idx], self.encoders[idx], self.metadata)
+
+
+def is_point_file(path: str | Path) -> bool:
+    """True when the CSV header has `x1` and no `qw` (DESIGN.md)."""
+    text = read_text(Path(path))
+    header = [c.strip().lstrip("\ufeff") for c in next(csv.reader(io.StringIO(text)), [])]
+    return "x1" in header and "qw" not in header
+
+
+def to_csv_text(m: PointMeasurements) -> str:
+    """The CSV text (repr precision: a write-read round trip is bit-identical)."""
+    rows = np.concatenate([m.points.reshape(len(m), -1), m.encoders], axis=1)
+    return rows_csv_text((*point_columns(m.n_targets), *ENCODER_COLUMNS), rows)
+
+
+def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
+    """Write the CSV and, when there is metadata, its sidecar JSON; both atomically."""
+    write_campaign(path, to_csv_text(m), m.metadata)
+
+
+def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements:
+    """Read a point CSV (and its sidecar metadata if present and `metadata`), validating
+    every cell."""
+    path = Path(path)
+    rows = list(csv.reader(io.StringIO(read_table_text(path))))
+    if not rows or not any(c.strip() for c in rows[0]):
+        raise InputError(f"{path}: empty file, expected a header x1,y1,z1,...,q1,...,q6")
+    header = [c.strip().lstrip("\ufeff") for c in rows[0]]
+    names = collections.Counter(header)  # counted once: a header may have many columns
+    m = 0
+    while f"x{m + 1}" in names and m <= MAX_TARGETS:
+        m += 1
+    if m > MAX_TARGETS:
+        raise InputError(f"{path}: line 1: more than the {MAX_TARGETS} targets allowed")
+    if m == 0:
+        raise InputError(f"{path}: line 1: no target columns x1,y1,z1")
+    columns = (*point_columns(m), *ENCODER_COLUMNS)
+    missing = [c for c in columns if c not in names]
+    if missing:
+        raise InputError(f"{path}: line 1: missing column(s) {', '.join(missing)}")
+    dupes = sorted({c for c in columns if names[c] > 1})
+    if dupes:
+        raise InputError(f"{path}: line 1: duplicated column(s) {', '.join(dupes)}")
+    first = {c: k for k, c in reversed(list(enumerate(header)))}
+    where = [first[c] for c in columns]
+    values: list[list[float]] = []
+    for line, row in data_rows(path, rows):
+        if len(row) != len(header):
+            raise InputError(
+                f"{path}: line {line}: {len(row)} fields, the header has {len(header)}"
+            )
+        values.append(
+            [parse_cell(path, line, c, row[k].strip()) for c, k in zip(columns, where, strict=True)]
+        )
+    if not values:
+        raise InputError(f"{path}: no measurement rows after the header")
+    data = np.array(values)
+    check_magnitudes(path, data, columns)
+    meta = read_metadata(metadata_path(path)) if metadata else {}
+    return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta)

@@ -1,0 +1,1 @@
+"""Calibration pose planning: candidates, exchange, information, figures, observability, reports."""

@@ -1,0 +1,2 @@
+"""Statistics and linear algebra: adequacy, per-leg trends, variance components, Fisher information,
+whitening."""
