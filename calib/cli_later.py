@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from typing import Any, TextIO
 
 import numpy as np
@@ -40,6 +41,7 @@ from calib.holdout import (
 from calib.kinematics import residuals
 from calib.measurements import Measurements, metadata_path, read_csv
 from calib.methods import ASSUMED_NOISE
+from calib.noise_source import ORIGIN_KEY, C, campaign_noise
 from calib.point_measurements import is_point_file, read_point_csv
 from calib.point_problem import N_TRACKER
 from calib.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
@@ -59,7 +61,8 @@ from calib.textfile import read_json
 
 CAMPAIGN_FIELDS = frozenset(
     {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
-     "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
+     "status", "noise", "registration", "base_in_tracker", "marker_in_platform",
+     "noise_origin", "point_noise"}
 )  # fmt: skip
 
 
@@ -88,6 +91,23 @@ def _register_warnings(
     return out + list(too_small_warnings(fit, stated))
 
 
+def _noise(
+    args: argparse.Namespace,
+    resolve: Callable[..., C],
+    data: Any,
+    result: object,
+    err: TextIO | None,
+) -> tuple[C, str]:
+    """The noise a later campaign is weighed by and its "noise_origin"
+    (calib.noise_source.campaign_noise); one line on `err` when it is the result's."""
+    options = (args.noise_pos, args.noise_rot, args.noise_enc)
+    resolved = resolve(data, str(metadata_path(str(args.measurements))), *options)
+    choice, kind = campaign_noise(resolved, options, data.metadata, result, str(args.geometry))
+    if kind.startswith("result"):
+        (sys.stderr if err is None else err).write(f"note: {choice.origin}\n")
+    return choice, kind
+
+
 def _describe(fit: Adequacy | None, origin: str) -> str:
     return f"model adequacy not tested: {origin}" if fit is None else fit.describe()
 
@@ -102,9 +122,7 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         return
     measurements = read_csv(args.measurements)
     check_not_a_plan(measurements.metadata, source)
-    noise = resolve_noise(
-        measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    )
+    noise, kind = _noise(args, resolve_noise, measurements, data, err)
     check_quaternion_order(design, measurements, source)
     reg = register_frames(design, measurements, noise.noise, source=source)
     if reg.status != Status.CONVERGED:
@@ -130,6 +148,7 @@ def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         "iterations": reg.iterations,
         "residual_rms": reg.residual_rms,
         "noise": noise.origin,
+        ORIGIN_KEY: kind,
     }
     if fit is not None:
         entry["adequacy"] = fit.to_dict()
@@ -167,9 +186,7 @@ def _register_points(
     source = str(args.measurements)
     points = read_point_csv(source)
     check_not_a_plan(points.metadata, source)
-    noise = resolve_point_noise(
-        points, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    )
+    noise, kind = _noise(args, resolve_point_noise, points, data, err)
     targets = _targets_of(args.geometry)
     reg = register_points(design, targets, points, noise.noise, source)
     reg = with_share(design, targets, points, reg, "tracker", noise.noise, geometry_variances(data))
@@ -188,7 +205,8 @@ def _register_points(
         reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
     )
     warnings = _register_warnings(fit, line, "point", stated)
-    result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin}
+    result["registration"] = {"measurements": source, **reg.to_dict(), "noise": noise.origin,
+                              ORIGIN_KEY: kind}  # fmt: skip
     del result["registration"]["base_in_tracker"]
     if fit is not None:
         result["registration"]["adequacy"] = fit.to_dict()
@@ -208,9 +226,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
     source = str(args.measurements)
     points = read_point_csv(source)
     check_not_a_plan(points.metadata, source)
-    choice = resolve_point_noise(
-        points, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    )
+    choice, kind = _noise(args, resolve_point_noise, points, read_json(args.geometry), err)
     noise = choice.noise
     design = read_design(args.geometry)
     targets = _targets_of(args.geometry)
@@ -233,6 +249,7 @@ def _validate_points(args: argparse.Namespace, out: TextIO, err: TextIO | None) 
         if before is not None:
             report["before"] = before.to_dict()
         _report_fit(report, fit, warnings, (after.share or EXACT).allowance)
+        report.update(noise.to_metadata(), noise_origin=kind)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
     _warn(err, warnings)
@@ -264,11 +281,10 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     measurements = read_csv(args.measurements)
     source = str(args.measurements)
     check_not_a_plan(measurements.metadata, source)
-    choice = resolve_noise(
-        measurements, str(metadata_path(source)), args.noise_pos, args.noise_rot, args.noise_enc
-    )
+    data = read_json(args.geometry)
+    choice, kind = _noise(args, resolve_noise, measurements, data, err)
     noise = choice.noise
-    variances = geometry_variances(read_json(args.geometry))
+    variances = geometry_variances(data)
     after = evaluate(design, measurements, args.frame, noise, source, variances)
     before = None
     if args.nominal:
@@ -284,6 +300,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
         if before is not None:
             report["before"] = before.to_dict()
         _report_fit(report, fit, warnings, (after.share or EXACT).allowance)
+        report.update(noise.to_metadata(), noise_origin=kind)
         atomic_write_text(args.out, json.dumps(report, indent=2, allow_nan=False) + "\n")
         out.write(f"wrote {args.out}\n")
     _warn(err, warnings)

@@ -45,6 +45,8 @@ RESULT_FIELDS = frozenset(
         "marker_in_platform",
         "adequacy",
         "noise",
+        "noise_origin",
+        "point_noise",
         "registration",
         "target_std",
     }

@@ -24,6 +24,7 @@ from calib.guards import far_joint_warnings, stroke_warnings
 from calib.identifiability import check_determined
 from calib.methods import POINT_METHODS
 from calib.noise import PoseNoise, check_plausible
+from calib.noise_source import choice_kind
 from calib.point_identify import gauge_basis, identify_points
 from calib.point_measurements import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.point_problem import point_linearise
@@ -169,6 +170,8 @@ def identify_point_measurements(
         outliers=outliers,
         notes=(*notes, *result.notes),
         warnings=tuple(warnings),
+        noise_origin=choice_kind(noise),
+        point_noise=weights,
     )
 
 

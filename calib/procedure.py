@@ -38,6 +38,7 @@ from calib.measurements import Measurements
 from calib.methods import ASSUMED_NOISE, METHODS
 from calib.noise import OPTION_NAMES, PoseNoise, check_plausible, noise_from_metadata
 from calib.noise_estimate import estimate_noise
+from calib.noise_source import choice_kind
 from calib.problem import N_FRAME, linearise
 from calib.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.result import IdentificationResult, Status
@@ -262,13 +263,12 @@ def identify_measurements(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
         warnings=tuple(w for w in warnings if w),
+        noise_origin=choice_kind(noise),
     )
 
 
-# Poses the guards and the closed-form start look at (an even sample of larger sets), and
-# the poses the leg trend test uses (its power at 2e4 poses is far beyond any need).
-GUARD_SAMPLE = 2000
-TREND_SAMPLE = 20000
+# Poses the guards and the closed-form start see (an even sample); the trend test's (ample).
+GUARD_SAMPLE, TREND_SAMPLE = 2000, 20000
 
 
 def _identified(

@@ -19,6 +19,7 @@ from calib.noise import PoseNoise
 
 if TYPE_CHECKING:
     from calib.adequacy import Adequacy
+    from calib.point_measurements import PointNoise
 
 Array = NDArray[np.float64]
 
@@ -75,6 +76,8 @@ class IdentificationResult:
             a joint far from nominal, readings outside the stroke...
         targets: (m, 3) identified target points in the platform frame [m] (point
             trackers), or None. target_std: (m, 3) their std [m].
+        noise_origin: where the noise came from (calib.noise_source.KINDS), or None.
+        point_noise: a point tracker's noise the residuals were weighted by, or None.
     """
 
     design: Design
@@ -97,6 +100,8 @@ class IdentificationResult:
     warnings: tuple[str, ...] = field(default=())
     targets: Array | None = None
     target_std: Array | None = None
+    noise_origin: str | None = None
+    point_noise: PointNoise | None = None
 
     @property
     def theta(self) -> Array:
@@ -151,8 +156,16 @@ class IdentificationResult:
                 out["target_std"] = self.target_std.tolist()
         if self.adequacy is not None:
             out["adequacy"] = self.adequacy.to_dict()
+            if self.noise_origin == "estimated":
+                # The noise was fitted to these residuals: chi-square / dof is 1 by
+                # construction, so nothing was tested (the figures stay for reference).
+                out["adequacy"].update(passed=None, tested=False)
         if self.noise is not None:
             out["noise"] = self.noise.to_metadata()["noise"]
+        if self.point_noise is not None:
+            out.update(self.point_noise.to_metadata())
+        if self.noise_origin is not None:
+            out["noise_origin"] = self.noise_origin
         return out
 
 

@@ -1,0 +1,95 @@
+"""Where the noise an identification or a later campaign is weighed by came from.
+
+One word for the JSON files (`"noise_origin"`): "given" (command-line options, alone or
+over a sidecar), "sidecar" (the measurements' metadata), "assumed" (neither: an assumed
+tracker) or "estimated" (`--noise estimate`, from the residuals). A later campaign
+(`calib validate`, `calib register`) given no noise and no sidecar is weighed by the
+result's own noise when the result states one it did not assume ("result: estimated",
+"result: given", "result: sidecar"): a held-out test against the noise of the
+calibration campaign is a real test, since these residuals did not make it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from typing import Any, Protocol, TypeVar
+
+from calib.errors import InputError
+from calib.noise import METADATA_KEY, PoseNoise, noise_from_metadata
+from calib.point_measurements import NOISE_KEY as POINT_KEY
+from calib.point_measurements import PointNoise, point_noise_from_metadata
+
+ORIGIN_KEY = "noise_origin"
+KINDS: tuple[str, ...] = ("given", "sidecar", "assumed", "estimated")
+
+
+class Choice(Protocol):
+    """calib.procedure.NoiseChoice or calib.point_procedure.PointNoiseChoice."""
+
+    @property
+    def noise(self) -> Any: ...
+    @property
+    def origin(self) -> str: ...
+    @property
+    def assumed(self) -> bool: ...
+    @property
+    def estimate(self) -> bool: ...
+
+
+C = TypeVar("C", bound=Choice)
+
+
+def choice_kind(choice: Choice) -> str:
+    """The word of KINDS for a resolved noise choice. The resolvers phrase a stated noise
+    as "noise from options...", "noise from metadata..." or "noise from options and
+    metadata..."; every other unflagged origin is an assumed noise put in the place of
+    one that cannot weight (a noise-free recording)."""
+    if choice.estimate:
+        return "estimated"
+    if choice.assumed or not choice.origin.startswith("noise from "):
+        return "assumed"
+    return "given" if "options" in choice.origin.split(":")[0] else "sidecar"
+
+
+Noise = PoseNoise | PointNoise
+
+
+def result_noise(data: object, path: str, points: bool) -> tuple[Noise, str] | None:
+    """The noise a result JSON states and its kind, unless it was assumed or the result
+    does not say (an older file without "noise_origin", whose noise may be assumed)."""
+    if not isinstance(data, dict):
+        return None
+    kind = data.get(ORIGIN_KEY)
+    if kind not in ("given", "sidecar", "estimated"):
+        return None
+    try:
+        noise: Noise | None = (
+            point_noise_from_metadata(data, path) if points else noise_from_metadata(data, path)
+        )
+    except InputError:
+        return None
+    if noise is None or not noise.can_weight:
+        return None
+    return noise, str(kind)
+
+
+def campaign_noise(
+    choice: C, options: tuple[float | None, ...], metadata: Any, data: object, path: str
+) -> tuple[C, str]:
+    """The noise a later campaign is weighed by and its "noise_origin": `choice` (the
+    resolver's, from the options, the campaign's sidecar or the assumed tracker) unless
+    neither options nor sidecar gave any noise and the result at `path` (`data`) states
+    its own (result_noise); then the result's."""
+    points = isinstance(choice.noise, PointNoise)
+    recorded = isinstance(metadata, Mapping) and (POINT_KEY if points else METADATA_KEY) in metadata
+    own = (
+        None
+        if recorded or any(v is not None for v in options)
+        else result_noise(data, path, points)
+    )
+    if own is None:
+        return choice, choice_kind(choice)
+    noise, kind = own
+    origin = f"noise from the result {path} ({kind} at its identification): {noise.describe()}"
+    return dataclasses.replace(choice, noise=noise, origin=origin, assumed=False), f"result: {kind}"  # type: ignore[type-var]
