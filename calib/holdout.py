@@ -279,6 +279,33 @@ def holdout_adequacy(
     return adequacy_from_chi2(chi2 / mean * h, h)
 
 
+def standing_out_poses(
+    whitened: Array, frame_unknowns: int, share: GeometryShare | None = None
+) -> tuple[NDArray[np.intp], Array, float]:
+    """The poses whose Mahalanobis residual d2 stands out (robust median scale, chi-square(d)
+    quantile at 1 % / n; none when too many do or the median pose's is large: a model
+    error), d2 (n,) and the scale. d2 is taken in I + share.per_pose[j] (the geometry's
+    own uncertainty), so a pose the geometry predicts poorly is not a blunder."""
+    (n, d), none = whitened.shape, np.zeros(0, dtype=np.intp)
+    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
+        inflated = np.eye(d) + share.per_pose
+        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
+    else:
+        d2 = np.sum(whitened**2, axis=1)
+    if n < 3:
+        return none, d2, 1.0
+    expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
+    scale = max(1.0, float(np.median(d2)) / expected)
+    flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
+    # Large everywhere: a model error, unless one pose is far beyond even that (a blunder
+    # the registered frames spread over every pose: registration is not robust).
+    if (flagged.size == 0 or flagged.size > _MAX_STANDING_OUT * n) or (
+        scale > _LARGE_EVERYWHERE and d2[flagged].max() < _FAR_OUT**2 * np.median(d2)
+    ):
+        return none, d2, scale
+    return flagged, d2, scale
+
+
 def standing_out_line(
     whitened: Array,
     residuals: Array,
@@ -287,31 +314,10 @@ def standing_out_line(
     what: str = "held-out residual",
     share: GeometryShare | None = None,
 ) -> str | None:
-    """The line of the pose whose Mahalanobis residual stands out from the others' (robust
-    median scale, chi-square(d) quantile at 1 % / n), naming the largest residual's
-    column by `label`; None when none, or too many, stand out, or the residuals are large
-    on the median pose (a model error, not a blunder).
-
-    `share`: the geometry's own uncertainty (GeometryShare), the same the chi-square
-    allows for: pose j's Mahalanobis residual is taken in I + per_pose[j] (an upper bound
-    of its whitened covariance), so a pose the geometry predicts poorly is not a blunder.
-    """
-    n, d = whitened.shape
-    if n < 3:
-        return None
-    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
-        inflated = np.eye(d) + share.per_pose
-        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
-    else:
-        d2 = np.sum(whitened**2, axis=1)
-    expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
-    scale = max(1.0, float(np.median(d2)) / expected)
-    flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
-    if flagged.size == 0 or flagged.size > _MAX_STANDING_OUT * n:
-        return None
-    if scale > _LARGE_EVERYWHERE and d2[flagged].max() < _FAR_OUT**2 * np.median(d2):
-        # Large everywhere: a model error, unless one pose is far beyond even that (a
-        # blunder the registered frames spread over every pose: registration is not robust).
+    """The line of the worst pose of standing_out_poses (`share` likewise), naming its
+    largest residual's column by `label`; None when none stands out."""
+    (flagged, d2, scale), d = standing_out_poses(whitened, frame_unknowns, share), whitened.shape[1]
+    if flagged.size == 0:
         return None
     worst = int(flagged[np.argmax(d2[flagged])])
     col = int(np.argmax(np.abs(residuals[worst])))
