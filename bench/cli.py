@@ -7,6 +7,8 @@
                         [--offset-error SIGMA] [--scale-error SIGMA] [--method NAME]
                         [--save recordings/NAME.rrd] [--summary FILE.json]
                         [--plan PLAN.csv | --plan-poses K]
+    python -m bench report --nominal N.json --result R.json --measurements CAL.csv
+                           [--held-out H.csv ...] --save report.rrd
 
 Subcommands register themselves in `SUBCOMMANDS` (name -> (add_arguments, handler)), so
 another experiment is added with one entry. User errors print `error: <message>` on one
@@ -50,6 +52,18 @@ def _handle_sweep(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return run(args, out, err)
 
 
+def _add_report_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench.report.cli import add_arguments
+
+    add_arguments(parser)
+
+
+def _handle_report(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from bench.report.cli import handle
+
+    return handle(args, out, err)
+
+
 SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
     "run": (
         "one calibration experiment: measure, identify, validate, record",
@@ -61,6 +75,13 @@ SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
         "the Cramer-Rao bound",
         _add_sweep_arguments,
         _handle_sweep,
+    ),
+    "report": (
+        "a calibration's Rerun report from its files (nominal, result, measurements, "
+        "held-out campaigns): residuals before/after, outliers, held-out validation, "
+        "parameter std, accuracy map",
+        _add_report_arguments,
+        _handle_report,
     ),
 }
 

@@ -47,9 +47,12 @@ def predicted_pose_std(
     return position, orientation
 
 
-def workspace_grid(design: Design, half_range: float, per_axis: int = 7) -> tuple[Array, Array]:
-    """Poses on a per_axis^3 grid of positions within +-half_range [m] of home, at the
-    home orientation, whose legs stay inside the stroke: p (n, 3) [m], R (n, 3, 3).
+def workspace_grid(
+    design: Design, half_range: float, per_axis: int = 7, centre: ArrayLike | None = None
+) -> tuple[Array, Array]:
+    """Poses on a per_axis^3 grid of positions within +-half_range [m] of `centre` (3,) [m]
+    (default home), at the home orientation, whose legs stay inside the stroke: p (n, 3)
+    [m], R (n, 3, 3).
 
     A grid at one orientation rather than random poses: neighbouring points then differ
     by position only, so the colours of the map vary smoothly and can be read.
@@ -57,7 +60,8 @@ def workspace_grid(design: Design, half_range: float, per_axis: int = 7) -> tupl
     p_home, R_home = home_pose(design)
     axis = np.linspace(-half_range, half_range, per_axis)
     offsets = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
-    p = p_home[None] + offsets
+    middle = p_home if centre is None else np.asarray(centre, dtype=float)
+    p = middle[None] + offsets
     R = np.broadcast_to(R_home, (p.shape[0], 3, 3)).copy()
     if design.stroke is not None:
         q = inverse_kinematics(design, p, R)
@@ -67,10 +71,15 @@ def workspace_grid(design: Design, half_range: float, per_axis: int = 7) -> tupl
 
 
 def workspace_accuracy(
-    design: Design, covariance: ArrayLike, model: Model, half_range: float, per_axis: int = 7
+    design: Design,
+    covariance: ArrayLike,
+    model: Model,
+    half_range: float,
+    per_axis: int = 7,
+    centre: ArrayLike | None = None,
 ) -> tuple[Array, Array, Array]:
     """The map's data in one call: grid positions (n, 3) [m] (workspace_grid), position
     std (n,) [m] and orientation std (n,) [rad] (predicted_pose_std) there."""
-    p, R = workspace_grid(design, half_range, per_axis)
+    p, R = workspace_grid(design, half_range, per_axis, centre)
     position, orientation = predicted_pose_std(design, covariance, model, p, R)
     return p, position, orientation

@@ -11,6 +11,7 @@ computes them). What was logged is gathered in `self.layout` for the blueprint.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 
 import numpy as np
 import rerun as rr
@@ -37,6 +38,8 @@ _VALIDATION_STYLE = {
     ("bench", "before"): ("(b) bench before", (245, 150, 50), False),
     ("fk", "after"): ("(a) FK after", (30, 100, 220), True),
     ("bench", "after"): ("(b) bench after", (40, 190, 220), False),
+    ("held_out", "before"): ("held-out before (nominal)", (215, 40, 40), True),
+    ("held_out", "after"): ("held-out after", (30, 100, 220), True),
 }
 
 
@@ -47,6 +50,40 @@ def _fit_line(q: Array, r: Array) -> Array:
     ends = np.array([q.min(), q.max()])
     out: Array = np.stack([ends, c + k * ends], axis=1)
     return out
+
+
+OUTLIER_COLOR = (20, 20, 20)
+
+
+def leg_residual_chart(
+    q_m: Array, r_m: Array, marks: Sequence[int] = (), marks_name: str = ""
+) -> Chart:
+    """Leg residuals r (n, 6) [m] against the leg displacements q (n, 6) [m], one colour a
+    leg, with each leg's fitted line (a scale error shows as a slope, an offset error as
+    an offset); the poses `marks` (row indices) ringed in black, named `marks_name`."""
+    q = q_m * 1e3  # [mm]
+    r_um = r_m * 1e6
+    series = []
+    for i in range(N_LEGS):
+        color = LEG_COLORS[i % len(LEG_COLORS)]
+        series.append(Series(f"leg {i + 1}", q[:, i], r_um[:, i], color, line=False,
+                             marker=2.2))  # fmt: skip
+    for i in range(N_LEGS):
+        color = LEG_COLORS[i % len(LEG_COLORS)]
+        ends = _fit_line(q[:, i], r_um[:, i])
+        series.append(Series("", ends[:, 0], ends[:, 1], color, marker=0.0, width=1.0,
+                             draw_order=12.0))  # fmt: skip
+    rows = np.asarray(marks, dtype=np.intp)
+    if rows.size:
+        series.append(Series(marks_name, q[rows].ravel(), r_um[rows].ravel(), OUTLIER_COLOR,
+                             line=False, marker=3.6, draw_order=9.0))  # fmt: skip
+    return Chart(
+        Axis.fit("leg displacement q [mm]", q),
+        Axis.fit("µm", r_um, zero=True),
+        series,
+        references=[("", 0.0, (120, 120, 120))],
+        caption="lines: fit per leg; slope = scale error, offset = offset error",
+    )
 
 
 class AnalysisContent(RecordingFile):
@@ -217,25 +254,7 @@ class AnalysisContent(RecordingFile):
         q_m = self._displacements(first, r.shape[0])
         if q_m is None:
             return
-        q = q_m * 1e3  # [mm]
-        r_um = r * 1e6
-        series = []
-        for i in range(N_LEGS):
-            color = LEG_COLORS[i % len(LEG_COLORS)]
-            series.append(Series(f"leg {i + 1}", q[:, i], r_um[:, i], color, line=False,
-                                 marker=2.2))  # fmt: skip
-        for i in range(N_LEGS):
-            color = LEG_COLORS[i % len(LEG_COLORS)]
-            ends = _fit_line(q[:, i], r_um[:, i])
-            series.append(Series("", ends[:, 0], ends[:, 1], color, marker=0.0, width=1.0,
-                                 draw_order=12.0))  # fmt: skip
-        chart = Chart(
-            Axis.fit("leg displacement q [mm]", q),
-            Axis.fit("µm", r_um, zero=True),
-            series,
-            references=[("", 0.0, (120, 120, 120))],
-            caption="lines: fit per leg; slope = scale error, offset = offset error",
-        )
+        chart = leg_residual_chart(q_m, r)
         self.log_chart(LEG_RESIDUALS, "leg residual [µm] vs displacement [mm]", chart)
 
     def _validation_chart(self) -> None:

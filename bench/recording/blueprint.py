@@ -33,7 +33,7 @@ CHARTS = "charts"
 # Views drawing one of these names as a chart (bench.recording.chart) under CHARTS/<name>.
 CONVERGENCE, LEG_RESIDUALS, VALIDATION = "convergence", "leg_residuals", "validation"
 PLAN_CHART = "plan_criterion"  # a run with a plan: the exchange's criterion per pass
-_VALIDATION_NAMES = {"fk": "(a) FK", "bench": "(b) bench"}
+_VALIDATION_NAMES = {"fk": "(a) FK", "bench": "(b) bench", "held_out": "held-out"}
 
 
 def factor_text(factor: float) -> str:
@@ -63,6 +63,7 @@ class RunLayout:
             (under /world/plan, shown in their own tab, not over the bench).
         extra_tabs: containers or views a subclass of the Recorder adds (e.g. a plan's):
             the run's layout becomes the first tab beside them.
+        scene_title: the 3D view's title when not the bench's (a report has no truth).
     """
 
     scene: bool = False
@@ -80,6 +81,7 @@ class RunLayout:
     tracker_frame: bool = False
     plan: tuple[int, int] | None = None
     extra_tabs: list[rrb.Container | rrb.View] = field(default_factory=list)
+    scene_title: str | None = None
 
     @classmethod
     def generic(cls) -> RunLayout:
@@ -132,7 +134,7 @@ def _scene_view(layout: RunLayout) -> rrb.Spatial3DView:
             "- /world/validation_bench/**",
             "- /world/plan/**",
         ],
-        name=_scene_title(layout),
+        name=layout.scene_title or _scene_title(layout),
         eye_controls=_bench_eye(layout),
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),
     )
@@ -179,8 +181,10 @@ def _texts(layout: RunLayout) -> list[rrb.View]:
         "registration": "registration [mm, µrad]",
         "targets": "reflectors [mm]",
         "plan": "plan [m, rad]",
+        "report": "calibration report [mm]",
+        "parameters": "parameters: nominal, identified, std [mm, ppm]",
     }
-    order: list[str] = [n for n in ("table", "registration", "targets", "config")
+    order: list[str] = [n for n in ("report", "table", "registration", "targets", "config")
                         if n in layout.texts]  # fmt: skip
     order += [n for n in layout.texts if n not in order]
     return [rrb.TextDocumentView(origin=f"/log/{n}", name=names.get(n, n)) for n in order]

@@ -97,17 +97,38 @@ class Recorder(TrackerContent):
         first.
         """
         true = designs["true"]
+        self._outlines(true)
+        self._joint_points(designs)
+        nominal = designs.get("nominal")
+        if nominal is None:
+            return 1.0
+        factor = self._joint_arrows(nominal, true, "joint_errors", "nominal->true", magnify,
+                                    (220, 30, 30))  # fmt: skip
+        self.layout.hidden_factor = factor
+        identified = designs.get("identified")
+        if identified is not None:
+            self.layout.remaining_factor = self._joint_arrows(
+                true, identified, "joint_errors_remaining", "true->identified", None,
+                DESIGN_COLORS["identified"],
+            )  # fmt: skip
+        return factor
+
+    def _outlines(self, design: Design) -> None:
+        """The scene's axes and the base and platform outlines through `design`'s joints."""
         self.layout.scene = True
         self._log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for frame, joints, color in (
-            ("base", true.base_joints, (90, 90, 90)),
-            ("platform", true.platform_joints, (40, 90, 200)),
+            ("base", design.base_joints, (90, 90, 90)),
+            ("platform", design.platform_joints, (40, 90, 200)),
         ):
             self._log(
                 f"world/{frame}/outline",
                 rr.LineStrips3D([closed(joints)], colors=[color], radii=0.003),
                 static=True,
             )
+
+    def _joint_points(self, designs: dict[str, Design]) -> None:
+        """Each named design's joint centres (nested dots), leg numbers at the nominal."""
         for name, design in designs.items():
             color = DESIGN_COLORS.get(name, (255, 255, 255))
             # Leg numbers once, at the nominal base joints; the rest on hover.
@@ -128,19 +149,6 @@ class Recorder(TrackerContent):
                     ),
                     static=True,
                 )
-        nominal = designs.get("nominal")
-        if nominal is None:
-            return 1.0
-        factor = self._joint_arrows(nominal, true, "joint_errors", "nominal->true", magnify,
-                                    (220, 30, 30))  # fmt: skip
-        self.layout.hidden_factor = factor
-        identified = designs.get("identified")
-        if identified is not None:
-            self.layout.remaining_factor = self._joint_arrows(
-                true, identified, "joint_errors_remaining", "true->identified", None,
-                DESIGN_COLORS["identified"],
-            )  # fmt: skip
-        return factor
 
     def _joint_arrows(
         self,

@@ -87,7 +87,7 @@ class TrackerContent(AnalysisContent):
             (TRACKER_FRAME, "tracker", stands, 0.3),
             ("world/platform/marker", "target", markers, 0.08),
         ):
-            for name, (position, rotation) in poses.items():
+            for k, (name, (position, rotation)) in enumerate(poses.items()):
                 color = DESIGN_COLORS.get(name, (255, 255, 255))
                 self.layout.tracker_frame = True
                 self._log(
@@ -102,10 +102,10 @@ class TrackerContent(AnalysisContent):
                         colors=[color],
                         radii=0.012,
                         labels=[f"{what} ({name})"],
-                        # The tracker's label says where it stands in the room, once: the
-                        # identified triad sits on the true one (the labels would overlap)
-                        # and the target's would cover the platform.
-                        show_labels=root == TRACKER_FRAME and name == "true",
+                        # The tracker's label says where it stands in the room, once (the
+                        # first triad's): the identified triad sits on the true one (the
+                        # labels would overlap) and the target's would cover the platform.
+                        show_labels=root == TRACKER_FRAME and k == 0,
                     ),
                     static=True,
                 )

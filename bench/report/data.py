@@ -1,0 +1,250 @@
+"""What a calibration report shows, from files alone: `build_report`.
+
+Any calibration (a bench run's files or a real machine's): the nominal JSON, the result
+JSON, the calibration campaign and held-out campaigns, pose or point CSVs, base or
+tracker frame, models 36/42/48. Each campaign is evaluated as `calib validate` does
+(calib.holdout.evaluate, calib.point_register.evaluate_points): before (the nominal) and
+after (the result), the campaign's frames registered to each geometry in the tracker
+frame. The weighting noise is the one `calib validate` would take without options
+(calib.noise_source.campaign_noise: the campaign's sidecar, else the result's stated
+noise, else assumed). Poses of the calibration campaign that stand out after
+calibration (calib.holdout.standing_out_poses) or that the identification rejected
+(`outlier_rows`) are marked, by their line in the file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.adequacy import Adequacy
+from calib.errors import InputError
+from calib.fk import forward_kinematics
+from calib.frames import Frames, Transform
+from calib.geometry import Design, Model, as_model
+from calib.geometry_io import read_design, read_frames, read_targets
+from calib.guards import check_not_a_plan
+from calib.holdout import (
+    EXACT,
+    Holdout,
+    evaluate,
+    geometry_variances,
+    standing_out_poses,
+    validate_warnings,
+)
+from calib.measurements import Measurements, metadata_path, read_csv
+from calib.noise_source import campaign_noise
+from calib.point_measurements import PointMeasurements, is_point_file, read_point_csv
+from calib.point_problem import N_TRACKER
+from calib.point_procedure import resolve_point_noise
+from calib.point_register import (
+    PointRegistration,
+    evaluate_points,
+    point_validate_warnings,
+    with_share,
+)
+from calib.problem import N_FRAME, base_poses
+from calib.procedure import resolve_noise
+from calib.textfile import read_json
+
+Array = NDArray[np.float64]
+Evaluation = Holdout | PointRegistration
+
+
+@dataclass(frozen=True, eq=False)
+class Campaign:
+    """One campaign evaluated before and after calibration.
+
+    Attributes:
+        source: the CSV. measurements: what it holds.
+        before, after: the nominal's and the result's evaluation (residuals (n, 6) legs
+            or (n, 3m) points [m]; pose errors (n, 6) [m, rad] for pose data).
+        positions, rotations: (n, 3) [m], (n, 3, 3): the platform in the base frame at
+            the result (the registered frames; forward kinematics for point data).
+        noise_kind: calib.noise_source's word for the noise it was weighed by.
+        fit: the held-out adequacy test of `after` (None: noise not stated, or the
+            calibration campaign, whose residuals made the result). warnings: as validate's.
+    """
+
+    source: str
+    measurements: Measurements | PointMeasurements
+    before: Evaluation
+    after: Evaluation
+    positions: Array
+    rotations: Array
+    noise_origin: str
+    noise_kind: str
+    fit: Adequacy | None
+    warnings: tuple[str, ...]
+
+    @property
+    def residuals_before(self) -> Array:
+        return _residuals(self.before)
+
+    @property
+    def residuals_after(self) -> Array:
+        return _residuals(self.after)
+
+
+def _residuals(e: Evaluation) -> Array:
+    return e.leg_residuals if isinstance(e, Holdout) else e.residuals
+
+
+@dataclass(frozen=True, eq=False)
+class ReportData:
+    """Everything the report draws (module docstring).
+
+    Attributes:
+        nominal, identified: the two geometries. model: 36, 42 or 48. frame: "base" or
+            "tracker". points: point measurements (a laser tracker's reflectors).
+        result: the result JSON as read. result_path, nominal_path: the files.
+        frames: the result's frames (tracker frame, pose data), or None.
+        base_in_tracker: the result's tracker frame (point data in the tracker frame).
+        targets: name ("nominal", "identified") -> (m, 3) reflectors [m] (point data).
+        calibration: the calibration campaign; held_out: the held-out ones.
+        outliers: row indices (0-based) of the calibration campaign that stand out after
+            calibration or were rejected by the identification; rejected: the latter.
+    """
+
+    nominal: Design
+    identified: Design
+    model: Model
+    frame: str
+    points: bool
+    result: dict[str, Any]
+    result_path: str
+    nominal_path: str
+    frames: Frames | None
+    base_in_tracker: Transform | None
+    targets: dict[str, Array]
+    calibration: Campaign
+    held_out: tuple[Campaign, ...]
+    outliers: NDArray[np.intp]
+    rejected: NDArray[np.intp]
+
+
+def _result(path: str) -> tuple[dict[str, Any], Model, str]:
+    data = read_json(path)
+    if not isinstance(data, dict) or "model" not in data or "parameter_std" not in data:
+        raise InputError(
+            f"{path}: not an identification result (no fields model and parameter_std; "
+            "give the JSON that calib identify wrote)"
+        )
+    model = data["model"]
+    if isinstance(model, bool) or not isinstance(model, int):
+        raise InputError(f"{path}: field model: expected 36, 42 or 48, got {model!r}")
+    frame = data.get("frame", "base")
+    if frame not in ("base", "tracker"):
+        raise InputError(f"{path}: field frame: expected base or tracker, got {frame!r}")
+    return data, as_model(model), str(frame)
+
+
+def _targets(path: str, what: str) -> Array:
+    targets = read_targets(path)
+    if targets is None:
+        raise InputError(
+            f"{path}: no field targets: point measurements need the {what} target positions "
+            "(platform frame, m)"
+        )
+    return np.array(targets, dtype=float)
+
+
+def _pose_campaign(
+    source: str, nominal: Design, identified: Design, frame: str, data: dict[str, Any],
+    result_path: str, held_out: bool,
+) -> Campaign:  # fmt: skip
+    m = read_csv(source)
+    check_not_a_plan(m.metadata, source)
+    resolved = resolve_noise(m, str(metadata_path(source)))
+    choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
+    variances = geometry_variances(data) if held_out else None
+    after = evaluate(identified, m, frame, choice.noise, source, variances)
+    before = evaluate(nominal, m, frame, choice.noise, source)
+    fit: Adequacy | None = None
+    warnings: tuple[str, ...] = ()
+    if held_out:
+        stated = not choice.assumed and kind != "assumed"
+        found, listed = validate_warnings(before, after, frame, stated)
+        fit, warnings = found, tuple(listed)
+    p, R = base_poses(m, after.frames)
+    return Campaign(source, m, before, after, p, R, choice.origin, kind, fit, warnings)
+
+
+def _point_campaign(
+    source: str, nominal: Design, identified: Design, targets: dict[str, Array], frame: str,
+    data: dict[str, Any], result_path: str, held_out: bool,
+) -> Campaign:  # fmt: skip
+    m = read_point_csv(source)
+    check_not_a_plan(m.metadata, source)
+    resolved = resolve_point_noise(m, str(metadata_path(source)))
+    choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
+    after = evaluate_points(identified, targets["identified"], m, frame, choice.noise, source)
+    before = evaluate_points(nominal, targets["nominal"], m, frame, choice.noise, source)
+    fit: Adequacy | None = None
+    warnings: tuple[str, ...] = ()
+    if held_out:
+        variances = geometry_variances(data)
+        after = with_share(
+            identified, targets["identified"], m, after, frame, choice.noise, variances
+        )
+        stated = not choice.assumed and kind != "assumed"
+        found, listed = point_validate_warnings(before, after, frame, stated)
+        fit, warnings = found, tuple(listed)
+    fk = forward_kinematics(identified, m.encoders)
+    return Campaign(
+        source, m, before, after, fk.positions, fk.rotations, choice.origin, kind, fit,
+        warnings,
+    )  # fmt: skip
+
+
+def build_report(
+    nominal_path: str, result_path: str, measurements: str, held_out: list[str]
+) -> ReportData:
+    """Read and evaluate everything (module docstring); InputError names a bad file."""
+    data, model, frame = _result(result_path)
+    nominal = read_design(nominal_path)
+    identified = read_design(result_path)
+    points = is_point_file(measurements)
+    for path in held_out:
+        if is_point_file(path) != points:
+            kinds = ("point", "pose") if points else ("pose", "point")
+            raise InputError(
+                f"{path}: a {kinds[1]} CSV, but the calibration campaign {measurements} is a "
+                f"{kinds[0]} CSV: held-out campaigns must be measured like it"
+            )
+    targets: dict[str, Array] = {}
+    campaigns = []
+    if points:
+        targets = {"nominal": _targets(nominal_path, "nominal"),
+                   "identified": _targets(result_path, "identified")}  # fmt: skip
+        for k, path in enumerate([measurements, *held_out]):
+            campaigns.append(_point_campaign(path, nominal, identified, targets, frame, data,
+                                             result_path, k > 0))  # fmt: skip
+    else:
+        for k, path in enumerate([measurements, *held_out]):
+            campaigns.append(
+                _pose_campaign(path, nominal, identified, frame, data, result_path, k > 0)
+            )
+    calibration = campaigns[0]
+    unknowns = (N_TRACKER if points else N_FRAME) if frame == "tracker" else 0
+    whitened = calibration.after.whitened
+    flagged = np.zeros(0, dtype=np.intp)
+    if whitened is not None:
+        share = calibration.after.share or EXACT
+        flagged = standing_out_poses(whitened, unknowns, share)[0]
+    rejected = [r - 1 for r in data.get("outlier_rows", []) if isinstance(r, int)]
+    n = len(calibration.measurements)
+    dropped = np.array([r for r in rejected if 0 <= r < n], dtype=np.intp)
+    outliers = np.union1d(flagged, dropped).astype(np.intp)
+    frames = None if points else read_frames(result_path)
+    base_in_tracker = None
+    if points and frame == "tracker":
+        tracker = read_frames(result_path)
+        base_in_tracker = None if tracker is None else tracker.base_in_tracker
+    return ReportData(
+        nominal, identified, model, frame, points, data, result_path, nominal_path, frames,
+        base_in_tracker, targets, calibration, tuple(campaigns[1:]), outliers, dropped,
+    )  # fmt: skip
