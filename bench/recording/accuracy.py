@@ -48,18 +48,19 @@ def predicted_pose_std(
 
 
 def workspace_grid(
-    design: Design, half_range: float, per_axis: int = 7, centre: ArrayLike | None = None
+    design: Design, half_range: ArrayLike, per_axis: int = 7, centre: ArrayLike | None = None
 ) -> tuple[Array, Array]:
-    """Poses on a per_axis^3 grid of positions within +-half_range [m] of `centre` (3,) [m]
-    (default home), at the home orientation, whose legs stay inside the stroke: p (n, 3)
-    [m], R (n, 3, 3).
+    """Poses on a per_axis^3 grid of positions within +-half_range [m] (one figure, or
+    one per axis (3,)) of `centre` (3,) [m] (default home), at the home orientation, whose
+    legs stay inside the stroke: p (n, 3) [m], R (n, 3, 3).
 
     A grid at one orientation rather than random poses: neighbouring points then differ
     by position only, so the colours of the map vary smoothly and can be read.
     """
     p_home, R_home = home_pose(design)
-    axis = np.linspace(-half_range, half_range, per_axis)
-    offsets = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), axis=-1).reshape(-1, 3)
+    half = np.broadcast_to(np.asarray(half_range, dtype=float), (3,))
+    axes = [np.linspace(-h, h, per_axis) for h in half]
+    offsets = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     middle = p_home if centre is None else np.asarray(centre, dtype=float)
     p = middle[None] + offsets
     R = np.broadcast_to(R_home, (p.shape[0], 3, 3)).copy()
@@ -74,7 +75,7 @@ def workspace_accuracy(
     design: Design,
     covariance: ArrayLike,
     model: Model,
-    half_range: float,
+    half_range: ArrayLike,
     per_axis: int = 7,
     centre: ArrayLike | None = None,
 ) -> tuple[Array, Array, Array]:

@@ -55,6 +55,15 @@ def _fit_line(q: Array, r: Array) -> Array:
 OUTLIER_COLOR = (20, 20, 20)
 
 
+def _readable(values: ArrayLike, si: str) -> tuple[Array, str]:
+    """SI values in micro-units, or milli-units when the largest reaches 1000 of those
+    (a legend of '4.02e+03 µm' reads worse than '4.02 mm')."""
+    v = np.asarray(values, dtype=float) * 1e6
+    if v.size and float(v.max()) >= 1e3:
+        return v * 1e-3, f"m{si}"
+    return v, f"µ{si}"
+
+
 def leg_residual_chart(
     q_m: Array, r_m: Array, marks: Sequence[int] = (), marks_name: str = ""
 ) -> Chart:
@@ -132,12 +141,13 @@ class AnalysisContent(RecordingFile):
         p = np.asarray(positions, dtype=float)
         centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
         rel = p - centre
-        extent = max(float(np.max(np.abs(rel))), 1e-3)
+        half = np.maximum(np.max(np.abs(rel), axis=0), 1e-3)  # (3,) [m]
+        extent = float(half.max())
         n = p.shape[0]
         titles = []
         for part, values, unit, name in (
-            ("position", np.asarray(position_std, float) * 1e6, "µm", "position std"),
-            ("orientation", np.asarray(orientation_std, float) * 1e6, "µrad", "orientation std"),
+            ("position", *_readable(position_std, "m"), "position std"),
+            ("orientation", *_readable(orientation_std, "rad"), "orientation std"),
         ):
             lo, hi = float(values.min()), float(values.max())
             self._log(
@@ -151,7 +161,7 @@ class AnalysisContent(RecordingFile):
                 ),
                 static=True,
             )
-            self._legend(f"{ACCURACY}/{part}", lo, hi, unit, extent)
+            self._legend(f"{ACCURACY}/{part}", lo, hi, unit, half)
             titles.append(f"predicted {name} [{unit}] over {n} poses")
         self.layout.accuracy = (titles[0], titles[1])
         self.layout.accuracy_extent = extent
@@ -199,21 +209,26 @@ class AnalysisContent(RecordingFile):
 
     # --- charts ------------------------------------------------------------------------
 
-    def _legend(self, entity: str, lo: float, hi: float, unit: str, extent: float) -> None:
+    def _legend(self, entity: str, lo: float, hi: float, unit: str, half: Array) -> None:
         """A colour bar of 5 labelled swatches beside the grid (lowest at the bottom), the
         grid's box, and what the grid is, written above it."""
         values = np.linspace(lo, hi, 5)
+        extent = float(half.max())
         z = np.linspace(-1.3 * extent, 1.3 * extent, 5)
         swatches = np.stack([np.full(5, 1.7 * extent), np.zeros(5), z], axis=1)
-        box = np.array([[-1, -1, -1], [1, 1, 1]], float) * extent
+        box = np.array([-half, half])
+        sizes = (
+            " x ".join(f"±{h * 1e3:.0f}" for h in half)
+            if np.ptp(half) > 1e-6
+            else (f"±{extent * 1e3:.0f}")
+        )
         self._log(
             f"{entity}/legend",
             rr.Points3D(
                 np.concatenate([swatches, [[0.0, 0.0, 1.35 * extent]]]),
                 colors=np.concatenate([colour_scale(values, lo, hi), [[90, 90, 90]]]),
                 radii=rr.Radius.ui_points(np.array([7.0] * 5 + [0.01])),
-                labels=[f"{v:.3g} {unit}" for v in values]
-                + [f"grid ±{extent * 1e3:.0f} mm, home orientation"],
+                labels=[f"{v:.3g} {unit}" for v in values] + [f"grid {sizes} mm, home orientation"],
                 show_labels=True,
             ),
             static=True,
@@ -272,10 +287,16 @@ class AnalysisContent(RecordingFile):
         # joints define, which is itself known only to their std: larger than in a base-
         # frame run at the same noise, and a new user should not take them for a failure.
         caption = "in the identified base frame (known to the joints' std)"
+        if "held_out" in self._validation_errors:
+            # Measured poses against the legs' forward kinematics, each campaign's frames
+            # registered to the geometry: relative to those frames, not absolute.
+            caption = "legs' FK against the measured pose, frames re-registered"
         chart = Chart(
             Axis("validation pose", 0.5, float(xs.max()) + 0.5),
             Axis.fit("µm", ys, log=True),
             series,
-            caption=caption if self.layout.tracker_frame else "",
+            caption=caption
+            if self.layout.tracker_frame or "held_out" in self._validation_errors
+            else "",
         )
         self.log_chart(VALIDATION, "validation position error [µm, log]", chart)

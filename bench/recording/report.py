@@ -115,7 +115,7 @@ class ReportRecorder(Recorder):
             Axis(f"{what} (" + ", ".join(labels) + ")", 0.5, a.size + 0.5),
             Axis.fit("mm", np.concatenate([a, b]), log=True),
             series,
-            caption="RMS over every held-out pose, the frames re-registered to each geometry",
+            caption="over every held-out pose, frames re-registered",
         )
         self.log_chart(HELD_OUT_CHART, f"held-out residual RMS per {what} [mm, log]", chart)
 

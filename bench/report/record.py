@@ -17,7 +17,6 @@ from numpy.typing import NDArray
 from bench.report.covariance import point_covariance, pose_covariance, std_mismatch
 from bench.report.data import Campaign, ReportData
 from bench.report.text import outlier_lines, parameters_text, summary_text
-from calib.geometry import N_LEGS
 from calib.holdout import Holdout
 from calib.measurements import Measurements
 from calib.point_measurements import PointMeasurements
@@ -61,9 +60,9 @@ def _held_out_rows(data: ReportData) -> tuple[Array, Array, Array, Array, Array]
             np.concatenate([c.residuals_after for c in campaigns]))  # fmt: skip
 
 
-def _rms(campaigns: tuple[Campaign, ...], when: str, width: int) -> Array:
+def _rms(campaigns: tuple[Campaign, ...], when: str, points: bool) -> Array:
     r = np.concatenate([getattr(c, f"residuals_{when}") for c in campaigns])
-    if width != N_LEGS:  # point data: per reflector, over its three coordinates
+    if points:  # per reflector, over its three coordinates
         out: Array = np.sqrt(np.mean(r.reshape(r.shape[0], -1, 3) ** 2, axis=(0, 2)))
         return out
     rms: Array = np.sqrt(np.mean(r**2, axis=0))
@@ -122,21 +121,21 @@ def record_report(path: Path, data: ReportData) -> dict[str, int]:
                 first += len(c.measurements)
             if e_after.size:
                 rec.log_validation("held_out", n, p, e_before, e_after)
-            width = cal.residuals_after.shape[1]
-            labels = ([f"{i + 1}" for i in range(N_LEGS)] if width == N_LEGS
-                      else [f"{k + 1}" for k in range(width // 3)])  # fmt: skip
-            rec.log_held_out_rms(labels, _rms(data.held_out, "before", width),
-                                 _rms(data.held_out, "after", width),
-                                 "leg" if width == N_LEGS else "reflector")  # fmt: skip
+            width = cal.residuals_after.shape[1] // (3 if data.points else 1)
+            rec.log_held_out_rms([f"{k + 1}" for k in range(width)],
+                                 _rms(data.held_out, "before", data.points),
+                                 _rms(data.held_out, "after", data.points),
+                                 "reflector" if data.points else "leg")  # fmt: skip
         std = np.array([v if isinstance(v, (int, float)) else np.nan
                         for v in data.result.get("parameter_std", [])], float)  # fmt: skip
         lengths = min(model, 42)
         change = (data.identified.to_theta(model) - data.nominal.to_theta(model))[:lengths]
         rec.log_parameter_bars(change, np.nan_to_num(std[:lengths]))
         if covariance is not None:
-            # The grid spans the calibration poses' positions (95 % of them), about their mean.
+            # The grid spans the calibration poses' positions (95 % of them along each axis)
+            # about their mean.
             spread = cal.positions - cal.positions.mean(axis=0)
-            half = float(np.percentile(np.abs(spread), 95)) or 0.01
+            half = np.maximum(np.percentile(np.abs(spread), 95, axis=0), 1e-3)
             grid = workspace_accuracy(data.identified, covariance, model, half, MAP_PER_AXIS,
                                       cal.positions.mean(axis=0))  # fmt: skip
             if grid[0].shape[0]:
