@@ -3,14 +3,16 @@
     .venv/bin/python docs/make_pictures.py            # from the repository root
 
 1. Records the default run (`python -m bench run`), a run with the tracker in its own
-   frame (`python -m bench run --frame tracker`) and a noise sweep (`python -m bench
-   sweep`, the analytic scene so that it takes seconds) into a temporary folder.
+   frame (`python -m bench run --frame tracker`), a noise sweep (`python -m bench
+   sweep`, the analytic scene so that it takes seconds) and the report of the real
+   hexapod of examples/jugglebot (`calib identify --model 48 --frame tracker --noise
+   estimate`, then `bench report` with its held-out day) into a temporary folder.
 2. Refuses a recording whose default layout has a view that would be empty at first
    sight (bench.recording.readback.layout_problems).
 3. Screenshots each with `../shared/tools/rrd-shot` (the project's Rerun web viewer in
    headless Chromium; `apt-get install -y chromium` if it is missing) into
-   docs/pictures/run.png, tracker.png and sweep.png, then re-encodes each as a 256-colour
-   PNG with Pillow when it is installed (a third of the size, the same to the eye).
+   docs/pictures/run.png, tracker.png, sweep.png and jugglebot.png, then re-encodes each
+   as a 256-colour PNG with Pillow when it is installed (a third of the size, the same to the eye).
 
 The headless viewer draws in software and takes its time to load a recording, so each
 screenshot waits `--wait` seconds (default 240; more on a busy machine): the whole
@@ -31,6 +33,7 @@ OUT = ROOT / "docs" / "pictures"
 RRD_SHOT = ROOT.parent / "shared" / "tools" / "rrd-shot"
 # The sweep of the README's "Rehearsing a calibration", fewer trials and the analytic
 # scene: the picture is about the layout, the figures come out the same to a few %.
+JUGGLEBOT = ROOT / "examples" / "jugglebot"
 SWEEP_ARGS = [
     "--noise-pos-range", "1e-6", "1e-4", "5", "--trials", "50", "--poses", "30,60",
     "--simulator", "analytic",
@@ -69,6 +72,19 @@ def _shrink(picture: Path) -> None:
     small.save(picture, optimize=True)
 
 
+def _jugglebot(python: str, tmp: Path) -> Path:
+    """The README's "A real machine": identify, then the report with the held-out day."""
+    nominal, result = JUGGLEBOT / "nominal.json", tmp / "jugglebot.result.json"
+    _run([python, "-m", "calib", "identify", "--nominal", str(nominal), "--measurements",
+          str(JUGGLEBOT / "calib.csv"), "--out", str(result), "--model", "48", "--frame",
+          "tracker", "--noise", "estimate"])  # fmt: skip
+    report = tmp / "jugglebot.rrd"
+    _run([python, "-m", "bench", "report", "--nominal", str(nominal), "--result", str(result),
+          "--measurements", str(JUGGLEBOT / "calib.csv"), "--held-out",
+          str(JUGGLEBOT / "valid.csv"), "--save", str(report)])  # fmt: skip
+    return report
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--wait", type=float, default=240.0, help="seconds per screenshot")
@@ -85,7 +101,9 @@ def main(argv: list[str] | None = None) -> int:
         _run([python, "-m", "bench", "run", "--save", str(run)])
         _run([python, "-m", "bench", "run", "--frame", "tracker", "--save", str(tracker)])
         _run([python, "-m", "bench", "sweep", "--out", str(sweep), *SWEEP_ARGS])
-        recordings = (("run", run), ("tracker", tracker), ("sweep", sweep / "sweep.rrd"))
+        report = _jugglebot(python, Path(tmp))
+        recordings = (("run", run), ("tracker", tracker), ("sweep", sweep / "sweep.rrd"),
+                      ("jugglebot", report))  # fmt: skip
         for _, recording in recordings:
             _check(recording)
         for name, recording in recordings:
