@@ -14,15 +14,35 @@ Target: 1e5 poses in at most 30 s with memory bounded (a few times validate's).
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from benchmarks.bench_identify_scale import measure, write_data  # noqa: E402
+from benchmarks.bench_identify_scale import write_data  # noqa: E402
+
+
+def measure(cmd: list[str], repeat: int) -> tuple[float, float, float]:
+    """Best wall time [s], its CPU time (user + system) [s] and the largest peak RSS [MB]
+    of `repeat` runs of `cmd` (the CPU time says more on a shared, loaded machine)."""
+    best, cpu, peak = float("inf"), 0.0, 0.0
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        _, status, usage = os.wait4(proc.pid, 0)
+        elapsed = time.perf_counter() - t0
+        if os.waitstatus_to_exitcode(status) != 0:
+            assert proc.stderr is not None
+            raise SystemExit(f"failed: {' '.join(cmd)}\n{proc.stderr.read().decode()}")
+        if elapsed < best:
+            best, cpu = elapsed, usage.ru_utime + usage.ru_stime
+        peak = max(peak, usage.ru_maxrss / 1024)
+    return best, cpu, peak
 
 
 def main() -> None:
@@ -31,8 +51,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=1)
     args = parser.parse_args()
     python = sys.executable
-    print(f"{'poses':>8} {'validate [s]':>13} {'MB':>7} {'report [s]':>11} {'MB':>7} "
-          f"{'time ratio':>11} {'memory ratio':>13} {'rrd MB':>7}")  # fmt: skip
+    print(f"{'poses':>8} {'validate [s]':>13} {'cpu':>6} {'MB':>6} {'report [s]':>11} "
+          f"{'cpu':>6} {'MB':>6} {'time ratio':>11} {'cpu ratio':>10} {'memory ratio':>13} "
+          f"{'rrd MB':>7}")  # fmt: skip
     for n in (int(s) for s in args.sizes.split(",")):
         with tempfile.TemporaryDirectory(prefix="hexbench-report-") as tmp:
             folder = Path(tmp)
@@ -47,14 +68,12 @@ def main() -> None:
                         "--measurements", str(csv), "--nominal", str(nominal)]  # fmt: skip
             report = [python, "-m", "bench", "report", "--nominal", str(nominal), "--result",
                       str(result), "--measurements", str(csv), "--save", str(rrd)]  # fmt: skip
-            t_v, m_v = measure(validate, args.repeat)
-            t_r, m_r = measure(report, args.repeat)
+            t_v, c_v, m_v = measure(validate, args.repeat)
+            t_r, c_r, m_r = measure(report, args.repeat)
             size = rrd.stat().st_size / 1e6
-            print(
-                f"{n:>8} {t_v:>13.2f} {m_v:>7.0f} {t_r:>11.2f} {m_r:>7.0f} "
-                f"{t_r / t_v:>11.2f} {m_r / m_v:>13.2f} {size:>7.1f}",
-                flush=True,
-            )
+            print(f"{n:>8} {t_v:>13.2f} {c_v:>6.1f} {m_v:>6.0f} {t_r:>11.2f} {c_r:>6.1f} "
+                  f"{m_r:>6.0f} {t_r / t_v:>11.2f} {c_r / c_v:>10.2f} {m_r / m_v:>13.2f} "
+                  f"{size:>7.1f}", flush=True)  # fmt: skip
 
 
 if __name__ == "__main__":
