@@ -155,6 +155,18 @@ def test_a_blunder_is_ringed_and_named_by_its_file_line(tmp_path: Path) -> None:
     assert "held-out model adequacy: chi-square" in report[0] and "(passed" in report[0]
 
 
+def test_a_report_without_held_out_poses_opens_with_nothing_empty(tmp_path: Path) -> None:
+    nominal, cal, _ = _blunder_campaign(tmp_path)
+    result = _identify(tmp_path, nominal, cal, "--method", "gls-robust")  # model 36
+    _report(nominal, result, cal, [], tmp_path / "r.rrd")
+    path = tmp_path / "r.rrd"
+    assert layout_problems(path) == []
+    assert default_cursor(path, "pose") == 40 - 1
+    names = {v.name for v in read_layout(path)[0]}
+    assert not any("held-out" in n for n in names)
+    assert any(n.startswith("predicted position std [µm] over") for n in names)
+
+
 def test_a_point_trackers_report_in_its_own_frame(tmp_path: Path) -> None:
     rng = np.random.default_rng(8)
     nominal = default_design()
