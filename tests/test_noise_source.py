@@ -146,3 +146,39 @@ def test_every_resolved_choice_has_its_word() -> None:
         (resolve_noise(m, "s", estimate=True), "estimated"),
     ]
     assert [choice_kind(c) for c, _ in cases] == [k for _, k in cases]
+
+
+def test_a_point_result_states_its_noise_and_validate_uses_it(tmp_path: Path) -> None:
+    from calib.frames import Transform
+    from calib.geometry_io import design_to_dict
+    from calib.kinematics import inverse_kinematics
+    from calib.point_measurements import PointMeasurements, write_point_csv
+    from calib.rotations import rotvec_to_matrix
+    from tests.tracker_data import radius
+
+    rng = np.random.default_rng(9)
+    nominal = default_design()
+    truth = perturbed(nominal, 36, rng)
+    c = rng.uniform(-0.8, 0.8, (2, 3)) * radius(nominal)
+    tb = Transform(np.array([1.5, -0.4, 0.8]), rotvec_to_matrix([0.3, -0.2, 1.1]))
+    sidecar = {"point_noise": {"sigma_point": 10e-6, "distance_coefficient": 0.0,
+                               "sigma_encoder": 0.0}}  # fmt: skip
+    for name, n, meta in (("cal", 30, sidecar), ("held", 12, {})):
+        p, R = poses(nominal, n, rng)
+        y = (np.einsum("nab,kb->nka", R, c) + p[:, None, :]) @ tb.rotation.T + tb.position
+        y = y + rng.normal(0.0, 10e-6, y.shape)
+        q = inverse_kinematics(truth, p, R)
+        write_point_csv(PointMeasurements(y, q, meta), tmp_path / f"{name}.csv")
+    (tmp_path / "n.json").write_text(json.dumps({**design_to_dict(nominal), "targets": c.tolist()}))
+    code, _, err = run("identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+                       str(tmp_path / "cal.csv"), "--out", str(tmp_path / "r.json"),
+                       "--frame", "tracker")  # fmt: skip
+    assert code == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["noise_origin"] == "sidecar" and result["point_noise"] == sidecar["point_noise"]
+    code, _, err = run("validate", "--geometry", str(tmp_path / "r.json"), "--measurements",
+                       str(tmp_path / "held.csv"), "--frame", "tracker", "--out",
+                       str(tmp_path / "v.json"))  # fmt: skip
+    assert code == 0 and err.startswith("note: noise from the result")
+    report = json.loads((tmp_path / "v.json").read_text())
+    assert report["noise_origin"] == "result: sidecar" and report["adequacy"]["passed"] is True
