@@ -225,7 +225,8 @@ class AnalysisContent(RecordingFile):
         self._log(
             f"{entity}/legend",
             rr.Points3D(
-                np.concatenate([swatches, [[0.0, 0.0, 1.35 * extent]]]),
+                # What the grid is: just above its box (a flat grid's too).
+                np.concatenate([swatches, [[0.0, 0.0, half[2] + 0.35 * extent]]]),
                 colors=np.concatenate([colour_scale(values, lo, hi), [[90, 90, 90]]]),
                 radii=rr.Radius.ui_points(np.array([7.0] * 5 + [0.01])),
                 labels=[f"{v:.3g} {unit}" for v in values] + [f"grid {sizes} mm, home orientation"],

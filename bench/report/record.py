@@ -43,6 +43,11 @@ def _covariance(data: ReportData) -> tuple[Array | None, str]:
     note = "accuracy map: from the covariance of the calibration poses at the result" + (
         "" if mismatch is None else f" (its std within {mismatch:.1%} of the result's)"
     )
+    if data.frame == "tracker":
+        note += (
+            "; the pose std there are in the identified base frame, which the joints' std "
+            "leave uncertain too: held-out errors, relative to re-registered frames, are smaller"
+        )
     return cov, note
 
 
