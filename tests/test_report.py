@@ -102,6 +102,8 @@ def test_the_report_holds_the_figures_validate_prints(jugglebot: dict[str, Path]
     assert "model adequacy: not tested (the noise was estimated" in text[0]
     assert "weighed by: noise from the result" in text[0]
     assert "held-out model adequacy: chi-square" in text[0]
+    # Where each pose of the timeline comes from, by file line.
+    assert f"108..167: {jugglebot['held']} (line = pose - 106)" in text[0]
     # Every parameter with its std, the leg scales in ppm.
     (params,) = rrd_column(jugglebot["rrd"], "/log/parameters", "TextDocument:text")
     assert params[0].count(" mm\n") + params[0].count(" mm```") >= 41

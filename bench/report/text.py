@@ -101,7 +101,13 @@ def summary_text(data: ReportData, covariance_note: str) -> str:
                   _frame("marker_in_platform", data.frames.marker_in_platform)]  # fmt: skip
     if data.base_in_tracker is not None:
         lines += ["", _frame("base_in_tracker", data.base_in_tracker)]
-    lines += ["", covariance_note]
+    first, spans = len(cal.measurements), [f"poses 0..{len(cal.measurements) - 1}: {cal.source} "
+                                           "(file line = pose + 2)"]  # fmt: skip
+    for h in data.held_out:
+        spans.append(f"{first}..{first + len(h.measurements) - 1}: {h.source} "
+                     f"(line = pose - {first - 2})")  # fmt: skip
+        first += len(h.measurements)
+    lines += ["", "the pose timeline: " + "; ".join(spans), covariance_note]
     lines += [f"warning (identification): {w}" for w in r.get("warnings", [])]
     return "\n".join(lines)
 
