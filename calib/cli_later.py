@@ -94,15 +94,16 @@ def _register_warnings(
 def _noise(
     args: argparse.Namespace,
     resolve: Callable[..., C],
-    data: Any,
+    campaign: Any,
     result: object,
     err: TextIO | None,
 ) -> tuple[C, str]:
-    """The noise a later campaign is weighed by and its "noise_origin"
-    (calib.noise_source.campaign_noise); one line on `err` when it is the result's."""
+    """The noise the `campaign` (pose or point measurements, read) is weighed by and its
+    "noise_origin" (calib.noise_source.campaign_noise; `result` the geometry JSON, read);
+    one line on `err` when it is the result's."""
     options = (args.noise_pos, args.noise_rot, args.noise_enc)
-    resolved = resolve(data, str(metadata_path(str(args.measurements))), *options)
-    choice, kind = campaign_noise(resolved, options, data.metadata, result, str(args.geometry))
+    resolved = resolve(campaign, str(metadata_path(str(args.measurements))), *options)
+    choice, kind = campaign_noise(resolved, options, campaign.metadata, result, str(args.geometry))
     if kind.startswith("result"):
         (sys.stderr if err is None else err).write(f"note: {choice.origin}\n")
     return choice, kind
