@@ -227,7 +227,7 @@ class AnalysisContent(RecordingFile):
             rr.Points3D(
                 # What the grid is: just above its box (a flat grid's too), left of the
                 # colour bar's column so that neither covers the other.
-                np.concatenate([swatches, [[-0.5 * extent, 0.0, half[2] + 0.35 * extent]]]),
+                np.concatenate([swatches, [[-1.5 * extent, 0.0, half[2] + 0.35 * extent]]]),
                 colors=np.concatenate([colour_scale(values, lo, hi), [[90, 90, 90]]]),
                 radii=rr.Radius.ui_points(np.array([7.0] * 5 + [0.01])),
                 labels=[f"{v:.3g} {unit}" for v in values] + [f"grid {sizes} mm, home orientation"],
