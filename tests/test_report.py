@@ -210,3 +210,32 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
     code, _, err = _run(bench_main, "report", "--nominal", str(nominal), "--result",
                         str(nominal), "--measurements", str(cal), "--save", str(cal))  # fmt: skip
     assert code == 2 and "is an input of this command" in err
+
+
+def test_the_real_machine_with_its_tracker_moved_gives_the_same_report(
+    jugglebot: dict[str, Path], tmp_path: Path
+) -> None:
+    """Both sessions seen from trackers standing elsewhere (another place and turn for
+    each day): the same figures, the frames found again without a guess."""
+    from calib.measurements import read_csv
+    from calib.rotations import matrix_to_quat, quat_to_matrix
+
+    moves = {"calib": (rotvec_to_matrix([0.4, -2.5, 1.0]), np.array([2.0, -1.5, 0.7])),
+             "valid": (rotvec_to_matrix([0.0, 0.3, 2.0]), np.array([-1.0, 3.0, 0.2]))}  # fmt: skip
+    for name, (R, p) in moves.items():
+        m = read_csv(DATA / f"{name}.csv")
+        turned = R @ quat_to_matrix(m.quaternions)
+        moved = Measurements(m.positions @ R.T + p, matrix_to_quat(turned), m.encoders)
+        write_csv(moved, tmp_path / f"{name}.csv")
+    result = _identify(tmp_path, DATA / "nominal.json", tmp_path / "calib.csv", "--model", "48",
+                       "--frame", "tracker", "--noise", "estimate")  # fmt: skip
+    _report(DATA / "nominal.json", result, tmp_path / "calib.csv", [tmp_path / "valid.csv"],
+            tmp_path / "moved.rrd")  # fmt: skip
+    assert layout_problems(tmp_path / "moved.rrd") == []
+    (moved_text,) = rrd_column(tmp_path / "moved.rrd", "/log/report", "TextDocument:text")
+    (text,) = rrd_column(jugglebot["rrd"], "/log/report", "TextDocument:text")
+
+    def tables(t: str) -> list[str]:
+        return [line for line in t.splitlines() if "RMS [mm" in line]
+
+    assert tables(moved_text[0]) == tables(text[0]) and len(tables(text[0])) == 8
