@@ -32,6 +32,7 @@ from calib.api_types import (
 )
 from calib.errors import CalibError, InputError
 from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.noise_source import ORIGIN_KEY, C, campaign_noise
 from calib.estimation.point_problem import N_TRACKER
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.estimation.point_register import (
@@ -51,13 +52,13 @@ from calib.estimation.validation import (
     EXACT,
     Holdout,
     evaluate,
-    format_holdout,
     geometry_variances,
     holdout_adequacy,
     pose_share,
     standing_out_line,
     validate_warnings,
 )
+from calib.estimation.validation_table import format_holdout
 from calib.mechanism import design as geometry
 from calib.mechanism.ik import residuals
 from calib.observations.plausibility import (
@@ -76,7 +77,8 @@ from calib.warning_records import WarningCode, WarningRecord, messages, records
 # The calibration campaign's own fit figures, which do not describe a later campaign.
 CAMPAIGN_FIELDS = frozenset(
     {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
-     "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
+     "status", "noise", "registration", "base_in_tracker", "marker_in_platform",
+     "noise_origin", "point_noise"}
 )  # fmt: skip
 TARGETS_NEEDED = "point measurements need the target positions"
 # What rows repeated exactly do to each command's figures
@@ -92,6 +94,18 @@ def _point_rows(points: PointMeasurements) -> NDArray[np.float64]:
 
 def _repeats(rows_warnings: tuple[str, ...]) -> list[WarningRecord]:
     return list(records(WarningCode.DUPLICATE_ROWS, rows_warnings))
+
+
+def _weighting(resolved: C, given: Noise, metadata: Any, result: Result) -> tuple[C, str]:
+    """The noise a later campaign is weighed by and its "noise_origin": the options', the
+    campaign sidecar's, else the result's own stated noise (calib.estimation.noise_source),
+    else the assumed tracker."""
+    return campaign_noise(resolved, given.sigmas, metadata, result.content, result.design.source)
+
+
+def _notes(choice: Any, kind: str) -> tuple[str, ...]:
+    """The note a user needs when the campaign is weighed by the result's noise."""
+    return (choice.origin,) if kind.startswith("result") else ()
 
 
 def _given(noise: Noise | None, what: str) -> Noise:
@@ -148,7 +162,9 @@ def register(
         return _register_points(result, data.values, data.source, given)
     m, source, design = data.values, data.source, result.design.geometry
     check_not_a_plan(m.metadata, source)
-    choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
+    choice, kind = _weighting(
+        resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
+    )
     check_quaternion_order(design, m, source)
     reg = register_frames(design, m, choice.noise, source=source)
     # Poses in another unit or frame make the registration fail: name the cause first.
@@ -173,13 +189,15 @@ def register(
         "iterations": reg.iterations,
         "residual_rms": reg.residual_rms,
         "noise": choice.origin,
+        ORIGIN_KEY: kind,
     }
     summary = (
         f"registered the frames of {len(m)} poses with the geometry of "
         f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
         f"{reg.residual_rms * 1e6:.4g} um\n{_describe(fit, choice.origin)}"
     )
-    return _registered(result, content, entry, fit, share.allowance, warnings, summary)
+    notes = _notes(choice, kind)
+    return _registered(result, content, entry, fit, share.allowance, warnings, summary, notes)
 
 
 def _registered(
@@ -190,6 +208,7 @@ def _registered(
     allowance: float,
     warnings: list[WarningRecord],
     summary: str,
+    notes: tuple[str, ...],
 ) -> Result:
     """`content` with its "registration" entry (the fit, allowance and warnings added)."""
     if fit is not None:
@@ -197,12 +216,15 @@ def _registered(
     entry["geometry_allowance"] = allowance
     entry["warnings"] = messages(warnings)
     content["registration"] = entry
-    return Result(content, result.design, tuple(warnings), summary)
+    return Result(content, result.design, tuple(warnings), summary, notes=notes)
 
 
 def _register_points(result: Result, m: PointMeasurements, source: str, noise: Noise) -> Result:
     check_not_a_plan(m.metadata, source)
-    choice = resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas)
+    choice, kind = _weighting(
+        resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
+        result,
+    )  # fmt: skip
     design = result.design.geometry
     targets = result.design.require_targets(TARGETS_NEEDED)
     variances = geometry_variances(result.content, result.design.source)
@@ -220,14 +242,15 @@ def _register_points(result: Result, m: PointMeasurements, source: str, noise: N
     )
     warnings = _repeats(repeated_rows_warnings(_point_rows(m), REPEATS_REGISTER))
     warnings += _register_warnings(fit, line, "point", stated)
-    entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin}
+    entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin, ORIGIN_KEY: kind}
     del entry["base_in_tracker"]
     summary = (
         f"registered the tracker of {len(m)} poses with the geometry and targets of "
         f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um\n"
         f"{_describe(fit, choice.origin)}"
     )
-    return _registered(result, content, entry, fit, reg.share.allowance, warnings, summary)
+    notes = _notes(choice, kind)
+    return _registered(result, content, entry, fit, reg.share.allowance, warnings, summary, notes)
 
 
 def _fit_text(fit: Adequacy | None, origin: str) -> str:
@@ -243,7 +266,7 @@ def _report(
     fit: Adequacy | None,
     warnings: list[WarningRecord],
     table: str,
-    origin: str,
+    weighting: tuple[Any, str],
 ) -> Report:
     """The validation JSON object, its warnings and the printed table and adequacy line."""
     before, after = parts
@@ -258,7 +281,10 @@ def _report(
         content["adequacy"] = fit.to_dict()
     content["geometry_allowance"] = (after.share or EXACT).allowance
     content["warnings"] = messages(warnings)
-    return Report(content, tuple(warnings), table + "\n" + _fit_text(fit, origin))
+    choice, kind = weighting
+    content.update(choice.noise.to_metadata(), noise_origin=kind)
+    summary = table + "\n" + _fit_text(fit, choice.origin)
+    return Report(content, tuple(warnings), summary, notes=_notes(choice, kind))
 
 
 @pinned
@@ -286,7 +312,9 @@ def validate(
         return _validate_points(result, held.values, held.source, nominal, where, given)
     m, source = held.values, held.source
     check_not_a_plan(m.metadata, source)
-    choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
+    choice, kind = _weighting(
+        resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
+    )
     variances = geometry_variances(result.content, result.design.source)
     after = evaluate(result.design.geometry, m, where.value, choice.noise, source, variances)
     before = None
@@ -298,7 +326,7 @@ def validate(
     fit, warnings = validate_warnings(before, after, where.value, stated)
     warnings = [*_repeats(duplicate_warnings(m, REPEATS_VALIDATE)), *warnings]
     table = format_holdout(before, after, title)
-    return _report(source, where, (before, after), fit, warnings, table, choice.origin)
+    return _report(source, where, (before, after), fit, warnings, table, (choice, kind))
 
 
 def _validate_points(
@@ -310,7 +338,10 @@ def _validate_points(
     noise: Noise,
 ) -> Report:
     check_not_a_plan(m.metadata, source)
-    choice = resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas)
+    choice, kind = _weighting(
+        resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
+        result,
+    )  # fmt: skip
     design = result.design.geometry
     targets = result.design.require_targets(TARGETS_NEEDED)
     after = evaluate_points(design, targets, m, frame.value, choice.noise, source)
@@ -328,4 +359,4 @@ def _validate_points(
     fit, warnings = point_validate_warnings(before, after, frame.value, stated)
     warnings = [*_repeats(repeated_rows_warnings(_point_rows(m), REPEATS_VALIDATE)), *warnings]
     table = format_point_holdout(before, after, title)
-    return _report(source, frame, (before, after), fit, warnings, table, choice.origin)
+    return _report(source, frame, (before, after), fit, warnings, table, (choice, kind))

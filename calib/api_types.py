@@ -234,6 +234,8 @@ class Result:
         summary: what `calib identify` or `calib register` prints (lines).
         identification: the full estimate (covariances, residuals, trace) when identified
             in this process; None for a result read from a file.
+        notes: what the user should know of the inputs taken (e.g. the noise weighed by
+            was the result's own); the command line prints them as `note:` lines.
     """
 
     content: dict[str, Any]
@@ -241,6 +243,7 @@ class Result:
     warnings: tuple[WarningRecord, ...] = ()
     summary: str = ""
     identification: IdentificationResult | None = field(default=None)
+    notes: tuple[str, ...] = ()
 
     def to_json(self, path: str | Path) -> None:
         """Write the result JSON atomically: the bytes the command line writes."""
@@ -255,11 +258,13 @@ class Report:
         content: the validation JSON object, as `to_json` writes it.
         warnings: what the user must see (calib.warning_records), also in content.
         summary: the before/after table and the adequacy line `calib validate` prints.
+        notes: what the user should know of the inputs taken (`note:` lines).
     """
 
     content: dict[str, Any]
     warnings: tuple[WarningRecord, ...] = ()
     summary: str = ""
+    notes: tuple[str, ...] = ()
 
     def to_json(self, path: str | Path) -> None:
         """Write the validation JSON atomically: the bytes `calib validate --out` writes."""

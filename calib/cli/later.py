@@ -22,10 +22,16 @@ def _noise(args: argparse.Namespace) -> Noise:
     return Noise(args.noise_pos, args.noise_rot, args.noise_enc)
 
 
+def _print_notes(err: TextIO, notes: tuple[str, ...]) -> None:
+    for note in notes:
+        err.write(f"note: {note}\n")
+
+
 def register_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None = None) -> None:
     check_outputs(args.out, [args.geometry, args.measurements])
     result = read_result(args.geometry)
     again = register(result, read_measurements(args.measurements), _noise(args))
+    _print_notes(sys.stderr if err is None else err, again.notes)
     again.to_json(args.out)
     out.write(f"{again.summary}\nwrote {args.out}\n")
     print_warnings(sys.stderr if err is None else err, again.warnings)
@@ -39,6 +45,7 @@ def validate_campaign(args: argparse.Namespace, out: TextIO, err: TextIO | None 
     held = read_measurements(args.measurements)
     nominal = read_design(args.nominal) if args.nominal else None
     report = validate(result, held, nominal, args.frame, _noise(args))
+    _print_notes(sys.stderr if err is None else err, report.notes)
     out.write(report.summary + "\n")
     if args.out is not None:
         report.to_json(args.out)

@@ -19,6 +19,7 @@ from scipy.special import chdtri
 
 from calib.errors import CalibError, ConvergenceError
 from calib.estimation.methods import POINT_METHODS
+from calib.estimation.noise_source import choice_kind
 from calib.estimation.point_identify import gauge_basis, identify_points
 from calib.estimation.point_problem import point_linearise
 from calib.estimation.procedure import (
@@ -56,6 +57,7 @@ class PointNoiseChoice:
     origin: str
     assumed: bool = False
     estimate: bool = False
+    kind: str = "given"
 
 
 def resolve_point_noise(
@@ -75,7 +77,9 @@ def resolve_point_noise(
     if estimate:
         if sigma_point is not None or sigma_encoder is not None:
             raise CalibError("noise options: --noise estimate estimates every sigma")
-        return PointNoiseChoice(_VCE_START, "noise estimated from the residuals", estimate=True)
+        return PointNoiseChoice(
+            _VCE_START, "noise estimated from the residuals", estimate=True, kind="estimated"
+        )
     recorded = point_noise_from_metadata(m.metadata, source)
     if recorded is not None and not recorded.can_weight and sigma_point is None:
         # A noise-free (bench) campaign: any positive weighting solves it exactly.
@@ -84,6 +88,7 @@ def resolve_point_noise(
             f"recorded noise ({recorded.describe()}) cannot weight the points; assumed "
             f"{ASSUMED_POINT_NOISE.describe()} instead (any positive weighting solves "
             "noise-free data exactly)",
+            kind="assumed",
         )
     base = ASSUMED_POINT_NOISE if recorded is None else recorded
     noise = PointNoise(
@@ -104,7 +109,9 @@ def resolve_point_noise(
     check_plausible(as_pose, m.points[:, 0], m.encoders, names)  # one target's motion
     given = sigma_point is not None or sigma_encoder is not None
     if recorded is None and not given:
-        return PointNoiseChoice(noise, f"noise not given, assumed {noise.describe()}", assumed=True)
+        return PointNoiseChoice(
+            noise, f"noise not given, assumed {noise.describe()}", assumed=True, kind="assumed"
+        )
     origin = (
         "options"
         if given and recorded is None
@@ -112,7 +119,8 @@ def resolve_point_noise(
         if not given
         else "options and metadata"
     )
-    return PointNoiseChoice(noise, f"noise from {origin}: {noise.describe()}")
+    kind = "given" if given else "sidecar"
+    return PointNoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
 
 
 def identify_point_measurements(
@@ -166,6 +174,8 @@ def identify_point_measurements(
         outliers=outliers,
         notes=(*notes, *result.notes),
         warnings=tuple(warnings),
+        noise_origin=choice_kind(noise),
+        point_noise=weights,
     )
 
 

@@ -21,6 +21,7 @@ from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls import Estimate
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
+from calib.estimation.noise_source import choice_kind
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.problem import N_FRAME, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
@@ -54,12 +55,14 @@ class NoiseChoice:
         origin: one sentence for the summary.
         assumed: neither options nor metadata gave it (std then scaled by the variance factor).
         estimate: estimate the sigmas from the residuals (`--noise estimate`).
+        kind: the result JSON's "noise_origin" (calib.estimation.noise_source.KINDS).
     """
 
     noise: PoseNoise
     origin: str
     assumed: bool = False
     estimate: bool = False
+    kind: str = "given"
 
 
 def resolve_noise(
@@ -90,7 +93,9 @@ def resolve_noise(
                 "noise options: --noise estimate estimates every sigma; do not also give "
                 + ", ".join(OPTION_NAMES[k] for k in sorted(overrides))
             )
-        return NoiseChoice(ASSUMED_NOISE, "noise estimated from the residuals", estimate=True)
+        return NoiseChoice(
+            ASSUMED_NOISE, "noise estimated from the residuals", estimate=True, kind="estimated"
+        )
     recorded = noise_from_metadata(measurements.metadata, source)
     base, origin = (ASSUMED_NOISE, "assumed") if recorded is None else (recorded, "metadata")
     noise = dataclasses.replace(base, **overrides)
@@ -108,19 +113,24 @@ def resolve_noise(
             f"{noise.describe()} ({origin}) cannot weight residuals; assumed "
             f"{ASSUMED_NOISE.describe()} instead (any positive weighting solves noise-free "
             "data exactly)",
+            kind="assumed",
         )
     names = {k: OPTION_NAMES[k] if k in overrides else f"{source}: noise.{k}" for k in given}
     check_plausible(noise, measurements.positions, measurements.encoders, names)
     if origin == "assumed":
-        return NoiseChoice(noise, f"noise not given, assumed {noise.describe()}", assumed=True)
+        return NoiseChoice(
+            noise, f"noise not given, assumed {noise.describe()}", assumed=True, kind="assumed"
+        )
     if recorded is None and not {"sigma_position", "sigma_rotation"} <= set(overrides):
         # A tracker sigma is the assumed tracker's: the level is still a guess, so the
         # std are rescaled by the variance factor as when nothing was given. (The assumed
         # encoder sigma, 0, claims no level: giving both tracker sigmas is enough.)
         return NoiseChoice(
-            noise, f"noise partly given ({origin}): {noise.describe()}", assumed=True
-        )
-    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}")
+            noise, f"noise partly given ({origin}): {noise.describe()}", assumed=True,
+            kind="assumed",
+        )  # fmt: skip
+    kind = "given" if overrides else "sidecar"
+    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
 
 
 def identify_measurements(
@@ -212,13 +222,12 @@ def identify_measurements(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
         warnings=tuple(warnings),
+        noise_origin=choice_kind(noise),
     )
 
 
-# Poses the guards and the closed-form start look at (an even sample of larger sets), and
-# the poses the leg trend test uses (its power at 2e4 poses is far beyond any need).
-GUARD_SAMPLE = 2000
-TREND_SAMPLE = 20000
+# Poses the guards and the closed-form start see (an even sample); the trend test's (ample).
+GUARD_SAMPLE, TREND_SAMPLE = 2000, 20000
 
 
 def _identified(

@@ -34,7 +34,7 @@ from calib.estimation.registration import register_frames
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line
-from calib.mechanism.design import N_LEGS, Design, Model, as_model
+from calib.mechanism.design import Design, Model, as_model
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames
 from calib.mechanism.ik import residuals
@@ -278,6 +278,33 @@ def holdout_adequacy(
     return adequacy_from_chi2(chi2 / mean * h, h)
 
 
+def standing_out_poses(
+    whitened: Array, frame_unknowns: int, share: GeometryShare | None = None
+) -> tuple[NDArray[np.intp], Array, float]:
+    """The poses whose Mahalanobis residual d2 stands out (robust median scale, chi-square(d)
+    quantile at 1 % / n; none when too many do or the median pose's is large: a model
+    error), d2 (n,) and the scale. d2 is taken in I + share.per_pose[j] (the geometry's
+    own uncertainty), so a pose the geometry predicts poorly is not a blunder."""
+    (n, d), none = whitened.shape, np.zeros(0, dtype=np.intp)
+    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
+        inflated = np.eye(d) + share.per_pose
+        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
+    else:
+        d2 = np.sum(whitened**2, axis=1)
+    if n < 3:
+        return none, d2, 1.0
+    expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
+    scale = max(1.0, float(np.median(d2)) / expected)
+    flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
+    # Large everywhere: a model error, unless one pose is far beyond even that (a blunder
+    # the registered frames spread over every pose: registration is not robust).
+    if (flagged.size == 0 or flagged.size > _MAX_STANDING_OUT * n) or (
+        scale > _LARGE_EVERYWHERE and d2[flagged].max() < _FAR_OUT**2 * np.median(d2)
+    ):
+        return none, d2, scale
+    return flagged, d2, scale
+
+
 def standing_out_line(
     whitened: Array,
     residuals: Array,
@@ -286,31 +313,10 @@ def standing_out_line(
     what: str = "held-out residual",
     share: GeometryShare | None = None,
 ) -> str | None:
-    """The line of the pose whose Mahalanobis residual stands out from the others' (robust
-    median scale, chi-square(d) quantile at 1 % / n), naming the largest residual's
-    column by `label`; None when none, or too many, stand out, or the residuals are large
-    on the median pose (a model error, not a blunder).
-
-    `share`: the geometry's own uncertainty (GeometryShare), the same the chi-square
-    allows for: pose j's Mahalanobis residual is taken in I + per_pose[j] (an upper bound
-    of its whitened covariance), so a pose the geometry predicts poorly is not a blunder.
-    """
-    n, d = whitened.shape
-    if n < 3:
-        return None
-    if share is not None and share.per_pose is not None and share.per_pose.shape[0] == n:
-        inflated = np.eye(d) + share.per_pose
-        d2 = np.einsum("ni,ni->n", whitened, np.linalg.solve(inflated, whitened[..., None])[..., 0])
-    else:
-        d2 = np.sum(whitened**2, axis=1)
-    expected = float(chdtri(d, 0.5)) * max(d - frame_unknowns / n, 1.0) / d
-    scale = max(1.0, float(np.median(d2)) / expected)
-    flagged = np.flatnonzero(d2 > scale * float(chdtri(d, _FALSE_ALARM / n)))
-    if flagged.size == 0 or flagged.size > _MAX_STANDING_OUT * n:
-        return None
-    if scale > _LARGE_EVERYWHERE and d2[flagged].max() < _FAR_OUT**2 * np.median(d2):
-        # Large everywhere: a model error, unless one pose is far beyond even that (a
-        # blunder the registered frames spread over every pose: registration is not robust).
+    """The line of the worst pose of standing_out_poses (`share` likewise), naming its
+    largest residual's column by `label`; None when none stands out."""
+    (flagged, d2, scale), d = standing_out_poses(whitened, frame_unknowns, share), whitened.shape[1]
+    if flagged.size == 0:
         return None
     worst = int(flagged[np.argmax(d2[flagged])])
     col = int(np.argmax(np.abs(residuals[worst])))
@@ -375,21 +381,3 @@ def validate_warnings(
     return fit, warnings + list(
         records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     )
-
-
-def format_holdout(before: Holdout | None, after: Holdout, title: str) -> str:
-    """The before/after table (mm, mrad), like `bench run`'s."""
-    lines = [title]
-    header = f"{'':24}" + "".join(f"{'leg ' + str(i + 1):>10}" for i in range(N_LEGS))
-    lines.append(header + f"{'all':>10}")
-    rows = [("after", after)] if before is None else [("before", before), ("after", after)]
-    for name, h in rows:
-        vals = "".join(f"{v * 1e3:10.4f}" for v in h.leg_rms)
-        lines.append(
-            f"{'leg residual RMS [mm] ' + name:<24}" + vals + f"{h.leg_rms_all * 1e3:10.4f}"
-        )
-    lines.append(f"{'':24}" + "".join(f"{a:>10}" for a in AXES))
-    for name, h in rows:
-        rms = np.sqrt(np.mean(h.pose_errors**2, axis=0)) * np.array([1e3] * 3 + [1e3] * 3)
-        lines.append(f"{'pose RMS [mm|mrad] ' + name:<24}" + "".join(f"{v:10.4f}" for v in rms))
-    return "\n".join(lines)

@@ -15,10 +15,13 @@ from collections.abc import Mapping
 from typing import Any
 
 from calib.errors import InputError
+from calib.estimation.noise_source import KINDS, ORIGIN_KEY
 from calib.estimation.result import Status
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS, transform_from_dict
 from calib.observations.noise import METADATA_KEY, noise_from_metadata
+from calib.observations.points import NOISE_KEY as POINT_NOISE_KEY
+from calib.observations.points import point_noise_from_metadata
 
 # No joint coordinate, leg offset or leg scale of a hexapod is known to worse than a
 # kilometre: a larger standard deviation is a unit or typing error (and squared, as the
@@ -88,8 +91,15 @@ def _adequacy(source: str, field: str, value: object) -> None:
                 f"{source}: field {field}.{key}: expected a probability in [0, 1], "
                 f"got {value[key]!r}"
             )
-    if "passed" in value and not isinstance(value["passed"], bool):
-        raise InputError(f"{source}: field {field}.passed: expected true or false")
+    tested = value.get("tested", True)
+    if not isinstance(tested, bool):
+        raise InputError(f"{source}: field {field}.tested: expected true or false")
+    # A test not performed (the noise was estimated from these residuals) has no verdict.
+    if "passed" in value and not (
+        isinstance(value["passed"], bool) or (value["passed"] is None and not tested)
+    ):
+        expected = "true or false" if tested else "null, true or false"
+        raise InputError(f"{source}: field {field}.passed: expected {expected}")
 
 
 def _model(source: str, data: Mapping[str, Any]) -> int | None:
@@ -149,6 +159,15 @@ def _target_std(source: str, data: Mapping[str, Any]) -> None:
             _std(source, f"target_std[{k}][{c}]", value)
 
 
+def _origin(source: str, field: str, value: object, later: bool) -> None:
+    """Where the noise came from: a word of KINDS (a later campaign: or "result: <word>")."""
+    words = set(KINDS) | ({f"result: {k}" for k in KINDS} if later else set())
+    if value not in words:
+        raise InputError(
+            f"{source}: field {field}: expected one of {', '.join(sorted(words))}, got {value!r}"
+        )
+
+
 def _registration(source: str, value: object) -> None:
     """The entry `calib register` adds (its own fit, on the later campaign)."""
     if not isinstance(value, Mapping):
@@ -168,6 +187,8 @@ def _registration(source: str, value: object) -> None:
         _adequacy(source, "registration.adequacy", value["adequacy"])
     if "warnings" in value:
         _texts(source, "registration.warnings", value["warnings"])
+    if ORIGIN_KEY in value:
+        _origin(source, f"registration.{ORIGIN_KEY}", value[ORIGIN_KEY], later=True)
 
 
 def check_result(data: Mapping[str, Any], source: str) -> None:
@@ -213,5 +234,9 @@ def check_result(data: Mapping[str, Any], source: str) -> None:
         _adequacy(source, "adequacy", data["adequacy"])
     if METADATA_KEY in data:
         noise_from_metadata({METADATA_KEY: data[METADATA_KEY]}, source)
+    if POINT_NOISE_KEY in data:
+        point_noise_from_metadata({POINT_NOISE_KEY: data[POINT_NOISE_KEY]}, source)
+    if ORIGIN_KEY in data:
+        _origin(source, ORIGIN_KEY, data[ORIGIN_KEY], later=False)
     if "registration" in data:
         _registration(source, data["registration"])
