@@ -103,10 +103,12 @@ def residuals_and_covariance(
     measurements: Measurements,
     noise: PoseNoise,
     frames: Frames | None = None,
+    term_length: Array | None = None,
 ) -> tuple[Array, Array, Array, Array, Array, Array, Array]:
     """r (n, 6), C (n, 6, 6) and what the Jacobians need: p, R, R a_i, u, V.
 
     The light part of `linearise` (no Jacobian), for cost evaluations of many poses.
+    `term_length` (n, 6) [m]: leg length the non-geometric terms add (calib.mechanism.terms).
     """
     p, R = base_poses(measurements, frames)
     Ra = rotate_points(design.platform_joints, R)
@@ -114,6 +116,8 @@ def residuals_and_covariance(
     legs += p[:, None, :]
     lengths = vector_norms(legs)
     r: Array = design.leg_offsets + design.leg_scales * measurements.encoders - lengths
+    if term_length is not None:
+        r += term_length
     u = legs / lengths[..., None]
     lever = Ra if frames is None else Ra - (R @ frames.marker_in_platform.position)[:, None, :]
     V = cross3(lever, u)
@@ -129,9 +133,16 @@ def linearise(
     model: Model,
     noise: PoseNoise,
     frames: Frames | None = None,
+    term_length: Array | None = None,
 ) -> Linearisation:
-    """Residuals, Jacobians and whitening at (design, frames); see the module docstring."""
-    r, C, p, R, Ra, u, V = residuals_and_covariance(design, measurements, noise, frames)
+    """Residuals, Jacobians and whitening at (design, frames); see the module docstring.
+
+    `term_length` (n, 6) [m]: leg length the non-geometric terms add (their columns are
+    calib.estimation.terms_gls's).
+    """
+    r, C, p, R, Ra, u, V = residuals_and_covariance(
+        design, measurements, noise, frames, term_length
+    )
     q = measurements.encoders
     L = whitening(C)
     Linv = np.linalg.inv(L)  # (n, 6, 6) lower triangular

@@ -15,6 +15,7 @@ from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Design, Model
 from calib.mechanism.frames import Frames
+from calib.mechanism.terms import TermCoefficients, TermSettings
 from calib.observations.noise import PoseNoise
 from calib.warning_records import WarningRecord, messages
 
@@ -77,6 +78,9 @@ class IdentificationResult:
             do not fit the model, a joint far from nominal, readings outside the stroke...
         targets: (m, 3) identified target points in the platform frame [m] (point
             trackers), or None. target_std: (m, 3) their std [m].
+        terms: the identified non-geometric term coefficients (calib.mechanism.terms), or
+            None; parameter_std and covariance then cover theta and them (6 per term).
+        term_settings: the reference temperature and load the terms were identified with.
     """
 
     design: Design
@@ -99,6 +103,8 @@ class IdentificationResult:
     warnings: tuple[WarningRecord, ...] = field(default=())
     targets: Array | None = None
     target_std: Array | None = None
+    terms: TermCoefficients | None = None
+    term_settings: TermSettings | None = None
 
     @property
     def theta(self) -> Array:
@@ -151,6 +157,10 @@ class IdentificationResult:
             out["targets"] = self.targets.tolist()
             if self.target_std is not None:
                 out["target_std"] = self.target_std.tolist()
+        if self.terms is not None:
+            out.update(self.terms.to_dict())
+            if self.term_settings is not None:
+                out.update(self.term_settings.to_dict())
         if self.adequacy is not None:
             out["adequacy"] = self.adequacy.to_dict()
         if self.noise is not None:

@@ -35,6 +35,8 @@ from calib.files.textfile import (
     read_table_text,
 )
 from calib.mechanism.rotations import quat_to_matrix
+from calib.mechanism.terms import Covariates
+from calib.observations.covariates import covariate_table, covariates_from_text
 
 Array = NDArray[np.float64]
 COLUMNS: tuple[str, ...] = (
@@ -53,12 +55,15 @@ class Measurements:
         quaternions: (n, 4) unit wxyz orientation of the platform in the base frame.
         encoders: (n, 6) drive displacements read by the encoders [m].
         metadata: seeds, configurations and provenance (JSON-serialisable).
+        covariates: the term covariates recorded with the poses (temperature, approach
+            direction, payload), or None (calib.mechanism.terms).
     """
 
     positions: Array
     quaternions: Array
     encoders: Array
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    covariates: Covariates | None = None
 
     def __post_init__(self) -> None:
         p = np.array(self.positions, dtype=float)
@@ -77,6 +82,12 @@ class Measurements:
         object.__setattr__(self, "quaternions", qt)
         object.__setattr__(self, "encoders", e)
         object.__setattr__(self, "metadata", dict(self.metadata))
+        if self.covariates is not None:
+            for name, arr in vars(self.covariates).items():
+                if isinstance(arr, np.ndarray) and arr.shape[0] != n:
+                    raise InputError(
+                        f"measurements covariates {name}: {arr.shape[0]} rows, not {n}"
+                    )
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
@@ -98,8 +109,9 @@ class Measurements:
     def subset(self, rows: ArrayLike) -> Measurements:
         """The measurements at the given row indices (or boolean mask)."""
         idx = np.asarray(rows)
+        cov = None if self.covariates is None else self.covariates.subset(idx)
         return Measurements(
-            self.positions[idx], self.quaternions[idx], self.encoders[idx], self.metadata
+            self.positions[idx], self.quaternions[idx], self.encoders[idx], self.metadata, cov
         )
 
 
@@ -130,7 +142,11 @@ def write_campaign(path: str | Path, text: str, metadata: Mapping[str, Any]) -> 
 
 def to_csv_text(m: Measurements) -> str:
     """The CSV text of `m` (repr precision: a write-read round trip is bit-identical)."""
-    return rows_csv_text(COLUMNS, np.concatenate([m.positions, m.quaternions, m.encoders], 1))
+    data = np.concatenate([m.positions, m.quaternions, m.encoders], 1)
+    if m.covariates is None:
+        return rows_csv_text(COLUMNS, data)
+    names, extra = covariate_table(m.covariates)
+    return rows_csv_text(COLUMNS + names, np.concatenate([data, extra], 1))
 
 
 def write_csv(m: Measurements, path: str | Path) -> None:
@@ -144,12 +160,14 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     path = Path(path)
     text = read_table_text(path)
     fast = _fast_read(path, text)
+    covariates = covariates_from_text(path, text)
     if fast is not None and not np.any(np.abs(fast) > PLAUSIBLE_MAGNITUDE):
         return Measurements(
             fast[:, :3],
             fast[:, 3:7],
             fast[:, 7:],
             (read_metadata(metadata_path(path)) if metadata else {}),
+            covariates,
         )
     rows = list(csv.reader(io.StringIO(text)))
     if not rows or not any(c.strip() for c in rows[0]):
@@ -193,6 +211,7 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
         data[:, 3:7],
         data[:, 7:],
         (read_metadata(metadata_path(path)) if metadata else {}),
+        covariates,
     )
 
 

@@ -1,0 +1,144 @@
+"""The non-geometric terms: covariates, leg forces, Jacobian columns, identification."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.errors import CalibError
+from calib.estimation.gauge import design_in_gauge, frames_in_gauge, gauge_transforms
+from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
+from calib.mechanism.design import N_LEGS, default_design
+from calib.mechanism.ik import inverse_jacobian
+from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.terms import (
+    Covariates,
+    TermSettings,
+    check_covariates,
+    leg_forces,
+    parse_terms,
+)
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from tests.designs import DESIGNS
+from tests.terms_data import SETTINGS, covariates, planted, term_campaign
+from tests.tracker_data import perturbed, poses, random_frames
+
+NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
+
+
+def test_leg_forces_balance_the_load_by_an_independent_computation() -> None:
+    """Sum of the leg forces on the platform and their moments about the centre of mass
+    (not the platform origin the solver uses) cancel the weight."""
+    design = default_design()
+    rng = np.random.default_rng(11)
+    p, R = poses(design, 5, rng)
+    load = SETTINGS.load
+    assert load is not None
+    mass = rng.uniform(10.0, 300.0, 5)
+    f = leg_forces(design, p, R, mass, load)
+    g = np.asarray(load.gravity)
+    for j in range(5):
+        a = p[j] + design.platform_joints @ R[j].T  # joints in the base frame
+        legs = a - design.base_joints
+        u = legs / np.linalg.norm(legs, axis=1)[:, None]
+        on_platform = -f[j][:, None] * u
+        com = p[j] + R[j] @ np.asarray(load.com)
+        force = on_platform.sum(0) + mass[j] * g
+        moment = np.cross(a - com, on_platform).sum(0)
+        scale = mass[j] * 9.81
+        assert np.abs(force).max() <= 1e-12 * scale
+        assert np.abs(moment).max() <= 1e-12 * scale
+    # A payload under gravity compresses the legs of an upright hexapod: f < 0.
+    assert np.all(f < 0)
+    assert inverse_jacobian(design, p, R).shape == (5, 6, 6)
+
+
+@pytest.mark.parametrize("frame", ["base", "tracker"])
+def test_term_jacobian_columns_match_finite_differences(frame: str) -> None:
+    design = default_design()
+    rng = np.random.default_rng(12)
+    truth = perturbed(design, 48, rng)
+    p, R = poses(design, 9, rng)
+    cov = covariates(9, rng)
+    coeffs = planted(design, rng)
+    frames = random_frames(design, rng) if frame == "tracker" else None
+    m = term_campaign(truth, coeffs, p, R, cov, frames)
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    c0 = np.concatenate([coeffs[t] for t in tm.terms]) * 0.5
+    lin = linearise_terms(design, c0, m, 48, NOISE, frames, tm)
+    W = lin.whitened_jacobian
+    for col in range(48, 48 + tm.size):
+        h = 1e-6 if col < 60 else 1e-12  # m/K and m, then m/N
+        up, down = c0.copy(), c0.copy()
+        up[col - 48] += h
+        down[col - 48] -= h
+        wu = linearise_terms(design, up, m, 48, NOISE, frames, tm).whitened
+        wd = linearise_terms(design, down, m, 48, NOISE, frames, tm).whitened
+        # The residual is linear in the coefficients: central differences are exact to
+        # round-off of the whitened residuals (~1e-16 x their size / h).
+        fd = (wu - wd) / (2 * h)
+        scale = np.abs(W[..., col]).max()
+        assert np.abs(fd - W[..., col]).max() <= 1e-6 * scale
+
+
+@pytest.mark.parametrize("name", sorted(DESIGNS))
+@pytest.mark.parametrize("frame", ["base", "tracker"])
+def test_noise_free_planted_terms_come_back(name: str, frame: str) -> None:
+    design = DESIGNS[name]
+    rng = np.random.default_rng(13)
+    truth = perturbed(design, 48, rng)
+    n = 80
+    p, R = poses(design, n, rng)
+    cov = covariates(n, rng)
+    coeffs = planted(design, rng)
+    frames = random_frames(design, rng) if frame == "tracker" else None
+    if frames is not None:
+        # The truth in the nominal's gauge: the estimate is reported there.
+        G, H = gauge_transforms(truth, design)
+        truth, frames = design_in_gauge(truth, G, H), frames_in_gauge(frames, G, H)
+    m = term_campaign(truth, coeffs, p, R, cov, frames)
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    start = None
+    if frames is not None:
+        from calib.estimation.registration import register_frames
+
+        start = register_frames(design, m, NOISE).frames
+    result = identify_gls_terms(design, m, 48, NOISE, tm, start)
+    size = float(np.linalg.norm(design.platform_joints, axis=1).mean())
+    assert np.abs(result.theta - truth.to_theta(48))[:42].max() <= 1e-9 * size
+    assert result.terms is not None
+    for t in tm.terms:
+        err = np.abs(result.terms.values[t] - coeffs[t]).max()
+        # Round-off of the leg lengths (1e-16 relative) against term effects of ~1e-5 of
+        # a leg, times the condition: measured 1e-12 (thermal, backlash) to 1e-10
+        # (compliance, whose forces change less from pose to pose) of the coefficients.
+        assert err <= 1e-8 * np.abs(coeffs[t]).max(), (t, err)
+    assert result.parameter_std.shape == (48 + 18,)
+
+
+def test_parse_terms_is_canonical_and_names_unknown() -> None:
+    assert parse_terms("compliance,thermal") == ("thermal", "compliance")
+    with pytest.raises(CalibError, match=r"unknown term.*heat"):
+        parse_terms("heat")
+
+
+def test_missing_or_constant_covariates_are_refused_naming_the_column() -> None:
+    n = 10
+    T = np.full((n, N_LEGS), 21.0)
+    with pytest.raises(CalibError, match="column temp does not vary"):
+        check_covariates(("thermal",), Covariates(T), SETTINGS, "m.csv")
+    with pytest.raises(CalibError, match="needs a column temp"):
+        check_covariates(("thermal",), None, SETTINGS, "m.csv")
+    d = np.where(np.arange(n)[:, None] % 2 == 0, 1.0, -1.0) * np.ones((n, N_LEGS))
+    d[:, 3] = 1.0
+    with pytest.raises(CalibError, match="column dir4 has one direction"):
+        check_covariates(("backlash",), Covariates(None, d), SETTINGS, "m.csv")
+    with pytest.raises(CalibError, match=r"needs columns dir1\.\.dir6"):
+        check_covariates(("backlash",), Covariates(T), SETTINGS, "m.csv")
+    with pytest.raises(CalibError, match="needs the load"):
+        check_covariates(("compliance",), None, TermSettings(), "m.csv")
+    forces = np.ones((n, N_LEGS))
+    with pytest.raises(CalibError, match="force of leg 1 does not vary"):
+        check_covariates(("compliance",), None, SETTINGS, "m.csv", forces)
+    _ = Measurements(np.zeros((n, 3)), matrix_to_quat(np.repeat(np.eye(3)[None], n, 0)), d)
