@@ -47,10 +47,13 @@ from calib.estimation.point_procedure import (
 )
 from calib.estimation.procedure import identify_measurements, resolve_noise
 from calib.estimation.result import IdentificationResult
+from calib.estimation.terms_gls import TermModel
+from calib.estimation.terms_procedure import identify_with_terms
 from calib.files import design_json as geometry_io
 from calib.files.plan_csv import write_plan
 from calib.files.textfile import csv_line, read_json
 from calib.mechanism import design as geometry
+from calib.mechanism.terms import coefficients_from_dict, parse_terms, settings_from_dict
 from calib.observations.plausibility import check_not_a_plan
 from calib.observations.points import PointMeasurements, is_point_file, read_point_csv
 from calib.observations.poses import Measurements, metadata_path, read_csv
@@ -86,7 +89,10 @@ def read_design(path: str | Path) -> Design:
 def _design(content: object, source: str) -> Design:
     geometry = geometry_io.design_from_dict(content, source)
     targets = geometry_io.targets_from_dict(content, source)
-    return Design(geometry, None if targets is None else np.array(targets), source)
+    assert isinstance(content, dict)  # design_from_dict checked it
+    settings = settings_from_dict(content, source)
+    terms = coefficients_from_dict(content)
+    return Design(geometry, None if targets is None else np.array(targets), source, settings, terms)
 
 
 def read_measurements(path: str | Path, metadata: bool = True) -> Data:
@@ -129,6 +135,7 @@ def identify(
     frame: Frame | str = Frame.BASE,
     method: Method | str = Method.GLS,
     noise: NoiseArgument = None,
+    terms: str | Sequence[str] | None = None,
 ) -> Result:
     """`calib identify`: the geometry (and in the tracker frame the frames) from `data`.
 
@@ -141,12 +148,18 @@ def identify(
         method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".
         noise: calib.Noise (sigmas; None fields from the sidecar), None (all from the
             sidecar, else an assumed tracker) or "estimate" (from the residuals).
+        terms: non-geometric terms identified too ("thermal", "backlash", "compliance",
+            a comma-separated text or a sequence; calib.mechanism.terms), their covariates
+            from the data's columns and the nominal's "temperature_ref" and "load".
     Returns the Result: `to_json` writes the result file; `warnings` say when the data do
     not fit the model.
     """
     kind, where, how = as_parameter_model(model), as_frame(frame), as_method(method)
     nominal, data, request = as_design(nominal), as_data(data), _noise(noise)
     source, side = data.source, str(metadata_path(data.source))
+    modelled = parse_terms(terms)
+    if modelled and isinstance(data.values, PointMeasurements):
+        raise InputError(f"{source}: --terms takes pose measurements (point data not yet)")
     if isinstance(data.values, PointMeasurements):
         targets = nominal.require_targets("point measurements need the nominal target positions")
         point_choice = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
@@ -157,10 +170,20 @@ def identify(
     else:
         check_not_a_plan(data.values.metadata, source)
         choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
-        found = identify_measurements(
-            nominal.geometry, data.values, kind.literal, how.value, choice, source, where.value
-        )
-    identified = Design(found.design, found.targets, "the identification result")
+        if modelled:
+            found = identify_with_terms(
+                nominal.geometry, data.values, kind.literal, how.value, choice,
+                TermModel(modelled, nominal.settings), source, where.value,
+            )  # fmt: skip
+        else:
+            found = identify_measurements(
+                nominal.geometry, data.values, kind.literal, how.value, choice, source,
+                where.value,
+            )  # fmt: skip
+    identified = Design(
+        found.design, found.targets, "the identification result",
+        found.term_settings or nominal.settings, found.terms,
+    )  # fmt: skip
     summary = _identify_summary(found, how, request.estimate)
     return Result(found.to_dict(), identified, found.warnings, summary, found)
 

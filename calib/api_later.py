@@ -47,6 +47,7 @@ from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
 from calib.estimation.registration import register_frames
 from calib.estimation.result import Status
+from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (
     EXACT,
     Holdout,
@@ -148,6 +149,9 @@ def register(
         return _register_points(result, data.values, data.source, given)
     m, source, design = data.values, data.source, result.design.geometry
     check_not_a_plan(m.metadata, source)
+    m = with_terms_applied(
+        design, result.design.terms, result.design.settings, m, "tracker", source
+    )
     choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
     check_quaternion_order(design, m, source)
     reg = register_frames(design, m, choice.noise, source=source)
@@ -288,7 +292,11 @@ def validate(
     check_not_a_plan(m.metadata, source)
     choice = resolve_noise(m, str(metadata_path(source)), *given.sigmas)
     variances = geometry_variances(result.content, result.design.source)
-    after = evaluate(result.design.geometry, m, where.value, choice.noise, source, variances)
+    applied = with_terms_applied(
+        result.design.geometry, result.design.terms, result.design.settings, m, where.value,
+        source,
+    )  # fmt: skip
+    after = evaluate(result.design.geometry, applied, where.value, choice.noise, source, variances)
     before = None
     if nominal is not None:
         before = evaluate(nominal.geometry, m, where.value, choice.noise, source)

@@ -21,6 +21,7 @@ from calib.errors import InputError
 from calib.estimation.result import IdentificationResult
 from calib.files.atomic import atomic_write_text
 from calib.mechanism import design as geometry
+from calib.mechanism.terms import TermCoefficients, TermSettings
 from calib.observations.noise import sigma_value
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
@@ -147,11 +148,16 @@ class Design:
         geometry: the joints, leg offsets and scales, stroke (calib.mechanism.design.Design).
         targets: (m, 3) target points in the platform frame [m], or None.
         source: the file it was read from (messages name it).
+        settings: the non-geometric terms' reference temperature and load (nominal JSON
+            "temperature_ref", "load"; calib.mechanism.terms).
+        terms: the identified term coefficients of a result, or None.
     """
 
     geometry: geometry.Design
     targets: Array | None = None
     source: str = "design"
+    settings: TermSettings = field(default_factory=TermSettings)
+    terms: TermCoefficients | None = None
 
     def __post_init__(self) -> None:
         if self.targets is None:

@@ -96,6 +96,13 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
         " follow a leg's displacement)",
     )
     ident.add_argument("--frame", choices=("base", "tracker"), default="base", help=FRAME_HELP)
+    ident.add_argument(
+        "--terms",
+        default="",
+        metavar="T[,T...]",
+        help="non-geometric terms identified too: thermal (column temp or temp1..temp6), "
+        "backlash (dir1..dir6), compliance (the nominal's load or a column mass)",
+    )
     _noise_options(ident, estimate=True)
     reg = sub.add_parser(
         "register",
@@ -148,7 +155,7 @@ def _identify(args: argparse.Namespace, out: TextIO, err: TextIO) -> None:
     nominal = read_design(args.nominal)
     noise = command_noise(args)
     data = _read_measurements(str(args.measurements), noise, err)
-    result = identify(nominal, data, args.model, args.frame, args.method, noise)
+    result = identify(nominal, data, args.model, args.frame, args.method, noise, args.terms)
     result.to_json(args.out)
     out.write(f"{result.summary}\nwrote {args.out}\n")
     print_warnings(err, result.warnings)

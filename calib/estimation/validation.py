@@ -157,7 +157,8 @@ def geometry_variances(
     std, model = data.get("parameter_std"), data.get("model")
     if std is None or model is None:
         return None
-    var = np.array([0.0 if v is None else v for v in std], dtype=float) ** 2
+    # The terms' std follow theta's (DESIGN.md); the allowance covers the geometry's.
+    var = np.array([0.0 if v is None else v for v in std], dtype=float)[: int(model)] ** 2
     targets = data.get("target_std")
     tvar = None
     if targets:

@@ -47,8 +47,14 @@ RESULT_FIELDS = frozenset(
         "noise",
         "registration",
         "target_std",
+        "terms",
+        "leg_thermal",
+        "leg_backlash",
+        "leg_compliance",
     }
 )
+# The non-geometric terms' settings of a nominal (calib.mechanism.terms), kept in results.
+TERM_SETTING_FIELDS = frozenset({"temperature_ref", "load"})
 
 
 def design_to_dict(design: Design, scales: bool = False) -> dict[str, Any]:
@@ -91,7 +97,7 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
     for key in ("base_joints", "platform_joints", "leg_offsets"):
         if key not in data:
             raise InputError(f"{source}: missing field {key}")
-    unknown = sorted(set(data) - GEOMETRY_FIELDS - RESULT_FIELDS)
+    unknown = sorted(set(data) - GEOMETRY_FIELDS - RESULT_FIELDS - TERM_SETTING_FIELDS)
     if unknown:
         raise InputError(
             f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "

@@ -18,6 +18,7 @@ from calib.errors import InputError
 from calib.estimation.result import Status
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS, transform_from_dict
+from calib.mechanism.terms import RESULT_KEYS, TERMS, parse_terms
 from calib.observations.noise import METADATA_KEY, noise_from_metadata
 
 # No joint coordinate, leg offset or leg scale of a hexapod is known to worse than a
@@ -170,6 +171,32 @@ def _registration(source: str, value: object) -> None:
         _texts(source, "registration.warnings", value["warnings"])
 
 
+def term_names(source: str, data: Mapping[str, Any]) -> tuple[str, ...]:
+    """The result's `terms` (checked, with a `leg_<term>` list of 6 numbers each), or ()."""
+    if "terms" not in data:
+        stray = [k for k in RESULT_KEYS.values() if k in data]
+        if stray:
+            raise InputError(f"{source}: field {stray[0]}: needs field terms")
+        return ()
+    raw = data["terms"]
+    if not isinstance(raw, list) or any(t not in TERMS for t in raw):
+        raise InputError(
+            f"{source}: field terms: expected a list of {', '.join(TERMS)}, got {raw!r}"
+        )
+    terms = parse_terms(list(raw))
+    for t in terms:
+        key = RESULT_KEYS[t]
+        if key not in data:
+            raise InputError(f"{source}: field terms names {t} but there is no field {key}")
+        values = _list(source, key, data[key])
+        if len(values) != 6 or any(
+            isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v)
+            for v in values
+        ):
+            raise InputError(f"{source}: field {key}: expected 6 finite numbers")
+    return terms
+
+
 def check_result(data: Mapping[str, Any], source: str) -> None:
     """Raise InputError (naming `source` and the field) unless every identification-result
     field of the geometry JSON object `data` is well formed (module docstring): model 36,
@@ -177,12 +204,15 @@ def check_result(data: Mapping[str, Any], source: str) -> None:
     parameter of the model; target_std one [x, y, z] of them per target; frames, noise,
     adequacy, registration, and the counts, numbers and texts of the fit."""
     model = _model(source, data)
+    terms = term_names(source, data)
     if "parameter_std" in data:
         std = _list(source, "parameter_std", data["parameter_std"])
-        if len(std) != model:
+        size = None if model is None else model + 6 * len(terms)
+        if len(std) != size:
+            with_terms = f" and {6 * len(terms)} for the terms" if terms else ""
             raise InputError(
-                f"{source}: field parameter_std: expected {model} entries (model {model}), "
-                f"got {len(std)}"
+                f"{source}: field parameter_std: expected {size} entries (model {model}"
+                f"{with_terms}), got {len(std)}"
             )
         for k, value in enumerate(std):
             _std(source, f"parameter_std[{k}]", value)

@@ -15,7 +15,7 @@ Jacobian the columns `dr_ij / dc_ti = z_tij`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,7 +41,7 @@ DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2], base frame
 TERM_FIELDS = frozenset({"temperature_ref", "load"})
 
 
-def parse_terms(text: str | tuple[str, ...] | list[str] | None) -> tuple[str, ...]:
+def parse_terms(text: str | Sequence[str] | None) -> tuple[str, ...]:
     """The terms named by `text` ("thermal,backlash" or a sequence), in the canonical order."""
     if text is None:
         return ()
@@ -292,3 +292,12 @@ def check_covariates(
                         "from pose to pose (column mass or the nominal's load): measure with "
                         "different payloads or poses that load the legs differently"
                     )
+
+
+def coefficients_from_dict(data: Mapping[str, Any]) -> TermCoefficients | None:
+    """The identified terms of a result JSON object (checked by calib.files.result_check),
+    or None when it models none."""
+    if "terms" not in data:
+        return None
+    terms = parse_terms(list(data["terms"]))
+    return TermCoefficients(terms, {t: np.array(data[RESULT_KEYS[t]], dtype=float) for t in terms})

@@ -1,0 +1,103 @@
+"""What `calib identify --terms ...` does: the identification with the non-geometric terms.
+
+The same guards as calib.estimation.procedure (distinct poses, quaternion order, data
+consistent with the nominal, the closed-form frames), then the covariates checked (each
+term's column present and varying, else an error naming the column and what to measure),
+GLS on the extended model (calib.estimation.terms_gls), and the honest reporting:
+adequacy test and its warning, std scaled by the variance factor when the noise was
+assumed, readings outside the stroke, repeated rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from calib.errors import CalibError
+from calib.estimation.paper import check_distinct_poses
+from calib.estimation.procedure import (
+    GUARD_SAMPLE,
+    NoiseChoice,
+    adequacy_warning,
+    scale_by_variance_factor,
+    variance_factor_note,
+)
+from calib.estimation.registration import closed_form_frames
+from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.terms_gls import TermModel, identify_gls_terms
+from calib.estimation.terms_robust import identify_robust_terms
+from calib.mechanism.design import Design, Model, chain_size, check_model
+from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import check_covariates, covariate_matrix
+from calib.observations.plausibility import (
+    check_consistent,
+    check_quaternion_order,
+    duplicate_warnings,
+    stroke_warnings,
+)
+from calib.observations.poses import Measurements
+from calib.warning_records import WarningCode, WarningRecord, records
+
+TERM_METHODS = ("gls", "gls-robust")
+
+
+def identify_with_terms(
+    nominal: Design,
+    measurements: Measurements,
+    model: Model,
+    method: str,
+    noise: NoiseChoice,
+    tm: TermModel,
+    source: str = "measurements",
+    frame: str = "base",
+) -> IdentificationResult:
+    """Guard the data and covariates, identify theta and the terms, report (module doc)."""
+    check_model(model)
+    check_frame(frame)
+    if method not in TERM_METHODS:
+        raise CalibError(
+            f"method: {method!r} does not take --terms; use {' or '.join(TERM_METHODS)}"
+        )
+    if noise.estimate:
+        raise CalibError(
+            "noise: --noise estimate does not take --terms yet; give the noise figures"
+        )
+    check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
+    sample = measurements.evenly_spaced(GUARD_SAMPLE)
+    check_quaternion_order(nominal, sample, source)
+    frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
+    check_consistent(nominal, measurements, source, frames)
+    forces = None
+    if "compliance" in tm.terms and (
+        measurements.covariates is not None or tm.settings.load is not None
+    ):
+        from calib.estimation.problem import base_poses
+
+        p, R = base_poses(measurements, frames)
+        forces = covariate_matrix(
+            ("compliance",), measurements.covariates, tm.settings, nominal, p, R
+        )[..., 0]
+    check_covariates(tm.terms, measurements.covariates, tm.settings, source, forces)
+    weights = noise.noise
+    if method == "gls":
+        result = identify_gls_terms(nominal, measurements, model, weights, tm, frames)
+    else:
+        result = identify_robust_terms(nominal, measurements, model, weights, tm, frames)
+    if result.status != Status.CONVERGED:
+        raise CalibError(
+            f"{source}: identification with terms did not converge in {result.iterations} "
+            "iterations; no result written"
+        )
+    warnings: list[WarningRecord] = list(
+        records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders))
+    )
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
+    notes = [noise.origin]
+    fit = result.adequacy
+    if fit is not None and not fit.passed:
+        text = adequacy_warning(fit, model, method, frame)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
+    if fit is not None and noise.assumed:
+        result = scale_by_variance_factor(result, fit.variance_factor)
+        notes.append(variance_factor_note(fit.variance_factor))
+    return dataclasses.replace(result, notes=tuple(notes) + result.notes, warnings=tuple(warnings))
