@@ -8,8 +8,9 @@ from numpy.typing import NDArray
 from calib.mechanism.design import Design
 from calib.mechanism.frames import Frames, platform_in_tracker
 from calib.mechanism.ik import leg_lengths
-from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from calib.mechanism.terms import Covariates, Load, TermSettings, leg_forces
+from calib.observations.noise import PoseNoise, sample_measurements
 from calib.observations.poses import Measurements
 from tests.tracker_data import radius
 
@@ -60,3 +61,10 @@ def term_campaign(
         return Measurements(p, matrix_to_quat(R), q, {}, cov)
     p_t, R_t = platform_in_tracker(frames, p, R)
     return Measurements(p_t, matrix_to_quat(R_t), q, {}, cov)
+
+
+def noisy(m: Measurements, noise: PoseNoise, rng: np.random.Generator) -> Measurements:
+    """`m` (base-frame poses) with tracker and encoder noise drawn from `rng`, its
+    covariates kept."""
+    out = sample_measurements(m.positions, quat_to_matrix(m.quaternions), m.encoders, noise, rng)
+    return Measurements(out.positions, out.quaternions, out.encoders, out.metadata, m.covariates)

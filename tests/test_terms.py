@@ -8,6 +8,7 @@ import pytest
 from calib.errors import CalibError
 from calib.estimation.gauge import design_in_gauge, frames_in_gauge, gauge_transforms
 from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
+from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import N_LEGS, default_design
 from calib.mechanism.ik import inverse_jacobian
 from calib.mechanism.rotations import matrix_to_quat
@@ -21,7 +22,7 @@ from calib.mechanism.terms import (
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from tests.designs import DESIGNS
-from tests.terms_data import SETTINGS, covariates, planted, term_campaign
+from tests.terms_data import SETTINGS, covariates, noisy, planted, term_campaign
 from tests.tracker_data import perturbed, poses, random_frames
 
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
@@ -142,3 +143,50 @@ def test_missing_or_constant_covariates_are_refused_naming_the_column() -> None:
     with pytest.raises(CalibError, match="force of leg 1 does not vary"):
         check_covariates(("compliance",), None, SETTINGS, "m.csv", forces)
     _ = Measurements(np.zeros((n, 3)), matrix_to_quat(np.repeat(np.eye(3)[None], n, 0)), d)
+
+
+@pytest.mark.slow
+def test_noisy_estimates_of_the_terms_match_their_reported_std() -> None:
+    """Monte Carlo: the errors of theta and the 18 coefficients over their parameter_std
+    (the inverse Fisher information) have mean square 1 (the bound is attained)."""
+    design = default_design()
+    rng = np.random.default_rng(15)
+    truth = perturbed(design, 48, rng)
+    n, trials = 60, 60
+    p, R = poses(design, n, rng)
+    cov = covariates(n, rng)
+    coeffs = planted(design, rng)
+    clean = term_campaign(truth, coeffs, p, R, cov)
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    want = np.concatenate([truth.to_theta(48), *(coeffs[t] for t in tm.terms)])
+    z2 = []
+    for _ in range(trials):
+        result = identify_gls_terms(design, noisy(clean, NOISE, rng), 48, NOISE, tm)
+        assert result.terms is not None
+        got = np.concatenate([result.theta, result.terms.vector()])
+        z2.append(((got - want) / result.parameter_std) ** 2)
+    z = np.array(z2)
+    # 60 trials x 18 coefficients: the mean of z^2 is 1 +- ~0.05 (chi-square, correlated
+    # coefficients widen it); 0.8..1.25 is a 4-sigma band.
+    assert 0.8 <= z[:, 48:].mean() <= 1.25, z[:, 48:].mean()
+    assert 0.8 <= z[:, :48].mean() <= 1.25, z[:, :48].mean()
+
+
+def test_gls_robust_with_terms_rejects_a_blunder_and_keeps_the_terms() -> None:
+    design = default_design()
+    rng = np.random.default_rng(16)
+    truth = perturbed(design, 48, rng)
+    n = 80
+    p, R = poses(design, n, rng)
+    cov = covariates(n, rng)
+    coeffs = planted(design, rng)
+    m = noisy(term_campaign(truth, coeffs, p, R, cov), NOISE, rng)
+    q = m.encoders.copy()
+    q[17, 2] += 2e-3  # a 2 mm blunder on one reading
+    bad = Measurements(m.positions, m.quaternions, q, m.metadata, m.covariates)
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    result = identify_robust_terms(design, bad, 48, NOISE, tm)
+    assert result.outliers == (17,)
+    clean = identify_gls_terms(design, m.subset(np.setdiff1d(np.arange(n), [17])), 48, NOISE, tm)
+    assert result.terms is not None and clean.terms is not None
+    np.testing.assert_allclose(result.terms.vector(), clean.terms.vector(), rtol=1e-9, atol=0)

@@ -8,7 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calib.estimation.gauge import design_in_gauge, gauge_transforms
 from calib.files.design_json import design_to_dict
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import rotvec_to_matrix
 from calib.mechanism.design import default_design
 from calib.observations.poses import to_csv_text
 from tests.cli_driver import NOISE, one_error_line, run
@@ -16,12 +19,17 @@ from tests.terms_data import SETTINGS, covariates, planted, term_campaign
 from tests.tracker_data import perturbed, poses
 
 
-def _campaign(folder: Path, name: str, n: int, seed: int) -> dict[str, np.ndarray]:
+def _campaign(
+    folder: Path, name: str, n: int, seed: int, frames: Frames | None = None
+) -> dict[str, np.ndarray]:
+    """`name`.csv (noise-free, planted terms, its sidecar) and n.json with the load."""
     rng = np.random.default_rng(seed)
     nominal = default_design()
     truth = perturbed(nominal, 48, np.random.default_rng(1))
+    if frames is not None:
+        truth = design_in_gauge(truth, *gauge_transforms(truth, nominal))
     coeffs = planted(nominal, np.random.default_rng(2))
-    m = term_campaign(truth, coeffs, *poses(nominal, n, rng), covariates(n, rng))
+    m = term_campaign(truth, coeffs, *poses(nominal, n, rng), covariates(n, rng), frames)
     (folder / f"{name}.csv").write_text(to_csv_text(m))
     (folder / f"{name}.meta.json").write_text(json.dumps(NOISE))
     nominal_json = {**design_to_dict(nominal), **SETTINGS.to_dict()}
@@ -33,7 +41,7 @@ def test_identify_with_terms_gives_them_back_and_validate_applies_them(tmp_path:
     coeffs = _campaign(tmp_path, "m", 80, 3)
     _campaign(tmp_path, "h", 40, 4)
     base = ["calib", "identify", "--nominal", str(tmp_path / "n.json")]
-    code, out, err = run(
+    code, _out, err = run(
         [*base, "--measurements", str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"),
          "--model", "48", "--terms", "thermal,backlash,compliance"]
     )  # fmt: skip
@@ -44,7 +52,7 @@ def test_identify_with_terms_gives_them_back_and_validate_applies_them(tmp_path:
     for term, key in (("thermal", "leg_thermal"), ("backlash", "leg_backlash")):
         np.testing.assert_allclose(result[key], coeffs[term], rtol=1e-8)
     np.testing.assert_allclose(result["leg_compliance"], coeffs["compliance"], rtol=1e-7)
-    code, out, err = run(
+    code, _out, err = run(
         ["calib", "validate", "--geometry", str(tmp_path / "r.json"),
          "--measurements", str(tmp_path / "h.csv"), "--out", str(tmp_path / "v.json")]
     )  # fmt: skip
@@ -84,3 +92,58 @@ def test_a_missing_covariate_is_one_error_line(
     )  # fmt: skip
     one_error_line(code, out, err, "m.csv", needle)
     assert not (tmp_path / "r.json").exists()
+
+
+def test_tracker_frame_identify_and_register_with_terms(tmp_path: Path) -> None:
+    frames = Transform(
+        np.array([2.0, -1.0, 0.5]), rotvec_to_matrix(np.array([[0.3, -0.2, 1.0]]))[0]
+    )
+    marker = Transform(
+        np.array([0.01, 0.02, 0.03]), rotvec_to_matrix(np.array([[0.1, 0.2, 0.0]]))[0]
+    )
+    coeffs = _campaign(tmp_path, "m", 80, 6, Frames(frames, marker))
+    _campaign(tmp_path, "h", 40, 7, Frames(frames, marker))
+    code, _out, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--model", "48",
+         "--frame", "tracker", "--terms", "thermal,backlash,compliance"]
+    )  # fmt: skip
+    assert code == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    np.testing.assert_allclose(result["leg_backlash"], coeffs["backlash"], rtol=1e-7)
+    np.testing.assert_allclose(result["base_in_tracker"]["position"], frames.position, atol=1e-9)
+    code, _out, err = run(
+        ["calib", "register", "--geometry", str(tmp_path / "r.json"), "--measurements",
+         str(tmp_path / "h.csv"), "--out", str(tmp_path / "g.json")]
+    )  # fmt: skip
+    assert code == 0, err
+    again = json.loads((tmp_path / "g.json").read_text())
+    # The terms applied, the later campaign fits the geometry up to the second-order error
+    # of the leg forces taken at the closed-form frames (c f ~ 1 um times their ~1e-5 rad
+    # error, calib.estimation.terms_apply): measured 6e-11 m.
+    assert again["registration"]["residual_rms"] <= 1e-9, again["registration"]
+    np.testing.assert_allclose(again["base_in_tracker"]["position"], frames.position, atol=1e-9)
+
+
+def test_the_api_takes_terms_and_a_file_without_them_is_unchanged(tmp_path: Path) -> None:
+    import calib
+
+    _campaign(tmp_path, "m", 60, 8)
+    nominal = calib.read_design(tmp_path / "n.json")
+    data = calib.read_measurements(tmp_path / "m.csv")
+    found = calib.identify(nominal, data, model=48, terms=["compliance", "thermal"])
+    assert found.content["terms"] == ["thermal", "compliance"]
+    assert len(found.content["parameter_std"]) == 48 + 12
+    assert "leg_backlash" not in found.content
+    # Without terms, the covariate columns are ignored: the same bytes as the file
+    # stripped of them (the backlash it carries then shows as misfit, not as a term).
+    plain = calib.identify(nominal, data, model=48)
+    assert "terms" not in plain.content
+    lines = (tmp_path / "m.csv").read_text().splitlines()
+    text = "\n".join(",".join(row.split(",")[:13]) for row in lines) + "\n"
+    (tmp_path / "s.csv").write_text(text)
+    (tmp_path / "s.meta.json").write_text(json.dumps(NOISE))
+    stripped = calib.identify(nominal, calib.read_measurements(tmp_path / "s.csv"), model=48)
+    plain.to_json(tmp_path / "a.json")
+    stripped.to_json(tmp_path / "b.json")
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
