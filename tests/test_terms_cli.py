@@ -10,9 +10,9 @@ import pytest
 
 from calib.estimation.gauge import design_in_gauge, gauge_transforms
 from calib.files.design_json import design_to_dict
+from calib.mechanism.design import default_design
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.rotations import rotvec_to_matrix
-from calib.mechanism.design import default_design
 from calib.observations.poses import to_csv_text
 from tests.cli_driver import NOISE, one_error_line, run
 from tests.terms_data import SETTINGS, covariates, planted, term_campaign
