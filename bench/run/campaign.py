@@ -44,6 +44,8 @@ from calib.estimation.point_procedure import (
 )
 from calib.estimation.procedure import identify_measurements, resolve_noise
 from calib.estimation.result import IdentificationResult
+from calib.estimation.terms_gls import TermModel
+from calib.estimation.terms_procedure import identify_with_terms
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
 from calib.files.plan_csv import METADATA_KEY
@@ -53,6 +55,7 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import matrix_to_quat, pose_error, quat_to_matrix
+from calib.mechanism.terms import TermSettings, parse_terms
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
 from calib.observations.poses import Measurements, metadata_path, read_csv, write_csv
@@ -129,6 +132,12 @@ def identify(
             _simulated(config), config.frame,
         )  # fmt: skip
     noise = resolve_noise(measurements, _SOURCE)
+    if config.terms:
+        terms = TermModel(parse_terms(config.terms), TermSettings())
+        return identify_with_terms(
+            nominal, measurements, model, config.method, noise, terms, _simulated(config),
+            config.frame,
+        )  # fmt: skip
     return identify_measurements(
         nominal, measurements, model, config.method, noise, _simulated(config), config.frame
     )
@@ -152,6 +161,8 @@ def write_inputs(
     else:
         write_csv(measurements, files.measurements)
     doc = design_to_dict(nominal)
+    if isinstance(measurements, Measurements) and measurements.covariates is not None:
+        doc.update(TermSettings().to_dict())  # the reference of the temperature column
     if targets is not None:
         doc["targets"] = targets.nominal.tolist()
     atomic_write_text(files.nominal, json.dumps(doc, indent=2) + "\n")

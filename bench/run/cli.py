@@ -65,7 +65,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             "std of the hidden leg-scale errors s_i - 1 [-] (drive pitch, encoder "
             "counts-to-metres; 0.01 is 1 %%, at most 0.1); needs --model 48, which identifies them",
         ),
-    )
+        ("--thermal", sigma, d.thermal, "K_PER_K", "hidden per-leg thermal growth up to this "
+         "[m/K] (bench.sim.terms)"),
+        ("--temperature-drift", sigma, d.temperature_drift, "K", "warm-up along the campaign "
+         "[K], written as the CSV column temp"),
+        ("--noise-temp", sigma, d.noise_temp, "K", "temperature sensor noise [K]"),
+        ("--backlash", sigma, d.backlash, "M", "hidden per-leg lost motion up to this [m] "
+         "between the drive (the encoder) and the leg; directions written as dir1..dir6"),
+    )  # fmt: skip
     parser.add_argument(
         "--poses",
         type=positive_int,
@@ -151,6 +158,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"{' or '.join(POINT_METHODS)} (default %(default)s)",
     )
     parser.add_argument(
+        "--terms",
+        default=d.terms,
+        metavar="T[,T...]",
+        help="non-geometric terms identified too: thermal, backlash (calib identify --terms)",
+    )
+    parser.add_argument(
         "--save",
         default=str(d.recording),
         metavar="FILE.rrd",
@@ -215,6 +228,11 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         summary=summary,
         plan=plan,
         plan_poses=args.plan_poses,
+        thermal=args.thermal,
+        backlash=args.backlash,
+        temperature_drift=args.temperature_drift,
+        noise_temp=args.noise_temp,
+        terms=args.terms,
     )
     result = run_experiment(config, Progress(err))
     ident = result.identification

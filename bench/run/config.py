@@ -33,11 +33,13 @@ from bench.run.paths import RunPaths
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.terms import HiddenTerms
 from bench.sim.workspace import Workspace
-from calib.errors import InputError
+from calib.errors import CalibError, InputError
 from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import parse_terms
 from calib.observations.poses import metadata_path
 
 SEED_STREAMS: tuple[str, ...] = (
@@ -171,6 +173,10 @@ class RunConfig:
             replaces `poses`. Validation poses stay random.
         plan_poses: plan this many calibration poses in the run (D-optimal over the
             workspace box, calib.planning.poses); replaces `poses`. Not with `plan`.
+        thermal, backlash, temperature_drift, noise_temp: the hidden non-geometric
+            terms' sizes [m/K], [m], the campaign's warm-up [K] and its sensor's noise [K]
+            (bench.sim.terms.HiddenTerms); all 0 by default.
+        terms: the terms identified too ("thermal,backlash", calib.mechanism.terms).
     """
 
     seed: int = 0
@@ -194,6 +200,16 @@ class RunConfig:
     summary: Path | None = None
     plan: PlannedPoses | None = None
     plan_poses: int | None = None
+    thermal: float = 0.0
+    backlash: float = 0.0
+    temperature_drift: float = 0.0
+    noise_temp: float = 0.0
+    terms: str = ""
+
+    @property
+    def hidden_terms(self) -> HiddenTerms:
+        """The hidden thermal growth and backlash of the machine (bench.sim.terms)."""
+        return HiddenTerms(self.thermal, self.backlash, self.temperature_drift, self.noise_temp)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.seed, int) and self.seed >= 0):
@@ -231,10 +247,24 @@ class RunConfig:
             )
         HiddenErrors(self.joint_sigma, self.offset_sigma, self.scale_sigma)
         check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
+        self._check_terms()
         if self.recording is not None:
             object.__setattr__(self, "recording", Path(self.recording))
         if self.summary is not None:
             object.__setattr__(self, "summary", Path(self.summary))
+
+    def _check_terms(self) -> None:
+        """The hidden terms' sizes (HiddenTerms) and the identified terms: the bench
+        realises thermal and backlash on pose trackers."""
+        self.hidden_terms.active  # noqa: B018 (constructing it checks the sizes)
+        try:
+            terms = parse_terms(self.terms)
+        except CalibError as exc:
+            raise InputError(f"--terms: {exc}") from None
+        if "compliance" in terms:
+            raise InputError("--terms: the bench realises thermal and backlash (not compliance)")
+        if (terms or self.hidden_terms.active) and self.tracker != "pose":
+            raise InputError("--terms, --thermal, --backlash: need the pose tracker")
 
     def _check_plan(self) -> None:
         """A plan or plan_poses replaces `poses`; a plan file is no output of the run."""

@@ -1,13 +1,11 @@
 """One calibration experiment on the virtual bench (`python -m bench run`).
 
-1. The real platform: the nominal design plus hidden errors drawn from a seed (joint
-   centres, leg offsets, leg scales) and, with `frame="tracker"`, the hidden measuring
-   frames (where the tracker stands, where its target sits on the platform); with
-   `tracker="points"` the hidden reflector positions (bench.run.campaign).
-2. Calibration: N poses sampled in the workspace (or a plan's poses: `config.plan`, or
-   `config.plan_poses` planned here), commanded through the nominal inverse
-   kinematics, settled by the simulated servos, measured by tracker and encoders (a pose
-   tracker: the target frame's pose; a point tracker: the reflectors' positions).
+1. The real platform: nominal design plus hidden errors from a seed (joints, leg offsets
+   and scales; thermal growth and backlash, bench.run.terms), the measuring frames
+   (`frame="tracker"`) and the reflectors (`tracker="points"`): bench.run.campaign.
+2. Calibration: N poses sampled in the workspace (or a plan's: `config.plan`, or
+   `config.plan_poses` planned here), commanded through the nominal IK, settled by the
+   servos, measured by tracker (target pose or reflector positions) and encoders.
 3. Identification through the same code as `python -m calib identify` (calib.estimation.procedure,
    calib.estimation.point_procedure for points), from the measurements alone.
 4. Validation on M fresh poses: (a) the paper's FK comparison, (b) on the bench, targets
@@ -68,6 +66,7 @@ from bench.run.config import (
 )
 from bench.run.paths import RunPaths
 from bench.run.record import record_run
+from bench.run.terms import TermErrors, calibration_drive, read_with_terms
 from bench.run.validation import (
     ParameterErrors,
     Validation,
@@ -302,13 +301,14 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     )
     val_R = quat_to_matrix(val_q)
     label = "measuring calibration poses" if plan is None else "measuring planned poses"
+    hidden, drive = calibration_drive(config, session, session.nominal_commands(cal_p, cal_q))
     try:
-        calibration = _settle(session, session.nominal_commands(cal_p, cal_q), prog, label)
+        calibration = _settle(session, drive, prog, label)
     except CalibError as exc:
         if plan is None or plan.source == PLANNED_IN_RUN:
             raise
         raise type(exc)(f"{plan.source} (pose k is on line k + 2): {exc}") from exc
-    measurements = measure(session, calibration, config, seeds)
+    measurements = read_with_terms(hidden, measure(session, calibration, config, seeds))
     t1 = time.perf_counter()
     result = identify(nominal, measurements, config, platform.targets)
     prediction = None
@@ -351,7 +351,8 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
             np.full_like(result.targets, np.nan) if result.target_std is None else result.target_std
         )
         targets = TargetErrors.of(platform.targets.nominal, result.targets, truth.targets, std)
-    extra = "\n".join(b.table() for b in (registration, targets) if b is not None)
+    blocks = (registration, targets, TermErrors.of(hidden, result))
+    extra = "\n".join(b.table() for b in blocks if b is not None)
     if plan is not None and prediction is not None:
         ev = prediction.evaluation
         extra += ("\n" if extra else "") + plan_table(

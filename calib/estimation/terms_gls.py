@@ -221,8 +221,9 @@ def finish_terms(
     keep: NDArray[np.intp] | None = None,
     outliers: tuple[int, ...] = (),
 ) -> IdentificationResult:
-    """The result: covariance = inverse Fisher information of theta, the coefficients and
-    the frames (gauge-fixed with frames); parameter_std covers theta then the terms."""
+    """The result: inverse Fisher information of theta, the coefficients and the frames
+    (gauge-fixed with frames); parameter_std covers theta then the terms, `covariance`
+    is theta's block (the geometry's, as without terms)."""
     k = tm.size
     lin = linearise_terms(design, coeffs, m, model, noise, frames, tm)
     rows = np.arange(len(m)) if keep is None else keep
@@ -243,7 +244,7 @@ def finish_terms(
         iterations=len(trace),
         residual_rms=float(np.sqrt(np.mean(lin.residuals[rows] ** 2))),
         parameter_std=np.sqrt(np.diag(cov[:g, :g])),
-        covariance=cov[:g, :g],
+        covariance=cov[:model, :model],  # of theta, as every consumer of a result takes it
         condition_number=float(s.max() / s.min()),
         residuals=lin.residuals,
         trace=trace,
