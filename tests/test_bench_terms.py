@@ -10,21 +10,22 @@ from bench.run.config import RunConfig
 from bench.run.experiment import RunResult, run_experiment
 from bench.run.terms import term_seeds
 from calib.errors import CalibError, InputError
-
-HIDDEN = {"thermal": 10e-6, "temperature_drift": 4.0, "backlash": 20e-6}
+from calib.observations.poses import Measurements
 
 
 @pytest.fixture(scope="module")
 def noise_free() -> RunResult:
     config = RunConfig(
         seed=3, poses=40, validation=3, noise_pos=0.0, noise_rot=0.0, model=48,
-        terms="thermal,backlash", recording=None, **HIDDEN,
+        terms="thermal,backlash", recording=None, thermal=10e-6, temperature_drift=4.0,
+        backlash=20e-6,
     )  # fmt: skip
     return run_experiment(config)
 
 
 def test_noise_free_terms_come_back_from_the_simulated_machine(noise_free: RunResult) -> None:
     m = noise_free.measurements
+    assert isinstance(m, Measurements)
     assert m.covariates is not None and m.covariates.temperature is not None
     # The warm-up is recorded: 20 deg C at the first pose, 24 at the last.
     assert m.covariates.temperature[0, 0] == 20.0

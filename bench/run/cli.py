@@ -161,7 +161,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--terms",
         default=d.terms,
         metavar="T[,T...]",
-        help="non-geometric terms identified too: thermal, backlash (calib identify --terms)",
+        help="non-geometric terms identified too: thermal, backlash (calib identify --terms; "
+        "default: none)",
     )
     parser.add_argument(
         "--save",
