@@ -178,7 +178,7 @@ def identify(
         else:
             found = identify_measurements(
                 nominal.geometry, data.values, kind.literal, how.value, choice, source,
-                where.value,
+                where.value, nominal.settings,
             )  # fmt: skip
     identified = Design(
         found.design, found.targets, "the identification result",

@@ -22,6 +22,7 @@ class WarningCode(StrEnum):
     INADEQUATE = "inadequate"  # residuals larger than the noise model (chi-square test)
     RESIDUALS_TOO_SMALL = "residuals_too_small"  # far below a stated noise model
     MODEL_ERROR = "model_error_suspected"  # large everywhere, or a leg's trend
+    MISSING_TERM = "missing_term"  # residuals follow a non-geometric term's covariate
     POSE_STANDS_OUT = "pose_stands_out"  # one row's residual stands out: a blunder?
     EXACT_FIT = "exact_fit"  # no degrees of freedom left to test the model
     UNDETERMINED = "undetermined"  # a direction not determined at the residuals' scale

@@ -28,6 +28,7 @@ from calib.estimation.result import IdentificationResult, Status
 from calib.estimation.robust import RobustOptions, model_error_trends, standing_out_warning
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
+from calib.mechanism.terms import TermSettings
 from calib.observations.noise import OPTION_NAMES, PoseNoise, check_plausible, noise_from_metadata
 from calib.observations.plausibility import (
     check_consistent,
@@ -42,6 +43,7 @@ from calib.statistics.adequacy import Adequacy, adequacy_test, too_small_warning
 from calib.statistics.fisher import whitened_system
 from calib.statistics.noise_estimate import estimate_noise
 from calib.statistics.rank import check_determined, gauge_fixed_covariance, undetermined
+from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
 
@@ -131,11 +133,14 @@ def identify_measurements(
     noise: NoiseChoice,
     source: str = "measurements",
     frame: str = "base",
+    settings: TermSettings | None = None,
 ) -> IdentificationResult:
     """Guard the data, identify with METHODS[method], and report honestly (module doc).
 
     `frame`: "base" (the poses are the platform frame in the base frame) or "tracker" (a
     target frame in the tracker's own frame: both frames are identified too).
+    `settings`: the nominal's reference temperature and load, for the test of unmodelled
+    terms (calib.statistics.term_tests).
     """
     check_model(model)
     check_frame(frame)
@@ -167,8 +172,10 @@ def identify_measurements(
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
     fit = result.adequacy
+    missing = _missing_terms(nominal, result, measurements, weights, model, settings)
+    warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
     if fit is not None and not fit.passed and not noise.estimate:
-        text = adequacy_warning(fit, model, method, frame)
+        text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
         warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
         if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
             estimate = Estimate(result.design, result.frames)
@@ -292,10 +299,31 @@ def variance_factor_note(factor: float) -> str:
     )
 
 
-def adequacy_warning(fit: Adequacy, model: Model, method: str, frame: str) -> str:
+def _missing_terms(
+    nominal: Design,
+    result: IdentificationResult,
+    m: Measurements,
+    noise: PoseNoise,
+    model: Model,
+    settings: TermSettings | None,
+) -> list[TermTest]:
+    """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
+    on the inliers (an even sample of TREND_SAMPLE rows, in their order)."""
+    kept = _inliers(m, result).evenly_spaced(TREND_SAMPLE)
+    U = None if result.frames is None else allowed_directions(nominal, model, N_FRAME)
+    tests = term_tests(
+        result.design, kept, model, noise, result.frames, U, settings or TermSettings()
+    )
+    return missing_terms(tests)
+
+
+def adequacy_warning(
+    fit: Adequacy, model: Model, method: str, frame: str, terms: tuple[str, ...] = ()
+) -> str:
     """The one-line warning of a failed adequacy test (pose or point data; the noise was
-    stated or assumed, not estimated), suggesting only what was not tried."""
-    tries = []
+    stated or assumed, not estimated), suggesting only what was not tried; a missing
+    term the residuals point to comes first."""
+    tries = [f"--terms {t} (the residuals follow its covariate)" for t in terms]
     if method != "gls-robust":
         tries.append("--method gls-robust (outlier poses)")
     if model != 48:

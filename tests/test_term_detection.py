@@ -1,0 +1,70 @@
+"""Detection of unmodelled terms: a likelihood-ratio (F) test per candidate term."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from calib.estimation.gls import identify_gls
+from calib.mechanism.design import default_design
+from calib.mechanism.terms import Covariates
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.term_tests import FALSE_ALARM, missing_terms, term_tests
+from tests.terms_data import SETTINGS, covariates, noisy, planted, term_campaign
+from tests.tracker_data import perturbed, poses
+
+NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
+
+
+def _tests(m: Measurements) -> list:  # type: ignore[type-arg]
+    design = default_design()
+    result = identify_gls(design, m, 48, NOISE)
+    return term_tests(result.design, m, 48, NOISE, None, None, SETTINGS)
+
+
+def _campaign(seed: int, terms: dict[str, np.ndarray], recorded: bool = True) -> Measurements:
+    rng = np.random.default_rng(seed)
+    design = default_design()
+    truth = perturbed(design, 48, rng)
+    n = 60
+    p, R = poses(design, n, rng)
+    cov = covariates(n, rng)
+    m = noisy(term_campaign(truth, terms, p, R, cov), NOISE, rng)
+    if recorded:
+        return m
+    return Measurements(m.positions, m.quaternions, m.encoders, m.metadata, Covariates())
+
+
+@pytest.mark.parametrize("term", ["thermal", "backlash", "compliance"])
+def test_a_planted_term_is_named(term: str) -> None:
+    coeffs = planted(default_design(), np.random.default_rng(30))
+    # 200 kg deflect the legs by ~1 um, far below the 10 um tracker: ten times the
+    # compliance (a 2 t payload's deflection) is what the test must see.
+    size = 10.0 if term == "compliance" else 1.0
+    found = missing_terms(_tests(_campaign(31, {term: size * coeffs[term]})))
+    assert [t.term for t in found][:1] == [term]
+
+
+def test_a_drift_along_the_rows_is_named_thermal_without_a_temperature_column() -> None:
+    coeffs = planted(default_design(), np.random.default_rng(32))
+    found = missing_terms(_tests(_campaign(33, {"thermal": coeffs["thermal"]}, False)))
+    assert [t.term for t in found][:1] == ["thermal"]
+    assert "row order" in found[0].describe()
+
+
+@pytest.mark.parametrize("recorded", [True, False])
+def test_clean_data_name_no_term(recorded: bool) -> None:
+    for seed in range(40, 50):
+        assert missing_terms(_tests(_campaign(seed, {}, recorded))) == [], seed
+
+
+@pytest.mark.slow
+def test_the_p_values_on_clean_data_are_uniform() -> None:
+    """The stated false-alarm rate holds: on clean data each candidate's p-value is
+    uniform, so P(p < 0.1) = 0.1 (200 campaigns x 3 candidates: 0.1 +- 0.012, band 4
+    sigma) and the family-wise rate at FALSE_ALARM is far below one campaign in 200."""
+    p = np.array([t.p_value for seed in range(200) for t in _tests(_campaign(1000 + seed, {}))])
+    assert p.size == 600
+    assert 0.05 <= np.mean(p < 0.1) <= 0.15, np.mean(p < 0.1)
+    assert np.sum(p < FALSE_ALARM / 3) <= 2
