@@ -135,8 +135,9 @@ def test_the_api_takes_terms_and_a_file_without_them_is_unchanged(tmp_path: Path
     assert found.content["terms"] == ["thermal", "compliance"]
     assert len(found.content["parameter_std"]) == 48 + 12
     assert "leg_backlash" not in found.content
-    # Without terms, the covariate columns are ignored: the same bytes as the file
-    # stripped of them (the backlash it carries then shows as misfit, not as a term).
+    # Without terms the identification ignores the covariate columns: the same estimate,
+    # bit for bit, as the file stripped of them; the detection reads them (the planted
+    # terms are named from the recorded columns).
     plain = calib.identify(nominal, data, model=48)
     assert "terms" not in plain.content
     lines = (tmp_path / "m.csv").read_text().splitlines()
@@ -144,6 +145,7 @@ def test_the_api_takes_terms_and_a_file_without_them_is_unchanged(tmp_path: Path
     (tmp_path / "s.csv").write_text(text)
     (tmp_path / "s.meta.json").write_text(json.dumps(NOISE))
     stripped = calib.identify(nominal, calib.read_measurements(tmp_path / "s.csv"), model=48)
-    plain.to_json(tmp_path / "a.json")
-    stripped.to_json(tmp_path / "b.json")
-    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    for key in ("base_joints", "platform_joints", "leg_offsets", "leg_scales", "parameter_std"):
+        assert plain.content[key] == stripped.content[key], key
+    named = " ".join(plain.content["warnings"])
+    assert "(dir1..dir6)" in named and "try --terms backlash" in named
