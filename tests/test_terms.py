@@ -11,7 +11,7 @@ from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_
 from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import N_LEGS, default_design
 from calib.mechanism.ik import inverse_jacobian
-from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from calib.mechanism.terms import (
     Covariates,
     TermSettings,
@@ -190,3 +190,32 @@ def test_gls_robust_with_terms_rejects_a_blunder_and_keeps_the_terms() -> None:
     clean = identify_gls_terms(design, m.subset(np.setdiff1d(np.arange(n), [17])), 48, NOISE, tm)
     assert result.terms is not None and clean.terms is not None
     np.testing.assert_allclose(result.terms.vector(), clean.terms.vector(), rtol=1e-9, atol=0)
+
+
+@pytest.mark.parametrize("frame", ["base", "tracker"])
+def test_chunked_normal_equations_give_the_dense_estimate(frame: str) -> None:
+    from calib.estimation.registration import register_frames
+    from calib.estimation.terms_large import identify_gls_terms_large
+
+    design = default_design()
+    rng = np.random.default_rng(17)
+    truth = perturbed(design, 48, rng)
+    n = 300
+    p, R = poses(design, n, rng)
+    frames = random_frames(design, rng) if frame == "tracker" else None
+    clean = term_campaign(truth, planted(design, rng), p, R, covariates(n, rng))
+    m = noisy(clean, NOISE, rng)
+    if frames is not None:
+        from calib.mechanism.frames import platform_in_tracker
+
+        p_t, R_t = platform_in_tracker(frames, p, quat_to_matrix(m.quaternions))
+        m = Measurements(p_t, matrix_to_quat(R_t), m.encoders, m.metadata, m.covariates)
+    start = None if frames is None else register_frames(design, m, NOISE).frames
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    dense = identify_gls_terms(design, m, 48, NOISE, tm, start)
+    large = identify_gls_terms_large(design, m, 48, NOISE, tm, start, chunk=64)
+    assert dense.terms is not None and large.terms is not None
+    # The same fixed point: the difference is round-off against the estimates' std.
+    diff = np.concatenate([large.theta - dense.theta, large.terms.vector() - dense.terms.vector()])
+    assert np.max(np.abs(diff) / dense.parameter_std) <= 1e-6
+    np.testing.assert_allclose(large.parameter_std, dense.parameter_std, rtol=1e-6)

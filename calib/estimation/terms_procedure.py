@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 
 from calib.errors import CalibError
+from calib.estimation.gls_large import LARGE
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
@@ -24,6 +25,7 @@ from calib.estimation.procedure import (
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
 from calib.estimation.terms_gls import TermModel, identify_gls_terms
+from calib.estimation.terms_large import identify_gls_terms_large
 from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
@@ -78,7 +80,9 @@ def identify_with_terms(
         )[..., 0]
     check_covariates(tm.terms, measurements.covariates, tm.settings, source, forces)
     weights = noise.noise
-    if method == "gls":
+    if method == "gls" and len(measurements) >= LARGE:
+        result = identify_gls_terms_large(nominal, measurements, model, weights, tm, frames)
+    elif method == "gls":
         result = identify_gls_terms(nominal, measurements, model, weights, tm, frames)
     else:
         result = identify_robust_terms(nominal, measurements, model, weights, tm, frames)

@@ -1,0 +1,149 @@
+"""GLS with the non-geometric terms on many poses: normal equations chunk by chunk.
+
+The extended problem of calib.estimation.terms_gls, with `A^T A` and `A^T w` of the
+whitened Jacobian accumulated over chunks of poses (memory: the data plus one chunk),
+each step by a Cholesky-backed solve, a step accepted when the next pass's cost (at the
+trial, with its own covariance) rises by less than calib.estimation.gls_large's factor;
+rank judged on the eigenvalues of N (calib.estimation.gls_large.check_normal_rank). The
+fixed point is the dense path's: the estimates agree to round-off.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError, ConvergenceError
+from calib.estimation.gauge import (
+    allowed_directions,
+    design_in_gauge,
+    frames_in_gauge,
+    gauge_transforms,
+)
+from calib.estimation.gls_large import _ACCEPT_RISE, CHUNK, check_normal_rank
+from calib.estimation.paper import SolverOptions
+from calib.estimation.problem import N_FRAME, update_frames
+from calib.estimation.result import IdentificationResult, IterationRecord, Status
+from calib.estimation.terms_gls import TermModel, linearise_terms, unknown_names
+from calib.mechanism.design import Design, Model
+from calib.mechanism.frames import Frames
+from calib.mechanism.terms import TermCoefficients
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.adequacy import adequacy_from_chi2
+
+Array = NDArray[np.float64]
+
+
+def _normal(
+    design: Design,
+    coeffs: Array,
+    frames: Frames | None,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    tm: TermModel,
+    U: Array | None,
+    chunk: int,
+) -> tuple[Array, Array, float, Array]:
+    """N (p, p), g (p,), the cost and the residuals (n, 6) [m], over chunks of poses."""
+    P = model + tm.size + (0 if frames is None else N_FRAME)
+    p = P if U is None else U.shape[1]
+    N, g, cost = np.zeros((p, p)), np.zeros(p), 0.0
+    residuals = np.empty((len(m), 6))
+    for lo in range(0, len(m), chunk):
+        rows = np.arange(lo, min(lo + chunk, len(m)))
+        lin = linearise_terms(design, coeffs, m.subset(rows), model, noise, frames, tm)
+        A = lin.whitened_jacobian.reshape(-1, P)
+        if U is not None:
+            A = A @ U
+        w = lin.whitened.reshape(-1)
+        N += A.T @ A
+        g += A.T @ w
+        cost += float(w @ w)
+        residuals[rows] = lin.residuals
+    return N, g, cost, residuals
+
+
+def identify_gls_terms_large(
+    nominal: Design,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    tm: TermModel,
+    frames: Frames | None = None,
+    options: SolverOptions | None = None,
+    chunk: int = CHUNK,
+) -> IdentificationResult:
+    """Chunked GLS of theta, the term coefficients and (from `frames`) the frames."""
+    opts = options or SolverOptions()
+    k = tm.size
+    U = None if frames is None else allowed_directions(nominal, model, k + N_FRAME)
+    names = unknown_names(model, tm, frames is not None)
+    design, coeffs = nominal, np.zeros(k)
+    N, g, cost, r = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+    check_normal_rank(N, names, "measurements (GLS with terms)", U)
+    trace: list[IterationRecord] = []
+    status, previous = Status.MAX_ITERATIONS, np.inf
+    for it in range(1, opts.max_iter + 1):
+        step = np.asarray(-np.linalg.solve(N, g), dtype=np.float64)
+        if U is not None:
+            step = U @ step
+        norm = float(np.linalg.norm(step))
+        trace.append(IterationRecord(it, float(np.sqrt(np.mean(r**2))), norm, cost))
+        t = 1.0
+        for _ in range(30):
+            try:
+                d = design.with_theta(design.to_theta(model) + t * step[:model])
+                c = coeffs + t * step[model : model + k]
+                f = None if frames is None else update_frames(frames, t * step[model + k :])
+                new = _normal(d, c, f, m, model, noise, tm, U, chunk)
+            except CalibError:
+                t *= 0.5
+                continue
+            if new[2] <= _ACCEPT_RISE * cost or t * norm <= opts.xtol:
+                break
+            t *= 0.5
+        else:
+            raise ConvergenceError(f"identification diverged at iteration {it}")
+        design, coeffs, frames = d, c, f
+        N, g, cost, r = new
+        if opts.stop(norm, previous):
+            status = Status.CONVERGED
+            break
+        previous = norm
+    if frames is not None:
+        G, H = gauge_transforms(design, nominal)
+        design, frames = design_in_gauge(design, G, H), frames_in_gauge(frames, G, H)
+        N, g, cost, r = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+    s = check_normal_rank(N, names, "measurements", U)
+    inv = np.asarray(np.linalg.inv(N), dtype=np.float64)
+    cov = inv if U is None else U @ inv @ U.T
+    dof = 6 * len(m) - N.shape[0]
+    fit = adequacy_from_chi2(cost, dof) if dof > 0 else None
+    gsize = model + k
+    return IdentificationResult(
+        design=design,
+        model=model,
+        method="gls",
+        status=status,
+        iterations=len(trace),
+        residual_rms=float(np.sqrt(np.mean(r**2))),
+        parameter_std=np.sqrt(np.diag(cov[:gsize, :gsize])),
+        covariance=cov[:model, :model],
+        condition_number=float(s.max() / s.min()),
+        residuals=r,
+        trace=tuple(trace),
+        notes=(
+            f"weighted by {noise.describe()}",
+            "model adequacy: no residual degrees of freedom" if fit is None else fit.describe(),
+            f"terms modelled: {', '.join(tm.terms)}",
+            f"normal equations accumulated over {len(m)} poses in chunks of {chunk}",
+        ),
+        frames=frames,
+        frame_covariance=None if frames is None else cov[gsize:, gsize:],
+        adequacy=fit,
+        noise=noise,
+        terms=TermCoefficients.from_vector(tm.terms, coeffs),
+        term_settings=tm.settings,
+    )
