@@ -89,24 +89,40 @@ def normal_equations(
 
 
 def chunk_normal_equations(
-    design: Design, frames: Frames | None, m: Measurements, model: Model, noise: PoseNoise
+    design: Design,
+    frames: Frames | None,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    terms: Array | None = None,
+    term_length: Array | None = None,
 ) -> tuple[Array, Array, float, float]:
     """J^T C^-1 J (P, P), J^T C^-1 r (P,), r^T C^-1 r and r^T r over the poses of m.
 
     Uses the per-leg structure instead of the whitened Jacobian: leg i's row of J is b_i
     in its own chain, so the (i, l) chain block of the normal matrix is
-    sum_j (C_j^-1)_il b_ji b_jl^T, and the frame columns are dense.
+    sum_j (C_j^-1)_il b_ji b_jl^T, and the frame columns are dense. `terms` (n, 6, t):
+    the covariates of per-leg term coefficients (calib.estimation.terms_gls), whose
+    columns follow theta (6 per term) and whose lengths `term_length` (n, 6) [m] join
+    the residual.
     """
-    r, C, p, R, Ra, u, _ = residuals_and_covariance(design, m, noise, frames)
+    r, C, p, R, Ra, u, _ = residuals_and_covariance(design, m, noise, frames, term_length)
     Linv = cholesky_inverse(C)
     Cinv = np.einsum("nki,nkj->nij", Linv, Linv)
     Cr = np.einsum("nij,nj->ni", Cinv, r)
     B = chain_blocks(u, R, m.encoders, model)  # (n, 6, k)
+    nt = 0 if terms is None else terms.shape[2]
+    if terms is not None:
+        B = np.concatenate([B, terms], axis=2)
     n, _, k = B.shape
-    P = model + (0 if frames is None else N_FRAME)
+    model_terms = model + N_LEGS * nt
+    P = model_terms + (0 if frames is None else N_FRAME)
     N = np.zeros((P, P))
     g = np.zeros(P)
-    chains = [chain_indices(i, model) for i in range(N_LEGS)]
+    chains = [
+        np.concatenate([chain_indices(i, model), model + N_LEGS * np.arange(nt) + i])
+        for i in range(N_LEGS)
+    ]
     for i in range(N_LEGS):
         Bi = B[:, i, :]  # (n, k)
         Y = (Cinv[:, i, :, None] * B).reshape(n, N_LEGS * k)  # Y[n, l, :] = Cinv_il b_l
@@ -115,15 +131,16 @@ def chunk_normal_equations(
             N[np.ix_(chains[i], chains[l_leg])] = row[:, l_leg, :]
         g[chains[i]] = Bi.T @ Cr[:, i]
     if frames is not None:
+        f0 = model_terms
         Jx = np.concatenate([u, cross3(Ra, u)], axis=-1)
         Jf = -(Jx @ frame_pose_derivatives(frames, p, R))  # (n, 6, 12)
         CJf = Cinv @ Jf
-        N[model:, model:] = Jf.reshape(-1, N_FRAME).T @ CJf.reshape(-1, N_FRAME)
+        N[f0:, f0:] = Jf.reshape(-1, N_FRAME).T @ CJf.reshape(-1, N_FRAME)
         for i in range(N_LEGS):
             block = B[:, i, :].T @ CJf[:, i, :]  # (k, 12)
-            N[chains[i], model:] = block
-            N[model:, chains[i]] = block.T
-        g[model:] = Jf.reshape(-1, N_FRAME).T @ Cr.reshape(-1)
+            N[chains[i], f0:] = block
+            N[f0:, chains[i]] = block.T
+        g[f0:] = Jf.reshape(-1, N_FRAME).T @ Cr.reshape(-1)
     return N, g, float(np.sum(r * Cr)), float(np.sum(r**2))
 
 

@@ -20,11 +20,16 @@ from calib.estimation.gauge import (
     frames_in_gauge,
     gauge_transforms,
 )
-from calib.estimation.gls_large import _ACCEPT_RISE, CHUNK, check_normal_rank
+from calib.estimation.gls_large import (
+    _ACCEPT_RISE,
+    CHUNK,
+    check_normal_rank,
+    chunk_normal_equations,
+)
 from calib.estimation.paper import SolverOptions
-from calib.estimation.problem import N_FRAME, update_frames
+from calib.estimation.problem import N_FRAME, residuals_and_covariance, update_frames
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
-from calib.estimation.terms_gls import TermModel, linearise_terms, unknown_names
+from calib.estimation.terms_gls import TermModel, covariates_at, term_lengths, unknown_names
 from calib.mechanism.design import Design, Model
 from calib.mechanism.frames import Frames
 from calib.mechanism.terms import TermCoefficients
@@ -45,24 +50,43 @@ def _normal(
     tm: TermModel,
     U: Array | None,
     chunk: int,
-) -> tuple[Array, Array, float, Array]:
-    """N (p, p), g (p,), the cost and the residuals (n, 6) [m], over chunks of poses."""
+) -> tuple[Array, Array, float, float]:
+    """N (p, p), g (p,), the cost and the residuals' sum of squares [m^2], over chunks
+    of poses (calib.estimation.gls_large.chunk_normal_equations with the terms' columns)."""
     P = model + tm.size + (0 if frames is None else N_FRAME)
-    p = P if U is None else U.shape[1]
-    N, g, cost = np.zeros((p, p)), np.zeros(p), 0.0
-    residuals = np.empty((len(m), 6))
+    N, g, cost, rss = np.zeros((P, P)), np.zeros(P), 0.0, 0.0
+    for lo in range(0, len(m), chunk):
+        sub = m.subset(np.arange(lo, min(lo + chunk, len(m))))
+        Z = covariates_at(design, sub, frames, tm)
+        dN, dg, dcost, drss = chunk_normal_equations(
+            design, frames, sub, model, noise, Z, term_lengths(Z, coeffs)
+        )
+        N += dN
+        g += dg
+        cost += dcost
+        rss += drss
+    if U is not None:
+        return U.T @ N @ U, U.T @ g, cost, rss
+    return N, g, cost, rss
+
+
+def _residuals(
+    design: Design,
+    coeffs: Array,
+    frames: Frames | None,
+    m: Measurements,
+    noise: PoseNoise,
+    tm: TermModel,
+    chunk: int,
+) -> Array:
+    """The residuals (n, 6) [m] of the extended model, chunk by chunk."""
+    out = np.empty((len(m), 6))
     for lo in range(0, len(m), chunk):
         rows = np.arange(lo, min(lo + chunk, len(m)))
-        lin = linearise_terms(design, coeffs, m.subset(rows), model, noise, frames, tm)
-        A = lin.whitened_jacobian.reshape(-1, P)
-        if U is not None:
-            A = A @ U
-        w = lin.whitened.reshape(-1)
-        N += A.T @ A
-        g += A.T @ w
-        cost += float(w @ w)
-        residuals[rows] = lin.residuals
-    return N, g, cost, residuals
+        sub = m.subset(rows)
+        extra = term_lengths(covariates_at(design, sub, frames, tm), coeffs)
+        out[rows] = residuals_and_covariance(design, sub, noise, frames, extra)[0]
+    return out
 
 
 def identify_gls_terms_large(
@@ -81,7 +105,7 @@ def identify_gls_terms_large(
     U = None if frames is None else allowed_directions(nominal, model, k + N_FRAME)
     names = unknown_names(model, tm, frames is not None)
     design, coeffs = nominal, np.zeros(k)
-    N, g, cost, r = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+    N, g, cost, rss = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
     check_normal_rank(N, names, "measurements (GLS with terms)", U)
     trace: list[IterationRecord] = []
     status, previous = Status.MAX_ITERATIONS, np.inf
@@ -90,7 +114,7 @@ def identify_gls_terms_large(
         if U is not None:
             step = U @ step
         norm = float(np.linalg.norm(step))
-        trace.append(IterationRecord(it, float(np.sqrt(np.mean(r**2))), norm, cost))
+        trace.append(IterationRecord(it, float(np.sqrt(rss / (6 * len(m)))), norm, cost))
         t = 1.0
         for _ in range(30):
             try:
@@ -107,7 +131,7 @@ def identify_gls_terms_large(
         else:
             raise ConvergenceError(f"identification diverged at iteration {it}")
         design, coeffs, frames = d, c, f
-        N, g, cost, r = new
+        N, g, cost, rss = new
         if opts.stop(norm, previous):
             status = Status.CONVERGED
             break
@@ -115,7 +139,8 @@ def identify_gls_terms_large(
     if frames is not None:
         G, H = gauge_transforms(design, nominal)
         design, frames = design_in_gauge(design, G, H), frames_in_gauge(frames, G, H)
-        N, g, cost, r = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+        N, g, cost, rss = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+    r = _residuals(design, coeffs, frames, m, noise, tm, chunk)
     s = check_normal_rank(N, names, "measurements", U)
     inv = np.asarray(np.linalg.inv(N), dtype=np.float64)
     cov = inv if U is None else U @ inv @ U.T
