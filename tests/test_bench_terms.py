@@ -59,3 +59,16 @@ def test_thermal_without_a_warm_up_is_refused_naming_the_column() -> None:
     )  # fmt: skip
     with pytest.raises(CalibError, match="column temp does not vary"):
         run_experiment(config)
+
+
+def test_unmodelled_bench_terms_are_named_and_a_clean_run_names_none() -> None:
+    """Noisy runs (10 um, 50 urad, 1 um): the hidden backlash unmodelled is named from
+    the dir columns; a run without hidden terms names no term."""
+    config = RunConfig(
+        seed=5, poses=80, validation=1, model=48, backlash=30e-6, recording=None
+    )  # fmt: skip
+    warnings = " ".join(w.message for w in run_experiment(config).identification.warnings)
+    assert "try --terms backlash" in warnings
+    clean = RunConfig(seed=5, poses=80, validation=1, model=48, recording=None)
+    warnings = [w.code.value for w in run_experiment(clean).identification.warnings]
+    assert "missing_term" not in warnings
