@@ -70,5 +70,5 @@ def test_unmodelled_bench_terms_are_named_and_a_clean_run_names_none() -> None:
     warnings = " ".join(w.message for w in run_experiment(config).identification.warnings)
     assert "try --terms backlash" in warnings
     clean = RunConfig(seed=5, poses=80, validation=1, model=48, recording=None)
-    warnings = [w.code.value for w in run_experiment(clean).identification.warnings]
-    assert "missing_term" not in warnings
+    codes = [w.code.value for w in run_experiment(clean).identification.warnings]
+    assert "missing_term" not in codes

@@ -13,6 +13,7 @@ from calib.files.design_json import design_to_dict
 from calib.mechanism.design import default_design
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.terms import Covariates
 from calib.observations.poses import to_csv_text
 from tests.cli_driver import NOISE, one_error_line, run
 from tests.terms_data import SETTINGS, covariates, planted, term_campaign
@@ -149,3 +150,62 @@ def test_the_api_takes_terms_and_a_file_without_them_is_unchanged(tmp_path: Path
         assert plain.content[key] == stripped.content[key], key
     named = " ".join(plain.content["warnings"])
     assert "(dir1..dir6)" in named and "try --terms backlash" in named
+
+
+@pytest.mark.parametrize(
+    ("extra", "edit", "needles"),
+    [
+        (["--terms", "heat"], None, ["unknown term(s) heat"]),
+        (["--terms", "thermal", "--method", "paper"], None, ["'paper' does not take --terms"]),
+        (["--terms", "thermal"], "load", ["n.json", "load.mass"]),
+        (["--terms", "backlash"], "dir", ["m.csv", "line 3, column dir2", "+1 (outward)"]),
+    ],
+)
+def test_bad_term_inputs_are_one_error_line(
+    tmp_path: Path, extra: list[str], edit: str | None, needles: list[str]
+) -> None:
+    _campaign(tmp_path, "m", 30, 9)
+    if edit == "load":
+        doc = json.loads((tmp_path / "n.json").read_text())
+        doc["load"]["mass"] = "heavy"
+        (tmp_path / "n.json").write_text(json.dumps(doc))
+    if edit == "dir":
+        lines = (tmp_path / "m.csv").read_text().splitlines()
+        k = lines[0].split(",").index("dir2")
+        cells = lines[2].split(",")
+        cells[k] = "0.0"
+        lines[2] = ",".join(cells)
+        (tmp_path / "m.csv").write_text("\n".join(lines) + "\n")
+    code, out, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), *extra]
+    )  # fmt: skip
+    one_error_line(code, out, err, *needles)
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_validate_at_another_fixed_temperature_applies_the_thermal_term(tmp_path: Path) -> None:
+    """Calibrated through a warm-up, validated at 26 deg C throughout: the thermal growth
+    the model predicts there is applied (held-out legs fit to round-off)."""
+    _campaign(tmp_path, "m", 60, 10)
+    rng = np.random.default_rng(11)
+    nominal = default_design()
+    truth = perturbed(nominal, 48, np.random.default_rng(1))
+    coeffs = planted(nominal, np.random.default_rng(2))
+    cov = covariates(30, rng)
+    warm = Covariates(np.full((30, 6), 26.0), cov.direction, cov.mass)
+    held = term_campaign(truth, coeffs, *poses(nominal, 30, rng), warm)
+    (tmp_path / "h.csv").write_text(to_csv_text(held))
+    (tmp_path / "h.meta.json").write_text(json.dumps(NOISE))
+    code, _out, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--model", "48",
+         "--terms", "thermal,backlash,compliance"]
+    )  # fmt: skip
+    assert code == 0, err
+    code, _out, err = run(
+        ["calib", "validate", "--geometry", str(tmp_path / "r.json"),
+         "--measurements", str(tmp_path / "h.csv"), "--out", str(tmp_path / "v.json")]
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((tmp_path / "v.json").read_text())["after"]["leg_rms_all_m"] <= 1e-12

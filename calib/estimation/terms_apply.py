@@ -31,7 +31,7 @@ def with_terms_applied(
     itself when there are none. CalibError names a covariate the campaign lacks."""
     if terms is None or not terms.terms:
         return m
-    check_covariates(terms.terms, m.covariates, settings, source)
+    check_covariates(terms.terms, m.covariates, settings, source, varying=False)
     frames = None if frame == "base" else closed_form_frames(design, m, source)
     p, R = base_poses(m, frames)
     Z = covariate_matrix(terms.terms, m.covariates, settings, design, p, R)

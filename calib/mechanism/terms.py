@@ -243,9 +243,11 @@ def check_covariates(
     settings: TermSettings,
     source: str,
     forces: Array | None = None,
+    varying: bool = True,
 ) -> None:
     """CalibError naming the column and what to measure, unless every term's covariate is
-    present and varies (independently of the leg offset) on every leg."""
+    present and (with `varying`, for identifying it) varies on every leg; a campaign the
+    identified terms are applied to needs the columns only."""
     cov = covariates or Covariates()
     for term in terms:
         if term == "thermal":
@@ -255,7 +257,7 @@ def check_covariates(
                     "record the leg temperature [deg C] at every pose"
                 )
             spread = np.ptp(cov.temperature, axis=0)
-            if not np.all(spread > 0):
+            if varying and not np.all(spread > 0):
                 leg = int(np.argmin(spread > 0)) + 1
                 col = "temp" if cov.temperature_columns == "temp" else f"temp{leg}"
                 raise CalibError(
@@ -269,7 +271,7 @@ def check_covariates(
                     f"{source}: --terms backlash needs columns dir1..dir6: record each leg's "
                     "direction of approach (+1 outward, -1 inward) at every pose"
                 )
-            for i in range(N_LEGS):
+            for i in range(N_LEGS if varying else 0):
                 if not (np.any(cov.direction[:, i] > 0) and np.any(cov.direction[:, i] < 0)):
                     raise CalibError(
                         f"{source}: --terms backlash: column dir{i + 1} has one direction "
@@ -281,7 +283,7 @@ def check_covariates(
                     f"{source}: --terms compliance needs the load: a column mass [kg] or "
                     'the nominal\'s "load": {"mass": kg, "com": [x, y, z]}'
                 )
-            if forces is not None:
+            if forces is not None and varying:
                 spread = np.ptp(forces, axis=0)
                 scale = float(np.max(np.abs(forces))) if forces.size else 0.0
                 flat = spread <= 1e-9 * max(scale, 1e-300)
