@@ -209,3 +209,15 @@ def test_validate_at_another_fixed_temperature_applies_the_thermal_term(tmp_path
     )  # fmt: skip
     assert code == 0, err
     assert json.loads((tmp_path / "v.json").read_text())["after"]["leg_rms_all_m"] <= 1e-12
+
+
+def test_a_term_left_out_of_terms_is_named(tmp_path: Path) -> None:
+    _campaign(tmp_path, "m", 60, 12)
+    code, _out, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--model", "48",
+         "--terms", "thermal,compliance"]
+    )  # fmt: skip
+    assert code == 0, err
+    assert "try --terms backlash" in err
+    assert "try --terms thermal" not in err and "try --terms compliance" not in err

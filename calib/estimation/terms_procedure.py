@@ -12,11 +12,16 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from calib.errors import CalibError
+from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE
 from calib.estimation.paper import check_distinct_poses
+from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
+    TREND_SAMPLE,
     NoiseChoice,
     adequacy_warning,
     scale_by_variance_factor,
@@ -30,6 +35,7 @@ from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import check_covariates, covariate_matrix
+from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import (
     check_consistent,
     check_quaternion_order,
@@ -37,9 +43,32 @@ from calib.observations.plausibility import (
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
+from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
 TERM_METHODS = ("gls", "gls-robust")
+
+
+def _missing(
+    nominal: Design,
+    result: IdentificationResult,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    tm: TermModel,
+) -> list[TermTest]:
+    """The terms not modelled that the residuals still follow (calib.statistics.term_tests),
+    on the inliers (an even sample of TREND_SAMPLE rows, in their order)."""
+    if result.terms is None:
+        return []
+    kept = m if not result.outliers else m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
+    kept = kept.evenly_spaced(TREND_SAMPLE)
+    U = None if result.frames is None else allowed_directions(nominal, model, tm.size + N_FRAME)
+    tests = term_tests(
+        result.design, kept, model, noise, result.frames, U, tm.settings, tm,
+        result.terms.vector(),
+    )  # fmt: skip
+    return missing_terms(tests)
 
 
 def identify_with_terms(
@@ -72,8 +101,6 @@ def identify_with_terms(
     if "compliance" in tm.terms and (
         measurements.covariates is not None or tm.settings.load is not None
     ):
-        from calib.estimation.problem import base_poses
-
         p, R = base_poses(measurements, frames)
         forces = covariate_matrix(
             ("compliance",), measurements.covariates, tm.settings, nominal, p, R
@@ -98,8 +125,10 @@ def identify_with_terms(
     warnings += result.warnings
     notes = [noise.origin]
     fit = result.adequacy
+    missing = _missing(nominal, result, measurements, model, weights, tm)
+    warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
     if fit is not None and not fit.passed:
-        text = adequacy_warning(fit, model, method, frame)
+        text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
         warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)

@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import fdtrc
 
-from calib.estimation.problem import N_FRAME, base_poses, linearise
+from calib.estimation.problem import N_FRAME, Linearisation, base_poses, linearise
+from calib.estimation.terms_gls import TermLinearisation, TermModel, linearise_terms
 from calib.mechanism.design import N_LEGS, Design, Model
 from calib.mechanism.frames import Frames
 from calib.mechanism.terms import Load, TermSettings, leg_forces, pose_masses
@@ -99,13 +100,22 @@ def term_tests(
     frames: Frames | None,
     basis: Array | None,
     settings: TermSettings,
+    modelled: TermModel | None = None,
+    coefficients: Array | None = None,
 ) -> list[TermTest]:
     """The F test of each candidate term at the fitted (design, frames) (module docstring).
 
-    `basis`: the gauge basis U of the fit's unknowns (frames free), or None.
+    `basis`: the gauge basis U of the fit's unknowns (frames free), or None. `modelled`:
+    the terms the fit has already, at `coefficients` (the others are the candidates).
     """
-    lin = linearise(design, m, model, noise, frames)
-    P = model + (0 if frames is None else N_FRAME)
+    if modelled is None:
+        lin: Linearisation | TermLinearisation = linearise(design, m, model, noise, frames)
+        k = 0
+    else:
+        c = np.zeros(modelled.size) if coefficients is None else coefficients
+        lin = linearise_terms(design, c, m, model, noise, frames, modelled)
+        k = modelled.size
+    P = model + k + (0 if frames is None else N_FRAME)
     A = lin.whitened_jacobian.reshape(-1, P)
     if basis is not None:
         A = A @ basis
@@ -117,7 +127,10 @@ def term_tests(
     out: list[TermTest] = []
     if dof <= 0 or S <= 0:
         return out
+    done = () if modelled is None else modelled.terms
     for term, what, Z in candidate_covariates(design, m, frames, settings):
+        if term in done:
+            continue
         J = np.zeros((len(m), N_LEGS, N_LEGS))
         for i in range(N_LEGS):
             J[:, i, i] = Z[:, i]
