@@ -72,3 +72,20 @@ def test_unmodelled_bench_terms_are_named_and_a_clean_run_names_none() -> None:
     clean = RunConfig(seed=5, poses=80, validation=1, model=48, recording=None)
     codes = [w.code.value for w in run_experiment(clean).identification.warnings]
     assert "missing_term" not in codes
+
+
+def test_noisy_bench_terms_are_within_their_std() -> None:
+    """With the default tracker noise and a noisy temperature sensor the identified terms
+    sit within 4.5 of their parameter_std of the truth (12 coefficients: a 4.5-sigma
+    excursion of any has probability 1e-4)."""
+    config = RunConfig(
+        seed=6, poses=120, validation=1, model=48, terms="thermal,backlash", thermal=10e-6,
+        temperature_drift=4.0, noise_temp=0.01, backlash=20e-6, recording=None,
+    )  # fmt: skip
+    result = run_experiment(config).identification
+    hidden = config.hidden_terms.draw(np.random.default_rng(term_seeds(config.seed)[0]))
+    assert result.terms is not None
+    got = result.terms.vector()
+    want = np.concatenate([hidden[t] for t in result.terms.terms])
+    z = (got - want) / result.parameter_std[48:]
+    assert np.max(np.abs(z)) <= 4.5, z
