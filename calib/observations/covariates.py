@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from calib.errors import InputError
-from calib.files.textfile import data_rows, parse_cell
+from calib.files.textfile import csv_line, data_rows, parse_cell
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.terms import Covariates
 
@@ -30,9 +30,11 @@ def header_of(text: str) -> list[str]:
     return [c.strip().lstrip("\ufeff").strip() for c in next(csv.reader([first]), [])]
 
 
-def covariates_from_text(path: Path, text: str) -> Covariates | None:
+def covariates_from_text(path: Path, text: str, clean: bool = False) -> Covariates | None:
     """The covariate columns of a measurement CSV's text, or None when it has none.
 
+    `clean`: the file passed the pose reader's fast checks (plain numbers, no blank or
+    short rows), so numpy's parser reads the columns (memory: the columns, not the cells).
     Errors name the file, line and column (a missing leg of `temp1..6` or `dir1..6`, a
     direction other than +1 or -1, a negative mass, a non-number).
     """
@@ -40,12 +42,21 @@ def covariates_from_text(path: Path, text: str) -> Covariates | None:
     present = [c for c in COVARIATE_COLUMNS if c in header]
     if not present:
         return None
-    rows = list(csv.reader(io.StringIO(text)))
-    body = data_rows(path, rows)
+    table = None
+    if clean and all(header.count(c) == 1 for c in present):
+        where = [header.index(c) for c in present]
+        raw = np.loadtxt(path, delimiter=",", skiprows=1, usecols=where, ndmin=2)
+        table = {c: raw[:, k] for k, c in enumerate(present)}
+    body = [] if table is not None else data_rows(path, list(csv.reader(io.StringIO(text))))
 
     def column(name: str) -> np.ndarray:
+        if table is not None:
+            return table[name]
         k = header.index(name)
         return np.array([parse_cell(path, line, name, row[k].strip()) for line, row in body])
+
+    def line_of(row: int) -> int:
+        return csv_line(row) if table is not None else body[row][0]
 
     temperature, columns = None, "temp"
     legs = [c for c in TEMPERATURE_LEGS if c in header]
@@ -69,7 +80,7 @@ def covariates_from_text(path: Path, text: str) -> Covariates | None:
         if bad.size:
             r, i = int(bad[0, 0]), int(bad[0, 1])
             raise InputError(
-                f"{path}: line {body[r][0]}, column dir{i + 1}: expected +1 (outward) or -1 "
+                f"{path}: line {line_of(r)}, column dir{i + 1}: expected +1 (outward) or -1 "
                 f"(inward), got {direction[r, i]:g}"
             )
     mass = None
@@ -78,7 +89,7 @@ def covariates_from_text(path: Path, text: str) -> Covariates | None:
         neg = np.flatnonzero(mass < 0)
         if neg.size:
             raise InputError(
-                f"{path}: line {body[int(neg[0])][0]}, column mass: negative mass "
+                f"{path}: line {line_of(int(neg[0]))}, column mass: negative mass "
                 f"{mass[neg[0]]:g} kg"
             )
     return Covariates(temperature, direction, mass, columns)

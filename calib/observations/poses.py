@@ -160,8 +160,9 @@ def read_csv(path: str | Path, metadata: bool = True) -> Measurements:
     path = Path(path)
     text = read_table_text(path)
     fast = _fast_read(path, text)
-    covariates = covariates_from_text(path, text)
-    if fast is not None and not np.any(np.abs(fast) > PLAUSIBLE_MAGNITUDE):
+    clean = fast is not None and not np.any(np.abs(fast) > PLAUSIBLE_MAGNITUDE)
+    covariates = covariates_from_text(path, text, clean)
+    if fast is not None and clean:
         return Measurements(
             fast[:, :3],
             fast[:, 3:7],
