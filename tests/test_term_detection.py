@@ -68,3 +68,25 @@ def test_the_p_values_on_clean_data_are_uniform() -> None:
     assert p.size == 600
     assert 0.05 <= np.mean(p < 0.1) <= 0.15, np.mean(p < 0.1)
     assert np.sum(p < FALSE_ALARM / 3) <= 2
+
+
+def test_tracker_frame_detection_names_the_term_and_nothing_on_clean_data() -> None:
+    from calib.estimation.gauge import allowed_directions
+    from calib.estimation.problem import N_FRAME
+    from calib.mechanism.frames import platform_in_tracker
+    from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+    from tests.tracker_data import random_frames
+
+    design = default_design()
+    U = allowed_directions(design, 48, N_FRAME)
+    coeffs = planted(design, np.random.default_rng(34))
+    named = []
+    for seed, terms in ((35, {}), (36, {}), (37, {"backlash": coeffs["backlash"]})):
+        m = _campaign(seed, terms)
+        frames = random_frames(design, np.random.default_rng(seed))
+        p, R = platform_in_tracker(frames, m.positions, quat_to_matrix(m.quaternions))
+        m = Measurements(p, matrix_to_quat(R), m.encoders, m.metadata, m.covariates)
+        result = identify_gls(design, m, 48, NOISE, frame="tracker")
+        tests = term_tests(result.design, m, 48, NOISE, result.frames, U, SETTINGS)
+        named.append([t.term for t in missing_terms(tests)])
+    assert named == [[], [], ["backlash"]]
