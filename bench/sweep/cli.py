@@ -225,6 +225,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "analytic: encoder readings from the true inverse kinematics of the exact target "
         "poses (the paper's simulation, much faster) (default %(default)s)",
     )
+    for flag, default, metavar, text in (
+        ("--thermal", d.thermal, "K_PER_K", "hidden per-leg thermal growth up to this [m/K]"),
+        ("--temperature-drift", d.temperature_drift, "K", "warm-up along each campaign [K]"),
+        ("--backlash", d.backlash, "M", "hidden per-leg lost motion up to this [m]"),
+    ):
+        p.add_argument(
+            flag, type=sigma, default=default, metavar=metavar,
+            help=f"{text} (bench.sim.terms; default %(default)g)",
+        )  # fmt: skip
+    p.add_argument(
+        "--terms",
+        default=d.terms,
+        metavar="T[,T...]",
+        help="non-geometric terms GLS identifies too (thermal, backlash), judged against the "
+        "extended model's bound, per term (default: none)",
+    )
     p.add_argument(
         "--executor",
         choices=("serial", "local", "dask"),
@@ -288,6 +304,10 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         targets=targets,
         distance_coefficient=args.noise_dist,
         target_sigma=target_sigma,
+        thermal=args.thermal,
+        backlash=args.backlash,
+        temperature_drift=args.temperature_drift,
+        terms=args.terms,
     )
 
 

@@ -25,12 +25,14 @@ from bench.common.rules import (
     minimum_poses,
 )
 from bench.sim.real import HiddenErrors, HiddenTargets
+from bench.sim.terms import HiddenTerms
 from bench.sim.workspace import Workspace
-from calib.errors import InputError
+from calib.errors import CalibError, InputError
 from calib.estimation.methods import methods_for
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import parse_terms
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 
@@ -40,10 +42,13 @@ SWEEP_ESTIMATORS: tuple[str, ...] = ("paper", "gls")
 # Seed-key namespaces: what a draw is for, so draws never collide or depend on order
 # (a new namespace leaves every earlier draw as it was).
 KEY_TRUTH, KEY_POSES, KEY_VALIDATION, KEY_NOISE, KEY_FRAMES, KEY_TARGETS = 1, 2, 3, 4, 5, 6
+KEY_TERMS = 7
 TRACKER_KINDS: tuple[str, ...] = ("pose", "points")
 # Configuration of a point tracker: absent from a pose sweep's digest, which thus reads
 # as before point trackers existed (its journal still resumes).
 _POINT_FIELDS: tuple[str, ...] = ("tracker", "targets", "distance_coefficient", "target_sigma")
+# The non-geometric terms' fields: absent from the digest of a sweep without them.
+_TERM_FIELDS: tuple[str, ...] = ("thermal", "backlash", "temperature_drift", "terms")
 
 
 def log_levels(
@@ -129,6 +134,10 @@ class SweepConfig:
         targets: reflectors (>= 1). distance_coefficient: point noise growing with range
             [m per m] (std per coordinate sigma + coefficient * range).
         target_sigma: error of the reflectors' nominal positions per coordinate [m].
+        thermal, backlash, temperature_drift: the hidden thermal growth [m/K] and lost
+            motion [m] (bench.sim.terms.HiddenTerms, drawn per draw) and the campaign's
+            warm-up [K]. terms: the terms GLS identifies too ("thermal,backlash"),
+            judged against the bound of the extended model.
     """
 
     sigma_positions: tuple[float, ...]
@@ -150,6 +159,31 @@ class SweepConfig:
     targets: int = 1
     distance_coefficient: float = 0.0
     target_sigma: float = HiddenTargets().nominal_sigma
+    thermal: float = 0.0
+    backlash: float = 0.0
+    temperature_drift: float = 0.0
+    terms: str = ""
+
+    @property
+    def hidden_terms(self) -> HiddenTerms:
+        """The hidden thermal growth and backlash of every draw."""
+        return HiddenTerms(self.thermal, self.backlash, self.temperature_drift)
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """The terms identified, in the canonical order (calib.mechanism.terms)."""
+        return parse_terms(self.terms)
+
+    def _check_terms(self) -> None:
+        self.hidden_terms.active  # noqa: B018 (constructing it checks the sizes)
+        try:
+            terms = self.term_names
+        except CalibError as exc:
+            raise InputError(f"--terms: {exc}") from None
+        if "compliance" in terms:
+            raise InputError("--terms: the bench realises thermal and backlash (not compliance)")
+        if (terms or self.hidden_terms.active) and self.tracker != "pose":
+            raise InputError("--terms, --thermal, --backlash: need the pose tracker")
 
     def __post_init__(self) -> None:
         levels = tuple(float(s) for s in self.sigma_positions)
@@ -200,6 +234,7 @@ class SweepConfig:
         )
         check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
         self.hidden_errors()
+        self._check_terms()
         if self.simulator not in SIMULATORS:
             raise InputError(
                 f"--simulator: expected one of {', '.join(SIMULATORS)}, got {self.simulator!r}"
@@ -233,6 +268,8 @@ class SweepConfig:
     def estimators(self) -> tuple[str, ...]:
         """The estimators compared (names of calib.estimation.methods.REGISTRY): the paper's method
         against GLS; the paper's needs full poses, so points get GLS alone."""
+        if self.terms:  # the paper's method takes no terms
+            return ("gls",)
         return tuple(name for name in SWEEP_ESTIMATORS if name in methods_for(self.tracker))
 
     def noise(self, level: int) -> PoseNoise:
@@ -249,6 +286,9 @@ class SweepConfig:
         out = asdict(self)
         if self.tracker == "pose":
             for name in _POINT_FIELDS:
+                out.pop(name)
+        if not (self.terms or self.hidden_terms.active or self.temperature_drift):
+            for name in _TERM_FIELDS:
                 out.pop(name)
         out["sigma_positions"] = list(self.sigma_positions)
         out["poses"] = list(self.poses)

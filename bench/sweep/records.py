@@ -101,11 +101,27 @@ class SweepRow:
     scale_rmse: float | None = None
     scale_bound_std: float | None = None
     scale_ratio: float | None = None
+    thermal_rmse: float | None = None
+    thermal_bound_std: float | None = None
+    thermal_ratio: float | None = None
+    thermal_z_rms: float | None = None
+    backlash_rmse: float | None = None
+    backlash_bound_std: float | None = None
+    backlash_ratio: float | None = None
+    backlash_z_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        """The row as sweep.json holds it (and as bench.recording.record_sweep reads it)."""
-        return dataclasses.asdict(self)
+        """The row as sweep.json holds it (and as bench.recording.record_sweep reads it);
+        the terms' figures only when the sweep identifies terms."""
+        out = dataclasses.asdict(self)
+        for name in TERM_COLUMNS:
+            if out[name] is None:
+                out.pop(name)
+        return out
 
 
-# The CSV's columns: the row's fields, in order.
-CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(SweepRow))
+# The CSV's columns: the row's fields, in order; the terms' only when a row has them.
+TERM_COLUMNS: tuple[str, ...] = tuple(
+    f"{t}_{k}" for t in ("thermal", "backlash") for k in ("rmse", "bound_std", "ratio", "z_rms")
+)
+CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(SweepRow) if f.name not in TERM_COLUMNS)

@@ -7,24 +7,29 @@ position sensors (mjcf.builder), or the same expression in the analytic simulato
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bench.sim.real import HiddenFrames, PointTargets
+from bench.sim.terms import TermCampaign, campaign_terms
 from bench.sweep.config import (
     KEY_FRAMES,
     KEY_POSES,
     KEY_TARGETS,
+    KEY_TERMS,
     KEY_TRUTH,
     KEY_VALIDATION,
     SweepConfig,
     rng_for,
 )
-from calib.mechanism.design import Design, default_design
+from calib.mechanism.design import N_LEGS, Design, default_design
+from calib.mechanism.fk import home_pose
 from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.terms import Covariates
 from mjcf.physical import true_displacements
 
 Array = NDArray[np.float64]
@@ -48,6 +53,9 @@ class Scene:
         targets: the point tracker's reflectors (true and nominal), None for a pose tracker.
         measured_points (n, m, 3) [m]: what a noise-free point tracker reads (tracker
             frame, or base frame); m = 0 for a pose tracker.
+        covariates: the temperature and approach directions recorded (with hidden or
+            identified terms), else None. term_truth: the hidden coefficients by term
+            (bench.sim.terms; the slides stand longer by them, the encoders read the drives).
     """
 
     n_index: int
@@ -64,6 +72,8 @@ class Scene:
     val_encoders: Array
     targets: PointTargets | None = None
     measured_points: Array | None = None
+    covariates: Covariates | None = None
+    term_truth: dict[str, Array] = field(default_factory=dict)
 
 
 def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
@@ -85,17 +95,21 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
         nominal, config.validation_poses, rng_for(config.seed, KEY_VALIDATION, draw)
     )
     vR = quat_to_matrix(vquat)
+    R = quat_to_matrix(quat)
+    command = inverse_kinematics(nominal, p, R)  # what the session commands (nominal IK)
+    campaign = _terms(config, draw, command, true)
     if config.simulator == "mujoco":
         from bench.sim.real import RealPlatform
         from bench.sim.session import Session
 
         platform = RealPlatform(nominal, true, config.seed, errors, frames, targets)
-        settled = Session(platform, threads=1).settle_poses(p, quat)
+        session = Session(platform, threads=1)
+        drive = command if campaign is None else campaign.drive(command)
+        settled = session.settle(drive)
         p, quat, q = settled.positions, settled.quaternions, settled.encoders
         mp, mquat = settled.measured_positions, settled.measured_quaternions
         points = settled.measured_points
     else:
-        R = quat_to_matrix(quat)
         q = true_displacements(true, p, R)
         mp, mquat = p, quat
         if frames is not None:
@@ -105,7 +119,28 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
         points = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
         if frames is not None:
             points = frames.base_in_tracker.apply(points)
+    covariates, term_truth = None, {}
+    if campaign is not None:  # the slides stand longer by the terms; the encoders read the drives
+        q = q - campaign.extension / true.leg_scales
+        covariates = Covariates(
+            np.repeat(campaign.sensed[:, None], N_LEGS, 1), campaign.directions, None
+        )
+        term_truth = campaign.coefficients
     return Scene(
         n_index, draw, true, frames, p, quat, q, mp, mquat, vp, vR,
-        true_displacements(true, vp, vR), targets, points,
+        true_displacements(true, vp, vR), targets, points, covariates, term_truth,
     )  # fmt: skip
+
+
+def _terms(config: SweepConfig, draw: int, command: Array, true: Design) -> TermCampaign | None:
+    """The draw's hidden thermal growth and backlash (None without any term): approach
+    directions from home, as the session settles every pose from home."""
+    hidden = config.hidden_terms
+    if not (hidden.active or config.terms):
+        return None
+    nominal = default_design()
+    p0, R0 = home_pose(nominal)
+    home = inverse_kinematics(nominal, p0[None], R0[None])[0]
+    words = rng_for(config.seed, KEY_TERMS, draw).integers(0, 2**63, 2)
+    seeds = (int(words[0]), int(words[1]))
+    return campaign_terms(hidden, command, home, true.leg_scales, seeds)

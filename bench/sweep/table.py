@@ -13,10 +13,16 @@ import numpy as np
 
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.config import SweepConfig
-from bench.sweep.records import CSV_COLUMNS, SweepRow, TrialKey, TrialRecord
+from bench.sweep.records import CSV_COLUMNS, TERM_COLUMNS, SweepRow, TrialKey, TrialRecord
 from bench.sweep.scene import Scene
+from bench.sweep.trials import term_truth
+from calib.estimation.terms_gls import TermModel, term_bound
 from calib.mechanism.design import default_design
-from calib.mechanism.rotations import quat_to_matrix
+from calib.mechanism.frames import platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.terms import TermSettings
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
 from calib.statistics.fisher import cramer_rao_bound, ols_covariance
 from calib.statistics.point_fisher import point_cramer_rao_bound
 
@@ -70,6 +76,9 @@ def aggregate(
                         )
                     )
                     continue
+                if config.terms:
+                    crbs.append(_term_bound(config, s, truth, p, R, noise))
+                    continue
                 crbs.append(
                     cramer_rao_bound(truth.design, p, R, noise, model, truth.frames, nominal)
                 )
@@ -89,7 +98,7 @@ def aggregate(
                 predicted = _mean_std(theory, slice(0, lengths)) if theory else None
                 scale_rmse = scale_bound = scale_ratio = None
                 if model == 48:
-                    scale_rmse = math.sqrt(float(np.mean(err[:, _N_LENGTHS:] ** 2)))
+                    scale_rmse = math.sqrt(float(np.mean(err[:, _N_LENGTHS:model] ** 2)))
                     scale_bound = _mean_std(crbs, slice(_N_LENGTHS, model))
                     scale_ratio = scale_rmse / scale_bound
                 rows.append(
@@ -117,9 +126,40 @@ def aggregate(
                         scale_rmse=scale_rmse,
                         scale_bound_std=scale_bound,
                         scale_ratio=scale_ratio,
+                        **_term_figures(config, err, z, crbs),
                     )
                 )
     return rows
+
+
+def _term_bound(
+    config: SweepConfig, s: Scene, truth: TruthInGauge, p: Any, R: Any, noise: PoseNoise
+) -> Any:
+    """The extended model's bound at the scene's truth (calib.estimation.terms_gls)."""
+    if truth.frames is None:
+        m = Measurements(p, matrix_to_quat(R), s.encoders, {}, s.covariates)
+    else:
+        p_t, R_t = platform_in_tracker(truth.frames, p, R)
+        m = Measurements(p_t, matrix_to_quat(R_t), s.encoders, {}, s.covariates)
+    tm = TermModel(config.term_names, TermSettings())
+    return term_bound(
+        truth.design, term_truth(config, s), m, config.calib_model, noise, tm, truth.frames,
+        default_design(),
+    )  # fmt: skip
+
+
+def _term_figures(config: SweepConfig, err: Any, z: Any, crbs: list[Any]) -> dict[str, float]:
+    """Per identified term: RMSE, bound std, their ratio and the z-score RMS."""
+    out: dict[str, float] = {}
+    for k, term in enumerate(config.term_names):
+        block = slice(config.model + 6 * k, config.model + 6 * (k + 1))
+        rmse = math.sqrt(float(np.mean(err[:, block] ** 2)))
+        bound = _mean_std(crbs, block)
+        out[f"{term}_rmse"] = rmse
+        out[f"{term}_bound_std"] = bound
+        out[f"{term}_ratio"] = rmse / bound
+        out[f"{term}_z_rms"] = math.sqrt(float(np.mean(z[:, block] ** 2)))
+    return out
 
 
 def _mean_std(covariances: list[Any], block: slice) -> float:
@@ -130,10 +170,13 @@ def _mean_std(covariances: list[Any], block: slice) -> float:
 
 
 def csv_text(rows: list[SweepRow]) -> str:
-    """The table as CSV (floats in repr precision; an empty cell where a figure is null)."""
-    lines = [",".join(CSV_COLUMNS)]
+    """The table as CSV (floats in repr precision; an empty cell where a figure is null);
+    the terms' columns only when a row has them."""
+    extra = [c for c in TERM_COLUMNS if any(getattr(r, c) is not None for r in rows)]
+    columns = [*CSV_COLUMNS, *extra]
+    lines = [",".join(columns)]
     for row in rows:
-        lines.append(",".join(_cell(getattr(row, c)) for c in CSV_COLUMNS))
+        lines.append(",".join(_cell(getattr(row, c)) for c in columns))
     return "\n".join(lines) + "\n"
 
 
@@ -167,4 +210,21 @@ def format_table(rows: list[SweepRow]) -> str:
                 f" {r.scale_ratio:>7.3f}"
             )
         lines.append(line)
+    lines += _term_lines(rows)
     return "\n".join(lines)
+
+
+def _term_lines(rows: list[SweepRow]) -> list[str]:
+    """Per row and identified term: RMSE and bound (SI), their ratio, the z-score RMS."""
+    out = []
+    for r in rows:
+        for term in ("thermal", "backlash"):
+            rmse = getattr(r, f"{term}_rmse")
+            if rmse is None:
+                continue
+            out.append(
+                f"{r.n_poses:>5} {r.sigma_position * 1e6:>10.4g} {term:>9}: RMSE {rmse:.4g}, "
+                f"bound {getattr(r, f'{term}_bound_std'):.4g} (SI), ratio "
+                f"{getattr(r, f'{term}_ratio'):.3f}, z RMS {getattr(r, f'{term}_z_rms'):.3f}"
+            )
+    return out

@@ -12,6 +12,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from bench.common.rules import MAX_NOISE_FRACTION, MAX_ROTATION_NOISE, platform_radius
 from bench.sim.gauge_truth import TruthInGauge
@@ -23,10 +24,14 @@ from bench.sweep.scene import Scene
 from calib.errors import CalibError, WorkspaceError
 from calib.estimation.methods import METHODS
 from calib.estimation.point_identify import identify_points
+from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
-from calib.mechanism.design import default_design
+from calib.estimation.terms_gls import TermModel, identify_gls_terms
+from calib.mechanism.design import N_LEGS, Design, default_design
 from calib.mechanism.fk import FKResult, forward_kinematics
 from calib.mechanism.rotations import pose_error
+from calib.mechanism.terms import TermSettings
+from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
 
@@ -69,11 +74,32 @@ def _identify_trial(
         # In its own frame the tracker stands at the origin (the distance term's reference).
         tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
     p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
-    m = Measurements(p, quat, encoder.read(scene.encoders, rng))
+    m = Measurements(p, quat, encoder.read(scene.encoders, rng), {}, scene.covariates)
+    if config.terms:
+        tm = TermModel(config.term_names, TermSettings())
+        return {"gls": functools.partial(_gls_terms, nominal, m, config, noise, tm)}
     return {
         name: functools.partial(METHODS[name], nominal, m, config.calib_model, noise, config.frame)
         for name in config.estimators
     }
+
+
+def _gls_terms(
+    nominal: Design, m: Measurements, config: SweepConfig, noise: PoseNoise, tm: TermModel
+) -> IdentificationResult:
+    """GLS with the terms (the closed-form frames first in the tracker frame)."""
+    frames = None
+    if config.frame == "tracker":
+        frames = closed_form_frames(nominal, m, "the trial's measurements")
+    return identify_gls_terms(nominal, m, config.calib_model, noise, tm, frames)
+
+
+def term_truth(config: SweepConfig, scene: Scene) -> NDArray[np.float64]:
+    """The hidden coefficients of the terms identified, in parameter order (6 per term;
+    zeros for a term identified but not hidden)."""
+    zero = np.zeros(N_LEGS)
+    parts = [scene.term_truth.get(t, zero) for t in config.term_names]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def run_trials(task: TrialTask) -> list[TrialRecord]:
@@ -98,6 +124,8 @@ def run_trials(task: TrialTask) -> list[TrialRecord]:
             except CalibError as exc:
                 raise _trial_error(exc, f"{where}, identification: {exc}", likely) from None
             err = result.theta - truth
+            if result.terms is not None:
+                err = np.concatenate([err, result.terms.vector() - term_truth(config, scene)])
             fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
             if not np.all(fk.ok):
                 raise _trial_error(

@@ -277,3 +277,23 @@ def identify_gls_terms(
     opts = options or SolverOptions()
     design, coeffs, found, status, trace = solve_terms(nominal, frames, m, model, noise, tm, opts)
     return finish_terms(nominal, design, coeffs, found, m, model, noise, tm, "gls", status, trace)
+
+
+def term_bound(
+    truth: Design,
+    coefficients: Array,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    tm: TermModel,
+    frames: Frames | None,
+    nominal: Design,
+) -> Array:
+    """The Cramer-Rao bound (P, P) of theta, the coefficients and (gauge-fixed) the frames
+    at the truth, for the noise-free measurements `m` of a campaign [SI^2]."""
+    lin = linearise_terms(truth, coefficients, m, model, noise, frames, tm)
+    P = model + tm.size + (0 if frames is None else N_FRAME)
+    U = None if frames is None else allowed_directions(nominal, model, tm.size + N_FRAME)
+    names = unknown_names(model, tm, frames is not None)
+    cov, _ = gauge_fixed_covariance(lin.whitened_jacobian.reshape(-1, P), names, "bound", U)
+    return cov
