@@ -219,3 +219,37 @@ def test_chunked_normal_equations_give_the_dense_estimate(frame: str) -> None:
     diff = np.concatenate([large.theta - dense.theta, large.terms.vector() - dense.terms.vector()])
     assert np.max(np.abs(diff) / dense.parameter_std) <= 1e-6
     np.testing.assert_allclose(large.parameter_std, dense.parameter_std, rtol=1e-6)
+
+
+def test_noise_estimate_with_terms_finds_the_tracker_sigma() -> None:
+    from calib.statistics.term_noise import estimate_noise_terms
+
+    design = default_design()
+    rng = np.random.default_rng(18)
+    truth = perturbed(design, 48, rng)
+    n = 300
+    p, R = poses(design, n, rng)
+    m = noisy(term_campaign(truth, planted(design, rng), p, R, covariates(n, rng)), NOISE, rng)
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    found = estimate_noise_terms(design, m, 48, None, tm)
+    c = found.components
+    # 1800 residuals: the position sigma is determined to a few percent (its REML std).
+    assert abs(found.noise.sigma_position - 1e-5) <= 4 * c.std_error[0]
+    assert abs(found.noise.sigma_rotation - 5e-5) <= 4 * c.std_error[1]
+
+
+def test_identify_with_terms_takes_noise_estimate() -> None:
+    from calib.estimation.procedure import NoiseChoice
+    from calib.estimation.terms_procedure import identify_with_terms
+
+    design = default_design()
+    rng = np.random.default_rng(19)
+    truth = perturbed(design, 48, rng)
+    n = 200
+    p, R = poses(design, n, rng)
+    m = noisy(term_campaign(truth, planted(design, rng), p, R, covariates(n, rng)), NOISE, rng)
+    tm = TermModel(("thermal", "backlash"), SETTINGS)
+    choice = NoiseChoice(NOISE, "estimated", estimate=True)
+    result = identify_with_terms(design, m, 48, "gls", choice, tm)
+    assert result.notes[0].startswith("noise estimated from the residuals")
+    assert any("no test here" in note for note in result.notes)

@@ -43,6 +43,7 @@ from calib.observations.plausibility import (
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
+from calib.statistics.term_noise import estimate_noise_terms
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -88,10 +89,6 @@ def identify_with_terms(
         raise CalibError(
             f"method: {method!r} does not take --terms; use {' or '.join(TERM_METHODS)}"
         )
-    if noise.estimate:
-        raise CalibError(
-            "noise: --noise estimate does not take --terms yet; give the noise figures"
-        )
     check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
     check_quaternion_order(nominal, sample, source)
@@ -106,7 +103,10 @@ def identify_with_terms(
             ("compliance",), measurements.covariates, tm.settings, nominal, p, R
         )[..., 0]
     check_covariates(tm.terms, measurements.covariates, tm.settings, source, forces)
-    weights = noise.noise
+    weights, notes = noise.noise, [noise.origin]
+    if noise.estimate:
+        found = estimate_noise_terms(nominal, measurements, model, frames, tm)
+        weights, notes = found.noise, [found.describe()]
     if method == "gls" and len(measurements) >= LARGE:
         result = identify_gls_terms_large(nominal, measurements, model, weights, tm, frames)
     elif method == "gls":
@@ -123,11 +123,15 @@ def identify_with_terms(
     )
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
-    notes = [noise.origin]
     fit = result.adequacy
     missing = _missing(nominal, result, measurements, model, weights, tm)
     warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    if fit is not None and not fit.passed:
+    if fit is not None and noise.estimate:
+        notes.append(
+            "the adequacy test is no test here: the noise was estimated from these "
+            "residuals (chi-square / dof = 1 by construction)"
+        )
+    elif fit is not None and not fit.passed:
         text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
         warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
     if fit is not None and noise.assumed:
