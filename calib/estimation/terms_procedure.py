@@ -17,6 +17,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE
+from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import (
@@ -40,9 +41,11 @@ from calib.observations.plausibility import (
     check_consistent,
     check_quaternion_order,
     duplicate_warnings,
+    far_joint_warnings,
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
+from calib.statistics.adequacy import too_small_warnings
 from calib.statistics.term_noise import estimate_noise_terms
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
@@ -137,4 +140,9 @@ def identify_with_terms(
     if fit is not None and noise.assumed:
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(variance_factor_note(fit.variance_factor))
+    warnings += records(
+        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
+    )
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(result, notes=tuple(notes) + result.notes, warnings=tuple(warnings))
