@@ -90,3 +90,22 @@ def test_tracker_frame_detection_names_the_term_and_nothing_on_clean_data() -> N
         tests = term_tests(result.design, m, 48, NOISE, result.frames, U, SETTINGS)
         named.append([t.term for t in missing_terms(tests)])
     assert named == [[], [], ["backlash"]]
+
+
+def test_a_missing_leg_scale_is_not_named_a_term() -> None:
+    """Model 42 on data with leg-scale errors: the residuals follow each leg's
+    displacement (the per-leg trend test's finding), which the row-order motion
+    direction correlates with; the term tests hold the missing scales as nuisance."""
+    design = default_design()
+    for seed in (60, 61, 62):
+        rng = np.random.default_rng(seed)
+        truth = perturbed(design, 48, rng)
+        truth = truth.with_theta(
+            np.concatenate([truth.to_theta(42), 1 + 3 * (truth.leg_scales - 1)])
+        )
+        p, R = poses(design, 80, rng)
+        clean = term_campaign(truth, {}, p, R, Covariates())
+        m = noisy(clean, NOISE, rng)
+        result = identify_gls(design, m, 42, NOISE)
+        tests = term_tests(result.design, m, 42, NOISE, None, None, SETTINGS)
+        assert missing_terms(tests) == [], seed

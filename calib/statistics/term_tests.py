@@ -10,6 +10,10 @@ N residuals, p unknowns), which holds whatever the noise level: an assumed noise
 the same answer as the real one. Under the hypothesis of no term F follows F(6, N-p-6)
 exactly for Gaussian noise and a covariate independent of it.
 
+The leg offsets and scales the model lacks (models 36, 42) join A as nuisance columns:
+a residual that follows a leg's displacement is a missing scale (the per-leg trend test
+names it), and the row-order motion direction correlates with the displacement.
+
 Each candidate is tested at `alpha / candidates` (Bonferroni): on data without terms the
 probability that any term is named is at most `alpha` (FALSE_ALARM, 1e-3, the adequacy
 test's).
@@ -119,6 +123,13 @@ def term_tests(
     A = lin.whitened_jacobian.reshape(-1, P)
     if basis is not None:
         A = A @ basis
+    # The leg offset and scale the model lacks join A: a residual that follows a leg's
+    # displacement (a missing scale) is the per-leg trend test's to name, and the motion
+    # direction along the rows correlates with the displacement.
+    nuisance = [np.ones((len(m), N_LEGS))] if model == 36 else []
+    nuisance += [m.encoders] if model < 48 else []
+    if nuisance:
+        A = np.concatenate([A, *(_whitened_legs(lin.cholesky, z) for z in nuisance)], axis=1)
     w = lin.whitened.reshape(-1)
     Q, _ = np.linalg.qr(A)
     w_perp = w - Q @ (Q.T @ w)
@@ -131,10 +142,7 @@ def term_tests(
     for term, what, Z in candidate_covariates(design, m, frames, settings):
         if term in done:
             continue
-        J = np.zeros((len(m), N_LEGS, N_LEGS))
-        for i in range(N_LEGS):
-            J[:, i, i] = Z[:, i]
-        B = np.linalg.solve(lin.cholesky, J).reshape(-1, N_LEGS)
+        B = _whitened_legs(lin.cholesky, Z)
         B_perp = B - Q @ (Q.T @ B)
         if np.linalg.matrix_rank(B_perp) < N_LEGS:
             continue  # absorbed by the model's own parameters: nothing to test
@@ -143,6 +151,16 @@ def term_tests(
         D = float(fitted @ fitted)
         F = (D / N_LEGS) / ((S - D) / dof)
         out.append(TermTest(term, what, F, dof, float(fdtrc(N_LEGS, dof, F))))
+    return out
+
+
+def _whitened_legs(cholesky: Array, Z: Array) -> Array:
+    """(6n, 6) whitened columns of six per-leg coefficients with covariate Z (n, 6)."""
+    n = Z.shape[0]
+    J = np.zeros((n, N_LEGS, N_LEGS))
+    for i in range(N_LEGS):
+        J[:, i, i] = Z[:, i]
+    out = np.asarray(np.linalg.solve(cholesky, J), dtype=np.float64).reshape(-1, N_LEGS)
     return out
 
 
