@@ -226,6 +226,9 @@ def identify_measurements(
 # the poses the leg trend test uses (its power at 2e4 poses is far beyond any need).
 GUARD_SAMPLE = 2000
 TREND_SAMPLE = 20000
+# The poses the unmodelled-term tests use: 30000 residuals find a term far below the
+# noise, and the stacked Jacobian they project on stays a few tens of MB.
+TERM_SAMPLE = 5000
 
 
 def _identified(
@@ -308,8 +311,8 @@ def _missing_terms(
     settings: TermSettings | None,
 ) -> list[TermTest]:
     """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
-    on the inliers (an even sample of TREND_SAMPLE rows, in their order)."""
-    kept = _inliers(m, result).evenly_spaced(TREND_SAMPLE)
+    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
+    kept = _inliers(m, result).evenly_spaced(TERM_SAMPLE)
     U = None if result.frames is None else allowed_directions(nominal, model, N_FRAME)
     tests = term_tests(
         result.design, kept, model, noise, result.frames, U, settings or TermSettings()

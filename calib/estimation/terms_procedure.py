@@ -22,7 +22,7 @@ from calib.estimation.paper import check_distinct_poses
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
-    TREND_SAMPLE,
+    TERM_SAMPLE,
     NoiseChoice,
     adequacy_warning,
     scale_by_variance_factor,
@@ -62,11 +62,11 @@ def _missing(
     tm: TermModel,
 ) -> list[TermTest]:
     """The terms not modelled that the residuals still follow (calib.statistics.term_tests),
-    on the inliers (an even sample of TREND_SAMPLE rows, in their order)."""
+    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
     if result.terms is None:
         return []
     kept = m if not result.outliers else m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
-    kept = kept.evenly_spaced(TREND_SAMPLE)
+    kept = kept.evenly_spaced(TERM_SAMPLE)
     U = None if result.frames is None else allowed_directions(nominal, model, tm.size + N_FRAME)
     tests = term_tests(
         result.design, kept, model, noise, result.frames, U, tm.settings, tm,
