@@ -253,3 +253,23 @@ def test_identify_with_terms_takes_noise_estimate() -> None:
     result = identify_with_terms(design, m, 48, "gls", choice, tm)
     assert result.notes[0].startswith("noise estimated from the residuals")
     assert any("no test here" in note for note in result.notes)
+
+
+def test_the_papers_method_with_terms_gives_them_back_noise_free() -> None:
+    from calib.estimation.terms_paper import identify_paper_terms
+
+    design = default_design()
+    rng = np.random.default_rng(20)
+    truth = perturbed(design, 48, rng)
+    n = 80
+    p, R = poses(design, n, rng)
+    coeffs = planted(design, rng)
+    m = term_campaign(truth, coeffs, p, R, covariates(n, rng))
+    tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
+    result = identify_paper_terms(design, m, 48, tm)
+    assert result.terms is not None
+    assert np.abs(result.theta - truth.to_theta(48))[:42].max() <= 1e-9 * 0.3
+    for t in tm.terms:
+        err = np.abs(result.terms.values[t] - coeffs[t]).max()
+        assert err <= 1e-8 * np.abs(coeffs[t]).max(), (t, err)
+    assert result.parameter_std.shape == (66,)

@@ -156,7 +156,11 @@ def test_the_api_takes_terms_and_a_file_without_them_is_unchanged(tmp_path: Path
     ("extra", "edit", "needles"),
     [
         (["--terms", "heat"], None, ["unknown term(s) heat"]),
-        (["--terms", "thermal", "--method", "paper"], None, ["'paper' does not take --terms"]),
+        (
+            ["--terms", "thermal", "--method", "paper", "--frame", "tracker"],
+            None,
+            ["the paper's method takes --terms in the base frame only"],
+        ),
         (["--terms", "thermal"], "load", ["n.json", "load.mass"]),
         (["--terms", "backlash"], "dir", ["m.csv", "line 3, column dir2", "+1 (outward)"]),
     ],
@@ -221,3 +225,16 @@ def test_a_term_left_out_of_terms_is_named(tmp_path: Path) -> None:
     assert code == 0, err
     assert "try --terms backlash" in err
     assert "try --terms thermal" not in err and "try --terms compliance" not in err
+
+
+def test_the_papers_method_takes_terms_in_the_base_frame(tmp_path: Path) -> None:
+    coeffs = _campaign(tmp_path, "m", 60, 13)
+    code, _out, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--model", "48",
+         "--method", "paper", "--terms", "thermal,backlash,compliance"]
+    )  # fmt: skip
+    assert code == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["method"] == "paper" and "adequacy" in result
+    np.testing.assert_allclose(result["leg_thermal"], coeffs["thermal"], rtol=1e-8)

@@ -30,8 +30,9 @@ from calib.estimation.procedure import (
 )
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
-from calib.estimation.terms_gls import TermModel, identify_gls_terms
+from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
 from calib.estimation.terms_large import identify_gls_terms_large
+from calib.estimation.terms_paper import identify_paper_terms
 from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
@@ -45,12 +46,12 @@ from calib.observations.plausibility import (
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import too_small_warnings
+from calib.statistics.adequacy import adequacy_test, too_small_warnings
 from calib.statistics.term_noise import estimate_noise_terms
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
-TERM_METHODS = ("gls", "gls-robust")
+TERM_METHODS = ("gls", "gls-robust", "paper")
 
 
 def _missing(
@@ -89,8 +90,11 @@ def identify_with_terms(
     check_model(model)
     check_frame(frame)
     if method not in TERM_METHODS:
+        raise CalibError(f"method: {method!r} does not take --terms; use {', '.join(TERM_METHODS)}")
+    if method == "paper" and frame == "tracker":
         raise CalibError(
-            f"method: {method!r} does not take --terms; use {' or '.join(TERM_METHODS)}"
+            "method: the paper's method takes --terms in the base frame only; use gls or "
+            "gls-robust with --frame tracker"
         )
     check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
@@ -114,8 +118,18 @@ def identify_with_terms(
         result = identify_gls_terms_large(nominal, measurements, model, weights, tm, frames)
     elif method == "gls":
         result = identify_gls_terms(nominal, measurements, model, weights, tm, frames)
-    else:
+    elif method == "gls-robust":
         result = identify_robust_terms(nominal, measurements, model, weights, tm, frames)
+    else:
+        result = identify_paper_terms(nominal, measurements, model, tm)
+        # The paper's objective is unweighted: the adequacy test at its solution, weighted.
+        w = linearise_terms(
+            result.design, result.terms.vector() if result.terms else np.zeros(0),
+            measurements, model, weights, None, tm,
+        ).whitened  # fmt: skip
+        unknowns = model + tm.size
+        fit = adequacy_test(w, unknowns) if w.size > unknowns else None
+        result = dataclasses.replace(result, adequacy=fit)
     if result.status != Status.CONVERGED:
         raise CalibError(
             f"{source}: identification with terms did not converge in {result.iterations} "
