@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from calib.estimation.problem import base_poses
+from calib.estimation.procedure import GUARD_SAMPLE
 from calib.estimation.registration import closed_form_frames
 from calib.mechanism.design import Design
 from calib.mechanism.terms import TermCoefficients, TermSettings, check_covariates, covariate_matrix
@@ -32,7 +33,8 @@ def with_terms_applied(
     if terms is None or not terms.terms:
         return m
     check_covariates(terms.terms, m.covariates, settings, source, varying=False)
-    frames = None if frame == "base" else closed_form_frames(design, m, source)
+    sample = m.evenly_spaced(GUARD_SAMPLE)  # as identify's closed-form start
+    frames = None if frame == "base" else closed_form_frames(design, sample, source)
     p, R = base_poses(m, frames)
     Z = covariate_matrix(terms.terms, m.covariates, settings, design, p, R)
     c = terms.vector().reshape(len(terms.terms), -1)
