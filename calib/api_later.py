@@ -48,6 +48,7 @@ from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
 from calib.estimation.registration import register_frames
 from calib.estimation.result import Status
+from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (
     EXACT,
     Holdout,
@@ -162,6 +163,9 @@ def register(
         return _register_points(result, data.values, data.source, given)
     m, source, design = data.values, data.source, result.design.geometry
     check_not_a_plan(m.metadata, source)
+    m = with_terms_applied(
+        design, result.design.terms, result.design.settings, m, "tracker", source
+    )
     choice, kind = _weighting(
         resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
     )
@@ -316,7 +320,11 @@ def validate(
         resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
     )
     variances = geometry_variances(result.content, result.design.source)
-    after = evaluate(result.design.geometry, m, where.value, choice.noise, source, variances)
+    applied = with_terms_applied(
+        result.design.geometry, result.design.terms, result.design.settings, m, where.value,
+        source,
+    )  # fmt: skip
+    after = evaluate(result.design.geometry, applied, where.value, choice.noise, source, variances)
     before = None
     if nominal is not None:
         before = evaluate(nominal.geometry, m, where.value, choice.noise, source)

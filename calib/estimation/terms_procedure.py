@@ -1,0 +1,162 @@
+"""What `calib identify --terms ...` does: the identification with the non-geometric terms.
+
+The same guards as calib.estimation.procedure (distinct poses, quaternion order, data
+consistent with the nominal, the closed-form frames), then the covariates checked (each
+term's column present and varying, else an error naming the column and what to measure),
+GLS on the extended model (calib.estimation.terms_gls), and the honest reporting:
+adequacy test and its warning, std scaled by the variance factor when the noise was
+assumed, readings outside the stroke, repeated rows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from calib.errors import CalibError
+from calib.estimation.gauge import allowed_directions
+from calib.estimation.gls_large import LARGE
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.paper import check_distinct_poses
+from calib.estimation.problem import N_FRAME, base_poses
+from calib.estimation.procedure import (
+    GUARD_SAMPLE,
+    TERM_SAMPLE,
+    NoiseChoice,
+    adequacy_warning,
+    scale_by_variance_factor,
+    variance_factor_note,
+)
+from calib.estimation.registration import closed_form_frames
+from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
+from calib.estimation.terms_large import identify_gls_terms_large
+from calib.estimation.terms_paper import identify_paper_terms
+from calib.estimation.terms_robust import identify_robust_terms
+from calib.mechanism.design import Design, Model, chain_size, check_model
+from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import check_covariates, covariate_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.plausibility import (
+    check_consistent,
+    check_quaternion_order,
+    duplicate_warnings,
+    far_joint_warnings,
+    stroke_warnings,
+)
+from calib.observations.poses import Measurements
+from calib.statistics.adequacy import adequacy_test, too_small_warnings
+from calib.statistics.term_noise import estimate_noise_terms
+from calib.statistics.term_tests import TermTest, missing_terms, term_tests
+from calib.warning_records import WarningCode, WarningRecord, records
+
+TERM_METHODS = ("gls", "gls-robust", "paper")
+
+
+def _missing(
+    nominal: Design,
+    result: IdentificationResult,
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    tm: TermModel,
+) -> list[TermTest]:
+    """The terms not modelled that the residuals still follow (calib.statistics.term_tests),
+    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
+    if result.terms is None:
+        return []
+    kept = m if not result.outliers else m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
+    kept = kept.evenly_spaced(TERM_SAMPLE)
+    U = None if result.frames is None else allowed_directions(nominal, model, tm.size + N_FRAME)
+    tests = term_tests(
+        result.design, kept, model, noise, result.frames, U, tm.settings, tm,
+        result.terms.vector(),
+    )  # fmt: skip
+    return missing_terms(tests)
+
+
+def identify_with_terms(
+    nominal: Design,
+    measurements: Measurements,
+    model: Model,
+    method: str,
+    noise: NoiseChoice,
+    tm: TermModel,
+    source: str = "measurements",
+    frame: str = "base",
+) -> IdentificationResult:
+    """Guard the data and covariates, identify theta and the terms, report (module doc)."""
+    check_model(model)
+    check_frame(frame)
+    if method not in TERM_METHODS:
+        raise CalibError(f"method: {method!r} does not take --terms; use {', '.join(TERM_METHODS)}")
+    if method == "paper" and frame == "tracker":
+        raise CalibError(
+            "method: the paper's method takes --terms in the base frame only; use gls or "
+            "gls-robust with --frame tracker"
+        )
+    check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
+    sample = measurements.evenly_spaced(GUARD_SAMPLE)
+    check_quaternion_order(nominal, sample, source)
+    frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
+    check_consistent(nominal, measurements, source, frames)
+    forces = None
+    if "compliance" in tm.terms and (
+        measurements.covariates is not None or tm.settings.load is not None
+    ):
+        p, R = base_poses(measurements, frames)
+        forces = covariate_matrix(
+            ("compliance",), measurements.covariates, tm.settings, nominal, p, R
+        )[..., 0]
+    check_covariates(tm.terms, measurements.covariates, tm.settings, source, forces)
+    weights, notes = noise.noise, [noise.origin]
+    if noise.estimate:
+        found = estimate_noise_terms(nominal, measurements, model, frames, tm)
+        weights, notes = found.noise, [found.describe()]
+    if method == "gls" and len(measurements) >= LARGE:
+        result = identify_gls_terms_large(nominal, measurements, model, weights, tm, frames)
+    elif method == "gls":
+        result = identify_gls_terms(nominal, measurements, model, weights, tm, frames)
+    elif method == "gls-robust":
+        result = identify_robust_terms(nominal, measurements, model, weights, tm, frames)
+    else:
+        result = identify_paper_terms(nominal, measurements, model, tm)
+        # The paper's objective is unweighted: the adequacy test at its solution, weighted.
+        w = linearise_terms(
+            result.design, result.terms.vector() if result.terms else np.zeros(0),
+            measurements, model, weights, None, tm,
+        ).whitened  # fmt: skip
+        unknowns = model + tm.size
+        fit = adequacy_test(w, unknowns) if w.size > unknowns else None
+        result = dataclasses.replace(result, adequacy=fit)
+    if result.status != Status.CONVERGED:
+        raise CalibError(
+            f"{source}: identification with terms did not converge in {result.iterations} "
+            "iterations; no result written"
+        )
+    warnings: list[WarningRecord] = list(
+        records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders))
+    )
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
+    fit = result.adequacy
+    missing = _missing(nominal, result, measurements, model, weights, tm)
+    warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
+    if fit is not None and noise.estimate:
+        notes.append(
+            "the adequacy test is no test here: the noise was estimated from these "
+            "residuals (chi-square / dof = 1 by construction)"
+        )
+    elif fit is not None and not fit.passed:
+        text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
+    if fit is not None and noise.assumed:
+        result = scale_by_variance_factor(result, fit.variance_factor)
+        notes.append(variance_factor_note(fit.variance_factor))
+    warnings += records(
+        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
+    )
+    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    return dataclasses.replace(result, notes=tuple(notes) + result.notes, warnings=tuple(warnings))
