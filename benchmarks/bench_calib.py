@@ -40,7 +40,7 @@ from calib.mechanism.ik import (
 from calib.mechanism.rotations import rotvec_to_matrix
 from calib.observations.noise import PoseNoise, sample_measurements
 from calib.threads import pin_blas_threads, user_set_threads
-from tests.test_identify_equivalence import previous_paper
+from tests.previous_paper import previous_paper
 
 Array = NDArray[np.float64]
 

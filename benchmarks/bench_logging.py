@@ -10,7 +10,7 @@ on the `pose` and `sim_time` timelines; and, for a laser tracker with three refl
 each pose's points. Ours: bench.recording.Recorder.log_poses and log_point_readings,
 which send each entity's rows for the whole batch in one `send_columns` call. Baseline,
 in the same run on the same poses: bench.recording.rows, the per-pose `rr.log` loop the
-Recorder used before, logging the same rows (tests/test_recording_columns.py checks they
+Recorder used before, logging the same rows (tests/recording/test_columns.py checks they
 are the same). Each time covers the call and the flush of the file sink (the rows are
 written when it returns); the recording is opened and closed outside it. Target
 (issue 11): <= 50 us per pose.

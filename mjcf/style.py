@@ -6,7 +6,7 @@ every number exact, `fromto` and `<position>` kept as built) and rewrites it:
 - every number with the fewest significant digits that read back within 1e-15 of its
   scale: the largest magnitude in its attribute and, for lengths, the model's size.
   Float noise such as 0.6000000000000001 or 2.5e-17 goes, and the file compiles to the
-  model that was built to round-off (tests/test_mjcf_export.py compares every array);
+  model that was built to round-off (tests/mjcf/test_export.py compares every array);
 - no `pos="0 0 0"` or `quat="1 0 0 0"` where they are the default;
 - comments, since to_xml drops them (the MuJoCo manual, Model Encoding & Saving).
 """

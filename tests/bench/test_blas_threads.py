@@ -15,7 +15,7 @@ from pathlib import Path
 
 from calib.threads import ENV_VARS
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 _MAIN = """
 import io, json, sys
@@ -26,7 +26,7 @@ print(json.dumps([i["num_threads"] for i in threadpool_info() if i["user_api"] =
 _POOL = """
 import json
 from bench.sweep.executors import LocalExecutor, SerialExecutor
-from tests.test_bench_threads import blas_threads
+from tests.blas_probe import blas_threads
 if __name__ == "__main__":
     pool = LocalExecutor(2)
     try:
@@ -36,13 +36,6 @@ if __name__ == "__main__":
     out += [n for part in SerialExecutor().map_unordered(blas_threads, [0]) for n in part]
     print(json.dumps(out))
 """
-
-
-def blas_threads(_: int) -> list[int]:
-    """Threads of every BLAS pool of this process (a sweep task, for the workers)."""
-    from threadpoolctl import threadpool_info
-
-    return [int(i["num_threads"]) for i in threadpool_info() if i["user_api"] == "blas"]
 
 
 def _threads(code: str, **env: str) -> list[int]:

@@ -24,7 +24,7 @@ from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.mechanism.design import default_design
 from calib.mechanism.rotations import quat_to_matrix
 from calib.statistics.point_fisher import point_cramer_rao_bound
-from tests.test_sweep_bar import mean_square_band
+from tests.monte_carlo import mean_square_band
 
 TRIALS = 120
 CASES: dict[str, dict[str, Any]] = {

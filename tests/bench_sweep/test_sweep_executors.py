@@ -1,7 +1,7 @@
 """The noise sweep (bench.sweep): determinism across executors, resume, the simulated scene.
 
 The statistics (issue 5's bar: the efficient estimator attains the bound, the paper's
-method does not) are in tests/test_sweep_bar.py.
+method does not) are in tests/bench_sweep/test_efficient_attains_bound.py.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from calib.errors import InputError
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import quat_to_matrix
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SMALL = SweepConfig(sigma_positions=(1e-6, 1e-5), trials=3, poses=(30,), simulator="analytic")
 
 

@@ -19,18 +19,10 @@ from bench.sweep.executors import SerialExecutor
 from bench.sweep.experiment import SweepConfig, log_levels, make_scene, run_sweep
 from calib.mechanism.rotations import quat_to_matrix
 from calib.statistics.fisher import cramer_rao_bound, ols_covariance
+from tests.monte_carlo import mean_square_band
 
 TRIALS = 200
 LEVELS = log_levels(1e-6, 1e-4, 5)
-
-
-def mean_square_band(cov: np.ndarray, trials: int) -> float:
-    """Four standard deviations of mean(|e|^2) / E|e|^2 over `trials` draws e ~ N(0, cov).
-
-    |e|^2 has mean tr(cov) and variance 2 tr(cov^2), so its trial mean has relative std
-    sqrt(2 tr(cov^2) / trials) / tr(cov).
-    """
-    return float(4 * np.sqrt(2 * np.trace(cov @ cov) / trials) / np.trace(cov))
 
 
 @pytest.mark.slow

@@ -41,8 +41,9 @@ def test_noise_free_data_gives_back_the_truth(model: Model) -> None:
     result = identify_gls(nominal, m, model, PoseNoise(1e-6, 5e-6, 1e-7))
     assert result.status == "converged"
     assert result.method == "gls"
-    # Round-off floor, as for the paper's method (tests/test_identify.py): each residual
-    # carries round-off of std <= eps * 1 m (a few half-ulps of the 0.6-0.8 m leg lengths),
+    # Round-off floor, as for the paper's method (tests/estimation/test_paper_method.py): each
+    # residual carries round-off of std <= eps * 1 m (a few half-ulps of the 0.6-0.8 m leg
+    # lengths),
     # and the solution maps a residual perturbation dr to G dr, G = (L^-1 J)^+ L^-1, so
     # each parameter's round-off has std <= |G|_2 eps * 1 m. The gain is computed here
     # (about 130 for 36, 520 for 42 parameters): 1e-12 m is then >= 8 of those std (the

@@ -16,31 +16,10 @@ from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.fisher import ols_covariance, residual_covariance
+from tests.base_data import perturbed, poses, radius
 from tests.designs import DESIGNS
 
 Array = np.ndarray
-
-
-def radius(design: Design) -> float:
-    return float(np.max(np.linalg.norm(design.platform_joints, axis=1)))
-
-
-def perturbed(design: Design, model: Model, rng: np.random.Generator) -> Design:
-    """The 'real' machine: joints (and offsets for 42) off by ~1e-3 of the platform radius,
-    scales (for 48) by ~1e-3."""
-    theta = design.to_theta(42)
-    delta = rng.normal(0.0, 1e-3 * radius(design), 42)
-    if model == 36:
-        delta[36:] = 0.0
-    scales = 1.0 + (rng.normal(0.0, 1e-3, 6) if model == 48 else np.zeros(6))
-    return design.with_theta(np.concatenate([theta + delta, scales]))
-
-
-def poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
-    """n poses around home: +-10 % of the platform radius, +-0.1 rad."""
-    p0, R0 = home_pose(design)
-    p = p0 + rng.uniform(-0.1, 0.1, (n, 3)) * radius(design)
-    return p, rotvec_to_matrix(rng.uniform(-0.1, 0.1, (n, 3))) @ R0
 
 
 def measure(truth: Design, p: Array, R: Array) -> Measurements:

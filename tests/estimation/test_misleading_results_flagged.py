@@ -16,7 +16,7 @@ from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.observations.poses import Measurements
 from calib.warning_records import WarningCode
-from tests.test_points import measure, targets_for
+from tests.point_data import measure, targets_for
 from tests.tracker_data import campaign, perturbed, poses, random_frames
 
 

@@ -17,42 +17,16 @@ from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
 from calib.estimation.point_identify import identify_points, minimum_point_poses
 from calib.estimation.point_problem import PointEstimate, point_linearise, update_point_estimate
 from calib.files.design_json import design_to_dict
-from calib.mechanism.design import Design, Model, default_design
+from calib.mechanism.design import Model, default_design
 from calib.mechanism.frames import Transform
-from calib.mechanism.ik import inverse_kinematics
-from calib.observations.points import PointMeasurements, PointNoise, read_point_csv, write_point_csv
+from calib.observations.points import PointNoise, read_point_csv, write_point_csv
 from calib.statistics.point_fisher import point_cramer_rao_bound
 from tests.designs import DESIGNS
+from tests.point_data import measure, targets_for
 from tests.tracker_data import perturbed, poses, radius, random_frames
 
 Array = NDArray[np.float64]
 NOISE = PointNoise(10e-6, 0.0, 1e-6)
-
-
-def targets_for(design: Design, k: int, rng: np.random.Generator) -> Array:
-    """k reflectors within the platform's radius, up to half a radius above it."""
-    r = radius(design)
-    c = rng.uniform(-0.8, 0.8, (k, 3)) * r
-    c[:, 2] = np.abs(c[:, 2]) * 0.6
-    return c
-
-
-def measure(
-    truth: Design,
-    targets: Array,
-    base_in_tracker: Transform,
-    p: Array,
-    R: Array,
-    noise: PointNoise | None = None,
-    rng: np.random.Generator | None = None,
-) -> PointMeasurements:
-    q = inverse_kinematics(truth, p, R)
-    y = (np.einsum("nab,kb->nka", R, targets) + p[:, None, :]) @ base_in_tracker.rotation.T
-    y = y + base_in_tracker.position
-    if noise is not None and rng is not None:
-        y = y + rng.normal(0.0, noise.sigma_point, y.shape)
-        q = q + rng.normal(0.0, noise.sigma_encoder, q.shape)
-    return PointMeasurements(y, q)
 
 
 @pytest.mark.parametrize("tracker", [False, True])
@@ -97,7 +71,7 @@ def test_noise_free_recovery_from_points(name: str, model: Model, k: int) -> Non
     assert result.targets is not None
     truth_g, G, H = to_gauge(truth, nominal)
     tb = frames_in_gauge(frames, G, H).base_in_tracker
-    # Round-off floor as in tests/test_tracker_frame.py; measured <= 6e-13.
+    # Round-off floor as in tests/estimation/test_tracker_frame.py; measured <= 6e-13.
     assert np.abs(result.theta - truth_g.to_theta(model)).max() <= 1e-12
     assert np.abs(result.targets - H.apply(c)).max() <= 1e-12
     got = result.frames.base_in_tracker

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from calib.errors import ConvergenceError, WorkspaceError
-from calib.mechanism.design import Design, default_design
+from calib.mechanism.design import default_design
 from calib.mechanism.fk import (
     DEFAULT_TOLERANCE,
     SINGULAR_CONDITION,
@@ -19,22 +19,9 @@ from calib.mechanism.fk_newton import condition_from_inverse
 from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, leg_lengths
 from calib.mechanism.rotations import pose_error, rotvec_to_matrix
 from tests.designs import DESIGNS
+from tests.workspace import workspace_poses
 
 Array = np.ndarray
-
-
-def workspace_poses(design: Design, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
-    """n poses around home (+-10 % of the platform radius, +-0.1 rad) kept inside the stroke."""
-    p0, R0 = home_pose(design)
-    radius = float(np.max(np.linalg.norm(design.platform_joints, axis=1)))
-    p = p0 + rng.uniform(-0.1, 0.1, (4 * n, 3)) * radius
-    R = rotvec_to_matrix(rng.uniform(-0.1, 0.1, (4 * n, 3))) @ R0
-    q = inverse_kinematics(design, p, R)
-    assert design.stroke is not None
-    inside = np.all((q >= design.stroke[0]) & (q <= design.stroke[1]), axis=1)
-    assert inside.sum() >= n
-    keep = np.flatnonzero(inside)[:n]
-    return p[keep], R[keep]
 
 
 @pytest.mark.parametrize("name", sorted(DESIGNS))

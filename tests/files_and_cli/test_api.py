@@ -23,7 +23,7 @@ from calib.files.design_json import write_design
 from calib.mechanism.design import default_design
 from calib.warning_records import WarningCode
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 # Rows of each bench campaign: calibration, held-out, later.
 SPLIT = (30, 10, 10)
 

@@ -24,7 +24,7 @@ from calib.mechanism.frames import platform_in_tracker
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from calib.statistics.fisher import cramer_rao_bound
 from mjcf.physical import true_displacements
-from tests.test_sweep_bar import mean_square_band
+from tests.monte_carlo import mean_square_band
 
 TRIALS = 150
 LEVELS = (1e-6, 1e-4)

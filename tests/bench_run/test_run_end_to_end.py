@@ -27,7 +27,7 @@ from calib.mechanism.design import default_design
 from calib.observations.poses import Measurements
 from tests.rrd_read import rrd_column
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _pooled_rms(errors: np.ndarray) -> tuple[float, float]:

@@ -12,7 +12,7 @@ from calib.mechanism.fk_newton import solve_batched
 from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, leg_lengths
 from calib.mechanism.rotations import rotvec_to_matrix
 from tests.designs import DESIGNS
-from tests.test_fk import workspace_poses
+from tests.workspace import workspace_poses
 
 Array = np.ndarray
 

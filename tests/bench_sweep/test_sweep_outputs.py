@@ -19,7 +19,7 @@ from bench.sweep.config import SweepConfig
 from bench.sweep.executors import SerialExecutor
 from bench.sweep.experiment import run_sweep
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SMALL = ["--trials", "2", "--poses", "30", "--simulator", "analytic", "--executor", "serial"]
 
 

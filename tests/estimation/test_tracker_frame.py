@@ -83,7 +83,7 @@ def test_noise_free_recovery_of_gauge_fixed_parameters_and_frames(
     result = identify_gls(nominal, m, model, NOISE, frame="tracker")
     assert result.status == "converged" and result.frames is not None
     truth_g, G, H = to_gauge(truth, nominal)
-    # Round-off floor as for the base frame (tests/test_gls.py): residual round-off of
+    # Round-off floor as for the base frame (tests/estimation/test_gls.py): residual round-off of
     # eps x leg length, amplified by the gauge-fixed gain (condition number < 1e4):
     # 1e-12 (m, rad, scale) for every size here (measured: <= 1e-13).
     assert np.abs(result.theta - truth_g.to_theta(model)).max() <= 1e-12

@@ -28,7 +28,7 @@ import pytest
 from calib.mechanism.design import default_design
 from calib.mechanism.fk import forward_kinematics
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SOURCES = ("pyproject.toml", "README.md", "calib", "bench", "mjcf")
 
 pytestmark = pytest.mark.slow
