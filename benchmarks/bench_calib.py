@@ -3,8 +3,8 @@
     python benchmarks/bench_calib.py [--poses 10000] [--id-poses 50] [--repeat 5] [--seed 0]
 
 Figures, not tests: each line gives our time, the baseline's (scipy, or for forward
-kinematics a plain batched numpy Newton), their ratio, and the target where the issue
-sets one. Times are medians of repeated calls (the machine is shared). Run from the
+kinematics a plain batched numpy Newton), their ratio, and the target where there
+is one. Times are medians of repeated calls (the machine is shared). Run from the
 repository root. On a loaded machine,
 multi-threaded OpenBLAS makes small LAPACK calls (the (600, 36) QR of identification)
 erratic, up to 10x slower: the script pins BLAS to one thread as calib's entry points do

@@ -8,7 +8,7 @@ calib.mechanism.fk_kernel). Baselines: the same warm-started algorithm written w
 operations (the previous calib.mechanism.fk_single), and the batched
 calib.mechanism.fk.forward_kinematics
 called with one pose per tick (home start each call). Times are medians of `repeat`
-passes over the trajectory (the machine is shared). Target (issue 11): <= 50 us per call.
+passes over the trajectory (the machine is shared). Target: <= 50 us per call.
 
 The floating-point work of one tick is about 2.8 kflop (a Newton step: legs 6x(9+9),
 J_x 6x(3+9), a 6x6 inverse ~ 400, steps, the condition check). Also printed: what numba

@@ -7,7 +7,7 @@ Each size gets a CSV of simulated poses (base frame, model 36, 10 um / 50 urad /
 noise in the sidecar) in a temporary folder. Two commands are timed as whole processes
 (best of `repeat`; peak RSS of that process from `os.wait4`): the baseline
 `python -c "import numpy; numpy.loadtxt(CSV)"`, the least any tool reading the file
-pays, and the identification. Targets (issue 11): at 50 poses the start-up bar of
+pays, and the identification. Targets: at 50 poses the start-up bar of
 benchmarks/bench_startup.py; 1e5 poses in a few seconds under 0.5 GB; 1e6 must run.
 Runs in the default environment: calib pins its BLAS pools itself (calib.threads).
 """

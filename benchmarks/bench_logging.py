@@ -12,8 +12,8 @@ which send each entity's rows for the whole batch in one `send_columns` call. Ba
 in the same run on the same poses: bench.recording.rows, the per-pose `rr.log` loop the
 Recorder used before, logging the same rows (tests/recording/test_columns.py checks they
 are the same). Each time covers the call and the flush of the file sink (the rows are
-written when it returns); the recording is opened and closed outside it. Target
-(issue 11): <= 50 us per pose.
+written when it returns); the recording is opened and closed outside it. Target:
+<= 50 us per pose.
 
 Runs in the default environment; BLAS pools pinned to one thread as the bench's entry
 points pin them (the Recorder solves each pose's leg lengths with numpy). Every figure

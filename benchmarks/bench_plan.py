@@ -2,8 +2,8 @@
 
     python benchmarks/bench_plan.py [--poses 30] [--candidates 2000] [--repeat 3] [--seed 0]
 
-Figures, not tests. Planning K = 30 poses from 2000 candidates (issue 10's target: <= 5 s
-on one core) is timed as the command runs it: candidates and their information blocks,
+Figures, not tests. Planning K = 30 poses from 2000 candidates (target: <= 5 s on
+one core) is timed as the command runs it: candidates and their information blocks,
 the exchange (modified Fedorov, rank-6 Woodbury updates, 4 starts), and the comparison
 with random sets. The baseline is the naive greedy sequential design: each of the K
 steps forms M + B_c^T B_c for every candidate and takes its log det from scratch (one
@@ -48,7 +48,7 @@ from calib.planning.poses import (  # noqa: E402
 )
 
 Array = NDArray[np.float64]
-TARGET = 5.0  # [s] issue 10, K = 30 from 2000 candidates, one core
+TARGET = 5.0  # [s] K = 30 from 2000 candidates, one core
 
 
 @contextlib.contextmanager

@@ -5,7 +5,7 @@
 Ours: calib.estimation.point_identify (Gauss-Newton with step control in the gauge subspace). The
 baseline: scipy.optimize.least_squares (Levenberg-Marquardt) on the same whitened
 residuals and the same analytic Jacobian in the same gauge-fixed coordinates, from the
-same start (calib.estimation.point_identify.start_estimate). Target (issue 9): <= 20 ms for 100
+same start (calib.estimation.point_identify.start_estimate). Target: <= 20 ms for 100
 poses, one target, model 36, on one core, and faster than the baseline. BLAS is pinned
 to one thread as in calib's entry points (calib.threads; the environment overrides).
 """

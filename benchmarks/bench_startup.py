@@ -3,7 +3,7 @@
     python benchmarks/bench_startup.py [--repeat 7]
 
 Both are whole processes timed in the same run (best of `repeat`, the machine is
-shared); target (issue 11): the identification at most 2x the bare imports. Runs in the
+shared); target: the identification at most 2x the bare imports. Runs in the
 default environment: calib pins its BLAS pools itself (calib.threads).
 """
 

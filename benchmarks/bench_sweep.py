@@ -9,7 +9,7 @@ checked to be identical, so the speed-up is of the same work. Each run is timed 
 user sees it: building the executor (the local pool's worker start-up), the scenes, the
 trials, the table and closing the pool; the serial run first, in a process that has
 imported everything already, so start-up counts against the pool only. Parallel
-efficiency = speed-up / workers (issue 11: >= 0.8 on 2 cores at 320 trials). The local
+efficiency = speed-up / workers (target: >= 0.8 on 2 cores at 320 trials). The local
 executor forks its workers where it can (a spawned one imports numpy, scipy, mujoco and
 calib again: 0.95 s of CPU) and computes in this process too
 (bench.sweep.executors.LocalExecutor). Both runs pin their BLAS pools as the command line

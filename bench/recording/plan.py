@@ -1,4 +1,4 @@
-"""The plan of a run with planned calibration poses (issue 10): `PlanRecorder`.
+"""The plan of a run with planned calibration poses: `PlanRecorder`.
 
 A Recorder that also draws the planned poses in the 3D scene, distinct from the random
 validation poses, and logs the planner's criterion per exchange iteration on its own

@@ -8,7 +8,7 @@ DESIGN.md: the measurement CSV and sidecar, and the nominal geometry JSON, which
 point tracker carries the reflectors' nominal positions under `"targets"` (what the user
 believes, never where they are).
 
-With a plan (issue 10) the campaign's calibration poses are the plan's: `read_plan`
+With a plan the campaign's calibration poses are the plan's: `read_plan`
 reads a plan CSV and checks every row against the run's nominal design, `plan_in_run`
 plans them (calib.planning.poses), and `predict` gives the planner's figures for the poses
 commanded (calib.planning.poses.evaluate_poses), for the run to set beside what it achieved.

@@ -7,7 +7,7 @@ so a stream appended at the end ("frames", "targets") leaves the earlier seeds u
 the planner's stream (PLAN_STREAM, the word after them) is derived only by runs with a
 plan, so the seeds of every other run stay as they were.
 
-Calibration poses from a plan (issue 10): `PlannedPoses` replaces the random calibration
+Calibration poses from a plan: `PlannedPoses` replaces the random calibration
 poses (bench.run.campaign.read_plan reads and checks a plan CSV; `plan_poses` plans them in
 the run), and its size replaces `poses`.
 """

@@ -1,10 +1,10 @@
 """Candidate poses for calibration planning: a box about home, within stroke and conditioning.
 
-The box (DESIGN.md, issue 10): with home `(p_h, R_h)` = `calib.mechanism.fk.home_pose` (all legs at
-mid-stroke), a pose `(p, R)` is in the box when each of `p - p_h` is within
-+-translation [m] and each component of the rotation vector of `R R_h^T` is within
-+-rotation [rad]. A pose is *feasible* when every nominal leg command lies inside the
-stroke shrunk by a margin at both ends, and the scaled condition number of J_x
+The box (DESIGN.md, implementation notes, pose planning): with home `(p_h, R_h)` =
+`calib.mechanism.fk.home_pose` (all legs at mid-stroke), a pose `(p, R)` is in the box when
+each of `p - p_h` is within +-translation [m] and each component of the rotation vector of
+`R R_h^T` is within +-rotation [rad]. A pose is *feasible* when every nominal leg command
+lies inside the stroke shrunk by a margin at both ends, and the scaled condition number of J_x
 (`calib.mechanism.fk.condition_numbers`) is at most a limit: near-singular poses amplify the
 tracker noise into the leg residuals unevenly and are hard to reach accurately.
 

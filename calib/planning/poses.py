@@ -1,4 +1,4 @@
-"""Calibration pose planning: which poses, how many, and what they buy (issue 10).
+"""Calibration pose planning: which poses, how many, and what they buy.
 
     context = planning_context(design, PlanOptions(...))   # candidates, validation poses
     plan = plan_poses(context, 30)                         # exchange, figures, random sets

@@ -3,8 +3,8 @@
 Correctness only, nothing timed: the bench measures the same bits however its poses are
 split into batches (and on however many threads), it keeps per pose only what a settle's
 outputs need, an error names the pose by the caller's number, and a 20000-pose
-`bench run` (issue 11: 2000-pose runs failed for 2 seeds in 3 and 5000-pose runs for all
-3) runs to the end.
+`bench run` runs to the end (long runs once failed: 2000 poses for 2 seeds in 3, 5000
+poses for all 3).
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """Bench messages name the options the user typed, not the configuration's fields, and
-implausible noise is refused up front (review defect 7)."""
+implausible noise is refused up front."""
 
 from __future__ import annotations
 

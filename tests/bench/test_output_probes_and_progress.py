@@ -1,5 +1,5 @@
-"""Lesser review points (defect 8): one probe per output, the sweep's console table
-beside its statistics, the validation progress counts what it says."""
+"""One probe per output, the sweep's console table beside its statistics, the validation
+progress counts what it says."""
 
 from __future__ import annotations
 

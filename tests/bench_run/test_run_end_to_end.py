@@ -54,7 +54,7 @@ def test_noise_free_run_recovers_the_geometry_to_round_off(noise_free: RunResult
         assert 1e-4 < v.before.max_abs[3:].max() < 5e-2, v.name
         # After: round-off. The settle criterion closes loops and servo errors to 1e-13 m
         # and FK solves leg lengths to 1e-13 m; cond(J_x) of a few spreads that into the
-        # pose, so 1e-12 m (the 1e-9 mm) and 1e-12 rad are the honest bounds.
+        # pose, so 1e-12 m (1e-9 mm) and 1e-12 rad are the honest bounds.
         assert v.after.max_abs[:3].max() <= 1e-12, v.name
         assert v.after.max_abs[3:].max() <= 1e-12, v.name
     assert np.max(np.abs(noise_free.parameters.after)) <= 1e-10

@@ -1,4 +1,4 @@
-"""`bench run`'s output rule and the rules it shares with `bench sweep` (issue 12).
+"""`bench run`'s output rule and the rules it shares with `bench sweep`.
 
 Every case fails before any simulation: one `error:` line, exit 2, no file written.
 """

@@ -1,4 +1,4 @@
-"""Issue 5's bar: the efficient estimator attains the Cramer-Rao bound in a 200-trial sweep.
+"""The efficient estimator attains the Cramer-Rao bound in a 200-trial sweep.
 
 "In a 200-trial sweep over position sigma from 1 um to 100 um (orientation sigma scaled
 with it, 5 urad per um), 60 poses, the efficient estimator's RMSE / bound <= 1.1 at every

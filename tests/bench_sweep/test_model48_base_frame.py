@@ -1,5 +1,5 @@
 """Base-frame sweeps of model 48: the paper's sandwich covariance needs the encoder
-readings for the leg-scale columns (review defect 1)."""
+readings for the leg-scale columns."""
 
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """The noise sweep (bench.sweep): determinism across executors, resume, the simulated scene.
 
-The statistics (issue 5's bar: the efficient estimator attains the bound, the paper's
-method does not) are in tests/bench_sweep/test_efficient_attains_bound.py.
+The statistics (the efficient estimator attains the bound, the paper's method does
+not) are in tests/bench_sweep/test_efficient_attains_bound.py.
 """
 
 from __future__ import annotations

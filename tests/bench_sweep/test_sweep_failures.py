@@ -1,6 +1,6 @@
 """A sweep that fails or is interrupted: the message names the trial (and blames the noise
 only near its bound), nothing empty is left behind, and a restart keeps the earlier
-sweep's outputs until it writes its own (review defects 4, 5, 6; restart and hint)."""
+sweep's outputs until it writes its own (and says so when a restart fails)."""
 
 from __future__ import annotations
 

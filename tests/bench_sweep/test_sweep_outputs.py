@@ -1,5 +1,5 @@
 """`bench sweep`'s output folder, its journal across commands, and its pool workers
-when the sweep is killed (issue 12)."""
+when the sweep is killed."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Guards found missing by an independent review: each would have let a wrong or
-over-confident result through with exit 0."""
+"""Guards against misleading results: without each, a wrong or over-confident result
+would pass with exit 0."""
 
 from __future__ import annotations
 

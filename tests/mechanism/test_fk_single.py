@@ -38,7 +38,7 @@ def test_a_trajectory_agrees_with_the_batched_solver(name: str) -> None:
     assert batched.ok.all()
     P = np.array([o[0] for o in out])
     RR = np.array([o[1] for o in out])
-    # Both stop at leg errors <= 1e-13 m, and agree to 1e-13 m (issue 11) per metre of leg
+    # Both stop at leg errors <= 1e-13 m, and agree to 1e-13 m per metre of leg
     # (measured 8e-14 m on the default machine, 1.1e-13 m on the 3 m one with 1.8 m legs).
     # Rotations are known to (leg error / platform size), hence the radius factor.
     legs = max(1.0, float(np.mean(design.leg_offsets)))

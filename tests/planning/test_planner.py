@@ -38,7 +38,7 @@ DESIGN = default_design()
 # it lies inside the stroke less 5 % margins (the rest is cut, not refused).
 BOX = PoseBox(0.08, 0.2)
 K = 30
-# Issue 10's bar: both figures at least 1.8 times smaller than the median random set.
+# What a plan must buy: both figures at least 1.8 times smaller than the median random set.
 GAIN = 1.8
 
 

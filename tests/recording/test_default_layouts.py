@@ -193,7 +193,7 @@ def test_predicted_std_is_the_pose_covariance_of_the_parameter_covariance() -> N
 
 
 def test_the_checker_finds_a_view_on_another_timeline(tmp_path: Path) -> None:
-    """The first screen the issue reported: a series on `iteration` in a view of a
+    """A first screen once shipped empty: a series on `iteration` in a view of a
     recording whose time panel is on `pose` is empty there."""
 
     class Old(RecordingFile):

@@ -1,4 +1,4 @@
-"""What a new user meets first in a tracker-frame run, a planned run and a sweep (issue 13):
+"""What a new user meets first in a tracker-frame run, a planned run and a sweep:
 one readable tracker label, the tracker's line of sight, the validation chart saying in
 which frame its errors are, the plan in its own tabs with its labels on hover, a sweep
 layout without a time panel, configurations with readable numbers."""
