@@ -154,9 +154,9 @@ class AnalysisContent(RecordingFile):
     def _finish_charts(self) -> None:
         """Log the charts whose data came in several calls (at close)."""
         if self._trace is not None:
-            self._convergence_chart()
+            self._convergence_chart(*self._trace)
         if self._leg_residuals is not None:
-            self._leg_residual_chart()
+            self._leg_residual_chart(*self._leg_residuals)
         if self._validation_errors:
             self._validation_chart()
 
@@ -188,9 +188,7 @@ class AnalysisContent(RecordingFile):
             static=True,
         )  # fmt: skip
 
-    def _convergence_chart(self) -> None:
-        assert self._trace is not None
-        rms, step = self._trace
+    def _convergence_chart(self, rms: Array, step: Array) -> None:
         it = np.arange(1, rms.size + 1, dtype=float)
         series = [
             Series("residual RMS", it, rms, (240, 140, 20), marker=3.0),
@@ -211,9 +209,7 @@ class AnalysisContent(RecordingFile):
         )  # fmt: skip
         self.log_chart(CONVERGENCE, "identification per iteration [µm, log]", chart)
 
-    def _leg_residual_chart(self) -> None:
-        assert self._leg_residuals is not None
-        first, r = self._leg_residuals
+    def _leg_residual_chart(self, first: int, r: Array) -> None:
         q_m = self._displacements(first, r.shape[0])
         if q_m is None:
             return

@@ -246,16 +246,16 @@ def _options(config: RunConfig, noise: PoseNoise | PointNoise, seed: int) -> Pla
 
 
 def plan_in_run(
-    config: RunConfig, nominal: Design, targets: PointTargets | None, seed: int
+    config: RunConfig, poses: int, nominal: Design, targets: PointTargets | None, seed: int
 ) -> PlannedPoses:
-    """`config.plan_poses` D-optimal poses (calib.planning.poses) over the run's workspace box,
-    for its noise, model, frame (the planner's assumed tracker placement) and tracker."""
-    assert config.plan_poses is not None
+    """`poses` (`config.plan_poses`) D-optimal poses (calib.planning.poses) over the run's
+    workspace box, for its noise, model, frame (the planner's assumed tracker placement) and
+    tracker."""
     options = _options(config, _plan_noise(config), seed)
     context = planning_context(
         nominal, options, targets=None if targets is None else targets.nominal
     )
-    plan = plan_poses(context, config.plan_poses)
+    plan = plan_poses(context, poses)
     ex = plan.exchange
     trace = PlanTrace(
         options.criterion,

@@ -34,13 +34,10 @@ could be rebuilt.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,7 +45,6 @@ from numpy.typing import NDArray
 from bench.common.outputs import remove_folders
 from bench.common.progress import NullProgress, ProgressLike
 from bench.run.campaign import (
-    AnyMeasurements,
     Prediction,
     draw_platform,
     identify,
@@ -59,7 +55,6 @@ from bench.run.campaign import (
     write_run_plan,
 )
 from bench.run.config import (
-    JOINT_SIGMA_NOTE,
     PLANNED_IN_RUN,
     PlannedPoses,
     RunConfig,
@@ -68,6 +63,7 @@ from bench.run.config import (
 )
 from bench.run.paths import RunPaths
 from bench.run.record import record_run
+from bench.run.result import RunOutcome, RunResult, Timings
 from bench.run.validation import (
     ParameterErrors,
     Validation,
@@ -75,10 +71,7 @@ from bench.run.validation import (
     fk_validation,
     format_table,
     parameter_errors,
-    parameter_figures,
-    plan_figures,
     plan_table,
-    validation_figures,
 )
 from bench.sim.gauge_truth import RegistrationErrors, TargetErrors, TruthInGauge
 from bench.sim.real import RealPlatform
@@ -86,7 +79,7 @@ from bench.sim.session import Session, Settled, concatenate_settled
 from calib.errors import CalibError
 from calib.estimation.result import IdentificationResult, write_result
 from calib.files.atomic import atomic_write_text
-from calib.mechanism.design import default_design
+from calib.mechanism.design import Design, default_design
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.poses import metadata_path
@@ -96,148 +89,6 @@ Array = NDArray[np.float64]
 # Poses are settled in about this many batches so the console shows progress; the
 # result does not depend on the batching (each rollout depends on its own command only).
 _PROGRESS_BATCHES = 10
-
-
-@dataclass(frozen=True, eq=False)
-class Timings:
-    """Wall time of the phases [s]."""
-
-    simulation: float
-    identification: float
-    validation: float
-    logging: float
-
-    @property
-    def total(self) -> float:
-        """Sum of the phases [s]."""
-        return self.simulation + self.identification + self.validation + self.logging
-
-
-@dataclass(frozen=True, eq=False)
-class RunResult:
-    """Everything one experiment produced.
-
-    Attributes:
-        config, seeds: what was run.
-        platform: nominal and hidden true design and frames (the bench's truth).
-        truth: the truth in the frames the identification reports in.
-        calibration: the settled calibration poses (noise-free truth).
-        measurements: what the tracker and encoders read at them (poses or points).
-        identification: the calib result.
-        fk, bench: validations (a) and (b).
-        parameters: parameter errors against the truth.
-        validation_left_out: validation poses (0-based) left out of both validations,
-            where a model's commands leave the stroke.
-        registration: identified measuring frames against the truth (tracker frame only).
-        targets: a point tracker's nominal and identified reflectors against the truth.
-        table: the printed table.
-        files: the files written (None: none, library use).
-        recording_rows: rows logged per Rerun entity (empty without a recording).
-        timings: wall time per phase.
-        plan: the planned calibration poses (None: random poses).
-        prediction: the planner's figures for them (None without a plan).
-    """
-
-    config: RunConfig
-    seeds: dict[str, int]
-    platform: RealPlatform
-    truth: TruthInGauge
-    calibration: Settled
-    measurements: AnyMeasurements
-    identification: IdentificationResult
-    fk: Validation
-    bench: Validation
-    parameters: ParameterErrors
-    validation_left_out: tuple[int, ...]
-    registration: RegistrationErrors | None
-    targets: TargetErrors | None
-    table: str
-    files: RunPaths | None
-    recording_rows: dict[str, int]
-    timings: Timings
-    plan: PlannedPoses | None = None
-    prediction: Prediction | None = None
-
-    def figures(self) -> dict[str, Any]:
-        """Every figure of the printed table (report units: mm, rad; ppm, urad)."""
-        out: dict[str, Any] = {
-            "validation": {
-                "fk": validation_figures(self.fk),
-                "bench": validation_figures(self.bench),
-            },
-            "parameters": parameter_figures(self.parameters),
-        }
-        if self.registration is not None:
-            out["registration"] = self.registration.figures()
-        if self.targets is not None:
-            out["targets"] = self.targets.figures()
-        if self.prediction is not None:
-            ev = self.prediction.evaluation
-            out["plan"] = plan_figures(ev.figures, ev.random, self.parameters, self.fk, self.bench)
-        return out
-
-    def summary(self) -> dict[str, Any]:
-        """The summary JSON object: configuration, seeds, figures, identification, files."""
-        ident = self.identification
-        out = {
-            "config": self.config.to_dict(),
-            "notes": [JOINT_SIGMA_NOTE],
-            "seeds": {"master": self.config.seed, **self.seeds},
-            "figures": self.figures(),
-            "identification": {
-                "method": ident.method,
-                "model": ident.model,
-                "frame": self.config.frame,
-                "tracker": self.config.tracker,
-                "status": ident.status,
-                "iterations": ident.iterations,
-                "residual_rms_m": ident.residual_rms,
-                "condition_number": ident.condition_number,
-            },
-            "bench": {
-                "settle_steps_max": int(self.calibration.steps.max()),
-                "loop_gap_max_m": float(self.calibration.loop_gap.max()),
-                "validation_left_out": list(self.validation_left_out),
-            },
-            "truth": self._truth(),
-            "files": {} if self.files is None else self.files.to_dict(),
-            "recording_rows": self.recording_rows,
-            "timings_s": {**asdict(self.timings), "total": self.timings.total},
-        }
-        if self.plan is not None and self.prediction is not None:
-            out["plan"] = self._plan()
-        return out
-
-    def _plan(self) -> dict[str, Any]:
-        """Where the poses came from (its settings: under config, or here when planned in
-        the run) and what the planner says of them (the figures: `figures()["plan"]`)."""
-        assert self.plan is not None and self.prediction is not None
-        ev, plan = self.prediction.evaluation, self.plan
-        made = {} if self.config.plan is not None else {"settings": plan.settings}
-        return {
-            "source": plan.source,
-            "poses": len(plan),
-            **made,
-            "trace_iterations": None if plan.trace is None else len(plan.trace.criterion),
-            "noise": self.prediction.noise.describe(),
-            "notes": list(self.prediction.notes),
-            "outside_box": ev.outside_box,
-            "infeasible": ev.infeasible,
-            "condition_number": ev.observability.condition_number,
-            "weakest": [{"direction": w.description, "std": w.std} for w in ev.weakest],
-        }
-
-    def _truth(self) -> dict[str, Any]:
-        """The hidden leg scales, measuring frames and reflectors (the summary may hold
-        the truth; the reflectors in the true platform frame)."""
-        out: dict[str, Any] = {"leg_scales": self.platform.true.leg_scales.tolist()}
-        if self.platform.frames is not None:
-            out["frames"] = self.platform.frames.to_dict()
-            if self.config.tracker == "points":
-                out["frames"].pop("marker_in_platform")  # none: points, not a target frame
-        if self.platform.targets is not None:
-            out["targets"] = self.platform.targets.true.tolist()
-        return out
 
 
 def _outside_stroke(commands: Array, stroke: tuple[float, float] | None) -> tuple[int, ...]:
@@ -277,37 +128,17 @@ def _settle(session: Session, commands: Array, progress: ProgressLike, label: st
 def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> RunResult:
     """Run one experiment (see the module docstring); prints nothing."""
     prog = NullProgress() if progress is None else progress
-    files = config.output_paths()
-    if files is not None:  # the output rule: every path checked before any work
-        plan_files = () if config.plan is None else (Path(config.plan.source),)
-        files.check((*plan_files, *(metadata_path(p) for p in plan_files)))
+    files = _checked_outputs(config)
     seeds = derive_seeds(config.seed)
     t0 = time.perf_counter()
     nominal = default_design()
     platform = draw_platform(config, seeds, nominal)
     session = Session(platform, ModelOptions(gravity=config.gravity))
-    plan = config.plan
-    if plan is not None or config.plan_poses is not None:
-        seeds = {**seeds, "plan": plan_seed(config.seed)}
-    if config.plan_poses is not None:
-        plan = plan_in_run(config, nominal, platform.targets, seeds["plan"])
-    if plan is None:
-        cal_p, cal_q = config.workspace.sample(
-            nominal, config.poses, np.random.default_rng(seeds["calibration_poses"])
-        )
-    else:  # commanded exactly as random poses are: through the nominal IK
-        cal_p, cal_q = plan.positions, plan.quaternions
+    plan, seeds = _calibration_plan(config, nominal, platform, seeds)
     val_p, val_q = config.workspace.sample(
         nominal, config.validation, np.random.default_rng(seeds["validation_poses"])
     )
-    val_R = quat_to_matrix(val_q)
-    label = "measuring calibration poses" if plan is None else "measuring planned poses"
-    try:
-        calibration = _settle(session, session.nominal_commands(cal_p, cal_q), prog, label)
-    except CalibError as exc:
-        if plan is None or plan.source == PLANNED_IN_RUN:
-            raise
-        raise type(exc)(f"{plan.source} (pose k is on line k + 2): {exc}") from exc
+    calibration = _settle_calibration(session, config, nominal, plan, seeds, prog)
     measurements = measure(session, calibration, config, seeds)
     t1 = time.perf_counter()
     result = identify(nominal, measurements, config, platform.targets)
@@ -319,6 +150,94 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     t2 = time.perf_counter()
     true_targets = None if platform.targets is None else platform.targets.true
     truth = TruthInGauge.of(platform.true, nominal, platform.frames, true_targets)
+    val_p, val_R, commands, left_out = _validation_poses(
+        config, nominal, result, val_p, quat_to_matrix(val_q)
+    )
+    fk = fk_validation(
+        platform.true, nominal, result.design, val_p, val_R, truth.poses(val_p, val_R)
+    )
+    t3 = time.perf_counter()
+    bench, reached = _bench_validation(session, commands, truth, val_p, val_R, prog)
+    params = parameter_errors(truth.design, nominal, result.design, config.calib_model)
+    registration, targets = _identified_extras(config, platform, truth, result)
+    outcome = RunOutcome(
+        config=config,
+        seeds=seeds,
+        platform=platform,
+        truth=truth,
+        calibration=calibration,
+        measurements=measurements,
+        identification=result,
+        fk=fk,
+        bench=bench,
+        parameters=params,
+        validation_left_out=left_out,
+        registration=registration,
+        targets=targets,
+        table=_table(config, fk, bench, params, left_out, registration, targets, plan, prediction),
+        plan=plan,
+        prediction=prediction,
+    )
+    t4 = time.perf_counter()
+    if files is None:
+        return RunResult.of(
+            outcome, files=None, recording_rows={}, timings=_timings(t0, t1, t2, t3, t4)
+        )
+    return _write_outputs(files, outcome, nominal, reached, val_p, (t0, t1, t2, t3, t4))
+
+
+def _checked_outputs(config: RunConfig) -> RunPaths | None:
+    """The run's output paths, every one checked before any work (the output rule)."""
+    files = config.output_paths()
+    if files is not None:
+        plan_files = () if config.plan is None else (Path(config.plan.source),)
+        files.check((*plan_files, *(metadata_path(p) for p in plan_files)))
+    return files
+
+
+def _calibration_plan(
+    config: RunConfig, nominal: Design, platform: RealPlatform, seeds: dict[str, int]
+) -> tuple[PlannedPoses | None, dict[str, int]]:
+    """The calibration poses' plan (the configuration's, one planned here, or None for
+    random poses) and the seeds, with the plan's seed when there is a plan."""
+    plan = config.plan
+    if plan is not None or config.plan_poses is not None:
+        seeds = {**seeds, "plan": plan_seed(config.seed)}
+    if config.plan_poses is not None:
+        plan = plan_in_run(config, config.plan_poses, nominal, platform.targets, seeds["plan"])
+    return plan, seeds
+
+
+def _settle_calibration(
+    session: Session,
+    config: RunConfig,
+    nominal: Design,
+    plan: PlannedPoses | None,
+    seeds: dict[str, int],
+    progress: ProgressLike,
+) -> Settled:
+    """The calibration poses (random, or the plan's) commanded exactly as random poses
+    are, through the nominal IK, and settled; an error in a plan file's pose names it."""
+    if plan is None:
+        cal_p, cal_q = config.workspace.sample(
+            nominal, config.poses, np.random.default_rng(seeds["calibration_poses"])
+        )
+    else:
+        cal_p, cal_q = plan.positions, plan.quaternions
+    label = "measuring calibration poses" if plan is None else "measuring planned poses"
+    try:
+        return _settle(session, session.nominal_commands(cal_p, cal_q), progress, label)
+    except CalibError as exc:
+        if plan is None or plan.source == PLANNED_IN_RUN:
+            raise
+        raise type(exc)(f"{plan.source} (pose k is on line k + 2): {exc}") from exc
+
+
+def _validation_poses(
+    config: RunConfig, nominal: Design, result: IdentificationResult, val_p: Array, val_R: Array
+) -> tuple[Array, Array, Array, tuple[int, ...]]:
+    """The validation poses kept (m, 3), (m, 3, 3), their commands (2m, 6) [m] (nominal,
+    then identified) and the poses left out (0-based) where a command leaves the stroke."""
     commands = np.concatenate(
         [inverse_kinematics(nominal, val_p, val_R), inverse_kinematics(result.design, val_p, val_R)]
     )
@@ -327,30 +246,61 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         keep = np.setdiff1d(np.arange(config.validation), left_out)
         val_p, val_R = val_p[keep], val_R[keep]
         commands = commands[np.concatenate([keep, keep + config.validation])]
-    fk = fk_validation(
-        platform.true, nominal, result.design, val_p, val_R, truth.poses(val_p, val_R)
-    )
-    t3 = time.perf_counter()
+    return val_p, val_R, commands, left_out
+
+
+def _bench_validation(
+    session: Session,
+    commands: Array,
+    truth: TruthInGauge,
+    val_p: Array,
+    val_R: Array,
+    progress: ProgressLike,
+) -> tuple[Validation, Settled]:
+    """Validation (b): each pose commanded twice, through the nominal and the identified
+    model, settled; the errors of the poses reached, and the settled poses."""
     m = val_p.shape[0]
-    # Each validation pose is commanded twice: through the nominal and the identified model.
     label = f"validating on the bench, {m} poses x 2 models"
-    reached = _settle(session, commands, prog, label)
+    reached = _settle(session, commands, progress, label)
     # The targets are in the frame the model is in; the reached poses are in the true one.
     reached_p, reached_R = truth.poses(reached.positions, quat_to_matrix(reached.quaternions))
     bench = bench_validation(
         val_p, val_R, (reached_p[:m], reached_R[:m]), (reached_p[m:], reached_R[m:])
     )
-    params = parameter_errors(truth.design, nominal, result.design, config.calib_model)
+    return bench, reached
+
+
+def _identified_extras(
+    config: RunConfig, platform: RealPlatform, truth: TruthInGauge, result: IdentificationResult
+) -> tuple[RegistrationErrors | None, TargetErrors | None]:
+    """The identified measuring frames and a point tracker's reflectors against the truth
+    (None where the run identifies none)."""
     registration = None
-    points = config.tracker == "points"
     if truth.frames is not None and result.frames is not None:
-        registration = RegistrationErrors.of(result.frames, truth.frames, points)
+        registration = RegistrationErrors.of(
+            result.frames, truth.frames, config.tracker == "points"
+        )
     targets = None
     if platform.targets is not None and truth.targets is not None and result.targets is not None:
         std = (
             np.full_like(result.targets, np.nan) if result.target_std is None else result.target_std
         )
         targets = TargetErrors.of(platform.targets.nominal, result.targets, truth.targets, std)
+    return registration, targets
+
+
+def _table(
+    config: RunConfig,
+    fk: Validation,
+    bench: Validation,
+    params: ParameterErrors,
+    left_out: tuple[int, ...],
+    registration: RegistrationErrors | None,
+    targets: TargetErrors | None,
+    plan: PlannedPoses | None,
+    prediction: Prediction | None,
+) -> str:
+    """The printed table: validations, parameters, frames, reflectors, plan, left-out poses."""
     extra = "\n".join(b.table() for b in (registration, targets) if b is not None)
     if plan is not None and prediction is not None:
         ev = prediction.evaluation
@@ -364,24 +314,27 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
             f"\nvalidation poses {poses} (of 0..{config.validation - 1}) left out: a model's"
             " commands there leave the stroke\n"
         )
-    t4 = time.perf_counter()
+    return table
 
-    out = RunResult(
-        config, seeds, platform, truth, calibration, measurements, result, fk, bench, params,
-        left_out, registration, targets, table, files, {}, Timings(0.0, 0.0, 0.0, 0.0),
-        plan, prediction,
-    )  # fmt: skip
-    rows: dict[str, int] = {}
-    if files is None:
-        return dataclasses.replace(out, timings=_timings(t0, t1, t2, t3, t4))
-    created = files.make_folder()  # only now that the run writes
+
+def _write_outputs(
+    files: RunPaths,
+    outcome: RunOutcome,
+    nominal: Design,
+    reached: Settled,
+    val_p: Array,
+    clock: tuple[float, float, float, float, float],
+) -> RunResult:
+    """Write the recording, the inputs, the result, a plan made here and the summary (each
+    atomically; the folder made only now, and removed again if a first write fails)."""
+    created = files.make_folder()
     try:
-        rows = record_run(files.recording, out, reached, val_p)
-        write_inputs(files, measurements, nominal, platform.targets)
-        write_result(result, files.result)
-        if plan is not None and files.plan is not None:
-            write_run_plan(files.plan, nominal, plan)
-        out = dataclasses.replace(out, recording_rows=rows, timings=_timings(t0, t1, t2, t3, t4))
+        rows = record_run(files.recording, outcome, reached, val_p)
+        write_inputs(files, outcome.measurements, nominal, outcome.platform.targets)
+        write_result(outcome.identification, files.result)
+        if outcome.plan is not None and files.plan is not None:
+            write_run_plan(files.plan, nominal, outcome.plan)
+        out = RunResult.of(outcome, files=files, recording_rows=rows, timings=_timings(*clock))
         atomic_write_text(files.summary, json.dumps(out.summary(), indent=2) + "\n")
     except BaseException:
         remove_folders(created)  # those still empty: a failed first write leaves none

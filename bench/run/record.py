@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.run.config import JOINT_SIGMA_NOTE
+from bench.run.config import JOINT_SIGMA_NOTE, PlannedPoses
 from calib.mechanism.frames import Frames
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.points import PointMeasurements
@@ -27,15 +27,17 @@ from calib.observations.poses import Measurements
 
 if TYPE_CHECKING:
     from bench.recording import Recorder
-    from bench.run.experiment import RunResult
+    from bench.recording.plan import PlanRecorder
+    from bench.run.result import RunOutcome
     from bench.sim.session import Settled
 
 Array = NDArray[np.float64]
 
 
-def record_run(path: Path, run: RunResult, reached: Settled, val_p: Array) -> dict[str, int]:
+def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> dict[str, int]:
     """Log the experiment into the `.rrd` at `path`; rows logged per entity."""
     from bench.recording import Recorder
+    from bench.recording.plan import PlanRecorder
     from bench.recording.recorder import TRACKER_FRAME
 
     config, platform, truth, result = run.config, run.platform, run.truth, run.identification
@@ -45,12 +47,7 @@ def record_run(path: Path, run: RunResult, reached: Settled, val_p: Array) -> di
     clock = np.cumsum(np.concatenate([calibration.sim_time, reached.sim_time[m:]]))
     # Readings are children of the frame they were taken in: the true tracker's, or the world.
     seen_in = "world" if platform.frames is None else f"{TRACKER_FRAME}/true"
-    if run.plan is not None:
-        from bench.recording.plan import PlanRecorder
-
-        recorder: type[Recorder] = PlanRecorder
-    else:
-        recorder = Recorder
+    recorder: type[Recorder] = Recorder if run.plan is None else PlanRecorder
     with recorder(path) as rec:
         rec.log_text(
             "config",
@@ -95,21 +92,18 @@ def record_run(path: Path, run: RunResult, reached: Settled, val_p: Array) -> di
                 result.design, result.covariance, config.calib_model, config.workspace.translation
             ))  # fmt: skip
         rec.log_text("table", run.table)
-        if run.plan is not None:
-            _record_plan(rec, run, val_p)
+        if run.plan is not None and isinstance(rec, PlanRecorder):  # PlanRecorder with a plan
+            _record_plan(rec, run.plan, run.platform.nominal.platform_joints, val_p)
         info = rec.close()
     return info.rows
 
 
-def _record_plan(rec: Recorder, run: RunResult, val_p: Array) -> None:
-    """The planned poses beside the random validation targets, the exchange's criterion
-    per iteration when known, and a text saying where the plan came from."""
-    from bench.recording.plan import PlanRecorder
-
-    plan = run.plan
-    assert isinstance(rec, PlanRecorder) and plan is not None
+def _record_plan(rec: PlanRecorder, plan: PlannedPoses, joints: Array, val_p: Array) -> None:
+    """The planned poses beside the random validation targets (`joints` (6, 3): the nominal
+    platform joints [m]), the exchange's criterion per iteration when known, and a text
+    saying where the plan came from."""
     R = quat_to_matrix(plan.quaternions)
-    rec.log_planned_poses(plan.positions, R, run.platform.nominal.platform_joints, val_p)
+    rec.log_planned_poses(plan.positions, R, joints, val_p)
     lines = [f"plan: {len(plan)} calibration poses, {plan.source}"]
     if plan.trace is None:
         lines.append(
@@ -128,7 +122,7 @@ def _record_plan(rec: Recorder, run: RunResult, val_p: Array) -> None:
     rec.log_text("plan", "\n".join(lines))
 
 
-def _record_frames(rec: Recorder, run: RunResult, true_frames: Frames) -> None:
+def _record_frames(rec: Recorder, run: RunOutcome, true_frames: Frames) -> None:
     """The tracker and (pose tracker) target frames, true and identified, in the true
     frames; the registration errors."""
     truth = run.truth
@@ -151,7 +145,7 @@ def _record_frames(rec: Recorder, run: RunResult, true_frames: Frames) -> None:
 
 
 def _record_points(
-    rec: Recorder, run: RunResult, measurements: PointMeasurements, clock: Array, entity: str
+    rec: Recorder, run: RunOutcome, measurements: PointMeasurements, clock: Array, entity: str
 ) -> None:
     """The measured points per pose and as a cloud; the reflectors nominal, true and
     identified on the platform (identified ones moved back from the gauge: c = H^-1 c_g)."""

@@ -60,10 +60,9 @@ def aggregate(
                 c = None if s.targets is None else s.targets.true
                 truth = TruthInGauge.of(s.true, nominal, s.frames, c)
                 p, R = truth.poses(s.positions, quat_to_matrix(s.quaternions))
-                if points:
+                if truth.targets is not None:  # a point tracker's scene (its reflectors)
                     tb = None if truth.frames is None else truth.frames.base_in_tracker
                     pn = config.point_noise(level)
-                    assert truth.targets is not None
                     crbs.append(
                         point_cramer_rao_bound(
                             truth.design, truth.targets, p, R, pn, model, tb, nominal

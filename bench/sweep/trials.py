@@ -49,8 +49,7 @@ def _identify_trial(
     trial when one fails)."""
     nominal = default_design()
     encoder = EncoderModel(noise_sigma=config.sigma_encoder)
-    if config.tracker == "points":
-        assert scene.targets is not None and scene.measured_points is not None
+    if scene.targets is not None and scene.measured_points is not None:  # a point tracker's
         point_noise = config.point_noise(level)
         points = PointTrackerModel(point_noise.sigma_point, point_noise.distance_coefficient)
         y = points.sample(scene.measured_points, rng)

@@ -15,7 +15,7 @@ import dataclasses
 
 import numpy as np
 
-from calib.estimation.gls import Estimate, regauge
+from calib.estimation.gauge import design_in_gauge, frames_in_gauge, gauge_transforms
 from calib.estimation.paper import SolverOptions, check_distinct_poses, identify_chains
 from calib.estimation.registration import register_frames
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
@@ -42,21 +42,22 @@ def identify_paper_tracker(
     # Once: a rigid change of frame keeps distinct poses distinct, so the rounds below
     # solve the chains directly from the converted poses (calib.estimation.paper.identify_chains).
     check_distinct_poses(measurements, chain_size(model))
-    estimate = Estimate(nominal, register_frames(nominal, measurements, noise).frames)
+    frames = register_frames(nominal, measurements, noise).frames
+    design = nominal
     theta = nominal.to_theta(model)
     trace: list[IterationRecord] = []
     status = Status.MAX_ITERATIONS
     previous = np.inf
-    result: IdentificationResult | None = None
-    assert estimate.frames is not None
     for k in range(1, MAX_ROUNDS + 1):
-        p, R = platform_in_base(estimate.frames, measurements.positions, measurements.rotations)
-        result = identify_chains(estimate.design, p, R, measurements.encoders, model, opts)
-        moved = regauge(nominal, Estimate(result.design, estimate.frames))
-        assert moved.frames is not None
-        frames = register_frames(moved.design, measurements, noise, opts, moved.frames).frames
-        estimate = Estimate(moved.design, frames)
-        new_theta = estimate.design.to_theta(model)
+        p, R = platform_in_base(frames, measurements.positions, measurements.rotations)
+        result = identify_chains(design, p, R, measurements.encoders, model, opts)
+        # Into the nominal's gauge (calib.estimation.gls.regauge), frames and joints together.
+        G, H = gauge_transforms(result.design, nominal)
+        design = design_in_gauge(result.design, G, H)
+        frames = register_frames(
+            design, measurements, noise, opts, frames_in_gauge(frames, G, H)
+        ).frames
+        new_theta = design.to_theta(model)
         change = float(np.linalg.norm(new_theta - theta))
         theta = new_theta
         trace.append(
@@ -66,15 +67,14 @@ def identify_paper_tracker(
             status = Status.CONVERGED
             break
         previous = change
-    assert result is not None
     return dataclasses.replace(
         result,
-        design=estimate.design,
+        design=design,
         method="paper",
         status=status,
         iterations=len(trace),
         trace=tuple(trace),
-        frames=estimate.frames,
+        frames=frames,
         notes=(
             *result.notes,
             "tracker frame: the paper's per-chain method alternated with registration of "

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri
 
-from calib.errors import CalibError, ConvergenceError
+from calib.errors import CalibError, ConvergenceError, InputError
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.point_identify import gauge_basis, identify_points
 from calib.estimation.point_problem import point_linearise
@@ -273,7 +273,8 @@ def _mahalanobis2(
     result: IdentificationResult, m: PointMeasurements, model: Model, noise: PointNoise
 ) -> Array:
     tb = None if result.frames is None else result.frames.base_in_tracker
-    assert result.targets is not None
+    if result.targets is None:
+        raise InputError("result: no targets, not a result identified from points")
     lin = point_linearise(result.design, result.targets, tb, m, model, noise)
     out: Array = np.sum(lin.whitened**2, axis=1)
     return out

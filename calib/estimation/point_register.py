@@ -51,7 +51,7 @@ class PointRegistration:
     base_in_tracker: Transform
     iterations: int
     residuals: Array
-    whitened: Array | None = None
+    whitened: Array
     share: GeometryShare | None = None
 
     @property
@@ -176,7 +176,6 @@ def point_validate_warnings(
     """The adequacy of `after` (None without stated noise) and calib.estimation.validation's
     warnings,
     the geometry's own uncertainty allowed for by after.share."""
-    assert after.whitened is not None
     share = after.share or EXACT
     unknowns = N_TRACKER if frame == "tracker" else 0
     fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None

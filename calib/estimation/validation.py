@@ -61,7 +61,7 @@ class Holdout:
     leg_residuals: Array
     pose_errors: Array
     frames: Frames | None
-    whitened: Array | None = None
+    whitened: Array
     share: GeometryShare | None = None
 
     @property
@@ -363,7 +363,6 @@ def validate_warnings(
 ) -> tuple[Adequacy | None, list[WarningRecord]]:
     """The adequacy of `after` (None without stated noise) and the warnings (with
     residuals far below a stated noise model: calib.statistics.adequacy.too_small_warnings)."""
-    assert after.whitened is not None
     share = after.share or EXACT
     unknowns = N_FRAME if frame == "tracker" else 0
     fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None

@@ -350,7 +350,7 @@ def exchange_design(
     n, _, p = blocks.shape
     delta = ridge(blocks, opts.regularisation)
     records: list[ExchangeRecord] = []
-    best: tuple[float, IntArray, int] | None = None
+    starts: list[tuple[float, IntArray, int]] = []
     for restart in range(opts.restarts):
         if restart == 0:
             state = ExchangeState(blocks, criterion, weight, delta, np.zeros(0, dtype=np.intp))
@@ -366,10 +366,8 @@ def exchange_design(
             )
             if swaps == 0:
                 break
-        value = report_criterion(criterion, state.raw, p)
-        if best is None or value < best[0]:
-            best = (value, np.sort(design), restart)
-    assert best is not None
-    _, indices, which = best
+        starts.append((report_criterion(criterion, state.raw, p), np.sort(design), restart))
+    # The first of the best (ExchangeOptions keeps restarts >= 1).
+    _, indices, which = min(starts, key=lambda start: start[0])
     final = criterion_value(blocks, indices, criterion, weight)
     return ExchangeResult(indices, final, tuple(records), which)

@@ -163,15 +163,19 @@ def point_information_space(
 def information_blocks(space: InformationSpace, poses: PoseSet) -> Array:
     """B_j U (n, r, p) [1/m for joints]: whitened residual rows of each pose, reduced."""
     p, R = poses.positions, poses.rotations
-    if space.targets is not None:
-        assert isinstance(space.noise, PointNoise)
+    if space.targets is not None and isinstance(space.noise, PointNoise):
         blocks = point_information_blocks(
             space.design, space.targets, p, R, space.noise, space.model, space.base_in_tracker
         )
-    else:
-        assert isinstance(space.noise, PoseNoise)
+    elif space.targets is None and isinstance(space.noise, PoseNoise):
         W = whitened_system(space.design, p, R, space.noise, space.model, space.frames)
         blocks = W.reshape(len(poses), 6, W.shape[1])
+    else:
+        raise InputError(
+            "information space: targets go with a PointNoise and no targets with a PoseNoise, "
+            f"got {'targets' if space.targets is not None else 'no targets'} and a "
+            f"{type(space.noise).__name__}"
+        )
     if not space.reduced:
         return blocks
     out: Array = blocks @ space.basis

@@ -34,7 +34,8 @@ from scipy.stats import chi2
 
 from bench.run.campaign import identify, measure
 from bench.run.config import PlannedPoses, RunConfig, derive_seeds
-from bench.run.experiment import RunResult, run_experiment
+from bench.run.experiment import run_experiment
+from bench.run.result import RunResult
 from bench.sim.session import Session
 from calib.mechanism.design import default_design
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix

@@ -19,7 +19,8 @@ import pytest
 from bench.cli import build_parser, main
 from bench.recording import TIMELINES, read_rows
 from bench.run.config import JOINT_SIGMA_NOTE, RunConfig, derive_seeds
-from bench.run.experiment import RunResult, run_experiment
+from bench.run.experiment import run_experiment
+from bench.run.result import RunResult
 from bench.run.validation import AXES, Validation
 from bench.sim.real import HiddenErrors, RealPlatform
 from calib.cli.main import main as calib_main

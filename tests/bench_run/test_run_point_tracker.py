@@ -21,8 +21,9 @@ import pytest
 from bench.cli import main
 from bench.recording import read_rows
 from bench.run.config import RunConfig
-from bench.run.experiment import RunResult, run_experiment
+from bench.run.experiment import run_experiment
 from bench.run.paths import RunPaths
+from bench.run.result import RunResult
 from calib.cli.main import main as calib_main
 from calib.observations.points import PointMeasurements
 

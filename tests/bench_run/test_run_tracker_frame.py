@@ -20,8 +20,9 @@ import pytest
 from bench.cli import main
 from bench.recording import read_rows
 from bench.run.config import RunConfig, derive_seeds
-from bench.run.experiment import RunResult, run_experiment
+from bench.run.experiment import run_experiment
 from bench.run.paths import RunPaths
+from bench.run.result import RunResult
 from bench.sim.gauge_truth import TruthInGauge
 from calib.cli.main import main as calib_main
 from calib.mechanism.design import default_design

@@ -3,6 +3,7 @@ recovery, the bound in Monte Carlo, the minimum pose count, the command line."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 from pathlib import Path
@@ -12,10 +13,11 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.cli.main import main
-from calib.errors import IdentifiabilityError
+from calib.errors import IdentifiabilityError, InputError
 from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
 from calib.estimation.point_identify import identify_points, minimum_point_poses
 from calib.estimation.point_problem import PointEstimate, point_linearise, update_point_estimate
+from calib.estimation.point_procedure import point_standing_out
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Model, default_design
 from calib.mechanism.frames import Transform
@@ -77,6 +79,18 @@ def test_noise_free_recovery_from_points(name: str, model: Model, k: int) -> Non
     got = result.frames.base_in_tracker
     assert np.abs(got.position - tb.position).max() <= 1e-12
     assert np.abs(got.rotation - tb.rotation).max() <= 1e-12
+
+
+def test_a_result_without_targets_is_refused_where_point_residuals_are_needed() -> None:
+    nominal = default_design()
+    rng = np.random.default_rng(505)
+    frames = random_frames(nominal, rng)
+    c = targets_for(nominal, 1, rng)
+    m = measure(nominal, c, frames.base_in_tracker, *poses(nominal, 20, rng))
+    result = identify_points(nominal, c, m, 36, NOISE, "tracker")
+    assert point_standing_out(result, m, 36, NOISE) is None  # noise-free: nothing stands out
+    with pytest.raises(InputError, match="no targets"):
+        point_standing_out(dataclasses.replace(result, targets=None), m, 36, NOISE)
 
 
 @pytest.mark.slow

@@ -6,6 +6,8 @@ forward kinematics; the plan must beat random sets of the same size from the sam
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from numpy.typing import NDArray
@@ -20,7 +22,12 @@ from calib.observations.points import PointNoise
 from calib.planning.candidates import PoseBox, PoseSet, feasible, in_box
 from calib.planning.exchange import raw_criterion
 from calib.planning.figures import covariances, figures_batch, validation_grams
-from calib.planning.information import planning_frames, pose_sensitivity
+from calib.planning.information import (
+    information_blocks,
+    information_space,
+    planning_frames,
+    pose_sensitivity,
+)
 from calib.planning.poses import (
     Plan,
     PlanContext,
@@ -211,6 +218,16 @@ def test_noise_that_cannot_weight_is_refused() -> None:
 
     with pytest.raises(CalibError, match="cannot weight"):
         planning_context(DESIGN, PlanOptions(noise=PoseNoise(1e-5, 0.0, 0.0), candidates=50))
+
+
+def test_an_information_space_with_noise_of_the_other_tracker_is_refused() -> None:
+    home = planning_context(DESIGN, PlanOptions(candidates=50, random_sets=5)).home
+    poses = PoseSet(home[0][None], home[1][None])
+    space = information_space(DESIGN, PoseNoise(1e-5, 5e-5), 36, "base")
+    mixed = dataclasses.replace(space, noise=PointNoise(10e-6, 0.0, 1e-6))
+    with pytest.raises(InputError, match="no targets and a PointNoise"):
+        information_blocks(mixed, poses)
+    assert information_blocks(space, poses).shape == (1, 6, 36)
 
 
 TARGETS = np.array([[0.1, 0.0, 0.05], [-0.05, 0.087, 0.05], [-0.05, -0.087, 0.05]])  # [m]
