@@ -24,6 +24,7 @@ from calib.mechanism import design as geometry
 from calib.observations.noise import sigma_value
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
+from calib.observations.tracker import Tracker as Tracker  # defined with the other kinds
 from calib.warning_records import WarningRecord
 
 Array = NDArray[np.float64]
@@ -34,13 +35,6 @@ class Frame(StrEnum):
 
     BASE = "base"
     TRACKER = "tracker"
-
-
-class Tracker(StrEnum):
-    """What a measurement is: a full pose (6-DOF tracker) or reflector points."""
-
-    POSE = "pose"
-    POINTS = "points"
 
 
 class Method(StrEnum):

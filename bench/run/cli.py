@@ -18,11 +18,12 @@ from calib.warning_records import print_warnings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.run.config import JOINT_SIGMA_NOTE, TRACKER_KINDS, RunConfig
+    from bench.run.config import JOINT_SIGMA_NOTE, RunConfig
     from bench.sim.sensors import TrackerModel
     from calib.estimation.methods import METHODS, POINT_METHODS, describe_methods
     from calib.mechanism.design import MODELS
     from calib.mechanism.frames import FRAME_KINDS
+    from calib.observations.tracker import TRACKER_KINDS
 
     d = RunConfig()
     numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (

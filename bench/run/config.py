@@ -39,12 +39,11 @@ from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
 from calib.observations.poses import metadata_path
+from calib.observations.tracker import check_tracker
 
 SEED_STREAMS: tuple[str, ...] = (
     "hidden", "calibration_poses", "validation_poses", "noise", "frames", "targets",
 )  # fmt: skip
-# What the tracker senses: the pose of a target frame, or the positions of reflectors.
-TRACKER_KINDS: tuple[str, ...] = ("pose", "points")
 # The streams a real machine's measurement file could know of (see the module docstring).
 MEASUREMENT_SEEDS: tuple[str, ...] = ("calibration_poses", "noise")
 DEFAULT_RECORDING = Path("recordings/run.rrd")
@@ -259,8 +258,7 @@ class RunConfig:
 
     def _check_tracker(self) -> None:
         """The tracker kind and the options that go with it (one-line errors)."""
-        if self.tracker not in TRACKER_KINDS:
-            raise InputError(f"--tracker: expected 'pose' or 'points', got {self.tracker!r}")
+        check_tracker(self.tracker, "--tracker")
         if self.tracker == "pose":
             if self.noise_dist != 0:
                 raise InputError(

@@ -14,7 +14,6 @@ from bench.sim.workspace import Workspace
 from bench.sweep.executors import ExecutorSpec
 from bench.sweep.experiment import (
     SIMULATORS,
-    TRACKER_KINDS,
     SweepConfig,
     SweepPaths,
     kept_outputs_note,
@@ -26,6 +25,7 @@ from calib.arguments import below_box_rotation, comma_items, positive_int, sigma
 from calib.errors import InputError
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS
+from calib.observations.tracker import TRACKER_KINDS
 
 T = TypeVar("T")
 

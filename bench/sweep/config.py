@@ -33,6 +33,7 @@ from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
+from calib.observations.tracker import check_tracker
 
 SIMULATORS: tuple[str, ...] = ("mujoco", "analytic")
 # What a sweep compares, in table order: the paper's method, then the efficient estimator.
@@ -40,7 +41,6 @@ SWEEP_ESTIMATORS: tuple[str, ...] = ("paper", "gls")
 # Seed-key namespaces: what a draw is for, so draws never collide or depend on order
 # (a new namespace leaves every earlier draw as it was).
 KEY_TRUTH, KEY_POSES, KEY_VALIDATION, KEY_NOISE, KEY_FRAMES, KEY_TARGETS = 1, 2, 3, 4, 5, 6
-TRACKER_KINDS: tuple[str, ...] = ("pose", "points")
 # Configuration of a point tracker: absent from a pose sweep's digest, which thus reads
 # as before point trackers existed (its journal still resumes).
 _POINT_FIELDS: tuple[str, ...] = ("tracker", "targets", "distance_coefficient", "target_sigma")
@@ -173,8 +173,7 @@ class SweepConfig:
             raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
         check_model(self.model)
         check_frame(self.frame)
-        if self.tracker not in TRACKER_KINDS:
-            raise InputError(f"--tracker: expected 'pose' or 'points', got {self.tracker!r}")
+        check_tracker(self.tracker, "--tracker")
         _nonnegative("distance_coefficient", self.distance_coefficient)
         if self.tracker == "points":
             _positive_int("targets", self.targets)

@@ -68,7 +68,6 @@ from bench.common.outputs import Output, check_folder, check_outputs, make_folde
 from bench.common.progress import NullProgress, ProgressLike
 from bench.sweep.config import (
     SIMULATORS,
-    TRACKER_KINDS,
     SweepConfig,
     log_levels,
 )
@@ -82,7 +81,7 @@ from calib.errors import CalibError
 from calib.files.atomic import atomic_path
 
 __all__ = [
-    "SIMULATORS", "TRACKER_KINDS", "Scene", "SweepConfig", "SweepOutcome", "SweepPaths",
+    "SIMULATORS", "Scene", "SweepConfig", "SweepOutcome", "SweepPaths",
     "SweepStoppedError", "TrialTask", "log_levels", "make_scene", "run_sweep", "run_trials",
 ]  # fmt: skip
 

@@ -31,6 +31,7 @@ from calib.mechanism.fk import home_pose
 from calib.mechanism.frames import Frames, check_frame
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
+from calib.observations.tracker import check_tracker
 from calib.planning.candidates import (
     CandidateLimits,
     Candidates,
@@ -116,8 +117,7 @@ class PlanOptions:
     def __post_init__(self) -> None:
         check_model(self.model)
         check_frame(self.frame)
-        if self.tracker not in ("pose", "points"):
-            raise InputError(f"tracker: expected 'pose' or 'points', got {self.tracker!r}")
+        check_tracker(self.tracker)
         kind = PointNoise if self.tracker == "points" else PoseNoise
         if not isinstance(self.noise, kind):
             raise InputError(f"noise: a {self.tracker} tracker needs a {kind.__name__}")
@@ -188,12 +188,11 @@ def planning_context(
 def _space(
     design: Design, o: PlanOptions, frames: Frames | None, targets: ArrayLike | None
 ) -> InformationSpace:
-    if o.tracker == "points":
+    # PlanOptions checked that the noise's type is the tracker's.
+    if isinstance(o.noise, PointNoise):
         if targets is None:
             raise InputError("tracker points: the nominal targets are needed (geometry 'targets')")
-        assert isinstance(o.noise, PointNoise)
         return point_information_space(design, targets, o.noise, o.model, o.frame)
-    assert isinstance(o.noise, PoseNoise)
     return information_space(design, o.noise, o.model, o.frame, frames)
 
 

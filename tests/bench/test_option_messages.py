@@ -4,6 +4,7 @@ implausible noise is refused up front."""
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -14,6 +15,7 @@ from bench.run.config import RunConfig
 from bench.sweep.config import SweepConfig
 from calib.errors import InputError
 from calib.mechanism.design import default_design
+from calib.planning.poses import PlanOptions
 
 BOUND = "at most 0.015 m (5% of the platform radius 0.3 m); give metres"
 
@@ -113,3 +115,22 @@ def test_the_noise_bound_follows_the_design_and_lets_a_poor_tracker_through() ->
     SweepConfig(sigma_positions=(1e-2,))
     with pytest.raises(InputError, match=r"^--noise-pos: 0\.02 m is implausible"):
         RunConfig(noise_pos=2e-2, recording=None)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda: RunConfig(tracker="laser"), "--tracker: expected 'pose' or 'points', got 'laser'"),
+        (
+            lambda: SweepConfig((1e-6,), tracker="laser"),
+            "--tracker: expected 'pose' or 'points', got 'laser'",
+        ),
+        (lambda: PlanOptions(tracker="laser"), "tracker: expected 'pose' or 'points', got 'laser'"),
+    ],
+)
+def test_a_tracker_kind_outside_the_shared_ones_is_refused(
+    make: Callable[[], object], message: str
+) -> None:
+    with pytest.raises(InputError) as info:
+        make()
+    assert str(info.value) == message
