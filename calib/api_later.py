@@ -75,7 +75,8 @@ from calib.warning_records import WarningCode, WarningRecord, messages, records
 
 # The calibration campaign's own fit figures, which do not describe a later campaign.
 CAMPAIGN_FIELDS = frozenset(
-    {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
+    {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "outlier_lines",
+     "iterations",
      "status", "noise", "registration", "base_in_tracker", "marker_in_platform"}
 )  # fmt: skip
 TARGETS_NEEDED = "point measurements need the target positions"

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
+from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
 from calib.mechanism.frames import Frames
 from calib.observations.noise import PoseNoise
@@ -128,8 +129,10 @@ class IdentificationResult:
             residual_rms=self.residual_rms,
             parameter_std=[float(v) if np.isfinite(v) else None for v in self.parameter_std],
             condition_number=self.condition_number,
-            # Data rows as users count them (1 = first row after the CSV header).
+            # Data rows as users count them (1 = first row after the CSV header), kept for
+            # files read before; the file lines are what every message names.
             outlier_rows=[i + 1 for i in self.outliers],
+            outlier_lines=[csv_line(i) for i in self.outliers],
             notes=list(self.notes),
             warnings=messages(self.warnings),
             trace=[

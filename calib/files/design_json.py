@@ -37,6 +37,7 @@ RESULT_FIELDS = frozenset(
         "parameter_std",
         "condition_number",
         "outlier_rows",
+        "outlier_lines",
         "notes",
         "warnings",
         "trace",

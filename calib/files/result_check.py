@@ -16,6 +16,7 @@ from typing import Any
 
 from calib.errors import InputError
 from calib.estimation.result import Status
+from calib.files.textfile import FIRST_DATA_LINE
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS, transform_from_dict
 from calib.observations.noise import METADATA_KEY, noise_from_metadata
@@ -203,6 +204,9 @@ def check_result(data: Mapping[str, Any], source: str) -> None:
     if "outlier_rows" in data:
         for k, row in enumerate(_list(source, "outlier_rows", data["outlier_rows"])):
             _count(source, f"outlier_rows[{k}]", row, 1)
+    if "outlier_lines" in data:
+        for k, line in enumerate(_list(source, "outlier_lines", data["outlier_lines"])):
+            _count(source, f"outlier_lines[{k}]", line, FIRST_DATA_LINE)
     for key in ("notes", "warnings"):
         if key in data:
             _texts(source, key, data[key])

@@ -55,6 +55,8 @@ def test_outlier_poses_are_reported_by_row_and_do_not_bias() -> None:
     # Rows are named by their line in the CSV (the header is line 1).
     assert any("(their file lines): 9, 32, 53" in n for n in robust.notes)
     assert robust.to_dict()["outlier_rows"] == [8, 31, 52]
+    # The JSON names them by the same file lines as the notes and the command line.
+    assert robust.to_dict()["outlier_lines"] == [9, 32, 53]
     clean = identify_gls(nominal, m.subset(np.setdiff1d(np.arange(60), rows)), 36, NOISE)
     # Rejection leaves exactly the clean-row problem: the same estimate.
     assert np.allclose(robust.theta, clean.theta, rtol=0, atol=1e-12)

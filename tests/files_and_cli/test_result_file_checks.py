@@ -67,6 +67,10 @@ EDITS: dict[str, tuple[dict[str, Any], str]] = {
     "warnings": ({"warnings": [1]}, "field warnings[0]: expected text"),
     "notes": ({"notes": "x"}, "field notes: expected a list"),
     "outliers": ({"outlier_rows": [0]}, "field outlier_rows[0]: expected a whole number >= 1"),
+    "outlier lines": (
+        {"outlier_lines": [1]},
+        "field outlier_lines[0]: expected a whole number >= 2",
+    ),
     "trace": ({"trace": [{"iteration": 1, "cost": -1}]}, "field trace[0].cost: expected"),
     "adequacy": ({"adequacy": {"p_value": 2}}, "field adequacy.p_value: expected a probab"),
     "noise": ({"noise": {"sigma_position": -1, "sigma_rotation": 1e-4}}, "noise"),
