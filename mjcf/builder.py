@@ -183,9 +183,25 @@ def build_spec(
     p_home, R_home, q_home = home_state(design, home)
     legs = leg_vectors(design, p_home[None], R_home[None])[0]
     kp, kv = servo_gains(design, opts)
-    dt = opts.timestep
+    draw = drawing_scale(design)  # visual sizes only (mjcf.sizes)
 
     spec = mujoco.MjSpec()
+    _set_options(spec, opts)
+    # The elements are added in this order: the exported MJCF lists them so.
+    drive_class, base_class = _add_defaults(spec, design, opts, kp, kv, draw)
+    _add_base_plate(spec, design, base_class)
+    _add_legs(spec, design, opts, legs, drive_class, draw)
+    _add_platform(spec, design, opts, (p_home, R_home), frames, points, draw)
+    _add_loops(spec, opts)
+    _add_drives(spec, design, drive_class, kp, kv)
+    _add_sensors(spec, frames is not None, points.shape[0])
+    _add_home_key(spec, design, p_home, R_home, q_home)
+    return spec
+
+
+def _set_options(spec: mujoco.MjSpec, opts: ModelOptions) -> None:
+    """The model's name and physics options (implicit-fast Newton, no contacts)."""
+    dt = opts.timestep
     spec.modelname = "hexapod"
     spec.compiler.degree = False
     spec.option.timestep = dt
@@ -198,13 +214,17 @@ def build_spec(
     # Links never touch in a calibration bench; collisions would only cost time.
     spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
 
+
+def _add_defaults(
+    spec: mujoco.MjSpec, design: Design, opts: ModelOptions, kp: float, kv: float, draw: float
+) -> tuple[mujoco.MjsDefault, mujoco.MjsDefault]:
+    """The default classes (main, legs, drives, platform, base); the drive's and the base's."""
     main = spec.default
     main.geom.contype = 0
     main.geom.conaffinity = 0
     main.geom.group = 1
     main.geom.mass = 0.0
     main.site.group = 4
-    draw = drawing_scale(design)  # visual sizes only (mjcf.sizes)
     main.site.size = [SITE_SIZE * draw] * 3
     leg_class = spec.add_default(LEG_CLASS, main)
     leg_class.geom.rgba = [0.6, 0.6, 0.65, 1.0]
@@ -217,10 +237,14 @@ def build_spec(
         drive_class.actuator.ctrlrange = list(design.stroke)
     platform_class = spec.add_default(PLATFORM_CLASS, main)
     platform_class.geom.rgba = [0.2, 0.4, 0.8, 1.0]
-
-    plate_half = base_plate_half(design)
     base_class = spec.add_default(BASE_CLASS, main)
     base_class.geom.rgba = [0.3, 0.3, 0.3, 1.0]
+    return drive_class, base_class
+
+
+def _add_base_plate(spec: mujoco.MjSpec, design: Design, base_class: mujoco.MjsDefault) -> None:
+    """The base plate under the lowest base joint."""
+    plate_half = base_plate_half(design)
     spec.worldbody.add_geom(
         base_class,
         name="base_plate",
@@ -229,6 +253,17 @@ def build_spec(
         pos=[0.0, 0.0, float(design.base_joints[:, 2].min()) - plate_half],
     )
 
+
+def _add_legs(
+    spec: mujoco.MjSpec,
+    design: Design,
+    opts: ModelOptions,
+    legs: NDArray[np.float64],
+    drive_class: mujoco.MjsDefault,
+    draw: float,
+) -> None:
+    """Each leg at home (`legs` (6, 3) [m], base to platform joint): cylinder on two hinges
+    at the base joint, rod on the slide, the site its loop closes at."""
     for i in range(N_LEGS):
         length = float(np.linalg.norm(legs[i]))
         frame = _frame_with_z(legs[i] / length)
@@ -259,6 +294,19 @@ def build_spec(
         )
         rod.add_site(name=leg_name(i, "top"), pos=[0, 0, L0])
 
+
+def _add_platform(
+    spec: mujoco.MjSpec,
+    design: Design,
+    opts: ModelOptions,
+    home: tuple[NDArray[np.float64], NDArray[np.float64]],
+    frames: Frames | None,
+    points: NDArray[np.float64],
+    draw: float,
+) -> None:
+    """The free platform at `home` (p (3,) [m], R (3, 3)): plate, joint sites, the tracker's
+    target (and the tracker's stand with `frames`), the reflectors `points` (m, 3) [m]."""
+    p_home, R_home = home
     plat = spec.worldbody.add_body(
         name=PLATFORM_BODY, pos=p_home, quat=matrix_to_quat(R_home), childclass=PLATFORM_CLASS
     )
@@ -289,6 +337,10 @@ def build_spec(
     for k, c in enumerate(points, start=1):
         plat.add_site(name=POINT_TARGET_SITE.format(k=k), pos=c)
 
+
+def _add_loops(spec: mujoco.MjSpec, opts: ModelOptions) -> None:
+    """The connect equality closing each leg's loop at its platform joint."""
+    dt = opts.timestep
     for i in range(N_LEGS):
         spec.add_equality(
             name=leg_name(i, "loop"),
@@ -300,6 +352,11 @@ def build_spec(
             solimp=[opts.impedance, opts.impedance, 0.001, 0.5, 2.0],
         )
 
+
+def _add_drives(
+    spec: mujoco.MjSpec, design: Design, drive_class: mujoco.MjsDefault, kp: float, kv: float
+) -> None:
+    """The position servo on each slide, geared by the leg scale."""
     for i in range(N_LEGS):
         drive = spec.add_actuator(
             drive_class,
@@ -313,14 +370,20 @@ def build_spec(
             drive.gear = [1.0 / s_i, 0, 0, 0, 0, 0]
             drive.set_to_position(kp=kp * s_i**2, kv=kv * s_i**2)
 
-    _add_sensors(spec, frames is not None, points.shape[0])
 
+def _add_home_key(
+    spec: mujoco.MjSpec,
+    design: Design,
+    p_home: NDArray[np.float64],
+    R_home: NDArray[np.float64],
+    q_home: NDArray[np.float64],
+) -> None:
+    """The `home` keyframe: slides at the home commands, the platform at the home pose."""
     qpos = np.zeros(7 + 3 * N_LEGS)
     qpos[2 : 3 * N_LEGS : 3] = slide_travel(design, q_home)
     qpos[3 * N_LEGS : 3 * N_LEGS + 3] = p_home
     qpos[3 * N_LEGS + 3 :] = matrix_to_quat(R_home)
     spec.add_key(name=HOME_KEY, qpos=qpos, ctrl=q_home)
-    return spec
 
 
 def build_model(

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 from bench.common.options import add_point_options, point_options, scale_sigma
 from bench.common.rules import RULE
@@ -16,16 +16,26 @@ from calib.arguments import positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.warning_records import print_warnings
 
+if TYPE_CHECKING:
+    from bench.run.config import RunConfig
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from bench.run.config import JOINT_SIGMA_NOTE, RunConfig
-    from bench.sim.sensors import TrackerModel
-    from calib.estimation.methods import METHODS, POINT_METHODS, describe_methods
-    from calib.mechanism.design import MODELS
-    from calib.mechanism.frames import FRAME_KINDS
-    from calib.observations.tracker import TRACKER_KINDS
+    """The run's options (registered in bench.cli SUBCOMMANDS), defaults from RunConfig."""
+    from bench.run.config import RunConfig
 
     d = RunConfig()
+    _add_poses_and_numbers(parser, d)
+    _add_plan_options(parser)
+    _add_tracker_options(parser, d)
+    _add_model_options(parser, d)
+    _add_output_options(parser, d)
+
+
+def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """--poses, the seed, validation poses, the tracker's position noise, the hidden errors."""
+    from bench.run.config import JOINT_SIGMA_NOTE
+
     numeric: tuple[tuple[str, Callable[[str], object], object, str, str], ...] = (
         ("--seed", whole_number, d.seed, "S", "master seed"),
         ("--validation", positive_int, d.validation, "M", "fresh validation poses"),
@@ -79,6 +89,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         parser.add_argument(
             flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
         )
+
+
+def _add_plan_options(parser: argparse.ArgumentParser) -> None:
+    """--plan and --plan-poses: calibration poses from a plan instead of random ones."""
     plan = parser.add_mutually_exclusive_group()
     plan.add_argument(
         "--plan",
@@ -100,6 +114,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "workspace box, for the run's noise, model, frame and tracker) and command them "
         "as --plan does; the plan goes to <stem>.plan.csv",
     )
+
+
+def _add_tracker_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """The tracker's orientation noise, the tracker kind and a point tracker's reflectors."""
+    from bench.sim.sensors import TrackerModel
+    from calib.observations.tracker import TRACKER_KINDS
+
     parser.add_argument(
         "--noise-rot",
         type=sigma,
@@ -118,6 +139,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "(methods gls, gls-robust) (default %(default)s)",
     )
     add_point_options(parser, d.targets, d.target_sigma)
+
+
+def _add_model_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """Gravity, the model identified, the measuring frame and the method."""
+    from calib.estimation.methods import METHODS, POINT_METHODS, describe_methods
+    from calib.mechanism.design import MODELS
+    from calib.mechanism.frames import FRAME_KINDS
+
     parser.add_argument(
         "--gravity",
         action=argparse.BooleanOptionalAction,
@@ -151,6 +180,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"identification method: {describe_methods()}; a point tracker takes "
         f"{' or '.join(POINT_METHODS)} (default %(default)s)",
     )
+
+
+def _add_output_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """--save and --summary: the recording (its stem names every file) and the summary."""
     parser.add_argument(
         "--save",
         default=str(d.recording),

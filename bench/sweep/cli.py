@@ -68,6 +68,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     noise levels are checked by SweepConfig, whose messages the sweep tests pin.
     """
     d, ws = SweepConfig(sigma_positions=(1e-5,)), Workspace()
+    _add_output_options(p)
+    _add_noise_options(p, d)
+    _add_campaign_options(p, d)
+    _add_machine_options(p, d, ws)
+    _add_executor_options(p)
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """--out and --restart: where the sweep writes, and whether it resumes."""
     p.add_argument(
         "--out",
         required=True,
@@ -82,6 +91,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "sweep finishes and replaces them, so if it fails or is interrupted they are kept "
         "(the earlier configuration's) (default: resume from the journal)",
     )
+
+
+def _add_noise_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
+    """The noise levels swept, the tracker kind and its noise options, the encoders' noise."""
     levels = p.add_mutually_exclusive_group(required=True)
     levels.add_argument(
         "--noise-pos",
@@ -127,6 +140,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SIGMA",
         help="encoder noise sigma [m], the same at every level (default %(default)s)",
     )
+
+
+def _add_campaign_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
+    """Trials, poses, draws, validation poses, the model identified, the frame and the seed."""
     p.add_argument(
         "--trials", type=int, default=d.trials, help="trials per level (default %(default)s)"
     )
@@ -178,6 +195,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help="root seed of every draw (hidden errors, poses, noise) (default %(default)s)",
     )
+
+
+def _add_machine_options(p: argparse.ArgumentParser, d: SweepConfig, ws: Workspace) -> None:
+    """The hidden errors, the workspace sampled and the simulator."""
     p.add_argument(
         "--joint-error",
         type=sigma,
@@ -225,6 +246,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "analytic: encoder readings from the true inverse kinematics of the exact target "
         "poses (the paper's simulation, much faster) (default %(default)s)",
     )
+
+
+def _add_executor_options(p: argparse.ArgumentParser) -> None:
+    """Where the trials run: executor, pool size, Dask scheduler, trials per task."""
     p.add_argument(
         "--executor",
         choices=("serial", "local", "dask"),

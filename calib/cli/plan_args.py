@@ -14,6 +14,7 @@ from calib.arguments import below_box_rotation, comma_items, positive_int, sigma
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.mechanism.design import MODELS
+from calib.observations.tracker import TRACKER_KINDS
 from calib.planning.candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
 
 # Without --translation the box is this fraction of the stroke length about home: on the
@@ -135,6 +136,15 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
         out=out,
         err=err,
     )
+    _add_files(p)
+    _add_box(p)
+    _add_identification(p)
+    _add_counts(p)
+    _add_noise(p)
+
+
+def _add_files(p: argparse.ArgumentParser) -> None:
+    """The nominal, the sizes to plan, the plan written, the poses evaluated and their frame."""
     p.add_argument("--nominal", required=True, help="nominal geometry JSON")
     p.add_argument(
         "--poses", type=pose_counts, metavar="K[,K...]", help="poses to plan (several: a table)"
@@ -153,6 +163,10 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
         "encoders ignored) or tracker (tracker-frame measurements: the frames are "
         "registered from the encoders with the nominal geometry; needs --frame tracker)",
     )
+
+
+def _add_box(p: argparse.ArgumentParser) -> None:
+    """The pose box about home and the candidates' stroke margin and conditioning limit."""
     p.add_argument(
         "--translation",
         type=_positive,
@@ -181,6 +195,10 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
         metavar="C",
         help=f"conditioning limit on J_x of every pose (default {DEFAULT_MAX_CONDITION:g})",
     )
+
+
+def _add_identification(p: argparse.ArgumentParser) -> None:
+    """What is identified and how the poses are judged: model, frame, tracker, criterion."""
     p.add_argument(
         "--model",
         type=int,
@@ -200,7 +218,7 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
     )
     p.add_argument(
         "--tracker",
-        choices=("pose", "points"),
+        choices=TRACKER_KINDS,
         default="pose",
         help="pose (default): a 6-DOF pose tracker; points: a point (laser) tracker measuring "
         "the --nominal JSON's targets, which are identified too (--noise-pos is then its "
@@ -213,6 +231,10 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
         help="d: D-optimal on the parameters (default); a: A-optimal on the predicted "
         "pose error over validation poses of the box",
     )
+
+
+def _add_counts(p: argparse.ArgumentParser) -> None:
+    """Candidates, random sets, validation poses, restarts, weakest directions, the seed."""
     counts = (
         ("--candidates", 2000, "candidate poses drawn in the box"),
         ("--random-sets", 200, "random pose sets compared with, per size"),
@@ -231,6 +253,10 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
     p.add_argument(
         "--seed", type=whole_number, default=0, help="seed of every random draw (default 0)"
     )
+
+
+def _add_noise(p: argparse.ArgumentParser) -> None:
+    """The noise planned for (defaults per tracker)."""
     noise = p.add_argument_group(
         f"noise to plan for (pose tracker default: {ASSUMED_NOISE.describe()}; both tracker "
         "sigmas are positive, so the residual covariance is definite without an encoder "
