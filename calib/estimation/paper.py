@@ -238,11 +238,19 @@ def identify_chains(
     """
     opts = options or SolverOptions()
     n_chain = chain_size(model)
-    n = p.shape[0]
     system = _Chains(p, R, q, nominal, n_chain)
     chains = _chain_theta(nominal, model)
     r = system.linearise(chains)
-    JT = system.JT
+    N, N_inv = _first_normal_matrices(system.JT, model)
+    chains, r, trace, status = _iterate(system, chains, r, N, N_inv, opts)
+    return _chains_result(nominal, system.JT, chains, r, model, status, trace)
+
+
+def _first_normal_matrices(JT: Array, model: Model) -> tuple[Array, Array | None]:
+    """The normal matrices (6, k, k) of the blocks JT (6, k, n) at the start and their
+    inverses, None when a chain may be rank deficient: then IdentifiabilityError names
+    the lost direction if one is."""
+    n_chain, n = JT.shape[1], JT.shape[2]
     N = _normal_matrices(JT)
     N_inv = _rank_bound(N) if n >= n_chain else None
     if N_inv is None:
@@ -252,6 +260,15 @@ def identify_chains(
         for i in range(N_LEGS):
             if s_all is None or not s_all[i, -1] >= RANK_TOLERANCE * s_all[i, 0]:
                 check_rank(J[i], chain_names(i, model), f"leg {i + 1}")
+    return N, N_inv
+
+
+def _iterate(
+    system: _Chains, chains: Array, r: Array, N: Array, N_inv: Array | None, opts: SolverOptions
+) -> tuple[Array, Array, list[IterationRecord], Status]:
+    """Gauss-Newton steps of the six chains until the stopping rule: the chains (6, k), the
+    residuals (6, n) [m] at them, the trace and the status; ConvergenceError on divergence."""
+    JT = system.JT  # refilled in place by each linearise
     trace: list[IterationRecord] = []
     status = Status.MAX_ITERATIONS
     previous = np.inf
@@ -279,6 +296,21 @@ def identify_chains(
         previous = step_norm
     if not np.all(np.isfinite(r)):
         raise ConvergenceError("identification diverged: the residuals are not finite")
+    return chains, r, trace, status
+
+
+def _chains_result(
+    nominal: Design,
+    JT: Array,
+    chains: Array,
+    r: Array,
+    model: Model,
+    status: Status,
+    trace: list[IterationRecord],
+) -> IdentificationResult:
+    """The result at the chains (6, k): the design, and the statistics from the blocks JT
+    (6, k, n) and the residuals r (6, n) [m] there."""
+    n_chain, n = JT.shape[1], JT.shape[2]
     try:
         design = _design_from_chains(chains, nominal)
     except DesignError as exc:

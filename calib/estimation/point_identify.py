@@ -254,6 +254,26 @@ def identify_points(
     The result's `targets` are the identified ones, `frames.base_in_tracker` the frame
     (identity in the base frame), and `parameter_std` that of the gauge-fixed theta.
     """
+    point_noise, c0 = _checked_inputs(targets, m, model, noise, frame, source)
+    opts = options or SolverOptions()
+    start = start_estimate(nominal, c0, m, frame, source)
+    check_start_fits(nominal, start, m, model, point_noise, frame, source)
+    estimate, status, trace, lin = gauss_newton_points(
+        nominal, start, m, model, point_noise, opts, weights
+    )
+    return _in_gauge_result(nominal, estimate, status, trace, lin, m, model, point_noise, source)
+
+
+def _checked_inputs(
+    targets: Array,
+    m: PointMeasurements,
+    model: Model,
+    noise: PointNoise | None,
+    frame: str,
+    source: str,
+) -> tuple[PointNoise, Array]:
+    """The noise (one that can weight) and the nominal targets (m, 3) [m], checked against
+    the measurements, with enough distinct poses for the model (one-line errors)."""
     check_model(model)
     check_frame(frame)
     if noise is None:
@@ -273,12 +293,22 @@ def identify_points(
             f"{source}: {distinct} distinct pose(s) cannot identify model {model} with "
             f"{m.n_targets} target(s) in the {frame} frame; measure at least {need} distinct poses"
         )
-    opts = options or SolverOptions()
-    start = start_estimate(nominal, c0, m, frame, source)
-    check_start_fits(nominal, start, m, model, noise, frame, source)
-    estimate, status, trace, lin = gauss_newton_points(
-        nominal, start, m, model, noise, opts, weights
-    )
+    return noise, c0
+
+
+def _in_gauge_result(
+    nominal: Design,
+    estimate: PointEstimate,
+    status: Status,
+    trace: tuple[IterationRecord, ...],
+    lin: PointLinearisation,
+    m: PointMeasurements,
+    model: Model,
+    noise: PointNoise,
+    source: str,
+) -> IdentificationResult:
+    """The result in the nominal's gauge: geometry, frame and targets moved there, the
+    gauge-fixed covariance, the adequacy test."""
     tracker = estimate.base_in_tracker is not None
     G, H = gauge_transforms(estimate.design, nominal)
     if not tracker:

@@ -291,19 +291,28 @@ def newton(
             err_max[idx] = e_s
             iterations[idx] += 1
             active[idx] = np.isfinite(e_s) & (e_s > tol)
-        J = jacobian(state)
-        cond = np.full(m, np.nan)
-        hi = np.flatnonzero(has_inverse)
-        if hi.size == m:
-            cond = condition_from_inverse(J, X, JX, scale)
-        elif hi.size:
-            cond[hi] = condition_from_inverse(J[..., hi], X[..., hi], JX[..., hi], scale)
-        # Where the bound exceeds the limit, the exact value decides (the bound is loose
-        # by up to NEUMANN_LIMIT, which would flag poses just below the limit).
-        rest = np.flatnonzero(~(cond <= exact_above))
-        if rest.size:
-            cond[rest] = scaled_condition(J[..., rest], scale)
+        cond = _conditions(jacobian(state), X, JX, has_inverse, scale, exact_above)
     return p, R, err_max, iterations, cond
+
+
+def _conditions(
+    J: Array, X: Array, JX: Array, has_inverse: NDArray[np.bool_], scale: float, exact_above: float
+) -> Array:
+    """The condition numbers (m,) of J (6, 6, m) for `newton`: from the inverses X where
+    a pose has one (`has_inverse` (m,), JX what they invert), exact above `exact_above`."""
+    m = J.shape[-1]
+    cond = np.full(m, np.nan)
+    hi = np.flatnonzero(has_inverse)
+    if hi.size == m:
+        cond = condition_from_inverse(J, X, JX, scale)
+    elif hi.size:
+        cond[hi] = condition_from_inverse(J[..., hi], X[..., hi], JX[..., hi], scale)
+    # Where the bound exceeds the limit, the exact value decides (the bound is loose
+    # by up to NEUMANN_LIMIT, which would flag poses just below the limit).
+    rest = np.flatnonzero(~(cond <= exact_above))
+    if rest.size:
+        cond[rest] = scaled_condition(J[..., rest], scale)
+    return cond
 
 
 def _matvec(X: Array, e: Array) -> Array:
