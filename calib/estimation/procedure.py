@@ -185,24 +185,9 @@ def identify_measurements(
     if fit is not None and noise.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(variance_factor_note(fit.variance_factor))
-        radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-        weak = undetermined(result.covariance, parameter_names(model), radius)
-        if weak is not None:
-            # At the residuals' own scale the parameters are not determined: whether from
-            # noise or from a blunder, the user must not read the numbers as a calibration.
-            text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
-            text += " (an outlier or a model error? see the other warnings, try --method "
-            text += "gls-robust, or give the real noise)"
-            warnings.append(WarningRecord(WarningCode.UNDETERMINED, text))
+        warnings += _undetermined_warnings(nominal, result, model)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
-        trends = model_error_trends(
-            Estimate(result.design, result.frames),
-            _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
-            RobustOptions().trend_alpha,
-        )  # fmt: skip
-        if trends:
-            text = "model error suspected: " + "; ".join(trends)
-            warnings.append(WarningRecord(WarningCode.MODEL_ERROR, text))
+        warnings += _trend_warnings(result, measurements, weights, model)
     warnings += records(
         WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
     )
@@ -213,6 +198,37 @@ def identify_measurements(
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
         warnings=tuple(warnings),
     )
+
+
+def _undetermined_warnings(
+    nominal: Design, result: IdentificationResult, model: Model
+) -> list[WarningRecord]:
+    """A warning when, with the std rescaled to the residuals, some parameter direction
+    is not determined (none otherwise)."""
+    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    weak = undetermined(result.covariance, parameter_names(model), radius)
+    if weak is None:
+        return []
+    # At the residuals' own scale the parameters are not determined: whether from
+    # noise or from a blunder, the user must not read the numbers as a calibration.
+    text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+    text += " (an outlier or a model error? see the other warnings, try --method "
+    text += "gls-robust, or give the real noise)"
+    return [WarningRecord(WarningCode.UNDETERMINED, text)]
+
+
+def _trend_warnings(
+    result: IdentificationResult, measurements: Measurements, weights: PoseNoise, model: Model
+) -> list[WarningRecord]:
+    """The "model error suspected" warning with the per-leg residual trends found, if any."""
+    trends = model_error_trends(
+        Estimate(result.design, result.frames),
+        _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
+        RobustOptions().trend_alpha,
+    )  # fmt: skip
+    if not trends:
+        return []
+    return [WarningRecord(WarningCode.MODEL_ERROR, "model error suspected: " + "; ".join(trends))]
 
 
 # Poses the guards and the closed-form start look at (an even sample of larger sets), and

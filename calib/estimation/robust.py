@@ -31,7 +31,7 @@ from calib.errors import CalibError
 from calib.estimation.gls import Estimate, finish, gauss_newton, minimum_poses, regauge, solve
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.problem import linearise
-from calib.estimation.result import IdentificationResult
+from calib.estimation.result import IdentificationResult, IterationRecord
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, check_model
 from calib.mechanism.frames import check_frame
@@ -196,11 +196,7 @@ def identify_robust(
     When the data point to a model error instead, nothing is rejected and
     `result.warnings` says "model error suspected", naming the leg and the missing term.
     """
-    check_model(model)
-    check_frame(frame)
-    if noise is None:
-        raise CalibError("noise: the robust estimator needs the tracker and encoder noise")
-    noise.require_weighting()
+    noise = _checked_noise(model, frame, noise)
     opts = options or SolverOptions()
     ropts = robust or RobustOptions()
     need = minimum_poses(model, frame)
@@ -210,13 +206,9 @@ def identify_robust(
     # Huber-reweighted fits at the stated noise first: one blunder then no longer spreads
     # into every pose's residual before the robust scale is taken from them.
     k0 = float(np.sqrt(chdtri(DOF, 1.0 - ropts.huber_quantile)))
-    estimate = plain
-    for _ in range(ropts.reweight_rounds):
-        d = np.sqrt(mahalanobis2(estimate, measurements, noise, model))
-        estimate, _, more = gauss_newton(
-            nominal, estimate, measurements, model, noise, opts, k0 / np.maximum(d, k0)
-        )
-        trace = trace + more
+    rounds = ropts.reweight_rounds
+    estimate, more = _huber_fits(nominal, plain, measurements, model, noise, opts, k0, rounds)
+    trace = trace + more
     scale = robust_scale(mahalanobis2(estimate, measurements, noise, model), model)
     threshold = rejection_threshold(n, ropts.false_alarm)
     notes: tuple[str, ...] = (
@@ -239,13 +231,9 @@ def identify_robust(
             "--noise estimate, --model 48, --frame tracker)"
         )
     k = float(np.sqrt(chdtri(DOF, 1.0 - ropts.huber_quantile) * scale))
-    for _ in range(ropts.reweight_rounds if scale > 1.0 else 0):
-        d = np.sqrt(mahalanobis2(estimate, measurements, noise, model))
-        weights = k / np.maximum(d, k)
-        estimate, _, more = gauss_newton(
-            nominal, estimate, measurements, model, noise, opts, weights
-        )
-        trace = trace + more
+    rounds = ropts.reweight_rounds if scale > 1.0 else 0
+    estimate, more = _huber_fits(nominal, estimate, measurements, model, noise, opts, k, rounds)
+    trace = trace + more
     flagged = np.flatnonzero(mahalanobis2(estimate, measurements, noise, model) > scale * threshold)
     if flagged.size > ropts.max_outlier_fraction * n:
         return declined(
@@ -265,15 +253,38 @@ def identify_robust(
         rows = ", ".join(str(csv_line(int(i))) for i in flagged)
         notes += (f"rejected poses (their file lines): {rows}",)
     return finish(
-        nominal,
-        estimate,
-        measurements,
-        model,
-        noise,
-        "gls-robust",
-        status,
-        trace + more,
-        inliers=inliers,
-        outliers=tuple(int(i) for i in flagged),
-        notes=notes,
-    )
+        nominal, estimate, measurements, model, noise, "gls-robust", status, trace + more,
+        inliers=inliers, outliers=tuple(int(i) for i in flagged), notes=notes,
+    )  # fmt: skip
+
+
+def _checked_noise(model: Model, frame: str, noise: PoseNoise | None) -> PoseNoise:
+    """The noise to weight by, checked with the model and frame (one-line errors)."""
+    check_model(model)
+    check_frame(frame)
+    if noise is None:
+        raise CalibError("noise: the robust estimator needs the tracker and encoder noise")
+    noise.require_weighting()
+    return noise
+
+
+def _huber_fits(
+    nominal: Design,
+    estimate: Estimate,
+    measurements: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    opts: SolverOptions,
+    k: float,
+    rounds: int,
+) -> tuple[Estimate, tuple[IterationRecord, ...]]:
+    """`rounds` GLS fits, each with the poses weighted by Huber's k / max(d, k) (d the
+    pose's Mahalanobis distance at the previous fit); the last estimate and their trace."""
+    trace: tuple[IterationRecord, ...] = ()
+    for _ in range(rounds):
+        d = np.sqrt(mahalanobis2(estimate, measurements, noise, model))
+        estimate, _, more = gauss_newton(
+            nominal, estimate, measurements, model, noise, opts, k / np.maximum(d, k)
+        )
+        trace = trace + more
+    return estimate, trace
