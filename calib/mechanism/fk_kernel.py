@@ -130,6 +130,52 @@ def _rotate(w0: float, w1: float, w2: float, R: Array, out: Array) -> None:
             out[r, c] = E[r, 0] * R[0, c] + E[r, 1] * R[1, c] + E[r, 2] * R[2, c]
 
 
+def _condition(J: Array, X: Array, scale: float) -> float:
+    """The scaled 1-norm condition number of J (6, 6) from its inverse X (6, 6): J's
+    rotation columns / scale, X's rotation rows * scale (calib.mechanism.fk)."""
+    norm_j, norm_x = 0.0, 0.0
+    for j in range(6):
+        cj, cx = 0.0, 0.0
+        for i in range(6):
+            cj += abs(J[i, j])
+            cx += abs(X[i, j]) * (scale if i >= 3 else 1.0)
+        norm_j = max(norm_j, cj / scale if j >= 3 else cj)
+        norm_x = max(norm_x, cx)
+    return norm_j * norm_x
+
+
+def _orthonormalise(Q: Array, out: Array) -> None:
+    """One Newton-Schulz step of the rotation Q (3, 3) into `out`: it keeps R orthonormal to
+    round-off (the velocity's product of rotations would otherwise feed its own round-off
+    back, doubling it every call)."""
+    M = np.empty((3, 3))
+    for r in range(3):
+        for c in range(3):
+            M[r, c] = Q[0, r] * Q[0, c] + Q[1, r] * Q[1, c] + Q[2, r] * Q[2, c]  # Q^T Q
+    for r in range(3):
+        for c in range(3):
+            QM = Q[r, 0] * M[0, c] + Q[r, 1] * M[1, c] + Q[r, 2] * M[2, c]
+            out[r, c] = 1.5 * Q[r, c] - 0.5 * QM
+
+
+def _record_move(
+    P: Array, Q: Array, p: Array, R: Array, dp: Array, dR: Array, small: float
+) -> float:
+    """The move from (p, R) to the solution (P, Q) into dp (3,), dR (3, 3); 1.0 when the
+    next call may extrapolate it, else 0.0. Only a small move is extrapolated: after a jump
+    (the first call from home, a reset) constant velocity would overshoot."""
+    moved = 0.0
+    for r in range(3):
+        dp[r] = P[r] - p[r]
+        moved += dp[r] * dp[r]
+    trace = 0.0
+    for r in range(3):
+        for c in range(3):
+            dR[r, c] = Q[r, 0] * R[c, 0] + Q[r, 1] * R[c, 1] + Q[r, 2] * R[c, 2]
+        trace += dR[r, r]
+    return 1.0 if moved <= small * small and trace >= 3.0 - 1e-4 else 0.0
+
+
 def tick(
     a: Array,
     b: Array,
@@ -197,47 +243,19 @@ def tick(
     # Scaled 1-norm condition number (calib.mechanism.fk): J's rotation columns / scale, X's
     # rotation rows * scale. J and X are from a step or two before the solution (the
     # chord steps contracted by < 1e-2), so this is within ~1e-2 of the exact value.
-    norm_j, norm_x = 0.0, 0.0
-    for j in range(6):
-        cj, cx = 0.0, 0.0
-        for i in range(6):
-            cj += abs(J[i, j])
-            cx += abs(X[i, j]) * (scale if i >= 3 else 1.0)
-        norm_j = max(norm_j, cj / scale if j >= 3 else cj)
-        norm_x = max(norm_x, cx)
-    out[1] = norm_j * norm_x
+    out[1] = _condition(J, X, scale)
     if not out[1] <= state[5]:
         state[3] = 0.0
         return SINGULAR
-    # One Newton-Schulz step keeps R orthonormal to round-off: the velocity's product of
-    # rotations would otherwise feed its own round-off back, doubling it every call.
-    M = np.empty((3, 3))
-    for r in range(3):
-        for c in range(3):
-            M[r, c] = Q[0, r] * Q[0, c] + Q[1, r] * Q[1, c] + Q[2, r] * Q[2, c]  # Q^T Q
-    for r in range(3):
-        for c in range(3):
-            QM = Q[r, 0] * M[0, c] + Q[r, 1] * M[1, c] + Q[r, 2] * M[2, c]
-            Q2[r, c] = 1.5 * Q[r, c] - 0.5 * QM
-    # Extrapolate only from a small move: after a jump (the first call from home, a
-    # reset) constant velocity would overshoot.
-    moved = 0.0
-    for r in range(3):
-        dp[r] = P[r] - p[r]
-        moved += dp[r] * dp[r]
-    trace = 0.0
-    for r in range(3):
-        for c in range(3):
-            dR[r, c] = Q2[r, 0] * R[c, 0] + Q2[r, 1] * R[c, 1] + Q2[r, 2] * R[c, 2]
-        trace += dR[r, r]
-    state[3] = 1.0 if moved <= small * small and trace >= 3.0 - 1e-4 else 0.0
+    _orthonormalise(Q, Q2)
+    state[3] = _record_move(P, Q2, p, R, dp, dR, small)
     p[:] = P
     R[:, :] = Q2
     return OK
 
 
 # The plain helpers, kept for `_jit` (which rebinds their module names to compiled ones).
-_HELPERS = (_inverse, _legs, _jacobian, _rotate)
+_HELPERS = (_inverse, _legs, _jacobian, _rotate, _condition, _orthonormalise, _record_move)
 
 
 def load_tick() -> Callable[..., int]:
