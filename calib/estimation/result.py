@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.estimation.status import Status as Status  # where results have always named it
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
 from calib.files.textfile import csv_line
@@ -23,14 +23,6 @@ if TYPE_CHECKING:
     from calib.statistics.adequacy import Adequacy
 
 Array = NDArray[np.float64]
-
-
-class Status(StrEnum):
-    """How an iterative estimate ended (IdentificationResult.status, the result JSON's
-    "status"). A StrEnum: equal to the strings results and files carry."""
-
-    CONVERGED = "converged"
-    MAX_ITERATIONS = "max_iterations"
 
 
 @dataclass(frozen=True)

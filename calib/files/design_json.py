@@ -18,6 +18,7 @@ import numpy as np
 
 from calib.errors import DesignError, InputError
 from calib.files.atomic import atomic_write_text
+from calib.files.result_check import check_result
 from calib.files.textfile import read_json
 from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Frames, transform_from_dict
@@ -98,10 +99,6 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
             f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "
             f"{', '.join(sorted(GEOMETRY_FIELDS))})"
         )
-    # Imported here: calib.files.result_check imports calib.estimation.result, which imports this
-    # module.
-    from calib.files.result_check import check_result
-
     check_result(data, source)
     b = _numbers(source, "base_joints", data["base_joints"], (N_LEGS, 3))
     a = _numbers(source, "platform_joints", data["platform_joints"], (N_LEGS, 3))

@@ -15,7 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from calib.errors import InputError
-from calib.estimation.result import Status
+from calib.estimation.status import Status
 from calib.files.textfile import FIRST_DATA_LINE
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS, transform_from_dict
