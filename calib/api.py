@@ -89,7 +89,8 @@ def read_design(path: str | Path) -> Design:
 def _design(content: object, source: str) -> Design:
     geometry = geometry_io.design_from_dict(content, source)
     targets = geometry_io.targets_from_dict(content, source)
-    assert isinstance(content, dict)  # design_from_dict checked it
+    if not isinstance(content, dict):  # design_from_dict refuses it first
+        raise InputError(f"{source}: expected a JSON object")
     settings = settings_from_dict(content, source)
     terms = coefficients_from_dict(content)
     return Design(geometry, None if targets is None else np.array(targets), source, settings, terms)

@@ -32,7 +32,7 @@ from calib.api_types import (
 )
 from calib.errors import CalibError, InputError
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.noise_source import ORIGIN_KEY, C, campaign_noise
+from calib.estimation.noise_source import C, campaign_noise
 from calib.estimation.point_problem import N_TRACKER
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.estimation.point_register import (
@@ -62,6 +62,7 @@ from calib.estimation.validation import (
 from calib.estimation.validation_table import format_holdout
 from calib.mechanism import design as geometry
 from calib.mechanism.ik import residuals
+from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
     check_consistent,
     check_not_a_plan,
@@ -77,8 +78,8 @@ from calib.warning_records import WarningCode, WarningRecord, messages, records
 
 # The calibration campaign's own fit figures, which do not describe a later campaign.
 CAMPAIGN_FIELDS = frozenset(
-    {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "iterations",
-     "status", "noise", "registration", "base_in_tracker", "marker_in_platform",
+    {"residual_rms", "adequacy", "notes", "warnings", "trace", "outlier_rows", "outlier_lines",
+     "iterations", "status", "noise", "registration", "base_in_tracker", "marker_in_platform",
      "noise_origin", "point_noise"}
 )  # fmt: skip
 TARGETS_NEEDED = "point measurements need the target positions"

@@ -103,8 +103,7 @@ def record_report(path: Path, data: ReportData) -> dict[str, int]:
             rec.log_poses(0, data.identified, cal.positions, cal.rotations, None,
                           m.positions, m.rotations, measured_entity=measured)  # fmt: skip
             rec.log_measured_cloud(m.positions, entity=f"{measured}_all")
-        else:
-            assert isinstance(m, PointMeasurements)
+        elif isinstance(m, PointMeasurements):
             rec.log_poses(0, data.identified, cal.positions, cal.rotations)
             rec.log_point_readings(0, m.points, None, f"{seen_in}/points")
             rec.log_targets(data.targets)

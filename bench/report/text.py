@@ -55,8 +55,9 @@ def _frame(name: str, t: Transform) -> str:
 def _campaign_table(c: Campaign, title: str) -> str:
     if isinstance(c.after, Holdout) and isinstance(c.before, Holdout):
         return format_holdout(c.before, c.after, title)
-    assert isinstance(c.after, PointRegistration) and isinstance(c.before, PointRegistration)
-    return format_point_holdout(c.before, c.after, title)
+    if isinstance(c.after, PointRegistration) and isinstance(c.before, PointRegistration):
+        return format_point_holdout(c.before, c.after, title)
+    raise TypeError("a campaign's before and after are of one kind (pose or point)")
 
 
 def outlier_lines(data: ReportData) -> str:

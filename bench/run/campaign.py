@@ -8,7 +8,7 @@ DESIGN.md: the measurement CSV and sidecar, and the nominal geometry JSON, which
 point tracker carries the reflectors' nominal positions under `"targets"` (what the user
 believes, never where they are).
 
-With a plan (issue 10) the campaign's calibration poses are the plan's: `read_plan`
+With a plan the campaign's calibration poses are the plan's: `read_plan`
 reads a plan CSV and checks every row against the run's nominal design, `plan_in_run`
 plans them (calib.planning.poses), and `predict` gives the planner's figures for the poses
 commanded (calib.planning.poses.evaluate_poses), for the run to set beside what it achieved.
@@ -257,16 +257,16 @@ def _options(config: RunConfig, noise: PoseNoise | PointNoise, seed: int) -> Pla
 
 
 def plan_in_run(
-    config: RunConfig, nominal: Design, targets: PointTargets | None, seed: int
+    config: RunConfig, poses: int, nominal: Design, targets: PointTargets | None, seed: int
 ) -> PlannedPoses:
-    """`config.plan_poses` D-optimal poses (calib.planning.poses) over the run's workspace box,
-    for its noise, model, frame (the planner's assumed tracker placement) and tracker."""
-    assert config.plan_poses is not None
+    """`poses` (`config.plan_poses`) D-optimal poses (calib.planning.poses) over the run's
+    workspace box, for its noise, model, frame (the planner's assumed tracker placement) and
+    tracker."""
     options = _options(config, _plan_noise(config), seed)
     context = planning_context(
         nominal, options, targets=None if targets is None else targets.nominal
     )
-    plan = plan_poses(context, config.plan_poses)
+    plan = plan_poses(context, poses)
     ex = plan.exchange
     trace = PlanTrace(
         options.criterion,

@@ -7,7 +7,7 @@ so a stream appended at the end ("frames", "targets") leaves the earlier seeds u
 the planner's stream (PLAN_STREAM, the word after them) is derived only by runs with a
 plan, so the seeds of every other run stay as they were.
 
-Calibration poses from a plan (issue 10): `PlannedPoses` replaces the random calibration
+Calibration poses from a plan: `PlannedPoses` replaces the random calibration
 poses (bench.run.campaign.read_plan reads and checks a plan CSV; `plan_poses` plans them in
 the run), and its size replaces `poses`.
 """
@@ -41,12 +41,11 @@ from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import parse_terms
 from calib.observations.poses import metadata_path
+from calib.observations.tracker import check_tracker
 
 SEED_STREAMS: tuple[str, ...] = (
     "hidden", "calibration_poses", "validation_poses", "noise", "frames", "targets",
 )  # fmt: skip
-# What the tracker senses: the pose of a target frame, or the positions of reflectors.
-TRACKER_KINDS: tuple[str, ...] = ("pose", "points")
 # The streams a real machine's measurement file could know of (see the module docstring).
 MEASUREMENT_SEEDS: tuple[str, ...] = ("calibration_poses", "noise")
 DEFAULT_RECORDING = Path("recordings/run.rrd")
@@ -289,8 +288,7 @@ class RunConfig:
 
     def _check_tracker(self) -> None:
         """The tracker kind and the options that go with it (one-line errors)."""
-        if self.tracker not in TRACKER_KINDS:
-            raise InputError(f"--tracker: expected 'pose' or 'points', got {self.tracker!r}")
+        check_tracker(self.tracker, "--tracker")
         if self.tracker == "pose":
             if self.noise_dist != 0:
                 raise InputError(

@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sweep.config import SweepConfig
@@ -17,7 +18,7 @@ from bench.sweep.records import CSV_COLUMNS, TERM_COLUMNS, SweepRow, TrialKey, T
 from bench.sweep.scene import Scene
 from bench.sweep.trials import term_truth
 from calib.estimation.terms_gls import TermModel, term_bound
-from calib.mechanism.design import default_design
+from calib.mechanism.design import Design, default_design
 from calib.mechanism.frames import platform_in_tracker
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from calib.mechanism.terms import TermSettings
@@ -47,6 +48,33 @@ DEFINITIONS: dict[str, str] = {
 }
 
 
+def _bounds(
+    config: SweepConfig, drawn: list[Scene], level: int, nominal: Design
+) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+    """Each drawn scene's Cramer-Rao bound of the sweep's estimate at noise `level`, and
+    (base frame, pose tracker) the paper's method's sandwich covariance."""
+    model, noise = config.calib_model, config.noise(level)
+    crbs, ols = [], []
+    for s in drawn:
+        c = None if s.targets is None else s.targets.true
+        truth = TruthInGauge.of(s.true, nominal, s.frames, c)
+        p, R = truth.poses(s.positions, quat_to_matrix(s.quaternions))
+        if truth.targets is not None:  # a point tracker's scene (its reflectors)
+            tb = None if truth.frames is None else truth.frames.base_in_tracker
+            pn = config.point_noise(level)
+            crbs.append(
+                point_cramer_rao_bound(truth.design, truth.targets, p, R, pn, model, tb, nominal)
+            )
+            continue
+        if config.terms:
+            crbs.append(_term_bound(config, s, truth, p, R, noise))
+            continue
+        crbs.append(cramer_rao_bound(truth.design, p, R, noise, model, truth.frames, nominal))
+        if config.frame != "tracker":
+            ols.append(ols_covariance(truth.design, p, R, noise, model, s.encoders))
+    return crbs, ols
+
+
 def aggregate(
     config: SweepConfig, scenes: dict[tuple[int, int], Scene], done: Mapping[TrialKey, TrialRecord]
 ) -> list[SweepRow]:
@@ -54,36 +82,13 @@ def aggregate(
     model = config.calib_model
     lengths = min(model, _N_LENGTHS)
     nominal = default_design()
-    tracker = config.frame == "tracker"
     points = config.tracker == "points"
     rows = []
     for n_index, n_poses in enumerate(config.poses):
         for level in range(len(config.sigma_positions)):
             noise = config.noise(level)
-            crbs, ols = [], []
-            for draw in range(config.draws):
-                s = scenes[(n_index, draw)]
-                c = None if s.targets is None else s.targets.true
-                truth = TruthInGauge.of(s.true, nominal, s.frames, c)
-                p, R = truth.poses(s.positions, quat_to_matrix(s.quaternions))
-                if points:
-                    tb = None if truth.frames is None else truth.frames.base_in_tracker
-                    pn = config.point_noise(level)
-                    assert truth.targets is not None
-                    crbs.append(
-                        point_cramer_rao_bound(
-                            truth.design, truth.targets, p, R, pn, model, tb, nominal
-                        )
-                    )
-                    continue
-                if config.terms:
-                    crbs.append(_term_bound(config, s, truth, p, R, noise))
-                    continue
-                crbs.append(
-                    cramer_rao_bound(truth.design, p, R, noise, model, truth.frames, nominal)
-                )
-                if not tracker:
-                    ols.append(ols_covariance(truth.design, p, R, noise, model, s.encoders))
+            drawn = [scenes[(n_index, draw)] for draw in range(config.draws)]
+            crbs, ols = _bounds(config, drawn, level, nominal)
             keys = [
                 (n_index, level, d, t) for d in range(config.draws) for t in range(config.trials)
             ]

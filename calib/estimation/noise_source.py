@@ -16,12 +16,9 @@ from collections.abc import Mapping
 from typing import Any, Protocol, TypeVar
 
 from calib.errors import InputError
-from calib.observations.noise import METADATA_KEY, PoseNoise, noise_from_metadata
+from calib.observations.noise import METADATA_KEY, ORIGIN_KEY, PoseNoise, noise_from_metadata
 from calib.observations.points import NOISE_KEY as POINT_KEY
 from calib.observations.points import PointNoise, point_noise_from_metadata
-
-ORIGIN_KEY = "noise_origin"
-KINDS: tuple[str, ...] = ("given", "sidecar", "assumed", "estimated")
 
 
 class Choice(Protocol):

@@ -17,16 +17,12 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri
 
-from calib.errors import CalibError, ConvergenceError
+from calib.errors import CalibError, ConvergenceError, InputError
+from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.noise_source import choice_kind
 from calib.estimation.point_identify import gauge_basis, identify_points
 from calib.estimation.point_problem import point_linearise
-from calib.estimation.procedure import (
-    adequacy_warning,
-    scale_by_variance_factor,
-    variance_factor_note,
-)
 from calib.estimation.result import IdentificationResult, Status
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, check_model, parameter_names
@@ -283,7 +279,8 @@ def _mahalanobis2(
     result: IdentificationResult, m: PointMeasurements, model: Model, noise: PointNoise
 ) -> Array:
     tb = None if result.frames is None else result.frames.base_in_tracker
-    assert result.targets is not None
+    if result.targets is None:
+        raise InputError("result: no targets, not a result identified from points")
     lin = point_linearise(result.design, result.targets, tb, m, model, noise)
     out: Array = np.sum(lin.whitened**2, axis=1)
     return out

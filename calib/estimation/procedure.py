@@ -20,6 +20,7 @@ from calib.errors import CalibError, ConvergenceError
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls import Estimate
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
+from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
 from calib.estimation.noise_source import choice_kind
 from calib.estimation.paper import check_distinct_poses
@@ -135,6 +136,14 @@ def resolve_noise(
     return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
 
 
+def _check_choices(model: Model, frame: str, method: str) -> None:
+    """The model, frame and method named: known ones (CalibError naming the choices)."""
+    check_model(model)
+    check_frame(frame)
+    if method not in METHODS:
+        raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
+
+
 def identify_measurements(
     nominal: Design,
     measurements: Measurements,
@@ -152,10 +161,7 @@ def identify_measurements(
     `settings`: the nominal's reference temperature and load, for the test of unmodelled
     terms (calib.statistics.term_tests).
     """
-    check_model(model)
-    check_frame(frame)
-    if method not in METHODS:
-        raise CalibError(f"method: unknown {method!r}; choose from {', '.join(sorted(METHODS))}")
+    _check_choices(model, frame, method)
     check_distinct_poses(measurements, chain_size(model), source)
     # The guards judge the data as a whole: an even sample says the same, for less.
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
@@ -202,24 +208,9 @@ def identify_measurements(
     if fit is not None and noise.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(variance_factor_note(fit.variance_factor))
-        radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-        weak = undetermined(result.covariance, parameter_names(model), radius)
-        if weak is not None:
-            # At the residuals' own scale the parameters are not determined: whether from
-            # noise or from a blunder, the user must not read the numbers as a calibration.
-            text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
-            text += " (an outlier or a model error? see the other warnings, try --method "
-            text += "gls-robust, or give the real noise)"
-            warnings.append(WarningRecord(WarningCode.UNDETERMINED, text))
+        warnings += _undetermined_warnings(nominal, result, model)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
-        trends = model_error_trends(
-            Estimate(result.design, result.frames),
-            _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
-            RobustOptions().trend_alpha,
-        )  # fmt: skip
-        if trends:
-            text = "model error suspected: " + "; ".join(trends)
-            warnings.append(WarningRecord(WarningCode.MODEL_ERROR, text))
+        warnings += _trend_warnings(result, measurements, weights, model)
     warnings += records(
         WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
     )
@@ -231,6 +222,37 @@ def identify_measurements(
         warnings=tuple(warnings),
         noise_origin=choice_kind(noise),
     )
+
+
+def _undetermined_warnings(
+    nominal: Design, result: IdentificationResult, model: Model
+) -> list[WarningRecord]:
+    """A warning when, with the std rescaled to the residuals, some parameter direction
+    is not determined (none otherwise)."""
+    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
+    weak = undetermined(result.covariance, parameter_names(model), radius)
+    if weak is None:
+        return []
+    # At the residuals' own scale the parameters are not determined: whether from
+    # noise or from a blunder, the user must not read the numbers as a calibration.
+    text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+    text += " (an outlier or a model error? see the other warnings, try --method "
+    text += "gls-robust, or give the real noise)"
+    return [WarningRecord(WarningCode.UNDETERMINED, text)]
+
+
+def _trend_warnings(
+    result: IdentificationResult, measurements: Measurements, weights: PoseNoise, model: Model
+) -> list[WarningRecord]:
+    """The "model error suspected" warning with the per-leg residual trends found, if any."""
+    trends = model_error_trends(
+        Estimate(result.design, result.frames),
+        _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
+        RobustOptions().trend_alpha,
+    )  # fmt: skip
+    if not trends:
+        return []
+    return [WarningRecord(WarningCode.MODEL_ERROR, "model error suspected: " + "; ".join(trends))]
 
 
 # Poses the guards and the closed-form start look at (an even sample of larger sets), and
@@ -291,28 +313,6 @@ def _adequacy_at(
     return adequacy_test(lin.whitened, model)
 
 
-def scale_by_variance_factor(result: IdentificationResult, factor: float) -> IdentificationResult:
-    """Every covariance and std of the result times the variance factor (std by its root)."""
-    root = float(np.sqrt(factor))
-    return dataclasses.replace(
-        result,
-        parameter_std=result.parameter_std * root,
-        covariance=result.covariance * factor,
-        frame_covariance=None
-        if result.frame_covariance is None
-        else result.frame_covariance * factor,
-        target_std=None if result.target_std is None else result.target_std * root,
-    )
-
-
-def variance_factor_note(factor: float) -> str:
-    """The note of a result whose std were scaled by the variance factor (assumed noise)."""
-    return (
-        f"parameter_std scaled by the a-posteriori variance factor {factor:.4g} (std x "
-        f"{np.sqrt(factor):.3g}): the noise was assumed, not given"
-    )
-
-
 def _missing_terms(
     nominal: Design,
     result: IdentificationResult,
@@ -329,32 +329,6 @@ def _missing_terms(
         result.design, kept, model, noise, result.frames, U, settings or TermSettings()
     )
     return missing_terms(tests)
-
-
-def adequacy_warning(
-    fit: Adequacy, model: Model, method: str, frame: str, terms: tuple[str, ...] = ()
-) -> str:
-    """The one-line warning of a failed adequacy test (pose or point data; the noise was
-    stated or assumed, not estimated), suggesting only what was not tried; a missing
-    term the residuals point to comes first."""
-    tries = [f"--terms {t} (the residuals follow its covariate)" for t in terms]
-    if method != "gls-robust":
-        tries.append("--method gls-robust (outlier poses)")
-    if model != 48:
-        tries.append("--model 48 (leg offsets and scales)")
-    if frame != "tracker":
-        tries.append("--frame tracker (the tracker measures in its own frame)")
-    tries.append(
-        "the real noise figures (--noise estimate only after the model fits: it "
-        "absorbs model error into the noise)"
-    )
-    advice = "try " + ", ".join(tries)
-    # chdtrc underflows to 0 below the smallest double: say so rather than "p = 0".
-    p_text = f"{fit.p_value:.2g}" if fit.p_value > 0 else "< 1e-300"
-    return (
-        f"the residuals are {fit.residual_factor:.3g}x larger than the noise model "
-        f"(chi-square {fit.chi2:.4g} on {fit.dof} dof, p = {p_text}); {advice}"
-    )
 
 
 def check_poses_determine(

@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field
-from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.estimation.status import Status as Status  # where results have always named it
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
+from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
 from calib.mechanism.frames import Frames
 from calib.mechanism.terms import TermCoefficients, TermSettings
@@ -24,14 +25,6 @@ if TYPE_CHECKING:
     from calib.statistics.adequacy import Adequacy
 
 Array = NDArray[np.float64]
-
-
-class Status(StrEnum):
-    """How an iterative estimate ended (IdentificationResult.status, the result JSON's
-    "status"). A StrEnum: equal to the strings results and files carry."""
-
-    CONVERGED = "converged"
-    MAX_ITERATIONS = "max_iterations"
 
 
 @dataclass(frozen=True)
@@ -139,8 +132,10 @@ class IdentificationResult:
             residual_rms=self.residual_rms,
             parameter_std=[float(v) if np.isfinite(v) else None for v in self.parameter_std],
             condition_number=self.condition_number,
-            # Data rows as users count them (1 = first row after the CSV header).
+            # Data rows as users count them (1 = first row after the CSV header), kept for
+            # files read before; the file lines are what every message names.
             outlier_rows=[i + 1 for i in self.outliers],
+            outlier_lines=[csv_line(i) for i in self.outliers],
             notes=list(self.notes),
             warnings=messages(self.warnings),
             trace=[

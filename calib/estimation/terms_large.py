@@ -35,7 +35,7 @@ from calib.mechanism.frames import Frames
 from calib.mechanism.terms import TermCoefficients
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import adequacy_from_chi2
+from calib.statistics.adequacy import Adequacy, adequacy_from_chi2
 
 Array = NDArray[np.float64]
 
@@ -87,6 +87,18 @@ def _residuals(
         extra = term_lengths(covariates_at(design, sub, frames, tm), coeffs)
         out[rows] = residuals_and_covariance(design, sub, noise, frames, extra)[0]
     return out
+
+
+def _notes(
+    noise: PoseNoise, fit: Adequacy | None, tm: TermModel, n: int, chunk: int
+) -> tuple[str, ...]:
+    """What the chunked estimate weighted by, its adequacy, its terms and its chunks."""
+    return (
+        f"weighted by {noise.describe()}",
+        "model adequacy: no residual degrees of freedom" if fit is None else fit.describe(),
+        f"terms modelled: {', '.join(tm.terms)}",
+        f"normal equations accumulated over {n} poses in chunks of {chunk}",
+    )
 
 
 def identify_gls_terms_large(
@@ -159,12 +171,7 @@ def identify_gls_terms_large(
         condition_number=float(s.max() / s.min()),
         residuals=r,
         trace=tuple(trace),
-        notes=(
-            f"weighted by {noise.describe()}",
-            "model adequacy: no residual degrees of freedom" if fit is None else fit.describe(),
-            f"terms modelled: {', '.join(tm.terms)}",
-            f"normal equations accumulated over {len(m)} poses in chunks of {chunk}",
-        ),
+        notes=_notes(noise, fit, tm, len(m), chunk),
         frames=frames,
         frame_covariance=None if frames is None else cov[gsize:, gsize:],
         adequacy=fit,

@@ -17,6 +17,7 @@ import numpy as np
 from calib.errors import CalibError
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE
+from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.problem import N_FRAME, base_poses
@@ -24,9 +25,6 @@ from calib.estimation.procedure import (
     GUARD_SAMPLE,
     TERM_SAMPLE,
     NoiseChoice,
-    adequacy_warning,
-    scale_by_variance_factor,
-    variance_factor_note,
 )
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
@@ -76,6 +74,19 @@ def _missing(
     return missing_terms(tests)
 
 
+def _check_term_choices(model: Model, frame: str, method: str) -> None:
+    """The model, frame and a method that takes terms (CalibError naming the choices)."""
+    check_model(model)
+    check_frame(frame)
+    if method not in TERM_METHODS:
+        raise CalibError(f"method: {method!r} does not take --terms; use {', '.join(TERM_METHODS)}")
+    if method == "paper" and frame == "tracker":
+        raise CalibError(
+            "method: the paper's method takes --terms in the base frame only; use gls or "
+            "gls-robust with --frame tracker"
+        )
+
+
 def identify_with_terms(
     nominal: Design,
     measurements: Measurements,
@@ -87,15 +98,7 @@ def identify_with_terms(
     frame: str = "base",
 ) -> IdentificationResult:
     """Guard the data and covariates, identify theta and the terms, report (module doc)."""
-    check_model(model)
-    check_frame(frame)
-    if method not in TERM_METHODS:
-        raise CalibError(f"method: {method!r} does not take --terms; use {', '.join(TERM_METHODS)}")
-    if method == "paper" and frame == "tracker":
-        raise CalibError(
-            "method: the paper's method takes --terms in the base frame only; use gls or "
-            "gls-robust with --frame tracker"
-        )
+    _check_term_choices(model, frame, method)
     check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
     sample = measurements.evenly_spaced(GUARD_SAMPLE)
     check_quaternion_order(nominal, sample, source)

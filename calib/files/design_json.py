@@ -18,9 +18,11 @@ import numpy as np
 
 from calib.errors import DesignError, InputError
 from calib.files.atomic import atomic_write_text
+from calib.files.result_check import check_result
 from calib.files.textfile import read_json
 from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Frames, transform_from_dict
+from calib.observations.points import MAX_TARGETS
 
 GEOMETRY_FIELDS = frozenset(
     {"base_joints", "platform_joints", "leg_offsets", "leg_scales", "stroke", "targets"}
@@ -37,6 +39,7 @@ RESULT_FIELDS = frozenset(
         "parameter_std",
         "condition_number",
         "outlier_rows",
+        "outlier_lines",
         "notes",
         "warnings",
         "trace",
@@ -105,10 +108,6 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
             f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "
             f"{', '.join(sorted(GEOMETRY_FIELDS))})"
         )
-    # Imported here: calib.files.result_check imports calib.estimation.result, which imports this
-    # module.
-    from calib.files.result_check import check_result
-
     check_result(data, source)
     b = _numbers(source, "base_joints", data["base_joints"], (N_LEGS, 3))
     a = _numbers(source, "platform_joints", data["platform_joints"], (N_LEGS, 3))
@@ -149,11 +148,6 @@ def targets_from_dict(data: Any, source: str) -> list[list[float]] | None:
     if not isinstance(data, dict) or "targets" not in data:
         return None
     return _targets(source, data["targets"])
-
-
-# A laser tracker follows a handful of reflectors; each adds 3 unknowns and 3 columns
-# per pose, so thousands would exhaust the memory of the point estimators.
-MAX_TARGETS = 1000
 
 
 def _targets(source: str, value: Any) -> list[list[float]]:

@@ -15,12 +15,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from calib.errors import InputError
-from calib.estimation.noise_source import KINDS, ORIGIN_KEY
-from calib.estimation.result import Status
+from calib.estimation.status import Status
+from calib.files.textfile import FIRST_DATA_LINE
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS, transform_from_dict
 from calib.mechanism.terms import RESULT_KEYS, TERMS, parse_terms
-from calib.observations.noise import METADATA_KEY, noise_from_metadata
+from calib.observations.noise import KINDS, METADATA_KEY, ORIGIN_KEY, noise_from_metadata
 from calib.observations.points import NOISE_KEY as POINT_NOISE_KEY
 from calib.observations.points import point_noise_from_metadata
 
@@ -254,6 +254,9 @@ def check_result(data: Mapping[str, Any], source: str) -> None:
     if "outlier_rows" in data:
         for k, row in enumerate(_list(source, "outlier_rows", data["outlier_rows"])):
             _count(source, f"outlier_rows[{k}]", row, 1)
+    if "outlier_lines" in data:
+        for k, line in enumerate(_list(source, "outlier_lines", data["outlier_lines"])):
+            _count(source, f"outlier_lines[{k}]", line, FIRST_DATA_LINE)
     for key in ("notes", "warnings"):
         if key in data:
             _texts(source, key, data[key])

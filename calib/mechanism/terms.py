@@ -224,16 +224,17 @@ def covariate_matrix(
     n = p.shape[0]
     Z = np.zeros((n, N_LEGS, len(terms)))
     for k, term in enumerate(terms):
-        if term == "thermal":
-            assert covariates is not None and covariates.temperature is not None
-            Z[..., k] = covariates.temperature - settings.temperature_ref
-        elif term == "backlash":
-            assert covariates is not None and covariates.direction is not None
-            Z[..., k] = covariates.direction
-        else:
-            mass = pose_masses(covariates, settings, n)
-            assert mass is not None
+        temperature = None if covariates is None else covariates.temperature
+        direction = None if covariates is None else covariates.direction
+        mass = pose_masses(covariates, settings, n) if term == "compliance" else None
+        if term == "thermal" and temperature is not None:
+            Z[..., k] = temperature - settings.temperature_ref
+        elif term == "backlash" and direction is not None:
+            Z[..., k] = direction
+        elif term == "compliance" and mass is not None:
             Z[..., k] = leg_forces(design, p, R, mass, settings.load or Load(0.0))
+        else:  # check_covariates refuses such data first, naming the column
+            raise InputError(f"term {term}: its covariate is not measured")
     return Z
 
 

@@ -27,6 +27,11 @@ from calib.errors import CalibError, InputError
 from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.poses import Measurements
 
+# Where the noise a result or campaign is weighed by came from (the JSON's "noise_origin";
+# calib.estimation.noise_source chooses it).
+ORIGIN_KEY = "noise_origin"
+KINDS: tuple[str, ...] = ("given", "sidecar", "assumed", "estimated")
+
 Array = NDArray[np.float64]
 METADATA_KEY = "noise"
 # The command-line options of the three sigmas (calib identify, bench run and sweep).

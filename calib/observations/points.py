@@ -23,7 +23,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InputError
-from calib.files.design_json import MAX_TARGETS
 from calib.files.textfile import data_rows, parse_cell, read_table_text, read_text
 from calib.observations.noise import sigma_value
 from calib.observations.poses import (
@@ -35,6 +34,9 @@ from calib.observations.poses import (
 )
 
 Array = NDArray[np.float64]
+# A laser tracker follows a handful of reflectors; each adds 3 unknowns and 3 columns
+# per pose, so thousands would exhaust the memory of the point estimators.
+MAX_TARGETS = 1000
 ENCODER_COLUMNS: tuple[str, ...] = tuple(f"q{i}" for i in range(1, 7))
 NOISE_KEY = "point_noise"
 NOISE_FIELDS: tuple[str, ...] = ("sigma_point", "distance_coefficient", "sigma_encoder")
