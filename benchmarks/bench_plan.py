@@ -1,4 +1,4 @@
-"""Speed of pose planning (calib.plan_*) beside a naive greedy recomputation, same run.
+"""Speed of pose planning (calib.planning) beside a naive greedy recomputation, same run.
 
     python benchmarks/bench_plan.py [--poses 30] [--candidates 2000] [--repeat 3] [--seed 0]
 

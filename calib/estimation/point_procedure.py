@@ -35,7 +35,7 @@ from calib.statistics.rank import check_determined
 from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
-# A laser tracker of the class the bench simulates (bench.sensors); encoders exact.
+# A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
 ASSUMED_POINT_NOISE = PointNoise(sigma_point=10e-6, distance_coefficient=0.0, sigma_encoder=0.0)
 _FALSE_ALARM = 0.01  # per data set, as calib.estimation.robust
 _LARGE_EVERYWHERE = 4.0

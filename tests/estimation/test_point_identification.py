@@ -1,4 +1,4 @@
-"""Identification from reflector positions (calib.point_*): Jacobians, noise-free
+"""Identification from reflector positions (calib.estimation.point_*): Jacobians, noise-free
 recovery, the bound in Monte Carlo, the minimum pose count, the command line."""
 
 from __future__ import annotations
