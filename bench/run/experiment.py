@@ -180,6 +180,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
         table=_table(config, fk, bench, params, left_out, blocks, plan, prediction),
         plan=plan,
         prediction=prediction,
+        terms=blocks[2],
     )
     t4 = time.perf_counter()
     if files is None:

@@ -10,6 +10,7 @@ from typing import Any
 from bench.run.campaign import AnyMeasurements, Prediction
 from bench.run.config import JOINT_SIGMA_NOTE, PlannedPoses, RunConfig
 from bench.run.paths import RunPaths
+from bench.run.terms import TermErrors
 from bench.run.validation import (
     ParameterErrors,
     Validation,
@@ -58,6 +59,8 @@ class RunOutcome:
         table: the printed table.
         plan: the planned calibration poses (None: random poses).
         prediction: the planner's figures for them (None without a plan).
+        terms: the hidden non-geometric terms against the identified ones (None without
+            hidden terms).
     """
 
     config: RunConfig
@@ -76,6 +79,7 @@ class RunOutcome:
     table: str
     plan: PlannedPoses | None = None
     prediction: Prediction | None = None
+    terms: TermErrors | None = None
 
     def figures(self) -> dict[str, Any]:
         """Every figure of the printed table (report units: mm, rad; ppm, urad)."""
@@ -90,6 +94,8 @@ class RunOutcome:
             out["registration"] = self.registration.figures()
         if self.targets is not None:
             out["targets"] = self.targets.figures()
+        if self.terms is not None:
+            out["terms"] = self.terms.to_dict()
         if self.prediction is not None:
             ev = self.prediction.evaluation
             out["plan"] = plan_figures(ev.figures, ev.random, self.parameters, self.fk, self.bench)

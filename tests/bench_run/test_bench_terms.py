@@ -42,6 +42,11 @@ def test_noise_free_terms_come_back_from_the_simulated_machine(noise_free: RunRe
         err = np.max(np.abs(found.values[term] - hidden[term]))
         assert err <= 100 * unit, (term, err)
     assert "non-geometric terms (hidden vs identified)" in noise_free.table
+    # The summary JSON carries them too (every figure of the table): SI, per leg.
+    summary = noise_free.summary()["figures"]["terms"]
+    for term in found.terms:
+        assert summary[term]["hidden"] == hidden[term].tolist()
+        assert summary[term]["identified"] == found.values[term].tolist()
     # The geometry: noise-free, every term modelled, <= 1e-8 m after calibration.
     assert noise_free.parameters.stats()["after"][0] <= 1e-8
 
