@@ -16,6 +16,7 @@ the iterates stay exactly in the gauge of the nominal design; the covariance is 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -68,11 +69,6 @@ def _gauge_basis(reference: Design, model: Model, frames: Frames | None) -> Arra
     return None if frames is None else allowed_directions(reference, model, N_FRAME)
 
 
-def _reduced(lin: Linearisation, U: Array | None, P: int) -> Array:
-    A = lin.whitened_jacobian.reshape(-1, P)
-    return A if U is None else A @ U
-
-
 def gauss_newton(
     reference: Design,
     start: Estimate,
@@ -100,15 +96,10 @@ def gauss_newton(
     previous = np.inf
     lin = linearise(design, measurements, model, noise, frames)
     for it in range(1, options.max_iter + 1):
-        w, A = _weighted(lin, U, P, rows)
+        w, A = weighted_system(lin, U, P, rows)
         if it == 1:
             check_rank(A, names, "measurements (joint GLS)", U)
-        # Full column rank is checked above, so QR solves the step as accurately as lstsq.
-        Q, Rf = np.linalg.qr(A)
-        step = np.linalg.solve(Rf, -(Q.T @ w))
-        if U is not None:
-            step = U @ step
-        step_norm = float(np.linalg.norm(step))
+        step, step_norm = gauss_newton_step(w, A, U)
         if not np.isfinite(step_norm):
             raise ConvergenceError(
                 f"identification diverged at iteration {it}: the step is not finite"
@@ -127,15 +118,39 @@ def gauss_newton(
     return Estimate(design, frames), status, tuple(trace)
 
 
-def _weighted(
-    lin: Linearisation, U: Array | None, P: int, rows: Array | None
+class Whitened(Protocol):
+    """A linearisation's whitened system (calib.estimation.problem.Linearisation, or the
+    extended one of calib.estimation.terms_gls)."""
+
+    @property
+    def whitened(self) -> Array: ...
+    @property
+    def whitened_jacobian(self) -> Array: ...
+
+
+def weighted_system(
+    lin: Whitened, U: Array | None, P: int, rows: Array | None
 ) -> tuple[Array, Array]:
-    """Whitened residuals (6n,) and the gauge-reduced Jacobian, times the pose weights."""
+    """Whitened residuals (6n,) and the gauge-reduced Jacobian (6n, P or U's columns),
+    times the pose weights `rows` (6n,) when given."""
     w = lin.whitened.reshape(-1)
-    A = _reduced(lin, U, P)
+    A = lin.whitened_jacobian.reshape(-1, P)
+    if U is not None:
+        A = A @ U
     if rows is None:
         return w, A
     return w * rows, A * rows[:, None]
+
+
+def gauss_newton_step(w: Array, A: Array, U: Array | None) -> tuple[Array, float]:
+    """The Gauss-Newton step minimising |w + A step|^2, in the full parameters (through
+    the gauge basis U when given), and its norm; A has full column rank (checked)."""
+    # Full column rank is checked by the callers, so QR solves as accurately as lstsq.
+    Q, Rf = np.linalg.qr(A)
+    step = np.linalg.solve(Rf, -(Q.T @ w))
+    if U is not None:
+        step = U @ step
+    return step, float(np.linalg.norm(step))
 
 
 # Step halvings before giving up: 2^-30 of a Gauss-Newton step is round-off.

@@ -16,7 +16,7 @@ tolerance squared accordingly (NORMAL_RANK_TOLERANCE).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -60,9 +60,26 @@ NORMAL_RANK_TOLERANCE = 1e-7
 _ACCEPT_RISE = 1.5
 
 
-def _chunks(n: int, chunk: int) -> Iterator[NDArray[np.intp]]:
+def chunks(n: int, chunk: int) -> Iterator[NDArray[np.intp]]:
+    """The row indices of n poses, `chunk` at a time, in order."""
     for lo in range(0, n, chunk):
         yield np.arange(lo, min(lo + chunk, n))
+
+
+def summed(
+    size: int, parts: Iterable[tuple[Array, Array, float, float]], U: Array | None
+) -> tuple[Array, Array, float, float]:
+    """N (size, size), g, the cost and sum r^2 summed over the chunks' `parts`
+    (chunk_normal_equations), then projected onto the gauge basis U when given."""
+    N, g, cost, rss = np.zeros((size, size)), np.zeros(size), 0.0, 0.0
+    for dN, dg, dcost, drss in parts:
+        N += dN
+        g += dg
+        cost += dcost
+        rss += drss
+    if U is not None:
+        return U.T @ N @ U, U.T @ g, cost, rss
+    return N, g, cost, rss
 
 
 def normal_equations(
@@ -76,16 +93,11 @@ def normal_equations(
 ) -> tuple[Array, Array, float, float]:
     """N (p, p), g (p,), the cost sum |w|^2 and sum r^2 [m^2], accumulated over chunks."""
     P = model + (0 if frames is None else N_FRAME)
-    N, g, cost, rss = np.zeros((P, P)), np.zeros(P), 0.0, 0.0
-    for sl in _chunks(len(m), chunk):
-        dN, dg, dcost, drss = chunk_normal_equations(design, frames, m.subset(sl), model, noise)
-        N += dN
-        g += dg
-        cost += dcost
-        rss += drss
-    if U is not None:
-        return U.T @ N @ U, U.T @ g, cost, rss
-    return N, g, cost, rss
+    parts = (
+        chunk_normal_equations(design, frames, m.subset(rows), model, noise)
+        for rows in chunks(len(m), chunk)
+    )
+    return summed(P, parts, U)
 
 
 def chunk_normal_equations(
@@ -242,7 +254,7 @@ def _finish(
     cov = cov_u if U is None else U @ cov_u @ U.T
     residuals = np.concatenate(
         [residuals_and_covariance(design, m.subset(sl), noise, frames)[0]
-         for sl in _chunks(len(m), chunk)]
+         for sl in chunks(len(m), chunk)]
     )  # fmt: skip
     dof = 6 * len(m) - N.shape[0]
     fit = adequacy_from_chi2(cost, dof) if dof > 0 else None

@@ -24,6 +24,7 @@ from calib.estimation.gauge import (
     frames_in_gauge,
     gauge_transforms,
 )
+from calib.estimation.gls import gauss_newton_step, weighted_system
 from calib.estimation.paper import SolverOptions
 from calib.estimation.problem import N_FRAME, base_poses, linearise, update_frames
 from calib.estimation.registration import FRAME_PARAMETER_NAMES
@@ -158,19 +159,10 @@ def solve_terms(
     trace: list[IterationRecord] = []
     status, previous = Status.MAX_ITERATIONS, np.inf
     for it in range(1, options.max_iter + 1):
-        w = lin.whitened.reshape(-1)
-        A = lin.whitened_jacobian.reshape(-1, P)
-        if rows is not None:
-            w, A = w * rows, A * rows[:, None]
-        if U is not None:
-            A = A @ U
+        w, A = weighted_system(lin, U, P, rows)
         if it == 1:
             check_rank(A, names, "measurements (GLS with terms)", U)
-        Q, Rf = np.linalg.qr(A)
-        step = np.linalg.solve(Rf, -(Q.T @ w))
-        if U is not None:
-            step = U @ step
-        step_norm = float(np.linalg.norm(step))
+        step, step_norm = gauss_newton_step(w, A, U)
         if not np.isfinite(step_norm):
             raise ConvergenceError(f"identification diverged at iteration {it}")
         cost = float(w @ w)

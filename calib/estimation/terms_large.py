@@ -25,6 +25,8 @@ from calib.estimation.gls_large import (
     CHUNK,
     check_normal_rank,
     chunk_normal_equations,
+    chunks,
+    summed,
 )
 from calib.estimation.paper import SolverOptions
 from calib.estimation.problem import N_FRAME, residuals_and_covariance, update_frames
@@ -54,20 +56,12 @@ def _normal(
     """N (p, p), g (p,), the cost and the residuals' sum of squares [m^2], over chunks
     of poses (calib.estimation.gls_large.chunk_normal_equations with the terms' columns)."""
     P = model + tm.size + (0 if frames is None else N_FRAME)
-    N, g, cost, rss = np.zeros((P, P)), np.zeros(P), 0.0, 0.0
-    for lo in range(0, len(m), chunk):
-        sub = m.subset(np.arange(lo, min(lo + chunk, len(m))))
+
+    def part(sub: Measurements) -> tuple[Array, Array, float, float]:
         Z = covariates_at(design, sub, frames, tm)
-        dN, dg, dcost, drss = chunk_normal_equations(
-            design, frames, sub, model, noise, Z, term_lengths(Z, coeffs)
-        )
-        N += dN
-        g += dg
-        cost += dcost
-        rss += drss
-    if U is not None:
-        return U.T @ N @ U, U.T @ g, cost, rss
-    return N, g, cost, rss
+        return chunk_normal_equations(design, frames, sub, model, noise, Z, term_lengths(Z, coeffs))
+
+    return summed(P, (part(m.subset(rows)) for rows in chunks(len(m), chunk)), U)
 
 
 def _residuals(
@@ -81,8 +75,7 @@ def _residuals(
 ) -> Array:
     """The residuals (n, 6) [m] of the extended model, chunk by chunk."""
     out = np.empty((len(m), 6))
-    for lo in range(0, len(m), chunk):
-        rows = np.arange(lo, min(lo + chunk, len(m)))
+    for rows in chunks(len(m), chunk):
         sub = m.subset(rows)
         extra = term_lengths(covariates_at(design, sub, frames, tm), coeffs)
         out[rows] = residuals_and_covariance(design, sub, noise, frames, extra)[0]
