@@ -32,7 +32,7 @@ from calib.api_types import (
 )
 from calib.errors import CalibError, InputError
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.noise_source import C, campaign_noise
+from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
 from calib.estimation.point_problem import N_TRACKER
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.estimation.point_register import (
@@ -98,7 +98,9 @@ def _repeats(rows_warnings: tuple[str, ...]) -> list[WarningRecord]:
     return list(records(WarningCode.DUPLICATE_ROWS, rows_warnings))
 
 
-def _weighting(resolved: C, given: Noise, metadata: Any, result: Result) -> tuple[C, str]:
+def _weighting(
+    resolved: NoiseChoice[N], given: Noise, metadata: Any, result: Result
+) -> tuple[NoiseChoice[N], str]:
     """The noise a later campaign is weighed by and its "noise_origin": the options', the
     campaign sidecar's, else the result's own stated noise (calib.estimation.noise_source),
     else the assumed tracker."""

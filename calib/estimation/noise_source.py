@@ -13,34 +13,38 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any, Protocol, TypeVar
+from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
 
 from calib.errors import InputError
 from calib.observations.noise import METADATA_KEY, ORIGIN_KEY, PoseNoise, noise_from_metadata
 from calib.observations.points import NOISE_KEY as POINT_KEY
 from calib.observations.points import PointNoise, point_noise_from_metadata
 
-
-class Choice(Protocol):
-    """calib.estimation.procedure.NoiseChoice or
-    calib.estimation.point_procedure.PointNoiseChoice."""
-
-    @property
-    def noise(self) -> Any: ...
-    @property
-    def origin(self) -> str: ...
-    @property
-    def assumed(self) -> bool: ...
-    @property
-    def estimate(self) -> bool: ...
-    @property
-    def kind(self) -> str: ...
+N = TypeVar("N", PoseNoise, PointNoise)
 
 
-C = TypeVar("C", bound=Choice)
+@dataclass(frozen=True)
+class NoiseChoice(Generic[N]):
+    """The noise an identification weights by (pose or point noise), and a sentence saying
+    where it came from.
+
+    Attributes:
+        noise: the sigmas (the starting values when `estimate`).
+        origin: one sentence for the summary.
+        assumed: neither options nor metadata gave it (std then scaled by the variance factor).
+        estimate: estimate the sigmas from the residuals (`--noise estimate`).
+        kind: the result JSON's "noise_origin" (KINDS).
+    """
+
+    noise: N
+    origin: str
+    assumed: bool = False
+    estimate: bool = False
+    kind: str = "given"
 
 
-def choice_kind(choice: Choice) -> str:
+def choice_kind(choice: NoiseChoice[Any]) -> str:
     """The word of KINDS for a resolved noise choice (the resolver's own record of it)."""
     return choice.kind
 
@@ -68,8 +72,12 @@ def result_noise(data: object, path: str, points: bool) -> tuple[Noise, str] | N
 
 
 def campaign_noise(
-    choice: C, options: tuple[float | None, ...], metadata: Any, data: object, path: str
-) -> tuple[C, str]:
+    choice: NoiseChoice[N],
+    options: tuple[float | None, ...],
+    metadata: Any,
+    data: object,
+    path: str,
+) -> tuple[NoiseChoice[N], str]:
     """The noise a later campaign is weighed by and its "noise_origin": `choice` (the
     resolver's, from the options, the campaign's sidecar or the assumed tracker) unless
     neither options nor sidecar gave any noise and the result at `path` (`data`) states
@@ -85,4 +93,6 @@ def campaign_noise(
         return choice, choice_kind(choice)
     noise, kind = own
     origin = f"noise from the result {path} ({kind} at its identification): {noise.describe()}"
-    return dataclasses.replace(choice, noise=noise, origin=origin, assumed=False), f"result: {kind}"  # type: ignore[type-var]
+    # result_noise read the kind of `choice.noise` (`points`), which mypy cannot follow.
+    same: N = noise  # type: ignore[assignment]
+    return dataclasses.replace(choice, noise=same, origin=origin, assumed=False), f"result: {kind}"

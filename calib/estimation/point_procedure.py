@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +19,7 @@ from scipy.special import chdtri
 from calib.errors import CalibError, ConvergenceError, InputError
 from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.estimation.methods import POINT_METHODS
-from calib.estimation.noise_source import choice_kind
+from calib.estimation.noise_source import NoiseChoice, choice_kind
 from calib.estimation.point_identify import gauge_basis, identify_points
 from calib.estimation.point_problem import point_linearise
 from calib.estimation.result import IdentificationResult, Status
@@ -44,16 +43,8 @@ _VCE_START = PointNoise(10e-6, 0.0, 1e-6)
 _HUBER_ROUNDS = 3
 
 
-@dataclass(frozen=True)
-class PointNoiseChoice:
-    """The point noise to weight by and where it came from (see
-    calib.estimation.procedure.NoiseChoice)."""
-
-    noise: PointNoise
-    origin: str
-    assumed: bool = False
-    estimate: bool = False
-    kind: str = "given"
+# What a point campaign weights by (calib.estimation.noise_source.NoiseChoice).
+PointNoiseChoice = NoiseChoice[PointNoise]
 
 
 def resolve_point_noise(

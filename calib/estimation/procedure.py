@@ -12,7 +12,6 @@ recorded run reproduces exactly through the command line.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,7 +21,7 @@ from calib.estimation.gls import Estimate
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
 from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
-from calib.estimation.noise_source import choice_kind
+from calib.estimation.noise_source import NoiseChoice, choice_kind
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.problem import N_FRAME, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
@@ -48,24 +47,8 @@ from calib.statistics.rank import check_determined, gauge_fixed_covariance, unde
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
-
-@dataclass(frozen=True)
-class NoiseChoice:
-    """The noise an identification weights by, and a sentence saying where it came from.
-
-    Attributes:
-        noise: the sigmas (the starting values when `estimate`).
-        origin: one sentence for the summary.
-        assumed: neither options nor metadata gave it (std then scaled by the variance factor).
-        estimate: estimate the sigmas from the residuals (`--noise estimate`).
-        kind: the result JSON's "noise_origin" (calib.estimation.noise_source.KINDS).
-    """
-
-    noise: PoseNoise
-    origin: str
-    assumed: bool = False
-    estimate: bool = False
-    kind: str = "given"
+# What a pose campaign weights by (calib.estimation.noise_source.NoiseChoice).
+PoseNoiseChoice = NoiseChoice[PoseNoise]
 
 
 def resolve_noise(
@@ -75,7 +58,7 @@ def resolve_noise(
     sigma_rotation: float | None = None,
     sigma_encoder: float | None = None,
     estimate: bool = False,
-) -> NoiseChoice:
+) -> PoseNoiseChoice:
     """Each sigma from its option if given, else from the metadata, else ASSUMED_NOISE.
 
     Recorded noise that cannot weight (a noise-free bench run) is replaced by ASSUMED_NOISE
@@ -149,7 +132,7 @@ def identify_measurements(
     measurements: Measurements,
     model: Model,
     method: str,
-    noise: NoiseChoice,
+    noise: PoseNoiseChoice,
     source: str = "measurements",
     frame: str = "base",
     settings: TermSettings | None = None,

@@ -24,7 +24,7 @@ from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
     TERM_SAMPLE,
-    NoiseChoice,
+    PoseNoiseChoice,
 )
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
@@ -92,7 +92,7 @@ def identify_with_terms(
     measurements: Measurements,
     model: Model,
     method: str,
-    noise: NoiseChoice,
+    noise: PoseNoiseChoice,
     tm: TermModel,
     source: str = "measurements",
     frame: str = "base",

@@ -239,7 +239,7 @@ def test_noise_estimate_with_terms_finds_the_tracker_sigma() -> None:
 
 
 def test_identify_with_terms_takes_noise_estimate() -> None:
-    from calib.estimation.procedure import NoiseChoice
+    from calib.estimation.noise_source import NoiseChoice
     from calib.estimation.terms_procedure import identify_with_terms
 
     design = default_design()
