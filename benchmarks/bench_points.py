@@ -2,10 +2,11 @@
 
     python benchmarks/bench_points.py [--poses 100] [--targets 1] [--repeat 10] [--seed 0]
 
-Ours: calib.estimation.point_identify (Gauss-Newton with step control in the gauge subspace). The
+Ours: calib.estimation.point_procedure.identify_points (the one core's Gauss-Newton with step
+control in the gauge subspace, calib.estimation.core). The
 baseline: scipy.optimize.least_squares (Levenberg-Marquardt) on the same whitened
 residuals and the same analytic Jacobian in the same gauge-fixed coordinates, from the
-same start (calib.estimation.point_identify.start_estimate). Target: <= 20 ms for 100
+same start (calib.estimation.point_problem.PointObservations.start). Target: <= 20 ms for 100
 poses, one target, model 36, on one core, and faster than the baseline. BLAS is pinned
 to one thread as in calib's entry points (calib.threads; the environment overrides).
 """
@@ -24,8 +25,8 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.estimation.point_identify import gauge_basis, identify_points, start_estimate
-from calib.estimation.point_problem import point_linearise, update_point_estimate
+from calib.estimation.point_problem import gauge_basis, point_linearise, update_point_estimate
+from calib.estimation.point_procedure import identify_points, point_observations
 from calib.mechanism.design import default_design
 from calib.mechanism.fk import home_pose
 from calib.mechanism.frames import Transform
@@ -71,7 +72,7 @@ def main() -> None:
     result = identify_points(nominal, c, m, 36, noise, "tracker")
     ours = best_time(lambda: identify_points(nominal, c, m, 36, noise, "tracker"), args.repeat)
 
-    start = start_estimate(nominal, c, m, "tracker", "bench")
+    start = point_observations(nominal, c, m, 36, noise, "tracker", "bench").start()
     U = gauge_basis(nominal, 36, k, True)
 
     def at(z: Array) -> object:

@@ -44,9 +44,9 @@ from calib.estimation.point_register import (
     register_points,
     with_share,
 )
+from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
-from calib.estimation.registration import register_frames
 from calib.estimation.result import Status
 from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (

@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 
 from calib.errors import InputError
-from calib.estimation.point_identify import minimum_point_poses
+from calib.estimation.point_problem import minimum_point_poses
 from calib.mechanism.design import Design, Model, chain_size
 
 # Plausible noise: a sigma above this fraction of the platform radius (15 mm on the

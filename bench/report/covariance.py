@@ -21,8 +21,7 @@ from numpy.typing import NDArray
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import normal_equations
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.point_identify import gauge_basis
-from calib.estimation.point_problem import point_linearise
+from calib.estimation.point_problem import gauge_basis, point_linearise
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.estimation.problem import N_FRAME
 from calib.mechanism.design import Design, Model

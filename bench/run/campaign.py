@@ -83,7 +83,7 @@ def draw_platform(config: RunConfig, seeds: dict[str, int], nominal: Design) -> 
     """The real machine of a run: hidden design, frames (tracker frame), reflectors (points).
 
     A point tracker measures no target frame: its marker_in_platform is the identity, so
-    the truth's frames are what a point identification reports (calib.estimation.point_identify).
+    the truth's frames are what a point identification reports (calib.estimation.point_procedure).
     """
     frames = None
     if config.frame == "tracker":

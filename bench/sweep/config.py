@@ -130,7 +130,7 @@ class SweepConfig:
             inverse kinematics, the paper's simulation).
         tracker: "pose" (the target frame's pose) or "points" (a laser tracker reading
             `targets` reflectors at hidden positions, drawn per draw; only GLS can use
-            them, judged against the gauge-fixed point bound, calib.statistics.point_fisher).
+            them, judged against the gauge-fixed point bound, calib.statistics.fisher).
         targets: reflectors (>= 1). distance_coefficient: point noise growing with range
             [m per m] (std per coordinate sigma + coefficient * range).
         target_sigma: error of the reflectors' nominal positions per coordinate [m].

@@ -21,9 +21,9 @@ Definitions (per number of poses, level and estimator; e = theta_hat - theta_tru
 
 With `tracker="points"` a laser tracker reads reflectors at hidden positions (drawn per
 draw, their nominal positions a few mm off) instead of a pose; only GLS can use points
-(calib.estimation.point_identify: the paper's method needs full poses), the targets are identified
+(calib.estimation.point_procedure: the paper's method needs full poses), the targets are identified
 with the geometry and the bound is the gauge-fixed one of point data
-(calib.statistics.point_fisher); even in the base frame the platform frame is then a gauge
+(calib.statistics.fisher); even in the base frame the platform frame is then a gauge
 (bench.sim.gauge_truth). With `frame="tracker"` the tracker stands somewhere in the room
 (hidden frames drawn per draw) and both estimators identify the frames too; errors,
 bound and validation are then those of the gauge-fixed parameters against the truth in

@@ -24,8 +24,7 @@ from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
 from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.fisher import cramer_rao_bound, ols_covariance
-from calib.statistics.point_fisher import point_cramer_rao_bound
+from calib.statistics.fisher import cramer_rao_bound, ols_covariance, point_cramer_rao_bound
 
 # theta entries in metres (joints, offsets); model 48's leg scales follow, dimensionless.
 _N_LENGTHS = 42
@@ -34,7 +33,7 @@ DEFINITIONS: dict[str, str] = {
     "joints and offsets (leg scales apart: scale_rmse)",
     "bound_std": "sqrt(mean over trials of trace(CRB)/p), CRB at the truth [m], same "
     "parameters; in the tracker frame the bound of the gauge-fixed parameters; with a point "
-    "tracker the gauge-fixed bound of point data (calib.statistics.point_fisher)",
+    "tracker the gauge-fixed bound of point data (calib.statistics.fisher)",
     "ratio": "rmse / bound_std",
     "predicted_std": "estimator's own theory: CRB (gls), least-squares sandwich (paper; "
     "null in the tracker frame, where the frames are registered in alternation) [m]",

@@ -23,7 +23,7 @@ from bench.sweep.records import EstimatorTrial, TrialRecord
 from bench.sweep.scene import Scene
 from calib.errors import CalibError, WorkspaceError
 from calib.estimation.methods import METHODS
-from calib.estimation.point_identify import identify_points
+from calib.estimation.point_procedure import identify_points
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
 from calib.estimation.terms_gls import TermModel, identify_gls_terms

@@ -17,7 +17,7 @@ import numpy as np
 
 from calib.estimation.gauge import design_in_gauge, frames_in_gauge, gauge_transforms
 from calib.estimation.paper import SolverOptions, check_distinct_poses, identify_chains
-from calib.estimation.registration import register_frames
+from calib.estimation.pose_model import register_frames
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import platform_in_base

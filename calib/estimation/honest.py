@@ -1,15 +1,103 @@
-"""Honest uncertainty of an identification: the variance factor's scaling of assumed
-noise, and the advice of a failed adequacy test (pose and point data alike)."""
+"""Honest uncertainty of an identification, one step for every observation model: the
+advice of a failed adequacy test (and the pose that stands out), the variance factor's
+scaling of assumed noise (and what the rescaled std leave undetermined), the per-leg
+trend warning of a model error."""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any, TypeVar
 
 import numpy as np
 
+from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.observation import ObservationModel
 from calib.estimation.result import IdentificationResult
-from calib.mechanism.design import Model
+from calib.estimation.robust import RobustOptions, standing_out_warning
+from calib.mechanism.design import Model, parameter_names
 from calib.statistics.adequacy import Adequacy
+from calib.statistics.rank import undetermined
+from calib.warning_records import WarningCode, WarningRecord, records
+
+E = TypeVar("E")
+# The poses the leg trend test (and the standing-out line) use: an even sample of larger
+# sets (its power at 2e4 poses is far beyond any need).
+TREND_SAMPLE = 20000
+ESTIMATED_NOTE = (
+    "the adequacy test is no test here: the noise was estimated from these "
+    "residuals (chi-square / dof = 1 by construction); the per-leg trend test checks "
+    "the model instead"
+)
+
+
+def honest_step(
+    obs: ObservationModel[E, Any],
+    estimate: E,
+    result: IdentificationResult,
+    method: str,
+    frame: str,
+    choice: NoiseChoice[Any],
+    terms: tuple[str, ...] = (),
+    exact_fit: str | None = None,
+) -> tuple[IdentificationResult, list[str], list[WarningRecord]]:
+    """The result (std scaled by the variance factor when the noise was assumed), the
+    notes and the warnings (the result's first) of the honest-uncertainty step.
+
+    `estimate` is the result's; `terms` the missing terms the residuals point to (named
+    first in the advice); `exact_fit` the warning when no residual degree of freedom is
+    left."""
+    warnings = list(result.warnings)
+    notes: list[str] = []
+    fit = result.adequacy
+    if fit is not None and not fit.passed and not choice.estimate:
+        text = adequacy_warning(fit, obs.model, method, frame, terms)
+        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
+        if method != "gls-robust" and len(obs) <= TREND_SAMPLE:
+            line = standing_out_warning(obs, estimate)
+            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
+    if fit is None:
+        warnings += records(WarningCode.EXACT_FIT, [exact_fit])
+    if fit is not None and choice.estimate:
+        notes.append(ESTIMATED_NOTE)
+    if fit is not None and choice.assumed and method != "paper":
+        result = scale_by_variance_factor(result, fit.variance_factor)
+        notes.append(variance_factor_note(fit.variance_factor))
+        warnings += _undetermined_warnings(obs, result)
+    if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
+        warnings += _trend_warnings(obs, estimate, result)
+    return result, notes, warnings
+
+
+def _undetermined_warnings(
+    obs: ObservationModel[Any, Any], result: IdentificationResult
+) -> list[WarningRecord]:
+    """A warning when, with the std rescaled to the residuals, some parameter direction
+    is not determined (none otherwise)."""
+    radius = float(np.mean(np.linalg.norm(obs.reference.platform_joints, axis=1)))
+    weak = undetermined(result.covariance, parameter_names(obs.model), radius)
+    if weak is None:
+        return []
+    # At the residuals' own scale the parameters are not determined: whether from
+    # noise or from a blunder, the user must not read the numbers as a calibration.
+    text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
+    text += " (an outlier or a model error? see the other warnings, try --method "
+    text += "gls-robust, or give the real noise)"
+    return [WarningRecord(WarningCode.UNDETERMINED, text)]
+
+
+def _trend_warnings(
+    obs: ObservationModel[E, Any], estimate: E, result: IdentificationResult
+) -> list[WarningRecord]:
+    """The "model error suspected" warning with the per-leg residual trends found on the
+    inliers (an even sample of TREND_SAMPLE), if any."""
+    rows = np.setdiff1d(np.arange(len(obs)), result.outliers)
+    if rows.size > TREND_SAMPLE:
+        rows = rows[np.linspace(0, rows.size - 1, TREND_SAMPLE).round().astype(np.intp)]
+    kept = obs if rows.size == len(obs) else obs.subset(rows)
+    trends = kept.trends(estimate, RobustOptions().trend_alpha)
+    if not trends:
+        return []
+    return [WarningRecord(WarningCode.MODEL_ERROR, "model error suspected: " + "; ".join(trends))]
 
 
 def scale_by_variance_factor(result: IdentificationResult, factor: float) -> IdentificationResult:

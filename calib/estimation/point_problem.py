@@ -1,4 +1,4 @@
-"""The forward (output-error) problem of a point tracker: reflector positions from the legs.
+"""The observation model of a point tracker: reflector positions from the legs (forward problem).
 
 A laser tracker measures 3D positions, not poses, so the inverse-kinematic residual has
 no pose to start from. Instead each pose is the forward kinematics of its encoder
@@ -17,23 +17,50 @@ Sensitivities, with the pose increment (dp, dphi), R <- exp(dphi) R:
 Noise: per coordinate sigma_point + distance_coefficient * |y| (range from the tracker),
 and the encoders through the pose, `dy/dq = dy/dx J_x^-1 diag(s)`, which correlates the
 targets of one pose: C_j (3m, 3m) = diag(sigma_jk^2) + sigma_q^2 G G^T.
+
+PointObservations is this problem for the one estimation core (calib.estimation.observation).
+Gauge: the Kabsch conditions on a_i and b_i (DESIGN.md); targets move with the platform
+frame, the tracker with the base frame (in the base frame only the platform's six
+directions). Start without a guess from the user: the poses by nominal forward
+kinematics, the targets from the geometry JSON's nominal `targets`, then
+`base_in_tracker` and the targets by alternating a Kabsch fit of the predicted to the
+measured points (the frame) with the linear least-squares targets given the frame.
+
+Minimum poses: each pose gives 3m equations for P - g identifiable unknowns (P =
+model + 6 + 3m in the tracker frame, g = 12 gauge directions; model + 3m and g = 6 in the
+base frame), so at least ceil((P - g) / (3m)) distinct poses. The orientation of each
+pose comes from the legs, not from the targets, so even one target, or collinear
+targets, determine the parameters given enough poses.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import ConvergenceError
+from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
+from calib.estimation.gauge import (
+    allowed_directions,
+    design_in_gauge,
+    gauge_transforms,
+    kabsch,
+    poses_in_gauge,
+)
+from calib.estimation.observation import Linearised
 from calib.files.textfile import csv_line
-from calib.mechanism.design import Design, Model
+from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.frames import Transform
+from calib.mechanism.frames import Frames, Transform, check_frame
 from calib.mechanism.ik import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
 from calib.mechanism.rotations import rotvec_to_matrix, skew
 from calib.observations.points import PointMeasurements, PointNoise
+from calib.statistics.leg_trends import leg_trend_messages
 from calib.statistics.whiten import whitening
 
 Array = NDArray[np.float64]
@@ -155,3 +182,226 @@ def update_point_estimate(e: PointEstimate, model: Model, step: Array) -> PointE
         col += N_TRACKER
     targets = e.targets + step[col:].reshape(-1, 3)
     return PointEstimate(design, tb, targets)
+
+
+def minimum_point_poses(model: Model, n_targets: int, frame: str) -> int:
+    """Distinct poses needed for `n_targets` targets (module docstring)."""
+    check_model(model)
+    check_frame(frame)
+    tracker = frame == "tracker"
+    identifiable = n_unknowns(model, n_targets, tracker) - (12 if tracker else 6)
+    return math.ceil(identifiable / (3 * n_targets))
+
+
+def point_names(model: Model, n_targets: int, tracker: bool) -> tuple[str, ...]:
+    """Unknown names: theta's, tb_p*, tb_r*, then c1x ... cmz."""
+    names = parameter_names(model)
+    if tracker:
+        names += tuple(f"tb_{part}{c}" for part in "pr" for c in "xyz")
+    return names + tuple(f"c{k}{c}" for k in range(1, n_targets + 1) for c in "xyz")
+
+
+def gauge_basis(nominal: Design, model: Model, k: int, tracker: bool) -> Array:
+    """(P, p) the steps that keep the gauge of `nominal` (module docstring)."""
+    extra = n_unknowns(model, k, tracker) - model
+    return allowed_directions(nominal, model, extra, base=tracker)
+
+
+# Start rounds of Kabsch and least-squares targets (they converge in a few).
+_START_ROUNDS = 20
+# The start sits within the nominal FK errors (a few mm) of the points; a misfit above
+# this fraction of the platform radius is a unit (mm vs m), frame or target mistake.
+PLAUSIBLE_START_MISFIT = 0.1
+
+
+def check_point_misfit(
+    design: Design, residuals: Array, frame: str, source: str, what: str, when: str = ""
+) -> None:
+    """InputError when point residuals (n, 3m) [m] of `design` (`what` names it) exceed
+    PLAUSIBLE_START_MISFIT of its platform radius: no geometry is that far off, the points
+    are in another unit or frame, or the targets are wrong."""
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    radius = float(np.mean(np.linalg.norm(design.platform_joints, axis=1)))
+    if rms > PLAUSIBLE_START_MISFIT * radius:
+        hint = "wrong units (mm vs m?), wrong targets"
+        if frame == "base":
+            hint += ", or points in the tracker's frame (--frame tracker)"
+        raise InputError(
+            f"{source}: the points miss {what} by {rms * 1e3:.4g} mm RMS{when} (more than "
+            f"{PLAUSIBLE_START_MISFIT:.0%} of the platform radius): {hint}?"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class PointObservations:
+    """Reflector points of one campaign (calib.estimation.observation.ObservationModel).
+
+    `targets` (m, 3) [m]: the nominal targets the start begins from; `tracker`: the points
+    are in the tracker's frame (base_in_tracker among the unknowns), else the base frame.
+    """
+
+    reference: Design
+    measurements: PointMeasurements
+    model: Model
+    noise: PointNoise
+    targets: Array
+    tracker: bool = True
+    source: str = "point measurements"
+    what: str = "point measurements"
+    poses: tuple[Array, Array] | None = None  # warm start (n, 3), (n, 3, 3) of the FK
+
+    def __len__(self) -> int:
+        return len(self.measurements)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return point_names(self.model, self.measurements.n_targets, self.tracker)
+
+    @property
+    def instrument_unknowns(self) -> int:
+        return n_unknowns(self.model, self.measurements.n_targets, self.tracker) - self.model
+
+    def linearise(
+        self, estimate: PointEstimate, previous: Linearised | None = None
+    ) -> PointLinearisation:
+        warm = self.poses
+        if isinstance(previous, PointLinearisation):
+            warm = (previous.positions, previous.rotations)
+        return point_linearise(
+            estimate.design, estimate.targets, estimate.base_in_tracker, self.measurements,
+            self.model, self.noise, warm,
+        )  # fmt: skip
+
+    def update(self, estimate: PointEstimate, step: Array) -> PointEstimate:
+        return update_point_estimate(estimate, self.model, step)
+
+    @cached_property
+    def _basis(self) -> Array:
+        return gauge_basis(self.reference, self.model, self.measurements.n_targets, self.tracker)
+
+    def gauge_basis(self) -> Array:
+        return self._basis
+
+    def regauge(
+        self, estimate: PointEstimate, previous: Linearised | None = None
+    ) -> tuple[PointEstimate, PointLinearisation]:
+        G, H = gauge_transforms(estimate.design, self.reference)
+        tb = estimate.base_in_tracker
+        if tb is None:
+            G = Transform.identity()
+        moved = PointEstimate(
+            design_in_gauge(estimate.design, G, H),
+            None if tb is None else tb.compose(G.inverse()),
+            H.apply(estimate.targets),
+        )
+        if not isinstance(previous, PointLinearisation):
+            return moved, self.linearise(moved)
+        # The gauge change moves every pose by (G, H): a warm start for the forward kinematics.
+        warm = poses_in_gauge(previous.positions, previous.rotations, G, H)
+        return moved, point_linearise(
+            moved.design, moved.targets, moved.base_in_tracker, self.measurements, self.model,
+            self.noise, warm,
+        )  # fmt: skip
+
+    def start(self) -> PointEstimate:
+        """Nominal geometry, and the frame and targets by alternating Kabsch and least
+        squares; InputError when it does not come near the measured points."""
+        start = self._start()
+        lin = self.linearise(start)
+        frame = "tracker" if self.tracker else "base"
+        what = "the nominal design"
+        check_point_misfit(self.reference, lin.residuals, frame, self.source, what, " at the start")
+        return start
+
+    def _start(self) -> PointEstimate:
+        nominal, m = self.reference, self.measurements
+        if not self.tracker:
+            return PointEstimate(nominal, None, self.targets.copy())
+        fk = forward_kinematics(nominal, m.encoders)
+        if not np.all(fk.ok):
+            row = int(np.flatnonzero(~fk.ok)[0])
+            raise IdentifiabilityError(
+                f"{self.source}: line {csv_line(row)}: forward kinematics of the nominal "
+                "design fails (wrong encoder units or columns?)"
+            )
+        p, R = fk.positions, fk.rotations
+        c, y, tb = self.targets.copy(), m.points, Transform.identity()
+        for _ in range(_START_ROUNDS):
+            world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
+            tb = kabsch(world.reshape(-1, 3), y.reshape(-1, 3))
+            # c_k = mean_j R_j^T (R_tb^T (y_jk - p_tb) - p_j): the least-squares targets.
+            local = (y - tb.position) @ tb.rotation
+            moved = np.einsum("nba,nkb->ka", R, local - p[:, None, :]) / len(m)
+            change = float(np.abs(moved - c).max())
+            c = moved
+            # Gauss-Newton takes it from here: a start within 1e-6 of the radius is plenty.
+            if change <= 1e-6 * float(np.max(np.abs(nominal.platform_joints))):
+                break
+        return PointEstimate(nominal, tb, c)
+
+    def result_fields(self, estimate: PointEstimate, covariance: Array) -> dict[str, Any]:
+        tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets
+        block = slice(model, model + N_TRACKER)
+        return {
+            "design": estimate.design,
+            "frames": None if tb is None else Frames(tb, Transform.identity()),
+            "frame_covariance": None if tb is None else covariance[block, block],
+            "targets": estimate.targets,
+            "target_std": np.sqrt(np.diag(covariance[-3 * k :, -3 * k :])).reshape(-1, 3),
+        }
+
+    def weighting_note(self) -> str:
+        k = self.measurements.n_targets
+        return f"point measurements: {k} target(s), weighted by {self.noise.describe()}"
+
+    def divergence_hint(self) -> str:
+        return "the data do not fit the nominal design and targets"
+
+    def check_poses(self) -> None:
+        m, frame = self.measurements, "tracker" if self.tracker else "base"
+        need = minimum_point_poses(self.model, m.n_targets, frame)
+        distinct = np.unique(np.round(m.encoders, 12), axis=0).shape[0]
+        if distinct < need:
+            raise IdentifiabilityError(
+                f"{self.source}: {distinct} distinct pose(s) cannot identify model "
+                f"{self.model} with {m.n_targets} target(s) in the {frame} frame; measure "
+                f"at least {need} distinct poses"
+            )
+
+    def subset(self, rows: NDArray[np.intp]) -> Self:
+        return dataclasses.replace(self, measurements=self.measurements.subset(rows))
+
+    def with_noise(self, noise: PointNoise) -> Self:
+        return dataclasses.replace(self, noise=noise)
+
+    def cofactors(self, lin: Linearised) -> Array:
+        if not isinstance(lin, PointLinearisation):
+            raise CalibError("point cofactors: not a point linearisation")
+        G = lin.encoder_lever
+        Q = np.empty((2, *G.shape[:2], G.shape[1]))
+        Q[0] = np.eye(G.shape[1])[None]
+        Q[1] = G @ np.swapaxes(G, -1, -2)
+        return Q
+
+    def noise_from_sigmas(self, sigma: Array) -> PointNoise:
+        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
+
+    def trends(self, estimate: PointEstimate, alpha: float) -> tuple[str, ...]:
+        """The per-leg trend test on leg-space residuals: each pose's points explained by
+        leg length errors e_j (6,) [m] (r_j ~ B_j e_j, B_j = dy/dx J_x^-1, GLS per pose,
+        covariance (B^T C^-1 B)^-1), sign as the pose data's leg residual. Needs every
+        pose's B_j of full rank (three targets not on one line); otherwise none."""
+        if len(self) < 3:
+            return ()
+        lin = self.linearise(estimate)
+        B = lin.encoder_lever / estimate.design.leg_scales[None, None, :]
+        WB = np.linalg.solve(lin.cholesky, B)  # (n, 3m, 6)
+        s = np.linalg.svd(WB, compute_uv=False)
+        if WB.shape[1] < 6 or np.any(s[:, -1] <= 1e-8 * s[:, 0]):
+            return ()
+        normal = np.swapaxes(WB, -1, -2) @ WB
+        cov = np.linalg.inv(normal)
+        e = -np.einsum("nij,nj->ni", cov, np.einsum("nki,nk->ni", WB, lin.whitened))
+        variance = np.diagonal(cov, axis1=1, axis2=2)
+        q = self.measurements.encoders
+        return leg_trend_messages(e, q, variance, self.model, alpha)

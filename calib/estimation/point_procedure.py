@@ -1,46 +1,45 @@
-"""What `python -m calib identify` does with a point CSV (calib.estimation.procedure's point twin).
+"""What `python -m calib identify` does with a point CSV: the point observation model
+(calib.estimation.point_problem) through the one pipeline.
 
 The noise to weight by (options, else the sidecar's "point_noise", else an assumed laser
 tracker with the std then scaled by the a-posteriori variance factor, or estimated from
-the residuals), the identification (calib.estimation.point_identify), outlier rejection for
-`gls-robust` (a pose whose squared Mahalanobis residual, chi-square with 3m degrees of
-freedom, stands out from the others'), the adequacy warning and the guards.
+the residuals: calib.statistics.noise_estimate, as for poses), GLS (calib.estimation.core)
+or gls-robust (calib.estimation.robust, the pose rules with 3m residuals per pose), then
+the honest-uncertainty step of pose data (calib.estimation.honest: adequacy, variance
+factor, the per-leg trend test) and the guards.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.special import chdtri
 
-from calib.errors import CalibError, ConvergenceError, InputError
-from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
+from calib.errors import CalibError, ConvergenceError
+from calib.estimation.core import identify
+from calib.estimation.honest import honest_step
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.noise_source import NoiseChoice, choice_kind
-from calib.estimation.point_identify import gauge_basis, identify_points
-from calib.estimation.point_problem import point_linearise
+from calib.estimation.paper import SolverOptions
+from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult, Status
-from calib.files.textfile import csv_line
+from calib.estimation.robust import RobustOptions, robust_fit
 from calib.mechanism.design import Design, Model, check_model, parameter_names
+from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise, check_plausible
 from calib.observations.plausibility import far_joint_warnings, stroke_warnings
 from calib.observations.points import PointMeasurements, PointNoise, point_noise_from_metadata
-from calib.statistics.adequacy import too_small_warnings
-from calib.statistics.noise_estimate import alternate
+from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
-from calib.warning_records import WarningCode, WarningRecord, records
+from calib.warning_records import WarningCode, records
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
 ASSUMED_POINT_NOISE = PointNoise(sigma_point=10e-6, distance_coefficient=0.0, sigma_encoder=0.0)
-_FALSE_ALARM = 0.01  # per data set, as calib.estimation.robust
-_LARGE_EVERYWHERE = 4.0
-_MAX_OUTLIER_FRACTION = 0.25
 _VCE_START = PointNoise(10e-6, 0.0, 1e-6)
-_HUBER_ROUNDS = 3
+_COMPONENTS = ("point", "encoder")
+_UNITS = (("um", 1e6), ("um", 1e6))
 
 
 # What a point campaign weights by (calib.estimation.noise_source.NoiseChoice).
@@ -110,6 +109,62 @@ def resolve_point_noise(
     return PointNoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
 
 
+def point_observations(
+    nominal: Design,
+    targets: Array,
+    m: PointMeasurements,
+    model: Model,
+    noise: PointNoise | None,
+    frame: str,
+    source: str = "point measurements",
+) -> PointObservations:
+    """The point observation model, its inputs checked: a noise that can weight, one
+    nominal target per measured one (m, 3) [m], enough distinct poses (one-line errors)."""
+    check_model(model)
+    check_frame(frame)
+    if noise is None:
+        raise CalibError("noise: identification from points needs the point and encoder noise")
+    noise.require_weighting()
+    c0 = np.asarray(targets, dtype=float)
+    if c0.shape != (m.n_targets, 3):
+        raise CalibError(
+            f"targets: the measurements have {m.n_targets} target(s) but the geometry JSON "
+            f"gives {c0.shape[0] if c0.ndim == 2 else 'no'} nominal target(s); give one "
+            "[x, y, z] per measured target under 'targets'"
+        )
+    obs = PointObservations(nominal, m, model, noise, c0, frame == "tracker", source)
+    obs.check_poses()
+    return obs
+
+
+def identify_points(
+    nominal: Design,
+    targets: Array,
+    m: PointMeasurements,
+    model: Model = 36,
+    noise: PointNoise | None = None,
+    frame: str = "tracker",
+    options: SolverOptions | None = None,
+    source: str = "point measurements",
+    weights: Array | None = None,
+) -> IdentificationResult:
+    """Identify geometry, base_in_tracker and targets from points by GLS (the one core).
+
+    Args:
+        nominal: starting geometry and gauge reference.
+        targets: (m, 3) nominal target positions in the platform frame [m].
+        m: the point measurements (m targets per pose).
+        noise: point and encoder noise to weight by (required).
+        frame: "tracker" (points in the tracker's frame) or "base".
+        weights: (n,) in [0, 1] per pose, or None.
+
+    The result's `targets` are the identified ones, `frames.base_in_tracker` the frame
+    (identity in the base frame), and `parameter_std` that of the gauge-fixed theta.
+    """
+    obs = point_observations(nominal, targets, m, model, noise, frame, source)
+    return identify(obs, options or SolverOptions(), weights)
+
+
 def identify_point_measurements(
     nominal: Design,
     targets: Array,
@@ -127,42 +182,34 @@ def identify_point_measurements(
             f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
             f"measurements take {' or '.join(POINT_METHODS)}"
         )
-    weights, notes = noise.noise, [noise.origin]
+    obs = point_observations(nominal, targets, m, model, noise.noise, frame, source)
+    notes = [noise.origin]
     if noise.estimate:
-        weights, text = _estimate(nominal, targets, m, model, frame, source)
-        notes = [text]
-    result = _converged(identify_points(nominal, targets, m, model, weights, frame, source=source))
-    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders)))
-    outliers: tuple[int, ...] = ()
-    if method == "gls-robust":
-        result, outliers, extra = _robust(
-            nominal, targets, m, model, weights, frame, source, result
+        sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+        found = ComponentEstimate(
+            *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, _UNITS
         )
-        warnings += extra
-    fit = result.adequacy
-    if fit is not None and not fit.passed and not noise.estimate:
-        text = adequacy_warning(fit, model, method, frame)
-        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
-        if method != "gls-robust":
-            line = point_standing_out(result, m, model, weights)
-            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
-    if fit is not None and noise.assumed:
-        result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(variance_factor_note(fit.variance_factor))
+        obs, notes = obs.with_noise(found.noise), [found.describe()]
+    opts = SolverOptions()
+    fitted = robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else None
+    result = _converged(identify(obs, opts) if fitted is None else fitted)
+    if result.targets is None:
+        raise CalibError(f"{source}: the point identification returned no targets")
+    tb = None if result.frames is None else result.frames.base_in_tracker
+    estimate = PointEstimate(result.design, tb, result.targets)
+    stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
+    result = dataclasses.replace(result, warnings=(*stroke, *result.warnings))
+    result, more_notes, warnings = honest_step(obs, estimate, result, method, frame, noise)
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
     far = far_joint_warnings(nominal, result.design, result.parameter_std)
     warnings += records(WarningCode.FAR_JOINTS, far)
-    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_POINT_NOISE)
-    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return dataclasses.replace(
         result,
-        method=method,
-        outliers=outliers,
-        notes=(*notes, *result.notes),
+        notes=(*notes, *more_notes, *result.notes),
         warnings=tuple(warnings),
         noise_origin=choice_kind(noise),
-        point_noise=weights,
+        point_noise=obs.noise,
     )
 
 
@@ -174,142 +221,3 @@ def _converged(result: IdentificationResult) -> IdentificationResult:
             f"(last step {last.step_norm:.3g}); no result written"
         )
     return result
-
-
-def _robust(
-    nominal: Design,
-    targets: Array,
-    m: PointMeasurements,
-    model: Model,
-    noise: PointNoise,
-    frame: str,
-    source: str,
-    plain: IdentificationResult,
-) -> tuple[IdentificationResult, tuple[int, ...], list[WarningRecord]]:
-    """Reject poses standing out from the others; decline when the residuals are large
-    everywhere or too many stand out (a model or noise error, not outliers)."""
-    n, dof = len(m), 3 * m.n_targets
-    # Huber-reweighted fits first (as calib.estimation.robust): one blunder then no longer spreads
-    # into every pose's residual before the poses are judged against each other.
-    k = float(np.sqrt(chdtri(dof, 0.01)))
-    fitted = plain
-    for _ in range(_HUBER_ROUNDS):
-        d = np.sqrt(_mahalanobis2(fitted, m, model, noise))
-        weights = k / np.maximum(d, k)
-        fitted = identify_points(
-            nominal, targets, m, model, noise, frame, source=source, weights=weights
-        )  # fmt: skip
-    d2 = _mahalanobis2(fitted, m, model, noise)
-    scale = max(1.0, float(np.median(d2)) / float(chdtri(dof, 0.5)))
-    if scale > _LARGE_EVERYWHERE:
-        return (
-            plain,
-            (),
-            [
-                WarningRecord(
-                    WarningCode.MODEL_ERROR,
-                    "model error suspected, no pose rejected: the residuals are "
-                    f"{math.sqrt(scale):.3g}x the noise model on the median pose (try "
-                    "--noise estimate, --model 48)",
-                )
-            ],
-        )
-    flagged = np.flatnonzero(d2 > scale * float(chdtri(dof, _FALSE_ALARM / n)))
-    if flagged.size > _MAX_OUTLIER_FRACTION * n:
-        return (
-            plain,
-            (),
-            [
-                WarningRecord(
-                    WarningCode.MODEL_ERROR,
-                    f"model error suspected, no pose rejected: {flagged.size} of {n} poses "
-                    "stand out",
-                )
-            ],
-        )
-    if not flagged.size:
-        return plain, (), []
-    kept = m.subset(np.setdiff1d(np.arange(n), flagged))
-    refit = identify_points(nominal, targets, kept, model, noise, frame, source=source)
-    rows = ", ".join(str(csv_line(int(i))) for i in flagged)
-    return (
-        dataclasses.replace(
-            refit,
-            notes=(
-                *refit.notes,
-                f"rejected poses (their file lines): {rows}",
-            ),
-        ),
-        tuple(int(i) for i in flagged),
-        [],
-    )
-
-
-def point_standing_out(
-    result: IdentificationResult, m: PointMeasurements, model: Model, noise: PointNoise
-) -> str | None:
-    """The line of the worst pose when some stand out at a plain fit by _robust's rule
-    (robust median scale, chi-square(3m) quantile at 1 % / n, at most a quarter of the
-    poses), else None: a blunder in one row fails the adequacy test of all of them."""
-    n, dof = len(m), 3 * m.n_targets
-    d2 = _mahalanobis2(result, m, model, noise)
-    scale = max(1.0, float(np.median(d2)) / float(chdtri(dof, 0.5)))
-    flagged = np.flatnonzero(d2 > scale * float(chdtri(dof, _FALSE_ALARM / n)))
-    if flagged.size == 0 or flagged.size > _MAX_OUTLIER_FRACTION * n:
-        return None
-    worst = int(flagged[np.argmax(d2[flagged])])
-    return (
-        f"the largest pose residual is at line {csv_line(worst)}, "
-        f"{math.sqrt(d2[worst] / (scale * dof)):.3g}x the median pose's ({flagged.size} "
-        "pose(s) stand out at this fit): a blunder there? --method gls-robust rejects "
-        "such poses and fits again"
-    )
-
-
-def _mahalanobis2(
-    result: IdentificationResult, m: PointMeasurements, model: Model, noise: PointNoise
-) -> Array:
-    tb = None if result.frames is None else result.frames.base_in_tracker
-    if result.targets is None:
-        raise InputError("result: no targets, not a result identified from points")
-    lin = point_linearise(result.design, result.targets, tb, m, model, noise)
-    out: Array = np.sum(lin.whitened**2, axis=1)
-    return out
-
-
-def _estimate(
-    nominal: Design,
-    targets: Array,
-    m: PointMeasurements,
-    model: Model,
-    frame: str,
-    source: str,
-) -> tuple[PointNoise, str]:
-    """REML of the point and encoder sigmas (distance term held at 0), GLS in between
-    (calib.statistics.noise_estimate.alternate, as for poses)."""
-
-    def fitted(noise: PointNoise) -> tuple[Array, Array, Array]:
-        result = identify_points(nominal, targets, m, model, noise, frame, source=source)
-        tb = None if result.frames is None else result.frames.base_in_tracker
-        if result.targets is None:
-            raise CalibError(f"{source}: the point identification returned no targets")
-        lin = point_linearise(result.design, result.targets, tb, m, model, noise)
-        J = lin.jacobian @ gauge_basis(nominal, model, m.n_targets, tb is not None)
-        d = lin.residuals.shape[1]
-        Q = np.empty((2, len(m), d, d))
-        Q[0] = np.eye(d)[None]
-        Q[1] = lin.encoder_lever @ np.swapaxes(lin.encoder_lever, -1, -2)
-        return lin.residuals, J, Q
-
-    def weighting(sigma: Array) -> PointNoise:
-        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
-
-    start = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
-    noise, comps, _ = alternate(fitted, weighting, _VCE_START, start)
-    parts = []
-    for k, name in enumerate(("point", "encoder")):
-        err = f" +- {comps.std_error[k] * 1e6:.2g}" if comps.estimable[k] else " (not estimable)"
-        parts.append(f"{name} {comps.sigma[k] * 1e6:.3g}{err} um")
-    return noise, "noise estimated from the residuals (REML variance components): " + ", ".join(
-        parts
-    )

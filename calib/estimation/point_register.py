@@ -2,8 +2,9 @@
 
 Registration: the geometry and the targets fixed (a calibration result), only
 `base_in_tracker` is found: a Kabsch fit of the points predicted by forward kinematics
-to the measured ones, then Gauss-Newton on the six frame parameters
-(calib.estimation.point_identify with a basis of those columns only). Validation: the RMS of the
+to the measured ones, then the one core's Gauss-Newton (calib.estimation.core) on the
+point observation model with a basis of the six frame columns only, as pose data's
+registration (calib.estimation.pose_model.register_frames). Validation: the RMS of the
 point residuals (measured minus predicted) after that registration, per target.
 """
 
@@ -16,14 +17,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError
+from calib.estimation.core import gauss_newton
 from calib.estimation.gauge import kabsch
 from calib.estimation.paper import SolverOptions
-from calib.estimation.point_identify import (
+from calib.estimation.point_problem import (
+    N_TRACKER,
+    PointEstimate,
+    PointObservations,
     check_point_misfit,
-    check_start_fits,
-    gauss_newton_points,
+    point_linearise,
 )
-from calib.estimation.point_problem import N_TRACKER, PointEstimate, point_linearise
 from calib.estimation.result import Status
 from calib.estimation.validation import (
     EXACT,
@@ -86,15 +89,15 @@ def register_points(
     world = np.einsum("nab,kb->nka", fk.rotations, targets) + fk.positions[:, None, :]
     start = PointEstimate(design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets)
     model: Model = 36  # theta's columns are not used: only the frame moves
-    check_start_fits(design, start, m, model, noise, "tracker", source)
-    P = model + N_TRACKER + 3 * m.n_targets
-    basis = np.eye(P)[:, model : model + N_TRACKER]
-    estimate, status, trace, lin = gauss_newton_points(
-        design, start, m, model, noise, SolverOptions(), basis=basis
-    )
-    if status != Status.CONVERGED or estimate.base_in_tracker is None:
+    obs = PointObservations(design, m, model, noise, targets, True, source)
+    at_start = obs.linearise(start).residuals
+    check_point_misfit(design, at_start, "tracker", source, "the nominal design", " at the start")
+    basis = np.eye(len(obs.names))[:, model : model + N_TRACKER]
+    found = gauss_newton(obs, start, SolverOptions(), basis=basis)
+    tb = found.estimate.base_in_tracker
+    if found.status != Status.CONVERGED or tb is None:
         raise ConvergenceError(f"{source}: registering the tracker did not converge")
-    return PointRegistration(estimate.base_in_tracker, len(trace), lin.residuals, lin.whitened)
+    return PointRegistration(tb, len(found.trace), found.lin.residuals, found.lin.whitened)
 
 
 def evaluate_points(

@@ -75,6 +75,14 @@ class Linearisation:
         return Q
 
 
+@dataclass(frozen=True, eq=False)
+class Estimate:
+    """A geometry and, with a tracker in its own frame, its measuring frames."""
+
+    design: Design
+    frames: Frames | None = None
+
+
 def base_poses(measurements: Measurements, frames: Frames | None) -> tuple[Array, Array]:
     """Platform poses (n, 3), (n, 3, 3) in the base frame implied by the measurements."""
     R = measurements.rotations

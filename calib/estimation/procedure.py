@@ -17,16 +17,16 @@ import numpy as np
 
 from calib.errors import CalibError, ConvergenceError
 from calib.estimation.gauge import allowed_directions
-from calib.estimation.gls import Estimate
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
-from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
+from calib.estimation.honest import TREND_SAMPLE, honest_step
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
 from calib.estimation.noise_source import NoiseChoice, choice_kind
 from calib.estimation.paper import check_distinct_poses
-from calib.estimation.problem import N_FRAME, linearise
+from calib.estimation.pose_model import PoseObservations
+from calib.estimation.problem import N_FRAME, Estimate, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
-from calib.estimation.robust import RobustOptions, model_error_trends, standing_out_warning
+from calib.estimation.robust import standing_out_warning
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
 from calib.mechanism.terms import TermSettings
@@ -43,9 +43,9 @@ from calib.observations.poses import Measurements
 from calib.statistics.adequacy import Adequacy, adequacy_test, too_small_warnings
 from calib.statistics.fisher import whitened_system
 from calib.statistics.noise_estimate import estimate_noise
-from calib.statistics.rank import check_determined, gauge_fixed_covariance, undetermined
+from calib.statistics.rank import check_determined, gauge_fixed_covariance
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
-from calib.warning_records import WarningCode, WarningRecord, records
+from calib.warning_records import WarningCode, records
 
 # What a pose campaign weights by (calib.estimation.noise_source.NoiseChoice).
 PoseNoiseChoice = NoiseChoice[PoseNoise]
@@ -170,35 +170,22 @@ def identify_measurements(
     warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders)))
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
-    fit = result.adequacy
     missing = _missing_terms(nominal, result, measurements, weights, model, settings)
     warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    if fit is not None and not fit.passed and not noise.estimate:
-        text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
-        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
-        if method != "gls-robust" and len(measurements) <= TREND_SAMPLE:
-            estimate = Estimate(result.design, result.frames)
-            line = standing_out_warning(estimate, measurements, weights, model)
-            warnings += records(WarningCode.POSE_STANDS_OUT, [line])
-    if fit is None:
-        warnings += records(WarningCode.EXACT_FIT, [exact_fit_warning(len(measurements), model)])
-    if fit is not None and noise.estimate:
-        notes.append(
-            "the adequacy test is no test here: the noise was estimated from these "
-            "residuals (chi-square / dof = 1 by construction); the per-leg trend test checks "
-            "the model instead"
-        )
-    if fit is not None and noise.assumed and method != "paper":
-        result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(variance_factor_note(fit.variance_factor))
-        warnings += _undetermined_warnings(nominal, result, model)
-    if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
-        warnings += _trend_warnings(result, measurements, weights, model)
+    obs = PoseObservations(nominal, measurements, model, weights, tracker=frame == "tracker")
+    result, more, warnings = honest_step(
+        obs, Estimate(result.design, result.frames),
+        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
+        tuple(t.term for t in missing), exact_fit_warning(len(measurements), model),
+    )  # fmt: skip
+    notes += more
     warnings += records(
         WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
     )
     stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
-    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    warnings += records(
+        WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(result.adequacy, stated)
+    )
     return dataclasses.replace(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,
@@ -207,41 +194,8 @@ def identify_measurements(
     )
 
 
-def _undetermined_warnings(
-    nominal: Design, result: IdentificationResult, model: Model
-) -> list[WarningRecord]:
-    """A warning when, with the std rescaled to the residuals, some parameter direction
-    is not determined (none otherwise)."""
-    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-    weak = undetermined(result.covariance, parameter_names(model), radius)
-    if weak is None:
-        return []
-    # At the residuals' own scale the parameters are not determined: whether from
-    # noise or from a blunder, the user must not read the numbers as a calibration.
-    text = f"with the std rescaled to the residuals, the result is not determined: {weak}"
-    text += " (an outlier or a model error? see the other warnings, try --method "
-    text += "gls-robust, or give the real noise)"
-    return [WarningRecord(WarningCode.UNDETERMINED, text)]
-
-
-def _trend_warnings(
-    result: IdentificationResult, measurements: Measurements, weights: PoseNoise, model: Model
-) -> list[WarningRecord]:
-    """The "model error suspected" warning with the per-leg residual trends found, if any."""
-    trends = model_error_trends(
-        Estimate(result.design, result.frames),
-        _inliers(measurements, result).evenly_spaced(TREND_SAMPLE), weights, model,
-        RobustOptions().trend_alpha,
-    )  # fmt: skip
-    if not trends:
-        return []
-    return [WarningRecord(WarningCode.MODEL_ERROR, "model error suspected: " + "; ".join(trends))]
-
-
-# Poses the guards and the closed-form start look at (an even sample of larger sets), and
-# the poses the leg trend test uses (its power at 2e4 poses is far beyond any need).
+# Poses the guards and the closed-form start look at (an even sample of larger sets).
 GUARD_SAMPLE = 2000
-TREND_SAMPLE = 20000
 # The poses the unmodelled-term tests use: 30000 residuals find a term far below the
 # noise, and the stacked Jacobian they project on stays a few tens of MB.
 TERM_SAMPLE = 5000
@@ -271,7 +225,11 @@ def _identified(
     except ConvergenceError as exc:
         why = str(exc)
     hint = (
-        standing_out_warning(Estimate(nominal, frames), m, noise, model, fitted=False)
+        standing_out_warning(
+            PoseObservations(nominal, m, model, noise, tracker=frames is not None),
+            Estimate(nominal, frames),
+            fitted=False,
+        )
         if len(m) <= TREND_SAMPLE
         else None
     )

@@ -13,7 +13,8 @@ encoders by forward kinematics. The closed-form start needs no guess from the us
 
 It holds for any tracker placement and orientation (upside down included); it needs
 rotations about at least two distinct axes. Gauss-Newton on the whitened leg residuals
-(calib.estimation.problem, frame columns only) then refines the twelve frame parameters.
+(calib.estimation.pose_model.register_frames: the one core on the frame columns only)
+then refines the twelve frame parameters.
 """
 
 from __future__ import annotations
@@ -23,18 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
-from calib.estimation.paper import SolverOptions
-from calib.estimation.problem import N_FRAME, Linearisation, linearise, update_frames
+from calib.errors import IdentifiabilityError, InputError
 from calib.estimation.result import Status
 from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.rotations import matrix_to_rotvec
-from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.rank import check_rank
-from calib.statistics.whiten import inverse_from_whitened
 
 Array = NDArray[np.float64]
 Index = NDArray[np.intp]
@@ -168,78 +164,3 @@ def closed_form_frames(design: Design, measurements: Measurements, source: str) 
     t_X = p_tm_of_platform - np.einsum("kab,kb->ka", R_X, p_b)
     X = Transform(t_X.mean(axis=0), _project_rotation(R_X.sum(axis=0)))
     return Frames(X, Y)
-
-
-def register_frames(
-    design: Design,
-    measurements: Measurements,
-    noise: PoseNoise,
-    options: SolverOptions | None = None,
-    start: Frames | None = None,
-    source: str = "measurements",
-) -> Registration:
-    """The frames of a campaign with `design` fixed: closed-form start, then Gauss-Newton.
-
-    Each step is halved while it raises the cost (residuals whitened by the current
-    covariance), so a poor start cannot run away into degenerate poses.
-    """
-    opts = options or SolverOptions()
-    frames = closed_form_frames(design, measurements, source) if start is None else start
-    status = Status.MAX_ITERATIONS
-    previous = np.inf
-    it = 0
-    lin = linearise(design, measurements, 36, noise, frames)
-    for it in range(1, opts.max_iter + 1):
-        A = lin.whitened_jacobian[..., 36:].reshape(-1, N_FRAME)
-        w = lin.whitened.reshape(-1)
-        if it == 1:
-            check_rank(A, FRAME_PARAMETER_NAMES, f"{source} (registration)")
-        step = np.asarray(np.linalg.lstsq(A, -w, rcond=None)[0], dtype=float)
-        norm = float(np.linalg.norm(step))
-        if not np.isfinite(norm):
-            raise ConvergenceError(f"{source}: registration diverged at iteration {it}")
-        frames, lin = _halved(design, measurements, noise, frames, lin, step, float(w @ w), source)
-        if opts.stop(norm, previous):
-            status = Status.CONVERGED
-            break
-        previous = norm
-    A = lin.whitened_jacobian[..., 36:].reshape(-1, N_FRAME)
-    return Registration(
-        frames,
-        status,
-        it,
-        float(np.sqrt(np.mean(lin.residuals**2))),
-        inverse_from_whitened(A),
-        lin.whitened,
-    )
-
-
-def _halved(
-    design: Design,
-    measurements: Measurements,
-    noise: PoseNoise,
-    frames: Frames,
-    lin: Linearisation,
-    step: Array,
-    cost: float,
-    source: str,
-) -> tuple[Frames, Linearisation]:
-    """The step, halved until the cost whitened by the current covariance does not rise."""
-    t = 1.0
-    for _ in range(30):
-        try:
-            trial = update_frames(frames, t * step)
-            new = linearise(design, measurements, 36, noise, trial)
-            w = np.linalg.solve(lin.cholesky, new.residuals[..., None])[..., 0]
-            if (
-                float(np.sum(w**2)) <= cost * (1.0 + 1e-9)
-                or t * float(np.linalg.norm(step)) <= 1e-15
-            ):
-                return trial, new
-        except CalibError:
-            pass
-        t *= 0.5
-    raise ConvergenceError(
-        f"{source}: registration diverged: no fraction of the step reduces the residuals "
-        "(swapped or mislabelled encoder columns, or a wrong geometry?)"
-    )

@@ -29,8 +29,8 @@ from numpy.typing import NDArray
 from scipy.special import chdtri
 
 from calib.errors import ConvergenceError, WorkspaceError
+from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import N_FRAME, base_poses, linearise
-from calib.estimation.registration import register_frames
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from calib.errors import ConvergenceError, InputError, WorkspaceError
-from calib.estimation.registration import register_frames
+from calib.estimation.pose_model import register_frames
 from calib.estimation.result import Status
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_fingerprint

@@ -4,7 +4,7 @@ DESIGN.md).
 A pose contributes its whitened residual rows `B_j = L_j^-1 dr_j/dx` (r, P) to the Fisher
 information, `F = sum_j B_j^T B_j`; choosing poses is choosing blocks. A pose tracker
 gives r = 6 leg residuals; a point tracker r = 3 coordinates per target
-(calib.statistics.point_fisher.point_information_blocks), with the targets among the unknowns.
+(calib.statistics.fisher.point_information_blocks), with the targets among the unknowns.
 
 With `--frame tracker` the frames are identified too: P = model + 12, and twelve
 directions are the gauge (calib.estimation.gauge). The planner then works in the coordinates of
@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InputError
 from calib.estimation.gauge import allowed_directions
-from calib.estimation.point_identify import gauge_basis, point_names
+from calib.estimation.point_problem import gauge_basis, point_names
 from calib.estimation.problem import N_FRAME
 from calib.estimation.registration import FRAME_PARAMETER_NAMES
 from calib.mechanism.design import Design, Model, check_model, parameter_names
@@ -37,8 +37,7 @@ from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_ja
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 from calib.planning.candidates import PoseSet
-from calib.statistics.fisher import whitened_system
-from calib.statistics.point_fisher import point_information_blocks
+from calib.statistics.fisher import point_information_blocks, whitened_system
 
 Array = NDArray[np.float64]
 # The fixed tracker placement of --frame tracker planning. The theta bound does not
@@ -143,7 +142,7 @@ def point_information_space(
 ) -> InformationSpace:
     """A point tracker's space: theta, base_in_tracker ("tracker" frame), the targets.
 
-    Its gauge (calib.estimation.point_identify.gauge_basis): the platform frame always, the base
+    Its gauge (calib.estimation.point_problem.gauge_basis): the platform frame always, the base
     frame too when the tracker measures in its own frame. In the "tracker" frame it sits
     where `planning_frames` puts a pose tracker.
     """

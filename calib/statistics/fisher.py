@@ -11,21 +11,29 @@ is `F = sum_j J_theta,j^T C_j^-1 J_theta,j` and `F^-1` is the Cramer-Rao bound. 
 the information of the full errors-in-variables problem (poses as nuisance parameters,
 eliminated by a Schur complement; Woodbury turns it into this form), so nothing is lost
 by working with the residual.
+
+The bounds are the one core's covariance (calib.estimation.core.finish) on noise-free data
+of an observation model (calib.estimation.observation): pose data here, point data by the
+same gauge-fixed inverse of the point model's information (point_cramer_rao_bound).
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from calib.estimation.gauge import allowed_directions
-from calib.estimation.problem import N_FRAME, linearise
-from calib.estimation.registration import FRAME_PARAMETER_NAMES
-from calib.mechanism.design import Design, Model, check_model, parameter_names
-from calib.mechanism.frames import Frames, platform_in_tracker
+from calib.estimation.observation import ObservationModel
+from calib.estimation.point_problem import PointEstimate, PointObservations
+from calib.estimation.pose_model import PoseObservations
+from calib.estimation.problem import Estimate, linearise
+from calib.mechanism.design import Design, Model, check_model
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
 from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_jacobian
 from calib.mechanism.rotations import matrix_to_quat
 from calib.observations.noise import PoseNoise
+from calib.observations.points import PointMeasurements, PointNoise
 from calib.observations.poses import Measurements
 from calib.statistics.rank import gauge_fixed_covariance
 from calib.statistics.whiten import inverse_from_whitened, whitening
@@ -34,8 +42,11 @@ __all__ = [
     "covariance_from_inverse_jacobian",
     "cramer_rao_bound",
     "fisher_information",
+    "gauge_fixed_bound",
     "inverse_from_whitened",
     "ols_covariance",
+    "point_cramer_rao_bound",
+    "point_information_blocks",
     "residual_covariance",
     "whitened_system",
     "whitening",
@@ -123,14 +134,87 @@ def cramer_rao_bound(
     that keep the gauge of `reference` (the nominal design; default `design` itself).
     Raises IdentifiabilityError naming the parameter directions the poses cannot determine.
     """
-    W = whitened_system(design, p, R, noise, model, frames)
-    names = parameter_names(model)
-    if frames is None:
-        return gauge_fixed_covariance(W, names, "Fisher information")[0]
-    U = allowed_directions(design if reference is None else reference, model, N_FRAME)
-    full, _ = gauge_fixed_covariance(W, names + FRAME_PARAMETER_NAMES, "Fisher information", U)
-    out: Array = full[:model, :model]
+    check_model(model)
+    noise.require_weighting()
+    m = _noise_free_measurements(design, p, R, frames)
+    obs = PoseObservations(
+        design if reference is None else reference, m, model, noise, tracker=frames is not None,
+        source="Fisher information",
+    )  # fmt: skip
+    return gauge_fixed_bound(obs, Estimate(design, frames))
+
+
+def gauge_fixed_bound(obs: ObservationModel[Any, Any], estimate: Any) -> Array:
+    """The bound (model, model) [SI^2] of the gauge-fixed theta of any observation model
+    at `estimate`: theta's block of `U (U^T F U)^-1 U^T` (F^-1 without a gauge). Raises
+    IdentifiabilityError naming the directions the data cannot determine."""
+    W = obs.linearise(estimate).whitened_jacobian
+    full, _ = gauge_fixed_covariance(
+        W.reshape(-1, W.shape[-1]), obs.names, obs.source, obs.gauge_basis()
+    )
+    out: Array = full[: obs.model, : obs.model]
     return out
+
+
+def _point_observations(
+    design: Design,
+    targets: ArrayLike,
+    p: ArrayLike,
+    R: ArrayLike,
+    noise: PointNoise,
+    model: Model,
+    base_in_tracker: Transform | None,
+    reference: Design | None = None,
+) -> tuple[PointObservations, PointEstimate]:
+    """The point model on noise-free points at true poses (n, 3), (n, 3, 3) [base frame],
+    the design's inverse kinematics as the encoder readings, and the true estimate."""
+    check_model(model)
+    c = np.asarray(targets, dtype=float)
+    p_arr, R_arr = np.asarray(p, dtype=float), np.asarray(R, dtype=float)
+    q = inverse_kinematics(design, p_arr, R_arr)
+    tb = Transform.identity() if base_in_tracker is None else base_in_tracker
+    y = (np.einsum("nab,kb->nka", R_arr, c) + p_arr[:, None, :]) @ tb.rotation.T + tb.position
+    obs = PointObservations(
+        design if reference is None else reference, PointMeasurements(y, q), model, noise, c,
+        base_in_tracker is not None, "point Fisher information", poses=(p_arr, R_arr),
+    )  # fmt: skip
+    return obs, PointEstimate(design, base_in_tracker, c)
+
+
+def point_information_blocks(
+    design: Design,
+    targets: ArrayLike,
+    p: ArrayLike,
+    R: ArrayLike,
+    noise: PointNoise,
+    model: Model = 36,
+    base_in_tracker: Transform | None = None,
+) -> Array:
+    """Per-pose whitened Jacobians (n, 3m, P) of point data at true poses (n, 3), (n, 3, 3)
+    [base frame] over theta, base_in_tracker (tracker frame) and the targets (m, 3) [m].
+
+    Sum of `B_j^T B_j` over poses is the Fisher information; planners add them pose by pose.
+    """
+    obs, estimate = _point_observations(design, targets, p, R, noise, model, base_in_tracker)
+    return obs.linearise(estimate).whitened_jacobian
+
+
+def point_cramer_rao_bound(
+    design: Design,
+    targets: ArrayLike,
+    p: ArrayLike,
+    R: ArrayLike,
+    noise: PointNoise,
+    model: Model = 36,
+    base_in_tracker: Transform | None = None,
+    reference: Design | None = None,
+) -> Array:
+    """The bound (model, model) [SI^2] of the gauge-fixed theta from point data
+    (gauge_fixed_bound; `reference`: the nominal whose gauge is kept, default `design`)."""
+    obs, estimate = _point_observations(
+        design, targets, p, R, noise, model, base_in_tracker, reference
+    )
+    return gauge_fixed_bound(obs, estimate)
 
 
 def ols_covariance(

@@ -156,3 +156,35 @@ def significant_offsets(
     """The legs with a significant offset but no significant slope: missing L0 terms."""
     limit = critical_t(n, alpha)
     return tuple(tr for tr in trends if abs(tr.offset_t) > limit and abs(tr.t) <= limit)
+
+
+def leg_trend_messages(
+    r: ArrayLike, q: ArrayLike, variance: ArrayLike, model: int, alpha: float
+) -> tuple[str, ...]:
+    """Per-leg messages where the leg residuals r (n, 6) [m] follow the displacement q
+    (n, 6) [m] or (model 36, no offsets identified) carry an offset, at family-wise
+    significance alpha; none when a leg does not move (nothing to say about its trend)."""
+    n = np.shape(r)[0]
+    try:
+        trends = leg_trends(r, q, variance)
+    except CalibError:
+        return ()
+    limit = critical_t(n, alpha)
+    return tuple(_describe(t, model) for t in trends if _significant(t, model, limit))
+
+
+def _significant(t: LegTrend, model: int, limit: float) -> bool:
+    return abs(t.t) > limit or (model == 36 and abs(t.offset_t) > limit)
+
+
+def _describe(t: LegTrend, model: int) -> str:
+    if abs(t.t) > abs(t.offset_t) or model != 36:
+        return (
+            f"leg {t.leg}: residuals follow its displacement (slope {t.slope:.3g} m/m, "
+            f"t = {t.t:.3g}): its scale s_{t.leg} is missing"
+            + (" (try --model 48)" if model != 48 else " (or a non-linear drive error)")
+        )
+    return (
+        f"leg {t.leg}: residuals carry an offset ({t.offset * 1e6:.3g} um, t = "
+        f"{t.offset_t:.3g}): its offset L0_{t.leg} is missing (try --model 42)"
+    )

@@ -1,8 +1,8 @@
 """`--noise estimate`: the tracker and encoder sigmas from the residuals themselves.
 
 Users rarely know their tracker's accuracy on their machine. The residual covariance is a
-sum of three components (calib.estimation.problem: position, orientation, encoder), so the sigmas
-are
+sum of components (the observation model's cofactors: for poses position, orientation,
+encoder, calib.estimation.problem; for points point and encoder), so the sigmas are
 variance components, estimated by REML (calib.statistics.variance) at the GLS solution; the GLS is
 re-solved with the new weights until the sigmas settle (a few rounds: the weights change
 the solution only to second order).
@@ -12,16 +12,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TypeVar
+from typing import Any, Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.estimation.gauge import allowed_directions
-from calib.estimation.gls import solve
+from calib.estimation.core import solve
+from calib.estimation.observation import ObservationModel
 from calib.estimation.paper import SolverOptions
-from calib.estimation.problem import N_FRAME, linearise
+from calib.estimation.pose_model import PoseObservations
 from calib.mechanism.design import Design, Model
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
@@ -37,19 +37,25 @@ COMPONENTS: tuple[str, ...] = ("tracker position", "tracker orientation", "encod
 UNITS: tuple[tuple[str, float], ...] = (("um", 1e6), ("urad", 1e6), ("um", 1e6))
 
 
-@dataclass(frozen=True, eq=False)
-class NoiseEstimate:
-    """The estimated noise and its REML components (sigma, std_error, estimable)."""
+N = TypeVar("N")
 
-    noise: PoseNoise
+
+@dataclass(frozen=True, eq=False)
+class ComponentEstimate(Generic[N]):
+    """The estimated noise N and its REML components (sigma, std_error, estimable), with
+    the components' names and (unit, factor) for the description."""
+
+    noise: N
     components: VarianceComponents
     rounds: int
+    names: tuple[str, ...]
+    units: tuple[tuple[str, float], ...]
 
     def describe(self) -> str:
         """e.g. 'noise estimated from the residuals: tracker position 48.2 +- 1.1 um, ...'."""
         parts = []
         c = self.components
-        for k, (name, (unit, f)) in enumerate(zip(COMPONENTS, UNITS, strict=True)):
+        for k, (name, (unit, f)) in enumerate(zip(self.names, self.units, strict=True)):
             if c.estimable[k] and c.std_error[k] > 0.5 * c.sigma[k]:
                 # The variance is near 0 against its error: only an upper bound is known.
                 bound = float(np.sqrt(c.variance[k] + 2.0 * c.variance_std[k]))
@@ -61,6 +67,14 @@ class NoiseEstimate:
         return "noise estimated from the residuals (REML variance components): " + ", ".join(parts)
 
 
+@dataclass(frozen=True, eq=False, init=False)
+class NoiseEstimate(ComponentEstimate[PoseNoise]):
+    """The estimated pose noise (tracker position, orientation, encoder)."""
+
+    def __init__(self, noise: PoseNoise, components: VarianceComponents, rounds: int) -> None:
+        super().__init__(noise, components, rounds, COMPONENTS, UNITS)
+
+
 def estimate_noise(
     nominal: Design,
     measurements: Measurements,
@@ -70,31 +84,28 @@ def estimate_noise(
     options: SolverOptions | None = None,
 ) -> NoiseEstimate:
     """Alternate GLS and REML until the sigmas change by < RELATIVE_TOLERANCE."""
-    opts = options or SolverOptions()
-
-    def fitted(noise: PoseNoise) -> tuple[Array, Array, Array]:
-        estimate, _, _ = solve(nominal, measurements, model, noise, opts, frame)
-        lin = linearise(estimate.design, measurements, model, noise, estimate.frames)
-        J = lin.jacobian
-        if estimate.frames is not None:
-            J = J @ allowed_directions(nominal, model, N_FRAME)
-        return lin.residuals, J, lin.cofactors()
-
-    def weighting(sigma: Array) -> PoseNoise:
-        noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
-        if not noise.can_weight:
-            raise CalibError(
-                f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
-                "weight them (noise-free data? then any weighting solves them exactly)"
-            )
-        return noise
-
+    obs = PoseObservations(nominal, measurements, model, start, tracker=frame == "tracker")
     sigma = np.array([start.sigma_position, start.sigma_rotation, start.sigma_encoder])
-    noise, components, rounds = alternate(fitted, weighting, start, sigma)
+    noise, components, rounds = estimate_model_noise(obs, sigma, options)
     return NoiseEstimate(noise, components, rounds)
 
 
-N = TypeVar("N")
+def estimate_model_noise(
+    obs: ObservationModel[Any, N], sigma: Array, options: SolverOptions | None = None
+) -> tuple[N, VarianceComponents, int]:
+    """alternate() on any observation model: GLS (the one core) from the model's start
+    with each noise in turn, REML of its cofactors at the solution; `obs.noise` is the
+    start, `sigma` (k,) its component sigmas."""
+    opts = options or SolverOptions()
+
+    def fitted(noise: N) -> tuple[Array, Array, Array]:
+        weighted = obs.with_noise(noise)
+        lin = solve(weighted, opts).lin
+        U = weighted.gauge_basis()
+        J = lin.jacobian if U is None else lin.jacobian @ U
+        return lin.residuals, J, weighted.cofactors(lin)
+
+    return alternate(fitted, obs.noise_from_sigmas, obs.noise, sigma)
 
 
 def alternate(

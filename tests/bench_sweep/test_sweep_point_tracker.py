@@ -2,7 +2,7 @@
 
 One reflector read in the base frame (the platform frame is then the gauge) and three in
 the tracker's own frame with noise growing with range: the gauge-fixed parameters' errors
-must follow the gauge-fixed Cramer-Rao bound of point data (calib.statistics.point_fisher), and the
+must follow the gauge-fixed Cramer-Rao bound of point data (calib.statistics.fisher), and the
 z-scores from the reported std must be standard. Analytic scenes (the trials are the
 cost); the MuJoCo scene's points are checked against the analytic ones apart.
 """
@@ -23,7 +23,7 @@ from bench.sweep.executors import LocalExecutor
 from bench.sweep.experiment import SweepConfig, make_scene, run_sweep
 from calib.mechanism.design import default_design
 from calib.mechanism.rotations import quat_to_matrix
-from calib.statistics.point_fisher import point_cramer_rao_bound
+from calib.statistics.fisher import point_cramer_rao_bound
 from tests.monte_carlo import mean_square_band
 
 TRIALS = 120

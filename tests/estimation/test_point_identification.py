@@ -13,16 +13,21 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.cli.main import main
-from calib.errors import IdentifiabilityError, InputError
+from calib.errors import IdentifiabilityError
 from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
-from calib.estimation.point_identify import identify_points, minimum_point_poses
-from calib.estimation.point_problem import PointEstimate, point_linearise, update_point_estimate
-from calib.estimation.point_procedure import point_standing_out
+from calib.estimation.point_problem import (
+    PointEstimate,
+    minimum_point_poses,
+    point_linearise,
+    update_point_estimate,
+)
+from calib.estimation.point_procedure import identify_points, point_observations
+from calib.estimation.robust import standing_out_warning
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Model, default_design
 from calib.mechanism.frames import Transform
 from calib.observations.points import PointNoise, read_point_csv, write_point_csv
-from calib.statistics.point_fisher import point_cramer_rao_bound
+from calib.statistics.fisher import point_cramer_rao_bound
 from tests.designs import DESIGNS
 from tests.point_data import measure, targets_for
 from tests.tracker_data import perturbed, poses, radius, random_frames
@@ -81,16 +86,22 @@ def test_noise_free_recovery_from_points(name: str, model: Model, k: int) -> Non
     assert np.abs(got.rotation - tb.rotation).max() <= 1e-12
 
 
-def test_a_result_without_targets_is_refused_where_point_residuals_are_needed() -> None:
+def test_no_pose_stands_out_of_noise_free_points_and_a_blunder_does() -> None:
     nominal = default_design()
     rng = np.random.default_rng(505)
     frames = random_frames(nominal, rng)
     c = targets_for(nominal, 1, rng)
     m = measure(nominal, c, frames.base_in_tracker, *poses(nominal, 20, rng))
+    obs = point_observations(nominal, c, m, 36, NOISE, "tracker")
     result = identify_points(nominal, c, m, 36, NOISE, "tracker")
-    assert point_standing_out(result, m, 36, NOISE) is None  # noise-free: nothing stands out
-    with pytest.raises(InputError, match="no targets"):
-        point_standing_out(dataclasses.replace(result, targets=None), m, 36, NOISE)
+    assert result.targets is not None and result.frames is not None
+    at = PointEstimate(result.design, result.frames.base_in_tracker, result.targets)
+    assert standing_out_warning(obs, at) is None  # noise-free: nothing stands out
+    points = m.points.copy()
+    points[7, 0, 2] += 2e-3  # a 2 mm blunder on line 9 (header, then 0-based row 7)
+    blunder = dataclasses.replace(obs, measurements=dataclasses.replace(m, points=points))
+    line = standing_out_warning(blunder, at)
+    assert line is not None and "line 9" in line
 
 
 @pytest.mark.slow

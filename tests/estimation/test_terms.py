@@ -102,7 +102,7 @@ def test_noise_free_planted_terms_come_back(name: str, frame: str) -> None:
     tm = TermModel(("thermal", "backlash", "compliance"), SETTINGS)
     start = None
     if frames is not None:
-        from calib.estimation.registration import register_frames
+        from calib.estimation.pose_model import register_frames
 
         start = register_frames(design, m, NOISE).frames
     result = identify_gls_terms(design, m, 48, NOISE, tm, start)
@@ -194,7 +194,7 @@ def test_gls_robust_with_terms_rejects_a_blunder_and_keeps_the_terms() -> None:
 
 @pytest.mark.parametrize("frame", ["base", "tracker"])
 def test_chunked_normal_equations_give_the_dense_estimate(frame: str) -> None:
-    from calib.estimation.registration import register_frames
+    from calib.estimation.pose_model import register_frames
     from calib.estimation.terms_large import identify_gls_terms_large
 
     design = default_design()

@@ -10,8 +10,9 @@ from calib.errors import IdentifiabilityError
 from calib.estimation.alternation import identify_paper_tracker
 from calib.estimation.gauge import frames_in_gauge, kabsch, to_gauge
 from calib.estimation.gls import identify_gls
+from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import linearise, update_frames
-from calib.estimation.registration import closed_form_frames, register_frames
+from calib.estimation.registration import closed_form_frames
 from calib.mechanism.design import Design, Model, default_design
 from calib.mechanism.frames import Frames
 from calib.mechanism.rotations import rotvec_to_matrix

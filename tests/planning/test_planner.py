@@ -36,8 +36,7 @@ from calib.planning.poses import (
     plan_poses,
     planning_context,
 )
-from calib.statistics.fisher import cramer_rao_bound, whitened_system
-from calib.statistics.point_fisher import point_cramer_rao_bound
+from calib.statistics.fisher import cramer_rao_bound, point_cramer_rao_bound, whitened_system
 
 Array = NDArray[np.float64]
 DESIGN = default_design()
