@@ -44,7 +44,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError, InputError
+from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -59,6 +59,7 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform, check_frame
 from calib.mechanism.ik import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
 from calib.mechanism.rotations import rotvec_to_matrix, skew
+from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.leg_trends import leg_trend_messages
 from calib.statistics.whiten import whitening
@@ -209,27 +210,6 @@ def gauge_basis(nominal: Design, model: Model, k: int, tracker: bool) -> Array:
 
 # Start rounds of Kabsch and least-squares targets (they converge in a few).
 _START_ROUNDS = 20
-# The start sits within the nominal FK errors (a few mm) of the points; a misfit above
-# this fraction of the platform radius is a unit (mm vs m), frame or target mistake.
-PLAUSIBLE_START_MISFIT = 0.1
-
-
-def check_point_misfit(
-    design: Design, residuals: Array, frame: str, source: str, what: str, when: str = ""
-) -> None:
-    """InputError when point residuals (n, 3m) [m] of `design` (`what` names it) exceed
-    PLAUSIBLE_START_MISFIT of its platform radius: no geometry is that far off, the points
-    are in another unit or frame, or the targets are wrong."""
-    rms = float(np.sqrt(np.mean(residuals**2)))
-    radius = float(np.mean(np.linalg.norm(design.platform_joints, axis=1)))
-    if rms > PLAUSIBLE_START_MISFIT * radius:
-        hint = "wrong units (mm vs m?), wrong targets"
-        if frame == "base":
-            hint += ", or points in the tracker's frame (--frame tracker)"
-        raise InputError(
-            f"{source}: the points miss {what} by {rms * 1e3:.4g} mm RMS{when} (more than "
-            f"{PLAUSIBLE_START_MISFIT:.0%} of the platform radius): {hint}?"
-        )
 
 
 @dataclass(frozen=True, eq=False)

@@ -24,7 +24,6 @@ from calib.estimation.point_problem import (
     N_TRACKER,
     PointEstimate,
     PointObservations,
-    check_point_misfit,
     point_linearise,
 )
 from calib.estimation.result import Status
@@ -40,6 +39,7 @@ from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Transform
+from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.warning_records import WarningCode, WarningRecord, records

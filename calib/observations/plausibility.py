@@ -256,3 +256,26 @@ def check_consistent(
             f" {nominal[row, leg]:.6g} m {where} (off by more than"
             f" {PLAUSIBLE_LENGTH_MISMATCH:.0%}; {hint})"
         )
+
+
+# The start sits within the nominal FK errors (a few mm) of the points; a misfit above
+# this fraction of the platform radius is a unit (mm vs m), frame or target mistake.
+PLAUSIBLE_START_MISFIT = 0.1
+
+
+def check_point_misfit(
+    design: Design, residuals: Array, frame: str, source: str, what: str, when: str = ""
+) -> None:
+    """InputError when point residuals (n, 3m) [m] of `design` (`what` names it) exceed
+    PLAUSIBLE_START_MISFIT of its platform radius: no geometry is that far off, the points
+    are in another unit or frame, or the targets are wrong."""
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    radius = float(np.mean(np.linalg.norm(design.platform_joints, axis=1)))
+    if rms > PLAUSIBLE_START_MISFIT * radius:
+        hint = "wrong units (mm vs m?), wrong targets"
+        if frame == "base":
+            hint += ", or points in the tracker's frame (--frame tracker)"
+        raise InputError(
+            f"{source}: the points miss {what} by {rms * 1e3:.4g} mm RMS{when} (more than "
+            f"{PLAUSIBLE_START_MISFIT:.0%} of the platform radius): {hint}?"
+        )
