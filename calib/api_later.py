@@ -40,7 +40,6 @@ from calib.estimation.point_register import (
     evaluate_points,
     format_point_holdout,
     point_label,
-    point_validate_warnings,
     register_points,
     with_share,
 )
@@ -367,7 +366,7 @@ def _validate_points(
     regist = ", tracker re-registered to each geometry" if frame is Frame.TRACKER else ""
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
-    fit, warnings = point_validate_warnings(before, after, frame.value, stated)
+    fit, warnings = validate_warnings(before, after, frame.value, stated)
     warnings = [*_repeats(repeated_rows_warnings(_point_rows(m), REPEATS_VALIDATE)), *warnings]
     table = format_point_holdout(before, after, title)
     return _report(source, frame, (before, after), fit, warnings, table, (choice, kind))

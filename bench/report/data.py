@@ -28,7 +28,6 @@ from calib.estimation.point_procedure import resolve_point_noise
 from calib.estimation.point_register import (
     PointRegistration,
     evaluate_points,
-    point_validate_warnings,
     with_share,
 )
 from calib.estimation.problem import N_FRAME, base_poses
@@ -192,7 +191,7 @@ def _point_campaign(
             identified, targets["identified"], m, after, frame, choice.noise, variances
         )
         stated = not choice.assumed and kind != "assumed"
-        found, listed = point_validate_warnings(before, after, frame, stated)
+        found, listed = validate_warnings(before, after, frame, stated)
         fit, warnings = found, tuple(w.message for w in listed)
     fk = forward_kinematics(identified, m.encoders)
     return Campaign(

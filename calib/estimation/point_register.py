@@ -30,10 +30,7 @@ from calib.estimation.result import Status
 from calib.estimation.validation import (
     EXACT,
     GeometryShare,
-    fit_warnings,
     geometry_share,
-    holdout_adequacy,
-    standing_out_line,
 )
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
@@ -41,10 +38,13 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Transform
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
-from calib.statistics.adequacy import Adequacy, too_small_warnings
-from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
+
+
+def point_label(column: int) -> str:
+    """A point residual column named: "target 2 y"."""
+    return f"target {column // 3 + 1} {'xyz'[column % 3]}"
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,9 +57,19 @@ class PointRegistration:
     whitened: Array
     share: GeometryShare | None = None
 
+    what = "point"
+
     @property
     def rms(self) -> float:
         return float(np.sqrt(np.mean(self.residuals**2)))
+
+    def label(self, column: int) -> str:
+        """A point residual column named: "target 2 y"."""
+        return point_label(column)
+
+    def frame_unknowns(self, frame: str) -> int:
+        """The frame parameters the registration fitted to these residuals."""
+        return N_TRACKER if frame == "tracker" else 0
 
     def to_dict(self) -> dict[str, Any]:
         k = self.residuals.shape[1] // 3
@@ -163,32 +173,6 @@ def with_share(
     return PointRegistration(
         reg.base_in_tracker, reg.iterations, reg.residuals, reg.whitened, share
     )
-
-
-def point_label(column: int) -> str:
-    """A point residual column named: "target 2 y"."""
-    return f"target {column // 3 + 1} {'xyz'[column % 3]}"
-
-
-def point_validate_warnings(
-    before: PointRegistration | None,
-    after: PointRegistration,
-    frame: str,
-    stated: bool,
-) -> tuple[Adequacy | None, list[WarningRecord]]:
-    """The adequacy of `after` (None without stated noise) and calib.estimation.validation's
-    warnings,
-    the geometry's own uncertainty allowed for by after.share."""
-    share = after.share or EXACT
-    unknowns = N_TRACKER if frame == "tracker" else 0
-    fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
-    line = standing_out_line(after.whitened, after.residuals, unknowns, point_label, share=share)
-    before_rms = None if before is None else before.rms
-    warnings = fit_warnings(
-        before_rms, after.rms, fit, line, what="point", allowance=share.allowance
-    )
-    small = records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
-    return fit, warnings + list(small)
 
 
 def format_point_holdout(

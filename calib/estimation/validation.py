@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,6 +63,26 @@ class Holdout:
     frames: Frames | None
     whitened: Array
     share: GeometryShare | None = None
+
+    what = "leg"
+
+    @property
+    def residuals(self) -> Array:
+        """(n, 6) the leg residuals [m] (HeldOut)."""
+        return self.leg_residuals
+
+    @property
+    def rms(self) -> float:
+        """RMS over all legs and poses [m] (HeldOut)."""
+        return self.leg_rms_all
+
+    def label(self, column: int) -> str:
+        """A leg residual column named: "leg 3"."""
+        return f"leg {column + 1}"
+
+    def frame_unknowns(self, frame: str) -> int:
+        """The frame parameters the registration fitted to these residuals."""
+        return N_FRAME if frame == "tracker" else 0
 
     @property
     def leg_rms(self) -> Array:
@@ -365,19 +385,38 @@ def fit_warnings(
     return out + list(records(WarningCode.POSE_STANDS_OUT, [standing_out]))
 
 
+class HeldOut(Protocol):
+    """One geometry's residuals on a held-out campaign of any instrument (Holdout for
+    poses, calib.estimation.point_register.PointRegistration for points)."""
+
+    @property
+    def whitened(self) -> Array: ...
+    @property
+    def residuals(self) -> Array: ...
+    @property
+    def rms(self) -> float: ...
+    @property
+    def share(self) -> GeometryShare | None: ...
+    @property
+    def what(self) -> str: ...
+    def label(self, column: int) -> str: ...
+    def frame_unknowns(self, frame: str) -> int: ...
+
+
 def validate_warnings(
-    before: Holdout | None, after: Holdout, frame: str, stated: bool
+    before: HeldOut | None, after: HeldOut, frame: str, stated: bool
 ) -> tuple[Adequacy | None, list[WarningRecord]]:
     """The adequacy of `after` (None without stated noise) and the warnings (with
-    residuals far below a stated noise model: calib.statistics.adequacy.too_small_warnings)."""
+    residuals far below a stated noise model: calib.statistics.adequacy.too_small_warnings),
+    the geometry's own uncertainty allowed for by after.share."""
     share = after.share or EXACT
-    unknowns = N_FRAME if frame == "tracker" else 0
+    unknowns = after.frame_unknowns(frame)
     fit = holdout_adequacy(after.whitened, unknowns, share) if stated else None
-    line = standing_out_line(
-        after.whitened, after.leg_residuals, unknowns, lambda c: f"leg {c + 1}", share=share
+    line = standing_out_line(after.whitened, after.residuals, unknowns, after.label, share=share)
+    before_rms = None if before is None else before.rms
+    warnings = fit_warnings(
+        before_rms, after.rms, fit, line, what=after.what, allowance=share.allowance
     )
-    before_rms = None if before is None else before.leg_rms_all
-    warnings = fit_warnings(before_rms, after.leg_rms_all, fit, line, allowance=share.allowance)
     return fit, warnings + list(
         records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     )
