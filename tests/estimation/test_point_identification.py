@@ -15,19 +15,30 @@ from numpy.typing import NDArray
 from calib.cli.main import main
 from calib.errors import IdentifiabilityError
 from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
+from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.point_problem import (
     PointEstimate,
     minimum_point_poses,
     point_linearise,
     update_point_estimate,
 )
-from calib.estimation.point_procedure import identify_points, point_observations
+from calib.estimation.point_procedure import (
+    identify_point_measurements,
+    identify_points,
+    point_observations,
+)
 from calib.estimation.robust import standing_out_warning
 from calib.files.design_json import design_to_dict
-from calib.mechanism.design import Model, default_design
+from calib.mechanism.design import Design, Model, default_design
 from calib.mechanism.frames import Transform
-from calib.observations.points import PointNoise, read_point_csv, write_point_csv
+from calib.observations.points import (
+    PointMeasurements,
+    PointNoise,
+    read_point_csv,
+    write_point_csv,
+)
 from calib.statistics.fisher import point_cramer_rao_bound
+from calib.warning_records import WarningCode
 from tests.designs import DESIGNS
 from tests.point_data import measure, targets_for
 from tests.tracker_data import perturbed, poses, radius, random_frames
@@ -226,3 +237,31 @@ def test_cli_registers_and_validates_a_later_point_campaign(tmp_path: Path) -> N
     report = json.loads((tmp_path / "v.json").read_text())
     assert report["after"]["point_rms_m"] <= 1e-11 < 1e-5 < report["before"]["point_rms_m"]
     assert "before" in out and "after" in out
+
+
+def _scale_campaign(scale_error: float) -> tuple[Design, Array, PointMeasurements]:
+    """60 poses of three reflectors, leg 3's drive `scale_error` off (10 um points)."""
+    nominal = default_design()
+    rng = np.random.default_rng(507)
+    theta = nominal.to_theta(48)
+    theta[42 + 2] += scale_error
+    truth = nominal.with_theta(theta)
+    c = targets_for(nominal, 3, rng)
+    frames = random_frames(nominal, rng)
+    noise = PointNoise(10e-6, 0.0, 0.0)
+    m = measure(truth, c, frames.base_in_tracker, *poses(nominal, 60, rng), noise, rng)
+    return nominal, c, m
+
+
+@pytest.mark.parametrize("scale_error", [0.0, 0.01])
+def test_point_data_get_the_per_leg_trend_test(scale_error: float) -> None:
+    nominal, c, m = _scale_campaign(scale_error)
+    choice = NoiseChoice(PointNoise(10e-6, 0.0, 1e-9), "given", kind="given")
+    result = identify_point_measurements(nominal, c, m, 42, "gls", choice, "points.csv", "tracker")
+    trends = [w.message for w in result.warnings if w.code is WarningCode.MODEL_ERROR]
+    if scale_error == 0.0:
+        assert trends == []  # clean data: the test keeps its false-alarm rate (1e-3)
+    else:
+        # A 1 % pitch error on leg 3 over +-10 % of the radius of travel: ~100 um of
+        # leg length against 10 um points, the slope's t far beyond the critical value.
+        assert len(trends) == 1 and "leg 3: residuals follow its displacement" in trends[0]
