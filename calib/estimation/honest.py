@@ -28,6 +28,12 @@ ESTIMATED_NOTE = (
     "residuals (chi-square / dof = 1 by construction); the per-leg trend test checks "
     "the model instead"
 )
+# Point data with fewer than three targets: each pose's points do not give six leg errors.
+UNCHECKED_NOTE = (
+    "the adequacy test is no test here: the noise was estimated from these "
+    "residuals (chi-square / dof = 1 by construction), and nothing checks the model "
+    "instead (the per-leg trend test needs three targets off one line)"
+)
 
 
 def honest_step(
@@ -58,7 +64,7 @@ def honest_step(
     if fit is None:
         warnings += records(WarningCode.EXACT_FIT, [exact_fit])
     if fit is not None and choice.estimate:
-        notes.append(ESTIMATED_NOTE)
+        notes.append(ESTIMATED_NOTE if obs.trend_test() else UNCHECKED_NOTE)
     if fit is not None and choice.assumed and method != "paper":
         result = scale_by_variance_factor(result, fit.variance_factor)
         notes.append(variance_factor_note(fit.variance_factor))

@@ -136,6 +136,10 @@ class ObservationModel(Protocol[E, N]):
         """The noise of the component sigmas (k,) (CalibError when it cannot weight)."""
         ...
 
+    def trend_test(self) -> bool:
+        """Whether these data can carry the per-leg trend test at all."""
+        ...
+
     def trends(self, estimate: E, alpha: float) -> tuple[str, ...]:
         """Per-leg messages where the residuals follow the displacement or carry an offset."""
         ...

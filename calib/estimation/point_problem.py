@@ -366,12 +366,17 @@ class PointObservations:
     def noise_from_sigmas(self, sigma: Array) -> PointNoise:
         return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
 
+    def trend_test(self) -> bool:
+        """Three poses and three (nominal) targets off one line."""
+        spread = np.linalg.svd(self.targets - self.targets.mean(axis=0), compute_uv=False)
+        return len(self) >= 3 and spread.size >= 2 and spread[1] > 1e-6 * max(spread[0], 1e-300)
+
     def trends(self, estimate: PointEstimate, alpha: float) -> tuple[str, ...]:
         """The per-leg trend test on leg-space residuals: each pose's points explained by
         leg length errors e_j (6,) [m] (r_j ~ B_j e_j, B_j = dy/dx J_x^-1, GLS per pose,
         covariance (B^T C^-1 B)^-1), sign as the pose data's leg residual. Needs every
         pose's B_j of full rank (three targets not on one line); otherwise none."""
-        if len(self) < 3:
+        if not self.trend_test():
             return ()
         lin = self.linearise(estimate)
         B = lin.encoder_lever / estimate.design.leg_scales[None, None, :]

@@ -148,8 +148,11 @@ class PoseObservations:
             )
         return noise
 
+    def trend_test(self) -> bool:
+        return len(self) >= 3
+
     def trends(self, estimate: Estimate, alpha: float) -> tuple[str, ...]:
-        if len(self) < 3:
+        if not self.trend_test():
             return ()
         lin = self.linearise(estimate)
         variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
