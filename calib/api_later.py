@@ -31,6 +31,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
+from calib.estimation.geometry_share import EXACT
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
 from calib.estimation.point_problem import N_TRACKER
@@ -49,7 +50,6 @@ from calib.estimation.procedure import resolve_noise
 from calib.estimation.result import Status
 from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (
-    EXACT,
     Holdout,
     evaluate,
     geometry_variances,

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import InputError
+from calib.estimation.geometry_share import EXACT
 from calib.estimation.noise_source import campaign_noise
 from calib.estimation.point_problem import N_TRACKER
 from calib.estimation.point_procedure import resolve_point_noise
@@ -33,7 +34,6 @@ from calib.estimation.point_register import (
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
 from calib.estimation.validation import (
-    EXACT,
     Holdout,
     evaluate,
     geometry_variances,

@@ -21,7 +21,7 @@ from calib.errors import CalibError, ConvergenceError
 from calib.estimation.observation import Linearised, ObservationModel, free_unknowns
 from calib.estimation.paper import SolverOptions
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
-from calib.statistics.adequacy import adequacy_test
+from calib.statistics.adequacy import Adequacy, adequacy_test
 from calib.statistics.rank import check_rank, gauge_fixed_covariance
 from calib.warning_records import WarningRecord
 
@@ -209,17 +209,42 @@ def finish(
     unknowns = free_unknowns(obs)
     w = lin.whitened[keep].reshape(-1)
     adequacy = adequacy_test(w, unknowns) if w.size > unknowns else None
-    model = obs.model
+    rms = float(np.sqrt(np.mean(lin.residuals[keep] ** 2)))
+    return assemble(obs, estimate, fit, Assembly(cov, s, lin.residuals, rms, adequacy))
+
+
+@dataclass(frozen=True, eq=False)
+class Assembly:
+    """What a solution's result holds beyond its Fit.
+
+    Attributes:
+        covariance: (P, P) of the unknowns (gauge-fixed). singular: the whitened
+        Jacobian's singular values (the condition number). residuals: (n, d) [m].
+        residual_rms: over the inlier rows [m]. adequacy: the test, None without dof.
+    """
+
+    covariance: Array
+    singular: Array
+    residuals: Array
+    residual_rms: float
+    adequacy: Adequacy | None
+
+
+def assemble(
+    obs: ObservationModel[E, Any], estimate: E, fit: Fit, found: Assembly
+) -> IdentificationResult:
+    """The IdentificationResult of any observation model (dense or chunked solutions)."""
+    model, cov, s, adequacy = obs.model, found.covariance, found.singular, found.adequacy
     return IdentificationResult(
         model=model,
         method=fit.method,
         status=fit.status,
         iterations=len(fit.trace),
-        residual_rms=float(np.sqrt(np.mean(lin.residuals[keep] ** 2))),
+        residual_rms=found.residual_rms,
         parameter_std=np.sqrt(np.diag(cov[:model, :model])),
         covariance=cov[:model, :model],
         condition_number=float(s.max() / s.min()),
-        residuals=lin.residuals,
+        residuals=found.residuals,
         trace=fit.trace,
         outliers=fit.outliers,
         notes=(

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
+from calib.estimation.core import Assembly, Fit, assemble
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -29,8 +30,10 @@ from calib.estimation.gauge import (
     gauge_transforms,
 )
 from calib.estimation.paper import SolverOptions
+from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import (
     N_FRAME,
+    Estimate,
     frame_pose_derivatives,
     residuals_and_covariance,
     update_frames,
@@ -258,25 +261,10 @@ def _finish(
     )  # fmt: skip
     dof = 6 * len(m) - N.shape[0]
     fit = adequacy_from_chi2(cost, dof) if dof > 0 else None
-    return IdentificationResult(
-        design=design,
-        model=model,
-        method="gls",
-        status=status,
-        iterations=len(trace),
-        residual_rms=float(np.sqrt(np.mean(residuals**2))),
-        parameter_std=np.sqrt(np.diag(cov[:model, :model])),
-        covariance=cov[:model, :model],
-        condition_number=float(s.max() / s.min()),
-        residuals=residuals,
-        trace=trace,
-        notes=(
-            f"weighted by {noise.describe()}",
-            "model adequacy: no residual degrees of freedom" if fit is None else fit.describe(),
-            f"normal equations accumulated over {len(m)} poses in chunks of {chunk}",
-        ),
-        frames=frames,
-        frame_covariance=None if frames is None else cov[model:, model:],
-        adequacy=fit,
-        noise=noise,
-    )
+    obs = PoseObservations(nominal, m, model, noise, tracker=frames is not None)
+    note = f"normal equations accumulated over {len(m)} poses in chunks of {chunk}"
+    rms = float(np.sqrt(np.mean(residuals**2)))
+    return assemble(
+        obs, Estimate(design, frames), Fit("gls", status, trace, notes=(note,)),
+        Assembly(cov, s, residuals, rms, fit),
+    )  # fmt: skip

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from calib.errors import ConvergenceError
 from calib.estimation.core import gauss_newton
 from calib.estimation.gauge import kabsch
+from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import (
     N_TRACKER,
@@ -27,11 +28,6 @@ from calib.estimation.point_problem import (
     point_linearise,
 )
 from calib.estimation.result import Status
-from calib.estimation.validation import (
-    EXACT,
-    GeometryShare,
-    geometry_share,
-)
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
 from calib.mechanism.fk import forward_kinematics
@@ -136,9 +132,9 @@ def point_share(
     noise: PointNoise,
     variances: tuple[Model, Array, Array | None] | None,
 ) -> GeometryShare:
-    """calib.estimation.validation.GeometryShare of a point campaign: the theta columns and, when
-    the
-    result has their std, the target columns; the tracker columns are the frame's."""
+    """The GeometryShare (calib.estimation.geometry_share) of a point campaign: the theta
+    columns and, when the result has their std, the target columns; the tracker columns
+    are the frame's."""
     if variances is None:
         return EXACT
     model, var, tvar = variances

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from scipy.special import chdtri
 
 from calib.errors import ConvergenceError, WorkspaceError
+from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
 from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import N_FRAME, base_poses, linearise
 from calib.estimation.result import Status
@@ -185,81 +186,6 @@ def geometry_variances(
         t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
         tvar = t.reshape(-1) ** 2
     return as_model(model), var, tvar
-
-
-@dataclass(frozen=True, eq=False)
-class GeometryShare:
-    """What the geometry's own uncertainty adds to a later campaign's whitened residuals.
-
-    First order: the held-out residual is P (e + W dtheta), e white, dtheta ~ (0, S) the
-    geometry's error, independent of e (W the whitened residual Jacobian w.r.t. the
-    geometry at that geometry, P the projector off the frame columns the registration
-    fits; none in the base frame). So chi2 = chi2(dof) + sum_i lambda_i chi2(1), lambda
-    the eigenvalues of P W S W^T P, with mean dof + sum(lambda).
-
-    Attributes:
-        allowance: 1 + sum(lambda) / dof: the expected chi-square over dof. 1: exact.
-        eigenvalues: lambda (the nonzero ones).
-        per_pose: (n, d, d) W_j S W_j^T: pose j's whitened residual covariance is at most
-            I + per_pose[j] (the frames absorb part of it).
-    """
-
-    allowance: float
-    eigenvalues: Array
-    per_pose: Array | None
-
-
-EXACT = GeometryShare(1.0, np.zeros(0), None)
-
-
-# The quantile of the per-parameter information ratios taken as the calibration's (above).
-_INFORMATION_QUANTILE = 25.0
-
-
-def geometry_share(
-    whitened_jacobian: Array, variances: Array, frame_columns: Array | None
-) -> GeometryShare:
-    """GeometryShare from the whitened Jacobian (n, d, P) of the geometry's columns, their
-    variances (P,) (the result's std squared) and the whitened frame columns (n, d, u)
-    the registration fits (None in the base frame: nothing absorbs anything).
-
-    The result JSON has the std, not the covariance S, and diag(std^2) is no use: the
-    geometry's parameters are strongly correlated (a leg offset and its joints along the
-    leg: the diagonal overstates the share a hundredfold). So S is estimated as
-    (c H)^+, H = (P W)^T (P W) the information of these poses: the calibration's poses
-    taken to see the geometry as these do, c the lower quartile of the ratios of diag(H^+)
-    to std^2 (the calibration's information over these poses'; the quartile, not the
-    median, errs on the large side). An approximation, and equal eigenvalues understate
-    the spread of the geometry's share: on simulated clean campaigns identified from 12
-    to 50 poses the median matched the full covariance's share within about 20 % but
-    failed 2 of 10 held-out campaigns from 12 poses; the quartile failed none.
-    """
-    n, d, _ = whitened_jacobian.shape
-    A = whitened_jacobian.reshape(n * d, -1)
-    unknowns = 0
-    if frame_columns is not None:
-        F = frame_columns.reshape(n * d, -1)
-        Q, s, _ = np.linalg.svd(F, full_matrices=False)
-        Q = Q[:, s > 1e-10 * s[0]] if s.size and s[0] > 0 else Q[:, :0]
-        unknowns = F.shape[1]
-        A = A - Q @ (Q.T @ A)
-    dof = n * d - unknowns
-    if dof <= 0 or not np.all(np.isfinite(A)) or not np.any(variances > 0):
-        return EXACT
-    ev, V = np.linalg.eigh(A.T @ A)
-    keep = ev > 1e-10 * ev[-1] if ev[-1] > 0 else ev > np.inf
-    if not keep.any():
-        return EXACT
-    H_plus = (V[:, keep] / ev[keep]) @ V[:, keep].T
-    used = (variances > 0) & (np.diag(H_plus) > 0)
-    if not used.any():
-        return EXACT
-    c = float(np.percentile(np.diag(H_plus)[used] / variances[used], _INFORMATION_QUANTILE))
-    S = H_plus / c
-    eigenvalues = np.full(int(keep.sum()), 1.0 / c)
-    Wj = whitened_jacobian
-    per_pose = np.einsum("nip,pq,njq->nij", Wj, S, Wj)
-    return GeometryShare(1.0 + float(eigenvalues.sum()) / dof, eigenvalues, per_pose)
 
 
 def pose_share(
