@@ -179,6 +179,15 @@ def _accepted_step(
     )
 
 
+def register(obs: ObservationModel[E, Any], start: E, options: SolverOptions) -> Solution[E]:
+    """Registration: Gauss-Newton on the instrument's frame columns only, the geometry
+    (and any other unknown) held at `start`'s."""
+    columns = obs.frame_columns()
+    if columns is None:
+        raise CalibError(f"{obs.source}: registration needs data in the tracker's frame")
+    return gauss_newton(obs, start, options, basis=np.eye(len(obs.names))[:, columns])
+
+
 def solve(
     obs: ObservationModel[E, Any],
     options: SolverOptions,

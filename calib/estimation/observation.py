@@ -82,6 +82,11 @@ class ObservationModel(Protocol[E, N]):
         """Columns after theta (frames, targets): P - model."""
         ...
 
+    def frame_columns(self) -> slice | None:
+        """The columns of the instrument's frame (what registration fits with the geometry
+        fixed), None when the data are in the base frame."""
+        ...
+
     def linearise(self, estimate: E, previous: Linearised | None = None) -> Linearised:
         """The problem at `estimate`; `previous` (at a nearby estimate) may warm-start it."""
         ...

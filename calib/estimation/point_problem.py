@@ -241,6 +241,9 @@ class PointObservations:
     def instrument_unknowns(self) -> int:
         return n_unknowns(self.model, self.measurements.n_targets, self.tracker) - self.model
 
+    def frame_columns(self) -> slice | None:
+        return slice(self.model, self.model + N_TRACKER) if self.tracker else None
+
     def linearise(
         self, estimate: PointEstimate, previous: Linearised | None = None
     ) -> PointLinearisation:

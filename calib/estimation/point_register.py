@@ -17,9 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError
-from calib.estimation.core import gauss_newton
+from calib.estimation.core import register
 from calib.estimation.gauge import kabsch
-from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
+from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import (
     N_TRACKER,
@@ -28,6 +28,7 @@ from calib.estimation.point_problem import (
     point_linearise,
 )
 from calib.estimation.result import Status
+from calib.estimation.validation import campaign_share
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model
 from calib.mechanism.fk import forward_kinematics
@@ -98,8 +99,7 @@ def register_points(
     obs = PointObservations(design, m, model, noise, targets, True, source)
     at_start = obs.linearise(start).residuals
     check_point_misfit(design, at_start, "tracker", source, "the nominal design", " at the start")
-    basis = np.eye(len(obs.names))[:, model : model + N_TRACKER]
-    found = gauss_newton(obs, start, SolverOptions(), basis=basis)
+    found = register(obs, start, SolverOptions())
     tb = found.estimate.base_in_tracker
     if found.status != Status.CONVERGED or tb is None:
         raise ConvergenceError(f"{source}: registering the tracker did not converge")
@@ -132,27 +132,13 @@ def point_share(
     noise: PointNoise,
     variances: tuple[Model, Array, Array | None] | None,
 ) -> GeometryShare:
-    """The GeometryShare (calib.estimation.geometry_share) of a point campaign: the theta
-    columns and, when the result has their std, the target columns; the tracker columns
-    are the frame's."""
+    """The GeometryShare of a point campaign (calib.estimation.validation.campaign_share)."""
     if variances is None:
         return EXACT
-    model, var, tvar = variances
     tracker = frame == "tracker"
-    lin = point_linearise(
-        design, targets, reg.base_in_tracker if tracker else None, m, model, noise
-    )
-    W = lin.whitened_jacobian
-    t0 = model + (N_TRACKER if tracker else 0)
-    columns, variances_ = [W[..., :model]], [var]
-    if tvar is not None and tvar.size == W.shape[-1] - t0:
-        columns.append(W[..., t0:])
-        variances_.append(tvar)
-    return geometry_share(
-        np.concatenate(columns, axis=-1),
-        np.concatenate(variances_),
-        W[..., model:t0] if tracker else None,
-    )
+    obs = PointObservations(design, m, variances[0], noise, targets, tracker)
+    estimate = PointEstimate(design, reg.base_in_tracker if tracker else None, targets)
+    return campaign_share(obs, estimate, variances)
 
 
 def with_share(

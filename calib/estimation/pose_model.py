@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
-from calib.estimation.core import gauss_newton
+from calib.estimation.core import register
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -74,6 +74,9 @@ class PoseObservations:
     @property
     def instrument_unknowns(self) -> int:
         return N_FRAME if self.tracker else 0
+
+    def frame_columns(self) -> slice | None:
+        return slice(self.model, self.model + N_FRAME) if self.tracker else None
 
     def linearise(self, estimate: Estimate, previous: Linearised | None = None) -> Linearisation:
         return linearise(
@@ -179,9 +182,8 @@ def register_frames(
         design, measurements, 36, noise, tracker=True, source=source,
         what=f"{source} (registration)",
     )  # fmt: skip
-    columns = np.eye(36 + N_FRAME)[:, 36:]
     try:
-        found = gauss_newton(obs, Estimate(design, frames), opts, basis=columns)
+        found = register(obs, Estimate(design, frames), opts)
     except ConvergenceError as exc:
         raise ConvergenceError(
             f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "

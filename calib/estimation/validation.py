@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -30,8 +30,9 @@ from scipy.special import chdtri
 
 from calib.errors import ConvergenceError, WorkspaceError
 from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
-from calib.estimation.pose_model import register_frames
-from calib.estimation.problem import N_FRAME, base_poses, linearise
+from calib.estimation.observation import ObservationModel
+from calib.estimation.pose_model import PoseObservations, register_frames
+from calib.estimation.problem import N_FRAME, Estimate, base_poses, linearise
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line
@@ -48,6 +49,7 @@ from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
+E = TypeVar("E")
 
 
 @dataclass(frozen=True, eq=False)
@@ -198,10 +200,29 @@ def pose_share(
     """GeometryShare of a pose campaign at `design` (and its registered `frames`)."""
     if variances is None:
         return EXACT
-    model, var, _ = variances
-    lin = linearise(design, measurements, model, noise, frames)
-    Wj = lin.whitened_jacobian
-    return geometry_share(Wj[..., :model], var, None if frames is None else Wj[..., model:])
+    obs = PoseObservations(design, measurements, variances[0], noise, frames is not None)
+    return campaign_share(obs, Estimate(design, frames), variances)
+
+
+def campaign_share(
+    obs: ObservationModel[E, Any], estimate: E, variances: tuple[Model, Array, Array | None]
+) -> GeometryShare:
+    """GeometryShare of any campaign at `estimate`: the geometry's columns are theta's and,
+    when the result has their std (target variances), the unknowns after the frame's;
+    the frame columns (calib.estimation.observation) are what the registration fits."""
+    model, var, tvar = variances
+    W = obs.linearise(estimate).whitened_jacobian
+    frame = obs.frame_columns()
+    rest = model if frame is None else frame.stop
+    columns, values = [W[..., :model]], [var]
+    if tvar is not None and tvar.size == W.shape[-1] - rest:
+        columns.append(W[..., rest:])
+        values.append(tvar)
+    return geometry_share(
+        np.concatenate(columns, axis=-1),
+        np.concatenate(values),
+        None if frame is None else W[..., frame],
+    )
 
 
 def holdout_adequacy(
