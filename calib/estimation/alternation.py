@@ -51,7 +51,7 @@ def identify_paper_tracker(
     for k in range(1, MAX_ROUNDS + 1):
         p, R = platform_in_base(frames, measurements.positions, measurements.rotations)
         result = identify_chains(design, p, R, measurements.encoders, model, opts)
-        # Into the nominal's gauge (calib.estimation.gls.regauge), frames and joints together.
+        # Into the nominal's gauge (calib.estimation.core.regauged), frames and joints together.
         G, H = gauge_transforms(result.design, nominal)
         design = design_in_gauge(result.design, G, H)
         frames = register_frames(

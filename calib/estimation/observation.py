@@ -1,7 +1,7 @@
 """What a measurement is, to the estimators: the observation model.
 
 An instrument (a pose tracker, a point tracker, later others) is described by what the
-one estimation pipeline (calib.estimation.gls, robust, registration, validation,
+one estimation pipeline (calib.estimation.core, robust, honest, registration, validation,
 calib.statistics.noise_estimate and fisher) needs of it at the current estimate:
 
 - the residuals (n, d) [m], their Jacobian (n, d, P) in the unknowns (the geometry theta,

@@ -4,7 +4,8 @@ For each geometry (the nominal before calibration, the result after) and the sam
 measurements, none of which the identification saw:
 
 - in the tracker's frame the campaign's frames are registered to that geometry first
-  (calib.estimation.registration; the tracker may have moved since the calibration campaign);
+  (calib.estimation.pose_model.register_frames; the tracker may have moved since the
+  calibration campaign);
 - leg residuals `L0 + s q - |l|` at the measured poses [m], per leg;
 - pose errors: forward kinematics of the measured legs against the measured pose, along
   and about X, Y, Z of the base frame [m, rad].
