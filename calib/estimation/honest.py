@@ -15,7 +15,8 @@ from calib.estimation.observation import ObservationModel
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, standing_out_warning
 from calib.mechanism.design import Model, parameter_names
-from calib.statistics.adequacy import Adequacy
+from calib.observations.plausibility import far_joint_warnings
+from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.statistics.rank import undetermined
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -43,15 +44,18 @@ def honest_step(
     method: str,
     frame: str,
     choice: NoiseChoice[Any],
+    assumed_noise: object,
     terms: tuple[str, ...] = (),
     exact_fit: str | None = None,
 ) -> tuple[IdentificationResult, list[str], list[WarningRecord]]:
     """The result (std scaled by the variance factor when the noise was assumed), the
     notes and the warnings (the result's first) of the honest-uncertainty step.
 
-    `estimate` is the result's; `terms` the missing terms the residuals point to (named
-    first in the advice); `exact_fit` the warning when no residual degree of freedom is
-    left."""
+    `estimate` is the result's; `assumed_noise` the instrument's stand-in noise (a choice
+    weighting by it states no level); `terms` the missing terms the residuals point to
+    (named first in the advice); `exact_fit` the warning when no residual degree of
+    freedom is left. Last, the joints that moved implausibly far and residuals far below
+    a stated noise model."""
     warnings = list(result.warnings)
     notes: list[str] = []
     fit = result.adequacy
@@ -71,6 +75,10 @@ def honest_step(
         warnings += _undetermined_warnings(obs, result)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         warnings += _trend_warnings(obs, estimate, result)
+    far = far_joint_warnings(obs.reference, result.design, result.parameter_std)
+    warnings += records(WarningCode.FAR_JOINTS, far)
+    stated = not (choice.assumed or choice.estimate or choice.noise is assumed_noise)
+    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return result, notes, warnings
 
 

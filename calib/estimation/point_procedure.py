@@ -28,7 +28,7 @@ from calib.estimation.robust import RobustOptions, robust_fit
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise, check_plausible
-from calib.observations.plausibility import far_joint_warnings, stroke_warnings
+from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import PointMeasurements, PointNoise, point_noise_from_metadata
 from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
@@ -199,11 +199,11 @@ def identify_point_measurements(
     estimate = PointEstimate(result.design, tb, result.targets)
     stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
     result = dataclasses.replace(result, warnings=(*stroke, *result.warnings))
-    result, more_notes, warnings = honest_step(obs, estimate, result, method, frame, noise)
+    result, more_notes, warnings = honest_step(
+        obs, estimate, result, method, frame, noise, ASSUMED_POINT_NOISE
+    )
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
-    far = far_joint_warnings(nominal, result.design, result.parameter_std)
-    warnings += records(WarningCode.FAR_JOINTS, far)
     return dataclasses.replace(
         result,
         notes=(*notes, *more_notes, *result.notes),

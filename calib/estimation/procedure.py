@@ -36,11 +36,10 @@ from calib.observations.plausibility import (
     check_quaternion_order,
     duplicate_warnings,
     exact_fit_warning,
-    far_joint_warnings,
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import Adequacy, adequacy_test, too_small_warnings
+from calib.statistics.adequacy import Adequacy, adequacy_test
 from calib.statistics.fisher import whitened_system
 from calib.statistics.noise_estimate import estimate_noise
 from calib.statistics.rank import check_determined, gauge_fixed_covariance
@@ -176,16 +175,10 @@ def identify_measurements(
     result, more, warnings = honest_step(
         obs, Estimate(result.design, result.frames),
         dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
-        tuple(t.term for t in missing), exact_fit_warning(len(measurements), model),
+        ASSUMED_NOISE, tuple(t.term for t in missing),
+        exact_fit_warning(len(measurements), model),
     )  # fmt: skip
     notes += more
-    warnings += records(
-        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
-    )
-    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
-    warnings += records(
-        WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(result.adequacy, stated)
-    )
     return dataclasses.replace(
         result,
         notes=tuple(notes) + result.notes if method != "paper" else result.notes,

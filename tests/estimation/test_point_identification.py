@@ -265,3 +265,24 @@ def test_point_data_get_the_per_leg_trend_test(scale_error: float) -> None:
         # A 1 % pitch error on leg 3 over +-10 % of the radius of travel: ~100 um of
         # leg length against 10 um points, the slope's t far beyond the critical value.
         assert len(trends) == 1 and "leg 3: residuals follow its displacement" in trends[0]
+
+
+def test_point_residuals_far_below_a_stated_noise_are_flagged() -> None:
+    nominal, c, m = _scale_campaign(0.0)
+    exact = dataclasses.replace(m, points=measure(nominal, c, *_frame_and_poses(nominal)).points)
+    given = NoiseChoice(PointNoise(10e-6, 0.0, 1e-9), "given", kind="given")
+    result = identify_point_measurements(nominal, c, exact, 42, "gls", given, "p.csv", "tracker")
+    codes = [w.code for w in result.warnings]
+    assert WarningCode.RESIDUALS_TOO_SMALL in codes  # noise-free points, 10 um stated
+    assumed = dataclasses.replace(given, assumed=True, kind="assumed")
+    again = identify_point_measurements(nominal, c, exact, 42, "gls", assumed, "p.csv", "tracker")
+    # An assumed noise claims no level: nothing to say about residuals below it.
+    assert WarningCode.RESIDUALS_TOO_SMALL not in [w.code for w in again.warnings]
+
+
+def _frame_and_poses(nominal: Design) -> tuple[Transform, Array, Array]:
+    """_scale_campaign's tracker frame and poses (the same seed, drawn in the same order)."""
+    rng = np.random.default_rng(507)
+    targets_for(nominal, 3, rng)
+    frames = random_frames(nominal, rng)
+    return (frames.base_in_tracker, *poses(nominal, 60, rng))
