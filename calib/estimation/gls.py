@@ -19,38 +19,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.estimation.core import Fit, finish
 from calib.estimation.core import gauss_newton_step as gauss_newton_step
-from calib.estimation.core import solve as core_solve
+from calib.estimation.core import identify
 from calib.estimation.core import weighted_system as weighted_system
 from calib.estimation.gls_large import CHUNK, LARGE, identify_gls_large
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseObservations
-from calib.estimation.problem import Estimate, linearise
-from calib.estimation.registration import FRAME_PARAMETER_NAMES
-from calib.estimation.result import IdentificationResult, IterationRecord, Status
-from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
+from calib.estimation.problem import linearise
+from calib.estimation.result import IdentificationResult
+from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 
 __all__ = [
-    "Estimate",
     "gauss_newton_step",
     "identify_gls",
     "minimum_poses",
-    "solve",
-    "variable_names",
     "weighted_system",
     "whitened_problem",
 ]
 
 Array = NDArray[np.float64]
-
-
-def variable_names(model: Model, frames: bool) -> tuple[str, ...]:
-    """Names of the unknowns: theta's, then the frame increments (tb_p*, tb_r*, pm_p*, pm_r*)."""
-    return parameter_names(model) + (FRAME_PARAMETER_NAMES if frames else ())
 
 
 def whitened_problem(
@@ -105,23 +95,7 @@ def identify_gls(
             nominal, (start.design, start.frames), measurements, model, noise, opts,
             chunk or CHUNK,
         )  # fmt: skip
-    found = core_solve(obs, opts)
-    return finish(obs, found.estimate, Fit("gls", found.status, found.trace), found.lin)
-
-
-def solve(
-    nominal: Design,
-    measurements: Measurements,
-    model: Model,
-    noise: PoseNoise,
-    options: SolverOptions,
-    frame: str,
-    weights: Array | None = None,
-) -> tuple[Estimate, Status, tuple[IterationRecord, ...]]:
-    """GLS from the nominal (frames registered first in the tracker frame), in the gauge."""
-    obs = PoseObservations(nominal, measurements, model, noise, tracker=frame == "tracker")
-    found = core_solve(obs, options, weights)
-    return found.estimate, found.status, found.trace
+    return identify(obs, opts)
 
 
 def minimum_poses(model: Model, frame: str) -> int:
