@@ -10,13 +10,15 @@ calib.statistics.noise_estimate and fisher) needs of it at the current estimate:
 - the start estimate, the update of an estimate by a step (P,), the gauge basis
   (P, p) of the steps that keep the nominal's gauge (None: no gauge), the estimate moved
   into that gauge and the result's instrument fields there;
-- the names of the unknowns, the poses it needs, the variance components of its noise.
+- the names of the unknowns, the columns of the instrument's frame (what registration
+  fits), the distinct poses it needs, the variance components of its noise, the per-leg
+  trend test of its residuals.
 
-Implementations: calib.estimation.problem.PoseObservations (full poses, the
-inverse-kinematic residual) and calib.estimation.point_problem.PointObservations
-(reflector points, the forward problem). Their kinematic dependence is narrow: the leg
-residuals and their derivatives in the pose and in theta (calib.mechanism.ik), and the
-forward kinematics.
+Implementations: calib.estimation.pose_model.PoseObservations (full poses, the
+inverse-kinematic residual of calib.estimation.problem) and
+calib.estimation.point_problem.PointObservations (reflector points, the forward problem).
+Their kinematic dependence is narrow: the leg residuals and their derivatives in the pose
+and in theta (calib.mechanism.ik), and the forward kinematics.
 """
 
 from __future__ import annotations
