@@ -39,6 +39,7 @@ from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Frames
 from calib.mechanism.ik import leg_vectors
 from calib.mechanism.rotations import matrix_to_quat
+from mjcf.compliance import add_payload, add_spring, stiffen_loops, weightless
 from mjcf.home import check_design, home_state
 from mjcf.names import (
     BASE_CLASS,
@@ -195,7 +196,7 @@ def build_spec(
     _add_loops(spec, opts)
     _add_drives(spec, design, drive_class, kp, kv)
     _add_sensors(spec, frames is not None, points.shape[0])
-    _add_home_key(spec, design, p_home, R_home, q_home)
+    _add_home_key(spec, design, p_home, R_home, q_home, opts.leg_stiffness is not None)
     return spec
 
 
@@ -277,6 +278,7 @@ def _add_legs(
         cyl.add_joint(name=leg_name(i, "u1"), type=mujoco.mjtJoint.mjJNT_HINGE, axis=[1, 0, 0])
         cyl.add_joint(name=leg_name(i, "u2"), type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
         _set_link_inertia(cyl, opts.link_mass, 0.5 * L0)
+        weightless(cyl, opts)
         cyl.add_geom(
             name=leg_name(i, "cylinder_geom"),
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
@@ -286,13 +288,14 @@ def _add_legs(
         rod = cyl.add_body(name=leg_name(i, "rod"))
         rod.add_joint(drive_class, name=leg_name(i, "slide"), axis=[0, 0, 1])
         _set_link_inertia(rod, opts.link_mass, L0)
+        weightless(rod, opts)
         rod.add_geom(
             name=leg_name(i, "rod_geom"),
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=[0, 0, 0.25 * L0, 0, 0, L0],
             size=[ROD_RADIUS * draw, 0, 0],
         )
-        rod.add_site(name=leg_name(i, "top"), pos=[0, 0, L0])
+        add_spring(design, opts, rod, i).add_site(name=leg_name(i, "top"), pos=[0, 0, L0])
 
 
 def _add_platform(
@@ -311,6 +314,8 @@ def _add_platform(
         name=PLATFORM_BODY, pos=p_home, quat=matrix_to_quat(R_home), childclass=PLATFORM_CLASS
     )
     plat.add_freejoint(name=PLATFORM_JOINT)
+    weightless(plat, opts)
+    add_payload(opts, plat)
     radius, half_height = platform_plate_size(design)
     # The plate carries the platform mass, so its inertia is the solid cylinder's.
     plat.add_geom(
@@ -372,17 +377,15 @@ def _add_drives(
 
 
 def _add_home_key(
-    spec: mujoco.MjSpec,
-    design: Design,
-    p_home: NDArray[np.float64],
-    R_home: NDArray[np.float64],
-    q_home: NDArray[np.float64],
+    spec: mujoco.MjSpec, design: Design, p_home: Array, R_home: Array, q_home: Array, springs: bool
 ) -> None:
-    """The `home` keyframe: slides at the home commands, the platform at the home pose."""
-    qpos = np.zeros(7 + 3 * N_LEGS)
-    qpos[2 : 3 * N_LEGS : 3] = slide_travel(design, q_home)
-    qpos[3 * N_LEGS : 3 * N_LEGS + 3] = p_home
-    qpos[3 * N_LEGS + 3 :] = matrix_to_quat(R_home)
+    """The `home` keyframe: slides at the home commands (springs relaxed), the platform at
+    the home pose."""
+    per_leg = 4 if springs else 3  # two hinges, the drive's slide (and the spring's)
+    qpos = np.zeros(7 + (legs := per_leg * N_LEGS))
+    qpos[2:legs:per_leg] = slide_travel(design, q_home)
+    qpos[legs : legs + 3] = p_home
+    qpos[legs + 3 :] = matrix_to_quat(R_home)
     spec.add_key(name=HOME_KEY, qpos=qpos, ctrl=q_home)
 
 
@@ -393,5 +396,7 @@ def build_model(
     frames: Frames | None = None,
     targets: ArrayLike | None = None,
 ) -> mujoco.MjModel:
-    """The compiled MjModel of `design` (see `build_spec`)."""
-    return build_spec(design, options, home, frames, targets).compile()
+    """The compiled MjModel of `design` (see `build_spec`), its loops stiffened under load."""
+    model = build_spec(design, options, home, frames, targets).compile()
+    stiffen_loops(model, ModelOptions() if options is None else options)
+    return model

@@ -8,6 +8,7 @@ rates are per step).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from calib.errors import InputError
@@ -95,6 +96,12 @@ class ModelOptions:
         impedance: loop-closure solimp d0 = dwidth, the stiff fraction of the constraint.
         tolerance: Newton solver tolerance [-].
         iterations: Newton iteration limit.
+        leg_stiffness: per-leg spring stiffness (6,) [N/m] in series with each drive (a
+            second slide in each leg, mjcf.compliance), or None (rigid legs).
+        payload: mass of a body on the platform at payload_com [kg] (gravity then acts on
+            it); payload_tuning: the heaviest payload the servos and springs are tuned
+            for [kg] (>= payload; 0: payload), so every level of a campaign shares gains.
+        payload_com: the payload's centre of mass in the platform frame (3,) [m].
     """
 
     gravity: bool = False
@@ -108,6 +115,10 @@ class ModelOptions:
     impedance: float = 0.9999
     tolerance: float = 1e-14
     iterations: int = 100
+    leg_stiffness: tuple[float, ...] | None = None
+    payload: float = 0.0
+    payload_tuning: float = 0.0
+    payload_com: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.gravity, bool):
@@ -123,6 +134,7 @@ class ModelOptions:
             require_positive("ModelOptions", name, getattr(self, name))
         require_nonnegative("ModelOptions", "drive_armature", self.drive_armature)
         require_positive_int("ModelOptions", "iterations", self.iterations)
+        self._check_load()
         if not (isinstance(self.solref_timeconst, int | float) and self.solref_timeconst >= 2):
             raise InputError(
                 f"ModelOptions.solref_timeconst: must be >= 2 steps, got {self.solref_timeconst!r}"
@@ -137,7 +149,39 @@ class ModelOptions:
             self.impedance,
         )
 
+    def _check_load(self) -> None:
+        """The springs (6 positive finite stiffnesses) and the payload (mass, tuning, com)."""
+        k = self.leg_stiffness
+        if k is not None and not (
+            isinstance(k, tuple)
+            and len(k) == 6
+            and all(isinstance(v, float) and math.isfinite(v) and v > 0 for v in k)
+        ):
+            raise InputError(f"ModelOptions.leg_stiffness: expected 6 numbers > 0 [N/m], got {k!r}")
+        require_nonnegative("ModelOptions", "payload", self.payload)
+        require_nonnegative("ModelOptions", "payload_tuning", self.payload_tuning)
+        if self.payload_tuning and self.payload > self.payload_tuning:
+            raise InputError(
+                f"ModelOptions.payload: {self.payload:g} kg above payload_tuning "
+                f"{self.payload_tuning:g} kg, the heaviest the servos are tuned for"
+            )
+        com = self.payload_com
+        if not (len(com) == 3 and all(math.isfinite(float(c)) for c in com)):
+            raise InputError(f"ModelOptions.payload_com: expected [x, y, z] [m], got {com!r}")
+
+    @property
+    def loaded(self) -> bool:
+        """A payload body on the platform (and gravity on it)."""
+        return self.payload > 0 or self.payload_tuning > 0
+
+    @property
+    def tuning_payload(self) -> float:
+        """The payload the servo gains and the springs' damping are computed for [kg]."""
+        return max(self.payload, self.payload_tuning)
+
     @property
     def gravity_vector(self) -> tuple[float, float, float]:
-        """(3,) gravity [m/s^2]."""
-        return (0.0, 0.0, -STANDARD_GRAVITY if self.gravity else 0.0)
+        """(3,) gravity [m/s^2]: on with `gravity` or a payload (which then weighs alone:
+        mjcf.compliance compensates the other bodies' weight unless `gravity`)."""
+        on = self.gravity or self.loaded
+        return (0.0, 0.0, -STANDARD_GRAVITY if on else 0.0)

@@ -70,7 +70,7 @@ from mjcf.builder import (
     build_model,
 )
 from mjcf.options import ModelOptions
-from mjcf.physical import true_poses
+from mjcf.physical import true_displacements, true_poses
 
 __all__ = [
     "COMMAND_STEP", "SETTLED_FIELDS", "Session", "SettleCriterion", "Settled", "Start",
@@ -176,7 +176,7 @@ class Session:
         )
         qvel = states[:, :, self._qvel_at : self._qvel_at + self.model.nv]
         ok: NDArray[np.bool_] = ramped & (np.max(np.abs(qvel), axis=2) <= vtol)
-        if not self.options.gravity:
+        if not (self.options.gravity or self.options.loaded):
             gap = np.max(np.abs(sensors[:, :, GAP_SLICE]), axis=2)
             track = np.max(np.abs(sensors[:, :, ENCODER_SLICE] - commands[:, None, :]), axis=2)
             ok &= (gap <= c.position_tol) & (track <= c.position_tol)
@@ -261,10 +261,13 @@ class Session:
     def _check_branch(self, cmd: Array, positions: Array, quaternions: Array, first: int) -> None:
         """SimulationError for the first pose settled at positions (m, 3), quaternions
         (m, 4) away from the FK of its command (m, 6). Poses whose true FK does not
-        converge (near-singular commands) cannot be checked."""
+        converge (near-singular commands) cannot be checked. With leg springs the legs
+        stand longer than commanded (by the load): the FK is of their settled lengths."""
+        R = quat_to_matrix(quaternions)
+        if self.options.leg_stiffness is not None:
+            cmd = true_displacements(self.platform.true, positions, R)
         fk = true_poses(self.platform.true, cmd)
         dp = np.max(np.abs(positions - fk.positions), axis=1)
-        R = quat_to_matrix(quaternions)
         dR = np.max(np.abs(R - fk.rotations), axis=(1, 2))
         bad = np.flatnonzero(((dp > _BRANCH_TOL) | (dR > _BRANCH_TOL)) & fk.ok)
         if bad.size:
