@@ -36,8 +36,9 @@ PAYLOAD_BODY = "payload"
 # The spring slide's own armature [kg], relative to the drive's: it lowers the loop
 # closures' inverse weight along the leg (their softness under load) at the cost of a
 # slower spring mode.
-SPRING_ARMATURE_RATIO = 1.0
-TIP_MASS = 0.01
+SPRING_ARMATURE_RATIO = 0.5
+TIP_MASS = 0.01  # [kg] the leg end the loop closes at
+ARMATURE_RATIO = 5.0
 
 
 def spring_damping(design: Design, options: ModelOptions, stiffness: float) -> float:
@@ -108,3 +109,12 @@ def stiffen_loops(model: mujoco.MjModel, options: ModelOptions) -> None:
     platform = model.body(PLATFORM_BODY).id
     for i in range(N_LEGS):
         model.body_invweight0[model.body(leg_name(i, "tip")).id] = model.body_invweight0[platform]
+
+
+def loaded_armature(design: Design, options: ModelOptions) -> float:
+    """The drives' armature [kg] for the tuning payload: at least ARMATURE_RATIO times the
+    heaviest leg-space mode the platform and payload reflect, so the leg-space modes keep
+    nearly equal masses and one servo (kp, kv) damps them all (mjcf.options); it has no
+    weight, so the statics do not change."""
+    m = float(np.max(np.linalg.eigvalsh(platform_leg_mass(design, options))))
+    return max(options.drive_armature, ARMATURE_RATIO * m)

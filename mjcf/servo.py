@@ -32,7 +32,7 @@ def _payload_inertia(options: ModelOptions) -> Array:
 def payload_sphere_inertia(mass: float) -> float:
     """Moment of inertia [kg m^2] of a payload of `mass` [kg] as a solid steel sphere."""
     radius = (3.0 * mass / (4.0 * np.pi * _PAYLOAD_DENSITY)) ** (1.0 / 3.0)
-    return 0.4 * mass * radius**2
+    return float(0.4 * mass * radius**2)
 
 
 def platform_leg_mass(design: Design, options: ModelOptions) -> Array:

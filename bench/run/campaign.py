@@ -133,7 +133,7 @@ def identify(
         )  # fmt: skip
     noise = resolve_noise(measurements, _SOURCE)
     if config.terms:
-        terms = TermModel(parse_terms(config.terms), TermSettings())
+        terms = TermModel(parse_terms(config.terms), config.term_settings)
         return identify_with_terms(
             nominal, measurements, model, config.method, noise, terms, _simulated(config),
             config.frame,
@@ -154,15 +154,17 @@ def write_inputs(
     measurements: AnyMeasurements,
     nominal: Design,
     targets: PointTargets | None,
+    settings: TermSettings | None = None,
 ) -> None:
-    """The measurement CSV (+ sidecar) and the nominal geometry JSON, each atomically."""
+    """The measurement CSV (+ sidecar) and the nominal geometry JSON, each atomically; with
+    covariates the terms' `settings` (reference temperature, load) in the nominal."""
     if isinstance(measurements, PointMeasurements):
         write_point_csv(measurements, files.measurements)
     else:
         write_csv(measurements, files.measurements)
     doc = design_to_dict(nominal)
     if isinstance(measurements, Measurements) and measurements.covariates is not None:
-        doc.update(TermSettings().to_dict())  # the reference of the temperature column
+        doc.update((settings or TermSettings()).to_dict())
     if targets is not None:
         doc["targets"] = targets.nominal.tolist()
     atomic_write_text(files.nominal, json.dumps(doc, indent=2) + "\n")

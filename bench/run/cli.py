@@ -83,7 +83,19 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         ("--noise-temp", sigma, d.noise_temp, "K", "temperature sensor noise [K]"),
         ("--backlash", sigma, d.backlash, "M", "hidden per-leg lost motion up to this [m] "
          "between the drive (the encoder) and the leg; directions written as dir1..dir6"),
+        ("--payload", sigma, d.payload, "KG", "a body of this mass on the platform, gravity "
+         "on it (the nominal's load; needs --leg-stiffness)"),
+        ("--leg-stiffness", sigma, d.leg_stiffness, "N_PER_M", "hidden per-leg springs in "
+         "series with the drives, compliance 1/k_i in [0.25, 1] / N_PER_M (mjcf.compliance)"),
     )  # fmt: skip
+    parser.add_argument(
+        "--payload-levels",
+        type=_fractions,
+        default=d.payload_levels,
+        metavar="F[,F...]",
+        help="fractions of --payload cycled along the campaign, written as the CSV column "
+        "mass (default 1)",
+    )
     parser.add_argument(
         "--poses",
         type=positive_int,
@@ -96,6 +108,17 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         parser.add_argument(
             flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
         )
+
+
+def _fractions(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated fractions in [0, 1]."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0,0.5,1, got {text!r}") from None
+    if not all(0 <= v <= 1 for v in values):
+        raise argparse.ArgumentTypeError(f"fractions must be in [0, 1], got {text}")
+    return values
 
 
 def _add_plan_options(parser: argparse.ArgumentParser) -> None:
@@ -268,6 +291,9 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         temperature_drift=args.temperature_drift,
         noise_temp=args.noise_temp,
         terms=args.terms,
+        payload=args.payload,
+        leg_stiffness=args.leg_stiffness,
+        payload_levels=args.payload_levels,
     )
     result = run_experiment(config, Progress(err))
     ident = result.identification

@@ -39,7 +39,7 @@ from calib.errors import CalibError, InputError
 from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
-from calib.mechanism.terms import parse_terms
+from calib.mechanism.terms import Load, TermSettings, parse_terms
 from calib.observations.poses import metadata_path
 from calib.observations.tracker import check_tracker
 
@@ -61,6 +61,8 @@ JOINT_SIGMA_NOTE = (
 # Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
 # separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
 CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
+# [m] platform frame: a payload sitting on the platform, its centre of mass 5 cm above.
+PAYLOAD_COM = (0.0, 0.0, 0.05)
 
 
 Array = NDArray[np.float64]
@@ -176,6 +178,11 @@ class RunConfig:
             terms' sizes [m/K], [m], the campaign's warm-up [K] and its sensor's noise [K]
             (bench.sim.terms.HiddenTerms); all 0 by default.
         terms: the terms identified too ("thermal,backlash", calib.mechanism.terms).
+        payload: a body of this mass [kg] on the platform at PAYLOAD_COM, gravity on it
+            (bench.run.terms); leg_stiffness: the legs' springs [N/m] in series with the
+            drives, each leg's compliance 1 / k_i hidden in [0.25, 1] / leg_stiffness;
+            payload_levels: fractions of the payload cycled along the campaign (the CSV's
+            `mass` column).
     """
 
     seed: int = 0
@@ -204,6 +211,16 @@ class RunConfig:
     temperature_drift: float = 0.0
     noise_temp: float = 0.0
     terms: str = ""
+    payload: float = 0.0
+    leg_stiffness: float = 0.0
+    payload_levels: tuple[float, ...] = (1.0,)
+
+    @property
+    def term_settings(self) -> TermSettings:
+        """What the run's nominal says of the terms: T_ref and, with a payload, the load."""
+        if self.payload == 0:
+            return TermSettings()
+        return TermSettings(load=Load(self.payload, PAYLOAD_COM))
 
     @property
     def hidden_terms(self) -> HiddenTerms:
@@ -260,10 +277,32 @@ class RunConfig:
             terms = parse_terms(self.terms)
         except CalibError as exc:
             raise InputError(f"--terms: {exc}") from None
-        if "compliance" in terms:
-            raise InputError("--terms: the bench realises thermal and backlash (not compliance)")
-        if (terms or self.hidden_terms.active) and self.tracker != "pose":
-            raise InputError("--terms, --thermal, --backlash: need the pose tracker")
+        self._check_load("compliance" in terms)
+        loaded = self.payload > 0
+        if (terms or self.hidden_terms.active or loaded) and self.tracker != "pose":
+            raise InputError("--terms, --thermal, --backlash, --payload: need the pose tracker")
+
+    def _check_load(self, compliance: bool) -> None:
+        """The payload [kg], the legs' stiffness [N/m] and the payload levels."""
+        for name in ("payload", "leg_stiffness"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise InputError(f"{_option(name)}: must be a finite number >= 0, got {value!r}")
+        if (self.payload > 0) != (self.leg_stiffness > 0):
+            raise InputError(
+                "--payload and --leg-stiffness: give both (a payload held by the legs' springs)"
+            )
+        levels = self.payload_levels
+        if not (
+            isinstance(levels, tuple)
+            and levels
+            and all(isinstance(v, float) and 0 <= v <= 1 for v in levels)
+        ):
+            raise InputError(
+                f"--payload-levels: expected fractions of the payload in [0, 1], got {levels!r}"
+            )
+        if compliance and self.payload == 0:
+            raise InputError("--terms compliance: the bench needs --payload and --leg-stiffness")
 
     def _check_plan(self) -> None:
         """A plan or plan_poses replaces `poses`; a plan file is no output of the run."""

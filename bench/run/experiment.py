@@ -64,7 +64,16 @@ from bench.run.config import (
 from bench.run.paths import RunPaths
 from bench.run.record import record_run
 from bench.run.result import RunOutcome, RunResult, Timings
-from bench.run.terms import TermErrors, calibration_drive, read_with_terms
+from bench.run.terms import (
+    TermErrors,
+    calibration_drive,
+    compensated,
+    payload_masses,
+    pose_levels,
+    read_with_terms,
+    run_options,
+    unmodelled_deflection,
+)
 from bench.run.validation import (
     ParameterErrors,
     Validation,
@@ -85,9 +94,9 @@ from calib.mechanism.design import Design, default_design
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.poses import metadata_path
-from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 # Poses are settled in about this many batches so the console shows progress; the
 # result does not depend on the batching (each rollout depends on its own command only).
 _PROGRESS_BATCHES = 10
@@ -107,10 +116,17 @@ def _outside_stroke(commands: Array, stroke: tuple[float, float] | None) -> tupl
     return tuple(int(j) for j in np.flatnonzero(out[:m] | out[m:]))
 
 
-def _settle(session: Session, commands: Array, progress: ProgressLike, label: str) -> Settled:
+def _settle(
+    session: Session,
+    commands: Array,
+    progress: ProgressLike,
+    label: str,
+    levels: IntArray | None = None,
+) -> Settled:
     """Settle commands (n, 6) in a few batches, advancing `progress`; one Settled back.
 
-    An error names the phase (`label`) and the pose by its index in `commands`.
+    An error names the phase (`label`) and the pose by its index in `commands`; `levels`
+    (n,) each pose's payload (bench.run.terms), None without one.
     """
     n = commands.shape[0]
     size = max(1, math.ceil(n / _PROGRESS_BATCHES))
@@ -119,7 +135,9 @@ def _settle(session: Session, commands: Array, progress: ProgressLike, label: st
     for lo in range(0, n, size):
         try:
             # Nothing reads the MuJoCo states of a run (only fidelity checks do): not kept.
-            parts.append(session.settle(commands[lo : lo + size], first=lo, keep_states=False))
+            rows = slice(lo, lo + size)
+            level = None if levels is None else levels[rows]
+            parts.append(session.settle(commands[rows], first=lo, keep_states=False, levels=level))
         except CalibError as exc:
             raise type(exc)(f"{label}: {exc}") from exc
         progress.advance(parts[-1].commands.shape[0])
@@ -135,7 +153,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     t0 = time.perf_counter()
     nominal = default_design()
     platform = draw_platform(config, seeds, nominal)
-    session = Session(platform, ModelOptions(gravity=config.gravity))
+    session = Session(platform, run_options(config, platform.true), payloads=payload_masses(config))
     plan, seeds = _calibration_plan(config, nominal, platform, seeds)
     val_p, val_q = config.workspace.sample(
         nominal, config.validation, np.random.default_rng(seeds["validation_poses"])
@@ -155,14 +173,16 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     val_p, val_R, commands, left_out = _validation_poses(
         config, nominal, result, val_p, quat_to_matrix(val_q)
     )
+    m = val_p.shape[0]
+    commands[m:] = compensated(config, result, commands[m:], val_p, val_R)
     fk = fk_validation(
         platform.true, nominal, result.design, val_p, val_R, truth.poses(val_p, val_R)
     )
     t3 = time.perf_counter()
-    bench, reached = _bench_validation(session, commands, truth, val_p, val_R, prog)
+    bench, reached = _bench_validation(session, config, commands, truth, (val_p, val_R), prog)
     params = parameter_errors(truth.design, nominal, result.design, config.calib_model)
     registration, targets = _identified_extras(config, platform, truth, result)
-    blocks = (registration, targets, TermErrors.of(hidden, result))
+    blocks = (registration, targets, _term_errors(config, platform, hidden, calibration, result))
     outcome = RunOutcome(
         config=config,
         seeds=seeds,
@@ -233,7 +253,8 @@ def _settle_calibration(
     label = "measuring calibration poses" if plan is None else "measuring planned poses"
     hidden, drive = calibration_drive(config, session, session.nominal_commands(cal_p, cal_q))
     try:
-        return hidden, _settle(session, drive, progress, label)
+        levels = pose_levels(config, drive.shape[0])
+        return hidden, _settle(session, drive, progress, label, levels)
     except CalibError as exc:
         if plan is None or plan.source == PLANNED_IN_RUN:
             raise
@@ -256,19 +277,45 @@ def _validation_poses(
     return val_p, val_R, commands, left_out
 
 
+def _term_errors(
+    config: RunConfig,
+    platform: RealPlatform,
+    hidden: TermCampaign | None,
+    calibration: Settled,
+    result: IdentificationResult,
+) -> TermErrors | None:
+    """The hidden terms against the identified, with a payload the bench's own deflection
+    beyond the compliance model at the calibration poses."""
+    unmodelled = None
+    if hidden is not None and "compliance" in hidden.coefficients:
+        load = config.term_settings.load
+        if load is not None:
+            unmodelled = unmodelled_deflection(hidden, platform.true, calibration, load)
+    return TermErrors.of(hidden, result, unmodelled)
+
+
 def _bench_validation(
     session: Session,
+    config: RunConfig,
     commands: Array,
     truth: TruthInGauge,
-    val_p: Array,
-    val_R: Array,
+    poses: tuple[Array, Array],
     progress: ProgressLike,
 ) -> tuple[Validation, Settled]:
-    """Validation (b): each pose commanded twice, through the nominal and the identified
-    model, settled; the errors of the poses reached, and the settled poses."""
+    """Validation (b): each pose (m, 3), (m, 3, 3) commanded twice, through the nominal and
+    the identified model (with a payload, the same payload level twice), settled; the
+    errors of the poses reached, and the settled poses."""
+    val_p, val_R = poses
     m = val_p.shape[0]
     label = f"validating on the bench, {m} poses x 2 models"
-    reached = _settle(session, commands, progress, label)
+    level = pose_levels(config, m)
+    levels = None if level is None else np.concatenate([level, level])
+    reached = _settle(session, commands, progress, label, levels)
+    if levels is not None:
+        # Under load the P-D servos droop by f_i / kp; a real controller's integral action
+        # drives the encoder onto the command (one correction: the droop hardly changes).
+        droop = commands - reached.encoders
+        reached = _settle(session, commands + droop, progress, label + ", droop corrected", levels)
     # The targets are in the frame the model is in; the reached poses are in the true one.
     reached_p, reached_R = truth.poses(reached.positions, quat_to_matrix(reached.quaternions))
     bench = bench_validation(
@@ -337,7 +384,10 @@ def _write_outputs(
     created = files.make_folder()
     try:
         rows = record_run(files.recording, outcome, reached, val_p)
-        write_inputs(files, outcome.measurements, nominal, outcome.platform.targets)
+        write_inputs(
+            files, outcome.measurements, nominal, outcome.platform.targets,
+            outcome.config.term_settings,
+        )  # fmt: skip
         write_result(outcome.identification, files.result)
         if outcome.plan is not None and files.plan is not None:
             write_run_plan(files.plan, nominal, outcome.plan)

@@ -1,22 +1,38 @@
-"""The hidden thermal growth and backlash in a run (bench.sim.terms): the calibration
-campaign's drive commands and readings, and the identified terms set against the truth."""
+"""The hidden non-geometric terms in a run: thermal growth and backlash on the drives
+(bench.sim.terms), leg compliance by the springs of mjcf.compliance under a payload; the
+calibration campaign's drive commands and readings, and the identified terms set against
+the truth.
+
+The payload (`--payload`) sits at PAYLOAD_COM on the platform; pose j of a campaign carries
+the fraction `payload_levels[j % k]` of it (the CSV's `mass` column), and the nominal's
+`"load"` says where it sits. Each leg's compliance c_i = 1 / k_i is drawn in
+[0.25, 1] / leg_stiffness. What the settled legs deflect beyond c_i f_i (the loops'
+softness, the settle tolerance) is the bench's own unmodelled deflection, reported.
+"""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from bench.run.campaign import AnyMeasurements
-from bench.run.config import RunConfig
-from bench.sim.session import Session
+from bench.run.config import PAYLOAD_COM, RunConfig
+from bench.sim.session import Session, Settled
 from bench.sim.terms import TermCampaign, campaign_terms
 from calib.estimation.result import IdentificationResult
-from calib.mechanism.terms import UNITS
+from calib.mechanism.design import Design
+from calib.mechanism.ik import leg_lengths
+from calib.mechanism.rotations import quat_to_matrix
+from calib.mechanism.terms import UNITS, Load, leg_forces
 from calib.observations.poses import Measurements
+from mjcf.compliance import loaded_armature
+from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 # Words of SeedSequence([seed, TERMS_STREAM]): the terms' own streams, so that every other
 # stream of a run (bench.run.config.SEED_STREAMS, the planner's) stays as it was.
 TERMS_STREAM = 19
@@ -28,16 +44,88 @@ def term_seeds(seed: int) -> tuple[int, int]:
     return int(words[0]), int(words[1])
 
 
+def hidden_compliance(config: RunConfig) -> Array | None:
+    """The legs' hidden compliance (6,) [m/N] (None without springs), its own stream."""
+    if config.leg_stiffness == 0:
+        return None
+    rng = np.random.default_rng([term_seeds(config.seed)[0], 1])
+    out: Array = rng.uniform(0.25, 1.0, 6) / config.leg_stiffness
+    return out
+
+
+def run_options(config: RunConfig, design: Design) -> ModelOptions:
+    """The simulated machine's options: gravity, and with a payload the springs, the
+    payload tuning and the drives' armature for it (mjcf.compliance.loaded_armature)."""
+    c = hidden_compliance(config)
+    if c is None:
+        return ModelOptions(gravity=config.gravity)
+    options = ModelOptions(
+        gravity=config.gravity,
+        leg_stiffness=tuple(float(v) for v in 1.0 / c),
+        payload=config.payload,
+        payload_tuning=config.payload,
+        payload_com=PAYLOAD_COM,
+    )
+    return dataclasses.replace(options, drive_armature=loaded_armature(design, options))
+
+
+def payload_masses(config: RunConfig) -> tuple[float, ...]:
+    """The payload masses [kg] of the levels (none without a payload)."""
+    if config.payload == 0:
+        return ()
+    return tuple(config.payload * f for f in config.payload_levels)
+
+
+def pose_levels(config: RunConfig, n: int) -> IntArray | None:
+    """(n,) each pose's payload level (cycled), None without a payload."""
+    if config.payload == 0:
+        return None
+    out: IntArray = np.arange(n, dtype=np.int64) % len(config.payload_levels)
+    return out
+
+
+def pose_mass(config: RunConfig, n: int) -> Array | None:
+    """(n,) each pose's payload mass [kg] (the CSV's mass column), None without."""
+    levels = pose_levels(config, n)
+    if levels is None:
+        return None
+    out: Array = np.asarray(payload_masses(config))[levels]
+    return out
+
+
+def compensated(
+    config: RunConfig, result: IdentificationResult, commands: Array, p: Array, R: Array
+) -> Array:
+    """The identified model's commands (n, 6) [m] for poses (n, 3), (n, 3, 3), shortened by
+    its identified compliance under each pose's payload (as a calibrated controller does)."""
+    mass = pose_mass(config, p.shape[0])
+    terms = {} if result.terms is None else dict(result.terms.values)
+    if mass is None or "compliance" not in terms:
+        return commands
+    design = result.design
+    f = leg_forces(design, p, R, mass, Load(config.payload, PAYLOAD_COM))
+    out: Array = commands - terms["compliance"][None] * f / design.leg_scales[None]
+    return out
+
+
 def calibration_drive(
     config: RunConfig, session: Session, commands: Array
 ) -> tuple[TermCampaign | None, Array]:
     """The campaign's hidden terms (None without any) and the slide commands (n, 6) [m]
     that realise them for the nominal `commands`."""
     hidden = config.hidden_terms
-    if not hidden.active and not (hidden.temperature_drift > 0 and config.terms):
+    loaded = config.payload > 0
+    if not (hidden.active or loaded) and not (hidden.temperature_drift > 0 and config.terms):
         return None, commands
     scales = session.platform.true.leg_scales
     campaign = campaign_terms(hidden, commands, session.home_ctrl, scales, term_seeds(config.seed))
+    c = hidden_compliance(config)
+    if c is not None:
+        campaign = dataclasses.replace(
+            campaign,
+            coefficients={**campaign.coefficients, "compliance": c},
+            mass=pose_mass(config, commands.shape[0]),
+        )
     return campaign, campaign.drive(commands)
 
 
@@ -49,20 +137,43 @@ def read_with_terms(campaign: TermCampaign | None, m: AnyMeasurements) -> AnyMea
     return campaign.measured(m)
 
 
+def unmodelled_deflection(
+    campaign: TermCampaign, design: Design, settled: Settled, load: Load
+) -> float:
+    """Max |L_i - (L0_i + s_i q_i + c_i f_i)| [m] over the settled poses: how far the
+    true `design`'s legs stand from the compliance model (the drives' readings q include
+    the thermal and backlash extension the drives were commanded)."""
+    c = campaign.coefficients["compliance"]
+    R = quat_to_matrix(settled.quaternions)
+    mass = np.zeros(len(R)) if campaign.mass is None else campaign.mass
+    f = leg_forces(design, settled.positions, R, mass, load)
+    L = leg_lengths(design, settled.positions, R)
+    model = design.leg_offsets + design.leg_scales * settled.encoders + c * f
+    return float(np.max(np.abs(L - model)))
+
+
 @dataclass(frozen=True)
 class TermErrors:
-    """Each hidden term's per-leg coefficients (6,) against the identified ones [SI]."""
+    """Each hidden term's per-leg coefficients (6,) against the identified ones [SI]; with
+    a payload the bench's own unmodelled deflection [m] (unmodelled_deflection)."""
 
     rows: tuple[tuple[str, Array, Array | None], ...]
+    unmodelled: float | None = None
 
     @classmethod
-    def of(cls, campaign: TermCampaign | None, result: IdentificationResult) -> TermErrors | None:
+    def of(
+        cls,
+        campaign: TermCampaign | None,
+        result: IdentificationResult,
+        unmodelled: float | None = None,
+    ) -> TermErrors | None:
         if campaign is None:
             return None
         found = {} if result.terms is None else dict(result.terms.values)
         names = sorted(set(campaign.coefficients) | set(found), key=list(UNITS).index)
         zero = np.zeros(6)
-        return cls(tuple((t, campaign.coefficients.get(t, zero), found.get(t)) for t in names))
+        rows = tuple((t, campaign.coefficients.get(t, zero), found.get(t)) for t in names)
+        return cls(rows, unmodelled)
 
     def table(self) -> str:
         """Per term: hidden, identified and their difference, leg by leg."""
@@ -77,11 +188,20 @@ class TermErrors:
                 continue
             lines.append("    identified:  " + " ".join(f"{v:.4g}" for v in found))
             lines.append(f"    max |error|: {float(np.max(np.abs(found - hidden))):.3g} {unit}")
+        if self.unmodelled is not None:
+            lines.append(
+                "  the bench's own leg deflection beyond c_i f_i under the load (loop "
+                f"softness, settling): max {self.unmodelled:.3g} m"
+            )
         return "\n".join(lines) + "\n"
 
     def to_dict(self) -> dict[str, object]:
-        """The summary's entry: hidden and identified per term (lists of 6, SI)."""
-        return {
+        """The summary's entry: hidden and identified per term (lists of 6, SI), and the
+        bench's unmodelled deflection [m] with a payload."""
+        out: dict[str, object] = {
             t: {"hidden": h.tolist(), "identified": None if f is None else f.tolist()}
             for t, h, f in self.rows
         }
+        if self.unmodelled is not None:
+            out["unmodelled_deflection"] = self.unmodelled
+        return out

@@ -32,7 +32,7 @@ a point tracker its reflectors' positions in the same frame (bench.sim.points dr
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from typing import Any, Literal
 
 import mujoco
@@ -101,6 +101,8 @@ class Session:
         criterion: approach and settle criterion.
         threads: MuJoCo threads for the rollouts (results do not depend on it).
         batch: poses per rollout (memory; results do not depend on it).
+        payloads: payload masses [kg] a campaign cycles through (one model each, the
+            options' payload replaced, mjcf.compliance); settle's `levels` index them.
     """
 
     def __init__(
@@ -110,6 +112,7 @@ class Session:
         criterion: SettleCriterion | None = None,
         threads: int = 2,
         batch: int = BATCH,
+        payloads: tuple[float, ...] = (),
     ) -> None:
         require_positive_int("Session", "threads", threads)
         require_positive_int("Session", "batch", batch)
@@ -118,9 +121,11 @@ class Session:
         self.criterion = SettleCriterion() if criterion is None else criterion
         self.batch = batch
         targets = None if platform.targets is None else platform.targets.true
-        self.model = build_model(
-            platform.true, self.options, frames=platform.frames, targets=targets
-        )
+        self.models = [
+            build_model(platform.true, o, frames=platform.frames, targets=targets)
+            for o in [replace(self.options, payload=m) for m in payloads] or [self.options]
+        ]
+        self.model = self.models[0]
         self.n_targets = 0 if targets is None else targets.shape[0]
         self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         data = self.datas[0]
@@ -183,7 +188,7 @@ class Session:
         return ok
 
     def _settle_from(
-        self, start: Array, start_cmd: Array, cmd: Array, first: int
+        self, start: Array, start_cmd: Array, cmd: Array, first: int, levels: IntArray
     ) -> tuple[Array, Array, IntArray]:
         """Roll start states (m, nstate), at rest under commands start_cmd (m, 6), with
         commands ramped to cmd (m, 6), until each settles.
@@ -214,7 +219,7 @@ class Session:
             self._clear_warnings()
             done = steps[active]
             st, sens = rollout.rollout(
-                self.model,
+                [self.models[k] for k in levels[active]],
                 datas,
                 state[active],
                 ramp_controls(start_cmd[active], cmd[active], ramp[active], done, nstep),
@@ -278,7 +283,12 @@ class Session:
             )
 
     def settle(
-        self, commands: ArrayLike, start: Start = "home", first: int = 0, keep_states: bool = True
+        self,
+        commands: ArrayLike,
+        start: Start = "home",
+        first: int = 0,
+        keep_states: bool = True,
+        levels: ArrayLike | None = None,
     ) -> Settled:
         """Settle each command (n, 6) [m]; the noise-free state at settling.
 
@@ -286,9 +296,13 @@ class Session:
         (pose j from the state where pose j - 1 settled; pose 0 from home).
         first: the number of pose 0 in error messages (when settling part of a set).
         keep_states: keep the full MuJoCo states (Settled.states; else (n, 0)).
+        levels: (n,) each pose's payload (an index into `payloads`); None: the first.
         """
         cmd = self.check_commands(commands, first)
         n = cmd.shape[0]
+        level = np.zeros(n, dtype=np.int64) if levels is None else np.asarray(levels, np.int64)
+        if level.shape != (n,) or np.any((level < 0) | (level >= len(self.models))):
+            raise InputError(f"levels: expected {n} indices below {len(self.models)}")
         nstate = self.home_state.size
         out = allocate_settled(cmd, self.n_targets, nstate if keep_states else 0)
         if start == "home":
@@ -297,14 +311,16 @@ class Session:
                 c = cmd[rows]
                 home = np.broadcast_to(self.home_state, (c.shape[0], nstate))
                 ctrl = np.broadcast_to(self.home_ctrl, c.shape)
-                state, sens, steps = self._settle_from(home, ctrl, c, first + lo)
+                state, sens, steps = self._settle_from(home, ctrl, c, first + lo, level[rows])
                 pose = sens[:, PLATFORM_POS_SLICE], sens[:, PLATFORM_QUAT_SLICE]
                 self._check_branch(c, *pose, first + lo)
                 fill_settled(out, rows, sens, steps, state, keep_states)
         elif start == "sequential":
             state, previous = self.home_state[None], self.home_ctrl[None]
             for j in range(n):
-                state, sens, steps = self._settle_from(state, previous, cmd[j : j + 1], first + j)
+                state, sens, steps = self._settle_from(
+                    state, previous, cmd[j : j + 1], first + j, level[j : j + 1]
+                )
                 fill_settled(out, slice(j, j + 1), sens, steps, state, keep_states)
                 previous = cmd[j : j + 1]
             self._check_branch(cmd, out.positions, out.quaternions, first)
@@ -332,7 +348,10 @@ class Session:
         """
         return {
             "frame": self.frame,
-            "model_options": asdict(self.options),
+            # The leg springs are hidden truth (a stiffness a file cannot know).
+            "model_options": {
+                k: v for k, v in asdict(self.options).items() if k != "leg_stiffness"
+            },
             "settle_criterion": asdict(self.criterion),
         }
 

@@ -81,7 +81,8 @@ def approach_directions(commands: Array, start: Array) -> Array:
 class TermCampaign:
     """The hidden terms of one campaign: coefficients, true and sensed temperatures (n,)
     [deg C], approach directions (n, 6), the true leg scales (6,) and the leg extension
-    the terms make (n, 6) [m]."""
+    the terms make (n, 6) [m]; with a payload each pose's mass (n,) [kg] (compliance is
+    realised by the springs of mjcf.compliance, not by the drive)."""
 
     hidden: HiddenTerms
     coefficients: dict[str, Array]
@@ -89,6 +90,7 @@ class TermCampaign:
     sensed: Array
     directions: Array
     scales: Array
+    mass: Array | None = None
     extension: Array = field(init=False)
 
     def __post_init__(self) -> None:
@@ -109,7 +111,8 @@ class TermCampaign:
         """`m` with the encoders read at the drive (the slide less the extension) and the
         campaign's covariates (the sensed temperature, the directions)."""
         n = len(m)
-        covariates = Covariates(np.repeat(self.sensed[:, None], N_LEGS, 1), self.directions, None)
+        T = np.repeat(self.sensed[:, None], N_LEGS, 1)
+        covariates = Covariates(T, self.directions, self.mass)
         q = m.encoders - self.extension[:n] / self.scales[None]
         return Measurements(m.positions, m.quaternions, q, m.metadata, covariates)
 
