@@ -52,7 +52,7 @@ def test_noise_free_terms_come_back_from_the_simulated_machine(noise_free: RunRe
 
 
 def test_the_bench_refuses_what_it_cannot_realise() -> None:
-    with pytest.raises(InputError, match="--terms: the bench realises thermal and backlash"):
+    with pytest.raises(InputError, match="--terms compliance: the bench needs --payload"):
         RunConfig(terms="compliance", recording=None)
     with pytest.raises(InputError, match="--thermal: must be a number >= 0"):
         RunConfig(thermal=-1.0, recording=None)
