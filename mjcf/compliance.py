@@ -15,11 +15,13 @@ With `gravity` on, the platform's and links' weight is added (not in the load: a
 unmodelled error, as without a payload).
 
 Dynamics only set how fast a pose settles, never where (statics): the springs' damping is
-the discrete critical damping of the heaviest leg-space mode the platform and the tuning
-payload reflect (mjcf.servo.platform_leg_mass) plus the spring's own armature; the damper
-is implicit (implicitfast), the spring explicit, and a damping of at least k dt keeps
-every lighter mode stable (the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m)
-holds for every m once b >= k dt / 2).
+b = DAMPING_SCALE 2 sqrt(k m) + k dt, m the heaviest leg-space mode the platform and the
+tuning payload reflect (mjcf.servo.platform_leg_mass) plus the spring's own armature
+(DAMPING_SCALE 1 is the discrete critical damping of that mode; 0.5 settled the payload
+levels 0, 0.5, 1 fastest, measured 0.1-1 on 10-200 kg). The damper is implicit
+(implicitfast), the spring explicit, and the k dt part keeps every lighter mode stable
+(the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m) holds for every m once
+b >= k dt / 2). The drives' armature grows with the payload (loaded_armature).
 """
 
 from __future__ import annotations
@@ -39,13 +41,14 @@ PAYLOAD_BODY = "payload"
 SPRING_ARMATURE_RATIO = 0.5
 TIP_MASS = 0.01  # [kg] the leg end the loop closes at
 ARMATURE_RATIO = 5.0
+DAMPING_SCALE = 0.5
 
 
 def spring_damping(design: Design, options: ModelOptions, stiffness: float) -> float:
     """Damping [N s/m] of a leg spring of `stiffness` [N/m] (module docstring)."""
     m = float(np.max(np.linalg.eigvalsh(platform_leg_mass(design, options))))
     m += spring_armature(options)
-    return float(2.0 * np.sqrt(stiffness * m) + stiffness * options.timestep)
+    return float(DAMPING_SCALE * 2.0 * np.sqrt(stiffness * m) + stiffness * options.timestep)
 
 
 def spring_armature(options: ModelOptions) -> float:

@@ -89,6 +89,14 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
          "series with the drives, compliance 1/k_i in [0.25, 1] / N_PER_M (mjcf.compliance)"),
     )  # fmt: skip
     parser.add_argument(
+        "--pose-seed",
+        type=whole_number,
+        default=None,
+        metavar="S",
+        help="calibration poses from this seed instead of --seed's: the same machine "
+        "measured on other poses (a held-out campaign)",
+    )
+    parser.add_argument(
         "--payload-levels",
         type=_fractions,
         default=d.payload_levels,
@@ -218,7 +226,8 @@ def _add_output_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
         "--terms",
         default=d.terms,
         metavar="T[,T...]",
-        help="non-geometric terms identified too: thermal, backlash (calib identify --terms; "
+        help="non-geometric terms identified too: thermal, backlash, compliance (calib "
+        "identify --terms; "
         "default: none)",
     )
     parser.add_argument(
@@ -294,6 +303,7 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         payload=args.payload,
         leg_stiffness=args.leg_stiffness,
         payload_levels=args.payload_levels,
+        pose_seed=args.pose_seed,
     )
     result = run_experiment(config, Progress(err))
     ident = result.identification

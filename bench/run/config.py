@@ -183,6 +183,8 @@ class RunConfig:
             drives, each leg's compliance 1 / k_i hidden in [0.25, 1] / leg_stiffness;
             payload_levels: fractions of the payload cycled along the campaign (the CSV's
             `mass` column).
+        pose_seed: the calibration poses from this master seed's stream instead of
+            `seed`'s (the same machine measured on other poses: a held-out campaign).
     """
 
     seed: int = 0
@@ -214,6 +216,7 @@ class RunConfig:
     payload: float = 0.0
     leg_stiffness: float = 0.0
     payload_levels: tuple[float, ...] = (1.0,)
+    pose_seed: int | None = None
 
     @property
     def term_settings(self) -> TermSettings:
@@ -228,8 +231,12 @@ class RunConfig:
         return HiddenTerms(self.thermal, self.backlash, self.temperature_drift, self.noise_temp)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
+        for name in ("seed", "pose_seed"):
+            value = getattr(self, name)
+            if (name == "seed" or value is not None) and not (
+                isinstance(value, int) and value >= 0
+            ):
+                raise InputError(f"{_option(name)}: must be a whole number >= 0, got {value!r}")
         check_model(self.model)
         check_frame(self.frame)
         self._check_tracker()

@@ -150,6 +150,8 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     prog = NullProgress() if progress is None else progress
     files = _checked_outputs(config)
     seeds = derive_seeds(config.seed)
+    if config.pose_seed is not None:  # the same machine measured on other poses
+        seeds["calibration_poses"] = derive_seeds(config.pose_seed)["calibration_poses"]
     t0 = time.perf_counter()
     nominal = default_design()
     platform = draw_platform(config, seeds, nominal)
