@@ -65,12 +65,23 @@ def _readable(values: ArrayLike, si: str) -> tuple[Array, str]:
 
 
 def leg_residual_chart(
-    q_m: Array, r_m: Array, marks: Sequence[int] = (), marks_name: str = ""
+    q_m: Array,
+    r_m: Array,
+    marks: Sequence[int] = (),
+    marks_name: str = "",
+    against: tuple[str, float, str] | None = None,
 ) -> Chart:
     """Leg residuals r (n, 6) [m] against the leg displacements q (n, 6) [m], one colour a
     leg, with each leg's fitted line (a scale error shows as a slope, an offset error as
-    an offset); the poses `marks` (row indices) ringed in black, named `marks_name`."""
-    q = q_m * 1e3  # [mm]
+    an offset); the poses `marks` (row indices) ringed in black, named `marks_name`.
+    `against`: (x title, scale to display units, caption) for another per-leg quantity
+    in place of q (a term's covariate, bench.recording.terms)."""
+    title, scale, caption = against or (
+        "leg displacement q [mm]",
+        1e3,
+        "lines: fit per leg; slope = scale error, offset = offset error",
+    )
+    q = q_m * scale
     r_um = r_m * 1e6
     series = []
     for i in range(N_LEGS):
@@ -87,11 +98,11 @@ def leg_residual_chart(
         series.append(Series(marks_name, q[rows].ravel(), r_um[rows].ravel(), OUTLIER_COLOR,
                              line=False, marker=3.6, draw_order=9.0))  # fmt: skip
     return Chart(
-        Axis.fit("leg displacement q [mm]", q),
+        Axis.fit(title, q),
         Axis.fit("µm", r_um, zero=True),
         series,
         references=[("", 0.0, (120, 120, 120))],
-        caption="lines: fit per leg; slope = scale error, offset = offset error",
+        caption=caption,
     )
 
 

@@ -75,6 +75,8 @@ def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> d
         )
         rec.log_parameter_errors(params.before, params.after, result.iterations)
         rec.log_residuals(0, result.residuals, points=isinstance(measurements, PointMeasurements))
+        if run.terms is not None and isinstance(measurements, Measurements):
+            _record_terms(rec, run, measurements)
         rec.log_poses(
             n,
             platform.true,
@@ -96,6 +98,31 @@ def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> d
             _record_plan(rec, run.plan, run.platform.nominal.platform_joints, val_p)
         info = rec.close()
     return info.rows
+
+
+def _record_terms(rec: Recorder, run: RunOutcome, m: Measurements) -> None:
+    """The residuals against the terms' covariates before (the nominal, no term) and after,
+    and the coefficients hidden and identified (bench.recording.terms)."""
+    from bench.recording.terms import TermView, log_terms
+    from calib.estimation.problem import base_poses
+    from calib.mechanism.terms import leg_forces
+
+    if run.terms is None or m.covariates is None:
+        return
+    result, cov, nominal = run.identification, m.covariates, run.platform.nominal
+    p, R = base_poses(m, result.frames)
+    Ra = np.einsum("nij,kj->nki", R, nominal.platform_joints)
+    lengths = np.linalg.norm(Ra - nominal.base_joints[None] + p[:, None, :], axis=2)
+    before = nominal.leg_offsets + nominal.leg_scales * m.encoders - lengths
+    load = run.config.term_settings.load
+    views = []
+    for term, hidden, found in run.terms.rows:
+        x = {"thermal": cov.temperature, "backlash": cov.direction}.get(term)
+        if term == "compliance" and cov.mass is not None and load is not None:
+            x = leg_forces(result.design, p, R, cov.mass, load)
+        if x is not None:
+            views.append(TermView(term, x, hidden, found))
+    log_terms(rec, views, before, np.asarray(result.residuals, dtype=float))
 
 
 def _record_plan(rec: PlanRecorder, plan: PlannedPoses, joints: Array, val_p: Array) -> None:

@@ -18,6 +18,7 @@ from calib.errors import InputError
 from calib.mechanism.rotations import quat_to_matrix
 from calib.mechanism.terms import Load, leg_forces
 from calib.observations.poses import Measurements
+from tests.rrd_read import rrd_column
 
 # The bench's own deflection beyond c_i f_i the README's payloads keep to (the loops'
 # softness under load, mjcf.compliance.stiffen_loops).
@@ -45,6 +46,11 @@ def test_the_campaign_records_its_payload_and_the_nominal_its_load(loaded: RunRe
     assert nominal["load"]["mass"] == 50.0 and nominal["load"]["com"] == list(PAYLOAD_COM)
     # The springs are hidden truth: the measurement metadata does not carry them.
     assert "leg_stiffness" not in m.metadata["model_options"]
+    # The recording plots each leg's residual against its force, before and after.
+    for when in ("before", "after"):
+        markers = rrd_column(loaded.files.recording, f"/charts/terms_compliance_{when}/markers",
+                             "Points2D:positions")  # fmt: skip
+        assert np.array(markers[0]).shape == (90 * 6, 2)
 
 
 def test_noise_free_compliance_comes_back_from_the_springs(loaded: RunResult) -> None:
