@@ -403,6 +403,7 @@ class RunConfig:
         out["recording"] = None if self.recording is None else str(self.recording)
         out["summary"] = None if self.summary is None else str(self.summary)
         out["plan"] = None if self.plan is None else self.plan.to_dict()
+        out["payload_levels"] = list(self.payload_levels)
         return out
 
 

@@ -350,7 +350,9 @@ class Session:
             "frame": self.frame,
             # The leg springs are hidden truth (a stiffness a file cannot know).
             "model_options": {
-                k: v for k, v in asdict(self.options).items() if k != "leg_stiffness"
+                k: list(v) if isinstance(v, tuple) else v  # as a JSON file reads back
+                for k, v in asdict(self.options).items()
+                if k != "leg_stiffness"
             },
             "settle_criterion": asdict(self.criterion),
         }
