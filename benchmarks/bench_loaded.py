@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench.common.threads import pin_threads
 from bench.run.config import CALIBRATION_WORKSPACE, DEFAULT_JOINT_SIGMA, RunConfig
-from bench.run.terms import payload_masses, pose_levels, run_options
+from bench.run.terms import run_options
 from bench.sim.real import HiddenErrors, RealPlatform
 from bench.sim.session import Session
 from calib.mechanism.design import default_design
@@ -66,10 +66,10 @@ def main() -> None:
         recording=None,
     )
     rigid = Session(platform, ModelOptions())
-    loaded = Session(platform, run_options(config, platform.true), payloads=payload_masses(config))
+    loaded = Session(platform, run_options(config, platform.true), payloads=config.loading.masses)
     commands = rigid.nominal_commands(p, q)
     base, base_steps = _rate(rigid, commands, None, args.repeat)
-    rate, steps = _rate(loaded, commands, pose_levels(config, args.poses), args.repeat)
+    rate, steps = _rate(loaded, commands, config.loading.pose_levels(args.poses), args.repeat)
     print(f"{args.poses} poses, best of {args.repeat}")
     print(f"rigid, gravity off:            {base:9.1f} poses/s, {base_steps:6.1f} steps/pose")
     print(

@@ -30,6 +30,7 @@ from bench.common.rules import (
     minimum_poses,
 )
 from bench.run.paths import RunPaths
+from bench.sim.load import Loading
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.sensors import EncoderModel, TrackerModel
@@ -39,7 +40,7 @@ from calib.errors import CalibError, InputError
 from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
-from calib.mechanism.terms import Load, TermSettings, parse_terms
+from calib.mechanism.terms import TermSettings, parse_terms
 from calib.observations.poses import metadata_path
 from calib.observations.tracker import check_tracker
 
@@ -61,8 +62,6 @@ JOINT_SIGMA_NOTE = (
 # Calibration poses should span the stroke: the wider the rotations, the better a_i and b_i
 # separate (the per-chain Jacobian columns -u^T R and u^T differ only through R).
 CALIBRATION_WORKSPACE = Workspace(translation=0.08, rotation=0.2)
-# [m] platform frame: a payload sitting on the platform, its centre of mass 5 cm above.
-PAYLOAD_COM = (0.0, 0.0, 0.05)
 
 
 Array = NDArray[np.float64]
@@ -178,7 +177,7 @@ class RunConfig:
             terms' sizes [m/K], [m], the campaign's warm-up [K] and its sensor's noise [K]
             (bench.sim.terms.HiddenTerms); all 0 by default.
         terms: the terms identified too ("thermal,backlash", calib.mechanism.terms).
-        payload: a body of this mass [kg] on the platform at PAYLOAD_COM, gravity on it
+        payload: a body of this mass [kg] on the platform (bench.sim.load), gravity on it
             (bench.run.terms); leg_stiffness: the legs' springs [N/m] in series with the
             drives, each leg's compliance 1 / k_i hidden in [0.25, 1] / leg_stiffness;
             payload_levels: fractions of the payload cycled along the campaign (the CSV's
@@ -219,11 +218,14 @@ class RunConfig:
     pose_seed: int | None = None
 
     @property
+    def loading(self) -> Loading:
+        """The payload, the legs' springs and the levels (bench.sim.load)."""
+        return Loading(self.payload, self.leg_stiffness, self.payload_levels)
+
+    @property
     def term_settings(self) -> TermSettings:
         """What the run's nominal says of the terms: T_ref and, with a payload, the load."""
-        if self.payload == 0:
-            return TermSettings()
-        return TermSettings(load=Load(self.payload, PAYLOAD_COM))
+        return self.loading.settings
 
     @property
     def hidden_terms(self) -> HiddenTerms:
@@ -291,23 +293,7 @@ class RunConfig:
 
     def _check_load(self, compliance: bool) -> None:
         """The payload [kg], the legs' stiffness [N/m] and the payload levels."""
-        for name in ("payload", "leg_stiffness"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise InputError(f"{_option(name)}: must be a finite number >= 0, got {value!r}")
-        if (self.payload > 0) != (self.leg_stiffness > 0):
-            raise InputError(
-                "--payload and --leg-stiffness: give both (a payload held by the legs' springs)"
-            )
-        levels = self.payload_levels
-        if not (
-            isinstance(levels, tuple)
-            and levels
-            and all(isinstance(v, float) and 0 <= v <= 1 for v in levels)
-        ):
-            raise InputError(
-                f"--payload-levels: expected fractions of the payload in [0, 1], got {levels!r}"
-            )
+        self.loading  # noqa: B018 (constructing it checks them)
         if compliance and self.payload == 0:
             raise InputError("--terms compliance: the bench needs --payload and --leg-stiffness")
 

@@ -68,8 +68,6 @@ from bench.run.terms import (
     TermErrors,
     calibration_drive,
     compensated,
-    payload_masses,
-    pose_levels,
     read_with_terms,
     run_options,
     unmodelled_deflection,
@@ -155,7 +153,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     t0 = time.perf_counter()
     nominal = default_design()
     platform = draw_platform(config, seeds, nominal)
-    session = Session(platform, run_options(config, platform.true), payloads=payload_masses(config))
+    session = Session(platform, run_options(config, platform.true), payloads=config.loading.masses)
     plan, seeds = _calibration_plan(config, nominal, platform, seeds)
     val_p, val_q = config.workspace.sample(
         nominal, config.validation, np.random.default_rng(seeds["validation_poses"])
@@ -255,7 +253,7 @@ def _settle_calibration(
     label = "measuring calibration poses" if plan is None else "measuring planned poses"
     hidden, drive = calibration_drive(config, session, session.nominal_commands(cal_p, cal_q))
     try:
-        levels = pose_levels(config, drive.shape[0])
+        levels = config.loading.pose_levels(drive.shape[0])
         return hidden, _settle(session, drive, progress, label, levels)
     except CalibError as exc:
         if plan is None or plan.source == PLANNED_IN_RUN:
@@ -310,7 +308,7 @@ def _bench_validation(
     val_p, val_R = poses
     m = val_p.shape[0]
     label = f"validating on the bench, {m} poses x 2 models"
-    level = pose_levels(config, m)
+    level = config.loading.pose_levels(m)
     levels = None if level is None else np.concatenate([level, level])
     reached = _settle(session, commands, progress, label, levels)
     if levels is not None:

@@ -3,11 +3,9 @@
 calibration campaign's drive commands and readings, and the identified terms set against
 the truth.
 
-The payload (`--payload`) sits at PAYLOAD_COM on the platform; pose j of a campaign carries
-the fraction `payload_levels[j % k]` of it (the CSV's `mass` column), and the nominal's
-`"load"` says where it sits. Each leg's compliance c_i = 1 / k_i is drawn in
-[0.25, 1] / leg_stiffness. What the settled legs deflect beyond c_i f_i (the loops'
-softness, the settle tolerance) is the bench's own unmodelled deflection, reported.
+The payload, its levels and the springs are bench.sim.load's. What the settled legs
+deflect beyond c_i f_i (the loops' softness, the settle tolerance) is the bench's own
+unmodelled deflection, reported.
 """
 
 from __future__ import annotations
@@ -19,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bench.run.campaign import AnyMeasurements
-from bench.run.config import PAYLOAD_COM, RunConfig
+from bench.run.config import RunConfig
 from bench.sim.session import Session, Settled
 from bench.sim.terms import TermCampaign, campaign_terms
 from calib.estimation.result import IdentificationResult
@@ -28,7 +26,6 @@ from calib.mechanism.ik import leg_lengths
 from calib.mechanism.rotations import quat_to_matrix
 from calib.mechanism.terms import UNITS, Load, leg_forces
 from calib.observations.poses import Measurements
-from mjcf.compliance import loaded_armature
 from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
@@ -46,51 +43,18 @@ def term_seeds(seed: int) -> tuple[int, int]:
 
 def hidden_compliance(config: RunConfig) -> Array | None:
     """The legs' hidden compliance (6,) [m/N] (None without springs), its own stream."""
-    if config.leg_stiffness == 0:
+    if not config.loading.active:
         return None
-    rng = np.random.default_rng([term_seeds(config.seed)[0], 1])
-    out: Array = rng.uniform(0.25, 1.0, 6) / config.leg_stiffness
-    return out
+    return config.loading.compliance(np.random.default_rng([term_seeds(config.seed)[0], 1]))
 
 
 def run_options(config: RunConfig, design: Design) -> ModelOptions:
     """The simulated machine's options: gravity, and with a payload the springs, the
-    payload tuning and the drives' armature for it (mjcf.compliance.loaded_armature)."""
+    payload and the drives tuned for it (bench.sim.load)."""
     c = hidden_compliance(config)
     if c is None:
         return ModelOptions(gravity=config.gravity)
-    options = ModelOptions(
-        gravity=config.gravity,
-        leg_stiffness=tuple(float(v) for v in 1.0 / c),
-        payload=config.payload,
-        payload_tuning=config.payload,
-        payload_com=PAYLOAD_COM,
-    )
-    return dataclasses.replace(options, drive_armature=loaded_armature(design, options))
-
-
-def payload_masses(config: RunConfig) -> tuple[float, ...]:
-    """The payload masses [kg] of the levels (none without a payload)."""
-    if config.payload == 0:
-        return ()
-    return tuple(config.payload * f for f in config.payload_levels)
-
-
-def pose_levels(config: RunConfig, n: int) -> IntArray | None:
-    """(n,) each pose's payload level (cycled), None without a payload."""
-    if config.payload == 0:
-        return None
-    out: IntArray = np.arange(n, dtype=np.int64) % len(config.payload_levels)
-    return out
-
-
-def pose_mass(config: RunConfig, n: int) -> Array | None:
-    """(n,) each pose's payload mass [kg] (the CSV's mass column), None without."""
-    levels = pose_levels(config, n)
-    if levels is None:
-        return None
-    out: Array = np.asarray(payload_masses(config))[levels]
-    return out
+    return config.loading.options(design, c, config.gravity)
 
 
 def compensated(
@@ -98,12 +62,13 @@ def compensated(
 ) -> Array:
     """The identified model's commands (n, 6) [m] for poses (n, 3), (n, 3, 3), shortened by
     its identified compliance under each pose's payload (as a calibrated controller does)."""
-    mass = pose_mass(config, p.shape[0])
+    mass = config.loading.pose_mass(p.shape[0])
     terms = {} if result.terms is None else dict(result.terms.values)
     if mass is None or "compliance" not in terms:
         return commands
     design = result.design
-    f = leg_forces(design, p, R, mass, Load(config.payload, PAYLOAD_COM))
+    load = config.term_settings.load or Load(0.0)
+    f = leg_forces(design, p, R, mass, load)
     out: Array = commands - terms["compliance"][None] * f / design.leg_scales[None]
     return out
 
@@ -124,7 +89,7 @@ def calibration_drive(
         campaign = dataclasses.replace(
             campaign,
             coefficients={**campaign.coefficients, "compliance": c},
-            mass=pose_mass(config, commands.shape[0]),
+            mass=config.loading.pose_mass(commands.shape[0]),
         )
     return campaign, campaign.drive(commands)
 

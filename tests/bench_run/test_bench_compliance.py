@@ -10,10 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.run.config import PAYLOAD_COM, RunConfig
+from bench.run.config import RunConfig
 from bench.run.experiment import run_experiment
 from bench.run.result import RunResult
 from bench.run.terms import hidden_compliance
+from bench.sim.load import PAYLOAD_COM
 from calib.errors import InputError
 from calib.mechanism.rotations import quat_to_matrix
 from calib.mechanism.terms import Load, leg_forces
