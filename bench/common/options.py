@@ -57,3 +57,14 @@ def point_options(args: argparse.Namespace, targets: int, sigma_m: float) -> tup
         targets if args.targets is None else args.targets,
         sigma_m if args.target_error is None else args.target_error,
     )
+
+
+def fractions(text: str) -> tuple[float, ...]:
+    """argparse type: comma-separated fractions in [0, 1]."""
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers like 0,0.5,1, got {text!r}") from None
+    if not all(0 <= v <= 1 for v in values):
+        raise argparse.ArgumentTypeError(f"fractions must be in [0, 1], got {text}")
+    return values

@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from bench.common.options import add_point_options, point_options, scale_sigma
+from bench.common.options import add_point_options, fractions, point_options, scale_sigma
 from bench.common.rules import RULE
 from calib.arguments import positive_int, sigma, whole_number
 from calib.errors import InputError
@@ -98,7 +98,7 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
     )
     parser.add_argument(
         "--payload-levels",
-        type=_fractions,
+        type=fractions,
         default=d.payload_levels,
         metavar="F[,F...]",
         help="fractions of --payload cycled along the campaign, written as the CSV column "
@@ -116,17 +116,6 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         parser.add_argument(
             flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
         )
-
-
-def _fractions(text: str) -> tuple[float, ...]:
-    """argparse type: comma-separated fractions in [0, 1]."""
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected numbers like 0,0.5,1, got {text!r}") from None
-    if not all(0 <= v <= 1 for v in values):
-        raise argparse.ArgumentTypeError(f"fractions must be in [0, 1], got {text}")
-    return values
 
 
 def _add_plan_options(parser: argparse.ArgumentParser) -> None:

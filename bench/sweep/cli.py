@@ -7,7 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TextIO, TypeVar
 
-from bench.common.options import add_point_options, point_options, scale_sigma
+from bench.common.options import add_point_options, fractions, point_options, scale_sigma
 from bench.common.progress import Progress
 from bench.common.rules import RULE
 from bench.sim.workspace import Workspace
@@ -255,6 +255,20 @@ def _add_terms_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
         ("--thermal", d.thermal, "K_PER_K", "hidden per-leg thermal growth up to this [m/K]"),
         ("--temperature-drift", d.temperature_drift, "K", "warm-up along each campaign [K]"),
         ("--backlash", d.backlash, "M", "hidden per-leg lost motion up to this [m]"),
+        (
+            "--payload",
+            d.payload,
+            "KG",
+            "a body of this mass on the platform, held by the "
+            "legs' springs (needs --leg-stiffness and --simulator mujoco)",
+        ),
+        (
+            "--leg-stiffness",
+            d.leg_stiffness,
+            "N_PER_M",
+            "hidden per-leg springs in series "
+            "with the drives, compliance in [0.25, 1] / N_PER_M, drawn per draw",
+        ),
     ):
         p.add_argument(
             flag, type=sigma, default=default, metavar=metavar,
@@ -264,8 +278,15 @@ def _add_terms_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
         "--terms",
         default=d.terms,
         metavar="T[,T...]",
-        help="non-geometric terms GLS identifies too (thermal, backlash), judged against the "
-        "extended model's bound, per term (default: none)",
+        help="non-geometric terms GLS identifies too (thermal, backlash, compliance), judged "
+        "against the extended model's bound, per term (default: none)",
+    )
+    p.add_argument(
+        "--payload-levels",
+        type=fractions,
+        default=d.payload_levels,
+        metavar="F[,F...]",
+        help="fractions of --payload cycled along each campaign (default 1)",
     )
 
 
@@ -338,6 +359,9 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         backlash=args.backlash,
         temperature_drift=args.temperature_drift,
         terms=args.terms,
+        payload=args.payload,
+        leg_stiffness=args.leg_stiffness,
+        payload_levels=args.payload_levels,
     )
 
 

@@ -24,6 +24,7 @@ from bench.common.rules import (
     check_trial_count,
     minimum_poses,
 )
+from bench.sim.load import Loading
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.terms import HiddenTerms
 from bench.sim.workspace import Workspace
@@ -44,11 +45,14 @@ SWEEP_ESTIMATORS: tuple[str, ...] = ("paper", "gls")
 # (a new namespace leaves every earlier draw as it was).
 KEY_TRUTH, KEY_POSES, KEY_VALIDATION, KEY_NOISE, KEY_FRAMES, KEY_TARGETS = 1, 2, 3, 4, 5, 6
 KEY_TERMS = 7
+KEY_LOAD = 8
 # Configuration of a point tracker: absent from a pose sweep's digest, which thus reads
 # as before point trackers existed (its journal still resumes).
 _POINT_FIELDS: tuple[str, ...] = ("tracker", "targets", "distance_coefficient", "target_sigma")
 # The non-geometric terms' fields: absent from the digest of a sweep without them.
 _TERM_FIELDS: tuple[str, ...] = ("thermal", "backlash", "temperature_drift", "terms")
+# The loaded machine's fields: absent from the digest of a sweep without a payload.
+_LOAD_FIELDS: tuple[str, ...] = ("payload", "leg_stiffness", "payload_levels")
 
 
 def log_levels(
@@ -163,6 +167,14 @@ class SweepConfig:
     backlash: float = 0.0
     temperature_drift: float = 0.0
     terms: str = ""
+    payload: float = 0.0
+    leg_stiffness: float = 0.0
+    payload_levels: tuple[float, ...] = (1.0,)
+
+    @property
+    def loading(self) -> Loading:
+        """The payload, the legs' springs (drawn per draw) and the levels (bench.sim.load)."""
+        return Loading(self.payload, self.leg_stiffness, self.payload_levels)
 
     @property
     def hidden_terms(self) -> HiddenTerms:
@@ -180,10 +192,13 @@ class SweepConfig:
             terms = self.term_names
         except CalibError as exc:
             raise InputError(f"--terms: {exc}") from None
-        if "compliance" in terms:
-            raise InputError("--terms: the bench realises thermal and backlash (not compliance)")
-        if (terms or self.hidden_terms.active) and self.tracker != "pose":
-            raise InputError("--terms, --thermal, --backlash: need the pose tracker")
+        loaded = self.loading.active
+        if "compliance" in terms and not loaded:
+            raise InputError("--terms compliance: the bench needs --payload and --leg-stiffness")
+        if loaded and self.simulator != "mujoco":
+            raise InputError("--payload: the springs settle by physics: needs --simulator mujoco")
+        if (terms or self.hidden_terms.active or loaded) and self.tracker != "pose":
+            raise InputError("--terms, --thermal, --backlash, --payload: need the pose tracker")
 
     def __post_init__(self) -> None:
         levels = tuple(float(s) for s in self.sigma_positions)
@@ -286,9 +301,14 @@ class SweepConfig:
         if self.tracker == "pose":
             for name in _POINT_FIELDS:
                 out.pop(name)
-        if not (self.terms or self.hidden_terms.active or self.temperature_drift):
+        if not (self.terms or self.hidden_terms.active or self.temperature_drift or self.payload):
             for name in _TERM_FIELDS:
                 out.pop(name)
+        if not self.payload:
+            for name in _LOAD_FIELDS:
+                out.pop(name)
+        else:
+            out["payload_levels"] = list(self.payload_levels)
         out["sigma_positions"] = list(self.sigma_positions)
         out["poses"] = list(self.poses)
         return out

@@ -109,6 +109,10 @@ class SweepRow:
     backlash_bound_std: float | None = None
     backlash_ratio: float | None = None
     backlash_z_rms: float | None = None
+    compliance_rmse: float | None = None
+    compliance_bound_std: float | None = None
+    compliance_ratio: float | None = None
+    compliance_z_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The row as sweep.json holds it (and as bench.recording.record_sweep reads it);
@@ -122,6 +126,8 @@ class SweepRow:
 
 # The CSV's columns: the row's fields, in order; the terms' only when a row has them.
 TERM_COLUMNS: tuple[str, ...] = tuple(
-    f"{t}_{k}" for t in ("thermal", "backlash") for k in ("rmse", "bound_std", "ratio", "z_rms")
+    f"{t}_{k}"
+    for t in ("thermal", "backlash", "compliance")
+    for k in ("rmse", "bound_std", "ratio", "z_rms")
 )
 CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(SweepRow) if f.name not in TERM_COLUMNS)

@@ -16,6 +16,7 @@ from bench.sim.real import HiddenFrames, PointTargets
 from bench.sim.terms import TermCampaign, campaign_terms
 from bench.sweep.config import (
     KEY_FRAMES,
+    KEY_LOAD,
     KEY_POSES,
     KEY_TARGETS,
     KEY_TERMS,
@@ -53,9 +54,10 @@ class Scene:
         targets: the point tracker's reflectors (true and nominal), None for a pose tracker.
         measured_points (n, m, 3) [m]: what a noise-free point tracker reads (tracker
             frame, or base frame); m = 0 for a pose tracker.
-        covariates: the temperature and approach directions recorded (with hidden or
-            identified terms), else None. term_truth: the hidden coefficients by term
-            (bench.sim.terms; the slides stand longer by them, the encoders read the drives).
+        covariates: the temperature, approach directions and payload masses recorded
+            (with hidden or identified terms), else None. term_truth: the hidden
+            coefficients by term (bench.sim.terms; the slides stand longer by them, the
+            encoders read the drives; compliance: the springs of bench.sim.load).
     """
 
     n_index: int
@@ -98,14 +100,21 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
     R = quat_to_matrix(quat)
     command = inverse_kinematics(nominal, p, R)  # what the session commands (nominal IK)
     campaign = _terms(config, draw, command, true)
+    compliance = None
+    if config.loading.active:
+        compliance = config.loading.compliance(rng_for(config.seed, KEY_LOAD, draw))
     if config.simulator == "mujoco":
         from bench.sim.real import RealPlatform
         from bench.sim.session import Session
 
         platform = RealPlatform(nominal, true, config.seed, errors, frames, targets)
-        session = Session(platform, threads=1)
+        loading = config.loading
+        options = None
+        if compliance is not None:
+            options = loading.options(true, compliance)
+        session = Session(platform, options, threads=1, payloads=loading.masses)
         drive = command if campaign is None else campaign.drive(command)
-        settled = session.settle(drive)
+        settled = session.settle(drive, levels=loading.pose_levels(n))
         p, quat, q = settled.positions, settled.quaternions, settled.encoders
         mp, mquat = settled.measured_positions, settled.measured_quaternions
         points = settled.measured_points
@@ -123,9 +132,13 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
     if campaign is not None:  # the slides stand longer by the terms; the encoders read the drives
         q = q - campaign.extension / true.leg_scales
         covariates = Covariates(
-            np.repeat(campaign.sensed[:, None], N_LEGS, 1), campaign.directions, None
+            np.repeat(campaign.sensed[:, None], N_LEGS, 1),
+            campaign.directions,
+            config.loading.pose_mass(n),
         )
-        term_truth = campaign.coefficients
+        term_truth = dict(campaign.coefficients)
+        if compliance is not None:  # the springs, realised by physics (mjcf.compliance)
+            term_truth["compliance"] = compliance
     return Scene(
         n_index, draw, true, frames, p, quat, q, mp, mquat, vp, vR,
         true_displacements(true, vp, vR), targets, points, covariates, term_truth,
@@ -136,7 +149,7 @@ def _terms(config: SweepConfig, draw: int, command: Array, true: Design) -> Term
     """The draw's hidden thermal growth and backlash (None without any term): approach
     directions from home, as the session settles every pose from home."""
     hidden = config.hidden_terms
-    if not (hidden.active or config.terms):
+    if not (hidden.active or config.terms or config.loading.active):
         return None
     nominal = default_design()
     p0, R0 = home_pose(nominal)

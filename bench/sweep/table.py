@@ -21,7 +21,6 @@ from calib.estimation.terms_gls import TermModel, term_bound
 from calib.mechanism.design import Design, default_design
 from calib.mechanism.frames import platform_in_tracker
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
-from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.fisher import cramer_rao_bound, ols_covariance
@@ -146,7 +145,7 @@ def _term_bound(
     else:
         p_t, R_t = platform_in_tracker(truth.frames, p, R)
         m = Measurements(p_t, matrix_to_quat(R_t), s.encoders, {}, s.covariates)
-    tm = TermModel(config.term_names, TermSettings())
+    tm = TermModel(config.term_names, config.loading.settings)
     return term_bound(
         truth.design, term_truth(config, s), m, config.calib_model, noise, tm, truth.frames,
         default_design(),
@@ -223,7 +222,7 @@ def _term_lines(rows: list[SweepRow]) -> list[str]:
     """Per row and identified term: RMSE and bound (SI), their ratio, the z-score RMS."""
     out = []
     for r in rows:
-        for term in ("thermal", "backlash"):
+        for term in ("thermal", "backlash", "compliance"):
             rmse = getattr(r, f"{term}_rmse")
             if rmse is None:
                 continue

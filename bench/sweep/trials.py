@@ -30,7 +30,6 @@ from calib.estimation.terms_gls import TermModel, identify_gls_terms
 from calib.mechanism.design import N_LEGS, Design, default_design
 from calib.mechanism.fk import FKResult, forward_kinematics
 from calib.mechanism.rotations import pose_error
-from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
@@ -75,7 +74,7 @@ def _identify_trial(
     p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
     m = Measurements(p, quat, encoder.read(scene.encoders, rng), {}, scene.covariates)
     if config.terms:
-        tm = TermModel(config.term_names, TermSettings())
+        tm = TermModel(config.term_names, config.loading.settings)
         return {"gls": functools.partial(_gls_terms, nominal, m, config, noise, tm)}
     return {
         name: functools.partial(METHODS[name], nominal, m, config.calib_model, noise, config.frame)

@@ -32,6 +32,28 @@ def test_terms_reach_the_extended_bound(tmp_path: Path, simulator: str) -> None:
     assert "thermal: RMSE" in stdout.getvalue()
 
 
+def test_compliance_of_a_loaded_machine_reaches_the_extended_bound(tmp_path: Path) -> None:
+    """A 200 kg payload cycled over three levels on 1e7 N/m springs (each draw its own
+    springs), all three terms modelled and realised in MuJoCo."""
+    stdout, stderr = io.StringIO(), io.StringIO()
+    args = ["sweep", "--out", str(tmp_path), "--noise-pos", "1e-5", "--trials", "100"]
+    args += ["--poses", "60", "--model", "48", "--executor", "serial"]
+    args += ["--thermal", "10e-6", "--temperature-drift", "4", "--backlash", "20e-6"]
+    args += ["--payload", "200", "--leg-stiffness", "1e7", "--payload-levels", "0,0.5,1"]
+    args += ["--terms", "thermal,backlash,compliance"]
+    code = main(args, stdout, stderr)
+    assert code == 0, stderr.getvalue()
+    (row,) = json.loads((tmp_path / "sweep.json").read_text())["rows"]
+    # The same 5-sigma band as above: 100 trials x 6 coefficients per term.
+    for term in ("thermal", "backlash", "compliance"):
+        assert 0.85 <= row[f"{term}_ratio"] <= 1.15, (term, row)
+        assert 0.85 <= row[f"{term}_z_rms"] <= 1.15, (term, row)
+    assert 0.85 <= row["ratio"] <= 1.15
+    assert "compliance: RMSE" in stdout.getvalue()
+    config = json.loads((tmp_path / "sweep.json").read_text())["config"]
+    assert config["payload"] == 200.0 and config["payload_levels"] == [0.0, 0.5, 1.0]
+
+
 def test_a_sweep_without_terms_keeps_its_columns(tmp_path: Path) -> None:
     stdout, stderr = io.StringIO(), io.StringIO()
     args = ["sweep", "--out", str(tmp_path), "--noise-pos", "1e-5", "--trials", "4"]
@@ -40,4 +62,5 @@ def test_a_sweep_without_terms_keeps_its_columns(tmp_path: Path) -> None:
     (row, *_) = json.loads((tmp_path / "sweep.json").read_text())["rows"]
     assert not any(k.startswith(("thermal", "backlash")) for k in row)
     assert "thermal" not in (tmp_path / "sweep.csv").read_text()
-    assert "terms" not in json.loads((tmp_path / "sweep.json").read_text())["config"]
+    config = json.loads((tmp_path / "sweep.json").read_text())["config"]
+    assert "terms" not in config and "payload" not in config
