@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     d = RunConfig()
     _add_poses_and_numbers(parser, d)
+    _add_load_options(parser, d)
     _add_plan_options(parser)
     _add_tracker_options(parser, d)
     _add_model_options(parser, d)
@@ -83,11 +84,34 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         ("--noise-temp", sigma, d.noise_temp, "K", "temperature sensor noise [K]"),
         ("--backlash", sigma, d.backlash, "M", "hidden per-leg lost motion up to this [m] "
          "between the drive (the encoder) and the leg; directions written as dir1..dir6"),
-        ("--payload", sigma, d.payload, "KG", "a body of this mass on the platform, gravity "
-         "on it (the nominal's load; needs --leg-stiffness)"),
-        ("--leg-stiffness", sigma, d.leg_stiffness, "N_PER_M", "hidden per-leg springs in "
-         "series with the drives, compliance 1/k_i in [0.25, 1] / N_PER_M (mjcf.compliance)"),
     )  # fmt: skip
+    parser.add_argument(
+        "--poses",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help=f"random calibration poses, {RULE} (default {d.poses}; with --plan or "
+        "--plan-poses the plan's size)",
+    )
+    for flag, kind, default, metavar, text in numeric:
+        parser.add_argument(
+            flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
+        )
+
+
+def _add_load_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """--payload, --leg-stiffness, --payload-levels (the loaded machine, bench.sim.load) and
+    --pose-seed (the same machine on other poses)."""
+    for flag, default, metavar, text in (
+        ("--payload", d.payload, "KG", "a body of this mass on the platform, gravity on it "
+         "(the nominal's load; needs --leg-stiffness)"),
+        ("--leg-stiffness", d.leg_stiffness, "N_PER_M", "hidden per-leg springs in series "
+         "with the drives, compliance 1/k_i in [0.25, 1] / N_PER_M (mjcf.compliance)"),
+    ):  # fmt: skip
+        parser.add_argument(
+            flag, type=sigma, default=default, metavar=metavar,
+            help=f"{text} (default %(default)g)",
+        )  # fmt: skip
     parser.add_argument(
         "--pose-seed",
         type=whole_number,
@@ -104,18 +128,6 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         help="fractions of --payload cycled along the campaign, written as the CSV column "
         "mass (default 1)",
     )
-    parser.add_argument(
-        "--poses",
-        type=positive_int,
-        default=None,
-        metavar="N",
-        help=f"random calibration poses, {RULE} (default {d.poses}; with --plan or "
-        "--plan-poses the plan's size)",
-    )
-    for flag, kind, default, metavar, text in numeric:
-        parser.add_argument(
-            flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
-        )
 
 
 def _add_plan_options(parser: argparse.ArgumentParser) -> None:
