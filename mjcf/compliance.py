@@ -17,8 +17,8 @@ unmodelled error, as without a payload).
 Dynamics only set how fast a pose settles, never where (statics): the springs' damping is
 b = DAMPING_SCALE 2 sqrt(k m) + k dt, m the heaviest leg-space mode the platform and the
 tuning payload reflect (mjcf.servo.platform_leg_mass) plus the spring's own armature
-(DAMPING_SCALE 1 is the discrete critical damping of that mode; 0.5 settled the payload
-levels 0, 0.5, 1 fastest, measured 0.1-1 on 10-200 kg). The damper is implicit
+(DAMPING_SCALE 1 is the discrete critical damping of that mode; of 0.1-1, 0.5 settled
+the payload levels 0, 0.5, 1 fastest at 50 kg, and settles 10-200 kg, measured). The damper is implicit
 (implicitfast), the spring explicit, and the k dt part keeps every lighter mode stable
 (the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m) holds for every m once
 b >= k dt / 2). The drives' armature grows with the payload (loaded_armature).
@@ -35,11 +35,12 @@ from mjcf.options import ModelOptions
 from mjcf.servo import payload_sphere_inertia, platform_leg_mass
 
 PAYLOAD_BODY = "payload"
-# The spring slide's own armature [kg], relative to the drive's: it lowers the loop
-# closures' inverse weight along the leg (their softness under load) at the cost of a
-# slower spring mode.
+# The spring slide's own armature, relative to the drive's (numerical, no weight): at 0.1
+# the loaded machine diverged, at 0.2-0.3 the full payload level settled in 150-950
+# steps; 0.4-0.7 all settle in 80-90 steps on average (50 kg, 5e7 N/m, measured).
 SPRING_ARMATURE_RATIO = 0.5
 TIP_MASS = 0.01  # [kg] the leg end the loop closes at
+# loaded_armature's factor: at 2-3 the loaded levels diverged or took 170-640 steps.
 ARMATURE_RATIO = 5.0
 DAMPING_SCALE = 0.5
 
@@ -105,8 +106,9 @@ def stiffen_loops(model: mujoco.MjModel, options: ModelOptions) -> None:
     """Lower the leg ends' inverse weight to the platform's (in place), so the loops hold
     under load: MuJoCo scales a connect's regulariser R = (1 - d) / d * diagApprox with
     the bodies' invweight0, which for a light leg end (the U hinges' transverse swing,
-    ~13 / kg) opens a loop by 4e-7 m under 300 N; only the statics' softness changes,
-    the constraint dynamics (solref) stay dead-beat."""
+    ~13 / kg) opens a loop by 4e-7 m under 300 N. The reference acceleration (solref)
+    is unchanged; measured at 100 kg, the legs' deflection beyond c_i f_i falls from
+    3e-7 m to 7e-10 m (bench.run.terms.unmodelled_deflection)."""
     if options.leg_stiffness is None:
         return
     platform = model.body(PLATFORM_BODY).id
