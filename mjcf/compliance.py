@@ -19,9 +19,10 @@ b = DAMPING_SCALE 2 sqrt(k m) + k dt, m the heaviest leg-space mode the platform
 tuning payload reflect (mjcf.servo.platform_leg_mass) plus the spring's own armature
 (DAMPING_SCALE 1 is the discrete critical damping of that mode; of 0.1-1, 0.5 settled
 the payload levels 0, 0.5, 1 fastest at 50 kg, and settles 10-200 kg, measured). The
-damper is implicit (implicitfast), the spring explicit, and the k dt part keeps every lighter mode stable
-(the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m) holds for every m once
-b >= k dt / 2). The drives' armature grows with the payload (loaded_armature).
+damper is implicit (implicitfast), the spring explicit, and the k dt part keeps every
+lighter mode stable (the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m)
+holds for every m once b >= k dt / 2). The drives' armature grows with the payload
+(loaded_armature).
 """
 
 from __future__ import annotations
