@@ -44,6 +44,7 @@ TIP_MASS = 0.01  # [kg] the leg end the loop closes at
 # loaded_armature's factor: at 2-3 the loaded levels diverged or took 170-640 steps.
 ARMATURE_RATIO = 5.0
 DAMPING_SCALE = 0.5
+LOOP_WEIGHT_SCALE = 0.01
 
 
 def spring_damping(design: Design, options: ModelOptions, stiffness: float) -> float:
@@ -104,17 +105,22 @@ def add_payload(options: ModelOptions, platform: mujoco.MjsBody) -> None:
 
 
 def stiffen_loops(model: mujoco.MjModel, options: ModelOptions) -> None:
-    """Lower the leg ends' inverse weight to the platform's (in place), so the loops hold
-    under load: MuJoCo scales a connect's regulariser R = (1 - d) / d * diagApprox with
-    the bodies' invweight0, which for a light leg end (the U hinges' transverse swing,
-    ~13 / kg) opens a loop by 4e-7 m under 300 N. The reference acceleration (solref)
-    is unchanged; measured at 100 kg, the legs' deflection beyond c_i f_i falls from
-    3e-7 m to 7e-10 m (bench.run.terms.unmodelled_deflection)."""
+    """Lower the leg ends' and the platform's inverse weight to LOOP_WEIGHT_SCALE times the
+    platform's (in place), so the loops hold under load: MuJoCo scales a connect's
+    regulariser R = (1 - d) / d * diagApprox with the bodies' invweight0 (the impedance d
+    is capped at 0.9999), which for a light leg end (the U hinges' transverse swing, ~13
+    / kg) opens a loop by 4e-7 m under 300 N. The reference acceleration (solref) is
+    unchanged. Measured (bench.run.terms.unmodelled_deflection): the legs' deflection
+    beyond c_i f_i is 3e-7 m at 100 kg as compiled, 7e-10 m with the leg ends at the
+    platform's weight, 7-9e-12 m at 50 and 200 kg with both at a hundredth of it, the
+    settle steps unchanged."""
     if options.leg_stiffness is None:
         return
     platform = model.body(PLATFORM_BODY).id
+    weight = LOOP_WEIGHT_SCALE * model.body_invweight0[platform]
     for i in range(N_LEGS):
-        model.body_invweight0[model.body(leg_name(i, "tip")).id] = model.body_invweight0[platform]
+        model.body_invweight0[model.body(leg_name(i, "tip")).id] = weight
+    model.body_invweight0[platform] = weight
 
 
 def loaded_armature(design: Design, options: ModelOptions) -> float:

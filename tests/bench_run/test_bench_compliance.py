@@ -68,8 +68,8 @@ def test_noise_free_compliance_comes_back_from_the_springs(loaded: RunResult) ->
     found = loaded.identification.terms
     assert hidden is not None and found is not None and found.terms == ("compliance",)
     # A length error of at most UNMODELLED_LIMIT moves c_i by at most about that over the
-    # spread of its leg's force (the geometry absorbs the rest); measured 5e-12 m/N
-    # against 8e-9 to 1.8e-8 m/N.
+    # spread of its leg's force (the geometry absorbs the rest); measured 5e-14 m/N
+    # against 8.5e-9 to 1.8e-8 m/N.
     bound = UNMODELLED_LIMIT / np.ptp(f, axis=0)
     err = np.abs(found.values["compliance"] - hidden)
     assert np.all(err <= 2 * bound), (err, bound)
