@@ -102,3 +102,18 @@ def test_a_payload_needs_springs_and_fractions() -> None:
         RunConfig(payload=10.0, leg_stiffness=1e7, payload_levels=(1.5,), recording=None)
     with pytest.raises(InputError, match="need the pose tracker"):
         RunConfig(payload=10.0, leg_stiffness=1e7, tracker="points", recording=None)
+
+
+def test_noisy_compliance_is_within_its_std() -> None:
+    """With the default tracker noise (10 um, 50 urad) the identified compliance of a
+    200 kg payload on 1e7 N/m springs sits within 4.5 of its parameter_std of the springs
+    (6 coefficients: a 4.5-sigma excursion of any has probability 4e-5)."""
+    config = RunConfig(
+        seed=6, poses=120, validation=1, model=48, terms="compliance", recording=None,
+        payload=200.0, leg_stiffness=1e7, payload_levels=(0.0, 0.5, 1.0),
+    )  # fmt: skip
+    result = run_experiment(config).identification
+    hidden = hidden_compliance(config)
+    assert hidden is not None and result.terms is not None
+    z = (result.terms.values["compliance"] - hidden) / result.parameter_std[48:54]
+    assert np.max(np.abs(z)) <= 4.5, z
