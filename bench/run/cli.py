@@ -10,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
 
-from bench.common.options import add_point_options, point_options, scale_sigma
+from bench.common.options import add_point_options, fractions, point_options, scale_sigma
 from bench.common.rules import RULE
 from calib.arguments import positive_int, sigma, whole_number
 from calib.errors import InputError
@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     d = RunConfig()
     _add_poses_and_numbers(parser, d)
+    _add_load_options(parser, d)
     _add_plan_options(parser)
     _add_tracker_options(parser, d)
     _add_model_options(parser, d)
@@ -96,6 +97,37 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         parser.add_argument(
             flag, type=kind, default=default, metavar=metavar, help=f"{text} (default %(default)g)"
         )
+
+
+def _add_load_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
+    """--payload, --leg-stiffness, --payload-levels (the loaded machine, bench.sim.load) and
+    --pose-seed (the same machine on other poses)."""
+    for flag, default, metavar, text in (
+        ("--payload", d.payload, "KG", "a body of this mass on the platform, gravity on it "
+         "(the nominal's load; needs --leg-stiffness)"),
+        ("--leg-stiffness", d.leg_stiffness, "N_PER_M", "hidden per-leg springs in series "
+         "with the drives, compliance 1/k_i in [0.25, 1] / N_PER_M (mjcf.compliance)"),
+    ):  # fmt: skip
+        parser.add_argument(
+            flag, type=sigma, default=default, metavar=metavar,
+            help=f"{text} (default %(default)g)",
+        )  # fmt: skip
+    parser.add_argument(
+        "--pose-seed",
+        type=whole_number,
+        default=None,
+        metavar="S",
+        help="calibration poses from this seed instead of --seed's: the same machine "
+        "measured on other poses (a held-out campaign)",
+    )
+    parser.add_argument(
+        "--payload-levels",
+        type=fractions,
+        default=d.payload_levels,
+        metavar="F[,F...]",
+        help="fractions of --payload cycled along the campaign, written as the CSV column "
+        "mass (default 1)",
+    )
 
 
 def _add_plan_options(parser: argparse.ArgumentParser) -> None:
@@ -195,7 +227,8 @@ def _add_output_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
         "--terms",
         default=d.terms,
         metavar="T[,T...]",
-        help="non-geometric terms identified too: thermal, backlash (calib identify --terms; "
+        help="non-geometric terms identified too: thermal, backlash, compliance (calib "
+        "identify --terms; "
         "default: none)",
     )
     parser.add_argument(
@@ -268,6 +301,10 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         temperature_drift=args.temperature_drift,
         noise_temp=args.noise_temp,
         terms=args.terms,
+        payload=args.payload,
+        leg_stiffness=args.leg_stiffness,
+        payload_levels=args.payload_levels,
+        pose_seed=args.pose_seed,
     )
     result = run_experiment(config, Progress(err))
     ident = result.identification

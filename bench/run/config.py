@@ -30,6 +30,7 @@ from bench.common.rules import (
     minimum_poses,
 )
 from bench.run.paths import RunPaths
+from bench.sim.load import Loading
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.sensors import EncoderModel, TrackerModel
@@ -39,7 +40,7 @@ from calib.errors import CalibError, InputError
 from calib.estimation.methods import DEFAULT_METHOD, METHODS, POINT_METHODS
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
-from calib.mechanism.terms import parse_terms
+from calib.mechanism.terms import TermSettings, parse_terms
 from calib.observations.poses import metadata_path
 from calib.observations.tracker import check_tracker
 
@@ -176,6 +177,13 @@ class RunConfig:
             terms' sizes [m/K], [m], the campaign's warm-up [K] and its sensor's noise [K]
             (bench.sim.terms.HiddenTerms); all 0 by default.
         terms: the terms identified too ("thermal,backlash", calib.mechanism.terms).
+        payload: a body of this mass [kg] on the platform (bench.sim.load), gravity on it
+            (bench.run.terms); leg_stiffness: the legs' springs [N/m] in series with the
+            drives, each leg's compliance 1 / k_i hidden in [0.25, 1] / leg_stiffness;
+            payload_levels: fractions of the payload cycled along the campaign (the CSV's
+            `mass` column).
+        pose_seed: the calibration poses from this master seed's stream instead of
+            `seed`'s (the same machine measured on other poses: a held-out campaign).
     """
 
     seed: int = 0
@@ -204,6 +212,20 @@ class RunConfig:
     temperature_drift: float = 0.0
     noise_temp: float = 0.0
     terms: str = ""
+    payload: float = 0.0
+    leg_stiffness: float = 0.0
+    payload_levels: tuple[float, ...] = (1.0,)
+    pose_seed: int | None = None
+
+    @property
+    def loading(self) -> Loading:
+        """The payload, the legs' springs and the levels (bench.sim.load)."""
+        return Loading(self.payload, self.leg_stiffness, self.payload_levels)
+
+    @property
+    def term_settings(self) -> TermSettings:
+        """What the run's nominal says of the terms: T_ref and, with a payload, the load."""
+        return self.loading.settings
 
     @property
     def hidden_terms(self) -> HiddenTerms:
@@ -211,8 +233,12 @@ class RunConfig:
         return HiddenTerms(self.thermal, self.backlash, self.temperature_drift, self.noise_temp)
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.seed, int) and self.seed >= 0):
-            raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
+        for name in ("seed", "pose_seed"):
+            value = getattr(self, name)
+            if (name == "seed" or value is not None) and not (
+                isinstance(value, int) and value >= 0
+            ):
+                raise InputError(f"{_option(name)}: must be a whole number >= 0, got {value!r}")
         check_model(self.model)
         check_frame(self.frame)
         self._check_tracker()
@@ -260,10 +286,16 @@ class RunConfig:
             terms = parse_terms(self.terms)
         except CalibError as exc:
             raise InputError(f"--terms: {exc}") from None
-        if "compliance" in terms:
-            raise InputError("--terms: the bench realises thermal and backlash (not compliance)")
-        if (terms or self.hidden_terms.active) and self.tracker != "pose":
-            raise InputError("--terms, --thermal, --backlash: need the pose tracker")
+        self._check_load("compliance" in terms)
+        loaded = self.payload > 0
+        if (terms or self.hidden_terms.active or loaded) and self.tracker != "pose":
+            raise InputError("--terms, --thermal, --backlash, --payload: need the pose tracker")
+
+    def _check_load(self, compliance: bool) -> None:
+        """The payload [kg], the legs' stiffness [N/m] and the payload levels."""
+        self.loading  # noqa: B018 (constructing it checks them)
+        if compliance and self.payload == 0:
+            raise InputError("--terms compliance: the bench needs --payload and --leg-stiffness")
 
     def _check_plan(self) -> None:
         """A plan or plan_poses replaces `poses`; a plan file is no output of the run."""
@@ -357,6 +389,7 @@ class RunConfig:
         out["recording"] = None if self.recording is None else str(self.recording)
         out["summary"] = None if self.summary is None else str(self.summary)
         out["plan"] = None if self.plan is None else self.plan.to_dict()
+        out["payload_levels"] = list(self.payload_levels)
         return out
 
 
