@@ -95,6 +95,12 @@ def _numbers(source: str, field: str, value: Any, shape: tuple[int, ...]) -> Any
     return [_numbers(source, f"{field}[{k}]", v, shape[1:]) for k, v in enumerate(value)]
 
 
+def checked_numbers(source: str, field: str, value: Any, shape: tuple[int, ...]) -> Any:
+    """`value` checked as a nested list of finite numbers of `shape`; InputError naming
+    `source` and the field (and the offending index)."""
+    return _numbers(source, field, value, shape)
+
+
 def design_from_dict(data: Any, source: str = "design") -> Design:
     """Validate a JSON object and build the `Design`; errors name `source` and the field."""
     if not isinstance(data, dict):

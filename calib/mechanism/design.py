@@ -50,6 +50,16 @@ def _vectors(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
     return arr
 
 
+def checked_array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
+    """`value` as a read-only finite float array of `shape`; DesignError naming `name`."""
+    return _vectors(name, value, shape)
+
+
+def check_distinct(name: str, joints: Array) -> None:
+    """DesignError naming `name` and the first pair of coincident joints (6, 3) [m]."""
+    _check_distinct(name, joints)
+
+
 def _check_distinct(name: str, joints: Array) -> None:
     d = joints[:, None, :] - joints[None, :, :]
     near = np.einsum("ijk,ijk->ij", d, d) < _MIN_JOINT_SEPARATION**2

@@ -1,0 +1,165 @@
+"""The interface every chain kind implements, and what is shared above it.
+
+Six chains close the loops between the base and the platform; chain i reaches its
+platform joint a_i (platform frame) through a rod (or leg) from a base-side joint that
+the actuator coordinate q_i moves. Poses: p (n, 3) [m], R (n, 3, 3) (platform into base).
+Residual of chain i at measurement j (m of rod length; zero on the model):
+
+    UPS  r = L0_i + s_i q_i - |p + R a_i - b_i|
+    PUS  r = l_i - |p + R a_i - b_i - s_i q_i e_i|
+    RSS  r = l_i - |p + R a_i - c_i(q_i)|
+
+Pose derivative `dr/dx` for the pose increment x = (dp [m], dphi [rad]) in base axes,
+R <- exp(dphi) R (the twist of calib.mechanism.ik.inverse_jacobian: dr/dx = -J_x for UPS).
+Parameter derivative per chain (n, 6, k) in the chain's own order (`chain_indices`
+places it in theta); unit vectors are differentiated in the chart centred at the chain
+set itself (calib.mechanism.chains.tangent), so a Gauss-Newton step `delta` is applied
+by `with_theta(to_theta() + delta)`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.errors import WorkspaceError
+from calib.mechanism.design import N_LEGS
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+class ChainSet(Protocol):
+    """The six chains of one kind, with their parameters (a frozen value)."""
+
+    @property
+    def architecture(self) -> str:
+        """'UPS', 'PUS' or 'RSS'."""
+        ...
+
+    @property
+    def model(self) -> int:
+        """Number of parameters (36/42/48, 54/60, 66)."""
+        ...
+
+    @property
+    def platform_joints(self) -> Array:
+        """a_i (6, 3) [m], platform frame."""
+        ...
+
+    @property
+    def stroke(self) -> tuple[float, float] | None:
+        """Actuator limits (q_min, q_max) [m or rad], or None."""
+        ...
+
+    def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        """Constraint residuals (n, 6) [m] at poses (n, 3), (n, 3, 3), actuators q (n, 6)."""
+        ...
+
+    def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        """dr/dx (n, 6, 6), x = (dp, dphi) in base axes."""
+        ...
+
+    def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        """dr_i/dq_i (n, 6) [m/m or m/rad] (how encoder noise enters the residual)."""
+        ...
+
+    def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        """dr_i/d(chain i's parameters) (n, 6, k), k = model / 6."""
+        ...
+
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+        """Actuator coordinates q (n, 6) that close every loop at the poses (assembly rule
+        of the kind); WorkspaceError naming the pose index and the leg when unreachable."""
+        ...
+
+    def base_side_joints(self, q: ArrayLike) -> Array:
+        """Where each rod (leg) starts, (n, 6, 3) [m], base frame, at actuators q (n, 6)."""
+        ...
+
+    def rod_lengths(self, q: ArrayLike) -> Array:
+        """Rod (leg) lengths (n, 6) [m] at actuators q (n, 6)."""
+        ...
+
+    def to_theta(self) -> Array:
+        """The parameter vector (model,) in DESIGN's order (unit vectors: chart at itself, 0)."""
+        ...
+
+    def with_theta(self, theta: ArrayLike) -> ChainSet:
+        """A copy at parameters theta (model,), unit vectors in the chart of self."""
+        ...
+
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of theta's entries, e.g. 'a1x', 'e3t1', 'l_6'."""
+        ...
+
+    def chain_indices(self, leg: int) -> NDArray[np.intp]:
+        """Indices into theta (k,) of chain `leg`'s (0-based) parameters, block order."""
+        ...
+
+
+def chain_index_table(chains: ChainSet) -> NDArray[np.intp]:
+    """(6, k) theta index of every chain's block column."""
+    return np.stack([chains.chain_indices(i) for i in range(N_LEGS)])
+
+
+def dense_jacobian(chains: ChainSet, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+    """dr/dtheta (n, 6, model) in theta's order, from the per-chain blocks."""
+    blocks = chains.parameter_blocks(p, R, q)
+    J = np.zeros((blocks.shape[0], N_LEGS, chains.model))
+    cols = chain_index_table(chains)
+    J[:, np.arange(N_LEGS)[:, None], cols] = blocks
+    return J
+
+
+def outside_stroke(stroke: tuple[float, float] | None, q: ArrayLike) -> BoolArray:
+    """(n, 6) True where q (n, 6) is outside the stroke (never, without a stroke)."""
+    q_arr = np.asarray(q, dtype=float)
+    if stroke is None:
+        return np.zeros(q_arr.shape, dtype=bool)
+    out: BoolArray = (q_arr < stroke[0]) | (q_arr > stroke[1])
+    return out
+
+
+def check_stroke(chains: ChainSet, q: ArrayLike, unit: str) -> None:
+    """WorkspaceError naming the first pose index and leg whose q (n, 6) leaves the stroke."""
+    bad = outside_stroke(chains.stroke, q)
+    if bad.any():
+        j, i = (int(k) for k in np.argwhere(bad)[0])
+        lo, hi = chains.stroke or (0.0, 0.0)
+        value = float(np.asarray(q, dtype=float)[j, i])
+        raise WorkspaceError(
+            f"pose index {j}: leg {i + 1} needs q = {value:.6g} {unit}, outside the stroke "
+            f"[{lo:g}, {hi:g}] {unit} ({int(bad.any(axis=1).sum())} of {bad.shape[0]} poses)"
+        )
+
+
+def unreachable(where: BoolArray, what: str) -> None:
+    """WorkspaceError naming the first pose index and leg flagged in `where` (n, 6)."""
+    if where.any():
+        j, i = (int(k) for k in np.argwhere(where)[0])
+        raise WorkspaceError(
+            f"pose index {j}: leg {i + 1} cannot reach its platform joint ({what}; "
+            f"{int(where.any(axis=1).sum())} of {where.shape[0]} poses unreachable)"
+        )
+
+
+def poses(p: ArrayLike, R: ArrayLike) -> tuple[Array, Array]:
+    """p (n, 3), R (n, 3, 3) as float arrays, shapes checked."""
+    p_arr = np.asarray(p, dtype=float)
+    R_arr = np.asarray(R, dtype=float)
+    if p_arr.ndim != 2 or p_arr.shape[1] != 3:
+        raise ValueError(f"p: expected shape (n, 3), got {p_arr.shape}")
+    if R_arr.shape != (p_arr.shape[0], 3, 3):
+        raise ValueError(f"R: expected shape ({p_arr.shape[0]}, 3, 3), got {R_arr.shape}")
+    return p_arr, R_arr
+
+
+def actuators(q: ArrayLike) -> Array:
+    """q (n, 6) as a float array, shape checked."""
+    q_arr = np.asarray(q, dtype=float)
+    if q_arr.ndim != 2 or q_arr.shape[1] != N_LEGS:
+        raise ValueError(f"q: expected shape (n, {N_LEGS}), got {q_arr.shape}")
+    return q_arr

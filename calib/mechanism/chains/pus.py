@@ -1,0 +1,166 @@
+"""PUS chains (prismatic carriage, U joint, rod, S joint), vectorised over poses.
+
+    d_i = p + R a_i - b_i - s_i q_i e_i,   r_i = l_i - |d_i|,   n_i = d_i / |d_i|
+
+    dr/dx     = -[n_i, R a_i x n_i]
+    dr/da_i   = -n_i^T R        dr/db_i = n_i^T
+    dr/dc_k   = s_i q_i n_i . t_k   (e_i = unit(e0 + c1 t1 + c2 t2), chart at itself)
+    dr/dl_i   = 1               dr/ds_i = q_i n_i . e_i   (model 60)
+    dr/dq_i   = s_i n_i . e_i
+
+theta (54) = chain by chain [a_i (3), b_i (3), c_i (2), l_i]; model 60 appends s_1..s_6.
+Inverse kinematics: |w - x e|^2 = l^2 (w = p + R a - b, x = s q) has the roots
+x = w.e -/+ sqrt((w.e)^2 - |w|^2 + l^2), mirror assemblies about the foot of w on the
+rail; the one taken is the root nearer mid-stroke (q = 0 without a stroke).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.errors import DesignError
+from calib.mechanism.chains.interface import actuators, poses, unreachable
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.tangent import from_tangent, tangent_basis, to_tangent
+from calib.mechanism.design import N_LEGS
+from calib.mechanism.ik import cross3, rotate_points, vector_norms
+
+Array = NDArray[np.float64]
+PUS_MODELS = (54, 60)
+CHAIN = 9  # a (3), b (3), e (2), l
+
+
+@dataclass(frozen=True, eq=False)
+class PusChains:
+    """Six PUS chains of `design` with the parameter model 54 or 60 (with drive scales)."""
+
+    design: PusDesign
+    model: int = 54
+
+    def __post_init__(self) -> None:
+        if self.model not in PUS_MODELS:
+            raise DesignError(f"model: PUS takes 54 or 60, got {self.model!r}")
+
+    @property
+    def architecture(self) -> str:
+        return "PUS"
+
+    @property
+    def platform_joints(self) -> Array:
+        return self.design.platform_joints
+
+    @property
+    def stroke(self) -> tuple[float, float] | None:
+        return self.design.stroke
+
+    def _rods(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> tuple[Array, Array, Array]:
+        """R a (n, 6, 3), |d| (n, 6), n = d / |d| (n, 6, 3)."""
+        p_arr, R_arr = poses(p, R)
+        x = self.design.scales * actuators(q)
+        Ra = rotate_points(self.design.platform_joints, R_arr)
+        d = Ra + p_arr[:, None, :]
+        d -= self.design.rail_origins
+        d -= x[..., None] * self.design.rail_directions
+        length = vector_norms(d)
+        return Ra, length, d / length[..., None]
+
+    def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        out: Array = self.design.rod_lengths - self._rods(p, R, q)[1]
+        return out
+
+    def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        Ra, _, u = self._rods(p, R, q)
+        out: Array = -np.concatenate([u, cross3(Ra, u)], axis=-1)
+        return out
+
+    def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        u = self._rods(p, R, q)[2]
+        out: Array = self.design.scales * np.einsum("nik,ik->ni", u, self.design.rail_directions)
+        return out
+
+    def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        q_arr = actuators(q)
+        _, _, u = self._rods(p, R, q_arr)
+        R_arr = np.asarray(R, dtype=float)
+        t1, t2 = tangent_basis(self.design.rail_directions)
+        x = self.design.scales * q_arr
+        blocks = [
+            -(u @ R_arr),
+            u,
+            (x * np.einsum("nik,ik->ni", u, t1))[..., None],
+            (x * np.einsum("nik,ik->ni", u, t2))[..., None],
+            np.ones((*q_arr.shape, 1)),
+        ]
+        if self.model == 60:
+            blocks.append(
+                (q_arr * np.einsum("nik,ik->ni", u, self.design.rail_directions))[..., None]
+            )
+        out: Array = np.concatenate(blocks, axis=-1)
+        return out
+
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+        p_arr, R_arr = poses(p, R)
+        w = rotate_points(self.design.platform_joints, R_arr) + p_arr[:, None, :]
+        w -= self.design.rail_origins
+        along = np.einsum("nik,ik->ni", w, self.design.rail_directions)
+        disc = along**2 - np.einsum("nik,nik->ni", w, w) + self.design.rod_lengths**2
+        unreachable(~(disc >= 0), "the rod is shorter than the joint's distance from the rail")
+        root = np.sqrt(disc)
+        s = self.design.scales
+        lo, hi = (along - root) / s, (along + root) / s
+        mid = 0.0 if self.stroke is None else 0.5 * (self.stroke[0] + self.stroke[1])
+        out: Array = np.where(np.abs(lo - mid) <= np.abs(hi - mid), lo, hi)
+        return out
+
+    def base_side_joints(self, q: ArrayLike) -> Array:
+        x = self.design.scales * actuators(q)
+        out: Array = self.design.rail_origins + x[..., None] * self.design.rail_directions
+        return out
+
+    def rod_lengths(self, q: ArrayLike) -> Array:
+        return np.broadcast_to(self.design.rod_lengths, actuators(q).shape).copy()
+
+    def to_theta(self) -> Array:
+        return self.theta_in_chart(self)
+
+    def theta_in_chart(self, reference: PusChains) -> Array:
+        """theta (model,) with the rail directions in the chart centred at `reference`'s."""
+        d = self.design
+        c = to_tangent(reference.design.rail_directions, d.rail_directions, "rail_directions")
+        chains = np.concatenate(
+            [d.platform_joints, d.rail_origins, c, d.rod_lengths[:, None]], axis=1
+        ).reshape(-1)
+        return np.concatenate([chains, d.scales]) if self.model == 60 else chains
+
+    def with_theta(self, theta: ArrayLike) -> PusChains:
+        t = np.asarray(theta, dtype=float)
+        if t.shape != (self.model,):
+            raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
+        blocks = t[: N_LEGS * CHAIN].reshape(N_LEGS, CHAIN)
+        d = self.design
+        e = from_tangent(d.rail_directions, blocks[:, 6:8])
+        scales = t[N_LEGS * CHAIN :] if self.model == 60 else d.scales
+        return PusChains(
+            PusDesign(blocks[:, 3:6], e, blocks[:, 8], blocks[:, :3], scales, d.stroke), self.model
+        )
+
+    def parameter_names(self) -> tuple[str, ...]:
+        names = [
+            f"{what}{i}"
+            for i in range(1, N_LEGS + 1)
+            for what in ("a", "a", "a", "b", "b", "b", "e", "e", "l_")
+        ]
+        suffix = ("x", "y", "z", "x", "y", "z", "t1", "t2", "")
+        out = [n + suffix[k % CHAIN] for k, n in enumerate(names)]
+        if self.model == 60:
+            out += [f"s_{i}" for i in range(1, N_LEGS + 1)]
+        return tuple(out)
+
+    def chain_indices(self, leg: int) -> NDArray[np.intp]:
+        idx = list(range(CHAIN * leg, CHAIN * leg + CHAIN))
+        if self.model == 60:
+            idx.append(N_LEGS * CHAIN + leg)
+        return np.array(idx, dtype=np.intp)

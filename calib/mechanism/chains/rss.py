@@ -1,0 +1,199 @@
+"""RSS chains (revolute motor, crank, S joint, rod, S joint), vectorised over poses.
+
+    g_i = cos phi u_i + sin phi v_i,  c_i = b_i + r_i g_i,  phi = q_i + phi0_i
+    d_i = p + R a_i - c_i,  r_i = l_i - |d_i|,  n_i = d_i / |d_i|
+
+    dr/dx   = -[n_i, R a_i x n_i]
+    dr/da_i = -n_i^T R        dr/db_i = n_i^T
+    dr/dc_k = r_i n_i . (cos phi du_i/dc_k + sin phi dv_i/dc_k)   (w_i in its chart)
+    dr/dr_i = n_i . g_i       dr/dphi0_i = dr/dq_i = r_i n_i . (w_i x g_i)
+    dr/dl_i = 1
+
+with u = unit(k - (k.w) w): du = (I - u u^T) dm / |m|, dm = -(k.dw) w - (k.w) dw, and
+dv = dw x u + w x du. theta (66) = chain by chain [a_i, b_i, c_i (2), r_i, phi0_i, l_i].
+Inverse kinematics: A cos phi + B sin phi = C (A = d0.u, B = d0.v, d0 = p + R a - b,
+C = (|d0|^2 + r^2 - l^2) / (2 r)) has phi = atan2(B, A) -/+ acos(C / hypot(A, B)); the
+assembly taken is the one with the smaller |wrap(phi)|, and q = wrap(phi - phi0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from calib.errors import DesignError
+from calib.mechanism.chains.interface import actuators, poses, unreachable
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.chains.tangent import from_tangent, tangent_basis, to_tangent
+from calib.mechanism.design import N_LEGS
+from calib.mechanism.ik import cross3, rotate_points, vector_norms
+
+Array = NDArray[np.float64]
+RSS_MODEL = 66
+CHAIN = 11  # a (3), b (3), w (2), r, phi0, l
+
+
+def wrap(angle: Array) -> Array:
+    """Angles [rad] wrapped into [-pi, pi)."""
+    out: Array = (angle + np.pi) % (2.0 * np.pi) - np.pi
+    return out
+
+
+def _basis_derivatives(w: Array, k: Array, u: Array) -> tuple[Array, Array]:
+    """du/dc, dv/dc (6, 2, 3) for the axis w (6, 3) moving along its tangent basis."""
+    t = np.stack(tangent_basis(w), axis=1)  # (6, 2, 3)
+    kw = np.einsum("ik,ik->i", k, w)
+    m = k - kw[:, None] * w
+    dm = -np.einsum("ik,ijk->ij", k, t)[..., None] * w[:, None, :] - kw[:, None, None] * t
+    dm /= vector_norms(m)[:, None, None]
+    du = dm - np.einsum("ijk,ik->ij", dm, u)[..., None] * u[:, None, :]
+    dv = cross3(t, u[:, None, :]) + cross3(w[:, None, :], du)
+    return du, dv
+
+
+@dataclass(frozen=True, eq=False)
+class RssChains:
+    """Six RSS chains of `design`, parameter model 66."""
+
+    design: RssDesign
+    model: int = RSS_MODEL
+
+    def __post_init__(self) -> None:
+        if self.model != RSS_MODEL:
+            raise DesignError(f"model: RSS takes 66, got {self.model!r}")
+
+    @property
+    def architecture(self) -> str:
+        return "RSS"
+
+    @property
+    def platform_joints(self) -> Array:
+        return self.design.platform_joints
+
+    @property
+    def stroke(self) -> tuple[float, float] | None:
+        return self.design.stroke
+
+    def _cranks(self, q: Array) -> tuple[Array, Array]:
+        """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
+        phi = q + self.design.crank_offsets
+        u, v = self.design.crank_basis()
+        cos, sin = np.cos(phi)[..., None], np.sin(phi)[..., None]
+        return np.stack([cos[..., 0], sin[..., 0]]), cos * u + sin * v
+
+    def _rods(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> tuple[Array, Array, Array, Array]:
+        """R a (n, 6, 3), |d| (n, 6), n (n, 6, 3), cos/sin phi (2, n, 6)."""
+        p_arr, R_arr = poses(p, R)
+        cs, g = self._cranks(actuators(q))
+        Ra = rotate_points(self.design.platform_joints, R_arr)
+        d = Ra + p_arr[:, None, :]
+        d -= self.design.motor_centres
+        d -= self.design.crank_lengths[:, None] * g
+        length = vector_norms(d)
+        return Ra, length, d / length[..., None], cs
+
+    def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        out: Array = self.design.rod_lengths - self._rods(p, R, q)[1]
+        return out
+
+    def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        Ra, _, u, _ = self._rods(p, R, q)
+        out: Array = -np.concatenate([u, cross3(Ra, u)], axis=-1)
+        return out
+
+    def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        _, _, n, cs = self._rods(p, R, q)
+        u, v = self.design.crank_basis()
+        tangent = -cs[1][..., None] * u + cs[0][..., None] * v  # w x g
+        out: Array = self.design.crank_lengths * np.einsum("nik,nik->ni", n, tangent)
+        return out
+
+    def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+        q_arr = actuators(q)
+        _, _, n, cs = self._rods(p, R, q_arr)
+        d = self.design
+        u, v = d.crank_basis()
+        du, dv = _basis_derivatives(d.motor_axes, d.crank_references, u)
+        cos, sin = cs[0], cs[1]
+        n_du = np.einsum("nik,ijk->nij", n, du)  # (n, 6, 2)
+        n_dv = np.einsum("nik,ijk->nij", n, dv)
+        n_u = np.einsum("nik,ik->ni", n, u)
+        n_v = np.einsum("nik,ik->ni", n, v)
+        r = d.crank_lengths
+        R_arr = np.asarray(R, dtype=float)
+        blocks = [
+            -(n @ R_arr),
+            n,
+            r[:, None] * (cos[..., None] * n_du + sin[..., None] * n_dv),
+            (cos * n_u + sin * n_v)[..., None],
+            (r * (cos * n_v - sin * n_u))[..., None],
+            np.ones((*q_arr.shape, 1)),
+        ]
+        out: Array = np.concatenate(blocks, axis=-1)
+        return out
+
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+        p_arr, R_arr = poses(p, R)
+        d = self.design
+        d0 = rotate_points(d.platform_joints, R_arr) + p_arr[:, None, :]
+        d0 -= d.motor_centres
+        u, v = d.crank_basis()
+        A = np.einsum("nik,ik->ni", d0, u)
+        B = np.einsum("nik,ik->ni", d0, v)
+        r, rod = d.crank_lengths, d.rod_lengths
+        C = (np.einsum("nik,nik->ni", d0, d0) + r**2 - rod**2) / (2.0 * r)
+        rho = np.hypot(A, B)
+        ratio = C / rho
+        unreachable(~(np.abs(ratio) <= 1.0), "the crank and rod cannot span the distance")
+        centre, half = np.arctan2(B, A), np.arccos(ratio)
+        lo, hi = wrap(centre - half), wrap(centre + half)
+        phi = np.where(np.abs(lo) <= np.abs(hi), lo, hi)
+        return wrap(phi - d.crank_offsets)
+
+    def base_side_joints(self, q: ArrayLike) -> Array:
+        g = self._cranks(actuators(q))[1]
+        out: Array = self.design.motor_centres + self.design.crank_lengths[:, None] * g
+        return out
+
+    def rod_lengths(self, q: ArrayLike) -> Array:
+        return np.broadcast_to(self.design.rod_lengths, actuators(q).shape).copy()
+
+    def to_theta(self) -> Array:
+        return self.theta_in_chart(self)
+
+    def theta_in_chart(self, reference: RssChains) -> Array:
+        """theta (66,) with the motor axes in the chart centred at `reference`'s."""
+        d = self.design
+        c = to_tangent(reference.design.motor_axes, d.motor_axes, "motor_axes")
+        scalars = np.stack([d.crank_lengths, d.crank_offsets, d.rod_lengths], axis=1)
+        out: Array = np.concatenate(
+            [d.platform_joints, d.motor_centres, c, scalars], axis=1
+        ).reshape(-1)
+        return out
+
+    def with_theta(self, theta: ArrayLike) -> RssChains:
+        t = np.asarray(theta, dtype=float)
+        if t.shape != (self.model,):
+            raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
+        blk = t.reshape(N_LEGS, CHAIN)
+        d = self.design
+        w = from_tangent(d.motor_axes, blk[:, 6:8])
+        return RssChains(
+            RssDesign(
+                blk[:, 3:6], w, d.crank_references, blk[:, 8], blk[:, 9], blk[:, 10],
+                blk[:, :3], d.stroke,
+            )
+        )  # fmt: skip
+
+    def parameter_names(self) -> tuple[str, ...]:
+        parts = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")
+        return tuple(
+            f"{n[0]}{i}{n[1:]}" if len(n) > 1 and n[0] in "abw" else f"{n}_{i}"
+            for i in range(1, N_LEGS + 1)
+            for n in parts
+        )
+
+    def chain_indices(self, leg: int) -> NDArray[np.intp]:
+        return np.arange(CHAIN * leg, CHAIN * leg + CHAIN, dtype=np.intp)
