@@ -124,12 +124,17 @@ class PusChains:
         return np.broadcast_to(self.design.rod_lengths, actuators(q).shape).copy()
 
     def to_theta(self) -> Array:
-        return self.theta_in_chart(self)
+        return self.theta_in_chart(None)
 
-    def theta_in_chart(self, reference: PusChains) -> Array:
-        """theta (model,) with the rail directions in the chart centred at `reference`'s."""
+    def theta_in_chart(self, reference: PusChains | None) -> Array:
+        """theta (model,) with the rail directions in the chart centred at `reference`'s
+        (None: at its own, chart coordinates exactly 0)."""
         d = self.design
-        c = to_tangent(reference.design.rail_directions, d.rail_directions, "rail_directions")
+        c = (
+            np.zeros((N_LEGS, 2))
+            if reference is None
+            else to_tangent(reference.design.rail_directions, d.rail_directions, "rail_directions")
+        )
         chains = np.concatenate(
             [d.platform_joints, d.rail_origins, c, d.rod_lengths[:, None]], axis=1
         ).reshape(-1)

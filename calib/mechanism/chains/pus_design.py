@@ -84,7 +84,7 @@ def pus_design(
     `home_height` [m] above the base origin, no rotation) is at mid-stroke of a
     `stroke_length` [m] stroke starting at q = 0, which fixes the rod lengths.
     """
-    layout = hexapod_design(base_radius, platform_radius, 20.0, 20.0, home_height, stroke_length)
+    layout = hexapod_design(base_radius, platform_radius, 20.0, 20.0, home_height, home_height)
     b = np.array(layout.base_joints)
     inward = -b / np.linalg.norm(b, axis=1)[:, None]
     tilt = np.deg2rad(rail_tilt)

@@ -161,12 +161,17 @@ class RssChains:
         return np.broadcast_to(self.design.rod_lengths, actuators(q).shape).copy()
 
     def to_theta(self) -> Array:
-        return self.theta_in_chart(self)
+        return self.theta_in_chart(None)
 
-    def theta_in_chart(self, reference: RssChains) -> Array:
-        """theta (66,) with the motor axes in the chart centred at `reference`'s."""
+    def theta_in_chart(self, reference: RssChains | None) -> Array:
+        """theta (66,) with the motor axes in the chart centred at `reference`'s
+        (None: at its own, chart coordinates exactly 0)."""
         d = self.design
-        c = to_tangent(reference.design.motor_axes, d.motor_axes, "motor_axes")
+        c = (
+            np.zeros((N_LEGS, 2))
+            if reference is None
+            else to_tangent(reference.design.motor_axes, d.motor_axes, "motor_axes")
+        )
         scalars = np.stack([d.crank_lengths, d.crank_offsets, d.rod_lengths], axis=1)
         out: Array = np.concatenate(
             [d.platform_joints, d.motor_centres, c, scalars], axis=1

@@ -101,7 +101,7 @@ def rss_design(
     (platform origin `home_height` [m] above the base origin, no rotation) at q = 0,
     which fixes the rod lengths; stroke [-stroke, stroke] [rad].
     """
-    layout = hexapod_design(base_radius, platform_radius, 20.0, 20.0, home_height, 0.2)
+    layout = hexapod_design(base_radius, platform_radius, 20.0, 20.0, home_height, home_height)
     b = np.array(layout.base_joints)
     radial = b / np.linalg.norm(b, axis=1)[:, None]
     tangent = np.stack([-radial[:, 1], radial[:, 0], np.zeros(N_LEGS)], axis=1)
