@@ -105,10 +105,18 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
     """Validate a JSON object and build the `Design`; errors name `source` and the field."""
     if not isinstance(data, dict):
         raise InputError(f"{source}: expected a JSON object with the geometry fields")
+    architecture = data.get("architecture", "UPS")
+    if architecture != "UPS":
+        raise InputError(
+            f"{source}: field architecture: {architecture!r} geometry is not handled here, "
+            "only UPS (6-PUS and 6-RSS are read by calib.files.chain_json)"
+        )
     for key in ("base_joints", "platform_joints", "leg_offsets"):
         if key not in data:
             raise InputError(f"{source}: missing field {key}")
-    unknown = sorted(set(data) - GEOMETRY_FIELDS - RESULT_FIELDS - TERM_SETTING_FIELDS)
+    unknown = sorted(
+        set(data) - GEOMETRY_FIELDS - RESULT_FIELDS - TERM_SETTING_FIELDS - {"architecture"}
+    )
     if unknown:
         raise InputError(
             f"{source}: unknown field(s) {', '.join(unknown)} (a typo? geometry fields are "
