@@ -58,6 +58,7 @@ from bench.sim.settled import (
 )
 from calib.errors import ConvergenceError, InputError, WorkspaceError
 from calib.files.fields import require_positive_int
+from calib.mechanism.fk import FKResult
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.poses import Measurements
@@ -118,10 +119,13 @@ class Session:
         self.criterion = SettleCriterion() if criterion is None else criterion
         self.batch = batch
         targets = None if platform.targets is None else platform.targets.true
-        self.model = build_model(
-            platform.true, self.options, frames=platform.frames, targets=targets
-        )
-        self.n_targets = 0 if targets is None else targets.shape[0]
+        model = build_model(platform.true, self.options, frames=platform.frames, targets=targets)
+        self._start(model, 0 if targets is None else targets.shape[0], threads)
+
+    def _start(self, model: mujoco.MjModel, n_targets: int, threads: int) -> None:
+        """Hold `model` (built at home, `n_targets` reflectors) with one MjData per thread."""
+        self.model = model
+        self.n_targets = n_targets
         self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         data = self.datas[0]
         mujoco.mj_resetDataKeyframe(self.model, data, self.model.key(HOME_KEY).id)
@@ -258,11 +262,15 @@ class Session:
             nstep = crit.chunk
         return out_state, out_sens, steps
 
+    def _true_poses(self, cmd: Array) -> FKResult:
+        """The true machine's forward kinematics of commands (m, 6): what settling must reach."""
+        return true_poses(self.platform.true, cmd)
+
     def _check_branch(self, cmd: Array, positions: Array, quaternions: Array, first: int) -> None:
         """SimulationError for the first pose settled at positions (m, 3), quaternions
         (m, 4) away from the FK of its command (m, 6). Poses whose true FK does not
         converge (near-singular commands) cannot be checked."""
-        fk = true_poses(self.platform.true, cmd)
+        fk = self._true_poses(cmd)
         dp = np.max(np.abs(positions - fk.positions), axis=1)
         R = quat_to_matrix(quaternions)
         dR = np.max(np.abs(R - fk.rotations), axis=(1, 2))
