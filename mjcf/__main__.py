@@ -1,5 +1,7 @@
 """python -m mjcf export --out DIR [--design FILE] [--gravity] [--timestep S]
 
+FILE is a geometry JSON of any architecture (UPS, PUS, RSS: calib.files.chain_json).
+
 Writes DIR/hexapod.xml and DIR/scene.xml (DIR is created if missing), both or neither.
 A bad option or design is one `error:` line naming the option or the file and field,
 exit code 2. `main` pins the BLAS thread pools first (calib.threads), as every entry
@@ -14,10 +16,11 @@ from pathlib import Path
 
 from calib.arguments import UniqueOptionsParser
 from calib.errors import CalibError, InputError
-from calib.files.design_json import read_design
+from calib.files.chain_json import read_chain_design
 from calib.files.textfile import exists
-from calib.mechanism.design import default_design
+from calib.mechanism.design import Design, default_design
 from calib.threads import pin_blas_threads
+from mjcf.chain_export import chain_export_texts
 from mjcf.export import MODEL_FILE, SCENE_FILE, check_output_folder, export_texts, write_texts
 from mjcf.options import MIN_TIMESTEP, ModelOptions, check_timestep, max_timestep
 
@@ -34,9 +37,12 @@ def _export(args: argparse.Namespace) -> list[Path]:
     for name in (MODEL_FILE, SCENE_FILE):
         if exists(source) and (out / name).exists() and source.samefile(out / name):
             raise InputError(f"--out {args.out}: would overwrite the design {source}")
-    design = read_design(source)
+    design = read_chain_design(source)
     try:
-        texts = export_texts(design, options)
+        if isinstance(design, Design):
+            texts = export_texts(design, options)
+        else:
+            texts = chain_export_texts(design, options)
     except CalibError as exc:
         # The design was read fine but cannot be built: say which file the fields are in.
         raise type(exc)(f"{source}: {exc}") from None

@@ -108,6 +108,8 @@ def _add_pus_legs(spec: mujoco.MjSpec, chains: PusChains, opts: ModelOptions, ro
         )
         carriage.add_joint(drive, name=leg_name(i, "slide"), axis=e)
         carriage.mass, carriage.inertia = opts.link_mass, [opts.link_mass * 1e-4] * 3
+        carriage.ipos = [0.0, 0.0, 0.0]
+        carriage.explicitinertial = True
         carriage.add_geom(name=leg_name(i, "carriage_geom"), type=mujoco.mjtGeom.mjGEOM_SPHERE,
                           size=[CYLINDER_RADIUS * draw, 0, 0])  # fmt: skip
         length = float(d.rod_lengths[i])
@@ -164,7 +166,12 @@ def build_chain_spec(
     spec = mujoco.MjSpec()
     _set_options(spec, opts)
     drive = _defaults(spec, chains, opts, kp, kv, draw)
-    _add_base_plate(spec, drawn, spec.default)
+    fixed = (
+        chains.design.rail_origins if isinstance(chains, PusChains) else chains.design.motor_centres
+    )
+    # The plate's top at the lowest rail origin or motor centre (not the carriages at home).
+    plate = Design(fixed, chains.platform_joints, drawn.leg_offsets)
+    _add_base_plate(spec, plate, spec.find_default(BASE_CLASS))
     if isinstance(chains, PusChains):
         _add_pus_legs(spec, chains, opts, rods, drive, draw)
     else:
