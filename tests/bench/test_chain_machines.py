@@ -1,0 +1,67 @@
+"""The bench's PUS and RSS machines: hidden errors, settling, fidelity to the true chains."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.sim.chain_fidelity import chain_residuals, fk_pose_errors
+from bench.sim.chain_real import ChainErrors, ChainPlatform
+from bench.sim.chain_session import ChainSession
+from calib.errors import WorkspaceError
+from calib.mechanism.chains.pus import PusChains
+from calib.mechanism.chains.rss import RssChains
+from calib.mechanism.rotations import matrix_to_quat
+from tests.chain_sets import chain_poses, nominal_sets
+
+SETS = nominal_sets()
+KINDS = ["pus", "rss", "pus-micro", "rss-micro"]
+
+
+def _platform(name: str, seed: int = 2) -> ChainPlatform:
+    nominal = SETS[name]
+    assert isinstance(nominal, PusChains | RssChains)
+    size = float(np.max(np.linalg.norm(nominal.platform_joints, axis=1)))
+    # Errors of 1/300 of the size (1 mm on the 0.3 m platform), 1 mrad, scales 1e-3.
+    errors = ChainErrors(size / 300, 1e-3, size / 300, 1e-3, 1e-3)
+    return ChainPlatform.from_seed(nominal, seed, errors)
+
+
+@pytest.mark.parametrize("name", ["pus", "rss"])
+def test_every_chain_parameter_carries_a_seeded_error(name: str) -> None:
+    platform = _platform(name)
+    nominal, true = platform.nominal, platform.true
+    delta = true.theta_in_chart(nominal) - nominal.to_theta()  # type: ignore[arg-type]
+    assert np.all(np.abs(delta) > 1e-9), np.array(true.parameter_names())[np.abs(delta) <= 1e-9]
+    np.testing.assert_array_equal(_platform(name).true.to_theta(), true.to_theta())
+    assert not np.array_equal(_platform(name, 3).true.to_theta(), true.to_theta())
+
+
+@pytest.mark.parametrize("name", KINDS)
+def test_settled_poses_are_the_true_forward_kinematics(name: str) -> None:
+    """Fidelity bar of the bench: <= 1e-12 m, and 1e-12 rad or the settle tolerance (1e-13
+    m) over the platform radius when larger (7e-12 rad on the 15 mm platform); loop gaps
+    closed to the settle tolerance."""
+    platform = _platform(name)
+    session = ChainSession(platform)
+    p, R = chain_poses(platform.nominal, 24, np.random.default_rng(9))
+    commands = session.nominal_commands(p, matrix_to_quat(R))
+    settled = session.settle(commands)
+    size = float(np.max(np.linalg.norm(platform.nominal.platform_joints, axis=1)))
+    err = fk_pose_errors(platform.true, settled)
+    assert np.abs(err[:, :3]).max() <= 1e-12
+    assert np.abs(err[:, 3:]).max() <= 1e-12 * max(1.0, 0.1 / size)
+    assert settled.loop_gap.max() <= session.criterion.position_tol
+    assert np.abs(chain_residuals(platform.true, settled)).max() <= 1e-12
+    # The encoders read the actuator (m or rad) where the servo brought it.
+    np.testing.assert_allclose(settled.encoders, commands, rtol=0, atol=1e-12)
+    # The hidden errors move the platform away from the pose the nominal commanded.
+    assert np.abs(settled.positions - p).max() > 1e-3 * size / 300
+
+
+def test_commands_outside_the_stroke_name_pose_leg_and_unit() -> None:
+    session = ChainSession(_platform("rss"))
+    q = np.zeros((2, 6))
+    q[1, 2] = 1.0
+    with pytest.raises(WorkspaceError, match=r"pose index 1: leg 3 needs q = 1 rad, outside"):
+        session.settle(q)
