@@ -27,6 +27,7 @@ from calib.mechanism.frames import Frames
 from calib.mechanism.rotations import matrix_to_quat
 from mjcf.builder import (
     _add_base_plate,
+    _add_defaults,
     _add_loops,
     _add_platform,
     _add_sensors,
@@ -35,9 +36,9 @@ from mjcf.builder import (
     _set_options,
 )
 from mjcf.chain_servo import chain_home, chain_servo_gains, drive_armature
-from mjcf.names import BASE_CLASS, DRIVE_CLASS, HOME_KEY, LEG_CLASS, PLATFORM_CLASS, leg_name
+from mjcf.names import HOME_KEY, LEG_CLASS, leg_name
 from mjcf.options import ModelOptions
-from mjcf.sizes import CYLINDER_RADIUS, ROD_RADIUS, SITE_SIZE, drawing_scale, platform_plate_size
+from mjcf.sizes import CYLINDER_RADIUS, ROD_RADIUS, drawing_scale, platform_plate_size
 
 Array = NDArray[np.float64]
 
@@ -50,32 +51,29 @@ def drawing_design(chains: ChainSet) -> Design:
     return Design(joints, chains.platform_joints, chains.rod_lengths(q[None])[0])
 
 
-def _defaults(spec: mujoco.MjSpec, chains: ChainSet, opts: ModelOptions, kp: float, kv: float,
-              draw: float) -> mujoco.MjsDefault:  # fmt: skip
-    """The default classes as mjcf.builder's, the drive class on the actuator joints."""
-    main = spec.default
-    main.geom.contype = 0
-    main.geom.conaffinity = 0
-    main.geom.group = 1
-    main.geom.mass = 0.0
-    main.site.group = 4
-    main.site.size = [SITE_SIZE * draw] * 3
-    leg_class = spec.add_default(LEG_CLASS, main)
-    leg_class.geom.rgba = [0.6, 0.6, 0.65, 1.0]
-    drive_class = spec.add_default(DRIVE_CLASS, leg_class)
-    slide = isinstance(chains, PusChains)
-    drive_class.joint.type = mujoco.mjtJoint.mjJNT_SLIDE if slide else mujoco.mjtJoint.mjJNT_HINGE
-    drive_class.actuator.set_to_position(kp=kp, kv=kv)
+def _defaults(
+    spec: mujoco.MjSpec,
+    chains: ChainSet,
+    drawn: Design,
+    opts: ModelOptions,
+    kp: float,
+    kv: float,
+    draw: float,
+) -> tuple[mujoco.MjsDefault, mujoco.MjsDefault]:
+    """mjcf.builder's default classes, the drive class on the chains' actuator joints with
+    their stroke (m or rad); the drive's and the base's class."""
+    drive, base = _add_defaults(spec, drawn, opts, kp, kv, draw)
+    if isinstance(chains, RssChains):
+        drive.joint.type = mujoco.mjtJoint.mjJNT_HINGE
     if chains.stroke is not None:
-        drive_class.actuator.ctrllimited = True
-        drive_class.actuator.ctrlrange = list(chains.stroke)
-    spec.add_default(PLATFORM_CLASS, main).geom.rgba = [0.2, 0.4, 0.8, 1.0]
-    spec.add_default(BASE_CLASS, main).geom.rgba = [0.3, 0.3, 0.3, 1.0]
-    return drive_class
+        drive.actuator.ctrllimited = True
+        drive.actuator.ctrlrange = list(chains.stroke)
+    return drive, base
 
 
-def _add_rod(parent: mujoco.MjsBody, i: int, frame: Array, length: float,
-             opts: ModelOptions, draw: float) -> mujoco.MjsBody:  # fmt: skip
+def _add_rod(
+    parent: mujoco.MjsBody, i: int, frame: Array, length: float, opts: ModelOptions, draw: float
+) -> mujoco.MjsBody:
     """The rod body of leg i: z along the rod (`frame` (3, 3) relative to `parent`)."""
     rod = parent.add_body(name=leg_name(i, "rod"), quat=matrix_to_quat(frame))
     _set_link_inertia(rod, opts.link_mass, length)
@@ -89,8 +87,14 @@ def _add_rod(parent: mujoco.MjsBody, i: int, frame: Array, length: float,
     return rod
 
 
-def _add_pus_legs(spec: mujoco.MjSpec, chains: PusChains, opts: ModelOptions, rods: Array,
-                  drive: mujoco.MjsDefault, draw: float) -> None:  # fmt: skip
+def _add_pus_legs(
+    spec: mujoco.MjSpec,
+    chains: PusChains,
+    opts: ModelOptions,
+    rods: Array,
+    drive: mujoco.MjsDefault,
+    draw: float,
+) -> None:
     """Rail, carriage on the slide, rod on the U joint; `rods` (6, 3) base to a_i at home."""
     d = chains.design
     lo, hi = chains.stroke or (-0.1 * draw, 0.1 * draw)
@@ -118,8 +122,15 @@ def _add_pus_legs(spec: mujoco.MjSpec, chains: PusChains, opts: ModelOptions, ro
         rod.add_joint(name=leg_name(i, "u2"), type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0])
 
 
-def _add_rss_legs(spec: mujoco.MjSpec, chains: RssChains, opts: ModelOptions, rods: Array,
-                  q_home: Array, drive: mujoco.MjsDefault, draw: float) -> None:  # fmt: skip
+def _add_rss_legs(
+    spec: mujoco.MjSpec,
+    chains: RssChains,
+    opts: ModelOptions,
+    rods: Array,
+    q_home: Array,
+    drive: mujoco.MjsDefault,
+    draw: float,
+) -> None:
     """Crank on the motor hinge, rod on a ball joint at its tip; `rods` (6, 3) at home."""
     d = chains.design
     u, v = d.crank_basis()
@@ -165,13 +176,13 @@ def build_chain_spec(
     draw = drawing_scale(drawn)
     spec = mujoco.MjSpec()
     _set_options(spec, opts)
-    drive = _defaults(spec, chains, opts, kp, kv, draw)
+    drive, base_class = _defaults(spec, chains, drawn, opts, kp, kv, draw)
     fixed = (
         chains.design.rail_origins if isinstance(chains, PusChains) else chains.design.motor_centres
     )
     # The plate's top at the lowest rail origin or motor centre (not the carriages at home).
     plate = Design(fixed, chains.platform_joints, drawn.leg_offsets)
-    _add_base_plate(spec, plate, spec.find_default(BASE_CLASS))
+    _add_base_plate(spec, plate, base_class)
     if isinstance(chains, PusChains):
         _add_pus_legs(spec, chains, opts, rods, drive, draw)
     else:
@@ -184,8 +195,14 @@ def build_chain_spec(
     return spec
 
 
-def _add_drives(spec: mujoco.MjSpec, chains: ChainSet, opts: ModelOptions, kp: float,
-                kv: float, drive: mujoco.MjsDefault) -> None:  # fmt: skip
+def _add_drives(
+    spec: mujoco.MjSpec,
+    chains: ChainSet,
+    opts: ModelOptions,
+    kp: float,
+    kv: float,
+    drive: mujoco.MjsDefault,
+) -> None:
     """Position servos on the actuator joints (PUS: geared by the drive scale)."""
     joint = "slide" if isinstance(chains, PusChains) else "motor"
     armature = drive_armature(chains, opts)

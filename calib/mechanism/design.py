@@ -55,6 +55,19 @@ def checked_array(name: str, value: ArrayLike, shape: tuple[int, ...]) -> Array:
     return _vectors(name, value, shape)
 
 
+def checked_scales(name: str, value: ArrayLike) -> Array:
+    """(6,) drive scales within _SCALE_RANGE, read-only; DesignError naming `name` and leg."""
+    scales = _vectors(name, value, (N_LEGS,))
+    inside = (scales >= _SCALE_RANGE[0]) & (scales <= _SCALE_RANGE[1])
+    if not inside.all():
+        i = int(np.argmin(inside))
+        raise DesignError(
+            f"{name}: leg {i + 1} has scale {float(scales[i])!r}, outside "
+            f"{_SCALE_RANGE[0]}..{_SCALE_RANGE[1]} (a unit or sign mistake?)"
+        )
+    return scales
+
+
 def check_distinct(name: str, joints: Array) -> None:
     """DesignError naming `name` and the first pair of coincident joints (6, 3) [m]."""
     _check_distinct(name, joints)
@@ -98,14 +111,7 @@ class Design:
             raise DesignError(
                 f"leg_offsets: leg {i + 1} has non-positive offset {float(L0[i])!r} m"
             )
-        scales = _vectors("leg_scales", self.leg_scales, (N_LEGS,))
-        inside = (scales >= _SCALE_RANGE[0]) & (scales <= _SCALE_RANGE[1])
-        if not inside.all():
-            i = int(np.argmin(inside))
-            raise DesignError(
-                f"leg_scales: leg {i + 1} has scale {float(scales[i])!r}, outside "
-                f"{_SCALE_RANGE[0]}..{_SCALE_RANGE[1]} (a unit or sign mistake?)"
-            )
+        scales = checked_scales("leg_scales", self.leg_scales)
         stroke = self.stroke
         if stroke is not None:
             s = _vectors("stroke", stroke, (2,))

@@ -19,6 +19,7 @@ from mjcf.chain_builder import build_chain_model
 from mjcf.names import ENCODER_SLICE, GAP_SLICE, PLATFORM_POS_SLICE, PLATFORM_QUAT_SLICE
 from mjcf.options import ModelOptions
 from tests.chain_sets import nominal_sets, perturbed
+from tests.mujoco_checks import home_data, no_warnings
 
 SETS = nominal_sets()
 KINDS = ["pus", "rss", "pus-micro", "rss-micro"]
@@ -30,24 +31,12 @@ def _chains(name: str) -> PusChains | RssChains:
     return chains
 
 
-def _no_warnings(data: mujoco.MjData) -> None:
-    fired = {mujoco.mjtWarning(k).name: w.number for k, w in enumerate(data.warning) if w.number}
-    assert not fired, fired
-
-
-def _home(model: mujoco.MjModel) -> mujoco.MjData:
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    mujoco.mj_forward(model, data)
-    return data
-
-
 @pytest.mark.parametrize("gravity", [False, True])
 @pytest.mark.parametrize("name", KINDS)
 def test_compiles_and_home_closes_every_loop(name: str, gravity: bool) -> None:
     model = build_chain_model(_chains(name), ModelOptions(gravity=gravity))
-    data = _home(model)
-    _no_warnings(data)
+    data = home_data(model)
+    no_warnings(data)
     assert model.neq == 6 and model.nu == 6
     assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-15
 
@@ -58,14 +47,14 @@ def test_servos_drive_the_actuators_and_the_pose_is_the_forward_kinematics(name:
     no MuJoCo warning, and the platform stands where the chains' FK puts it."""
     chains = _chains(name)
     model = build_chain_model(chains)
-    data = _home(model)
+    data = home_data(model)
     lo, hi = chains.stroke or (-0.1, 0.1)
     target = data.ctrl + 0.05 * (hi - lo) * np.array([1, -1, 0.5, -0.5, 0.3, 0])
     for k in range(1, 401):
         # The ramp of bench.sim.settled: a tenth of the move per step over 10 steps.
         data.ctrl[:] = data.ctrl + (target - data.ctrl) / max(1, 11 - k) if k <= 10 else target
         mujoco.mj_step(model, data)
-    _no_warnings(data)
+    no_warnings(data)
     q = data.sensordata[ENCODER_SLICE]
     np.testing.assert_allclose(q, target, rtol=0, atol=1e-12)
     assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-13

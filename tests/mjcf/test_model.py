@@ -28,35 +28,24 @@ from mjcf.builder import (
     encoder_name,
     gap_sensor_name,
 )
-
-
-def _no_warnings(data: mujoco.MjData) -> None:
-    fired = {mujoco.mjtWarning(k).name: w.number for k, w in enumerate(data.warning) if w.number}
-    assert not fired, fired
-
-
-def _home(model: mujoco.MjModel) -> mujoco.MjData:
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key("home").id)
-    mujoco.mj_forward(model, data)
-    return data
+from tests.mujoco_checks import home_data, no_warnings
 
 
 @pytest.mark.parametrize("gravity", [False, True])
 def test_compiles_without_warnings_and_home_closes_loops(gravity: bool) -> None:
     model = build_model(default_design(), ModelOptions(gravity=gravity))
-    data = _home(model)
-    _no_warnings(data)
+    data = home_data(model)
+    no_warnings(data)
     gaps = data.sensordata[GAP_SLICE]
     assert np.max(np.abs(gaps)) <= 1e-12
     assert model.neq == 6 and model.nu == 6
     assert np.all(model.geom_contype == 0) and np.all(model.geom_conaffinity == 0)
 
 
-def test_encoders_read_drive_displacement_at_home() -> None:
+def test_encoders_read_drive_displacement_athome_data() -> None:
     design = hexapod_design(stroke_length=0.3)
     model = build_model(design)
-    data = _home(model)
+    data = home_data(model)
     assert np.allclose(data.sensordata[ENCODER_SLICE], 0.15, rtol=0, atol=1e-15)
     assert np.allclose(data.sensordata[TRACKER_POS_SLICE], [0.0, 0.0, 0.6], rtol=0, atol=1e-12)
 
@@ -89,10 +78,10 @@ def test_exported_scene_loads_and_holds_home_closed(tmp_path: Path) -> None:
     assert "<!--" in text and "solref" in text and 'class="leg_drive"' in text
     model = mujoco.MjModel.from_xml_path(str(paths[1]))
     assert model.ngeom == build_model(default_design()).ngeom + 1  # the floor
-    data = _home(model)
+    data = home_data(model)
     for _ in range(300):
         mujoco.mj_step(model, data)
-    _no_warnings(data)
+    no_warnings(data)
     # Gravity off, commands = home: the exported geometry (within 1e-15 of the built one,
     # mjcf.style) keeps the loops at round-off (1e-12 m is ~1e4 ulp at 0.6 m) and the
     # platform where the keyframe put it.
@@ -147,6 +136,6 @@ def test_exported_leg_scales_keep_their_precision(tmp_path: Path) -> None:
     assert np.allclose(model.actuator_gear[:, 0], 1.0 / scales, rtol=1e-15, atol=0)
     assert np.allclose(model.actuator_gear, built.actuator_gear, rtol=1e-15, atol=0)
     assert np.allclose(model.key_qpos, built.key_qpos, rtol=0, atol=1e-15)
-    data = _home(model)
+    data = home_data(model)
     assert np.allclose(data.sensordata[ENCODER_SLICE], model.key_ctrl[0], rtol=0, atol=1e-15)
     assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-12

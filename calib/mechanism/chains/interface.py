@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import WorkspaceError
 from calib.mechanism.design import N_LEGS
+from calib.mechanism.ik import _poses
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -146,15 +147,8 @@ def unreachable(where: BoolArray, what: str) -> None:
         )
 
 
-def poses(p: ArrayLike, R: ArrayLike) -> tuple[Array, Array]:
-    """p (n, 3), R (n, 3, 3) as float arrays, shapes checked."""
-    p_arr = np.asarray(p, dtype=float)
-    R_arr = np.asarray(R, dtype=float)
-    if p_arr.ndim != 2 or p_arr.shape[1] != 3:
-        raise ValueError(f"p: expected shape (n, 3), got {p_arr.shape}")
-    if R_arr.shape != (p_arr.shape[0], 3, 3):
-        raise ValueError(f"R: expected shape ({p_arr.shape[0]}, 3, 3), got {R_arr.shape}")
-    return p_arr, R_arr
+# p (n, 3), R (n, 3, 3) as float arrays, shapes checked: calib.mechanism.ik's check.
+poses = _poses
 
 
 def actuators(q: ArrayLike) -> Array:

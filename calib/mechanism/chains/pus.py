@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
 from calib.mechanism.chains.pus_design import PusDesign
-from calib.mechanism.chains.tangent import from_tangent, tangent_basis, to_tangent
+from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.ik import cross3, rotate_points, vector_norms
 
@@ -130,11 +130,8 @@ class PusChains:
         """theta (model,) with the rail directions in the chart centred at `reference`'s
         (None: at its own, chart coordinates exactly 0)."""
         d = self.design
-        c = (
-            np.zeros((N_LEGS, 2))
-            if reference is None
-            else to_tangent(reference.design.rail_directions, d.rail_directions, "rail_directions")
-        )
+        e0 = None if reference is None else reference.design.rail_directions
+        c = chart_coordinates(e0, d.rail_directions, "rail_directions")
         chains = np.concatenate(
             [d.platform_joints, d.rail_origins, c, d.rod_lengths[:, None]], axis=1
         ).reshape(-1)

@@ -13,18 +13,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import DesignError
 from calib.mechanism.chains.checks import positive_lengths, stroke_pair, unit_vectors
 from calib.mechanism.design import (
     N_LEGS,
     check_distinct,
     checked_array,
+    checked_scales,
     hexapod_design,
 )
 
 Array = NDArray[np.float64]
-# Drive scales near 1, as the UPS leg scales (calib.mechanism.design).
-_SCALE_RANGE = (0.5, 2.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,14 +50,7 @@ class PusDesign:
         a = checked_array("platform_joints", self.platform_joints, (N_LEGS, 3))
         check_distinct("rail_origins", b)
         check_distinct("platform_joints", a)
-        s = checked_array("scales", self.scales, (N_LEGS,))
-        inside = (s >= _SCALE_RANGE[0]) & (s <= _SCALE_RANGE[1])
-        if not inside.all():
-            i = int(np.argmin(inside))
-            raise DesignError(
-                f"scales: leg {i + 1} has scale {float(s[i])!r}, outside "
-                f"{_SCALE_RANGE[0]}..{_SCALE_RANGE[1]} (a unit or sign mistake?)"
-            )
+        s = checked_scales("scales", self.scales)
         object.__setattr__(self, "rail_origins", b)
         object.__setattr__(
             self, "rail_directions", unit_vectors("rail_directions", self.rail_directions)

@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
 from calib.mechanism.chains.rss_design import RssDesign
-from calib.mechanism.chains.tangent import from_tangent, tangent_basis, to_tangent
+from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.ik import cross3, rotate_points, vector_norms
 
@@ -167,11 +167,8 @@ class RssChains:
         """theta (66,) with the motor axes in the chart centred at `reference`'s
         (None: at its own, chart coordinates exactly 0)."""
         d = self.design
-        c = (
-            np.zeros((N_LEGS, 2))
-            if reference is None
-            else to_tangent(reference.design.motor_axes, d.motor_axes, "motor_axes")
-        )
+        w0 = None if reference is None else reference.design.motor_axes
+        c = chart_coordinates(w0, d.motor_axes, "motor_axes")
         scalars = np.stack([d.crank_lengths, d.crank_offsets, d.rod_lengths], axis=1)
         out: Array = np.concatenate(
             [d.platform_joints, d.motor_centres, c, scalars], axis=1

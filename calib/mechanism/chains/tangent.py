@@ -37,6 +37,11 @@ def from_tangent(e0: Array, coords: Array) -> Array:
     return out
 
 
+def chart_coordinates(e0: Array | None, e: Array, name: str) -> Array:
+    """`to_tangent(e0, e, name)`, or exactly 0 (6, 2) when e0 is None (e's own chart)."""
+    return np.zeros((e.shape[0], 2)) if e0 is None else to_tangent(e0, e, name)
+
+
 def to_tangent(e0: Array, e: Array, name: str) -> Array:
     """Chart coordinates (k, 2) of unit vectors e (k, 3) around e0 (k, 3).
 
