@@ -24,9 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
 from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rods import rod_pose_jacobian, rod_state
 from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
-from calib.mechanism.ik import cross3, rotate_points, vector_norms
+from calib.mechanism.ik import rotate_points
 
 Array = NDArray[np.float64]
 PUS_MODELS = (54, 60)
@@ -59,13 +60,7 @@ class PusChains:
     def _rods(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> tuple[Array, Array, Array]:
         """R a (n, 6, 3), |d| (n, 6), n = d / |d| (n, 6, 3)."""
         p_arr, R_arr = poses(p, R)
-        x = self.design.scales * actuators(q)
-        Ra = rotate_points(self.design.platform_joints, R_arr)
-        d = Ra + p_arr[:, None, :]
-        d -= self.design.rail_origins
-        d -= x[..., None] * self.design.rail_directions
-        length = vector_norms(d)
-        return Ra, length, d / length[..., None]
+        return rod_state(self.design.platform_joints, p_arr, R_arr, self.base_side_joints(q))
 
     def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         out: Array = self.design.rod_lengths - self._rods(p, R, q)[1]
@@ -73,8 +68,7 @@ class PusChains:
 
     def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         Ra, _, u = self._rods(p, R, q)
-        out: Array = -np.concatenate([u, cross3(Ra, u)], axis=-1)
-        return out
+        return rod_pose_jacobian(Ra, u)
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         u = self._rods(p, R, q)[2]

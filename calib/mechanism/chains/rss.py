@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
+from calib.mechanism.chains.rods import rod_pose_jacobian, rod_state
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
@@ -87,12 +88,8 @@ class RssChains:
         """R a (n, 6, 3), |d| (n, 6), n (n, 6, 3), cos/sin phi (2, n, 6)."""
         p_arr, R_arr = poses(p, R)
         cs, g = self._cranks(actuators(q))
-        Ra = rotate_points(self.design.platform_joints, R_arr)
-        d = Ra + p_arr[:, None, :]
-        d -= self.design.motor_centres
-        d -= self.design.crank_lengths[:, None] * g
-        length = vector_norms(d)
-        return Ra, length, d / length[..., None], cs
+        tips = self.design.motor_centres + self.design.crank_lengths[:, None] * g
+        return (*rod_state(self.design.platform_joints, p_arr, R_arr, tips), cs)
 
     def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         out: Array = self.design.rod_lengths - self._rods(p, R, q)[1]
@@ -100,8 +97,7 @@ class RssChains:
 
     def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         Ra, _, u, _ = self._rods(p, R, q)
-        out: Array = -np.concatenate([u, cross3(Ra, u)], axis=-1)
-        return out
+        return rod_pose_jacobian(Ra, u)
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cs = self._rods(p, R, q)
@@ -153,7 +149,7 @@ class RssChains:
         return wrap(phi - d.crank_offsets)
 
     def base_side_joints(self, q: ArrayLike) -> Array:
-        g = self._cranks(actuators(q))[1]
+        g = self._cranks(actuators(q))[1]  # the tips c_i
         out: Array = self.design.motor_centres + self.design.crank_lengths[:, None] * g
         return out
 
