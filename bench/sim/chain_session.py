@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.sim.chain_real import ChainPlatform
 from bench.sim.session import BATCH, Session, SettleCriterion
-from bench.sim.settled import check_commands
+from bench.sim.settled import COMMAND_STEP, check_commands
 from calib.files.fields import require_positive_int
 from calib.mechanism.chains.fk import forward_kinematics, home_pose
 from calib.mechanism.chains.interface import check_stroke
@@ -26,6 +26,16 @@ from mjcf.chain_builder import build_chain_model
 from mjcf.options import ModelOptions
 
 Array = NDArray[np.float64]
+
+
+def default_criterion(platform: ChainPlatform) -> SettleCriterion:
+    """SettleCriterion's defaults; an RSS motor's command ramps by COMMAND_STEP [m] over
+    its longest crank [rad] per step, so the crank tips move as fast as UPS slides do."""
+    if isinstance(platform.true, RssChains):
+        return SettleCriterion(
+            command_step=COMMAND_STEP / float(platform.true.design.crank_lengths.max())
+        )
+    return SettleCriterion()
 
 
 class ChainSession(Session):
@@ -43,7 +53,7 @@ class ChainSession(Session):
         require_positive_int("ChainSession", "batch", batch)
         self.chain_platform = platform
         self.options = ModelOptions() if options is None else options
-        self.criterion = SettleCriterion() if criterion is None else criterion
+        self.criterion = default_criterion(platform) if criterion is None else criterion
         self.batch = batch
         self.unit = "rad" if isinstance(platform.true, RssChains) else "m"
         self._start(build_chain_model(platform.true, self.options), 0, threads)

@@ -75,19 +75,21 @@ def forward_kinematics(
     p = np.broadcast_to(np.asarray(guess_p if p0 is None else p0, dtype=float), (n, 3)).copy()
     R = np.broadcast_to(np.asarray(guess_R if R0 is None else R0, dtype=float), (n, 3, 3)).copy()
     iterations = np.zeros(n, dtype=np.int64)
-    err = np.max(np.abs(chains.residuals(p, R, q_arr)), axis=1) if n else np.zeros(0)
+    r = chains.residuals(p, R, q_arr)
+    err = np.max(np.abs(r), axis=1) if n else np.zeros(0)
     active = np.flatnonzero(err > tol)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         for _ in range(max_iter):
             if active.size == 0:
                 break
             pa, Ra, qa = p[active], R[active], q_arr[active]
-            step = _newton_steps(chains.pose_jacobian(pa, Ra, qa), chains.residuals(pa, Ra, qa))
+            step = _newton_steps(chains.pose_jacobian(pa, Ra, qa), r[active])
             finite = np.all(np.isfinite(step), axis=1)
             step[~finite] = 0.0
             p[active] = pa + step[:, :3]
             R[active] = rotvec_to_matrix(step[:, 3:]) @ Ra
-            e = np.max(np.abs(chains.residuals(p[active], R[active], qa)), axis=1)
+            r[active] = chains.residuals(p[active], R[active], qa)
+            e = np.max(np.abs(r[active]), axis=1)
             e[~finite] = np.nan
             err[active] = e
             iterations[active] += 1

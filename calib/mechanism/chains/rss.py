@@ -18,7 +18,7 @@ assembly taken is the one with the smaller |wrap(phi)|, and q = wrap(phi - phi0)
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -54,16 +54,31 @@ def _basis_derivatives(w: Array, k: Array, u: Array) -> tuple[Array, Array]:
     return du, dv
 
 
+def _dots(n: Array, M: Array) -> Array:
+    """n_i . M_ij (n, 6, 2) for n (n, 6, 3), M (6, 2, 3); unrolled over the 3 coordinates
+    (einsum takes ~20x longer on these shapes)."""
+    out: Array = n[..., 0, None] * M[:, :, 0]
+    out += n[..., 1, None] * M[:, :, 1]
+    out += n[..., 2, None] * M[:, :, 2]
+    return out
+
+
 @dataclass(frozen=True, eq=False)
 class RssChains:
     """Six RSS chains of `design`, parameter model 66."""
 
     design: RssDesign
     model: int = RSS_MODEL
+    # The crank basis u, v (6, 3) and its derivatives in the axes' chart (6, 2, 3), once.
+    _basis: tuple[Array, Array, Array, Array] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.model != RSS_MODEL:
             raise DesignError(f"model: RSS takes 66, got {self.model!r}")
+        d = self.design
+        u, v = d.crank_basis()
+        du, dv = _basis_derivatives(d.motor_axes, d.crank_references, u)
+        object.__setattr__(self, "_basis", (u, v, du, dv))
 
     @property
     def architecture(self) -> str:
@@ -80,7 +95,7 @@ class RssChains:
     def _cranks(self, q: Array) -> tuple[Array, Array]:
         """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
         phi = q + self.design.crank_offsets
-        u, v = self.design.crank_basis()
+        u, v = self._basis[:2]
         cos, sin = np.cos(phi)[..., None], np.sin(phi)[..., None]
         return np.stack([cos[..., 0], sin[..., 0]]), cos * u + sin * v
 
@@ -101,7 +116,7 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cs = self._rods(p, R, q)
-        u, v = self.design.crank_basis()
+        u, v = self._basis[:2]
         tangent = -cs[1][..., None] * u + cs[0][..., None] * v  # w x g
         out: Array = self.design.crank_lengths * np.einsum("nik,nik->ni", n, tangent)
         return out
@@ -110,11 +125,9 @@ class RssChains:
         q_arr = actuators(q)
         _, _, n, cs = self._rods(p, R, q_arr)
         d = self.design
-        u, v = d.crank_basis()
-        du, dv = _basis_derivatives(d.motor_axes, d.crank_references, u)
+        u, v, du, dv = self._basis
         cos, sin = cs[0], cs[1]
-        n_du = np.einsum("nik,ijk->nij", n, du)  # (n, 6, 2)
-        n_dv = np.einsum("nik,ijk->nij", n, dv)
+        n_du, n_dv = _dots(n, du), _dots(n, dv)  # (n, 6, 2)
         n_u = np.einsum("nik,ik->ni", n, u)
         n_v = np.einsum("nik,ik->ni", n, v)
         r = d.crank_lengths
@@ -135,7 +148,7 @@ class RssChains:
         d = self.design
         d0 = rotate_points(d.platform_joints, R_arr) + p_arr[:, None, :]
         d0 -= d.motor_centres
-        u, v = d.crank_basis()
+        u, v = self._basis[:2]
         A = np.einsum("nik,ik->ni", d0, u)
         B = np.einsum("nik,ik->ni", d0, v)
         r, rod = d.crank_lengths, d.rod_lengths
