@@ -7,6 +7,7 @@
                         [--offset-error SIGMA] [--scale-error SIGMA] [--method NAME]
                         [--save recordings/NAME.rrd] [--summary FILE.json]
                         [--plan PLAN.csv | --plan-poses K]
+    python -m bench measure --architecture pus|rss --out NAME.csv [--poses N] [--seed S] ...
     python -m bench report --nominal N.json --result R.json --measurements CAL.csv
                            [--held-out H.csv ...] --save report.rrd
 
@@ -64,6 +65,18 @@ def _handle_report(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
     return handle(args, out, err)
 
 
+def _add_measure_arguments(parser: argparse.ArgumentParser) -> None:
+    from bench.measure.cli import add_arguments
+
+    add_arguments(parser)
+
+
+def _handle_measure(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
+    from bench.measure.cli import handle
+
+    return handle(args, out, err)
+
+
 SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
     "run": (
         "one calibration experiment: measure, identify, validate, record",
@@ -82,6 +95,11 @@ SUBCOMMANDS: dict[str, tuple[str, AddArguments, Handler]] = {
         "parameter std, accuracy map",
         _add_report_arguments,
         _handle_report,
+    ),
+    "measure": (
+        "a PUS or RSS machine's measuring campaign: measurement CSV, nominal and truth JSON",
+        _add_measure_arguments,
+        _handle_measure,
     ),
 }
 

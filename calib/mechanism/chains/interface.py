@@ -71,9 +71,10 @@ class ChainSet(Protocol):
         """dr_i/d(chain i's parameters) (n, 6, k), k = model / 6."""
         ...
 
-    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         """Actuator coordinates q (n, 6) that close every loop at the poses (assembly rule
-        of the kind); WorkspaceError naming the pose index and the leg when unreachable."""
+        of the kind); WorkspaceError naming the pose index and the leg when unreachable,
+        or NaN for those legs when not `strict` (a workspace sampler's filter)."""
         ...
 
     def base_side_joints(self, q: ArrayLike) -> Array:
@@ -137,9 +138,10 @@ def check_stroke(chains: ChainSet, q: ArrayLike, unit: str) -> None:
         )
 
 
-def unreachable(where: BoolArray, what: str) -> None:
-    """WorkspaceError naming the first pose index and leg flagged in `where` (n, 6)."""
-    if where.any():
+def unreachable(where: BoolArray, what: str, strict: bool = True) -> None:
+    """WorkspaceError naming the first pose index and leg flagged in `where` (n, 6);
+    nothing when not `strict`."""
+    if strict and where.any():
         j, i = (int(k) for k in np.argwhere(where)[0])
         raise WorkspaceError(
             f"pose index {j}: leg {i + 1} cannot reach its platform joint ({what}; "

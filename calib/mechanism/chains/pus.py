@@ -95,14 +95,17 @@ class PusChains:
         out: Array = np.concatenate(blocks, axis=-1)
         return out
 
-    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         p_arr, R_arr = poses(p, R)
         w = rotate_points(self.design.platform_joints, R_arr) + p_arr[:, None, :]
         w -= self.design.rail_origins
         along = np.einsum("nik,ik->ni", w, self.design.rail_directions)
         disc = along**2 - np.einsum("nik,nik->ni", w, w) + self.design.rod_lengths**2
-        unreachable(~(disc >= 0), "the rod is shorter than the joint's distance from the rail")
-        root = np.sqrt(disc)
+        unreachable(
+            ~(disc >= 0), "the rod is shorter than the joint's distance from the rail", strict
+        )
+        with np.errstate(invalid="ignore"):
+            root = np.sqrt(disc)
         s = self.design.scales
         lo, hi = (along - root) / s, (along + root) / s
         mid = 0.0 if self.stroke is None else 0.5 * (self.stroke[0] + self.stroke[1])

@@ -143,7 +143,7 @@ class RssChains:
         out: Array = np.concatenate(blocks, axis=-1)
         return out
 
-    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         p_arr, R_arr = poses(p, R)
         d = self.design
         d0 = rotate_points(d.platform_joints, R_arr) + p_arr[:, None, :]
@@ -155,8 +155,9 @@ class RssChains:
         C = (np.einsum("nik,nik->ni", d0, d0) + r**2 - rod**2) / (2.0 * r)
         rho = np.hypot(A, B)
         ratio = C / rho
-        unreachable(~(np.abs(ratio) <= 1.0), "the crank and rod cannot span the distance")
-        centre, half = np.arctan2(B, A), np.arccos(ratio)
+        unreachable(~(np.abs(ratio) <= 1.0), "the crank and rod cannot span the distance", strict)
+        with np.errstate(invalid="ignore"):
+            centre, half = np.arctan2(B, A), np.arccos(ratio)
         lo, hi = wrap(centre - half), wrap(centre + half)
         phi = np.where(np.abs(lo) <= np.abs(hi), lo, hi)
         return wrap(phi - d.crank_offsets)

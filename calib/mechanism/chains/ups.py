@@ -53,7 +53,7 @@ class UpsChains:
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         return ik.residual_jacobian_blocks(self.design, *poses(p, R), self.model, actuators(q))
 
-    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike) -> Array:
+    def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         return ik.inverse_kinematics(self.design, *poses(p, R))
 
     def base_side_joints(self, q: ArrayLike) -> Array:
