@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.pus import PusChains
+from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Frames
@@ -43,12 +44,15 @@ from mjcf.sizes import CYLINDER_RADIUS, ROD_RADIUS, drawing_scale, platform_plat
 Array = NDArray[np.float64]
 
 
-def drawing_design(chains: ChainSet) -> Design:
-    """The UPS design of the rods at home (base-side joints, platform joints, rod lengths):
-    what mjcf's platform, plate, scene and sizes are drawn from."""
-    _, _, q = chain_home(chains)
-    joints = chains.base_side_joints(q[None])[0]
-    return Design(joints, chains.platform_joints, chains.rod_lengths(q[None])[0])
+def drawing_design(chains: PusChains | RssChains) -> Design:
+    """The UPS design whose legs run from the fixed base points (rail origins, motor
+    centres) to the platform joints at home: its home is the machine's, and mjcf's
+    platform, base plate, scene and sizes are drawn from it."""
+    p, R, _ = chain_home(chains)
+    d = chains.design
+    fixed = d.rail_origins if isinstance(d, PusDesign) else d.motor_centres
+    legs = chains.platform_joints @ R.T + p - fixed
+    return Design(fixed, chains.platform_joints, np.linalg.norm(legs, axis=1))
 
 
 def _defaults(
@@ -104,8 +108,8 @@ def _add_pus_legs(
             name=leg_name(i, "rail"),
             type=mujoco.mjtGeom.mjGEOM_CAPSULE,
             fromto=[*(b + d.scales[i] * lo * e), *(b + d.scales[i] * hi * e)],
-            size=[0.5 * ROD_RADIUS * draw, 0, 0],
-            rgba=[0.3, 0.3, 0.3, 1.0],
+            size=[0.8 * ROD_RADIUS * draw, 0, 0],
+            rgba=[0.85, 0.55, 0.2, 1.0],
         )
         carriage = spec.worldbody.add_body(
             name=leg_name(i, "carriage"), pos=b, childclass=LEG_CLASS
@@ -177,12 +181,7 @@ def build_chain_spec(
     spec = mujoco.MjSpec()
     _set_options(spec, opts)
     drive, base_class = _defaults(spec, chains, drawn, opts, kp, kv, draw)
-    fixed = (
-        chains.design.rail_origins if isinstance(chains, PusChains) else chains.design.motor_centres
-    )
-    # The plate's top at the lowest rail origin or motor centre (not the carriages at home).
-    plate = Design(fixed, chains.platform_joints, drawn.leg_offsets)
-    _add_base_plate(spec, plate, base_class)
+    _add_base_plate(spec, drawn, base_class)
     if isinstance(chains, PusChains):
         _add_pus_legs(spec, chains, opts, rods, drive, draw)
     else:

@@ -97,3 +97,8 @@ class ChainPlatform:
         """Draw the true chains from `seed` with `errors` (default ChainErrors())."""
         model = ChainErrors() if errors is None else errors
         return cls(nominal, model.draw(nominal, np.random.default_rng(seed)), seed, model)
+
+    @classmethod
+    def perfect(cls, chains: Chains) -> ChainPlatform:
+        """A machine built exactly to its design."""
+        return cls(chains, chains)
