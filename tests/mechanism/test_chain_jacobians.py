@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from calib.mechanism.chains.interface import ChainSet, dense_jacobian
-from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.rotations import rotvec_to_matrix, skew
 from tests.chain_sets import chain_poses, nominal_sets, perturbed, size
 
 EPS = float(np.finfo(float).eps)
@@ -120,3 +120,39 @@ def test_parameters_have_full_rank_in_the_base_frame(name: str) -> None:
     block = J0[:, cols] / np.linalg.norm(J0[:, cols], axis=0)
     s0 = np.linalg.svd(block, compute_uv=False)
     assert int(np.sum(s0 > 1e-10 * s0[0])) < cols.size
+
+
+def _rank(J: np.ndarray) -> int:
+    J = J / np.linalg.norm(J, axis=0)
+    s = np.linalg.svd(J, compute_uv=False)
+    return int(np.sum(s > 1e-10 * s[0]))
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+def test_frames_free_lose_exactly_twelve_directions(name: str) -> None:
+    """With the base and platform frames unknown (a tracker in its own frame), moving
+    either frame and every joint with it changes no residual: the 12 frame columns lie
+    in the span of theta's, so the rank of [J_theta, J_base, J_platform] stays `model`.
+    (RSS too: a turned axis w projects the fixed crank reference elsewhere about w, which
+    the crank offset phi0 absorbs.) Base twist xi_b: T_bp <- exp(-xi_b) T_bp, so
+    dx = (-rho + p x omega, -omega); platform twist: T_bp <- T_bp exp(-xi_p), dx = -R xi_p.
+    """
+    chains = perturbed(SETS[name], 23)
+    p, R = chain_poses(chains, 60, np.random.default_rng(23))
+    q = chains.inverse_kinematics(p, R)
+    n = p.shape[0]
+    Jx = chains.pose_jacobian(p, R, q)
+    to_base = np.zeros((n, 6, 6))
+    to_base[:, :3, :3] = -np.eye(3)
+    to_base[:, :3, 3:] = skew(p)
+    to_base[:, 3:, 3:] = -np.eye(3)
+    to_platform = np.zeros((n, 6, 6))
+    to_platform[:, :3, :3] = -R
+    to_platform[:, 3:, 3:] = -R
+    J = np.concatenate(
+        [dense_jacobian(chains, p, R, q), Jx @ to_base, Jx @ to_platform], axis=2
+    ).reshape(6 * n, -1)
+    assert _rank(J[:, : chains.model]) == chains.model
+    assert _rank(J) == chains.model
+    # Either frame alone is a gauge too: its 6 columns add nothing.
+    assert _rank(J[:, : chains.model + 6]) == chains.model
