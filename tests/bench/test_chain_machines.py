@@ -65,3 +65,17 @@ def test_commands_outside_the_stroke_name_pose_leg_and_unit() -> None:
     q[1, 2] = 1.0
     with pytest.raises(WorkspaceError, match=r"pose index 1: leg 3 needs q = 1 rad, outside"):
         session.settle(q)
+
+
+@pytest.mark.parametrize("name", ["pus", "rss"])
+def test_sequential_moves_settle_where_moves_from_home_do(name: str) -> None:
+    """Along a path (each pose from the last) the machine settles at the same poses: the
+    settled pose depends on the command only (gravity off), to the settle tolerance."""
+    platform = _platform(name)
+    session = ChainSession(platform)
+    p, R = chain_poses(platform.nominal, 6, np.random.default_rng(10))
+    commands = session.nominal_commands(p, matrix_to_quat(R))
+    home = session.settle(commands)
+    path = session.settle(commands, start="sequential")
+    assert np.abs(path.positions - home.positions).max() <= 1e-12
+    assert np.abs(fk_pose_errors(platform.true, path)).max() <= 1e-12

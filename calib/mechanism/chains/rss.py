@@ -93,7 +93,7 @@ class RssChains:
         return self.design.stroke
 
     def _cranks(self, q: Array) -> tuple[Array, Array]:
-        """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
+        """cos phi and sin phi stacked (2, n, 6), the crank directions g (n, 6, 3)."""
         phi = q + self.design.crank_offsets
         u, v = self._basis[:2]
         cos, sin = np.cos(phi)[..., None], np.sin(phi)[..., None]
