@@ -29,14 +29,14 @@ SETS = nominal_sets()
 @pytest.mark.parametrize("name", sorted(SETS))
 def test_round_trip_is_exact(name: str, tmp_path: Path) -> None:
     chains = perturbed(SETS[name], 8)
-    design = chains.design  # type: ignore[attr-defined]
+    design = chains.design
     path = tmp_path / "g.json"
     write_chain_design(design, path)
     back = chains_of(read_chain_design(path), chains.model)
     np.testing.assert_array_equal(back.to_theta(), chains.to_theta())
     assert back.stroke == chains.stroke
     # A second write gives the same bytes: nothing was lost or reordered.
-    write_chain_design(back.design, tmp_path / "h.json")  # type: ignore[attr-defined]
+    write_chain_design(back.design, tmp_path / "h.json")
     assert (tmp_path / "h.json").read_bytes() == path.read_bytes()
 
 

@@ -80,7 +80,7 @@ def test_export_writes_the_bench_model(name: str, tmp_path: Path) -> None:
 
 
 def test_export_names_a_bad_field(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    data = chain_design_to_dict(SETS["rss"].design)  # type: ignore[attr-defined]
+    data = chain_design_to_dict(SETS["rss"].design)
     data["motor_axes"][4] = [0.0, 0.0, 0.0]
     (tmp_path / "bad.json").write_text(json.dumps(data))
     assert main(["export", "--design", str(tmp_path / "bad.json"), "--out", str(tmp_path)]) == 2

@@ -19,14 +19,18 @@ by `with_theta(to_theta() + delta)`.
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import WorkspaceError
-from calib.mechanism.design import N_LEGS
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.ik import _poses
+
+if TYPE_CHECKING:
+    from calib.mechanism.chains.pus_design import PusDesign
+    from calib.mechanism.chains.rss_design import RssDesign
 
 Array = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -38,6 +42,11 @@ class ChainSet(Protocol):
     @property
     def architecture(self) -> str:
         """'UPS', 'PUS' or 'RSS'."""
+        ...
+
+    @property
+    def design(self) -> Design | PusDesign | RssDesign:
+        """The geometry (calib.mechanism.design.Design for UPS)."""
         ...
 
     @property
