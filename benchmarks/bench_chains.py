@@ -8,7 +8,8 @@ and the generic batched forward kinematics; the baseline is the UPS path of
 calib.mechanism.ik and calib.mechanism.fk (the tuned batched Newton) on the same poses.
 Then the bench: M poses settled noise-free by bench.sim.session.Session (UPS) and
 bench.sim.chain_session.ChainSession (PUS, RSS), poses per second. Every time is the best
-of K repeats (the machine is shared; the least disturbed repeat is the fastest). The
+of K rounds, each round running every entry in turn (the machine is shared; the least
+disturbed repeat is the fastest). The
 issue's bar: each kind within 2x of UPS.
 """
 
@@ -44,14 +45,16 @@ from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 Array = np.ndarray
 
 
-def best(repeat: int, work: Callable[[], object]) -> float:
-    """The fastest of `repeat` runs [s]."""
-    times = []
+def interleaved(repeat: int, work: dict[str, Callable[[], object]]) -> dict[str, float]:
+    """The fastest of `repeat` rounds [s] of each entry, the entries run in turn each round
+    (a load on the shared machine then weighs on all of them alike)."""
+    times: dict[str, list[float]] = {name: [] for name in work}
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        for name, run in work.items():
+            t0 = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - t0)
+    return {name: min(values) for name, values in times.items()}
 
 
 def poses(chains: ChainSet, n: int, rng: np.random.Generator) -> tuple[Array, Array]:
@@ -91,33 +94,42 @@ def main() -> None:
         ik.inverse_jacobian(design, p, R)
         ik.residual_jacobian(design, p, R, 42, q)
 
-    base_kin = best(args.repeat, ups_path)
-    base_fk = best(args.repeat, lambda: fk.forward_kinematics(design, q))
-    print(f"{args.poses} poses; baseline UPS ik {base_kin * 1e3:.1f} ms, fk {base_fk * 1e3:.1f} ms")
-    print("kind  kinematics [ms]  / ik   FK [ms]  / fk")
+    work: dict[str, Callable[[], object]] = {
+        "ik": ups_path,
+        "fk": partial(fk.forward_kinematics, design, q),
+    }
     for name, chains in kinds.items():
         pk, Rk = poses(chains, args.poses, np.random.default_rng(args.seed))
-        qk = chains.inverse_kinematics(pk, Rk)
-        t_kin = best(args.repeat, partial(kinematics, chains, pk, Rk))
-        t_fk = best(args.repeat, partial(forward_kinematics, chains, qk))
+        work[f"{name} kinematics"] = partial(kinematics, chains, pk, Rk)
+        work[f"{name} FK"] = partial(forward_kinematics, chains, chains.inverse_kinematics(pk, Rk))
+    t = interleaved(args.repeat, work)
+    print(f"{args.poses} poses; baseline UPS ik {t['ik'] * 1e3:.1f} ms, fk {t['fk'] * 1e3:.1f} ms")
+    print("kind  kinematics [ms]  / ik   FK [ms]  / fk")
+    for name in kinds:
+        t_kin, t_fk = t[f"{name} kinematics"], t[f"{name} FK"]
         print(
-            f"{name}   {t_kin * 1e3:10.1f}  {t_kin / base_kin:6.2f}  {t_fk * 1e3:8.1f}  "
-            f"{t_fk / base_fk:5.2f}"
+            f"{name}   {t_kin * 1e3:10.1f}  {t_kin / t['ik']:6.2f}  {t_fk * 1e3:8.1f}  "
+            f"{t_fk / t['fk']:5.2f}"
         )
     m = args.settle
     ups = Session(RealPlatform.from_seed(design, args.seed, HiddenErrors()))
     pu, Ru = poses(kinds["UPS"], m, np.random.default_rng(args.seed))
-    cmd = ups.nominal_commands(pu, matrix_to_quat(Ru))
-    base_settle = best(args.repeat, lambda: ups.settle(cmd, keep_states=False))
-    print(f"settle {m} poses: UPS {m / base_settle:.0f} poses/s")
+    settles: dict[str, Callable[[], object]] = {
+        "UPS": partial(ups.settle, ups.nominal_commands(pu, matrix_to_quat(Ru)), keep_states=False)
+    }
     for name in ("PUS", "RSS"):
         nominal = kinds[name]
         assert isinstance(nominal, PusChains | RssChains)
         session = ChainSession(ChainPlatform.from_seed(nominal, args.seed))
         pc, Rc = poses(nominal, m, np.random.default_rng(args.seed))
         c = session.nominal_commands(pc, matrix_to_quat(Rc))
-        t = best(args.repeat, partial(session.settle, c, keep_states=False))
-        print(f"settle {m} poses: {name} {m / t:.0f} poses/s, {t / base_settle:.2f} x UPS time")
+        settles[name] = partial(session.settle, c, keep_states=False)
+    t = interleaved(args.repeat, settles)
+    for name, seconds in t.items():
+        print(
+            f"settle {m} poses: {name} {m / seconds:.0f} poses/s, "
+            f"{seconds / t['UPS']:.2f} x UPS time"
+        )
 
 
 if __name__ == "__main__":
