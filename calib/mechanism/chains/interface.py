@@ -120,8 +120,12 @@ def dense_jacobian(chains: ChainSet, p: ArrayLike, R: ArrayLike, q: ArrayLike) -
     """dr/dtheta (n, 6, model) in theta's order, from the per-chain blocks."""
     blocks = chains.parameter_blocks(p, R, q)
     J = np.zeros((blocks.shape[0], N_LEGS, chains.model))
-    cols = chain_index_table(chains)
-    J[:, np.arange(N_LEGS)[:, None], cols] = blocks
+    # Per chain (six copies, not per pose): a run of consecutive columns is a slice
+    # (PUS, RSS, UPS's joints), several times faster than a scattered fancy index.
+    for i, cols in enumerate(chain_index_table(chains)):
+        breaks = np.flatnonzero(np.diff(cols) != 1) + 1
+        for run in np.split(np.arange(cols.size), breaks):
+            J[:, i, cols[run[0]] : cols[run[-1]] + 1] = blocks[:, i, run[0] : run[-1] + 1]
     return J
 
 

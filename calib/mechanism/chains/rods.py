@@ -22,7 +22,8 @@ def rod_state(a: Array, p: Array, R: Array, c: Array) -> tuple[Array, Array, Arr
     d = Ra + p[:, None, :]
     d -= c
     length = vector_norms(d)
-    return Ra, length, d / length[..., None]
+    d /= length[..., None]
+    return Ra, length, d
 
 
 def rod_pose_jacobian(Ra: Array, n: Array) -> Array:

@@ -92,41 +92,46 @@ class RssChains:
     def stroke(self) -> tuple[float, float] | None:
         return self.design.stroke
 
-    def _cranks(self, q: Array) -> tuple[Array, Array]:
-        """cos phi and sin phi stacked (2, n, 6), the crank directions g (n, 6, 3)."""
+    def _cranks(self, q: Array) -> tuple[Array, Array, Array]:
+        """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
         phi = q + self.design.crank_offsets
         u, v = self._basis[:2]
-        cos, sin = np.cos(phi)[..., None], np.sin(phi)[..., None]
-        return np.stack([cos[..., 0], sin[..., 0]]), cos * u + sin * v
+        cos, sin = np.cos(phi), np.sin(phi)
+        g = cos[..., None] * u
+        g += sin[..., None] * v
+        return cos, sin, g
 
-    def _rods(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> tuple[Array, Array, Array, Array]:
-        """R a (n, 6, 3), |d| (n, 6), n (n, 6, 3), cos/sin phi (2, n, 6)."""
+    def _rods(
+        self, p: ArrayLike, R: ArrayLike, q: ArrayLike
+    ) -> tuple[Array, Array, Array, Array, Array]:
+        """R a (n, 6, 3), |d| (n, 6), n (n, 6, 3), cos phi and sin phi (n, 6)."""
         p_arr, R_arr = poses(p, R)
-        cs, g = self._cranks(actuators(q))
-        tips = self.design.motor_centres + self.design.crank_lengths[:, None] * g
-        return (*rod_state(self.design.platform_joints, p_arr, R_arr, tips), cs)
+        cos, sin, tips = self._cranks(actuators(q))
+        tips *= self.design.crank_lengths[:, None]
+        tips += self.design.motor_centres
+        return (*rod_state(self.design.platform_joints, p_arr, R_arr, tips), cos, sin)
 
     def residuals(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         out: Array = self.design.rod_lengths - self._rods(p, R, q)[1]
         return out
 
     def pose_jacobian(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
-        Ra, _, u, _ = self._rods(p, R, q)
+        Ra, _, u, _, _ = self._rods(p, R, q)
         return rod_pose_jacobian(Ra, u)
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
-        _, _, n, cs = self._rods(p, R, q)
+        _, _, n, cos, sin = self._rods(p, R, q)
         u, v = self._basis[:2]
-        tangent = -cs[1][..., None] * u + cs[0][..., None] * v  # w x g
-        out: Array = self.design.crank_lengths * np.einsum("nik,nik->ni", n, tangent)
+        # n . (w x g) = cos phi (n . v) - sin phi (n . u)
+        n_u, n_v = np.einsum("nik,ik->ni", n, u), np.einsum("nik,ik->ni", n, v)
+        out: Array = self.design.crank_lengths * (cos * n_v - sin * n_u)
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         q_arr = actuators(q)
-        _, _, n, cs = self._rods(p, R, q_arr)
+        _, _, n, cos, sin = self._rods(p, R, q_arr)
         d = self.design
         u, v, du, dv = self._basis
-        cos, sin = cs[0], cs[1]
         n_du, n_dv = _dots(n, du), _dots(n, dv)  # (n, 6, 2)
         n_u = np.einsum("nik,ik->ni", n, u)
         n_v = np.einsum("nik,ik->ni", n, v)
@@ -163,7 +168,7 @@ class RssChains:
         return wrap(phi - d.crank_offsets)
 
     def base_side_joints(self, q: ArrayLike) -> Array:
-        g = self._cranks(actuators(q))[1]  # the tips c_i
+        g = self._cranks(actuators(q))[2]
         out: Array = self.design.motor_centres + self.design.crank_lengths[:, None] * g
         return out
 
