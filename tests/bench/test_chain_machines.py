@@ -8,10 +8,12 @@ import pytest
 from bench.sim.chain_fidelity import chain_residuals, fk_pose_errors
 from bench.sim.chain_real import ChainErrors, ChainPlatform
 from bench.sim.chain_session import ChainSession
+from bench.sim.fidelity import predicted_gaps
 from calib.errors import WorkspaceError
 from calib.mechanism.chains.pus import PusChains
 from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.rotations import matrix_to_quat
+from mjcf.options import ModelOptions
 from tests.chain_sets import chain_poses, nominal_sets
 
 SETS = nominal_sets()
@@ -79,3 +81,18 @@ def test_sequential_moves_settle_where_moves_from_home_do(name: str) -> None:
     path = session.settle(commands, start="sequential")
     assert np.abs(path.positions - home.positions).max() <= 1e-12
     assert np.abs(fk_pose_errors(platform.true, path)).max() <= 1e-12
+
+
+@pytest.mark.parametrize("name", ["pus", "rss"])
+def test_gravity_sag_is_the_loops_compliance(name: str) -> None:
+    """Gravity on, each loop holds the load with the gap its soft connect's compliance
+    predicts (bench.sim.fidelity.predicted_gaps): the chain residual is that gap, not more
+    (the rod is rigid, only the connect gives), and it is there (nanometres)."""
+    platform = _platform(name)
+    session = ChainSession(platform, ModelOptions(gravity=True))
+    p, R = chain_poses(platform.nominal, 8, np.random.default_rng(12))
+    settled = session.settle(session.nominal_commands(p, matrix_to_quat(R)))
+    residual = np.abs(chain_residuals(platform.true, settled))
+    gap = predicted_gaps(session, settled)
+    assert np.all(residual <= gap * (1 + 1e-2) + 1e-14)
+    assert residual.max() > 1e-10
