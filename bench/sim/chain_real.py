@@ -12,11 +12,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.sim.real import MAX_SCALE_SIGMA
+from bench.sim.real import MAX_SCALE_SIGMA, PointTargets
 from calib.errors import InputError
 from calib.files.fields import require_nonnegative
 from calib.mechanism.chains.pus import PusChains
 from calib.mechanism.chains.rss import RssChains
+from calib.mechanism.frames import Frames
 
 Array = NDArray[np.float64]
 Chains = PusChains | RssChains
@@ -83,20 +84,31 @@ class ChainPlatform:
         true: the chains the simulation is built from.
         seed: seed of the draw (None when `true` was given directly).
         errors: the error model of the draw (None when `true` was given directly).
+        frames: the true measuring frames when the tracker measures in its own frame;
+            None: the base frame.
+        targets: a point tracker's reflectors (true and nominal), None without one.
     """
 
     nominal: Chains
     true: Chains
     seed: int | None = None
     errors: ChainErrors | None = None
+    frames: Frames | None = None
+    targets: PointTargets | None = None
 
     @classmethod
     def from_seed(
-        cls, nominal: Chains, seed: int, errors: ChainErrors | None = None
+        cls,
+        nominal: Chains,
+        seed: int,
+        errors: ChainErrors | None = None,
+        frames: Frames | None = None,
+        targets: PointTargets | None = None,
     ) -> ChainPlatform:
         """Draw the true chains from `seed` with `errors` (default ChainErrors())."""
         model = ChainErrors() if errors is None else errors
-        return cls(nominal, model.draw(nominal, np.random.default_rng(seed)), seed, model)
+        true = model.draw(nominal, np.random.default_rng(seed))
+        return cls(nominal, true, seed, model, frames, targets)
 
     @classmethod
     def perfect(cls, chains: Chains) -> ChainPlatform:

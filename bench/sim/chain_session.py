@@ -4,8 +4,9 @@ The simulation, the ramped commands, the settle criterion and the sensors are
 bench.sim.session.Session's; this subclass builds the machine's model
 (mjcf.chain_builder), commands the nominal chains' inverse kinematics, checks the stroke
 in the actuator's unit (m or rad) and checks each settled pose against the forward
-kinematics of the true chains (calib.mechanism.chains.fk). The tracker reads the
-platform frame in the base frame.
+kinematics of the true chains (calib.mechanism.chains.fk). The tracker reads what
+MuJoCo's frame sensors report, as on a UPS machine: the platform frame in the base frame,
+or the target frame in the tracker frame, and a point tracker's reflectors.
 """
 
 from __future__ import annotations
@@ -56,7 +57,9 @@ class ChainSession(Session):
         self.criterion = default_criterion(platform) if criterion is None else criterion
         self.batch = batch
         self.unit = "rad" if isinstance(platform.true, RssChains) else "m"
-        self._start(build_chain_model(platform.true, self.options), 0, threads)
+        targets = None if platform.targets is None else platform.targets.true
+        model = build_chain_model(platform.true, self.options, platform.frames, targets)
+        self._start(model, 0 if targets is None else targets.shape[0], threads)
         self._true_home = home_pose(platform.true)
 
     def nominal_commands(self, positions: ArrayLike, quaternions: ArrayLike) -> Array:
@@ -77,5 +80,5 @@ class ChainSession(Session):
 
     @property
     def frame(self) -> str:
-        """The tracker measures in the base frame."""
-        return "base"
+        """The frame the tracker measures in: "tracker" (its own) or "base"."""
+        return "base" if self.chain_platform.frames is None else "tracker"

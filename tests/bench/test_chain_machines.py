@@ -9,10 +9,12 @@ from bench.sim.chain_fidelity import chain_residuals, fk_pose_errors
 from bench.sim.chain_real import ChainErrors, ChainPlatform
 from bench.sim.chain_session import ChainSession
 from bench.sim.fidelity import predicted_gaps
+from bench.sim.real import PointTargets
 from calib.errors import WorkspaceError
 from calib.mechanism.chains.pus import PusChains
 from calib.mechanism.chains.rss import RssChains
-from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.frames import Frames, Transform, platform_in_tracker
+from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix, rotvec_to_matrix
 from mjcf.options import ModelOptions
 from tests.chain_sets import chain_poses, nominal_sets
 
@@ -96,3 +98,32 @@ def test_gravity_sag_is_the_loops_compliance(name: str) -> None:
     gap = predicted_gaps(session, settled)
     assert np.all(residual <= gap * (1 + 1e-2) + 1e-14)
     assert residual.max() > 1e-10
+
+
+@pytest.mark.parametrize("name", ["pus", "rss"])
+def test_trackers_in_their_own_frame_read_what_the_frames_imply(name: str) -> None:
+    """A pose tracker standing in the room reads T_tb T_bp T_pm; a point tracker its
+    reflectors R_tb (p + R c_k) + p_tb, as on a UPS machine (bench.sim.session)."""
+    nominal = SETS[name]
+    assert isinstance(nominal, PusChains | RssChains)
+    frames = Frames(
+        Transform(np.array([0.4, -2.0, 0.3]), rotvec_to_matrix(np.array([0.3, -1.2, 2.0]))),
+        Transform(np.array([0.05, 0.02, 0.04]), rotvec_to_matrix(np.array([-0.5, 0.2, 0.1]))),
+    )
+    reflectors = np.array([[0.1, 0.05, 0.02], [-0.08, 0.12, 0.03]])
+    for targets in (None, PointTargets(reflectors, reflectors)):
+        platform = ChainPlatform.from_seed(nominal, 2, None, frames, targets)
+        session = ChainSession(platform)
+        assert session.frame == "tracker"
+        p, R = chain_poses(nominal, 5, np.random.default_rng(13))
+        s = session.settle(session.nominal_commands(p, matrix_to_quat(R)))
+        R_bp = quat_to_matrix(s.quaternions)
+        p_tm, R_tm = platform_in_tracker(frames, s.positions, R_bp)
+        assert np.max(np.abs(s.measured_positions - p_tm)) <= 1e-12
+        q_tm = matrix_to_quat(R_tm)
+        sign = np.sign(np.sum(q_tm * s.measured_quaternions, axis=1))
+        assert np.max(np.abs(s.measured_quaternions - sign[:, None] * q_tm)) <= 1e-12
+        if targets is not None:
+            tb = frames.base_in_tracker
+            points = (s.positions[:, None] + reflectors @ R_bp.transpose(0, 2, 1)) @ tb.rotation.T
+            assert np.max(np.abs(s.measured_points - (points + tb.position))) <= 1e-12
