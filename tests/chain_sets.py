@@ -26,13 +26,16 @@ ERROR = 1e-3
 
 
 def nominal_sets() -> dict[str, ChainSet]:
-    """The reference machine of each kind, UPS 48, PUS 60, RSS 66, and a 50 mm PUS and RSS."""
+    """The reference machine of each kind, UPS 48, PUS 60, RSS 66, and PUS and RSS of 50 mm
+    and 3 m base diameter (as tests/designs.py: tolerances are checked against scale)."""
     return {
         "ups": UpsChains(default_design(), 48),
         "pus": PusChains(default_pus_design(), 60),
         "rss": RssChains(rss_design()),
         "pus-micro": PusChains(pus_design(0.025, 0.015, 0.03, 0.01), 60),
         "rss-micro": RssChains(rss_design(0.025, 0.015, 0.03, 0.0075)),
+        "pus-large": PusChains(pus_design(1.5, 0.9, 1.8, 0.6), 60),
+        "rss-large": RssChains(rss_design(1.5, 0.9, 1.8, 0.45)),
     }
 
 

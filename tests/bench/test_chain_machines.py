@@ -19,7 +19,7 @@ from mjcf.options import ModelOptions
 from tests.chain_sets import chain_poses, nominal_sets
 
 SETS = nominal_sets()
-KINDS = ["pus", "rss", "pus-micro", "rss-micro"]
+KINDS = ["pus", "rss", "pus-micro", "rss-micro", "pus-large", "rss-large"]
 
 
 def _platform(name: str, seed: int = 2) -> ChainPlatform:

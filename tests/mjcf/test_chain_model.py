@@ -18,11 +18,11 @@ from mjcf.__main__ import main
 from mjcf.chain_builder import build_chain_model
 from mjcf.names import ENCODER_SLICE, GAP_SLICE, PLATFORM_POS_SLICE, PLATFORM_QUAT_SLICE
 from mjcf.options import ModelOptions
-from tests.chain_sets import nominal_sets, perturbed
+from tests.chain_sets import nominal_sets, perturbed, size
 from tests.mujoco_checks import home_data, no_warnings
 
 SETS = nominal_sets()
-KINDS = ["pus", "rss", "pus-micro", "rss-micro"]
+KINDS = ["pus", "rss", "pus-micro", "rss-micro", "pus-large", "rss-large"]
 
 
 def _chains(name: str) -> PusChains | RssChains:
@@ -34,11 +34,13 @@ def _chains(name: str) -> PusChains | RssChains:
 @pytest.mark.parametrize("gravity", [False, True])
 @pytest.mark.parametrize("name", KINDS)
 def test_compiles_and_home_closes_every_loop(name: str, gravity: bool) -> None:
-    model = build_chain_model(_chains(name), ModelOptions(gravity=gravity))
+    chains = _chains(name)
+    model = build_chain_model(chains, ModelOptions(gravity=gravity))
     data = home_data(model)
     no_warnings(data)
     assert model.neq == 6 and model.nu == 6
-    assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-15
+    # Round-off of the kinematic chain, which grows with the lengths (1e-15 m at 0.3 m).
+    assert np.max(np.abs(data.sensordata[GAP_SLICE])) <= 1e-15 * max(1.0, size(chains) / 0.3)
 
 
 @pytest.mark.parametrize("name", KINDS)
