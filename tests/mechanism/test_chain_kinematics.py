@@ -7,7 +7,13 @@ import pytest
 
 from calib.errors import DesignError, WorkspaceError
 from calib.mechanism import ik
-from calib.mechanism.chains.fk import forward_kinematics, forward_kinematics_single, home_pose
+from calib.mechanism.chains.fk import (
+    condition_numbers,
+    forward_kinematics,
+    forward_kinematics_single,
+    home_pose,
+    rotation_scale,
+)
 from calib.mechanism.chains.interface import check_stroke, dense_jacobian
 from calib.mechanism.chains.pus_design import PusDesign, default_pus_design
 from calib.mechanism.chains.rss import RssChains, wrap
@@ -15,6 +21,7 @@ from calib.mechanism.chains.rss_design import RssDesign, rss_design
 from calib.mechanism.chains.tangent import from_tangent, tangent_basis, to_tangent
 from calib.mechanism.chains.ups import UpsChains
 from calib.mechanism.design import default_design
+from calib.mechanism.fk import SINGULAR_CONDITION
 from calib.mechanism.rotations import pose_error
 from tests.chain_sets import chain_poses, nominal_sets, perturbed, size
 
@@ -127,3 +134,15 @@ def test_designs_refuse_bad_fields_naming_them() -> None:
                   rss.crank_offsets, rss.rod_lengths, rss.platform_joints, (-4.0, 4.0))  # fmt: skip
     with pytest.raises(DesignError, match="rod_lengths: leg 1 has non-positive length"):
         PusDesign(pus.rail_origins, pus.rail_directions, -pus.rod_lengths, pus.platform_joints)
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+def test_condition_numbers_are_numpys_scaled_ones(name: str) -> None:
+    chains = perturbed(SETS[name], 14)
+    p, R = chain_poses(chains, 10, np.random.default_rng(14))
+    q = chains.inverse_kinematics(p, R)
+    J = chains.pose_jacobian(p, R, q)
+    J[..., 3:] /= rotation_scale(chains)
+    expected = np.linalg.cond(J, 1)
+    np.testing.assert_allclose(condition_numbers(chains, p, R, q), expected, rtol=1e-12)
+    assert np.all(expected < SINGULAR_CONDITION)

@@ -28,6 +28,14 @@ def rotation_scale(chains: ChainSet) -> float:
     return float(np.sqrt(np.mean(np.sum((a - a.mean(axis=0)) ** 2, axis=1)))) or 1.0
 
 
+def condition_numbers(chains: ChainSet, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
+    """1-norm condition numbers (n,) of dr/dx at poses (n, 3), (n, 3, 3) and actuators
+    q (n, 6), rotation columns scaled by the platform size (calib.mechanism.fk's measure:
+    above SINGULAR_CONDITION a pose is near-singular); inf where singular."""
+    J = np.ascontiguousarray(chains.pose_jacobian(p, R, q).transpose(1, 2, 0))
+    return fkn.scaled_condition(J, rotation_scale(chains))
+
+
 def mid_stroke(chains: ChainSet) -> float:
     """The middle of the stroke (0 without one) [m or rad]."""
     return 0.0 if chains.stroke is None else 0.5 * (chains.stroke[0] + chains.stroke[1])
@@ -94,10 +102,7 @@ def forward_kinematics(
             err[active] = e
             iterations[active] += 1
             active = active[np.isfinite(e) & (e > tol)]
-        J = chains.pose_jacobian(p, R, q_arr)
-        cond = fkn.scaled_condition(
-            np.ascontiguousarray(J.transpose(1, 2, 0)), rotation_scale(chains)
-        )
+        cond = condition_numbers(chains, p, R, q_arr)
     leg_error = np.nan_to_num(err, nan=np.inf)
     return FKResult(p, R, leg_error <= tol, cond > SINGULAR_CONDITION, iterations, leg_error)
 
