@@ -58,6 +58,7 @@ from bench.sim.settled import (
 )
 from calib.errors import ConvergenceError, InputError, WorkspaceError
 from calib.files.fields import require_positive_int
+from calib.mechanism.fk import FKResult
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.poses import Measurements
@@ -125,8 +126,12 @@ class Session:
             build_model(platform.true, o, frames=platform.frames, targets=targets)
             for o in [replace(self.options, payload=m) for m in payloads] or [self.options]
         ]
-        self.model = self.models[0]
-        self.n_targets = 0 if targets is None else targets.shape[0]
+        self._start(self.models[0], 0 if targets is None else targets.shape[0], threads)
+
+    def _start(self, model: mujoco.MjModel, n_targets: int, threads: int) -> None:
+        """Hold `model` (built at home, `n_targets` reflectors) with one MjData per thread."""
+        self.model = model
+        self.n_targets = n_targets
         self.datas = [mujoco.MjData(self.model) for _ in range(threads)]
         data = self.datas[0]
         mujoco.mj_resetDataKeyframe(self.model, data, self.model.key(HOME_KEY).id)
@@ -263,6 +268,10 @@ class Session:
             nstep = crit.chunk
         return out_state, out_sens, steps
 
+    def _true_poses(self, cmd: Array) -> FKResult:
+        """The true machine's forward kinematics of commands (m, 6): what settling must reach."""
+        return true_poses(self.platform.true, cmd)
+
     def _check_branch(self, cmd: Array, positions: Array, quaternions: Array, first: int) -> None:
         """SimulationError for the first pose settled at positions (m, 3), quaternions
         (m, 4) away from the FK of its command (m, 6). Poses whose true FK does not
@@ -271,7 +280,7 @@ class Session:
         R = quat_to_matrix(quaternions)
         if self.options.leg_stiffness is not None:
             cmd = true_displacements(self.platform.true, positions, R)
-        fk = true_poses(self.platform.true, cmd)
+        fk = self._true_poses(cmd)
         dp = np.max(np.abs(positions - fk.positions), axis=1)
         dR = np.max(np.abs(R - fk.rotations), axis=(1, 2))
         bad = np.flatnonzero(((dp > _BRANCH_TOL) | (dR > _BRANCH_TOL)) & fk.ok)
