@@ -38,7 +38,7 @@ from calib.api_types import (
     as_parameter_model,
     as_tracker,
 )
-from calib.cli.plan import out_paths, plan_metadata, plan_noise, plan_options
+from calib.cli.plan import out_paths, plan_covariates, plan_metadata, plan_noise, plan_options
 from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
 from calib.estimation.point_procedure import (
@@ -67,6 +67,7 @@ from calib.planning.poses import (
     plan_poses,
     planning_context,
 )
+from calib.planning.terms import DEFAULT_MIN_MOVE, term_plan_options
 from calib.threads import pinned
 
 __all__ = [
@@ -225,7 +226,8 @@ class PlannedPoses:
         written: list[Path] = []
         for plan, target in zip(self.plans, out_paths(str(path), sizes), strict=True):
             meta = plan_metadata(self.context, plan)
-            written += write_plan(target, self.nominal.geometry, plan.poses, meta)
+            covariates = plan_covariates(plan)
+            written += write_plan(target, self.nominal.geometry, plan.poses, meta, covariates)
         return written
 
 
@@ -248,6 +250,9 @@ def plan(
     validation: int = PlanOptions.validation,
     random_sets: int = PlanOptions.random_sets,
     restarts: int = ExchangeOptions.restarts,
+    terms: str | Sequence[str] | None = None,
+    payload_levels: Sequence[float] = (),
+    min_move: float = DEFAULT_MIN_MOVE,
 ) -> PlannedPoses:
     """`calib plan --poses K[,K...]`: K calibration poses (per size) and what they buy.
 
@@ -261,6 +266,9 @@ def plan(
         seed: the seed of every random draw.
         stroke_margin, max_condition, candidates, validation, random_sets, restarts: as
             `calib plan`'s options of the same names (calib.cli.plan.plan_options).
+        terms, payload_levels, min_move: the non-geometric terms covered ("backlash",
+            "compliance"; thermal is refused) as `--terms`, `--payload-levels` and
+            `--min-move` (calib.planning.terms; the load is the nominal's).
     """
     sizes = (poses,) if isinstance(poses, int) else tuple(poses)
     nominal = as_design(nominal)
@@ -272,6 +280,7 @@ def plan(
         seed=seed, stroke_margin=stroke_margin, max_condition=max_condition,
         candidates=candidates, validation=validation, random_sets=random_sets,
         restarts=restarts,
+        terms=term_plan_options(terms, nominal.settings, nominal.source, payload_levels, min_move),
     )  # fmt: skip
     targets = None
     if what is Tracker.POINTS:

@@ -23,6 +23,7 @@ import numpy as np
 from calib.arguments import StreamParser, run_cli
 from calib.cli.outputs import check_not_sidecar
 from calib.cli.plan_args import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
+from calib.cli.plan_terms import plan_covariates, term_options, write_terms
 from calib.errors import InputError
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
@@ -57,9 +58,12 @@ from calib.planning.report import (
     gain_line,
     observability_text,
 )
+from calib.planning.term_report import term_metadata, terms_header
+from calib.planning.terms import TermPlanOptions
 
 __all__ = [
-    "add_plan_parser", "main", "out_paths", "plan_metadata", "plan_noise", "plan_options",
+    "add_plan_parser", "main", "out_paths", "plan_covariates", "plan_metadata", "plan_noise",
+    "plan_options",
     "run_plan",
 ]  # fmt: skip
 
@@ -114,6 +118,7 @@ def _options(
         model=as_model(args.model), frame=args.frame, tracker=args.tracker,
         criterion=args.criterion, candidates=args.candidates, validation=args.validation,
         random_sets=args.random_sets, restarts=args.restarts, seed=args.seed,
+        terms=term_options(args),
     )  # fmt: skip
 
 
@@ -135,9 +140,10 @@ def plan_options(
     random_sets: int = PlanOptions.random_sets,
     restarts: int = ExchangeOptions.restarts,
     seed: int = 0,
+    terms: TermPlanOptions | None = None,
 ) -> PlanOptions:
     """The options of `calib plan` (its defaults; `translation` None: TRANSLATION_OF_STROKE
-    of the stroke of `design`, read from `source`)."""
+    of the stroke of `design`, read from `source`; `terms`: calib.planning.terms)."""
     if translation is None:
         if design.stroke is None:
             raise InputError(f"{source}: no stroke; give the box with --translation")
@@ -155,6 +161,7 @@ def plan_options(
         random_sets=random_sets,
         exchange=ExchangeOptions(restarts=restarts),
         seed=seed,
+        terms=TermPlanOptions() if terms is None else terms,
     )
 
 
@@ -167,6 +174,10 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise InputError("--out: --evaluate writes no file; drop --out")
     if args.poses_frame == "tracker" and (args.evaluate is None or args.frame != "tracker"):
         raise InputError("--poses-frame tracker: only with --evaluate and --frame tracker")
+    if args.terms and args.evaluate is not None:
+        raise InputError("--terms: plans poses (--poses); --evaluate does not take it")
+    if args.terms and args.tracker == "points":
+        raise InputError("--terms: a pose tracker only (point data do not take terms yet)")
 
 
 def _header(args: argparse.Namespace, context: PlanContext) -> str:
@@ -221,6 +232,7 @@ def plan_metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
         "figures": plan.figures.to_dict(),
         "random_median": plan.random.median.to_dict(),
         "random_best5": plan.random.best5.to_dict(),
+        **({} if plan.terms is None else {"terms": term_metadata(plan.terms)}),
     }
 
 
@@ -275,6 +287,8 @@ def _plan(
             plan.size, f"planned ({args.criterion.upper()})", plan.figures, plan.random
         )
     out.write(_header(args, context) + "\n")
+    if context.terms is not None:
+        out.write(terms_header(context.options.terms) + "\n")
     for plan in plans:
         ex = plan.exchange
         passes = sum(1 for r in ex.trace if r.restart == ex.best_restart and r.iteration > 0)
@@ -282,11 +296,15 @@ def _plan(
             f"exchange, {plan.size} poses: criterion {ex.criterion:.4g} after {passes} passes "
             f"of start {ex.best_restart} of {context.options.exchange.restarts}\n"
         )
+    if context.terms is not None:
+        out.write("the geometry's figures with the terms identified too:\n")
     out.write(figures_table(rows, context.options.model == 48) + "\n")
     for plan in plans:
         out.write(gain_line(plan.size, plan.figures, plan.random, "planned") + "\n")
+    write_terms(args.criterion, plans, out)
     for plan, path in zip(plans, paths, strict=True):
-        written = write_plan(path, design, plan.poses, plan_metadata(context, plan))
+        meta = plan_metadata(context, plan)
+        written = write_plan(path, design, plan.poses, meta, plan_covariates(plan))
         out.write(f"wrote {', '.join(str(w) for w in written)} ({plan.size} poses)\n")
 
 

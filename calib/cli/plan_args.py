@@ -16,6 +16,7 @@ from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.mechanism.design import MODELS
 from calib.observations.tracker import TRACKER_KINDS
 from calib.planning.candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
+from calib.planning.terms import DEFAULT_MIN_MOVE
 
 # Without --translation the box is this fraction of the stroke length about home: on the
 # default design, with the stroke margins and +-0.2 rad, about half of it is feasible.
@@ -141,6 +142,7 @@ def add_plan_parser(sub: argparse._SubParsersAction[Any], out: TextIO, err: Text
     _add_identification(p)
     _add_counts(p)
     _add_noise(p)
+    _add_terms(p)
 
 
 def _add_files(p: argparse.ArgumentParser) -> None:
@@ -267,3 +269,47 @@ def _add_noise(p: argparse.ArgumentParser) -> None:
         "--noise-rot", type=sigma, metavar="RAD", help="tracker orientation sigma [rad]"
     )
     noise.add_argument("--noise-enc", type=sigma, metavar="M", help="encoder sigma [m]")
+
+
+def payload_levels(text: str) -> tuple[float, ...]:
+    """argparse type: F1,F2,... fractions >= 0 of the nominal load's mass."""
+    levels = []
+    for part in comma_items(text):
+        try:
+            value = float(part)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected F1,F2,..., got {text!r}") from None
+        if not (value >= 0 and value != float("inf")):
+            raise argparse.ArgumentTypeError(f"fractions of the load must be >= 0, got {part}")
+        levels.append(value)
+    if len(set(levels)) != len(levels):
+        raise argparse.ArgumentTypeError(f"payload levels repeat in {text!r}")
+    return tuple(levels)
+
+
+def _add_terms(p: argparse.ArgumentParser) -> None:
+    """The non-geometric terms the plan covers (calib.planning.terms)."""
+    terms = p.add_argument_group(
+        "non-geometric terms (--poses only): backlash plans both approach directions per "
+        "leg and orders the rows so that the moves from row to row (the first from home) "
+        "give them (dir1..dir6 columns); compliance weighs the leg forces of the nominal's "
+        '"load" (mass column with --payload-levels); thermal is refused: temperatures are '
+        "not known before the campaign"
+    )
+    terms.add_argument("--terms", metavar="T[,T...]", help="backlash and/or compliance")
+    terms.add_argument(
+        "--payload-levels",
+        type=payload_levels,
+        default=(),
+        metavar="F[,F...]",
+        help="fractions of the load's mass the poses are measured at (e.g. 0,0.5,1; rows "
+        "grouped by level, ascending; written as the mass column)",
+    )
+    terms.add_argument(
+        "--min-move",
+        type=_positive,
+        default=DEFAULT_MIN_MOVE,
+        metavar="M",
+        help="least move of a leg between consecutive rows for its direction of approach "
+        f"to hold [m] (default {DEFAULT_MIN_MOVE:g}: well above a backlash of tens of um)",
+    )

@@ -3,9 +3,11 @@
     x,y,z,qw,qx,qy,qz,q1,...,q6
 
 the platform pose in the base frame (m, unit wxyz quaternion) and the nominal design's
-leg commands that reach it (m). The header is the measurement CSV's, so a plan is read
-back by `calib.observations.poses.read_csv`. An optional sidecar `<name>.meta.json` holds the
-planning settings and seed under the key "plan" (no "noise" key: a plan is not data).
+leg commands that reach it (m); a plan for backlash adds each row's planned approach
+directions dir1..dir6, one for payload levels the row's mass [kg]. The header is the
+measurement CSV's, so a plan is read back by `calib.observations.poses.read_csv`. An
+optional sidecar `<name>.meta.json` holds the planning settings and seed under the key
+"plan" (no "noise" key: a plan is not data).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, platform_in_base
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.points import is_point_file, read_point_csv
@@ -38,22 +41,30 @@ from calib.planning.candidates import PoseSet
 METADATA_KEY = "plan"
 
 
-def plan_measurements(design: Design, poses: PoseSet) -> Measurements:
-    """The plan as a Measurements table: poses and the nominal leg commands q (n, 6) [m]."""
+def plan_measurements(
+    design: Design, poses: PoseSet, covariates: Covariates | None = None
+) -> Measurements:
+    """The plan as a Measurements table: poses and the nominal leg commands q (n, 6) [m],
+    with the planned term columns (dir1..dir6, mass) when given."""
     q = inverse_kinematics(design, poses.positions, poses.rotations)
-    return Measurements(poses.positions, matrix_to_quat(poses.rotations), q)
+    return Measurements(poses.positions, matrix_to_quat(poses.rotations), q, {}, covariates)
 
 
-def plan_csv_text(design: Design, poses: PoseSet) -> str:
+def plan_csv_text(design: Design, poses: PoseSet, covariates: Covariates | None = None) -> str:
     """The plan CSV text (repr precision: reading it back gives the same numbers)."""
-    return to_csv_text(plan_measurements(design, poses))
+    return to_csv_text(plan_measurements(design, poses, covariates))
 
 
 def write_plan(
-    path: str | Path, design: Design, poses: PoseSet, metadata: Mapping[str, Any] | None = None
+    path: str | Path,
+    design: Design,
+    poses: PoseSet,
+    metadata: Mapping[str, Any] | None = None,
+    covariates: Covariates | None = None,
 ) -> list[Path]:
-    """Write the plan CSV, then (with `metadata`) its sidecar, each atomically; the paths."""
-    atomic_write_text(path, plan_csv_text(design, poses))
+    """Write the plan CSV (with the planned term columns), then (with `metadata`) its
+    sidecar, each atomically; the paths."""
+    atomic_write_text(path, plan_csv_text(design, poses, covariates))
     written = [Path(path)]
     if metadata is not None:
         side = metadata_path(path)

@@ -73,10 +73,12 @@ from calib.planning.observability import (
     observability,
     weakest_directions,
 )
+from calib.planning.term_plan import PlannedTerms, plan_terms
+from calib.planning.terms import TermCandidates, TermPlanOptions, term_candidates
 from calib.statistics.rank import check_rank
 
 Array = NDArray[np.float64]
-_CANDIDATES, _CRITERION_POSES, _REPORT_POSES, _EXCHANGE, _RANDOM = range(5)
+_CANDIDATES, _CRITERION_POSES, _REPORT_POSES, _EXCHANGE, _RANDOM, _ORDER = range(6)
 
 
 def _count(name: str, value: int) -> None:
@@ -99,6 +101,7 @@ class PlanOptions:
         random_sets: random pose sets compared with per size.
         exchange: restarts and passes of the exchange.
         seed: the seed of every random stream (module docstring).
+        terms: the non-geometric terms covered (calib.planning.terms; pose tracker only).
     """
 
     box: PoseBox = field(default_factory=PoseBox)
@@ -113,6 +116,7 @@ class PlanOptions:
     random_sets: int = 200
     exchange: ExchangeOptions = field(default_factory=ExchangeOptions)
     seed: int = 0
+    terms: TermPlanOptions = field(default_factory=TermPlanOptions)
 
     def __post_init__(self) -> None:
         check_model(self.model)
@@ -127,6 +131,8 @@ class PlanOptions:
             _count(name, getattr(self, name))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"seed: expected a whole number >= 0, got {self.seed!r}")
+        if self.terms.terms and self.tracker != "pose":
+            raise InputError("--terms: a pose tracker only (point data do not take terms yet)")
 
 
 def stream(seed: int, which: int, size: int = 0) -> np.random.Generator:
@@ -144,6 +150,7 @@ class PlanContext:
         candidates: the candidate poses (n); random sets come from the uniform ones.
         blocks: their (n, r, p) information blocks.
         weight: (p, p) Q of the A-criterion. validation: the report's validation Grams.
+        terms: the candidates extended by the terms' known columns (options.terms), else None.
     """
 
     options: PlanOptions
@@ -153,6 +160,7 @@ class PlanContext:
     blocks: Array
     weight: Array
     validation: Validation
+    terms: TermCandidates | None = None
 
 
 def planning_context(
@@ -182,7 +190,10 @@ def planning_context(
     weight /= np.sqrt(len(crit))
     report = sample_box(design, o.box, o.limits, o.validation, stream(seed, _REPORT_POSES), home)
     validation = validation_grams(pose_sensitivity(space, report))
-    return PlanContext(o, space, home, candidates, blocks, weight, validation)
+    terms = None
+    if o.terms.terms:
+        terms = term_candidates(space, candidates.poses, blocks, home, o.terms)
+    return PlanContext(o, space, home, candidates, blocks, weight, validation, terms)
 
 
 def _space(
@@ -252,6 +263,8 @@ class Plan:
         size: K. poses: the K planned poses (base frame).
         exchange: the exchange's result (candidate indices, criterion, trace per iteration).
         figures: what the plan buys. random: random sets of the same size, same box.
+        terms: the term part (row order, directions, payloads, term stds), else None;
+            the figures then cover the terms (calib.planning.term_plan).
     """
 
     size: int
@@ -259,20 +272,39 @@ class Plan:
     exchange: ExchangeResult
     figures: PlanFigures
     random: RandomComparison
+    terms: PlannedTerms | None = None
 
 
 def plan_poses(context: PlanContext, size: int) -> Plan:
     """Plan `size` poses out of the candidates by the options' criterion (module docstring)."""
     check_plan_size(context, size)
     o = context.options
+    tc = context.terms
+    blocks = context.blocks if tc is None else tc.blocks
+    weight = context.weight
+    if tc is not None:  # the coefficients' columns carry no weight in the pose error
+        weight = np.pad(weight, ((0, 0), (0, blocks.shape[2] - weight.shape[1])))
     result = exchange_design(
-        context.blocks,
+        blocks,
         size,
         o.criterion,
         stream(o.seed, _EXCHANGE, size),
         o.exchange,
-        context.weight if o.criterion == "a" else None,
+        weight if o.criterion == "a" else None,
     )
+    if tc is not None:
+        random_part = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, size))
+        terms, row, random, chosen_poses = plan_terms(
+            context.space,
+            context.validation,
+            o.terms,
+            tc,
+            result.indices,
+            random_part,
+            stream(o.seed, _ORDER, size),
+        )
+        poses = context.candidates.poses.subset(chosen_poses)
+        return Plan(size, poses, result, figures_of(row), random, terms)
     chosen = context.blocks[result.indices]
     _check_identifiable(context.space, chosen, f"planned {size} poses")
     figures, _ = _figures(context, chosen)
@@ -310,6 +342,8 @@ def evaluate_poses(
     Raises IdentifiabilityError naming the lost directions when the set is singular.
     """
     space = context.space
+    if context.options.terms.terms:
+        raise InputError(f"{source}: --terms: plans poses (--poses); --evaluate does not take it")
     blocks = information_blocks(space, poses)
     _check_identifiable(space, blocks, source)
     figures, cov = _figures(context, blocks)
