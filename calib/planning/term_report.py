@@ -101,8 +101,8 @@ def realisation_text(size: int, part: PlannedTerms) -> str:
             lines.append(f"  every leg moves at least {o.min_move * 1e3:g} mm between rows")
     if part.mass is not None:
         changes = int(np.sum(np.diff(part.mass) != 0))
-        used, counts = np.unique(part.mass, return_counts=True)
-        levels = ", ".join(f"{m:g} kg ({c} rows)" for m, c in zip(used, counts, strict=True))
+        used, rows_at = np.unique(part.mass, return_counts=True)
+        levels = ", ".join(f"{m:g} kg ({c} rows)" for m, c in zip(used, rows_at, strict=True))
         lines.append(
             f"  payload: set the payload to the row's mass column [kg] before measuring it "
             f"(rows grouped by level, {changes} change(s)); levels used: {levels}"
