@@ -1,0 +1,114 @@
+"""`calib plan --terms`: the plan CSV's term columns, the report, and bad input (one
+`error:` line naming the option or the file and field, exit 2, nothing written, inputs
+unchanged)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from calib.files.design_json import design_to_dict
+from calib.mechanism.design import default_design
+from calib.mechanism.fk import home_pose
+from calib.mechanism.ik import inverse_kinematics
+from calib.observations.poses import read_csv
+from tests.cli_driver import one_error_line, run, snapshot
+from tests.terms_data import SETTINGS
+
+PLAN = ["calib", "plan", "--nominal", "n.json", "--poses", "24", "--model", "48",
+        "--translation", "0.08", "--candidates", "600", "--random-sets", "40",
+        "--restarts", "2"]  # fmt: skip
+
+
+@pytest.fixture()
+def folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """n.json (nominal with the load), plain.json (without), in the working folder."""
+    monkeypatch.chdir(tmp_path)
+    design = default_design()
+    (tmp_path / "n.json").write_text(json.dumps({**design_to_dict(design), **SETTINGS.to_dict()}))
+    (tmp_path / "plain.json").write_text(json.dumps(design_to_dict(design)))
+    return tmp_path
+
+
+def test_plan_with_backlash_and_payload_levels_writes_directions_and_masses(
+    folder: Path,
+) -> None:
+    code, out, err = run(
+        [*PLAN, "--terms", "compliance,backlash", "--payload-levels", "0,0.5,1", "--out", "p.csv"]
+    )
+    assert code == 0, err
+    m = read_csv(folder / "p.csv")
+    cov = m.covariates
+    assert cov is not None and cov.direction is not None and cov.mass is not None
+    assert cov.temperature is None
+    design = default_design()
+    p0, R0 = home_pose(design)
+    home = inverse_kinematics(design, p0[None], R0[None])
+    step = np.diff(np.vstack([home, m.encoders]), axis=0)
+    np.testing.assert_array_equal(cov.direction, np.where(step >= 0, 1.0, -1.0))
+    assert np.all(np.any(cov.direction > 0, 0)) and np.all(np.any(cov.direction < 0, 0))
+    assert np.all(np.diff(cov.mass) >= 0) and set(cov.mass) <= {0.0, 100.0, 200.0}
+    meta = json.loads((folder / "p.meta.json").read_text())["plan"]["terms"]
+    assert meta["terms"] == ["backlash", "compliance"] and meta["one_sided_legs"] == []
+    assert meta["figures"]["backlash"] > 0 and meta["figures"]["compliance"] > 0
+    for needle in ("backlash h std rms [um]", "compliance c std rms [um/kN]",
+                   "to realise dir1..dir6", "thermal not planned", "mass column"):  # fmt: skip
+        assert needle in out, needle
+
+
+CASES = {
+    "thermal": (["--terms", "thermal,backlash"], ["--terms thermal", "not known before"]),
+    "no load": (["--nominal", "plain.json", "--terms", "compliance"], ["plain.json", '"load"']),
+    "unknown term": (["--terms", "friction"], ["friction", "backlash"]),
+    "levels alone": (["--payload-levels", "0,1"], ["--payload-levels", "--terms compliance"]),
+    "levels for backlash": (
+        ["--terms", "backlash", "--payload-levels", "0,1"],
+        ["--payload-levels", "compliance"],
+    ),
+    "negative level": (
+        ["--terms", "compliance", "--payload-levels", "0,-1"],
+        ["--payload-levels", "-1"],
+    ),
+    "repeated level": (
+        ["--terms", "compliance", "--payload-levels", "0.5,0.5"],
+        ["--payload-levels", "repeat"],
+    ),
+    "word level": (["--terms", "compliance", "--payload-levels", "0,half"], ["--payload-levels"]),
+    "zero move": (["--terms", "backlash", "--min-move", "0"], ["--min-move"]),
+    "points": (["--terms", "backlash", "--tracker", "points"], ["--terms", "pose tracker"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_term_options_are_one_error_line(folder: Path, case: str) -> None:
+    extra, needles = CASES[case]
+    before = snapshot(folder)
+    argv = [*PLAN, "--out", "p.csv", *extra]
+    if "--nominal" in extra:  # the case's nominal replaces the default one
+        k = argv.index("--nominal")
+        del argv[k : k + 2]
+    one_error_line(*run(argv), *needles)
+    assert snapshot(folder) == before
+
+
+def test_terms_with_evaluate_are_refused(folder: Path) -> None:
+    code, _, err = run([*PLAN, "--terms", "backlash", "--out", "p.csv"])
+    assert code == 0, err
+    before = snapshot(folder)
+    argv = ["calib", "plan", "--nominal", "n.json", "--evaluate", "p.csv", "--terms", "backlash"]
+    one_error_line(*run(argv), "--terms", "--evaluate")
+    assert snapshot(folder) == before
+
+
+def test_a_bad_load_in_the_nominal_names_the_field(folder: Path) -> None:
+    data = json.loads((folder / "n.json").read_text())
+    data["load"]["mass"] = -5.0
+    (folder / "bad.json").write_text(json.dumps(data))
+    before = snapshot(folder)
+    argv = [*PLAN, "--out", "p.csv", "--terms", "compliance"]
+    argv[argv.index("n.json")] = "bad.json"
+    one_error_line(*run(argv), "bad.json", "load.mass")
+    assert snapshot(folder) == before
