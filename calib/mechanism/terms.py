@@ -24,8 +24,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import CalibError, InputError, WorkspaceError
 from calib.mechanism.design import N_LEGS, Design
-from calib.mechanism.fk_newton import solve_batched
-from calib.mechanism.ik import cross3, rotate_points, vector_norms
+from calib.mechanism.fk_newton import (
+    evaluate,
+    jacobian,
+    joint_matrix,
+    pivot_order,
+    solve_batched,
+)
 
 Array = NDArray[np.float64]
 TERMS: tuple[str, ...] = ("thermal", "backlash", "compliance")
@@ -38,6 +43,8 @@ RESULT_KEYS: dict[str, str] = {
 UNITS: dict[str, str] = {"thermal": "m/K", "backlash": "m", "compliance": "m/N"}
 DEFAULT_TEMPERATURE_REF = 20.0  # [deg C]
 DEFAULT_GRAVITY = (0.0, 0.0, -9.81)  # [m/s^2], base frame
+# Leg lengths the force computation compares with (fk_newton.evaluate's target): none.
+_NO_TARGET = np.zeros((1, 1))
 # Nominal-JSON fields of the terms (accepted next to the geometry fields).
 TERM_FIELDS = frozenset({"temperature_ref", "load"})
 
@@ -189,21 +196,25 @@ def leg_forces(design: Design, p: Array, R: Array, mass: Array, load: Load) -> A
 
     sum_i f_i u_i = m g and sum_i f_i (R a_i) x u_i = (R r) x m g (moments about p), i.e.
     J_x^T f = w with J_x rows [u_i, (R a_i) x u_i]; p (n, 3), R (n, 3, 3), mass (n,) [kg].
-    The systems of all poses are solved together in the poses-last layout of
-    calib.mechanism.fk_newton.solve_batched (a third of numpy's per-matrix solve's time).
+    The systems of all poses are built and solved together in the poses-last layout of
+    calib.mechanism.fk_newton (evaluate, jacobian, solve_batched): a fraction of the time
+    of numpy's per-matrix solve.
     WorkspaceError when J_x is singular at a pose (no static equilibrium).
     """
-    Ra = rotate_points(design.platform_joints, R)
-    u = Ra - design.base_joints[None]
-    u += p[:, None, :]
-    u /= vector_norms(u)[..., None]
-    M = np.empty((N_LEGS, N_LEGS + 1, p.shape[0]))  # [J_x^T | w], pose last
-    M[:3, :N_LEGS] = u.transpose(2, 1, 0)
-    M[3:, :N_LEGS] = cross3(Ra, u).transpose(2, 1, 0)
-    weight = mass[:, None] * np.asarray(load.gravity)[None]  # (n, 3)
-    M[:3, N_LEGS] = weight.T
-    M[3:, N_LEGS] = cross3(R @ np.asarray(load.com), weight).T
-    out: Array = solve_batched(M)[:, 0].T
+    n = p.shape[0]
+    Rt = np.ascontiguousarray(np.moveaxis(R, 0, -1))  # (3, 3, n)
+    legs = evaluate(joint_matrix(design.platform_joints), design.base_joints, p.T, Rt, _NO_TARGET)
+    M = np.empty((N_LEGS, N_LEGS + 1, n))  # [J_x^T | w] (6, 7, n)
+    M[:, :N_LEGS] = jacobian(legs).transpose(1, 0, 2)
+    g = np.asarray(load.gravity)
+    weight = M[:3, N_LEGS]
+    np.multiply(g[:, None], mass[None], out=weight)
+    lever = np.einsum("k,cks->cs", np.asarray(load.com), Rt)  # R r (3, n)
+    M[3, N_LEGS] = lever[1] * weight[2] - lever[2] * weight[1]
+    M[4, N_LEGS] = lever[2] * weight[0] - lever[0] * weight[2]
+    M[5, N_LEGS] = lever[0] * weight[1] - lever[1] * weight[0]
+    # Equations in the pivot order of the first pose: few row exchanges for the others.
+    out: Array = solve_batched(M[pivot_order(M[:, :N_LEGS, 0])])[:, 0].T
     if not np.all(np.isfinite(out)):
         row = int(np.argmin(np.all(np.isfinite(out), axis=1)))
         raise WorkspaceError(
