@@ -163,9 +163,9 @@ def test_plan_std_is_the_identification_std_of_the_planned_campaign(
     for k, (term, value) in enumerate(t.figures.rms_std):
         identified = float(np.sqrt(np.mean(std[48 + 6 * k : 54 + 6 * k] ** 2)))
         # The plan linearises at the nominal, the fit at the truth (errors ~1e-3 of a leg).
-        np.testing.assert_allclose(identified, value, rtol=2e-2, err_msg=term)
+        np.testing.assert_allclose(identified, value, rtol=5e-3, err_msg=term)
     length = float(np.sqrt(np.mean(std[:42] ** 2)))
-    np.testing.assert_allclose(length, plan.figures.rms_parameter_std, rtol=2e-2)
+    np.testing.assert_allclose(length, plan.figures.rms_parameter_std, rtol=5e-3)
     # The figures cover the terms: the geometry alone would be known better.
     plain = plan_poses(dataclasses.replace(context, terms=None), K)
     assert plain.figures.rms_parameter_std < plan.figures.rms_parameter_std
