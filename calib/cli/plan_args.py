@@ -273,15 +273,7 @@ def _add_noise(p: argparse.ArgumentParser) -> None:
 
 def payload_levels(text: str) -> tuple[float, ...]:
     """argparse type: F1,F2,... fractions >= 0 of the nominal load's mass."""
-    levels = []
-    for part in comma_items(text):
-        try:
-            value = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected F1,F2,..., got {text!r}") from None
-        if not (value >= 0 and value != float("inf")):
-            raise argparse.ArgumentTypeError(f"fractions of the load must be >= 0, got {part}")
-        levels.append(value)
+    levels = [sigma(part) for part in comma_items(text)]  # each a finite number >= 0
     if len(set(levels)) != len(levels):
         raise argparse.ArgumentTypeError(f"payload levels repeat in {text!r}")
     return tuple(levels)
