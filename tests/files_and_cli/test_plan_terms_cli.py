@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import calib
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import default_design
 from calib.mechanism.fk import home_pose
@@ -112,3 +113,18 @@ def test_a_bad_load_in_the_nominal_names_the_field(folder: Path) -> None:
     argv[argv.index("n.json")] = "bad.json"
     one_error_line(*run(argv), "bad.json", "load.mass")
     assert snapshot(folder) == before
+
+
+def test_the_api_plans_the_same_rows_as_the_command(folder: Path) -> None:
+    code, _, err = run([*PLAN, "--terms", "backlash", "--out", "cli.csv"])
+    assert code == 0, err
+    planned = calib.plan(
+        calib.read_design(folder / "n.json"), 24, model=48, translation=0.08, candidates=600,
+        random_sets=40, restarts=2, terms="backlash",
+    )  # fmt: skip
+    planned.to_csv(folder / "api.csv")
+    assert (folder / "api.csv").read_bytes() == (folder / "cli.csv").read_bytes()
+    part = planned.plans[0].terms
+    assert part is not None and part.directions is not None
+    with pytest.raises(calib.InputError, match="thermal"):
+        calib.plan(calib.read_design(folder / "n.json"), 24, terms="thermal")
