@@ -2,6 +2,9 @@
 
     python benchmarks/bench_plan.py [--poses 30] [--candidates 2000] [--repeat 3] [--seed 0]
 
+Last: planning with the non-geometric terms (backlash, compliance at payload levels 0,
+0.5, 1 of a 200 kg load) beside the same plan without them, and the row order's search.
+
 Figures, not tests. Planning K = 30 poses from 2000 candidates (target: <= 5 s on
 one core) is timed as the command runs it: candidates and their information blocks,
 the exchange (modified Fedorov, rank-6 Woodbury updates, 4 starts), and the comparison
@@ -19,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import importlib.util
 import os
 import sys
@@ -43,9 +47,13 @@ from calib.planning.exchange import ExchangeState, exchange_design, greedy_desig
 from calib.planning.poses import (  # noqa: E402
     PlanOptions,
     compare_random,
+    plan_poses,
     planning_context,
     stream,
 )
+from calib.planning.term_plan import arrange  # noqa: E402
+from calib.planning.terms import term_plan_options  # noqa: E402
+from tests.terms_data import SETTINGS  # noqa: E402
 
 Array = NDArray[np.float64]
 TARGET = 5.0  # [s] K = 30 from 2000 candidates, one core
@@ -122,6 +130,17 @@ def main(argv: list[str] | None = None) -> int:
         t_naive = best_time(lambda: naive_greedy(blocks, K, delta), args.repeat)
         t_fast = best_time(lambda: fast_greedy(blocks, K, delta), args.repeat)
         same = naive_greedy(blocks, K, delta) == fast_greedy(blocks, K, delta)
+        terms = term_plan_options("backlash,compliance", SETTINGS, "bench", (0.0, 0.5, 1.0))
+        with_terms = planning_context(design, dataclasses.replace(options, terms=terms))
+        t_plain_plan = best_time(lambda: plan_poses(context, K), args.repeat)
+        t_terms_plan = best_time(lambda: plan_poses(with_terms, K), args.repeat)
+        tc, chosen = with_terms.terms, plan_poses(with_terms, K).exchange.indices
+        assert tc is not None
+
+        def order() -> object:
+            return arrange(tc, chosen, context.space.size, terms, np.random.default_rng(0))
+
+        t_order = best_time(order, args.repeat)
     total = t_context + t_exchange + t_random
     restarts = options.exchange.restarts
     print(f"{'step':<58} {'time':>9}")
@@ -136,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         f"naive / ours = {t_naive / t_fast:.1f}x for the same greedy design "
         f"({'identical choices' if same else 'DIFFERENT choices'}); the naive greedy alone "
         f"is {t_naive / t_exchange:.2f}x our whole {restarts}-start exchange"
+    )
+    print(
+        f"plan_poses without terms {t_plain_plan:.3f}s; with backlash and compliance at 3 "
+        f"payload levels {t_terms_plan:.3f}s ({t_terms_plan / t_plain_plan:.2f}x; the row "
+        f"order's search {t_order:.3f}s of it)"
     )
     return 0
 
