@@ -224,10 +224,11 @@ def check_plan_size(context: PlanContext, size: int) -> None:
     """Raise InputError unless `size` poses can be planned and compared with random sets.
 
     Each pose gives r residuals (6, or 3 per point target), so at least ceil(p / r)
-    poses; random sets are drawn from the uniform candidates, so at most that many.
+    poses, p counting the term coefficients planned for; random sets are drawn from the
+    uniform candidates, so at most that many.
     """
     _count("poses", size)
-    p, r = context.space.size, context.space.rows
+    p, r = context.space.size + context.options.terms.size, context.space.rows
     if r * size < p:
         raise InputError(
             f"poses: {size} poses give {r * size} residuals for {p} parameters; "

@@ -107,6 +107,11 @@ def term_plan_options(
         raise InputError(
             f"--payload-levels: expected distinct fractions >= 0 of the load, got {levels}"
         )
+    if levels and max(levels) == 0:
+        raise InputError(
+            "--payload-levels: every level is 0 (no payload, no leg force to weigh); "
+            "include a level > 0"
+        )
     if "compliance" in names and settings.load is None:
         raise InputError(
             f'{source}: --terms compliance needs the nominal\'s "load": {{"mass": kg, '

@@ -77,6 +77,14 @@ CASES = {
         ["--terms", "compliance", "--payload-levels", "0.5,0.5"],
         ["--payload-levels", "repeat"],
     ),
+    "zero levels": (
+        ["--terms", "compliance", "--payload-levels", "0"],
+        ["--payload-levels", "level > 0"],
+    ),
+    "too few poses": (
+        ["--terms", "backlash,compliance", "--poses", "9"],
+        ["poses: 9 poses", "60 parameters", "at least 10 poses"],
+    ),
     "word level": (["--terms", "compliance", "--payload-levels", "0,half"], ["--payload-levels"]),
     "zero move": (["--terms", "backlash", "--min-move", "0"], ["--min-move"]),
     "points": (["--terms", "backlash", "--tracker", "points"], ["--terms", "pose tracker"]),
@@ -87,10 +95,12 @@ CASES = {
 def test_bad_term_options_are_one_error_line(folder: Path, case: str) -> None:
     extra, needles = CASES[case]
     before = snapshot(folder)
-    argv = [*PLAN, "--out", "p.csv", *extra]
-    if "--nominal" in extra:  # the case's nominal replaces the default one
-        k = argv.index("--nominal")
-        del argv[k : k + 2]
+    argv = [*PLAN, "--out", "p.csv"]
+    for option in ("--nominal", "--poses"):  # the case's value replaces the default one
+        if option in extra:
+            k = argv.index(option)
+            del argv[k : k + 2]
+    argv += extra
     one_error_line(*run(argv), *needles)
     assert snapshot(folder) == before
 
