@@ -12,7 +12,7 @@ order drawn (directions from their moves, payload levels as drawn).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -189,9 +189,12 @@ def plan_terms(
     """The plan of the exchange's `indices`: its term part, its (6,) figures, the random
     comparison (`random`: uniform candidates, sets, their generator) and the candidate
     poses in row order; `rng` draws the ordering's swaps."""
+    where = f"planned {indices.size} poses"
+    known = tuple(t for t in options.terms if t != "backlash")  # the order's fixed part
+    check_terms_identifiable(space, replace(options, terms=known), tc.blocks[indices], where)
     rows, ordering = arrange(tc, indices, space.size, options, rng)
     blocks, d = ordered_blocks(tc, rows, space.size, options)
-    check_terms_identifiable(space, options, blocks, f"planned {rows.size} poses")
+    check_terms_identifiable(space, options, blocks, where)
     fig, tfig = set_figures(space, validation, options, tc, blocks[None])
     uniform, sets, draws = random
     comparison, median, best5 = random_term_comparison(
