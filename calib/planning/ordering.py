@@ -10,7 +10,7 @@ information (calib.planning.terms.with_backlash), and is chosen to
    not take up the lost motion, so the direction would not be the planned one);
 3. maximise log det of the extended information, i.e. (the poses fixed) of the Schur
    complement `S(d) = D(d) - X(d)^T A^-1 X(d)` of the six backlash coefficients, with A
-   the information of the other unknowns, `X = sum_j d_j-scaled B_j^T L_j^-1` and
+   the information of the other unknowns, `X = sum_j B_j^T L_j^-1 diag(d_j)` and
    `D_il = sum_j d_ji d_jl (L_j^-T L_j^-1)_il`: O(K p) per order instead of O(K p^2).
 
 in that order of priority (a tuple compared lexicographically). Search: random swaps of
@@ -32,8 +32,9 @@ from calib.planning.terms import move_directions
 Array = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 Score = tuple[int, int, float]
-# Swap proposals per start and pose: enough for the score to settle on 12-100 poses
-# (benchmarks/bench_plan.py), a fraction of the exchange's time.
+# Swap proposals per start and pose: 60 K proposals try each pair of rows of a 30-pose
+# plan about four times; 0.2 s for 30 poses, a fifth of the exchange's time
+# (benchmarks/bench_plan.py).
 _PROPOSALS_PER_POSE = 60
 
 
