@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.errors import IdentifiabilityError
 from calib.mechanism.terms import term_parameter_names
 from calib.planning.figures import (
     RandomComparison,
@@ -193,6 +194,12 @@ def plan_terms(
     known = tuple(t for t in options.terms if t != "backlash")  # the order's fixed part
     check_terms_identifiable(space, replace(options, terms=known), tc.blocks[indices], where)
     rows, ordering = arrange(tc, indices, space.size, options, rng)
+    if ordering is not None and ordering.one_sided:  # identify refuses it, any model
+        legs = ", ".join(str(i) for i in ordering.one_sided)
+        raise IdentifiabilityError(
+            f"{where}: leg(s) {legs} approached from one side only in every row order tried "
+            "(--terms backlash needs both directions on every leg): plan more poses"
+        )
     blocks, d = ordered_blocks(tc, rows, space.size, options)
     check_terms_identifiable(space, options, blocks, where)
     fig, tfig = set_figures(space, validation, options, tc, blocks[None])

@@ -76,12 +76,6 @@ def realisation_text(size: int, part: PlannedTerms) -> str:
             for i in range(d.shape[1])
         )
         lines.append(f"{size} poses, approach directions outward/inward: {counts}")
-        if part.ordering.one_sided:
-            legs = ", ".join(str(i) for i in part.ordering.one_sided)
-            lines.append(
-                f"warning: leg(s) {legs} approached from one side only: their backlash is "
-                "not identifiable from this plan; plan more poses"
-            )
         lines.append(
             "  to realise dir1..dir6: move the machine from row to row in file order, every "
             "leg straight to its command (the first row from home; no return home, no "

@@ -27,7 +27,7 @@ from calib.observations.poses import read_csv
 from calib.planning.candidates import PoseBox
 from calib.planning.ordering import order_poses
 from calib.planning.poses import Plan, PlanContext, PlanOptions, plan_poses, planning_context
-from calib.planning.term_plan import check_terms_identifiable, ordered_blocks
+from calib.planning.term_plan import check_terms_identifiable, ordered_blocks, plan_terms
 from calib.planning.terms import move_directions, term_plan_options, with_backlash
 from tests.terms_data import SETTINGS, term_campaign
 from tests.tracker_data import perturbed
@@ -204,3 +204,19 @@ def test_terms_that_cannot_be_planned_are_refused(
     with pytest.raises(Exception, match=needle) as info:
         term_plan_options(terms, settings, "n.json", levels)
     assert isinstance(info.value, InputError) or "unknown term" in needle
+
+
+def test_a_leg_no_order_can_turn_is_refused_by_name(backlash: tuple[PlanContext, Plan]) -> None:
+    context, plan = backlash
+    tc = context.terms
+    assert tc is not None and plan.terms is not None
+    legs = tc.legs.copy()
+    legs[:, 4] = tc.home[4] + 0.01  # leg 5 commanded to one length: always outward from home
+    still = dataclasses.replace(tc, legs=legs)
+    rng = np.random.default_rng(2)
+    random = (context.candidates.uniform, 10, np.random.default_rng(3))
+    with pytest.raises(IdentifiabilityError, match=r"leg\(s\) 5 approached from one side"):
+        plan_terms(
+            context.space, context.validation, plan.terms.options, still,
+            plan.exchange.indices, random, rng,
+        )  # fmt: skip
