@@ -23,7 +23,12 @@ import numpy as np
 from calib.arguments import StreamParser, run_cli
 from calib.cli.outputs import check_not_sidecar
 from calib.cli.plan_args import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
-from calib.cli.plan_terms import plan_covariates, term_options, write_terms
+from calib.cli.plan_terms import (
+    plan_covariates,
+    term_options,
+    write_evaluated_terms,
+    write_terms,
+)
 from calib.errors import InputError
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
@@ -174,8 +179,6 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise InputError("--out: --evaluate writes no file; drop --out")
     if args.poses_frame == "tracker" and (args.evaluate is None or args.frame != "tracker"):
         raise InputError("--poses-frame tracker: only with --evaluate and --frame tracker")
-    if args.terms and args.evaluate is not None:
-        raise InputError("--terms: plans poses (--poses); --evaluate does not take it")
     if args.terms and args.tracker == "points":
         raise InputError("--terms: a pose tracker only (point data do not take terms yet)")
 
@@ -315,7 +318,8 @@ def _evaluate(
     source = read_pose_set(args.evaluate, design, args.poses_frame, pose_noise)
     options = _options(args, design, noise)
     context = planning_context(design, options, source.frames, _targets(args))
-    ev = evaluate_poses(context, source.poses, str(args.evaluate), args.weakest)
+    recorded = (source.encoders, source.covariates)
+    ev = evaluate_poses(context, source.poses, str(args.evaluate), args.weakest, recorded)
     out.write(_header(args, context) + "\n")
     out.write(f"evaluate {args.evaluate}: {ev.size} poses ({source.origin})\n")
     if ev.outside_box or ev.infeasible:
@@ -338,6 +342,7 @@ def _evaluate(
         out.write(gain_line(ev.size, ev.figures, ev.random, "this set") + "\n")
     else:
         out.write(f"(no random comparison: {ev.size} poses exceed the uniform candidates)\n")
+    write_evaluated_terms(ev, out)
     out.write(observability_text(ev.observability) + "\n")
     out.write(directions_text(ev.weakest) + "\n")
 

@@ -282,11 +282,12 @@ def payload_levels(text: str) -> tuple[float, ...]:
 def _add_terms(p: argparse.ArgumentParser) -> None:
     """The non-geometric terms the plan covers (calib.planning.terms)."""
     terms = p.add_argument_group(
-        "non-geometric terms (--poses only): backlash plans both approach directions per "
-        "leg and orders the rows so that the moves from row to row (the first from home) "
-        "give them (dir1..dir6 columns); compliance weighs the leg forces of the nominal's "
-        '"load" (mass column with --payload-levels); thermal is refused: temperatures are '
-        "not known before the campaign"
+        "non-geometric terms: backlash plans both approach directions per leg and orders "
+        "the rows so that the moves from row to row (the first from home) give them "
+        '(dir1..dir6 columns); compliance weighs the leg forces of the nominal\'s "load" '
+        "(mass column with --payload-levels); thermal is refused: temperatures are not known "
+        "before the campaign. With --evaluate: the file's dir1..dir6 (else its encoders' "
+        "moves in row order) and mass (else the load); random sets at --payload-levels"
     )
     terms.add_argument("--terms", metavar="T[,T...]", help="backlash and/or compliance")
     terms.add_argument(

@@ -9,7 +9,7 @@ from typing import TextIO
 from calib.errors import InputError
 from calib.files.textfile import read_json
 from calib.mechanism.terms import Covariates, settings_from_dict
-from calib.planning.poses import Plan
+from calib.planning.poses import Evaluation, Plan
 from calib.planning.term_report import realisation_text, term_rows, term_table
 from calib.planning.terms import TermPlanOptions, term_plan_options
 
@@ -44,3 +44,18 @@ def write_terms(criterion: str, plans: list[Plan], out: TextIO) -> None:
         text = realisation_text(k, t)
         if text:
             out.write(text + "\n")
+
+
+def write_evaluated_terms(ev: Evaluation, out: TextIO) -> None:
+    """An evaluated set's term table and where its approach directions came from."""
+    t = ev.terms
+    if t is None:
+        return
+    out.write("(the figures above are the geometry's with the terms identified too)\n")
+    rows = [(ev.size, "this set", t.figures)]
+    if t.random_median is not None and t.random_best5 is not None:
+        rows += [(ev.size, "random median", t.random_median)]
+        rows += [(ev.size, "random best 5 %", t.random_best5)]
+    out.write(term_table(rows) + "\n")
+    if t.directions_from is not None:
+        out.write(f"approach directions from {t.directions_from}\n")

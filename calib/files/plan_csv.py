@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError, InputError, WorkspaceError
 from calib.estimation.registration import register_frames
@@ -95,11 +96,15 @@ class PoseFile:
         poses: platform poses in the base frame.
         frames: the frames registered from it (tracker-frame pose files), else None.
         origin: how the poses were obtained, for the report.
+        encoders: (n, 6) the file's encoder readings [m] (the nominal legs of a plan).
+        covariates: its term columns (dir1..dir6, mass, temp), or None.
     """
 
     poses: PoseSet
     frames: Frames | None
     origin: str
+    encoders: NDArray[np.float64]
+    covariates: Covariates | None = None
 
 
 def read_pose_set(
@@ -124,7 +129,8 @@ def read_pose_set(
                 f"the nominal design fails ({bad.size} of {len(points)} rows)"
             )
         poses = PoseSet(fk.positions, fk.rotations)
-        return PoseFile(poses, None, "poses from the nominal forward kinematics of its encoders")
+        origin = "poses from the nominal forward kinematics of its encoders"
+        return PoseFile(poses, None, origin, points.encoders)
     m = read_csv(path)
     check_plan_design(path, m.metadata, design)
     if METADATA_KEY not in m.metadata:  # measured poses: their encoders tell the quaternion order
@@ -133,7 +139,8 @@ def read_pose_set(
         # Ignored for the score, the encoders still tell poses in the wrong unit or frame
         # (identify's check): scoring such poses would rate a box the plan never sees.
         check_consistent(design, m, str(path), None, "--frame tracker --poses-frame tracker")
-        return PoseFile(PoseSet(m.positions, m.rotations), None, "encoders ignored")
+        poses = PoseSet(m.positions, m.rotations)
+        return PoseFile(poses, None, "encoders ignored", m.encoders, m.covariates)
     if noise is None:
         raise InputError(f"{path}: registering tracker-frame poses needs a pose-tracker noise")
     reg = register_frames(design, m, noise, source=str(path))
@@ -144,4 +151,4 @@ def read_pose_set(
     check_consistent(design, m, str(path), reg.frames)
     p, R = platform_in_base(reg.frames, m.positions, m.rotations)
     origin = "encoders ignored, frames registered from its encoders"
-    return PoseFile(PoseSet(p, R), reg.frames, origin)
+    return PoseFile(PoseSet(p, R), reg.frames, origin, m.encoders, m.covariates)

@@ -29,6 +29,8 @@ from calib.estimation.methods import ASSUMED_NOISE
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import home_pose
 from calib.mechanism.frames import Frames, check_frame
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 from calib.observations.tracker import check_tracker
@@ -73,7 +75,7 @@ from calib.planning.observability import (
     observability,
     weakest_directions,
 )
-from calib.planning.term_plan import PlannedTerms, plan_terms
+from calib.planning.term_plan import EvaluatedTerms, PlannedTerms, evaluate_terms, plan_terms
 from calib.planning.terms import TermCandidates, TermPlanOptions, term_candidates
 from calib.statistics.rank import check_rank
 
@@ -323,6 +325,7 @@ class Evaluation:
         weakest: its weakest parameter directions (theta), largest std first.
         outside_box: poses outside the box. infeasible: poses outside the stroke less
             its margin or above the conditioning limit.
+        terms: the term part (options.terms), else None; the figures then cover the terms.
     """
 
     size: int
@@ -332,28 +335,43 @@ class Evaluation:
     weakest: tuple[WeakDirection, ...]
     outside_box: int
     infeasible: int
+    terms: EvaluatedTerms | None = None
 
 
 def evaluate_poses(
-    context: PlanContext, poses: PoseSet, source: str, weakest: int = 3
+    context: PlanContext,
+    poses: PoseSet,
+    source: str,
+    weakest: int = 3,
+    recorded: tuple[Array, Covariates | None] | None = None,
 ) -> Evaluation:
     """Score the pose set `poses` (base frame) from `source` against the context's box.
 
     The random comparison is omitted when the set is larger than the candidate pool.
     Raises IdentifiabilityError naming the lost directions when the set is singular.
+    With terms, `recorded` gives the set's encoders (n, 6) [m] and term columns
+    (calib.planning.term_plan.evaluate_terms; None: the nominal IK, no columns).
     """
     space = context.space
-    if context.options.terms.terms:
-        raise InputError(f"{source}: --terms: plans poses (--poses); --evaluate does not take it")
     blocks = information_blocks(space, poses)
     _check_identifiable(space, blocks, source)
-    figures, cov = _figures(context, blocks)
-    Ut = space.theta_basis
-    theta_cov = Ut @ cov @ Ut.T
     o = context.options
-    random = (
-        compare_random(context, len(poses)) if len(poses) <= context.candidates.uniform else None
-    )
+    fits = len(poses) <= context.candidates.uniform
+    part = None
+    if context.terms is None:
+        figures, cov = _figures(context, blocks)
+        random = compare_random(context, len(poses)) if fits else None
+    else:
+        if recorded is None:
+            recorded = (inverse_kinematics(space.design, poses.positions, poses.rotations), None)
+        draws = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, len(poses)))
+        part, row, random, cov = evaluate_terms(
+            space, context.validation, o.terms, context.terms, poses, blocks, recorded,
+            draws if fits else None, source,
+        )  # fmt: skip
+        figures = figures_of(row)
+    Ut = space.theta_basis
+    theta_cov = Ut @ cov[: space.size, : space.size] @ Ut.T
     return Evaluation(
         size=len(poses),
         figures=figures,
@@ -362,4 +380,5 @@ def evaluate_poses(
         weakest=weakest_directions(theta_cov, parameter_names(space.model), weakest),
         outside_box=int(np.sum(~in_box(context.home, o.box, poses))),
         infeasible=int(np.sum(~feasible(space.design, poses, o.limits))),
+        terms=part,
     )

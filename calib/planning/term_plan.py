@@ -18,7 +18,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError
-from calib.mechanism.terms import term_parameter_names
+from calib.mechanism.design import N_LEGS
+from calib.mechanism.terms import Covariates, leg_forces, term_parameter_names
+from calib.planning.candidates import PoseSet
 from calib.planning.figures import (
     RandomComparison,
     Validation,
@@ -35,6 +37,7 @@ from calib.planning.terms import (
     figures_of_terms,
     move_directions,
     term_figures,
+    whitening,
     with_backlash,
 )
 from calib.statistics.rank import check_rank
@@ -131,8 +134,9 @@ def set_figures(
     options: TermPlanOptions,
     tc: TermCandidates,
     blocks: Array,
-) -> tuple[Array, Array]:
-    """(s, 6) figures (FIELDS) and (s, terms) term std of pose sets' blocks (s, K, 6, p + k)."""
+) -> tuple[Array, Array, Array]:
+    """(s, 6) figures (FIELDS), (s, terms) term std and the covariances (s, p + k, p + k)
+    (planner coordinates, scaled terms) of pose sets' blocks (s, K, 6, p + k)."""
     s = blocks.shape[0]
     flat = blocks.reshape(s, -1, blocks.shape[-1])
     cov = covariances(np.swapaxes(flat, 1, 2) @ flat)
@@ -140,6 +144,7 @@ def set_figures(
     return (
         figures_batch(space, np.ascontiguousarray(cov[:, :p, :p]), validation),
         term_figures(options.terms, cov[:, p:, p:], tc.scale),
+        cov,
     )
 
 
@@ -164,7 +169,7 @@ def random_term_comparison(
     rows, term_rows = [], []
     for start in range(0, sets, chunk):  # bounded memory: chunk * 6K * (p + k) floats
         blocks, _ = ordered_blocks(tc, draws[start : start + chunk], space.size, options)
-        fig, tfig = set_figures(space, validation, options, tc, blocks)
+        fig, tfig, _ = set_figures(space, validation, options, tc, blocks)
         rows.append(fig)
         term_rows.append(tfig)
     table, terms = np.concatenate(rows), np.concatenate(term_rows)
@@ -176,6 +181,20 @@ def random_term_comparison(
         figures_of_terms(options.terms, t_median),
         figures_of_terms(options.terms, t_best5),
     )
+
+
+def _one_sided(directions: Array, where: str) -> None:
+    """IdentifiabilityError naming the legs with one approach direction in (K, 6)
+    (calib identify refuses such data, whatever the model)."""
+    d = directions
+    legs = [
+        str(i + 1) for i in range(d.shape[1]) if not (np.any(d[:, i] > 0) and np.any(d[:, i] < 0))
+    ]
+    if legs:
+        raise IdentifiabilityError(
+            f"{where}: leg(s) {', '.join(legs)} approached from one side only (--terms "
+            "backlash needs both directions on every leg)"
+        )
 
 
 def plan_terms(
@@ -194,15 +213,11 @@ def plan_terms(
     known = tuple(t for t in options.terms if t != "backlash")  # the order's fixed part
     check_terms_identifiable(space, replace(options, terms=known), tc.blocks[indices], where)
     rows, ordering = arrange(tc, indices, space.size, options, rng)
-    if ordering is not None and ordering.one_sided:  # identify refuses it, any model
-        legs = ", ".join(str(i) for i in ordering.one_sided)
-        raise IdentifiabilityError(
-            f"{where}: leg(s) {legs} approached from one side only in every row order tried "
-            "(--terms backlash needs both directions on every leg): plan more poses"
-        )
     blocks, d = ordered_blocks(tc, rows, space.size, options)
+    if d is not None:
+        _one_sided(d, f"{where}, in every row order tried")
     check_terms_identifiable(space, options, blocks, where)
-    fig, tfig = set_figures(space, validation, options, tc, blocks[None])
+    fig, tfig, _ = set_figures(space, validation, options, tc, blocks[None])
     uniform, sets, draws = random
     comparison, median, best5 = random_term_comparison(
         space, validation, options, tc, uniform, rows.size, sets, draws
@@ -211,3 +226,68 @@ def plan_terms(
     figures = figures_of_terms(options.terms, tfig[0])
     part = PlannedTerms(options, rows, d, mass, ordering, figures, median, best5)
     return part, fig[0], comparison, tc.pose[rows]
+
+
+@dataclass(frozen=True, eq=False)
+class EvaluatedTerms:
+    """The term part of an evaluated pose set.
+
+    Attributes:
+        options: the terms. directions_from: where its approach directions came from.
+        figures: each term's rms coefficient std.
+        random_median, random_best5: random sets of its size (None without comparison).
+    """
+
+    options: TermPlanOptions
+    directions_from: str | None
+    figures: TermFigures
+    random_median: TermFigures | None
+    random_best5: TermFigures | None
+
+
+def evaluate_terms(
+    space: InformationSpace,
+    validation: Validation,
+    options: TermPlanOptions,
+    tc: TermCandidates,
+    poses: PoseSet,
+    blocks: Array,
+    recorded: tuple[Array, Covariates | None],
+    random: tuple[int, int, np.random.Generator] | None,
+    source: str,
+) -> tuple[EvaluatedTerms, Array, RandomComparison | None, Array]:
+    """An existing set's term part, its (6,) figures, the random comparison and its
+    covariance (p + k, p + k) (planner coordinates, SI terms).
+
+    blocks (n, 6, p): its reduced rows. recorded: its encoders (n, 6) [m] and term columns:
+    the payload from `mass` (else the nominal's load), the approach directions from
+    `dir1..dir6`, else from the encoders' moves in row order (the first from home).
+    """
+    Linv = whitening(space, poses)
+    cov_in = recorded[1]
+    ext, origin = blocks, None
+    load = options.settings.load
+    if "compliance" in options.terms and load is not None:
+        mass = cov_in.mass if cov_in is not None and cov_in.mass is not None else None
+        mass = np.full(len(poses), load.mass) if mass is None else mass
+        f = leg_forces(space.design, poses.positions, poses.rotations, mass, load)
+        ext = np.concatenate([ext, Linv * (f * tc.scale[-N_LEGS:])[:, None, :]], axis=2)
+    if "backlash" in options.terms:
+        if cov_in is not None and cov_in.direction is not None:
+            d, origin = cov_in.direction, "its dir1..dir6 columns"
+        else:
+            d, _ = move_directions(recorded[0], tc.home)
+            origin = "its encoders' moves in row order (the first from home)"
+        _one_sided(d, source)
+        ext = with_backlash(ext, Linv, d, space.size)
+    check_terms_identifiable(space, options, ext, source)
+    fig, tfig, cov = set_figures(space, validation, options, tc, ext[None])
+    comparison, median, best5 = None, None, None
+    if random is not None:
+        uniform, sets, draws = random
+        comparison, median, best5 = random_term_comparison(
+            space, validation, options, tc, uniform, len(poses), sets, draws
+        )
+    unscale = np.concatenate([np.ones(space.size), tc.scale])
+    part = EvaluatedTerms(options, origin, figures_of_terms(options.terms, tfig[0]), median, best5)
+    return part, fig[0], comparison, cov[0] * np.outer(unscale, unscale)

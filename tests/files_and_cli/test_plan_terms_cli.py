@@ -105,13 +105,37 @@ def test_bad_term_options_are_one_error_line(folder: Path, case: str) -> None:
     assert snapshot(folder) == before
 
 
-def test_terms_with_evaluate_are_refused(folder: Path) -> None:
-    code, _, err = run([*PLAN, "--terms", "backlash", "--out", "p.csv"])
+def test_evaluating_the_plan_with_its_columns_gives_the_plan_figures(folder: Path) -> None:
+    argv = [*PLAN, "--terms", "backlash,compliance", "--payload-levels", "0,1", "--out", "p.csv"]
+    code, _, err = run(argv)
     assert code == 0, err
-    before = snapshot(folder)
-    argv = ["calib", "plan", "--nominal", "n.json", "--evaluate", "p.csv", "--terms", "backlash"]
-    one_error_line(*run(argv), "--terms", "--evaluate")
-    assert snapshot(folder) == before
+    meta = json.loads((folder / "p.meta.json").read_text())["plan"]
+    code, out, err = run(
+        ["calib", "plan", "--nominal", "n.json", "--model", "48", "--translation", "0.08",
+         "--evaluate", "p.csv", "--terms", "backlash,compliance", "--random-sets", "20"]
+    )  # fmt: skip
+    assert code == 0, err
+    assert "approach directions from its dir1..dir6 columns" in out
+    line = [x for x in out.splitlines() if x.startswith("   24  this set")][-1]  # term table
+    planned = meta["terms"]["figures"]
+    # The table's cells are 4 significant digits of um and um/kN.
+    expected = [f"{planned['backlash'] * 1e6:.4g}", f"{planned['compliance'] * 1e9:.4g}"]
+    assert line.split()[-2:] == expected, (line, expected)
+    # Without the dir columns the row order gives the same directions: the plan's.
+    text = (folder / "p.csv").read_text().splitlines()
+    head = text[0].split(",")
+    keep = [k for k, c in enumerate(head) if not c.startswith("dir")]
+    (folder / "q.csv").write_text(
+        "\n".join(",".join(row.split(",")[k] for k in keep) for row in text) + "\n"
+    )
+    code, out2, err = run(
+        ["calib", "plan", "--nominal", "n.json", "--model", "48", "--translation", "0.08",
+         "--evaluate", "q.csv", "--terms", "backlash,compliance", "--random-sets", "20"]
+    )  # fmt: skip
+    assert code == 0, err
+    assert "its encoders' moves in row order" in out2
+    line2 = [x for x in out2.splitlines() if x.startswith("   24  this set")][-1]
+    assert line2.split()[-2:] == expected
 
 
 def test_a_bad_load_in_the_nominal_names_the_field(folder: Path) -> None:
