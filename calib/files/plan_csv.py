@@ -3,9 +3,11 @@
     x,y,z,qw,qx,qy,qz,q1,...,q6
 
 the platform pose in the base frame (m, unit wxyz quaternion) and the nominal design's
-leg commands that reach it (m). The header is the measurement CSV's, so a plan is read
-back by `calib.observations.poses.read_csv`. An optional sidecar `<name>.meta.json` holds the
-planning settings and seed under the key "plan" (no "noise" key: a plan is not data).
+leg commands that reach it (m); a plan for backlash adds each row's planned approach
+directions dir1..dir6, one for payload levels the row's mass [kg]. The header is the
+measurement CSV's, so a plan is read back by `calib.observations.poses.read_csv`. An
+optional sidecar `<name>.meta.json` holds the planning settings and seed under the key
+"plan" (no "noise" key: a plan is not data).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError, InputError, WorkspaceError
 from calib.estimation.pose_model import register_frames
@@ -29,6 +32,7 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, platform_in_base
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.rotations import matrix_to_quat
+from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.points import is_point_file, read_point_csv
@@ -38,22 +42,30 @@ from calib.planning.candidates import PoseSet
 METADATA_KEY = "plan"
 
 
-def plan_measurements(design: Design, poses: PoseSet) -> Measurements:
-    """The plan as a Measurements table: poses and the nominal leg commands q (n, 6) [m]."""
+def plan_measurements(
+    design: Design, poses: PoseSet, covariates: Covariates | None = None
+) -> Measurements:
+    """The plan as a Measurements table: poses and the nominal leg commands q (n, 6) [m],
+    with the planned term columns (dir1..dir6, mass) when given."""
     q = inverse_kinematics(design, poses.positions, poses.rotations)
-    return Measurements(poses.positions, matrix_to_quat(poses.rotations), q)
+    return Measurements(poses.positions, matrix_to_quat(poses.rotations), q, {}, covariates)
 
 
-def plan_csv_text(design: Design, poses: PoseSet) -> str:
+def plan_csv_text(design: Design, poses: PoseSet, covariates: Covariates | None = None) -> str:
     """The plan CSV text (repr precision: reading it back gives the same numbers)."""
-    return to_csv_text(plan_measurements(design, poses))
+    return to_csv_text(plan_measurements(design, poses, covariates))
 
 
 def write_plan(
-    path: str | Path, design: Design, poses: PoseSet, metadata: Mapping[str, Any] | None = None
+    path: str | Path,
+    design: Design,
+    poses: PoseSet,
+    metadata: Mapping[str, Any] | None = None,
+    covariates: Covariates | None = None,
 ) -> list[Path]:
-    """Write the plan CSV, then (with `metadata`) its sidecar, each atomically; the paths."""
-    atomic_write_text(path, plan_csv_text(design, poses))
+    """Write the plan CSV (with the planned term columns), then (with `metadata`) its
+    sidecar, each atomically; the paths."""
+    atomic_write_text(path, plan_csv_text(design, poses, covariates))
     written = [Path(path)]
     if metadata is not None:
         side = metadata_path(path)
@@ -84,11 +96,15 @@ class PoseFile:
         poses: platform poses in the base frame.
         frames: the frames registered from it (tracker-frame pose files), else None.
         origin: how the poses were obtained, for the report.
+        encoders: (n, 6) the file's encoder readings [m] (the nominal legs of a plan).
+        covariates: its term columns (dir1..dir6, mass, temp), or None.
     """
 
     poses: PoseSet
     frames: Frames | None
     origin: str
+    encoders: NDArray[np.float64]
+    covariates: Covariates | None = None
 
 
 def read_pose_set(
@@ -113,7 +129,8 @@ def read_pose_set(
                 f"the nominal design fails ({bad.size} of {len(points)} rows)"
             )
         poses = PoseSet(fk.positions, fk.rotations)
-        return PoseFile(poses, None, "poses from the nominal forward kinematics of its encoders")
+        origin = "poses from the nominal forward kinematics of its encoders"
+        return PoseFile(poses, None, origin, points.encoders)
     m = read_csv(path)
     check_plan_design(path, m.metadata, design)
     if METADATA_KEY not in m.metadata:  # measured poses: their encoders tell the quaternion order
@@ -122,7 +139,8 @@ def read_pose_set(
         # Ignored for the score, the encoders still tell poses in the wrong unit or frame
         # (identify's check): scoring such poses would rate a box the plan never sees.
         check_consistent(design, m, str(path), None, "--frame tracker --poses-frame tracker")
-        return PoseFile(PoseSet(m.positions, m.rotations), None, "encoders ignored")
+        poses = PoseSet(m.positions, m.rotations)
+        return PoseFile(poses, None, "encoders ignored", m.encoders, m.covariates)
     if noise is None:
         raise InputError(f"{path}: registering tracker-frame poses needs a pose-tracker noise")
     reg = register_frames(design, m, noise, source=str(path))
@@ -133,4 +151,4 @@ def read_pose_set(
     check_consistent(design, m, str(path), reg.frames)
     p, R = platform_in_base(reg.frames, m.positions, m.rotations)
     origin = "encoders ignored, frames registered from its encoders"
-    return PoseFile(PoseSet(p, R), reg.frames, origin)
+    return PoseFile(PoseSet(p, R), reg.frames, origin, m.encoders, m.covariates)

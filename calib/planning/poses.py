@@ -29,6 +29,8 @@ from calib.estimation.methods import ASSUMED_NOISE
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import home_pose
 from calib.mechanism.frames import Frames, check_frame
+from calib.mechanism.ik import inverse_kinematics
+from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 from calib.observations.tracker import check_tracker
@@ -73,10 +75,12 @@ from calib.planning.observability import (
     observability,
     weakest_directions,
 )
+from calib.planning.term_plan import EvaluatedTerms, PlannedTerms, evaluate_terms, plan_terms
+from calib.planning.terms import TermCandidates, TermPlanOptions, term_candidates
 from calib.statistics.rank import check_rank
 
 Array = NDArray[np.float64]
-_CANDIDATES, _CRITERION_POSES, _REPORT_POSES, _EXCHANGE, _RANDOM = range(5)
+_CANDIDATES, _CRITERION_POSES, _REPORT_POSES, _EXCHANGE, _RANDOM, _ORDER = range(6)
 
 
 def _count(name: str, value: int) -> None:
@@ -99,6 +103,7 @@ class PlanOptions:
         random_sets: random pose sets compared with per size.
         exchange: restarts and passes of the exchange.
         seed: the seed of every random stream (module docstring).
+        terms: the non-geometric terms covered (calib.planning.terms; pose tracker only).
     """
 
     box: PoseBox = field(default_factory=PoseBox)
@@ -113,6 +118,7 @@ class PlanOptions:
     random_sets: int = 200
     exchange: ExchangeOptions = field(default_factory=ExchangeOptions)
     seed: int = 0
+    terms: TermPlanOptions = field(default_factory=TermPlanOptions)
 
     def __post_init__(self) -> None:
         check_model(self.model)
@@ -127,6 +133,8 @@ class PlanOptions:
             _count(name, getattr(self, name))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise InputError(f"seed: expected a whole number >= 0, got {self.seed!r}")
+        if self.terms.terms and self.tracker != "pose":
+            raise InputError("--terms: a pose tracker only (point data do not take terms yet)")
 
 
 def stream(seed: int, which: int, size: int = 0) -> np.random.Generator:
@@ -144,6 +152,7 @@ class PlanContext:
         candidates: the candidate poses (n); random sets come from the uniform ones.
         blocks: their (n, r, p) information blocks.
         weight: (p, p) Q of the A-criterion. validation: the report's validation Grams.
+        terms: the candidates extended by the terms' known columns (options.terms), else None.
     """
 
     options: PlanOptions
@@ -153,6 +162,7 @@ class PlanContext:
     blocks: Array
     weight: Array
     validation: Validation
+    terms: TermCandidates | None = None
 
 
 def planning_context(
@@ -182,7 +192,10 @@ def planning_context(
     weight /= np.sqrt(len(crit))
     report = sample_box(design, o.box, o.limits, o.validation, stream(seed, _REPORT_POSES), home)
     validation = validation_grams(pose_sensitivity(space, report))
-    return PlanContext(o, space, home, candidates, blocks, weight, validation)
+    terms = None
+    if o.terms.terms:
+        terms = term_candidates(space, candidates.poses, blocks, home, o.terms)
+    return PlanContext(o, space, home, candidates, blocks, weight, validation, terms)
 
 
 def _space(
@@ -213,10 +226,11 @@ def check_plan_size(context: PlanContext, size: int) -> None:
     """Raise InputError unless `size` poses can be planned and compared with random sets.
 
     Each pose gives r residuals (6, or 3 per point target), so at least ceil(p / r)
-    poses; random sets are drawn from the uniform candidates, so at most that many.
+    poses, p counting the term coefficients planned for; random sets are drawn from the
+    uniform candidates, so at most that many.
     """
     _count("poses", size)
-    p, r = context.space.size, context.space.rows
+    p, r = context.space.size + context.options.terms.size, context.space.rows
     if r * size < p:
         raise InputError(
             f"poses: {size} poses give {r * size} residuals for {p} parameters; "
@@ -252,6 +266,8 @@ class Plan:
         size: K. poses: the K planned poses (base frame).
         exchange: the exchange's result (candidate indices, criterion, trace per iteration).
         figures: what the plan buys. random: random sets of the same size, same box.
+        terms: the term part (row order, directions, payloads, term stds), else None;
+            the figures then cover the terms (calib.planning.term_plan).
     """
 
     size: int
@@ -259,20 +275,39 @@ class Plan:
     exchange: ExchangeResult
     figures: PlanFigures
     random: RandomComparison
+    terms: PlannedTerms | None = None
 
 
 def plan_poses(context: PlanContext, size: int) -> Plan:
     """Plan `size` poses out of the candidates by the options' criterion (module docstring)."""
     check_plan_size(context, size)
     o = context.options
+    tc = context.terms
+    blocks = context.blocks if tc is None else tc.blocks
+    weight = context.weight
+    if tc is not None:  # the coefficients' columns carry no weight in the pose error
+        weight = np.pad(weight, ((0, 0), (0, blocks.shape[2] - weight.shape[1])))
     result = exchange_design(
-        context.blocks,
+        blocks,
         size,
         o.criterion,
         stream(o.seed, _EXCHANGE, size),
         o.exchange,
-        context.weight if o.criterion == "a" else None,
+        weight if o.criterion == "a" else None,
     )
+    if tc is not None:
+        random_part = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, size))
+        terms, row, random, chosen_poses = plan_terms(
+            context.space,
+            context.validation,
+            o.terms,
+            tc,
+            result.indices,
+            random_part,
+            stream(o.seed, _ORDER, size),
+        )
+        poses = context.candidates.poses.subset(chosen_poses)
+        return Plan(size, poses, result, figures_of(row), random, terms)
     chosen = context.blocks[result.indices]
     _check_identifiable(context.space, chosen, f"planned {size} poses")
     figures, _ = _figures(context, chosen)
@@ -290,6 +325,7 @@ class Evaluation:
         weakest: its weakest parameter directions (theta), largest std first.
         outside_box: poses outside the box. infeasible: poses outside the stroke less
             its margin or above the conditioning limit.
+        terms: the term part (options.terms), else None; the figures then cover the terms.
     """
 
     size: int
@@ -299,26 +335,43 @@ class Evaluation:
     weakest: tuple[WeakDirection, ...]
     outside_box: int
     infeasible: int
+    terms: EvaluatedTerms | None = None
 
 
 def evaluate_poses(
-    context: PlanContext, poses: PoseSet, source: str, weakest: int = 3
+    context: PlanContext,
+    poses: PoseSet,
+    source: str,
+    weakest: int = 3,
+    recorded: tuple[Array, Covariates | None] | None = None,
 ) -> Evaluation:
     """Score the pose set `poses` (base frame) from `source` against the context's box.
 
     The random comparison is omitted when the set is larger than the candidate pool.
     Raises IdentifiabilityError naming the lost directions when the set is singular.
+    With terms, `recorded` gives the set's encoders (n, 6) [m] and term columns
+    (calib.planning.term_plan.evaluate_terms; None: the nominal IK, no columns).
     """
     space = context.space
     blocks = information_blocks(space, poses)
     _check_identifiable(space, blocks, source)
-    figures, cov = _figures(context, blocks)
-    Ut = space.theta_basis
-    theta_cov = Ut @ cov @ Ut.T
     o = context.options
-    random = (
-        compare_random(context, len(poses)) if len(poses) <= context.candidates.uniform else None
-    )
+    fits = len(poses) <= context.candidates.uniform
+    part = None
+    if context.terms is None:
+        figures, cov = _figures(context, blocks)
+        random = compare_random(context, len(poses)) if fits else None
+    else:
+        if recorded is None:
+            recorded = (inverse_kinematics(space.design, poses.positions, poses.rotations), None)
+        draws = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, len(poses)))
+        part, row, random, cov = evaluate_terms(
+            space, context.validation, o.terms, context.terms, poses, blocks, recorded,
+            draws if fits else None, source,
+        )  # fmt: skip
+        figures = figures_of(row)
+    Ut = space.theta_basis
+    theta_cov = Ut @ cov[: space.size, : space.size] @ Ut.T
     return Evaluation(
         size=len(poses),
         figures=figures,
@@ -327,4 +380,5 @@ def evaluate_poses(
         weakest=weakest_directions(theta_cov, parameter_names(space.model), weakest),
         outside_box=int(np.sum(~in_box(context.home, o.box, poses))),
         infeasible=int(np.sum(~feasible(space.design, poses, o.limits))),
+        terms=part,
     )
