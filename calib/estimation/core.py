@@ -62,7 +62,7 @@ class Fit:
 
 
 class Whitened(Protocol):
-    """A whitened system (a Linearised, or the extended one of calib.estimation.terms_gls)."""
+    """A whitened system (a Linearised)."""
 
     @property
     def whitened(self) -> Array: ...
@@ -242,15 +242,18 @@ class Assembly:
 def assemble(
     obs: ObservationModel[E, Any], estimate: E, fit: Fit, found: Assembly
 ) -> IdentificationResult:
-    """The IdentificationResult of any observation model (dense or chunked solutions)."""
+    """The IdentificationResult of any observation model (dense or chunked solutions);
+    the model's result_fields may give parameter_std (theta's by default)."""
     model, cov, s, adequacy = obs.model, found.covariance, found.singular, found.adequacy
+    fields = obs.result_fields(estimate, cov)
+    std = fields.pop("parameter_std", None)
     return IdentificationResult(
         model=model,
         method=fit.method,
         status=fit.status,
         iterations=len(fit.trace),
         residual_rms=found.residual_rms,
-        parameter_std=np.sqrt(np.diag(cov[:model, :model])),
+        parameter_std=np.sqrt(np.diag(cov[:model, :model])) if std is None else std,
         covariance=cov[:model, :model],
         condition_number=float(s.max() / s.min()),
         residuals=found.residuals,
@@ -265,7 +268,7 @@ def assemble(
         ),
         adequacy=adequacy,
         warnings=fit.warnings,
-        **obs.result_fields(estimate, cov),
+        **fields,
     )
 
 

@@ -28,10 +28,15 @@ from calib.estimation.procedure import (
 )
 from calib.estimation.registration import closed_form_frames
 from calib.estimation.result import IdentificationResult, Status
-from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
+from calib.estimation.terms_gls import (
+    TermModel,
+    estimate_noise_terms,
+    identify_gls_terms,
+    identify_robust_terms,
+    linearise_terms,
+)
 from calib.estimation.terms_large import identify_gls_terms_large
 from calib.estimation.terms_paper import identify_paper_terms
-from calib.estimation.terms_robust import identify_robust_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import check_covariates, covariate_matrix
@@ -45,7 +50,6 @@ from calib.observations.plausibility import (
 )
 from calib.observations.poses import Measurements
 from calib.statistics.adequacy import adequacy_test, too_small_warnings
-from calib.statistics.term_noise import estimate_noise_terms
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 

@@ -24,6 +24,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InputError
 from calib.files.textfile import data_rows, parse_cell, read_table_text, read_text
+from calib.mechanism.terms import Covariates
+from calib.observations.covariates import covariate_table, covariates_from_text
 from calib.observations.noise import sigma_value
 from calib.observations.poses import (
     check_magnitudes,
@@ -114,11 +116,14 @@ class PointMeasurements:
         points: (n, m, 3) target positions in the tracker frame [m].
         encoders: (n, 6) drive displacements read by the encoders [m].
         metadata: provenance (JSON-serialisable).
+        covariates: the term covariates recorded with the points (temperature, approach
+            direction, payload: calib.observations.covariates), or None.
     """
 
     points: Array
     encoders: Array
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    covariates: Covariates | None = None
 
     def __post_init__(self) -> None:
         y = np.array(self.points, dtype=float)
@@ -136,6 +141,13 @@ class PointMeasurements:
         object.__setattr__(self, "points", y)
         object.__setattr__(self, "encoders", q)
         object.__setattr__(self, "metadata", dict(self.metadata))
+        if self.covariates is not None:
+            for name, arr in vars(self.covariates).items():
+                if isinstance(arr, np.ndarray) and arr.shape[0] != y.shape[0]:
+                    raise InputError(
+                        f"point measurements covariates {name}: {arr.shape[0]} rows, "
+                        f"not {y.shape[0]}"
+                    )
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -146,7 +158,8 @@ class PointMeasurements:
 
     def subset(self, rows: ArrayLike) -> PointMeasurements:
         idx = np.asarray(rows)
-        return PointMeasurements(self.points[idx], self.encoders[idx], self.metadata)
+        cov = None if self.covariates is None else self.covariates.subset(idx)
+        return PointMeasurements(self.points[idx], self.encoders[idx], self.metadata, cov)
 
 
 def is_point_file(path: str | Path) -> bool:
@@ -159,7 +172,11 @@ def is_point_file(path: str | Path) -> bool:
 def to_csv_text(m: PointMeasurements) -> str:
     """The CSV text (repr precision: a write-read round trip is bit-identical)."""
     rows = np.concatenate([m.points.reshape(len(m), -1), m.encoders], axis=1)
-    return rows_csv_text((*point_columns(m.n_targets), *ENCODER_COLUMNS), rows)
+    columns = (*point_columns(m.n_targets), *ENCODER_COLUMNS)
+    if m.covariates is None:
+        return rows_csv_text(columns, rows)
+    names, extra = covariate_table(m.covariates)
+    return rows_csv_text(columns + names, np.concatenate([rows, extra], 1))
 
 
 def write_point_csv(m: PointMeasurements, path: str | Path) -> None:
@@ -171,7 +188,8 @@ def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements
     """Read a point CSV (and its sidecar metadata if present and `metadata`), validating
     every cell."""
     path = Path(path)
-    rows = list(csv.reader(io.StringIO(read_table_text(path))))
+    text = read_table_text(path)
+    rows = list(csv.reader(io.StringIO(text)))
     if not rows or not any(c.strip() for c in rows[0]):
         raise InputError(f"{path}: empty file, expected a header x1,y1,z1,...,q1,...,q6")
     header = [c.strip().lstrip("\ufeff") for c in rows[0]]
@@ -206,4 +224,5 @@ def read_point_csv(path: str | Path, metadata: bool = True) -> PointMeasurements
     data = np.array(values)
     check_magnitudes(path, data, columns)
     meta = read_metadata(metadata_path(path)) if metadata else {}
-    return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta)
+    covariates = covariates_from_text(path, text)
+    return PointMeasurements(data[:, : 3 * m].reshape(-1, m, 3), data[:, 3 * m :], meta, covariates)

@@ -7,8 +7,12 @@ import pytest
 
 from calib.errors import CalibError
 from calib.estimation.gauge import design_in_gauge, frames_in_gauge, gauge_transforms
-from calib.estimation.terms_gls import TermModel, identify_gls_terms, linearise_terms
-from calib.estimation.terms_robust import identify_robust_terms
+from calib.estimation.terms_gls import (
+    TermModel,
+    identify_gls_terms,
+    identify_robust_terms,
+    linearise_terms,
+)
 from calib.mechanism.design import N_LEGS, default_design
 from calib.mechanism.ik import inverse_jacobian
 from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
@@ -222,7 +226,7 @@ def test_chunked_normal_equations_give_the_dense_estimate(frame: str) -> None:
 
 
 def test_noise_estimate_with_terms_finds_the_tracker_sigma() -> None:
-    from calib.statistics.term_noise import estimate_noise_terms
+    from calib.estimation.terms_gls import estimate_noise_terms
 
     design = default_design()
     rng = np.random.default_rng(18)
