@@ -160,14 +160,12 @@ def identify(
     nominal, data, request = as_design(nominal), as_data(data), _noise(noise)
     source, side = data.source, str(metadata_path(data.source))
     modelled = parse_terms(terms)
-    if modelled and isinstance(data.values, PointMeasurements):
-        raise InputError(f"{source}: --terms takes pose measurements (point data not yet)")
     if isinstance(data.values, PointMeasurements):
         targets = nominal.require_targets("point measurements need the nominal target positions")
         point_choice = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
         found = identify_point_measurements(
             nominal.geometry, targets, data.values, kind.literal, how.value, point_choice,
-            source, where.value,
+            source, where.value, TermModel(modelled, nominal.settings) if modelled else None,
         )  # fmt: skip
     else:
         check_not_a_plan(data.values.metadata, source)

@@ -12,6 +12,7 @@ factor, the per-leg trend test) and the guards.
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,10 +22,13 @@ from calib.estimation.core import identify
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.noise_source import NoiseChoice, choice_kind
+from calib.estimation.observation import ObservationModel
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult, Status
 from calib.estimation.robust import RobustOptions, robust_fit
+from calib.estimation.terms_model import TermEstimate, TermModel
+from calib.estimation.terms_points import point_terms
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise, check_plausible
@@ -174,15 +178,18 @@ def identify_point_measurements(
     noise: PointNoiseChoice,
     source: str,
     frame: str,
+    terms: TermModel | None = None,
 ) -> IdentificationResult:
-    """Identify from points, report honestly (module docstring)."""
+    """Identify from points, report honestly (module docstring); `terms`: the
+    non-geometric terms identified too (calib.estimation.terms_points)."""
     check_model(model)
     if method not in POINT_METHODS:
         raise CalibError(
             f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
             f"measurements take {' or '.join(POINT_METHODS)}"
         )
-    obs = point_observations(nominal, targets, m, model, noise.noise, frame, source)
+    points = point_observations(nominal, targets, m, model, noise.noise, frame, source)
+    obs: ObservationModel[Any, PointNoise] = points if terms is None else point_terms(points, terms)
     notes = [noise.origin]
     if noise.estimate:
         sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
@@ -196,7 +203,9 @@ def identify_point_measurements(
     if result.targets is None:
         raise CalibError(f"{source}: the point identification returned no targets")
     tb = None if result.frames is None else result.frames.base_in_tracker
-    estimate = PointEstimate(result.design, tb, result.targets)
+    estimate: Any = PointEstimate(result.design, tb, result.targets)
+    if result.terms is not None:
+        estimate = TermEstimate(estimate, result.terms.vector())
     stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
     result = dataclasses.replace(result, warnings=(*stroke, *result.warnings))
     result, more_notes, warnings = honest_step(

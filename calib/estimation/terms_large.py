@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
+from calib.estimation.core import Assembly, Fit, assemble
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -29,15 +30,21 @@ from calib.estimation.gls_large import (
     summed,
 )
 from calib.estimation.paper import SolverOptions
-from calib.estimation.problem import N_FRAME, residuals_and_covariance, update_frames
+from calib.estimation.problem import N_FRAME, Estimate, residuals_and_covariance, update_frames
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
-from calib.estimation.terms_gls import TermModel, covariates_at, term_lengths, unknown_names
+from calib.estimation.terms_gls import (
+    TermModel,
+    covariates_at,
+    pose_terms,
+    term_lengths,
+    unknown_names,
+)
+from calib.estimation.terms_model import TermEstimate
 from calib.mechanism.design import Design, Model
 from calib.mechanism.frames import Frames
-from calib.mechanism.terms import TermCoefficients
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import Adequacy, adequacy_from_chi2
+from calib.statistics.adequacy import adequacy_from_chi2
 
 Array = NDArray[np.float64]
 
@@ -80,18 +87,6 @@ def _residuals(
         extra = term_lengths(covariates_at(design, sub, frames, tm), coeffs)
         out[rows] = residuals_and_covariance(design, sub, noise, frames, extra)[0]
     return out
-
-
-def _notes(
-    noise: PoseNoise, fit: Adequacy | None, tm: TermModel, n: int, chunk: int
-) -> tuple[str, ...]:
-    """What the chunked estimate weighted by, its adequacy, its terms and its chunks."""
-    return (
-        f"weighted by {noise.describe()}",
-        "model adequacy: no residual degrees of freedom" if fit is None else fit.describe(),
-        f"terms modelled: {', '.join(tm.terms)}",
-        f"normal equations accumulated over {n} poses in chunks of {chunk}",
-    )
 
 
 def identify_gls_terms_large(
@@ -151,24 +146,10 @@ def identify_gls_terms_large(
     cov = inv if U is None else U @ inv @ U.T
     dof = 6 * len(m) - N.shape[0]
     fit = adequacy_from_chi2(cost, dof) if dof > 0 else None
-    gsize = model + k
-    return IdentificationResult(
-        design=design,
-        model=model,
-        method="gls",
-        status=status,
-        iterations=len(trace),
-        residual_rms=float(np.sqrt(np.mean(r**2))),
-        parameter_std=np.sqrt(np.diag(cov[:gsize, :gsize])),
-        covariance=cov[:model, :model],
-        condition_number=float(s.max() / s.min()),
-        residuals=r,
-        trace=tuple(trace),
-        notes=_notes(noise, fit, tm, len(m), chunk),
-        frames=frames,
-        frame_covariance=None if frames is None else cov[gsize:, gsize:],
-        adequacy=fit,
-        noise=noise,
-        terms=TermCoefficients.from_vector(tm.terms, coeffs),
-        term_settings=tm.settings,
-    )
+    obs = pose_terms(nominal, m, model, noise, tm, frames is not None)
+    note = f"normal equations accumulated over {len(m)} poses in chunks of {chunk}"
+    rms = float(np.sqrt(np.mean(r**2)))
+    return assemble(
+        obs, TermEstimate(Estimate(design, frames), coeffs),
+        Fit("gls", status, tuple(trace), notes=(note,)), Assembly(cov, s, r, rms, fit),
+    )  # fmt: skip

@@ -1,0 +1,184 @@
+"""Point data with the non-geometric terms (calib.estimation.terms_points): the extended
+Jacobian, noise-free recovery of hidden terms, the bound in Monte Carlo, refusals."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from calib.errors import CalibError
+from calib.estimation.gauge import design_in_gauge, gauge_transforms
+from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.point_problem import PointEstimate, PointObservations
+from calib.estimation.point_procedure import identify_point_measurements
+from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
+from calib.mechanism.design import Design, default_design
+from calib.mechanism.frames import Transform
+from calib.mechanism.ik import leg_lengths
+from calib.mechanism.terms import Covariates, leg_forces
+from calib.observations.points import PointMeasurements, PointNoise
+from tests.point_data import targets_for
+from tests.terms_data import SETTINGS, covariates, planted
+from tests.tracker_data import perturbed, poses, random_frames
+
+Array = NDArray[np.float64]
+NOISE = PointNoise(10e-6, 0.0, 1e-6)
+TERMS = ("thermal", "backlash", "compliance")
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    nominal: Design
+    truth: Design
+    coefficients: dict[str, Array]
+    targets: Array
+    tb: Transform
+    p: Array
+    R: Array
+    cov: Covariates
+
+    def measure(
+        self, noise: PointNoise | None = None, rng: np.random.Generator | None = None
+    ) -> PointMeasurements:
+        return point_campaign(
+            self.truth, self.coefficients, self.targets, self.tb, self.p, self.R, self.cov,
+            noise, rng,
+        )  # fmt: skip
+
+
+def point_campaign(
+    truth: Design,
+    coefficients: dict[str, Array],
+    c: Array,
+    tb: Transform,
+    p: Array,
+    R: Array,
+    cov: Covariates,
+    noise: PointNoise | None = None,
+    rng: np.random.Generator | None = None,
+) -> PointMeasurements:
+    """Reflectors at the true poses; encoders with L0 + s q + terms = |l| there."""
+    length = leg_lengths(truth, p, R)
+    assert cov.temperature is not None and cov.direction is not None and SETTINGS.load
+    mass = cov.mass if cov.mass is not None else np.full(len(p), SETTINGS.load.mass)
+    extra = coefficients["thermal"] * (cov.temperature - SETTINGS.temperature_ref)
+    extra = extra + coefficients["backlash"] * cov.direction
+    extra = extra + coefficients["compliance"] * leg_forces(truth, p, R, mass, SETTINGS.load)
+    q = (length - truth.leg_offsets - extra) / truth.leg_scales
+    y = (np.einsum("nab,kb->nka", R, c) + p[:, None, :]) @ tb.rotation.T + tb.position
+    if noise is not None and rng is not None:
+        y = y + rng.normal(0.0, noise.sigma_point, y.shape)
+        q = q + rng.normal(0.0, noise.sigma_encoder, q.shape)
+    return PointMeasurements(y, q, {}, cov)
+
+
+def scene(seed: int, n: int, k: int, frame: str = "tracker") -> Scene:
+    """A perturbed truth already in the nominal's gauge (the load's centre and gravity
+    are referred to the nominal's frames, so the gauge is fixed by them: the estimate is
+    reported there), hidden terms, targets, a tracker frame (identity in the base frame),
+    poses and covariates."""
+    rng = np.random.default_rng(seed)
+    nominal = default_design()
+    truth = perturbed(nominal, 48, rng)
+    G, H = gauge_transforms(truth, nominal)
+    G = G if frame == "tracker" else Transform.identity()
+    truth = design_in_gauge(truth, G, H)
+    coefficients = planted(nominal, rng)
+    c = targets_for(nominal, k, rng)
+    tb = random_frames(nominal, rng).base_in_tracker if frame == "tracker" else None
+    p, R = poses(nominal, n, rng)
+    return Scene(
+        nominal, truth, coefficients, c, tb or Transform.identity(), p, R, covariates(n, rng)
+    )
+
+
+def given(noise: PointNoise) -> NoiseChoice[PointNoise]:
+    return NoiseChoice(noise, "noise given", kind="given")
+
+
+def test_term_columns_match_central_differences() -> None:
+    s = scene(11, 8, 3)
+    m = s.measure()
+    tm = TermModel(TERMS, SETTINGS)
+    obs = TermObservations(PointObservations(s.nominal, m, 48, NOISE, s.targets), tm)
+    x = np.concatenate([s.coefficients[t] for t in TERMS]) * 0.5
+    est = TermEstimate(PointEstimate(s.truth, s.tb, s.targets), x)
+    lin = obs.linearise(est)
+    h = 1e-3  # the residuals are linear in the coefficients but for the forces' poses
+    for col in range(48, 48 + 18):
+        scale = 1e-6 if col < 60 else 1e-9
+        e = np.zeros(len(obs.names))
+        e[col] = h * scale
+        up, down = (obs.linearise(obs.update(est, s * e)).residuals for s in (1.0, -1.0))
+        fd = (up - down) / (2 * h * scale)
+        # The FK tolerance (1e-13 m) over the step (1e-9 m for the thermal column's
+        # 1e-6 m/K x 1 K) bounds the difference's error: 1e-4 relative at worst.
+        np.testing.assert_allclose(lin.jacobian[..., col], fd, rtol=0, atol=2e-4 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("method", ["gls", "gls-robust"])
+@pytest.mark.parametrize("frame", ["tracker", "base"])
+def test_noise_free_points_give_back_hidden_terms(frame: str, method: str) -> None:
+    s = scene(21, 80, 3, frame)
+    tm = TermModel(TERMS, SETTINGS)
+    result = identify_point_measurements(
+        s.nominal, s.targets + 1e-3, s.measure(), 48, method, given(NOISE), "p.csv", frame, tm
+    )
+    assert result.terms is not None and result.targets is not None
+    # Round-off of the points (1e-16 relative) through the forward kinematics: measured
+    # 6e-14 m (theta) and 2e-15 m (targets).
+    assert np.abs(result.theta - s.truth.to_theta(48)).max() <= 1e-11
+    assert np.abs(result.targets - s.targets).max() <= 1e-11
+    for t in TERMS:
+        err = np.abs(result.terms.values[t] - s.coefficients[t]).max()
+        # As for pose data: measured 7e-12 (thermal, backlash) to 2e-9 (compliance, whose
+        # forces change less from pose to pose) of the coefficients.
+        assert err <= 1e-8 * np.abs(s.coefficients[t]).max(), (t, err)
+    assert result.parameter_std.shape == (48 + 18,)
+    assert "terms modelled: thermal, backlash, compliance" in result.notes[1]
+
+
+@pytest.mark.slow
+def test_noisy_point_estimates_of_the_terms_match_their_reported_std() -> None:
+    """Monte Carlo: the errors of theta and the 18 coefficients over their parameter_std
+    (the extended model's inverse Fisher information) have mean square 1."""
+    s = scene(31, 50, 3)
+    rng = np.random.default_rng(32)
+    tm = TermModel(TERMS, SETTINGS)
+    want = np.concatenate([s.truth.to_theta(48), *(s.coefficients[t] for t in TERMS)])
+    z2 = []
+    for _ in range(30):
+        m = s.measure(NOISE, rng)
+        result = identify_point_measurements(
+            s.nominal, s.targets, m, 48, "gls", given(NOISE), "p.csv", "tracker", tm
+        )
+        assert result.terms is not None
+        got = np.concatenate([result.theta, result.terms.vector()])
+        z2.append(((got - want) / result.parameter_std) ** 2)
+    z = np.array(z2)
+    print(z[:, 48:].mean(), z[:, :48].mean())
+    # 30 trials x 18 coefficients: the mean of z^2 is 1 +- ~0.08 (chi-square, correlated
+    # coefficients widen it); 0.7..1.35 is a 4-sigma band.
+    assert 0.7 <= z[:, 48:].mean() <= 1.35, z[:, 48:].mean()
+    assert 0.7 <= z[:, :48].mean() <= 1.35, z[:, :48].mean()
+
+
+def test_point_terms_refuse_a_missing_column_naming_it() -> None:
+    s = scene(41, 30, 3)
+    m = s.measure()
+    tm = TermModel(TERMS, SETTINGS)
+    no_temp = PointMeasurements(m.points, m.encoders, {}, Covariates(None, s.cov.direction))
+    with pytest.raises(CalibError, match=r"p\.csv: --terms thermal needs a column temp"):
+        identify_point_measurements(
+            s.nominal, s.targets, no_temp, 48, "gls", given(NOISE), "p.csv", "tracker", tm
+        )
+    assert s.cov.direction is not None
+    one_side = np.abs(s.cov.direction)
+    flat = PointMeasurements(m.points, m.encoders, {}, Covariates(s.cov.temperature, one_side))
+    with pytest.raises(CalibError, match="column dir1 has one direction"):
+        identify_point_measurements(
+            s.nominal, s.targets, flat, 48, "gls", given(NOISE), "p.csv", "base", tm
+        )
