@@ -48,7 +48,7 @@ from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
 from calib.estimation.result import Status
-from calib.estimation.terms_apply import with_terms_applied
+from calib.estimation.terms_apply import with_point_terms_applied, with_terms_applied
 from calib.estimation.validation import (
     Holdout,
     evaluate,
@@ -234,6 +234,7 @@ def _register_points(result: Result, m: PointMeasurements, source: str, noise: N
     design = result.design.geometry
     targets = result.design.require_targets(TARGETS_NEEDED)
     variances = geometry_variances(result.content, result.design.source)
+    m = with_point_terms_applied(design, result.design.terms, result.design.settings, m, source)
     reg = register_points(design, targets, m, choice.noise, source)
     reg = with_share(design, targets, m, reg, "tracker", choice.noise, variances)
     content = _carried(result)
@@ -354,9 +355,12 @@ def _validate_points(
     )  # fmt: skip
     design = result.design.geometry
     targets = result.design.require_targets(TARGETS_NEEDED)
-    after = evaluate_points(design, targets, m, frame.value, choice.noise, source)
+    applied = with_point_terms_applied(
+        design, result.design.terms, result.design.settings, m, source
+    )
+    after = evaluate_points(design, targets, applied, frame.value, choice.noise, source)
     variances = geometry_variances(result.content, result.design.source)
-    after = with_share(design, targets, m, after, frame.value, choice.noise, variances)
+    after = with_share(design, targets, applied, after, frame.value, choice.noise, variances)
     before = None
     if nominal is not None:
         before = evaluate_points(

@@ -3,7 +3,9 @@ Jacobian, noise-free recovery of hidden terms, the bound in Monte Carlo, refusal
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,11 +17,13 @@ from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.point_procedure import identify_point_measurements
 from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
+from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Design, default_design
 from calib.mechanism.frames import Transform
 from calib.mechanism.ik import leg_lengths
 from calib.mechanism.terms import Covariates, leg_forces
-from calib.observations.points import PointMeasurements, PointNoise
+from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
+from tests.cli_driver import run
 from tests.point_data import targets_for
 from tests.terms_data import SETTINGS, covariates, planted
 from tests.tracker_data import perturbed, poses, random_frames
@@ -182,3 +186,54 @@ def test_point_terms_refuse_a_missing_column_naming_it() -> None:
         identify_point_measurements(
             s.nominal, s.targets, flat, 48, "gls", given(NOISE), "p.csv", "base", tm
         )
+
+
+def test_cli_point_data_with_terms_identify_validate_register(tmp_path: Path) -> None:
+    """A point CSV with temp, dir1..dir6 and mass columns: identify gives the terms back,
+    validate and register apply them to a held-out campaign of the same machine."""
+    s = scene(51, 60, 3)
+    held = scene(51, 30, 3)  # the same machine, other poses
+    held = Scene(s.nominal, s.truth, s.coefficients, s.targets, s.tb, held.p, held.R, held.cov)
+    write_point_csv(s.measure(), tmp_path / "m.csv")
+    write_point_csv(held.measure(), tmp_path / "h.csv")
+    noise = {"point_noise": {"sigma_point": 1e-5, "distance_coefficient": 0.0,
+                             "sigma_encoder": 1e-6}}  # fmt: skip
+    for name in ("m", "h"):
+        (tmp_path / f"{name}.meta.json").write_text(json.dumps(noise))
+    doc = {**design_to_dict(s.nominal), **SETTINGS.to_dict(), "targets": s.targets.tolist()}
+    (tmp_path / "n.json").write_text(json.dumps(doc))
+    code, _, err = run(
+        ["calib", "identify", "--nominal", str(tmp_path / "n.json"), "--measurements",
+         str(tmp_path / "m.csv"), "--out", str(tmp_path / "r.json"), "--model", "48",
+         "--frame", "tracker", "--terms", "thermal,backlash,compliance"]
+    )  # fmt: skip
+    assert code == 0, err
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["terms"] == list(TERMS) and len(result["parameter_std"]) == 48 + 18
+    np.testing.assert_allclose(result["leg_backlash"], s.coefficients["backlash"], rtol=1e-8)
+    code, _, err = run(
+        ["calib", "validate", "--geometry", str(tmp_path / "r.json"), "--measurements",
+         str(tmp_path / "h.csv"), "--frame", "tracker", "--out", str(tmp_path / "v.json")]
+    )  # fmt: skip
+    assert code == 0, err
+    # Noise-free: the held-out points fit to round-off (measured 5e-15 m).
+    assert json.loads((tmp_path / "v.json").read_text())["after"]["point_rms_m"] <= 1e-12
+    # The same geometry without its terms leaves their micrometres in the points.
+    plain = {k: v for k, v in result.items() if k not in ("terms", "leg_thermal",
+             "leg_backlash", "leg_compliance")}  # fmt: skip
+    plain["parameter_std"] = result["parameter_std"][:48]
+    (tmp_path / "p.json").write_text(json.dumps(plain))
+    code, _, err = run(
+        ["calib", "validate", "--geometry", str(tmp_path / "p.json"), "--measurements",
+         str(tmp_path / "h.csv"), "--frame", "tracker", "--out", str(tmp_path / "w.json")]
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads((tmp_path / "w.json").read_text())["after"]["point_rms_m"] > 1e-6
+    code, _, err = run(
+        ["calib", "register", "--geometry", str(tmp_path / "r.json"), "--measurements",
+         str(tmp_path / "h.csv"), "--out", str(tmp_path / "g.json")]
+    )  # fmt: skip
+    assert code == 0, err
+    again = json.loads((tmp_path / "g.json").read_text())
+    assert again["registration"]["point_rms_m"] <= 1e-12  # measured 5e-15 m
+    np.testing.assert_allclose(again["base_in_tracker"]["position"], s.tb.position, atol=1e-12)
