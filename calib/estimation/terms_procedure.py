@@ -3,9 +3,10 @@
 The same guards as calib.estimation.procedure (distinct poses, quaternion order, data
 consistent with the nominal, the closed-form frames), then the covariates checked (each
 term's column present and varying, else an error naming the column and what to measure),
-GLS on the extended model (calib.estimation.terms_gls), and the honest reporting:
-adequacy test and its warning, std scaled by the variance factor when the noise was
-assumed, readings outside the stroke, repeated rows.
+the method on the extended model (calib.estimation.terms_gls: the pose observation model
+extended by the terms, through the one core), and the honest-uncertainty step of every
+observation model (calib.estimation.honest), with readings outside the stroke, repeated
+rows and the unmodelled terms the residuals still follow.
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ import numpy as np
 from calib.errors import CalibError
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE
-from calib.estimation.honest import adequacy_warning, scale_by_variance_factor, variance_factor_note
+from calib.estimation.honest import honest_step
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.paper import check_distinct_poses
-from calib.estimation.problem import N_FRAME, base_poses
+from calib.estimation.problem import N_FRAME, Estimate, base_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
     TERM_SAMPLE,
@@ -33,9 +34,10 @@ from calib.estimation.terms_gls import (
     estimate_noise_terms,
     identify_gls_terms,
     identify_robust_terms,
-    linearise_terms,
+    pose_terms,
 )
 from calib.estimation.terms_large import identify_gls_terms_large
+from calib.estimation.terms_model import TermEstimate
 from calib.estimation.terms_paper import identify_paper_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
@@ -45,11 +47,11 @@ from calib.observations.plausibility import (
     check_consistent,
     check_quaternion_order,
     duplicate_warnings,
-    far_joint_warnings,
+    exact_fit_warning,
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import adequacy_test, too_small_warnings
+from calib.statistics.adequacy import adequacy_test
 from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -130,10 +132,9 @@ def identify_with_terms(
     else:
         result = identify_paper_terms(nominal, measurements, model, tm)
         # The paper's objective is unweighted: the adequacy test at its solution, weighted.
-        w = linearise_terms(
-            result.design, result.terms.vector() if result.terms else np.zeros(0),
-            measurements, model, weights, None, tm,
-        ).whitened  # fmt: skip
+        coefficients = result.terms.vector() if result.terms else np.zeros(tm.size)
+        at = TermEstimate(Estimate(result.design), coefficients)
+        w = pose_terms(nominal, measurements, model, weights, tm, False).linearise(at).whitened
         unknowns = model + tm.size
         fit = adequacy_test(w, unknowns) if w.size > unknowns else None
         result = dataclasses.replace(result, adequacy=fit)
@@ -147,23 +148,15 @@ def identify_with_terms(
     )
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
-    fit = result.adequacy
     missing = _missing(nominal, result, measurements, model, weights, tm)
     warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    if fit is not None and noise.estimate:
-        notes.append(
-            "the adequacy test is no test here: the noise was estimated from these "
-            "residuals (chi-square / dof = 1 by construction)"
-        )
-    elif fit is not None and not fit.passed:
-        text = adequacy_warning(fit, model, method, frame, tuple(t.term for t in missing))
-        warnings.append(WarningRecord(WarningCode.INADEQUATE, text))
-    if fit is not None and noise.assumed:
-        result = scale_by_variance_factor(result, fit.variance_factor)
-        notes.append(variance_factor_note(fit.variance_factor))
-    warnings += records(
-        WarningCode.FAR_JOINTS, far_joint_warnings(nominal, result.design, result.parameter_std)
-    )
-    stated = not (noise.assumed or noise.estimate or noise.noise is ASSUMED_NOISE)
-    warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
+    obs = pose_terms(nominal, measurements, model, weights, tm, frame == "tracker", source)
+    coefficients = result.terms.vector() if result.terms else np.zeros(tm.size)
+    result, more, warnings = honest_step(
+        obs, TermEstimate(Estimate(result.design, result.frames), coefficients),
+        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
+        ASSUMED_NOISE, tuple(t.term for t in missing),
+        exact_fit_warning(len(measurements), model),
+    )  # fmt: skip
+    notes += more
     return dataclasses.replace(result, notes=tuple(notes) + result.notes, warnings=tuple(warnings))
