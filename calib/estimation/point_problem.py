@@ -59,7 +59,6 @@ from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform, check_frame
 from calib.mechanism.ik import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
 from calib.mechanism.rotations import rotvec_to_matrix, skew
-from calib.mechanism.terms import Covariates
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.leg_trends import leg_trend_messages
@@ -113,9 +112,8 @@ def point_linearise(
 
     `base_in_tracker` None: the points are measured in the base frame. `start`: poses
     (n, 3), (n, 3, 3) to warm-start the forward kinematics from. `leg_offset` (n, 6) [m]:
-    leg length added to L0 + s q (the non-geometric terms'): the poses are the forward
-    kinematics of those lengths. Raises ConvergenceError naming the line of the first
-    data row whose forward kinematics fails.
+    added to the legs' L0 + s q (the terms'). Raises ConvergenceError naming the line of
+    the first data row whose forward kinematics fails.
     """
     q = m.encoders
     n, k = len(m), m.n_targets
@@ -192,8 +190,7 @@ def update_point_estimate(e: PointEstimate, model: Model, step: Array) -> PointE
 
 
 def minimum_point_poses(model: Model, n_targets: int, frame: str, extra: int = 0) -> int:
-    """Distinct poses needed for `n_targets` targets (module docstring); `extra` more
-    unknowns per leg (one per term) add 6 each."""
+    """Distinct poses needed for `n_targets` targets (module docstring), `extra` more per leg."""
     check_model(model)
     check_frame(frame)
     tracker = frame == "tracker"
@@ -252,42 +249,15 @@ class PointObservations:
         return slice(self.model, self.model + N_TRACKER) if self.tracker else None
 
     def linearise(
-        self,
-        estimate: PointEstimate,
-        previous: Linearised | None = None,
-        leg_offset: Array | None = None,
+        self, estimate: PointEstimate, previous: Linearised | None = None
     ) -> PointLinearisation:
-        """`leg_offset` (n, 6) [m]: leg length added to L0 + s q (the terms')."""
         warm = self.poses
         if isinstance(previous, PointLinearisation):
             warm = (previous.positions, previous.rotations)
         return point_linearise(
             estimate.design, estimate.targets, estimate.base_in_tracker, self.measurements,
-            self.model, self.noise, warm, leg_offset,
+            self.model, self.noise, warm,
         )  # fmt: skip
-
-    @property
-    def covariates(self) -> Covariates | None:
-        """The term covariates recorded with the points."""
-        return self.measurements.covariates
-
-    poses_follow_lengths = True  # the poses are the forward kinematics of the legs
-
-    def covariate_poses(
-        self, estimate: PointEstimate, lin: Linearised | None
-    ) -> tuple[Array, Array]:
-        """The platform poses (n, 3), (n, 3, 3) in the base frame: the forward kinematics
-        of `lin` (at `estimate`), else of the encoders alone."""
-        if not isinstance(lin, PointLinearisation):
-            lin = self.linearise(estimate)
-        return lin.positions, lin.rotations
-
-    def leg_jacobian(self, estimate: PointEstimate, lin: Linearised) -> Array:
-        """dr/dL (n, 3m, 6): minus the encoder lever G = dy/dq over the leg scales."""
-        if not isinstance(lin, PointLinearisation):
-            raise CalibError("point leg Jacobian: not a point linearisation")
-        out: Array = -lin.encoder_lever / estimate.design.leg_scales[None, None, :]
-        return out
 
     def update(self, estimate: PointEstimate, step: Array) -> PointEstimate:
         return update_point_estimate(estimate, self.model, step)
@@ -375,7 +345,6 @@ class PointObservations:
         return "the data do not fit the nominal design and targets"
 
     def check_poses(self, extra: int = 0) -> None:
-        """`extra`: unknowns per leg beyond the model's (one per term)."""
         m, frame = self.measurements, "tracker" if self.tracker else "base"
         need = minimum_point_poses(self.model, m.n_targets, frame, extra)
         distinct = np.unique(np.round(m.encoders, 12), axis=0).shape[0]
@@ -409,16 +378,14 @@ class PointObservations:
         spread = np.linalg.svd(self.targets - self.targets.mean(axis=0), compute_uv=False)
         return len(self) >= 3 and spread.size >= 2 and spread[1] > 1e-6 * max(spread[0], 1e-300)
 
-    def trends(
-        self, estimate: PointEstimate, alpha: float, leg_offset: Array | None = None
-    ) -> tuple[str, ...]:
+    def trends(self, estimate: PointEstimate, alpha: float) -> tuple[str, ...]:
         """The per-leg trend test on leg-space residuals: each pose's points explained by
         leg length errors e_j (6,) [m] (r_j ~ B_j e_j, B_j = dy/dx J_x^-1, GLS per pose,
         covariance (B^T C^-1 B)^-1), sign as the pose data's leg residual. Needs every
         pose's B_j of full rank (three targets not on one line); otherwise none."""
         if not self.trend_test():
             return ()
-        lin = self.linearise(estimate, leg_offset=leg_offset)
+        lin = self.linearise(estimate)
         B = lin.encoder_lever / estimate.design.leg_scales[None, None, :]
         WB = np.linalg.solve(lin.cholesky, B)  # (n, 3m, 6)
         s = np.linalg.svd(WB, compute_uv=False)

@@ -28,14 +28,7 @@ from calib.estimation.gauge import (
 )
 from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
-from calib.estimation.problem import (
-    N_FRAME,
-    Estimate,
-    Linearisation,
-    base_poses,
-    linearise,
-    update_frames,
-)
+from calib.estimation.problem import N_FRAME, Estimate, Linearisation, linearise, update_frames
 from calib.estimation.registration import (
     FRAME_PARAMETER_NAMES,
     Registration,
@@ -43,7 +36,6 @@ from calib.estimation.registration import (
 )
 from calib.mechanism.design import Design, Model, chain_size, parameter_names
 from calib.mechanism.frames import Frames
-from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import leg_trend_messages
@@ -86,32 +78,10 @@ class PoseObservations:
     def frame_columns(self) -> slice | None:
         return slice(self.model, self.model + N_FRAME) if self.tracker else None
 
-    def linearise(
-        self,
-        estimate: Estimate,
-        previous: Linearised | None = None,
-        leg_offset: Array | None = None,
-    ) -> Linearisation:
-        """`leg_offset` (n, 6) [m]: leg length added to L0 + s q (the terms')."""
+    def linearise(self, estimate: Estimate, previous: Linearised | None = None) -> Linearisation:
         return linearise(
-            estimate.design, self.measurements, self.model, self.noise, estimate.frames,
-            leg_offset,
-        )  # fmt: skip
-
-    @property
-    def covariates(self) -> Covariates | None:
-        """The term covariates recorded with the poses."""
-        return self.measurements.covariates
-
-    poses_follow_lengths = False  # the poses are measured, not implied by the legs
-
-    def covariate_poses(self, estimate: Estimate, lin: Linearised | None) -> tuple[Array, Array]:
-        """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
-        return base_poses(self.measurements, estimate.frames)
-
-    def leg_jacobian(self, estimate: Estimate, lin: Linearised) -> Array | None:
-        """dr/dL (n, 6, 6) of the residuals in the leg lengths: None, the identity."""
-        return None
+            estimate.design, self.measurements, self.model, self.noise, estimate.frames
+        )
 
     def update(self, estimate: Estimate, step: Array) -> Estimate:
         model = self.model
@@ -158,9 +128,8 @@ class PoseObservations:
     def divergence_hint(self) -> str:
         return _HINT
 
-    def check_poses(self, extra: int = 0) -> None:
-        """`extra`: unknowns per chain beyond the model's (one per term)."""
-        check_distinct_poses(self.measurements, chain_size(self.model) + extra)
+    def check_poses(self) -> None:
+        check_distinct_poses(self.measurements, chain_size(self.model))
 
     def subset(self, rows: NDArray[np.intp]) -> Self:
         return dataclasses.replace(self, measurements=self.measurements.subset(rows))
@@ -185,12 +154,10 @@ class PoseObservations:
     def trend_test(self) -> bool:
         return len(self) >= 3
 
-    def trends(
-        self, estimate: Estimate, alpha: float, leg_offset: Array | None = None
-    ) -> tuple[str, ...]:
+    def trends(self, estimate: Estimate, alpha: float) -> tuple[str, ...]:
         if not self.trend_test():
             return ()
-        lin = self.linearise(estimate, leg_offset=leg_offset)
+        lin = self.linearise(estimate)
         variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
         return leg_trend_messages(
             lin.residuals, self.measurements.encoders, variance, self.model, alpha

@@ -7,13 +7,17 @@ compliance), frames (12, tracker frame)].
 
 from __future__ import annotations
 
+import dataclasses
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.estimation.core import Fit, finish, solve
-from calib.estimation.paper import SolverOptions
+from calib.estimation.observation import Linearised
+from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseObservations
-from calib.estimation.problem import Estimate, base_poses
+from calib.estimation.problem import Estimate, Linearisation, base_poses, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
@@ -25,9 +29,9 @@ from calib.estimation.terms_model import (
     term_jacobian,
     term_lengths,
 )
-from calib.mechanism.design import Design, Model, parameter_names
+from calib.mechanism.design import Design, Model, chain_size, parameter_names
 from calib.mechanism.frames import Frames
-from calib.mechanism.terms import covariate_matrix, term_parameter_names
+from calib.mechanism.terms import Covariates, covariate_matrix, term_parameter_names
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.noise_estimate import START, NoiseEstimate, estimate_model_noise
@@ -50,6 +54,56 @@ __all__ = [
 ]
 
 
+@dataclass(frozen=True, eq=False)
+class PoseLegLengths(PoseObservations):
+    """Pose data whose legs take an additive length (calib.estimation.terms_model's base):
+    the residual gains it (dr/dL the identity); `leg_offset` the e (n, 6) [m] its own
+    checks (the per-leg trend test) see."""
+
+    leg_offset: Array | None = None
+    poses_follow_lengths = False  # the poses are measured, not implied by the legs
+
+    @property
+    def covariates(self) -> Covariates | None:
+        return self.measurements.covariates
+
+    def linearise(
+        self,
+        estimate: Estimate,
+        previous: Linearised | None = None,
+        leg_offset: Array | None = None,
+    ) -> Linearisation:
+        e = self.leg_offset if leg_offset is None else leg_offset
+        return linearise(
+            estimate.design, self.measurements, self.model, self.noise, estimate.frames, e
+        )
+
+    def covariate_poses(self, estimate: Estimate, lin: Linearised | None) -> tuple[Array, Array]:
+        """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
+        return base_poses(self.measurements, estimate.frames)
+
+    def leg_jacobian(self, estimate: Estimate, lin: Linearised) -> None:
+        """dr/dL: the identity (None)."""
+        return None
+
+    def check_poses(self, extra: int = 0) -> None:
+        check_distinct_poses(self.measurements, chain_size(self.model) + extra, self.source)
+
+    def subset(self, rows: NDArray[np.intp]) -> PoseLegLengths:
+        e = self.leg_offset
+        return dataclasses.replace(
+            self,
+            measurements=self.measurements.subset(rows),
+            leg_offset=None if e is None else e[rows],
+        )
+
+    def trends(
+        self, estimate: Estimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        obs = self if leg_offset is None else dataclasses.replace(self, leg_offset=leg_offset)
+        return PoseObservations.trends(obs, estimate, alpha)
+
+
 def pose_terms(
     nominal: Design,
     m: Measurements,
@@ -61,7 +115,7 @@ def pose_terms(
 ) -> TermObservations[Estimate, PoseNoise]:
     """The pose observation model (calib.estimation.pose_model) extended by the terms."""
     what = "measurements (GLS with terms)"
-    return TermObservations(PoseObservations(nominal, m, model, noise, tracker, source, what), tm)
+    return TermObservations(PoseLegLengths(nominal, m, model, noise, tracker, source, what), tm)
 
 
 def covariates_at(design: Design, m: Measurements, frames: Frames | None, tm: TermModel) -> Array:

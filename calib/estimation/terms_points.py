@@ -5,13 +5,84 @@ naming the column and what to measure, as for pose data)."""
 
 from __future__ import annotations
 
-import numpy as np
+import dataclasses
+from dataclasses import dataclass
 
-from calib.estimation.point_problem import PointEstimate, PointObservations
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError
+from calib.estimation.observation import Linearised
+from calib.estimation.point_problem import (
+    PointEstimate,
+    PointLinearisation,
+    PointObservations,
+    point_linearise,
+)
 from calib.estimation.terms_model import TermModel, TermObservations
 from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.terms import check_covariates, covariate_matrix
+from calib.mechanism.terms import Covariates, check_covariates, covariate_matrix
 from calib.observations.points import PointNoise
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class PointLegLengths(PointObservations):
+    """Point data whose legs take an additive length (calib.estimation.terms_model's base):
+    the forward kinematics closes on `L0 + s q + e`; `leg_offset` the e (n, 6) [m] its
+    own checks (the per-leg trend test) see."""
+
+    leg_offset: Array | None = None
+    poses_follow_lengths = True  # the poses are the forward kinematics of the legs
+
+    @property
+    def covariates(self) -> Covariates | None:
+        return self.measurements.covariates
+
+    def linearise(
+        self,
+        estimate: PointEstimate,
+        previous: Linearised | None = None,
+        leg_offset: Array | None = None,
+    ) -> PointLinearisation:
+        warm = self.poses
+        if isinstance(previous, PointLinearisation):
+            warm = (previous.positions, previous.rotations)
+        return point_linearise(
+            estimate.design, estimate.targets, estimate.base_in_tracker, self.measurements,
+            self.model, self.noise, warm, self.leg_offset if leg_offset is None else leg_offset,
+        )  # fmt: skip
+
+    def covariate_poses(
+        self, estimate: PointEstimate, lin: Linearised | None
+    ) -> tuple[Array, Array]:
+        """The platform poses (n, 3), (n, 3, 3) in the base frame: the forward kinematics
+        of `lin` (at `estimate`), else of the encoders alone."""
+        if not isinstance(lin, PointLinearisation):
+            lin = self.linearise(estimate)
+        return lin.positions, lin.rotations
+
+    def leg_jacobian(self, estimate: PointEstimate, lin: Linearised) -> Array:
+        """dr/dL (n, 3m, 6): minus the encoder lever G = dy/dq over the leg scales."""
+        if not isinstance(lin, PointLinearisation):
+            raise CalibError("point leg Jacobian: not a point linearisation")
+        out: Array = -lin.encoder_lever / estimate.design.leg_scales[None, None, :]
+        return out
+
+    def subset(self, rows: NDArray[np.intp]) -> PointLegLengths:
+        e = self.leg_offset
+        return dataclasses.replace(
+            self,
+            measurements=self.measurements.subset(rows),
+            leg_offset=None if e is None else e[rows],
+        )
+
+    def trends(
+        self, estimate: PointEstimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        obs = self if leg_offset is None else dataclasses.replace(self, leg_offset=leg_offset)
+        return PointObservations.trends(obs, estimate, alpha)
 
 
 def point_terms(
@@ -30,6 +101,7 @@ def point_terms(
                 fk.rotations,
             )[..., 0]  # fmt: skip
     check_covariates(tm.terms, m.covariates, tm.settings, source, forces)
-    extended = TermObservations(obs, tm)
+    base = PointLegLengths(**{f.name: getattr(obs, f.name) for f in dataclasses.fields(obs)})
+    extended = TermObservations(base, tm)
     extended.check_poses()
     return extended

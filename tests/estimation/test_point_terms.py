@@ -14,9 +14,10 @@ from numpy.typing import NDArray
 from calib.errors import CalibError
 from calib.estimation.gauge import design_in_gauge, gauge_transforms
 from calib.estimation.noise_source import NoiseChoice
-from calib.estimation.point_problem import PointEstimate, PointObservations
+from calib.estimation.point_problem import PointEstimate
 from calib.estimation.point_procedure import identify_point_measurements
 from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
+from calib.estimation.terms_points import PointLegLengths
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Design, default_design
 from calib.mechanism.frames import Transform
@@ -107,7 +108,7 @@ def test_term_columns_match_central_differences() -> None:
     s = scene(11, 8, 3)
     m = s.measure()
     tm = TermModel(TERMS, SETTINGS)
-    obs = TermObservations(PointObservations(s.nominal, m, 48, NOISE, s.targets), tm)
+    obs = TermObservations(PointLegLengths(s.nominal, m, 48, NOISE, s.targets), tm)
     x = np.concatenate([s.coefficients[t] for t in TERMS]) * 0.5
     est = TermEstimate(PointEstimate(s.truth, s.tb, s.targets), x)
     lin = obs.linearise(est)
