@@ -16,7 +16,9 @@ tolerance squared accordingly (NORMAL_RANK_TOLERANCE).
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Generic, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -177,40 +179,54 @@ def check_normal_rank(N: Array, names: tuple[str, ...], where: str, U: Array | N
     return s
 
 
-def identify_gls_large(
-    nominal: Design,
-    start: tuple[Design, Frames | None],
-    m: Measurements,
-    model: Model,
-    noise: PoseNoise,
+S = TypeVar("S")
+
+
+@dataclass(frozen=True, eq=False)
+class ChunkedSolution(Generic[S]):
+    """Where the chunked Gauss-Newton ended: the estimate, the normal equations there
+    (N, g, cost, sum r^2), how and the trace."""
+
+    estimate: S
+    normal: tuple[Array, Array, float, float]
+    status: Status
+    trace: tuple[IterationRecord, ...]
+
+
+def chunked_gauss_newton(
+    normal: Callable[[S], tuple[Array, Array, float, float]],
+    update: Callable[[S, Array], S],
+    start: S,
+    names: tuple[str, ...],
+    U: Array | None,
+    rows: int,
     options: SolverOptions,
-    chunk: int = CHUNK,
-) -> IdentificationResult:
-    """Chunked GLS from `start` (the nominal and, in the tracker frame, registered frames)."""
-    design, frames = start
-    U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
-    names = parameter_names(model) + (FRAME_PARAMETER_NAMES if frames is not None else ())
+    what: str,
+) -> ChunkedSolution[S]:
+    """Gauss-Newton on normal equations accumulated in chunks (`normal` of an estimate:
+    N, g in the gauge subspace U, the cost and sum r^2; `update` an estimate by a full
+    step; `rows` residuals in all), from `start`; rank checked on the first N, naming
+    the lost directions of `what`."""
+    estimate = start
     trace: list[IterationRecord] = []
     status = Status.MAX_ITERATIONS
     previous = np.inf
-    N, g, cost, rss = normal_equations(design, frames, m, model, noise, U, chunk)
-    check_normal_rank(N, names, "measurements (joint GLS)", U)
-    n_rows = 6 * len(m)
+    N, g, cost, rss = normal(estimate)
+    check_normal_rank(N, names, what, U)
     for it in range(1, options.max_iter + 1):
         step = np.asarray(-np.linalg.solve(N, g), dtype=np.float64)
         if U is not None:
             step = U @ step
         norm = float(np.linalg.norm(step))
-        trace.append(IterationRecord(it, float(np.sqrt(rss / n_rows)), norm, cost))
+        trace.append(IterationRecord(it, float(np.sqrt(rss / rows)), norm, cost))
         # The next pass's cost (at the trial, with its own covariance) is the acceptance
         # test: one pass per step instead of two. The covariance moves with the estimate,
         # so a good step may raise that cost a little; a runaway step raises it by orders.
         t = 1.0
         for _ in range(30):
             try:
-                trial_design = design.with_theta(design.to_theta(model) + t * step[:model])
-                trial_frames = None if frames is None else update_frames(frames, t * step[model:])
-                new = normal_equations(trial_design, trial_frames, m, model, noise, U, chunk)
+                trial = update(estimate, t * step)
+                new = normal(trial)
             except CalibError:
                 t *= 0.5
                 continue
@@ -222,14 +238,43 @@ def identify_gls_large(
                 f"identification diverged at iteration {it}: no fraction of the step reduces "
                 "the residuals"
             )
-        design, frames = trial_design, trial_frames
+        estimate = trial
         N, g, cost, rss = new
         if options.stop(norm, previous):
             status = Status.CONVERGED
             break
         previous = norm
+    return ChunkedSolution(estimate, (N, g, cost, rss), status, tuple(trace))
+
+
+def identify_gls_large(
+    nominal: Design,
+    start: tuple[Design, Frames | None],
+    m: Measurements,
+    model: Model,
+    noise: PoseNoise,
+    options: SolverOptions,
+    chunk: int = CHUNK,
+) -> IdentificationResult:
+    """Chunked GLS from `start` (the nominal and, in the tracker frame, registered frames)."""
+    frames = start[1]
+    U = None if frames is None else allowed_directions(nominal, model, N_FRAME)
+    names = parameter_names(model) + (FRAME_PARAMETER_NAMES if frames is not None else ())
+
+    def normal(e: tuple[Design, Frames | None]) -> tuple[Array, Array, float, float]:
+        return normal_equations(e[0], e[1], m, model, noise, U, chunk)
+
+    def update(e: tuple[Design, Frames | None], step: Array) -> tuple[Design, Frames | None]:
+        design = e[0].with_theta(e[0].to_theta(model) + step[:model])
+        return design, None if e[1] is None else update_frames(e[1], step[model:])
+
+    found = chunked_gauss_newton(
+        normal, update, start, names, U, 6 * len(m), options, "measurements (joint GLS)"
+    )
+    N, _, cost, _ = found.normal
+    design, frames = found.estimate
     return _finish(
-        nominal, design, frames, m, model, noise, status, tuple(trace), U, chunk, (N, cost)
+        nominal, design, frames, m, model, noise, found.status, found.trace, U, chunk, (N, cost)
     )
 
 

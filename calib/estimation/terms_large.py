@@ -1,11 +1,10 @@
 """GLS with the non-geometric terms on many poses: normal equations chunk by chunk.
 
 The extended problem of calib.estimation.terms_gls, with `A^T A` and `A^T w` of the
-whitened Jacobian accumulated over chunks of poses (memory: the data plus one chunk),
-each step by a Cholesky-backed solve, a step accepted when the next pass's cost (at the
-trial, with its own covariance) rises by less than calib.estimation.gls_large's factor;
-rank judged on the eigenvalues of N (calib.estimation.gls_large.check_normal_rank). The
-fixed point is the dense path's: the estimates agree to round-off.
+whitened Jacobian accumulated over chunks of poses (memory: the data plus one chunk):
+calib.estimation.gls_large's chunked Gauss-Newton with the terms' per-leg columns, the
+result assembled by the one core (calib.estimation.core.assemble). The fixed point is
+the dense path's: the estimates agree to round-off.
 """
 
 from __future__ import annotations
@@ -13,7 +12,6 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
 from calib.estimation.core import Assembly, Fit, assemble
 from calib.estimation.gauge import (
     allowed_directions,
@@ -22,16 +20,16 @@ from calib.estimation.gauge import (
     gauge_transforms,
 )
 from calib.estimation.gls_large import (
-    _ACCEPT_RISE,
     CHUNK,
     check_normal_rank,
     chunk_normal_equations,
+    chunked_gauss_newton,
     chunks,
     summed,
 )
 from calib.estimation.paper import SolverOptions
 from calib.estimation.problem import N_FRAME, Estimate, residuals_and_covariance, update_frames
-from calib.estimation.result import IdentificationResult, IterationRecord, Status
+from calib.estimation.result import IdentificationResult
 from calib.estimation.terms_gls import (
     TermModel,
     covariates_at,
@@ -104,42 +102,27 @@ def identify_gls_terms_large(
     k = tm.size
     U = None if frames is None else allowed_directions(nominal, model, k + N_FRAME)
     names = unknown_names(model, tm, frames is not None)
-    design, coeffs = nominal, np.zeros(k)
-    N, g, cost, rss = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
-    check_normal_rank(N, names, "measurements (GLS with terms)", U)
-    trace: list[IterationRecord] = []
-    status, previous = Status.MAX_ITERATIONS, np.inf
-    for it in range(1, opts.max_iter + 1):
-        step = np.asarray(-np.linalg.solve(N, g), dtype=np.float64)
-        if U is not None:
-            step = U @ step
-        norm = float(np.linalg.norm(step))
-        trace.append(IterationRecord(it, float(np.sqrt(rss / (6 * len(m)))), norm, cost))
-        t = 1.0
-        for _ in range(30):
-            try:
-                d = design.with_theta(design.to_theta(model) + t * step[:model])
-                c = coeffs + t * step[model : model + k]
-                f = None if frames is None else update_frames(frames, t * step[model + k :])
-                new = _normal(d, c, f, m, model, noise, tm, U, chunk)
-            except CalibError:
-                t *= 0.5
-                continue
-            if new[2] <= _ACCEPT_RISE * cost or t * norm <= opts.xtol:
-                break
-            t *= 0.5
-        else:
-            raise ConvergenceError(f"identification diverged at iteration {it}")
-        design, coeffs, frames = d, c, f
-        N, g, cost, rss = new
-        if opts.stop(norm, previous):
-            status = Status.CONVERGED
-            break
-        previous = norm
+    State = tuple[Design, Array, Frames | None]
+
+    def normal(e: State) -> tuple[Array, Array, float, float]:
+        return _normal(e[0], e[1], e[2], m, model, noise, tm, U, chunk)
+
+    def update(e: State, step: Array) -> State:
+        design = e[0].with_theta(e[0].to_theta(model) + step[:model])
+        f = None if e[2] is None else update_frames(e[2], step[model + k :])
+        return design, e[1] + step[model : model + k], f
+
+    found = chunked_gauss_newton(
+        normal, update, (nominal, np.zeros(k), frames), names, U, 6 * len(m), opts,
+        "measurements (GLS with terms)",
+    )  # fmt: skip
+    design, coeffs, frames = found.estimate
+    status, trace = found.status, found.trace
+    N, _, cost, _ = found.normal
     if frames is not None:
         G, H = gauge_transforms(design, nominal)
         design, frames = design_in_gauge(design, G, H), frames_in_gauge(frames, G, H)
-        N, g, cost, rss = _normal(design, coeffs, frames, m, model, noise, tm, U, chunk)
+        N, _, cost, _ = normal((design, coeffs, frames))
     r = _residuals(design, coeffs, frames, m, noise, tm, chunk)
     s = check_normal_rank(N, names, "measurements", U)
     inv = np.asarray(np.linalg.inv(N), dtype=np.float64)
