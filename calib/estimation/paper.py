@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -242,7 +243,7 @@ def identify_chains(
     chains = _chain_theta(nominal, model)
     r = system.linearise(chains)
     N, N_inv = _first_normal_matrices(system.JT, model)
-    chains, r, trace, status = _iterate(system, chains, r, N, N_inv, opts)
+    chains, r, trace, status = iterate_chains(system, chains, r, N, N_inv, opts)
     return _chains_result(nominal, system.JT, chains, r, model, status, trace)
 
 
@@ -263,8 +264,23 @@ def _first_normal_matrices(JT: Array, model: Model) -> tuple[Array, Array | None
     return N, N_inv
 
 
-def _iterate(
-    system: _Chains, chains: Array, r: Array, N: Array, N_inv: Array | None, opts: SolverOptions
+class ChainSystem(Protocol):
+    """Six chains' residuals at chain parameters (6, k), and their transposed Jacobian
+    blocks JT (6, k, n) refilled in place by each linearise (_Chains; the paper's method
+    with the non-geometric terms, calib.estimation.terms_paper)."""
+
+    JT: Array
+
+    def linearise(self, chains: Array) -> Array: ...
+
+
+def iterate_chains(
+    system: ChainSystem,
+    chains: Array,
+    r: Array,
+    N: Array,
+    N_inv: Array | None,
+    opts: SolverOptions,
 ) -> tuple[Array, Array, list[IterationRecord], Status]:
     """Gauss-Newton steps of the six chains until the stopping rule: the chains (6, k), the
     residuals (6, n) [m] at them, the trace and the status; ConvergenceError on divergence."""

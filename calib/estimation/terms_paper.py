@@ -3,10 +3,11 @@
 The terms are per leg, so each chain keeps its own problem: leg i's unknowns are its
 6, 7 or 8 geometric parameters and its coefficient of each term, its residuals
 `r_ij = L0_i + s_i q_ij + sum_t c_ti z_tij - |l_ij|`, unweighted (the paper's
-objective). The compliance covariate, the leg force, depends on every leg's geometry: it
-is recomputed at each iteration (calib.estimation.terms_gls's fixed point), the chains
-stepped independently. Parameter std per chain: the chain's residual variance times
-(J_i^T J_i)^-1 at the solution, as calib.estimation.paper reports them.
+objective), stepped by the paper's own loop (calib.estimation.paper.iterate_chains). The
+compliance covariate, the leg force, depends on every leg's geometry: it is recomputed
+at each linearisation (calib.estimation.terms_model's fixed point). Parameter std per
+chain: the chain's residual variance times (J_i^T J_i)^-1 at the solution, as
+calib.estimation.paper reports them.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError, DesignError
-from calib.estimation.paper import SolverOptions, chain_names
-from calib.estimation.result import IdentificationResult, IterationRecord, Status
-from calib.estimation.terms_gls import TermModel, covariates_at, term_lengths
+from calib.estimation.paper import SolverOptions, chain_names, iterate_chains
+from calib.estimation.result import IdentificationResult
+from calib.estimation.terms_gls import covariates_at
+from calib.estimation.terms_model import TermModel, term_lengths
 from calib.mechanism.design import N_LEGS, Design, Model, chain_indices, chain_size
 from calib.mechanism.ik import chain_blocks, rotate_points, vector_norms
 from calib.mechanism.terms import TermCoefficients, term_parameter_names
@@ -27,27 +29,38 @@ from calib.statistics.rank import check_rank
 Array = NDArray[np.float64]
 
 
-def _system(
-    design: Design, coeffs: Array, m: Measurements, model: Model, tm: TermModel
-) -> tuple[Array, Array]:
-    """Residuals r (n, 6) [m] and per-chain Jacobians (6, n, k + terms)."""
-    p, R, q = m.positions, m.rotations, m.encoders
-    Z = covariates_at(design, m, None, tm)
-    legs = rotate_points(design.platform_joints, R) - design.base_joints[None] + p[:, None, :]
-    lengths = vector_norms(legs)
-    r: Array = design.leg_offsets + design.leg_scales * q + term_lengths(Z, coeffs) - lengths
-    blocks = chain_blocks(legs / lengths[..., None], R, q, model)  # (n, 6, k)
-    J = np.concatenate([blocks, Z], axis=2)
-    return r, np.ascontiguousarray(np.swapaxes(J, 0, 1))
+class _TermChains:
+    """The chains with their term coefficients (calib.estimation.paper.ChainSystem):
+    chain parameters (6, k + terms), the coefficients last."""
 
+    def __init__(self, nominal: Design, m: Measurements, model: Model, tm: TermModel) -> None:
+        self.nominal, self.m, self.model, self.tm = nominal, m, model, tm
+        self.JT = np.empty((N_LEGS, chain_size(model) + len(tm.terms), len(m)))
 
-def _unpack(design: Design, model: Model, x: Array, nt: int) -> tuple[Design, Array]:
-    """The design and coefficients (6 * terms,) of per-chain unknowns x (6, k + terms)."""
-    theta = design.to_theta(model).copy()
-    for i in range(N_LEGS):
-        theta[chain_indices(i, model)] = x[i, : x.shape[1] - nt]
-    coeffs = x[:, x.shape[1] - nt :].T.reshape(-1)
-    return design.with_theta(theta), coeffs
+    def unpack(self, x: Array) -> tuple[Design, Array]:
+        """The design and coefficients (6 * terms,) of per-chain unknowns x (6, k + terms)."""
+        nt = len(self.tm.terms)
+        theta = self.nominal.to_theta(self.model).copy()
+        for i in range(N_LEGS):
+            theta[chain_indices(i, self.model)] = x[i, : x.shape[1] - nt]
+        try:
+            design = self.nominal.with_theta(theta)
+        except DesignError as exc:
+            raise ConvergenceError(f"identification diverged ({exc})") from None
+        return design, x[:, x.shape[1] - nt :].T.reshape(-1)
+
+    def linearise(self, chains: Array) -> Array:
+        """Residuals r (6, n) [m] at the chains; fills JT (6, k + terms, n)."""
+        design, coeffs = self.unpack(chains)
+        m = self.m
+        p, R, q = m.positions, m.rotations, m.encoders
+        Z = covariates_at(design, m, None, self.tm)
+        legs = rotate_points(design.platform_joints, R) - design.base_joints[None] + p[:, None, :]
+        lengths = vector_norms(legs)
+        r: Array = design.leg_offsets + design.leg_scales * q + term_lengths(Z, coeffs) - lengths
+        blocks = chain_blocks(legs / lengths[..., None], R, q, self.model)  # (n, 6, k)
+        self.JT[:] = np.concatenate([blocks, Z], axis=2).transpose(1, 2, 0)
+        return np.ascontiguousarray(r.T)
 
 
 def identify_paper_terms(
@@ -64,41 +77,27 @@ def identify_paper_terms(
     x = np.stack(
         [np.concatenate([theta[chain_indices(i, model)], np.zeros(nt)]) for i in range(N_LEGS)]
     )
-    design, coeffs = nominal, np.zeros(tm.size)
-    r, J = _system(design, coeffs, m, model, tm)
+    system = _TermChains(nominal, m, model, tm)
+    r = system.linearise(x)
     names = term_parameter_names(tm.terms)
     for i in range(N_LEGS):
         extra = tuple(names[N_LEGS * t + i] for t in range(nt))
-        check_rank(J[i], chain_names(i, model) + extra, f"leg {i + 1}")
-    trace: list[IterationRecord] = []
-    status, previous = Status.MAX_ITERATIONS, np.inf
-    for it in range(1, opts.max_iter + 1):
-        step = np.stack([np.linalg.lstsq(J[i], -r[:, i], rcond=None)[0] for i in range(N_LEGS)])
-        norm = float(np.linalg.norm(step))
-        if not np.isfinite(norm):
-            raise ConvergenceError(f"identification diverged at iteration {it}")
-        trace.append(IterationRecord(it, float(np.sqrt(np.mean(r**2))), norm, float(np.sum(r**2))))
-        x = x + step
-        try:
-            design, coeffs = _unpack(nominal, model, x, nt)
-        except DesignError as exc:
-            raise ConvergenceError(f"identification diverged ({exc})") from None
-        r, J = _system(design, coeffs, m, model, tm)
-        if opts.stop(norm, previous):
-            status = Status.CONVERGED
-            break
-        previous = norm
+        check_rank(system.JT[i].T, chain_names(i, model) + extra, f"leg {i + 1}")
+    N = system.JT @ np.swapaxes(system.JT, 1, 2)
+    x, r, trace, status = iterate_chains(system, x, r, N, None, opts)
+    design, coeffs = system.unpack(x)
     n = len(m)
     dof = n - k - nt
     size = model + tm.size
     cov = np.zeros((size, size))
     s_all = []
     for i in range(N_LEGS):
-        variance = float(r[:, i] @ r[:, i]) / dof if dof > 0 else np.nan
-        inv = np.linalg.inv(J[i].T @ J[i])
+        J = system.JT[i].T
+        variance = float(r[i] @ r[i]) / dof if dof > 0 else np.nan
+        inv = np.linalg.inv(J.T @ J)
         idx = np.concatenate([chain_indices(i, model), model + N_LEGS * np.arange(nt) + i])
         cov[np.ix_(idx, idx)] = variance * inv
-        s_all.append(np.linalg.svd(J[i], compute_uv=False))
+        s_all.append(np.linalg.svd(J, compute_uv=False))
     s = np.concatenate(s_all)
     return IdentificationResult(
         design=design,
@@ -110,7 +109,7 @@ def identify_paper_terms(
         parameter_std=np.sqrt(np.diag(cov)),
         covariance=cov[:model, :model],
         condition_number=float(s.max() / s.min()),
-        residuals=r,
+        residuals=np.ascontiguousarray(r.T),
         trace=tuple(trace),
         notes=(f"terms modelled: {', '.join(tm.terms)}",),
         terms=TermCoefficients.from_vector(tm.terms, coeffs),
