@@ -117,8 +117,7 @@ def point_linearise(
     """
     q = m.encoders
     n, k = len(m), m.n_targets
-    # The FK reaches L0 + s q'; q' carries the offset, q stays the encoders (dL/ds = q).
-    q_fk = q if leg_offset is None else q + leg_offset / design.leg_scales
+    q_fk = q if leg_offset is None else q + leg_offset / design.leg_scales  # dL/ds stays q
     fk = forward_kinematics(design, q_fk, *(start if start is not None else (None, None)))
     if not np.all(fk.ok):
         row = int(np.flatnonzero(~fk.ok)[0])
@@ -233,6 +232,7 @@ class PointObservations:
     source: str = "point measurements"
     what: str = "point measurements"
     poses: tuple[Array, Array] | None = None  # warm start (n, 3), (n, 3, 3) of the FK
+    leg_offset: Array | None = None  # (n, 6) [m] added to the legs (point_linearise)
 
     def __len__(self) -> int:
         return len(self.measurements)
@@ -256,7 +256,7 @@ class PointObservations:
             warm = (previous.positions, previous.rotations)
         return point_linearise(
             estimate.design, estimate.targets, estimate.base_in_tracker, self.measurements,
-            self.model, self.noise, warm,
+            self.model, self.noise, warm, self.leg_offset,
         )  # fmt: skip
 
     def update(self, estimate: PointEstimate, step: Array) -> PointEstimate:

@@ -57,8 +57,8 @@ __all__ = [
 @dataclass(frozen=True, eq=False)
 class PoseLegLengths(PoseObservations):
     """Pose data whose legs take an additive length (calib.estimation.terms_model's base):
-    the residual gains it (dr/dL the identity); `leg_offset` the e (n, 6) [m] its own
-    checks (the per-leg trend test) see."""
+    the residual gains it (dr/dL the identity); `leg_offset` the e (n, 6) [m] of its own
+    linearisations (the per-leg trend test's; the estimators pass theirs)."""
 
     leg_offset: Array | None = None
     poses_follow_lengths = False  # the poses are measured, not implied by the legs
@@ -88,14 +88,6 @@ class PoseLegLengths(PoseObservations):
 
     def check_poses(self, extra: int = 0) -> None:
         check_distinct_poses(self.measurements, chain_size(self.model) + extra, self.source)
-
-    def subset(self, rows: NDArray[np.intp]) -> PoseLegLengths:
-        e = self.leg_offset
-        return dataclasses.replace(
-            self,
-            measurements=self.measurements.subset(rows),
-            leg_offset=None if e is None else e[rows],
-        )
 
     def trends(
         self, estimate: Estimate, alpha: float, leg_offset: Array | None = None

@@ -17,7 +17,6 @@ from calib.estimation.point_problem import (
     PointEstimate,
     PointLinearisation,
     PointObservations,
-    point_linearise,
 )
 from calib.estimation.terms_model import TermModel, TermObservations
 from calib.mechanism.fk import forward_kinematics
@@ -30,10 +29,8 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True, eq=False)
 class PointLegLengths(PointObservations):
     """Point data whose legs take an additive length (calib.estimation.terms_model's base):
-    the forward kinematics closes on `L0 + s q + e`; `leg_offset` the e (n, 6) [m] its
-    own checks (the per-leg trend test) see."""
+    the forward kinematics closes on `L0 + s q + e` (PointObservations.leg_offset)."""
 
-    leg_offset: Array | None = None
     poses_follow_lengths = True  # the poses are the forward kinematics of the legs
 
     @property
@@ -46,13 +43,8 @@ class PointLegLengths(PointObservations):
         previous: Linearised | None = None,
         leg_offset: Array | None = None,
     ) -> PointLinearisation:
-        warm = self.poses
-        if isinstance(previous, PointLinearisation):
-            warm = (previous.positions, previous.rotations)
-        return point_linearise(
-            estimate.design, estimate.targets, estimate.base_in_tracker, self.measurements,
-            self.model, self.noise, warm, self.leg_offset if leg_offset is None else leg_offset,
-        )  # fmt: skip
+        obs = self if leg_offset is None else dataclasses.replace(self, leg_offset=leg_offset)
+        return PointObservations.linearise(obs, estimate, previous)
 
     def covariate_poses(
         self, estimate: PointEstimate, lin: Linearised | None
@@ -69,14 +61,6 @@ class PointLegLengths(PointObservations):
             raise CalibError("point leg Jacobian: not a point linearisation")
         out: Array = -lin.encoder_lever / estimate.design.leg_scales[None, None, :]
         return out
-
-    def subset(self, rows: NDArray[np.intp]) -> PointLegLengths:
-        e = self.leg_offset
-        return dataclasses.replace(
-            self,
-            measurements=self.measurements.subset(rows),
-            leg_offset=None if e is None else e[rows],
-        )
 
     def trends(
         self, estimate: PointEstimate, alpha: float, leg_offset: Array | None = None
