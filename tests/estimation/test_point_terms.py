@@ -238,3 +238,31 @@ def test_cli_point_data_with_terms_identify_validate_register(tmp_path: Path) ->
     again = json.loads((tmp_path / "g.json").read_text())
     assert again["registration"]["point_rms_m"] <= 1e-12  # measured 5e-15 m
     np.testing.assert_allclose(again["base_in_tracker"]["position"], s.tb.position, atol=1e-12)
+
+
+def test_point_terms_take_noise_estimate_and_gls_robust_rejects_a_blunder() -> None:
+    s = scene(61, 80, 3)
+    m = s.measure(NOISE, np.random.default_rng(62))
+    tm = TermModel(TERMS, SETTINGS)
+    estimate = NoiseChoice(NOISE, "estimated", estimate=True, kind="estimated")
+    found = identify_point_measurements(
+        s.nominal, s.targets, m, 48, "gls", estimate, "p.csv", "tracker", tm
+    )
+    assert found.point_noise is not None and found.terms is not None
+    # REML of the extended model: 80 x 9 residuals less 81 unknowns, so the point sigma's
+    # std is about 10 um / sqrt(2 x 650) = 0.28 um; 4 of them around the truth.
+    assert abs(found.point_noise.sigma_point - NOISE.sigma_point) <= 1.1e-6
+    points = m.points.copy()
+    points[13, 1, 0] += 1e-3  # a 1 mm blunder on one reflector
+    bad = PointMeasurements(points, m.encoders, {}, m.covariates)
+    robust = identify_point_measurements(
+        s.nominal, s.targets, bad, 48, "gls-robust", given(NOISE), "p.csv", "tracker", tm
+    )
+    assert robust.outliers == (13,) and robust.terms is not None
+    kept = m.subset(np.setdiff1d(np.arange(80), [13]))
+    clean = identify_point_measurements(
+        s.nominal, s.targets, kept, 48, "gls", given(NOISE), "p.csv", "tracker", tm
+    )
+    assert clean.terms is not None
+    # The refit on the kept rows is plain GLS on them: the same solution (measured 7e-12).
+    np.testing.assert_allclose(robust.terms.vector(), clean.terms.vector(), rtol=1e-9, atol=0)
