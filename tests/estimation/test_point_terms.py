@@ -36,6 +36,8 @@ TERMS = ("thermal", "backlash", "compliance")
 
 @dataclass(frozen=True, eq=False)
 class Scene:
+    """A point campaign's truth (scene()), measured noise-free or with noise."""
+
     nominal: Design
     truth: Design
     coefficients: dict[str, Array]
