@@ -12,6 +12,7 @@ factor, the per-leg trend test) and the guards.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,7 +21,7 @@ from calib.errors import CalibError, ConvergenceError
 from calib.estimation.core import identify
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import POINT_METHODS
-from calib.estimation.noise_source import NoiseChoice, choice_kind
+from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind, resolve_noise
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult, Status
@@ -29,7 +30,12 @@ from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
 from calib.observations.noise import PoseNoise, check_plausible
 from calib.observations.plausibility import stroke_warnings
-from calib.observations.points import PointMeasurements, PointNoise, point_noise_from_metadata
+from calib.observations.points import (
+    NOISE_KEY,
+    PointMeasurements,
+    PointNoise,
+    point_noise_from_metadata,
+)
 from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
 from calib.warning_records import WarningCode, records
@@ -46,6 +52,34 @@ _UNITS = (("um", 1e6), ("um", 1e6))
 PointNoiseChoice = NoiseChoice[PointNoise]
 
 
+def _plausible(noise: PointNoise, m: PointMeasurements, names: Mapping[str, str]) -> None:
+    """The pose bounds on one target's motion (a point sigma as a position sigma)."""
+    as_pose = PoseNoise(noise.sigma_point, 0.0, noise.sigma_encoder)
+    check_plausible(
+        as_pose, m.points[:, 0], m.encoders,
+        {"sigma_position": names["sigma_point"], "sigma_encoder": names["sigma_encoder"]},
+    )  # fmt: skip
+
+
+# The noise model of a point tracker, for the one resolution (resolve_point_noise).
+POINT_NOISE = NoiseComponents[PointNoise, PointMeasurements](
+    fields={"--noise-pos": "sigma_point", "--noise-enc": "sigma_encoder"},
+    refused={
+        "--noise-rot": "does not apply to point measurements (a reflector has no "
+        "orientation); give --noise-pos (per coordinate) and --noise-enc"
+    },
+    key=NOISE_KEY,
+    read=point_noise_from_metadata,
+    assumed=ASSUMED_POINT_NOISE,
+    # The variance components need a positive start for both (the encoder's 0 would
+    # leave its cofactor unweighted).
+    estimate_start=_VCE_START,
+    level=frozenset({"sigma_point"}),
+    remedy="give a positive point sigma (--noise-pos, per coordinate)",
+    plausible=_plausible,
+)  # fmt: skip
+
+
 def resolve_point_noise(
     m: PointMeasurements,
     source: str,
@@ -54,59 +88,9 @@ def resolve_point_noise(
     sigma_encoder: float | None = None,
     estimate: bool = False,
 ) -> PointNoiseChoice:
-    """Options, else metadata, else ASSUMED_POINT_NOISE (stated); or estimate."""
-    if sigma_rotation is not None:
-        raise CalibError(
-            "noise options: --noise-rot does not apply to point measurements (a reflector "
-            "has no orientation); give --noise-pos (per coordinate) and --noise-enc"
-        )
-    if estimate:
-        if sigma_point is not None or sigma_encoder is not None:
-            raise CalibError("noise options: --noise estimate estimates every sigma")
-        return PointNoiseChoice(
-            _VCE_START, "noise estimated from the residuals", estimate=True, kind="estimated"
-        )
-    recorded = point_noise_from_metadata(m.metadata, source)
-    if recorded is not None and not recorded.can_weight and sigma_point is None:
-        # A noise-free (bench) campaign: any positive weighting solves it exactly.
-        return PointNoiseChoice(
-            ASSUMED_POINT_NOISE,
-            f"recorded noise ({recorded.describe()}) cannot weight the points; assumed "
-            f"{ASSUMED_POINT_NOISE.describe()} instead (any positive weighting solves "
-            "noise-free data exactly)",
-            kind="assumed",
-        )
-    base = ASSUMED_POINT_NOISE if recorded is None else recorded
-    noise = PointNoise(
-        base.sigma_point if sigma_point is None else sigma_point,
-        base.distance_coefficient,
-        base.sigma_encoder if sigma_encoder is None else sigma_encoder,
-    )
-    noise.require_weighting()
-    names = {
-        "sigma_position": "--noise-pos"
-        if sigma_point is not None
-        else f"{source}: point_noise.sigma_point",
-        "sigma_encoder": "--noise-enc"
-        if sigma_encoder is not None
-        else f"{source}: point_noise.sigma_encoder",
-    }
-    as_pose = PoseNoise(noise.sigma_point, 0.0, noise.sigma_encoder)  # the same bounds
-    check_plausible(as_pose, m.points[:, 0], m.encoders, names)  # one target's motion
-    given = sigma_point is not None or sigma_encoder is not None
-    if recorded is None and not given:
-        return PointNoiseChoice(
-            noise, f"noise not given, assumed {noise.describe()}", assumed=True, kind="assumed"
-        )
-    origin = (
-        "options"
-        if given and recorded is None
-        else "metadata"
-        if not given
-        else "options and metadata"
-    )
-    kind = "given" if given else "sidecar"
-    return PointNoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
+    """The noise of a point campaign (calib.estimation.noise_source.resolve_noise)."""
+    options = (sigma_point, sigma_rotation, sigma_encoder)
+    return resolve_noise(POINT_NOISE, m, m.metadata, source, options, estimate)
 
 
 def point_observations(

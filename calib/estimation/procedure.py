@@ -12,6 +12,7 @@ recorded run reproduces exactly through the command line.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 
 import numpy as np
 
@@ -20,7 +21,8 @@ from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
 from calib.estimation.honest import TREND_SAMPLE, honest_step
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
-from calib.estimation.noise_source import NoiseChoice, choice_kind
+from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind
+from calib.estimation.noise_source import resolve_noise as resolve
 from calib.estimation.paper import check_distinct_poses
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, Estimate, linearise
@@ -30,7 +32,7 @@ from calib.estimation.robust import standing_out_warning
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
 from calib.mechanism.terms import TermSettings
-from calib.observations.noise import OPTION_NAMES, PoseNoise, check_plausible, noise_from_metadata
+from calib.observations.noise import METADATA_KEY, PoseNoise, check_plausible, noise_from_metadata
 from calib.observations.plausibility import (
     check_consistent,
     check_quaternion_order,
@@ -50,6 +52,28 @@ from calib.warning_records import WarningCode, records
 PoseNoiseChoice = NoiseChoice[PoseNoise]
 
 
+def _plausible(noise: PoseNoise, m: Measurements, names: Mapping[str, str]) -> None:
+    check_plausible(noise, m.positions, m.encoders, names)
+
+
+# The noise model of a pose tracker, for the one resolution (resolve_noise).
+POSE_NOISE = NoiseComponents[PoseNoise, Measurements](
+    fields={"--noise-pos": "sigma_position", "--noise-rot": "sigma_rotation",
+            "--noise-enc": "sigma_encoder"},
+    refused={},
+    key=METADATA_KEY,
+    read=noise_from_metadata,
+    assumed=ASSUMED_NOISE,
+    estimate_start=ASSUMED_NOISE,
+    # A tracker sigma alone is still the assumed tracker's level; the assumed encoder
+    # sigma, 0, claims no level: giving both tracker sigmas is enough.
+    level=frozenset({"sigma_position", "sigma_rotation"}),
+    remedy="give a positive encoder sigma, or positive position and orientation sigmas (or "
+    "use the paper's unweighted method)",
+    plausible=_plausible,
+)  # fmt: skip
+
+
 def resolve_noise(
     measurements: Measurements,
     source: str,
@@ -58,64 +82,9 @@ def resolve_noise(
     sigma_encoder: float | None = None,
     estimate: bool = False,
 ) -> PoseNoiseChoice:
-    """Each sigma from its option if given, else from the metadata, else ASSUMED_NOISE.
-
-    Recorded noise that cannot weight (a noise-free bench run) is replaced by ASSUMED_NOISE
-    (on exact data every weighting gives the same solution); options that cannot weight,
-    or sigmas larger than the motion (calib.observations.noise.check_plausible), raise CalibError.
-    With
-    `estimate` the sigmas are estimated from the residuals and no option may give them.
-    """
-    given = {
-        "sigma_position": sigma_position,
-        "sigma_rotation": sigma_rotation,
-        "sigma_encoder": sigma_encoder,
-    }
-    overrides = {k: v for k, v in given.items() if v is not None}
-    if estimate:
-        if overrides:
-            raise CalibError(
-                "noise options: --noise estimate estimates every sigma; do not also give "
-                + ", ".join(OPTION_NAMES[k] for k in sorted(overrides))
-            )
-        return NoiseChoice(
-            ASSUMED_NOISE, "noise estimated from the residuals", estimate=True, kind="estimated"
-        )
-    recorded = noise_from_metadata(measurements.metadata, source)
-    base, origin = (ASSUMED_NOISE, "assumed") if recorded is None else (recorded, "metadata")
-    noise = dataclasses.replace(base, **overrides)
-    if overrides:
-        origin = "options" if len(overrides) == 3 else f"options and {origin}"
-    if not noise.can_weight and overrides:
-        raise CalibError(
-            f"noise options: {noise.describe()} cannot weight residuals; give a positive "
-            "encoder sigma, or positive position and orientation sigmas (or use the paper's "
-            "unweighted method)"
-        )
-    if not noise.can_weight:
-        return NoiseChoice(
-            ASSUMED_NOISE,
-            f"{noise.describe()} ({origin}) cannot weight residuals; assumed "
-            f"{ASSUMED_NOISE.describe()} instead (any positive weighting solves noise-free "
-            "data exactly)",
-            kind="assumed",
-        )
-    names = {k: OPTION_NAMES[k] if k in overrides else f"{source}: noise.{k}" for k in given}
-    check_plausible(noise, measurements.positions, measurements.encoders, names)
-    if origin == "assumed":
-        return NoiseChoice(
-            noise, f"noise not given, assumed {noise.describe()}", assumed=True, kind="assumed"
-        )
-    if recorded is None and not {"sigma_position", "sigma_rotation"} <= set(overrides):
-        # A tracker sigma is the assumed tracker's: the level is still a guess, so the
-        # std are rescaled by the variance factor as when nothing was given. (The assumed
-        # encoder sigma, 0, claims no level: giving both tracker sigmas is enough.)
-        return NoiseChoice(
-            noise, f"noise partly given ({origin}): {noise.describe()}", assumed=True,
-            kind="assumed",
-        )  # fmt: skip
-    kind = "given" if overrides else "sidecar"
-    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
+    """The noise of a pose campaign (calib.estimation.noise_source.resolve_noise)."""
+    options = (sigma_position, sigma_rotation, sigma_encoder)
+    return resolve(POSE_NOISE, measurements, measurements.metadata, source, options, estimate)
 
 
 def _check_choices(model: Model, frame: str, method: str) -> None:

@@ -155,3 +155,39 @@ def test_an_identification_that_does_not_converge_is_refused(
     m = _measurements()
     with pytest.raises(ConvergenceError, match="did not converge in 1 iterations"):
         identify_measurements(default_design(), m, 36, "paper", resolve_noise(m, "meta"))
+
+
+def test_point_noise_follows_the_same_rules_as_pose_noise() -> None:
+    from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
+    from calib.mechanism.frames import Transform
+    from calib.observations.points import PointMeasurements, PointNoise
+    from tests.point_data import measure, targets_for
+    from tests.tracker_data import poses
+
+    rng = np.random.default_rng(31)
+    nominal = default_design()
+    c = targets_for(nominal, 2, rng)
+    m = measure(nominal, c, Transform.identity(), *poses(nominal, 20, rng))
+    recorded = PointMeasurements(m.points, m.encoders, PointNoise(2e-6, 0.0, 1e-7).to_metadata())
+    exact = PointMeasurements(m.points, m.encoders, PointNoise(0.0).to_metadata())
+    # An encoder sigma alone leaves the tracker's level assumed, as for poses.
+    partly = resolve_point_noise(m, "s", sigma_encoder=1e-6)
+    assert partly.assumed and partly.kind == "assumed" and "partly given" in partly.origin
+    assert partly.noise == PointNoise(ASSUMED_POINT_NOISE.sigma_point, 0.0, 1e-6)
+    given = resolve_point_noise(m, "s", sigma_point=3e-6)
+    assert not given.assumed and given.kind == "given"
+    assert given.origin.startswith("noise from options and assumed")
+    both = resolve_point_noise(m, "s", 3e-6, None, 1e-6)
+    assert both.kind == "given" and both.origin.startswith("noise from options:")
+    mixed = resolve_point_noise(recorded, "s", sigma_encoder=2e-7)
+    assert mixed.noise == PointNoise(2e-6, 0.0, 2e-7) and "options and metadata" in mixed.origin
+    assert resolve_point_noise(recorded, "s").kind == "sidecar"
+    free = resolve_point_noise(exact, "s")
+    assert free.noise == ASSUMED_POINT_NOISE and "cannot weight residuals" in free.origin
+    # An option is never dropped: one that leaves the points unweighted is refused.
+    with pytest.raises(CalibError, match=r"noise options: .* cannot weight residuals"):
+        resolve_point_noise(exact, "s", sigma_encoder=1e-6)
+    with pytest.raises(CalibError, match="do not also give --noise-enc, --noise-pos"):
+        resolve_point_noise(m, "s", 1e-6, None, 1e-6, estimate=True)
+    with pytest.raises(CalibError, match="--noise-rot does not apply to point measurements"):
+        resolve_point_noise(m, "s", sigma_rotation=1e-5)
