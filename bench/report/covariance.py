@@ -18,10 +18,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.errors import IdentifiabilityError
+from calib.estimation.core import covariance_at
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import normal_equations
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.point_problem import gauge_basis, point_linearise
+from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.estimation.problem import N_FRAME
 from calib.mechanism.design import Design, Model
@@ -81,14 +83,17 @@ def point_covariance(
     result: dict[str, Any],
     kept: NDArray[np.intp],
 ) -> Array | None:
-    """(model, model) covariance of theta [SI^2] of a point campaign's poses `kept`."""
+    """(model, model) covariance of theta [SI^2] of a point campaign's poses `kept`: the
+    one core's (calib.estimation.core.covariance_at) at the result."""
     noise: PointNoise = point_noise_from_metadata(result, "result") or ASSUMED_POINT_NOISE
-    lin = point_linearise(identified, targets, base_in_tracker, m.subset(kept), model, noise)
-    W = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
-    U = gauge_basis(nominal, model, m.n_targets, base_in_tracker is not None)
-    A = W @ U
-    cov = _inverse(A.T @ A, U)
-    return None if cov is None else cov[:model, :model] * _variance_factor(result)
+    tracker = base_in_tracker is not None
+    obs = PointObservations(nominal, m.subset(kept), model, noise, targets, tracker, "result")
+    lin = obs.linearise(PointEstimate(identified, base_in_tracker, targets))
+    try:
+        cov = covariance_at(obs, lin)[0]
+    except IdentifiabilityError:
+        return None
+    return cov[:model, :model] * _variance_factor(result)
 
 
 def std_mismatch(covariance: Array, result: dict[str, Any]) -> float | None:

@@ -212,14 +212,24 @@ def finish(
     inverse Fisher information over the inlier rows, gauge-fixed with a gauge."""
     lin = obs.linearise(estimate) if lin is None else lin
     keep = np.arange(len(obs)) if fit.inliers is None else fit.inliers
-    U = obs.gauge_basis()
-    A = lin.whitened_jacobian[keep].reshape(-1, len(obs.names))
-    cov, s = gauge_fixed_covariance(A, obs.names, obs.source, U)
+    cov, s = covariance_at(obs, lin, keep)
     unknowns = free_unknowns(obs)
     w = lin.whitened[keep].reshape(-1)
     adequacy = adequacy_test(w, unknowns) if w.size > unknowns else None
     rms = float(np.sqrt(np.mean(lin.residuals[keep] ** 2)))
     return assemble(obs, estimate, fit, Assembly(cov, s, lin.residuals, rms, adequacy))
+
+
+def covariance_at(
+    obs: ObservationModel[E, Any], lin: Linearised, rows: NDArray[np.intp] | None = None
+) -> tuple[Array, Array]:
+    """The covariance (P, P) of the unknowns from the poses `rows` (None: all) of `lin`
+    (the problem at an estimate): the inverse Fisher information, `U (U^T F U)^-1 U^T`
+    with the model's gauge; and the whitened Jacobian's singular values.
+    IdentifiabilityError names the directions the poses do not determine."""
+    W = lin.whitened_jacobian if rows is None else lin.whitened_jacobian[rows]
+    A = W.reshape(-1, len(obs.names))
+    return gauge_fixed_covariance(A, obs.names, obs.source, obs.gauge_basis())
 
 
 @dataclass(frozen=True, eq=False)

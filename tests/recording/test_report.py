@@ -15,7 +15,7 @@ import pytest
 from bench.cli import main as bench_main
 from bench.recording.readback import default_cursor, layout_problems, read_layout, shown_entities
 from bench.recording.tracker import TRACKER_FRAME
-from bench.report.covariance import pose_covariance, std_mismatch
+from bench.report.covariance import point_covariance, pose_covariance, std_mismatch
 from bench.report.data import build_report
 from calib.cli.main import main as calib_main
 from calib.files.design_json import design_to_dict, write_design
@@ -197,6 +197,15 @@ def test_a_point_trackers_report_in_its_own_frame(tmp_path: Path) -> None:
     assert {"residual per coordinate after [µm] by pose",
             "held-out residual RMS per reflector [mm, log]"} <= names  # fmt: skip
     assert rrd_column(path, "/world/platform/targets/identified", "Points3D:positions")
+    # The accuracy map's covariance is the identification's (the one core's, at the result).
+    data = build_report(str(tmp_path / "n.json"), str(result), str(tmp_path / "cal.csv"), [])
+    m = data.calibration.measurements
+    assert isinstance(m, PointMeasurements) and data.base_in_tracker is not None
+    cov = point_covariance(data.nominal, data.identified, data.targets["identified"],
+                           data.base_in_tracker, m, 36, data.result, np.arange(len(m)))  # fmt: skip
+    assert cov is not None
+    mismatch = std_mismatch(cov, data.result)
+    assert mismatch is not None and mismatch < 1e-6
 
 
 def test_bad_input_is_one_line_and_writes_nothing(tmp_path: Path) -> None:
