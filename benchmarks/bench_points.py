@@ -25,7 +25,8 @@ from scipy.optimize import least_squares
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calib.estimation.point_problem import gauge_basis, point_linearise, update_point_estimate
+from calib.estimation.point_forward import point_linearise
+from calib.estimation.point_problem import gauge_basis, update_point_estimate
 from calib.estimation.point_procedure import identify_points, point_observations
 from calib.mechanism.design import default_design
 from calib.mechanism.fk import home_pose

@@ -34,7 +34,7 @@ from calib.errors import CalibError, InputError
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
-from calib.estimation.point_problem import N_TRACKER
+from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
 from calib.estimation.point_register import (
     PointRegistration,

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from calib.errors import InputError
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.noise_source import campaign_noise
-from calib.estimation.point_problem import N_TRACKER
+from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_procedure import resolve_point_noise
 from calib.estimation.point_register import (
     PointRegistration,

@@ -44,7 +44,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
+from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -53,114 +53,22 @@ from calib.estimation.gauge import (
     poses_in_gauge,
 )
 from calib.estimation.observation import Linearised
+from calib.estimation.point_forward import (
+    N_TRACKER,
+    PointLinearisation,
+    n_unknowns,
+    point_linearise,
+)
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform, check_frame
-from calib.mechanism.ik import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
-from calib.mechanism.rotations import rotvec_to_matrix, skew
+from calib.mechanism.rotations import rotvec_to_matrix
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.leg_trends import leg_trend_messages
-from calib.statistics.whiten import whitening
 
 Array = NDArray[np.float64]
-N_TRACKER = 6  # base_in_tracker increments
-
-
-@dataclass(frozen=True, eq=False)
-class PointLinearisation:
-    """The point problem at one estimate.
-
-    Attributes:
-        residuals: (n, 3m) measured minus predicted points [m].
-        jacobian: (n, 3m, P) d(residual)/d(theta, base_in_tracker, targets).
-        cholesky: (n, 3m, 3m) lower factors of the residual covariance.
-        whitened: (n, 3m). whitened_jacobian: (n, 3m, P).
-        positions: (n, 3), rotations: (n, 3, 3): the poses by FK (warm start for the next).
-        encoder_lever: (n, 3m, 6) G = dy/dq (for variance components).
-        point_sigma: (n, 3m) the per-coordinate point std [m].
-    """
-
-    residuals: Array
-    jacobian: Array
-    cholesky: Array
-    whitened: Array
-    whitened_jacobian: Array
-    positions: Array
-    rotations: Array
-    encoder_lever: Array
-    point_sigma: Array
-
-
-def n_unknowns(model: Model, n_targets: int, tracker: bool) -> int:
-    """P: theta, base_in_tracker (tracker frame only), the targets."""
-    return model + (N_TRACKER if tracker else 0) + 3 * n_targets
-
-
-def point_linearise(
-    design: Design,
-    targets: Array,
-    base_in_tracker: Transform | None,
-    m: PointMeasurements,
-    model: Model,
-    noise: PointNoise,
-    start: tuple[Array, Array] | None = None,
-) -> PointLinearisation:
-    """Residuals, Jacobians and whitening at one estimate (module docstring).
-
-    `base_in_tracker` None: the points are measured in the base frame. `start`: poses
-    (n, 3), (n, 3, 3) to warm-start the forward kinematics from. Raises ConvergenceError
-    naming the line of the first data row whose forward kinematics fails.
-    """
-    q = m.encoders
-    n, k = len(m), m.n_targets
-    fk = forward_kinematics(design, q, *(start if start is not None else (None, None)))
-    if not np.all(fk.ok):
-        row = int(np.flatnonzero(~fk.ok)[0])
-        raise ConvergenceError(
-            f"line {csv_line(row)}: forward kinematics of the encoder readings fails "
-            f"({int(np.sum(~fk.ok))} of {n} poses; legs outside the workspace?)"
-        )
-    p, R = fk.positions, fk.rotations
-    Ra = rotate_points(design.platform_joints, R)
-    legs = Ra - design.base_joints[None]
-    legs += p[:, None, :]
-    u = legs / vector_norms(legs)[..., None]
-    Jx = np.concatenate([u, cross3(Ra, u)], axis=-1)
-    Jx_inv = np.linalg.inv(Jx)
-    dx_dtheta = Jx_inv @ assemble_jacobian(chain_blocks(u, R, q, model), model)
-    tb = Transform.identity() if base_in_tracker is None else base_in_tracker
-    Rc = rotate_points(targets, R)  # (n, k, 3)
-    world = Rc + p[:, None, :]
-    y = world @ tb.rotation.T + tb.position
-    # dy/dx per target: R_tb [I, -[R c]x]  (n, k, 3, 6)
-    Dy = np.empty((n, k, 3, 6))
-    Dy[..., :3] = tb.rotation
-    Dy[..., 3:] = -tb.rotation @ skew(Rc)
-    P = n_unknowns(model, k, base_in_tracker is not None)
-    dy = np.zeros((n, k, 3, P))
-    dy[..., :model] = Dy @ dx_dtheta[:, None]
-    col: int = model
-    if base_in_tracker is not None:
-        dy[..., col : col + 3] = np.eye(3)
-        dy[..., col + 3 : col + 6] = -skew(y - tb.position)
-        col += N_TRACKER
-    RtbR = tb.rotation @ R  # (n, 3, 3)
-    for t in range(k):
-        dy[:, t, :, col + 3 * t : col + 3 * t + 3] = RtbR
-    J = -dy.reshape(n, 3 * k, P)
-    r = (m.points - y).reshape(n, 3 * k)
-    G = (Dy @ (Jx_inv * design.leg_scales[None, None, :])[:, None]).reshape(n, 3 * k, 6)
-    sigma = noise.sigma_point + noise.distance_coefficient * vector_norms(y)  # (n, k)
-    sig = np.repeat(sigma, 3, axis=1)
-    C = noise.sigma_encoder**2 * (G @ np.swapaxes(G, -1, -2))
-    C[:, np.arange(3 * k), np.arange(3 * k)] += sig**2
-    L = whitening(C)
-    Linv = np.linalg.inv(L)
-    w: Array = np.einsum("nij,nj->ni", Linv, r)
-    W: Array = Linv @ J
-    return PointLinearisation(r, J, L, w, W, p, R, G, sig)
 
 
 @dataclass(frozen=True, eq=False)

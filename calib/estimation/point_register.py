@@ -21,12 +21,8 @@ from calib.estimation.core import register
 from calib.estimation.gauge import kabsch
 from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.paper import SolverOptions
-from calib.estimation.point_problem import (
-    N_TRACKER,
-    PointEstimate,
-    PointObservations,
-    point_linearise,
-)
+from calib.estimation.point_forward import N_TRACKER, point_linearise
+from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import Status
 from calib.estimation.validation import campaign_share
 from calib.files.textfile import csv_line

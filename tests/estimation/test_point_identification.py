@@ -16,10 +16,10 @@ from calib.cli.main import main
 from calib.errors import IdentifiabilityError
 from calib.estimation.gauge import frames_in_gauge, poses_in_gauge, to_gauge
 from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.point_forward import point_linearise
 from calib.estimation.point_problem import (
     PointEstimate,
     minimum_point_poses,
-    point_linearise,
     update_point_estimate,
 )
 from calib.estimation.point_procedure import (
