@@ -16,9 +16,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
 from calib.api_types import (
     Data,
     Design,
@@ -32,34 +29,34 @@ from calib.api_types import (
 )
 from calib.errors import CalibError, InputError
 from calib.estimation.geometry_share import EXACT
-from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
-from calib.estimation.point_forward import N_TRACKER
-from calib.estimation.point_procedure import ASSUMED_POINT_NOISE, resolve_point_noise
-from calib.estimation.point_register import (
-    PointRegistration,
-    evaluate_points,
-    format_point_holdout,
-    point_label,
-    register_points,
-    with_share,
+from calib.estimation.held_out import HeldOut, point_label
+from calib.estimation.noise_source import (
+    N,
+    NoiseChoice,
+    NoiseComponents,
+    campaign_noise,
+    resolve_noise,
 )
-from calib.estimation.pose_model import register_frames
-from calib.estimation.problem import N_FRAME, base_poses
-from calib.estimation.procedure import resolve_noise
+from calib.estimation.point_forward import N_TRACKER
+from calib.estimation.point_problem import PointObservations
+from calib.estimation.point_procedure import POINT_NOISE
+from calib.estimation.point_register import register_points
+from calib.estimation.pose_model import PoseObservations, register_frames
+from calib.estimation.problem import N_FRAME, Estimate, base_poses
+from calib.estimation.procedure import POSE_NOISE
 from calib.estimation.result import Status
 from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (
-    Holdout,
+    HeldOutModel,
+    campaign_share,
     evaluate,
     geometry_variances,
     holdout_adequacy,
-    pose_share,
     standing_out_line,
     validate_warnings,
 )
-from calib.estimation.validation_table import format_holdout
 from calib.mechanism import design as geometry
+from calib.mechanism.design import Model
 from calib.mechanism.ik import residuals
 from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
@@ -86,11 +83,6 @@ TARGETS_NEEDED = "point measurements need the target positions"
 # (calib.observations.plausibility.duplicate_warnings).
 REPEATS_VALIDATE = "narrow the held-out test"
 REPEATS_REGISTER = "narrow the registration's test"
-
-
-def _point_rows(points: PointMeasurements) -> NDArray[np.float64]:
-    """The data rows (n, 3m + 6) of a point campaign."""
-    return np.concatenate([points.points.reshape(len(points), -1), points.encoders], axis=1)
 
 
 def _repeats(rows_warnings: tuple[str, ...]) -> list[WarningRecord]:
@@ -168,9 +160,8 @@ def register(
     m = with_terms_applied(
         design, result.design.terms, result.design.settings, m, "tracker", source
     )
-    choice, kind = _weighting(
-        resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
-    )
+    resolved = resolve_noise(POSE_NOISE, m, m.metadata, str(metadata_path(source)), given.sigmas)
+    choice, kind = _weighting(resolved, given, m.metadata, result)
     check_quaternion_order(design, m, source)
     reg = register_frames(design, m, choice.noise, source=source)
     # Poses in another unit or frame make the registration fail: name the cause first.
@@ -181,9 +172,12 @@ def register(
     content.update(reg.frames.to_dict())
     content["frame"] = "tracker"
     # With assumed noise nothing is tested (the rule of validate and identify).
-    stated = not (choice.assumed or choice.estimate or choice.noise is ASSUMED_NOISE)
+    stated = not (choice.assumed or choice.estimate or choice.noise is POSE_NOISE.assumed)
     variances = geometry_variances(result.content, result.design.source)
-    share = pose_share(design, m, reg.frames, choice.noise, variances)
+    share = EXACT
+    if variances is not None:
+        obs = PoseObservations(design, m, variances[0], choice.noise, True, source)
+        share = campaign_share(obs, Estimate(design, reg.frames), variances)
     fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
     p, R = base_poses(m, reg.frames)
     line = standing_out_line(reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
@@ -227,26 +221,23 @@ def _registered(
 
 def _register_points(result: Result, m: PointMeasurements, source: str, noise: Noise) -> Result:
     check_not_a_plan(m.metadata, source)
-    choice, kind = _weighting(
-        resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
-        result,
-    )  # fmt: skip
+    resolved = resolve_noise(POINT_NOISE, m, m.metadata, str(metadata_path(source)), noise.sigmas)
+    choice, kind = _weighting(resolved, noise, m.metadata, result)
     design = result.design.geometry
     targets = result.design.require_targets(TARGETS_NEEDED)
     variances = geometry_variances(result.content, result.design.source)
-    reg = register_points(design, targets, m, choice.noise, source)
-    reg = with_share(design, targets, m, reg, "tracker", choice.noise, variances)
+    reg = register_points(design, targets, m, choice.noise, source, variances)
     content = _carried(result)
     content["base_in_tracker"] = reg.base_in_tracker.to_dict()
     content["frame"] = "tracker"
     if reg.whitened is None or reg.share is None:
         raise CalibError(f"{source}: the registration gave no whitened residuals")
-    stated = not (choice.assumed or choice.estimate or choice.noise is ASSUMED_POINT_NOISE)
+    stated = not (choice.assumed or choice.estimate or choice.noise is POINT_NOISE.assumed)
     fit = holdout_adequacy(reg.whitened, N_TRACKER, reg.share) if stated else None
     line = standing_out_line(
         reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
     )
-    warnings = _repeats(repeated_rows_warnings(_point_rows(m), REPEATS_REGISTER))
+    warnings = _repeats(repeated_rows_warnings(m.data_rows(), REPEATS_REGISTER))
     warnings += _register_warnings(fit, line, "point", stated)
     entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin, ORIGIN_KEY: kind}
     del entry["base_in_tracker"]
@@ -268,7 +259,7 @@ def _fit_text(fit: Adequacy | None, origin: str) -> str:
 def _report(
     source: str,
     frame: Frame,
-    parts: tuple[Holdout | None, Holdout] | tuple[PointRegistration | None, PointRegistration],
+    parts: tuple[HeldOut | None, HeldOut],
     fit: Adequacy | None,
     warnings: list[WarningRecord],
     table: str,
@@ -293,6 +284,35 @@ def _report(
     return Report(content, tuple(warnings), summary, notes=_notes(choice, kind))
 
 
+Campaign = Measurements | PointMeasurements
+
+
+def _components(m: Campaign) -> NoiseComponents[Any, Any]:
+    """The instrument's noise model (calib.estimation.noise_source.NoiseComponents)."""
+    return POINT_NOISE if isinstance(m, PointMeasurements) else POSE_NOISE
+
+
+def _campaign(
+    design: Design, m: Campaign, model: Model, noise: Any, frame: Frame, source: str
+) -> HeldOutModel[Any, HeldOut]:
+    """The observation model of a later campaign at `design`, the geometry it judges:
+    where the data, read by their header, choose their instrument."""
+    tracker = frame is Frame.TRACKER
+    if isinstance(m, PointMeasurements):
+        targets = design.require_targets(TARGETS_NEEDED)
+        return PointObservations(design.geometry, m, model, noise, targets, tracker, source)
+    return PoseObservations(design.geometry, m, model, noise, tracker, source)
+
+
+def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Campaign:
+    """The campaign's encoders corrected by the result's identified terms (only pose
+    data are identified with terms)."""
+    if isinstance(m, PointMeasurements):
+        return m
+    d = result.design
+    return with_terms_applied(d.geometry, d.terms, d.settings, m, frame.value, source)
+
+
 @pinned
 def validate(
     result: Result,
@@ -314,59 +334,26 @@ def validate(
     where, held = as_frame(frame), as_data(held)
     nominal = None if nominal is None else as_design(nominal)
     given = _given(noise, "validation")
-    if isinstance(held.values, PointMeasurements):
-        return _validate_points(result, held.values, held.source, nominal, where, given)
     m, source = held.values, held.source
     check_not_a_plan(m.metadata, source)
-    choice, kind = _weighting(
-        resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
+    components = _components(m)
+    resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
+    choice, kind = _weighting(resolved, given, m.metadata, result)
+    variances = geometry_variances(result.content, result.design.source)
+    model: Model = 36 if variances is None else variances[0]
+    applied = _terms_applied(result, m, where, source)
+    after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
+                     variances)  # fmt: skip
+    before = None
+    if nominal is not None:
+        before = evaluate(_campaign(nominal, m, 36, choice.noise, where, source))
+    regist = (
+        f", {after.registered} re-registered to each geometry" if where is Frame.TRACKER else ""
     )
-    variances = geometry_variances(result.content, result.design.source)
-    applied = with_terms_applied(
-        result.design.geometry, result.design.terms, result.design.settings, m, where.value,
-        source,
-    )  # fmt: skip
-    after = evaluate(result.design.geometry, applied, where.value, choice.noise, source, variances)
-    before = None
-    if nominal is not None:
-        before = evaluate(nominal.geometry, m, where.value, choice.noise, source)
-    regist = ", frames re-registered to each geometry" if where is Frame.TRACKER else ""
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
-    stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
+    stated = not choice.assumed and choice.noise is not components.assumed
     fit, warnings = validate_warnings(before, after, where.value, stated)
-    warnings = [*_repeats(duplicate_warnings(m, REPEATS_VALIDATE)), *warnings]
-    table = format_holdout(before, after, title)
+    repeats = repeated_rows_warnings(m.data_rows(), REPEATS_VALIDATE)
+    warnings = [*_repeats(repeats), *warnings]
+    table = after.table(before, title)
     return _report(source, where, (before, after), fit, warnings, table, (choice, kind))
-
-
-def _validate_points(
-    result: Result,
-    m: PointMeasurements,
-    source: str,
-    nominal: Design | None,
-    frame: Frame,
-    noise: Noise,
-) -> Report:
-    check_not_a_plan(m.metadata, source)
-    choice, kind = _weighting(
-        resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
-        result,
-    )  # fmt: skip
-    design = result.design.geometry
-    targets = result.design.require_targets(TARGETS_NEEDED)
-    after = evaluate_points(design, targets, m, frame.value, choice.noise, source)
-    variances = geometry_variances(result.content, result.design.source)
-    after = with_share(design, targets, m, after, frame.value, choice.noise, variances)
-    before = None
-    if nominal is not None:
-        before = evaluate_points(
-            nominal.geometry, nominal.require_targets(TARGETS_NEEDED), m, frame.value,
-            choice.noise, source,
-        )  # fmt: skip
-    regist = ", tracker re-registered to each geometry" if frame is Frame.TRACKER else ""
-    title = f"held-out validation on {len(m)} poses of {source}{regist}"
-    stated = not choice.assumed and choice.noise is not ASSUMED_POINT_NOISE
-    fit, warnings = validate_warnings(before, after, frame.value, stated)
-    warnings = [*_repeats(repeated_rows_warnings(_point_rows(m), REPEATS_VALIDATE)), *warnings]
-    table = format_point_holdout(before, after, title)
-    return _report(source, frame, (before, after), fit, warnings, table, (choice, kind))

@@ -3,8 +3,7 @@
 Any calibration (a bench run's files or a real machine's): the nominal JSON, the result
 JSON, the calibration campaign and held-out campaigns, pose or point CSVs, base or
 tracker frame, models 36/42/48. Each campaign is evaluated as `calib validate` does
-(calib.estimation.validation.evaluate, calib.estimation.point_register.evaluate_points): before (the
-nominal) and
+(calib.estimation.validation.evaluate, the one held-out flow): before (the nominal) and
 after (the result), the campaign's frames registered to each geometry in the tracker
 frame. The weighting noise is the one `calib validate` would take without options
 (calib.estimation.noise_source.campaign_noise: the campaign's sidecar, else the result's stated
@@ -23,18 +22,15 @@ from numpy.typing import NDArray
 
 from calib.errors import InputError
 from calib.estimation.geometry_share import EXACT
+from calib.estimation.held_out import Holdout, PointRegistration
 from calib.estimation.noise_source import campaign_noise
 from calib.estimation.point_forward import N_TRACKER
+from calib.estimation.point_problem import PointObservations
 from calib.estimation.point_procedure import resolve_point_noise
-from calib.estimation.point_register import (
-    PointRegistration,
-    evaluate_points,
-    with_share,
-)
+from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
 from calib.estimation.validation import (
-    Holdout,
     evaluate,
     geometry_variances,
     standing_out_poses,
@@ -161,8 +157,11 @@ def _pose_campaign(
     resolved = resolve_noise(m, str(metadata_path(source)))
     choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
     variances = geometry_variances(data) if held_out else None
-    after = evaluate(identified, m, frame, choice.noise, source, variances)
-    before = evaluate(nominal, m, frame, choice.noise, source)
+    model: Model = 36 if variances is None else variances[0]
+    tracker = frame == "tracker"
+    after = evaluate(PoseObservations(identified, m, model, choice.noise, tracker, source),
+                     variances)  # fmt: skip
+    before = evaluate(PoseObservations(nominal, m, 36, choice.noise, tracker, source))
     fit: Adequacy | None = None
     warnings: tuple[str, ...] = ()
     if held_out:
@@ -181,15 +180,17 @@ def _point_campaign(
     check_not_a_plan(m.metadata, source)
     resolved = resolve_point_noise(m, str(metadata_path(source)))
     choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
-    after = evaluate_points(identified, targets["identified"], m, frame, choice.noise, source)
-    before = evaluate_points(nominal, targets["nominal"], m, frame, choice.noise, source)
+    variances = geometry_variances(data) if held_out else None
+    model: Model = 36 if variances is None else variances[0]
+    tracker, noise = frame == "tracker", choice.noise
+    after = evaluate(
+        PointObservations(identified, m, model, noise, targets["identified"], tracker, source),
+        variances,
+    )
+    before = evaluate(PointObservations(nominal, m, 36, noise, targets["nominal"], tracker, source))
     fit: Adequacy | None = None
     warnings: tuple[str, ...] = ()
     if held_out:
-        variances = geometry_variances(data)
-        after = with_share(
-            identified, targets["identified"], m, after, frame, choice.noise, variances
-        )
         stated = not choice.assumed and kind != "assumed"
         found, listed = validate_warnings(before, after, frame, stated)
         fit, warnings = found, tuple(w.message for w in listed)

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from bench.report.covariance import point_covariance, pose_covariance, std_mismatch
 from bench.report.data import Campaign, ReportData
 from bench.report.text import outlier_lines, parameters_text, summary_text
-from calib.estimation.validation import Holdout
+from calib.estimation.held_out import Holdout
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
 

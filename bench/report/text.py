@@ -8,9 +8,7 @@ from typing import Any
 import numpy as np
 
 from bench.report.data import Campaign, ReportData
-from calib.estimation.point_register import PointRegistration, format_point_holdout
-from calib.estimation.validation import Holdout
-from calib.estimation.validation_table import format_holdout
+from calib.estimation.held_out import Holdout, PointRegistration
 from calib.files.textfile import csv_line
 from calib.mechanism.design import N_LEGS, parameter_names
 from calib.mechanism.frames import Transform
@@ -54,9 +52,9 @@ def _frame(name: str, t: Transform) -> str:
 
 def _campaign_table(c: Campaign, title: str) -> str:
     if isinstance(c.after, Holdout) and isinstance(c.before, Holdout):
-        return format_holdout(c.before, c.after, title)
+        return c.after.table(c.before, title)
     if isinstance(c.after, PointRegistration) and isinstance(c.before, PointRegistration):
-        return format_point_holdout(c.before, c.after, title)
+        return c.after.table(c.before, title)
     raise TypeError("a campaign's before and after are of one kind (pose or point)")
 
 

@@ -181,11 +181,18 @@ def _accepted_step(
 
 def register(obs: ObservationModel[E, Any], start: E, options: SolverOptions) -> Solution[E]:
     """Registration: Gauss-Newton on the instrument's frame columns only, the geometry
-    (and any other unknown) held at `start`'s."""
+    (and any other unknown) held at `start`'s; ConvergenceError naming the likely causes
+    when no step reduces the residuals."""
     columns = obs.frame_columns()
     if columns is None:
         raise CalibError(f"{obs.source}: registration needs data in the tracker's frame")
-    return gauss_newton(obs, start, options, basis=np.eye(len(obs.names))[:, columns])
+    try:
+        return gauss_newton(obs, start, options, basis=np.eye(len(obs.names))[:, columns])
+    except ConvergenceError as exc:
+        raise ConvergenceError(
+            f"{obs.source}: registration diverged ({exc}); swapped or mislabelled encoder "
+            "columns, or a wrong geometry?"
+        ) from None
 
 
 def solve(

@@ -44,7 +44,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, IdentifiabilityError
+from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -52,6 +52,8 @@ from calib.estimation.gauge import (
     kabsch,
     poses_in_gauge,
 )
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import PointRegistration
 from calib.estimation.observation import Linearised
 from calib.estimation.point_forward import (
     N_TRACKER,
@@ -229,6 +231,43 @@ class PointObservations:
             if change <= 1e-6 * float(np.max(np.abs(nominal.platform_joints))):
                 break
         return PointEstimate(nominal, tb, c)
+
+    def held_out_start(self) -> PointEstimate:
+        """The reference and the targets and, in the tracker frame, base_in_tracker by a
+        Kabsch fit of the points forward kinematics predicts to the measured ones
+        (InputError when they miss them: another unit or frame)."""
+        design, m, targets = self.reference, self.measurements, self.targets
+        if not self.tracker:
+            return PointEstimate(design, None, targets)
+        fk = forward_kinematics(design, m.encoders)
+        if not np.all(fk.ok):
+            row = int(np.flatnonzero(~fk.ok)[0])
+            raise ConvergenceError(
+                f"{self.source}: line {csv_line(row)}: forward kinematics of the encoder "
+                "readings fails"
+            )
+        world = np.einsum("nab,kb->nka", fk.rotations, targets) + fk.positions[:, None, :]
+        start = PointEstimate(
+            design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets
+        )
+        at_start = self.linearise(start).residuals
+        check_point_misfit(
+            design, at_start, "tracker", self.source, "the geometry", " at the start"
+        )
+        return start
+
+    def check_held_out(self, estimate: PointEstimate, lin: Linearised) -> None:
+        """Points in another unit or frame than the geometry's (InputError)."""
+        frame = "tracker" if self.tracker else "base"
+        check_point_misfit(estimate.design, lin.residuals, frame, self.source, "the geometry")
+
+    def held_out(
+        self, estimate: PointEstimate, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> PointRegistration:
+        """The point residuals and the registered tracker (identity in the base frame)."""
+        tb = estimate.base_in_tracker
+        tb = Transform.identity() if tb is None else tb
+        return PointRegistration(tb, iterations, lin.residuals, lin.whitened, share)
 
     def result_fields(self, estimate: PointEstimate, covariance: Array) -> dict[str, Any]:
         tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets

@@ -18,7 +18,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
+from calib.errors import CalibError, WorkspaceError
 from calib.estimation.core import register
 from calib.estimation.gauge import (
     allowed_directions,
@@ -26,17 +26,31 @@ from calib.estimation.gauge import (
     frames_in_gauge,
     gauge_transforms,
 )
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import Holdout
 from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
-from calib.estimation.problem import N_FRAME, Estimate, Linearisation, linearise, update_frames
+from calib.estimation.problem import (
+    N_FRAME,
+    Estimate,
+    Linearisation,
+    base_poses,
+    linearise,
+    update_frames,
+)
 from calib.estimation.registration import (
     FRAME_PARAMETER_NAMES,
     Registration,
     closed_form_frames,
 )
+from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, chain_size, parameter_names
+from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames
+from calib.mechanism.ik import residuals
+from calib.mechanism.rotations import pose_error
 from calib.observations.noise import PoseNoise
+from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import leg_trend_messages
 from calib.statistics.whiten import inverse_from_whitened
@@ -163,6 +177,37 @@ class PoseObservations:
             lin.residuals, self.measurements.encoders, variance, self.model, alpha
         )
 
+    def held_out_start(self) -> Estimate:
+        """The reference and, in the tracker frame, the frames in closed form
+        (calib.estimation.registration); the quaternion order checked first."""
+        design, m = self.reference, self.measurements
+        check_quaternion_order(design, m, self.source)
+        frames = closed_form_frames(design, m, self.source) if self.tracker else None
+        return Estimate(design, frames)
+
+    def check_held_out(self, estimate: Estimate, lin: Linearised) -> None:
+        """Poses in another unit or frame than the geometry's (InputError)."""
+        check_consistent(estimate.design, self.measurements, self.source, estimate.frames)
+
+    def held_out(
+        self, estimate: Estimate, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> Holdout:
+        """The leg residuals and, the pose model's own figure, the pose errors: forward
+        kinematics of the measured legs against the measured pose (WorkspaceError naming
+        the line of the first pose where it fails)."""
+        design, m, frames = estimate.design, self.measurements, estimate.frames
+        p, R = base_poses(m, frames)
+        r = residuals(design, p, R, m.encoders)
+        fk = forward_kinematics(design, m.encoders, p, R)
+        bad = np.flatnonzero(~fk.ok)
+        if bad.size:
+            raise WorkspaceError(
+                f"{self.source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
+                f"({bad.size} of {len(m)} poses): legs outside the workspace?"
+            )
+        errors = pose_error(fk.positions, fk.rotations, p, R)
+        return Holdout(r, errors, frames, lin.whitened, share)
+
 
 def register_frames(
     design: Design,
@@ -182,13 +227,7 @@ def register_frames(
         design, measurements, 36, noise, tracker=True, source=source,
         what=f"{source} (registration)",
     )  # fmt: skip
-    try:
-        found = register(obs, Estimate(design, frames), opts)
-    except ConvergenceError as exc:
-        raise ConvergenceError(
-            f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "
-            "columns, or a wrong geometry?"
-        ) from None
+    found = register(obs, Estimate(design, frames), opts)
     lin = found.lin
     frames_found = found.estimate.frames
     if frames_found is None:

@@ -4,15 +4,19 @@ For each geometry (the nominal before calibration, the result after) and the sam
 measurements, none of which the identification saw:
 
 - in the tracker's frame the campaign's frames are registered to that geometry first
-  (calib.estimation.pose_model.register_frames; the tracker may have moved since the
-  calibration campaign);
-- leg residuals `L0 + s q - |l|` at the measured poses [m], per leg;
-- pose errors: forward kinematics of the measured legs against the measured pose, along
-  and about X, Y, Z of the base frame [m, rad].
+  (the instrument's closed-form start, then the one core's registration on the frame
+  columns; the tracker may have moved since the calibration campaign);
+- the residuals at the registered estimate and what the instrument adds to them
+  (calib.estimation.held_out: for poses the leg residuals `L0 + s q - |l|` [m] and the
+  forward-kinematics pose errors along and about X, Y, Z of the base frame [m, rad]; for
+  points the point residuals per target).
+
+One flow (evaluate) for every instrument: the observation model supplies its start, its
+guards and its record (HeldOutModel).
 
 And whether the held-out data fit (fit_warnings): the "after" geometry worse than the
 "before" (the geometry does not describe this machine), the whitened residuals' chi-square
-against the stated noise (6n - 12 dof with the frames registered, 6n in the base frame;
+against the stated noise (nd less the registered frame's unknowns;
 the geometry's own uncertainty allowed for: GeometryShare, computed on these poses from
 the result's std), and the line of the largest residual when one pose stands out from
 the others (the rule of calib.estimation.robust, with the same allowance per pose).
@@ -22,135 +26,69 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import chdtri
 
-from calib.errors import ConvergenceError, WorkspaceError
+from calib.errors import ConvergenceError
+from calib.estimation.core import register
 from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
-from calib.estimation.observation import ObservationModel
-from calib.estimation.pose_model import PoseObservations, register_frames
-from calib.estimation.problem import N_FRAME, Estimate, base_poses, linearise
+from calib.estimation.held_out import HeldOut
+from calib.estimation.observation import Linearised, ObservationModel
+from calib.estimation.paper import SolverOptions
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line
-from calib.mechanism.design import Design, Model, as_model
-from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.frames import Frames
-from calib.mechanism.ik import residuals
-from calib.mechanism.rotations import pose_error
-from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import check_consistent, check_quaternion_order
-from calib.observations.poses import Measurements
+from calib.mechanism.design import Model, as_model
 from calib.statistics.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
 from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
-AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
 E = TypeVar("E")
+H = TypeVar("H", bound=HeldOut, covariant=True)
 
 
-@dataclass(frozen=True, eq=False)
-class Holdout:
-    """One geometry on one campaign.
+class HeldOutModel(ObservationModel[E, Any], Protocol[E, H]):
+    """An observation model that judges a fixed geometry on held-out data (evaluate).
 
-    Attributes:
-        leg_residuals: (n, 6) [m]. pose_errors: (n, 6) [m, rad].
-        frames: the campaign's frames registered to this geometry (tracker frame), or None.
+    held_out_start: the reference geometry (the one judged) with, in the tracker frame,
+    the instrument's frame found in closed form from these data (its guards passed);
+    check_held_out: the guards at the registered estimate (data in another unit or frame);
+    held_out: the instrument's record of the residuals there, its own figures added.
     """
 
-    leg_residuals: Array
-    pose_errors: Array
-    frames: Frames | None
-    whitened: Array
-    share: GeometryShare | None = None
-
-    what = "leg"
-
-    @property
-    def residuals(self) -> Array:
-        """(n, 6) the leg residuals [m] (HeldOut)."""
-        return self.leg_residuals
-
-    @property
-    def rms(self) -> float:
-        """RMS over all legs and poses [m] (HeldOut)."""
-        return self.leg_rms_all
-
-    def label(self, column: int) -> str:
-        """A leg residual column named: "leg 3"."""
-        return f"leg {column + 1}"
-
-    def frame_unknowns(self, frame: str) -> int:
-        """The frame parameters the registration fitted to these residuals."""
-        return N_FRAME if frame == "tracker" else 0
-
-    @property
-    def leg_rms(self) -> Array:
-        """(6,) RMS leg residual per leg [m]."""
-        out: Array = np.sqrt(np.mean(self.leg_residuals**2, axis=0))
-        return out
-
-    @property
-    def leg_rms_all(self) -> float:
-        """RMS over all legs and poses [m]."""
-        return float(np.sqrt(np.mean(self.leg_residuals**2)))
-
-    def to_dict(self) -> dict[str, Any]:
-        e = self.pose_errors
-        out: dict[str, Any] = {
-            "leg_rms_m": self.leg_rms.tolist(),
-            "leg_rms_all_m": self.leg_rms_all,
-            "leg_max_abs_m": np.max(np.abs(self.leg_residuals), axis=0).tolist(),
-            "pose_rms": dict(zip(AXES, np.sqrt(np.mean(e**2, axis=0)).tolist(), strict=True)),
-            "pose_max_abs": dict(zip(AXES, np.max(np.abs(e), axis=0).tolist(), strict=True)),
-        }
-        if self.frames is not None:
-            out.update(self.frames.to_dict())
-        return out
+    def held_out_start(self) -> E: ...
+    def check_held_out(self, estimate: E, lin: Linearised) -> None: ...
+    def held_out(
+        self, estimate: E, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> H: ...
 
 
 def evaluate(
-    design: Design,
-    measurements: Measurements,
-    frame: str,
-    noise: PoseNoise,
-    source: str,
-    variances: tuple[Model, Array, Array | None] | None = None,
-) -> Holdout:
-    """Leg residuals and pose errors of `design` on the campaign (module docstring);
-    `variances` (geometry_variances): the geometry's own uncertainty (None: exact)."""
-    frames = None
-    check_quaternion_order(design, measurements, source)
-    whitened = None
-    reg = (
-        register_frames(design, measurements, noise, source=source) if frame == "tracker" else None
-    )
-    if reg is not None:
-        frames, whitened = reg.frames, reg.whitened
-    # Before a failed registration's message: poses in another unit or frame are its cause.
-    check_consistent(design, measurements, source, frames)
-    if reg is not None and reg.status != Status.CONVERGED:
+    obs: HeldOutModel[E, H], variances: tuple[Model, Array, Array | None] | None = None
+) -> H:
+    """The residuals of the geometry `obs.reference` on its campaign (module docstring),
+    the instrument's frame registered to it first when the data are in the tracker's
+    frame (the one core's registration); `variances` (geometry_variances): the
+    geometry's own uncertainty (None: exact)."""
+    start = obs.held_out_start()
+    if obs.frame_columns() is None:
+        at, lin, steps, converged = start, obs.linearise(start), 0, True
+    else:
+        found = register(obs, start, SolverOptions())
+        at, lin, steps = found.estimate, found.lin, len(found.trace)
+        converged = found.status == Status.CONVERGED
+    # Before a failed registration's message: data in another unit or frame are its cause.
+    obs.check_held_out(at, lin)
+    if not converged:
         raise ConvergenceError(
-            f"{source}: registering the frames to the geometry did not converge in "
-            f"{reg.iterations} steps; no validation"
+            f"{obs.source}: registering the frames to the geometry did not converge in "
+            f"{steps} steps"
         )
-    p, R = base_poses(measurements, frames)
-    r = residuals(design, p, R, measurements.encoders)
-    fk = forward_kinematics(design, measurements.encoders, p, R)
-    bad = np.flatnonzero(~fk.ok)
-    if bad.size:
-        raise WorkspaceError(
-            f"{source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
-            f"({bad.size} of {len(measurements)} poses): legs outside the workspace?"
-        )
-    if whitened is None:
-        whitened = linearise(design, measurements, 36, noise, None).whitened
-    share = pose_share(design, measurements, frames, noise, variances)
-    return Holdout(r, pose_error(fk.positions, fk.rotations, p, R), frames, whitened, share)
+    share = EXACT if variances is None else campaign_share(obs, at, variances)
+    return obs.held_out(at, lin, steps, share)
 
 
 # "after" worse than "before" by more than this factor (leg residual RMS) is not noise.
@@ -189,20 +127,6 @@ def geometry_variances(
         t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
         tvar = t.reshape(-1) ** 2
     return as_model(model), var, tvar
-
-
-def pose_share(
-    design: Design,
-    measurements: Measurements,
-    frames: Frames | None,
-    noise: PoseNoise,
-    variances: tuple[Model, Array, Array | None] | None,
-) -> GeometryShare:
-    """GeometryShare of a pose campaign at `design` (and its registered `frames`)."""
-    if variances is None:
-        return EXACT
-    obs = PoseObservations(design, measurements, variances[0], noise, frames is not None)
-    return campaign_share(obs, Estimate(design, frames), variances)
 
 
 def campaign_share(
@@ -331,24 +255,6 @@ def fit_warnings(
         )
         out.append(WarningRecord(WarningCode.INADEQUATE, text))
     return out + list(records(WarningCode.POSE_STANDS_OUT, [standing_out]))
-
-
-class HeldOut(Protocol):
-    """One geometry's residuals on a held-out campaign of any instrument (Holdout for
-    poses, calib.estimation.point_register.PointRegistration for points)."""
-
-    @property
-    def whitened(self) -> Array: ...
-    @property
-    def residuals(self) -> Array: ...
-    @property
-    def rms(self) -> float: ...
-    @property
-    def share(self) -> GeometryShare | None: ...
-    @property
-    def what(self) -> str: ...
-    def label(self, column: int) -> str: ...
-    def frame_unknowns(self, frame: str) -> int: ...
 
 
 def validate_warnings(

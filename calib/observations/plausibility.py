@@ -86,9 +86,7 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
 def duplicate_warnings(m: Measurements, effect: str = "shrink the std") -> tuple[str, ...]:
     """One line when rows repeat exactly: they count as independent measurements and
     `effect` (what that does to the command's figures)."""
-    return repeated_rows_warnings(
-        np.concatenate([m.positions, m.quaternions, m.encoders], 1), effect
-    )
+    return repeated_rows_warnings(m.data_rows(), effect)
 
 
 def repeated_rows_warnings(rows: Array, effect: str) -> tuple[str, ...]:

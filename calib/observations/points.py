@@ -144,6 +144,11 @@ class PointMeasurements:
     def n_targets(self) -> int:
         return int(self.points.shape[1])
 
+    def data_rows(self) -> Array:
+        """(n, 3m + 6) the file's numbers per row: the points, then the encoders."""
+        out: Array = np.concatenate([self.points.reshape(len(self), -1), self.encoders], 1)
+        return out
+
     def subset(self, rows: ArrayLike) -> PointMeasurements:
         idx = np.asarray(rows)
         return PointMeasurements(self.points[idx], self.encoders[idx], self.metadata)

@@ -106,6 +106,11 @@ class Measurements:
             return self
         return self.subset(np.linspace(0, len(self) - 1, most).round().astype(np.intp))
 
+    def data_rows(self) -> Array:
+        """(n, 13) the file's numbers per row: position, quaternion, encoders."""
+        out: Array = np.concatenate([self.positions, self.quaternions, self.encoders], 1)
+        return out
+
     def subset(self, rows: ArrayLike) -> Measurements:
         """The measurements at the given row indices (or boolean mask)."""
         idx = np.asarray(rows)
