@@ -14,7 +14,12 @@ and for `validate` an "after" worse than the "before". Warnings are typed record
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from calib.api_types import (
     Data,
@@ -28,7 +33,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
-from calib.estimation.geometry_share import EXACT
+from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.held_out import HeldOut, point_label
 from calib.estimation.noise_source import (
     N,
@@ -58,15 +63,14 @@ from calib.estimation.validation import (
 from calib.mechanism import design as geometry
 from calib.mechanism.design import Model
 from calib.mechanism.ik import residuals
-from calib.observations.noise import ORIGIN_KEY
+from calib.observations.noise import ORIGIN_KEY, PoseNoise
 from calib.observations.plausibility import (
     check_consistent,
     check_not_a_plan,
     check_quaternion_order,
-    duplicate_warnings,
     repeated_rows_warnings,
 )
-from calib.observations.points import PointMeasurements
+from calib.observations.points import PointMeasurements, PointNoise
 from calib.observations.poses import Measurements, metadata_path
 from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.threads import pinned
@@ -79,6 +83,7 @@ CAMPAIGN_FIELDS = frozenset(
      "noise_origin", "point_noise"}
 )  # fmt: skip
 TARGETS_NEEDED = "point measurements need the target positions"
+Variances = tuple[Model, NDArray[np.float64], NDArray[np.float64] | None] | None
 # What rows repeated exactly do to each command's figures
 # (calib.observations.plausibility.duplicate_warnings).
 REPEATS_VALIDATE = "narrow the held-out test"
@@ -140,6 +145,74 @@ def _carried(result: Result) -> dict[str, Any]:
     return {k: v for k, v in result.content.items() if k not in CAMPAIGN_FIELDS}
 
 
+@dataclass(frozen=True, eq=False)
+class _Registered:
+    """What an instrument's registration gives the one register flow.
+
+    Attributes:
+        frames: the result JSON's frame fields. whitened, residuals: (n, d) [m] at the
+        registered frame. unknowns: the frame's. label: a residual column's name.
+        what: "leg" or "point". share: the geometry's own uncertainty. figures: the
+        "registration" entry's fit figures. head: the summary's first line.
+    """
+
+    frames: dict[str, Any]
+    whitened: NDArray[np.float64]
+    residuals: NDArray[np.float64]
+    unknowns: int
+    label: Callable[[int], str]
+    what: str
+    share: GeometryShare
+    figures: dict[str, Any]
+    head: str
+
+
+def _pose_registration(
+    result: Result, m: Measurements, noise: PoseNoise, source: str, variances: Variances
+) -> _Registered:
+    """The frames of a pose campaign (calib.estimation.pose_model.register_frames)."""
+    design = result.design.geometry
+    check_quaternion_order(design, m, source)
+    reg = register_frames(design, m, noise, source=source)
+    # Poses in another unit or frame make the registration fail: name the cause first.
+    check_consistent(design, m, source, reg.frames)
+    if reg.status != Status.CONVERGED:
+        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
+    share = EXACT
+    if variances is not None:
+        obs = PoseObservations(design, m, variances[0], noise, True, source)
+        share = campaign_share(obs, Estimate(design, reg.frames), variances)
+    p, R = base_poses(m, reg.frames)
+    head = (
+        f"registered the frames of {len(m)} poses with the geometry of "
+        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
+        f"{reg.residual_rms * 1e6:.4g} um"
+    )
+    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
+    return _Registered(
+        reg.frames.to_dict(), reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
+        lambda c: f"leg {c + 1}", "leg", share, figures, head,
+    )  # fmt: skip
+
+
+def _point_registration(
+    result: Result, m: PointMeasurements, noise: PointNoise, source: str, variances: Variances
+) -> _Registered:
+    """base_in_tracker of a point campaign (the one held-out flow's registration)."""
+    targets = result.design.require_targets(TARGETS_NEEDED)
+    reg = register_points(result.design.geometry, targets, m, noise, source, variances)
+    figures = reg.to_dict()
+    frames = {"base_in_tracker": figures.pop("base_in_tracker")}
+    head = (
+        f"registered the tracker of {len(m)} poses with the geometry and targets of "
+        f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um"
+    )
+    return _Registered(
+        frames, reg.whitened, reg.residuals, N_TRACKER, point_label, "point",
+        reg.share or EXACT, figures, head,
+    )  # fmt: skip
+
+
 @pinned
 def register(
     result: Result, data: Data | Measurements | PointMeasurements, noise: Noise | None = None
@@ -153,101 +226,42 @@ def register(
     Returns the result JSON with the new frames and a "registration" entry.
     """
     given, data = _given(noise, "registration"), as_data(data)
-    if isinstance(data.values, PointMeasurements):
-        return _register_points(result, data.values, data.source, given)
-    m, source, design = data.values, data.source, result.design.geometry
+    m, source = data.values, data.source
     check_not_a_plan(m.metadata, source)
-    m = with_terms_applied(
-        design, result.design.terms, result.design.settings, m, "tracker", source
-    )
-    resolved = resolve_noise(POSE_NOISE, m, m.metadata, str(metadata_path(source)), given.sigmas)
+    m = _terms_applied(result, m, Frame.TRACKER, source)
+    components = _components(m)
+    resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    check_quaternion_order(design, m, source)
-    reg = register_frames(design, m, choice.noise, source=source)
-    # Poses in another unit or frame make the registration fail: name the cause first.
-    check_consistent(design, m, source, reg.frames)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
+    variances = geometry_variances(result.content, result.design.source)
+    if isinstance(m, PointMeasurements):
+        reg = _point_registration(result, m, choice.noise, source, variances)
+    else:
+        reg = _pose_registration(result, m, choice.noise, source, variances)
     content = _carried(result)
-    content.update(reg.frames.to_dict())
+    content.update(reg.frames)
     content["frame"] = "tracker"
     # With assumed noise nothing is tested (the rule of validate and identify).
-    stated = not (choice.assumed or choice.estimate or choice.noise is POSE_NOISE.assumed)
-    variances = geometry_variances(result.content, result.design.source)
-    share = EXACT
-    if variances is not None:
-        obs = PoseObservations(design, m, variances[0], choice.noise, True, source)
-        share = campaign_share(obs, Estimate(design, reg.frames), variances)
-    fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
-    p, R = base_poses(m, reg.frames)
-    line = standing_out_line(reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
-                             lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
-    warnings = _repeats(duplicate_warnings(m, REPEATS_REGISTER))
-    warnings += _register_warnings(fit, line, "leg", stated)
+    stated = not (choice.assumed or choice.estimate or choice.noise is components.assumed)
+    fit = holdout_adequacy(reg.whitened, reg.unknowns, reg.share) if stated else None
+    line = standing_out_line(
+        reg.whitened, reg.residuals, reg.unknowns, reg.label, "residual", reg.share
+    )
+    warnings = _repeats(repeated_rows_warnings(m.data_rows(), REPEATS_REGISTER))
+    warnings += _register_warnings(fit, line, reg.what, stated)
     entry: dict[str, Any] = {
         "measurements": source,
-        "iterations": reg.iterations,
-        "residual_rms": reg.residual_rms,
+        **reg.figures,
         "noise": choice.origin,
         ORIGIN_KEY: kind,
     }
-    summary = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um\n{_describe(fit, choice.origin)}"
-    )
-    notes = _notes(choice, kind)
-    return _registered(result, content, entry, fit, share.allowance, warnings, summary, notes)
-
-
-def _registered(
-    result: Result,
-    content: dict[str, Any],
-    entry: dict[str, Any],
-    fit: Adequacy | None,
-    allowance: float,
-    warnings: list[WarningRecord],
-    summary: str,
-    notes: tuple[str, ...],
-) -> Result:
-    """`content` with its "registration" entry (the fit, allowance and warnings added)."""
     if fit is not None:
         entry["adequacy"] = fit.to_dict()
-    entry["geometry_allowance"] = allowance
+    entry["geometry_allowance"] = reg.share.allowance
     entry["warnings"] = messages(warnings)
     content["registration"] = entry
-    return Result(content, result.design, tuple(warnings), summary, notes=notes)
-
-
-def _register_points(result: Result, m: PointMeasurements, source: str, noise: Noise) -> Result:
-    check_not_a_plan(m.metadata, source)
-    resolved = resolve_noise(POINT_NOISE, m, m.metadata, str(metadata_path(source)), noise.sigmas)
-    choice, kind = _weighting(resolved, noise, m.metadata, result)
-    design = result.design.geometry
-    targets = result.design.require_targets(TARGETS_NEEDED)
-    variances = geometry_variances(result.content, result.design.source)
-    reg = register_points(design, targets, m, choice.noise, source, variances)
-    content = _carried(result)
-    content["base_in_tracker"] = reg.base_in_tracker.to_dict()
-    content["frame"] = "tracker"
-    if reg.whitened is None or reg.share is None:
-        raise CalibError(f"{source}: the registration gave no whitened residuals")
-    stated = not (choice.assumed or choice.estimate or choice.noise is POINT_NOISE.assumed)
-    fit = holdout_adequacy(reg.whitened, N_TRACKER, reg.share) if stated else None
-    line = standing_out_line(
-        reg.whitened, reg.residuals, N_TRACKER, point_label, "residual", reg.share
-    )
-    warnings = _repeats(repeated_rows_warnings(m.data_rows(), REPEATS_REGISTER))
-    warnings += _register_warnings(fit, line, "point", stated)
-    entry = {"measurements": source, **reg.to_dict(), "noise": choice.origin, ORIGIN_KEY: kind}
-    del entry["base_in_tracker"]
-    summary = (
-        f"registered the tracker of {len(m)} poses with the geometry and targets of "
-        f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um\n"
-        f"{_describe(fit, choice.origin)}"
-    )
+    summary = f"{reg.head}\n{_describe(fit, choice.origin)}"
     notes = _notes(choice, kind)
-    return _registered(result, content, entry, fit, reg.share.allowance, warnings, summary, notes)
+    return Result(content, result.design, tuple(warnings), summary, notes=notes)
 
 
 def _fit_text(fit: Adequacy | None, origin: str) -> str:
