@@ -44,7 +44,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
+from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -206,18 +206,23 @@ class PointObservations:
         check_point_misfit(self.reference, lin.residuals, frame, self.source, what, " at the start")
         return start
 
+    def _poses(self) -> tuple[Array, Array]:
+        """(n, 3), (n, 3, 3): forward kinematics of the reference at the encoder readings
+        (IdentifiabilityError naming the first line where it fails)."""
+        fk = forward_kinematics(self.reference, self.measurements.encoders)
+        if not np.all(fk.ok):
+            row = int(np.flatnonzero(~fk.ok)[0])
+            raise IdentifiabilityError(
+                f"{self.source}: line {csv_line(row)}: forward kinematics of the geometry "
+                "fails (wrong encoder units or columns?)"
+            )
+        return fk.positions, fk.rotations
+
     def _start(self) -> PointEstimate:
         nominal, m = self.reference, self.measurements
         if not self.tracker:
             return PointEstimate(nominal, None, self.targets.copy())
-        fk = forward_kinematics(nominal, m.encoders)
-        if not np.all(fk.ok):
-            row = int(np.flatnonzero(~fk.ok)[0])
-            raise IdentifiabilityError(
-                f"{self.source}: line {csv_line(row)}: forward kinematics of the nominal "
-                "design fails (wrong encoder units or columns?)"
-            )
-        p, R = fk.positions, fk.rotations
+        p, R = self._poses()
         c, y, tb = self.targets.copy(), m.points, Transform.identity()
         for _ in range(_START_ROUNDS):
             world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
@@ -239,14 +244,8 @@ class PointObservations:
         design, m, targets = self.reference, self.measurements, self.targets
         if not self.tracker:
             return PointEstimate(design, None, targets)
-        fk = forward_kinematics(design, m.encoders)
-        if not np.all(fk.ok):
-            row = int(np.flatnonzero(~fk.ok)[0])
-            raise ConvergenceError(
-                f"{self.source}: line {csv_line(row)}: forward kinematics of the encoder "
-                "readings fails"
-            )
-        world = np.einsum("nab,kb->nka", fk.rotations, targets) + fk.positions[:, None, :]
+        p, R = self._poses()
+        world = np.einsum("nab,kb->nka", R, targets) + p[:, None, :]
         start = PointEstimate(
             design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets
         )
