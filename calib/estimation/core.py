@@ -286,6 +286,17 @@ def assemble(
     )
 
 
+def unconverged(result: IdentificationResult) -> str | None:
+    """Why `result` is no solution, for a one-line error (None when it converged)."""
+    if result.status == Status.CONVERGED:
+        return None
+    return (
+        f"{result.method} identification did not converge in {result.iterations} "
+        f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+        f"{result.condition_number:.3g})"
+    )
+
+
 def identify(
     obs: ObservationModel[E, Any], options: SolverOptions, weights: Array | None = None
 ) -> IdentificationResult:

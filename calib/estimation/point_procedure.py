@@ -18,13 +18,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
-from calib.estimation.core import identify
+from calib.estimation.core import identify, unconverged
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind, resolve_noise
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import PointEstimate, PointObservations
-from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
@@ -176,7 +176,10 @@ def identify_point_measurements(
         obs, notes = obs.with_noise(found.noise), [found.describe()]
     opts = SolverOptions()
     fitted = robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else None
-    result = _converged(identify(obs, opts) if fitted is None else fitted)
+    result = identify(obs, opts) if fitted is None else fitted
+    why = unconverged(result)
+    if why is not None:
+        raise ConvergenceError(f"{source}: {why}; no result written")
     if result.targets is None:
         raise CalibError(f"{source}: the point identification returned no targets")
     tb = None if result.frames is None else result.frames.base_in_tracker
@@ -195,13 +198,3 @@ def identify_point_measurements(
         noise_origin=choice_kind(noise),
         point_noise=obs.noise,
     )
-
-
-def _converged(result: IdentificationResult) -> IdentificationResult:
-    if result.status != Status.CONVERGED:
-        last = result.trace[-1]
-        raise ConvergenceError(
-            f"point identification did not converge in {result.iterations} iterations "
-            f"(last step {last.step_norm:.3g}); no result written"
-        )
-    return result

@@ -17,6 +17,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from calib.errors import CalibError, ConvergenceError
+from calib.estimation.core import unconverged
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
 from calib.estimation.honest import TREND_SAMPLE, honest_step
@@ -27,7 +28,7 @@ from calib.estimation.paper import check_distinct_poses
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, Estimate, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
-from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import standing_out_warning
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
@@ -177,13 +178,9 @@ def _identified(
     stands out at the nominal design (a blunder usually is why), its line."""
     try:
         result = METHODS[method](nominal, m, model, noise, frame)
-        if result.status == Status.CONVERGED:
+        why = unconverged(result)
+        if why is None:
             return result
-        why = (
-            f"{result.method} identification did not converge in {result.iterations} "
-            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
-            f"{result.condition_number:.3g})"
-        )
     except ConvergenceError as exc:
         why = str(exc)
     hint = (
