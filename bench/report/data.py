@@ -23,14 +23,15 @@ from numpy.typing import NDArray
 from calib.errors import InputError
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.held_out import Holdout, PointRegistration
-from calib.estimation.noise_source import campaign_noise
+from calib.estimation.noise_source import NoiseComponents, campaign_noise, resolve_noise
 from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_problem import PointObservations
-from calib.estimation.point_procedure import resolve_point_noise
+from calib.estimation.point_procedure import POINT_NOISE
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, base_poses
-from calib.estimation.procedure import resolve_noise
+from calib.estimation.procedure import POSE_NOISE
 from calib.estimation.validation import (
+    HeldOutModel,
     evaluate,
     geometry_variances,
     standing_out_poses,
@@ -148,57 +149,40 @@ def _targets(path: str, what: str) -> Array:
     return np.array(targets, dtype=float)
 
 
-def _pose_campaign(
-    source: str, nominal: Design, identified: Design, frame: str, data: dict[str, Any],
-    result_path: str, held_out: bool,
-) -> Campaign:  # fmt: skip
-    m = read_csv(source)
-    check_not_a_plan(m.metadata, source)
-    resolved = resolve_noise(m, str(metadata_path(source)))
-    choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
-    variances = geometry_variances(data) if held_out else None
-    model: Model = 36 if variances is None else variances[0]
-    tracker = frame == "tracker"
-    after = evaluate(PoseObservations(identified, m, model, choice.noise, tracker, source),
-                     variances)  # fmt: skip
-    before = evaluate(PoseObservations(nominal, m, 36, choice.noise, tracker, source))
-    fit: Adequacy | None = None
-    warnings: tuple[str, ...] = ()
-    if held_out:
-        stated = not choice.assumed and kind != "assumed"
-        found, listed = validate_warnings(before, after, frame, stated)
-        fit, warnings = found, tuple(w.message for w in listed)
-    p, R = base_poses(m, after.frames)
-    return Campaign(source, m, before, after, p, R, choice.origin, kind, fit, warnings)
-
-
-def _point_campaign(
+def _campaign(
     source: str, nominal: Design, identified: Design, targets: dict[str, Array], frame: str,
     data: dict[str, Any], result_path: str, held_out: bool,
 ) -> Campaign:  # fmt: skip
-    m = read_point_csv(source)
+    """One campaign through the one held-out flow; point data when `targets` are given."""
+    m: Measurements | PointMeasurements = read_point_csv(source) if targets else read_csv(source)
     check_not_a_plan(m.metadata, source)
-    resolved = resolve_point_noise(m, str(metadata_path(source)))
+    components: NoiseComponents[Any, Any] = POINT_NOISE if targets else POSE_NOISE
+    side = str(metadata_path(source))
+    resolved = resolve_noise(components, m, m.metadata, side, (None, None, None))
     choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
     variances = geometry_variances(data) if held_out else None
     model: Model = 36 if variances is None else variances[0]
     tracker, noise = frame == "tracker", choice.noise
-    after = evaluate(
-        PointObservations(identified, m, model, noise, targets["identified"], tracker, source),
-        variances,
-    )
-    before = evaluate(PointObservations(nominal, m, 36, noise, targets["nominal"], tracker, source))
+
+    def observations(design: Design, which: str, model: Model) -> HeldOutModel[Any, Evaluation]:
+        if isinstance(m, PointMeasurements):
+            return PointObservations(design, m, model, noise, targets[which], tracker, source)
+        return PoseObservations(design, m, model, noise, tracker, source)
+
+    after = evaluate(observations(identified, "identified", model), variances)
+    before = evaluate(observations(nominal, "nominal", 36))
     fit: Adequacy | None = None
     warnings: tuple[str, ...] = ()
     if held_out:
         stated = not choice.assumed and kind != "assumed"
         found, listed = validate_warnings(before, after, frame, stated)
         fit, warnings = found, tuple(w.message for w in listed)
-    fk = forward_kinematics(identified, m.encoders)
-    return Campaign(
-        source, m, before, after, fk.positions, fk.rotations, choice.origin, kind, fit,
-        warnings,
-    )  # fmt: skip
+    if isinstance(after, Holdout) and isinstance(m, Measurements):
+        p, R = base_poses(m, after.frames)  # the measured poses, in the registered frames
+    else:
+        fk = forward_kinematics(identified, m.encoders)  # points measure no pose
+        p, R = fk.positions, fk.rotations
+    return Campaign(source, m, before, after, p, R, choice.origin, kind, fit, warnings)
 
 
 def build_report(
@@ -217,18 +201,13 @@ def build_report(
                 f"{kinds[0]} CSV: held-out campaigns must be measured like it"
             )
     targets: dict[str, Array] = {}
-    campaigns = []
     if points:
         targets = {"nominal": _targets(nominal_path, "nominal"),
                    "identified": _targets(result_path, "identified")}  # fmt: skip
-        for k, path in enumerate([measurements, *held_out]):
-            campaigns.append(_point_campaign(path, nominal, identified, targets, frame, data,
-                                             result_path, k > 0))  # fmt: skip
-    else:
-        for k, path in enumerate([measurements, *held_out]):
-            campaigns.append(
-                _pose_campaign(path, nominal, identified, frame, data, result_path, k > 0)
-            )
+    campaigns = [
+        _campaign(path, nominal, identified, targets, frame, data, result_path, k > 0)
+        for k, path in enumerate([measurements, *held_out])
+    ]
     calibration = campaigns[0]
     unknowns = (N_TRACKER if points else N_FRAME) if frame == "tracker" else 0
     whitened = calibration.after.whitened
