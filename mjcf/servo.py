@@ -29,10 +29,14 @@ def _payload_inertia(options: ModelOptions) -> Array:
     return out
 
 
+def payload_sphere_radius(mass: float) -> float:
+    """Radius [m] of a payload of `mass` [kg] as a solid steel sphere."""
+    return float((3.0 * mass / (4.0 * np.pi * _PAYLOAD_DENSITY)) ** (1.0 / 3.0))
+
+
 def payload_sphere_inertia(mass: float) -> float:
     """Moment of inertia [kg m^2] of a payload of `mass` [kg] as a solid steel sphere."""
-    radius = (3.0 * mass / (4.0 * np.pi * _PAYLOAD_DENSITY)) ** (1.0 / 3.0)
-    return float(0.4 * mass * radius**2)
+    return float(0.4 * mass * payload_sphere_radius(mass) ** 2)
 
 
 def platform_leg_mass(design: Design, options: ModelOptions) -> Array:

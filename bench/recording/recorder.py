@@ -45,6 +45,7 @@ __all__ = ["TARGETS", "TRACKER_FRAME", "Recorder", "default_blueprint"]
 
 Array = NDArray[np.float64]
 JOINT_ARROW_LENGTH = 0.2  # [m] the largest joint-error arrow, beside a 1 m bench
+_PAYLOAD_COLOR = (200, 150, 60)
 _XYZ_COLORS = [(215, 40, 40), (40, 160, 70), (40, 80, 220)]
 # Joint centres millimetres apart: nested dots, the nominal largest, so all three show.
 _JOINT_SIZES = {"nominal": 5.5, "true": 4.0, "identified": 2.5}
@@ -112,6 +113,22 @@ class Recorder(TrackerContent):
                 DESIGN_COLORS["identified"],
             )  # fmt: skip
         return factor
+
+    def log_payload(self, com: ArrayLike, radius: float, label: str) -> None:
+        """Static: the payload as a sphere of `radius` [m] at its centre of mass `com` (3,)
+        [m] in the platform frame (under /world/platform, so it rides with the platform)."""
+        self._log(
+            "world/platform/payload",
+            rr.Ellipsoids3D(
+                centers=[np.asarray(com, dtype=float)],
+                half_sizes=[[radius] * 3],
+                colors=[_PAYLOAD_COLOR],
+                fill_mode=rr.components.FillMode.Solid,
+                labels=[label],
+                show_labels=False,
+            ),
+            static=True,
+        )
 
     def _outlines(self, design: Design) -> None:
         """The scene's axes and the base and platform outlines through `design`'s joints."""

@@ -57,6 +57,7 @@ def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> d
         rec.log_designs(
             {"nominal": platform.nominal, "true": platform.true, "identified": identified}
         )
+        _record_payload(rec, run)
         if platform.frames is not None:
             _record_frames(rec, run, platform.frames)
         R = quat_to_matrix(calibration.quaternions)
@@ -98,6 +99,19 @@ def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> d
             _record_plan(rec, run.plan, run.platform.nominal.platform_joints, val_p)
         info = rec.close()
     return info.rows
+
+
+def _record_payload(rec: Recorder, run: RunOutcome) -> None:
+    """The payload on the platform, as the steel sphere its inertia is simulated as
+    (mjcf.servo), at its centre of mass; nothing without a payload."""
+    from mjcf.servo import payload_sphere_radius
+
+    load = run.config.term_settings.load
+    if load is None:
+        return
+    levels = ", ".join(f"{v:g}" for v in run.config.payload_levels)
+    label = f"payload {load.mass:g} kg (levels {levels}) at its centre of mass"
+    rec.log_payload(load.com, payload_sphere_radius(load.mass), label)
 
 
 def _record_terms(rec: Recorder, run: RunOutcome, m: Measurements) -> None:

@@ -54,6 +54,17 @@ def test_the_campaign_records_its_payload_and_the_nominal_its_load(loaded: RunRe
         assert np.array(markers[0]).shape == (90 * 6, 2)
 
 
+def test_the_scene_draws_the_payload_at_its_centre_of_mass(loaded: RunResult) -> None:
+    assert loaded.files is not None
+    path = loaded.files.recording
+    (centers,) = rrd_column(path, "/world/platform/payload", "Ellipsoids3D:centers")
+    (half_sizes,) = rrd_column(path, "/world/platform/payload", "Ellipsoids3D:half_sizes")
+    np.testing.assert_allclose(centers, [PAYLOAD_COM], rtol=1e-7)
+    # 50 kg of steel (7850 kg/m^3), the sphere the payload's inertia is simulated as.
+    radius = (3.0 * 50.0 / (4.0 * np.pi * 7850.0)) ** (1.0 / 3.0)
+    np.testing.assert_allclose(half_sizes, [[radius] * 3], rtol=1e-6)
+
+
 def test_noise_free_compliance_comes_back_from_the_springs(loaded: RunResult) -> None:
     terms = loaded.terms
     assert terms is not None and terms.unmodelled is not None

@@ -267,6 +267,8 @@ def test_recording_holds_the_scene_series_and_log_of_the_run(tmp_path: Path) -> 
         (points,) = rrd_column(rrd, f"/world/base/joints/{name}", "Points3D:positions")
         assert np.allclose(points, design.base_joints, rtol=0, atol=1e-6), name
     # Error arrows carry their magnification in the label.
+    # No payload, none drawn.
+    assert rrd_column(rrd, "/world/platform/payload", "Ellipsoids3D:centers") == []
     (labels,) = rrd_column(rrd, "/world/validation_bench/before", "Arrows3D:labels")
     factor = magnification(r.bench.before.errors[:, :3])
     assert isinstance(labels, list) and labels[0] == f"bench before x{factor:g}"
