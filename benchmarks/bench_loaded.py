@@ -10,7 +10,9 @@ the rigid machine without gravity (today's default), and the machine of `bench r
 springs, payload body, loaded armature), the levels cycled over the poses. Printed: poses
 per second (best of K repeats: the machine is shared, the fastest is the least disturbed),
 mean settle steps, and the ratio of the rigid machine's rate to the loaded one's (the
-target is at most 1.5).
+target is at most 1.5), by the wall clock and by CPU time (both threads; less disturbed by
+other work on a shared machine), with its parts: the settle steps' ratio and the CPU
+time per step's.
 """
 
 from __future__ import annotations
@@ -33,18 +35,18 @@ from calib.mechanism.design import default_design
 from mjcf.options import ModelOptions
 
 
-def _rate(
-    session: Session, commands: np.ndarray, levels: object, repeat: int
-) -> tuple[float, float]:
-    """Best poses per second over `repeat` settles, and the mean settle steps."""
-    best = 0.0
-    steps = 0.0
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = session.settle(commands, keep_states=False, levels=levels)  # type: ignore[arg-type]
-        best = max(best, commands.shape[0] / (time.perf_counter() - t))
-        steps = float(out.steps.mean())
-    return best, steps
+def _time(session: Session, commands: np.ndarray, levels: object) -> tuple[float, float, float]:
+    """Wall-clock and CPU seconds (all threads) of one settle, and its mean settle steps."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    out = session.settle(commands, keep_states=False, levels=levels)  # type: ignore[arg-type]
+    return time.perf_counter() - wall, time.process_time() - cpu, float(out.steps.mean())
+
+
+def _line(name: str, n: int, wall: float, cpu: float, steps: float) -> str:
+    return (
+        f"{name:<44} {n / wall:8.1f} poses/s wall, {n / cpu:8.1f} poses per CPU s,"
+        f" {steps:5.1f} steps/pose, {1e6 * cpu / (n * steps):6.2f} CPU us/step"
+    )
 
 
 def main() -> None:
@@ -68,15 +70,26 @@ def main() -> None:
     rigid = Session(platform, ModelOptions())
     loaded = Session(platform, run_options(config, platform.true), payloads=config.loading.masses)
     commands = rigid.nominal_commands(p, q)
-    base, base_steps = _rate(rigid, commands, None, args.repeat)
-    rate, steps = _rate(loaded, commands, config.loading.pose_levels(args.poses), args.repeat)
-    print(f"{args.poses} poses, best of {args.repeat}")
-    print(f"rigid, gravity off:            {base:9.1f} poses/s, {base_steps:6.1f} steps/pose")
-    print(
-        f"payload {args.payload:g} kg, k {args.leg_stiffness:g} N/m, levels {args.levels}: "
-        f"{rate:9.1f} poses/s, {steps:6.1f} steps/pose"
+    # The repeats interleaved, rigid then loaded: on a shared machine a load that comes and
+    # goes then falls on both alike; the best of each (the least disturbed) is kept.
+    rigid_runs, loaded_runs = [], []
+    levels = config.loading.pose_levels(args.poses)
+    for _ in range(args.repeat):
+        rigid_runs.append(_time(rigid, commands, None))
+        loaded_runs.append(_time(loaded, commands, levels))
+    (bw, bc, bs), (lw, lc, ls) = (
+        (min(r[0] for r in runs), min(r[1] for r in runs), runs[0][2])
+        for runs in (rigid_runs, loaded_runs)
     )
-    print(f"ratio (rigid rate / loaded rate): {base / rate:.2f} (target <= 1.5)")
+    n = args.poses
+    print(f"{n} poses, best of {args.repeat} (repeats interleaved)")
+    print(_line("rigid, gravity off:", n, bw, bc, bs))
+    label = f"payload {args.payload:g} kg, k {args.leg_stiffness:g} N/m, levels {args.levels}:"
+    print(_line(label, n, lw, lc, ls))
+    print(
+        f"ratio (rigid rate / loaded rate): {lw / bw:.2f} wall, {lc / bc:.2f} CPU"
+        f" (target <= 1.5); steps {ls / bs:.2f}, CPU per step {lc * bs / (bc * ls):.2f}"
+    )
 
 
 if __name__ == "__main__":
