@@ -14,15 +14,30 @@ and, being weightless two-force members between a U and an S joint, carry it axi
 With `gravity` on, the platform's and links' weight is added (not in the load: an
 unmodelled error, as without a payload).
 
-Dynamics only set how fast a pose settles, never where (statics): the springs' damping is
-b = DAMPING_SCALE 2 sqrt(k m) + k dt, m the heaviest leg-space mode the platform and the
-tuning payload reflect (mjcf.servo.platform_leg_mass) plus the spring's own armature
-(DAMPING_SCALE 1 is the discrete critical damping of that mode; of 0.1-1, 0.5 settled
-the payload levels 0, 0.5, 1 fastest at 50 kg, and settles 10-200 kg, measured). The
-damper is implicit (implicitfast), the spring explicit, and the k dt part keeps every
-lighter mode stable (the step map's trace condition 0 < k dt^2 / m < 2 (2 + b dt / m)
-holds for every m once b >= k dt / 2). The drives' armature grows with the payload
-(loaded_armature).
+Dynamics only set how fast a pose settles, never where (statics). The damper is implicit
+(implicitfast), the spring explicit; the k dt part of the damping b = DAMPING_SCALE 2
+sqrt(k m) + k dt turns the spring implicit too (backward Euler: the implicit damper's
+(M + dt b) v' = ... holds -k (x + dt v') once b carries k dt). MuJoCo solves the loop
+closures' forces with the plain mass matrix, before the implicit step: with a damper much
+heavier per step than the inertia it moves (b dt well above the armature) those forces
+are out of step with the motion, and the loaded machine diverged (measured: b dt at 4-8
+times the spring slide's armature; 1-2.4 times held). So the spring slide's armature is
+set per leg from its stiffness, k dt^2 / SPRING_STEP_STIFFNESS, which caps every spring
+mode's per-step stiffness k dt^2 / m at SPRING_STEP_STIFFNESS (discrete critical damping
+would then contract it by 1 / (1 + sqrt(0.7)) = 0.54 per step), and m in b is that
+armature plus the heaviest leg-space mode the platform and the tuning payload reflect
+(mjcf.servo.platform_leg_mass). With the armature drawn from k dt^2, the payload's own
+inertia weighs less the larger the timestep: the loaded bench steps at 5 ms
+(bench.sim.load.LOADED_TIMESTEP), what these constants were tuned at (at 1 ms 200 kg on
+1e7 N/m diverged). The drives' armature grows with the payload (loaded_armature).
+
+Mean settle steps to 1e-13 m over 96 workspace poses, levels 0, 0.5, 1 (50 kg on 5e7
+N/m; 200 kg on 1e7 N/m; the rigid machine: 47.6): the spring armature at half the
+drives', DAMPING_SCALE 0.5, ARMATURE_RATIO 5, 1 ms (as before): 83, 313; the per-leg
+armature at 0.5, 5 ms: 66, 74; DAMPING_SCALE 0.75, ARMATURE_RATIO 20: 56, 65;
+SPRING_STEP_STIFFNESS 0.7: 51, 73 (0.9 damping: 50, 81; 0.6 and 0.75: 53, 67). Starting
+each pose from its level's equilibrium at home instead of the relaxed springs changes
+none of these (the ramp, not the payload's drop, excites the slow modes).
 """
 
 from __future__ import annotations
@@ -36,27 +51,28 @@ from mjcf.options import ModelOptions
 from mjcf.servo import payload_sphere_inertia, platform_leg_mass
 
 PAYLOAD_BODY = "payload"
-# The spring slide's own armature, relative to the drive's (numerical, no weight): at 0.1
-# the loaded machine diverged, at 0.2-0.3 the full payload level settled in 150-950
-# steps; 0.4-0.7 all settle in 80-90 steps on average (50 kg, 5e7 N/m, measured).
-SPRING_ARMATURE_RATIO = 0.5
+# Each spring mode's largest per-step stiffness k dt^2 / m [-] (module docstring): the
+# settle steps of the two README payloads traded against each other from 0.5 to 0.7.
+SPRING_STEP_STIFFNESS = 0.7
 TIP_MASS = 0.01  # [kg] the leg end the loop closes at
-# loaded_armature's factor: at 2-3 the loaded levels diverged or took 170-640 steps.
-ARMATURE_RATIO = 5.0
-DAMPING_SCALE = 0.5
-LOOP_WEIGHT_SCALE = 0.01
+# loaded_armature's factor: at 2-3 the loaded levels diverged or took 170-640 steps (1 ms);
+# at 5 ms the spectral radius falls from 5 to 20 and is flat beyond (0.70, 0.63 at 40).
+ARMATURE_RATIO = 20.0
+DAMPING_SCALE = 0.75
+LOOP_WEIGHT_SCALE = 0.0001
 
 
 def spring_damping(design: Design, options: ModelOptions, stiffness: float) -> float:
     """Damping [N s/m] of a leg spring of `stiffness` [N/m] (module docstring)."""
     m = float(np.max(np.linalg.eigvalsh(platform_leg_mass(design, options))))
-    m += spring_armature(options)
+    m += spring_armature(options, stiffness)
     return float(DAMPING_SCALE * 2.0 * np.sqrt(stiffness * m) + stiffness * options.timestep)
 
 
-def spring_armature(options: ModelOptions) -> float:
-    """The spring slide's armature [kg]."""
-    return SPRING_ARMATURE_RATIO * options.drive_armature
+def spring_armature(options: ModelOptions, stiffness: float) -> float:
+    """The armature [kg] of a spring slide of `stiffness` [N/m] (module docstring; tuned
+    at bench.sim.load.LOADED_TIMESTEP)."""
+    return stiffness * options.timestep**2 / SPRING_STEP_STIFFNESS
 
 
 def weightless(body: mujoco.MjsBody, options: ModelOptions) -> None:
@@ -81,7 +97,7 @@ def add_spring(
         stiffness=k,
         springref=0.0,
         damping=spring_damping(design, options, k),
-        armature=spring_armature(options),
+        armature=spring_armature(options, k),
     )
     # A light end piece: its weight is compensated like the links' (weightless).
     tip.mass = TIP_MASS
@@ -112,8 +128,10 @@ def stiffen_loops(model: mujoco.MjModel, options: ModelOptions) -> None:
     / kg) opens a loop by 4e-7 m under 300 N. The reference acceleration (solref) is
     unchanged. Measured (bench.run.terms.unmodelled_deflection): the legs' deflection
     beyond c_i f_i is 3e-7 m at 100 kg as compiled, 7e-10 m with the leg ends at the
-    platform's weight, 7-9e-12 m at 50 and 200 kg with both at a hundredth of it, the
-    settle steps unchanged."""
+    platform's weight, 7-9e-12 m at 50 and 200 kg with both at a hundredth of it (1 ms
+    steps). It grows as the timestep squared (the loops' time constant is 2 steps): at 5
+    ms, 1.7-1.9e-10 m at a hundredth, 1.7-1.9e-11 at a thousandth, 1.8-1.9e-12 m at
+    LOOP_WEIGHT_SCALE, the settle steps unchanged throughout."""
     if options.leg_stiffness is None:
         return
     platform = model.body(PLATFORM_BODY).id

@@ -25,6 +25,15 @@ Array = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 # [m] platform frame: a payload sitting on the platform, its centre of mass 5 cm above.
 PAYLOAD_COM = (0.0, 0.0, 0.05)
+# [s] The loaded machine's timestep: the springs' armature is drawn from k dt^2
+# (mjcf.compliance), so the payload's inertia slows the settle less the larger the step.
+# Mean settle steps, 50 kg on 5e7 N/m and 200 kg on 1e7 N/m (levels 0, 0.5, 1; the rigid
+# machine 47.6): 1 ms: 83, 313 (the springs' armature as before, at half the drives'),
+# 87 and diverged (the per-leg armature); 3 ms: 54, 172; 5 ms: 51, 73 (mjcf.compliance).
+# Below mjcf.options.max_timestep (7.1 ms); the loops' softness grows as the timestep
+# squared and is made up for by mjcf.compliance.stiffen_loops (the bench's own
+# deflection, bench.run.terms.unmodelled_deflection: 1.9e-12 m at 50 and 200 kg).
+LOADED_TIMESTEP = 5e-3
 
 
 @dataclass(frozen=True)
@@ -68,9 +77,10 @@ class Loading:
 
     def options(self, design: Design, compliance: Array, gravity: bool = False) -> ModelOptions:
         """The simulated machine's options: springs 1 / compliance, the payload, the
-        servos tuned for it (mjcf.compliance.loaded_armature)."""
+        servos tuned for it (mjcf.compliance.loaded_armature), LOADED_TIMESTEP."""
         options = ModelOptions(
             gravity=gravity,
+            timestep=LOADED_TIMESTEP,
             leg_stiffness=tuple(float(v) for v in 1.0 / compliance),
             payload=self.payload,
             payload_tuning=self.payload,
