@@ -7,8 +7,9 @@ Both sessions settle the same commands of `bench run`'s calibration workspace on
 machine (3 mm joint errors, seed 0) to the default criterion, from home, on two threads:
 the rigid machine without gravity (today's default), and the machine of `bench run
 --payload KG --leg-stiffness N_PER_M --payload-levels ...` (bench.run.terms.run_options:
-springs, payload body, loaded armature), the levels cycled over the poses. Printed: poses
-per second (best of K repeats: the machine is shared, the fastest is the least disturbed),
+springs, payload body, loaded armature, 5 ms step), the levels cycled over the poses.
+Printed: poses per second (best of K repeats: the machine is shared, the fastest is the
+least disturbed),
 mean settle steps, and the ratio of the rigid machine's rate to the loaded one's (the
 target is at most 1.5), by the wall clock and by CPU time (both threads; less disturbed by
 other work on a shared machine), with its parts: the settle steps' ratio and the CPU
