@@ -30,8 +30,13 @@ def files(folder: Path) -> tuple[bytes, bytes]:
     return (folder / "sweep.csv").read_bytes(), (folder / "sweep.json").read_bytes()
 
 
-def test_identical_tables_serial_all_local_cores_and_a_dask_cluster(tmp_path: Path) -> None:
+def test_identical_tables_serial_all_local_cores_and_a_dask_cluster(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     distributed = pytest.importorskip("distributed")
+    # distributed's nanny writes pre-spawn-environ into this process's os.environ and
+    # never restores it: set it through monkeypatch so it is undone after the test.
+    monkeypatch.setenv("PYTHONPATH", str(REPO))
     dask = pytest.importorskip("dask")
     serial = run_sweep(SMALL, tmp_path / "serial", SerialExecutor(), chunk=1)
     assert serial.rows is not None and len(serial.rows) == 4

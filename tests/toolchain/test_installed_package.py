@@ -119,7 +119,10 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Installed]:
     site.work.mkdir()
     venv.EnvBuilder(with_pip=True).create(site.venv)
     pip = [str(site.python), "-m", "pip", "--disable-pip-version-check", "-q"]
-    subprocess.run([*pip, "install", "--no-deps", "--no-index", str(wheel)], check=True)
+    # Without the caller's PYTHONPATH: pip would count the repository's editable install as
+    # this venv's and install nothing.
+    clean = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    subprocess.run([*pip, "install", "--no-deps", "--no-index", str(wheel)], check=True, env=clean)
     target = Path(
         subprocess.run(
             [str(site.python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
