@@ -181,11 +181,18 @@ def _accepted_step(
 
 def register(obs: ObservationModel[E, Any], start: E, options: SolverOptions) -> Solution[E]:
     """Registration: Gauss-Newton on the instrument's frame columns only, the geometry
-    (and any other unknown) held at `start`'s."""
+    (and any other unknown) held at `start`'s; ConvergenceError naming the likely causes
+    when no step reduces the residuals."""
     columns = obs.frame_columns()
     if columns is None:
         raise CalibError(f"{obs.source}: registration needs data in the tracker's frame")
-    return gauss_newton(obs, start, options, basis=np.eye(len(obs.names))[:, columns])
+    try:
+        return gauss_newton(obs, start, options, basis=np.eye(len(obs.names))[:, columns])
+    except ConvergenceError as exc:
+        raise ConvergenceError(
+            f"{obs.source}: registration diverged ({exc}); swapped or mislabelled encoder "
+            "columns, or a wrong geometry?"
+        ) from None
 
 
 def solve(
@@ -212,14 +219,24 @@ def finish(
     inverse Fisher information over the inlier rows, gauge-fixed with a gauge."""
     lin = obs.linearise(estimate) if lin is None else lin
     keep = np.arange(len(obs)) if fit.inliers is None else fit.inliers
-    U = obs.gauge_basis()
-    A = lin.whitened_jacobian[keep].reshape(-1, len(obs.names))
-    cov, s = gauge_fixed_covariance(A, obs.names, obs.source, U)
+    cov, s = covariance_at(obs, lin, keep)
     unknowns = free_unknowns(obs)
     w = lin.whitened[keep].reshape(-1)
     adequacy = adequacy_test(w, unknowns) if w.size > unknowns else None
     rms = float(np.sqrt(np.mean(lin.residuals[keep] ** 2)))
     return assemble(obs, estimate, fit, Assembly(cov, s, lin.residuals, rms, adequacy))
+
+
+def covariance_at(
+    obs: ObservationModel[E, Any], lin: Linearised, rows: NDArray[np.intp] | None = None
+) -> tuple[Array, Array]:
+    """The covariance (P, P) of the unknowns from the poses `rows` (None: all) of `lin`
+    (the problem at an estimate): the inverse Fisher information, `U (U^T F U)^-1 U^T`
+    with the model's gauge; and the whitened Jacobian's singular values.
+    IdentifiabilityError names the directions the poses do not determine."""
+    W = lin.whitened_jacobian if rows is None else lin.whitened_jacobian[rows]
+    A = W.reshape(-1, len(obs.names))
+    return gauge_fixed_covariance(A, obs.names, obs.source, obs.gauge_basis())
 
 
 @dataclass(frozen=True, eq=False)
@@ -269,6 +286,17 @@ def assemble(
         adequacy=adequacy,
         warnings=fit.warnings,
         **fields,
+    )
+
+
+def unconverged(result: IdentificationResult) -> str | None:
+    """Why `result` is no solution, for a one-line error (None when it converged)."""
+    if result.status == Status.CONVERGED:
+        return None
+    return (
+        f"{result.method} identification did not converge in {result.iterations} "
+        f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+        f"{result.condition_number:.3g})"
     )
 
 

@@ -44,7 +44,7 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, IdentifiabilityError
+from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
@@ -52,118 +52,25 @@ from calib.estimation.gauge import (
     kabsch,
     poses_in_gauge,
 )
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import PointRegistration
 from calib.estimation.observation import Linearised
+from calib.estimation.point_forward import (
+    N_TRACKER,
+    PointLinearisation,
+    n_unknowns,
+    point_linearise,
+)
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform, check_frame
-from calib.mechanism.ik import assemble_jacobian, chain_blocks, cross3, rotate_points, vector_norms
-from calib.mechanism.rotations import rotvec_to_matrix, skew
+from calib.mechanism.rotations import rotvec_to_matrix
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.leg_trends import leg_trend_messages
-from calib.statistics.whiten import whitening
 
 Array = NDArray[np.float64]
-N_TRACKER = 6  # base_in_tracker increments
-
-
-@dataclass(frozen=True, eq=False)
-class PointLinearisation:
-    """The point problem at one estimate.
-
-    Attributes:
-        residuals: (n, 3m) measured minus predicted points [m].
-        jacobian: (n, 3m, P) d(residual)/d(theta, base_in_tracker, targets).
-        cholesky: (n, 3m, 3m) lower factors of the residual covariance.
-        whitened: (n, 3m). whitened_jacobian: (n, 3m, P).
-        positions: (n, 3), rotations: (n, 3, 3): the poses by FK (warm start for the next).
-        encoder_lever: (n, 3m, 6) G = dy/dq (for variance components).
-        point_sigma: (n, 3m) the per-coordinate point std [m].
-    """
-
-    residuals: Array
-    jacobian: Array
-    cholesky: Array
-    whitened: Array
-    whitened_jacobian: Array
-    positions: Array
-    rotations: Array
-    encoder_lever: Array
-    point_sigma: Array
-
-
-def n_unknowns(model: Model, n_targets: int, tracker: bool) -> int:
-    """P: theta, base_in_tracker (tracker frame only), the targets."""
-    return model + (N_TRACKER if tracker else 0) + 3 * n_targets
-
-
-def point_linearise(
-    design: Design,
-    targets: Array,
-    base_in_tracker: Transform | None,
-    m: PointMeasurements,
-    model: Model,
-    noise: PointNoise,
-    start: tuple[Array, Array] | None = None,
-    leg_offset: Array | None = None,
-) -> PointLinearisation:
-    """Residuals, Jacobians and whitening at one estimate (module docstring).
-
-    `base_in_tracker` None: the points are measured in the base frame. `start`: poses
-    (n, 3), (n, 3, 3) to warm-start the forward kinematics from. `leg_offset` (n, 6) [m]:
-    added to the legs' L0 + s q (the terms'). Raises ConvergenceError naming the line of
-    the first data row whose forward kinematics fails.
-    """
-    q = m.encoders
-    n, k = len(m), m.n_targets
-    q_fk = q if leg_offset is None else q + leg_offset / design.leg_scales  # dL/ds stays q
-    fk = forward_kinematics(design, q_fk, *(start if start is not None else (None, None)))
-    if not np.all(fk.ok):
-        row = int(np.flatnonzero(~fk.ok)[0])
-        raise ConvergenceError(
-            f"line {csv_line(row)}: forward kinematics of the encoder readings fails "
-            f"({int(np.sum(~fk.ok))} of {n} poses; legs outside the workspace?)"
-        )
-    p, R = fk.positions, fk.rotations
-    Ra = rotate_points(design.platform_joints, R)
-    legs = Ra - design.base_joints[None]
-    legs += p[:, None, :]
-    u = legs / vector_norms(legs)[..., None]
-    Jx = np.concatenate([u, cross3(Ra, u)], axis=-1)
-    Jx_inv = np.linalg.inv(Jx)
-    dx_dtheta = Jx_inv @ assemble_jacobian(chain_blocks(u, R, q, model), model)
-    tb = Transform.identity() if base_in_tracker is None else base_in_tracker
-    Rc = rotate_points(targets, R)  # (n, k, 3)
-    world = Rc + p[:, None, :]
-    y = world @ tb.rotation.T + tb.position
-    # dy/dx per target: R_tb [I, -[R c]x]  (n, k, 3, 6)
-    Dy = np.empty((n, k, 3, 6))
-    Dy[..., :3] = tb.rotation
-    Dy[..., 3:] = -tb.rotation @ skew(Rc)
-    P = n_unknowns(model, k, base_in_tracker is not None)
-    dy = np.zeros((n, k, 3, P))
-    dy[..., :model] = Dy @ dx_dtheta[:, None]
-    col: int = model
-    if base_in_tracker is not None:
-        dy[..., col : col + 3] = np.eye(3)
-        dy[..., col + 3 : col + 6] = -skew(y - tb.position)
-        col += N_TRACKER
-    RtbR = tb.rotation @ R  # (n, 3, 3)
-    for t in range(k):
-        dy[:, t, :, col + 3 * t : col + 3 * t + 3] = RtbR
-    J = -dy.reshape(n, 3 * k, P)
-    r = (m.points - y).reshape(n, 3 * k)
-    G = (Dy @ (Jx_inv * design.leg_scales[None, None, :])[:, None]).reshape(n, 3 * k, 6)
-    sigma = noise.sigma_point + noise.distance_coefficient * vector_norms(y)  # (n, k)
-    sig = np.repeat(sigma, 3, axis=1)
-    C = noise.sigma_encoder**2 * (G @ np.swapaxes(G, -1, -2))
-    C[:, np.arange(3 * k), np.arange(3 * k)] += sig**2
-    L = whitening(C)
-    Linv = np.linalg.inv(L)
-    w: Array = np.einsum("nij,nj->ni", Linv, r)
-    W: Array = Linv @ J
-    return PointLinearisation(r, J, L, w, W, p, R, G, sig)
 
 
 @dataclass(frozen=True, eq=False)
@@ -287,7 +194,7 @@ class PointObservations:
         warm = poses_in_gauge(previous.positions, previous.rotations, G, H)
         return moved, point_linearise(
             moved.design, moved.targets, moved.base_in_tracker, self.measurements, self.model,
-            self.noise, warm,
+            self.noise, warm, self.leg_offset,
         )  # fmt: skip
 
     def start(self) -> PointEstimate:
@@ -300,18 +207,23 @@ class PointObservations:
         check_point_misfit(self.reference, lin.residuals, frame, self.source, what, " at the start")
         return start
 
+    def _poses(self) -> tuple[Array, Array]:
+        """(n, 3), (n, 3, 3): forward kinematics of the reference at the encoder readings
+        (IdentifiabilityError naming the first line where it fails)."""
+        fk = forward_kinematics(self.reference, self.measurements.encoders)
+        if not np.all(fk.ok):
+            row = int(np.flatnonzero(~fk.ok)[0])
+            raise IdentifiabilityError(
+                f"{self.source}: line {csv_line(row)}: forward kinematics of the geometry "
+                "fails (wrong encoder units or columns?)"
+            )
+        return fk.positions, fk.rotations
+
     def _start(self) -> PointEstimate:
         nominal, m = self.reference, self.measurements
         if not self.tracker:
             return PointEstimate(nominal, None, self.targets.copy())
-        fk = forward_kinematics(nominal, m.encoders)
-        if not np.all(fk.ok):
-            row = int(np.flatnonzero(~fk.ok)[0])
-            raise IdentifiabilityError(
-                f"{self.source}: line {csv_line(row)}: forward kinematics of the nominal "
-                "design fails (wrong encoder units or columns?)"
-            )
-        p, R = fk.positions, fk.rotations
+        p, R = self._poses()
         c, y, tb = self.targets.copy(), m.points, Transform.identity()
         for _ in range(_START_ROUNDS):
             world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
@@ -325,6 +237,37 @@ class PointObservations:
             if change <= 1e-6 * float(np.max(np.abs(nominal.platform_joints))):
                 break
         return PointEstimate(nominal, tb, c)
+
+    def held_out_start(self) -> PointEstimate:
+        """The reference and the targets and, in the tracker frame, base_in_tracker by a
+        Kabsch fit of the points forward kinematics predicts to the measured ones
+        (InputError when they miss them: another unit or frame)."""
+        design, m, targets = self.reference, self.measurements, self.targets
+        if not self.tracker:
+            return PointEstimate(design, None, targets)
+        p, R = self._poses()
+        world = np.einsum("nab,kb->nka", R, targets) + p[:, None, :]
+        start = PointEstimate(
+            design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets
+        )
+        at_start = self.linearise(start).residuals
+        check_point_misfit(
+            design, at_start, "tracker", self.source, "the geometry", " at the start"
+        )
+        return start
+
+    def check_held_out(self, estimate: PointEstimate, lin: Linearised) -> None:
+        """Points in another unit or frame than the geometry's (InputError)."""
+        frame = "tracker" if self.tracker else "base"
+        check_point_misfit(estimate.design, lin.residuals, frame, self.source, "the geometry")
+
+    def held_out(
+        self, estimate: PointEstimate, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> PointRegistration:
+        """The point residuals and the registered tracker (identity in the base frame)."""
+        tb = estimate.base_in_tracker
+        tb = Transform.identity() if tb is None else tb
+        return PointRegistration(tb, iterations, lin.residuals, lin.whitened, share)
 
     def result_fields(self, estimate: PointEstimate, covariance: Array) -> dict[str, Any]:
         tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets

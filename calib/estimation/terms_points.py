@@ -13,9 +13,9 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError
 from calib.estimation.observation import Linearised
+from calib.estimation.point_forward import PointLinearisation
 from calib.estimation.point_problem import (
     PointEstimate,
-    PointLinearisation,
     PointObservations,
 )
 from calib.estimation.terms_model import TermModel, TermObservations
