@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -31,6 +31,7 @@ from calib.api_types import (
     ParameterModel,
     Result,
     Tracker,
+    UpsDesign,
     as_data,
     as_design,
     as_frame,
@@ -41,6 +42,7 @@ from calib.api_types import (
 from calib.cli.plan import out_paths, plan_metadata, plan_noise, plan_options
 from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
+from calib.estimation.chain_procedure import architecture_name, identify_chain_measurements
 from calib.estimation.point_procedure import (
     identify_point_measurements,
     resolve_point_noise,
@@ -50,9 +52,12 @@ from calib.estimation.result import IdentificationResult
 from calib.estimation.terms_gls import TermModel
 from calib.estimation.terms_procedure import identify_with_terms
 from calib.files import design_json as geometry_io
+from calib.files.chain_json import chain_design_from_dict
 from calib.files.plan_csv import write_plan
 from calib.files.textfile import csv_line, read_json
 from calib.mechanism import design as geometry
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.terms import coefficients_from_dict, parse_terms, settings_from_dict
 from calib.observations.plausibility import check_not_a_plan
 from calib.observations.points import PointMeasurements, is_point_file, read_point_csv
@@ -82,12 +87,13 @@ __all__ = [
 
 
 def read_design(path: str | Path) -> Design:
-    """A geometry JSON (a nominal design, or a result used as one) with its targets."""
+    """A geometry JSON of any architecture (a nominal design, or a result used as one)
+    with its targets."""
     return _design(read_json(path), str(path))
 
 
 def _design(content: object, source: str) -> Design:
-    geometry = geometry_io.design_from_dict(content, source)
+    geometry = chain_design_from_dict(content, source)
     targets = geometry_io.targets_from_dict(content, source)
     if not isinstance(content, dict):  # design_from_dict refuses it first
         raise InputError(f"{source}: expected a JSON object")
@@ -130,7 +136,7 @@ def _noise(noise: NoiseArgument) -> Noise:
 
 @pinned
 def identify(
-    nominal: Design | geometry.Design,
+    nominal: Design | geometry.Design | PusDesign | RssDesign,
     data: Data | Measurements | PointMeasurements,
     model: ParameterModel | int = ParameterModel.JOINTS,
     frame: Frame | str = Frame.BASE,
@@ -143,7 +149,9 @@ def identify(
     Args:
         nominal: the nominal design (read_design); point data need its targets.
         data: the calibration campaign (read_measurements).
-        model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales).
+        model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales) for UPS; 54 (joints,
+            rail directions, rod lengths), 60 (+ drive scales) for PUS; 66 for RSS
+            (DESIGN.md "Other architectures"; PUS and RSS: pose data in the base frame).
         frame: "base" (poses of the platform in the base frame) or "tracker" (in the
             tracker's own frame: base_in_tracker and marker_in_platform identified too).
         method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".
@@ -161,7 +169,14 @@ def identify(
     modelled = parse_terms(terms)
     if modelled and isinstance(data.values, PointMeasurements):
         raise InputError(f"{source}: --terms takes pose measurements (point data not yet)")
-    if isinstance(data.values, PointMeasurements):
+    if not isinstance(nominal.geometry, UpsDesign):
+        found = _identify_chains(nominal, data, kind, where, how, request, modelled)
+    elif kind > ParameterModel.SCALES:
+        raise InputError(
+            f"model: {int(kind)} does not fit the nominal's architecture UPS "
+            f"({nominal.source}); UPS takes --model 36, 42 or 48"
+        )
+    elif isinstance(data.values, PointMeasurements):
         targets = nominal.require_targets("point measurements need the nominal target positions")
         point_choice = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
         found = identify_point_measurements(
@@ -187,6 +202,33 @@ def identify(
     )  # fmt: skip
     summary = _identify_summary(found, how, request.estimate)
     return Result(found.to_dict(), identified, found.warnings, summary, found)
+
+
+def _identify_chains(
+    nominal: Design,
+    data: Data,
+    kind: ParameterModel,
+    where: Frame,
+    how: Method,
+    request: Noise,
+    modelled: tuple[str, ...],
+) -> IdentificationResult[Any]:
+    """identify() for a PUS or RSS nominal: pose data, no terms (refused by name)."""
+    geometry_of = nominal.geometry
+    if isinstance(geometry_of, UpsDesign):
+        raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
+    arch = architecture_name(geometry_of)
+    if isinstance(data.values, PointMeasurements):
+        raise InputError(f"{data.source}: point data of a {arch} machine: not supported yet")
+    if modelled:
+        raise InputError(f"{data.source}: --terms on a {arch} machine: not supported yet")
+    check_not_a_plan(data.values.metadata, data.source)
+    side = str(metadata_path(data.source))
+    choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
+    return identify_chain_measurements(
+        geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
+        nominal.source,
+    )  # fmt: skip
 
 
 def _identify_summary(result: IdentificationResult, method: Method, estimate: bool) -> str:
@@ -225,7 +267,7 @@ class PlannedPoses:
         written: list[Path] = []
         for plan, target in zip(self.plans, out_paths(str(path), sizes), strict=True):
             meta = plan_metadata(self.context, plan)
-            written += write_plan(target, self.nominal.geometry, plan.poses, meta)
+            written += write_plan(target, self.nominal.ups_geometry("plan"), plan.poses, meta)
         return written
 
 
@@ -267,7 +309,8 @@ def plan(
     kind, where, what = as_parameter_model(model), as_frame(frame), as_tracker(tracker)
     weights = plan_noise(what.value, *(Noise() if noise is None else noise).sigmas)
     settings = plan_options(
-        nominal.geometry, nominal.source, weights, translation=translation, rotation=rotation,
+        nominal.ups_geometry("plan"), nominal.source, weights, translation=translation,
+        rotation=rotation,
         model=kind.literal, frame=where.value, tracker=what.value, criterion=criterion,
         seed=seed, stroke_margin=stroke_margin, max_condition=max_condition,
         candidates=candidates, validation=validation, random_sets=random_sets,
@@ -276,7 +319,7 @@ def plan(
     targets = None
     if what is Tracker.POINTS:
         targets = nominal.require_targets("a point tracker needs the nominal target positions")
-    context = planning_context(nominal.geometry, settings, targets=targets)
+    context = planning_context(nominal.ups_geometry("plan"), settings, targets=targets)
     for k in sizes:
         check_plan_size(context, k)  # every size before the first exchange
     return PlannedPoses(tuple(plan_poses(context, k) for k in sizes), context, nominal)

@@ -163,7 +163,7 @@ def register(
     given, data = _given(noise, "registration"), as_data(data)
     if isinstance(data.values, PointMeasurements):
         return _register_points(result, data.values, data.source, given)
-    m, source, design = data.values, data.source, result.design.geometry
+    m, source, design = data.values, data.source, result.design.ups_geometry("register")
     check_not_a_plan(m.metadata, source)
     m = with_terms_applied(
         design, result.design.terms, result.design.settings, m, "tracker", source
@@ -231,7 +231,7 @@ def _register_points(result: Result, m: PointMeasurements, source: str, noise: N
         resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
         result,
     )  # fmt: skip
-    design = result.design.geometry
+    design = result.design.ups_geometry("register")
     targets = result.design.require_targets(TARGETS_NEEDED)
     variances = geometry_variances(result.content, result.design.source)
     reg = register_points(design, targets, m, choice.noise, source)
@@ -322,14 +322,14 @@ def validate(
         resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
     )
     variances = geometry_variances(result.content, result.design.source)
+    applied_design = result.design.ups_geometry("validate")
     applied = with_terms_applied(
-        result.design.geometry, result.design.terms, result.design.settings, m, where.value,
-        source,
-    )  # fmt: skip
-    after = evaluate(result.design.geometry, applied, where.value, choice.noise, source, variances)
+        applied_design, result.design.terms, result.design.settings, m, where.value, source
+    )
+    after = evaluate(applied_design, applied, where.value, choice.noise, source, variances)
     before = None
     if nominal is not None:
-        before = evaluate(nominal.geometry, m, where.value, choice.noise, source)
+        before = evaluate(nominal.ups_geometry("validate"), m, where.value, choice.noise, source)
     regist = ", frames re-registered to each geometry" if where is Frame.TRACKER else ""
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_NOISE
@@ -352,7 +352,7 @@ def _validate_points(
         resolve_point_noise(m, str(metadata_path(source)), *noise.sigmas), noise, m.metadata,
         result,
     )  # fmt: skip
-    design = result.design.geometry
+    design = result.design.ups_geometry("validate")
     targets = result.design.require_targets(TARGETS_NEEDED)
     after = evaluate_points(design, targets, m, frame.value, choice.noise, source)
     variances = geometry_variances(result.content, result.design.source)
@@ -360,8 +360,8 @@ def _validate_points(
     before = None
     if nominal is not None:
         before = evaluate_points(
-            nominal.geometry, nominal.require_targets(TARGETS_NEEDED), m, frame.value,
-            choice.noise, source,
+            nominal.ups_geometry("validate"), nominal.require_targets(TARGETS_NEEDED), m,
+            frame.value, choice.noise, source,
         )  # fmt: skip
     regist = ", tracker re-registered to each geometry" if frame is Frame.TRACKER else ""
     title = f"held-out validation on {len(m)} poses of {source}{regist}"

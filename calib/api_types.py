@@ -21,6 +21,9 @@ from calib.errors import InputError
 from calib.estimation.result import IdentificationResult
 from calib.files.atomic import atomic_write_text
 from calib.mechanism import design as geometry
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus_design import PusDesign, pus_design
+from calib.mechanism.chains.rss_design import RssDesign, rss_design
 from calib.mechanism.terms import TermCoefficients, TermSettings
 from calib.observations.noise import sigma_value
 from calib.observations.points import PointMeasurements
@@ -47,20 +50,30 @@ class Method(StrEnum):
 
 
 class ParameterModel(IntEnum):
-    """The parameters identified per leg: joints (36), + leg offsets (42), + leg scales (48)."""
+    """The parameters identified: UPS joints (36), + leg offsets (42), + leg scales (48);
+    PUS joints, rail directions and rod lengths (54), + drive scales (60); RSS (66)."""
 
     JOINTS = 36
     OFFSETS = 42
     SCALES = 48
+    PUS = 54
+    PUS_SCALES = 60
+    RSS = 66
 
     @property
     def literal(self) -> geometry.Model:
-        """The value as the kinematics modules type it."""
+        """The value as the UPS kinematics modules type it (InputError for a chain model)."""
+        if self > 48:
+            raise InputError(f"model: {int(self)} is a PUS or RSS model, not a UPS one")
         return geometry.as_model(int(self))
 
     @property
     def names(self) -> tuple[str, ...]:
-        """The parameter names in theta order ('a1x', ..., 'L0_1', ..., 's_6')."""
+        """The parameter names in theta order ('a1x', ..., 'L0_1', ..., 's_6'; chains:
+        calib.mechanism.chains' names, e.g. 'e3t1')."""
+        if self > 48:
+            design = pus_design() if self < 66 else rss_design()
+            return chains_of(design, int(self)).parameter_names()
         return geometry.parameter_names(self.literal)
 
 
@@ -91,9 +104,11 @@ def as_method(value: Method | str) -> Method:
 
 
 def as_parameter_model(value: ParameterModel | int) -> ParameterModel:
-    """`value` as a ParameterModel (36, 42 or 48); InputError otherwise."""
+    """`value` as a ParameterModel (36, 42, 48, 54, 60, 66); InputError otherwise."""
     if isinstance(value, bool) or not isinstance(value, int) or value not in set(ParameterModel):
-        raise InputError(f"model: expected 36, 42 or 48, got {value!r}")
+        raise InputError(
+            f"model: expected 36, 42, 48 (UPS), 54, 60 (PUS) or 66 (RSS), got {value!r}"
+        )
     return ParameterModel(value)
 
 
@@ -133,13 +148,17 @@ class Noise:
         return all(v is not None for v in self.sigmas)
 
 
+UpsDesign = geometry.Design
+
+
 @dataclass(frozen=True, eq=False)
 class Design:
     """A geometry file read: the hexapod's kinematic geometry and, for a point tracker, the
     targets on its platform.
 
     Attributes:
-        geometry: the joints, leg offsets and scales, stroke (calib.mechanism.design.Design).
+        geometry: the joints, leg offsets and scales, stroke (calib.mechanism.design.Design),
+            or a PUS or RSS machine's (calib.mechanism.chains).
         targets: (m, 3) target points in the platform frame [m], or None.
         source: the file it was read from (messages name it).
         settings: the non-geometric terms' reference temperature and load (nominal JSON
@@ -147,7 +166,7 @@ class Design:
         terms: the identified term coefficients of a result, or None.
     """
 
-    geometry: geometry.Design
+    geometry: geometry.Design | PusDesign | RssDesign
     targets: Array | None = None
     source: str = "design"
     settings: TermSettings = field(default_factory=TermSettings)
@@ -163,6 +182,16 @@ class Design:
             raise InputError(f"{self.source}: targets: non-finite value")
         targets.setflags(write=False)
         object.__setattr__(self, "targets", targets)
+
+    def ups_geometry(self, what: str) -> UpsDesign:
+        """The UPS geometry, or InputError naming the file, its architecture and `what`
+        (the command) that takes UPS geometry only so far."""
+        if isinstance(self.geometry, geometry.Design):
+            return self.geometry
+        kind = "PUS" if isinstance(self.geometry, PusDesign) else "RSS"
+        raise InputError(
+            f"{self.source}: architecture {kind}: {what} takes UPS geometry only so far"
+        )
 
     def require_targets(self, why: str) -> Array:
         """The targets, or InputError naming the file and `why` they are needed."""
@@ -195,11 +224,11 @@ class Data:
         return len(self.values)
 
 
-def as_design(value: Design | geometry.Design) -> Design:
-    """`value` as a Design (a bare calib.mechanism.design.Design has no targets)."""
+def as_design(value: Design | geometry.Design | PusDesign | RssDesign) -> Design:
+    """`value` as a Design (a bare geometry of any architecture has no targets)."""
     if isinstance(value, Design):
         return value
-    if isinstance(value, geometry.Design):
+    if isinstance(value, geometry.Design | PusDesign | RssDesign):
         return Design(value)
     raise InputError(
         f"design: expected calib.Design or calib.mechanism.design.Design, got {value!r}"

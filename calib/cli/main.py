@@ -36,6 +36,8 @@ from calib.observations.poses import metadata_path
 from calib.threads import pin_blas_threads
 from calib.warning_records import print_warnings
 
+# The PUS and RSS models (DESIGN.md "Other architectures").
+CHAIN_MODELS = (54, 60, 66)
 FRAME_HELP = (
     "frame of the measured poses: base (default: the platform frame in the base frame) or "
     "tracker (a target frame on the platform, in the tracker's own frame: base_in_tracker "
@@ -80,10 +82,12 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     ident.add_argument(
         "--model",
         type=int,
-        choices=MODELS,
+        choices=MODELS + CHAIN_MODELS,
         default=36,
         help="36: the joint centres a_i, b_i; 42: also the leg offsets L0_i; 48: also the "
-        "leg scales s_i (L = L0 + s q; drive pitch or encoder factor errors) (default 36)",
+        "leg scales s_i (L = L0 + s q; drive pitch or encoder factor errors) (default 36); "
+        "a PUS nominal: 54 (joints, rail directions, rod lengths) or 60 (and drive scales); "
+        "an RSS nominal: 66 (joints, motor axes, crank lengths and offsets, rod lengths)",
     )
     ident.add_argument(
         "--method",

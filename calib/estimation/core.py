@@ -207,7 +207,7 @@ def regauged(obs: ObservationModel[E, Any], found: Solution[E]) -> Solution[E]:
 
 def finish(
     obs: ObservationModel[E, Any], estimate: E, fit: Fit, lin: Linearised | None = None
-) -> IdentificationResult:
+) -> IdentificationResult[Any]:
     """The result at `estimate` (`lin`: the problem there, when at hand): covariance =
     inverse Fisher information over the inlier rows, gauge-fixed with a gauge."""
     lin = obs.linearise(estimate) if lin is None else lin
@@ -241,7 +241,7 @@ class Assembly:
 
 def assemble(
     obs: ObservationModel[E, Any], estimate: E, fit: Fit, found: Assembly
-) -> IdentificationResult:
+) -> IdentificationResult[Any]:
     """The IdentificationResult of any observation model (dense or chunked solutions)."""
     model, cov, s, adequacy = obs.model, found.covariance, found.singular, found.adequacy
     return IdentificationResult(
@@ -271,7 +271,7 @@ def assemble(
 
 def identify(
     obs: ObservationModel[E, Any], options: SolverOptions, weights: Array | None = None
-) -> IdentificationResult:
+) -> IdentificationResult[Any]:
     """GLS from the model's start to the result in the gauge (method "gls")."""
     found = solve(obs, options, weights)
     return finish(obs, found.estimate, Fit("gls", found.status, found.trace), found.lin)

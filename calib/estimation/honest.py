@@ -14,7 +14,7 @@ from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.observation import ObservationModel
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, standing_out_warning
-from calib.mechanism.design import Model, parameter_names
+from calib.mechanism.design import Design
 from calib.observations.plausibility import far_joint_warnings
 from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.statistics.rank import undetermined
@@ -40,14 +40,14 @@ UNCHECKED_NOTE = (
 def honest_step(
     obs: ObservationModel[E, Any],
     estimate: E,
-    result: IdentificationResult,
+    result: IdentificationResult[Any],
     method: str,
     frame: str,
     choice: NoiseChoice[Any],
     assumed_noise: object,
     terms: tuple[str, ...] = (),
     exact_fit: str | None = None,
-) -> tuple[IdentificationResult, list[str], list[WarningRecord]]:
+) -> tuple[IdentificationResult[Any], list[str], list[WarningRecord]]:
     """The result (std scaled by the variance factor when the noise was assumed), the
     notes and the warnings (the result's first) of the honest-uncertainty step.
 
@@ -75,20 +75,22 @@ def honest_step(
         warnings += _undetermined_warnings(obs, result)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         warnings += _trend_warnings(obs, estimate, result)
-    far = far_joint_warnings(obs.reference, result.design, result.parameter_std)
-    warnings += records(WarningCode.FAR_JOINTS, far)
+    if isinstance(obs.reference, Design) and isinstance(result.design, Design):
+        # Swapped legs show as joints far from a UPS nominal; chains: by the divergence.
+        far = far_joint_warnings(obs.reference, result.design, result.parameter_std)
+        warnings += records(WarningCode.FAR_JOINTS, far)
     stated = not (choice.assumed or choice.estimate or choice.noise is assumed_noise)
     warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return result, notes, warnings
 
 
 def _undetermined_warnings(
-    obs: ObservationModel[Any, Any], result: IdentificationResult
+    obs: ObservationModel[Any, Any], result: IdentificationResult[Any]
 ) -> list[WarningRecord]:
     """A warning when, with the std rescaled to the residuals, some parameter direction
     is not determined (none otherwise)."""
     radius = float(np.mean(np.linalg.norm(obs.reference.platform_joints, axis=1)))
-    weak = undetermined(result.covariance, parameter_names(obs.model), radius)
+    weak = undetermined(result.covariance, obs.names[: obs.model], radius)
     if weak is None:
         return []
     # At the residuals' own scale the parameters are not determined: whether from
@@ -100,7 +102,7 @@ def _undetermined_warnings(
 
 
 def _trend_warnings(
-    obs: ObservationModel[E, Any], estimate: E, result: IdentificationResult
+    obs: ObservationModel[E, Any], estimate: E, result: IdentificationResult[Any]
 ) -> list[WarningRecord]:
     """The "model error suspected" warning with the per-leg residual trends found on the
     inliers (an even sample of TREND_SAMPLE), if any."""
@@ -114,7 +116,9 @@ def _trend_warnings(
     return [WarningRecord(WarningCode.MODEL_ERROR, "model error suspected: " + "; ".join(trends))]
 
 
-def scale_by_variance_factor(result: IdentificationResult, factor: float) -> IdentificationResult:
+def scale_by_variance_factor(
+    result: IdentificationResult[Any], factor: float
+) -> IdentificationResult[Any]:
     """Every covariance and std of the result times the variance factor (std by its root)."""
     root = float(np.sqrt(factor))
     return dataclasses.replace(
@@ -137,7 +141,7 @@ def variance_factor_note(factor: float) -> str:
 
 
 def adequacy_warning(
-    fit: Adequacy, model: Model, method: str, frame: str, terms: tuple[str, ...] = ()
+    fit: Adequacy, model: int, method: str, frame: str, terms: tuple[str, ...] = ()
 ) -> str:
     """The one-line warning of a failed adequacy test (pose or point data; the noise was
     stated or assumed, not estimated), suggesting only what was not tried; a missing
@@ -145,8 +149,10 @@ def adequacy_warning(
     tries = [f"--terms {t} (the residuals follow its covariate)" for t in terms]
     if method != "gls-robust":
         tries.append("--method gls-robust (outlier poses)")
-    if model != 48:
+    if model in (36, 42):
         tries.append("--model 48 (leg offsets and scales)")
+    elif model == 54:
+        tries.append("--model 60 (drive scales)")
     if frame != "tracker":
         tries.append("--frame tracker (the tracker measures in its own frame)")
     tries.append(

@@ -28,7 +28,8 @@ from typing import Any, Protocol, Self, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.mechanism.design import Design, Model
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.design import Design
 
 Array = NDArray[np.float64]
 E = TypeVar("E")
@@ -54,14 +55,15 @@ class ObservationModel(Protocol[E, N]):
     """One campaign of one instrument under one noise model, for the estimators.
 
     E is the estimate (geometry and the instrument's unknowns), N the noise model.
-    Attributes: reference (the nominal design whose gauge is kept), model (36/42/48),
+    Attributes: reference (the nominal design whose gauge is kept: a UPS Design, or the
+    nominal chains of any kind), model (36/42/48, 54/60, 66),
     noise (what the residuals are weighted by), source (names the data in errors).
     """
 
     @property
-    def reference(self) -> Design: ...
+    def reference(self) -> Design | ChainSet: ...
     @property
-    def model(self) -> Model: ...
+    def model(self) -> int: ...
     @property
     def noise(self) -> N: ...
     @property

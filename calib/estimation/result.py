@@ -5,16 +5,20 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Generic
 
 import numpy as np
 from numpy.typing import NDArray
+from typing_extensions import TypeVar
 
 from calib.estimation.status import Status as Status  # where results have always named it
 from calib.files.atomic import atomic_write_text
-from calib.files.design_json import design_to_dict
+from calib.files.chain_json import chain_design_to_dict
 from calib.files.textfile import csv_line
-from calib.mechanism.design import Design, Model
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import Design, as_model
 from calib.mechanism.frames import Frames
 from calib.mechanism.terms import TermCoefficients, TermSettings
 from calib.observations.noise import PoseNoise
@@ -25,6 +29,8 @@ if TYPE_CHECKING:
     from calib.statistics.adequacy import Adequacy
 
 Array = NDArray[np.float64]
+# The identified geometry's type: UPS unless said (PUS, RSS chains: calib.estimation.chain_model).
+D = TypeVar("D", bound=Design | PusDesign | RssDesign, default=Design)
 
 
 @dataclass(frozen=True)
@@ -45,12 +51,12 @@ class IterationRecord:
 
 
 @dataclass(frozen=True, eq=False)
-class IdentificationResult:
+class IdentificationResult(Generic[D]):
     """The outcome of an identification.
 
     Attributes:
-        design: the identified geometry.
-        model: 36, 42 or 48 parameters.
+        design: the identified geometry (UPS, PUS or RSS).
+        model: 36, 42 or 48 parameters (UPS); 54 or 60 (PUS), 66 (RSS).
         method: the estimator, as named by `--method` ("paper", "gls", "gls-robust").
         status: how the iterations ended (Status).
         iterations: Gauss-Newton steps taken.
@@ -79,8 +85,8 @@ class IdentificationResult:
         term_settings: the reference temperature and load the terms were identified with.
     """
 
-    design: Design
-    model: Model
+    design: D
+    model: int
     method: str
     status: Status
     iterations: int
@@ -106,8 +112,11 @@ class IdentificationResult:
 
     @property
     def theta(self) -> Array:
-        """(model,) identified parameters."""
-        return self.design.to_theta(self.model)
+        """(model,) identified parameters (chains: unit vectors in the chart at themselves,
+        calib.mechanism.chains.tangent)."""
+        if isinstance(self.design, Design):
+            return self.design.to_theta(as_model(self.model))
+        return chains_of(self.design, self.model).to_theta()
 
     def describe(self) -> str:
         """A one-line summary in report units: iterations, status, residual RMS, condition."""
@@ -123,7 +132,7 @@ class IdentificationResult:
 
         An unknown standard deviation (no residual degrees of freedom) is written as null.
         """
-        out = design_to_dict(self.design, scales=self.model == 48)
+        out = chain_design_to_dict(self.design, scales=self.model in (48, 60))
         out.update(
             model=self.model,
             method=self.method,

@@ -164,7 +164,7 @@ def identify_robust(
 
 def robust_fit(
     obs: ObservationModel[E, Any], opts: SolverOptions, ropts: RobustOptions
-) -> IdentificationResult:
+) -> IdentificationResult[Any]:
     """identify_robust on any observation model (module docstring)."""
     obs.check_poses()
     n = len(obs)
@@ -184,7 +184,7 @@ def robust_fit(
         "data set)",
     )
 
-    def declined(reason: str) -> IdentificationResult:
+    def declined(reason: str) -> IdentificationResult[Any]:
         warning = WarningRecord(
             WarningCode.MODEL_ERROR, f"model error suspected, no pose rejected: {reason}"
         )

@@ -9,6 +9,10 @@ calib.files.design_json exactly as before (a UPS file carries no architecture ke
          crank_offsets [rad], rod_lengths, platform_joints [m], optional stroke [rad],
          targets
 
+A result of `calib identify` on such a machine is the same object plus the result fields
+(model 54/60/66, method, iterations, residual_rms, parameter_std in theta order, ...),
+checked field by field on reading (calib.files.result_check).
+
 Every bad field is one InputError naming the file and the field.
 """
 
@@ -23,11 +27,13 @@ import numpy as np
 from calib.errors import DesignError, InputError
 from calib.files.atomic import atomic_write_text
 from calib.files.design_json import (
+    RESULT_FIELDS,
     checked_numbers,
     design_from_dict,
     design_to_dict,
     targets_from_dict,
 )
+from calib.files.result_check import check_result
 from calib.files.textfile import read_json
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
@@ -53,6 +59,9 @@ RSS_FIELDS: dict[str, tuple[int, ...]] = {
     "platform_joints": _VECTORS,
 }
 _OPTIONAL = {"PUS": ("scales", "stroke", "targets"), "RSS": ("stroke", "targets")}
+# An identification result is a geometry JSON too: its fields (checked by
+# calib.files.result_check) are accepted; the UPS terms' are not results of a chain fit.
+CHAIN_RESULT_FIELDS = RESULT_FIELDS - {"terms", "leg_thermal", "leg_backlash", "leg_compliance"}
 
 
 def architecture_of(data: Any, source: str) -> str:
@@ -71,7 +80,7 @@ def architecture_of(data: Any, source: str) -> str:
 def _fields(data: dict[str, Any], source: str, kind: str) -> dict[str, Any]:
     """The required fields of `kind` checked, unknown fields refused; values as lists."""
     required = PUS_FIELDS if kind == "PUS" else RSS_FIELDS
-    allowed = {"architecture", *required, *_OPTIONAL[kind]}
+    allowed = {"architecture", *required, *_OPTIONAL[kind], *CHAIN_RESULT_FIELDS}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise InputError(
@@ -86,6 +95,7 @@ def _fields(data: dict[str, Any], source: str, kind: str) -> dict[str, Any]:
     if "stroke" in data:
         out["stroke"] = tuple(checked_numbers(source, "stroke", data["stroke"], (2,)))
     targets_from_dict(data, source)
+    check_result(data, source)
     return out
 
 

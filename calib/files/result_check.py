@@ -103,18 +103,29 @@ def _adequacy(source: str, field: str, value: object) -> None:
         raise InputError(f"{source}: field {field}.passed: expected {expected}")
 
 
+# The parameter models of each architecture (DESIGN.md "Other architectures").
+ARCHITECTURE_MODELS: dict[str, tuple[int, ...]] = {"UPS": MODELS, "PUS": (54, 60), "RSS": (66,)}
+
+
 def _model(source: str, data: Mapping[str, Any]) -> int | None:
+    kind = data.get("architecture", "UPS")
+    models = ARCHITECTURE_MODELS.get(kind, MODELS)
+    choices = ", ".join(map(str, models))
     if "model" not in data:
         if "parameter_std" in data:
             raise InputError(
-                f"{source}: field parameter_std: needs field model (36, 42 or 48), which "
+                f"{source}: field parameter_std: needs field model ({choices}), which "
                 "says how many parameters it holds"
             )
         return None
     model = data["model"]
-    if isinstance(model, bool) or model not in MODELS:
+    if isinstance(model, bool) or model not in models:
+        where = "" if kind == "UPS" else f" (architecture {kind})"
+        raise InputError(f"{source}: field model: expected {choices}{where}, got {model!r}")
+    if model == 60 and "scales" not in data:
         raise InputError(
-            f"{source}: field model: expected {', '.join(map(str, MODELS))}, got {model!r}"
+            f"{source}: field model: 60 identifies the drive scales, but there is no field "
+            "scales (a result of model 54?)"
         )
     if model == 48 and "leg_scales" not in data:
         raise InputError(

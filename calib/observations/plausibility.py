@@ -13,7 +13,9 @@ from numpy.typing import NDArray
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimation.registration import HANDEYE_MISFIT_LIMIT, handeye_rotation
 from calib.files.textfile import csv_line
-from calib.mechanism.design import N_LEGS, Design, Model, chain_size
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, platform_in_base
 from calib.mechanism.ik import leg_lengths
@@ -64,9 +66,11 @@ def check_quaternion_order(nominal: Design, m: Measurements, source: str) -> Non
         )
 
 
-def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
-    """One line when encoder readings (n, 6) [m] lie outside the nominal stroke (beyond the
-    margin)."""
+def stroke_warnings(
+    nominal: Design | PusDesign | RssDesign, encoders: Array, unit: str = "m"
+) -> tuple[str, ...]:
+    """One line when encoder readings (n, 6) [`unit`: m, rad for RSS motors] lie outside
+    the nominal stroke (beyond the margin)."""
     if nominal.stroke is None:
         return ()
     lo, hi = nominal.stroke
@@ -77,9 +81,9 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
         return ()
     row, leg = int(bad[0, 0]), int(bad[0, 1])
     return (
-        f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} m (by more "
-        f"than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column q{leg + 1}: "
-        f"{q[row, leg]:.6g} m (units, offset or columns?)",
+        f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} {unit} (by "
+        f"more than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column "
+        f"q{leg + 1}: {q[row, leg]:.6g} {unit} (units, offset or columns?)",
     )
 
 
@@ -107,9 +111,10 @@ def repeated_rows_warnings(rows: Array, effect: str) -> tuple[str, ...]:
     )
 
 
-def exact_fit_warning(n_poses: int, model: Model) -> str:
-    """The warning for residuals without degrees of freedom (as few poses as unknowns)."""
-    k = chain_size(model)
+def exact_fit_warning(n_poses: int, model: int) -> str:
+    """The warning for residuals without degrees of freedom (as few poses as unknowns);
+    `model` of any chain kind (its parameters per chain: model / 6)."""
+    k = model // N_LEGS
     return (
         f"{n_poses} poses for {k} parameters per chain leave the residuals no degrees of "
         "freedom: the fit is exact, nothing tests the model or the noise and the std rest "

@@ -157,7 +157,7 @@ def test_choices_are_checked_at_the_boundary(bench: Path) -> None:
     for kwargs, text in (
         ({"frame": "trackers"}, "frame: expected one of 'base', 'tracker', got 'trackers'"),
         ({"method": "ols"}, "method: expected one of 'gls', 'gls-robust', 'paper', got 'ols'"),
-        ({"model": 37}, "model: expected 36, 42 or 48, got 37"),
+        ({"model": 37}, "model: expected 36, 42, 48 (UPS), 54, 60 (PUS) or 66 (RSS), got 37"),
         ({"noise": "guess"}, "noise: expected calib.Noise(...), None or 'estimate', got 'guess'"),
     ):
         with pytest.raises(calib.InputError) as caught:

@@ -1,0 +1,202 @@
+"""The observation model of a pose tracker on any chain kind (calib.estimation.observation).
+
+The kinematics come from a ChainSet (calib.mechanism.chains): residual r (n, 6) [m of
+rod length], its pose derivative G = dr/dx (n, 6, 6), its actuator derivative
+dr_i/dq_i (n, 6) and the per-chain parameter blocks. Poses in the base frame: unknowns
+theta (the chain set's model), no gauge; the estimate is the chain set itself, stepped in
+the chart centred at it (`with_theta(to_theta() + step)`, unit vectors included).
+
+Noise (the pose tracker's, as calib.estimation.problem states it): to first order
+
+    C_j = sigma_p^2 G_p G_p^T + sigma_r^2 G_r G_r^T + sigma_q^2 diag(dr/dq)^2   (6, 6) [m^2]
+
+with G_p, G_r the position and rotation columns of G. For UPS chains these are
+problem.linearise's numbers (G = -J_x), to round-off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError
+from calib.estimation.paper import check_distinct_poses
+from calib.mechanism.chains.interface import ChainSet, dense_jacobian
+from calib.mechanism.design import N_LEGS
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.leg_trends import critical_t, leg_trends
+from calib.statistics.whiten import whitening
+
+Array = NDArray[np.float64]
+_HINT = (
+    "the data do not fit the nominal design (swapped or mislabelled encoder columns, wrong "
+    "units: m for PUS carriages, rad for RSS motors, wrong nominal?) or the noise figures "
+    "weight them far from their real accuracy (try --noise estimate)"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainLinearisation:
+    """The chain problem at one estimate.
+
+    Attributes:
+        residuals: (n, 6) r_ij [m]. jacobian: (n, 6, P) dr/dtheta.
+        cholesky: (n, 6, 6) lower factors of C_j. whitened: (n, 6). whitened_jacobian:
+        (n, 6, P). pose_jacobian: (n, 6, 6) G. actuator: (n, 6) dr/dq.
+    """
+
+    residuals: Array
+    jacobian: Array
+    cholesky: Array
+    whitened: Array
+    whitened_jacobian: Array
+    pose_jacobian: Array
+    actuator: Array
+
+    def cofactors(self) -> Array:
+        """(3, n, 6, 6) Q_k with C_j = sum_k sigma_k^2 Q_kj (position, rotation, encoder)."""
+        Gp, Gr = self.pose_jacobian[..., :3], self.pose_jacobian[..., 3:]
+        n = Gp.shape[0]
+        Q = np.empty((3, n, N_LEGS, N_LEGS))
+        Q[0] = Gp @ np.swapaxes(Gp, -1, -2)
+        Q[1] = Gr @ np.swapaxes(Gr, -1, -2)
+        Q[2] = self.actuator[:, :, None] ** 2 * np.eye(N_LEGS)[None]
+        return Q
+
+
+def chain_linearise(
+    chains: ChainSet, measurements: Measurements, noise: PoseNoise
+) -> ChainLinearisation:
+    """Residuals, Jacobian and whitening of base-frame poses at `chains` (module doc)."""
+    p, R, q = measurements.positions, measurements.rotations, measurements.encoders
+    r = chains.residuals(p, R, q)
+    G = chains.pose_jacobian(p, R, q)
+    dq = chains.actuator_derivative(p, R, q)
+    Gp, Gr = G[..., :3], G[..., 3:]
+    C = noise.sigma_position**2 * (Gp @ np.swapaxes(Gp, -1, -2))
+    C += noise.sigma_rotation**2 * (Gr @ np.swapaxes(Gr, -1, -2))
+    C += noise.sigma_encoder**2 * (dq[:, :, None] ** 2 * np.eye(N_LEGS)[None])
+    L = whitening(C)
+    Linv = np.linalg.inv(L)
+    w: Array = np.einsum("nij,nj->ni", Linv, r)
+    J = dense_jacobian(chains, p, R, q)
+    W: Array = Linv @ J
+    return ChainLinearisation(r, J, L, w, W, G, dq)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainObservations:
+    """Full poses of the platform in the base frame, for the chains of `reference`.
+
+    `what` names the data in identifiability errors, `source` in the covariance's.
+    """
+
+    reference: ChainSet
+    measurements: Measurements
+    noise: PoseNoise
+    source: str = "measurements"
+    what: str = "measurements (joint GLS)"
+
+    @property
+    def model(self) -> int:
+        return self.reference.model
+
+    def __len__(self) -> int:
+        return len(self.measurements)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return self.reference.parameter_names()
+
+    @property
+    def instrument_unknowns(self) -> int:
+        return 0
+
+    def frame_columns(self) -> slice | None:
+        return None
+
+    def linearise(self, estimate: ChainSet, previous: Any = None) -> ChainLinearisation:
+        return chain_linearise(estimate, self.measurements, self.noise)
+
+    def update(self, estimate: ChainSet, step: Array) -> ChainSet:
+        return estimate.with_theta(estimate.to_theta() + step)
+
+    def gauge_basis(self) -> Array | None:
+        return None
+
+    def regauge(
+        self, estimate: ChainSet, previous: Any = None
+    ) -> tuple[ChainSet, ChainLinearisation]:
+        return estimate, self.linearise(estimate)
+
+    def start(self) -> ChainSet:
+        return self.reference
+
+    def result_fields(self, estimate: ChainSet, covariance: Array) -> dict[str, Any]:
+        return {"design": estimate.design, "noise": self.noise}
+
+    def weighting_note(self) -> str:
+        return f"weighted by {self.noise.describe()}"
+
+    def divergence_hint(self) -> str:
+        return _HINT
+
+    def check_poses(self) -> None:
+        check_distinct_poses(self.measurements, self.model // N_LEGS)
+
+    def subset(self, rows: NDArray[np.intp]) -> Self:
+        return dataclasses.replace(self, measurements=self.measurements.subset(rows))
+
+    def with_noise(self, noise: PoseNoise) -> Self:
+        return dataclasses.replace(self, noise=noise)
+
+    def cofactors(self, lin: Any) -> Array:
+        if not isinstance(lin, ChainLinearisation):
+            raise CalibError("chain cofactors: not a chain linearisation")
+        return lin.cofactors()
+
+    def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
+        noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
+        if not noise.can_weight:
+            raise CalibError(
+                f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
+                "weight them (noise-free data? then any weighting solves them exactly)"
+            )
+        return noise
+
+    def trend_test(self) -> bool:
+        return len(self) >= 3
+
+    def trends(self, estimate: ChainSet, alpha: float) -> tuple[str, ...]:
+        if not self.trend_test():
+            return ()
+        lin = self.linearise(estimate)
+        variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
+        return chain_trend_messages(
+            lin.residuals, self.measurements.encoders, variance, self.model, alpha
+        )
+
+
+def chain_trend_messages(
+    r: Array, q: Array, variance: Array, model: int, alpha: float
+) -> tuple[str, ...]:
+    """Per-chain messages where the residuals r (n, 6) [m] follow the actuator q (n, 6)
+    [m or rad] at family-wise significance alpha. Only slopes: every chain model holds
+    its rod length, which takes up an offset."""
+    try:
+        trends = leg_trends(r, q, variance)
+    except CalibError:
+        return ()
+    limit = critical_t(np.shape(r)[0], alpha)
+    hint = " (try --model 60)" if model == 54 else " (a drive error the model does not hold)"
+    return tuple(
+        f"leg {t.leg}: residuals follow its actuator (slope {t.slope:.3g} m per unit of q, "
+        f"t = {t.t:.3g}): a drive scale error{hint}"
+        for t in trends
+        if abs(t.t) > limit
+    )

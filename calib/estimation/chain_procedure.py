@@ -1,0 +1,129 @@
+"""What `calib identify` does with pose data of a PUS or RSS machine.
+
+The same steps as calib.estimation.procedure for UPS, on the chain observation model
+(calib.estimation.chain_model) through the one core: the model checked against the
+nominal's architecture, distinct poses, readings outside the stroke, the noise (given,
+from the sidecar, assumed, or estimated by REML of the model's components), GLS or
+gls-robust, then the honest-uncertainty step (adequacy, variance factor, trends).
+Poses in the base frame only (no gauge: every chain's block is identifiable, DESIGN.md).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from calib.errors import CalibError, ConvergenceError
+from calib.estimation.chain_model import ChainObservations
+from calib.estimation.core import identify
+from calib.estimation.honest import honest_step
+from calib.estimation.methods import ASSUMED_NOISE
+from calib.estimation.noise_source import NoiseChoice, choice_kind
+from calib.estimation.paper import SolverOptions, check_distinct_poses
+from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.robust import RobustOptions, robust_fit
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import N_LEGS
+from calib.observations.noise import PoseNoise
+from calib.observations.plausibility import duplicate_warnings, exact_fit_warning, stroke_warnings
+from calib.observations.poses import Measurements
+from calib.statistics.noise_estimate import START, NoiseEstimate, estimate_model_noise
+from calib.warning_records import WarningCode, records
+
+ChainDesign = PusDesign | RssDesign
+# The parameter models of each chain architecture (DESIGN.md "Other architectures").
+CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
+UNITS = {"PUS": "m", "RSS": "rad"}
+CHAIN_METHODS = ("gls", "gls-robust")
+
+
+def architecture_name(design: ChainDesign) -> str:
+    """'PUS' or 'RSS'."""
+    return "PUS" if isinstance(design, PusDesign) else "RSS"
+
+
+def nominal_chains(nominal: ChainDesign, model: int, source: str = "nominal") -> ChainSet:
+    """The nominal's chains with `model`; CalibError naming both when they do not fit."""
+    kind = architecture_name(nominal)
+    allowed = CHAIN_MODELS[kind]
+    if model not in allowed:
+        raise CalibError(
+            f"model: {model} does not fit the nominal's architecture {kind} ({source}); "
+            f"{kind} takes --model {' or '.join(map(str, allowed))}"
+        )
+    return chains_of(nominal, model)
+
+
+def identify_chain_measurements(
+    nominal: ChainDesign,
+    measurements: Measurements,
+    model: int,
+    method: str,
+    noise: NoiseChoice[PoseNoise],
+    source: str = "measurements",
+    frame: str = "base",
+    nominal_source: str = "nominal",
+) -> IdentificationResult[Any]:
+    """Guard the data, identify by `method` (gls, gls-robust), report honestly (module doc);
+    `nominal_source` names the nominal's file in the model's error."""
+    chains = nominal_chains(nominal, model, nominal_source)
+    kind = chains.architecture
+    if frame != "base":
+        raise CalibError(
+            f"frame: {frame} is not supported for {kind} machines yet; measure the platform "
+            "pose in the base frame (--frame base)"
+        )
+    if method not in CHAIN_METHODS:
+        raise CalibError(
+            f"method: {method} is not supported for {kind} machines yet; choose from "
+            + ", ".join(CHAIN_METHODS)
+        )
+    check_distinct_poses(measurements, model // N_LEGS, source)
+    weights, notes = noise.noise, [noise.origin]
+    obs = ChainObservations(chains, measurements, weights, source)
+    if noise.estimate:
+        start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
+        found = NoiseEstimate(*estimate_model_noise(obs.with_noise(START), start))
+        weights, notes = found.noise, [found.describe()]
+        obs = obs.with_noise(weights)
+    result = _identified(obs, method, source)
+    warnings = list(
+        records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders, UNITS[kind]))
+    )
+    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
+    warnings += result.warnings
+    result, more, warnings = honest_step(
+        obs, chains_of(result.design, model),
+        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
+        ASSUMED_NOISE, (), exact_fit_warning(len(measurements), model),
+    )  # fmt: skip
+    return dataclasses.replace(
+        result,
+        notes=tuple(notes + more) + result.notes,
+        warnings=tuple(warnings),
+        noise_origin=choice_kind(noise),
+    )
+
+
+def _identified(obs: ChainObservations, method: str, source: str) -> IdentificationResult[Any]:
+    """The converged result of `method`, or ConvergenceError naming the file."""
+    try:
+        if method == "gls":
+            result = identify(obs, SolverOptions())
+        else:
+            result = robust_fit(obs, SolverOptions(), RobustOptions())
+        if result.status == Status.CONVERGED:
+            return result
+        why = (
+            f"{result.method} identification did not converge in {result.iterations} "
+            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+            f"{result.condition_number:.3g})"
+        )
+    except ConvergenceError as exc:
+        why = str(exc)
+    raise ConvergenceError(f"{source}: {why}; no result written") from None
