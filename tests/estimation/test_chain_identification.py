@@ -1,0 +1,183 @@
+"""PUS and RSS machines identified through the one core (`calib identify --model 54|60|66`):
+noise-free bench data give back every hidden parameter, GLS std match a Monte Carlo,
+UPS through the chain observation model has problem.linearise's numbers, the result file
+reads back, and a model of another architecture is a one-line error."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+import calib
+from bench.cli import main as bench_main
+from calib.cli.main import main as calib_main
+from calib.errors import InputError
+from calib.estimation.chain_model import ChainObservations, chain_linearise
+from calib.estimation.core import identify
+from calib.estimation.paper import SolverOptions
+from calib.estimation.problem import linearise
+from calib.files.chain_json import read_chain_design
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus import PusChains
+from calib.mechanism.chains.pus_design import default_pus_design
+from calib.mechanism.chains.rss import RssChains
+from calib.mechanism.chains.rss_design import rss_design
+from calib.mechanism.chains.ups import UpsChains
+from calib.mechanism.design import default_design
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from tests.chain_sets import chain_poses, perturbed
+
+
+def _run(main: object, *argv: str) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = main(list(argv), out, err)  # type: ignore[operator]
+    return code, out.getvalue(), err.getvalue()
+
+
+def _measure(tmp_path: Path, kind: str, *extra: str) -> Path:
+    csv = tmp_path / "m.csv"
+    code, _, err = _run(
+        bench_main, "measure", "--architecture", kind, "--out", str(csv), "--poses", "40",
+        "--seed", "5", "--noise-pos", "0", "--noise-rot", "0", "--noise-enc", "0", *extra,
+    )  # fmt: skip
+    assert code == 0, err
+    return csv
+
+
+@pytest.mark.parametrize(
+    ("kind", "model", "extra"),
+    [("pus", 54, ()), ("pus", 60, ("--scale-error", "1e-3")), ("rss", 66, ())],
+)
+def test_noise_free_bench_data_give_back_every_hidden_parameter(
+    kind: str, model: int, extra: tuple[str, ...], tmp_path: Path
+) -> None:
+    """From the files alone, through the command line: every parameter to 1e-9 (m, rad)."""
+    csv = _measure(tmp_path, kind, *extra)
+    out = tmp_path / "result.json"
+    code, text, err = _run(
+        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
+        "--measurements", str(csv), "--out", str(out), "--model", str(model),
+    )  # fmt: skip
+    assert code == 0, err
+    assert f"identified {model} parameters (gls)" in text
+    content = json.loads(out.read_text())
+    assert content["architecture"] == kind.upper() and content["model"] == model
+    assert len(content["parameter_std"]) == model
+    nominal = chains_of(read_chain_design(tmp_path / "m.nominal.json"), model)
+    true = chains_of(read_chain_design(tmp_path / "m.truth.json"), model)
+    found = chains_of(read_chain_design(out), model)
+    assert isinstance(found, PusChains | RssChains)
+    assert isinstance(true, PusChains | RssChains)
+    error = found.theta_in_chart(nominal) - true.theta_in_chart(nominal)  # type: ignore[arg-type]
+    hidden = true.theta_in_chart(nominal) - nominal.to_theta()  # type: ignore[arg-type]
+    assert np.abs(hidden).max() > 1e-4  # the bench hid errors to find
+    assert np.abs(error).max() <= 1e-9, dict(zip(found.parameter_names(), error, strict=True))
+    assert content["residual_rms"] <= 1e-12
+
+
+def _noisy(true: ChainSet, n: int, noise: PoseNoise, rng: np.random.Generator) -> Measurements:
+    """Poses the true chains reach, measured with the pose tracker's and encoders' noise
+    (position per axis, a small rotation R <- exp(w) R in base axes, each actuator)."""
+    p, R = chain_poses(true, n, rng)
+    q = true.inverse_kinematics(p, R)
+    p_meas = p + rng.normal(0.0, noise.sigma_position, p.shape)
+    R_meas = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ R
+    q_meas = q + rng.normal(0.0, noise.sigma_encoder, q.shape)
+    return Measurements(p_meas, matrix_to_quat(R_meas), q_meas)
+
+
+@pytest.mark.parametrize(
+    ("nominal", "sigma_q"),
+    [(PusChains(default_pus_design(), 60), 2e-7), (RssChains(rss_design()), 2e-6)],
+)
+def test_monte_carlo_errors_match_the_reported_std(nominal: ChainSet, sigma_q: float) -> None:
+    """Over seeded trials, the Mahalanobis distance of the errors in the reported
+    covariance is chi-square(P) per trial: their sum lies inside chi-square(T P) at 1e-3
+    (two-sided); the z-score RMS of every parameter is near 1.
+
+    The bound is first-order theory: at 2 um / 10 urad it holds. At 10 um / 50 urad
+    on these small pose sets (+-7 % of the size) a PUS rail direction's std reaches
+    8 mrad, whose second-order effect on the carriage line biases the best-determined
+    rod-length combinations (std 0.7 um) by about their std: measured d2 / P = 1.4."""
+    noise = PoseNoise(2e-6, 10e-6, sigma_q)
+    true = perturbed(nominal, 3)
+    trials, d2, z = 40, 0.0, []
+    for k in range(trials):
+        m = _noisy(true, 60, noise, np.random.default_rng([7, k]))
+        result = identify(ChainObservations(nominal, m, noise), SolverOptions())
+        found = chains_of(result.design, nominal.model)
+        error = found.theta_in_chart(nominal) - true.theta_in_chart(nominal)  # type: ignore[attr-defined]
+        d2 += float(error @ np.linalg.solve(result.covariance, error))
+        z.append(error / result.parameter_std)
+    dof = trials * nominal.model
+    assert chi2.ppf(5e-4, dof) <= d2 <= chi2.ppf(1 - 5e-4, dof), d2 / dof
+    z_rms = np.sqrt(np.mean(np.square(z), axis=0))
+    # A chi-square(40) RMS: 0.6..1.45 holds each of 66 parameters at < 1e-3 together.
+    assert np.all((z_rms > 0.6) & (z_rms < 1.45)), z_rms
+
+
+def test_ups_through_the_chain_model_has_the_pose_model_numbers() -> None:
+    """UPS chains (ik's functions behind the interface) give problem.linearise's residuals,
+    whitening and whitened Jacobian to round-off."""
+    design = default_design()
+    chains = perturbed(UpsChains(design, 48), 2)
+    rng = np.random.default_rng(11)
+    m = _noisy(chains, 30, PoseNoise(1e-5, 5e-5, 1e-6), rng)
+    noise = PoseNoise(1e-5, 5e-5, 1e-6)
+    generic = chain_linearise(UpsChains(design, 48), m, noise)
+    special = linearise(design, m, 48, noise)
+    np.testing.assert_allclose(generic.residuals, special.residuals, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(generic.whitened, special.whitened, rtol=1e-12, atol=1e-9)
+    scale = np.abs(special.whitened_jacobian).max()
+    np.testing.assert_allclose(
+        generic.whitened_jacobian, special.whitened_jacobian, rtol=0, atol=1e-12 * scale
+    )
+    np.testing.assert_allclose(generic.cofactors(), special.cofactors(), rtol=0, atol=1e-15)
+
+
+def test_result_reads_back_and_identifies_again(tmp_path: Path) -> None:
+    """The result JSON is a geometry of its architecture with checked result fields."""
+    csv = _measure(tmp_path, "rss")
+    data = calib.read_measurements(csv)
+    result = calib.identify(calib.read_design(tmp_path / "m.nominal.json"), data, model=66)
+    result.to_json(tmp_path / "r.json")
+    back = calib.read_result(tmp_path / "r.json")
+    assert back.content == json.loads((tmp_path / "r.json").read_text())
+    assert isinstance(back.design.geometry, type(result.design.geometry))
+    again = calib.identify(back.design, data, model=66)  # a result as the next nominal
+    assert again.content["iterations"] <= 2
+    broken = dict(back.content, model=60)
+    (tmp_path / "bad.json").write_text(json.dumps(broken))
+    with pytest.raises(InputError, match=r"bad.json: field model: expected 66 \(architecture"):
+        calib.read_result(tmp_path / "bad.json")
+
+
+@pytest.mark.parametrize(("kind", "model"), [("pus", 66), ("rss", 54), ("rss", 48)])
+def test_a_model_of_another_architecture_is_one_line_naming_both(
+    kind: str, model: int, tmp_path: Path
+) -> None:
+    csv = _measure(tmp_path, kind)
+    out = tmp_path / "r.json"
+    nominal = str(tmp_path / "m.nominal.json")
+    code, text, err = _run(
+        calib_main, "identify", "--nominal", nominal, "--measurements", str(csv),
+        "--out", str(out), "--model", str(model),
+    )  # fmt: skip
+    assert code == 2 and not out.exists() and not text
+    assert err.count("\n") == 1
+    assert err.startswith(f"error: model: {model} does not fit the nominal's architecture")
+    assert kind.upper() in err and nominal in err
+
+
+def test_a_chain_model_on_a_ups_nominal_is_refused(tmp_path: Path) -> None:
+    data = Measurements(np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.zeros((1, 6)))
+    with pytest.raises(InputError, match="model: 60 does not fit the nominal's architecture UPS"):
+        calib.identify(default_design(), data, model=60)
