@@ -76,7 +76,7 @@ def test_noise_free_bench_data_give_back_every_hidden_parameter(
     found = chains_of(read_chain_design(out), model)
     assert isinstance(found, PusChains | RssChains)
     assert isinstance(true, PusChains | RssChains)
-    error = found.theta_in_chart(nominal) - true.theta_in_chart(nominal)  # type: ignore[arg-type]
+    error = found.theta_in_chart(nominal) - true.theta_in_chart(nominal)  # type: ignore[arg-type,operator]
     hidden = true.theta_in_chart(nominal) - nominal.to_theta()  # type: ignore[arg-type]
     assert np.abs(hidden).max() > 1e-4  # the bench hid errors to find
     assert np.abs(error).max() <= 1e-9, dict(zip(found.parameter_names(), error, strict=True))
@@ -95,19 +95,20 @@ def _noisy(true: ChainSet, n: int, noise: PoseNoise, rng: np.random.Generator) -
 
 
 @pytest.mark.parametrize(
-    ("nominal", "sigma_q"),
-    [(PusChains(default_pus_design(), 60), 2e-7), (RssChains(rss_design()), 2e-6)],
+    ("nominal", "sigma"),
+    [(PusChains(default_pus_design(), 60), 2e-6), (RssChains(rss_design()), 2e-7)],
 )
-def test_monte_carlo_errors_match_the_reported_std(nominal: ChainSet, sigma_q: float) -> None:
+def test_monte_carlo_errors_match_the_reported_std(nominal: ChainSet, sigma: float) -> None:
     """Over seeded trials, the Mahalanobis distance of the errors in the reported
     covariance is chi-square(P) per trial: their sum lies inside chi-square(T P) at 1e-3
     (two-sided); the z-score RMS of every parameter is near 1.
 
-    The bound is first-order theory: at 2 um / 10 urad it holds. At 10 um / 50 urad
-    on these small pose sets (+-7 % of the size) a PUS rail direction's std reaches
-    8 mrad, whose second-order effect on the carriage line biases the best-determined
-    rod-length combinations (std 0.7 um) by about their std: measured d2 / P = 1.4."""
-    noise = PoseNoise(2e-6, 10e-6, sigma_q)
+    The bound is first-order theory, and it holds here at sigma (m; 5 sigma rad, 0.1
+    sigma encoders). On these small pose sets (+-7 % of the size) the rail directions
+    and motor axes are weakly determined (std of mrad), and their second-order effect
+    biases the best-determined rod-length combinations: measured d2 / P = 1.4 (PUS) at
+    10 um / 50 urad and 3.4 (RSS) at 2 um / 10 urad, the bias growing as sigma^2."""
+    noise = PoseNoise(sigma, 5 * sigma, 0.1 * sigma)
     true = perturbed(nominal, 3)
     trials, d2, z = 40, 0.0, []
     for k in range(trials):
