@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -76,7 +77,7 @@ def main() -> None:
             else campaign(chains, args.poses, args.seed, sigma_q)
         )
         obs = ChainObservations(chains, m, PoseNoise(10e-6, 50e-6, sigma_q))
-        work[name] = lambda obs=obs: identify(obs, opts)
+        work[name] = partial(identify, obs, opts)
     times = interleaved(args.repeat, work)
     base = times["UPS 48 (identify_gls)"]
     print(f"identification of {args.poses} poses, best of {args.repeat} rounds")
