@@ -3,8 +3,12 @@
 The kinematics come from a ChainSet (calib.mechanism.chains): residual r (n, 6) [m of
 rod length], its pose derivative G = dr/dx (n, 6, 6), its actuator derivative
 dr_i/dq_i (n, 6) and the per-chain parameter blocks. Poses in the base frame: unknowns
-theta (the chain set's model), no gauge; the estimate is the chain set itself, stepped in
-the chart centred at it (`with_theta(to_theta() + step)`, unit vectors included).
+theta (the chain set's model), no gauge; with a tracker in its own frame, the twelve
+frame increments of calib.estimation.problem too, and the gauge of
+calib.estimation.chain_gauge. The chains are stepped in the chart centred at them
+(`with_theta(to_theta() + step)`, unit vectors included). The tracker-frame start: the
+nominal's FK of the encoders, the closed-form frames (calib.estimation.registration),
+then Gauss-Newton of the one core on the frame columns.
 
 Noise (the pose tracker's, as calib.estimation.problem states it): to first order
 
@@ -18,15 +22,23 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Self
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
-from calib.estimation.paper import check_distinct_poses
+from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
+from calib.estimation.core import register
+from calib.estimation.gauge import frames_in_gauge
+from calib.estimation.paper import SolverOptions, check_distinct_poses
+from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
+from calib.estimation.registration import FRAME_PARAMETER_NAMES, frames_from_kinematics
+from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, dense_jacobian
 from calib.mechanism.design import N_LEGS
+from calib.mechanism.frames import Frames
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import critical_t, leg_trends
@@ -70,14 +82,20 @@ class ChainLinearisation:
 
 
 def chain_linearise(
-    chains: ChainSet, measurements: Measurements, noise: PoseNoise
+    chains: ChainSet, measurements: Measurements, noise: PoseNoise, frames: Frames | None = None
 ) -> ChainLinearisation:
-    """Residuals, Jacobian and whitening of base-frame poses at `chains` (module doc)."""
-    p, R, q = measurements.positions, measurements.rotations, measurements.encoders
+    """Residuals, Jacobian and whitening at `chains` (module doc); with `frames` the
+    measured poses are a target's in the tracker frame and the twelve frame increments of
+    calib.estimation.problem follow theta."""
+    p, R = base_poses(measurements, frames)
+    q = measurements.encoders
     r = chains.residuals(p, R, q)
     G = chains.pose_jacobian(p, R, q)
     dq = chains.actuator_derivative(p, R, q)
     Gp, Gr = G[..., :3], G[..., 3:]
+    if frames is not None:
+        # The rotation noise turns the platform about the target origin R p_pm.
+        Gr = Gr + Gp @ skew_rows(R @ frames.marker_in_platform.position)
     C = noise.sigma_position**2 * (Gp @ np.swapaxes(Gp, -1, -2))
     C += noise.sigma_rotation**2 * (Gr @ np.swapaxes(Gr, -1, -2))
     C += noise.sigma_encoder**2 * (dq[:, :, None] ** 2 * np.eye(N_LEGS)[None])
@@ -85,13 +103,32 @@ def chain_linearise(
     Linv = np.linalg.inv(L)
     w: Array = np.einsum("nij,nj->ni", Linv, r)
     J = dense_jacobian(chains, p, R, q)
+    if frames is not None:
+        J = np.concatenate([J, G @ frame_pose_derivatives(frames, p, R)], axis=-1)
     W: Array = Linv @ J
-    return ChainLinearisation(r, J, L, w, W, G, dq)
+    return ChainLinearisation(r, J, L, w, W, np.concatenate([Gp, Gr], axis=-1), dq)
+
+
+def skew_rows(v: Array) -> Array:
+    """[v]x (n, 3, 3) of vectors v (n, 3)."""
+    out = np.zeros((v.shape[0], 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ChainEstimate:
+    """Chains and, with a tracker in its own frame, the measuring frames."""
+
+    chains: ChainSet
+    frames: Frames | None = None
 
 
 @dataclass(frozen=True, eq=False)
 class ChainObservations:
-    """Full poses of the platform in the base frame, for the chains of `reference`.
+    """Full poses of the platform (base frame) or of a target (tracker frame, `tracker`),
+    for the chains of `reference`.
 
     `what` names the data in identifiability errors, `source` in the covariance's.
     """
@@ -99,6 +136,7 @@ class ChainObservations:
     reference: ChainSet
     measurements: Measurements
     noise: PoseNoise
+    tracker: bool = False
     source: str = "measurements"
     what: str = "measurements (joint GLS)"
 
@@ -111,34 +149,61 @@ class ChainObservations:
 
     @property
     def names(self) -> tuple[str, ...]:
-        return self.reference.parameter_names()
+        frames = FRAME_PARAMETER_NAMES if self.tracker else ()
+        return self.reference.parameter_names() + frames
 
     @property
     def instrument_unknowns(self) -> int:
-        return 0
+        return N_FRAME if self.tracker else 0
 
     def frame_columns(self) -> slice | None:
-        return None
+        return slice(self.model, self.model + N_FRAME) if self.tracker else None
 
-    def linearise(self, estimate: ChainSet, previous: Any = None) -> ChainLinearisation:
-        return chain_linearise(estimate, self.measurements, self.noise)
+    def linearise(self, estimate: ChainEstimate, previous: Any = None) -> ChainLinearisation:
+        return chain_linearise(estimate.chains, self.measurements, self.noise, estimate.frames)
 
-    def update(self, estimate: ChainSet, step: Array) -> ChainSet:
-        return estimate.with_theta(estimate.to_theta() + step)
+    def update(self, estimate: ChainEstimate, step: Array) -> ChainEstimate:
+        chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[: self.model])
+        frames = estimate.frames
+        return ChainEstimate(
+            chains, None if frames is None else update_frames(frames, step[self.model :])
+        )
+
+    @cached_property
+    def _basis(self) -> Array | None:
+        return chain_gauge_basis(self.reference, N_FRAME) if self.tracker else None
 
     def gauge_basis(self) -> Array | None:
-        return None
+        return self._basis
 
     def regauge(
-        self, estimate: ChainSet, previous: Any = None
-    ) -> tuple[ChainSet, ChainLinearisation]:
+        self, estimate: ChainEstimate, previous: Any = None
+    ) -> tuple[ChainEstimate, ChainLinearisation]:
+        if estimate.frames is not None:
+            G, H = chain_gauge_transforms(estimate.chains, self.reference)
+            estimate = ChainEstimate(
+                chains_in_gauge(estimate.chains, G, H), frames_in_gauge(estimate.frames, G, H)
+            )
         return estimate, self.linearise(estimate)
 
-    def start(self) -> ChainSet:
-        return self.reference
+    def start(self) -> ChainEstimate:
+        if not self.tracker:
+            return ChainEstimate(self.reference)
+        fk = forward_kinematics(self.reference, self.measurements.encoders)
+        frames = frames_from_kinematics(
+            fk.positions, fk.rotations, fk.ok, self.measurements, self.source
+        )
+        found = register(self, ChainEstimate(self.reference, frames), SolverOptions())
+        return found.estimate
 
-    def result_fields(self, estimate: ChainSet, covariance: Array) -> dict[str, Any]:
-        return {"design": estimate.design, "noise": self.noise}
+    def result_fields(self, estimate: ChainEstimate, covariance: Array) -> dict[str, Any]:
+        frames, m = estimate.frames, self.model
+        return {
+            "design": estimate.chains.design,
+            "frames": frames,
+            "frame_covariance": None if frames is None else covariance[m:, m:],
+            "noise": self.noise,
+        }
 
     def weighting_note(self) -> str:
         return f"weighted by {self.noise.describe()}"
@@ -172,7 +237,7 @@ class ChainObservations:
     def trend_test(self) -> bool:
         return len(self) >= 3
 
-    def trends(self, estimate: ChainSet, alpha: float) -> tuple[str, ...]:
+    def trends(self, estimate: ChainEstimate, alpha: float) -> tuple[str, ...]:
         if not self.trend_test():
             return ()
         lin = self.linearise(estimate)

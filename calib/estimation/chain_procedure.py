@@ -5,7 +5,9 @@ The same steps as calib.estimation.procedure for UPS, on the chain observation m
 nominal's architecture, distinct poses, readings outside the stroke, the noise (given,
 from the sidecar, assumed, or estimated by REML of the model's components), GLS or
 gls-robust, then the honest-uncertainty step (adequacy, variance factor, trends).
-Poses in the base frame only (no gauge: every chain's block is identifiable, DESIGN.md).
+Poses in the base frame (no gauge: every chain's block is identifiable, DESIGN.md) or a
+target's in the tracker's frame (both frames identified too, in the gauge of
+calib.estimation.chain_gauge).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from calib.errors import CalibError, ConvergenceError
-from calib.estimation.chain_model import ChainObservations
+from calib.estimation.chain_model import ChainEstimate, ChainObservations
 from calib.estimation.core import identify
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import ASSUMED_NOISE
@@ -73,11 +75,6 @@ def identify_chain_measurements(
     `nominal_source` names the nominal's file in the model's error."""
     chains = nominal_chains(nominal, model, nominal_source)
     kind = chains.architecture
-    if frame != "base":
-        raise CalibError(
-            f"frame: {frame} is not supported for {kind} machines yet; measure the platform "
-            "pose in the base frame (--frame base)"
-        )
     if method not in CHAIN_METHODS:
         raise CalibError(
             f"method: {method} is not supported for {kind} machines yet; choose from "
@@ -85,7 +82,7 @@ def identify_chain_measurements(
         )
     check_distinct_poses(measurements, model // N_LEGS, source)
     weights, notes = noise.noise, [noise.origin]
-    obs = ChainObservations(chains, measurements, weights, source)
+    obs = ChainObservations(chains, measurements, weights, frame == "tracker", source)
     if noise.estimate:
         start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
         found = NoiseEstimate(*estimate_model_noise(obs.with_noise(START), start))
@@ -98,7 +95,7 @@ def identify_chain_measurements(
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
     result, more, warnings = honest_step(
-        obs, chains_of(result.design, model),
+        obs, ChainEstimate(chains_of(result.design, model), result.frames),
         dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
         ASSUMED_NOISE, (), exact_fit_warning(len(measurements), model),
     )  # fmt: skip

@@ -118,13 +118,22 @@ def handeye_rotation(R_t: Array, R_b: Array) -> tuple[Array, float, NDArray[np.b
 def closed_form_frames(design: Design, measurements: Measurements, source: str) -> Frames:
     """The frames from the design's FK of the encoders and the measured poses (module doc)."""
     fk = forward_kinematics(design, measurements.encoders)
+    return frames_from_kinematics(fk.positions, fk.rotations, fk.ok, measurements, source)
+
+
+def frames_from_kinematics(
+    p_fk: Array, R_fk: Array, ok: NDArray[np.bool_], measurements: Measurements, source: str
+) -> Frames:
+    """The frames from the platform poses (n, 3), (n, 3, 3) the nominal's FK of the
+    encoders gives (`ok` (n,): where it converged) and the measured poses: hand-eye, then
+    the averaged X (module doc). Any chain kind's FK."""
     # Exact copies of a row add no relative motion, only pairs of identical poses whose
     # zero rotations would make the misfit's median meaningless: each row counts once.
     rows = np.concatenate(
         [measurements.positions, measurements.quaternions, measurements.encoders], 1
     )
     first = np.sort(np.unique(rows, axis=0, return_index=True)[1])
-    good = first[fk.ok[first]]
+    good = first[ok[first]]
     if good.size < 3:
         failed = first.size - good.size
         copies = len(measurements) - first.size
@@ -138,7 +147,7 @@ def closed_form_frames(design: Design, measurements: Measurements, source: str) 
             )
             + (" (wrong encoder units or columns?)" if failed else "")
         )
-    p_b, R_b = fk.positions[good], fk.rotations[good]
+    p_b, R_b = p_fk[good], R_fk[good]
     p_t, R_t = measurements.positions[good], measurements.rotations[good]
     try:
         R_Y, misfit, _ = handeye_rotation(R_t, R_b)

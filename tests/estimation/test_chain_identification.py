@@ -17,8 +17,10 @@ import calib
 from bench.cli import main as bench_main
 from calib.cli.main import main as calib_main
 from calib.errors import InputError
+from calib.estimation.chain_gauge import chain_gauge_transforms, chains_in_gauge
 from calib.estimation.chain_model import ChainObservations, chain_linearise
 from calib.estimation.core import identify
+from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.paper import SolverOptions
 from calib.estimation.problem import linearise
 from calib.files.chain_json import read_chain_design
@@ -30,9 +32,10 @@ from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.chains.ups import UpsChains
 from calib.mechanism.design import default_design
+from calib.mechanism.frames import Frames, Transform, transform_from_dict
 from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.noise import PoseNoise
-from calib.observations.poses import Measurements
+from calib.observations.poses import Measurements, read_csv, write_csv
 from tests.chain_sets import chain_poses, perturbed
 
 
@@ -81,6 +84,61 @@ def test_noise_free_bench_data_give_back_every_hidden_parameter(
     assert np.abs(hidden).max() > 1e-4  # the bench hid errors to find
     assert np.abs(error).max() <= 1e-9, dict(zip(found.parameter_names(), error, strict=True))
     assert content["residual_rms"] <= 1e-12
+
+
+def _in_tracker_frame(m: Measurements, frames: Frames) -> Measurements:
+    """Base-frame platform poses as a target's poses in the tracker frame,
+    T_tm = T_tb T_bp T_pm."""
+    tb, pm = frames.base_in_tracker, frames.marker_in_platform
+    R_tm = tb.rotation @ m.rotations @ pm.rotation
+    p_tm = (m.positions + m.rotations @ pm.position) @ tb.rotation.T + tb.position
+    return Measurements(p_tm, matrix_to_quat(R_tm), m.encoders, m.metadata)
+
+
+HIDDEN_FRAMES = Frames(
+    Transform(np.array([2.0, -1.0, 0.5]), rotvec_to_matrix(np.array([0.3, -0.2, 1.0]))),
+    Transform(np.array([0.05, 0.02, 0.1]), rotvec_to_matrix(np.array([0.1, 0.2, -0.3]))),
+)
+
+
+@pytest.mark.parametrize(("kind", "model"), [("pus", 60), ("rss", 66)])
+def test_tracker_frame_gives_back_the_truth_in_the_gauge(
+    kind: str, model: int, tmp_path: Path
+) -> None:
+    """Noise-free bench poses seen by a tracker standing in the room: the parameters and
+    both frames to 1e-9 of the truth in the gauge (b_i fitted to the nominal's, a_i too;
+    rail directions and motor axes turned with the base)."""
+    csv = (
+        _measure(tmp_path, kind, "--scale-error", "1e-3")
+        if kind == "pus"
+        else _measure(tmp_path, kind)
+    )
+    write_csv(_in_tracker_frame(read_csv(csv), HIDDEN_FRAMES), tmp_path / "t.csv")
+    out = tmp_path / "result.json"
+    code, text, err = _run(
+        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
+        "--measurements", str(tmp_path / "t.csv"), "--out", str(out), "--model", str(model),
+        "--frame", "tracker", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc",
+        "1e-6",
+    )  # fmt: skip
+    assert code == 0, err
+    content = json.loads(out.read_text())
+    assert content["frame"] == "tracker" and content["architecture"] == kind.upper()
+    nominal = chains_of(read_chain_design(tmp_path / "m.nominal.json"), model)
+    true = chains_of(read_chain_design(tmp_path / "m.truth.json"), model)
+    G, H = chain_gauge_transforms(true, nominal)
+    true_gauge = chains_in_gauge(true, G, H)
+    frames = frames_in_gauge(HIDDEN_FRAMES, G, H)
+    found = chains_of(read_chain_design(out), model)
+    error = found.theta_in_chart(nominal) - true_gauge.theta_in_chart(nominal)  # type: ignore[attr-defined]
+    assert np.abs(error).max() <= 1e-9, dict(zip(found.parameter_names(), error, strict=True))
+    for key, truth in (("base_in_tracker", frames.base_in_tracker),
+                       ("marker_in_platform", frames.marker_in_platform)):  # fmt: skip
+        got = transform_from_dict(content[key], "result", key)
+        assert np.abs(got.position - truth.position).max() <= 1e-9
+        assert np.abs(got.rotation - truth.rotation).max() <= 1e-9
+    # Not a pure relabelling: the gauge moved the truth by the hidden base error.
+    assert np.abs(true_gauge.to_theta() - true.theta_in_chart(true_gauge)).max() > 1e-6  # type: ignore[attr-defined]
 
 
 def _noisy(true: ChainSet, n: int, noise: PoseNoise, rng: np.random.Generator) -> Measurements:
