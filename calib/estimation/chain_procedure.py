@@ -34,13 +34,19 @@ from calib.mechanism.design import N_LEGS
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import duplicate_warnings, exact_fit_warning, stroke_warnings
 from calib.observations.poses import Measurements
-from calib.statistics.noise_estimate import START, NoiseEstimate, estimate_model_noise
+from calib.statistics.noise_estimate import (
+    COMPONENTS,
+    START,
+    UNITS,
+    ComponentEstimate,
+    estimate_model_noise,
+)
 from calib.warning_records import WarningCode, records
 
 ChainDesign = PusDesign | RssDesign
 # The parameter models of each chain architecture (DESIGN.md "Other architectures").
 CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
-UNITS = {"PUS": "m", "RSS": "rad"}
+ACTUATOR_UNITS = {"PUS": "m", "RSS": "rad"}
 CHAIN_METHODS = ("gls", "gls-robust")
 
 
@@ -85,13 +91,15 @@ def identify_chain_measurements(
     obs = ChainObservations(chains, measurements, weights, frame == "tracker", source)
     if noise.estimate:
         start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
-        found = NoiseEstimate(*estimate_model_noise(obs.with_noise(START), start))
+        units = UNITS if kind == "PUS" else (*UNITS[:2], ("urad", 1e6))
+        found = ComponentEstimate(
+            *estimate_model_noise(obs.with_noise(START), start), COMPONENTS, units
+        )
         weights, notes = found.noise, [found.describe()]
         obs = obs.with_noise(weights)
     result = _identified(obs, method, source)
-    warnings = list(
-        records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders, UNITS[kind]))
-    )
+    outside = stroke_warnings(nominal, measurements.encoders, ACTUATOR_UNITS[kind])
+    warnings = list(records(WarningCode.STROKE, outside))
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
     warnings += result.warnings
     result, more, warnings = honest_step(

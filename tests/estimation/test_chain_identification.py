@@ -115,7 +115,7 @@ def test_tracker_frame_gives_back_the_truth_in_the_gauge(
     )
     write_csv(_in_tracker_frame(read_csv(csv), HIDDEN_FRAMES), tmp_path / "t.csv")
     out = tmp_path / "result.json"
-    code, text, err = _run(
+    code, _, err = _run(
         calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
         "--measurements", str(tmp_path / "t.csv"), "--out", str(out), "--model", str(model),
         "--frame", "tracker", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc",
@@ -240,3 +240,49 @@ def test_a_chain_model_on_a_ups_nominal_is_refused(tmp_path: Path) -> None:
     data = Measurements(np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.zeros((1, 6)))
     with pytest.raises(InputError, match="model: 60 does not fit the nominal's architecture UPS"):
         calib.identify(default_design(), data, model=60)
+
+
+def _noisy_campaign(tmp_path: Path, kind: str) -> Path:
+    csv = tmp_path / "n.csv"
+    code, _, err = _run(
+        bench_main, "measure", "--architecture", kind, "--out", str(csv), "--poses", "80",
+        "--seed", "3", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc", "1e-6",
+    )  # fmt: skip
+    assert code == 0, err
+    return csv
+
+
+@pytest.mark.parametrize("kind", ["pus", "rss"])
+def test_noise_estimate_finds_the_bench_tracker_noise(kind: str, tmp_path: Path) -> None:
+    """REML on the chain model's components: the bench's tracker sigmas within 4 of
+    their standard errors."""
+    csv = _noisy_campaign(tmp_path, kind)
+    data = calib.read_measurements(csv)
+    nominal = calib.read_design(tmp_path / "n.nominal.json")
+    result = calib.identify(nominal, data, model=54 if kind == "pus" else 66, noise="estimate")
+    assert result.content["noise_origin"] == "estimated"
+    assert result.content["adequacy"]["tested"] is False
+    found = result.identification
+    assert found is not None and found.noise is not None
+    estimated = (found.noise.sigma_position, found.noise.sigma_rotation)
+    text = result.summary.splitlines()[0]
+    assert "noise estimated from the residuals" in text, text
+    for value, truth in zip(estimated, (1e-5, 5e-5), strict=True):
+        assert abs(value - truth) <= 0.25 * truth, text  # 4 standard errors of ~6 %
+
+
+def test_gls_robust_rejects_a_blunder_on_a_pus_machine(tmp_path: Path) -> None:
+    """One pose's position off by 1 mm: gls-robust names its line, plain GLS fails the
+    adequacy test; the kept poses fit."""
+    csv = _noisy_campaign(tmp_path, "pus")
+    m = read_csv(csv)
+    positions = m.positions.copy()
+    positions[17, 2] += 1e-3
+    write_csv(Measurements(positions, m.quaternions, m.encoders, m.metadata), csv)
+    data = calib.read_measurements(csv)
+    nominal = calib.read_design(tmp_path / "n.nominal.json")
+    plain = calib.identify(nominal, data, model=54)
+    assert plain.content["adequacy"]["passed"] is False
+    robust = calib.identify(nominal, data, model=54, method="gls-robust")
+    assert robust.content["outlier_lines"] == [19]  # header line 1, first pose line 2
+    assert robust.content["adequacy"]["passed"] is True
