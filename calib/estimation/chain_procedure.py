@@ -4,7 +4,8 @@ The same steps as calib.estimation.procedure for UPS, on the chain observation m
 (calib.estimation.chain_model) through the one core: the model checked against the
 nominal's architecture, distinct poses, readings outside the stroke, the noise (given,
 from the sidecar, assumed, or estimated by REML of the model's components), GLS or
-gls-robust, then the honest-uncertainty step (adequacy, variance factor, trends).
+gls-robust or the paper's per-chain method (base frame; calib.estimation.chain_paper), then
+the honest-uncertainty step (adequacy, variance factor, trends).
 Poses in the base frame (no gauge: every chain's block is identifiable, DESIGN.md) or a
 target's in the tracker's frame (both frames identified too, in the gauge of
 calib.estimation.chain_gauge).
@@ -19,6 +20,7 @@ import numpy as np
 
 from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_model import ChainEstimate, ChainObservations
+from calib.estimation.chain_paper import identify_chains_paper
 from calib.estimation.core import identify
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import ASSUMED_NOISE
@@ -34,6 +36,7 @@ from calib.mechanism.design import N_LEGS
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import duplicate_warnings, exact_fit_warning, stroke_warnings
 from calib.observations.poses import Measurements
+from calib.statistics.adequacy import adequacy_test
 from calib.statistics.noise_estimate import (
     COMPONENTS,
     START,
@@ -47,7 +50,7 @@ ChainDesign = PusDesign | RssDesign
 # The parameter models of each chain architecture (DESIGN.md "Other architectures").
 CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
 ACTUATOR_UNITS = {"PUS": "m", "RSS": "rad"}
-CHAIN_METHODS = ("gls", "gls-robust")
+CHAIN_METHODS = ("gls", "gls-robust", "paper")
 
 
 def architecture_name(design: ChainDesign) -> str:
@@ -77,7 +80,7 @@ def identify_chain_measurements(
     frame: str = "base",
     nominal_source: str = "nominal",
 ) -> IdentificationResult[Any]:
-    """Guard the data, identify by `method` (gls, gls-robust), report honestly (module doc);
+    """Guard the data, identify by `method` (CHAIN_METHODS), report honestly (module doc);
     `nominal_source` names the nominal's file in the model's error."""
     chains = nominal_chains(nominal, model, nominal_source)
     kind = chains.architecture
@@ -85,6 +88,11 @@ def identify_chain_measurements(
         raise CalibError(
             f"method: {method} is not supported for {kind} machines yet; choose from "
             + ", ".join(CHAIN_METHODS)
+        )
+    if method == "paper" and frame != "base":
+        raise CalibError(
+            f"method: paper on a {kind} machine takes poses in the base frame (--frame base); "
+            "in the tracker frame use gls or gls-robust"
         )
     check_distinct_poses(measurements, model // N_LEGS, source)
     weights, notes = noise.noise, [noise.origin]
@@ -98,6 +106,11 @@ def identify_chain_measurements(
         weights, notes = found.noise, [found.describe()]
         obs = obs.with_noise(weights)
     result = _identified(obs, method, source)
+    if result.adequacy is None and method == "paper":  # the test at its own solution
+        w = obs.linearise(ChainEstimate(chains_of(result.design, model))).whitened
+        result = dataclasses.replace(
+            result, adequacy=adequacy_test(w, model) if w.size > model else None
+        )
     outside = stroke_warnings(nominal, measurements.encoders, ACTUATOR_UNITS[kind])
     warnings = list(records(WarningCode.STROKE, outside))
     warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
@@ -109,7 +122,7 @@ def identify_chain_measurements(
     )  # fmt: skip
     return dataclasses.replace(
         result,
-        notes=tuple(notes + more) + result.notes,
+        notes=tuple(notes + more) + result.notes if method != "paper" else result.notes,
         warnings=tuple(warnings),
         noise_origin=choice_kind(noise),
     )
@@ -120,6 +133,8 @@ def _identified(obs: ChainObservations, method: str, source: str) -> Identificat
     try:
         if method == "gls":
             result = identify(obs, SolverOptions())
+        elif method == "paper":
+            result = identify_chains_paper(obs.reference, obs.measurements)
         else:
             result = robust_fit(obs, SolverOptions(), RobustOptions())
         if result.status == Status.CONVERGED:

@@ -56,11 +56,18 @@ def _measure(tmp_path: Path, kind: str, *extra: str) -> Path:
 
 
 @pytest.mark.parametrize(
-    ("kind", "model", "extra"),
-    [("pus", 54, ()), ("pus", 60, ("--scale-error", "1e-3")), ("rss", 66, ())],
+    ("kind", "model", "extra", "method"),
+    [
+        ("pus", 54, (), "gls"),
+        ("pus", 60, ("--scale-error", "1e-3"), "gls"),
+        ("rss", 66, (), "gls"),
+        ("pus", 60, ("--scale-error", "1e-3"), "paper"),
+        ("rss", 66, (), "paper"),
+        ("rss", 66, (), "gls-robust"),
+    ],
 )
 def test_noise_free_bench_data_give_back_every_hidden_parameter(
-    kind: str, model: int, extra: tuple[str, ...], tmp_path: Path
+    kind: str, model: int, extra: tuple[str, ...], method: str, tmp_path: Path
 ) -> None:
     """From the files alone, through the command line: every parameter to 1e-9 (m, rad)."""
     csv = _measure(tmp_path, kind, *extra)
@@ -68,9 +75,10 @@ def test_noise_free_bench_data_give_back_every_hidden_parameter(
     code, text, err = _run(
         calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
         "--measurements", str(csv), "--out", str(out), "--model", str(model),
+        "--method", method,
     )  # fmt: skip
     assert code == 0, err
-    assert f"identified {model} parameters (gls)" in text
+    assert f"identified {model} parameters ({method})" in text
     content = json.loads(out.read_text())
     assert content["architecture"] == kind.upper() and content["model"] == model
     assert len(content["parameter_std"]) == model
