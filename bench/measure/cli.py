@@ -5,8 +5,9 @@
         [--joint-error SIGMA] [--direction-error SIGMA] [--length-error SIGMA]
         [--angle-error SIGMA] [--scale-error SIGMA]
 
-Identification of these architectures is not wired yet; the files are the contract it
-will read (bench.measure.campaign). User errors raise InputError, which bench.cli
+`python -m calib identify --nominal NAME.nominal.json --measurements NAME.csv --model
+54|60|66` identifies the machine from these files (bench.measure.campaign); `bench run
+--architecture pus|rss` does the whole experiment. User errors raise InputError, which bench.cli
 prints in one line (exit 2); nothing is written then.
 """
 

@@ -182,6 +182,7 @@ def _add_tracker_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
 
 def _add_model_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
     """Gravity, the model identified, the measuring frame and the method."""
+    from calib.cli.main import CHAIN_MODELS
     from calib.estimation.methods import METHODS, POINT_METHODS, describe_methods
     from calib.mechanism.design import MODELS
     from calib.mechanism.frames import FRAME_KINDS
@@ -195,12 +196,22 @@ def _add_model_options(parser: argparse.ArgumentParser, d: RunConfig) -> None:
         "sags under the servo stiffness, a non-geometric error)",
     )
     parser.add_argument(
+        "--architecture",
+        choices=("ups", "pus", "rss"),
+        default="ups",
+        help="the machine: ups (legs whose length is the actuator), pus (carriages on "
+        "rails, fixed rods) or rss (motor cranks, rods); pus and rss take the reference "
+        "machine, poses in the base frame, and write the table and summary (no recording "
+        "yet) (default %(default)s)",
+    )
+    parser.add_argument(
         "--model",
         type=int,
-        choices=MODELS,
-        default=d.model,
+        choices=(*MODELS, *CHAIN_MODELS),
+        default=None,
         help="parameters to identify: 36, the joint centres a_i, b_i; 42, also the leg "
-        "offsets L0_i; 48, also the leg scales s_i (default %(default)s)",
+        "offsets L0_i; 48, also the leg scales s_i; PUS 54 (joints, rails, rods) or 60 "
+        "(and drive scales), RSS 66 (default: 36, 54, 66 by the architecture)",
     )
     parser.add_argument(
         "--frame",
@@ -263,6 +274,14 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
 
     save = _file_name("--save", args.save, ".rrd")
     summary = None if args.summary is None else _file_name("--summary", args.summary, ".json")
+    if args.architecture != "ups":
+        from bench.run.chain_cli import handle_chains
+
+        return handle_chains(args, save, summary, out, err)
+    if args.model is not None and args.model > 48:
+        raise InputError(
+            f"--model: {args.model} is a PUS or RSS model; --architecture ups takes 36, 42 or 48"
+        )
     d = RunConfig()
     targets, target_sigma = point_options(args, d.targets, d.target_sigma)
     plan = None
@@ -282,7 +301,7 @@ def handle(args: argparse.Namespace, out: TextIO, err: TextIO) -> int:
         noise_pos=args.noise_pos,
         noise_rot=args.noise_rot,
         gravity=args.gravity,
-        model=args.model,
+        model=d.model if args.model is None else args.model,
         method=args.method,
         joint_sigma=args.joint_error,
         offset_sigma=args.offset_error,

@@ -214,15 +214,9 @@ def _row(label: str, values: Array) -> str:
     return f"{label:<12}" + "".join(f"{v:>12.3e}" for v in values)
 
 
-def format_table(
-    validations: tuple[Validation, ...], params: ParameterErrors, extra: str = ""
-) -> str:
-    """The paper's table as text: per-axis max |e| and RMS before/after, then parameters.
-
-    Leg scales (model 48) get their own block in ppm; `extra` (e.g. the registration
-    errors) is appended after a blank line. Every figure is printed as `%.3e`, so the
-    printed table and the summary JSON agree to the print precision.
-    """
+def format_validations(validations: tuple[Validation, ...]) -> str:
+    """The pose-error blocks of the paper's table: per-axis max |e| and RMS before/after,
+    each block followed by an empty line."""
     header = f"{'':<12}" + "".join(
         f"{a.upper() + ' [' + u + ']':>12}" for a, u in zip(AXES, AXIS_UNITS, strict=True)
     )
@@ -234,6 +228,19 @@ def format_table(
             lines.append(_row(f"{when} max", e.max_abs * _TO_REPORT))
             lines.append(_row(f"{when} rms", e.rms * _TO_REPORT))
         lines.append("")
+    return "\n".join(lines) + "\n"
+
+
+def format_table(
+    validations: tuple[Validation, ...], params: ParameterErrors, extra: str = ""
+) -> str:
+    """The paper's table as text: per-axis max |e| and RMS before/after, then parameters.
+
+    Leg scales (model 48) get their own block in ppm; `extra` (e.g. the registration
+    errors) is appended after a blank line. Every figure is printed as `%.3e`, so the
+    printed table and the summary JSON agree to the print precision.
+    """
+    lines = format_validations(validations).splitlines()
     counted = f"{params.model} parameters" if params.model < 48 else "joints and offsets"
     lines.append(f"Parameter error vs hidden truth ({counted}) [mm]")
     lines.append(f"{'':<12}{'max':>12}{'rms':>12}")

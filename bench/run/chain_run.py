@@ -1,0 +1,209 @@
+"""`bench run --architecture pus|rss`: one calibration experiment on a PUS or RSS machine.
+
+The output rule checked first; measure (bench.measure.campaign: the chain session, the
+tracker in the base frame), identify from the files written, exactly as `calib identify
+--model M` does (calib's API), then validate as bench.run.validation does for UPS: (a)
+the true actuators of fresh poses turned into poses by FK through the nominal and the
+identified chains, (b) those poses commanded on the bench through each model's IK and
+the poses reached; and the parameter errors against the hidden truth, in the nominal's
+chart (lengths mm, directions and angles mrad, drive scales ppm). Writes the CSV (+
+sidecar), nominal, truth, result and summary JSON beside --save's stem. No Rerun
+recording for these machines yet: the run says so and writes no .rrd.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+import calib
+from bench.common.outputs import Output, check_folder, check_outputs, make_folder
+from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_campaign_files
+from bench.run.validation import (
+    PoseErrors,
+    Validation,
+    bench_validation,
+    format_validations,
+    validation_figures,
+)
+from bench.sim.chain_real import ChainErrors, ChainPlatform
+from bench.sim.chain_session import ChainSession
+from bench.sim.sensors import EncoderModel, TrackerModel
+from calib.errors import InputError
+from calib.files.atomic import TEMPORARY_NAME_EXTRA, atomic_write_text, check_name_length
+from calib.mechanism.chains.fk import forward_kinematics
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus import PusChains
+from calib.mechanism.chains.pus_design import default_pus_design
+from calib.mechanism.chains.rss import RssChains
+from calib.mechanism.chains.rss_design import rss_design
+from calib.mechanism.rotations import pose_error, quat_to_matrix
+from calib.observations.poses import metadata_path
+
+Array = NDArray[np.float64]
+Chains = PusChains | RssChains
+# Seed keys of the run's streams beyond the campaign's (poses `seed`, noise `seed + 1`).
+_VALIDATION_KEY = 2
+# Parameter groups of the table: (label, unit, factor), by the name's form.
+_GROUPS = (("lengths", "mm", 1e3), ("directions and angles", "mrad", 1e3), ("scales", "ppm", 1e6))
+
+
+@dataclass(frozen=True)
+class ChainRunConfig:
+    """A chain experiment (the `bench run` options it takes).
+
+    Attributes:
+        architecture: "PUS" or "RSS". model: 54 or 60 (PUS), 66 (RSS). method: gls,
+        gls-robust or paper. seed: of the machine's errors, the poses and the noise.
+        poses, validation: calibration and validation poses. noise_pos [m], noise_rot
+        [rad]: the tracker's. joint_sigma [m], scale_sigma [-]: hidden errors.
+        recording: the .rrd path naming every file. summary: the summary JSON, or None.
+    """
+
+    architecture: str
+    model: int
+    method: str = "gls"
+    seed: int = 0
+    poses: int = 50
+    validation: int = 20
+    noise_pos: float = 10e-6
+    noise_rot: float = 50e-6
+    joint_sigma: float = ChainErrors().joint_sigma
+    scale_sigma: float = 0.0
+    recording: Path = Path("recordings/run.rrd")
+    summary: Path | None = None
+
+
+def nominal_chains(config: ChainRunConfig) -> Chains:
+    """The reference machine of the architecture, with the model identified."""
+    if config.architecture == "PUS":
+        return PusChains(default_pus_design(), config.model)
+    if config.architecture == "RSS":
+        return RssChains(rss_design(), config.model)
+    raise InputError(f"--architecture: expected ups, pus or rss, got {config.architecture!r}")
+
+
+def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dict[str, Path]]:
+    """Measure, identify, validate; the result, the table text and the files written."""
+    nominal = nominal_chains(config)
+    stem = config.recording.with_suffix("")
+    paths = MeasurePaths.beside(stem.with_name(stem.name + ".csv"))
+    files = {
+        "measurements": paths.measurements, "sidecar": metadata_path(paths.measurements),
+        "nominal": paths.nominal, "truth": paths.truth,
+        "result": stem.with_name(stem.name + ".result.json"),
+        "summary": config.summary or stem.with_name(stem.name + ".summary.json"),
+    }  # fmt: skip
+    _check_outputs(files, config)
+    errors = ChainErrors(joint_sigma=config.joint_sigma, scale_sigma=config.scale_sigma)
+    platform = ChainPlatform.from_seed(nominal, config.seed, errors)
+    tracker = TrackerModel(position_sigma=config.noise_pos, orientation_sigma=config.noise_rot)
+    m = measure(platform, config.poses, config.seed, tracker, EncoderModel())
+    make_folder(config.recording.parent)
+    write_campaign_files(paths, m, platform)
+    found = calib.identify(
+        calib.read_design(paths.nominal), calib.read_measurements(paths.measurements),
+        model=config.model, method=config.method,
+    )  # fmt: skip
+    identified = chains_of(found.design.geometry, config.model)
+    if not isinstance(identified, PusChains | RssChains):
+        raise InputError(f"{files['result']}: the identification is not {config.architecture}")
+    validations = _validations(platform, identified, config)
+    params = _parameter_errors(platform, identified)
+    table = format_validations(validations) + _parameter_table(params)
+    found.to_json(files["result"])
+    summary = {
+        "architecture": config.architecture, "model": config.model, "method": config.method,
+        "seed": config.seed, "poses": config.poses,
+        "figures": {
+            **{v.name: validation_figures(v) for v in validations}, "parameters": params,
+        },
+        "recording": None,
+    }  # fmt: skip
+    atomic_write_text(files["summary"], json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    return found, table, files
+
+
+def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:
+    """The output rule (bench.common.outputs) before any work; the recording's folder may
+    be missing (made when the run writes)."""
+    outputs = [
+        Output("--summary" if k == "summary" and config.summary else "--save", path)
+        for k, path in files.items()
+    ]
+    for out in outputs:
+        check_name_length(out.path, out.option, TEMPORARY_NAME_EXTRA)
+    folder = config.recording.parent
+    check_outputs(outputs, (), () if folder.is_dir() else (check_folder(folder, "--save"),))
+
+
+def _validations(
+    platform: ChainPlatform, identified: Chains, config: ChainRunConfig
+) -> tuple[Validation, Validation]:
+    """(a) FK of the true actuators, (b) the bench, on fresh poses of the true machine."""
+    rng = np.random.default_rng([config.seed, _VALIDATION_KEY])
+    p, R = sample_poses(platform.true, config.validation, rng)
+    q_true = platform.true.inverse_kinematics(p, R)
+    fk_errors = []
+    for chains in (platform.nominal, identified):
+        poses = forward_kinematics(chains, q_true, p, R).raise_on_failure()
+        fk_errors.append(pose_error(poses.positions, poses.rotations, p, R))
+    fk = Validation(
+        "fk",
+        "(a) FK of the true actuators through the model",
+        PoseErrors(fk_errors[0]),
+        PoseErrors(fk_errors[1]),
+    )
+    session = ChainSession(platform)
+    reached = []
+    for chains in (platform.nominal, identified):
+        settled = session.settle(chains.inverse_kinematics(p, R), keep_states=False)
+        reached.append((settled.positions, quat_to_matrix(settled.quaternions)))
+    return fk, bench_validation(p, R, reached[0], reached[1])
+
+
+def _group(name: str) -> int:
+    if name.startswith("s_"):
+        return 2
+    return 1 if name.endswith(("t1", "t2")) or name.startswith("phi0") else 0
+
+
+def _parameter_errors(platform: ChainPlatform, identified: Chains) -> dict[str, Any]:
+    """Max |e| and RMS before (nominal) and after, per group, in report units."""
+    nominal, true = platform.nominal, platform.true
+    ref = true.theta_in_chart(nominal)  # type: ignore[arg-type]
+    errors = {
+        "before": nominal.to_theta() - ref,
+        "after": identified.theta_in_chart(nominal) - ref,  # type: ignore[arg-type]
+    }
+    groups = np.array([_group(n) for n in nominal.parameter_names()])
+    out: dict[str, Any] = {}
+    for g, (label, unit, factor) in enumerate(_GROUPS):
+        if not np.any(groups == g):
+            continue
+        out[label] = {"unit": unit, "count": int(np.sum(groups == g))}
+        for when, e in errors.items():
+            part = e[groups == g] * factor
+            out[label][when] = {
+                "max": float(np.max(np.abs(part))), "rms": float(np.sqrt(np.mean(part**2)))
+            }  # fmt: skip
+    return out
+
+
+def _parameter_table(params: dict[str, Any]) -> str:
+    lines = []
+    for label, figures in params.items():
+        lines.append(
+            f"Parameter error vs hidden truth ({figures['count']} {label}) [{figures['unit']}]"
+        )
+        lines.append(f"{'':<12}{'max':>12}{'rms':>12}")
+        for when in ("before", "after"):
+            f = figures[when]
+            lines.append(f"{when:<12}{f['max']:>12.3e}{f['rms']:>12.3e}")
+        lines.append("")
+    return "\n".join(lines)

@@ -1,0 +1,75 @@
+"""`bench run --architecture pus|rss`: a noise-free run gives every after-calibration figure
+<= 1e-9 (m, rad), its files reproduce through `calib identify`, and UPS-only options are
+refused by name before anything is written."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+import pytest
+
+from bench.cli import main
+from calib.cli.main import main as calib_main
+
+
+def _run(argv: list[str], entry: object = main) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    code = entry(argv, out, err)  # type: ignore[operator]
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize(("kind", "model"), [("pus", "60"), ("rss", "66")])
+def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_path: Path) -> None:
+    rrd = tmp_path / "run.rrd"
+    code, out, err = _run(
+        ["run", "--architecture", kind, "--model", model, "--poses", "30", "--validation",
+         "8", "--seed", "2", "--noise-pos", "0", "--noise-rot", "0", "--save", str(rrd)]
+        + (["--scale-error", "1e-3"] if kind == "pus" else [])
+    )  # fmt: skip
+    assert code == 0, err
+    assert f"identified {model} parameters (gls)" in out
+    assert not rrd.exists() and "recording: none" in out
+    summary = json.loads((tmp_path / "run.summary.json").read_text())
+    assert summary["architecture"] == kind.upper() and summary["model"] == int(model)
+    figures = summary["figures"]
+    for name in ("fk", "bench"):
+        for stat in ("max", "rms"):
+            before = figures[name]["before"][stat]
+            after = figures[name]["after"][stat]
+            assert max(before.values()) > 1e-3  # the hidden errors show before (mm, rad)
+            for key, value in after.items():
+                limit = 1e-6 if key.endswith("_mm") else 1e-9  # 1e-9 m, 1e-9 rad
+                assert value <= limit, (name, stat, key, value)
+    for label, group in figures["parameters"].items():
+        limit = 1e-3 if group["unit"] == "ppm" else 1e-6  # 1e-9 of m, rad and scale
+        assert group["after"]["max"] <= limit, (label, group)
+        assert group["before"]["max"] > 1e3 * limit
+    # The files alone reproduce the result, byte for byte.
+    again = tmp_path / "again.json"
+    code, _, err = _run(
+        ["identify", "--nominal", str(tmp_path / "run.nominal.json"), "--measurements",
+         str(tmp_path / "run.csv"), "--out", str(again), "--model", model],
+        calib_main,
+    )  # fmt: skip
+    assert code == 0, err
+    assert again.read_bytes() == (tmp_path / "run.result.json").read_bytes()
+
+
+@pytest.mark.parametrize(
+    "option", [["--frame", "tracker"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
+)
+def test_ups_only_options_are_refused_by_name(option: list[str], tmp_path: Path) -> None:
+    code, out, err = _run(
+        ["run", "--architecture", "pus", "--save", str(tmp_path / "run.rrd"), *option]
+    )
+    assert code == 2 and not out
+    assert err == f"error: {option[0]}: not supported with --architecture pus yet\n"
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_chain_model_with_ups_is_refused(tmp_path: Path) -> None:
+    code, _, err = _run(["run", "--model", "54", "--save", str(tmp_path / "run.rrd")])
+    assert code == 2
+    assert err.startswith("error: --model: 54 is a PUS or RSS model")
