@@ -36,7 +36,7 @@ from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, frames_from_kinematics
 from calib.mechanism.chains.fk import forward_kinematics
-from calib.mechanism.chains.interface import ChainSet, dense_jacobian
+from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
 from calib.observations.noise import PoseNoise
@@ -89,9 +89,7 @@ def chain_linearise(
     calib.estimation.problem follow theta."""
     p, R = base_poses(measurements, frames)
     q = measurements.encoders
-    r = chains.residuals(p, R, q)
-    G = chains.pose_jacobian(p, R, q)
-    dq = chains.actuator_derivative(p, R, q)
+    r, G, dq, blocks = chains.linearisation(p, R, q)
     Gp, Gr = G[..., :3], G[..., 3:]
     if frames is not None:
         # The rotation noise turns the platform about the target origin R p_pm.
@@ -102,9 +100,9 @@ def chain_linearise(
     L = whitening(C)
     Linv = np.linalg.inv(L)
     w: Array = np.einsum("nij,nj->ni", Linv, r)
-    J = dense_jacobian(chains, p, R, q)
+    J = placed_blocks(chains, blocks, 0 if frames is None else N_FRAME)
     if frames is not None:
-        J = np.concatenate([J, G @ frame_pose_derivatives(frames, p, R)], axis=-1)
+        J[..., chains.model :] = G @ frame_pose_derivatives(frames, p, R)
     W: Array = Linv @ J
     return ChainLinearisation(r, J, L, w, W, np.concatenate([Gp, Gr], axis=-1), dq)
 

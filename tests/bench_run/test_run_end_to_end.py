@@ -330,7 +330,8 @@ def test_help_says_what_each_option_means() -> None:
     text = " ".join(out.getvalue().split())
     assert (
         "36, the joint centres a_i, b_i; 42, also the leg offsets L0_i; 48, also the leg "
-        "scales s_i (default 36)"
+        "scales s_i; PUS 54 (joints, rails, rods) or 60 (and drive scales), RSS 66 "
+        "(default: 36, 54, 66 by the architecture)"
     ) in text
     assert "0.01 is 1 %, at most 0.1" in text
     for action in _options("run"):

@@ -156,3 +156,20 @@ def test_frames_free_lose_exactly_twelve_directions(name: str) -> None:
     assert _rank(J) == chains.model
     # Either frame alone is a gauge too: its 6 columns add nothing.
     assert _rank(J[:, : chains.model + 6]) == chains.model
+
+
+@pytest.mark.parametrize("name", sorted(SETS))
+def test_linearisation_is_the_four_evaluations_at_once(name: str) -> None:
+    """The shared-state evaluation gives each method's numbers, bit for bit."""
+    chains = SETS[name]
+    p, R = chain_poses(chains, 20, np.random.default_rng(4))
+    q = chains.inverse_kinematics(p, R) + 1e-4
+    together = chains.linearisation(p, R, q)
+    apart = (
+        chains.residuals(p, R, q),
+        chains.pose_jacobian(p, R, q),
+        chains.actuator_derivative(p, R, q),
+        chains.parameter_blocks(p, R, q),
+    )
+    for a, b in zip(together, apart, strict=True):
+        np.testing.assert_array_equal(a, b)

@@ -80,6 +80,13 @@ class ChainSet(Protocol):
         """dr_i/d(chain i's parameters) (n, 6, k), k = model / 6."""
         ...
 
+    def linearisation(
+        self, p: ArrayLike, R: ArrayLike, q: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        """(residuals, pose_jacobian, actuator_derivative, parameter_blocks) at once, the
+        shared rod state computed once (what identification evaluates per iteration)."""
+        ...
+
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         """Actuator coordinates q (n, 6) that close every loop at the poses (assembly rule
         of the kind); WorkspaceError naming the pose index and the leg when unreachable,
@@ -118,8 +125,13 @@ def chain_index_table(chains: ChainSet) -> NDArray[np.intp]:
 
 def dense_jacobian(chains: ChainSet, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
     """dr/dtheta (n, 6, model) in theta's order, from the per-chain blocks."""
-    blocks = chains.parameter_blocks(p, R, q)
-    J = np.zeros((blocks.shape[0], N_LEGS, chains.model))
+    return placed_blocks(chains, chains.parameter_blocks(p, R, q))
+
+
+def placed_blocks(chains: ChainSet, blocks: Array, columns: int = 0) -> Array:
+    """The blocks (n, 6, k) placed in theta's order: (n, 6, model + columns), the
+    `columns` after theta zero."""
+    J = np.zeros((blocks.shape[0], N_LEGS, chains.model + columns))
     # Per chain (six copies, not per pose): a run of consecutive columns is a slice
     # (PUS, RSS, UPS's joints), several times faster than a scattered fancy index.
     for i, cols in enumerate(chain_index_table(chains)):

@@ -71,14 +71,29 @@ class PusChains:
         return rod_pose_jacobian(Ra, u)
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
-        u = self._rods(p, R, q)[2]
+        return self._actuator(self._rods(p, R, q)[2])
+
+    def _actuator(self, u: Array) -> Array:
         out: Array = self.design.scales * np.einsum("nik,ik->ni", u, self.design.rail_directions)
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         q_arr = actuators(q)
-        _, _, u = self._rods(p, R, q_arr)
-        R_arr = np.asarray(R, dtype=float)
+        return self._blocks(np.asarray(R, dtype=float), q_arr, self._rods(p, R, q_arr)[2])
+
+    def linearisation(
+        self, p: ArrayLike, R: ArrayLike, q: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        q_arr = actuators(q)
+        Ra, length, u = self._rods(p, R, q_arr)
+        return (
+            self.design.rod_lengths - length,
+            rod_pose_jacobian(Ra, u),
+            self._actuator(u),
+            self._blocks(np.asarray(R, dtype=float), q_arr, u),
+        )
+
+    def _blocks(self, R_arr: Array, q_arr: Array, u: Array) -> Array:
         t1, t2 = tangent_basis(self.design.rail_directions)
         x = self.design.scales * q_arr
         blocks = [

@@ -121,6 +121,9 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
+        return self._actuator(n, cos, sin)
+
+    def _actuator(self, n: Array, cos: Array, sin: Array) -> Array:
         u, v = self._basis[:2]
         # n . (w x g) = cos phi (n . v) - sin phi (n . u)
         n_u, n_v = np.einsum("nik,ik->ni", n, u), np.einsum("nik,ik->ni", n, v)
@@ -128,25 +131,36 @@ class RssChains:
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
-        q_arr = actuators(q)
-        _, _, n, cos, sin = self._rods(p, R, q_arr)
-        d = self.design
+        _, _, n, cos, sin = self._rods(p, R, q)
+        return self._blocks(np.asarray(R, dtype=float), n, cos, sin)
+
+    def _blocks(self, R: Array, n: Array, cos: Array, sin: Array) -> Array:
         u, v, du, dv = self._basis
         n_du, n_dv = _dots(n, du), _dots(n, dv)  # (n, 6, 2)
         n_u = np.einsum("nik,ik->ni", n, u)
         n_v = np.einsum("nik,ik->ni", n, v)
-        r = d.crank_lengths
-        R_arr = np.asarray(R, dtype=float)
+        r = self.design.crank_lengths
         blocks = [
-            -(n @ R_arr),
+            -(n @ R),
             n,
             r[:, None] * (cos[..., None] * n_du + sin[..., None] * n_dv),
             (cos * n_u + sin * n_v)[..., None],
             (r * (cos * n_v - sin * n_u))[..., None],
-            np.ones((*q_arr.shape, 1)),
+            np.ones((*cos.shape, 1)),
         ]
         out: Array = np.concatenate(blocks, axis=-1)
         return out
+
+    def linearisation(
+        self, p: ArrayLike, R: ArrayLike, q: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        Ra, length, n, cos, sin = self._rods(p, R, q)
+        return (
+            self.design.rod_lengths - length,
+            rod_pose_jacobian(Ra, n),
+            self._actuator(n, cos, sin),
+            self._blocks(np.asarray(R, dtype=float), n, cos, sin),
+        )
 
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         p_arr, R_arr = poses(p, R)

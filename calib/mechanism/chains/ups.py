@@ -53,6 +53,16 @@ class UpsChains:
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         return ik.residual_jacobian_blocks(self.design, *poses(p, R), self.model, actuators(q))
 
+    def linearisation(
+        self, p: ArrayLike, R: ArrayLike, q: ArrayLike
+    ) -> tuple[Array, Array, Array, Array]:
+        return (
+            self.residuals(p, R, q),
+            self.pose_jacobian(p, R, q),
+            self.actuator_derivative(p, R, q),
+            self.parameter_blocks(p, R, q),
+        )
+
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
         return ik.inverse_kinematics(self.design, *poses(p, R))
 
