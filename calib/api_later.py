@@ -31,6 +31,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
+from calib.estimation.chain_validation import chain_holdouts
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
@@ -321,15 +322,23 @@ def validate(
     choice, kind = _weighting(
         resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
     )
-    variances = geometry_variances(result.content, result.design.source)
-    applied_design = result.design.ups_geometry("validate")
-    applied = with_terms_applied(
-        applied_design, result.design.terms, result.design.settings, m, where.value, source
-    )
-    after = evaluate(applied_design, applied, where.value, choice.noise, source, variances)
-    before = None
-    if nominal is not None:
-        before = evaluate(nominal.ups_geometry("validate"), m, where.value, choice.noise, source)
+    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
+        before, after = chain_holdouts(
+            result.design.geometry, result.content, None if nominal is None else
+            nominal.geometry, m, where.value, choice.noise, source,
+        )  # fmt: skip
+    else:
+        variances = geometry_variances(result.content, result.design.source)
+        applied_design = result.design.geometry
+        applied = with_terms_applied(
+            applied_design, result.design.terms, result.design.settings, m, where.value, source
+        )
+        after = evaluate(applied_design, applied, where.value, choice.noise, source, variances)
+        before = None
+        if nominal is not None:
+            before = evaluate(
+                nominal.ups_geometry("validate"), m, where.value, choice.noise, source
+            )
     regist = ", frames re-registered to each geometry" if where is Frame.TRACKER else ""
     title = f"held-out validation on {len(m)} poses of {source}{regist}"
     stated = not choice.assumed and choice.noise is not ASSUMED_NOISE

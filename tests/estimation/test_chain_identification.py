@@ -294,3 +294,45 @@ def test_gls_robust_rejects_a_blunder_on_a_pus_machine(tmp_path: Path) -> None:
     robust = calib.identify(nominal, data, model=54, method="gls-robust")
     assert robust.content["outlier_lines"] == [19]  # header line 1, first pose line 2
     assert robust.content["adequacy"]["passed"] is True
+
+
+@pytest.mark.parametrize(("kind", "model", "frame"), [("pus", 60, "base"), ("rss", 66, "tracker")])
+def test_validate_a_chain_result_on_held_out_poses(
+    kind: str, model: int, frame: str, tmp_path: Path
+) -> None:
+    """`calib validate` of the result on fresh poses of the same machine: before, the
+    hidden errors; after, round-off (in the tracker frame, frames registered to each)."""
+    csv = _measure(tmp_path, kind)
+    nominal = calib.read_design(tmp_path / "m.nominal.json")
+    result = calib.identify(nominal, calib.read_measurements(csv), model=model)
+    true = chains_of(read_chain_design(tmp_path / "m.truth.json"), model)
+    p, R = chain_poses(true, 25, np.random.default_rng(9))
+    held = Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R))
+    if frame == "tracker":
+        held = _in_tracker_frame(held, HIDDEN_FRAMES)
+    noise = calib.Noise(1e-5, 5e-5, 1e-6)
+    report = calib.validate(result, held, nominal, frame, noise)
+    content = report.content
+    assert content["before"]["leg_rms_all_m"] > 1e-5  # frames registered take up a part
+    assert content["after"]["leg_rms_all_m"] <= 1e-12
+    assert max(content["after"]["pose_max_abs"].values()) <= 1e-9
+    assert ("base_in_tracker" in content["after"]) == (frame == "tracker")
+
+
+def test_validate_refuses_a_nominal_of_another_architecture(tmp_path: Path) -> None:
+    csv = _measure(tmp_path, "pus")
+    data = calib.read_measurements(csv)
+    result = calib.identify(calib.read_design(tmp_path / "m.nominal.json"), data, model=54)
+    with pytest.raises(InputError, match="--nominal: its architecture UPS is not the result's PUS"):
+        calib.validate(result, data, default_design())
+
+
+def test_register_and_plan_name_the_architecture_they_do_not_take_yet(tmp_path: Path) -> None:
+    csv = _measure(tmp_path, "rss")
+    data = calib.read_measurements(csv)
+    nominal = calib.read_design(tmp_path / "m.nominal.json")
+    result = calib.identify(nominal, data, model=66)
+    with pytest.raises(InputError, match="architecture RSS: register takes UPS geometry only"):
+        calib.register(result, data)
+    with pytest.raises(InputError, match="architecture RSS: plan takes UPS geometry only"):
+        calib.plan(nominal, 20)
