@@ -31,8 +31,8 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
-from calib.estimation.chain_validation import chain_holdouts
-from calib.estimation.geometry_share import EXACT
+from calib.estimation.chain_validation import chain_holdouts, chain_registration
+from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import N, NoiseChoice, campaign_noise
 from calib.estimation.point_problem import N_TRACKER
@@ -48,6 +48,7 @@ from calib.estimation.point_register import (
 from calib.estimation.pose_model import register_frames
 from calib.estimation.problem import N_FRAME, base_poses
 from calib.estimation.procedure import resolve_noise
+from calib.estimation.registration import Registration
 from calib.estimation.result import Status
 from calib.estimation.terms_apply import with_terms_applied
 from calib.estimation.validation import (
@@ -62,7 +63,7 @@ from calib.estimation.validation import (
 from calib.estimation.validation_table import format_holdout
 from calib.mechanism import design as geometry
 from calib.mechanism.ik import residuals
-from calib.observations.noise import ORIGIN_KEY
+from calib.observations.noise import ORIGIN_KEY, PoseNoise
 from calib.observations.plausibility import (
     check_consistent,
     check_not_a_plan,
@@ -164,18 +165,19 @@ def register(
     given, data = _given(noise, "registration"), as_data(data)
     if isinstance(data.values, PointMeasurements):
         return _register_points(result, data.values, data.source, given)
-    m, source, design = data.values, data.source, result.design.ups_geometry("register")
+    m, source, design = data.values, data.source, result.design.geometry
     check_not_a_plan(m.metadata, source)
-    m = with_terms_applied(
-        design, result.design.terms, result.design.settings, m, "tracker", source
-    )
+    if isinstance(design, geometry.Design):
+        m = with_terms_applied(
+            design, result.design.terms, result.design.settings, m, "tracker", source
+        )
     choice, kind = _weighting(
         resolve_noise(m, str(metadata_path(source)), *given.sigmas), given, m.metadata, result
     )
-    check_quaternion_order(design, m, source)
-    reg = register_frames(design, m, choice.noise, source=source)
-    # Poses in another unit or frame make the registration fail: name the cause first.
-    check_consistent(design, m, source, reg.frames)
+    if isinstance(design, geometry.Design):
+        reg, leg_r, share = _pose_registration(design, result, m, choice.noise, source)
+    else:  # PUS, RSS
+        reg, leg_r, share = chain_registration(design, result.content, m, choice.noise, source)
     if reg.status != Status.CONVERGED:
         raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
     content = _carried(result)
@@ -183,12 +185,9 @@ def register(
     content["frame"] = "tracker"
     # With assumed noise nothing is tested (the rule of validate and identify).
     stated = not (choice.assumed or choice.estimate or choice.noise is ASSUMED_NOISE)
-    variances = geometry_variances(result.content, result.design.source)
-    share = pose_share(design, m, reg.frames, choice.noise, variances)
     fit = holdout_adequacy(reg.whitened, N_FRAME, share) if stated else None
-    p, R = base_poses(m, reg.frames)
-    line = standing_out_line(reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
-                             lambda c: f"leg {c + 1}", "residual", share)  # fmt: skip
+    line = standing_out_line(reg.whitened, leg_r, N_FRAME, lambda c: f"leg {c + 1}",
+                             "residual", share)  # fmt: skip
     warnings = _repeats(duplicate_warnings(m, REPEATS_REGISTER))
     warnings += _register_warnings(fit, line, "leg", stated)
     entry: dict[str, Any] = {
@@ -205,6 +204,20 @@ def register(
     )
     notes = _notes(choice, kind)
     return _registered(result, content, entry, fit, share.allowance, warnings, summary, notes)
+
+
+def _pose_registration(
+    design: geometry.Design, result: Result, m: Measurements, noise: PoseNoise, source: str
+) -> tuple[Registration, NDArray[np.float64], GeometryShare]:
+    """A UPS geometry's registration, its leg residuals (n, 6) [m] and geometry share."""
+    check_quaternion_order(design, m, source)
+    reg = register_frames(design, m, noise, source=source)
+    # Poses in another unit or frame make the registration fail: name the cause first.
+    check_consistent(design, m, source, reg.frames)
+    variances = geometry_variances(result.content, result.design.source)
+    share = pose_share(design, m, reg.frames, noise, variances)
+    p, R = base_poses(m, reg.frames)
+    return reg, residuals(design, p, R, m.encoders), share
 
 
 def _registered(

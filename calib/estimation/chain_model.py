@@ -28,13 +28,17 @@ from typing import Any, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError
+from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
-from calib.estimation.registration import FRAME_PARAMETER_NAMES, frames_from_kinematics
+from calib.estimation.registration import (
+    FRAME_PARAMETER_NAMES,
+    Registration,
+    frames_from_kinematics,
+)
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
@@ -42,7 +46,7 @@ from calib.mechanism.frames import Frames
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import critical_t, leg_trends
-from calib.statistics.whiten import whitening
+from calib.statistics.whiten import inverse_from_whitened, whitening
 
 Array = NDArray[np.float64]
 _HINT = (
@@ -187,12 +191,7 @@ class ChainObservations:
     def start(self) -> ChainEstimate:
         if not self.tracker:
             return ChainEstimate(self.reference)
-        fk = forward_kinematics(self.reference, self.measurements.encoders)
-        frames = frames_from_kinematics(
-            fk.positions, fk.rotations, fk.ok, self.measurements, self.source
-        )
-        found = register(self, ChainEstimate(self.reference, frames), SolverOptions())
-        return found.estimate
+        return ChainEstimate(self.reference, register_chain_frames(self).frames)
 
     def result_fields(self, estimate: ChainEstimate, covariance: Array) -> dict[str, Any]:
         frames, m = estimate.frames, self.model
@@ -263,3 +262,27 @@ def chain_trend_messages(
         for t in trends
         if abs(t.t) > limit
     )
+
+
+def register_chain_frames(obs: ChainObservations) -> Registration:
+    """The frames of a tracker-frame campaign with the chains `obs.reference` fixed: the
+    closed-form start from the chains' FK of the encoders, then the core's Gauss-Newton on
+    the frame columns (as calib.estimation.pose_model.register_frames for UPS)."""
+    m, source = obs.measurements, obs.source
+    fk = forward_kinematics(obs.reference, m.encoders)
+    frames = frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, source)
+    try:
+        found = register(obs, ChainEstimate(obs.reference, frames), SolverOptions())
+    except ConvergenceError as exc:
+        raise ConvergenceError(
+            f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "
+            "columns, or a wrong geometry?"
+        ) from None
+    lin, registered = found.lin, found.estimate.frames
+    if registered is None:
+        raise CalibError(f"{source}: registration lost its frames")
+    A = lin.whitened_jacobian[..., obs.model :].reshape(-1, N_FRAME)
+    return Registration(
+        registered, found.status, len(found.trace),
+        float(np.sqrt(np.mean(lin.residuals**2))), inverse_from_whitened(A), lin.whitened,
+    )  # fmt: skip

@@ -16,9 +16,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import InputError, WorkspaceError
-from calib.estimation.chain_model import ChainObservations
-from calib.estimation.geometry_share import EXACT, geometry_share
+from calib.estimation.chain_model import ChainEstimate, ChainObservations, register_chain_frames
+from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
 from calib.estimation.problem import base_poses
+from calib.estimation.registration import Registration
 from calib.estimation.validation import Holdout
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
@@ -101,3 +102,28 @@ def chain_holdouts(
         )
     after = chain_evaluate(chains, measurements, frame, noise, source, chain_variances(content))
     return before, after
+
+
+def chain_registration(
+    identified: PusDesign | RssDesign,
+    content: dict[str, Any],
+    measurements: Measurements,
+    noise: PoseNoise,
+    source: str,
+) -> tuple[Registration, Array, GeometryShare]:
+    """`calib register` on a PUS or RSS result: the campaign's frames with the geometry
+    fixed, the chain residuals (n, 6) [m] there and the geometry's share (from the
+    result's std) for the held-out tests."""
+    model = content.get("model")
+    chains = chains_of(identified, None if model is None else int(model))
+    obs = ChainObservations(
+        chains, measurements, noise, True, source, what=f"{source} (registration)"
+    )
+    reg = register_chain_frames(obs)
+    lin = obs.linearise(ChainEstimate(chains, reg.frames))
+    variances = chain_variances(content)
+    share = EXACT
+    if variances is not None:
+        W = lin.whitened_jacobian
+        share = geometry_share(W[..., : chains.model], variances, W[..., chains.model :])
+    return reg, lin.residuals, share

@@ -327,12 +327,32 @@ def test_validate_refuses_a_nominal_of_another_architecture(tmp_path: Path) -> N
         calib.validate(result, data, default_design())
 
 
-def test_register_and_plan_name_the_architecture_they_do_not_take_yet(tmp_path: Path) -> None:
+def test_register_a_later_campaign_of_a_chain_machine(tmp_path: Path) -> None:
+    """`calib register`: a base-frame result, a later tracker-frame campaign of the same
+    machine: the hidden frames to 1e-9, the file reads back as the next geometry."""
     csv = _measure(tmp_path, "rss")
     data = calib.read_measurements(csv)
     nominal = calib.read_design(tmp_path / "m.nominal.json")
     result = calib.identify(nominal, data, model=66)
-    with pytest.raises(InputError, match="architecture RSS: register takes UPS geometry only"):
-        calib.register(result, data)
+    true = chains_of(read_chain_design(tmp_path / "m.truth.json"), 66)
+    p, R = chain_poses(true, 25, np.random.default_rng(12))
+    later = _in_tracker_frame(
+        Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R)), HIDDEN_FRAMES
+    )
+    registered = calib.register(result, later, calib.Noise(1e-5, 5e-5, 1e-6))
+    content = registered.content
+    for key in ("base_in_tracker", "marker_in_platform"):
+        got = transform_from_dict(content[key], "result", key)
+        truth = getattr(HIDDEN_FRAMES, key)
+        assert np.abs(got.position - truth.position).max() <= 1e-9
+        assert np.abs(got.rotation - truth.rotation).max() <= 1e-9
+    assert content["registration"]["residual_rms"] <= 1e-12
+    registered.to_json(tmp_path / "r.json")
+    assert calib.read_result(tmp_path / "r.json").content == content
+
+
+def test_plan_names_the_architecture_it_does_not_take_yet(tmp_path: Path) -> None:
+    _measure(tmp_path, "rss")
+    nominal = calib.read_design(tmp_path / "m.nominal.json")
     with pytest.raises(InputError, match="architecture RSS: plan takes UPS geometry only"):
         calib.plan(nominal, 20)
