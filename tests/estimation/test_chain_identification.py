@@ -18,7 +18,7 @@ from bench.cli import main as bench_main
 from calib.cli.main import main as calib_main
 from calib.errors import InputError
 from calib.estimation.chain_gauge import chain_gauge_transforms, chains_in_gauge
-from calib.estimation.chain_model import ChainObservations, chain_linearise
+from calib.estimation.chain_model import ChainEstimate, ChainObservations, chain_linearise
 from calib.estimation.core import identify
 from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.paper import SolverOptions
@@ -36,6 +36,7 @@ from calib.mechanism.frames import Frames, Transform, transform_from_dict
 from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements, read_csv, write_csv
+from calib.statistics.fisher import gauge_fixed_bound
 from tests.chain_sets import chain_poses, perturbed
 
 
@@ -356,3 +357,45 @@ def test_plan_names_the_architecture_it_does_not_take_yet(tmp_path: Path) -> Non
     nominal = calib.read_design(tmp_path / "m.nominal.json")
     with pytest.raises(InputError, match="architecture RSS: plan takes UPS geometry only"):
         calib.plan(nominal, 20)
+
+
+@pytest.mark.parametrize(
+    ("nominal", "sigma"),
+    [(PusChains(default_pus_design(), 54), 2e-6), (RssChains(rss_design()), 2e-7)],
+)
+def test_tracker_frame_monte_carlo_matches_the_gauge_fixed_bound(
+    nominal: ChainSet, sigma: float
+) -> None:
+    """Noisy target poses in the tracker frame (the noise on the target pose, as the
+    model states it): the errors against the truth in the gauge have z-scores in the
+    reported std with RMS near 1, and the reported std is the gauge-fixed Cramer-Rao
+    bound at the truth (to the linearisation's accuracy)."""
+    noise = PoseNoise(sigma, 5 * sigma, 0.1 * sigma)
+    true = perturbed(nominal, 5)
+    G, H = chain_gauge_transforms(true, nominal)
+    true_gauge = chains_in_gauge(true, G, H)
+    truth = true_gauge.theta_in_chart(nominal)  # type: ignore[attr-defined]
+    trials, z = 30, []
+    for k in range(trials):
+        rng = np.random.default_rng([8, k])
+        p, R = chain_poses(true, 60, rng)
+        exact = _in_tracker_frame(
+            Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R)), HIDDEN_FRAMES
+        )
+        R_t = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ exact.rotations
+        m = Measurements(
+            exact.positions + rng.normal(0.0, sigma, p.shape), matrix_to_quat(R_t),
+            exact.encoders + rng.normal(0.0, noise.sigma_encoder, exact.encoders.shape),
+        )  # fmt: skip
+        result = identify(ChainObservations(nominal, m, noise, tracker=True), SolverOptions())
+        found = chains_of(result.design, nominal.model)
+        z.append((found.theta_in_chart(nominal) - truth) / result.parameter_std)  # type: ignore[attr-defined]
+        if k == 0:
+            at_truth = ChainObservations(nominal, exact, noise, tracker=True)
+            frames = frames_in_gauge(HIDDEN_FRAMES, G, H)
+            bound = gauge_fixed_bound(at_truth, ChainEstimate(true_gauge, frames))
+            np.testing.assert_allclose(result.parameter_std, np.sqrt(np.diag(bound)), rtol=0.05)
+    z_rms = np.sqrt(np.mean(np.square(z), axis=0))
+    # chi-square(30) RMS: 0.5..1.55 holds each of 66 parameters at < 1e-3 together.
+    assert np.all((z_rms > 0.5) & (z_rms < 1.55)), z_rms
+    assert 0.85 < float(np.sqrt(np.mean(np.square(z)))) < 1.15
