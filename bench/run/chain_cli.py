@@ -55,7 +55,7 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
 def handle_chains(
     args: argparse.Namespace, save: Path, summary: Path | None, out: TextIO, err: TextIO
 ) -> int:
-    """Run the chain experiment; print what `bench run` prints (no recording: said)."""
+    """Run the chain experiment; print what `bench run` prints."""
     config = chain_config(args, save, summary)
     result, table, files = run_chain_experiment(config)
     out.write(result.summary + "\n")
@@ -63,5 +63,4 @@ def handle_chains(
     out.write("\n" + table + "\n")
     for kind, path in files.items():
         out.write(f"wrote {kind}: {path}\n")
-    out.write(f"recording: none for {config.architecture} machines yet ({save} not written)\n")
     return 0

@@ -7,8 +7,9 @@ the true actuators of fresh poses turned into poses by FK through the nominal an
 identified chains, (b) those poses commanded on the bench through each model's IK and
 the poses reached; and the parameter errors against the hidden truth, in the nominal's
 chart (lengths mm, directions and angles mrad, drive scales ppm). Writes the CSV (+
-sidecar), nominal, truth, result and summary JSON beside --save's stem. No Rerun
-recording for these machines yet: the run says so and writes no .rrd.
+sidecar), nominal, truth, result and summary JSON beside --save's stem, and the Rerun
+recording (bench.recording.chain_scene: rails or cranks in 3D, the table, iterations,
+residuals, validations).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from numpy.typing import NDArray
 import calib
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder
 from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_campaign_files
+from bench.recording.chain_scene import ChainRecorder
+from bench.recording.common import config_text
 from bench.run.validation import (
     PoseErrors,
     Validation,
@@ -98,6 +101,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
         "nominal": paths.nominal, "truth": paths.truth,
         "result": stem.with_name(stem.name + ".result.json"),
         "summary": config.summary or stem.with_name(stem.name + ".summary.json"),
+        "recording": config.recording,
     }  # fmt: skip
     _check_outputs(files, config)
     errors = ChainErrors(joint_sigma=config.joint_sigma, scale_sigma=config.scale_sigma)
@@ -113,20 +117,52 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     identified = chains_of(found.design.geometry, config.model)
     if not isinstance(identified, PusChains | RssChains):
         raise InputError(f"{files['result']}: the identification is not {config.architecture}")
-    validations = _validations(platform, identified, config)
+    targets, validations = _validations(platform, identified, config)
     params = _parameter_errors(platform, identified)
     table = format_validations(validations) + _parameter_table(params)
     found.to_json(files["result"])
+    _record(config, (platform, identified), found, table, targets, validations)
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
         "seed": config.seed, "poses": config.poses,
         "figures": {
             **{v.name: validation_figures(v) for v in validations}, "parameters": params,
         },
-        "recording": None,
+        "recording": str(config.recording),
     }  # fmt: skip
     atomic_write_text(files["summary"], json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return found, table, files
+
+
+def _record(
+    config: ChainRunConfig,
+    machine: tuple[ChainPlatform, Chains],
+    found: calib.Result,
+    table: str,
+    targets: Array,
+    validations: tuple[Validation, Validation],
+) -> None:
+    """The run's recording (bench.recording.chain_scene), written atomically: the
+    calibration poses on the pose timeline first, then each validation's (at `targets`
+    (m, 3) [m])."""
+    platform, identified = machine
+    ident = found.identification
+    with ChainRecorder(config.recording) as rec:
+        rec.log_text("table", table)
+        settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(config).items()}
+        rec.log_text("configuration", config_text(settings))
+        rec.log_chains(
+            {"nominal": platform.nominal, "true": platform.true, "identified": identified}
+        )
+        if ident is not None:
+            rec.log_iterations(
+                [t.residual_rms for t in ident.trace], [t.step_norm for t in ident.trace]
+            )
+            rec.log_residuals(0, ident.residuals)
+        first = config.poses
+        for v in validations:
+            rec.log_validation(v.name, first, targets, v.before.errors, v.after.errors)
+            first += v.before.errors.shape[0]
 
 
 def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:
@@ -144,8 +180,9 @@ def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:
 
 def _validations(
     platform: ChainPlatform, identified: Chains, config: ChainRunConfig
-) -> tuple[Validation, Validation]:
-    """(a) FK of the true actuators, (b) the bench, on fresh poses of the true machine."""
+) -> tuple[Array, tuple[Validation, Validation]]:
+    """The fresh poses' positions (m, 3) [m] of the true machine and their validations
+    (a) FK of the true actuators, (b) the bench."""
     rng = np.random.default_rng([config.seed, _VALIDATION_KEY])
     p, R = sample_poses(platform.true, config.validation, rng)
     q_true = platform.true.inverse_kinematics(p, R)
@@ -164,7 +201,7 @@ def _validations(
     for chains in (platform.nominal, identified):
         settled = session.settle(chains.inverse_kinematics(p, R), keep_states=False)
         reached.append((settled.positions, quat_to_matrix(settled.quaternions)))
-    return fk, bench_validation(p, R, reached[0], reached[1])
+    return p, (fk, bench_validation(p, R, reached[0], reached[1]))
 
 
 def _group(name: str) -> int:

@@ -1,6 +1,6 @@
 """`bench run --architecture pus|rss`: a noise-free run gives every after-calibration figure
 <= 1e-9 (m, rad), its files reproduce through `calib identify`, and UPS-only options are
-refused by name before anything is written."""
+refused by name before anything is written. The recording draws the machine."""
 
 from __future__ import annotations
 
@@ -8,10 +8,12 @@ import io
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from bench.cli import main
 from calib.cli.main import main as calib_main
+from tests.rrd_read import rrd_column
 
 
 def _run(argv: list[str], entry: object = main) -> tuple[int, str, str]:
@@ -30,7 +32,17 @@ def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_pa
     )  # fmt: skip
     assert code == 0, err
     assert f"identified {model} parameters (gls)" in out
-    assert not rrd.exists() and "recording: none" in out
+    assert f"wrote recording: {rrd}" in out
+    # The scene draws the true rails or crank circles: six paths of the base-side joint,
+    # through its position at q = 0.
+    (paths,) = rrd_column(rrd, "/world/base/paths/true", "LineStrips3D:strips")
+    (joints,) = rrd_column(rrd, "/world/base/joints/true", "Points3D:positions")
+    assert len(paths) == 6
+    for strip, joint in zip(paths, joints, strict=True):
+        gap = np.min(np.linalg.norm(np.asarray(strip) - np.asarray(joint), axis=1))
+        assert gap <= 1e-12  # a rail's end (q = 0 at the stroke's start), a circle's vertex
+    ((table,),) = rrd_column(rrd, "/log/table", "TextLog:text")
+    assert "Parameter error vs hidden truth" in table
     summary = json.loads((tmp_path / "run.summary.json").read_text())
     assert summary["architecture"] == kind.upper() and summary["model"] == int(model)
     figures = summary["figures"]
