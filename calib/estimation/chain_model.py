@@ -43,7 +43,7 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
-from calib.observations.noise import PoseNoise
+from calib.observations.noise import PoseNoise, estimated_noise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import critical_t, leg_trends
 from calib.statistics.whiten import inverse_from_whitened, whitening
@@ -223,13 +223,7 @@ class ChainObservations:
         return lin.cofactors()
 
     def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
-        noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
-        if not noise.can_weight:
-            raise CalibError(
-                f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
-                "weight them (noise-free data? then any weighting solves them exactly)"
-            )
-        return noise
+        return estimated_noise(sigma)
 
     def trend_test(self) -> bool:
         return len(self) >= 3

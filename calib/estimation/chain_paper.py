@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
-from calib.estimation.paper import SolverOptions
+from calib.estimation.paper import SolverOptions, chain_statistics
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
 from calib.mechanism.chains.interface import ChainSet, chain_index_table
 from calib.mechanism.design import N_LEGS
@@ -82,15 +82,10 @@ def _result(
     """The result at `chains`: statistics from the blocks JT (6, k, n) and the residuals
     r (6, n) [m] there."""
     k, n = JT.shape[1], JT.shape[2]
-    Rf = np.linalg.qr(np.swapaxes(JT, 1, 2), mode="r")
-    dof = n - k
-    variance = np.einsum("in,in->i", r, r) / dof if dof > 0 else np.full(N_LEGS, np.nan)
-    Rinv = np.linalg.inv(Rf)
-    chain_cov = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
+    chain_cov, s, dof = chain_statistics(JT, r)
     cov = np.zeros((chains.model, chains.model))
     for i in range(N_LEGS):
         cov[np.ix_(index[i], index[i])] = chain_cov[i]
-    s = np.linalg.svd(Rf, compute_uv=False)
     return IdentificationResult(
         design=chains.design,
         model=chains.model,

@@ -26,7 +26,7 @@ from calib.estimation.honest import honest_step
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import NoiseChoice, choice_kind
 from calib.estimation.paper import SolverOptions, check_distinct_poses
-from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.result import IdentificationResult, Status, not_converged
 from calib.estimation.robust import RobustOptions, robust_fit
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
@@ -139,11 +139,7 @@ def _identified(obs: ChainObservations, method: str, source: str) -> Identificat
             result = robust_fit(obs, SolverOptions(), RobustOptions())
         if result.status == Status.CONVERGED:
             return result
-        why = (
-            f"{result.method} identification did not converge in {result.iterations} "
-            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
-            f"{result.condition_number:.3g})"
-        )
+        why = not_converged(result)
     except ConvergenceError as exc:
         why = str(exc)
     raise ConvergenceError(f"{source}: {why}; no result written") from None

@@ -299,6 +299,22 @@ def _iterate(
     return chains, r, trace, status
 
 
+def chain_statistics(JT: Array, r: Array) -> tuple[Array, Array, int]:
+    """Per-chain covariance (6, k, k), the singular values of the block-diagonal
+    Jacobian and the residual dof per chain, from the blocks JT (6, k, n) and the
+    residuals r (6, n) [m] at a per-chain least-squares solution."""
+    # The statistics from the R factor of QR at the solution (as accurate as the data).
+    Rf = np.linalg.qr(np.swapaxes(JT, 1, 2), mode="r")
+    dof = JT.shape[2] - JT.shape[1]
+    # Per-chain residual variance; with exactly as many poses as parameters it is unknown.
+    variance = np.einsum("in,in->i", r, r) / dof if dof > 0 else np.full(N_LEGS, np.nan)
+    Rinv = np.linalg.inv(Rf)
+    chain_cov: Array = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
+    # The full Jacobian is block diagonal in the chains: its singular values are theirs.
+    s: Array = np.linalg.svd(Rf, compute_uv=False)
+    return chain_cov, s, dof
+
+
 def _chains_result(
     nominal: Design,
     JT: Array,
@@ -318,17 +334,9 @@ def _chains_result(
             f"identification diverged ({exc}): the data do not fit the nominal design "
             "(swapped or mislabelled encoder columns, wrong units, wrong nominal?)"
         ) from None
-    # The statistics from the R factor of QR at the solution (as accurate as the data).
-    Rf = np.linalg.qr(np.swapaxes(JT, 1, 2), mode="r")
-    dof = n - n_chain
-    # Per-chain residual variance; with exactly as many poses as parameters it is unknown.
-    variance = np.einsum("in,in->i", r, r) / dof if dof > 0 else np.full(N_LEGS, np.nan)
-    Rinv = np.linalg.inv(Rf)
-    chain_cov = variance[:, None, None] * (Rinv @ np.swapaxes(Rinv, -1, -2))
+    chain_cov, s, dof = chain_statistics(JT, r)
     cov = np.zeros((model, model))
     cov[_block_indices(model)] = chain_cov.ravel()
-    # The full Jacobian is block diagonal in the chains: its singular values are theirs.
-    s = np.linalg.svd(Rf, compute_uv=False)
     r_nj = np.ascontiguousarray(r.T)
     return IdentificationResult(
         design=design,

@@ -36,7 +36,7 @@ from calib.estimation.registration import (
 )
 from calib.mechanism.design import Design, Model, chain_size, parameter_names
 from calib.mechanism.frames import Frames
-from calib.observations.noise import PoseNoise
+from calib.observations.noise import PoseNoise, estimated_noise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import leg_trend_messages
 from calib.statistics.whiten import inverse_from_whitened
@@ -143,13 +143,7 @@ class PoseObservations:
         return lin.cofactors()
 
     def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
-        noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
-        if not noise.can_weight:
-            raise CalibError(
-                f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
-                "weight them (noise-free data? then any weighting solves them exactly)"
-            )
-        return noise
+        return estimated_noise(sigma)
 
     def trend_test(self) -> bool:
         return len(self) >= 3

@@ -25,7 +25,7 @@ from calib.estimation.paper import check_distinct_poses
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, Estimate, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
-from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.result import IdentificationResult, Status, not_converged
 from calib.estimation.robust import standing_out_warning
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
@@ -210,11 +210,7 @@ def _identified(
         result = METHODS[method](nominal, m, model, noise, frame)
         if result.status == Status.CONVERGED:
             return result
-        why = (
-            f"{result.method} identification did not converge in {result.iterations} "
-            f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
-            f"{result.condition_number:.3g})"
-        )
+        why = not_converged(result)
     except ConvergenceError as exc:
         why = str(exc)
     hint = (

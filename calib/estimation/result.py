@@ -185,6 +185,15 @@ class IdentificationResult(Generic[D]):
         return out
 
 
+def not_converged(result: IdentificationResult[Any]) -> str:
+    """What an identification that stopped without converging says of itself."""
+    return (
+        f"{result.method} identification did not converge in {result.iterations} "
+        f"iterations (last step {result.trace[-1].step_norm:.3g}, condition number "
+        f"{result.condition_number:.3g})"
+    )
+
+
 def write_result(result: IdentificationResult, path: str | Path) -> None:
     """Write the identification result JSON atomically."""
     atomic_write_text(path, json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")

@@ -110,6 +110,18 @@ class PoseNoise:
         )
 
 
+def estimated_noise(sigma: NDArray[np.float64]) -> PoseNoise:
+    """The pose noise of REML component sigmas (position, rotation, encoder) (3,);
+    CalibError when it cannot weight (noise-free data)."""
+    noise = PoseNoise(float(sigma[0]), float(sigma[1]), float(sigma[2]))
+    if not noise.can_weight:
+        raise CalibError(
+            f"--noise estimate: the residuals leave {noise.describe()}, which cannot "
+            "weight them (noise-free data? then any weighting solves them exactly)"
+        )
+    return noise
+
+
 def noise_from_metadata(metadata: Mapping[str, Any], source: str = "metadata") -> PoseNoise | None:
     """The noise recorded in metadata under `"noise"`, or None when absent.
 
