@@ -1,7 +1,7 @@
 """`bench run --architecture pus|rss`: the options a chain experiment takes, and its output.
 
 The options of `bench run` that describe a UPS-only feature (terms, loads, plans, point
-trackers, the tracker frame, gravity, leg offsets) are refused by name, one line each,
+trackers, gravity, leg offsets) are refused by name, one line each,
 before anything runs; the run is bench.run.chain_run's.
 """
 
@@ -19,7 +19,6 @@ from calib.warning_records import print_warnings
 
 # (dest, option, the value that means "not asked for"): UPS-only so far.
 _UPS_ONLY = (
-    ("frame", "--frame", "base"),
     ("tracker", "--tracker", "pose"),
     ("plan", "--plan", None),
     ("plan_poses", "--plan-poses", None),
@@ -48,7 +47,7 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
         architecture=kind, model=model, method=args.method, seed=args.seed,
         poses=50 if args.poses is None else args.poses, validation=args.validation,
         noise_pos=args.noise_pos, noise_rot=rotation, joint_sigma=args.joint_error,
-        scale_sigma=args.scale_error, recording=save, summary=summary,
+        scale_sigma=args.scale_error, recording=save, summary=summary, frame=args.frame,
     )  # fmt: skip
 
 

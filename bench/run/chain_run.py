@@ -1,15 +1,16 @@
 """`bench run --architecture pus|rss`: one calibration experiment on a PUS or RSS machine.
 
 The output rule checked first; measure (bench.measure.campaign: the chain session, the
-tracker in the base frame), identify from the files written, exactly as `calib identify
---model M` does (calib's API), then validate as bench.run.validation does for UPS: (a)
-the true actuators of fresh poses turned into poses by FK through the nominal and the
-identified chains, (b) those poses commanded on the bench through each model's IK and
-the poses reached; and the parameter errors against the hidden truth, in the nominal's
-chart (lengths mm, directions and angles mrad, drive scales ppm). Writes the CSV (+
-sidecar), nominal, truth, result and summary JSON beside --save's stem, and the Rerun
-recording (bench.recording.chain_scene: rails or cranks in 3D, the table, iterations,
-residuals, validations).
+tracker in the base frame, or standing in the room with `--frame tracker`), identify
+from the files written, exactly as `calib identify --model M` does (calib's API), then
+validate as bench.run.validation does for UPS: (a) the true actuators of fresh poses
+turned into poses by FK through the nominal and the identified chains, (b) those poses
+commanded on the bench through each model's IK and the poses reached, both against the
+true poses in the gauge frames; the parameter errors against the truth in the gauge, in
+the nominal's chart (lengths mm, directions and angles mrad, drive scales ppm), and the
+frames' registration errors. Writes the CSV (+ sidecar), nominal, truth, result and
+summary JSON beside --save's stem, and the Rerun recording (bench.recording.chain_scene:
+rails or cranks in 3D, the table, iterations, residuals, validations).
 """
 
 from __future__ import annotations
@@ -36,15 +37,21 @@ from bench.run.validation import (
 )
 from bench.sim.chain_real import ChainErrors, ChainPlatform
 from bench.sim.chain_session import ChainSession
+from bench.sim.gauge_truth import RegistrationErrors
+from bench.sim.real import HiddenFrames
 from bench.sim.sensors import EncoderModel, TrackerModel
 from calib.errors import InputError
+from calib.estimation.chain_gauge import chain_gauge_transforms, chains_in_gauge
+from calib.estimation.gauge import frames_in_gauge, poses_in_gauge
 from calib.files.atomic import TEMPORARY_NAME_EXTRA, atomic_write_text, check_name_length
 from calib.mechanism.chains.fk import forward_kinematics
+from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus import PusChains
 from calib.mechanism.chains.pus_design import default_pus_design
 from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
+from calib.mechanism.frames import Transform
 from calib.mechanism.rotations import pose_error, quat_to_matrix
 from calib.observations.poses import metadata_path
 
@@ -52,6 +59,7 @@ Array = NDArray[np.float64]
 Chains = PusChains | RssChains
 # Seed keys of the run's streams beyond the campaign's (poses `seed`, noise `seed + 1`).
 _VALIDATION_KEY = 2
+_FRAMES_KEY = 3
 # Parameter groups of the table: (label, unit, factor), by the name's form.
 _GROUPS = (("lengths", "mm", 1e3), ("directions and angles", "mrad", 1e3), ("scales", "ppm", 1e6))
 
@@ -66,6 +74,8 @@ class ChainRunConfig:
         poses, validation: calibration and validation poses. noise_pos [m], noise_rot
         [rad]: the tracker's. joint_sigma [m], scale_sigma [-]: hidden errors.
         recording: the .rrd path naming every file. summary: the summary JSON, or None.
+        frame: "base", or "tracker": the tracker stands in the room (bench.sim.real.
+        HiddenFrames, seed key _FRAMES_KEY) and measures a target on the platform.
     """
 
     architecture: str
@@ -78,6 +88,7 @@ class ChainRunConfig:
     noise_rot: float = 50e-6
     joint_sigma: float = ChainErrors().joint_sigma
     scale_sigma: float = 0.0
+    frame: str = "base"
     recording: Path = Path("recordings/run.rrd")
     summary: Path | None = None
 
@@ -105,30 +116,40 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     }  # fmt: skip
     _check_outputs(files, config)
     errors = ChainErrors(joint_sigma=config.joint_sigma, scale_sigma=config.scale_sigma)
-    platform = ChainPlatform.from_seed(nominal, config.seed, errors)
+    frames = None
+    if config.frame == "tracker":
+        rng = np.random.default_rng([config.seed, _FRAMES_KEY])
+        frames = HiddenFrames().draw(nominal.design, rng)
+    platform = ChainPlatform.from_seed(nominal, config.seed, errors, frames)
     tracker = TrackerModel(position_sigma=config.noise_pos, orientation_sigma=config.noise_rot)
     m = measure(platform, config.poses, config.seed, tracker, EncoderModel())
     make_folder(config.recording.parent)
     write_campaign_files(paths, m, platform)
     found = calib.identify(
         calib.read_design(paths.nominal), calib.read_measurements(paths.measurements),
-        model=config.model, method=config.method,
+        model=config.model, method=config.method, frame=config.frame,
     )  # fmt: skip
     identified = chains_of(found.design.geometry, config.model)
     if not isinstance(identified, PusChains | RssChains):
         raise InputError(f"{files['result']}: the identification is not {config.architecture}")
-    targets, validations = _validations(platform, identified, config)
-    params = _parameter_errors(platform, identified)
+    gauge = _gauge(platform)
+    targets, validations = _validations(platform, identified, config, gauge)
+    true_gauge = chains_in_gauge(platform.true, *gauge) if frames else platform.true
+    params = _parameter_errors(nominal, true_gauge, identified)
     table = format_validations(validations) + _parameter_table(params)
+    figures: dict[str, Any] = {v.name: validation_figures(v) for v in validations}
+    figures["parameters"] = params
+    ident = found.identification
+    if frames is not None and ident is not None and ident.frames is not None:
+        registration = RegistrationErrors.of(ident.frames, frames_in_gauge(frames, *gauge))
+        table += "\n" + registration.table()
+        figures["registration"] = registration.figures()
     found.to_json(files["result"])
-    _record(config, (platform, identified), found, table, targets, validations)
+    _record(config, (platform, identified, true_gauge), found, table, targets, validations)
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
-        "seed": config.seed, "poses": config.poses,
-        "figures": {
-            **{v.name: validation_figures(v) for v in validations}, "parameters": params,
-        },
-        "recording": str(config.recording),
+        "frame": config.frame, "seed": config.seed, "poses": config.poses,
+        "figures": figures, "recording": str(config.recording),
     }  # fmt: skip
     atomic_write_text(files["summary"], json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return found, table, files
@@ -136,7 +157,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
 
 def _record(
     config: ChainRunConfig,
-    machine: tuple[ChainPlatform, Chains],
+    machine: tuple[ChainPlatform, Chains, ChainSet],
     found: calib.Result,
     table: str,
     targets: Array,
@@ -145,15 +166,13 @@ def _record(
     """The run's recording (bench.recording.chain_scene), written atomically: the
     calibration poses on the pose timeline first, then each validation's (at `targets`
     (m, 3) [m])."""
-    platform, identified = machine
+    platform, identified, true = machine
     ident = found.identification
     with ChainRecorder(config.recording) as rec:
         rec.log_text("table", table)
         settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(config).items()}
         rec.log_text("configuration", config_text(settings))
-        rec.log_chains(
-            {"nominal": platform.nominal, "true": platform.true, "identified": identified}
-        )
+        rec.log_chains({"nominal": platform.nominal, "true": true, "identified": identified})
         if ident is not None:
             rec.log_iterations(
                 [t.residual_rms for t in ident.trace], [t.step_norm for t in ident.trace]
@@ -178,14 +197,28 @@ def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:
     check_outputs(outputs, (), () if folder.is_dir() else (check_folder(folder, "--save"),))
 
 
+def _gauge(platform: ChainPlatform) -> tuple[Transform, Transform]:
+    """(G, H) taking the true machine's frames into the gauge of the identification
+    (calib.estimation.chain_gauge); identities in the base frame."""
+    if platform.frames is None:
+        return Transform.identity(), Transform.identity()
+    return chain_gauge_transforms(platform.true, platform.nominal)
+
+
 def _validations(
-    platform: ChainPlatform, identified: Chains, config: ChainRunConfig
+    platform: ChainPlatform,
+    identified: Chains,
+    config: ChainRunConfig,
+    gauge: tuple[Transform, Transform],
 ) -> tuple[Array, tuple[Validation, Validation]]:
     """The fresh poses' positions (m, 3) [m] of the true machine and their validations
-    (a) FK of the true actuators, (b) the bench."""
+    (a) FK of the true actuators, (b) the bench. The models' poses are compared with the
+    true poses in the gauge frames (`gauge`: G, H), the nominal and the identified alike;
+    the bench's targets are those poses, the poses it reaches taken into the gauge."""
     rng = np.random.default_rng([config.seed, _VALIDATION_KEY])
-    p, R = sample_poses(platform.true, config.validation, rng)
-    q_true = platform.true.inverse_kinematics(p, R)
+    p_true, R_true = sample_poses(platform.true, config.validation, rng)
+    q_true = platform.true.inverse_kinematics(p_true, R_true)
+    p, R = poses_in_gauge(p_true, R_true, *gauge)
     fk_errors = []
     for chains in (platform.nominal, identified):
         poses = forward_kinematics(chains, q_true, p, R).raise_on_failure()
@@ -200,7 +233,9 @@ def _validations(
     reached = []
     for chains in (platform.nominal, identified):
         settled = session.settle(chains.inverse_kinematics(p, R), keep_states=False)
-        reached.append((settled.positions, quat_to_matrix(settled.quaternions)))
+        reached.append(
+            poses_in_gauge(settled.positions, quat_to_matrix(settled.quaternions), *gauge)
+        )
     return p, (fk, bench_validation(p, R, reached[0], reached[1]))
 
 
@@ -210,9 +245,11 @@ def _group(name: str) -> int:
     return 1 if name.endswith(("t1", "t2")) or name.startswith("phi0") else 0
 
 
-def _parameter_errors(platform: ChainPlatform, identified: Chains) -> dict[str, Any]:
-    """Max |e| and RMS before (nominal) and after, per group, in report units."""
-    nominal, true = platform.nominal, platform.true
+def _parameter_errors(nominal: Chains, true: ChainSet, identified: Chains) -> dict[str, Any]:
+    """Max |e| and RMS before (nominal) and after, per group, in report units, against
+    the true chains in the identification's gauge."""
+    if not isinstance(true, PusChains | RssChains):
+        raise InputError(f"not a PUS or RSS machine: {true.architecture}")
     ref = true.theta_in_chart(nominal)  # type: ignore[arg-type]
     errors = {
         "before": nominal.to_theta() - ref,

@@ -16,6 +16,8 @@ from numpy.typing import NDArray
 
 from calib.errors import InputError
 from calib.files.fields import require_nonnegative, require_positive_int
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.rotations import quat_to_matrix
@@ -102,7 +104,7 @@ class HiddenFrames:
             raise InputError(f"HiddenFrames.distance: must be >= 0, got {self.distance}")
         require_nonnegative("HiddenFrames", "marker_height", self.marker_height)
 
-    def draw(self, nominal: Design, rng: np.random.Generator) -> Frames:
+    def draw(self, nominal: Design | PusDesign | RssDesign, rng: np.random.Generator) -> Frames:
         """base_in_tracker and marker_in_platform (draw order: tracker place, its rotation,
         marker place, its rotation)."""
         r = rng.uniform(*self.distance)

@@ -49,6 +49,7 @@ from calib.statistics.leg_trends import critical_t, leg_trends
 from calib.statistics.whiten import inverse_from_whitened, whitening
 
 Array = NDArray[np.float64]
+_NEGLIGIBLE = 1e-6  # of the noise model's std: a trend's effect that no data can show
 _HINT = (
     "the data do not fit the nominal design (swapped or mislabelled encoder columns, wrong "
     "units: m for PUS carriages, rad for RSS motors, wrong nominal?) or the noise figures "
@@ -249,12 +250,15 @@ def chain_trend_messages(
     except CalibError:
         return ()
     limit = critical_t(np.shape(r)[0], alpha)
+    # A slope whose whole effect over the poses is a millionth of the noise model's std
+    # is round-off (noise-free data fit to 1e-13 m), not a drive error.
+    floor = _NEGLIGIBLE * np.sqrt(np.median(variance, axis=0)) / np.ptp(q, axis=0)
     hint = " (try --model 60)" if model == 54 else " (a drive error the model does not hold)"
     return tuple(
         f"leg {t.leg}: residuals follow its actuator (slope {t.slope:.3g} m per unit of q, "
         f"t = {t.t:.3g}): a drive scale error{hint}"
         for t in trends
-        if abs(t.t) > limit
+        if abs(t.t) > limit and abs(t.slope) > floor[t.leg - 1]
     )
 
 

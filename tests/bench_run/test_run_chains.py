@@ -22,15 +22,23 @@ def _run(argv: list[str], entry: object = main) -> tuple[int, str, str]:
     return code, out.getvalue(), err.getvalue()
 
 
-@pytest.mark.parametrize(("kind", "model"), [("pus", "60"), ("rss", "66")])
-def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("kind", "model", "frame"),
+    [("pus", "60", "base"), ("rss", "66", "base"), ("pus", "54", "tracker"),
+     ("rss", "66", "tracker")],
+)  # fmt: skip
+def test_noise_free_run_is_exact_after_calibration(
+    kind: str, model: str, frame: str, tmp_path: Path
+) -> None:
     rrd = tmp_path / "run.rrd"
     code, out, err = _run(
         ["run", "--architecture", kind, "--model", model, "--poses", "30", "--validation",
-         "8", "--seed", "2", "--noise-pos", "0", "--noise-rot", "0", "--save", str(rrd)]
-        + (["--scale-error", "1e-3"] if kind == "pus" else [])
+         "8", "--seed", "2", "--noise-pos", "0", "--noise-rot", "0", "--save", str(rrd),
+         "--frame", frame]
+        + (["--scale-error", "1e-3"] if model == "60" else [])
     )  # fmt: skip
     assert code == 0, err
+    assert not err  # no warning on exact data
     assert f"identified {model} parameters (gls)" in out
     assert f"wrote recording: {rrd}" in out
     # The scene draws the true rails or crank circles: six paths of the base-side joint,
@@ -54,6 +62,10 @@ def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_pa
             for key, value in after.items():
                 limit = 1e-6 if key.endswith("_mm") else 1e-9  # 1e-9 m, 1e-9 rad
                 assert value <= limit, (name, stat, key, value)
+    if frame == "tracker":  # both frames to 1e-9 m and 1e-9 rad, in the gauge
+        for name in ("base_in_tracker", "marker_in_platform"):
+            assert figures["registration"][name]["position"] <= 1e-6  # mm
+            assert figures["registration"][name]["rotation"] <= 1e-3  # urad
     for label, group in figures["parameters"].items():
         limit = 1e-3 if group["unit"] == "ppm" else 1e-6  # 1e-9 of m, rad and scale
         assert group["after"]["max"] <= limit, (label, group)
@@ -62,7 +74,7 @@ def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_pa
     again = tmp_path / "again.json"
     code, _, err = _run(
         ["identify", "--nominal", str(tmp_path / "run.nominal.json"), "--measurements",
-         str(tmp_path / "run.csv"), "--out", str(again), "--model", model],
+         str(tmp_path / "run.csv"), "--out", str(again), "--model", model, "--frame", frame],
         calib_main,
     )  # fmt: skip
     assert code == 0, err
@@ -70,7 +82,7 @@ def test_noise_free_run_is_exact_after_calibration(kind: str, model: str, tmp_pa
 
 
 @pytest.mark.parametrize(
-    "option", [["--frame", "tracker"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
+    "option", [["--tracker", "points"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
 )
 def test_ups_only_options_are_refused_by_name(option: list[str], tmp_path: Path) -> None:
     code, out, err = _run(

@@ -399,3 +399,25 @@ def test_tracker_frame_monte_carlo_matches_the_gauge_fixed_bound(
     # chi-square(30) RMS: 0.5..1.55 holds each of 66 parameters at < 1e-3 together.
     assert np.all((z_rms > 0.5) & (z_rms < 1.55)), z_rms
     assert 0.85 < float(np.sqrt(np.mean(np.square(z)))) < 1.15
+
+
+def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
+    """PUS data with 1 % drive-scale errors fitted without them (model 54): the adequacy
+    test fails and its advice names model 60; with model 60 the data fit. (The per-leg
+    trend test stays silent here: the rail-direction columns q n.t take up most of a
+    residual's linear trend in q.)"""
+    csv = tmp_path / "s.csv"
+    code, _, err = _run(
+        bench_main, "measure", "--architecture", "pus", "--out", str(csv), "--poses", "80",
+        "--seed", "3", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--scale-error", "1e-2",
+    )  # fmt: skip
+    assert code == 0, err
+    data = calib.read_measurements(csv)
+    nominal = calib.read_design(tmp_path / "s.nominal.json")
+    without = calib.identify(nominal, data, model=54)
+    texts = " ".join(w.message for w in without.warnings)
+    assert without.content["adequacy"]["passed"] is False
+    assert "--model 60 (drive scales)" in texts, texts
+    with_scales = calib.identify(nominal, data, model=60)
+    assert with_scales.content["adequacy"]["passed"] is True
+    assert not any("follow its actuator" in w.message for w in with_scales.warnings)
