@@ -1,9 +1,13 @@
 """Speed of identification per chain kind against the UPS path, measured in the same run.
 
-    python benchmarks/bench_chain_identify.py [--poses 100] [--repeat 7] [--seed 0]
+    python benchmarks/bench_chain_identify.py [--poses 100] [--repeat 7] [--seed 0] [--small]
 
 N noisy poses (10 um, 50 urad, encoders 1 um or 10 urad) of a machine with a hidden error
-in every parameter; GLS through the one core from the nominal. Baseline: UPS model 48
+in every parameter, drawn as `bench measure` and `bench run` draw calibration poses
+(bench.measure.campaign.sample_poses: +-10 % of the platform radius, +-0.1 rad), or with
+--small in bench_chains' +-2 cm, +-0.05 rad box (there the RSS motor axes are weakly
+determined, std up to 24 mrad, and Gauss-Newton takes 10 steps instead of 6); GLS
+through the one core from the nominal. Baseline: UPS model 48
 through calib.estimation.gls.identify_gls (the production path). Then UPS 48 through the
 chain observation model (the generic ChainSet path), PUS 54 and 60, RSS 66, each with its
 ratio to the baseline (the issue's bar: within 2x). Best of K interleaved rounds.
@@ -21,6 +25,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.measure.campaign import sample_poses
 from benchmarks.bench_chains import interleaved, poses
 from calib.estimation.chain_model import ChainObservations
 from calib.estimation.core import identify
@@ -39,11 +44,13 @@ from calib.observations.poses import Measurements
 from calib.threads import pin_blas_threads
 
 
-def campaign(nominal: ChainSet, n: int, seed: int, sigma_q: float) -> Measurements:
+def campaign(
+    nominal: ChainSet, n: int, seed: int, sigma_q: float, small: bool = False
+) -> Measurements:
     """n noisy poses of `nominal` with a seeded 1 mm / 1 mrad error in every parameter."""
     rng = np.random.default_rng(seed)
     true = nominal.with_theta(nominal.to_theta() + rng.normal(0.0, 1e-3, nominal.model))
-    p, R = poses(true, n, rng)
+    p, R = poses(true, n, rng) if small else sample_poses(true, n, rng)
     q = true.inverse_kinematics(p, R)
     p_meas = p + rng.normal(0.0, 10e-6, p.shape)
     R_meas = rotvec_to_matrix(rng.normal(0.0, 50e-6, p.shape)) @ R
@@ -55,6 +62,7 @@ def main() -> None:
     parser.add_argument("--poses", type=int, default=100)
     parser.add_argument("--repeat", type=int, default=7)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--small", action="store_true", help="bench_chains' small pose box")
     args = parser.parse_args()
     pin_blas_threads()
     opts = SolverOptions()
@@ -65,7 +73,7 @@ def main() -> None:
         "PUS 60": (PusChains(default_pus_design(), 60), 1e-6),
         "RSS 66": (RssChains(rss_design()), 10e-6),
     }
-    m_ups = campaign(UpsChains(ups, 48), args.poses, args.seed, 1e-6)
+    m_ups = campaign(UpsChains(ups, 48), args.poses, args.seed, 1e-6, args.small)
     noise_ups = PoseNoise(10e-6, 50e-6, 1e-6)
     work: dict[str, Callable[[], object]] = {
         "UPS 48 (identify_gls)": lambda: identify_gls(ups, m_ups, 48, noise_ups, opts)
@@ -74,13 +82,14 @@ def main() -> None:
         m = (
             m_ups
             if chains.architecture == "UPS"
-            else campaign(chains, args.poses, args.seed, sigma_q)
+            else campaign(chains, args.poses, args.seed, sigma_q, args.small)
         )
         obs = ChainObservations(chains, m, PoseNoise(10e-6, 50e-6, sigma_q))
         work[name] = partial(identify, obs, opts)
     times = interleaved(args.repeat, work)
     base = times["UPS 48 (identify_gls)"]
-    print(f"identification of {args.poses} poses, best of {args.repeat} rounds")
+    box = "+-2 cm, +-0.05 rad" if args.small else "bench measure's poses"
+    print(f"identification of {args.poses} poses ({box}), best of {args.repeat} rounds")
     for name, t in times.items():
         print(f"  {name:24s} {t * 1e3:8.2f} ms   ratio to UPS {t / base:5.2f}  (bar 2)")
 
