@@ -421,3 +421,24 @@ def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
     with_scales = calib.identify(nominal, data, model=60)
     assert with_scales.content["adequacy"]["passed"] is True
     assert not any("follow its actuator" in w.message for w in with_scales.warnings)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (("--method", "paper", "--frame", "tracker"),
+         "error: method: paper on a PUS machine takes poses in the base frame"),
+        (("--terms", "thermal"), "--terms on a PUS machine: not supported yet"),
+    ],
+)  # fmt: skip
+def test_what_chains_do_not_take_yet_is_one_line(
+    extra: tuple[str, ...], message: str, tmp_path: Path
+) -> None:
+    csv = _measure(tmp_path, "pus")
+    out = tmp_path / "r.json"
+    code, text, err = _run(
+        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
+        "--measurements", str(csv), "--out", str(out), "--model", "54", *extra,
+    )  # fmt: skip
+    assert code == 2 and not out.exists() and not text
+    assert err.count("\n") == 1 and message in err, err
