@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from calib.errors import CalibError, ConvergenceError
+from calib.errors import CalibError, ConvergenceError, InputError
 from calib.estimation.chain_model import ChainEstimate, ChainObservations
 from calib.estimation.chain_paper import identify_chains_paper
 from calib.estimation.core import identify
@@ -28,13 +28,19 @@ from calib.estimation.noise_source import NoiseChoice, choice_kind
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.result import IdentificationResult, Status, not_converged
 from calib.estimation.robust import RobustOptions, robust_fit
+from calib.files.textfile import csv_line
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS
 from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import duplicate_warnings, exact_fit_warning, stroke_warnings
+from calib.observations.plausibility import (
+    PLAUSIBLE_LENGTH_MISMATCH,
+    duplicate_warnings,
+    exact_fit_warning,
+    stroke_warnings,
+)
 from calib.observations.poses import Measurements
 from calib.statistics.adequacy import adequacy_test
 from calib.statistics.noise_estimate import (
@@ -95,6 +101,8 @@ def identify_chain_measurements(
             "in the tracker frame use gls or gls-robust"
         )
     check_distinct_poses(measurements, model // N_LEGS, source)
+    if frame == "base":
+        check_chains_consistent(chains, measurements, source)
     weights, notes = noise.noise, [noise.origin]
     obs = ChainObservations(chains, measurements, weights, frame == "tracker", source)
     if noise.estimate:
@@ -126,6 +134,26 @@ def identify_chain_measurements(
         warnings=tuple(warnings),
         noise_origin=choice_kind(noise),
     )
+
+
+def check_chains_consistent(chains: ChainSet, m: Measurements, source: str) -> None:
+    """InputError naming the first line and leg whose rod, at the measured pose and
+    actuator reading, is further than PLAUSIBLE_LENGTH_MISMATCH of its length from
+    closing the loop: a wrong unit (mm, degrees), column order, file or nominal, not a
+    geometric error (real ones are a few per mille of a rod)."""
+    rods = chains.rod_lengths(m.encoders)
+    mismatch = np.abs(chains.residuals(m.positions, m.rotations, m.encoders)) / rods
+    bad = np.argwhere(mismatch > PLAUSIBLE_LENGTH_MISMATCH)
+    if bad.size:
+        row, leg = int(bad[0, 0]), int(bad[0, 1])
+        unit = ACTUATOR_UNITS[chains.architecture]
+        raise InputError(
+            f"{source}: line {csv_line(row)}, column q{leg + 1}: the rod of leg {leg + 1} "
+            f"misses its platform joint by {mismatch[row, leg]:.0%} of its length at the "
+            f"measured pose ({bad.shape[0]} of {m.encoders.size} readings off by more than "
+            f"{PLAUSIBLE_LENGTH_MISMATCH:.0%}): actuators in {unit}? wrong column order, "
+            "file or nominal, or poses in the tracker's frame (--frame tracker)?"
+        )
 
 
 def _identified(obs: ChainObservations, method: str, source: str) -> IdentificationResult[Any]:

@@ -9,18 +9,24 @@ import dataclasses
 from typing import Any, TypeVar
 
 import numpy as np
+from numpy.typing import NDArray
 
+from calib.errors import CalibError
+from calib.estimation.chain_gauge import base_points
 from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.observation import ObservationModel
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, standing_out_warning
+from calib.mechanism.chains.interface import chain_index_table
+from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.design import Design
-from calib.observations.plausibility import far_joint_warnings
+from calib.observations.plausibility import HasJoints, JointSet, far_joint_warnings
 from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.statistics.rank import undetermined
 from calib.warning_records import WarningCode, WarningRecord, records
 
 E = TypeVar("E")
+Array = NDArray[np.float64]
 # The poses the leg trend test (and the standing-out line) use: an even sample of larger
 # sets (its power at 2e4 poses is far beyond any need).
 TREND_SAMPLE = 20000
@@ -75,13 +81,36 @@ def honest_step(
         warnings += _undetermined_warnings(obs, result)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         warnings += _trend_warnings(obs, estimate, result)
-    if isinstance(obs.reference, Design) and isinstance(result.design, Design):
-        # Swapped legs show as joints far from a UPS nominal; chains: by the divergence.
-        far = far_joint_warnings(obs.reference, result.design, result.parameter_std)
-        warnings += records(WarningCode.FAR_JOINTS, far)
+    far = far_joint_warnings(*_joint_sets(obs, result), _joint_std(obs, result.parameter_std))
+    warnings += records(WarningCode.FAR_JOINTS, far)
     stated = not (choice.assumed or choice.estimate or choice.noise is assumed_noise)
     warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return result, notes, warnings
+
+
+def _joint_sets(
+    obs: ObservationModel[Any, Any], result: IdentificationResult[Any]
+) -> tuple[HasJoints, HasJoints]:
+    """The nominal's and the result's joint centres (UPS designs, or any chain kind's)."""
+    if isinstance(obs.reference, Design) and isinstance(result.design, Design):
+        return obs.reference, result.design
+    if isinstance(obs.reference, Design):
+        raise CalibError("far joints: a UPS nominal with a chain result")
+    found = chains_of(result.design, obs.model)
+    return (
+        JointSet(obs.reference.platform_joints, base_points(obs.reference)),
+        JointSet(found.platform_joints, base_points(found)),
+    )
+
+
+def _joint_std(obs: ObservationModel[Any, Any], std: Array) -> Array:
+    """The std of a_i, b_i (36,) in the UPS layout (chain by chain: a_i, b_i), from theta's
+    (every chain kind's block starts with a_i, b_i)."""
+    if isinstance(obs.reference, Design):
+        return std
+    index = chain_index_table(obs.reference)[:, :6].reshape(-1)
+    out: Array = std[index]
+    return out
 
 
 def _undetermined_warnings(

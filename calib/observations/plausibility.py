@@ -5,7 +5,8 @@ from nominal. Each names the row (by its line in the file) or the leg.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -142,7 +143,26 @@ def check_not_a_plan(metadata: Mapping[str, Any], source: str) -> None:
         )
 
 
-def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]:
+class HasJoints(Protocol):
+    """The joint centres the far-joint and permutation checks compare: a Design, or any
+    chain kind's (JointSet)."""
+
+    @property
+    def platform_joints(self) -> Array: ...
+    @property
+    def base_joints(self) -> Array: ...
+
+
+@dataclass(frozen=True, eq=False)
+class JointSet:
+    """a_i (6, 3) and the base-side joints b_i (6, 3) [m] of any chain kind (PUS rail
+    origins, RSS motor centres)."""
+
+    platform_joints: Array
+    base_joints: Array
+
+
+def permutation_warnings(nominal: HasJoints, identified: HasJoints) -> tuple[str, ...]:
     """One line when identified legs sit at other legs' nominal joints (permuted q columns).
 
     A permuted leg order fits exactly (the legs are only relabelled), so no residual shows
@@ -161,7 +181,7 @@ def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]
     )
 
 
-def permuted_legs(nominal: Design, identified: Design) -> list[tuple[int, int]]:
+def permuted_legs(nominal: HasJoints, identified: HasJoints) -> list[tuple[int, int]]:
     """(k, j) for each identified leg k that sits at nominal leg j's joints (0-based)."""
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     limit = FAR_JOINT_FRACTION * radius
@@ -178,7 +198,7 @@ def permuted_legs(nominal: Design, identified: Design) -> list[tuple[int, int]]:
 
 
 def far_joint_warnings(
-    nominal: Design, identified: Design, std: Array | None = None
+    nominal: HasJoints, identified: HasJoints, std: Array | None = None
 ) -> tuple[str, ...]:
     """One line per leg whose identified joints moved more than FAR_JOINT_FRACTION of the
     platform radius, and (given the parameter std (>= 36,)) more than 4 std: a move the

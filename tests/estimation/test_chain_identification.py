@@ -442,3 +442,45 @@ def test_what_chains_do_not_take_yet_is_one_line(
     )  # fmt: skip
     assert code == 2 and not out.exists() and not text
     assert err.count("\n") == 1 and message in err, err
+
+
+def _rewrite_actuators(csv: Path, out: Path, change: str) -> None:
+    m = read_csv(csv)
+    q = m.encoders.copy()
+    if change == "degrees":
+        q = np.degrees(q)
+    elif change == "millimetres":
+        q = 1e3 * q
+    else:  # q1 and q2 swapped
+        q[:, [0, 1]] = q[:, [1, 0]]
+    write_csv(Measurements(m.positions, m.quaternions, q, m.metadata), out)
+
+
+@pytest.mark.parametrize(("kind", "change"), [("rss", "degrees"), ("pus", "millimetres")])
+def test_actuators_in_the_wrong_unit_are_one_line_naming_the_unit(
+    kind: str, change: str, tmp_path: Path
+) -> None:
+    csv = _measure(tmp_path, kind)
+    _rewrite_actuators(csv, tmp_path / "bad.csv", change)
+    out = tmp_path / "r.json"
+    code, text, err = _run(
+        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
+        "--measurements", str(tmp_path / "bad.csv"), "--out", str(out), "--model",
+        "66" if kind == "rss" else "54",
+    )  # fmt: skip
+    assert code == 2 and not out.exists() and not text
+    unit = "rad" if kind == "rss" else "m"
+    assert err.startswith(f"error: {tmp_path / 'bad.csv'}: line ") and err.count("\n") == 1
+    assert f"actuators in {unit}?" in err, err
+
+
+def test_swapped_actuator_columns_are_named(tmp_path: Path) -> None:
+    """Swapped columns fit exactly (the chains are relabelled): the warning names them."""
+    csv = _measure(tmp_path, "pus")
+    _rewrite_actuators(csv, tmp_path / "swap.csv", "swap")
+    result = calib.identify(
+        calib.read_design(tmp_path / "m.nominal.json"),
+        calib.read_measurements(tmp_path / "swap.csv"), model=54,
+    )  # fmt: skip
+    texts = [w.message for w in result.warnings]
+    assert any("q1 behaves as leg 2's, q2 behaves as leg 1's" in t for t in texts), texts
