@@ -20,10 +20,9 @@ problem.linearise's numbers (G = -J_x), to round-off.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Self
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,6 +32,7 @@ from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transfor
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.paper import SolverOptions, check_distinct_poses
+from calib.estimation.pose_model import PoseCampaign
 from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
 from calib.estimation.registration import (
     FRAME_PARAMETER_NAMES,
@@ -43,7 +43,7 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
-from calib.observations.noise import PoseNoise, estimated_noise
+from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.leg_trends import critical_t, leg_trends
 from calib.statistics.whiten import inverse_from_whitened, whitening
@@ -129,7 +129,7 @@ class ChainEstimate:
 
 
 @dataclass(frozen=True, eq=False)
-class ChainObservations:
+class ChainObservations(PoseCampaign):
     """Full poses of the platform (base frame) or of a target (tracker frame, `tracker`),
     for the chains of `reference`.
 
@@ -146,9 +146,6 @@ class ChainObservations:
     @property
     def model(self) -> int:
         return self.reference.model
-
-    def __len__(self) -> int:
-        return len(self.measurements)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -203,31 +200,16 @@ class ChainObservations:
             "noise": self.noise,
         }
 
-    def weighting_note(self) -> str:
-        return f"weighted by {self.noise.describe()}"
-
     def divergence_hint(self) -> str:
         return _HINT
 
     def check_poses(self) -> None:
         check_distinct_poses(self.measurements, self.model // N_LEGS)
 
-    def subset(self, rows: NDArray[np.intp]) -> Self:
-        return dataclasses.replace(self, measurements=self.measurements.subset(rows))
-
-    def with_noise(self, noise: PoseNoise) -> Self:
-        return dataclasses.replace(self, noise=noise)
-
     def cofactors(self, lin: Any) -> Array:
         if not isinstance(lin, ChainLinearisation):
             raise CalibError("chain cofactors: not a chain linearisation")
         return lin.cofactors()
-
-    def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
-        return estimated_noise(sigma)
-
-    def trend_test(self) -> bool:
-        return len(self) >= 3
 
     def trends(self, estimate: ChainEstimate, alpha: float) -> tuple[str, ...]:
         if not self.trend_test():

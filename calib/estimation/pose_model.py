@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Self
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,8 +49,36 @@ _HINT = (
 )
 
 
+class PoseCampaign:
+    """What every observation model of pose data shares (PoseObservations, and
+    calib.estimation.chain_model.ChainObservations): frozen dataclasses of a campaign
+    `measurements` weighted by a PoseNoise `noise`."""
+
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+    measurements: Measurements
+    noise: PoseNoise
+
+    def __len__(self) -> int:
+        return len(self.measurements)
+
+    def weighting_note(self) -> str:
+        return f"weighted by {self.noise.describe()}"
+
+    def subset(self, rows: NDArray[np.intp]) -> Self:
+        return dataclasses.replace(self, measurements=self.measurements.subset(rows))
+
+    def with_noise(self, noise: PoseNoise) -> Self:
+        return dataclasses.replace(self, noise=noise)
+
+    def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
+        return estimated_noise(sigma)
+
+    def trend_test(self) -> bool:
+        return len(self) >= 3
+
+
 @dataclass(frozen=True, eq=False)
-class PoseObservations:
+class PoseObservations(PoseCampaign):
     """Full poses of the platform (base frame) or of a target (tracker frame, `tracker`).
 
     `what` names the data in identifiability errors, `source` in the covariance's.
@@ -63,9 +91,6 @@ class PoseObservations:
     tracker: bool = False
     source: str = "measurements"
     what: str = "measurements (joint GLS)"
-
-    def __len__(self) -> int:
-        return len(self.measurements)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -122,31 +147,16 @@ class PoseObservations:
             "noise": self.noise,
         }
 
-    def weighting_note(self) -> str:
-        return f"weighted by {self.noise.describe()}"
-
     def divergence_hint(self) -> str:
         return _HINT
 
     def check_poses(self) -> None:
         check_distinct_poses(self.measurements, chain_size(self.model))
 
-    def subset(self, rows: NDArray[np.intp]) -> Self:
-        return dataclasses.replace(self, measurements=self.measurements.subset(rows))
-
-    def with_noise(self, noise: PoseNoise) -> Self:
-        return dataclasses.replace(self, noise=noise)
-
     def cofactors(self, lin: Linearised) -> Array:
         if not isinstance(lin, Linearisation):
             raise CalibError("pose cofactors: not a pose linearisation")
         return lin.cofactors()
-
-    def noise_from_sigmas(self, sigma: Array) -> PoseNoise:
-        return estimated_noise(sigma)
-
-    def trend_test(self) -> bool:
-        return len(self) >= 3
 
     def trends(self, estimate: Estimate, alpha: float) -> tuple[str, ...]:
         if not self.trend_test():
