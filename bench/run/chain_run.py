@@ -245,15 +245,22 @@ def _group(name: str) -> int:
     return 1 if name.endswith(("t1", "t2")) or name.startswith("phi0") else 0
 
 
+def _in_chart(chains: ChainSet, reference: Chains) -> Array:
+    """theta of `chains` with unit vectors in the chart centred at `reference`'s."""
+    if isinstance(chains, PusChains) and isinstance(reference, PusChains):
+        return chains.theta_in_chart(reference)
+    if isinstance(chains, RssChains) and isinstance(reference, RssChains):
+        return chains.theta_in_chart(reference)
+    raise InputError(f"{chains.architecture} chains compared with {reference.architecture}")
+
+
 def _parameter_errors(nominal: Chains, true: ChainSet, identified: Chains) -> dict[str, Any]:
     """Max |e| and RMS before (nominal) and after, per group, in report units, against
     the true chains in the identification's gauge."""
-    if not isinstance(true, PusChains | RssChains):
-        raise InputError(f"not a PUS or RSS machine: {true.architecture}")
-    ref = true.theta_in_chart(nominal)  # type: ignore[arg-type]
+    ref = _in_chart(true, nominal)
     errors = {
         "before": nominal.to_theta() - ref,
-        "after": identified.theta_in_chart(nominal) - ref,  # type: ignore[arg-type]
+        "after": _in_chart(identified, nominal) - ref,
     }
     groups = np.array([_group(n) for n in nominal.parameter_names()])
     out: dict[str, Any] = {}
