@@ -204,9 +204,10 @@ def build_report(
     nominal_path: str, result_path: str, measurements: str, held_out: list[str]
 ) -> ReportData:
     """Read and evaluate everything (module docstring); InputError names a bad file."""
-    data, model, frame = _result(result_path)
+    # The geometries first: a PUS or RSS file is named as such before its result fields.
     nominal = read_design(nominal_path)
     identified = read_design(result_path)
+    data, model, frame = _result(result_path)
     points = is_point_file(measurements)
     for path in held_out:
         if is_point_file(path) != points:
