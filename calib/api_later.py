@@ -33,6 +33,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import CalibError, InputError
+from calib.estimation.chain_validation import chain_holdouts, chain_registration
 from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.held_out import HeldOut, point_label
 from calib.estimation.noise_source import (
@@ -171,7 +172,7 @@ def _pose_registration(
     result: Result, m: Measurements, noise: PoseNoise, source: str, variances: Variances
 ) -> _Registered:
     """The frames of a pose campaign (calib.estimation.pose_model.register_frames)."""
-    design = result.design.geometry
+    design = result.design.ups_geometry("register")
     check_quaternion_order(design, m, source)
     reg = register_frames(design, m, noise, source=source)
     # Poses in another unit or frame make the registration fail: name the cause first.
@@ -195,12 +196,36 @@ def _pose_registration(
     )  # fmt: skip
 
 
+def _chain_registration(
+    result: Result, m: Measurements, noise: PoseNoise, source: str
+) -> _Registered:
+    """The frames of a pose campaign on a PUS or RSS result (calib.estimation.chain_validation)."""
+    design = result.design.geometry
+    if isinstance(design, geometry.Design):
+        raise CalibError(f"{source}: a UPS result is registered by its legs, not its chains")
+    reg, leg_r, share = chain_registration(design, result.content, m, noise, source)
+    if reg.status != Status.CONVERGED:
+        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
+    head = (
+        f"registered the frames of {len(m)} poses with the geometry of "
+        f"{result.design.source} fixed: {reg.iterations} iterations, chain residual RMS "
+        f"{reg.residual_rms * 1e6:.4g} um"
+    )
+    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
+    return _Registered(
+        reg.frames.to_dict(), reg.whitened, leg_r, N_FRAME, lambda c: f"leg {c + 1}", "leg",
+        share, figures, head,
+    )  # fmt: skip
+
+
 def _point_registration(
     result: Result, m: PointMeasurements, noise: PointNoise, source: str, variances: Variances
 ) -> _Registered:
     """base_in_tracker of a point campaign (the one held-out flow's registration)."""
     targets = result.design.require_targets(TARGETS_NEEDED)
-    reg = register_points(result.design.geometry, targets, m, noise, source, variances)
+    reg = register_points(
+        result.design.ups_geometry("register"), targets, m, noise, source, variances
+    )
     figures = reg.to_dict()
     frames = {"base_in_tracker": figures.pop("base_in_tracker")}
     head = (
@@ -235,6 +260,8 @@ def register(
     variances = geometry_variances(result.content, result.design.source)
     if isinstance(m, PointMeasurements):
         reg = _point_registration(result, m, choice.noise, source, variances)
+    elif not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
+        reg = _chain_registration(result, m, choice.noise, source)
     else:
         reg = _pose_registration(result, m, choice.noise, source, variances)
     content = _carried(result)
@@ -314,13 +341,17 @@ def _campaign(
     tracker = frame is Frame.TRACKER
     if isinstance(m, PointMeasurements):
         targets = design.require_targets(TARGETS_NEEDED)
-        return PointObservations(design.geometry, m, model, noise, targets, tracker, source)
-    return PoseObservations(design.geometry, m, model, noise, tracker, source)
+        return PointObservations(
+            design.ups_geometry("validate"), m, model, noise, targets, tracker, source
+        )
+    return PoseObservations(design.ups_geometry("validate"), m, model, noise, tracker, source)
 
 
 def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Campaign:
-    """The campaign's encoders corrected by the result's identified terms."""
+    """The campaign's encoders corrected by the result's identified terms (UPS results)."""
     d = result.design
+    if not isinstance(d.geometry, geometry.Design):
+        return m
     if isinstance(m, PointMeasurements):
         return with_point_terms_applied(d.geometry, d.terms, d.settings, m, source)
     return with_terms_applied(d.geometry, d.terms, d.settings, m, frame.value, source)
@@ -352,14 +383,24 @@ def validate(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    variances = geometry_variances(result.content, result.design.source)
-    model: Model = 36 if variances is None else variances[0]
-    applied = _terms_applied(result, m, where, source)
-    after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
-                     variances)  # fmt: skip
-    before = None
-    if nominal is not None:
-        before = evaluate(_campaign(nominal, m, 36, choice.noise, where, source))
+    before: HeldOut | None
+    after: HeldOut
+    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
+        if isinstance(m, PointMeasurements):
+            raise InputError(f"{source}: PUS and RSS results take pose measurements")
+        before, after = chain_holdouts(
+            result.design.geometry, result.content, None if nominal is None else
+            nominal.geometry, m, where.value, choice.noise, source,
+        )  # fmt: skip
+    else:
+        variances = geometry_variances(result.content, result.design.source)
+        model: Model = 36 if variances is None else variances[0]
+        applied = _terms_applied(result, m, where, source)
+        after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
+                         variances)  # fmt: skip
+        before = None
+        if nominal is not None:
+            before = evaluate(_campaign(nominal, m, 36, choice.noise, where, source))
     regist = (
         f", {after.registered} re-registered to each geometry" if where is Frame.TRACKER else ""
     )

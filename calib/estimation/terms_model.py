@@ -27,8 +27,9 @@ from typing import Any, Generic, Protocol, Self, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.errors import CalibError
 from calib.estimation.observation import Linearised, ObservationModel
-from calib.mechanism.design import N_LEGS, Design, Model
+from calib.mechanism.design import N_LEGS, Design, Model, as_model
 from calib.mechanism.terms import (
     Covariates,
     TermCoefficients,
@@ -161,11 +162,14 @@ class TermObservations(Generic[E, N]):
 
     @property
     def reference(self) -> Design:
-        return self.base.reference
+        ref = self.base.reference
+        if not isinstance(ref, Design):
+            raise CalibError("non-geometric terms take UPS machines only so far")
+        return ref
 
     @property
     def model(self) -> Model:
-        return self.base.model
+        return as_model(self.base.model)
 
     @property
     def noise(self) -> N:

@@ -5,7 +5,8 @@ from nominal. Each names the row (by its line in the file) or the leg.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,7 +14,9 @@ from numpy.typing import NDArray
 from calib.errors import IdentifiabilityError, InputError
 from calib.estimation.registration import HANDEYE_MISFIT_LIMIT, handeye_rotation
 from calib.files.textfile import csv_line
-from calib.mechanism.design import N_LEGS, Design, Model, chain_size
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, platform_in_base
 from calib.mechanism.ik import leg_lengths
@@ -64,9 +67,11 @@ def check_quaternion_order(nominal: Design, m: Measurements, source: str) -> Non
         )
 
 
-def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
-    """One line when encoder readings (n, 6) [m] lie outside the nominal stroke (beyond the
-    margin)."""
+def stroke_warnings(
+    nominal: Design | PusDesign | RssDesign, encoders: Array, unit: str = "m"
+) -> tuple[str, ...]:
+    """One line when encoder readings (n, 6) [`unit`: m, rad for RSS motors] lie outside
+    the nominal stroke (beyond the margin)."""
     if nominal.stroke is None:
         return ()
     lo, hi = nominal.stroke
@@ -77,9 +82,9 @@ def stroke_warnings(nominal: Design, encoders: Array) -> tuple[str, ...]:
         return ()
     row, leg = int(bad[0, 0]), int(bad[0, 1])
     return (
-        f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} m (by more "
-        f"than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column q{leg + 1}: "
-        f"{q[row, leg]:.6g} m (units, offset or columns?)",
+        f"{bad.shape[0]} encoder reading(s) outside the stroke {lo:g}..{hi:g} {unit} (by "
+        f"more than {STROKE_MARGIN:.0%} of it), first at line {csv_line(row)}, column "
+        f"q{leg + 1}: {q[row, leg]:.6g} {unit} (units, offset or columns?)",
     )
 
 
@@ -105,9 +110,10 @@ def repeated_rows_warnings(rows: Array, effect: str) -> tuple[str, ...]:
     )
 
 
-def exact_fit_warning(n_poses: int, model: Model) -> str:
-    """The warning for residuals without degrees of freedom (as few poses as unknowns)."""
-    k = chain_size(model)
+def exact_fit_warning(n_poses: int, model: int) -> str:
+    """The warning for residuals without degrees of freedom (as few poses as unknowns);
+    `model` of any chain kind (its parameters per chain: model / 6)."""
+    k = model // N_LEGS
     return (
         f"{n_poses} poses for {k} parameters per chain leave the residuals no degrees of "
         "freedom: the fit is exact, nothing tests the model or the noise and the std rest "
@@ -135,7 +141,26 @@ def check_not_a_plan(metadata: Mapping[str, Any], source: str) -> None:
         )
 
 
-def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]:
+class HasJoints(Protocol):
+    """The joint centres the far-joint and permutation checks compare: a Design, or any
+    chain kind's (JointSet)."""
+
+    @property
+    def platform_joints(self) -> Array: ...
+    @property
+    def base_joints(self) -> Array: ...
+
+
+@dataclass(frozen=True, eq=False)
+class JointSet:
+    """a_i (6, 3) and the base-side joints b_i (6, 3) [m] of any chain kind (PUS rail
+    origins, RSS motor centres)."""
+
+    platform_joints: Array
+    base_joints: Array
+
+
+def permutation_warnings(nominal: HasJoints, identified: HasJoints) -> tuple[str, ...]:
     """One line when identified legs sit at other legs' nominal joints (permuted q columns).
 
     A permuted leg order fits exactly (the legs are only relabelled), so no residual shows
@@ -154,7 +179,7 @@ def permutation_warnings(nominal: Design, identified: Design) -> tuple[str, ...]
     )
 
 
-def permuted_legs(nominal: Design, identified: Design) -> list[tuple[int, int]]:
+def permuted_legs(nominal: HasJoints, identified: HasJoints) -> list[tuple[int, int]]:
     """(k, j) for each identified leg k that sits at nominal leg j's joints (0-based)."""
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     limit = FAR_JOINT_FRACTION * radius
@@ -171,7 +196,7 @@ def permuted_legs(nominal: Design, identified: Design) -> list[tuple[int, int]]:
 
 
 def far_joint_warnings(
-    nominal: Design, identified: Design, std: Array | None = None
+    nominal: HasJoints, identified: HasJoints, std: Array | None = None
 ) -> tuple[str, ...]:
     """One line per leg whose identified joints moved more than FAR_JOINT_FRACTION of the
     platform radius, and (given the parameter std (>= 36,)) more than 4 std: a move the

@@ -1,0 +1,268 @@
+"""The observation model of a pose tracker on any chain kind (calib.estimation.observation).
+
+The kinematics come from a ChainSet (calib.mechanism.chains): residual r (n, 6) [m of
+rod length], its pose derivative G = dr/dx (n, 6, 6), its actuator derivative
+dr_i/dq_i (n, 6) and the per-chain parameter blocks. Poses in the base frame: unknowns
+theta (the chain set's model), no gauge; with a tracker in its own frame, the twelve
+frame increments of calib.estimation.problem too, and the gauge of
+calib.estimation.chain_gauge. The chains are stepped in the chart centred at them
+(`with_theta(to_theta() + step)`, unit vectors included). The tracker-frame start: the
+nominal's FK of the encoders, the closed-form frames (calib.estimation.registration),
+then Gauss-Newton of the one core on the frame columns.
+
+Noise (the pose tracker's, as calib.estimation.problem states it): to first order
+
+    C_j = sigma_p^2 G_p G_p^T + sigma_r^2 G_r G_r^T + sigma_q^2 diag(dr/dq)^2   (6, 6) [m^2]
+
+with G_p, G_r the position and rotation columns of G. For UPS chains these are
+problem.linearise's numbers (G = -J_x), to round-off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError, ConvergenceError
+from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
+from calib.estimation.core import register
+from calib.estimation.gauge import frames_in_gauge
+from calib.estimation.paper import SolverOptions, check_distinct_poses
+from calib.estimation.pose_model import PoseCampaign
+from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
+from calib.estimation.registration import (
+    FRAME_PARAMETER_NAMES,
+    Registration,
+    frames_from_kinematics,
+)
+from calib.mechanism.chains.fk import forward_kinematics
+from calib.mechanism.chains.interface import ChainSet, placed_blocks
+from calib.mechanism.design import N_LEGS
+from calib.mechanism.frames import Frames
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
+from calib.statistics.leg_trends import critical_t, leg_trends
+from calib.statistics.whiten import inverse_from_whitened, whitening
+
+Array = NDArray[np.float64]
+_NEGLIGIBLE = 1e-6  # of the noise model's std: a trend's effect that no data can show
+_HINT = (
+    "the data do not fit the nominal design (swapped or mislabelled encoder columns, wrong "
+    "units: m for PUS carriages, rad for RSS motors, wrong nominal?) or the noise figures "
+    "weight them far from their real accuracy (try --noise estimate)"
+)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainLinearisation:
+    """The chain problem at one estimate.
+
+    Attributes:
+        residuals: (n, 6) r_ij [m]. jacobian: (n, 6, P) dr/dtheta.
+        cholesky: (n, 6, 6) lower factors of C_j. whitened: (n, 6). whitened_jacobian:
+        (n, 6, P). pose_jacobian: (n, 6, 6) G. actuator: (n, 6) dr/dq.
+    """
+
+    residuals: Array
+    jacobian: Array
+    cholesky: Array
+    whitened: Array
+    whitened_jacobian: Array
+    pose_jacobian: Array
+    actuator: Array
+
+    def cofactors(self) -> Array:
+        """(3, n, 6, 6) Q_k with C_j = sum_k sigma_k^2 Q_kj (position, rotation, encoder)."""
+        Gp, Gr = self.pose_jacobian[..., :3], self.pose_jacobian[..., 3:]
+        n = Gp.shape[0]
+        Q = np.empty((3, n, N_LEGS, N_LEGS))
+        Q[0] = Gp @ np.swapaxes(Gp, -1, -2)
+        Q[1] = Gr @ np.swapaxes(Gr, -1, -2)
+        Q[2] = self.actuator[:, :, None] ** 2 * np.eye(N_LEGS)[None]
+        return Q
+
+
+def chain_linearise(
+    chains: ChainSet, measurements: Measurements, noise: PoseNoise, frames: Frames | None = None
+) -> ChainLinearisation:
+    """Residuals, Jacobian and whitening at `chains` (module doc); with `frames` the
+    measured poses are a target's in the tracker frame and the twelve frame increments of
+    calib.estimation.problem follow theta."""
+    p, R = base_poses(measurements, frames)
+    q = measurements.encoders
+    r, G, dq, blocks = chains.linearisation(p, R, q)
+    Gp, Gr = G[..., :3], G[..., 3:]
+    if frames is not None:
+        # The rotation noise turns the platform about the target origin R p_pm.
+        Gr = Gr + Gp @ skew_rows(R @ frames.marker_in_platform.position)
+    C = noise.sigma_position**2 * (Gp @ np.swapaxes(Gp, -1, -2))
+    C += noise.sigma_rotation**2 * (Gr @ np.swapaxes(Gr, -1, -2))
+    C += noise.sigma_encoder**2 * (dq[:, :, None] ** 2 * np.eye(N_LEGS)[None])
+    L = whitening(C)
+    Linv = np.linalg.inv(L)
+    w: Array = np.einsum("nij,nj->ni", Linv, r)
+    J = placed_blocks(chains, blocks, 0 if frames is None else N_FRAME)
+    if frames is not None:
+        J[..., chains.model :] = G @ frame_pose_derivatives(frames, p, R)
+    W: Array = Linv @ J
+    return ChainLinearisation(r, J, L, w, W, np.concatenate([Gp, Gr], axis=-1), dq)
+
+
+def skew_rows(v: Array) -> Array:
+    """[v]x (n, 3, 3) of vectors v (n, 3)."""
+    out = np.zeros((v.shape[0], 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class ChainEstimate:
+    """Chains and, with a tracker in its own frame, the measuring frames."""
+
+    chains: ChainSet
+    frames: Frames | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ChainObservations(PoseCampaign):
+    """Full poses of the platform (base frame) or of a target (tracker frame, `tracker`),
+    for the chains of `reference`.
+
+    `what` names the data in identifiability errors, `source` in the covariance's.
+    """
+
+    reference: ChainSet
+    measurements: Measurements
+    noise: PoseNoise
+    tracker: bool = False
+    source: str = "measurements"
+    what: str = "measurements (joint GLS)"
+
+    @property
+    def model(self) -> int:
+        return self.reference.model
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        frames = FRAME_PARAMETER_NAMES if self.tracker else ()
+        return self.reference.parameter_names() + frames
+
+    @property
+    def instrument_unknowns(self) -> int:
+        return N_FRAME if self.tracker else 0
+
+    def frame_columns(self) -> slice | None:
+        return slice(self.model, self.model + N_FRAME) if self.tracker else None
+
+    def linearise(self, estimate: ChainEstimate, previous: Any = None) -> ChainLinearisation:
+        return chain_linearise(estimate.chains, self.measurements, self.noise, estimate.frames)
+
+    def update(self, estimate: ChainEstimate, step: Array) -> ChainEstimate:
+        chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[: self.model])
+        frames = estimate.frames
+        return ChainEstimate(
+            chains, None if frames is None else update_frames(frames, step[self.model :])
+        )
+
+    @cached_property
+    def _basis(self) -> Array | None:
+        return chain_gauge_basis(self.reference, N_FRAME) if self.tracker else None
+
+    def gauge_basis(self) -> Array | None:
+        return self._basis
+
+    def regauge(
+        self, estimate: ChainEstimate, previous: Any = None
+    ) -> tuple[ChainEstimate, ChainLinearisation]:
+        if estimate.frames is not None:
+            G, H = chain_gauge_transforms(estimate.chains, self.reference)
+            estimate = ChainEstimate(
+                chains_in_gauge(estimate.chains, G, H), frames_in_gauge(estimate.frames, G, H)
+            )
+        return estimate, self.linearise(estimate)
+
+    def start(self) -> ChainEstimate:
+        if not self.tracker:
+            return ChainEstimate(self.reference)
+        return ChainEstimate(self.reference, register_chain_frames(self).frames)
+
+    def result_fields(self, estimate: ChainEstimate, covariance: Array) -> dict[str, Any]:
+        frames, m = estimate.frames, self.model
+        return {
+            "design": estimate.chains.design,
+            "frames": frames,
+            "frame_covariance": None if frames is None else covariance[m:, m:],
+            "noise": self.noise,
+        }
+
+    def divergence_hint(self) -> str:
+        return _HINT
+
+    def check_poses(self) -> None:
+        check_distinct_poses(self.measurements, self.model // N_LEGS)
+
+    def cofactors(self, lin: Any) -> Array:
+        if not isinstance(lin, ChainLinearisation):
+            raise CalibError("chain cofactors: not a chain linearisation")
+        return lin.cofactors()
+
+    def trends(self, estimate: ChainEstimate, alpha: float) -> tuple[str, ...]:
+        if not self.trend_test():
+            return ()
+        lin = self.linearise(estimate)
+        variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
+        return chain_trend_messages(
+            lin.residuals, self.measurements.encoders, variance, self.model, alpha
+        )
+
+
+def chain_trend_messages(
+    r: Array, q: Array, variance: Array, model: int, alpha: float
+) -> tuple[str, ...]:
+    """Per-chain messages where the residuals r (n, 6) [m] follow the actuator q (n, 6)
+    [m or rad] at family-wise significance alpha. Only slopes: every chain model holds
+    its rod length, which takes up an offset."""
+    try:
+        trends = leg_trends(r, q, variance)
+    except CalibError:
+        return ()
+    limit = critical_t(np.shape(r)[0], alpha)
+    # A slope whose whole effect over the poses is a millionth of the noise model's std
+    # is round-off (noise-free data fit to 1e-13 m), not a drive error.
+    floor = _NEGLIGIBLE * np.sqrt(np.median(variance, axis=0)) / np.ptp(q, axis=0)
+    hint = " (try --model 60)" if model == 54 else " (a drive error the model does not hold)"
+    return tuple(
+        f"leg {t.leg}: residuals follow its actuator (slope {t.slope:.3g} m per unit of q, "
+        f"t = {t.t:.3g}): a drive scale error{hint}"
+        for t in trends
+        if abs(t.t) > limit and abs(t.slope) > floor[t.leg - 1]
+    )
+
+
+def register_chain_frames(obs: ChainObservations) -> Registration:
+    """The frames of a tracker-frame campaign with the chains `obs.reference` fixed: the
+    closed-form start from the chains' FK of the encoders, then the core's Gauss-Newton on
+    the frame columns (as calib.estimation.pose_model.register_frames for UPS)."""
+    m, source = obs.measurements, obs.source
+    fk = forward_kinematics(obs.reference, m.encoders)
+    frames = frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, source)
+    try:
+        found = register(obs, ChainEstimate(obs.reference, frames), SolverOptions())
+    except ConvergenceError as exc:
+        raise ConvergenceError(
+            f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "
+            "columns, or a wrong geometry?"
+        ) from None
+    lin, registered = found.lin, found.estimate.frames
+    if registered is None:
+        raise CalibError(f"{source}: registration lost its frames")
+    A = lin.whitened_jacobian[..., obs.model :].reshape(-1, N_FRAME)
+    return Registration(
+        registered, found.status, len(found.trace),
+        float(np.sqrt(np.mean(lin.residuals**2))), inverse_from_whitened(A), lin.whitened,
+    )  # fmt: skip
