@@ -14,13 +14,14 @@ and for `validate` an "after" worse than the "before". Warnings are typed record
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-from numpy.typing import NDArray
-
+from calib.api_registration import (
+    TARGETS_NEEDED,
+    chain_registered,
+    point_registration,
+    pose_registration,
+)
 from calib.api_types import (
     Data,
     Design,
@@ -32,10 +33,10 @@ from calib.api_types import (
     as_design,
     as_frame,
 )
-from calib.errors import CalibError, InputError
-from calib.estimation.chain_validation import chain_holdouts, chain_registration
-from calib.estimation.geometry_share import EXACT, GeometryShare
-from calib.estimation.held_out import HeldOut, point_label
+from calib.errors import InputError
+from calib.estimation.chain_validation import chain_holdouts
+from calib.estimation.geometry_share import EXACT
+from calib.estimation.held_out import HeldOut
 from calib.estimation.noise_source import (
     N,
     NoiseChoice,
@@ -43,18 +44,13 @@ from calib.estimation.noise_source import (
     campaign_noise,
     resolve_noise,
 )
-from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_problem import PointObservations
 from calib.estimation.point_procedure import POINT_NOISE
-from calib.estimation.point_register import register_points
-from calib.estimation.pose_model import PoseObservations, register_frames
-from calib.estimation.problem import N_FRAME, Estimate, base_poses
+from calib.estimation.pose_model import PoseObservations
 from calib.estimation.procedure import POSE_NOISE
-from calib.estimation.result import Status
 from calib.estimation.terms_apply import with_point_terms_applied, with_terms_applied
 from calib.estimation.validation import (
     HeldOutModel,
-    campaign_share,
     evaluate,
     geometry_variances,
     holdout_adequacy,
@@ -63,15 +59,12 @@ from calib.estimation.validation import (
 )
 from calib.mechanism import design as geometry
 from calib.mechanism.design import Model
-from calib.mechanism.ik import residuals
-from calib.observations.noise import ORIGIN_KEY, PoseNoise
+from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
-    check_consistent,
     check_not_a_plan,
-    check_quaternion_order,
     repeated_rows_warnings,
 )
-from calib.observations.points import PointMeasurements, PointNoise
+from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements, metadata_path
 from calib.statistics.adequacy import Adequacy, too_small_warnings
 from calib.threads import pinned
@@ -83,8 +76,6 @@ CAMPAIGN_FIELDS = frozenset(
      "iterations", "status", "noise", "registration", "base_in_tracker", "marker_in_platform",
      "noise_origin", "point_noise"}
 )  # fmt: skip
-TARGETS_NEEDED = "point measurements need the target positions"
-Variances = tuple[Model, NDArray[np.float64], NDArray[np.float64] | None] | None
 # What rows repeated exactly do to each command's figures
 # (calib.observations.plausibility.duplicate_warnings).
 REPEATS_VALIDATE = "narrow the held-out test"
@@ -146,98 +137,6 @@ def _carried(result: Result) -> dict[str, Any]:
     return {k: v for k, v in result.content.items() if k not in CAMPAIGN_FIELDS}
 
 
-@dataclass(frozen=True, eq=False)
-class _Registered:
-    """What an instrument's registration gives the one register flow.
-
-    Attributes:
-        frames: the result JSON's frame fields. whitened, residuals: (n, d) [m] at the
-        registered frame. unknowns: the frame's. label: a residual column's name.
-        what: "leg" or "point". share: the geometry's own uncertainty. figures: the
-        "registration" entry's fit figures. head: the summary's first line.
-    """
-
-    frames: dict[str, Any]
-    whitened: NDArray[np.float64]
-    residuals: NDArray[np.float64]
-    unknowns: int
-    label: Callable[[int], str]
-    what: str
-    share: GeometryShare
-    figures: dict[str, Any]
-    head: str
-
-
-def _pose_registration(
-    result: Result, m: Measurements, noise: PoseNoise, source: str, variances: Variances
-) -> _Registered:
-    """The frames of a pose campaign (calib.estimation.pose_model.register_frames)."""
-    design = result.design.ups_geometry("register")
-    check_quaternion_order(design, m, source)
-    reg = register_frames(design, m, noise, source=source)
-    # Poses in another unit or frame make the registration fail: name the cause first.
-    check_consistent(design, m, source, reg.frames)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    share = EXACT
-    if variances is not None:
-        obs = PoseObservations(design, m, variances[0], noise, True, source)
-        share = campaign_share(obs, Estimate(design, reg.frames), variances)
-    p, R = base_poses(m, reg.frames)
-    head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
-    )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
-    return _Registered(
-        reg.frames.to_dict(), reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
-        lambda c: f"leg {c + 1}", "leg", share, figures, head,
-    )  # fmt: skip
-
-
-def _chain_registration(
-    result: Result, m: Measurements, noise: PoseNoise, source: str
-) -> _Registered:
-    """The frames of a pose campaign on a PUS or RSS result (calib.estimation.chain_validation)."""
-    design = result.design.geometry
-    if isinstance(design, geometry.Design):
-        raise CalibError(f"{source}: a UPS result is registered by its legs, not its chains")
-    reg, leg_r, share = chain_registration(design, result.content, m, noise, source)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, chain residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
-    )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
-    return _Registered(
-        reg.frames.to_dict(), reg.whitened, leg_r, N_FRAME, lambda c: f"leg {c + 1}", "leg",
-        share, figures, head,
-    )  # fmt: skip
-
-
-def _point_registration(
-    result: Result, m: PointMeasurements, noise: PointNoise, source: str, variances: Variances
-) -> _Registered:
-    """base_in_tracker of a point campaign (the one held-out flow's registration)."""
-    targets = result.design.require_targets(TARGETS_NEEDED)
-    reg = register_points(
-        result.design.ups_geometry("register"), targets, m, noise, source, variances
-    )
-    figures = reg.to_dict()
-    frames = {"base_in_tracker": figures.pop("base_in_tracker")}
-    head = (
-        f"registered the tracker of {len(m)} poses with the geometry and targets of "
-        f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um"
-    )
-    return _Registered(
-        frames, reg.whitened, reg.residuals, N_TRACKER, point_label, "point",
-        reg.share or EXACT, figures, head,
-    )  # fmt: skip
-
-
 @pinned
 def register(
     result: Result, data: Data | Measurements | PointMeasurements, noise: Noise | None = None
@@ -257,13 +156,16 @@ def register(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    variances = geometry_variances(result.content, result.design.source)
-    if isinstance(m, PointMeasurements):
-        reg = _point_registration(result, m, choice.noise, source, variances)
-    elif not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        reg = _chain_registration(result, m, choice.noise, source)
+    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
+        if isinstance(m, PointMeasurements):
+            raise InputError(f"{source}: PUS and RSS results take pose measurements")
+        reg = chain_registered(result, m, choice.noise, source)
+    elif isinstance(m, PointMeasurements):
+        variances = geometry_variances(result.content, result.design.source)
+        reg = point_registration(result, m, choice.noise, source, variances)
     else:
-        reg = _pose_registration(result, m, choice.noise, source, variances)
+        variances = geometry_variances(result.content, result.design.source)
+        reg = pose_registration(result, m, choice.noise, source, variances)
     content = _carried(result)
     content.update(reg.frames)
     content["frame"] = "tracker"
