@@ -5,7 +5,10 @@ The table, configuration, iterations, residuals and validations are the Recorder
 chains (grey, green, orange as DESIGN_COLORS): the base-side joints at q = 0 (rail
 origins, motor centres), each rail over its stroke (PUS) or each crank's circle (RSS),
 and the true machine at home: its platform outline and its rods from the carriage or
-crank tip to the platform joint.
+crank tip to the platform joint. As the UPS scene does (Recorder.log_designs), arrows
+nominal -> true (red) and true -> identified (orange), each magnified by its own 1-2-5
+factor, move the base points b_i (rail origins, motor centres) and the platform joints
+a_i; the axis arrows move the tip of each rail or motor axis drawn AXIS_LENGTH long.
 """
 
 from __future__ import annotations
@@ -14,8 +17,8 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
-from bench.recording.common import DESIGN_COLORS, closed
-from bench.recording.recorder import Recorder
+from bench.recording.common import DESIGN_COLORS, closed, magnification
+from bench.recording.recorder import JOINT_ARROW_LENGTH, Recorder
 from calib.mechanism.chains.fk import home_pose, mid_stroke
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.pus import PusChains
@@ -24,6 +27,26 @@ from calib.mechanism.design import N_LEGS
 
 Array = NDArray[np.float64]
 _CIRCLE = 48  # segments of a crank circle
+AXIS_LENGTH = 0.1  # [m] a rail or motor axis as drawn, from its base point
+_HIDDEN_COLOR = (220, 30, 30)
+
+
+def base_points(chains: ChainSet) -> Array:
+    """b_i (6, 3) [m]: the rail origins (PUS) or the motor centres (RSS)."""
+    if isinstance(chains, PusChains):
+        return chains.design.rail_origins
+    if isinstance(chains, RssChains):
+        return chains.design.motor_centres
+    raise TypeError(f"not a PUS or RSS chain set: {type(chains).__name__}")
+
+
+def base_axes(chains: ChainSet) -> Array:
+    """The unit rail directions (PUS) or motor axes (RSS) (6, 3)."""
+    if isinstance(chains, PusChains):
+        return chains.design.rail_directions
+    if isinstance(chains, RssChains):
+        return chains.design.motor_axes
+    raise TypeError(f"not a PUS or RSS chain set: {type(chains).__name__}")
 
 
 def base_lines(chains: ChainSet) -> list[Array]:
@@ -48,18 +71,19 @@ class ChainRecorder(Recorder):
         """Static scene of `chains` ("nominal", "true", "identified"; module docstring)."""
         true = chains["true"]
         self.layout.scene = True
-        self.layout.scene_title = (
-            f"bench [m]: {true.architecture} nominal grey, true green, identified orange; "
-            f"the true machine at home"
-        )
         self._log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         q0 = np.zeros((1, N_LEGS))
+        home = home_pose(true)
         for name, c in chains.items():
             color = DESIGN_COLORS.get(name, (255, 255, 255))
+            # Leg numbers once, at the nominal base joints; the rest on hover.
+            numbers = name == "nominal"
             self._log(
                 f"world/base/joints/{name}",
                 rr.Points3D(c.base_side_joints(q0)[0], colors=[color],
-                            labels=[f"leg {i + 1} ({name})" for i in range(N_LEGS)]),
+                            labels=[f"{i + 1}" if numbers else f"leg {i + 1} ({name})"
+                                    for i in range(N_LEGS)],
+                            show_labels=numbers),
                 static=True,
             )  # fmt: skip
             self._log(
@@ -67,7 +91,34 @@ class ChainRecorder(Recorder):
                 rr.LineStrips3D(base_lines(c), colors=[color], radii=0.002),
                 static=True,
             )
-        p, R = home_pose(true)
+            self._log(
+                f"world/platform/joints/{name}",
+                rr.Points3D(c.platform_joints @ home[1].T + home[0], colors=[color],
+                            labels=[f"a_{i + 1} ({name})" for i in range(N_LEGS)],
+                            show_labels=False),
+                static=True,
+            )  # fmt: skip
+        nominal, identified = chains.get("nominal"), chains.get("identified")
+        if nominal is not None:
+            self.layout.hidden_factor = self._chain_arrows(
+                nominal, true, home, "errors", "nominal->true", _HIDDEN_COLOR
+            )
+        if identified is not None:
+            self.layout.remaining_factor = self._chain_arrows(
+                true, identified, home, "errors_remaining", "true->identified",
+                DESIGN_COLORS["identified"],
+            )  # fmt: skip
+        arrows = [
+            f"x{f:g} {what}"
+            for f, what in ((self.layout.hidden_factor, "nominal→true (red)"),
+                            (self.layout.remaining_factor, "true→identified"))
+            if f is not None
+        ]  # fmt: skip
+        self.layout.scene_title = (
+            f"bench [m]: {true.architecture} nominal grey, true green, identified orange"
+            + ("; arrows " + ", ".join(arrows) if arrows else "")
+        )
+        p, R = home
         joints = true.platform_joints @ R.T + p
         q = true.inverse_kinematics(p[None], R[None], strict=False)
         q = np.where(np.isfinite(q), q, mid_stroke(true))
@@ -84,3 +135,45 @@ class ChainRecorder(Recorder):
             static=True,
         )  # fmt: skip
         self.layout.look_at = p
+
+    def _chain_arrows(
+        self,
+        start: ChainSet,
+        end: ChainSet,
+        home: tuple[Array, Array],
+        entity: str,
+        what: str,
+        color: tuple[int, int, int],
+    ) -> float:
+        """Arrows start -> end of b_i (world/base/<entity>/joints), of a_i with the platform
+        at `home` (p (3,) [m], R (3, 3); world/platform/<entity>/joints) and of each axis tip
+        (world/base/<entity>/axes), one 1-2-5 factor drawing the largest at most
+        JOINT_ARROW_LENGTH long; returns it."""
+        b0 = base_points(start)
+        tips = b0 + AXIS_LENGTH * base_axes(start)
+        moves = {
+            "world/base": base_points(end) - b0,
+            "axes": AXIS_LENGTH * (base_axes(end) - base_axes(start)),
+            "world/platform": end.platform_joints - start.platform_joints,
+        }
+        factor = magnification(
+            np.concatenate(list(moves.values())), JOINT_ARROW_LENGTH, (1.0, 2.0, 5.0)
+        )
+        p, R = home
+        a0 = start.platform_joints @ R.T + p
+        for path, origin, delta, kind in (
+            (f"world/base/{entity}/joints", b0, moves["world/base"], "b_i"),
+            (f"world/base/{entity}/axes", tips, moves["axes"], "axis tip"),
+            (f"world/platform/{entity}/joints", a0, moves["world/platform"] @ R.T, "a_i"),
+        ):
+            self._log(
+                path,
+                rr.Arrows3D(
+                    origins=origin, vectors=factor * delta, colors=[color], radii=0.0025,
+                    labels=[f"{kind} error {what} x{factor:g}, leg {i + 1}"
+                            for i in range(N_LEGS)],
+                    show_labels=False,
+                ),
+                static=True,
+            )  # fmt: skip
+        return factor

@@ -135,7 +135,8 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     gauge = _gauge(platform)
     targets, validations = _validations(platform, identified, config, gauge)
     true_gauge = chains_in_gauge(platform.true, *gauge) if frames else platform.true
-    params = _parameter_errors(nominal, true_gauge, identified)
+    theta_errors = _theta_errors(nominal, true_gauge, identified)
+    params = _parameter_errors(nominal, theta_errors)
     table = format_validations(validations) + _parameter_table(params)
     figures: dict[str, Any] = {v.name: validation_figures(v) for v in validations}
     figures["parameters"] = params
@@ -145,7 +146,10 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
         table += "\n" + registration.table()
         figures["registration"] = registration.figures()
     found.to_json(files["result"])
-    _record(config, (platform, identified, true_gauge), found, table, targets, validations)
+    _record(
+        config, (platform, identified, true_gauge), found, table, (targets, validations),
+        theta_errors,
+    )  # fmt: skip
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
         "frame": config.frame, "seed": config.seed, "poses": config.poses,
@@ -160,12 +164,14 @@ def _record(
     machine: tuple[ChainPlatform, Chains, ChainSet],
     found: calib.Result,
     table: str,
-    targets: Array,
-    validations: tuple[Validation, Validation],
+    validated: tuple[Array, tuple[Validation, Validation]],
+    theta_errors: dict[str, Array],
 ) -> None:
     """The run's recording (bench.recording.chain_scene), written atomically: the
-    calibration poses on the pose timeline first, then each validation's (at `targets`
-    (m, 3) [m])."""
+    calibration poses on the pose timeline first, then each validation's (`validated`:
+    the targets (m, 3) [m] and the validations); the parameter errors (`theta_errors`,
+    _theta_errors) as the Recorder's bars, lengths in um, angles in urad, scales in ppm."""
+    targets, validations = validated
     platform, identified, true = machine
     ident = found.identification
     with ChainRecorder(config.recording) as rec:
@@ -176,6 +182,9 @@ def _record(
         if ident is not None:
             rec.log_iterations(
                 [t.residual_rms for t in ident.trace], [t.step_norm for t in ident.trace]
+            )
+            rec.log_parameter_errors(
+                theta_errors["before"], theta_errors["after"], ident.iterations
             )
             rec.log_residuals(0, ident.residuals)
         first = config.poses
@@ -254,14 +263,16 @@ def _in_chart(chains: ChainSet, reference: Chains) -> Array:
     raise InputError(f"{chains.architecture} chains compared with {reference.architecture}")
 
 
-def _parameter_errors(nominal: Chains, true: ChainSet, identified: Chains) -> dict[str, Any]:
-    """Max |e| and RMS before (nominal) and after, per group, in report units, against
-    the true chains in the identification's gauge."""
+def _theta_errors(nominal: Chains, true: ChainSet, identified: Chains) -> dict[str, Array]:
+    """theta (model,) minus the true chains' in the identification's gauge, in the
+    nominal's chart [m, rad, -]: "before" the nominal's, "after" the identified's."""
     ref = _in_chart(true, nominal)
-    errors = {
-        "before": nominal.to_theta() - ref,
-        "after": _in_chart(identified, nominal) - ref,
-    }
+    return {"before": nominal.to_theta() - ref, "after": _in_chart(identified, nominal) - ref}
+
+
+def _parameter_errors(nominal: Chains, errors: dict[str, Array]) -> dict[str, Any]:
+    """Max |e| and RMS of `errors` (_theta_errors) before and after, per group, in
+    report units."""
     groups = np.array([_group(n) for n in nominal.parameter_names()])
     out: dict[str, Any] = {}
     for g, (label, unit, factor) in enumerate(_GROUPS):
