@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 import calib
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder
 from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_campaign_files
+from bench.recording.accuracy import chain_workspace_accuracy
 from bench.recording.chain_scene import ChainRecorder
 from bench.recording.common import config_text
 from bench.run.validation import (
@@ -60,6 +61,8 @@ Chains = PusChains | RssChains
 # Seed keys of the run's streams beyond the campaign's (poses `seed`, noise `seed + 1`).
 _VALIDATION_KEY = 2
 _FRAMES_KEY = 3
+# The accuracy map's half-width, of the platform radius: the calibration poses' reach.
+ACCURACY_REACH = 0.1
 # Parameter groups of the table: (label, unit, factor), by the name's form.
 _GROUPS = (("lengths", "mm", 1e3), ("directions and angles", "mrad", 1e3), ("scales", "ppm", 1e6))
 
@@ -191,6 +194,11 @@ def _record(
         for v in validations:
             rec.log_validation(v.name, first, targets, v.before.errors, v.after.errors)
             first += v.before.errors.shape[0]
+        if ident is not None and np.all(np.isfinite(ident.covariance)):  # else an exact fit
+            radius = float(np.max(np.linalg.norm(identified.platform_joints, axis=1)))
+            rec.log_accuracy_map(*chain_workspace_accuracy(
+                identified, ident.covariance, ACCURACY_REACH * radius
+            ))  # fmt: skip
 
 
 def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:

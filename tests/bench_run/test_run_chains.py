@@ -51,6 +51,17 @@ def test_noise_free_run_is_exact_after_calibration(
         assert gap <= 1e-12  # a rail's end (q = 0 at the stroke's start), a circle's vertex
     ((table,),) = rrd_column(rrd, "/log/table", "TextLog:text")
     assert "Parameter error vs hidden truth" in table
+    # As the UPS recording: error arrows of b_i, the axes and a_i, both steps; the
+    # accuracy map; the parameter errors, after <= 1e-9 (SI) drawn x1e6.
+    for step in ("errors", "errors_remaining"):
+        for entity in (f"base/{step}/joints", f"base/{step}/axes", f"platform/{step}/joints"):
+            (vectors,) = rrd_column(rrd, f"/world/{entity}", "Arrows3D:vectors")
+            assert np.asarray(vectors).shape == (6, 3)
+    (grid,) = rrd_column(rrd, "/accuracy/position/poses", "Points3D:positions")
+    assert len(grid) > 0
+    ((bars,),) = rrd_column(rrd, "/parameters/error_after_um", "BarChart:values")
+    assert bars["shape"] == [int(model)]
+    assert np.max(np.abs(bars["buffer"])) <= 1e-3
     summary = json.loads((tmp_path / "run.summary.json").read_text())
     assert summary["architecture"] == kind.upper() and summary["model"] == int(model)
     figures = summary["figures"]
