@@ -4,14 +4,16 @@
 
 1. Records the default run (`python -m bench run`), a run with the tracker in its own
    frame (`python -m bench run --frame tracker`), a noise sweep (`python -m bench
-   sweep`, the analytic scene so that it takes seconds) and the report of the real
+   sweep`, the analytic scene so that it takes seconds), a PUS and an RSS run (`python -m
+   bench run --architecture pus|rss`) and the report of the real
    hexapod of examples/jugglebot (`calib identify --model 48 --frame tracker --noise
    estimate`, then `bench report` with its held-out day) into a temporary folder.
 2. Refuses a recording whose default layout has a view that would be empty at first
    sight (bench.recording.readback.layout_problems).
 3. Screenshots each with `../shared/tools/rrd-shot` (the project's Rerun web viewer in
    headless Chromium; `apt-get install -y chromium` if it is missing) into
-   docs/pictures/run.png, tracker.png, sweep.png and jugglebot.png, then re-encodes each
+   docs/pictures/run.png, tracker.png, sweep.png, pus_run.png, rss_run.png and
+   jugglebot.png, then re-encodes each
    as a 256-colour PNG with Pillow when it is installed (a third of the size, the same to the eye).
 
 The headless viewer draws in software and takes its time to load a recording, so each
@@ -96,13 +98,17 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="hexbench-pictures-") as tmp:
         run, tracker = Path(tmp) / "run" / "run.rrd", Path(tmp) / "tracker" / "run.rrd"
         sweep = Path(tmp) / "sweep"
-        for folder in (run.parent, tracker.parent):
+        chains = {kind: Path(tmp) / kind / "run.rrd" for kind in ("pus", "rss")}
+        for folder in (run.parent, tracker.parent, *(c.parent for c in chains.values())):
             folder.mkdir()
         _run([python, "-m", "bench", "run", "--save", str(run)])
         _run([python, "-m", "bench", "run", "--frame", "tracker", "--save", str(tracker)])
         _run([python, "-m", "bench", "sweep", "--out", str(sweep), *SWEEP_ARGS])
+        for kind, recording in chains.items():
+            _run([python, "-m", "bench", "run", "--architecture", kind, "--save", str(recording)])
         report = _jugglebot(python, Path(tmp))
         recordings = (("run", run), ("tracker", tracker), ("sweep", sweep / "sweep.rrd"),
+                      ("pus_run", chains["pus"]), ("rss_run", chains["rss"]),
                       ("jugglebot", report))  # fmt: skip
         for _, recording in recordings:
             _check(recording)
