@@ -9,6 +9,8 @@ crank tip to the platform joint. As the UPS scene does (Recorder.log_designs), a
 nominal -> true (red) and true -> identified (orange), each magnified by its own 1-2-5
 factor, move the base points b_i (rail origins, motor centres) and the platform joints
 a_i; the axis arrows move the tip of each rail or motor axis drawn AXIS_LENGTH long.
+Per pose (log_chain_poses, on the pose timeline): the rods, the platform outline and the
+carriages (PUS) or cranks (RSS) of the machine at that pose.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
-from bench.recording.common import DESIGN_COLORS, closed, magnification
+from bench.recording.columns import leg_columns, pose_indexes, strip_array
+from bench.recording.common import DESIGN_COLORS, LEG_COLORS, closed, magnification
 from bench.recording.recorder import JOINT_ARROW_LENGTH, Recorder
 from calib.mechanism.chains.fk import home_pose, mid_stroke
 from calib.mechanism.chains.interface import ChainSet
@@ -177,3 +180,38 @@ class ChainRecorder(Recorder):
                 static=True,
             )  # fmt: skip
         return factor
+
+    def log_chain_poses(
+        self, first_index: int, chains: ChainSet, p: Array, R: Array, q: Array
+    ) -> None:
+        """Per pose k (pose index first_index + k) of `chains` at p (n, 3) [m], R (n, 3, 3),
+        actuators q (n, 6) [m or rad]: the rods from the base-side joint to the platform
+        joint (world/legs), the platform outline (world/platform_at_pose) and the
+        carriages as points (world/carriages, PUS) or the cranks from the motor centre to
+        the tip (world/cranks, RSS)."""
+        n = p.shape[0]
+        if n == 0:
+            return
+        tops = np.einsum("nij,kj->nki", R, chains.platform_joints) + p[:, None, :]
+        feet = chains.base_side_joints(q)  # (n, 6, 3)
+        indexes = pose_indexes(first_index, n, None)
+        rods = np.stack([feet, tops], axis=2)
+        labels = [f"rod {i + 1}" for i in range(N_LEGS)]
+        self._columns("world/legs", indexes, leg_columns(rods, LEG_COLORS, labels), n)
+        outline = np.concatenate([tops, tops[:, :1]], axis=1)  # (n, 7, 3) closed
+        self._log("world/platform_at_pose", rr.LineStrips3D.from_fields(
+            colors=[(40, 90, 200)], radii=0.002), static=True)  # fmt: skip
+        self._columns(
+            "world/platform_at_pose", indexes,
+            rr.LineStrips3D.columns(strips=strip_array(outline)), n,
+        )  # fmt: skip
+        if isinstance(chains, RssChains):
+            cranks = np.stack([np.broadcast_to(chains.design.motor_centres, feet.shape), feet], 2)
+            self._columns("world/cranks", indexes, leg_columns(cranks, LEG_COLORS, labels), n)
+        else:
+            self._log("world/carriages", rr.Points3D.from_fields(
+                colors=[(230, 140, 30)], radii=rr.Radius.ui_points(5.0)), static=True)  # fmt: skip
+            positions = rr.Points3D.columns(positions=feet.reshape(-1, 3))
+            self._columns(
+                "world/carriages", indexes, list(positions.partition(np.full(n, N_LEGS))), n
+            )

@@ -151,7 +151,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     found.to_json(files["result"])
     _record(
         config, (platform, identified, true_gauge), found, table, (targets, validations),
-        theta_errors,
+        theta_errors, m.encoders,
     )  # fmt: skip
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
@@ -169,11 +169,13 @@ def _record(
     table: str,
     validated: tuple[Array, tuple[Validation, Validation]],
     theta_errors: dict[str, Array],
+    encoders: Array,
 ) -> None:
     """The run's recording (bench.recording.chain_scene), written atomically: the
     calibration poses on the pose timeline first, then each validation's (`validated`:
     the targets (m, 3) [m] and the validations); the parameter errors (`theta_errors`,
-    _theta_errors) as the Recorder's bars, lengths in um, angles in urad, scales in ppm."""
+    _theta_errors) as the Recorder's bars, lengths in um, angles in urad, scales in ppm;
+    the true machine at each calibration pose, by its FK at the `encoders` (n, 6)."""
     targets, validations = validated
     platform, identified, true = machine
     ident = found.identification
@@ -182,6 +184,8 @@ def _record(
         settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(config).items()}
         rec.log_text("configuration", config_text(settings))
         rec.log_chains({"nominal": platform.nominal, "true": true, "identified": identified})
+        at = forward_kinematics(true, encoders).raise_on_failure()
+        rec.log_chain_poses(0, true, at.positions, at.rotations, encoders)
         if ident is not None:
             rec.log_iterations(
                 [t.residual_rms for t in ident.trace], [t.step_norm for t in ident.trace]

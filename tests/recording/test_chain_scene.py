@@ -1,5 +1,6 @@
 """The PUS / RSS recording: joint, axis and platform-joint error arrows read back with their
-magnification, and the chain accuracy map's std against finite differences of FK."""
+magnification, the machine drawn at each pose, and the chain accuracy map's std against
+finite differences of FK."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.measure.campaign import sample_poses
 from bench.recording import magnification
 from bench.recording.accuracy import chain_workspace_accuracy
 from bench.recording.chain_scene import AXIS_LENGTH, ChainRecorder, base_axes, base_points
@@ -113,3 +115,35 @@ def test_chain_accuracy_map_refuses_a_covariance_of_another_size() -> None:
     chains = _machines("pus")["nominal"]
     with pytest.raises(ValueError, match=r"covariance: expected \(54, 54\)"):
         chain_workspace_accuracy(chains, np.eye(60), 0.02)
+
+
+@pytest.mark.parametrize("kind", ["pus", "rss"])
+def test_each_pose_draws_rods_of_the_machine_and_its_carriages_or_cranks(
+    kind: str, tmp_path: Path
+) -> None:
+    chains = _machines(kind)["true"]
+    p, R = sample_poses(chains, 5, np.random.default_rng(3))
+    q = chains.inverse_kinematics(p, R)
+    path = tmp_path / "poses.rrd"
+    with ChainRecorder(path) as rec:
+        rec.log_chain_poses(10, chains, p, R, q)
+        rows = rec.close().rows
+    assert rows["/world/legs"] == 5
+    assert rows["/world/platform_at_pose"] == 5 + 1  # the static style row, then 5
+    rods = np.asarray(rrd_column(path, "/world/legs", "LineStrips3D:strips"), dtype=float)
+    assert rods.shape == (5, 6, 2, 3)
+    # Each drawn rod is the machine's rod at that pose: from the base-side joint at q to
+    # the platform joint, of the rod's length (float32: 1e-7 of a metre).
+    np.testing.assert_allclose(rods[:, :, 0], chains.base_side_joints(q), atol=1e-6)
+    lengths = np.linalg.norm(rods[:, :, 1] - rods[:, :, 0], axis=2)
+    np.testing.assert_allclose(lengths, chains.rod_lengths(q), atol=1e-6)
+    if isinstance(chains, RssChains):
+        cranks = np.asarray(rrd_column(path, "/world/cranks", "LineStrips3D:strips"))
+        assert cranks.shape == (5, 6, 2, 3)
+        np.testing.assert_allclose(
+            np.linalg.norm(cranks[:, :, 1] - cranks[:, :, 0], axis=2),
+            np.broadcast_to(chains.design.crank_lengths, (5, 6)), atol=1e-6,
+        )  # fmt: skip
+    else:
+        carriages = np.asarray(rrd_column(path, "/world/carriages", "Points3D:positions"))
+        np.testing.assert_allclose(carriages, chains.base_side_joints(q), atol=1e-6)
