@@ -10,7 +10,9 @@ nominal -> true (red) and true -> identified (orange), each magnified by its own
 factor, move the base points b_i (rail origins, motor centres) and the platform joints
 a_i; the axis arrows move the tip of each rail or motor axis drawn AXIS_LENGTH long.
 Per pose (log_chain_poses, on the pose timeline): the rods, the platform outline and the
-carriages (PUS) or cranks (RSS) of the machine at that pose.
+carriages (PUS) or cranks (RSS) of the machine at that pose. The residual chart
+(log_chain_residuals) plots each chain's residual against its actuator, as the UPS one
+does against the leg displacement.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import numpy as np
 import rerun as rr
 from numpy.typing import NDArray
 
+from bench.recording.analysis import leg_residual_chart
+from bench.recording.blueprint import LEG_RESIDUALS
 from bench.recording.columns import leg_columns, pose_indexes, strip_array
 from bench.recording.common import DESIGN_COLORS, LEG_COLORS, closed, magnification
 from bench.recording.recorder import JOINT_ARROW_LENGTH, Recorder
@@ -215,3 +219,12 @@ class ChainRecorder(Recorder):
             self._columns(
                 "world/carriages", indexes, list(positions.partition(np.full(n, N_LEGS))), n
             )
+
+    def log_chain_residuals(self, chains: ChainSet, q: Array, residuals: Array) -> None:
+        """The static chart of the residuals (n, 6) [m] against the actuators q (n, 6)
+        [m or rad] of the same poses, a fitted line per chain (a trend in q is an error
+        the model does not hold)."""
+        what = "carriage travel q [mm]" if isinstance(chains, PusChains) else "motor angle q [mrad]"
+        caption = "lines: fit per chain; a slope is an error the model does not hold"
+        chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption))
+        self.log_chart(LEG_RESIDUALS, f"chain residual [µm] vs {what}", chart)

@@ -194,6 +194,7 @@ def _record(
                 theta_errors["before"], theta_errors["after"], ident.iterations
             )
             rec.log_residuals(0, ident.residuals)
+            rec.log_chain_residuals(true, encoders, ident.residuals)
         first = config.poses
         for v in validations:
             rec.log_validation(v.name, first, targets, v.before.errors, v.after.errors)

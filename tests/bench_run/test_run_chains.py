@@ -59,6 +59,15 @@ def test_noise_free_run_is_exact_after_calibration(
             assert np.asarray(vectors).shape == (6, 3)
     (grid,) = rrd_column(rrd, "/accuracy/position/poses", "Points3D:positions")
     assert len(grid) > 0
+    # The residual chart against the actuators: a marker per pose and chain.
+    (markers,) = rrd_column(rrd, "/charts/leg_residuals/markers", "Points2D:positions")
+    assert len(markers) == 30 * 6
+    # The true machine at each calibration pose: its rods of the true rod lengths.
+    rods = np.asarray(rrd_column(rrd, "/world/legs", "LineStrips3D:strips"), dtype=float)
+    assert rods.shape == (30, 6, 2, 3)
+    truth = json.loads((tmp_path / "run.truth.json").read_text())
+    lengths = np.linalg.norm(rods[:, :, 1] - rods[:, :, 0], axis=2)
+    np.testing.assert_allclose(lengths, np.broadcast_to(truth["rod_lengths"], (30, 6)), atol=1e-6)
     ((bars,),) = rrd_column(rrd, "/parameters/error_after_um", "BarChart:values")
     assert bars["shape"] == [int(model)]
     assert np.max(np.abs(bars["buffer"])) <= 1e-3
