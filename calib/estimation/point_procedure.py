@@ -28,10 +28,11 @@ from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
-from calib.estimation.terms_model import TermEstimate, TermModel
-from calib.estimation.terms_points import point_terms
+from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
+from calib.estimation.terms_points import PointLegLengths, point_leg_lengths, point_terms
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise, check_plausible
 from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import (
@@ -42,6 +43,7 @@ from calib.observations.points import (
 )
 from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
+from calib.statistics.term_tests import TermTest, missing_terms, term_tests
 from calib.warning_records import WarningCode, records
 
 Array = NDArray[np.float64]
@@ -163,9 +165,12 @@ def identify_point_measurements(
     source: str,
     frame: str,
     terms: TermModel | None = None,
+    settings: TermSettings | None = None,
 ) -> IdentificationResult:
     """Identify from points, report honestly (module docstring); `terms`: the
-    non-geometric terms identified too (calib.estimation.terms_points)."""
+    non-geometric terms identified too (calib.estimation.terms_points); `settings`: the
+    nominal's reference temperature and load, for the test of unmodelled terms
+    (calib.statistics.term_tests) when `terms` is None."""
     check_model(model)
     if method not in POINT_METHODS:
         raise CalibError(
@@ -173,7 +178,10 @@ def identify_point_measurements(
             f"measurements take {' or '.join(POINT_METHODS)}"
         )
     points = point_observations(nominal, targets, m, model, noise.noise, frame, source)
-    obs: ObservationModel[Any, PointNoise] = points if terms is None else point_terms(points, terms)
+    legs: TermObservations[PointEstimate, PointNoise] | PointLegLengths = (
+        point_leg_lengths(points) if terms is None else point_terms(points, terms)
+    )
+    obs: ObservationModel[Any, PointNoise] = legs
     notes = [noise.origin]
     if noise.estimate:
         sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
@@ -194,10 +202,14 @@ def identify_point_measurements(
     if result.terms is not None:
         estimate = TermEstimate(estimate, result.terms.vector())
     stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
-    result = dataclasses.replace(result, warnings=(*stroke, *result.warnings))
+    at = terms.settings if terms else settings
+    missing = _missing_terms(legs.with_noise(obs.noise), estimate, m.encoders, result, at)
+    named = records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
+    result = dataclasses.replace(result, warnings=(*stroke, *result.warnings, *named))
     result, more_notes, warnings = honest_step(
-        obs, estimate, result, method, frame, noise, ASSUMED_POINT_NOISE
-    )
+        obs, estimate, result, method, frame, noise, ASSUMED_POINT_NOISE,
+        tuple(t.term for t in missing),
+    )  # fmt: skip
     radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
     check_determined(result.covariance, parameter_names(model), radius, source)
     return dataclasses.replace(
@@ -207,3 +219,25 @@ def identify_point_measurements(
         noise_origin=choice_kind(noise),
         point_noise=obs.noise,
     )
+
+
+# The poses the unmodelled-term tests use (as for pose data: 3m residuals a pose, so
+# fewer poses carry the same information).
+TERM_SAMPLE = 5000
+
+
+def _missing_terms(
+    obs: TermObservations[PointEstimate, PointNoise] | PointLegLengths,
+    estimate: Any,
+    encoders: Array,
+    result: IdentificationResult,
+    settings: TermSettings | None,
+) -> list[TermTest]:
+    """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
+    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
+    rows = np.setdiff1d(np.arange(len(obs)), result.outliers)
+    if rows.size > TERM_SAMPLE:
+        rows = rows[np.linspace(0, rows.size - 1, TERM_SAMPLE).round().astype(np.intp)]
+    kept = obs if rows.size == len(obs) else obs.subset(rows)
+    tests = term_tests(kept, estimate, encoders[rows], settings or TermSettings())
+    return missing_terms(tests)

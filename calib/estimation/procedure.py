@@ -30,6 +30,7 @@ from calib.estimation.problem import N_FRAME, Estimate, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import standing_out_warning
+from calib.estimation.terms_gls import PoseLegLengths
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
 from calib.mechanism.terms import TermSettings
@@ -224,11 +225,9 @@ def _missing_terms(
     """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
     on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
     kept = _inliers(m, result).evenly_spaced(TERM_SAMPLE)
-    U = None if result.frames is None else allowed_directions(nominal, model, N_FRAME)
-    tests = term_tests(
-        result.design, kept, model, noise, result.frames, U, settings or TermSettings()
-    )
-    return missing_terms(tests)
+    obs = PoseLegLengths(nominal, kept, model, noise, tracker=result.frames is not None)
+    estimate = Estimate(result.design, result.frames)
+    return missing_terms(term_tests(obs, estimate, kept.encoders, settings or TermSettings()))
 
 
 def check_poses_determine(

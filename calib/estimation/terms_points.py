@@ -69,6 +69,11 @@ class PointLegLengths(PointObservations):
         return PointObservations.trends(obs, estimate, alpha)
 
 
+def point_leg_lengths(obs: PointObservations) -> PointLegLengths:
+    """`obs` as a model that takes an additive leg length (the same data and noise)."""
+    return PointLegLengths(**{f.name: getattr(obs, f.name) for f in dataclasses.fields(obs)})
+
+
 def point_terms(
     obs: PointObservations, tm: TermModel
 ) -> TermObservations[PointEstimate, PointNoise]:
@@ -85,7 +90,6 @@ def point_terms(
                 fk.rotations,
             )[..., 0]  # fmt: skip
     check_covariates(tm.terms, m.covariates, tm.settings, source, forces)
-    base = PointLegLengths(**{f.name: getattr(obs, f.name) for f in dataclasses.fields(obs)})
-    extended = TermObservations(base, tm)
+    extended = TermObservations(point_leg_lengths(obs), tm)
     extended.check_poses()
     return extended

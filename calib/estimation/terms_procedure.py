@@ -16,12 +16,11 @@ import dataclasses
 import numpy as np
 
 from calib.errors import CalibError
-from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE
 from calib.estimation.honest import honest_step
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.paper import check_distinct_poses
-from calib.estimation.problem import N_FRAME, Estimate, base_poses
+from calib.estimation.problem import Estimate, base_poses
 from calib.estimation.procedure import (
     GUARD_SAMPLE,
     TERM_SAMPLE,
@@ -72,12 +71,9 @@ def _missing(
         return []
     kept = m if not result.outliers else m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
     kept = kept.evenly_spaced(TERM_SAMPLE)
-    U = None if result.frames is None else allowed_directions(nominal, model, tm.size + N_FRAME)
-    tests = term_tests(
-        result.design, kept, model, noise, result.frames, U, tm.settings, tm,
-        result.terms.vector(),
-    )  # fmt: skip
-    return missing_terms(tests)
+    obs = pose_terms(nominal, kept, model, noise, tm, result.frames is not None)
+    at = TermEstimate(Estimate(result.design, result.frames), result.terms.vector())
+    return missing_terms(term_tests(obs, at, kept.encoders, tm.settings))
 
 
 def _check_term_choices(model: Model, frame: str, method: str) -> None:

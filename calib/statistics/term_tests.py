@@ -10,6 +10,13 @@ N residuals, p unknowns), which holds whatever the noise level: an assumed noise
 the same answer as the real one. Under the hypothesis of no term F follows F(6, N-p-6)
 exactly for Gaussian noise and a covariate independent of it.
 
+The columns are the leg-length columns of the extension (calib.estimation.terms_model):
+`dr/dL_i z_i`, through the observation model's own derivative of its residuals in the
+leg lengths (pose data: the identity; point data: through the forward kinematics), so
+one test serves every instrument. Point residuals are not linear in the unknowns, but
+over the few-um steps of a fitted campaign the Jacobian is constant to ~1e-6 relative:
+the F distribution holds to that order.
+
 The leg offsets and scales the model lacks (models 36, 42) join A as nuisance columns:
 a residual that follows a leg's displacement is a missing scale (the per-leg trend test
 names it), and the row-order motion direction correlates with the displacement.
@@ -25,21 +32,27 @@ thermal, and each leg's direction of motion from the previous row for backlash.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar, cast
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import fdtrc
 
-from calib.estimation.problem import N_FRAME, Linearisation, base_poses, linearise
-from calib.estimation.terms_gls import TermLinearisation, TermModel, linearise_terms
-from calib.mechanism.design import N_LEGS, Design, Model
-from calib.mechanism.frames import Frames
-from calib.mechanism.terms import Load, TermSettings, leg_forces, pose_masses
-from calib.observations.noise import PoseNoise
-from calib.observations.poses import Measurements
+from calib.estimation.terms_model import (
+    HasDesign,
+    LegLengthModel,
+    TermEstimate,
+    TermLinearisation,
+    TermObservations,
+    term_jacobian,
+)
+from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.terms import Covariates, Load, TermSettings, leg_forces, pose_masses
 
 Array = NDArray[np.float64]
+E = TypeVar("E", bound=HasDesign)
 FALSE_ALARM = 1e-3
 
 
@@ -63,11 +76,19 @@ class TermTest:
 
 
 def candidate_covariates(
-    design: Design, m: Measurements, frames: Frames | None, settings: TermSettings
+    design: Design,
+    covariates: Covariates | None,
+    encoders: Array,
+    poses: Callable[[], tuple[Array, Array]],
+    settings: TermSettings,
 ) -> list[tuple[str, str, Array]]:
-    """(term, description, Z (n, 6)) of every candidate the data allow."""
-    n = len(m)
-    cov = m.covariates
+    """(term, description, Z (n, 6)) of every candidate the data allow.
+
+    `encoders` (n, 6) the readings in row order; `poses` the platform poses (n, 3),
+    (n, 3, 3) in the base frame, asked for only when a load's forces are a candidate.
+    """
+    n = len(encoders)
+    cov = covariates
     out: list[tuple[str, str, Array]] = []
     if cov is not None and cov.temperature is not None and np.ptp(cov.temperature) > 0:
         out.append(
@@ -85,51 +106,51 @@ def candidate_covariates(
     if cov is not None and cov.direction is not None:
         out.append(("backlash", "each leg's approach direction (dir1..dir6)", cov.direction))
     elif n >= 3:
-        step = np.diff(m.encoders, axis=0)
+        step = np.diff(encoders, axis=0)
         d = np.where(np.vstack([step[:1], step]) >= 0, 1.0, -1.0)
         out.append(("backlash", "each leg's direction of motion from the previous row", d))
     mass = pose_masses(cov, settings, n)
     if mass is not None and np.any(mass > 0):
-        p, R = base_poses(m, frames)
+        p, R = poses()
         f = leg_forces(design, p, R, mass, settings.load or Load(0.0))
         out.append(("compliance", "the leg forces of the load", f))
     return out
 
 
 def term_tests(
-    design: Design,
-    m: Measurements,
-    model: Model,
-    noise: PoseNoise,
-    frames: Frames | None,
-    basis: Array | None,
+    obs: LegLengthModel[E, Any] | TermObservations[E, Any],
+    estimate: E | TermEstimate[E],
+    encoders: Array,
     settings: TermSettings,
-    modelled: TermModel | None = None,
-    coefficients: Array | None = None,
 ) -> list[TermTest]:
-    """The F test of each candidate term at the fitted (design, frames) (module docstring).
+    """The F test of each candidate term at the fitted `estimate` (module docstring).
 
-    `basis`: the gauge basis U of the fit's unknowns (frames free), or None. `modelled`:
-    the terms the fit has already, at `coefficients` (the others are the candidates).
+    `obs`: an observation model that takes an additive leg length (pose or point data),
+    or one already extended by terms (the others are the candidates); `encoders` (n, 6)
+    its readings in row order. The candidate columns enter through the model's own
+    leg-length derivative dr/dL, so the test is the same for every instrument.
     """
-    if modelled is None:
-        lin: Linearisation | TermLinearisation = linearise(design, m, model, noise, frames)
-        k = 0
+    lin = obs.linearise(estimate)  # type: ignore[arg-type]
+    if isinstance(obs, TermObservations):
+        if not isinstance(estimate, TermEstimate) or not isinstance(lin, TermLinearisation):
+            raise TypeError("term tests: an extended model needs its extended estimate")
+        base, at, base_lin, done = obs.base, estimate.base, lin.base, obs.tm.terms
     else:
-        c = np.zeros(modelled.size) if coefficients is None else coefficients
-        lin = linearise_terms(design, c, m, model, noise, frames, modelled)
-        k = modelled.size
-    P = model + k + (0 if frames is None else N_FRAME)
+        base, at, base_lin, done = obs, cast(E, estimate), lin, ()
+    dL = base.leg_jacobian(at, base_lin)
+    P = lin.whitened_jacobian.shape[-1]
     A = lin.whitened_jacobian.reshape(-1, P)
-    if basis is not None:
-        A = A @ basis
+    U = obs.gauge_basis()
+    if U is not None:
+        A = A @ U
+    n = len(encoders)
     # The leg offset and scale the model lacks join A: a residual that follows a leg's
     # displacement (a missing scale) is the per-leg trend test's to name, and the motion
     # direction along the rows correlates with the displacement.
-    nuisance = [np.ones((len(m), N_LEGS))] if model == 36 else []
-    nuisance += [m.encoders] if model < 48 else []
+    nuisance = [np.ones((n, N_LEGS))] if obs.model == 36 else []
+    nuisance += [encoders] if obs.model < 48 else []
     if nuisance:
-        A = np.concatenate([A, *(_whitened_legs(lin.cholesky, z) for z in nuisance)], axis=1)
+        A = np.concatenate([A, *(_whitened_legs(lin.cholesky, dL, z) for z in nuisance)], axis=1)
     w = lin.whitened.reshape(-1)
     Q, _ = np.linalg.qr(A)
     w_perp = w - Q @ (Q.T @ w)
@@ -138,11 +159,14 @@ def term_tests(
     out: list[TermTest] = []
     if dof <= 0 or S <= 0:
         return out
-    done = () if modelled is None else modelled.terms
-    for term, what, Z in candidate_covariates(design, m, frames, settings):
+    design = at.design
+    covariates = base.covariates
+    for term, what, Z in candidate_covariates(
+        design, covariates, encoders, lambda: base.covariate_poses(at, base_lin), settings
+    ):
         if term in done:
             continue
-        B = _whitened_legs(lin.cholesky, Z)
+        B = _whitened_legs(lin.cholesky, dL, Z)
         B_perp = B - Q @ (Q.T @ B)
         if np.linalg.matrix_rank(B_perp) < N_LEGS:
             continue  # absorbed by the model's own parameters: nothing to test
@@ -154,14 +178,14 @@ def term_tests(
     return out
 
 
-def _whitened_legs(cholesky: Array, Z: Array) -> Array:
-    """(6n, 6) whitened columns of six per-leg coefficients with covariate Z (n, 6)."""
-    n = Z.shape[0]
-    J = np.zeros((n, N_LEGS, N_LEGS))
-    for i in range(N_LEGS):
-        J[:, i, i] = Z[:, i]
-    out = np.asarray(np.linalg.solve(cholesky, J), dtype=np.float64).reshape(-1, N_LEGS)
-    return out
+def _whitened_legs(cholesky: Array, leg_jacobian: Array | None, Z: Array) -> Array:
+    """(n d, 6) whitened columns of six per-leg coefficients with covariate Z (n, 6):
+    `leg_jacobian` dr/dL (n, d, 6), None for the identity (d = 6)."""
+    J = term_jacobian(Z[:, :, None])
+    if leg_jacobian is not None:
+        J = leg_jacobian @ J
+    out = np.asarray(np.linalg.solve(cholesky, J), dtype=np.float64)
+    return out.reshape(-1, N_LEGS)
 
 
 def missing_terms(tests: list[TermTest], alpha: float = FALSE_ALARM) -> list[TermTest]:

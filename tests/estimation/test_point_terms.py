@@ -12,18 +12,22 @@ import pytest
 from numpy.typing import NDArray
 
 from calib.errors import CalibError
+from calib.estimation.core import identify
 from calib.estimation.gauge import design_in_gauge, gauge_transforms
 from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.paper import SolverOptions
 from calib.estimation.point_problem import PointEstimate
-from calib.estimation.point_procedure import identify_point_measurements
+from calib.estimation.point_procedure import identify_point_measurements, point_observations
 from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
-from calib.estimation.terms_points import PointLegLengths
+from calib.estimation.terms_points import PointLegLengths, point_leg_lengths
 from calib.files.design_json import design_to_dict
 from calib.mechanism.design import Design, default_design
 from calib.mechanism.frames import Transform
 from calib.mechanism.ik import leg_lengths
 from calib.mechanism.terms import Covariates, leg_forces
 from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
+from calib.statistics.term_tests import FALSE_ALARM, term_tests
+from calib.warning_records import WarningCode
 from tests.cli_driver import run
 from tests.point_data import targets_for
 from tests.terms_data import SETTINGS, covariates, planted
@@ -268,3 +272,75 @@ def test_point_terms_take_noise_estimate_and_gls_robust_rejects_a_blunder() -> N
     assert clean.terms is not None
     # The refit on the kept rows is plain GLS on them: the same solution (measured 7e-12).
     np.testing.assert_allclose(robust.terms.vector(), clean.terms.vector(), rtol=1e-9, atol=0)
+
+
+def hiding(s: Scene, sizes: dict[str, float]) -> Scene:
+    """`s` with only the terms of `sizes` hidden, their coefficients times the size."""
+    c = {t: sizes.get(t, 0.0) * s.coefficients[t] for t in TERMS}
+    return Scene(s.nominal, s.truth, c, s.targets, s.tb, s.p, s.R, s.cov)
+
+
+def named_terms(
+    s: Scene, seed: int, frame: str = "tracker", tm: TermModel | None = None
+) -> list[str]:
+    """The missing terms a GLS identification of `s` (noisy, without terms or with `tm`)
+    names, most significant first, and nothing else."""
+    m = s.measure(NOISE, np.random.default_rng(seed))
+    result = identify_point_measurements(
+        s.nominal, s.targets, m, 48, "gls", given(NOISE), "p.csv", frame, tm, SETTINGS
+    )
+    found = [w.message for w in result.warnings if w.code is WarningCode.MISSING_TERM]
+    named = [t for text in found for t in TERMS if text.endswith(f"try --terms {t}")]
+    assert len(named) == len(found), found
+    return named
+
+
+@pytest.mark.parametrize("term", TERMS)
+def test_a_hidden_term_is_named_on_point_data(term: str) -> None:
+    # As for pose data: ten times the compliance (a 2 t payload) is what must be seen.
+    s = hiding(scene(71, 60, 3), {term: 10.0 if term == "compliance" else 1.0})
+    assert named_terms(s, 72)[:1] == [term]
+
+
+def test_point_data_drift_along_the_rows_is_named_thermal_without_a_temp_column() -> None:
+    s = hiding(scene(73, 60, 3), {"thermal": 1.0})
+    m = s.measure(NOISE, np.random.default_rng(74))
+    bare = PointMeasurements(m.points, m.encoders, {}, Covariates())
+    result = identify_point_measurements(
+        s.nominal, s.targets, bare, 48, "gls", given(NOISE), "p.csv", "tracker", None, SETTINGS
+    )
+    found = [w.message for w in result.warnings if w.code is WarningCode.MISSING_TERM]
+    assert len(found) == 1 and "row order" in found[0] and found[0].endswith("--terms thermal")
+    advice = next(w.message for w in result.warnings if w.code is WarningCode.INADEQUATE)
+    assert "try --terms thermal" in advice
+
+
+def test_point_data_with_terms_modelled_name_the_one_still_hidden() -> None:
+    s = hiding(scene(75, 60, 3), {"backlash": 1.0, "thermal": 1.0})
+    assert named_terms(s, 76, tm=TermModel(("backlash",), SETTINGS)) == ["thermal"]
+    assert named_terms(s, 76, tm=TermModel(("backlash", "thermal"), SETTINGS)) == []
+
+
+@pytest.mark.parametrize("frame", ["tracker", "base"])
+def test_clean_point_data_name_no_term(frame: str) -> None:
+    for seed in range(80, 90):
+        assert named_terms(hiding(scene(seed, 40, 3, frame), {}), seed + 100, frame) == [], seed
+
+
+@pytest.mark.slow
+def test_point_term_p_values_on_clean_data_are_uniform() -> None:
+    """The stated false-alarm rate holds on point data: each candidate's p-value is
+    uniform, P(p < 0.1) = 0.1 (150 campaigns x 3 candidates: 0.1 +- 0.014, band 4
+    sigma), and at FALSE_ALARM / 3 at most two in 450 (expected 0.15)."""
+    p = []
+    for seed in range(150):
+        s = hiding(scene(2000 + seed, 30, 3), {})
+        m = s.measure(NOISE, np.random.default_rng(3000 + seed))
+        obs = point_leg_lengths(point_observations(s.nominal, s.targets, m, 48, NOISE, "tracker"))
+        r = identify(obs, SolverOptions())
+        assert r.frames is not None and r.targets is not None
+        at = PointEstimate(r.design, r.frames.base_in_tracker, r.targets)
+        p += [t.p_value for t in term_tests(obs, at, m.encoders, SETTINGS)]
+    assert len(p) == 450
+    assert 0.1 - 0.056 <= np.mean(np.array(p) < 0.1) <= 0.1 + 0.056, np.mean(np.array(p) < 0.1)
+    assert np.sum(np.array(p) < FALSE_ALARM / 3) <= 2

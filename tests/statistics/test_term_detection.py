@@ -6,21 +6,31 @@ import numpy as np
 import pytest
 
 from calib.estimation.gls import identify_gls
-from calib.mechanism.design import default_design
+from calib.estimation.problem import Estimate
+from calib.estimation.result import IdentificationResult
+from calib.estimation.terms_gls import PoseLegLengths
+from calib.mechanism.design import Design, default_design
 from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.term_tests import FALSE_ALARM, missing_terms, term_tests
+from calib.statistics.term_tests import FALSE_ALARM, TermTest, missing_terms, term_tests
 from tests.terms_data import SETTINGS, covariates, noisy, planted, term_campaign
 from tests.tracker_data import perturbed, poses
 
 NOISE = PoseNoise(1e-5, 5e-5, 1e-6)
 
 
-def _tests(m: Measurements) -> list:  # type: ignore[type-arg]
+def _at(
+    design: Design, m: Measurements, model: int, result: IdentificationResult
+) -> list[TermTest]:
+    """The term tests of a fit without terms, at its estimate."""
+    obs = PoseLegLengths(design, m, model, NOISE, tracker=result.frames is not None)  # type: ignore[arg-type]
+    return term_tests(obs, Estimate(result.design, result.frames), m.encoders, SETTINGS)
+
+
+def _tests(m: Measurements) -> list[TermTest]:
     design = default_design()
-    result = identify_gls(design, m, 48, NOISE)
-    return term_tests(result.design, m, 48, NOISE, None, None, SETTINGS)
+    return _at(design, m, 48, identify_gls(design, m, 48, NOISE))
 
 
 def _campaign(seed: int, terms: dict[str, np.ndarray], recorded: bool = True) -> Measurements:
@@ -71,14 +81,11 @@ def test_the_p_values_on_clean_data_are_uniform() -> None:
 
 
 def test_tracker_frame_detection_names_the_term_and_nothing_on_clean_data() -> None:
-    from calib.estimation.gauge import allowed_directions
-    from calib.estimation.problem import N_FRAME
     from calib.mechanism.frames import platform_in_tracker
     from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
     from tests.tracker_data import random_frames
 
     design = default_design()
-    U = allowed_directions(design, 48, N_FRAME)
     coeffs = planted(design, np.random.default_rng(34))
     named = []
     for seed, terms in ((35, {}), (36, {}), (37, {"backlash": coeffs["backlash"]})):
@@ -87,7 +94,7 @@ def test_tracker_frame_detection_names_the_term_and_nothing_on_clean_data() -> N
         p, R = platform_in_tracker(frames, m.positions, quat_to_matrix(m.quaternions))
         m = Measurements(p, matrix_to_quat(R), m.encoders, m.metadata, m.covariates)
         result = identify_gls(design, m, 48, NOISE, frame="tracker")
-        tests = term_tests(result.design, m, 48, NOISE, result.frames, U, SETTINGS)
+        tests = _at(design, m, 48, result)
         named.append([t.term for t in missing_terms(tests)])
     assert named == [[], [], ["backlash"]]
 
@@ -107,5 +114,5 @@ def test_a_missing_leg_scale_is_not_named_a_term() -> None:
         clean = term_campaign(truth, {}, p, R, Covariates())
         m = noisy(clean, NOISE, rng)
         result = identify_gls(design, m, 42, NOISE)
-        tests = term_tests(result.design, m, 42, NOISE, None, None, SETTINGS)
+        tests = _at(design, m, 42, result)
         assert missing_terms(tests) == [], seed
