@@ -13,23 +13,23 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
-from calib.estimation.core import identify, unconverged
-from calib.estimation.honest import honest_step
+from calib.errors import CalibError
+from calib.estimation.core import identify
 from calib.estimation.methods import POINT_METHODS
-from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind, resolve_noise
-from calib.estimation.observation import ObservationModel
+from calib.estimation.noise_source import NoiseChoice, NoiseComponents, resolve_noise
 from calib.estimation.paper import SolverOptions
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
-from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
-from calib.estimation.terms_points import PointLegLengths, point_leg_lengths, point_terms
+from calib.estimation.terms_model import TermEstimate, TermModel
+from calib.estimation.terms_points import point_leg_lengths, point_terms
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import TermSettings
@@ -41,10 +41,10 @@ from calib.observations.points import (
     PointNoise,
     point_noise_from_metadata,
 )
+from calib.statistics.adequacy import Adequacy
 from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
-from calib.statistics.term_tests import TermTest, missing_terms, term_tests
-from calib.warning_records import WarningCode, records
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
@@ -171,73 +171,95 @@ def identify_point_measurements(
     non-geometric terms identified too (calib.estimation.terms_points); `settings`: the
     nominal's reference temperature and load, for the test of unmodelled terms
     (calib.statistics.term_tests) when `terms` is None."""
-    check_model(model)
-    if method not in POINT_METHODS:
-        raise CalibError(
-            f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
-            f"measurements take {' or '.join(POINT_METHODS)}"
-        )
-    points = point_observations(nominal, targets, m, model, noise.noise, frame, source)
-    legs: TermObservations[PointEstimate, PointNoise] | PointLegLengths = (
-        point_leg_lengths(points) if terms is None else point_terms(points, terms)
-    )
-    obs: ObservationModel[Any, PointNoise] = legs
-    notes = [noise.origin]
-    if noise.estimate:
+    at = terms.settings if terms else settings or TermSettings()
+    campaign = PointCampaign(nominal, targets, m, model, noise.noise, source, frame, terms, at)
+    return identify_campaign(campaign, method, noise)
+
+
+@dataclass(frozen=True, eq=False)
+class PointCampaign:
+    """Point data for the one procedure (calib.estimation.pipeline.Campaign): the point
+    observation model (with the terms `terms`), GLS or gls-robust, the Cramer-Rao check
+    on the result; `noise` the choice's, to check the data with."""
+
+    nominal: Design
+    targets: Array
+    measurements: PointMeasurements
+    model: Model
+    noise: PointNoise
+    source: str
+    frame: str
+    terms: TermModel | None
+    settings: TermSettings
+    assumed_noise: PointNoise = ASSUMED_POINT_NOISE
+    exact_fit: str | None = None
+
+    @property
+    def encoders(self) -> Array:
+        return self.measurements.encoders
+
+    @cached_property
+    def _legs(self) -> LegModel[PointNoise]:
+        """The observation model, its inputs and covariates checked (one-line errors)."""
+        points = point_observations(
+            self.nominal, self.targets, self.measurements, self.model, self.noise, self.frame,
+            self.source,
+        )  # fmt: skip
+        return point_leg_lengths(points) if self.terms is None else point_terms(points, self.terms)
+
+    def guard(self, method: str) -> None:
+        check_model(self.model)
+        if method not in POINT_METHODS:
+            raise CalibError(
+                f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
+                f"measurements take {' or '.join(POINT_METHODS)}"
+            )
+        self._legs  # noqa: B018 (the checks of the model's construction)
+
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
+        obs = self._legs if rows is None else self._legs.subset(rows)
         sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
         found = ComponentEstimate(
             *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, _UNITS
         )
-        obs, notes = obs.with_noise(found.noise), [found.describe()]
-    opts = SolverOptions()
-    fitted = robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else None
-    result = identify(obs, opts) if fitted is None else fitted
-    why = unconverged(result)
-    if why is not None:
-        raise ConvergenceError(f"{source}: {why}; no result written")
-    if result.targets is None:
-        raise CalibError(f"{source}: the point identification returned no targets")
-    tb = None if result.frames is None else result.frames.base_in_tracker
-    estimate: Any = PointEstimate(result.design, tb, result.targets)
-    if result.terms is not None:
-        estimate = TermEstimate(estimate, result.terms.vector())
-    stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
-    at = terms.settings if terms else settings
-    missing = _missing_terms(legs.with_noise(obs.noise), estimate, m.encoders, result, at)
-    named = records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    result = dataclasses.replace(result, warnings=(*stroke, *result.warnings, *named))
-    result, more_notes, warnings = honest_step(
-        obs, estimate, result, method, frame, noise, ASSUMED_POINT_NOISE,
-        tuple(t.term for t in missing),
-    )  # fmt: skip
-    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-    check_determined(result.covariance, parameter_names(model), radius, source)
-    return dataclasses.replace(
-        result,
-        notes=(*notes, *more_notes, *result.notes),
-        warnings=tuple(warnings),
-        noise_origin=choice_kind(noise),
-        point_noise=obs.noise,
-    )
+        return found.noise, found.describe()
 
+    def check_weights(self, noise: PointNoise) -> None:
+        """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
 
-# The poses the unmodelled-term tests use (as for pose data: 3m residuals a pose, so
-# fewer poses carry the same information).
-TERM_SAMPLE = 5000
+    def fit(self, method: str, noise: PointNoise) -> IdentificationResult:
+        obs, opts = self.observations(noise), SolverOptions()
+        return (
+            robust_fit(obs, opts, RobustOptions())
+            if method == "gls-robust"
+            else identify(obs, opts)
+        )
 
+    def convergence_hint(self, noise: PointNoise) -> str | None:
+        return None
 
-def _missing_terms(
-    obs: TermObservations[PointEstimate, PointNoise] | PointLegLengths,
-    estimate: Any,
-    encoders: Array,
-    result: IdentificationResult,
-    settings: TermSettings | None,
-) -> list[TermTest]:
-    """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
-    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
-    rows = np.setdiff1d(np.arange(len(obs)), result.outliers)
-    if rows.size > TERM_SAMPLE:
-        rows = rows[np.linspace(0, rows.size - 1, TERM_SAMPLE).round().astype(np.intp)]
-    kept = obs if rows.size == len(obs) else obs.subset(rows)
-    tests = term_tests(kept, estimate, encoders[rows], settings or TermSettings())
-    return missing_terms(tests)
+    def observations(self, noise: PointNoise) -> LegModel[PointNoise]:
+        return self._legs.with_noise(noise)
+
+    def estimate_of(
+        self, result: IdentificationResult
+    ) -> PointEstimate | TermEstimate[PointEstimate]:
+        if result.targets is None:
+            raise CalibError(f"{self.source}: the point identification returned no targets")
+        tb = None if result.frames is None else result.frames.base_in_tracker
+        estimate = PointEstimate(result.design, tb, result.targets)
+        if result.terms is None:
+            return estimate
+        return TermEstimate(estimate, result.terms.vector())
+
+    def adequacy_at(self, result: IdentificationResult, noise: PointNoise) -> Adequacy | None:
+        """GLS gives the test wherever there are residual degrees of freedom."""
+        return None
+
+    def data_warnings(self) -> tuple[WarningRecord, ...]:
+        return records(WarningCode.STROKE, stroke_warnings(self.nominal, self.encoders))
+
+    def finish(self, result: IdentificationResult, noise: PointNoise) -> IdentificationResult:
+        radius = float(np.mean(np.linalg.norm(self.nominal.platform_joints, axis=1)))
+        check_determined(result.covariance, parameter_names(self.model), radius, self.source)
+        return dataclasses.replace(result, point_noise=noise)

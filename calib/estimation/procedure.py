@@ -11,26 +11,29 @@ recorded run reproduces exactly through the command line.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
-from calib.estimation.core import unconverged
+from calib.errors import CalibError
 from calib.estimation.gauge import allowed_directions
 from calib.estimation.gls_large import LARGE, check_normal_rank, normal_equations
-from calib.estimation.honest import TREND_SAMPLE, honest_step
+from calib.estimation.honest import TREND_SAMPLE
 from calib.estimation.methods import ASSUMED_NOISE, METHODS
-from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind
+from calib.estimation.noise_source import NoiseChoice, NoiseComponents
 from calib.estimation.noise_source import resolve_noise as resolve
 from calib.estimation.paper import check_distinct_poses
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.problem import N_FRAME, Estimate, linearise
 from calib.estimation.registration import FRAME_PARAMETER_NAMES, closed_form_frames
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import standing_out_warning
 from calib.estimation.terms_gls import PoseLegLengths
+from calib.estimation.terms_model import TermEstimate
 from calib.mechanism.design import Design, Model, chain_size, check_model, parameter_names
 from calib.mechanism.frames import Frames, check_frame, platform_in_base
 from calib.mechanism.terms import TermSettings
@@ -47,8 +50,9 @@ from calib.statistics.adequacy import Adequacy, adequacy_test
 from calib.statistics.fisher import whitened_system
 from calib.statistics.noise_estimate import estimate_noise
 from calib.statistics.rank import check_determined, gauge_fixed_covariance
-from calib.statistics.term_tests import TermTest, missing_terms, term_tests
-from calib.warning_records import WarningCode, records
+from calib.warning_records import WarningCode, WarningRecord, records
+
+Array = NDArray[np.float64]
 
 # What a pose campaign weights by (calib.estimation.noise_source.NoiseChoice).
 PoseNoiseChoice = NoiseChoice[PoseNoise]
@@ -114,120 +118,97 @@ def identify_measurements(
     `settings`: the nominal's reference temperature and load, for the test of unmodelled
     terms (calib.statistics.term_tests).
     """
-    _check_choices(model, frame, method)
-    check_distinct_poses(measurements, chain_size(model), source)
-    # The guards judge the data as a whole: an even sample says the same, for less.
-    sample = measurements.evenly_spaced(GUARD_SAMPLE)
-    check_quaternion_order(nominal, sample, source)
-    frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
-    check_consistent(nominal, measurements, source, frames)
-    weights, notes = noise.noise, [noise.origin]
-    if noise.estimate:
-        found = estimate_noise(nominal, measurements, model, frame)
-        weights, notes = found.noise, [found.describe()]
-    check_poses_determine(nominal, measurements, model, weights, source, frames)
-    result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
-    if noise.estimate and result.outliers:
-        # The outliers inflated the estimate: estimate again on the poses kept.
-        kept = measurements.subset(np.setdiff1d(np.arange(len(measurements)), result.outliers))
-        found = estimate_noise(nominal, kept, model, frame)
-        weights, notes = found.noise, [found.describe() + " (on the poses kept)"]
-        result = _identified(nominal, measurements, model, method, weights, frame, frames, source)
-    if result.adequacy is None:  # the paper's method: the test at its own solution
-        result = dataclasses.replace(
-            result, adequacy=_adequacy_at(result, measurements, model, weights)
-        )
-    warnings = list(records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders)))
-    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
-    warnings += result.warnings
-    missing = _missing_terms(nominal, result, measurements, weights, model, settings)
-    warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    obs = PoseObservations(nominal, measurements, model, weights, tracker=frame == "tracker")
-    result, more, warnings = honest_step(
-        obs, Estimate(result.design, result.frames),
-        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
-        ASSUMED_NOISE, tuple(t.term for t in missing),
-        exact_fit_warning(len(measurements), model),
-    )  # fmt: skip
-    notes += more
-    return dataclasses.replace(
-        result,
-        notes=tuple(notes) + result.notes if method != "paper" else result.notes,
-        warnings=tuple(warnings),
-        noise_origin=choice_kind(noise),
-    )
+    campaign = PoseCampaign(nominal, measurements, model, source, frame, settings or TermSettings())
+    return identify_campaign(campaign, method, noise)
 
 
 # Poses the guards and the closed-form start look at (an even sample of larger sets).
 GUARD_SAMPLE = 2000
-# The poses the unmodelled-term tests use: 30000 residuals find a term far below the
-# noise, and the stacked Jacobian they project on stays a few tens of MB.
-TERM_SAMPLE = 5000
 
 
-def _identified(
-    nominal: Design,
-    m: Measurements,
-    model: Model,
-    method: str,
-    noise: PoseNoise,
-    frame: str,
-    frames: Frames | None,
-    source: str,
-) -> IdentificationResult:
-    """METHODS[method]'s result, or ConvergenceError naming the file and, when one pose
-    stands out at the nominal design (a blunder usually is why), its line."""
-    try:
-        result = METHODS[method](nominal, m, model, noise, frame)
-        why = unconverged(result)
-        if why is None:
-            return result
-    except ConvergenceError as exc:
-        why = str(exc)
-    hint = (
-        standing_out_warning(
-            PoseObservations(nominal, m, model, noise, tracker=frames is not None),
-            Estimate(nominal, frames),
-            fitted=False,
+@dataclass(frozen=True, eq=False)
+class PoseCampaign:
+    """Pose data for the one procedure (calib.estimation.pipeline.Campaign): the guards of
+    the module docstring, METHODS[method], the closed-form frames of the tracker frame."""
+
+    nominal: Design
+    measurements: Measurements
+    model: Model
+    source: str
+    frame: str
+    settings: TermSettings
+    assumed_noise: PoseNoise = ASSUMED_NOISE
+
+    @property
+    def encoders(self) -> Array:
+        return self.measurements.encoders
+
+    @property
+    def exact_fit(self) -> str | None:
+        return exact_fit_warning(len(self.measurements), self.model)
+
+    @cached_property
+    def frames(self) -> Frames | None:
+        """The closed-form frames (tracker frame) from an even sample, else None."""
+        if self.frame == "base":
+            return None
+        return closed_form_frames(
+            self.nominal, self.measurements.evenly_spaced(GUARD_SAMPLE), self.source
         )
-        if len(m) <= TREND_SAMPLE
-        else None
-    )
-    raise ConvergenceError(
-        f"{source}: {why}; no result written" + (f"; {hint}" if hint else "")
-    ) from None
 
+    def guard(self, method: str) -> None:
+        m, source = self.measurements, self.source
+        _check_choices(self.model, self.frame, method)
+        check_distinct_poses(m, chain_size(self.model), source)
+        # The guards judge the data as a whole: an even sample says the same, for less.
+        check_quaternion_order(self.nominal, m.evenly_spaced(GUARD_SAMPLE), source)
+        check_consistent(self.nominal, m, source, self.frames)
 
-def _inliers(m: Measurements, result: IdentificationResult) -> Measurements:
-    if not result.outliers:
-        return m
-    return m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
+    def _rows(self, rows: NDArray[np.intp] | None) -> Measurements:
+        return self.measurements if rows is None else self.measurements.subset(rows)
 
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PoseNoise, str]:
+        found = estimate_noise(self.nominal, self._rows(rows), self.model, self.frame)
+        return found.noise, found.describe()
 
-def _adequacy_at(
-    result: IdentificationResult, m: Measurements, model: Model, noise: PoseNoise
-) -> Adequacy | None:
-    """The adequacy test of the weighted residuals at a (non-GLS) solution."""
-    lin = linearise(result.design, m, model, noise, result.frames)
-    if lin.whitened.size <= model:
-        return None
-    return adequacy_test(lin.whitened, model)
+    def check_weights(self, noise: PoseNoise) -> None:
+        check_poses_determine(
+            self.nominal, self.measurements, self.model, noise, self.source, self.frames
+        )
 
+    def fit(self, method: str, noise: PoseNoise) -> IdentificationResult:
+        return METHODS[method](self.nominal, self.measurements, self.model, noise, self.frame)
 
-def _missing_terms(
-    nominal: Design,
-    result: IdentificationResult,
-    m: Measurements,
-    noise: PoseNoise,
-    model: Model,
-    settings: TermSettings | None,
-) -> list[TermTest]:
-    """The unmodelled terms the residuals point to (calib.statistics.term_tests), tested
-    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
-    kept = _inliers(m, result).evenly_spaced(TERM_SAMPLE)
-    obs = PoseLegLengths(nominal, kept, model, noise, tracker=result.frames is not None)
-    estimate = Estimate(result.design, result.frames)
-    return missing_terms(term_tests(obs, estimate, kept.encoders, settings or TermSettings()))
+    def convergence_hint(self, noise: PoseNoise) -> str | None:
+        """The pose that stands out at the nominal design (a blunder usually is why)."""
+        if len(self.measurements) > TREND_SAMPLE:
+            return None
+        obs = PoseObservations(
+            self.nominal, self.measurements, self.model, noise, tracker=self.frames is not None
+        )
+        return standing_out_warning(obs, Estimate(self.nominal, self.frames), fitted=False)
+
+    def observations(self, noise: PoseNoise) -> LegModel[PoseNoise]:
+        tracker = self.frame == "tracker"
+        return PoseLegLengths(self.nominal, self.measurements, self.model, noise, tracker)
+
+    def estimate_of(self, result: IdentificationResult) -> Estimate | TermEstimate[Estimate]:
+        return Estimate(result.design, result.frames)
+
+    def adequacy_at(self, result: IdentificationResult, noise: PoseNoise) -> Adequacy | None:
+        """The adequacy test of the weighted residuals at a (non-GLS) solution."""
+        lin = linearise(result.design, self.measurements, self.model, noise, result.frames)
+        if lin.whitened.size <= self.model:
+            return None
+        return adequacy_test(lin.whitened, self.model)
+
+    def data_warnings(self) -> tuple[WarningRecord, ...]:
+        m = self.measurements
+        stroke = records(WarningCode.STROKE, stroke_warnings(self.nominal, m.encoders))
+        return (*stroke, *records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(m)))
+
+    def finish(self, result: IdentificationResult, noise: PoseNoise) -> IdentificationResult:
+        return result
 
 
 def check_poses_determine(

@@ -11,23 +11,18 @@ rows and the unmodelled terms the residuals still follow.
 
 from __future__ import annotations
 
-import dataclasses
+from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from calib.errors import CalibError
 from calib.estimation.gls_large import LARGE
-from calib.estimation.honest import honest_step
-from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.paper import check_distinct_poses
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.problem import Estimate, base_poses
-from calib.estimation.procedure import (
-    GUARD_SAMPLE,
-    TERM_SAMPLE,
-    PoseNoiseChoice,
-)
-from calib.estimation.registration import closed_form_frames
-from calib.estimation.result import IdentificationResult, Status
+from calib.estimation.procedure import GUARD_SAMPLE, PoseCampaign, PoseNoiseChoice
+from calib.estimation.result import IdentificationResult
 from calib.estimation.terms_gls import (
     TermModel,
     estimate_noise_terms,
@@ -36,44 +31,17 @@ from calib.estimation.terms_gls import (
     pose_terms,
 )
 from calib.estimation.terms_large import identify_gls_terms_large
-from calib.estimation.terms_model import TermEstimate
+from calib.estimation.terms_model import TermEstimate, TermObservations
 from calib.estimation.terms_paper import identify_paper_terms
 from calib.mechanism.design import Design, Model, chain_size, check_model
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import check_covariates, covariate_matrix
 from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import (
-    check_consistent,
-    check_quaternion_order,
-    duplicate_warnings,
-    exact_fit_warning,
-    stroke_warnings,
-)
+from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import adequacy_test
-from calib.statistics.term_tests import TermTest, missing_terms, term_tests
-from calib.warning_records import WarningCode, WarningRecord, records
+from calib.statistics.adequacy import Adequacy, adequacy_test
 
 TERM_METHODS = ("gls", "gls-robust", "paper")
-
-
-def _missing(
-    nominal: Design,
-    result: IdentificationResult,
-    m: Measurements,
-    model: Model,
-    noise: PoseNoise,
-    tm: TermModel,
-) -> list[TermTest]:
-    """The terms not modelled that the residuals still follow (calib.statistics.term_tests),
-    on the inliers (an even sample of TERM_SAMPLE rows, in their order)."""
-    if result.terms is None:
-        return []
-    kept = m if not result.outliers else m.subset(np.setdiff1d(np.arange(len(m)), result.outliers))
-    kept = kept.evenly_spaced(TERM_SAMPLE)
-    obs = pose_terms(nominal, kept, model, noise, tm, result.frames is not None)
-    at = TermEstimate(Estimate(result.design, result.frames), result.terms.vector())
-    return missing_terms(term_tests(obs, at, kept.encoders, tm.settings))
 
 
 def _check_term_choices(model: Model, frame: str, method: str) -> None:
@@ -100,59 +68,64 @@ def identify_with_terms(
     frame: str = "base",
 ) -> IdentificationResult:
     """Guard the data and covariates, identify theta and the terms, report (module doc)."""
-    _check_term_choices(model, frame, method)
-    check_distinct_poses(measurements, chain_size(model) + len(tm.terms), source)
-    sample = measurements.evenly_spaced(GUARD_SAMPLE)
-    check_quaternion_order(nominal, sample, source)
-    frames = None if frame == "base" else closed_form_frames(nominal, sample, source)
-    check_consistent(nominal, measurements, source, frames)
-    forces = None
-    if "compliance" in tm.terms and (
-        measurements.covariates is not None or tm.settings.load is not None
-    ):
-        p, R = base_poses(measurements, frames)
-        forces = covariate_matrix(
-            ("compliance",), measurements.covariates, tm.settings, nominal, p, R
-        )[..., 0]
-    check_covariates(tm.terms, measurements.covariates, tm.settings, source, forces)
-    weights, notes = noise.noise, [noise.origin]
-    if noise.estimate:
-        found = estimate_noise_terms(nominal, measurements, model, frames, tm)
-        weights, notes = found.noise, [found.describe()]
-    if method == "gls" and len(measurements) >= LARGE:
-        result = identify_gls_terms_large(nominal, measurements, model, weights, tm, frames)
-    elif method == "gls":
-        result = identify_gls_terms(nominal, measurements, model, weights, tm, frames)
-    elif method == "gls-robust":
-        result = identify_robust_terms(nominal, measurements, model, weights, tm, frames)
-    else:
-        result = identify_paper_terms(nominal, measurements, model, tm)
-        # The paper's objective is unweighted: the adequacy test at its solution, weighted.
-        coefficients = result.terms.vector() if result.terms else np.zeros(tm.size)
-        at = TermEstimate(Estimate(result.design), coefficients)
-        w = pose_terms(nominal, measurements, model, weights, tm, False).linearise(at).whitened
-        unknowns = model + tm.size
-        fit = adequacy_test(w, unknowns) if w.size > unknowns else None
-        result = dataclasses.replace(result, adequacy=fit)
-    if result.status != Status.CONVERGED:
-        raise CalibError(
-            f"{source}: identification with terms did not converge in {result.iterations} "
-            "iterations; no result written"
-        )
-    warnings: list[WarningRecord] = list(
-        records(WarningCode.STROKE, stroke_warnings(nominal, measurements.encoders))
-    )
-    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
-    warnings += result.warnings
-    missing = _missing(nominal, result, measurements, model, weights, tm)
-    warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
-    obs = pose_terms(nominal, measurements, model, weights, tm, frame == "tracker", source)
-    coefficients = result.terms.vector() if result.terms else np.zeros(tm.size)
-    result, more, warnings = honest_step(
-        obs, TermEstimate(Estimate(result.design, result.frames), coefficients),
-        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
-        ASSUMED_NOISE, tuple(t.term for t in missing),
-        exact_fit_warning(len(measurements), model),
-    )  # fmt: skip
-    notes += more
-    return dataclasses.replace(result, notes=tuple(notes) + result.notes, warnings=tuple(warnings))
+    campaign = TermPoseCampaign(nominal, measurements, model, source, frame, tm.settings, tm=tm)
+    return identify_campaign(campaign, method, noise)
+
+
+@dataclass(frozen=True, eq=False)
+class TermPoseCampaign(PoseCampaign):
+    """Pose data with the terms `tm`, for the one procedure: the pose guards and the
+    covariates' (calib.mechanism.terms.check_covariates), the methods of TERM_METHODS."""
+
+    tm: TermModel = field(default_factory=lambda: TermModel(()))
+
+    def guard(self, method: str) -> None:
+        m, source, tm = self.measurements, self.source, self.tm
+        _check_term_choices(self.model, self.frame, method)
+        check_distinct_poses(m, chain_size(self.model) + len(tm.terms), source)
+        check_quaternion_order(self.nominal, m.evenly_spaced(GUARD_SAMPLE), source)
+        check_consistent(self.nominal, m, source, self.frames)
+        forces = None
+        if "compliance" in tm.terms and (m.covariates is not None or tm.settings.load is not None):
+            p, R = base_poses(m, self.frames)
+            forces = covariate_matrix(
+                ("compliance",), m.covariates, tm.settings, self.nominal, p, R
+            )[..., 0]
+        check_covariates(tm.terms, m.covariates, tm.settings, source, forces)
+
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PoseNoise, str]:
+        m = self.measurements if rows is None else self.measurements.subset(rows)
+        found = estimate_noise_terms(self.nominal, m, self.model, self.frames, self.tm)
+        return found.noise, found.describe()
+
+    def check_weights(self, noise: PoseNoise) -> None:
+        """The covariates' checks (guard) and the distinct poses stand for the rank here."""
+
+    def fit(self, method: str, noise: PoseNoise) -> IdentificationResult:
+        args = (self.nominal, self.measurements, self.model, noise, self.tm, self.frames)
+        if method == "gls" and len(self.measurements) >= LARGE:
+            return identify_gls_terms_large(*args)
+        if method == "gls":
+            return identify_gls_terms(*args)
+        if method == "gls-robust":
+            return identify_robust_terms(*args)
+        return identify_paper_terms(self.nominal, self.measurements, self.model, self.tm)
+
+    def observations(self, noise: PoseNoise) -> LegModel[PoseNoise]:
+        return self._terms(noise)
+
+    def _terms(self, noise: PoseNoise) -> TermObservations[Estimate, PoseNoise]:
+        m, tracker = self.measurements, self.frame == "tracker"
+        return pose_terms(self.nominal, m, self.model, noise, self.tm, tracker, self.source)
+
+    def estimate_of(self, result: IdentificationResult) -> Estimate | TermEstimate[Estimate]:
+        coefficients = result.terms.vector() if result.terms else np.zeros(self.tm.size)
+        return TermEstimate(Estimate(result.design, result.frames), coefficients)
+
+    def adequacy_at(self, result: IdentificationResult, noise: PoseNoise) -> Adequacy | None:
+        """The paper's objective is unweighted: the adequacy test at its solution, weighted."""
+        coefficients = result.terms.vector() if result.terms else np.zeros(self.tm.size)
+        at = TermEstimate(Estimate(result.design, result.frames), coefficients)
+        w = self._terms(noise).linearise(at).whitened
+        unknowns = self.model + self.tm.size
+        return adequacy_test(w, unknowns) if w.size > unknowns else None
