@@ -344,3 +344,30 @@ def test_point_term_p_values_on_clean_data_are_uniform() -> None:
     assert len(p) == 450
     assert 0.1 - 0.056 <= np.mean(np.array(p) < 0.1) <= 0.1 + 0.056, np.mean(np.array(p) < 0.1)
     assert np.sum(np.array(p) < FALSE_ALARM / 3) <= 2
+
+
+def test_point_noise_estimate_is_taken_again_on_the_poses_gls_robust_keeps() -> None:
+    """As for pose data: a 1 mm blunder inflates the noise estimated on every pose (to
+    ~39 um here), so once gls-robust rejects it the noise is estimated again on the
+    poses kept and the result weighted by that."""
+    s = hiding(scene(61, 80, 3), {})
+    m = s.measure(NOISE, np.random.default_rng(62))
+    points = m.points.copy()
+    points[13, 1, 0] += 1e-3
+    bad = PointMeasurements(points, m.encoders, {}, m.covariates)
+    choice = NoiseChoice(NOISE, "estimated", estimate=True, kind="estimated")
+    robust = identify_point_measurements(
+        s.nominal, s.targets, bad, 48, "gls-robust", choice, "p.csv", "tracker"
+    )
+    assert robust.outliers == (13,) and robust.point_noise is not None
+    assert robust.notes[0].endswith("(on the poses kept)")
+    kept = m.subset(np.setdiff1d(np.arange(80), [13]))
+    clean = identify_point_measurements(
+        s.nominal, s.targets, kept, 48, "gls", choice, "p.csv", "tracker"
+    )
+    # The same rows, the same REML: the same noise and solution (to the iterations' 1e-9).
+    assert clean.point_noise is not None
+    assert robust.point_noise.sigma_point == pytest.approx(clean.point_noise.sigma_point, rel=1e-9)
+    np.testing.assert_allclose(robust.theta, clean.theta, rtol=0, atol=1e-12)
+    # 720 residuals: the sigma's REML std is ~0.3 um; 4 of them around the truth.
+    assert abs(robust.point_noise.sigma_point - NOISE.sigma_point) <= 1.3e-6

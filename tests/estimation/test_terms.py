@@ -277,3 +277,30 @@ def test_the_papers_method_with_terms_gives_them_back_noise_free() -> None:
         err = np.abs(result.terms.values[t] - coeffs[t]).max()
         assert err <= 1e-8 * np.abs(coeffs[t]).max(), (t, err)
     assert result.parameter_std.shape == (66,)
+
+
+def test_terms_noise_estimate_is_taken_again_on_the_poses_gls_robust_keeps() -> None:
+    """A 1 mm blunder in one pose makes the noise estimated on every pose wrong (27.8 um,
+    an orientation sigma of 0 and a 23 um encoder here): once gls-robust rejects it, the
+    noise is estimated again on the poses kept, as without terms."""
+    from calib.estimation.noise_source import NoiseChoice
+    from calib.estimation.terms_procedure import identify_with_terms
+
+    design = default_design()
+    rng = np.random.default_rng(19)
+    truth = perturbed(design, 48, rng)
+    n = 200
+    p, R = poses(design, n, rng)
+    m = noisy(term_campaign(truth, planted(design, rng), p, R, covariates(n, rng)), NOISE, rng)
+    positions = m.positions.copy()
+    positions[17, 0] += 1e-3
+    bad = Measurements(positions, m.quaternions, m.encoders, m.metadata, m.covariates)
+    tm = TermModel(("thermal", "backlash"), SETTINGS)
+    choice = NoiseChoice(NOISE, "estimated", estimate=True, kind="estimated")
+    robust = identify_with_terms(design, bad, 48, "gls-robust", choice, tm)
+    assert robust.outliers == (17,) and robust.notes[0].endswith("(on the poses kept)")
+    kept = identify_with_terms(design, m.subset(np.setdiff1d(np.arange(n), [17])), 48, "gls",
+                               choice, tm)  # fmt: skip
+    # The same rows and the same REML: the same notes (noise figures) and solution.
+    assert robust.notes[0] == kept.notes[0] + " (on the poses kept)"
+    np.testing.assert_allclose(robust.theta, kept.theta, rtol=0, atol=1e-12)
