@@ -166,6 +166,7 @@ def identify(
         found = identify_point_measurements(
             nominal.geometry, targets, data.values, kind.literal, how.value, point_choice,
             source, where.value, TermModel(modelled, nominal.settings) if modelled else None,
+            nominal.settings,
         )  # fmt: skip
     else:
         check_not_a_plan(data.values.metadata, source)

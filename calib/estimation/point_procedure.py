@@ -1,12 +1,13 @@
 """What `python -m calib identify` does with a point CSV: the point observation model
-(calib.estimation.point_problem) through the one pipeline.
+(calib.estimation.point_problem) as a campaign of the one procedure
+(calib.estimation.pipeline).
 
 The noise to weight by (options, else the sidecar's "point_noise", else an assumed laser
 tracker with the std then scaled by the a-posteriori variance factor, or estimated from
-the residuals: calib.statistics.noise_estimate, as for poses), GLS (calib.estimation.core)
-or gls-robust (calib.estimation.robust, the pose rules with 3m residuals per pose), then
-the honest-uncertainty step of pose data (calib.estimation.honest: adequacy, variance
-factor, the per-leg trend test) and the guards.
+the residuals: calib.statistics.noise_estimate, as for poses, again on the poses kept
+when gls-robust rejects some), GLS (calib.estimation.core) or gls-robust
+(calib.estimation.robust, the pose rules with 3m residuals per pose), then the
+procedure's honest-uncertainty step, the unmodelled-term tests and the guards.
 """
 
 from __future__ import annotations

@@ -1,12 +1,13 @@
-"""What `python -m calib identify` does with its inputs, shared with the bench's experiments.
+"""What `python -m calib identify` does with pose data, shared with the bench's experiments.
 
-Guards on the data (quaternion order, plausibility against the nominal design, readings
-outside the stroke), the noise to weight by (options, else the measurement metadata, else
-an assumption that is stated, or estimated from the residuals), the chosen method, then
-honest uncertainty: the model-adequacy test in every result, a warning when it fails,
-parameter std scaled by the a-posteriori variance factor when the noise was assumed, and
-a warning for joints that moved implausibly far. The bench calls the same function, so a
-recorded run reproduces exactly through the command line.
+The pose campaign of the one procedure (calib.estimation.pipeline): guards on the data
+(quaternion order, plausibility against the nominal design, readings outside the
+stroke), the noise to weight by (options, else the measurement metadata, else an
+assumption that is stated, or estimated from the residuals), the chosen method, then
+the procedure's honest uncertainty: the model-adequacy test in every result, a warning
+when it fails, parameter std scaled by the a-posteriori variance factor when the noise
+was assumed, and a warning for joints that moved implausibly far. The bench calls the
+same function, so a recorded run reproduces exactly through the command line.
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
-"""What `calib identify --terms ...` does: the identification with the non-geometric terms.
+"""What `calib identify --terms ...` does: the identification with the non-geometric terms,
+pose data's campaign of the one procedure (calib.estimation.pipeline) with the terms.
 
 The same guards as calib.estimation.procedure (distinct poses, quaternion order, data
 consistent with the nominal, the closed-form frames), then the covariates checked (each
 term's column present and varying, else an error naming the column and what to measure),
 the method on the extended model (calib.estimation.terms_gls: the pose observation model
-extended by the terms, through the one core), and the honest-uncertainty step of every
-observation model (calib.estimation.honest), with readings outside the stroke, repeated
-rows and the unmodelled terms the residuals still follow.
+extended by the terms, through the one core); the procedure's steps after the fit are
+those of every observation model.
 """
 
 from __future__ import annotations
