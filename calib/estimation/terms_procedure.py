@@ -77,7 +77,7 @@ class TermPoseCampaign(PoseCampaign):
     """Pose data with the terms `tm`, for the one procedure: the pose guards and the
     covariates' (calib.mechanism.terms.check_covariates), the methods of TERM_METHODS."""
 
-    tm: TermModel = field(default_factory=lambda: TermModel(()))
+    tm: TermModel = field(kw_only=True)
 
     def guard(self, method: str) -> None:
         m, source, tm = self.measurements, self.source, self.tm

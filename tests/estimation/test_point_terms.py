@@ -3,6 +3,7 @@ Jacobian, noise-free recovery of hidden terms, the bound in Monte Carlo, refusal
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -371,3 +372,20 @@ def test_point_noise_estimate_is_taken_again_on_the_poses_gls_robust_keeps() -> 
     np.testing.assert_allclose(robust.theta, clean.theta, rtol=0, atol=1e-12)
     # 720 residuals: the sigma's REML std is ~0.3 um; 4 of them around the truth.
     assert abs(robust.point_noise.sigma_point - NOISE.sigma_point) <= 1.3e-6
+
+
+def test_a_missing_leg_scale_on_point_data_is_not_named_a_term() -> None:
+    """Model 42 on point data with leg-scale errors: the missing scales join the tests as
+    nuisance columns through dr/dL (the per-leg trend test names them), so the motion
+    direction along the rows, which correlates with the displacement, names no term."""
+    for seed in (95, 96, 97):
+        s = hiding(scene(seed, 60, 3), {})
+        scales = np.concatenate([s.truth.to_theta(42), 1 + 3 * (s.truth.leg_scales - 1)])
+        s = dataclasses.replace(s, truth=s.truth.with_theta(scales))
+        m = s.measure(NOISE, np.random.default_rng(seed + 10))
+        bare = PointMeasurements(m.points, m.encoders, {}, Covariates())
+        result = identify_point_measurements(
+            s.nominal, s.targets, bare, 42, "gls", given(NOISE), "p.csv", "tracker"
+        )
+        assert not [w for w in result.warnings if w.code is WarningCode.MISSING_TERM], seed
+        assert any(w.code is WarningCode.MODEL_ERROR for w in result.warnings), seed
