@@ -331,8 +331,10 @@ def test_clean_point_data_name_no_term(frame: str) -> None:
 @pytest.mark.slow
 def test_point_term_p_values_on_clean_data_are_uniform() -> None:
     """The stated false-alarm rate holds on point data: each candidate's p-value is
-    uniform, P(p < 0.1) = 0.1 (150 campaigns x 3 candidates: 0.1 +- 0.014, band 4
-    sigma), and at FALSE_ALARM / 3 at most two in 450 (expected 0.15)."""
+    uniform, P(p < 0.1) = 0.1 (150 campaigns x 3 candidates: 0.1 +- 0.014 were they
+    independent, more as a campaign's candidates share its residuals; band 4 sigma;
+    measured 0.144 here, 0.07..0.12 per candidate over 300 other campaigns of 30 and
+    80 poses), and at FALSE_ALARM / 3 at most two in 450 (expected 0.15, measured 0)."""
     p = []
     for seed in range(150):
         s = hiding(scene(2000 + seed, 30, 3), {})
