@@ -158,9 +158,14 @@ class PoseCampaign:
         )
 
     def guard(self, method: str) -> None:
-        m, source = self.measurements, self.source
         _check_choices(self.model, self.frame, method)
-        check_distinct_poses(m, chain_size(self.model), source)
+        self.check_data(0)
+
+    def check_data(self, extra: int) -> None:
+        """Enough distinct poses for the model and `extra` unknowns per leg, quaternions in
+        the expected order, poses consistent with the nominal (CalibError naming the file)."""
+        m, source = self.measurements, self.source
+        check_distinct_poses(m, chain_size(self.model) + extra, source)
         # The guards judge the data as a whole: an even sample says the same, for less.
         check_quaternion_order(self.nominal, m.evenly_spaced(GUARD_SAMPLE), source)
         check_consistent(self.nominal, m, source, self.frames)

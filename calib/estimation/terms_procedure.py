@@ -18,10 +18,9 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError
 from calib.estimation.gls_large import LARGE
-from calib.estimation.paper import check_distinct_poses
 from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.problem import Estimate, base_poses
-from calib.estimation.procedure import GUARD_SAMPLE, PoseCampaign, PoseNoiseChoice
+from calib.estimation.procedure import PoseCampaign, PoseNoiseChoice
 from calib.estimation.result import IdentificationResult
 from calib.estimation.terms_gls import (
     TermModel,
@@ -33,11 +32,10 @@ from calib.estimation.terms_gls import (
 from calib.estimation.terms_large import identify_gls_terms_large
 from calib.estimation.terms_model import TermEstimate, TermObservations
 from calib.estimation.terms_paper import identify_paper_terms
-from calib.mechanism.design import Design, Model, chain_size, check_model
+from calib.mechanism.design import Design, Model, check_model
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import check_covariates, covariate_matrix
 from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.poses import Measurements
 from calib.statistics.adequacy import Adequacy, adequacy_test
 
@@ -82,9 +80,7 @@ class TermPoseCampaign(PoseCampaign):
     def guard(self, method: str) -> None:
         m, source, tm = self.measurements, self.source, self.tm
         _check_term_choices(self.model, self.frame, method)
-        check_distinct_poses(m, chain_size(self.model) + len(tm.terms), source)
-        check_quaternion_order(self.nominal, m.evenly_spaced(GUARD_SAMPLE), source)
-        check_consistent(self.nominal, m, source, self.frames)
+        self.check_data(len(tm.terms))
         forces = None
         if "compliance" in tm.terms and (m.covariates is not None or tm.settings.load is not None):
             p, R = base_poses(m, self.frames)
