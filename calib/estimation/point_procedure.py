@@ -1,37 +1,39 @@
 """What `python -m calib identify` does with a point CSV: the point observation model
-(calib.estimation.point_problem) through the one pipeline.
+(calib.estimation.point_problem) as a campaign of the one procedure
+(calib.estimation.pipeline).
 
 The noise to weight by (options, else the sidecar's "point_noise", else an assumed laser
 tracker with the std then scaled by the a-posteriori variance factor, or estimated from
-the residuals: calib.statistics.noise_estimate, as for poses), GLS (calib.estimation.core)
-or gls-robust (calib.estimation.robust, the pose rules with 3m residuals per pose), then
-the honest-uncertainty step of pose data (calib.estimation.honest: adequacy, variance
-factor, the per-leg trend test) and the guards.
+the residuals: calib.statistics.noise_estimate, as for poses, again on the poses kept
+when gls-robust rejects some), GLS (calib.estimation.core) or gls-robust
+(calib.estimation.robust, the pose rules with 3m residuals per pose), then the
+procedure's honest-uncertainty step, the unmodelled-term tests and the guards.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
-from calib.estimation.core import identify, unconverged
-from calib.estimation.honest import honest_step
+from calib.errors import CalibError
+from calib.estimation.core import identify
 from calib.estimation.methods import POINT_METHODS
-from calib.estimation.noise_source import NoiseChoice, NoiseComponents, choice_kind, resolve_noise
-from calib.estimation.observation import ObservationModel
+from calib.estimation.noise_source import NoiseChoice, NoiseComponents, resolve_noise
 from calib.estimation.paper import SolverOptions
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.point_problem import PointEstimate, PointObservations
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
 from calib.estimation.terms_model import TermEstimate, TermModel
-from calib.estimation.terms_points import point_terms
+from calib.estimation.terms_points import point_leg_lengths, point_terms
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import check_frame
+from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise, check_plausible
 from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import (
@@ -40,9 +42,10 @@ from calib.observations.points import (
     PointNoise,
     point_noise_from_metadata,
 )
+from calib.statistics.adequacy import Adequacy
 from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
-from calib.warning_records import WarningCode, records
+from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
@@ -163,47 +166,101 @@ def identify_point_measurements(
     source: str,
     frame: str,
     terms: TermModel | None = None,
+    settings: TermSettings | None = None,
 ) -> IdentificationResult:
     """Identify from points, report honestly (module docstring); `terms`: the
-    non-geometric terms identified too (calib.estimation.terms_points)."""
-    check_model(model)
-    if method not in POINT_METHODS:
-        raise CalibError(
-            f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
-            f"measurements take {' or '.join(POINT_METHODS)}"
-        )
-    points = point_observations(nominal, targets, m, model, noise.noise, frame, source)
-    obs: ObservationModel[Any, PointNoise] = points if terms is None else point_terms(points, terms)
-    notes = [noise.origin]
-    if noise.estimate:
+    non-geometric terms identified too (calib.estimation.terms_points); `settings`: the
+    nominal's reference temperature and load, for the test of unmodelled terms
+    (calib.statistics.term_tests) when `terms` is None."""
+    at = terms.settings if terms else settings or TermSettings()
+    campaign = PointCampaign(nominal, targets, m, model, noise.noise, source, frame, terms, at)
+    return identify_campaign(campaign, method, noise)
+
+
+@dataclass(frozen=True, eq=False)
+class PointCampaign:
+    """Point data for the one procedure (calib.estimation.pipeline.Campaign): the point
+    observation model (with the terms `terms`), GLS or gls-robust, the Cramer-Rao check
+    on the result; `noise` the choice's, to check the data with."""
+
+    nominal: Design
+    targets: Array
+    measurements: PointMeasurements
+    model: Model
+    noise: PointNoise
+    source: str
+    frame: str
+    terms: TermModel | None
+    settings: TermSettings
+    assumed_noise: PointNoise = ASSUMED_POINT_NOISE
+    exact_fit: str | None = None
+
+    @property
+    def encoders(self) -> Array:
+        return self.measurements.encoders
+
+    @cached_property
+    def _legs(self) -> LegModel[PointNoise]:
+        """The observation model, its inputs and covariates checked (one-line errors)."""
+        points = point_observations(
+            self.nominal, self.targets, self.measurements, self.model, self.noise, self.frame,
+            self.source,
+        )  # fmt: skip
+        return point_leg_lengths(points) if self.terms is None else point_terms(points, self.terms)
+
+    def guard(self, method: str) -> None:
+        check_model(self.model)
+        if method not in POINT_METHODS:
+            raise CalibError(
+                f"method: {method!r} needs full poses (the inverse-kinematic residual); point "
+                f"measurements take {' or '.join(POINT_METHODS)}"
+            )
+        self._legs  # noqa: B018 (the checks of the model's construction)
+
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
+        obs = self._legs if rows is None else self._legs.subset(rows)
         sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
         found = ComponentEstimate(
             *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, _UNITS
         )
-        obs, notes = obs.with_noise(found.noise), [found.describe()]
-    opts = SolverOptions()
-    fitted = robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else None
-    result = identify(obs, opts) if fitted is None else fitted
-    why = unconverged(result)
-    if why is not None:
-        raise ConvergenceError(f"{source}: {why}; no result written")
-    if result.targets is None:
-        raise CalibError(f"{source}: the point identification returned no targets")
-    tb = None if result.frames is None else result.frames.base_in_tracker
-    estimate: Any = PointEstimate(result.design, tb, result.targets)
-    if result.terms is not None:
-        estimate = TermEstimate(estimate, result.terms.vector())
-    stroke = records(WarningCode.STROKE, stroke_warnings(nominal, m.encoders))
-    result = dataclasses.replace(result, warnings=(*stroke, *result.warnings))
-    result, more_notes, warnings = honest_step(
-        obs, estimate, result, method, frame, noise, ASSUMED_POINT_NOISE
-    )
-    radius = float(np.mean(np.linalg.norm(nominal.platform_joints, axis=1)))
-    check_determined(result.covariance, parameter_names(model), radius, source)
-    return dataclasses.replace(
-        result,
-        notes=(*notes, *more_notes, *result.notes),
-        warnings=tuple(warnings),
-        noise_origin=choice_kind(noise),
-        point_noise=obs.noise,
-    )
+        return found.noise, found.describe()
+
+    def check_weights(self, noise: PointNoise) -> None:
+        """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
+
+    def fit(self, method: str, noise: PointNoise) -> IdentificationResult:
+        obs, opts = self.observations(noise), SolverOptions()
+        return (
+            robust_fit(obs, opts, RobustOptions())
+            if method == "gls-robust"
+            else identify(obs, opts)
+        )
+
+    def convergence_hint(self, noise: PointNoise) -> str | None:
+        return None
+
+    def observations(self, noise: PointNoise) -> LegModel[PointNoise]:
+        return self._legs.with_noise(noise)
+
+    def estimate_of(
+        self, result: IdentificationResult
+    ) -> PointEstimate | TermEstimate[PointEstimate]:
+        if result.targets is None:
+            raise CalibError(f"{self.source}: the point identification returned no targets")
+        tb = None if result.frames is None else result.frames.base_in_tracker
+        estimate = PointEstimate(result.design, tb, result.targets)
+        if result.terms is None:
+            return estimate
+        return TermEstimate(estimate, result.terms.vector())
+
+    def adequacy_at(self, result: IdentificationResult, noise: PointNoise) -> Adequacy | None:
+        """GLS gives the test wherever there are residual degrees of freedom."""
+        return None
+
+    def data_warnings(self) -> tuple[WarningRecord, ...]:
+        return records(WarningCode.STROKE, stroke_warnings(self.nominal, self.encoders))
+
+    def finish(self, result: IdentificationResult, noise: PointNoise) -> IdentificationResult:
+        radius = float(np.mean(np.linalg.norm(self.nominal.platform_joints, axis=1)))
+        check_determined(result.covariance, parameter_names(self.model), radius, self.source)
+        return dataclasses.replace(result, point_noise=noise)
