@@ -88,8 +88,10 @@ def gauss_newton_step(w: Array, A: Array, U: Array | None) -> tuple[Array, float
     """The Gauss-Newton step minimising |w + A step|^2, in the full parameters (through
     the gauge basis U when given), and its norm; A has full column rank (checked)."""
     # Full column rank is checked by the callers, so QR solves as accurately as lstsq.
-    Q, Rf = np.linalg.qr(A)
-    step = np.linalg.solve(Rf, -(Q.T @ w))
+    # One factorisation of [A | w] gives R and Q^T w without forming Q (twice as fast).
+    k = A.shape[1]
+    Rw = np.asarray(np.linalg.qr(np.column_stack([A, w]), mode="r"), dtype=np.float64)
+    step = np.asarray(np.linalg.solve(Rw[:k, :k], -Rw[:k, k]), dtype=np.float64)
     if U is not None:
         step = U @ step
     return step, float(np.linalg.norm(step))

@@ -19,6 +19,7 @@ by `with_theta(to_theta() + delta)`.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -134,11 +135,23 @@ def placed_blocks(chains: ChainSet, blocks: Array, columns: int = 0) -> Array:
     J = np.zeros((blocks.shape[0], N_LEGS, chains.model + columns))
     # Per chain (six copies, not per pose): a run of consecutive columns is a slice
     # (PUS, RSS, UPS's joints), several times faster than a scattered fancy index.
-    for i, cols in enumerate(chain_index_table(chains)):
+    table = chain_index_table(chains)
+    for i, theta_run, block_run in _column_runs(table.tobytes(), table.shape):
+        J[:, i, theta_run] = blocks[:, i, block_run]
+    return J
+
+
+@lru_cache(maxsize=32)
+def _column_runs(table: bytes, shape: tuple[int, ...]) -> tuple[tuple[int, slice, slice], ...]:
+    """(chain, theta slice, block slice) of every run of consecutive theta columns in the
+    index table (6, k) (given as bytes, cached: a Gauss-Newton loop places the same)."""
+    out = []
+    for i, cols in enumerate(np.frombuffer(table, dtype=np.intp).reshape(shape)):
         breaks = np.flatnonzero(np.diff(cols) != 1) + 1
         for run in np.split(np.arange(cols.size), breaks):
-            J[:, i, cols[run[0]] : cols[run[-1]] + 1] = blocks[:, i, run[0] : run[-1] + 1]
-    return J
+            first, last = int(run[0]), int(run[-1])
+            out.append((i, slice(int(cols[first]), int(cols[last]) + 1), slice(first, last + 1)))
+    return tuple(out)
 
 
 def outside_stroke(stroke: tuple[float, float] | None, q: ArrayLike) -> BoolArray:
