@@ -22,9 +22,9 @@ from bench.sim.chain_session import ChainSession
 from bench.sim.sensors import EncoderModel, TrackerModel
 from calib.errors import WorkspaceError
 from calib.files.chain_json import write_chain_design
-from calib.mechanism.chains.fk import home_pose
-from calib.mechanism.chains.interface import ChainSet, outside_stroke
-from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.sampling import reachable_poses
+from calib.mechanism.rotations import matrix_to_quat
 from calib.observations.poses import Measurements, write_csv
 
 Array = NDArray[np.float64]
@@ -40,21 +40,14 @@ def sample_poses(
 
     WorkspaceError when too few of the candidates are reachable (a box too large for it).
     """
-    p0, R0 = home_pose(chains)
     radius = float(np.max(np.linalg.norm(chains.platform_joints, axis=1)))
-    kept_p, kept_R, count = [], [], 0
-    for _ in range(_ROUNDS):
-        p = p0 + rng.uniform(-reach, reach, (_OVERSAMPLE * n, 3)) * radius
-        R = rotvec_to_matrix(rng.uniform(-turn, turn, (_OVERSAMPLE * n, 3))) @ R0
-        q = chains.inverse_kinematics(p, R, strict=False)
-        ok = np.all(np.isfinite(q), axis=1) & ~outside_stroke(chains.stroke, q).any(axis=1)
-        kept_p.append(p[ok])
-        kept_R.append(R[ok])
-        count += int(ok.sum())
-        if count >= n:
-            return np.concatenate(kept_p)[:n], np.concatenate(kept_R)[:n]
+    box = (reach, radius, turn)
+    p, R, drawn = reachable_poses(chains, n, rng, box, _OVERSAMPLE * n, _ROUNDS)
+    if len(p) == n:
+        return p, R
+    count = len(p)
     raise WorkspaceError(
-        f"only {count} of {_ROUNDS * _OVERSAMPLE * n} poses in the box (+-{reach:g} of the "
+        f"only {count} of {drawn} poses in the box (+-{reach:g} of the "
         f"platform radius, +-{turn:g} rad) are reachable inside the stroke; make it smaller"
     )
 
