@@ -23,6 +23,7 @@ import numpy as np
 from calib.arguments import StreamParser, run_cli
 from calib.cli.outputs import check_not_sidecar
 from calib.cli.plan_args import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
+from calib.cli.plan_chains import plan_chain_nominal
 from calib.cli.plan_terms import (
     plan_covariates,
     term_options,
@@ -33,6 +34,7 @@ from calib.errors import InputError
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.files.atomic import check_output_path
+from calib.files.chain_json import architecture_of
 from calib.files.design_json import read_design, read_targets
 from calib.files.plan_csv import METADATA_KEY, read_pose_set, write_plan
 from calib.files.textfile import read_json
@@ -350,14 +352,17 @@ def _evaluate(
 def run_plan(args: argparse.Namespace, out: TextIO) -> None:
     """Handle the parsed `plan` arguments; raises CalibError on bad input (nothing written)."""
     _check_arguments(args)
-    if args.poses is not None:
-        _checked_outputs(args)  # before any reading or work
+    paths = _checked_outputs(args) if args.poses is not None else []  # before any work
+    data = read_json(args.nominal)
+    if architecture_of(data, str(args.nominal)) != "UPS":
+        plan_chain_nominal(args, data, _noise(args), paths, out)
+        return
+    args.model = 36 if args.model is None else args.model
     design = read_design(args.nominal)
     noise = _noise(args)
     if args.evaluate is not None:
         _evaluate(args, design, noise, out)
         return
-    paths = _checked_outputs(args)
     context = planning_context(design, _options(args, design, noise), targets=_targets(args))
     _plan(args, design, context, paths, out)
 

@@ -204,9 +204,11 @@ def _add_identification(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--model",
         type=int,
-        choices=MODELS,
-        default=36,
-        help="36: joints a_i, b_i; 42: also leg offsets L0_i; 48: also leg scales s_i",
+        choices=(*MODELS, 54, 60, 66),
+        default=None,
+        help="a UPS nominal: 36 (default): joints a_i, b_i; 42: also leg offsets L0_i; 48: "
+        "also leg scales s_i; a PUS nominal: 54 (default) or 60 (and drive scales); an RSS "
+        "nominal: 66",
     )
     p.add_argument(
         "--frame",
