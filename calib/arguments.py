@@ -12,10 +12,12 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any, NoReturn, TextIO
+from typing import Any, NoReturn, TextIO, TypeVar
 
 from calib.errors import CalibError
 from calib.planning.candidates import MAX_BOX_ROTATION
+
+T = TypeVar("T")
 
 
 def repeated_option(parser: argparse.ArgumentParser, args: Sequence[str]) -> str | None:
@@ -100,6 +102,22 @@ def comma_items(text: str) -> list[str]:
             f"empty item in {text!r} (two commas in a row, or one at an end)"
         )
     return items
+
+
+def comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T, ...]]:
+    """argparse type: comma-separated values of `kind` (comma_items' rules; `what` names
+    them in the error)."""
+
+    def parse(text: str) -> tuple[T, ...]:
+        items = comma_items(text)
+        try:
+            return tuple(kind(v) for v in items)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated {what}, got {text!r}"
+            ) from None
+
+    return parse
 
 
 def positive_int(text: str) -> int:

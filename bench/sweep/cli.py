@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable
 from pathlib import Path
-from typing import TextIO, TypeVar
+from typing import TextIO
 
 from bench.common.options import add_point_options, fractions, point_options, scale_sigma
 from bench.common.progress import Progress
@@ -21,31 +20,13 @@ from bench.sweep.experiment import (
     run_sweep,
 )
 from bench.sweep.table import format_table
-from calib.arguments import below_box_rotation, comma_items, positive_int, sigma, whole_number
+from calib.arguments import below_box_rotation, comma_list, positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS
 from calib.observations.tracker import TRACKER_KINDS
 
-T = TypeVar("T")
-
-
-def _comma_list(kind: Callable[[str], T], what: str) -> Callable[[str], tuple[T, ...]]:
-    """argparse type: comma-separated values of `kind` (`what` names them in the error)."""
-
-    def parse(text: str) -> tuple[T, ...]:
-        items = comma_items(text)
-        try:
-            return tuple(kind(v) for v in items)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"expected comma-separated {what}, got {text!r}"
-            ) from None
-
-    return parse
-
-
-_floats = _comma_list(float, "numbers")
+_floats = comma_list(float, "numbers")
 
 
 def _positive(text: str) -> float:
@@ -150,7 +131,7 @@ def _add_campaign_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
     )
     p.add_argument(
         "--poses",
-        type=_comma_list(positive_int, "whole numbers >= 1"),
+        type=comma_list(positive_int, "whole numbers >= 1"),
         default=d.poses,
         metavar="LIST",
         help="numbers of calibration poses, e.g. 30,60; each "
