@@ -71,6 +71,7 @@ from mjcf.names import (
 )
 from mjcf.options import ModelOptions
 from mjcf.physical import slide_travel
+from mjcf.sensors import add_sensors
 from mjcf.servo import reflected_mass, servo_gains
 from mjcf.sizes import (
     CYLINDER_RADIUS,
@@ -119,49 +120,6 @@ def _set_link_inertia(body: mujoco.MjsBody, mass: float, length: float) -> None:
     body.explicitinertial = True
 
 
-def _add_sensors(spec: mujoco.MjSpec, tracker_frame: bool, n_points: int) -> None:
-    """Encoders, tracker, loop gaps, platform pose and points, in the order of the slices.
-
-    tracker_frame: the tracker sensors measure in the frame of the TRACKER_FRAME_SITE
-    (else in the world, i.e. base, frame). n_points: reflector sites on the platform.
-    """
-    site, actuator = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_ACTUATOR
-    kind = mujoco.mjtSensor
-    tracker_ref = TRACKER_FRAME_SITE if tracker_frame else ""
-    rows: list[tuple[str, mujoco.mjtSensor, mujoco.mjtObj, str, str]] = [
-        (encoder_name(i), kind.mjSENS_ACTUATORPOS, actuator, leg_name(i, "drive"), "")
-        for i in range(N_LEGS)
-    ]
-    rows += [
-        (TRACKER_POS, kind.mjSENS_FRAMEPOS, site, TRACKER_SITE, tracker_ref),
-        (TRACKER_QUAT, kind.mjSENS_FRAMEQUAT, site, TRACKER_SITE, tracker_ref),
-    ]
-    rows += [
-        (
-            gap_sensor_name(i),
-            kind.mjSENS_FRAMEPOS,
-            site,
-            leg_name(i, "top"),
-            leg_name(i, "platform_joint"),
-        )
-        for i in range(N_LEGS)
-    ]
-    rows += [
-        (PLATFORM_POS, kind.mjSENS_FRAMEPOS, site, PLATFORM_SITE, ""),
-        (PLATFORM_QUAT, kind.mjSENS_FRAMEQUAT, site, PLATFORM_SITE, ""),
-    ]
-    rows += [
-        (POINT_SENSOR.format(k=k), kind.mjSENS_FRAMEPOS, site, POINT_TARGET_SITE.format(k=k),
-         tracker_ref)
-        for k in range(1, n_points + 1)
-    ]  # fmt: skip
-    for name, sensor_type, objtype, objname, refname in rows:
-        sensor = spec.add_sensor(name=name, type=sensor_type, objtype=objtype, objname=objname)
-        if refname:
-            sensor.reftype = site
-            sensor.refname = refname
-
-
 def build_spec(
     design: Design,
     options: ModelOptions | None = None,
@@ -195,7 +153,7 @@ def build_spec(
     _add_platform(spec, design, opts, (p_home, R_home), frames, points, draw)
     _add_loops(spec, opts)
     _add_drives(spec, design, drive_class, kp, kv)
-    _add_sensors(spec, frames is not None, points.shape[0])
+    add_sensors(spec, frames is not None, points.shape[0])
     _add_home_key(spec, design, p_home, R_home, q_home, opts.leg_stiffness is not None)
     return spec
 

@@ -31,7 +31,6 @@ from mjcf.builder import (
     _add_defaults,
     _add_loops,
     _add_platform,
-    _add_sensors,
     _frame_with_z,
     _set_link_inertia,
     _set_options,
@@ -39,6 +38,7 @@ from mjcf.builder import (
 from mjcf.chain_servo import chain_home, chain_servo_gains, drive_armature
 from mjcf.names import HOME_KEY, LEG_CLASS, leg_name
 from mjcf.options import ModelOptions
+from mjcf.sensors import add_sensors
 from mjcf.sizes import CYLINDER_RADIUS, ROD_RADIUS, drawing_scale, platform_plate_size
 
 Array = NDArray[np.float64]
@@ -189,7 +189,7 @@ def build_chain_spec(
     _add_platform(spec, drawn, opts, (p_home, R_home), frames, points, draw)
     _add_loops(spec, opts)
     _add_drives(spec, chains, opts, kp, kv, drive)
-    _add_sensors(spec, frames is not None, points.shape[0])
+    add_sensors(spec, frames is not None, points.shape[0])
     _add_home_key(spec, chains, p_home, R_home, q_home)
     return spec
 
