@@ -24,14 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from bench.run.config import (
-    MEASUREMENT_SEEDS,
-    PLANNED_IN_RUN,
-    PlannedPoses,
-    PlanTrace,
-    RunConfig,
-)
+from bench.run.config import MEASUREMENT_SEEDS, RunConfig
 from bench.run.paths import RunPaths
+from bench.run.planned import PLANNED_IN_RUN, PlannedPoses, PlanTrace
 from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled

@@ -30,6 +30,7 @@ from bench.common.rules import (
     minimum_poses,
 )
 from bench.run.paths import RunPaths
+from bench.run.planned import PlannedPoses
 from bench.sim.load import Loading
 from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenErrors, HiddenTargets
@@ -74,65 +75,6 @@ def _option(name: str) -> str:
 
 # Words of SeedSequence(master).generate_state: the streams, then the planner's.
 PLAN_STREAM = len(SEED_STREAMS)
-
-
-@dataclass(frozen=True, eq=False)
-class PlanTrace:
-    """The planner's criterion per exchange iteration (calib.planning.exchange.ExchangeRecord).
-
-    Attributes:
-        kind: "d" or "a" (calib.planning.exchange: both reported in m, smaller is better).
-        restart: (k,) which start (0: the greedy one). iteration: (k,) pass (0: the start).
-        criterion: (k,) the criterion after that pass [m].
-        exchanges: (k,) design points replaced in the pass, or None when not recorded
-            (a plan's sidecar keeps restart, iteration and criterion only).
-    """
-
-    kind: str
-    restart: NDArray[np.int64]
-    iteration: NDArray[np.int64]
-    criterion: Array
-    exchanges: NDArray[np.int64] | None = None
-
-
-@dataclass(frozen=True, eq=False)
-class PlannedPoses:
-    """Calibration poses given by a plan instead of drawn at random.
-
-    Attributes:
-        source: the plan CSV, or PLANNED_IN_RUN.
-        positions: (K, 3) platform origin in the base frame [m].
-        quaternions: (K, 4) wxyz platform orientation in the base frame.
-        settings: the planning settings (a plan's sidecar "plan" object without its
-            trace; {} for a plan CSV without sidecar).
-        trace: the criterion per exchange iteration; None when only the plan CSV is known.
-    """
-
-    source: str
-    positions: Array
-    quaternions: Array
-    settings: dict[str, Any] = field(default_factory=dict)
-    trace: PlanTrace | None = None
-
-    def __post_init__(self) -> None:
-        p = np.array(self.positions, dtype=float)
-        q = np.array(self.quaternions, dtype=float)
-        if p.ndim != 2 or p.shape[1] != 3 or q.shape != (p.shape[0], 4) or p.shape[0] < 1:
-            raise InputError(f"{self.source}: expected (K, 3) positions and (K, 4) quaternions")
-        for a in (p, q):
-            a.setflags(write=False)
-        object.__setattr__(self, "positions", p)
-        object.__setattr__(self, "quaternions", q)
-
-    def __len__(self) -> int:
-        return int(self.positions.shape[0])
-
-    def to_dict(self) -> dict[str, Any]:
-        """Where the poses come from, how many, the settings (JSON-serialisable)."""
-        return {"source": self.source, "poses": len(self), "settings": self.settings}
-
-
-PLANNED_IN_RUN = "planned in the run (--plan-poses)"
 
 
 @dataclass(frozen=True)

@@ -54,14 +54,9 @@ from bench.run.campaign import (
     write_inputs,
     write_run_plan,
 )
-from bench.run.config import (
-    PLANNED_IN_RUN,
-    PlannedPoses,
-    RunConfig,
-    derive_seeds,
-    plan_seed,
-)
+from bench.run.config import RunConfig, derive_seeds, plan_seed
 from bench.run.paths import RunPaths
+from bench.run.planned import PLANNED_IN_RUN, PlannedPoses
 from bench.run.record import record_run
 from bench.run.result import RunOutcome, RunResult, Timings
 from bench.run.terms import (
@@ -70,7 +65,7 @@ from bench.run.terms import (
     compensated,
     read_with_terms,
     run_options,
-    unmodelled_deflection,
+    term_errors,
 )
 from bench.run.validation import (
     ParameterErrors,
@@ -182,7 +177,7 @@ def run_experiment(config: RunConfig, progress: ProgressLike | None = None) -> R
     bench, reached = _bench_validation(session, config, commands, truth, (val_p, val_R), prog)
     params = parameter_errors(truth.design, nominal, result.design, config.calib_model)
     registration, targets = _identified_extras(config, platform, truth, result)
-    blocks = (registration, targets, _term_errors(config, platform, hidden, calibration, result))
+    blocks = (registration, targets, term_errors(config, platform, hidden, calibration, result))
     outcome = RunOutcome(
         config=config,
         seeds=seeds,
@@ -275,23 +270,6 @@ def _validation_poses(
         val_p, val_R = val_p[keep], val_R[keep]
         commands = commands[np.concatenate([keep, keep + config.validation])]
     return val_p, val_R, commands, left_out
-
-
-def _term_errors(
-    config: RunConfig,
-    platform: RealPlatform,
-    hidden: TermCampaign | None,
-    calibration: Settled,
-    result: IdentificationResult,
-) -> TermErrors | None:
-    """The hidden terms against the identified, with a payload the bench's own deflection
-    beyond the compliance model at the calibration poses."""
-    unmodelled = None
-    if hidden is not None and "compliance" in hidden.coefficients:
-        load = config.term_settings.load
-        if load is not None:
-            unmodelled = unmodelled_deflection(hidden, platform.true, calibration, load)
-    return TermErrors.of(hidden, result, unmodelled)
 
 
 def _bench_validation(

@@ -19,7 +19,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.run.config import JOINT_SIGMA_NOTE, PlannedPoses
+from bench.run.config import JOINT_SIGMA_NOTE
+from bench.run.planned import PlannedPoses
 from calib.mechanism.frames import Frames
 from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.points import PointMeasurements

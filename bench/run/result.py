@@ -8,8 +8,9 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from bench.run.campaign import AnyMeasurements, Prediction
-from bench.run.config import JOINT_SIGMA_NOTE, PlannedPoses, RunConfig
+from bench.run.config import JOINT_SIGMA_NOTE, RunConfig
 from bench.run.paths import RunPaths
+from bench.run.planned import PlannedPoses
 from bench.run.terms import TermErrors
 from bench.run.validation import (
     ParameterErrors,

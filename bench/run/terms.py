@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from bench.run.campaign import AnyMeasurements
 from bench.run.config import RunConfig
+from bench.sim.real import RealPlatform
 from bench.sim.session import Session, Settled
 from bench.sim.terms import TermCampaign, campaign_terms
 from calib.estimation.result import IdentificationResult
@@ -170,3 +171,20 @@ class TermErrors:
         if self.unmodelled is not None:
             out["unmodelled_deflection"] = self.unmodelled
         return out
+
+
+def term_errors(
+    config: RunConfig,
+    platform: RealPlatform,
+    hidden: TermCampaign | None,
+    calibration: Settled,
+    result: IdentificationResult,
+) -> TermErrors | None:
+    """The hidden terms against the identified, with a payload the bench's own deflection
+    beyond the compliance model at the calibration poses."""
+    unmodelled = None
+    if hidden is not None and "compliance" in hidden.coefficients:
+        load = config.term_settings.load
+        if load is not None:
+            unmodelled = unmodelled_deflection(hidden, platform.true, calibration, load)
+    return TermErrors.of(hidden, result, unmodelled)

@@ -33,8 +33,9 @@ import pytest
 from scipy.stats import chi2
 
 from bench.run.campaign import identify, measure
-from bench.run.config import PlannedPoses, RunConfig, derive_seeds
+from bench.run.config import RunConfig, derive_seeds
 from bench.run.experiment import run_experiment
+from bench.run.planned import PlannedPoses
 from bench.run.result import RunResult
 from bench.sim.session import Session
 from calib.mechanism.design import default_design

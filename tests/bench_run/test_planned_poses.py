@@ -20,8 +20,9 @@ import pytest
 from bench.cli import main
 from bench.recording import read_rows
 from bench.run.campaign import read_plan
-from bench.run.config import PlannedPoses, RunConfig
+from bench.run.config import RunConfig
 from bench.run.experiment import run_experiment
+from bench.run.planned import PlannedPoses
 from calib.cli.main import main as calib_main
 from calib.files.design_json import design_to_dict
 from calib.files.plan_csv import write_plan
