@@ -42,7 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.common.errors import SimulationError
 from bench.sim.real import RealPlatform
-from bench.sim.sensors import EncoderModel, TrackerModel, pose_noise
+from bench.sim.sensors import EncoderModel, TrackerModel
 from bench.sim.settled import (
     COMMAND_STEP,
     SETTLED_FIELDS,
@@ -53,6 +53,7 @@ from bench.sim.settled import (
     concatenate_settled,
     expected_settle_steps,
     fill_settled,
+    measure_settled,
     ramp_controls,
     ramp_steps,
 )
@@ -373,24 +374,9 @@ class Session:
         encoder: EncoderModel,
         seed: int,
     ) -> Measurements:
-        """Draw sensor noise on a settled state (rng from `seed`: tracker then encoders).
-
-        The tracker noise is drawn in the frame it measures in (its own, or the base).
-        """
-        rng = np.random.default_rng(seed)
-        p, q = tracker.sample(settled.measured_positions, settled.measured_quaternions, rng)
-        e = encoder.read(settled.encoders, rng)
-        # The sensors for the record, their noise in calib's vocabulary for the weighting.
-        noise = pose_noise(tracker, encoder)
-        meta = {
-            **self.metadata(),
-            "noise_seed": seed,
-            "tracker": tracker.metadata(),
-            "encoder": encoder.metadata(),
-            "settle_steps_max": int(settled.steps.max()),
-            **({} if noise is None else noise.to_metadata()),
-        }
-        return Measurements(p, q, e, meta)
+        """Draw sensor noise on a settled state (bench.sim.settled.measure_settled), with
+        this session's metadata."""
+        return measure_settled(settled, tracker, encoder, seed, self.metadata())
 
     def measure(
         self,

@@ -7,14 +7,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.sensors import EncoderModel, TrackerModel, pose_noise
 from calib.errors import InputError, WorkspaceError
 from calib.files.fields import require_positive, require_positive_int
 from calib.mechanism.design import N_LEGS
+from calib.observations.poses import Measurements
 from mjcf.builder import (
     ENCODER_SLICE,
     GAP_SLICE,
@@ -232,3 +234,31 @@ def check_commands(commands: ArrayLike, stroke: tuple[float, float] | None, firs
             where = f"above stroke max {hi:g} m" if v > hi else f"below stroke min {lo:g} m"
             raise WorkspaceError(f"pose {first + j}, leg {i + 1}: command {v:.6g} m {where}")
     return c
+
+
+def measure_settled(
+    settled: Settled,
+    tracker: TrackerModel,
+    encoder: EncoderModel,
+    seed: int,
+    metadata: dict[str, Any],
+) -> Measurements:
+    """Draw sensor noise on a settled state (rng from `seed`: tracker then encoders); the
+    measurements carry `metadata` (the session's) and the sensors' own.
+
+    The tracker noise is drawn in the frame it measures in (its own, or the base).
+    """
+    rng = np.random.default_rng(seed)
+    p, q = tracker.sample(settled.measured_positions, settled.measured_quaternions, rng)
+    e = encoder.read(settled.encoders, rng)
+    # The sensors for the record, their noise in calib's vocabulary for the weighting.
+    noise = pose_noise(tracker, encoder)
+    meta = {
+        **metadata,
+        "noise_seed": seed,
+        "tracker": tracker.metadata(),
+        "encoder": encoder.metadata(),
+        "settle_steps_max": int(settled.steps.max()),
+        **({} if noise is None else noise.to_metadata()),
+    }
+    return Measurements(p, q, e, meta)
