@@ -5,7 +5,6 @@ reads back, and a model of another architecture is a one-line error."""
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
@@ -37,23 +36,8 @@ from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements, read_csv, write_csv
 from calib.statistics.fisher import gauge_fixed_bound
+from tests.chain_campaigns import measure_chain, run_main
 from tests.chain_sets import chain_poses, perturbed
-
-
-def _run(main: object, *argv: str) -> tuple[int, str, str]:
-    out, err = io.StringIO(), io.StringIO()
-    code = main(list(argv), out, err)  # type: ignore[operator]
-    return code, out.getvalue(), err.getvalue()
-
-
-def _measure(tmp_path: Path, kind: str, *extra: str) -> Path:
-    csv = tmp_path / "m.csv"
-    code, _, err = _run(
-        bench_main, "measure", "--architecture", kind, "--out", str(csv), "--poses", "40",
-        "--seed", "5", "--noise-pos", "0", "--noise-rot", "0", "--noise-enc", "0", *extra,
-    )  # fmt: skip
-    assert code == 0, err
-    return csv
 
 
 @pytest.mark.parametrize(
@@ -71,9 +55,9 @@ def test_noise_free_bench_data_give_back_every_hidden_parameter(
     kind: str, model: int, extra: tuple[str, ...], method: str, tmp_path: Path
 ) -> None:
     """From the files alone, through the command line: every parameter to 1e-9 (m, rad)."""
-    csv = _measure(tmp_path, kind, *extra)
+    csv = measure_chain(tmp_path, kind, *extra)
     out = tmp_path / "result.json"
-    code, text, err = _run(
+    code, text, err = run_main(
         calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
         "--measurements", str(csv), "--out", str(out), "--model", str(model),
         "--method", method,
@@ -118,13 +102,13 @@ def test_tracker_frame_gives_back_the_truth_in_the_gauge(
     both frames to 1e-9 of the truth in the gauge (b_i fitted to the nominal's, a_i too;
     rail directions and motor axes turned with the base)."""
     csv = (
-        _measure(tmp_path, kind, "--scale-error", "1e-3")
+        measure_chain(tmp_path, kind, "--scale-error", "1e-3")
         if kind == "pus"
-        else _measure(tmp_path, kind)
+        else measure_chain(tmp_path, kind)
     )
     write_csv(_in_tracker_frame(read_csv(csv), HIDDEN_FRAMES), tmp_path / "t.csv")
     out = tmp_path / "result.json"
-    code, _, err = _run(
+    code, _, err = run_main(
         calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
         "--measurements", str(tmp_path / "t.csv"), "--out", str(out), "--model", str(model),
         "--frame", "tracker", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc",
@@ -213,7 +197,7 @@ def test_ups_through_the_chain_model_has_the_pose_model_numbers() -> None:
 
 def test_result_reads_back_and_identifies_again(tmp_path: Path) -> None:
     """The result JSON is a geometry of its architecture with checked result fields."""
-    csv = _measure(tmp_path, "rss")
+    csv = measure_chain(tmp_path, "rss")
     data = calib.read_measurements(csv)
     result = calib.identify(calib.read_design(tmp_path / "m.nominal.json"), data, model=66)
     result.to_json(tmp_path / "r.json")
@@ -228,32 +212,9 @@ def test_result_reads_back_and_identifies_again(tmp_path: Path) -> None:
         calib.read_result(tmp_path / "bad.json")
 
 
-@pytest.mark.parametrize(("kind", "model"), [("pus", 66), ("rss", 54), ("rss", 48)])
-def test_a_model_of_another_architecture_is_one_line_naming_both(
-    kind: str, model: int, tmp_path: Path
-) -> None:
-    csv = _measure(tmp_path, kind)
-    out = tmp_path / "r.json"
-    nominal = str(tmp_path / "m.nominal.json")
-    code, text, err = _run(
-        calib_main, "identify", "--nominal", nominal, "--measurements", str(csv),
-        "--out", str(out), "--model", str(model),
-    )  # fmt: skip
-    assert code == 2 and not out.exists() and not text
-    assert err.count("\n") == 1
-    assert err.startswith(f"error: model: {model} does not fit the nominal's architecture")
-    assert kind.upper() in err and nominal in err
-
-
-def test_a_chain_model_on_a_ups_nominal_is_refused(tmp_path: Path) -> None:
-    data = Measurements(np.zeros((1, 3)), np.array([[1.0, 0, 0, 0]]), np.zeros((1, 6)))
-    with pytest.raises(InputError, match="model: 60 does not fit the nominal's architecture UPS"):
-        calib.identify(default_design(), data, model=60)
-
-
 def _noisy_campaign(tmp_path: Path, kind: str) -> Path:
     csv = tmp_path / "n.csv"
-    code, _, err = _run(
+    code, _, err = run_main(
         bench_main, "measure", "--architecture", kind, "--out", str(csv), "--poses", "80",
         "--seed", "3", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--noise-enc", "1e-6",
     )  # fmt: skip
@@ -303,7 +264,7 @@ def test_validate_a_chain_result_on_held_out_poses(
 ) -> None:
     """`calib validate` of the result on fresh poses of the same machine: before, the
     hidden errors; after, round-off (in the tracker frame, frames registered to each)."""
-    csv = _measure(tmp_path, kind)
+    csv = measure_chain(tmp_path, kind)
     nominal = calib.read_design(tmp_path / "m.nominal.json")
     result = calib.identify(nominal, calib.read_measurements(csv), model=model)
     true = chains_of(read_chain_design(tmp_path / "m.truth.json"), model)
@@ -321,7 +282,7 @@ def test_validate_a_chain_result_on_held_out_poses(
 
 
 def test_validate_refuses_a_nominal_of_another_architecture(tmp_path: Path) -> None:
-    csv = _measure(tmp_path, "pus")
+    csv = measure_chain(tmp_path, "pus")
     data = calib.read_measurements(csv)
     result = calib.identify(calib.read_design(tmp_path / "m.nominal.json"), data, model=54)
     with pytest.raises(InputError, match="--nominal: its architecture UPS is not the result's PUS"):
@@ -331,7 +292,7 @@ def test_validate_refuses_a_nominal_of_another_architecture(tmp_path: Path) -> N
 def test_register_a_later_campaign_of_a_chain_machine(tmp_path: Path) -> None:
     """`calib register`: a base-frame result, a later tracker-frame campaign of the same
     machine: the hidden frames to 1e-9, the file reads back as the next geometry."""
-    csv = _measure(tmp_path, "rss")
+    csv = measure_chain(tmp_path, "rss")
     data = calib.read_measurements(csv)
     nominal = calib.read_design(tmp_path / "m.nominal.json")
     result = calib.identify(nominal, data, model=66)
@@ -350,13 +311,6 @@ def test_register_a_later_campaign_of_a_chain_machine(tmp_path: Path) -> None:
     assert content["registration"]["residual_rms"] <= 1e-12
     registered.to_json(tmp_path / "r.json")
     assert calib.read_result(tmp_path / "r.json").content == content
-
-
-def test_plan_names_the_architecture_it_does_not_take_yet(tmp_path: Path) -> None:
-    _measure(tmp_path, "rss")
-    nominal = calib.read_design(tmp_path / "m.nominal.json")
-    with pytest.raises(InputError, match="architecture RSS: plan takes UPS geometry only"):
-        calib.plan(nominal, 20)
 
 
 @pytest.mark.parametrize(
@@ -407,7 +361,7 @@ def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
     trend test stays silent here: the rail-direction columns q n.t take up most of a
     residual's linear trend in q.)"""
     csv = tmp_path / "s.csv"
-    code, _, err = _run(
+    code, _, err = run_main(
         bench_main, "measure", "--architecture", "pus", "--out", str(csv), "--poses", "80",
         "--seed", "3", "--noise-pos", "1e-5", "--noise-rot", "5e-5", "--scale-error", "1e-2",
     )  # fmt: skip
@@ -421,66 +375,3 @@ def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
     with_scales = calib.identify(nominal, data, model=60)
     assert with_scales.content["adequacy"]["passed"] is True
     assert not any("follow its actuator" in w.message for w in with_scales.warnings)
-
-
-@pytest.mark.parametrize(
-    ("extra", "message"),
-    [
-        (("--method", "paper", "--frame", "tracker"),
-         "error: method: paper on a PUS machine takes poses in the base frame"),
-        (("--terms", "thermal"), "--terms on a PUS machine: not supported yet"),
-    ],
-)  # fmt: skip
-def test_what_chains_do_not_take_yet_is_one_line(
-    extra: tuple[str, ...], message: str, tmp_path: Path
-) -> None:
-    csv = _measure(tmp_path, "pus")
-    out = tmp_path / "r.json"
-    code, text, err = _run(
-        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
-        "--measurements", str(csv), "--out", str(out), "--model", "54", *extra,
-    )  # fmt: skip
-    assert code == 2 and not out.exists() and not text
-    assert err.count("\n") == 1 and message in err, err
-
-
-def _rewrite_actuators(csv: Path, out: Path, change: str) -> None:
-    m = read_csv(csv)
-    q = m.encoders.copy()
-    if change == "degrees":
-        q = np.degrees(q)
-    elif change == "millimetres":
-        q = 1e3 * q
-    else:  # q1 and q2 swapped
-        q[:, [0, 1]] = q[:, [1, 0]]
-    write_csv(Measurements(m.positions, m.quaternions, q, m.metadata), out)
-
-
-@pytest.mark.parametrize(("kind", "change"), [("rss", "degrees"), ("pus", "millimetres")])
-def test_actuators_in_the_wrong_unit_are_one_line_naming_the_unit(
-    kind: str, change: str, tmp_path: Path
-) -> None:
-    csv = _measure(tmp_path, kind)
-    _rewrite_actuators(csv, tmp_path / "bad.csv", change)
-    out = tmp_path / "r.json"
-    code, text, err = _run(
-        calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
-        "--measurements", str(tmp_path / "bad.csv"), "--out", str(out), "--model",
-        "66" if kind == "rss" else "54",
-    )  # fmt: skip
-    assert code == 2 and not out.exists() and not text
-    unit = "rad" if kind == "rss" else "m"
-    assert err.startswith(f"error: {tmp_path / 'bad.csv'}: line ") and err.count("\n") == 1
-    assert f"actuators in {unit}?" in err, err
-
-
-def test_swapped_actuator_columns_are_named(tmp_path: Path) -> None:
-    """Swapped columns fit exactly (the chains are relabelled): the warning names them."""
-    csv = _measure(tmp_path, "pus")
-    _rewrite_actuators(csv, tmp_path / "swap.csv", "swap")
-    result = calib.identify(
-        calib.read_design(tmp_path / "m.nominal.json"),
-        calib.read_measurements(tmp_path / "swap.csv"), model=54,
-    )  # fmt: skip
-    texts = [w.message for w in result.warnings]
-    assert any("q1 behaves as leg 2's, q2 behaves as leg 1's" in t for t in texts), texts
