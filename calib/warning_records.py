@@ -26,6 +26,7 @@ class WarningCode(StrEnum):
     POSE_STANDS_OUT = "pose_stands_out"  # one row's residual stands out: a blunder?
     EXACT_FIT = "exact_fit"  # no degrees of freedom left to test the model
     UNDETERMINED = "undetermined"  # a direction not determined at the residuals' scale
+    STD_OPTIMISTIC = "std_optimistic"  # second-order effects: errors exceed the std
     # The data themselves.
     STROKE = "outside_stroke"  # readings outside the design's stroke
     DUPLICATE_ROWS = "duplicate_rows"  # repeated rows

@@ -53,6 +53,7 @@ class RunLayout:
         target_factor: the magnification of the reflectors' error arrows, if drawn.
         validations: name ("fk", "bench") -> (before, after) arrow factors.
         residuals: the residual series' entity ("residuals/legs_um" or points_um).
+        residual_part: what one leg-space series is ("leg"; "chain" on PUS and RSS).
         bars: the parameter-error bar charts were logged.
         texts: the names of the text blocks under /log.
         charts: name -> (view title, bench.recording.chart.Chart) of the logged charts.
@@ -73,6 +74,7 @@ class RunLayout:
     target_factor: float | None = None
     validations: dict[str, tuple[float, float]] = field(default_factory=dict)
     residuals: str | None = None
+    residual_part: str = "leg"
     bars: bool = False
     texts: list[str] = field(default_factory=list)
     charts: dict[str, tuple[str, Chart]] = field(default_factory=dict)
@@ -205,7 +207,8 @@ def _series_views(layout: RunLayout) -> list[rrb.View]:
     """
     views: list[rrb.View] = []
     if layout.residuals is not None:
-        unit = "leg" if layout.residuals.endswith("legs_um") else "coordinate"
+        legs = layout.residuals.endswith("legs_um")
+        unit = layout.residual_part if legs else "coordinate"
         views.append(rrb.TimeSeriesView(
             origin=f"/{layout.residuals}", name=f"residual per {unit} [µm] by pose"
         ))  # fmt: skip

@@ -78,6 +78,7 @@ class ChainRecorder(Recorder):
         """Static scene of `chains` ("nominal", "true", "identified"; module docstring)."""
         true = chains["true"]
         self.layout.scene = True
+        self.layout.residual_part = "chain"
         self._log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         q0 = np.zeros((1, N_LEGS))
         home = home_pose(true)

@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 from calib.errors import CalibError
 from calib.estimation.chain_gauge import base_points
 from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.nonlinearity import optimistic_std_warning
 from calib.estimation.observation import ObservationModel
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, standing_out_warning
@@ -81,11 +82,33 @@ def honest_step(
         warnings += _undetermined_warnings(obs, result)
     if not any(w.code is WarningCode.MODEL_ERROR for w in warnings):
         warnings += _trend_warnings(obs, estimate, result)
+    warnings += _optimistic_warnings(obs, estimate, result, method, choice, assumed_noise)
     far = far_joint_warnings(*_joint_sets(obs, result), _joint_std(obs, result.parameter_std))
     warnings += records(WarningCode.FAR_JOINTS, far)
     stated = not (choice.assumed or choice.estimate or choice.noise is assumed_noise)
     warnings += records(WarningCode.RESIDUALS_TOO_SMALL, too_small_warnings(fit, stated))
     return result, notes, warnings
+
+
+def _optimistic_warnings(
+    obs: ObservationModel[E, Any],
+    estimate: E,
+    result: IdentificationResult[Any],
+    method: str,
+    choice: NoiseChoice[Any],
+    assumed_noise: object,
+) -> tuple[WarningRecord, ...]:
+    """The warning when the std are optimistic at the noise they state (second-order
+    effects, calib.estimation.nonlinearity), on the inliers. A stand-in weighting states
+    no noise level (noise-free data), and the paper's method no covariance to check."""
+    fit = result.adequacy
+    stand_in = choice.noise is assumed_noise and not (choice.assumed or choice.estimate)
+    if method == "paper" or fit is None or stand_in:
+        return ()
+    factor = fit.variance_factor if choice.assumed else 1.0
+    inliers = np.setdiff1d(np.arange(len(obs)), result.outliers)
+    line = optimistic_std_warning(obs, estimate, inliers, factor)
+    return records(WarningCode.STD_OPTIMISTIC, [line])
 
 
 def _joint_sets(

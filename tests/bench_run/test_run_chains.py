@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from bench.cli import main
+from bench.recording.readback import read_layout
 from calib.cli.main import main as calib_main
 from tests.rrd_read import rrd_column
 
@@ -51,6 +52,9 @@ def test_noise_free_run_is_exact_after_calibration(
         assert gap <= 1e-12  # a rail's end (q = 0 at the stroke's start), a circle's vertex
     ((table,),) = rrd_column(rrd, "/log/table", "TextLog:text")
     assert "Parameter error vs hidden truth" in table
+    # The residual series are per chain (the actuator's, not a leg's).
+    names = {view.name for view in read_layout(rrd)[0]}
+    assert "residual per chain [µm] by pose" in names
     # As the UPS recording: error arrows of b_i, the axes and a_i, both steps; the
     # accuracy map; the parameter errors, after <= 1e-9 (SI) drawn x1e6.
     for step in ("errors", "errors_remaining"):
