@@ -63,6 +63,7 @@ from calib.observations.plausibility import check_not_a_plan
 from calib.observations.points import PointMeasurements, is_point_file, read_point_csv
 from calib.observations.poses import Measurements, metadata_path, read_csv
 from calib.planning.candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
+from calib.planning.chain_information import plan_machine
 from calib.planning.exchange import Criterion, ExchangeOptions
 from calib.planning.poses import (
     Plan,
@@ -268,17 +269,15 @@ class PlannedPoses:
         for plan, target in zip(self.plans, out_paths(str(path), sizes), strict=True):
             meta = plan_metadata(self.context, plan)
             covariates = plan_covariates(plan)
-            written += write_plan(
-                target, self.nominal.ups_geometry("plan"), plan.poses, meta, covariates
-            )
+            written += write_plan(target, self.nominal.geometry, plan.poses, meta, covariates)
         return written
 
 
 @pinned
 def plan(
-    nominal: Design | geometry.Design,
+    nominal: Design | geometry.Design | PusDesign | RssDesign,
     poses: int | Sequence[int],
-    model: ParameterModel | int = ParameterModel.JOINTS,
+    model: ParameterModel | int | None = None,
     frame: Frame | str = Frame.BASE,
     tracker: Tracker | str = Tracker.POSE,
     criterion: Criterion = "d",
@@ -300,11 +299,16 @@ def plan(
     """`calib plan --poses K[,K...]`: K calibration poses (per size) and what they buy.
 
     Args:
-        nominal: the design (read_design; a point tracker needs its targets).
+        nominal: the design (read_design; a point tracker needs its targets), of any
+            architecture: a PUS or RSS machine plans for a pose tracker, no terms,
+            through its chain observation model (calib.planning.chain_information).
         poses: the number of poses, or several sizes (the "how many poses" table).
+        model: the parameters planned for (None: the architecture's smallest, 36, 54
+            or 66).
         criterion: "d" (D-optimal on the parameters) or "a" (A-optimal on the predicted
             pose error). noise: the sigmas planned for (None fields: the assumed tracker's).
-        translation: box half-width about home [m] (None: 0.4 of the stroke).
+        translation: box half-width about home [m] (None: 0.4 of the stroke; PUS and
+            RSS: 0.3 of the platform radius).
         rotation: box half-width of each rotation-vector component [rad].
         seed: the seed of every random draw.
         stroke_margin, max_condition, candidates, validation, random_sets, restarts: as
@@ -315,12 +319,14 @@ def plan(
     """
     sizes = (poses,) if isinstance(poses, int) else tuple(poses)
     nominal = as_design(nominal)
-    kind, where, what = as_parameter_model(model), as_frame(frame), as_tracker(tracker)
+    where, what = as_frame(frame), as_tracker(tracker)
+    kind = None if model is None else int(as_parameter_model(model))
+    machine = plan_machine(nominal.geometry, kind, nominal.source)
+    planned = (kind or 36) if isinstance(machine, geometry.Design) else machine.model
     weights = plan_noise(what.value, *(Noise() if noise is None else noise).sigmas)
     settings = plan_options(
-        nominal.ups_geometry("plan"), nominal.source, weights, translation=translation,
-        rotation=rotation,
-        model=kind.literal, frame=where.value, tracker=what.value, criterion=criterion,
+        machine, nominal.source, weights, translation=translation, rotation=rotation,
+        model=planned, frame=where.value, tracker=what.value, criterion=criterion,
         seed=seed, stroke_margin=stroke_margin, max_condition=max_condition,
         candidates=candidates, validation=validation, random_sets=random_sets,
         restarts=restarts,
@@ -329,7 +335,7 @@ def plan(
     targets = None
     if what is Tracker.POINTS:
         targets = nominal.require_targets("a point tracker needs the nominal target positions")
-    context = planning_context(nominal.ups_geometry("plan"), settings, targets=targets)
+    context = planning_context(machine, settings, targets=targets)
     for k in sizes:
         check_plan_size(context, k)  # every size before the first exchange
     return PlannedPoses(tuple(plan_poses(context, k) for k in sizes), context, nominal)

@@ -23,7 +23,6 @@ import numpy as np
 from calib.arguments import StreamParser, run_cli
 from calib.cli.outputs import check_not_sidecar
 from calib.cli.plan_args import DEFAULT_ROTATION, TRANSLATION_OF_STROKE, add_plan_parser
-from calib.cli.plan_chains import plan_chain_nominal
 from calib.cli.plan_terms import (
     plan_covariates,
     term_options,
@@ -31,14 +30,15 @@ from calib.cli.plan_terms import (
     write_terms,
 )
 from calib.errors import InputError
+from calib.estimation.chain_procedure import ACTUATOR_UNITS
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.files.atomic import check_output_path
-from calib.files.chain_json import architecture_of
-from calib.files.design_json import read_design, read_targets
+from calib.files.chain_json import chain_design_from_dict
+from calib.files.design_json import read_targets
 from calib.files.plan_csv import METADATA_KEY, read_pose_set, write_plan
 from calib.files.textfile import read_json
-from calib.mechanism.design import Design, Model, as_model
+from calib.mechanism.design import Design
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 from calib.observations.poses import metadata_path
@@ -46,8 +46,11 @@ from calib.planning.candidates import (
     DEFAULT_MAX_CONDITION,
     DEFAULT_STROKE_MARGIN,
     CandidateLimits,
+    Machine,
     PoseBox,
+    machine_geometry,
 )
+from calib.planning.chain_information import chain_translation, plan_machine
 from calib.planning.exchange import Criterion, ExchangeOptions
 from calib.planning.poses import (
     Plan,
@@ -117,12 +120,12 @@ def _targets(args: argparse.Namespace) -> list[list[float]] | None:
 
 
 def _options(
-    args: argparse.Namespace, design: Design, noise: PoseNoise | PointNoise
+    args: argparse.Namespace, design: Machine, noise: PoseNoise | PointNoise
 ) -> PlanOptions:
     return plan_options(
         design, args.nominal, noise, translation=args.translation, rotation=args.rotation,
         stroke_margin=args.stroke_margin, max_condition=args.max_condition,
-        model=as_model(args.model), frame=args.frame, tracker=args.tracker,
+        model=args.model, frame=args.frame, tracker=args.tracker,
         criterion=args.criterion, candidates=args.candidates, validation=args.validation,
         random_sets=args.random_sets, restarts=args.restarts, seed=args.seed,
         terms=term_options(args),
@@ -130,7 +133,7 @@ def _options(
 
 
 def plan_options(
-    design: Design,
+    design: Machine,
     source: str,
     noise: PoseNoise | PointNoise,
     *,
@@ -138,7 +141,7 @@ def plan_options(
     rotation: float = DEFAULT_ROTATION,
     stroke_margin: float = DEFAULT_STROKE_MARGIN,
     max_condition: float = DEFAULT_MAX_CONDITION,
-    model: Model = 36,
+    model: int = 36,
     frame: str = "base",
     tracker: str = "pose",
     criterion: Criterion = "d",
@@ -150,7 +153,10 @@ def plan_options(
     terms: TermPlanOptions | None = None,
 ) -> PlanOptions:
     """The options of `calib plan` (its defaults; `translation` None: TRANSLATION_OF_STROKE
-    of the stroke of `design`, read from `source`; `terms`: calib.planning.terms)."""
+    of the stroke of a UPS `design`, read from `source`, a chain set's
+    calib.planning.chain_information.chain_translation; `terms`: calib.planning.terms)."""
+    if translation is None and not isinstance(design, Design):
+        translation = chain_translation(design)
     if translation is None:
         if design.stroke is None:
             raise InputError(f"{source}: no stroke; give the box with --translation")
@@ -191,9 +197,12 @@ def _header(args: argparse.Namespace, context: PlanContext) -> str:
     n, uniform = len(context.candidates.poses), context.candidates.uniform
     targets = context.space.targets
     tracker = "pose tracker" if targets is None else f"point tracker ({len(targets)} targets)"
+    machine = context.space.design
+    arch = "" if isinstance(machine, Design) else machine.architecture
+    kind = f"{arch} (q in {ACTUATOR_UNITS[arch]}), " if arch else ""
     return "\n".join(
         [
-            f"nominal {args.nominal}; model {o.model}, frame {o.frame}, {tracker}, "
+            f"nominal {args.nominal}; {kind}model {o.model}, frame {o.frame}, {tracker}, "
             f"criterion {o.criterion.upper()}, seed {o.seed}",
             f"box about home (x {p_h[0]:.4g}, y {p_h[1]:.4g}, z {p_h[2]:.4g} mm): "
             f"{o.box.describe()}; {o.limits.describe()}",
@@ -215,7 +224,10 @@ def out_paths(out: str, sizes: Sequence[int]) -> list[Path]:
 def plan_metadata(context: PlanContext, plan: Plan) -> dict[str, Any]:
     """The plan sidecar's content (options, exchange trace, figures) of `plan`."""
     o = context.options
+    machine = context.space.design
+    kind = {} if isinstance(machine, Design) else {"architecture": machine.architecture}
     return {
+        **kind,
         "seed": o.seed,
         "poses": plan.size,
         "criterion": o.criterion,
@@ -280,9 +292,10 @@ def _check_replaces_a_plan(path: Path) -> None:
 
 
 def _plan(
-    args: argparse.Namespace, design: Design, context: PlanContext, paths: list[Path], out: TextIO
+    args: argparse.Namespace, design: Machine, context: PlanContext, paths: list[Path], out: TextIO
 ) -> None:
     sizes: tuple[int, ...] = args.poses
+    geometry = machine_geometry(design)
     for k in sizes:
         check_plan_size(context, k)  # every size before the first exchange
     plans = [plan_poses(context, k) for k in sizes]  # all planned before anything is written
@@ -303,18 +316,18 @@ def _plan(
         )
     if context.terms is not None:
         out.write("the geometry's figures with the terms identified too:\n")
-    out.write(figures_table(rows, context.options.model == 48) + "\n")
+    out.write(figures_table(rows, bool(context.space.scale_columns.size)) + "\n")
     for plan in plans:
         out.write(gain_line(plan.size, plan.figures, plan.random, "planned") + "\n")
     write_terms(args.criterion, plans, out)
     for plan, path in zip(plans, paths, strict=True):
         meta = plan_metadata(context, plan)
-        written = write_plan(path, design, plan.poses, meta, plan_covariates(plan))
+        written = write_plan(path, geometry, plan.poses, meta, plan_covariates(plan))
         out.write(f"wrote {', '.join(str(w) for w in written)} ({plan.size} poses)\n")
 
 
 def _evaluate(
-    args: argparse.Namespace, design: Design, noise: PoseNoise | PointNoise, out: TextIO
+    args: argparse.Namespace, design: Machine, noise: PoseNoise | PointNoise, out: TextIO
 ) -> None:
     pose_noise = noise if isinstance(noise, PoseNoise) else None
     source = read_pose_set(args.evaluate, design, args.poses_frame, pose_noise)
@@ -336,7 +349,8 @@ def _evaluate(
         )
     out.write(
         figures_table(
-            comparison_rows(ev.size, "this set", ev.figures, ev.random), context.options.model == 48
+            comparison_rows(ev.size, "this set", ev.figures, ev.random),
+            bool(context.space.scale_columns.size),
         )
         + "\n"
     )
@@ -350,15 +364,15 @@ def _evaluate(
 
 
 def run_plan(args: argparse.Namespace, out: TextIO) -> None:
-    """Handle the parsed `plan` arguments; raises CalibError on bad input (nothing written)."""
+    """Handle the parsed `plan` arguments; raises CalibError on bad input (nothing written).
+    A PUS or RSS nominal plans its chains by the same calls (calib.planning.poses)."""
     _check_arguments(args)
     paths = _checked_outputs(args) if args.poses is not None else []  # before any work
-    data = read_json(args.nominal)
-    if architecture_of(data, str(args.nominal)) != "UPS":
-        plan_chain_nominal(args, data, _noise(args), paths, out)
-        return
-    args.model = 36 if args.model is None else args.model
-    design = read_design(args.nominal)
+    source = str(args.nominal)
+    design = plan_machine(
+        chain_design_from_dict(read_json(args.nominal), source), args.model, source
+    )
+    args.model = design.model if not isinstance(design, Design) else args.model or 36
     noise = _noise(args)
     if args.evaluate is not None:
         _evaluate(args, design, noise, out)
@@ -368,7 +382,6 @@ def run_plan(args: argparse.Namespace, out: TextIO) -> None:
 
 
 def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
-
     parser = StreamParser(prog="python -m calib", out=out, err=err)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=StreamParser)
     add_plan_parser(sub, out, err)
@@ -384,5 +397,4 @@ def main(
     argv: Sequence[str] | None = None, stdout: TextIO | None = None, stderr: TextIO | None = None
 ) -> int:
     """`python -m calib plan ...` on its own (argv includes "plan"); returns the exit code."""
-
     return run_cli(_build_parser, _handle, argv, stdout, stderr)

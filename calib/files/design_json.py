@@ -139,14 +139,6 @@ def design_from_dict(data: Any, source: str = "design") -> Design:
         raise InputError(f"{source}: {exc}") from None
 
 
-def design_fingerprint(design: Design) -> str:
-    """SHA-256 of the design's canonical JSON: names the geometry a plan was made for."""
-    import hashlib
-
-    text = json.dumps(design_to_dict(design, scales=True), sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def read_design(path: str | Path) -> Design:
     """Read a geometry JSON file."""
     return design_from_dict(read_json(path), str(path))

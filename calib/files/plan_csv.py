@@ -22,11 +22,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import ConvergenceError, InputError, WorkspaceError
+from calib.estimation.chain_model import ChainObservations, register_chain_frames
+from calib.estimation.chain_procedure import check_chains_consistent
 from calib.estimation.pose_model import register_frames
 from calib.estimation.result import Status
 from calib.files.atomic import atomic_write_text
-from calib.files.design_json import design_fingerprint
+from calib.files.chain_json import AnyDesign, chain_design_to_dict
 from calib.files.textfile import csv_line
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, platform_in_base
@@ -42,23 +46,36 @@ from calib.planning.candidates import PoseSet
 METADATA_KEY = "plan"
 
 
+def plan_fingerprint(design: AnyDesign) -> str:
+    """SHA-256 of the design's canonical JSON (any architecture, leg or drive scales
+    written): names the geometry a plan was made for."""
+    import hashlib
+
+    text = json.dumps(chain_design_to_dict(design, scales=True), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def plan_measurements(
-    design: Design, poses: PoseSet, covariates: Covariates | None = None
+    design: AnyDesign, poses: PoseSet, covariates: Covariates | None = None
 ) -> Measurements:
-    """The plan as a Measurements table: poses and the nominal leg commands q (n, 6) [m],
-    with the planned term columns (dir1..dir6, mass) when given."""
-    q = inverse_kinematics(design, poses.positions, poses.rotations)
+    """The plan as a Measurements table: poses and the nominal actuator commands q (n, 6)
+    [m; rad for RSS motors], with the planned term columns (dir1..dir6, mass) when given."""
+    p, R = poses.positions, poses.rotations
+    if isinstance(design, Design):
+        q = inverse_kinematics(design, p, R)
+    else:
+        q = chains_of(design).inverse_kinematics(p, R)
     return Measurements(poses.positions, matrix_to_quat(poses.rotations), q, {}, covariates)
 
 
-def plan_csv_text(design: Design, poses: PoseSet, covariates: Covariates | None = None) -> str:
+def plan_csv_text(design: AnyDesign, poses: PoseSet, covariates: Covariates | None = None) -> str:
     """The plan CSV text (repr precision: reading it back gives the same numbers)."""
     return to_csv_text(plan_measurements(design, poses, covariates))
 
 
 def write_plan(
     path: str | Path,
-    design: Design,
+    design: AnyDesign,
     poses: PoseSet,
     metadata: Mapping[str, Any] | None = None,
     covariates: Covariates | None = None,
@@ -69,19 +86,19 @@ def write_plan(
     written = [Path(path)]
     if metadata is not None:
         side = metadata_path(path)
-        meta = {**dict(metadata), "nominal_sha256": design_fingerprint(design)}
+        meta = {**dict(metadata), "nominal_sha256": plan_fingerprint(design)}
         text = json.dumps({METADATA_KEY: meta}, indent=2, allow_nan=False) + "\n"
         atomic_write_text(side, text)
         written.append(side)
     return written
 
 
-def check_plan_design(path: str | Path, metadata: Mapping[str, Any], design: Design) -> None:
+def check_plan_design(path: str | Path, metadata: Mapping[str, Any], design: AnyDesign) -> None:
     """InputError when a plan's sidecar names another nominal design than `design`."""
     plan = metadata.get(METADATA_KEY)
     if not isinstance(plan, Mapping) or "nominal_sha256" not in plan:
         return
-    if plan["nominal_sha256"] != design_fingerprint(design):
+    if plan["nominal_sha256"] != plan_fingerprint(design):
         raise InputError(
             f"{path}: the plan was made for another nominal design (its sidecar's "
             "nominal_sha256 differs from this one's); plan again for this design"
@@ -108,7 +125,10 @@ class PoseFile:
 
 
 def read_pose_set(
-    path: str | Path, design: Design, frame: str = "base", noise: PoseNoise | None = None
+    path: str | Path,
+    design: Design | ChainSet,
+    frame: str = "base",
+    noise: PoseNoise | None = None,
 ) -> PoseFile:
     """The platform poses (base frame) of a plan, pose measurement or point measurement CSV.
 
@@ -117,8 +137,11 @@ def read_pose_set(
     "tracker" it holds tracker-frame measurements: the frames are registered from its
     encoders with `design` fixed (calib.estimation.registration, weighted by `noise`) and the
     platform poses derived from them. A point file (header x1, ...) has no poses: they
-    are the forward kinematics of its encoders by `design`.
+    are the forward kinematics of its encoders by `design`. A chain set (PUS, RSS) reads
+    pose files only (calib.estimation.chain_model registers its tracker frames).
     """
+    if not isinstance(design, Design):
+        return _chain_pose_set(path, design, frame, noise)
     if is_point_file(path):
         points = read_point_csv(path)
         fk = forward_kinematics(design, points.encoders)
@@ -149,6 +172,34 @@ def read_pose_set(
             f"{path}: registration of the tracker frames did not converge in {reg.iterations} steps"
         )
     check_consistent(design, m, str(path), reg.frames)
+    p, R = platform_in_base(reg.frames, m.positions, m.rotations)
+    origin = "encoders ignored, frames registered from its encoders"
+    return PoseFile(PoseSet(p, R), reg.frames, origin, m.encoders, m.covariates)
+
+
+def _chain_pose_set(
+    path: str | Path, chains: ChainSet, frame: str, noise: PoseNoise | None
+) -> PoseFile:
+    """read_pose_set for a chain machine: its encoders checked against its poses
+    (calib.estimation.chain_procedure.check_chains_consistent), in the tracker frame
+    after registering the frames with the chains fixed."""
+    kind = chains.architecture
+    if is_point_file(path):
+        raise InputError(f"{path}: point data of a {kind} machine: not supported yet")
+    m = read_csv(path)
+    check_plan_design(path, m.metadata, chains.design)
+    if frame != "tracker":
+        check_chains_consistent(chains, m, str(path))
+        poses = PoseSet(m.positions, m.rotations)
+        return PoseFile(poses, None, "encoders ignored", m.encoders, m.covariates)
+    if noise is None:
+        raise InputError(f"{path}: registering tracker-frame poses needs a pose-tracker noise")
+    obs = ChainObservations(chains, m, noise, tracker=True, source=str(path))
+    reg = register_chain_frames(obs)
+    if reg.status != Status.CONVERGED:
+        raise ConvergenceError(
+            f"{path}: registration of the tracker frames did not converge in {reg.iterations} steps"
+        )
     p, R = platform_in_base(reg.frames, m.positions, m.rotations)
     origin = "encoders ignored, frames registered from its encoders"
     return PoseFile(PoseSet(p, R), reg.frames, origin, m.encoders, m.covariates)

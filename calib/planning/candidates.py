@@ -22,6 +22,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InputError, WorkspaceError
+from calib.mechanism.chains import fk as chain_fk
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import Design
 from calib.mechanism.fk import condition_numbers, home_pose
 from calib.mechanism.ik import inverse_kinematics
@@ -165,21 +169,46 @@ def in_box(
     return out
 
 
-def feasible(design: Design, poses: PoseSet, limits: CandidateLimits) -> BoolArray:
-    """(n,) True where the legs are inside the stroke less its margins and cond(J_x) is low."""
-    q = inverse_kinematics(design, poses.positions, poses.rotations)
+Machine = Design | ChainSet  # a UPS design, or any chain kind's chain set
+
+
+def machine_home(design: Machine) -> tuple[Array, Array]:
+    """Home (3,), (3, 3): every actuator at mid-stroke, for a UPS design or chain set."""
+    return home_pose(design) if isinstance(design, Design) else chain_fk.home_pose(design)
+
+
+def machine_geometry(design: Machine) -> Design | PusDesign | RssDesign:
+    """The geometry a plan is written for (calib.files.plan_csv): the UPS design, or the
+    chain set's."""
+    return design if isinstance(design, Design) else design.design
+
+
+def feasible(design: Machine, poses: PoseSet, limits: CandidateLimits) -> BoolArray:
+    """(n,) True where the actuators are inside the stroke less its margins and the pose
+    Jacobian's condition number is low (J_x for UPS, dr/dx of a chain set: the same scaled
+    measure, calib.mechanism.chains.fk.condition_numbers)."""
+    p, R = poses.positions, poses.rotations
+    if isinstance(design, Design):
+        q = inverse_kinematics(design, p, R)
+    else:
+        q = design.inverse_kinematics(p, R, strict=False)
     ok: BoolArray = np.all(np.isfinite(q), axis=1)
     if design.stroke is not None:
         lo, hi = design.stroke
         margin = limits.stroke_margin * (hi - lo)
         ok &= np.all((q >= lo + margin) & (q <= hi - margin), axis=1)
-    cond = condition_numbers(design, poses.positions, poses.rotations)
+    if isinstance(design, Design):
+        cond = condition_numbers(design, p, R)
+    else:
+        cond = np.full(len(poses), np.inf)
+        if np.any(ok):
+            cond[ok] = chain_fk.condition_numbers(design, p[ok], R[ok], q[ok])
     ok &= cond <= limits.max_condition
     return ok
 
 
 def _draw(
-    design: Design,
+    design: Machine,
     box: PoseBox,
     limits: CandidateLimits,
     count: int,
@@ -222,7 +251,7 @@ def _draw(
 
 
 def sample_box(
-    design: Design,
+    design: Machine,
     box: PoseBox,
     limits: CandidateLimits,
     count: int,
@@ -238,7 +267,7 @@ def sample_box(
     """
     if count < 1:
         raise InputError(f"pose count: must be >= 1, got {count}")
-    home = home_pose(design) if home is None else home
+    home = machine_home(design) if home is None else home
     budget = _MAX_DRAWS_PER_POSE * count
     poses, drawn = _draw(design, box, limits, count, rng, home, 0.0, budget)
     if len(poses) < count:
@@ -265,7 +294,7 @@ class Candidates:
 
 
 def sample_candidates(
-    design: Design,
+    design: Machine,
     box: PoseBox,
     limits: CandidateLimits,
     count: int,
@@ -277,7 +306,7 @@ def sample_candidates(
     Face draws that the stroke rejects too often (a box much larger than the stroke)
     are made up by further uniform draws, so the count is always reached.
     """
-    home = home_pose(design) if home is None else home
+    home = machine_home(design) if home is None else home
     n_face = round(FACE_FRACTION * count)
     uniform = sample_box(design, box, limits, count - n_face, rng, home)
     face, _ = _draw(design, box, limits, n_face, rng, home, FACE_PROBABILITY, _FACE_DRAWS * n_face)

@@ -22,8 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.mechanism.design import Model
-from calib.planning.information import InformationSpace
+from calib.planning.information import Space
 
 Array = NDArray[np.float64]
 FIELDS: tuple[str, ...] = (
@@ -41,8 +40,9 @@ class PlanFigures:
     """The figures of one pose set (module docstring); inf where the set is singular.
 
     Attributes:
-        rms_parameter_std: rms std of the length parameters (joints; offsets for 42, 48) [m].
-        rms_scale_std: rms std of the leg scales s_i [-] (model 48), else nan.
+        rms_parameter_std: rms std of the length parameters (joints; offsets for 42, 48;
+            a chain machine's a_i, b_i, rod and crank lengths) [m].
+        rms_scale_std: rms std of the leg or drive scales s_i [-] (models 48, 60), else nan.
         worst_position_std: largest predicted position std over the validation poses [m].
         rms_position_std: rms predicted position std over the validation poses [m].
         worst_orientation_std: largest predicted orientation std [rad].
@@ -118,12 +118,7 @@ def set_information(blocks: Array, sets: NDArray[np.intp]) -> Array:
     return out
 
 
-def _length_count(model: Model) -> int:
-    """Parameters in metres: the joints (36), and the offsets (42 and 48)."""
-    return 36 if model == 36 else 42
-
-
-def figures_batch(space: InformationSpace, cov: Array, validation: Validation) -> Array:
+def figures_batch(space: Space, cov: Array, validation: Validation) -> Array:
     """(s, 6) figures in FIELDS order from covariances Sigma_z (s, p, p)."""
     s, p, _ = cov.shape
     Ut = space.theta_basis
@@ -133,22 +128,20 @@ def figures_batch(space: InformationSpace, cov: Array, validation: Validation) -
         return out
     C = cov[finite]
     var_theta = np.sum((Ut[None] @ C) * Ut[None], axis=2)  # diag(U_t C U_t^T) (s', model)
-    n_len = _length_count(space.model)
+    lengths, scales = space.length_columns, space.scale_columns
     flat = C.reshape(C.shape[0], p * p)
     var_pos = np.maximum(flat @ validation.position.T, 0.0)  # (s', m) [m^2]
     var_rot = np.maximum(flat @ validation.orientation.T, 0.0)
     cols = [
-        np.sqrt(np.mean(var_theta[:, :n_len], axis=1)),
-        np.sqrt(np.mean(var_theta[:, 42:], axis=1))
-        if space.model == 48
-        else np.full(len(C), np.nan),
+        np.sqrt(np.mean(var_theta[:, lengths], axis=1)),
+        np.sqrt(np.mean(var_theta[:, scales], axis=1)) if scales.size else np.full(len(C), np.nan),
         np.sqrt(var_pos.max(axis=1)),
         np.sqrt(var_pos.mean(axis=1)),
         np.sqrt(var_rot.max(axis=1)),
         np.sqrt(var_rot.mean(axis=1)),
     ]
     out[finite] = np.stack(cols, axis=1)
-    if space.model != 48:
+    if not scales.size:
         out[:, 1] = np.nan
     return out
 
@@ -174,7 +167,7 @@ class RandomComparison:
 
 
 def random_comparison(
-    space: InformationSpace,
+    space: Space,
     blocks: Array,
     validation: Validation,
     size: int,

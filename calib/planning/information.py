@@ -31,12 +31,18 @@ from calib.estimation.gauge import allowed_directions
 from calib.estimation.point_problem import gauge_basis, point_names
 from calib.estimation.problem import N_FRAME
 from calib.estimation.registration import FRAME_PARAMETER_NAMES
+from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.frames import Frames, Transform, check_frame
 from calib.mechanism.ik import inverse_jacobian, inverse_kinematics, residual_jacobian
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise
 from calib.planning.candidates import PoseSet
+from calib.planning.chain_information import (
+    ChainSpace,
+    chain_information_blocks,
+    chain_sensitivity,
+)
 from calib.statistics.fisher import point_information_blocks, whitened_system
 
 Array = NDArray[np.float64]
@@ -57,7 +63,7 @@ def planning_frames(design: Design) -> Frames:
     return Frames(Transform(-centre, np.eye(3)), Transform.identity())
 
 
-def rotation_scale(design: Design) -> float:
+def rotation_scale(design: Design | ChainSet) -> float:
     """The platform's size [m]: rms distance of the a_i from their centroid.
 
     It turns orientation errors [rad] into the displacement they cause at the joints [m],
@@ -115,6 +121,30 @@ class InformationSpace:
         out: Array = self.basis[: self.model]
         return out
 
+    @property
+    def length_columns(self) -> NDArray[np.intp]:
+        """theta indices of the lengths [m]: the joints, and the offsets (42, 48)."""
+        return np.arange(36 if self.model == 36 else 42, dtype=np.intp)
+
+    @property
+    def scale_columns(self) -> NDArray[np.intp]:
+        """theta indices of the leg scales [-] (model 48), else empty."""
+        return (
+            np.arange(42, self.model, dtype=np.intp) if self.model == 48 else np.zeros(0, np.intp)
+        )
+
+
+# What the planner works in: a UPS design's space, or a chain machine's.
+Space = InformationSpace | ChainSpace
+
+
+def ups_space(space: Space) -> InformationSpace:
+    """`space` when it is a UPS design's; InputError for a chain machine (what the
+    non-geometric terms' planning, calib.planning.term_plan, takes so far)."""
+    if isinstance(space, InformationSpace):
+        return space
+    raise InputError(f"--terms: not planned for a {space.design.architecture} nominal yet")
+
 
 def information_space(
     design: Design, noise: PoseNoise, model: Model, frame: str, frames: Frames | None = None
@@ -159,8 +189,11 @@ def point_information_space(
     return InformationSpace(design, model, "points", noise, U, names, targets=c, base_in_tracker=tb)
 
 
-def information_blocks(space: InformationSpace, poses: PoseSet) -> Array:
-    """B_j U (n, r, p) [1/m for joints]: whitened residual rows of each pose, reduced."""
+def information_blocks(space: Space, poses: PoseSet) -> Array:
+    """B_j U (n, r, p) [1/m for joints]: whitened residual rows of each pose, reduced
+    (calib.planning.chain_information for a chain machine)."""
+    if isinstance(space, ChainSpace):
+        return chain_information_blocks(space, poses)
     p, R = poses.positions, poses.rotations
     if space.targets is not None and isinstance(space.noise, PointNoise):
         blocks = point_information_blocks(
@@ -181,8 +214,10 @@ def information_blocks(space: InformationSpace, poses: PoseSet) -> Array:
     return out
 
 
-def pose_sensitivity(space: InformationSpace, poses: PoseSet) -> Array:
+def pose_sensitivity(space: Space, poses: PoseSet) -> Array:
     """dx/dz (n, 6, p): the FK pose change (dp [m], dphi [rad]) per reduced parameter step."""
+    if isinstance(space, ChainSpace):
+        return chain_sensitivity(space, poses)
     d, p, R = space.design, poses.positions, poses.rotations
     q = inverse_kinematics(d, p, R)
     S = np.linalg.solve(inverse_jacobian(d, p, R), residual_jacobian(d, p, R, space.model, q))

@@ -26,8 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import InputError
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.mechanism.design import Design, Model, check_model, parameter_names
-from calib.mechanism.fk import home_pose
+from calib.mechanism.design import Design, as_model, check_model
 from calib.mechanism.frames import Frames, check_frame
 from calib.mechanism.ik import inverse_kinematics
 from calib.mechanism.terms import Covariates
@@ -37,13 +36,16 @@ from calib.observations.tracker import check_tracker
 from calib.planning.candidates import (
     CandidateLimits,
     Candidates,
+    Machine,
     PoseBox,
     PoseSet,
     feasible,
     in_box,
+    machine_home,
     sample_box,
     sample_candidates,
 )
+from calib.planning.chain_information import planned_chain_space
 from calib.planning.exchange import (
     CRITERIA,
     Criterion,
@@ -62,12 +64,13 @@ from calib.planning.figures import (
     validation_grams,
 )
 from calib.planning.information import (
-    InformationSpace,
+    Space,
     information_blocks,
     information_space,
     point_information_space,
     pose_sensitivity,
     rotation_scale,
+    ups_space,
 )
 from calib.planning.observability import (
     ObservabilityIndices,
@@ -80,6 +83,7 @@ from calib.planning.terms import TermCandidates, TermPlanOptions, term_candidate
 from calib.statistics.rank import check_rank
 
 Array = NDArray[np.float64]
+CHAIN_MODELS = (54, 60, 66)  # PUS 54, 60; RSS 66 (calib.estimation.chain_procedure)
 _CANDIDATES, _CRITERION_POSES, _REPORT_POSES, _EXCHANGE, _RANDOM, _ORDER = range(6)
 
 
@@ -95,7 +99,8 @@ class PlanOptions:
     Attributes:
         box: the pose box about home. limits: stroke margin and conditioning limit.
         noise: the measurement noise weighted by: PoseNoise, or PointNoise for points.
-        model: 36, 42 or 48. frame: "base" or "tracker" (frames identified too).
+        model: 36, 42 or 48; a chain machine's 54, 60 (PUS) or 66 (RSS).
+        frame: "base" or "tracker" (frames identified too).
         tracker: "pose" (a 6-DOF pose tracker) or "points" (targets measured as points).
         criterion: "d" (parameters) or "a" (predicted pose error).
         candidates: candidate poses drawn from the box.
@@ -109,7 +114,7 @@ class PlanOptions:
     box: PoseBox = field(default_factory=PoseBox)
     limits: CandidateLimits = field(default_factory=CandidateLimits)
     noise: PoseNoise | PointNoise = ASSUMED_NOISE
-    model: Model = 36
+    model: int = 36
     frame: str = "base"
     tracker: str = "pose"
     criterion: Criterion = "d"
@@ -121,7 +126,8 @@ class PlanOptions:
     terms: TermPlanOptions = field(default_factory=TermPlanOptions)
 
     def __post_init__(self) -> None:
-        check_model(self.model)
+        if self.model not in CHAIN_MODELS:
+            check_model(self.model)
         check_frame(self.frame)
         check_tracker(self.tracker)
         kind = PointNoise if self.tracker == "points" else PoseNoise
@@ -156,7 +162,7 @@ class PlanContext:
     """
 
     options: PlanOptions
-    space: InformationSpace
+    space: Space
     home: tuple[Array, Array]
     candidates: Candidates
     blocks: Array
@@ -166,7 +172,7 @@ class PlanContext:
 
 
 def planning_context(
-    design: Design,
+    design: Machine,
     options: PlanOptions,
     frames: Frames | None = None,
     targets: ArrayLike | None = None,
@@ -175,11 +181,13 @@ def planning_context(
 
     `frames` (pose tracker in its own frame) replaces the assumed tracker placement, e.g.
     by frames registered from measurements. `targets` (m, 3) [m]: a point tracker's
-    nominal targets (platform frame), required with `tracker="points"`.
+    nominal targets (platform frame), required with `tracker="points"`. `design` a
+    chain set (calib.mechanism.chains, its model the options') plans a PUS or RSS
+    machine through the chain observation model (calib.planning.chain_information).
     """
     o = options
     space = _space(design, o, frames, targets)
-    home = home_pose(design)
+    home = machine_home(design)
     seed = o.seed
     candidates = sample_candidates(
         design, o.box, o.limits, o.candidates, stream(seed, _CANDIDATES), home
@@ -194,22 +202,25 @@ def planning_context(
     validation = validation_grams(pose_sensitivity(space, report))
     terms = None
     if o.terms.terms:
-        terms = term_candidates(space, candidates.poses, blocks, home, o.terms)
+        terms = term_candidates(ups_space(space), candidates.poses, blocks, home, o.terms)
     return PlanContext(o, space, home, candidates, blocks, weight, validation, terms)
 
 
 def _space(
-    design: Design, o: PlanOptions, frames: Frames | None, targets: ArrayLike | None
-) -> InformationSpace:
+    design: Machine, o: PlanOptions, frames: Frames | None, targets: ArrayLike | None
+) -> Space:
     # PlanOptions checked that the noise's type is the tracker's.
+    if not isinstance(design, Design):
+        return planned_chain_space(design, o.noise, o.model, o.terms.terms, o.frame, frames)
+    model = as_model(o.model)
     if isinstance(o.noise, PointNoise):
         if targets is None:
             raise InputError("tracker points: the nominal targets are needed (geometry 'targets')")
-        return point_information_space(design, targets, o.noise, o.model, o.frame)
-    return information_space(design, o.noise, o.model, o.frame, frames)
+        return point_information_space(design, targets, o.noise, model, o.frame)
+    return information_space(design, o.noise, model, o.frame, frames)
 
 
-def _check_identifiable(space: InformationSpace, blocks: Array, where: str) -> None:
+def _check_identifiable(space: Space, blocks: Array, where: str) -> None:
     """IdentifiabilityError naming the lost directions when the blocks are rank deficient."""
     basis = space.basis if space.reduced else None
     check_rank(blocks.reshape(-1, space.size), space.names, where, basis)
@@ -298,7 +309,7 @@ def plan_poses(context: PlanContext, size: int) -> Plan:
     if tc is not None:
         random_part = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, size))
         terms, row, random, chosen_poses = plan_terms(
-            context.space,
+            ups_space(context.space),
             context.validation,
             o.terms,
             tc,
@@ -363,10 +374,13 @@ def evaluate_poses(
         random = compare_random(context, len(poses)) if fits else None
     else:
         if recorded is None:
-            recorded = (inverse_kinematics(space.design, poses.positions, poses.rotations), None)
+            recorded = (
+                inverse_kinematics(ups_space(space).design, poses.positions, poses.rotations),
+                None,
+            )
         draws = (context.candidates.uniform, o.random_sets, stream(o.seed, _RANDOM, len(poses)))
         part, row, random, cov = evaluate_terms(
-            space, context.validation, o.terms, context.terms, poses, blocks, recorded,
+            ups_space(space), context.validation, o.terms, context.terms, poses, blocks, recorded,
             draws if fits else None, source,
         )  # fmt: skip
         figures = figures_of(row)
@@ -377,7 +391,7 @@ def evaluate_poses(
         figures=figures,
         random=random,
         observability=observability(blocks.reshape(-1, space.size), len(poses)),
-        weakest=weakest_directions(theta_cov, parameter_names(space.model), weakest),
+        weakest=weakest_directions(theta_cov, space.names[: space.model], weakest),
         outside_box=int(np.sum(~in_box(context.home, o.box, poses))),
         infeasible=int(np.sum(~feasible(space.design, poses, o.limits))),
         terms=part,

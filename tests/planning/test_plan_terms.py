@@ -25,6 +25,7 @@ from calib.mechanism.terms import Covariates, TermSettings
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import read_csv
 from calib.planning.candidates import PoseBox
+from calib.planning.information import ups_space
 from calib.planning.ordering import order_poses
 from calib.planning.poses import Plan, PlanContext, PlanOptions, plan_poses, planning_context
 from calib.planning.term_plan import check_terms_identifiable, ordered_blocks, plan_terms
@@ -95,14 +96,14 @@ def test_extended_information_full_rank_with_the_plan_singular_with_one_directio
     flat = blocks.reshape(-1, blocks.shape[-1])
     s = np.linalg.svd(flat, compute_uv=False)
     assert flat.shape[1] == 48 + 6 and s[-1] / s[0] > 1e-6, s[-1] / s[0]
-    check_terms_identifiable(context.space, t.options, blocks, "plan")
+    check_terms_identifiable(ups_space(context.space), t.options, blocks, "plan")
     one_sided = t.directions.copy()
     one_sided[:, 2] = 1.0  # leg 3 always approached outward: h_3 is its offset L0_3
     singular = with_backlash(tc.blocks[t.rows], tc.whitening[t.rows], one_sided, p)
     s1 = np.linalg.svd(singular.reshape(-1, singular.shape[-1]), compute_uv=False)
     assert s1[-1] / s1[0] < 1e-13, s1[-1] / s1[0]
     with pytest.raises(IdentifiabilityError, match="h_3"):
-        check_terms_identifiable(context.space, t.options, singular, "one direction")
+        check_terms_identifiable(ups_space(context.space), t.options, singular, "one direction")
 
 
 def test_ordering_improves_the_backlash_information_over_the_exchange_order(
@@ -217,6 +218,6 @@ def test_a_leg_no_order_can_turn_is_refused_by_name(backlash: tuple[PlanContext,
     random = (context.candidates.uniform, 10, np.random.default_rng(3))
     with pytest.raises(IdentifiabilityError, match=r"leg\(s\) 5 approached from one side"):
         plan_terms(
-            context.space, context.validation, plan.terms.options, still,
+            ups_space(context.space), context.validation, plan.terms.options, still,
             plan.exchange.indices, random, rng,
         )  # fmt: skip
