@@ -333,7 +333,7 @@ def plan(
         terms=term_plan_options(terms, nominal.settings, nominal.source, payload_levels, min_move),
     )  # fmt: skip
     targets = None
-    if what is Tracker.POINTS:
+    if what is Tracker.POINTS and isinstance(machine, geometry.Design):  # chains: refused
         targets = nominal.require_targets("a point tracker needs the nominal target positions")
     context = planning_context(machine, settings, targets=targets)
     for k in sizes:

@@ -107,8 +107,8 @@ def plan_noise(
     )
 
 
-def _targets(args: argparse.Namespace) -> list[list[float]] | None:
-    if args.tracker != "points":
+def _targets(args: argparse.Namespace, design: Machine) -> list[list[float]] | None:
+    if args.tracker != "points" or not isinstance(design, Design):  # chains: pose trackers
         return None
     targets = read_targets(args.nominal)
     if targets is None:
@@ -332,7 +332,7 @@ def _evaluate(
     pose_noise = noise if isinstance(noise, PoseNoise) else None
     source = read_pose_set(args.evaluate, design, args.poses_frame, pose_noise)
     options = _options(args, design, noise)
-    context = planning_context(design, options, source.frames, _targets(args))
+    context = planning_context(design, options, source.frames, _targets(args, design))
     recorded = (source.encoders, source.covariates)
     ev = evaluate_poses(context, source.poses, str(args.evaluate), args.weakest, recorded)
     out.write(_header(args, context) + "\n")
@@ -368,16 +368,15 @@ def run_plan(args: argparse.Namespace, out: TextIO) -> None:
     A PUS or RSS nominal plans its chains by the same calls (calib.planning.poses)."""
     _check_arguments(args)
     paths = _checked_outputs(args) if args.poses is not None else []  # before any work
-    source = str(args.nominal)
-    design = plan_machine(
-        chain_design_from_dict(read_json(args.nominal), source), args.model, source
-    )
+    geometry = chain_design_from_dict(read_json(args.nominal), str(args.nominal))
+    design = plan_machine(geometry, args.model, str(args.nominal))
     args.model = design.model if not isinstance(design, Design) else args.model or 36
     noise = _noise(args)
     if args.evaluate is not None:
         _evaluate(args, design, noise, out)
         return
-    context = planning_context(design, _options(args, design, noise), targets=_targets(args))
+    targets = _targets(args, design)
+    context = planning_context(design, _options(args, design, noise), targets=targets)
     _plan(args, design, context, paths, out)
 
 

@@ -182,9 +182,9 @@ def planned_chain_space(
     """chain_space for planning options; InputError naming an option chains do not take."""
     kind = chains.architecture
     if not isinstance(noise, PoseNoise):
-        raise InputError(f"--tracker points: a {kind} nominal plans for a pose tracker only")
+        raise InputError(f"--tracker points: the {kind} nominal plans for a pose tracker only")
     if terms:
-        raise InputError(f"--terms: not planned for a {kind} nominal yet")
+        raise InputError(f"--terms: not planned for the {kind} nominal yet")
     if model != chains.model:
         raise InputError(f"model: {model} is not the model {chains.model} of the {kind} chains")
     return chain_space(chains, noise, frame, frames)

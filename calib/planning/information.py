@@ -143,7 +143,7 @@ def ups_space(space: Space) -> InformationSpace:
     non-geometric terms' planning, calib.planning.term_plan, takes so far)."""
     if isinstance(space, InformationSpace):
         return space
-    raise InputError(f"--terms: not planned for a {space.design.architecture} nominal yet")
+    raise InputError(f"--terms: not planned for the {space.design.architecture} nominal yet")
 
 
 def information_space(
