@@ -77,10 +77,15 @@ def measure(
     seed: int,
     tracker: TrackerModel,
     encoder: EncoderModel,
+    poses: tuple[Array, Array] | None = None,
 ) -> Measurements:
-    """n poses measured on `platform` (poses from `seed`, sensor noise from seed + 1)."""
+    """n poses measured on `platform` (poses from `seed`, sensor noise from seed + 1);
+    `poses` (n, 3) [m], (n, 3, 3) in the base frame (a plan's) instead of drawn ones."""
     session = ChainSession(platform)
-    p, R = sample_poses(platform.nominal, n, np.random.default_rng(seed))
+    if poses is None:
+        p, R = sample_poses(platform.nominal, n, np.random.default_rng(seed))
+    else:
+        p, R = poses
     settled = session.settle(session.nominal_commands(p, matrix_to_quat(R)), keep_states=False)
     m = session.measure_settled(settled, tracker, encoder, seed + 1)
     meta = {**m.metadata, "architecture": platform.nominal.architecture, "seed": seed}

@@ -31,6 +31,7 @@ from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled
 from calib.errors import InputError, WorkspaceError
+from calib.estimation.chain_procedure import ACTUATOR_UNITS
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import (
     ASSUMED_POINT_NOISE,
@@ -45,6 +46,8 @@ from calib.files.atomic import atomic_write_text
 from calib.files.design_json import design_to_dict
 from calib.files.plan_csv import METADATA_KEY
 from calib.files.textfile import csv_line
+from calib.mechanism.chains.fk import forward_kinematics as chain_forward_kinematics
+from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform
@@ -165,14 +168,14 @@ def write_inputs(
     atomic_write_text(files.nominal, json.dumps(doc, indent=2) + "\n")
 
 
-def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:
+def read_plan(path: str | Path, nominal: Design | ChainSet) -> PlannedPoses:
     """The poses of a plan CSV (DESIGN.md "Pose plan CSV") and its sidecar, checked.
 
     Refused, naming the file and the row's line: a row whose q columns are not the
     nominal inverse kinematics of its pose (a plan for another nominal design), a command
     outside the stroke, a pose the nominal forward kinematics from home does not reach;
     a sidecar without the "plan" key (a measurement file), or whose pose count or trace
-    does not fit.
+    does not fit. `nominal` a chain set (PUS, RSS): its q in m or rad, checked alike.
     """
     m = read_csv(path)  # its errors name the file and line
     side = metadata_path(path)
@@ -180,22 +183,32 @@ def read_plan(path: str | Path, nominal: Design) -> PlannedPoses:
         raise InputError(f"{side}: no {METADATA_KEY!r} key: {path} is not a plan (measurements?)")
     settings = dict(m.metadata.get(METADATA_KEY) or {})
     p, R = m.positions, m.rotations
-    q = inverse_kinematics(nominal, p, R)
-    off = np.abs(q - m.encoders)
+    if isinstance(nominal, Design):
+        q, unit = inverse_kinematics(nominal, p, R), "m"
+    else:  # an unreachable pose's NaN commands differ from any q column
+        q, unit = (
+            nominal.inverse_kinematics(p, R, strict=False),
+            ACTUATOR_UNITS[nominal.architecture],
+        )
+    off = np.where(np.isfinite(q), np.abs(q - m.encoders), np.inf)
     for j, i in np.argwhere(off > PLAN_Q_TOLERANCE)[:1]:
         raise InputError(
-            f"{path}: line {csv_line(j)}: q{i + 1} = {m.encoders[j, i]:.9g} m, but the nominal "
-            f"inverse kinematics of the row's pose gives {q[j, i]:.9g} m: a plan made for "
-            "another nominal design"
+            f"{path}: line {csv_line(j)}: q{i + 1} = {m.encoders[j, i]:.9g} {unit}, but the "
+            f"nominal inverse kinematics of the row's pose gives {q[j, i]:.9g} {unit}: a plan "
+            "made for another nominal design"
         )
     if nominal.stroke is not None:
         lo, hi = nominal.stroke
         for j, i in np.argwhere((q < lo) | (q > hi))[:1]:
-            limit = f"above stroke max {hi:g} m" if q[j, i] > hi else f"below stroke min {lo:g} m"
+            over = q[j, i] > hi
+            limit = f"above stroke max {hi:g} {unit}" if over else f"below stroke min {lo:g} {unit}"
             raise WorkspaceError(
-                f"{path}: line {csv_line(j)}: leg {i + 1} command {q[j, i]:.6g} m {limit}"
+                f"{path}: line {csv_line(j)}: leg {i + 1} command {q[j, i]:.6g} {unit} {limit}"
             )
-    fk = forward_kinematics(nominal, q)
+    if isinstance(nominal, Design):
+        fk = forward_kinematics(nominal, q)
+    else:
+        fk = chain_forward_kinematics(nominal, q)
     miss = np.abs(pose_error(fk.positions, fk.rotations, p, R)).max(axis=1, initial=0.0)
     for j in np.flatnonzero(~fk.ok | ~(miss <= _REACH_TOLERANCE))[:1]:
         raise WorkspaceError(

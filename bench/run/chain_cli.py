@@ -1,8 +1,10 @@
 """`bench run --architecture pus|rss`: the options a chain experiment takes, and its output.
 
-The options of `bench run` that describe a UPS-only feature (terms, loads, plans, point
+The options of `bench run` that describe a UPS-only feature (terms, loads, point
 trackers, gravity, leg offsets) are refused by name, one line each,
-before anything runs; the run is bench.run.chain_run's.
+before anything runs; the run is bench.run.chain_run's. Its calibration poses are
+planned in the run by default (bench.run.chain_poses; `--plan-poses K` is `--poses K`),
+or a plan CSV's (`--plan`, made for the run's nominal machine).
 """
 
 from __future__ import annotations
@@ -11,7 +13,8 @@ import argparse
 from pathlib import Path
 from typing import TextIO
 
-from bench.run.chain_run import ChainRunConfig, run_chain_experiment
+from bench.run.campaign import read_plan
+from bench.run.chain_run import ChainRunConfig, nominal_chains, run_chain_experiment
 from bench.sim.sensors import TrackerModel
 from calib.errors import InputError
 from calib.mechanism.chains.kinds import DEFAULT_MODELS
@@ -20,8 +23,6 @@ from calib.warning_records import print_warnings
 # (dest, option, the value that means "not asked for"): UPS-only so far.
 _UPS_ONLY = (
     ("tracker", "--tracker", "pose"),
-    ("plan", "--plan", None),
-    ("plan_poses", "--plan-poses", None),
     ("terms", "--terms", ""),
     ("payload", "--payload", 0.0),
     ("leg_stiffness", "--leg-stiffness", 0.0),
@@ -43,9 +44,17 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
             raise InputError(f"{option}: not supported with --architecture {args.architecture} yet")
     model = DEFAULT_MODELS[kind] if args.model is None else int(args.model)
     rotation = TrackerModel().orientation_sigma if args.noise_rot is None else args.noise_rot
+    plan = None
+    if args.plan is not None:
+        plan = read_plan(args.plan, nominal_chains(ChainRunConfig(kind, model)))
+    size = len(plan) if plan is not None else args.plan_poses
+    if args.poses is not None and size is not None and args.poses != size:
+        given = f"--plan {args.plan} has" if plan is not None else "--plan-poses plans"
+        raise InputError(f"--poses: {given} {size} poses, not {args.poses}; drop --poses")
+    poses = size if size is not None else 50 if args.poses is None else args.poses
     return ChainRunConfig(
         architecture=kind, model=model, method=args.method, seed=args.seed,
-        poses=50 if args.poses is None else args.poses, validation=args.validation,
+        poses=poses, validation=args.validation, plan=plan,
         noise_pos=args.noise_pos, noise_rot=rotation, joint_sigma=args.joint_error,
         scale_sigma=args.scale_error, recording=save, summary=summary, frame=args.frame,
     )  # fmt: skip

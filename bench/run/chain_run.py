@@ -29,6 +29,8 @@ from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_ca
 from bench.recording.accuracy import chain_workspace_accuracy
 from bench.recording.chain_scene import ChainRecorder
 from bench.recording.common import config_text
+from bench.run.chain_poses import calibration_poses, planned_arrays
+from bench.run.planned import PlannedPoses
 from bench.run.validation import (
     PoseErrors,
     Validation,
@@ -54,6 +56,7 @@ from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.frames import Transform
 from calib.mechanism.rotations import pose_error, quat_to_matrix
+from calib.observations.noise import PoseNoise
 from calib.observations.poses import metadata_path
 
 Array = NDArray[np.float64]
@@ -79,6 +82,9 @@ class ChainRunConfig:
         recording: the .rrd path naming every file. summary: the summary JSON, or None.
         frame: "base", or "tracker": the tracker stands in the room (bench.sim.real.
         HiddenFrames, seed key _FRAMES_KEY) and measures a target on the platform.
+        plan: calibration poses from a plan CSV (bench.run.campaign.read_plan), else
+        `pose_choice`: "planned" (D-optimal over the chains' box, bench.run.chain_poses)
+        or "random" (bench.measure.campaign's +-10 % box).
     """
 
     architecture: str
@@ -94,6 +100,8 @@ class ChainRunConfig:
     frame: str = "base"
     recording: Path = Path("recordings/run.rrd")
     summary: Path | None = None
+    plan: PlannedPoses | None = None
+    pose_choice: str = "planned"
 
 
 def nominal_chains(config: ChainRunConfig) -> Chains:
@@ -125,7 +133,12 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
         frames = HiddenFrames().draw(nominal.design, rng)
     platform = ChainPlatform.from_seed(nominal, config.seed, errors, frames)
     tracker = TrackerModel(position_sigma=config.noise_pos, orientation_sigma=config.noise_rot)
-    m = measure(platform, config.poses, config.seed, tracker, EncoderModel())
+    noise = PoseNoise(config.noise_pos, config.noise_rot, 0.0)
+    planned = calibration_poses(
+        nominal, config.plan, config.pose_choice, config.poses, noise, config.frame, config.seed
+    )
+    poses = None if planned is None else planned_arrays(planned)
+    m = measure(platform, config.poses, config.seed, tracker, EncoderModel(), poses)
     make_folder(config.recording.parent)
     write_campaign_files(paths, m, platform)
     found = calib.identify(
@@ -156,6 +169,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
         "frame": config.frame, "seed": config.seed, "poses": config.poses,
+        "calibration_poses": {"source": "random"} if planned is None else planned.to_dict(),
         "figures": figures, "recording": str(config.recording),
     }  # fmt: skip
     atomic_write_text(files["summary"], json.dumps(summary, indent=2, allow_nan=False) + "\n")
