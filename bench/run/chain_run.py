@@ -196,6 +196,7 @@ def _record(
     with ChainRecorder(config.recording) as rec:
         rec.log_text("table", table)
         settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(config).items()}
+        settings["plan"] = None if config.plan is None else config.plan.source
         rec.log_text("configuration", config_text(settings))
         rec.log_chains({"nominal": platform.nominal, "true": true, "identified": identified})
         at = forward_kinematics(true, encoders).raise_on_failure()
