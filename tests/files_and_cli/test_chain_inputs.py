@@ -40,11 +40,11 @@ def test_a_chain_model_on_a_ups_nominal_is_refused(tmp_path: Path) -> None:
         calib.identify(default_design(), data, model=60)
 
 
-def test_plan_names_the_architecture_it_does_not_take_yet(tmp_path: Path) -> None:
+def test_plan_names_what_the_architecture_does_not_take_yet(tmp_path: Path) -> None:
     measure_chain(tmp_path, "rss")
     nominal = calib.read_design(tmp_path / "m.nominal.json")
-    with pytest.raises(InputError, match="architecture RSS: plan takes UPS geometry only"):
-        calib.plan(nominal, 20)
+    with pytest.raises(InputError, match="--terms: not planned for the RSS nominal yet"):
+        calib.plan(nominal, 20, terms="backlash")
 
 
 @pytest.mark.parametrize(
