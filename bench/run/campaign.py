@@ -16,7 +16,6 @@ commanded (calib.planning.poses.evaluate_poses), for the run to set beside what 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,7 +25,7 @@ import numpy as np
 
 from bench.run.config import MEASUREMENT_SEEDS, RunConfig
 from bench.run.paths import RunPaths
-from bench.run.planned import PLANNED_IN_RUN, PlannedPoses, PlanTrace
+from bench.run.planned import PlannedPoses, PlanTrace, planned_in_run
 from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled
@@ -52,7 +51,7 @@ from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform
 from calib.mechanism.ik import inverse_kinematics
-from calib.mechanism.rotations import matrix_to_quat, pose_error, quat_to_matrix
+from calib.mechanism.rotations import pose_error, quat_to_matrix
 from calib.mechanism.terms import TermSettings, parse_terms
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
@@ -276,29 +275,7 @@ def plan_in_run(
     context = planning_context(
         nominal, options, targets=None if targets is None else targets.nominal
     )
-    plan = plan_poses(context, poses)
-    ex = plan.exchange
-    trace = PlanTrace(
-        options.criterion,
-        np.array([r.restart for r in ex.trace], dtype=np.int64),
-        np.array([r.iteration for r in ex.trace], dtype=np.int64),
-        np.array([r.criterion for r in ex.trace], dtype=float),
-        np.array([r.exchanges for r in ex.trace], dtype=np.int64),
-    )
-    # The keys of `calib plan`'s sidecar (calib.cli.plan), so both kinds of plan read alike.
-    settings = {
-        "seed": seed, "poses": plan.size, "criterion": options.criterion,
-        "model": options.model, "frame": options.frame,
-        "box": {"translation": options.box.translation, "rotation": options.box.rotation},
-        "limits": {"stroke_margin": options.limits.stroke_margin,
-                   "max_condition": options.limits.max_condition},
-        "tracker": options.tracker, "noise": dataclasses.asdict(options.noise),
-        "candidates": len(context.candidates.poses), "exchange_criterion": ex.criterion,
-        "figures": plan.figures.to_dict(), "random_median": plan.random.median.to_dict(),
-        "random_best5": plan.random.best5.to_dict(),
-    }  # fmt: skip
-    quats = matrix_to_quat(plan.poses.rotations)
-    return PlannedPoses(PLANNED_IN_RUN, plan.poses.positions, quats, settings, trace)
+    return planned_in_run(context, plan_poses(context, poses))
 
 
 def write_run_plan(path: Path, nominal: Design, plan: PlannedPoses) -> None:

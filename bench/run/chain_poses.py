@@ -15,12 +15,12 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.run.planned import PLANNED_IN_RUN, PlannedPoses, PlanTrace
+from bench.run.planned import PlannedPoses, planned_in_run
 from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.mechanism.chains.interface import ChainSet
-from calib.mechanism.rotations import matrix_to_quat, quat_to_matrix
+from calib.mechanism.rotations import quat_to_matrix
 from calib.observations.noise import PoseNoise
 from calib.planning.candidates import PoseBox
 from calib.planning.chain_information import chain_translation
@@ -28,8 +28,9 @@ from calib.planning.poses import PlanOptions, plan_poses, planning_context
 
 Array = NDArray[np.float64]
 POSE_CHOICES = ("planned", "random")
-# The planner's candidates in a run: 1000 of the box keep planning about a second for 50
-# poses of 66 parameters and give the plan's figures within a few percent of 2000's.
+# The planner's candidates in a run: measured on the RSS reference at 50 poses, 1000 plan
+# in half the time of `calib plan`'s 2000 (2.2 s against 4.9 s with start-up) with rms
+# parameter std 3 % and worst position std 9 % above theirs.
 RUN_CANDIDATES = 1000
 
 
@@ -43,24 +44,8 @@ def plan_chain_poses(
         box=PoseBox(chain_translation(nominal), DEFAULT_ROTATION), noise=weights,
         model=nominal.model, frame=frame, candidates=RUN_CANDIDATES, seed=seed,
     )  # fmt: skip
-    plan = plan_poses(planning_context(nominal, options), poses)
-    ex = plan.exchange
-    trace = PlanTrace(
-        "d",
-        np.array([r.restart for r in ex.trace], dtype=np.int64),
-        np.array([r.iteration for r in ex.trace], dtype=np.int64),
-        np.array([r.criterion for r in ex.trace]),
-        np.array([r.exchanges for r in ex.trace], dtype=np.int64),
-    )
-    settings = {
-        "architecture": nominal.architecture, "seed": seed, "poses": plan.size,
-        "criterion": "d", "model": nominal.model, "frame": frame,
-        "box": {"translation": options.box.translation, "rotation": options.box.rotation},
-        "candidates": options.candidates, "exchange_criterion": ex.criterion,
-        "figures": plan.figures.to_dict(), "random_median": plan.random.median.to_dict(),
-    }  # fmt: skip
-    quats = matrix_to_quat(plan.poses.rotations)
-    return PlannedPoses(PLANNED_IN_RUN, plan.poses.positions, quats, settings, trace)
+    context = planning_context(nominal, options)
+    return planned_in_run(context, plan_poses(context, poses))
 
 
 def planned_arrays(plan: PlannedPoses) -> tuple[Array, Array]:

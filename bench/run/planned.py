@@ -9,7 +9,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.cli.plan import plan_metadata
 from calib.errors import InputError
+from calib.mechanism.rotations import matrix_to_quat
+from calib.planning.poses import Plan, PlanContext
 
 Array = NDArray[np.float64]
 
@@ -71,3 +74,21 @@ class PlannedPoses:
 
 
 PLANNED_IN_RUN = "planned in the run (--plan-poses)"
+
+
+def planned_in_run(context: PlanContext, plan: Plan) -> PlannedPoses:
+    """A plan made in the run: its poses, the keys of `calib plan`'s sidecar
+    (calib.cli.plan.plan_metadata, so both kinds of plan read alike) without the trace,
+    and the exchange's trace with the design points replaced per pass."""
+    ex = plan.exchange
+    trace = PlanTrace(
+        context.options.criterion,
+        np.array([r.restart for r in ex.trace], dtype=np.int64),
+        np.array([r.iteration for r in ex.trace], dtype=np.int64),
+        np.array([r.criterion for r in ex.trace], dtype=float),
+        np.array([r.exchanges for r in ex.trace], dtype=np.int64),
+    )
+    settings = plan_metadata(context, plan)
+    del settings["trace"]
+    quats = matrix_to_quat(plan.poses.rotations)
+    return PlannedPoses(PLANNED_IN_RUN, plan.poses.positions, quats, settings, trace)
