@@ -91,7 +91,8 @@ def _add_poses_and_numbers(parser: argparse.ArgumentParser, d: RunConfig) -> Non
         default=None,
         metavar="N",
         help=f"random calibration poses, {RULE} (default {d.poses}; with --plan or "
-        "--plan-poses the plan's size)",
+        "--plan-poses the plan's size; --architecture pus|rss: planned in the run, "
+        "bench.run.chain_poses)",
     )
     for flag, kind, default, metavar, text in numeric:
         parser.add_argument(
