@@ -71,3 +71,23 @@ def calibration_poses(
     if choice not in POSE_CHOICES:
         raise InputError(f"pose choice: expected one of {POSE_CHOICES}, got {choice!r}")
     return plan_chain_poses(nominal, count, noise, frame, seed) if choice == "planned" else None
+
+
+def planned_text(plan: PlannedPoses | None, achieved: float) -> str:
+    """The table's lines on the calibration poses: where they come from and, for a plan
+    with figures, its predicted rms length std beside the random sets' median and the
+    `achieved` rms length error [mm]; "" for random poses."""
+    if plan is None:
+        return ""
+    line = f"Calibration poses: {plan.source}, {len(plan)} poses\n"
+    figures = plan.settings.get("figures") or {}
+    median = plan.settings.get("random_median") or {}
+    std = figures.get("rms_parameter_std")
+    if std is None:
+        return line
+    random = median.get("rms_parameter_std")
+    beside = "" if random is None else f" (random sets' median {random * 1e3:.3g} mm)"
+    return line + (
+        f"predicted rms length std {std * 1e3:.3g} mm{beside}; achieved rms length error "
+        f"{achieved:.3g} mm\n"
+    )

@@ -29,7 +29,7 @@ from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_ca
 from bench.recording.accuracy import chain_workspace_accuracy
 from bench.recording.chain_scene import ChainRecorder
 from bench.recording.common import config_text
-from bench.run.chain_poses import calibration_poses, planned_arrays
+from bench.run.chain_poses import calibration_poses, planned_arrays, planned_text
 from bench.run.planned import PlannedPoses
 from bench.run.validation import (
     PoseErrors,
@@ -154,6 +154,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     theta_errors = _theta_errors(nominal, true_gauge, identified)
     params = _parameter_errors(nominal, theta_errors)
     table = format_validations(validations) + _parameter_table(params)
+    table += planned_text(planned, params["lengths"]["after"]["rms"])
     figures: dict[str, Any] = {v.name: validation_figures(v) for v in validations}
     figures["parameters"] = params
     ident = found.identification
