@@ -141,3 +141,16 @@ def test_a_box_the_machine_cannot_reach_is_refused_naming_it() -> None:
     chains = nominal_sets()["rss"]
     with pytest.raises(WorkspaceError, match=r"box translation \+-1e\+04 mm.*only 0 of"):
         sample_box(chains, PoseBox(10.0, 0.1), CandidateLimits(), 10, np.random.default_rng(0))
+
+
+def test_the_figures_columns_are_the_lengths_and_the_drive_scales() -> None:
+    """rms parameter std over the lengths [m], scale std over the s_i; the directions and
+    angles [rad] in neither (they show in the weakest directions)."""
+    pus, rss = nominal_sets()["pus"], nominal_sets()["rss"]  # PUS 60, RSS 66
+    for chains, lengths, scales in ((pus, 42, 6), (rss, 48, 0)):
+        space = chain_space(chains, NOISE)
+        names = chains.parameter_names()
+        assert len(space.length_columns) == lengths and len(space.scale_columns) == scales
+        assert all(names[k].startswith("s_") for k in space.scale_columns)
+        picked = {names[k][0] for k in space.length_columns}
+        assert picked == ({"a", "b", "l"} if chains is pus else {"a", "b", "l", "r"})
