@@ -2,8 +2,10 @@
 
     python benchmarks/bench_plan.py [--poses 30] [--candidates 2000] [--repeat 3] [--seed 0]
 
-Last: planning with the non-geometric terms (backlash, compliance at payload levels 0,
+Then: planning with the non-geometric terms (backlash, compliance at payload levels 0,
 0.5, 1 of a 200 kg load) beside the same plan without them, and the row order's search.
+Last: the whole plan (candidates to figures) of the PUS (54) and RSS (66) reference
+machines over their default box (calib.planning.chain_information) beside the UPS one's.
 
 Figures, not tests. Planning K = 30 poses from 2000 candidates (target: <= 5 s on
 one core) is timed as the command runs it: candidates and their information blocks,
@@ -41,8 +43,13 @@ from numpy.typing import NDArray  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from calib.mechanism.chains.pus import PusChains  # noqa: E402
+from calib.mechanism.chains.pus_design import default_pus_design  # noqa: E402
+from calib.mechanism.chains.rss import RssChains  # noqa: E402
+from calib.mechanism.chains.rss_design import rss_design  # noqa: E402
 from calib.mechanism.design import default_design  # noqa: E402
 from calib.planning.candidates import PoseBox  # noqa: E402
+from calib.planning.chain_information import chain_translation  # noqa: E402
 from calib.planning.exchange import ExchangeState, exchange_design, greedy_design, ridge  # noqa: E402
 from calib.planning.poses import (  # noqa: E402
     PlanOptions,
@@ -141,6 +148,16 @@ def main(argv: list[str] | None = None) -> int:
             return arrange(tc, chosen, context.space.size, terms, np.random.default_rng(0))
 
         t_order = best_time(order, args.repeat)
+        t_ups = best_time(lambda: plan_poses(planning_context(design, options), K), args.repeat)
+        t_chains = {}
+        for chains in (PusChains(default_pus_design()), RssChains(rss_design())):
+            box = PoseBox(chain_translation(chains), options.box.rotation)
+            mine = dataclasses.replace(options, box=box, model=chains.model)
+
+            def whole(c: PusChains | RssChains = chains, o: PlanOptions = mine) -> object:
+                return plan_poses(planning_context(c, o), K)
+
+            t_chains[chains.architecture] = best_time(whole, args.repeat)
     total = t_context + t_exchange + t_random
     restarts = options.exchange.restarts
     print(f"{'step':<58} {'time':>9}")
@@ -161,6 +178,12 @@ def main(argv: list[str] | None = None) -> int:
         f"payload levels {t_terms_plan:.3f}s ({t_terms_plan / t_plain_plan:.2f}x; the row "
         f"order's search {t_order:.3f}s of it)"
     )
+    for kind, t in t_chains.items():
+        print(
+            f"whole plan, {kind} reference machine: {t:.3f}s, {t / t_ups:.2f}x the UPS "
+            f"default design's {t_ups:.3f}s (target <= {TARGET:g} s: "
+            f"{'met' if t <= TARGET else 'NOT met'})"
+        )
     return 0
 
 
