@@ -16,6 +16,7 @@ from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.mechanism.design import MODELS
 from calib.observations.tracker import TRACKER_KINDS
 from calib.planning.candidates import DEFAULT_MAX_CONDITION, DEFAULT_STROKE_MARGIN
+from calib.planning.chain_information import TRANSLATION_OF_RADIUS
 from calib.planning.terms import DEFAULT_MIN_MOVE
 
 # Without --translation the box is this fraction of the stroke length about home: on the
@@ -174,7 +175,8 @@ def _add_box(p: argparse.ArgumentParser) -> None:
         type=_positive,
         metavar="M",
         help=f"box half-width of x, y, z about home [m] (default {TRANSLATION_OF_STROKE} of "
-        "the stroke length)",
+        f"the stroke length; a PUS or RSS nominal: {TRANSLATION_OF_RADIUS} of the platform "
+        "radius)",
     )
     p.add_argument(
         "--rotation",
@@ -195,7 +197,8 @@ def _add_box(p: argparse.ArgumentParser) -> None:
         type=_positive,
         default=DEFAULT_MAX_CONDITION,
         metavar="C",
-        help=f"conditioning limit on J_x of every pose (default {DEFAULT_MAX_CONDITION:g})",
+        help=f"conditioning limit on J_x (PUS, RSS: dr/dx) of every pose (default "
+        f"{DEFAULT_MAX_CONDITION:g})",
     )
 
 
@@ -226,7 +229,7 @@ def _add_identification(p: argparse.ArgumentParser) -> None:
         default="pose",
         help="pose (default): a 6-DOF pose tracker; points: a point (laser) tracker measuring "
         "the --nominal JSON's targets, which are identified too (--noise-pos is then its "
-        "per-coordinate sigma, default 10 um; --noise-rot does not apply)",
+        "per-coordinate sigma, default 10 um; --noise-rot does not apply; UPS only)",
     )
     p.add_argument(
         "--criterion",

@@ -58,8 +58,9 @@ def chain_planning_frames(chains: ChainSet) -> Frames:
 
 
 # The chain machines' default box: +-0.3 of the platform radius in x, y, z (with the
-# default +-0.2 rad about 40 % of the box is inside the default designs' strokes: the
-# reachable workspace, where the ends of the stroke separate the parameters best).
+# default +-0.2 rad 34-40 % of the box is inside the reference designs' strokes). D-optimal
+# poses there identify the reference machines 7-9x better than random ones within +-10 %
+# (README, "Other architectures": benchmarks/chain_pose_choice.py).
 TRANSLATION_OF_RADIUS = 0.3
 
 
