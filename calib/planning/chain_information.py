@@ -112,8 +112,16 @@ class ChainSpace:
     basis: Array
     names: tuple[str, ...]
     frames: Frames | None = None
-    tracker: str = "pose"
-    targets: None = None
+
+    @property
+    def tracker(self) -> str:
+        """A pose tracker's (the only kind a chain machine plans for)."""
+        return "pose"
+
+    @property
+    def targets(self) -> None:
+        """No point targets."""
+        return None
 
     @property
     def model(self) -> int:
