@@ -36,6 +36,7 @@ from bench.run.validation import (
     format_validations,
     validation_figures,
 )
+from bench.sim.chain_parameters import GROUPS, Chains, group_of, in_chart, nominal_chains
 from bench.sim.chain_real import ChainErrors, ChainPlatform
 from bench.sim.chain_session import ChainSession
 from bench.sim.gauge_truth import RegistrationErrors
@@ -49,22 +50,17 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus import PusChains
-from calib.mechanism.chains.pus_design import default_pus_design
 from calib.mechanism.chains.rss import RssChains
-from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.frames import Transform
 from calib.mechanism.rotations import pose_error, quat_to_matrix
 from calib.observations.poses import metadata_path
 
 Array = NDArray[np.float64]
-Chains = PusChains | RssChains
 # Seed keys of the run's streams beyond the campaign's (poses `seed`, noise `seed + 1`).
 _VALIDATION_KEY = 2
 _FRAMES_KEY = 3
 # The accuracy map's half-width, of the platform radius: the calibration poses' reach.
 ACCURACY_REACH = 0.1
-# Parameter groups of the table: (label, unit, factor), by the name's form.
-_GROUPS = (("lengths", "mm", 1e3), ("directions and angles", "mrad", 1e3), ("scales", "ppm", 1e6))
 
 
 @dataclass(frozen=True)
@@ -96,18 +92,9 @@ class ChainRunConfig:
     summary: Path | None = None
 
 
-def nominal_chains(config: ChainRunConfig) -> Chains:
-    """The reference machine of the architecture, with the model identified."""
-    if config.architecture == "PUS":
-        return PusChains(default_pus_design(), config.model)
-    if config.architecture == "RSS":
-        return RssChains(rss_design(), config.model)
-    raise InputError(f"--architecture: expected ups, pus or rss, got {config.architecture!r}")
-
-
 def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dict[str, Path]]:
     """Measure, identify, validate; the result, the table text and the files written."""
-    nominal = nominal_chains(config)
+    nominal = nominal_chains(config.architecture, config.model)
     stem = config.recording.with_suffix("")
     paths = MeasurePaths.beside(stem.with_name(stem.name + ".csv"))
     files = {
@@ -261,34 +248,19 @@ def _validations(
     return p, (fk, bench_validation(p, R, reached[0], reached[1]))
 
 
-def _group(name: str) -> int:
-    if name.startswith("s_"):
-        return 2
-    return 1 if name.endswith(("t1", "t2")) or name.startswith("phi0") else 0
-
-
-def _in_chart(chains: ChainSet, reference: Chains) -> Array:
-    """theta of `chains` with unit vectors in the chart centred at `reference`'s."""
-    if isinstance(chains, PusChains) and isinstance(reference, PusChains):
-        return chains.theta_in_chart(reference)
-    if isinstance(chains, RssChains) and isinstance(reference, RssChains):
-        return chains.theta_in_chart(reference)
-    raise InputError(f"{chains.architecture} chains compared with {reference.architecture}")
-
-
 def _theta_errors(nominal: Chains, true: ChainSet, identified: Chains) -> dict[str, Array]:
     """theta (model,) minus the true chains' in the identification's gauge, in the
     nominal's chart [m, rad, -]: "before" the nominal's, "after" the identified's."""
-    ref = _in_chart(true, nominal)
-    return {"before": nominal.to_theta() - ref, "after": _in_chart(identified, nominal) - ref}
+    ref = in_chart(true, nominal)
+    return {"before": nominal.to_theta() - ref, "after": in_chart(identified, nominal) - ref}
 
 
 def _parameter_errors(nominal: Chains, errors: dict[str, Array]) -> dict[str, Any]:
     """Max |e| and RMS of `errors` (_theta_errors) before and after, per group, in
     report units."""
-    groups = np.array([_group(n) for n in nominal.parameter_names()])
+    groups = np.array([group_of(n) for n in nominal.parameter_names()])
     out: dict[str, Any] = {}
-    for g, (label, unit, factor) in enumerate(_GROUPS):
+    for g, (label, unit, factor) in enumerate(GROUPS):
         if not np.any(groups == g):
             continue
         out[label] = {"unit": unit, "count": int(np.sum(groups == g))}
