@@ -26,7 +26,11 @@ import numpy as np
 
 from calib.errors import InputError
 from calib.estimation.point_problem import minimum_point_poses
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import Design, Model, chain_size
+
+AnyDesign = Design | PusDesign | RssDesign
 
 # Plausible noise: a sigma above this fraction of the platform radius (15 mm on the
 # reference design, 300 times a poor laser tracker's) is a unit mistake, not a tracker.
@@ -84,13 +88,13 @@ def check_hidden_errors(model: int, offset_sigma: float, scale_sigma: float) -> 
         )
 
 
-def platform_radius(design: Design) -> float:
+def platform_radius(design: AnyDesign) -> float:
     """The largest distance of a platform joint from the platform's centre line [m]."""
     a = design.platform_joints
     return float(np.max(np.linalg.norm(a[:, :2] - a[:, :2].mean(axis=0), axis=1)))
 
 
-def check_plausible_noise(option: str, sigma: float, design: Design) -> None:
+def check_plausible_noise(option: str, sigma: float, design: AnyDesign) -> None:
     """Refuse a length sigma [m] above MAX_NOISE_FRACTION of the platform radius, before
     any work: no tracker or encoder is that poor, so it is a unit mistake (mm or um for
     m) or a typo, and the experiment would only fail later with a message about data."""

@@ -47,3 +47,10 @@ def in_chart(chains: ChainSet, reference: Chains) -> Array:
     if isinstance(chains, RssChains) and isinstance(reference, RssChains):
         return chains.theta_in_chart(reference)
     raise InputError(f"{chains.architecture} chains compared with {reference.architecture}")
+
+
+def as_chains(chains: ChainSet) -> Chains:
+    """`chains` as the PUS or RSS set it is; InputError for another kind (UPS)."""
+    if isinstance(chains, PusChains | RssChains):
+        return chains
+    raise InputError(f"not a PUS or RSS chain set: {chains.architecture}")

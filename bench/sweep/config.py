@@ -17,6 +17,7 @@ import numpy as np
 
 from bench.common.rules import (
     MAX_TRIALS,
+    AnyDesign,
     check_hidden_errors,
     check_plausible_noise,
     check_plausible_rotation,
@@ -28,9 +29,11 @@ from bench.sim.load import Loading
 from bench.sim.real import HiddenErrors, HiddenTargets
 from bench.sim.terms import HiddenTerms
 from bench.sim.workspace import Workspace
+from bench.sweep import chain_config
+from bench.sweep.chain_config import check_architecture
 from calib.errors import CalibError, InputError
 from calib.estimation.methods import methods_for
-from calib.files.design_json import design_to_dict
+from calib.files.chain_json import chain_design_to_dict
 from calib.mechanism.design import Model, as_model, check_model, default_design
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import parse_terms
@@ -53,6 +56,8 @@ _POINT_FIELDS: tuple[str, ...] = ("tracker", "targets", "distance_coefficient", 
 _TERM_FIELDS: tuple[str, ...] = ("thermal", "backlash", "temperature_drift", "terms")
 # The loaded machine's fields: absent from the digest of a sweep without a payload.
 _LOAD_FIELDS: tuple[str, ...] = ("payload", "leg_stiffness", "payload_levels")
+# The architecture: absent from the digest of a UPS sweep, which reads as before.
+_CHAIN_FIELDS: tuple[str, ...] = ("architecture",)
 
 
 def log_levels(
@@ -121,7 +126,7 @@ class SweepConfig:
         poses: numbers of calibration poses (each a separate scene).
         draws: hidden-error draws (scenes) per number of poses.
         validation_poses: fresh poses for the after-calibration pose error.
-        model: 36, 42 or 48 parameters.
+        model: 36, 42 or 48 parameters (UPS); 54 or 60 (PUS), 66 (RSS).
         seed: root seed of every draw.
         joint_sigma, offset_sigma: hidden errors of the joints and leg offsets [m].
         scale_sigma: hidden error std of the leg scales s_i - 1 [-] (needs model 48).
@@ -142,6 +147,8 @@ class SweepConfig:
             motion [m] (bench.sim.terms.HiddenTerms, drawn per draw) and the campaign's
             warm-up [K]. terms: the terms GLS identifies too ("thermal,backlash"),
             judged against the bound of the extended model.
+        architecture: "UPS", "PUS" or "RSS" (any case): the machine's chains; PUS and
+            RSS sweeps take a pose tracker and no terms (bench.sweep.chain_config).
     """
 
     sigma_positions: tuple[float, ...]
@@ -170,6 +177,12 @@ class SweepConfig:
     payload: float = 0.0
     leg_stiffness: float = 0.0
     payload_levels: tuple[float, ...] = (1.0,)
+    architecture: str = "UPS"
+
+    @property
+    def chains(self) -> bool:
+        """True for a PUS or RSS machine (bench.sweep.chain_config)."""
+        return self.architecture != "UPS"
 
     @property
     def loading(self) -> Loading:
@@ -220,7 +233,11 @@ class SweepConfig:
             _positive_int(name, getattr(self, name))
         if not (isinstance(self.seed, int) and self.seed >= 0):
             raise InputError(f"--seed: must be a whole number >= 0, got {self.seed!r}")
-        check_model(self.model)
+        object.__setattr__(self, "architecture", check_architecture(self.architecture))
+        if self.chains:
+            chain_config.check_chain_sweep(self)
+        else:
+            check_model(self.model)
         check_frame(self.frame)
         check_tracker(self.tracker, "--tracker")
         _nonnegative("distance_coefficient", self.distance_coefficient)
@@ -232,7 +249,7 @@ class SweepConfig:
                 "--noise-dist: the pose tracker's weighting does not model noise growing "
                 "with range; use --tracker points"
             )
-        need = minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
+        need = self._minimum_poses()
         if not self.poses or min(self.poses) < need:
             raise InputError(
                 f"--poses: each count must be >= {need} (one more than the identification "
@@ -246,17 +263,25 @@ class SweepConfig:
             f"noise level(s) x {len(self.poses)} pose count(s)",
             total,
         )
-        check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
-        self.hidden_errors()
-        self._check_terms()
         if self.simulator not in SIMULATORS:
             raise InputError(
                 f"--simulator: expected one of {', '.join(SIMULATORS)}, got {self.simulator!r}"
             )
-        nominal = default_design()
+        if not self.chains:  # a chain sweep's hidden errors: chain_config
+            check_hidden_errors(self.model, self.offset_sigma, self.scale_sigma)
+            self.hidden_errors()
+            self._check_terms()
+        self._check_noise()
+
+    def _check_noise(self) -> None:
+        """Noise figures a tracker and encoders of the design's size can have (rules)."""
+        nominal = self.nominal_geometry()
         for sp in self.sigma_positions:
             check_plausible_noise("--noise-pos", sp, nominal)
-        check_plausible_noise("--noise-enc", self.sigma_encoder, nominal)
+        if self.architecture == "RSS":
+            check_plausible_rotation("--noise-enc (RSS motor angles)", self.sigma_encoder)
+        else:
+            check_plausible_noise("--noise-enc", self.sigma_encoder, nominal)
         if self.tracker == "pose":
             rot = max(self.sigma_positions) * self.rotation_per_position
             check_plausible_rotation(
@@ -264,6 +289,12 @@ class SweepConfig:
                 f"{max(self.sigma_positions):g}",
                 rot,
             )
+
+    def _minimum_poses(self) -> int:
+        """One calibration pose more than the identification needs (bench.common.rules)."""
+        if self.chains:
+            return chain_config.minimum_chain_poses(self)
+        return minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
 
     @property
     def calib_model(self) -> Model:
@@ -284,6 +315,8 @@ class SweepConfig:
         against GLS; the paper's needs full poses, so points get GLS alone."""
         if self.terms:  # the paper's method takes no terms
             return ("gls",)
+        if self.chains:
+            return chain_config.chain_estimators(self)
         return tuple(name for name in SWEEP_ESTIMATORS if name in methods_for(self.tracker))
 
     def noise(self, level: int) -> PoseNoise:
@@ -307,6 +340,9 @@ class SweepConfig:
         if not self.payload:
             for name in _LOAD_FIELDS:
                 out.pop(name)
+        if not self.chains:
+            for name in _CHAIN_FIELDS:
+                out.pop(name)
         else:
             out["payload_levels"] = list(self.payload_levels)
         out["sigma_positions"] = list(self.sigma_positions)
@@ -316,10 +352,18 @@ class SweepConfig:
     def digest(self) -> str:
         """SHA-256 of the canonical JSON of the configuration and the nominal design."""
         text = json.dumps(
-            {"config": self.to_dict(), "nominal": design_to_dict(default_design())},
+            {"config": self.to_dict(), "nominal": self.nominal_dict()},
             sort_keys=True,
         )
         return hashlib.sha256(text.encode()).hexdigest()
+
+    def nominal_geometry(self) -> AnyDesign:
+        """The nominal design of the sweep's architecture (the bench's reference machine)."""
+        return chain_config.nominal(self).design if self.chains else default_design()
+
+    def nominal_dict(self) -> dict[str, Any]:
+        """The nominal geometry's JSON object (the digest's)."""
+        return chain_design_to_dict(self.nominal_geometry())
 
     def trial_keys(self) -> list[tuple[int, int, int, int]]:
         """Every trial key (pose-count index, level, draw, trial), in table order."""

@@ -66,6 +66,7 @@ from typing import Any
 
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder, remove_folders
 from bench.common.progress import NullProgress, ProgressLike
+from bench.sweep.chain_scene import ChainScene, make_chain_scene
 from bench.sweep.config import (
     SIMULATORS,
     SweepConfig,
@@ -284,8 +285,11 @@ def _run(
     return SweepOutcome(rows, resumed, ran, seconds, f"{ex.name} x{ex.workers}", paths)
 
 
-def _scene_task(args: tuple[SweepConfig, int, int]) -> Scene:
+def _scene_task(args: tuple[SweepConfig, int, int]) -> Scene | ChainScene:
+    """Scene (n_index, draw) of the configuration's architecture."""
     try:
+        if args[0].chains:
+            return make_chain_scene(*args)
         return make_scene(*args)
     except CalibError:
         raise

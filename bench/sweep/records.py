@@ -80,7 +80,8 @@ class TrialRecord:
 class SweepRow:
     """One row of the table (definitions: bench.sweep.table.DEFINITIONS); None where a
     figure does not apply (sigma_rotation of a point tracker, predicted_std of the paper's
-    method in the tracker frame, the scale figures below model 48)."""
+    method in the tracker frame, the scale figures below model 48 and of RSS and PUS 54);
+    the angle and before figures are a PUS or RSS sweep's."""
 
     n_poses: int
     sigma_position: float
@@ -113,21 +114,33 @@ class SweepRow:
     compliance_bound_std: float | None = None
     compliance_ratio: float | None = None
     compliance_z_rms: float | None = None
+    angle_rmse: float | None = None
+    angle_bound_std: float | None = None
+    angle_ratio: float | None = None
+    before_position_rms: float | None = None
+    before_rotation_rms: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The row as sweep.json holds it (and as bench.recording.record_sweep reads it);
-        the terms' figures only when the sweep identifies terms."""
+        the terms' and the chains' figures only when the sweep has them."""
         out = dataclasses.asdict(self)
-        for name in TERM_COLUMNS:
+        for name in OPTIONAL_COLUMNS:
             if out[name] is None:
                 out.pop(name)
         return out
 
 
-# The CSV's columns: the row's fields, in order; the terms' only when a row has them.
+# The CSV's columns: the row's fields, in order; the terms' and the chains' only when a
+# row has them.
 TERM_COLUMNS: tuple[str, ...] = tuple(
     f"{t}_{k}"
     for t in ("thermal", "backlash", "compliance")
     for k in ("rmse", "bound_std", "ratio", "z_rms")
 )
-CSV_COLUMNS: tuple[str, ...] = tuple(f.name for f in fields(SweepRow) if f.name not in TERM_COLUMNS)
+CHAIN_COLUMNS: tuple[str, ...] = (
+    "angle_rmse", "angle_bound_std", "angle_ratio", "before_position_rms", "before_rotation_rms",
+)  # fmt: skip
+OPTIONAL_COLUMNS: tuple[str, ...] = TERM_COLUMNS + CHAIN_COLUMNS
+CSV_COLUMNS: tuple[str, ...] = tuple(
+    f.name for f in fields(SweepRow) if f.name not in OPTIONAL_COLUMNS
+)

@@ -12,9 +12,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from bench.sim.chain_parameters import group_of
 from bench.sim.gauge_truth import TruthInGauge
+from bench.sweep import chain_config
+from bench.sweep.chain_trials import chain_bounds, nominal_validation
 from bench.sweep.config import SweepConfig
-from bench.sweep.records import CSV_COLUMNS, TERM_COLUMNS, SweepRow, TrialKey, TrialRecord
+from bench.sweep.records import CSV_COLUMNS, OPTIONAL_COLUMNS, SweepRow, TrialKey, TrialRecord
 from bench.sweep.scene import Scene
 from bench.sweep.trials import term_truth
 from calib.estimation.terms_gls import TermModel, term_bound
@@ -25,6 +28,7 @@ from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.fisher import cramer_rao_bound, ols_covariance, point_cramer_rao_bound
 
+Index = NDArray[np.intp]
 # theta entries in metres (joints, offsets); model 48's leg scales follow, dimensionless.
 _N_LENGTHS = 42
 DEFINITIONS: dict[str, str] = {
@@ -47,10 +51,13 @@ DEFINITIONS: dict[str, str] = {
 
 
 def _bounds(
-    config: SweepConfig, drawn: list[Scene], level: int, nominal: Design
+    config: SweepConfig, drawn: list[Any], level: int, nominal: Design
 ) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
     """Each drawn scene's Cramer-Rao bound of the sweep's estimate at noise `level`, and
     (base frame, pose tracker) the paper's method's sandwich covariance."""
+    if config.chains:
+        pairs = [chain_bounds(s, config.noise(level)) for s in drawn]
+        return [c for c, _ in pairs], [o for _, o in pairs if o is not None]
     model, noise = config.calib_model, config.noise(level)
     crbs, ols = [], []
     for s in drawn:
@@ -73,12 +80,43 @@ def _bounds(
     return crbs, ols
 
 
+def parameter_blocks(config: SweepConfig) -> tuple[Index, Index, Index]:
+    """Indices into theta of its lengths [m], its directions and angles [rad] and its
+    scales [-] (UPS: joints and offsets, none, leg scales; chains: by parameter name)."""
+    if config.chains:
+        names = chain_config.nominal(config).parameter_names()
+        groups = np.array([group_of(name) for name in names])
+        return np.flatnonzero(groups == 0), np.flatnonzero(groups == 1), np.flatnonzero(groups == 2)
+    model = config.model
+    return np.arange(min(model, _N_LENGTHS)), np.arange(0), np.arange(_N_LENGTHS, model)
+
+
+def _before(config: SweepConfig, drawn: list[Any]) -> dict[str, float | None]:
+    """The nominal's validation RMS over the drawn scenes (chains; None for UPS)."""
+    if not config.chains:
+        return {"before_position_rms": None, "before_rotation_rms": None}
+    ms = np.array([nominal_validation(s) for s in drawn])
+    return {
+        "before_position_rms": math.sqrt(float(np.mean(ms[:, 0]))),
+        "before_rotation_rms": math.sqrt(float(np.mean(ms[:, 1]))),
+    }
+
+
+def _block_figures(err: Any, crbs: list[Any], block: Index, prefix: str) -> dict[str, float | None]:
+    """RMSE, bound std and their ratio of one block of theta (None when it is empty)."""
+    if not block.size:
+        return {f"{prefix}_rmse": None, f"{prefix}_bound_std": None, f"{prefix}_ratio": None}
+    rmse = math.sqrt(float(np.mean(err[:, block] ** 2)))
+    bound = _mean_std(crbs, block)
+    return {f"{prefix}_rmse": rmse, f"{prefix}_bound_std": bound, f"{prefix}_ratio": rmse / bound}
+
+
 def aggregate(
-    config: SweepConfig, scenes: dict[tuple[int, int], Scene], done: Mapping[TrialKey, TrialRecord]
+    config: SweepConfig, scenes: dict[tuple[int, int], Any], done: Mapping[TrialKey, TrialRecord]
 ) -> list[SweepRow]:
-    """The table: one row per (number of poses, level, estimator), in a fixed order."""
-    model = config.calib_model
-    lengths = min(model, _N_LENGTHS)
+    """The table: one row per (number of poses, level, estimator), in a fixed order;
+    `scenes` bench.sweep.scene.Scene or bench.sweep.chain_scene.ChainScene by key."""
+    lengths, angles, scales = parameter_blocks(config)
     nominal = default_design()
     points = config.tracker == "points"
     rows = []
@@ -87,23 +125,19 @@ def aggregate(
             noise = config.noise(level)
             drawn = [scenes[(n_index, draw)] for draw in range(config.draws)]
             crbs, ols = _bounds(config, drawn, level, nominal)
+            before = _before(config, drawn)
             keys = [
                 (n_index, level, d, t) for d in range(config.draws) for t in range(config.trials)
             ]
             records = [done[k] for k in keys]
-            bound = _mean_std(crbs, slice(0, lengths))
+            bound = _mean_std(crbs, lengths)
             for name in config.estimators:
                 trials = [r.estimators[name] for r in records]
                 err = np.array([t.error for t in trials])
                 z = np.array([t.z for t in trials])
-                rmse = math.sqrt(float(np.mean(err[:, :lengths] ** 2)))
+                rmse = math.sqrt(float(np.mean(err[:, lengths] ** 2)))
                 theory = crbs if name == "gls" else ols
-                predicted = _mean_std(theory, slice(0, lengths)) if theory else None
-                scale_rmse = scale_bound = scale_ratio = None
-                if model == 48:
-                    scale_rmse = math.sqrt(float(np.mean(err[:, _N_LENGTHS:model] ** 2)))
-                    scale_bound = _mean_std(crbs, slice(_N_LENGTHS, model))
-                    scale_ratio = scale_rmse / scale_bound
+                predicted = _mean_std(theory, lengths) if theory else None
                 rows.append(
                     SweepRow(
                         n_poses=n_poses,
@@ -126,9 +160,9 @@ def aggregate(
                         ),
                         mean_iterations=float(np.mean([t.iterations for t in trials])),
                         converged_fraction=float(np.mean([t.converged for t in trials])),
-                        scale_rmse=scale_rmse,
-                        scale_bound_std=scale_bound,
-                        scale_ratio=scale_ratio,
+                        **_block_figures(err, crbs, scales, "scale"),
+                        **_block_figures(err, crbs, angles, "angle"),
+                        **before,
                         **_term_figures(config, err, z, crbs),
                     )
                 )
@@ -155,7 +189,7 @@ def _term_figures(config: SweepConfig, err: Any, z: Any, crbs: list[Any]) -> dic
     """Per identified term: RMSE, bound std, their ratio and the z-score RMS."""
     out: dict[str, float] = {}
     for k, term in enumerate(config.term_names):
-        block = slice(config.model + 6 * k, config.model + 6 * (k + 1))
+        block = np.arange(config.model + 6 * k, config.model + 6 * (k + 1))
         rmse = math.sqrt(float(np.mean(err[:, block] ** 2)))
         bound = _mean_std(crbs, block)
         out[f"{term}_rmse"] = rmse
@@ -165,17 +199,16 @@ def _term_figures(config: SweepConfig, err: Any, z: Any, crbs: list[Any]) -> dic
     return out
 
 
-def _mean_std(covariances: list[Any], block: slice) -> float:
+def _mean_std(covariances: list[Any], block: Index) -> float:
     """sqrt(mean over draws of trace(C[block, block]) / size): the RMS std of a block."""
-    traces = [float(np.trace(C[block, block])) for C in covariances]
-    size = block.stop - block.start
-    return math.sqrt(float(np.mean(traces)) / size)
+    traces = [float(np.sum(np.diagonal(C)[block])) for C in covariances]
+    return math.sqrt(float(np.mean(traces)) / block.size)
 
 
 def csv_text(rows: list[SweepRow]) -> str:
     """The table as CSV (floats in repr precision; an empty cell where a figure is null);
     the terms' columns only when a row has them."""
-    extra = [c for c in TERM_COLUMNS if any(getattr(r, c) is not None for r in rows)]
+    extra = [c for c in OPTIONAL_COLUMNS if any(getattr(r, c) is not None for r in rows)]
     columns = [*CSV_COLUMNS, *extra]
     lines = [",".join(columns)]
     for row in rows:
@@ -189,16 +222,24 @@ def _cell(value: Any) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
+# The console table's optional blocks: (field prefix, label, unit); factor 1e6 each.
+_BLOCKS = (("scale", "s", "ppm"), ("angle", "a", "urad"))
+
+
 def format_table(rows: list[SweepRow]) -> str:
     """The console summary of the table: um (parameters, validation) and urad; leg scales
-    in ppm."""
-    scales = any(r.scale_rmse is not None for r in rows)
+    in ppm; a chain sweep's directions and angles in urad, and the nominal's validation
+    error before calibration."""
+    blocks = [b for b in _BLOCKS if any(getattr(r, f"{b[0]}_rmse") is not None for r in rows)]
+    before = any(r.before_position_rms is not None for r in rows)
     head = (
         f"{'poses':>5} {'sigma_p um':>10} {'estimator':>9} {'RMSE um':>10} {'bound um':>10} "
         f"{'ratio':>6} {'z RMS':>6} {'val pos um':>10} {'val rot urad':>12}"
     )
-    if scales:
-        head += f" {'s RMSE ppm':>10} {'s bound ppm':>11} {'s ratio':>7}"
+    for _, label, unit in blocks:
+        head += f" {f'{label} RMSE {unit}':>11} {f'{label} bound {unit}':>12} {f'{label} ratio':>7}"
+    if before:
+        head += f" {'before pos um':>13} {'before rot urad':>15}"
     lines = [head]
     for r in rows:
         line = (
@@ -207,11 +248,13 @@ def format_table(rows: list[SweepRow]) -> str:
             f"{r.z_rms:>6.3f} {r.val_position_rms * 1e6:>10.4g} "
             f"{r.val_rotation_rms * 1e6:>12.4g}"
         )
-        if r.scale_rmse is not None and r.scale_bound_std is not None and r.scale_ratio is not None:
+        for prefix, _, _ in blocks:
+            rmse, bound = getattr(r, f"{prefix}_rmse"), getattr(r, f"{prefix}_bound_std")
             line += (
-                f" {r.scale_rmse * 1e6:>10.4g} {r.scale_bound_std * 1e6:>11.4g}"
-                f" {r.scale_ratio:>7.3f}"
+                f" {rmse * 1e6:>11.4g} {bound * 1e6:>12.4g} {getattr(r, f'{prefix}_ratio'):>7.3f}"
             )
+        if r.before_position_rms is not None and r.before_rotation_rms is not None:
+            line += f" {r.before_position_rms * 1e6:>13.4g} {r.before_rotation_rms * 1e6:>15.4g}"
         lines.append(line)
     lines += _term_lines(rows)
     return "\n".join(lines)

@@ -2,6 +2,10 @@
 with each estimator, compare with the truth in the gauge, validate on the scene's
 validation poses; a failed trial raises naming its level, poses, draw, trial, estimator
 and stage (and the likely cause only when the noise is near its plausibility bound).
+
+The loop over trials and estimators is one (run_trials); what differs between a UPS
+scene and a PUS or RSS one (bench.sweep.chain_trials) is its TrialModel, chosen once per
+task by the scene's kind.
 """
 
 from __future__ import annotations
@@ -10,6 +14,7 @@ import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,12 +42,52 @@ from calib.observations.poses import Measurements
 
 @dataclass(frozen=True, eq=False)
 class TrialTask:
-    """A batch of trials of one scene at one noise level (picklable, self-contained)."""
+    """A batch of trials of one scene at one noise level (picklable, self-contained);
+    `scene` a bench.sweep.scene.Scene or a bench.sweep.chain_scene.ChainScene."""
 
     config: SweepConfig
-    scene: Scene
+    scene: Any
     level: int
     trials: tuple[int, ...]
+
+
+class TrialModel(Protocol):
+    """What run_trials needs of a scene's kind: the identifications of one trial's noisy
+    data, the parameter error against the truth in the gauge, the validation poses."""
+
+    def identifiers(
+        self, level: int, rng: np.random.Generator
+    ) -> dict[str, Callable[[], IdentificationResult]]:
+        """Draw one trial's noise; per estimator, the identification of it."""
+        ...
+
+    def error(self, result: IdentificationResult) -> NDArray[np.float64]:
+        """theta_hat - theta_true (p,) [SI] in the gauge of the identification."""
+        ...
+
+    def validation(
+        self, result: IdentificationResult
+    ) -> tuple[FKResult, NDArray[np.float64], NDArray[np.float64]]:
+        """The identified model's FK of the validation actuators, and the true poses
+        p (v, 3) [m], R (v, 3, 3) in the gauge it is compared with."""
+        ...
+
+
+def noisy_poses(
+    config: SweepConfig, level: int, scene: Any, rng: np.random.Generator
+) -> Measurements:
+    """One trial's pose-tracker data: tracker noise of level `level` on the scene's
+    noise-free measured poses, then encoder noise on its readings (in that order)."""
+    noise = config.noise(level)
+    tracker = TrackerModel(
+        position_sigma=noise.sigma_position, orientation_sigma=noise.sigma_rotation
+    )
+    if config.frame == "tracker":
+        # In its own frame the tracker stands at the origin (the distance term's reference).
+        tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
+    encoder = EncoderModel(noise_sigma=config.sigma_encoder)
+    p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
+    return Measurements(p, quat, encoder.read(scene.encoders, rng), {}, scene.covariates)
 
 
 def _identify_trial(
@@ -65,14 +110,7 @@ def _identify_trial(
             )
         }
     noise = config.noise(level)
-    tracker = TrackerModel(
-        position_sigma=noise.sigma_position, orientation_sigma=noise.sigma_rotation
-    )
-    if config.frame == "tracker":
-        # In its own frame the tracker stands at the origin (the distance term's reference).
-        tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
-    p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
-    m = Measurements(p, quat, encoder.read(scene.encoders, rng), {}, scene.covariates)
+    m = noisy_poses(config, level, scene, rng)
     if config.terms:
         tm = TermModel(config.term_names, config.loading.settings)
         return {"gls": functools.partial(_gls_terms, nominal, m, config, noise, tm)}
@@ -100,31 +138,63 @@ def term_truth(config: SweepConfig, scene: Scene) -> NDArray[np.float64]:
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
+class _UpsTrials:
+    """The TrialModel of a UPS scene (pose or point tracker, terms)."""
+
+    def __init__(self, config: SweepConfig, scene: Scene) -> None:
+        self.config, self.scene = config, scene
+        true_targets = None if scene.targets is None else scene.targets.true
+        gauge = TruthInGauge.of(scene.true, default_design(), scene.frames, true_targets)
+        self.truth = gauge.design.to_theta(config.calib_model)
+        self.val = gauge.poses(scene.val_positions, scene.val_rotations)
+
+    def identifiers(
+        self, level: int, rng: np.random.Generator
+    ) -> dict[str, Callable[[], IdentificationResult]]:
+        return _identify_trial(self.config, self.scene, level, rng)
+
+    def error(self, result: IdentificationResult) -> NDArray[np.float64]:
+        err = result.theta - self.truth
+        if result.terms is not None:
+            err = np.concatenate([err, result.terms.vector() - term_truth(self.config, self.scene)])
+        return err
+
+    def validation(
+        self, result: IdentificationResult
+    ) -> tuple[FKResult, NDArray[np.float64], NDArray[np.float64]]:
+        fk = forward_kinematics(result.design, self.scene.val_encoders, *self.val)
+        return fk, *self.val
+
+
+def trial_model(task: TrialTask) -> TrialModel:
+    """The TrialModel of the task's scene (its kind decides, once per task)."""
+    from bench.sweep.chain_scene import ChainScene
+
+    if isinstance(task.scene, ChainScene):
+        from bench.sweep.chain_trials import ChainTrials
+
+        return ChainTrials(task.config, task.scene)
+    return _UpsTrials(task.config, task.scene)
+
+
 def run_trials(task: TrialTask) -> list[TrialRecord]:
     """Run a task's trials; one journal record per trial."""
     config, scene = task.config, task.scene
-    model = config.calib_model
-    nominal = default_design()
-    true_targets = None if scene.targets is None else scene.targets.true
-    gauge = TruthInGauge.of(scene.true, nominal, scene.frames, true_targets)
-    truth = gauge.design.to_theta(model)
-    val_p, val_R = gauge.poses(scene.val_positions, scene.val_rotations)
+    model = trial_model(task)
     likely = noise_near_bound(config, task.level)
     records = []
     for trial in task.trials:
         key = (scene.n_index, task.level, scene.draw, trial)
         rng = rng_for(config.seed, KEY_NOISE, *key)
         estimators: dict[str, EstimatorTrial] = {}
-        for name, identify in _identify_trial(config, scene, task.level, rng).items():
+        for name, identify in model.identifiers(task.level, rng).items():
             where = _trial_label(config, scene, task.level, trial, name)
             try:
                 result = identify()
             except CalibError as exc:
                 raise _trial_error(exc, f"{where}, identification: {exc}", likely) from None
-            err = result.theta - truth
-            if result.terms is not None:
-                err = np.concatenate([err, result.terms.vector() - term_truth(config, scene)])
-            fk = forward_kinematics(result.design, scene.val_encoders, val_p, val_R)
+            err = model.error(result)
+            fk, val_p, val_R = model.validation(result)
             if not np.all(fk.ok):
                 raise _trial_error(
                     WorkspaceError(""), f"{where}, validation: {_fk_failure(fk)}", likely
@@ -156,7 +226,7 @@ _LIKELY = (
 def noise_near_bound(config: SweepConfig, level: int) -> bool:
     """True when a sigma of level `level` (tracker position, encoder, tracker orientation)
     exceeds NEAR_BOUND_FRACTION of its plausibility bound (bench.common.rules)."""
-    length_bound = MAX_NOISE_FRACTION * platform_radius(default_design())
+    length_bound = MAX_NOISE_FRACTION * platform_radius(config.nominal_geometry())
     lengths = (config.sigma_positions[level], config.sigma_encoder)
     if any(s > NEAR_BOUND_FRACTION * length_bound for s in lengths):
         return True
