@@ -2,8 +2,9 @@
 
 Two forms of the same figures. Series: log10 of every figure as a Scalar against the
 timeline SWEEP_TIMELINE (log10 of the position sigma [m] in thousandths of a decade),
-under /sweep/n<poses>/{rmse,z_rms,validation}/<estimator>, for anyone who plots them
-again. Charts (bench.recording.chart), which the default layout shows: per number of
+under /sweep/n<poses>/{rmse,z_rms,validation}/<estimator> (and angle_rmse, the
+directions and angles [rad] of a PUS or RSS sweep), for anyone who plots them again.
+Charts (bench.recording.chart), which the default layout shows: per number of
 poses the parameter RMSE of each estimator beside the Cramer-Rao bound, in um against
 the noise in um on log-log axes with decade ticks (readable without zooming, which the
 series' axes of log10 numbers are not), the z-score RMS, and the validation error; the
@@ -71,10 +72,16 @@ class _SweepFile(RecordingFile):
             self._rec.set_time(SWEEP_TIMELINE, sequence=x)
             base = f"sweep/n{row['n_poses']}"
             name = row["estimator"]
+            angles = row.get("angle_rmse") is not None  # a PUS or RSS sweep's [rad]
             self._log(f"{base}/rmse/{name}", rr.Scalars(math.log10(row["rmse"])))
+            if angles:
+                self._log(f"{base}/angle_rmse/{name}", rr.Scalars(math.log10(row["angle_rmse"])))
             if (base, x) not in bounds_logged:  # the bound is shared by the estimators' rows
                 bounds_logged.add((base, x))
                 self._log(f"{base}/rmse/bound", rr.Scalars(math.log10(row["bound_std"])))
+                if angles:
+                    bound = math.log10(row["angle_bound_std"])
+                    self._log(f"{base}/angle_rmse/bound", rr.Scalars(bound))
             self._log(f"{base}/z_rms/{name}", rr.Scalars(row["z_rms"]))
             self._log(f"{base}/validation/{name}", rr.Scalars(math.log10(row["val_position_rms"])))
         self._rec.reset_time()

@@ -15,6 +15,7 @@ from bench.sim.chain_parameters import Chains, nominal_chains
 from bench.sim.chain_real import ChainErrors
 from calib.errors import InputError
 from calib.estimation.chain_procedure import CHAIN_MODELS
+from calib.mechanism.design import check_model
 
 ARCHITECTURES: tuple[str, ...] = ("UPS", "PUS", "RSS")
 # (field, option, the value that means "not asked for"): UPS-only so far.
@@ -51,6 +52,15 @@ def check_architecture(name: str) -> str:
     if kind not in ARCHITECTURES:
         raise InputError(f"--architecture: expected ups, pus or rss, got {name!r}")
     return kind
+
+
+def check_ups_model(model: int) -> None:
+    """InputError when a UPS sweep is given a chain model (or any other number)."""
+    if model in (m for models in CHAIN_MODELS.values() for m in models):
+        raise InputError(
+            f"--model: {model} is a PUS or RSS model; --architecture ups takes 36, 42 or 48"
+        )
+    check_model(model)
 
 
 def check_chain_sweep(config: ChainSweep) -> None:

@@ -22,6 +22,8 @@ from bench.sweep.experiment import (
 from bench.sweep.table import format_table
 from calib.arguments import below_box_rotation, comma_list, positive_int, sigma, whole_number
 from calib.errors import InputError
+from calib.estimation.chain_procedure import CHAIN_MODELS
+from calib.mechanism.chains.kinds import DEFAULT_MODELS
 from calib.mechanism.design import MODELS
 from calib.mechanism.frames import FRAME_KINDS
 from calib.observations.tracker import TRACKER_KINDS
@@ -154,12 +156,19 @@ def _add_campaign_options(p: argparse.ArgumentParser, d: SweepConfig) -> None:
         help="fresh poses for the after-calibration pose error (default %(default)s)",
     )
     p.add_argument(
+        "--architecture",
+        choices=("ups", "pus", "rss"),
+        default="ups",
+        help="the machine: ups (legs), pus (carriages on rails, rods; --noise-enc in m) or rss "
+        "(motor cranks, rods; --noise-enc in rad); pus and rss: pose tracker (default %(default)s)",
+    )
+    p.add_argument(
         "--model",
         type=int,
-        choices=MODELS,
-        default=d.model,
+        choices=(*MODELS, *(m for models in CHAIN_MODELS.values() for m in models)),
+        default=None,
         help="36: the joint centres a_i, b_i; 42: also the leg offsets L0_i; 48: also the leg "
-        "scales s_i (default %(default)s)",
+        "scales s_i; PUS 54 or 60 (and drive scales), RSS 66 (default: 36, 54, 66)",
     )
     p.add_argument(
         "--frame",
@@ -312,6 +321,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
     else:
         levels = args.noise_pos
     workspace = Workspace(translation=args.translation, rotation=args.rotation)
+    kind = str(args.architecture).upper()
     targets, target_sigma = point_options(args, SweepConfig.targets, SweepConfig.target_sigma)
     rot = args.rot_per_pos
     if rot is not None and args.tracker == "points":
@@ -324,7 +334,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         poses=args.poses,
         draws=args.draws,
         validation_poses=args.validation_poses,
-        model=args.model,
+        model=DEFAULT_MODELS[kind] if args.model is None else args.model,
         seed=args.seed,
         joint_sigma=args.joint_error,
         offset_sigma=args.offset_error,
@@ -343,6 +353,7 @@ def config_from_args(args: argparse.Namespace) -> SweepConfig:
         payload=args.payload,
         leg_stiffness=args.leg_stiffness,
         payload_levels=args.payload_levels,
+        architecture=kind,
     )
 
 

@@ -34,7 +34,7 @@ from bench.sweep.chain_config import check_architecture
 from calib.errors import CalibError, InputError
 from calib.estimation.methods import methods_for
 from calib.files.chain_json import chain_design_to_dict
-from calib.mechanism.design import Model, as_model, check_model, default_design
+from calib.mechanism.design import Model, as_model, default_design
 from calib.mechanism.frames import check_frame
 from calib.mechanism.terms import parse_terms
 from calib.observations.noise import PoseNoise
@@ -237,7 +237,7 @@ class SweepConfig:
         if self.chains:
             chain_config.check_chain_sweep(self)
         else:
-            check_model(self.model)
+            chain_config.check_ups_model(self.model)
         check_frame(self.frame)
         check_tracker(self.tracker, "--tracker")
         _nonnegative("distance_coefficient", self.distance_coefficient)
@@ -340,11 +340,11 @@ class SweepConfig:
         if not self.payload:
             for name in _LOAD_FIELDS:
                 out.pop(name)
+        else:
+            out["payload_levels"] = list(self.payload_levels)
         if not self.chains:
             for name in _CHAIN_FIELDS:
                 out.pop(name)
-        else:
-            out["payload_levels"] = list(self.payload_levels)
         out["sigma_positions"] = list(self.sigma_positions)
         out["poses"] = list(self.poses)
         return out
