@@ -35,7 +35,7 @@ def test_every_option_has_help_and_shows_its_default() -> None:
         "mujoco: every pose settled by the simulated servos",
         "analytic: encoder readings from the true inverse kinematics",
         "36: the joint centres a_i, b_i; 42: also the leg offsets L0_i; 48: also the leg "
-        "scales s_i (default 36)",
+        "scales s_i; PUS 54 or 60 (and drive scales), RSS 66 (default: 36, 54, 66)",
         "errors and bound are those of the gauge-fixed parameters (default base)",
         "(0.01 is 1 %, at most 0.1); needs --model 48 (default 0.0)",
         "local pool processes (default: all cores)",
