@@ -31,48 +31,27 @@ from bench.sweep.config import (
     SweepConfig,
     rng_for,
 )
+from bench.sweep.scene import PoseScene
 from calib.estimation.chain_gauge import chain_gauge_transforms, chains_in_gauge
 from calib.estimation.gauge import frames_in_gauge, poses_in_gauge
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.frames import Frames, Transform, platform_in_tracker
 from calib.mechanism.rotations import matrix_to_quat
-from calib.mechanism.terms import Covariates
 
 Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
-class ChainScene:
-    """One simulated hidden-error draw and pose set of a chain machine: the noise-free truth.
+class ChainScene(PoseScene):
+    """One simulated hidden-error draw and pose set of a chain machine: the noise-free
+    truth (bench.sweep.scene.PoseScene's fields, encoders in m or rad, then these).
 
     Attributes:
-        n_index, draw: which scene.
         nominal, true: the chains the controller believes and the hidden truth.
-        frames: the hidden measuring frames (tracker frame), None in the base frame.
-        positions (n, 3) [m], quaternions (n, 4) wxyz: settled calibration poses of the
-            platform in the base frame; encoders (n, 6) [m or rad]: their actuator readings.
-        measured_positions (n, 3) [m], measured_quaternions (n, 4): what a noise-free
-            tracker reads there (the target in the tracker frame; the poses above in the
-            base frame).
-        val_positions (v, 3) [m], val_rotations (v, 3, 3), val_encoders (v, 6): validation
-            poses of the true machine and their true actuators.
-        covariates: None (no terms on chain machines; bench.sweep.trials reads the field).
     """
 
-    n_index: int
-    draw: int
     nominal: Chains
     true: Chains
-    frames: Frames | None
-    positions: Array
-    quaternions: Array
-    encoders: Array
-    measured_positions: Array
-    measured_quaternions: Array
-    val_positions: Array
-    val_rotations: Array
-    val_encoders: Array
-    covariates: Covariates | None = None
 
     def gauge(self) -> tuple[Transform, Transform]:
         """(G, H) taking the true frames into the identification's gauge (identities in
@@ -132,6 +111,6 @@ def make_chain_scene(config: SweepConfig, n_index: int, draw: int) -> ChainScene
         config, true, config.validation_poses, rng_for(config.seed, KEY_VALIDATION, draw)
     )
     return ChainScene(
-        n_index, draw, reference, true, frames, p, quat, q, mp, mquat, vp, vR,
-        true.inverse_kinematics(vp, vR),
+        n_index, draw, frames, p, quat, q, mp, mquat, vp, vR, true.inverse_kinematics(vp, vR),
+        reference, true,
     )  # fmt: skip

@@ -37,32 +37,24 @@ Array = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
-class Scene:
-    """One simulated hidden-error draw and pose set: the noise-free truth.
+class PoseScene:
+    """What a scene of any machine holds: its poses and readings, noise-free.
 
     Attributes:
         n_index, draw: which scene.
-        true: the hidden true design.
         frames: the hidden measuring frames (tracker frame), None in the base frame.
         positions (n, 3) [m], quaternions (n, 4) wxyz: settled calibration poses of the
-            platform in the base frame; encoders (n, 6) [m]: their readings, noise-free.
+            platform in the base frame; encoders (n, 6) [m, or rad for RSS motors]: their
+            readings, noise-free.
         measured_positions (n, 3) [m], measured_quaternions (n, 4): what a noise-free
             tracker reads there (the target in the tracker frame; the poses above in the
             base frame).
-        val_positions (v, 3) [m], val_rotations (v, 3, 3), val_encoders (v, 6) [m]:
-            validation poses and their true leg displacements.
-        targets: the point tracker's reflectors (true and nominal), None for a pose tracker.
-        measured_points (n, m, 3) [m]: what a noise-free point tracker reads (tracker
-            frame, or base frame); m = 0 for a pose tracker.
-        covariates: the temperature, approach directions and payload masses recorded
-            (with hidden or identified terms), else None. term_truth: the hidden
-            coefficients by term (bench.sim.terms; the slides stand longer by them, the
-            encoders read the drives; compliance: the springs of bench.sim.load).
+        val_positions (v, 3) [m], val_rotations (v, 3, 3), val_encoders (v, 6):
+            validation poses and their true actuators (leg displacements [m]).
     """
 
     n_index: int
     draw: int
-    true: Design
     frames: Frames | None
     positions: Array
     quaternions: Array
@@ -72,6 +64,25 @@ class Scene:
     val_positions: Array
     val_rotations: Array
     val_encoders: Array
+
+
+@dataclass(frozen=True, eq=False)
+class Scene(PoseScene):
+    """One simulated hidden-error draw and pose set of a UPS machine: the noise-free truth
+    (PoseScene's fields, then these).
+
+    Attributes:
+        true: the hidden true design.
+        targets: the point tracker's reflectors (true and nominal), None for a pose tracker.
+        measured_points (n, m, 3) [m]: what a noise-free point tracker reads (tracker
+            frame, or base frame); m = 0 for a pose tracker.
+        covariates: the temperature, approach directions and payload masses recorded
+            (with hidden or identified terms), else None. term_truth: the hidden
+            coefficients by term (bench.sim.terms; the slides stand longer by them, the
+            encoders read the drives; compliance: the springs of bench.sim.load).
+    """
+
+    true: Design
     targets: PointTargets | None = None
     measured_points: Array | None = None
     covariates: Covariates | None = None
@@ -140,8 +151,8 @@ def make_scene(config: SweepConfig, n_index: int, draw: int) -> Scene:
         if compliance is not None:  # the springs, realised by physics (mjcf.compliance)
             term_truth["compliance"] = compliance
     return Scene(
-        n_index, draw, true, frames, p, quat, q, mp, mquat, vp, vR,
-        true_displacements(true, vp, vR), targets, points, covariates, term_truth,
+        n_index, draw, frames, p, quat, q, mp, mquat, vp, vR, true_displacements(true, vp, vR),
+        true, targets, points, covariates, term_truth,
     )  # fmt: skip
 
 

@@ -14,7 +14,7 @@ import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,9 +23,10 @@ from bench.common.rules import MAX_NOISE_FRACTION, MAX_ROTATION_NOISE, platform_
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sim.points import PointTrackerModel
 from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sweep.chain_scene import ChainScene
 from bench.sweep.config import KEY_NOISE, SweepConfig, rng_for
 from bench.sweep.records import EstimatorTrial, TrialRecord
-from bench.sweep.scene import Scene
+from bench.sweep.scene import PoseScene, Scene
 from calib.errors import CalibError, WorkspaceError
 from calib.estimation.methods import METHODS
 from calib.estimation.point_procedure import identify_points
@@ -35,6 +36,7 @@ from calib.estimation.terms_gls import TermModel, identify_gls_terms
 from calib.mechanism.design import N_LEGS, Design, default_design
 from calib.mechanism.fk import FKResult, forward_kinematics
 from calib.mechanism.rotations import pose_error
+from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
@@ -46,7 +48,7 @@ class TrialTask:
     `scene` a bench.sweep.scene.Scene or a bench.sweep.chain_scene.ChainScene."""
 
     config: SweepConfig
-    scene: Any
+    scene: PoseScene
     level: int
     trials: tuple[int, ...]
 
@@ -74,10 +76,15 @@ class TrialModel(Protocol):
 
 
 def noisy_poses(
-    config: SweepConfig, level: int, scene: Any, rng: np.random.Generator
+    config: SweepConfig,
+    level: int,
+    scene: PoseScene,
+    rng: np.random.Generator,
+    covariates: Covariates | None = None,
 ) -> Measurements:
     """One trial's pose-tracker data: tracker noise of level `level` on the scene's
-    noise-free measured poses, then encoder noise on its readings (in that order)."""
+    noise-free measured poses, then encoder noise on its readings (in that order), with
+    the campaign's recorded `covariates` (terms)."""
     noise = config.noise(level)
     tracker = TrackerModel(
         position_sigma=noise.sigma_position, orientation_sigma=noise.sigma_rotation
@@ -87,7 +94,7 @@ def noisy_poses(
         tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
     encoder = EncoderModel(noise_sigma=config.sigma_encoder)
     p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
-    return Measurements(p, quat, encoder.read(scene.encoders, rng), {}, scene.covariates)
+    return Measurements(p, quat, encoder.read(scene.encoders, rng), {}, covariates)
 
 
 def _identify_trial(
@@ -110,7 +117,7 @@ def _identify_trial(
             )
         }
     noise = config.noise(level)
-    m = noisy_poses(config, level, scene, rng)
+    m = noisy_poses(config, level, scene, rng, scene.covariates)
     if config.terms:
         tm = TermModel(config.term_names, config.loading.settings)
         return {"gls": functools.partial(_gls_terms, nominal, m, config, noise, tm)}
@@ -168,13 +175,13 @@ class _UpsTrials:
 
 def trial_model(task: TrialTask) -> TrialModel:
     """The TrialModel of the task's scene (its kind decides, once per task)."""
-    from bench.sweep.chain_scene import ChainScene
+    if isinstance(task.scene, Scene):
+        return _UpsTrials(task.config, task.scene)
+    from bench.sweep.chain_trials import ChainTrials  # which imports this module
 
     if isinstance(task.scene, ChainScene):
-        from bench.sweep.chain_trials import ChainTrials
-
         return ChainTrials(task.config, task.scene)
-    return _UpsTrials(task.config, task.scene)
+    raise TypeError(f"not a sweep scene: {type(task.scene).__name__}")
 
 
 def run_trials(task: TrialTask) -> list[TrialRecord]:
@@ -235,7 +242,7 @@ def noise_near_bound(config: SweepConfig, level: int) -> bool:
     return config.noise(level).sigma_rotation > NEAR_BOUND_FRACTION * MAX_ROTATION_NOISE
 
 
-def _trial_label(config: SweepConfig, scene: Scene, level: int, trial: int, name: str) -> str:
+def _trial_label(config: SweepConfig, scene: PoseScene, level: int, trial: int, name: str) -> str:
     """Which trial: its noise level (the --noise-pos value), poses, draw, trial, estimator."""
     return (
         f"sweep trial at --noise-pos {config.sigma_positions[level]:g} m (level "
