@@ -1,6 +1,6 @@
 """The trials and the bound of a PUS or RSS sweep (bench.sweep.trials runs the loop).
 
-Each trial's pose data (bench.sweep.trials.noisy_poses) are identified as `calib identify
+Each trial's pose data (bench.sweep.noisy.noisy_poses) are identified as `calib identify
 --model M` does (calib.estimation.chain_procedure, the given noise), by GLS and, in the
 base frame, the paper's per-chain method. The parameter error is theta of the identified
 chains in the chart centred at the true chains' (unit vectors: tangent coordinates [rad]),
@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from bench.sim.chain_parameters import as_chains, in_chart
 from bench.sweep.chain_scene import ChainScene
 from bench.sweep.config import SweepConfig
-from bench.sweep.trials import noisy_poses
+from bench.sweep.noisy import noisy_poses
 from calib.estimation.chain_model import ChainEstimate, ChainObservations
 from calib.estimation.chain_procedure import identify_chain_measurements
 from calib.estimation.noise_source import NoiseChoice

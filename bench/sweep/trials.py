@@ -10,7 +10,6 @@ task by the scene's kind.
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,9 +21,11 @@ from numpy.typing import NDArray
 from bench.common.rules import MAX_NOISE_FRACTION, MAX_ROTATION_NOISE, platform_radius
 from bench.sim.gauge_truth import TruthInGauge
 from bench.sim.points import PointTrackerModel
-from bench.sim.sensors import EncoderModel, TrackerModel
+from bench.sim.sensors import EncoderModel
 from bench.sweep.chain_scene import ChainScene
+from bench.sweep.chain_trials import ChainTrials
 from bench.sweep.config import KEY_NOISE, SweepConfig, rng_for
+from bench.sweep.noisy import noisy_poses
 from bench.sweep.records import EstimatorTrial, TrialRecord
 from bench.sweep.scene import PoseScene, Scene
 from calib.errors import CalibError, WorkspaceError
@@ -36,7 +37,6 @@ from calib.estimation.terms_gls import TermModel, identify_gls_terms
 from calib.mechanism.design import N_LEGS, Design, default_design
 from calib.mechanism.fk import FKResult, forward_kinematics
 from calib.mechanism.rotations import pose_error
-from calib.mechanism.terms import Covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
@@ -73,28 +73,6 @@ class TrialModel(Protocol):
         """The identified model's FK of the validation actuators, and the true poses
         p (v, 3) [m], R (v, 3, 3) in the gauge it is compared with."""
         ...
-
-
-def noisy_poses(
-    config: SweepConfig,
-    level: int,
-    scene: PoseScene,
-    rng: np.random.Generator,
-    covariates: Covariates | None = None,
-) -> Measurements:
-    """One trial's pose-tracker data: tracker noise of level `level` on the scene's
-    noise-free measured poses, then encoder noise on its readings (in that order), with
-    the campaign's recorded `covariates` (terms)."""
-    noise = config.noise(level)
-    tracker = TrackerModel(
-        position_sigma=noise.sigma_position, orientation_sigma=noise.sigma_rotation
-    )
-    if config.frame == "tracker":
-        # In its own frame the tracker stands at the origin (the distance term's reference).
-        tracker = dataclasses.replace(tracker, location=(0.0, 0.0, 0.0))
-    encoder = EncoderModel(noise_sigma=config.sigma_encoder)
-    p, quat = tracker.sample(scene.measured_positions, scene.measured_quaternions, rng)
-    return Measurements(p, quat, encoder.read(scene.encoders, rng), {}, covariates)
 
 
 def _identify_trial(
@@ -177,8 +155,6 @@ def trial_model(task: TrialTask) -> TrialModel:
     """The TrialModel of the task's scene (its kind decides, once per task)."""
     if isinstance(task.scene, Scene):
         return _UpsTrials(task.config, task.scene)
-    from bench.sweep.chain_trials import ChainTrials  # which imports this module
-
     if isinstance(task.scene, ChainScene):
         return ChainTrials(task.config, task.scene)
     raise TypeError(f"not a sweep scene: {type(task.scene).__name__}")
