@@ -210,12 +210,13 @@ def noise_near_bound(config: SweepConfig, level: int) -> bool:
     """True when a sigma of level `level` (tracker position, encoder, tracker orientation)
     exceeds NEAR_BOUND_FRACTION of its plausibility bound (bench.common.rules)."""
     length_bound = MAX_NOISE_FRACTION * platform_radius(config.nominal_geometry())
-    lengths = (config.sigma_positions[level], config.sigma_encoder)
-    if any(s > NEAR_BOUND_FRACTION * length_bound for s in lengths):
-        return True
-    if config.tracker == "points":
-        return False
-    return config.noise(level).sigma_rotation > NEAR_BOUND_FRACTION * MAX_ROTATION_NOISE
+    angles = [] if config.tracker == "points" else [config.noise(level).sigma_rotation]
+    lengths = [config.sigma_positions[level]]
+    # RSS motors are read in rad, every other actuator in m.
+    (angles if config.architecture == "RSS" else lengths).append(config.sigma_encoder)
+    return any(s > NEAR_BOUND_FRACTION * length_bound for s in lengths) or any(
+        s > NEAR_BOUND_FRACTION * MAX_ROTATION_NOISE for s in angles
+    )
 
 
 def _trial_label(config: SweepConfig, scene: PoseScene, level: int, trial: int, name: str) -> str:
