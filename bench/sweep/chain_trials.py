@@ -35,8 +35,7 @@ from calib.estimation.result import IdentificationResult
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.fk import FKResult
-from calib.mechanism.frames import platform_in_tracker
-from calib.mechanism.rotations import matrix_to_quat, pose_error, quat_to_matrix
+from calib.mechanism.rotations import pose_error
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.fisher import gauge_fixed_bound
@@ -97,11 +96,9 @@ def chain_bounds(scene: ChainScene, noise: PoseNoise) -> tuple[Array, Array | No
     """The scene's Cramer-Rao bound (model, model) [SI^2] at `noise` and, in the base
     frame, the paper's method's sandwich covariance (module doc); None in the tracker frame."""
     true, frames = scene.truth_in_gauge()
-    p, R = scene.poses_in_gauge(scene.positions, quat_to_matrix(scene.quaternions))
-    q = scene.encoders
-    if frames is not None:
-        p, R = platform_in_tracker(frames, p, R)
-    m = Measurements(p, matrix_to_quat(R), q)
+    # The noise-free data; in the tracker frame the frames in the gauge take them to the
+    # platform poses in the gauge (the measurements themselves do not depend on it).
+    m = Measurements(scene.measured_positions, scene.measured_quaternions, scene.encoders)
     obs = ChainObservations(
         scene.nominal, m, noise, frames is not None, "Fisher information", "the sweep's poses"
     )

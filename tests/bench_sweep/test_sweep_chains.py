@@ -129,20 +129,28 @@ def test_gls_on_chains_attains_the_bound_and_reports_honest_std(
         assert sandwich is None and set(rows) == {"gls"}
 
 
-def test_the_chain_bound_is_the_noise_free_identifications_covariance() -> None:
-    # The table's bound (the core's gauge-fixed covariance at the truth) and GLS's reported
-    # covariance on the scene's noise-free data are one matrix (to first order: 1e-15 m).
+@pytest.mark.parametrize(
+    ("architecture", "model", "frame"),
+    [("pus", 60, "base"), ("pus", 60, "tracker"), ("rss", 66, "base"), ("rss", 66, "tracker")],
+)
+def test_the_chain_bound_is_the_noise_free_identifications_covariance(
+    architecture: str, model: int, frame: str
+) -> None:
+    # The table's bound (the core's gauge-fixed covariance at the truth in the gauge) and
+    # GLS's reported covariance from the bench scene's noise-free data, linearised at its
+    # own solution and gauge: one matrix (measured to 5e-11 of the std products).
     config = SweepConfig(
-        sigma_positions=(1e-6,), poses=(20,), simulator="analytic", architecture="pus", model=60,
-        scale_sigma=1e-3,
+        sigma_positions=(1e-6,), poses=(20,), architecture=architecture, model=model,
+        frame=frame, scale_sigma=1e-3 if model == 60 else 0.0,
     )  # fmt: skip
     scene = make_chain_scene(config, 0, 0)
     crb, _ = chain_bounds(scene, config.noise(0))
     m = Measurements(scene.measured_positions, scene.measured_quaternions, scene.encoders)
     found = identify_chain_measurements(
-        scene.nominal.design, m, 60, "gls", NoiseChoice(config.noise(0), "given")
+        scene.nominal.design, m, model, "gls", NoiseChoice(config.noise(0), "given"), frame=frame
     )
-    assert np.allclose(found.covariance, crb, rtol=1e-6, atol=0)
+    std = np.sqrt(np.diag(crb))
+    assert np.max(np.abs(found.covariance[:model, :model] - crb) / np.outer(std, std)) < 1e-6
 
 
 def _cli(out: Path, *extra: str) -> tuple[int, str, str]:
