@@ -297,6 +297,11 @@ class SweepConfig:
         return minimum_poses(self.calib_model, self.tracker, self.targets, self.frame)
 
     @property
+    def error_size(self) -> int:
+        """Entries of a trial's parameter error: theta, then 6 per identified term."""
+        return self.model + 6 * len(self.term_names)
+
+    @property
     def calib_model(self) -> Model:
         """`model` as the calib type (validated on construction)."""
         return as_model(self.model)

@@ -107,7 +107,7 @@ class Journal:
             if trial.key not in valid:
                 raise InputError(f"{where}: trial key {trial.key} not in this sweep{_AFRESH}")
             sizes = {len(t.error) for t in trial.estimators.values()}
-            if set(trial.estimators) != names or sizes != {config.model}:
+            if set(trial.estimators) != names or sizes != {config.error_size}:
                 raise InputError(
                     f"{where}: malformed journal record (estimators or parameter count "
                     f"not this sweep's){_AFRESH}"

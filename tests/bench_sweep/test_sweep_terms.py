@@ -9,6 +9,9 @@ from pathlib import Path
 import pytest
 
 from bench.cli import main
+from bench.sweep.config import SweepConfig
+from bench.sweep.executors import SerialExecutor
+from bench.sweep.experiment import run_sweep
 
 
 @pytest.mark.parametrize("simulator", ["analytic", "mujoco"])
@@ -64,3 +67,16 @@ def test_a_sweep_without_terms_keeps_its_columns(tmp_path: Path) -> None:
     assert "thermal" not in (tmp_path / "sweep.csv").read_text()
     config = json.loads((tmp_path / "sweep.json").read_text())["config"]
     assert "terms" not in config and "payload" not in config
+
+
+def test_a_sweep_with_terms_resumes_from_its_journal(tmp_path: Path) -> None:
+    # Its trial records hold theta and the terms' coefficients (6 per term).
+    config = SweepConfig(
+        sigma_positions=(1e-5,), trials=4, poses=(30,), simulator="analytic", model=48,
+        thermal=10e-6, temperature_drift=4, terms="thermal",
+    )  # fmt: skip
+    first = run_sweep(config, tmp_path, SerialExecutor(), chunk=1, stop_after=2)
+    assert first.rows is None and first.ran == 2
+    again = run_sweep(config, tmp_path, SerialExecutor(), chunk=1)
+    assert (again.resumed, again.ran) == (2, 2) and again.rows is not None
+    assert again.rows[0].thermal_rmse is not None
