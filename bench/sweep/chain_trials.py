@@ -73,8 +73,9 @@ class ChainTrials:
         return in_chart(found, self.true) - self.true.to_theta()
 
     def validation(self, result: IdentificationResult) -> tuple[FKResult, Array, Array]:
-        # From the identified chains' home, not from the true poses: a start within the
-        # tolerance would come back unchanged and hide the model's error.
+        # From the identified chains' home, not from the true poses: noise-free, the true
+        # pose is within the tolerance and would come back unchanged, an error of exactly
+        # 0 instead of the model's own.
         fk = forward_kinematics(
             chains_of(result.design, self.config.model), self.scene.val_encoders
         )
