@@ -47,6 +47,14 @@ DEFINITIONS: dict[str, str] = {
     "scale_ratio": "scale_rmse / scale_bound_std",
     "val_position_rms": "RMS position error on the validation poses after calibration [m]",
     "val_rotation_rms": "RMS rotation error on the validation poses after calibration [rad]",
+    "angle_rmse": "as rmse, of a PUS or RSS machine's rail directions and motor axes (tangent "
+    "coordinates) and crank offsets (null otherwise) [rad]; rmse is then of its joints, rods "
+    "and cranks [m]",
+    "angle_bound_std": "as bound_std, of the directions and angles [rad]",
+    "angle_ratio": "angle_rmse / angle_bound_std",
+    "before_position_rms": "RMS position error on the validation poses through the nominal "
+    "(before calibration; PUS and RSS, null otherwise) [m]",
+    "before_rotation_rms": "the same, rotation [rad]",
 }
 
 
