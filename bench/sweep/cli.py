@@ -19,7 +19,7 @@ from bench.sweep.experiment import (
     log_levels,
     run_sweep,
 )
-from bench.sweep.table import format_table
+from bench.sweep.table import format_table, worse_than_nominal
 from calib.arguments import below_box_rotation, comma_list, positive_int, sigma, whole_number
 from calib.errors import InputError
 from calib.estimation.chain_procedure import CHAIN_MODELS
@@ -386,11 +386,10 @@ def run(args: argparse.Namespace, stdout: TextIO, stderr: TextIO) -> int:
     finally:
         executor.close()
     stdout.write(format_table(outcome.rows or []) + "\n")
-    rate = (
-        f": {outcome.ran / outcome.trial_seconds:.3g} trials/s"
-        if outcome.ran and outcome.trial_seconds > 0
-        else ""
-    )
+    for line in worse_than_nominal(outcome.rows or []):
+        stderr.write(f"warning: {line}\n")
+    seconds = outcome.trial_seconds
+    rate = f": {outcome.ran / seconds:.3g} trials/s" if outcome.ran and seconds > 0 else ""
     stdout.write(
         f"{outcome.ran} trials run ({outcome.resumed} resumed from the journal) on "
         f"{outcome.executor}{rate}\n"

@@ -282,3 +282,18 @@ def _term_lines(rows: list[SweepRow]) -> list[str]:
                 f"{getattr(r, f'{term}_ratio'):.3f}, z RMS {getattr(r, f'{term}_z_rms'):.3f}"
             )
     return out
+
+
+def worse_than_nominal(rows: list[SweepRow]) -> list[str]:
+    """One line per row whose validation error after calibration is not below the
+    nominal's (a chain sweep's before figure): the poses do not determine the model at
+    that noise."""
+    return [
+        f"{r.n_poses} poses at --noise-pos {r.sigma_position:g} m, {r.estimator}: the "
+        f"validation position error after calibration ({r.val_position_rms * 1e6:.4g} um RMS) "
+        f"is not below the nominal's ({r.before_position_rms * 1e6:.4g} um); the parameters' "
+        f"bound there is {r.bound_std * 1e6:.4g} um: measure more poses, over more of the "
+        "workspace, or with a better tracker"
+        for r in rows
+        if r.before_position_rms is not None and r.val_position_rms >= r.before_position_rms
+    ]

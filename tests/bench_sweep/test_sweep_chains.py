@@ -153,10 +153,12 @@ def test_the_chain_bound_is_the_noise_free_identifications_covariance(
     assert np.max(np.abs(found.covariance[:model, :model] - crb) / np.outer(std, std)) < 1e-6
 
 
-def _cli(out: Path, *extra: str) -> tuple[int, str, str]:
+def _cli(
+    out: Path, *extra: str, noise: str = "1e-6,1e-5", poses: str = "20"
+) -> tuple[int, str, str]:
     stdout, stderr = io.StringIO(), io.StringIO()
-    args = ["sweep", "--out", str(out), "--noise-pos", "1e-6,1e-5", "--trials", "3", "--poses",
-            "20", "--simulator", "analytic", "--executor", "serial", *extra]  # fmt: skip
+    args = ["sweep", "--out", str(out), "--noise-pos", noise, "--trials", "3", "--poses",
+            poses, "--simulator", "analytic", "--executor", "serial", *extra]  # fmt: skip
     code = main(args, stdout, stderr)
     return code, stdout.getvalue(), stderr.getvalue()
 
@@ -225,3 +227,17 @@ def test_what_a_chain_sweep_does_not_take_is_one_line_before_any_work(
     lines = stderr.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: {message}"), lines
     assert not out.exists()
+
+
+def test_a_calibration_worse_than_the_nominal_is_said_loudly(tmp_path: Path) -> None:
+    # In the tracker frame the validation is in the gauge frame, known only as well as the
+    # joints: at 100 um on 40 poses (a bound of 12 mm) the calibrated model validates worse
+    # than the nominal, and the sweep says so; at 1 um it does not.
+    code, _, stderr = _cli(
+        tmp_path, "--architecture", "rss", "--frame", "tracker", noise="1e-6,1e-4", poses="40"
+    )
+    assert code == 0, stderr
+    warnings = [line for line in stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1, warnings
+    assert warnings[0].startswith("warning: 40 poses at --noise-pos 0.0001 m, gls: the validation")
+    assert "is not below the nominal's" in warnings[0]
