@@ -304,7 +304,7 @@ def sweep_blueprint(
     chart_rows = [
         rrb.Horizontal(
             *[c.view(f"/{e}", t) for e, t, c in row],
-            column_shares=[3, 2, 2][: len(row)],
+            column_shares=[3, 2, 2, 2][: len(row)],
         )
         for row in rows
     ]

@@ -7,8 +7,9 @@ directions and angles [rad] of a PUS or RSS sweep), for anyone who plots them ag
 Charts (bench.recording.chart), which the default layout shows: per number of
 poses the parameter RMSE of each estimator beside the Cramer-Rao bound, in um against
 the noise in um on log-log axes with decade ticks (readable without zooming, which the
-series' axes of log10 numbers are not), the z-score RMS, and the validation error; the
-table and the configuration as text. Written atomically (bench.recording.stream).
+series' axes of log10 numbers are not; a PUS or RSS sweep's lengths [um], then its
+directions and angles [urad]), the z-score RMS, and the validation error; the table and
+the configuration as text. Written atomically (bench.recording.stream).
 """
 
 from __future__ import annotations
@@ -87,7 +88,8 @@ class _SweepFile(RecordingFile):
         self._rec.reset_time()
 
     def charts(self, n: int, rows: list[dict[str, Any]], trials: int) -> None:
-        """The three charts of one number of poses `n` (rows: its rows)."""
+        """The three charts of one number of poses `n` (rows: its rows); four for a PUS
+        or RSS sweep (its directions and angles beside its lengths)."""
         sigma = np.array(sorted({r["sigma_position"] * 1e6 for r in rows}))
         names = [e for e in _ESTIMATORS if any(r["estimator"] == e for r in rows)]
 
@@ -96,37 +98,38 @@ class _SweepFile(RecordingFile):
             return np.array([by.get(s, np.nan) * scale for s in sigma])
 
         x_axis = Axis.fit(f"tracker position noise {SIGMA} [µm]", sigma, log=True)
-        bound = column(names[0], "bound_std")
-        rmse = [Series(_ESTIMATORS[e][0], sigma, column(e, "rmse"), _ESTIMATORS[e][1])
-                for e in names]  # fmt: skip
-        ratios = ", ".join(
-            f"{e} {np.nanmin(column(e, 'ratio', 1.0)):.2f}-{np.nanmax(column(e, 'ratio', 1.0)):.2f}"
-            for e in names
-        )
-        y_values = np.concatenate([bound, *[np.asarray(s.y, float) for s in rmse]])
+
+        def rmse_chart(prefix: str, unit: str) -> Chart:
+            """Each estimator's `prefix`rmse beside `prefix`bound_std, x1e6 in `unit`."""
+            bound = column(names[0], f"{prefix}bound_std")
+            rmse = [Series(_ESTIMATORS[e][0], sigma, column(e, f"{prefix}rmse"),
+                           _ESTIMATORS[e][1]) for e in names]  # fmt: skip
+            ratios = ", ".join(
+                f"{e} {np.nanmin(column(e, f'{prefix}ratio', 1.0)):.2f}-"
+                f"{np.nanmax(column(e, f'{prefix}ratio', 1.0)):.2f}"
+                for e in names
+            )
+            y_values = np.concatenate([bound, *[np.asarray(s.y, float) for s in rmse]])
+            wide = Series(_BOUND[0], sigma, bound, _BOUND[1], width=4.0, marker=0.0,
+                          draw_order=5.0)  # fmt: skip
+            return Chart(
+                x_axis, Axis.fit(unit, y_values, log=True), [wide, *rmse],
+                caption=f"RMSE / bound: {ratios} ({trials} trials per level)",
+            )  # fmt: skip
+
+        # A PUS or RSS sweep: lengths [m] and directions and angles [rad] apart.
+        chains = all(r.get("angle_rmse") is not None for r in rows)
+        what = "length" if chains else "parameter"
         charts = [
-            (
-                "rmse",
-                f"parameter RMSE and bound [µm] vs noise [µm], log-log, {n} poses",
-                Chart(
-                    x_axis,
-                    Axis.fit("µm", y_values, log=True),
-                    [
-                        Series(
-                            _BOUND[0],
-                            sigma,
-                            bound,
-                            _BOUND[1],
-                            width=4.0,
-                            marker=0.0,
-                            draw_order=5.0,
-                        ),
-                        *rmse,
-                    ],
-                    caption=f"RMSE / bound: {ratios} ({trials} trials per level)",
-                ),
-            ),
-        ]
+            ("rmse", f"{what} RMSE and bound [µm] vs noise [µm], log-log, {n} poses",
+             rmse_chart("", "µm")),
+        ]  # fmt: skip
+        if chains:
+            charts.append((
+                "angle_rmse",
+                f"direction and angle RMSE and bound [µrad] vs noise [µm], log-log, {n} poses",
+                rmse_chart("angle_", "µrad"),
+            ))  # fmt: skip
         z = [Series(_ESTIMATORS[e][0], sigma, column(e, "z_rms", 1.0), _ESTIMATORS[e][1])
              for e in names]  # fmt: skip
         z_values = np.concatenate([[1.0], *[np.asarray(s.y, float) for s in z]])

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from bench.cli import main
+from bench.recording.readback import layout_problems, read_layout
 from bench.sweep.chain_scene import make_chain_scene
 from bench.sweep.chain_trials import chain_bounds
 from bench.sweep.executors import LocalExecutor
@@ -183,6 +184,20 @@ def test_a_chain_sweep_writes_and_resumes_its_table_and_recording(tmp_path: Path
     logged = [v[0] for v in rrd_column(rrd, "/sweep/n20/angle_rmse/gls", "Scalars:scalars")]
     expected = [math.log10(r["angle_rmse"]) for r in rows if r["estimator"] == "gls"]
     assert np.allclose(logged, expected, rtol=0, atol=1e-12)
+    # Its layout: per number of poses the lengths [um] and the angles [urad] charts too.
+    assert layout_problems(rrd) == []
+    views, _ = read_layout(rrd)
+    titles = {v.name for v in views if v.kind == "2D"}
+    assert (
+        len(titles) == 4
+        and {
+            "length RMSE and bound [µm] vs noise [µm], log-log, 20 poses",
+            "direction and angle RMSE and bound [µrad] vs noise [µm], log-log, 20 poses",
+        }
+        <= titles
+    )
+    (labels,) = rrd_column(rrd, "/charts/n20/angle_rmse/text", "Points2D:labels")
+    assert "Cramér-Rao bound" in labels and "µrad" in labels
     (text,) = rrd_column(rrd, "/log/sweep_config", "TextLog:text")
     assert '"architecture": "RSS"' in text[0]
     # The same command again resumes every trial from the journal: the same table.
