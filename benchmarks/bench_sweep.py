@@ -1,7 +1,7 @@
 """Sweep throughput: trials per second, serial and on all local cores, in the same run.
 
     python benchmarks/bench_sweep.py [--trials 80] [--workers N] [--repeat K]
-                                     [--real-machine] [--points]
+                                     [--real-machine] [--points] [--architecture pus|rss]
 
 4 noise levels (1-100 um) x --trials (320 trials by default), 60 poses, analytic scenes.
 Both runs do the same trials (same seed) into fresh folders, and their tables are
@@ -19,7 +19,9 @@ Best of K repeats each (a shared machine: the fastest repeat is the least distur
 `--real-machine` times the sweep of `bench sweep --model 48 --frame tracker --scale-error
 0.01` instead (frames identified, the paper's method registering them in alternation);
 `--points` that of a laser tracker with three reflectors (`--tracker points --targets 3`,
-GLS alone).
+GLS alone); `--architecture pus|rss` that of the reference PUS (54) or RSS (66) machine
+in the base frame (GLS and the paper's per-chain method), levels 1-30 um (at 100 um the
+paper's method does not always converge on these machines).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bench.common.threads import pin_threads
 from bench.sweep.executors import Executor, LocalExecutor, SerialExecutor
 from bench.sweep.experiment import SweepConfig, log_levels, run_sweep
+from calib.mechanism.chains.kinds import DEFAULT_MODELS
 
 
 def _no_recording(*_: object) -> None:
@@ -63,14 +66,19 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=2)
     parser.add_argument("--real-machine", action="store_true")
     parser.add_argument("--points", action="store_true")
+    parser.add_argument("--architecture", choices=("ups", "pus", "rss"), default="ups")
     args = parser.parse_args()
     real: dict[str, Any] = {}
+    top = 1e-4
+    if args.architecture != "ups":
+        kind = args.architecture.upper()
+        real, top = {"architecture": kind, "model": DEFAULT_MODELS[kind]}, 3e-5
     if args.real_machine:
         real = {"model": 48, "frame": "tracker", "scale_sigma": 0.01}
     if args.points:
         real = {**real, "tracker": "points", "targets": 3, "frame": "tracker"}
     config = SweepConfig(
-        sigma_positions=log_levels(1e-6, 1e-4, 4),
+        sigma_positions=log_levels(1e-6, top, 4),
         trials=args.trials,
         poses=(60,),
         simulator="analytic",
@@ -89,6 +97,8 @@ def main() -> int:
     methods = " + ".join(config.estimators)
     if args.points:
         what += ", 3 reflectors"
+    if args.architecture != "ups":
+        what += f", {config.architecture} {config.model}"
     speedup = serial / parallel
     print(f"{total} trials (4 levels x {args.trials}, 60 poses, {methods} each{what})")
     print(f"best of {args.repeat}, each from building the executor to closing it")
