@@ -47,8 +47,18 @@ earlier configuration's (their own sweep.json names it). A failed trial's messag
 the noise only when some sigma is near the bench's plausibility bound (above
 NEAR_BOUND_FRACTION of it, bench.common.rules); otherwise it gives no guess.
 
+With `architecture="PUS"` or `"RSS"` the machine is the bench's reference chain machine
+(bench.sweep.chain_config: model 54, 60 or 66, a pose tracker, no terms): its scenes are
+bench.sweep.chain_scene's, its trials bench.sweep.chain_trials's (GLS and, in the base
+frame, the paper's per-chain method as `calib identify` runs them), its bound the chain
+observation model's; rmse and bound_std are then of the lengths [m], angle_rmse and
+angle_bound_std of the directions and angles [rad], and before_position_rms the nominal's
+validation error.
+
 Modules: bench.sweep.config (configuration, seeding), bench.sweep.scene (the simulated
-truth), bench.sweep.records (trial records and table rows), bench.sweep.journal (resume),
+truth), bench.sweep.chain_config, chain_scene and chain_trials (PUS and RSS machines),
+bench.sweep.noisy (a trial's noisy data), bench.sweep.records (trial records and table
+rows), bench.sweep.journal (resume),
 bench.sweep.table (statistics), bench.recording (the `.rrd`, given the rows as dicts),
 bench.sweep.executors (where trials run), bench.sweep.cli (the command line).
 """
