@@ -256,3 +256,18 @@ def test_a_calibration_worse_than_the_nominal_is_said_loudly(tmp_path: Path) -> 
     assert len(warnings) == 1, warnings
     assert warnings[0].startswith("warning: 40 poses at --noise-pos 0.0001 m, gls: the validation")
     assert "is not below the nominal's" in warnings[0]
+
+
+def test_a_chain_sweep_gives_the_same_table_on_any_executor(tmp_path: Path) -> None:
+    config = SweepConfig(
+        sigma_positions=(1e-6, 1e-5), trials=3, poses=(20,), draws=2, simulator="analytic",
+        architecture="pus", model=60, scale_sigma=1e-3,
+    )  # fmt: skip
+    run_sweep(config, tmp_path / "serial")
+    pool = LocalExecutor(2)
+    try:
+        run_sweep(config, tmp_path / "local", pool, chunk=2)
+    finally:
+        pool.close()
+    serial, local = ((tmp_path / f / "sweep.csv").read_bytes() for f in ("serial", "local"))
+    assert serial == local
