@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import TextIO
 
 from bench.run.campaign import read_plan
-from bench.run.chain_run import ChainRunConfig, nominal_chains, run_chain_experiment
+from bench.run.chain_run import ChainRunConfig, run_chain_experiment
+from bench.sim.chain_parameters import nominal_chains
 from bench.sim.sensors import TrackerModel
 from calib.errors import InputError
 from calib.mechanism.chains.kinds import DEFAULT_MODELS
@@ -46,7 +47,7 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
     rotation = TrackerModel().orientation_sigma if args.noise_rot is None else args.noise_rot
     plan = None
     if args.plan is not None:
-        plan = read_plan(args.plan, nominal_chains(ChainRunConfig(kind, model)))
+        plan = read_plan(args.plan, nominal_chains(kind, model))
     size = len(plan) if plan is not None else args.plan_poses
     if args.poses is not None and size is not None and args.poses != size:
         given = f"--plan {args.plan} has" if plan is not None else "--plan-poses plans"
