@@ -42,6 +42,7 @@ from calib.api_types import (
 from calib.cli.plan import out_paths, plan_covariates, plan_metadata, plan_noise, plan_options
 from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
+from calib.estimation.chain_point_procedure import identify_chain_points
 from calib.estimation.chain_procedure import architecture_name, identify_chain_measurements
 from calib.estimation.point_procedure import (
     identify_point_measurements,
@@ -213,15 +214,21 @@ def _identify_chains(
     request: Noise,
     modelled: tuple[str, ...],
 ) -> IdentificationResult[Any]:
-    """identify() for a PUS or RSS nominal: pose data, no terms (refused by name)."""
+    """identify() for a PUS or RSS nominal: pose or point data, no terms (refused by name)."""
     geometry_of = nominal.geometry
     if isinstance(geometry_of, UpsDesign):
         raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
     arch = architecture_name(geometry_of)
-    if isinstance(data.values, PointMeasurements):
-        raise InputError(f"{data.source}: point data of a {arch} machine: not supported yet")
     if modelled:
         raise InputError(f"{data.source}: --terms on a {arch} machine: not supported yet")
+    if isinstance(data.values, PointMeasurements):
+        targets = nominal.require_targets("point measurements need the nominal target positions")
+        side = str(metadata_path(data.source))
+        points = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
+        return identify_chain_points(
+            geometry_of, targets, data.values, int(kind), how.value, points, data.source,
+            where.value, nominal.source,
+        )  # fmt: skip
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)

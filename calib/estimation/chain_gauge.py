@@ -49,10 +49,11 @@ def crank_turn(u_moved: Array, axes: Array, references: Array) -> Array:
     return out
 
 
-def chain_gauge_basis(nominal: ChainSet, n_extra: int) -> Array:
+def chain_gauge_basis(nominal: ChainSet, n_extra: int, base: bool = True) -> Array:
     """U (P, P - 12): orthonormal steps (P = model + n_extra) that keep the twelve Kabsch
     conditions of the nominal's b_i and a_i at zero (rows: sum db, sum db x b_nom, the
-    same for a)."""
+    same for a); without `base` (the data fix the base frame) the six of the a_i only,
+    U (P, P - 6)."""
     C = np.zeros((N_GAUGE, nominal.model + n_extra))
     b_nom, a_nom = base_points(nominal), nominal.platform_joints
     for i in range(N_LEGS):
@@ -62,6 +63,8 @@ def chain_gauge_basis(nominal: ChainSet, n_extra: int) -> Array:
         C[3:6, idx[3:6]] = -skew(b_nom[i])
         C[6:9, idx[0:3]] = np.eye(3)
         C[9:12, idx[0:3]] = -skew(a_nom[i])
+    if not base:
+        C = C[6:]
     _, s, Vt = np.linalg.svd(C)
     rank = int(np.sum(s > 1e-12 * s[0]))
     out: Array = Vt[rank:].T

@@ -98,6 +98,11 @@ def update_point_estimate(e: PointEstimate, model: Model, step: Array) -> PointE
 def minimum_point_poses(model: Model, n_targets: int, frame: str, extra: int = 0) -> int:
     """Distinct poses needed for `n_targets` targets (module docstring), `extra` more per leg."""
     check_model(model)
+    return minimum_poses_of(model, n_targets, frame, extra)
+
+
+def minimum_poses_of(model: int, n_targets: int, frame: str, extra: int = 0) -> int:
+    """minimum_point_poses for any chain kind's `model` (its parameter count)."""
     check_frame(frame)
     tracker = frame == "tracker"
     identifiable = n_unknowns(model, n_targets, tracker) + 6 * extra - (12 if tracker else 6)
@@ -224,18 +229,8 @@ class PointObservations:
         if not self.tracker:
             return PointEstimate(nominal, None, self.targets.copy())
         p, R = self._poses()
-        c, y, tb = self.targets.copy(), m.points, Transform.identity()
-        for _ in range(_START_ROUNDS):
-            world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
-            tb = kabsch(world.reshape(-1, 3), y.reshape(-1, 3))
-            # c_k = mean_j R_j^T (R_tb^T (y_jk - p_tb) - p_j): the least-squares targets.
-            local = (y - tb.position) @ tb.rotation
-            moved = np.einsum("nba,nkb->ka", R, local - p[:, None, :]) / len(m)
-            change = float(np.abs(moved - c).max())
-            c = moved
-            # Gauss-Newton takes it from here: a start within 1e-6 of the radius is plenty.
-            if change <= 1e-6 * float(np.max(np.abs(nominal.platform_joints))):
-                break
+        scale = float(np.max(np.abs(nominal.platform_joints)))
+        tb, c = start_frame_and_targets(p, R, self.targets, m.points, scale)
         return PointEstimate(nominal, tb, c)
 
     def held_out_start(self) -> PointEstimate:
@@ -246,10 +241,7 @@ class PointObservations:
         if not self.tracker:
             return PointEstimate(design, None, targets)
         p, R = self._poses()
-        world = np.einsum("nab,kb->nka", R, targets) + p[:, None, :]
-        start = PointEstimate(
-            design, kabsch(world.reshape(-1, 3), m.points.reshape(-1, 3)), targets
-        )
+        start = PointEstimate(design, frame_of_points(p, R, targets, m.points), targets)
         at_start = self.linearise(start).residuals
         check_point_misfit(
             design, at_start, "tracker", self.source, "the geometry", " at the start"
@@ -305,13 +297,7 @@ class PointObservations:
         return dataclasses.replace(self, noise=noise)
 
     def cofactors(self, lin: Linearised) -> Array:
-        if not isinstance(lin, PointLinearisation):
-            raise CalibError("point cofactors: not a point linearisation")
-        G = lin.encoder_lever
-        Q = np.empty((2, *G.shape[:2], G.shape[1]))
-        Q[0] = np.eye(G.shape[1])[None]
-        Q[1] = G @ np.swapaxes(G, -1, -2)
-        return Q
+        return point_cofactors(lin)
 
     def noise_from_sigmas(self, sigma: Array) -> PointNoise:
         return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
@@ -329,14 +315,64 @@ class PointObservations:
         if not self.trend_test():
             return ()
         lin = self.linearise(estimate)
-        B = lin.encoder_lever / estimate.design.leg_scales[None, None, :]
-        WB = np.linalg.solve(lin.cholesky, B)  # (n, 3m, 6)
-        s = np.linalg.svd(WB, compute_uv=False)
-        if WB.shape[1] < 6 or np.any(s[:, -1] <= 1e-8 * s[:, 0]):
+        found = leg_space_errors(lin, estimate.design.leg_scales)
+        if found is None:
             return ()
-        normal = np.swapaxes(WB, -1, -2) @ WB
-        cov = np.linalg.inv(normal)
-        e = -np.einsum("nij,nj->ni", cov, np.einsum("nki,nk->ni", WB, lin.whitened))
-        variance = np.diagonal(cov, axis1=1, axis2=2)
         q = self.measurements.encoders
-        return leg_trend_messages(e, q, variance, self.model, alpha)
+        return leg_trend_messages(found[0], q, found[1], self.model, alpha)
+
+
+def start_frame_and_targets(
+    p: Array, R: Array, targets: Array, points: Array, scale: float
+) -> tuple[Transform, Array]:
+    """base_in_tracker and the targets (m, 3) [m] of points (n, m, 3) measured at the poses
+    p (n, 3), R (n, 3, 3), from the nominal targets: a Kabsch fit of the predicted to the
+    measured points (the frame) alternated with the least-squares targets given the frame,
+    until the targets move by less than 1e-6 of `scale` [m] (the platform's size)."""
+    c, tb = targets.copy(), Transform.identity()
+    for _ in range(_START_ROUNDS):
+        world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
+        tb = kabsch(world.reshape(-1, 3), points.reshape(-1, 3))
+        # c_k = mean_j R_j^T (R_tb^T (y_jk - p_tb) - p_j): the least-squares targets.
+        local = (points - tb.position) @ tb.rotation
+        moved = np.einsum("nba,nkb->ka", R, local - p[:, None, :]) / len(p)
+        change = float(np.abs(moved - c).max())
+        c = moved
+        # Gauss-Newton takes it from here: a start within 1e-6 of the radius is plenty.
+        if change <= 1e-6 * scale:
+            break
+    return tb, c
+
+
+def frame_of_points(p: Array, R: Array, targets: Array, points: Array) -> Transform:
+    """base_in_tracker by a Kabsch fit of the targets (m, 3) at the poses p (n, 3),
+    R (n, 3, 3) to the measured points (n, m, 3) [m]."""
+    world = np.einsum("nab,kb->nka", R, targets) + p[:, None, :]
+    return kabsch(world.reshape(-1, 3), points.reshape(-1, 3))
+
+
+def point_cofactors(lin: Linearised) -> Array:
+    """(2, n, 3m, 3m) the point and encoder cofactors of a point linearisation."""
+    if not isinstance(lin, PointLinearisation):
+        raise CalibError("point cofactors: not a point linearisation")
+    G = lin.encoder_lever
+    Q = np.empty((2, *G.shape[:2], G.shape[1]))
+    Q[0] = np.eye(G.shape[1])[None]
+    Q[1] = G @ np.swapaxes(G, -1, -2)
+    return Q
+
+
+def leg_space_errors(lin: PointLinearisation, per_leg: Array) -> tuple[Array, Array] | None:
+    """Each pose's points explained by six leg errors e_j (6,) (r_j ~ B_j e_j, B_j = G_j /
+    per_leg with G = dy/dq the encoder lever, GLS per pose): (e (n, 6), variance (n, 6)),
+    sign as the pose data's leg residual; None unless every B_j has full rank (three
+    targets not on one line)."""
+    B = lin.encoder_lever / per_leg[..., None, :]
+    WB = np.linalg.solve(lin.cholesky, B)  # (n, 3m, 6)
+    s = np.linalg.svd(WB, compute_uv=False)
+    if WB.shape[1] < 6 or np.any(s[:, -1] <= 1e-8 * s[:, 0]):
+        return None
+    normal = np.swapaxes(WB, -1, -2) @ WB
+    cov = np.linalg.inv(normal)
+    e = -np.einsum("nij,nj->ni", cov, np.einsum("nki,nk->ni", WB, lin.whitened))
+    return e, np.diagonal(cov, axis1=1, axis2=2)

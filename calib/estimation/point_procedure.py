@@ -50,8 +50,8 @@ from calib.warning_records import WarningCode, WarningRecord, records
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
 ASSUMED_POINT_NOISE = PointNoise(sigma_point=10e-6, distance_coefficient=0.0, sigma_encoder=0.0)
-_VCE_START = PointNoise(10e-6, 0.0, 1e-6)
-_COMPONENTS = ("point", "encoder")
+POINT_VCE_START = PointNoise(10e-6, 0.0, 1e-6)
+POINT_COMPONENTS = ("point", "encoder")
 _UNITS = (("um", 1e6), ("um", 1e6))
 
 
@@ -80,7 +80,7 @@ POINT_NOISE = NoiseComponents[PointNoise, PointMeasurements](
     assumed=ASSUMED_POINT_NOISE,
     # The variance components need a positive start for both (the encoder's 0 would
     # leave its cofactor unweighted).
-    estimate_start=_VCE_START,
+    estimate_start=POINT_VCE_START,
     level=frozenset({"sigma_point"}),
     remedy="give a positive point sigma (--noise-pos, per coordinate)",
     plausible=_plausible,
@@ -177,6 +177,12 @@ def identify_point_measurements(
     return identify_campaign(campaign, method, noise)
 
 
+def fit_points(obs: LegModel[PointNoise], method: str) -> IdentificationResult:
+    """GLS, or gls-robust, of any point observation model (POINT_METHODS)."""
+    opts = SolverOptions()
+    return robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else identify(obs, opts)
+
+
 @dataclass(frozen=True, eq=False)
 class PointCampaign:
     """Point data for the one procedure (calib.estimation.pipeline.Campaign): the point
@@ -219,9 +225,9 @@ class PointCampaign:
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
         obs = self._legs if rows is None else self._legs.subset(rows)
-        sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+        sigma = np.array([POINT_VCE_START.sigma_point, POINT_VCE_START.sigma_encoder])
         found = ComponentEstimate(
-            *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, _UNITS
+            *estimate_model_noise(obs.with_noise(POINT_VCE_START), sigma), POINT_COMPONENTS, _UNITS
         )
         return found.noise, found.describe()
 
@@ -229,12 +235,7 @@ class PointCampaign:
         """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
 
     def fit(self, method: str, noise: PointNoise) -> IdentificationResult:
-        obs, opts = self.observations(noise), SolverOptions()
-        return (
-            robust_fit(obs, opts, RobustOptions())
-            if method == "gls-robust"
-            else identify(obs, opts)
-        )
+        return fit_points(self.observations(noise), method)
 
     def convergence_hint(self, noise: PointNoise) -> str | None:
         return None

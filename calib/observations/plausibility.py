@@ -287,7 +287,12 @@ PLAUSIBLE_START_MISFIT = 0.1
 
 
 def check_point_misfit(
-    design: Design, residuals: Array, frame: str, source: str, what: str, when: str = ""
+    design: Design | PusDesign | RssDesign,
+    residuals: Array,
+    frame: str,
+    source: str,
+    what: str,
+    when: str = "",
 ) -> None:
     """InputError when point residuals (n, 3m) [m] of `design` (`what` names it) exceed
     PLAUSIBLE_START_MISFIT of its platform radius: no geometry is that far off, the points

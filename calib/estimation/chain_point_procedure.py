@@ -1,0 +1,171 @@
+"""What `python -m calib identify` does with a point CSV of a PUS or RSS machine: the chain
+point observation model (calib.estimation.chain_points) as a campaign of the one
+procedure (calib.estimation.pipeline), as calib.estimation.point_procedure for UPS legs.
+
+The model checked against the nominal's architecture, one nominal target per measured
+one, enough distinct poses; the noise (options, sidecar's "point_noise", the assumed
+laser tracker, or estimated: REML of the point and actuator components, the actuator's
+in um for PUS carriages and urad for RSS motors); GLS or gls-robust; then the
+procedure's tests and honest-uncertainty step, and the Cramer-Rao check of the result.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError
+from calib.estimation.chain_points import ChainPointEstimate, ChainPointObservations
+from calib.estimation.chain_procedure import ACTUATOR_UNITS, ChainDesign, nominal_chains
+from calib.estimation.methods import POINT_METHODS
+from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.pipeline import identify_campaign
+from calib.estimation.point_procedure import (
+    ASSUMED_POINT_NOISE,
+    POINT_COMPONENTS,
+    POINT_VCE_START,
+    fit_points,
+)
+from calib.estimation.result import IdentificationResult
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.terms import TermSettings
+from calib.observations.plausibility import stroke_warnings
+from calib.observations.points import PointMeasurements, PointNoise
+from calib.statistics.adequacy import Adequacy
+from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
+from calib.statistics.rank import check_determined
+from calib.warning_records import WarningCode, WarningRecord, records
+
+Array = NDArray[np.float64]
+# The description's units of the estimated sigmas: points, and the actuators' own.
+_UNITS = {"m": (("um", 1e6), ("um", 1e6)), "rad": (("um", 1e6), ("urad", 1e6))}
+
+
+def chain_point_observations(
+    chains: ChainSet,
+    targets: Array,
+    m: PointMeasurements,
+    noise: PointNoise,
+    frame: str,
+    source: str = "point measurements",
+) -> ChainPointObservations:
+    """The chain point observation model, its inputs checked: a noise that can weight, one
+    nominal target per measured one (m, 3) [m], enough distinct poses (one-line errors)."""
+    noise.require_weighting()
+    c0 = np.asarray(targets, dtype=float)
+    if c0.shape != (m.n_targets, 3):
+        raise CalibError(
+            f"targets: the measurements have {m.n_targets} target(s) but the geometry JSON "
+            f"gives {c0.shape[0] if c0.ndim == 2 else 'no'} nominal target(s); give one "
+            "[x, y, z] per measured target under 'targets'"
+        )
+    obs = ChainPointObservations(chains, m, noise, c0, frame == "tracker", source)
+    obs.check_poses()
+    return obs
+
+
+def identify_chain_points(
+    nominal: ChainDesign,
+    targets: Array,
+    m: PointMeasurements,
+    model: int,
+    method: str,
+    noise: NoiseChoice[PointNoise],
+    source: str,
+    frame: str,
+    nominal_source: str = "nominal",
+) -> IdentificationResult:
+    """Identify a PUS or RSS machine's chains, the tracker (tracker frame) and the targets
+    from points, report honestly (module docstring)."""
+    campaign = ChainPointCampaign(
+        nominal, targets, m, model, noise.noise, source, frame, nominal_source
+    )
+    return identify_campaign(campaign, method, noise)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainPointCampaign:
+    """Point data of a PUS or RSS machine for the one procedure
+    (calib.estimation.pipeline.Campaign); `noise` the choice's, to check the data with."""
+
+    nominal: ChainDesign
+    targets: Array
+    measurements: PointMeasurements
+    model: int
+    noise: PointNoise
+    source: str
+    frame: str
+    nominal_source: str = "nominal"
+    settings: TermSettings = dataclasses.field(default_factory=TermSettings)
+    assumed_noise: PointNoise = ASSUMED_POINT_NOISE
+    exact_fit: str | None = None
+
+    @property
+    def encoders(self) -> Array:
+        return self.measurements.encoders
+
+    @cached_property
+    def chains(self) -> ChainSet:
+        """The nominal's chains (CalibError when the model does not fit its architecture)."""
+        return nominal_chains(self.nominal, self.model, self.nominal_source)
+
+    @cached_property
+    def _points(self) -> ChainPointObservations:
+        return chain_point_observations(
+            self.chains, self.targets, self.measurements, self.noise, self.frame, self.source
+        )
+
+    def guard(self, method: str) -> None:
+        kind = self.chains.architecture
+        if method not in POINT_METHODS:
+            raise CalibError(
+                f"method: {method!r} needs full poses; point measurements of a {kind} "
+                f"machine take {' or '.join(POINT_METHODS)}"
+            )
+        self._points  # noqa: B018 (the checks of the model's construction)
+
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
+        obs = self._points if rows is None else self._points.subset(rows)
+        sigma = np.array([POINT_VCE_START.sigma_point, POINT_VCE_START.sigma_encoder])
+        units = _UNITS[ACTUATOR_UNITS[self.chains.architecture]]
+        found = ComponentEstimate(
+            *estimate_model_noise(obs.with_noise(POINT_VCE_START), sigma), POINT_COMPONENTS, units
+        )
+        return found.noise, found.describe()
+
+    def check_weights(self, noise: PointNoise) -> None:
+        """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
+
+    def fit(self, method: str, noise: PointNoise) -> IdentificationResult:
+        return fit_points(self.observations(noise), method)
+
+    def convergence_hint(self, noise: PointNoise) -> str | None:
+        return None
+
+    def observations(self, noise: PointNoise) -> ChainPointObservations:
+        return self._points.with_noise(noise)
+
+    def estimate_of(self, result: IdentificationResult) -> ChainPointEstimate:
+        if result.targets is None:
+            raise CalibError(f"{self.source}: the point identification returned no targets")
+        tb = None if result.frames is None else result.frames.base_in_tracker
+        return ChainPointEstimate(chains_of(result.design, self.model), tb, result.targets)
+
+    def adequacy_at(self, result: IdentificationResult, noise: PointNoise) -> Adequacy | None:
+        """GLS gives the test wherever there are residual degrees of freedom."""
+        return None
+
+    def data_warnings(self) -> tuple[WarningRecord, ...]:
+        unit = ACTUATOR_UNITS[self.chains.architecture]
+        return records(WarningCode.STROKE, stroke_warnings(self.nominal, self.encoders, unit))
+
+    def finish(self, result: IdentificationResult, noise: PointNoise) -> IdentificationResult:
+        a = self.chains.platform_joints
+        radius = float(np.mean(np.linalg.norm(a, axis=1)))
+        check_determined(result.covariance, self.chains.parameter_names(), radius, self.source)
+        return dataclasses.replace(result, point_noise=noise)

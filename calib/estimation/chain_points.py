@@ -1,0 +1,321 @@
+"""The observation model of a point tracker on any chain kind (PUS, RSS; UPS chains too).
+
+calib.estimation.point_problem's forward problem with the kinematics of a ChainSet: each
+pose is the chains' forward kinematics of the actuator readings, target k is predicted at
+`y_jk = R_tb (p_j + R_j c_k) + p_tb`, and the sensitivities follow the implicit function
+theorem on the chain residuals r(x, theta, q) = 0 (calib.estimation.point_forward.
+chain_point_linearise): dx/dtheta = -(dr/dx)^-1 dr/dtheta, dx/dq = -(dr/dx)^-1 diag(dr/dq),
+so the actuator noise (m for PUS carriages, rad for RSS motors) enters every point of a
+pose through dy/dq. Unknowns: theta (the chain set's model, unit vectors in the chart
+centred at the estimate), base_in_tracker unless the points are in the base frame, the
+targets (3m).
+
+Gauge (calib.estimation.chain_gauge): in the tracker frame the Kabsch conditions on the
+b_i (rail origins, motor centres) and the a_i, the tracker moving with the base frame and
+the targets with the platform frame; in the base frame only the platform's six. Start: the
+nominal chains, the nominal targets and, in the tracker frame, the frame and targets by
+point_problem's alternation of Kabsch and least squares at the nominal's forward kinematics.
+
+As a model that takes an additive leg length (calib.estimation.terms_model.LegLengthModel,
+for the procedure's tests of unmodelled terms) the chains' own length is the rod's: an
+additive e_i moves r_i by e_i, so dr_points/dL = dy/dx (dr/dx)^-1. The terms themselves are
+not modelled on chains.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Any, Self
+
+import numpy as np
+from numpy.typing import NDArray
+
+from calib.errors import CalibError, IdentifiabilityError
+from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
+from calib.estimation.chain_model import chain_trend_messages
+from calib.estimation.gauge import poses_in_gauge
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import PointRegistration
+from calib.estimation.observation import Linearised
+from calib.estimation.point_forward import N_TRACKER, PointLinearisation, chain_point_linearise
+from calib.estimation.point_problem import (
+    frame_of_points,
+    leg_space_errors,
+    minimum_poses_of,
+    point_cofactors,
+    start_frame_and_targets,
+)
+from calib.files.textfile import csv_line
+from calib.mechanism.chains.fk import forward_kinematics
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.terms import Covariates
+from calib.observations.plausibility import check_point_misfit
+from calib.observations.points import PointMeasurements, PointNoise
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class ChainPointEstimate:
+    """Chains, base_in_tracker (None in the base frame) and targets (m, 3) [m]."""
+
+    chains: ChainSet
+    base_in_tracker: Transform | None
+    targets: Array
+
+    @property
+    def design(self) -> Any:
+        """The chains' geometry (what the term tests' covariates read)."""
+        return self.chains.design
+
+
+def instrument_names(n_targets: int, tracker: bool) -> tuple[str, ...]:
+    """The names after theta's: tb_p*, tb_r* (tracker frame), then c1x ... cmz."""
+    names: tuple[str, ...] = ()
+    if tracker:
+        names = tuple(f"tb_{part}{c}" for part in "pr" for c in "xyz")
+    return names + tuple(f"c{k}{c}" for k in range(1, n_targets + 1) for c in "xyz")
+
+
+@dataclass(frozen=True, eq=False)
+class ChainPointObservations:
+    """Reflector points of one campaign on the chains `reference` (module docstring;
+    calib.estimation.observation.ObservationModel and validation.HeldOutModel).
+
+    `targets` (m, 3) [m]: the nominal targets the start begins from; `tracker`: the points
+    are in the tracker's frame, else the base frame.
+    """
+
+    reference: ChainSet
+    measurements: PointMeasurements
+    noise: PointNoise
+    targets: Array
+    tracker: bool = True
+    source: str = "point measurements"
+    what: str = "point measurements"
+    poses: tuple[Array, Array] | None = None  # warm start (n, 3), (n, 3, 3) of the FK
+
+    poses_follow_lengths = True  # the poses are the forward kinematics of the actuators
+    covariates: Covariates | None = None  # no terms on chains: nothing to carry
+
+    def __len__(self) -> int:
+        return len(self.measurements)
+
+    @property
+    def model(self) -> int:
+        return self.reference.model
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        k = self.measurements.n_targets
+        return self.reference.parameter_names() + instrument_names(k, self.tracker)
+
+    @property
+    def instrument_unknowns(self) -> int:
+        return (N_TRACKER if self.tracker else 0) + 3 * self.measurements.n_targets
+
+    def frame_columns(self) -> slice | None:
+        return slice(self.model, self.model + N_TRACKER) if self.tracker else None
+
+    def linearise(
+        self,
+        estimate: ChainPointEstimate,
+        previous: Linearised | None = None,
+        leg_offset: Array | None = None,
+    ) -> PointLinearisation:
+        if leg_offset is not None:
+            raise CalibError(f"{self.source}: non-geometric terms are not modelled on chains")
+        warm = self.poses
+        if isinstance(previous, PointLinearisation):
+            warm = (previous.positions, previous.rotations)
+        return chain_point_linearise(
+            estimate.chains, estimate.targets, estimate.base_in_tracker, self.measurements,
+            self.noise, warm,
+        )  # fmt: skip
+
+    def update(self, estimate: ChainPointEstimate, step: Array) -> ChainPointEstimate:
+        model = self.model
+        chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[:model])
+        col, tb = model, estimate.base_in_tracker
+        if tb is not None:
+            dR = rotvec_to_matrix(step[col + 3 : col + 6])
+            tb = Transform(tb.position + step[col : col + 3], dR @ tb.rotation)
+            col += N_TRACKER
+        return ChainPointEstimate(chains, tb, estimate.targets + step[col:].reshape(-1, 3))
+
+    @cached_property
+    def _basis(self) -> Array:
+        return chain_gauge_basis(self.reference, self.instrument_unknowns, base=self.tracker)
+
+    def gauge_basis(self) -> Array:
+        return self._basis
+
+    def regauge(
+        self, estimate: ChainPointEstimate, previous: Linearised | None = None
+    ) -> tuple[ChainPointEstimate, PointLinearisation]:
+        G, H = chain_gauge_transforms(estimate.chains, self.reference)
+        tb = estimate.base_in_tracker
+        if tb is None:
+            G = Transform.identity()  # the points fix the base frame
+        moved = ChainPointEstimate(
+            chains_in_gauge(estimate.chains, G, H),
+            None if tb is None else tb.compose(G.inverse()),
+            H.apply(estimate.targets),
+        )
+        if not isinstance(previous, PointLinearisation):
+            return moved, self.linearise(moved)
+        # The gauge change moves every pose by (G, H): a warm start for the forward kinematics.
+        warm = poses_in_gauge(previous.positions, previous.rotations, G, H)
+        return moved, dataclasses.replace(self, poses=warm).linearise(moved)
+
+    def _poses(self) -> tuple[Array, Array]:
+        """(n, 3), (n, 3, 3): the reference chains' forward kinematics of the actuator
+        readings (IdentifiabilityError naming the first line where it fails)."""
+        fk = forward_kinematics(self.reference, self.measurements.encoders)
+        if not np.all(fk.ok):
+            row = int(np.flatnonzero(~fk.ok)[0])
+            raise IdentifiabilityError(
+                f"{self.source}: line {csv_line(row)}: forward kinematics of the geometry "
+                "fails (wrong actuator units or columns? m for PUS carriages, rad for RSS "
+                "motors)"
+            )
+        return fk.positions, fk.rotations
+
+    def _frame(self) -> str:
+        return "tracker" if self.tracker else "base"
+
+    def start(self) -> ChainPointEstimate:
+        """Nominal chains, and the frame and targets by alternating Kabsch and least
+        squares; InputError when it does not come near the measured points."""
+        nominal = self.reference
+        start = ChainPointEstimate(nominal, None, self.targets.copy())
+        if self.tracker:
+            p, R = self._poses()
+            scale = float(np.max(np.abs(nominal.platform_joints)))
+            tb, c = start_frame_and_targets(p, R, self.targets, self.measurements.points, scale)
+            start = ChainPointEstimate(nominal, tb, c)
+        lin = self.linearise(start)
+        check_point_misfit(
+            nominal.design, lin.residuals, self._frame(), self.source, "the nominal design",
+            " at the start",
+        )  # fmt: skip
+        return start
+
+    def held_out_start(self) -> ChainPointEstimate:
+        """The reference and the targets and, in the tracker frame, base_in_tracker by a
+        Kabsch fit of the predicted points to the measured ones (InputError when they miss
+        them: another unit or frame)."""
+        chains, targets = self.reference, self.targets
+        if not self.tracker:
+            return ChainPointEstimate(chains, None, targets)
+        p, R = self._poses()
+        start = ChainPointEstimate(
+            chains, frame_of_points(p, R, targets, self.measurements.points), targets
+        )
+        at_start = self.linearise(start).residuals
+        check_point_misfit(
+            chains.design, at_start, "tracker", self.source, "the geometry", " at the start"
+        )
+        return start
+
+    def check_held_out(self, estimate: ChainPointEstimate, lin: Linearised) -> None:
+        """Points in another unit or frame than the geometry's (InputError)."""
+        check_point_misfit(
+            estimate.chains.design, lin.residuals, self._frame(), self.source, "the geometry"
+        )
+
+    def held_out(
+        self,
+        estimate: ChainPointEstimate,
+        lin: Linearised,
+        iterations: int,
+        share: GeometryShare,
+    ) -> PointRegistration:
+        """The point residuals and the registered tracker (identity in the base frame)."""
+        tb = estimate.base_in_tracker
+        tb = Transform.identity() if tb is None else tb
+        return PointRegistration(tb, iterations, lin.residuals, lin.whitened, share)
+
+    def result_fields(self, estimate: ChainPointEstimate, covariance: Array) -> dict[str, Any]:
+        tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets
+        block = slice(model, model + N_TRACKER)
+        return {
+            "design": estimate.chains.design,
+            "frames": None if tb is None else Frames(tb, Transform.identity()),
+            "frame_covariance": None if tb is None else covariance[block, block],
+            "targets": estimate.targets,
+            "target_std": np.sqrt(np.diag(covariance[-3 * k :, -3 * k :])).reshape(-1, 3),
+        }
+
+    def weighting_note(self) -> str:
+        k = self.measurements.n_targets
+        return f"point measurements: {k} target(s), weighted by {self.noise.describe()}"
+
+    def divergence_hint(self) -> str:
+        return "the data do not fit the nominal design and targets"
+
+    def check_poses(self, extra: int = 0) -> None:
+        m, frame = self.measurements, self._frame()
+        need = minimum_poses_of(self.model, m.n_targets, frame, extra)
+        distinct = np.unique(np.round(m.encoders, 12), axis=0).shape[0]
+        if distinct < need:
+            raise IdentifiabilityError(
+                f"{self.source}: {distinct} distinct pose(s) cannot identify model "
+                f"{self.model} with {m.n_targets} target(s) in the {frame} frame; measure "
+                f"at least {need} distinct poses"
+            )
+
+    def subset(self, rows: NDArray[np.intp]) -> Self:
+        return dataclasses.replace(self, measurements=self.measurements.subset(rows), poses=None)
+
+    def with_noise(self, noise: PointNoise) -> Self:
+        return dataclasses.replace(self, noise=noise)
+
+    def cofactors(self, lin: Linearised) -> Array:
+        return point_cofactors(lin)
+
+    def noise_from_sigmas(self, sigma: Array) -> PointNoise:
+        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
+
+    def covariate_poses(
+        self, estimate: ChainPointEstimate, lin: Linearised | None
+    ) -> tuple[Array, Array]:
+        """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
+        if not isinstance(lin, PointLinearisation):
+            lin = self.linearise(estimate)
+        return lin.positions, lin.rotations
+
+    def leg_jacobian(self, estimate: ChainPointEstimate, lin: Linearised) -> Array:
+        """d(point residuals)/d(additive chain length) (n, 3m, 6): minus the actuator lever
+        dy/dq over dr/dq (module docstring)."""
+        if not isinstance(lin, PointLinearisation):
+            raise CalibError("chain point leg Jacobian: not a point linearisation")
+        p, R, q = lin.positions, lin.rotations, self.measurements.encoders
+        dq = estimate.chains.actuator_derivative(p, R, q)
+        out: Array = -lin.encoder_lever / dq[:, None, :]
+        return out
+
+    def trend_test(self) -> bool:
+        """Three poses and three (nominal) targets off one line."""
+        spread = np.linalg.svd(self.targets - self.targets.mean(axis=0), compute_uv=False)
+        return len(self) >= 3 and spread.size >= 2 and spread[1] > 1e-6 * max(spread[0], 1e-300)
+
+    def trends(
+        self, estimate: ChainPointEstimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        """The per-chain trend test on chain-space residuals: each pose's points explained
+        by six chain-length errors (calib.estimation.point_problem.leg_space_errors with
+        dr/dq per chain), tested against the actuators as pose data's chains are."""
+        if not self.trend_test():
+            return ()
+        lin = self.linearise(estimate, None, leg_offset)
+        q = self.measurements.encoders
+        dq = estimate.chains.actuator_derivative(lin.positions, lin.rotations, q)
+        found = leg_space_errors(lin, dq)
+        if found is None:
+            return ()
+        return chain_trend_messages(found[0], q, found[1], self.model, alpha)
