@@ -18,6 +18,7 @@ from typing import Any
 
 from calib.api_registration import (
     TARGETS_NEEDED,
+    chain_point_registered,
     chain_registered,
     point_registration,
     pose_registration,
@@ -34,7 +35,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import InputError
-from calib.estimation.chain_validation import chain_holdouts
+from calib.estimation.chain_validation import chain_holdouts, chain_point_holdouts
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.held_out import HeldOut
 from calib.estimation.noise_source import (
@@ -158,8 +159,9 @@ def register(
     choice, kind = _weighting(resolved, given, m.metadata, result)
     if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
         if isinstance(m, PointMeasurements):
-            raise InputError(f"{source}: PUS and RSS results take pose measurements")
-        reg = chain_registered(result, m, choice.noise, source)
+            reg = chain_point_registered(result, m, choice.noise, source)
+        else:
+            reg = chain_registered(result, m, choice.noise, source)
     elif isinstance(m, PointMeasurements):
         variances = geometry_variances(result.content, result.design.source)
         reg = point_registration(result, m, choice.noise, source, variances)
@@ -259,6 +261,28 @@ def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Ca
     return with_terms_applied(d.geometry, d.terms, d.settings, m, frame.value, source)
 
 
+def _chain_holdouts(
+    result: Result, nominal: Design | None, m: Campaign, frame: Frame, noise: Any, source: str
+) -> tuple[HeldOut | None, HeldOut]:
+    """(before, after) of a PUS or RSS result (calib.estimation.chain_validation), pose or
+    point data."""
+    identified = result.design.geometry
+    if isinstance(identified, geometry.Design):
+        raise InputError(f"{result.design.source}: not a PUS or RSS result")
+    if isinstance(m, PointMeasurements):
+        targets = result.design.require_targets(TARGETS_NEEDED)
+        reference = None
+        if nominal is not None:
+            reference = (nominal.geometry, nominal.require_targets(TARGETS_NEEDED))
+        return chain_point_holdouts(
+            identified, result.content, targets, reference, m, frame.value, noise, source
+        )
+    return chain_holdouts(
+        identified, result.content, None if nominal is None else nominal.geometry, m,
+        frame.value, noise, source,
+    )  # fmt: skip
+
+
 @pinned
 def validate(
     result: Result,
@@ -288,12 +312,7 @@ def validate(
     before: HeldOut | None
     after: HeldOut
     if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        if isinstance(m, PointMeasurements):
-            raise InputError(f"{source}: PUS and RSS results take pose measurements")
-        before, after = chain_holdouts(
-            result.design.geometry, result.content, None if nominal is None else
-            nominal.geometry, m, where.value, choice.noise, source,
-        )  # fmt: skip
+        before, after = _chain_holdouts(result, nominal, m, where, choice.noise, source)
     else:
         variances = geometry_variances(result.content, result.design.source)
         model: Model = 36 if variances is None else variances[0]

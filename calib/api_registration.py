@@ -13,9 +13,9 @@ from numpy.typing import NDArray
 
 from calib.api_types import Result
 from calib.errors import CalibError
-from calib.estimation.chain_validation import chain_registration
+from calib.estimation.chain_validation import chain_point_registration, chain_registration
 from calib.estimation.geometry_share import EXACT, GeometryShare
-from calib.estimation.held_out import point_label
+from calib.estimation.held_out import PointRegistration, point_label
 from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_register import register_points
 from calib.estimation.pose_model import PoseObservations, register_frames
@@ -113,6 +113,24 @@ def point_registration(
     reg = register_points(
         result.design.ups_geometry("register"), targets, m, noise, source, variances
     )
+    return points_registered(result, m, reg)
+
+
+def chain_point_registered(
+    result: Result, m: PointMeasurements, noise: PointNoise, source: str
+) -> Registered:
+    """base_in_tracker of a point campaign on a PUS or RSS result
+    (calib.estimation.chain_validation.chain_point_registration)."""
+    design = result.design.geometry
+    if isinstance(design, geometry.Design):
+        raise CalibError(f"{source}: a UPS result is registered by point_registration")
+    targets = result.design.require_targets(TARGETS_NEEDED)
+    reg = chain_point_registration(design, result.content, targets, m, noise, source)
+    return points_registered(result, m, reg)
+
+
+def points_registered(result: Result, m: PointMeasurements, reg: PointRegistration) -> Registered:
+    """What a point registration gives the one register flow."""
     figures = reg.to_dict()
     frames = {"base_in_tracker": figures.pop("base_in_tracker")}
     head = (

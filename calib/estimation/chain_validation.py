@@ -1,4 +1,5 @@
-"""Held-out validation of a PUS or RSS geometry (`calib validate` on such a result).
+"""Held-out validation of a PUS or RSS geometry (`calib validate` on such a result), pose
+or point data (point data: chain_point_evaluate on calib.estimation.chain_points).
 
 calib.estimation.validation's figures on the chain observation model: in the tracker
 frame the campaign's frames registered to the geometry first (the chain model's start:
@@ -17,10 +18,12 @@ from numpy.typing import NDArray
 
 from calib.errors import InputError, WorkspaceError
 from calib.estimation.chain_model import ChainEstimate, ChainObservations, register_chain_frames
+from calib.estimation.chain_points import ChainPointObservations
 from calib.estimation.geometry_share import EXACT, GeometryShare, geometry_share
-from calib.estimation.held_out import Holdout
+from calib.estimation.held_out import Holdout, PointRegistration
 from calib.estimation.problem import base_poses
 from calib.estimation.registration import Registration
+from calib.estimation.validation import evaluate, target_variances
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
@@ -30,6 +33,7 @@ from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import Design
 from calib.mechanism.rotations import pose_error
 from calib.observations.noise import PoseNoise
+from calib.observations.points import PointMeasurements, PointNoise
 from calib.observations.poses import Measurements
 
 Array = NDArray[np.float64]
@@ -92,16 +96,25 @@ def chain_holdouts(
     chains = chains_of(identified, None if model is None else int(model))
     before = None
     if nominal is not None:
-        if isinstance(nominal, Design) or type(nominal) is not type(identified):
-            other = "UPS" if isinstance(nominal, Design) else chains_of(nominal).architecture
-            raise InputError(
-                f"--nominal: its architecture {other} is not the result's {chains.architecture}"
-            )
         before = chain_evaluate(
-            chains_of(nominal, chains.model), measurements, frame, noise, source
-        )
+            chains_of(same_architecture(nominal, identified), chains.model), measurements,
+            frame, noise, source,
+        )  # fmt: skip
     after = chain_evaluate(chains, measurements, frame, noise, source, chain_variances(content))
     return before, after
+
+
+def same_architecture(
+    nominal: Design | PusDesign | RssDesign, identified: PusDesign | RssDesign
+) -> PusDesign | RssDesign:
+    """The nominal, InputError when its architecture is not the result's."""
+    if isinstance(nominal, Design) or type(nominal) is not type(identified):
+        other = "UPS" if isinstance(nominal, Design) else chains_of(nominal).architecture
+        raise InputError(
+            f"--nominal: its architecture {other} is not the result's "
+            f"{chains_of(identified).architecture}"
+        )
+    return nominal
 
 
 def chain_registration(
@@ -127,3 +140,58 @@ def chain_registration(
         W = lin.whitened_jacobian
         share = geometry_share(W[..., : chains.model], variances, W[..., chains.model :])
     return reg, lin.residuals, share
+
+
+def chain_point_variances(content: dict[str, Any]) -> tuple[int, Array, Array | None] | None:
+    """(model, theta variances, target variances or None) of a chain result (None for a
+    nominal: exact), for calib.estimation.validation.evaluate."""
+    var = chain_variances(content)
+    if var is None:
+        return None
+    return var.size, var, target_variances(content)
+
+
+def chain_point_holdouts(
+    identified: PusDesign | RssDesign,
+    content: dict[str, Any],
+    targets: Array,
+    nominal: tuple[Design | PusDesign | RssDesign, Array] | None,
+    measurements: PointMeasurements,
+    frame: str,
+    noise: PointNoise,
+    source: str,
+) -> tuple[PointRegistration | None, PointRegistration]:
+    """(before, after) of point data: the point residuals of the nominal with its targets
+    (None without one) and of the result with its targets (m, 3) [m], base_in_tracker
+    registered to each in the tracker frame (the one held-out flow,
+    calib.estimation.validation.evaluate); the result's model as chain_holdouts'."""
+    model = content.get("model")
+    chains = chains_of(identified, None if model is None else int(model))
+    tracker = frame == "tracker"
+    before = None
+    if nominal is not None:
+        reference = chains_of(same_architecture(nominal[0], identified), chains.model)
+        before = evaluate(
+            ChainPointObservations(reference, measurements, noise, nominal[1], tracker, source)
+        )
+    after = evaluate(
+        ChainPointObservations(chains, measurements, noise, targets, tracker, source),
+        chain_point_variances(content),
+    )
+    return before, after
+
+
+def chain_point_registration(
+    identified: PusDesign | RssDesign,
+    content: dict[str, Any],
+    targets: Array,
+    measurements: PointMeasurements,
+    noise: PointNoise,
+    source: str,
+) -> PointRegistration:
+    """`calib register` of point data on a PUS or RSS result: base_in_tracker with the
+    chains and the targets (m, 3) [m] fixed, the geometry's share from the result's std."""
+    model = content.get("model")
+    chains = chains_of(identified, None if model is None else int(model))
+    obs = ChainPointObservations(chains, measurements, noise, targets, True, source)
+    return evaluate(obs, chain_point_variances(content))

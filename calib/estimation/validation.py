@@ -67,7 +67,7 @@ class HeldOutModel(ObservationModel[E, Any], Protocol[E, H]):
 
 
 def evaluate(
-    obs: HeldOutModel[E, H], variances: tuple[Model, Array, Array | None] | None = None
+    obs: HeldOutModel[E, H], variances: tuple[int, Array, Array | None] | None = None
 ) -> H:
     """The residuals of the geometry `obs.reference` on its campaign (module docstring),
     the instrument's frame registered to it first when the data are in the tracker's
@@ -121,16 +121,21 @@ def geometry_variances(
         return None
     # The terms' std follow theta's (DESIGN.md); the allowance covers the geometry's.
     var = np.array([0.0 if v is None else v for v in std], dtype=float)[: int(model)] ** 2
+    return as_model(model), var, target_variances(data)
+
+
+def target_variances(data: dict[str, Any]) -> Array | None:
+    """The target variances (3k,) [m^2] of a result's `target_std` (null: 0), or None."""
     targets = data.get("target_std")
-    tvar = None
-    if targets:
-        t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
-        tvar = t.reshape(-1) ** 2
-    return as_model(model), var, tvar
+    if not targets:
+        return None
+    t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
+    out: Array = t.reshape(-1) ** 2
+    return out
 
 
 def campaign_share(
-    obs: ObservationModel[E, Any], estimate: E, variances: tuple[Model, Array, Array | None]
+    obs: ObservationModel[E, Any], estimate: E, variances: tuple[int, Array, Array | None]
 ) -> GeometryShare:
     """GeometryShare of any campaign at `estimate`: the geometry's columns are theta's and,
     when the result has their std (target variances), the unknowns after the frame's;
