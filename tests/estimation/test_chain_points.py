@@ -37,7 +37,7 @@ from tests.chain_sets import chain_poses, perturbed, size
 
 Array = NDArray[np.float64]
 NOISE = PointNoise(10e-6, 0.0, 1e-6)
-NOMINALS = {
+NOMINALS: dict[tuple[str, int], PusChains | RssChains] = {
     ("pus", 54): PusChains(default_pus_design(), 54),
     ("pus", 60): PusChains(default_pus_design(), 60),
     ("rss", 66): RssChains(rss_design()),
@@ -134,7 +134,7 @@ def test_noise_free_points_give_back_every_parameter(
     found = chains_of(read_chain_design(tmp_path / "result.json"), model)
     assert isinstance(found, PusChains | RssChains)
     true_g, H = truth_in_gauge(truth, nominal, tracker)
-    error = found.theta_in_chart(nominal) - true_g.theta_in_chart(nominal)  # type: ignore[arg-type]
+    error = found.theta_in_chart(nominal) - true_g.theta_in_chart(nominal)  # type: ignore[arg-type,attr-defined]
     hidden = truth.theta_in_chart(nominal) - nominal.to_theta()  # type: ignore[attr-defined]
     assert np.abs(hidden).max() > 1e-3
     assert np.abs(error).max() <= 1e-10, dict(zip(found.parameter_names(), error, strict=True))
