@@ -1,7 +1,7 @@
 """`bench run --architecture pus|rss`: the options a chain experiment takes, and its output.
 
-The options of `bench run` that describe a UPS-only feature (terms, loads, plans, point
-trackers, gravity, leg offsets) are refused by name, one line each,
+The options of `bench run` that describe a UPS-only feature (terms, loads, plans,
+gravity, leg offsets) are refused by name, one line each,
 before anything runs; the run is bench.run.chain_run's.
 """
 
@@ -11,15 +11,16 @@ import argparse
 from pathlib import Path
 from typing import TextIO
 
+from bench.common.options import point_options
 from bench.run.chain_run import ChainRunConfig, run_chain_experiment
 from bench.sim.sensors import TrackerModel
 from calib.errors import InputError
+from calib.estimation.point_problem import minimum_poses_of
 from calib.mechanism.chains.kinds import DEFAULT_MODELS
 from calib.warning_records import print_warnings
 
 # (dest, option, the value that means "not asked for"): UPS-only so far.
 _UPS_ONLY = (
-    ("tracker", "--tracker", "pose"),
     ("plan", "--plan", None),
     ("plan_poses", "--plan-poses", None),
     ("terms", "--terms", ""),
@@ -43,11 +44,25 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
             raise InputError(f"{option}: not supported with --architecture {args.architecture} yet")
     model = DEFAULT_MODELS[kind] if args.model is None else int(args.model)
     rotation = TrackerModel().orientation_sigma if args.noise_rot is None else args.noise_rot
+    d = ChainRunConfig(kind, model)
+    targets, target_sigma = point_options(args, d.targets, d.target_sigma)
+    poses = 50 if args.poses is None else args.poses
+    if args.tracker == "points":
+        # One pose more than the identification needs, as for UPS (bench.run.config).
+        need = minimum_poses_of(model, targets, args.frame) + 1
+        if poses < need:
+            raise InputError(
+                f"--poses: model {model} with {targets} target(s) in the {args.frame} frame "
+                f"needs at least {need} calibration poses (one more than the identification "
+                f"needs), got {poses}"
+            )
     return ChainRunConfig(
         architecture=kind, model=model, method=args.method, seed=args.seed,
-        poses=50 if args.poses is None else args.poses, validation=args.validation,
+        poses=poses, validation=args.validation,
         noise_pos=args.noise_pos, noise_rot=rotation, joint_sigma=args.joint_error,
         scale_sigma=args.scale_error, recording=save, summary=summary, frame=args.frame,
+        tracker=args.tracker, targets=targets, target_sigma=target_sigma,
+        noise_dist=args.noise_dist,
     )  # fmt: skip
 
 

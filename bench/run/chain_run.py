@@ -29,6 +29,12 @@ from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_ca
 from bench.recording.accuracy import chain_workspace_accuracy
 from bench.recording.chain_scene import ChainRecorder
 from bench.recording.common import config_text
+from bench.run.chain_points import (
+    hidden_chain_targets,
+    log_chain_targets,
+    measure_chain_points,
+    write_point_campaign,
+)
 from bench.run.validation import (
     PoseErrors,
     Validation,
@@ -38,7 +44,8 @@ from bench.run.validation import (
 )
 from bench.sim.chain_real import ChainErrors, ChainPlatform
 from bench.sim.chain_session import ChainSession
-from bench.sim.gauge_truth import RegistrationErrors
+from bench.sim.gauge_truth import RegistrationErrors, TargetErrors
+from bench.sim.points import PointTrackerModel
 from bench.sim.real import HiddenFrames
 from bench.sim.sensors import EncoderModel, TrackerModel
 from calib.errors import InputError
@@ -54,7 +61,8 @@ from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.frames import Transform
 from calib.mechanism.rotations import pose_error, quat_to_matrix
-from calib.observations.poses import metadata_path
+from calib.observations.points import PointMeasurements
+from calib.observations.poses import Measurements, metadata_path
 
 Array = NDArray[np.float64]
 Chains = PusChains | RssChains
@@ -79,6 +87,9 @@ class ChainRunConfig:
         recording: the .rrd path naming every file. summary: the summary JSON, or None.
         frame: "base", or "tracker": the tracker stands in the room (bench.sim.real.
         HiddenFrames, seed key _FRAMES_KEY) and measures a target on the platform.
+        tracker: "pose", or "points": a laser tracker reads `targets` reflectors
+        (bench.run.chain_points), their nominal positions off by `target_sigma` [m], with
+        noise noise_pos + noise_dist * range per coordinate [m].
     """
 
     architecture: str
@@ -92,6 +103,10 @@ class ChainRunConfig:
     joint_sigma: float = ChainErrors().joint_sigma
     scale_sigma: float = 0.0
     frame: str = "base"
+    tracker: str = "pose"
+    targets: int = 1
+    target_sigma: float = 3e-3
+    noise_dist: float = 0.0
     recording: Path = Path("recordings/run.rrd")
     summary: Path | None = None
 
@@ -123,11 +138,11 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     if config.frame == "tracker":
         rng = np.random.default_rng([config.seed, _FRAMES_KEY])
         frames = HiddenFrames().draw(nominal.design, rng)
-    platform = ChainPlatform.from_seed(nominal, config.seed, errors, frames)
-    tracker = TrackerModel(position_sigma=config.noise_pos, orientation_sigma=config.noise_rot)
-    m = measure(platform, config.poses, config.seed, tracker, EncoderModel())
-    make_folder(config.recording.parent)
-    write_campaign_files(paths, m, platform)
+    reflectors = None
+    if config.tracker == "points":
+        reflectors = hidden_chain_targets(nominal, config.targets, config.target_sigma, config.seed)
+    platform = ChainPlatform.from_seed(nominal, config.seed, errors, frames, reflectors)
+    m = _measured(platform, config, paths)
     found = calib.identify(
         calib.read_design(paths.nominal), calib.read_measurements(paths.measurements),
         model=config.model, method=config.method, frame=config.frame,
@@ -137,7 +152,8 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
         raise InputError(f"{files['result']}: the identification is not {config.architecture}")
     gauge = _gauge(platform)
     targets, validations = _validations(platform, identified, config, gauge)
-    true_gauge = chains_in_gauge(platform.true, *gauge) if frames else platform.true
+    moved = frames is not None or reflectors is not None
+    true_gauge = chains_in_gauge(platform.true, *gauge) if moved else platform.true
     theta_errors = _theta_errors(nominal, true_gauge, identified)
     params = _parameter_errors(nominal, theta_errors)
     table = format_validations(validations) + _parameter_table(params)
@@ -145,21 +161,48 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     figures["parameters"] = params
     ident = found.identification
     if frames is not None and ident is not None and ident.frames is not None:
-        registration = RegistrationErrors.of(ident.frames, frames_in_gauge(frames, *gauge))
+        registration = RegistrationErrors.of(
+            ident.frames, frames_in_gauge(frames, *gauge), reflectors is not None
+        )
         table += "\n" + registration.table()
         figures["registration"] = registration.figures()
+    target_errors = None
+    if reflectors is not None and ident is not None and ident.targets is not None:
+        std = np.full_like(ident.targets, np.nan) if ident.target_std is None else ident.target_std
+        true_targets = gauge[1].apply(reflectors.true)
+        target_errors = TargetErrors.of(reflectors.nominal, ident.targets, true_targets, std)
+        table += "\n" + target_errors.table()
+        figures["targets"] = target_errors.figures()
     found.to_json(files["result"])
     _record(
         config, (platform, identified, true_gauge), found, table, (targets, validations),
-        theta_errors, m.encoders,
+        theta_errors, (m, target_errors, gauge[1]),
     )  # fmt: skip
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
-        "frame": config.frame, "seed": config.seed, "poses": config.poses,
+        "frame": config.frame, "tracker": config.tracker, "seed": config.seed,
+        "poses": config.poses,
         "figures": figures, "recording": str(config.recording),
     }  # fmt: skip
     atomic_write_text(files["summary"], json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return found, table, files
+
+
+def _measured(
+    platform: ChainPlatform, config: ChainRunConfig, paths: MeasurePaths
+) -> Measurements | PointMeasurements:
+    """The calibration campaign of the pose or the point tracker, its files written."""
+    if config.tracker == "points":
+        points = PointTrackerModel(config.noise_pos, config.noise_dist)
+        m = measure_chain_points(platform, config.poses, config.seed, points, EncoderModel())
+        make_folder(config.recording.parent)
+        write_point_campaign(paths, m, platform)
+        return m
+    tracker = TrackerModel(position_sigma=config.noise_pos, orientation_sigma=config.noise_rot)
+    poses = measure(platform, config.poses, config.seed, tracker, EncoderModel())
+    make_folder(config.recording.parent)
+    write_campaign_files(paths, poses, platform)
+    return poses
 
 
 def _record(
@@ -169,15 +212,19 @@ def _record(
     table: str,
     validated: tuple[Array, tuple[Validation, Validation]],
     theta_errors: dict[str, Array],
-    encoders: Array,
+    campaign: tuple[Measurements | PointMeasurements, TargetErrors | None, Transform],
 ) -> None:
     """The run's recording (bench.recording.chain_scene), written atomically: the
     calibration poses on the pose timeline first, then each validation's (`validated`:
     the targets (m, 3) [m] and the validations); the parameter errors (`theta_errors`,
     _theta_errors) as the Recorder's bars, lengths in um, angles in urad, scales in ppm;
-    the true machine at each calibration pose, by its FK at the `encoders` (n, 6)."""
+    the true machine at each calibration pose, by its FK at the campaign's encoders (n, 6);
+    a point tracker's readings and reflectors (`campaign`: the measurements, the target
+    errors and the platform's gauge change H; bench.run.chain_points.log_chain_targets)."""
     targets, validations = validated
     platform, identified, true = machine
+    m, target_errors, H = campaign
+    encoders, points = m.encoders, isinstance(m, PointMeasurements)
     ident = found.identification
     with ChainRecorder(config.recording) as rec:
         rec.log_text("table", table)
@@ -193,8 +240,11 @@ def _record(
             rec.log_parameter_errors(
                 theta_errors["before"], theta_errors["after"], ident.iterations
             )
-            rec.log_residuals(0, ident.residuals)
-            rec.log_chain_residuals(true, encoders, ident.residuals)
+            rec.log_residuals(0, ident.residuals, points=points)
+            if not points:  # the chain residuals of pose data (point data have none)
+                rec.log_chain_residuals(true, encoders, ident.residuals)
+        if isinstance(m, PointMeasurements) and platform.targets is not None:
+            log_chain_targets(rec, platform.targets, ident, target_errors, H, m.points)
         first = config.poses
         for v in validations:
             rec.log_validation(v.name, first, targets, v.before.errors, v.after.errors)
@@ -221,10 +271,12 @@ def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:
 
 def _gauge(platform: ChainPlatform) -> tuple[Transform, Transform]:
     """(G, H) taking the true machine's frames into the gauge of the identification
-    (calib.estimation.chain_gauge); identities in the base frame."""
-    if platform.frames is None:
+    (calib.estimation.chain_gauge); identities for poses in the base frame, G alone for
+    points in the base frame (they fix it, the platform frame is a gauge)."""
+    if platform.frames is None and platform.targets is None:
         return Transform.identity(), Transform.identity()
-    return chain_gauge_transforms(platform.true, platform.nominal)
+    G, H = chain_gauge_transforms(platform.true, platform.nominal)
+    return (Transform.identity() if platform.frames is None else G), H
 
 
 def _validations(

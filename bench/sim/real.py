@@ -175,7 +175,9 @@ class HiddenTargets:
         require_nonnegative("HiddenTargets", "height_fraction", self.height_fraction)
         require_nonnegative("HiddenTargets", "nominal_sigma", self.nominal_sigma)
 
-    def draw(self, nominal: Design, rng: np.random.Generator) -> PointTargets:
+    def draw(
+        self, nominal: Design | PusDesign | RssDesign, rng: np.random.Generator
+    ) -> PointTargets:
         """True and nominal targets (draw order: radii (m,), azimuths (m,), heights (m,),
         nominal errors (m, 3))."""
         m = self.count

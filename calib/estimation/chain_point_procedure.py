@@ -104,6 +104,9 @@ class ChainPointCampaign:
     settings: TermSettings = dataclasses.field(default_factory=TermSettings)
     assumed_noise: PointNoise = ASSUMED_POINT_NOISE
     exact_fit: str | None = None
+    # No terms on chains: a test naming one would advise a --terms they refuse (as the
+    # chains' pose data, calib.estimation.chain_procedure, which runs none).
+    models_terms = False
 
     @property
     def encoders(self) -> Array:

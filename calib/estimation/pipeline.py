@@ -55,7 +55,8 @@ class Campaign(Protocol[N]):
     Attributes: source (names the data in errors), encoders (n, 6) the readings in row
     order, settings (the reference temperature and load the term tests need),
     assumed_noise (the instrument's stand-in noise), exact_fit (the warning when no
-    residual degree of freedom is left, or None).
+    residual degree of freedom is left, or None), models_terms (whether the instrument
+    can model the non-geometric terms: the unmodelled-term tests run only then).
     """
 
     @property
@@ -68,6 +69,8 @@ class Campaign(Protocol[N]):
     def assumed_noise(self) -> N: ...
     @property
     def exact_fit(self) -> str | None: ...
+    @property
+    def models_terms(self) -> bool: ...
 
     def guard(self, method: str) -> None:
         """CalibError when the choices or the data cannot be identified (before the noise)."""
@@ -132,7 +135,7 @@ def identify_campaign(
         result = dataclasses.replace(result, adequacy=campaign.adequacy_at(result, weights))
     obs = campaign.observations(weights)
     estimate = campaign.estimate_of(result)
-    missing = _missing_terms(campaign, obs, estimate, result)
+    missing = _missing_terms(campaign, obs, estimate, result) if campaign.models_terms else []
     warnings = [*campaign.data_warnings(), *result.warnings]
     warnings += records(WarningCode.MISSING_TERM, [t.describe() for t in missing])
     model: ObservationModel[Any, N] = obs

@@ -200,6 +200,7 @@ class PointCampaign:
     settings: TermSettings
     assumed_noise: PointNoise = ASSUMED_POINT_NOISE
     exact_fit: str | None = None
+    models_terms = True  # UPS legs take the terms: the procedure tests for missing ones
 
     @property
     def encoders(self) -> Array:

@@ -139,6 +139,7 @@ class PoseCampaign:
     frame: str
     settings: TermSettings
     assumed_noise: PoseNoise = ASSUMED_NOISE
+    models_terms = True  # UPS legs take the terms: the procedure tests for missing ones
 
     @property
     def encoders(self) -> Array:

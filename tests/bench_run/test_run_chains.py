@@ -102,7 +102,7 @@ def test_noise_free_run_is_exact_after_calibration(
 
 
 @pytest.mark.parametrize(
-    "option", [["--tracker", "points"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
+    "option", [["--plan-poses", "20"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
 )
 def test_ups_only_options_are_refused_by_name(option: list[str], tmp_path: Path) -> None:
     code, out, err = _run(

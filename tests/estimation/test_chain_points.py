@@ -186,6 +186,11 @@ def test_chain_point_jacobian_matches_central_differences(kind: str, tracker: bo
         r = [o.linearise(est).residuals for o in shifted]
         lever[..., i] = -(r[0] - r[1]) / (2 * h)
     np.testing.assert_allclose(lin.encoder_lever, lever, rtol=0, atol=1e-6)
+    # An additive chain length is the rod length's column (r = l - |d| for both kinds).
+    rods = [nominal.parameter_names().index(f"l_{i + 1}") for i in range(6)]
+    np.testing.assert_allclose(
+        obs.leg_jacobian(est, lin), lin.jacobian[..., rods], rtol=1e-9, atol=1e-12
+    )
 
 
 def test_ups_chains_give_the_ups_point_numbers() -> None:
