@@ -306,3 +306,58 @@ def test_chain_point_refusals_name_the_cause(
     assert code == 2
     assert err.startswith("error: ") and err.count("\n") == 1 and message in err, err
     assert not (tmp_path / "result.json").exists()
+
+
+def _noisy_files(tmp_path: Path, kind: str, noise: PointNoise, blunder: int | None = None) -> None:
+    """A noisy 3-reflector campaign in the tracker frame; `blunder`: that pose's first
+    reflector 1 mm off in z."""
+    model = 54 if kind == "pus" else 66
+    rng = np.random.default_rng([41, model])
+    nominal = NOMINALS[(kind, model)]
+    c = reflectors(nominal, 3, rng)
+    m = measure(perturbed(nominal, 7), c, tracker_at(True), 60, rng, noise)
+    if blunder is not None:
+        points = m.points.copy()
+        points[blunder, 0, 2] += 1e-3
+        m = PointMeasurements(points, m.encoders)
+    write_campaign(tmp_path, nominal, c + rng.normal(0.0, 3e-3, c.shape), m)
+
+
+@pytest.mark.parametrize("kind", ["pus", "rss"])
+def test_noise_estimate_finds_the_point_noise(kind: str, tmp_path: Path) -> None:
+    """REML of the point and actuator components: the point sigma within 4 of its
+    standard errors (60 poses x 9 coordinates: ~3 %), the result's adequacy not tested."""
+    encoder = 2e-6 if kind == "pus" else 2e-5  # m of carriage, rad of motor
+    _noisy_files(tmp_path, kind, PointNoise(5e-6, 0.0, encoder))
+    code, text, err = run_main(
+        calib_main, "identify", "--nominal", str(tmp_path / "nominal.json"),
+        "--measurements", str(tmp_path / "cal.csv"), "--out", str(tmp_path / "result.json"),
+        "--model", "54" if kind == "pus" else "66", "--frame", "tracker", "--noise", "estimate",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "noise estimated from the residuals (REML variance components): point" in text
+    assert ("urad" if kind == "rss" else "encoder") in text
+    content = json.loads((tmp_path / "result.json").read_text())
+    assert content["noise_origin"] == "estimated"
+    assert content["adequacy"]["tested"] is False
+    assert abs(content["point_noise"]["sigma_point"] - 5e-6) <= 0.12 * 5e-6, text
+
+
+def test_gls_robust_names_a_blunder_on_a_chain_machine(tmp_path: Path) -> None:
+    """One reflector reading 1 mm off: plain GLS fails the adequacy test, gls-robust
+    rejects that pose by its line and the kept poses fit."""
+    _noisy_files(tmp_path, "pus", NOISE, blunder=17)
+    found = {}
+    for method in ("gls", "gls-robust"):
+        out = tmp_path / f"{method}.json"
+        code, _, err = run_main(
+            calib_main, "identify", "--nominal", str(tmp_path / "nominal.json"),
+            "--measurements", str(tmp_path / "cal.csv"), "--out", str(out), "--model", "54",
+            "--frame", "tracker", "--noise-pos", "1e-5", "--noise-enc", "1e-6",
+            "--method", method,
+        )  # fmt: skip
+        assert code == 0, err
+        found[method] = json.loads(out.read_text())
+    assert found["gls"]["adequacy"]["passed"] is False
+    assert found["gls-robust"]["outlier_lines"] == [19]  # header line 1, first pose line 2
+    assert found["gls-robust"]["adequacy"]["passed"] is True
