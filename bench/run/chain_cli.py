@@ -15,7 +15,7 @@ from bench.common.options import point_options
 from bench.run.chain_run import ChainRunConfig, run_chain_experiment
 from bench.sim.sensors import TrackerModel
 from calib.errors import InputError
-from calib.estimation.point_problem import minimum_poses_of
+from calib.estimation.point_instrument import minimum_poses_of
 from calib.mechanism.chains.kinds import DEFAULT_MODELS
 from calib.warning_records import print_warnings
 

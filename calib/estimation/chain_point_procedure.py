@@ -26,8 +26,7 @@ from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.pipeline import identify_campaign
 from calib.estimation.point_procedure import (
     ASSUMED_POINT_NOISE,
-    POINT_COMPONENTS,
-    POINT_VCE_START,
+    estimated_point_noise,
     fit_points,
 )
 from calib.estimation.result import IdentificationResult
@@ -37,7 +36,6 @@ from calib.mechanism.terms import TermSettings
 from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.adequacy import Adequacy
-from calib.statistics.noise_estimate import ComponentEstimate, estimate_model_noise
 from calib.statistics.rank import check_determined
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -134,12 +132,7 @@ class ChainPointCampaign:
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
         obs = self._points if rows is None else self._points.subset(rows)
-        sigma = np.array([POINT_VCE_START.sigma_point, POINT_VCE_START.sigma_encoder])
-        units = _UNITS[ACTUATOR_UNITS[self.chains.architecture]]
-        found = ComponentEstimate(
-            *estimate_model_noise(obs.with_noise(POINT_VCE_START), sigma), POINT_COMPONENTS, units
-        )
-        return found.noise, found.describe()
+        return estimated_point_noise(obs, _UNITS[ACTUATOR_UNITS[self.chains.architecture]])
 
     def check_weights(self, noise: PointNoise) -> None:
         """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""

@@ -36,22 +36,20 @@ from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.chain_model import chain_trend_messages
 from calib.estimation.gauge import poses_in_gauge
-from calib.estimation.geometry_share import GeometryShare
-from calib.estimation.held_out import PointRegistration
 from calib.estimation.observation import Linearised
-from calib.estimation.point_forward import N_TRACKER, PointLinearisation, chain_point_linearise
-from calib.estimation.point_problem import (
+from calib.estimation.point_forward import PointLinearisation, chain_point_linearise
+from calib.estimation.point_instrument import (
+    PointInstrument,
     frame_of_points,
+    instrument_names,
     leg_space_errors,
-    minimum_poses_of,
-    point_cofactors,
     start_frame_and_targets,
+    stepped_instrument,
 )
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
-from calib.mechanism.frames import Frames, Transform
-from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.frames import Transform
 from calib.mechanism.terms import Covariates
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
@@ -73,18 +71,11 @@ class ChainPointEstimate:
         return self.chains.design
 
 
-def instrument_names(n_targets: int, tracker: bool) -> tuple[str, ...]:
-    """The names after theta's: tb_p*, tb_r* (tracker frame), then c1x ... cmz."""
-    names: tuple[str, ...] = ()
-    if tracker:
-        names = tuple(f"tb_{part}{c}" for part in "pr" for c in "xyz")
-    return names + tuple(f"c{k}{c}" for k in range(1, n_targets + 1) for c in "xyz")
-
-
 @dataclass(frozen=True, eq=False)
-class ChainPointObservations:
+class ChainPointObservations(PointInstrument):
     """Reflector points of one campaign on the chains `reference` (module docstring;
-    calib.estimation.observation.ObservationModel and validation.HeldOutModel).
+    calib.estimation.observation.ObservationModel and validation.HeldOutModel; the
+    instrument's methods: calib.estimation.point_instrument).
 
     `targets` (m, 3) [m]: the nominal targets the start begins from; `tracker`: the points
     are in the tracker's frame, else the base frame.
@@ -102,9 +93,6 @@ class ChainPointObservations:
     poses_follow_lengths = True  # the poses are the forward kinematics of the actuators
     covariates: Covariates | None = None  # no terms on chains: nothing to carry
 
-    def __len__(self) -> int:
-        return len(self.measurements)
-
     @property
     def model(self) -> int:
         return self.reference.model
@@ -113,13 +101,6 @@ class ChainPointObservations:
     def names(self) -> tuple[str, ...]:
         k = self.measurements.n_targets
         return self.reference.parameter_names() + instrument_names(k, self.tracker)
-
-    @property
-    def instrument_unknowns(self) -> int:
-        return (N_TRACKER if self.tracker else 0) + 3 * self.measurements.n_targets
-
-    def frame_columns(self) -> slice | None:
-        return slice(self.model, self.model + N_TRACKER) if self.tracker else None
 
     def linearise(
         self,
@@ -140,12 +121,8 @@ class ChainPointObservations:
     def update(self, estimate: ChainPointEstimate, step: Array) -> ChainPointEstimate:
         model = self.model
         chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[:model])
-        col, tb = model, estimate.base_in_tracker
-        if tb is not None:
-            dR = rotvec_to_matrix(step[col + 3 : col + 6])
-            tb = Transform(tb.position + step[col : col + 3], dR @ tb.rotation)
-            col += N_TRACKER
-        return ChainPointEstimate(chains, tb, estimate.targets + step[col:].reshape(-1, 3))
+        tb, targets = stepped_instrument(estimate.base_in_tracker, estimate.targets, step[model:])
+        return ChainPointEstimate(chains, tb, targets)
 
     @cached_property
     def _basis(self) -> Array:
@@ -222,64 +199,8 @@ class ChainPointObservations:
         )
         return start
 
-    def check_held_out(self, estimate: ChainPointEstimate, lin: Linearised) -> None:
-        """Points in another unit or frame than the geometry's (InputError)."""
-        check_point_misfit(
-            estimate.chains.design, lin.residuals, self._frame(), self.source, "the geometry"
-        )
-
-    def held_out(
-        self,
-        estimate: ChainPointEstimate,
-        lin: Linearised,
-        iterations: int,
-        share: GeometryShare,
-    ) -> PointRegistration:
-        """The point residuals and the registered tracker (identity in the base frame)."""
-        tb = estimate.base_in_tracker
-        tb = Transform.identity() if tb is None else tb
-        return PointRegistration(tb, iterations, lin.residuals, lin.whitened, share)
-
-    def result_fields(self, estimate: ChainPointEstimate, covariance: Array) -> dict[str, Any]:
-        tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets
-        block = slice(model, model + N_TRACKER)
-        return {
-            "design": estimate.chains.design,
-            "frames": None if tb is None else Frames(tb, Transform.identity()),
-            "frame_covariance": None if tb is None else covariance[block, block],
-            "targets": estimate.targets,
-            "target_std": np.sqrt(np.diag(covariance[-3 * k :, -3 * k :])).reshape(-1, 3),
-        }
-
-    def weighting_note(self) -> str:
-        k = self.measurements.n_targets
-        return f"point measurements: {k} target(s), weighted by {self.noise.describe()}"
-
-    def divergence_hint(self) -> str:
-        return "the data do not fit the nominal design and targets"
-
-    def check_poses(self, extra: int = 0) -> None:
-        m, frame = self.measurements, self._frame()
-        need = minimum_poses_of(self.model, m.n_targets, frame, extra)
-        distinct = np.unique(np.round(m.encoders, 12), axis=0).shape[0]
-        if distinct < need:
-            raise IdentifiabilityError(
-                f"{self.source}: {distinct} distinct pose(s) cannot identify model "
-                f"{self.model} with {m.n_targets} target(s) in the {frame} frame; measure "
-                f"at least {need} distinct poses"
-            )
-
     def subset(self, rows: NDArray[np.intp]) -> Self:
         return dataclasses.replace(self, measurements=self.measurements.subset(rows), poses=None)
-
-    def with_noise(self, noise: PointNoise) -> Self:
-        return dataclasses.replace(self, noise=noise)
-
-    def cofactors(self, lin: Linearised) -> Array:
-        return point_cofactors(lin)
-
-    def noise_from_sigmas(self, sigma: Array) -> PointNoise:
-        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
 
     def covariate_poses(
         self, estimate: ChainPointEstimate, lin: Linearised | None
@@ -298,11 +219,6 @@ class ChainPointObservations:
         dq = estimate.chains.actuator_derivative(p, R, q)
         out: Array = -lin.encoder_lever / dq[:, None, :]
         return out
-
-    def trend_test(self) -> bool:
-        """Three poses and three (nominal) targets off one line."""
-        spread = np.linalg.svd(self.targets - self.targets.mean(axis=0), compute_uv=False)
-        return len(self) >= 3 and spread.size >= 2 and spread[1] > 1e-6 * max(spread[0], 1e-300)
 
     def trends(
         self, estimate: ChainPointEstimate, alpha: float, leg_offset: Array | None = None

@@ -36,36 +36,39 @@ targets, determine the parameters given enough poses.
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Self
+from typing import Self
 
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, IdentifiabilityError
+from calib.errors import IdentifiabilityError
 from calib.estimation.gauge import (
     allowed_directions,
     design_in_gauge,
     gauge_transforms,
-    kabsch,
     poses_in_gauge,
 )
-from calib.estimation.geometry_share import GeometryShare
-from calib.estimation.held_out import PointRegistration
 from calib.estimation.observation import Linearised
 from calib.estimation.point_forward import (
-    N_TRACKER,
     PointLinearisation,
     n_unknowns,
     point_linearise,
 )
+from calib.estimation.point_instrument import (
+    PointInstrument,
+    frame_of_points,
+    instrument_names,
+    leg_space_errors,
+    minimum_poses_of,
+    start_frame_and_targets,
+    stepped_instrument,
+)
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, check_model, parameter_names
 from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.frames import Frames, Transform, check_frame
-from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.frames import Transform
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.leg_trends import leg_trend_messages
@@ -85,14 +88,7 @@ class PointEstimate:
 def update_point_estimate(e: PointEstimate, model: Model, step: Array) -> PointEstimate:
     """The estimate after an increment (P,) in the module docstring's parametrisation."""
     design = e.design.with_theta(e.design.to_theta(model) + step[:model])
-    col: int = model
-    tb = e.base_in_tracker
-    if tb is not None:
-        dR = rotvec_to_matrix(step[col + 3 : col + 6])
-        tb = Transform(tb.position + step[col : col + 3], dR @ tb.rotation)
-        col += N_TRACKER
-    targets = e.targets + step[col:].reshape(-1, 3)
-    return PointEstimate(design, tb, targets)
+    return PointEstimate(design, *stepped_instrument(e.base_in_tracker, e.targets, step[model:]))
 
 
 def minimum_point_poses(model: Model, n_targets: int, frame: str, extra: int = 0) -> int:
@@ -101,20 +97,9 @@ def minimum_point_poses(model: Model, n_targets: int, frame: str, extra: int = 0
     return minimum_poses_of(model, n_targets, frame, extra)
 
 
-def minimum_poses_of(model: int, n_targets: int, frame: str, extra: int = 0) -> int:
-    """minimum_point_poses for any chain kind's `model` (its parameter count)."""
-    check_frame(frame)
-    tracker = frame == "tracker"
-    identifiable = n_unknowns(model, n_targets, tracker) + 6 * extra - (12 if tracker else 6)
-    return math.ceil(identifiable / (3 * n_targets))
-
-
 def point_names(model: Model, n_targets: int, tracker: bool) -> tuple[str, ...]:
     """Unknown names: theta's, tb_p*, tb_r*, then c1x ... cmz."""
-    names = parameter_names(model)
-    if tracker:
-        names += tuple(f"tb_{part}{c}" for part in "pr" for c in "xyz")
-    return names + tuple(f"c{k}{c}" for k in range(1, n_targets + 1) for c in "xyz")
+    return parameter_names(model) + instrument_names(n_targets, tracker)
 
 
 def gauge_basis(nominal: Design, model: Model, k: int, tracker: bool) -> Array:
@@ -123,13 +108,10 @@ def gauge_basis(nominal: Design, model: Model, k: int, tracker: bool) -> Array:
     return allowed_directions(nominal, model, extra, base=tracker)
 
 
-# Start rounds of Kabsch and least-squares targets (they converge in a few).
-_START_ROUNDS = 20
-
-
 @dataclass(frozen=True, eq=False)
-class PointObservations:
-    """Reflector points of one campaign (calib.estimation.observation.ObservationModel).
+class PointObservations(PointInstrument):
+    """Reflector points of one campaign (calib.estimation.observation.ObservationModel;
+    the instrument's methods: calib.estimation.point_instrument).
 
     `targets` (m, 3) [m]: the nominal targets the start begins from; `tracker`: the points
     are in the tracker's frame (base_in_tracker among the unknowns), else the base frame.
@@ -146,19 +128,9 @@ class PointObservations:
     poses: tuple[Array, Array] | None = None  # warm start (n, 3), (n, 3, 3) of the FK
     leg_offset: Array | None = None  # (n, 6) [m] added to the legs (point_linearise)
 
-    def __len__(self) -> int:
-        return len(self.measurements)
-
     @property
     def names(self) -> tuple[str, ...]:
         return point_names(self.model, self.measurements.n_targets, self.tracker)
-
-    @property
-    def instrument_unknowns(self) -> int:
-        return n_unknowns(self.model, self.measurements.n_targets, self.tracker) - self.model
-
-    def frame_columns(self) -> slice | None:
-        return slice(self.model, self.model + N_TRACKER) if self.tracker else None
 
     def linearise(
         self, estimate: PointEstimate, previous: Linearised | None = None
@@ -248,64 +220,8 @@ class PointObservations:
         )
         return start
 
-    def check_held_out(self, estimate: PointEstimate, lin: Linearised) -> None:
-        """Points in another unit or frame than the geometry's (InputError)."""
-        frame = "tracker" if self.tracker else "base"
-        check_point_misfit(estimate.design, lin.residuals, frame, self.source, "the geometry")
-
-    def held_out(
-        self, estimate: PointEstimate, lin: Linearised, iterations: int, share: GeometryShare
-    ) -> PointRegistration:
-        """The point residuals and the registered tracker (identity in the base frame)."""
-        tb = estimate.base_in_tracker
-        tb = Transform.identity() if tb is None else tb
-        return PointRegistration(tb, iterations, lin.residuals, lin.whitened, share)
-
-    def result_fields(self, estimate: PointEstimate, covariance: Array) -> dict[str, Any]:
-        tb, model, k = estimate.base_in_tracker, self.model, self.measurements.n_targets
-        block = slice(model, model + N_TRACKER)
-        return {
-            "design": estimate.design,
-            "frames": None if tb is None else Frames(tb, Transform.identity()),
-            "frame_covariance": None if tb is None else covariance[block, block],
-            "targets": estimate.targets,
-            "target_std": np.sqrt(np.diag(covariance[-3 * k :, -3 * k :])).reshape(-1, 3),
-        }
-
-    def weighting_note(self) -> str:
-        k = self.measurements.n_targets
-        return f"point measurements: {k} target(s), weighted by {self.noise.describe()}"
-
-    def divergence_hint(self) -> str:
-        return "the data do not fit the nominal design and targets"
-
-    def check_poses(self, extra: int = 0) -> None:
-        m, frame = self.measurements, "tracker" if self.tracker else "base"
-        need = minimum_point_poses(self.model, m.n_targets, frame, extra)
-        distinct = np.unique(np.round(m.encoders, 12), axis=0).shape[0]
-        if distinct < need:
-            raise IdentifiabilityError(
-                f"{self.source}: {distinct} distinct pose(s) cannot identify model "
-                f"{self.model} with {m.n_targets} target(s) in the {frame} frame; measure "
-                f"at least {need} distinct poses"
-            )
-
     def subset(self, rows: NDArray[np.intp]) -> Self:
         return dataclasses.replace(self, measurements=self.measurements.subset(rows))
-
-    def with_noise(self, noise: PointNoise) -> Self:
-        return dataclasses.replace(self, noise=noise)
-
-    def cofactors(self, lin: Linearised) -> Array:
-        return point_cofactors(lin)
-
-    def noise_from_sigmas(self, sigma: Array) -> PointNoise:
-        return PointNoise(float(sigma[0]), 0.0, float(sigma[1]))
-
-    def trend_test(self) -> bool:
-        """Three poses and three (nominal) targets off one line."""
-        spread = np.linalg.svd(self.targets - self.targets.mean(axis=0), compute_uv=False)
-        return len(self) >= 3 and spread.size >= 2 and spread[1] > 1e-6 * max(spread[0], 1e-300)
 
     def trends(self, estimate: PointEstimate, alpha: float) -> tuple[str, ...]:
         """The per-leg trend test on leg-space residuals: each pose's points explained by
@@ -320,59 +236,3 @@ class PointObservations:
             return ()
         q = self.measurements.encoders
         return leg_trend_messages(found[0], q, found[1], self.model, alpha)
-
-
-def start_frame_and_targets(
-    p: Array, R: Array, targets: Array, points: Array, scale: float
-) -> tuple[Transform, Array]:
-    """base_in_tracker and the targets (m, 3) [m] of points (n, m, 3) measured at the poses
-    p (n, 3), R (n, 3, 3), from the nominal targets: a Kabsch fit of the predicted to the
-    measured points (the frame) alternated with the least-squares targets given the frame,
-    until the targets move by less than 1e-6 of `scale` [m] (the platform's size)."""
-    c, tb = targets.copy(), Transform.identity()
-    for _ in range(_START_ROUNDS):
-        world = np.einsum("nab,kb->nka", R, c) + p[:, None, :]
-        tb = kabsch(world.reshape(-1, 3), points.reshape(-1, 3))
-        # c_k = mean_j R_j^T (R_tb^T (y_jk - p_tb) - p_j): the least-squares targets.
-        local = (points - tb.position) @ tb.rotation
-        moved = np.einsum("nba,nkb->ka", R, local - p[:, None, :]) / len(p)
-        change = float(np.abs(moved - c).max())
-        c = moved
-        # Gauss-Newton takes it from here: a start within 1e-6 of the radius is plenty.
-        if change <= 1e-6 * scale:
-            break
-    return tb, c
-
-
-def frame_of_points(p: Array, R: Array, targets: Array, points: Array) -> Transform:
-    """base_in_tracker by a Kabsch fit of the targets (m, 3) at the poses p (n, 3),
-    R (n, 3, 3) to the measured points (n, m, 3) [m]."""
-    world = np.einsum("nab,kb->nka", R, targets) + p[:, None, :]
-    return kabsch(world.reshape(-1, 3), points.reshape(-1, 3))
-
-
-def point_cofactors(lin: Linearised) -> Array:
-    """(2, n, 3m, 3m) the point and encoder cofactors of a point linearisation."""
-    if not isinstance(lin, PointLinearisation):
-        raise CalibError("point cofactors: not a point linearisation")
-    G = lin.encoder_lever
-    Q = np.empty((2, *G.shape[:2], G.shape[1]))
-    Q[0] = np.eye(G.shape[1])[None]
-    Q[1] = G @ np.swapaxes(G, -1, -2)
-    return Q
-
-
-def leg_space_errors(lin: PointLinearisation, per_leg: Array) -> tuple[Array, Array] | None:
-    """Each pose's points explained by six leg errors e_j (6,) (r_j ~ B_j e_j, B_j = G_j /
-    per_leg with G = dy/dq the encoder lever, GLS per pose): (e (n, 6), variance (n, 6)),
-    sign as the pose data's leg residual; None unless every B_j has full rank (three
-    targets not on one line)."""
-    B = lin.encoder_lever / per_leg[..., None, :]
-    WB = np.linalg.solve(lin.cholesky, B)  # (n, 3m, 6)
-    s = np.linalg.svd(WB, compute_uv=False)
-    if WB.shape[1] < 6 or np.any(s[:, -1] <= 1e-8 * s[:, 0]):
-        return None
-    normal = np.swapaxes(WB, -1, -2) @ WB
-    cov = np.linalg.inv(normal)
-    e = -np.einsum("nij,nj->ni", cov, np.einsum("nki,nk->ni", WB, lin.whitened))
-    return e, np.diagonal(cov, axis1=1, axis2=2)

@@ -50,8 +50,8 @@ from calib.warning_records import WarningCode, WarningRecord, records
 Array = NDArray[np.float64]
 # A laser tracker of the class the bench simulates (bench.sim.sensors); encoders exact.
 ASSUMED_POINT_NOISE = PointNoise(sigma_point=10e-6, distance_coefficient=0.0, sigma_encoder=0.0)
-POINT_VCE_START = PointNoise(10e-6, 0.0, 1e-6)
-POINT_COMPONENTS = ("point", "encoder")
+_VCE_START = PointNoise(10e-6, 0.0, 1e-6)
+_COMPONENTS = ("point", "encoder")
 _UNITS = (("um", 1e6), ("um", 1e6))
 
 
@@ -80,7 +80,7 @@ POINT_NOISE = NoiseComponents[PointNoise, PointMeasurements](
     assumed=ASSUMED_POINT_NOISE,
     # The variance components need a positive start for both (the encoder's 0 would
     # leave its cofactor unweighted).
-    estimate_start=POINT_VCE_START,
+    estimate_start=_VCE_START,
     level=frozenset({"sigma_point"}),
     remedy="give a positive point sigma (--noise-pos, per coordinate)",
     plausible=_plausible,
@@ -177,6 +177,19 @@ def identify_point_measurements(
     return identify_campaign(campaign, method, noise)
 
 
+def estimated_point_noise(
+    obs: LegModel[PointNoise], units: tuple[tuple[str, float], ...] = _UNITS
+) -> tuple[PointNoise, str]:
+    """The point and encoder noise of any point model estimated from its residuals (REML,
+    calib.statistics.noise_estimate), and the note that says so (`units`: each sigma's
+    (unit, factor) in it)."""
+    sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+    found = ComponentEstimate(
+        *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, units
+    )
+    return found.noise, found.describe()
+
+
 def fit_points(obs: LegModel[PointNoise], method: str) -> IdentificationResult:
     """GLS, or gls-robust, of any point observation model (POINT_METHODS)."""
     opts = SolverOptions()
@@ -225,12 +238,7 @@ class PointCampaign:
         self._legs  # noqa: B018 (the checks of the model's construction)
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
-        obs = self._legs if rows is None else self._legs.subset(rows)
-        sigma = np.array([POINT_VCE_START.sigma_point, POINT_VCE_START.sigma_encoder])
-        found = ComponentEstimate(
-            *estimate_model_noise(obs.with_noise(POINT_VCE_START), sigma), POINT_COMPONENTS, _UNITS
-        )
-        return found.noise, found.describe()
+        return estimated_point_noise(self._legs if rows is None else self._legs.subset(rows))
 
     def check_weights(self, noise: PointNoise) -> None:
         """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
