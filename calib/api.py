@@ -153,7 +153,7 @@ def identify(
         data: the calibration campaign (read_measurements).
         model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales) for UPS; 54 (joints,
             rail directions, rod lengths), 60 (+ drive scales) for PUS; 66 for RSS
-            (DESIGN.md "Other architectures"; PUS and RSS: pose data in the base frame).
+            (DESIGN.md "Other architectures"; PUS and RSS: pose or point data, no terms).
         frame: "base" (poses of the platform in the base frame) or "tracker" (in the
             tracker's own frame: base_in_tracker and marker_in_platform identified too).
         method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".

@@ -48,6 +48,10 @@ def chain_config(args: argparse.Namespace, save: Path, summary: Path | None) -> 
     targets, target_sigma = point_options(args, d.targets, d.target_sigma)
     poses = 50 if args.poses is None else args.poses
     if args.tracker == "points":
+        if args.method == "paper":
+            raise InputError(
+                "--method: paper needs full poses; a point tracker takes gls or gls-robust"
+            )
         # One pose more than the identification needs, as for UPS (bench.run.config).
         need = minimum_poses_of(model, targets, args.frame) + 1
         if poses < need:

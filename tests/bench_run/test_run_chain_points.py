@@ -94,6 +94,7 @@ def test_noise_free_point_run_is_exact_after_calibration(
             "calibration poses",
         ),
         (["--targets", "2"], "error: --targets: only a point tracker has reflectors"),
+        (["--tracker", "points", "--method", "paper"], "error: --method: paper needs full poses"),
     ],
 )
 def test_point_options_are_checked_before_any_work(
