@@ -361,3 +361,29 @@ def test_gls_robust_names_a_blunder_on_a_chain_machine(tmp_path: Path) -> None:
     assert found["gls"]["adequacy"]["passed"] is False
     assert found["gls-robust"]["outlier_lines"] == [19]  # header line 1, first pose line 2
     assert found["gls-robust"]["adequacy"]["passed"] is True
+
+
+def test_a_missing_drive_scale_fails_the_adequacy_test_and_names_model_60(tmp_path: Path) -> None:
+    """Point data of a PUS machine whose carriages travel 1 % more than read, identified
+    without the drive scales (model 54): the adequacy test fails and its advice names
+    --model 60; with model 60 the same data fit."""
+    rng = np.random.default_rng(43)
+    scaled = NOMINALS[("pus", 60)]
+    truth = scaled.with_theta(scaled.to_theta() + np.r_[np.zeros(54), np.full(6, 0.01)])
+    c = reflectors(scaled, 3, rng)
+    m = measure(truth, c, tracker_at(True), 60, rng, PointNoise(10e-6, 0.0, 0.0))
+    write_campaign(tmp_path, NOMINALS[("pus", 54)], c, m)
+    noise = ("--noise-pos", "1e-5", "--noise-enc", "0")
+    fits = {}
+    for model in ("54", "60"):
+        out = tmp_path / f"{model}.json"
+        code, _, err = run_main(
+            calib_main, "identify", "--nominal", str(tmp_path / "nominal.json"),
+            "--measurements", str(tmp_path / "cal.csv"), "--out", str(out), "--model", model,
+            "--frame", "tracker", *noise,
+        )  # fmt: skip
+        assert code == 0, err
+        fits[model] = (json.loads(out.read_text()), err)
+    assert fits["54"][0]["adequacy"]["passed"] is False
+    assert "--model 60 (drive scales)" in fits["54"][1]
+    assert fits["60"][0]["adequacy"]["passed"] is True and not fits["60"][1]
