@@ -1,5 +1,6 @@
 """The tracker-frame gauge of any chain kind (DESIGN.md "Measuring frames", "Other
-architectures"), after calib.estimation.gauge for UPS.
+architectures"), after calib.estimation.gauge for UPS (whose chains it moves by
+calib.estimation.gauge.design_in_gauge).
 
 Moving the base frame by G (every base-side point b_i, every base-fixed direction: PUS
 rail directions, RSS motor axes and crank references, and T_tb with them) or the platform
@@ -17,12 +18,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import DesignError
-from calib.estimation.gauge import N_GAUGE, kabsch
+from calib.estimation.gauge import N_GAUGE, design_in_gauge, kabsch
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign, crank_basis
-from calib.mechanism.design import N_LEGS
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Transform
 from calib.mechanism.rotations import skew
 
@@ -30,8 +31,10 @@ Array = NDArray[np.float64]
 
 
 def base_points(chains: ChainSet) -> Array:
-    """The b_i (6, 3) [m] of a PUS or RSS chain set (rail origins, motor centres)."""
+    """The b_i (6, 3) [m] of a chain set (U-joint centres, rail origins, motor centres)."""
     d = chains.design
+    if isinstance(d, Design):
+        return d.base_joints
     if isinstance(d, PusDesign):
         return d.rail_origins
     if isinstance(d, RssDesign):
@@ -81,6 +84,8 @@ def chain_gauge_transforms(chains: ChainSet, nominal: ChainSet) -> tuple[Transfo
 def chains_in_gauge(chains: ChainSet, G: Transform, H: Transform) -> ChainSet:
     """The chains with the base frame changed by G and the platform frame by H."""
     d, R = chains.design, G.rotation
+    if isinstance(d, Design):
+        return chains_of(design_in_gauge(d, G, H), chains.model)
     a = H.apply(chains.platform_joints)
     if isinstance(d, PusDesign):
         moved: PusDesign | RssDesign = PusDesign(

@@ -20,6 +20,7 @@ from calib.estimation.chain_points import ChainPointEstimate, ChainPointObservat
 from calib.estimation.core import identify
 from calib.estimation.paper import SolverOptions
 from calib.estimation.point_forward import chain_point_linearise, point_linearise
+from calib.estimation.point_problem import PointObservations
 from calib.files.chain_json import chain_design_to_dict, read_chain_design
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
@@ -387,3 +388,21 @@ def test_a_missing_drive_scale_fails_the_adequacy_test_and_names_model_60(tmp_pa
     assert fits["54"][0]["adequacy"]["passed"] is False
     assert "--model 60 (drive scales)" in fits["54"][1]
     assert fits["60"][0]["adequacy"]["passed"] is True and not fits["60"][1]
+
+
+@pytest.mark.parametrize("tracker", [False, True])
+def test_ups_chains_identify_as_the_ups_point_model(tracker: bool) -> None:
+    """GLS on noisy point data of a UPS machine through the chain point model (the generic
+    ChainSet path, its gauge by calib.estimation.chain_gauge) and through PointObservations:
+    the same parameters, targets and std to round-off (measured 1e-13)."""
+    rng = np.random.default_rng(47)
+    chains = UpsChains(default_design(), 48)
+    truth = perturbed(chains, 5)
+    c = reflectors(chains, 3, rng)
+    m = measure(truth, c, tracker_at(tracker), 60, rng, NOISE)
+    ups = identify(PointObservations(chains.design, m, 48, NOISE, c, tracker), SolverOptions())
+    generic = identify(ChainPointObservations(chains, m, NOISE, c, tracker), SolverOptions())
+    np.testing.assert_allclose(generic.theta, ups.theta, rtol=0, atol=1e-11)
+    assert generic.targets is not None and ups.targets is not None
+    np.testing.assert_allclose(generic.targets, ups.targets, rtol=0, atol=1e-11)
+    np.testing.assert_allclose(generic.parameter_std, ups.parameter_std, rtol=1e-9)
