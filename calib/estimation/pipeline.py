@@ -14,7 +14,8 @@ observation model's leg-length derivative); the honest-uncertainty step
 What differs between instruments is supplied by the instrument as a `Campaign`: pose
 data (calib.estimation.procedure), pose data with terms
 (calib.estimation.terms_procedure), point data with or without terms
-(calib.estimation.point_procedure). The procedure never asks which one it has.
+(calib.estimation.point_procedure), point data of PUS and RSS machines
+(calib.estimation.chain_point_procedure). The procedure never asks which one it has.
 """
 
 from __future__ import annotations
