@@ -27,7 +27,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, Self
+from typing import Self
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,9 @@ from calib.estimation.point_instrument import (
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import Design
 from calib.mechanism.frames import Transform
 from calib.mechanism.terms import Covariates
 from calib.observations.plausibility import check_point_misfit
@@ -66,8 +69,8 @@ class ChainPointEstimate:
     targets: Array
 
     @property
-    def design(self) -> Any:
-        """The chains' geometry (what the term tests' covariates read)."""
+    def design(self) -> Design | PusDesign | RssDesign:
+        """The chains' geometry (what the result and the held-out guards read)."""
         return self.chains.design
 
 

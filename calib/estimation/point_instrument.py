@@ -24,6 +24,9 @@ from calib.estimation.geometry_share import GeometryShare
 from calib.estimation.held_out import PointRegistration
 from calib.estimation.observation import Linearised
 from calib.estimation.point_forward import N_TRACKER, PointLinearisation, n_unknowns
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import Design
 from calib.mechanism.frames import Frames, Transform, check_frame
 from calib.mechanism.rotations import rotvec_to_matrix
 from calib.observations.plausibility import check_point_misfit
@@ -57,7 +60,7 @@ class PointState(Protocol):
     the targets (m, 3) [m]."""
 
     @property
-    def design(self) -> Any: ...
+    def design(self) -> Design | PusDesign | RssDesign: ...
     @property
     def base_in_tracker(self) -> Transform | None: ...
     @property
