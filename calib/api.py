@@ -42,6 +42,7 @@ from calib.api_types import (
 from calib.cli.plan import out_paths, plan_covariates, plan_metadata, plan_noise, plan_options
 from calib.cli.plan_args import DEFAULT_ROTATION
 from calib.errors import InputError
+from calib.estimation.chain_point_procedure import identify_chain_points
 from calib.estimation.chain_procedure import architecture_name, identify_chain_measurements
 from calib.estimation.point_procedure import (
     identify_point_measurements,
@@ -153,7 +154,7 @@ def identify(
         data: the calibration campaign (read_measurements).
         model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales) for UPS; 54 (joints,
             rail directions, rod lengths), 60 (+ drive scales) for PUS; 66 for RSS
-            (DESIGN.md "Other architectures"; PUS and RSS: pose data in the base frame).
+            (DESIGN.md "Other architectures"; PUS and RSS: pose or point data, no terms).
         frame: "base" (poses of the platform in the base frame) or "tracker" (in the
             tracker's own frame: base_in_tracker and marker_in_platform identified too).
         method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".
@@ -214,15 +215,21 @@ def _identify_chains(
     request: Noise,
     modelled: tuple[str, ...],
 ) -> IdentificationResult[Any]:
-    """identify() for a PUS or RSS nominal: pose data, no terms (refused by name)."""
+    """identify() for a PUS or RSS nominal: pose or point data, no terms (refused by name)."""
     geometry_of = nominal.geometry
     if isinstance(geometry_of, UpsDesign):
         raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
     arch = architecture_name(geometry_of)
-    if isinstance(data.values, PointMeasurements):
-        raise InputError(f"{data.source}: point data of a {arch} machine: not supported yet")
     if modelled:
         raise InputError(f"{data.source}: --terms on a {arch} machine: not supported yet")
+    if isinstance(data.values, PointMeasurements):
+        targets = nominal.require_targets("point measurements need the nominal target positions")
+        side = str(metadata_path(data.source))
+        points = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
+        return identify_chain_points(
+            geometry_of, targets, data.values, int(kind), how.value, points, data.source,
+            where.value, nominal.source,
+        )  # fmt: skip
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)

@@ -177,6 +177,25 @@ def identify_point_measurements(
     return identify_campaign(campaign, method, noise)
 
 
+def estimated_point_noise(
+    obs: LegModel[PointNoise], units: tuple[tuple[str, float], ...] = _UNITS
+) -> tuple[PointNoise, str]:
+    """The point and encoder noise of any point model estimated from its residuals (REML,
+    calib.statistics.noise_estimate), and the note that says so (`units`: each sigma's
+    (unit, factor) in it)."""
+    sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
+    found = ComponentEstimate(
+        *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, units
+    )
+    return found.noise, found.describe()
+
+
+def fit_points(obs: LegModel[PointNoise], method: str) -> IdentificationResult:
+    """GLS, or gls-robust, of any point observation model (POINT_METHODS)."""
+    opts = SolverOptions()
+    return robust_fit(obs, opts, RobustOptions()) if method == "gls-robust" else identify(obs, opts)
+
+
 @dataclass(frozen=True, eq=False)
 class PointCampaign:
     """Point data for the one procedure (calib.estimation.pipeline.Campaign): the point
@@ -194,6 +213,7 @@ class PointCampaign:
     settings: TermSettings
     assumed_noise: PointNoise = ASSUMED_POINT_NOISE
     exact_fit: str | None = None
+    models_terms = True  # UPS legs take the terms: the procedure tests for missing ones
 
     @property
     def encoders(self) -> Array:
@@ -218,23 +238,13 @@ class PointCampaign:
         self._legs  # noqa: B018 (the checks of the model's construction)
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
-        obs = self._legs if rows is None else self._legs.subset(rows)
-        sigma = np.array([_VCE_START.sigma_point, _VCE_START.sigma_encoder])
-        found = ComponentEstimate(
-            *estimate_model_noise(obs.with_noise(_VCE_START), sigma), _COMPONENTS, _UNITS
-        )
-        return found.noise, found.describe()
+        return estimated_point_noise(self._legs if rows is None else self._legs.subset(rows))
 
     def check_weights(self, noise: PointNoise) -> None:
         """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""
 
     def fit(self, method: str, noise: PointNoise) -> IdentificationResult:
-        obs, opts = self.observations(noise), SolverOptions()
-        return (
-            robust_fit(obs, opts, RobustOptions())
-            if method == "gls-robust"
-            else identify(obs, opts)
-        )
+        return fit_points(self.observations(noise), method)
 
     def convergence_hint(self, noise: PointNoise) -> str | None:
         return None
