@@ -73,7 +73,7 @@ class PlannedPoses:
         return {"source": self.source, "poses": len(self), "settings": self.settings}
 
 
-PLANNED_IN_RUN = "planned in the run (--plan-poses)"
+PLANNED_IN_RUN = "planned in the run"
 
 
 def planned_in_run(context: PlanContext, plan: Plan) -> PlannedPoses:
