@@ -227,7 +227,7 @@ def _identify_chains(
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
-        nominal.source,
+        nominal.source, nominal.settings,
     )  # fmt: skip
 
 

@@ -20,6 +20,7 @@ problem.linearise's numbers (G = -J_x), to round-off.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -31,6 +32,7 @@ from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
+from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseCampaign
 from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
@@ -43,13 +45,13 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
+from calib.mechanism.terms import Covariates, Load
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.leg_trends import critical_t, leg_trends
+from calib.statistics.actuator_trends import actuator_trends, significant_actuator_trends
 from calib.statistics.whiten import inverse_from_whitened, whitening
 
 Array = NDArray[np.float64]
-_NEGLIGIBLE = 1e-6  # of the noise model's std: a trend's effect that no data can show
 _HINT = (
     "the data do not fit the nominal design (swapped or mislabelled encoder columns, wrong "
     "units: m for PUS carriages, rad for RSS motors, wrong nominal?) or the noise figures "
@@ -142,6 +144,8 @@ class ChainObservations(PoseCampaign):
     tracker: bool = False
     source: str = "measurements"
     what: str = "measurements (joint GLS)"
+    leg_offset: Array | None = None
+    poses_follow_lengths = False  # the poses are measured, not implied by the actuators
 
     @property
     def model(self) -> int:
@@ -159,8 +163,16 @@ class ChainObservations(PoseCampaign):
     def frame_columns(self) -> slice | None:
         return slice(self.model, self.model + N_FRAME) if self.tracker else None
 
-    def linearise(self, estimate: ChainEstimate, previous: Any = None) -> ChainLinearisation:
-        return chain_linearise(estimate.chains, self.measurements, self.noise, estimate.frames)
+    def linearise(
+        self, estimate: ChainEstimate, previous: Any = None, leg_offset: Array | None = None
+    ) -> ChainLinearisation:
+        """The problem at `estimate`; `leg_offset` e (n, 6) [m or rad] added to the
+        actuator readings (else the model's own, `self.leg_offset`)."""
+        e = self.leg_offset if leg_offset is None else leg_offset
+        m = self.measurements
+        if e is not None:
+            m = dataclasses.replace(m, encoders=m.encoders + e)
+        return chain_linearise(estimate.chains, m, self.noise, estimate.frames)
 
     def update(self, estimate: ChainEstimate, step: Array) -> ChainEstimate:
         chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[: self.model])
@@ -203,45 +215,61 @@ class ChainObservations(PoseCampaign):
     def divergence_hint(self) -> str:
         return _HINT
 
-    def check_poses(self) -> None:
-        check_distinct_poses(self.measurements, self.model // N_LEGS)
+    def check_poses(self, extra: int = 0) -> None:
+        """Enough distinct poses for the chain's parameters and `extra` more per chain."""
+        check_distinct_poses(self.measurements, self.model // N_LEGS + extra)
 
     def cofactors(self, lin: Any) -> Array:
         if not isinstance(lin, ChainLinearisation):
             raise CalibError("chain cofactors: not a chain linearisation")
         return lin.cofactors()
 
-    def trends(self, estimate: ChainEstimate, alpha: float) -> tuple[str, ...]:
+    @property
+    def covariates(self) -> Covariates | None:
+        return self.measurements.covariates
+
+    def covariate_poses(
+        self, estimate: ChainEstimate, lin: Linearised | None
+    ) -> tuple[Array, Array]:
+        """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
+        return base_poses(self.measurements, estimate.frames)
+
+    def leg_jacobian(self, estimate: ChainEstimate, lin: Linearised) -> Array:
+        """dr/de (n, 6, 6) of an additive actuator offset e: diag(dr_i/dq_i)."""
+        if not isinstance(lin, ChainLinearisation):
+            raise CalibError("chain leg Jacobian: not a chain linearisation")
+        out: Array = lin.actuator[:, :, None] * np.eye(N_LEGS)[None]
+        return out
+
+    def load_forces(
+        self, estimate: ChainEstimate, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array | None:
+        """None: the chain interface gives no statics (no compliance candidate)."""
+        return None
+
+    def trends(
+        self, estimate: ChainEstimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        """Per-chain messages where the residuals follow the actuator beyond what the
+        model's parameters take up (calib.statistics.actuator_trends)."""
         if not self.trend_test():
             return ()
-        lin = self.linearise(estimate)
-        variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
-        return chain_trend_messages(
-            lin.residuals, self.measurements.encoders, variance, self.model, alpha
+        lin = self.linearise(estimate, None, leg_offset)
+        A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
+        U = self.gauge_basis()
+        if U is not None:
+            A = A @ U
+        scale = (lin.actuator * self.measurements.encoders)[:, :, None] * np.eye(N_LEGS)[None]
+        B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
+        tests = actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+        hint = (
+            " (try --model 60)" if self.model == 54 else " (a drive error the model does not hold)"
         )
-
-
-def chain_trend_messages(
-    r: Array, q: Array, variance: Array, model: int, alpha: float
-) -> tuple[str, ...]:
-    """Per-chain messages where the residuals r (n, 6) [m] follow the actuator q (n, 6)
-    [m or rad] at family-wise significance alpha. Only slopes: every chain model holds
-    its rod length, which takes up an offset."""
-    try:
-        trends = leg_trends(r, q, variance)
-    except CalibError:
-        return ()
-    limit = critical_t(np.shape(r)[0], alpha)
-    # A slope whose whole effect over the poses is a millionth of the noise model's std
-    # is round-off (noise-free data fit to 1e-13 m), not a drive error.
-    floor = _NEGLIGIBLE * np.sqrt(np.median(variance, axis=0)) / np.ptp(q, axis=0)
-    hint = " (try --model 60)" if model == 54 else " (a drive error the model does not hold)"
-    return tuple(
-        f"leg {t.leg}: residuals follow its actuator (slope {t.slope:.3g} m per unit of q, "
-        f"t = {t.t:.3g}): a drive scale error{hint}"
-        for t in trends
-        if abs(t.t) > limit and abs(t.slope) > floor[t.leg - 1]
-    )
+        return tuple(
+            f"leg {t.leg}: residuals follow its actuator beyond the model's parameters "
+            f"(relative scale {t.scale:.3g}, t = {t.t:.3g}): a drive scale error{hint}"
+            for t in significant_actuator_trends(tests, alpha)
+        )
 
 
 def register_chain_frames(obs: ChainObservations) -> Registration:

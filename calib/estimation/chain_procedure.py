@@ -1,11 +1,14 @@
-"""What `calib identify` does with pose data of a PUS or RSS machine.
+"""What `calib identify` does with pose data of a PUS or RSS machine: the chain campaign
+of the one procedure (calib.estimation.pipeline).
 
-The same steps as calib.estimation.procedure for UPS, on the chain observation model
-(calib.estimation.chain_model) through the one core: the model checked against the
-nominal's architecture, distinct poses, readings outside the stroke, the noise (given,
-from the sidecar, assumed, or estimated by REML of the model's components), GLS or
-gls-robust or the paper's per-chain method (base frame; calib.estimation.chain_paper), then
-the honest-uncertainty step (adequacy, variance factor, trends).
+The guards: the model checked against the nominal's architecture, the method (GLS,
+gls-robust, the paper's per-chain method in the base frame: calib.estimation.chain_paper),
+distinct poses, and in the base frame every rod closing its loop (actuators in the
+wrong unit, columns swapped); then the procedure's steps on the chain observation model
+(calib.estimation.chain_model): the noise (given, from the sidecar, assumed, or
+estimated by REML of the model's components), the fit, readings outside the stroke, the
+unmodelled-term tests through the chain's dr/dq (an additive actuator offset), the
+honest-uncertainty step (adequacy, variance factor, the per-chain actuator trends).
 Poses in the base frame (no gauge: every chain's block is identifiable, DESIGN.md) or a
 target's in the tracker's frame (both frames identified too, in the gauge of
 calib.estimation.chain_gauge).
@@ -13,19 +16,21 @@ calib.estimation.chain_gauge).
 
 from __future__ import annotations
 
-import dataclasses
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, InputError
+from calib.errors import CalibError, InputError
 from calib.estimation.chain_model import ChainEstimate, ChainObservations
 from calib.estimation.chain_paper import identify_chains_paper
-from calib.estimation.core import identify, unconverged
-from calib.estimation.honest import honest_step
+from calib.estimation.core import identify
 from calib.estimation.methods import ASSUMED_NOISE
-from calib.estimation.noise_source import NoiseChoice, choice_kind
+from calib.estimation.noise_source import NoiseChoice
+from calib.estimation.observation import free_unknowns
 from calib.estimation.paper import SolverOptions, check_distinct_poses
+from calib.estimation.pipeline import identify_campaign
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
 from calib.files.textfile import csv_line
@@ -34,6 +39,7 @@ from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS
+from calib.mechanism.terms import TermSettings
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import (
     PLAUSIBLE_LENGTH_MISMATCH,
@@ -42,7 +48,7 @@ from calib.observations.plausibility import (
     stroke_warnings,
 )
 from calib.observations.poses import Measurements
-from calib.statistics.adequacy import adequacy_test
+from calib.statistics.adequacy import Adequacy, adequacy_test
 from calib.statistics.noise_estimate import (
     COMPONENTS,
     START,
@@ -50,8 +56,9 @@ from calib.statistics.noise_estimate import (
     ComponentEstimate,
     estimate_model_noise,
 )
-from calib.warning_records import WarningCode, records
+from calib.warning_records import WarningCode, WarningRecord, records
 
+Array = NDArray[np.float64]
 ChainDesign = PusDesign | RssDesign
 # The parameter models of each chain architecture (DESIGN.md "Other architectures").
 CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
@@ -85,55 +92,102 @@ def identify_chain_measurements(
     source: str = "measurements",
     frame: str = "base",
     nominal_source: str = "nominal",
+    settings: TermSettings | None = None,
 ) -> IdentificationResult[Any]:
     """Guard the data, identify by `method` (CHAIN_METHODS), report honestly (module doc);
-    `nominal_source` names the nominal's file in the model's error."""
+    `nominal_source` names the nominal's file in the model's error; `settings`: the
+    nominal's reference temperature, for the test of unmodelled terms."""
     chains = nominal_chains(nominal, model, nominal_source)
-    kind = chains.architecture
-    if method not in CHAIN_METHODS:
-        raise CalibError(
-            f"method: {method} is not supported for {kind} machines yet; choose from "
-            + ", ".join(CHAIN_METHODS)
-        )
-    if method == "paper" and frame != "base":
-        raise CalibError(
-            f"method: paper on a {kind} machine takes poses in the base frame (--frame base); "
-            "in the tracker frame use gls or gls-robust"
-        )
-    check_distinct_poses(measurements, model // N_LEGS, source)
-    if frame == "base":
-        check_chains_consistent(chains, measurements, source)
-    weights, notes = noise.noise, [noise.origin]
-    obs = ChainObservations(chains, measurements, weights, frame == "tracker", source)
-    if noise.estimate:
-        start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
-        units = UNITS if kind == "PUS" else (*UNITS[:2], ("urad", 1e6))
-        found = ComponentEstimate(
-            *estimate_model_noise(obs.with_noise(START), start), COMPONENTS, units
-        )
-        weights, notes = found.noise, [found.describe()]
-        obs = obs.with_noise(weights)
-    result = _identified(obs, method, source)
-    if result.adequacy is None and method == "paper":  # the test at its own solution
-        w = obs.linearise(ChainEstimate(chains_of(result.design, model))).whitened
-        result = dataclasses.replace(
-            result, adequacy=adequacy_test(w, model) if w.size > model else None
-        )
-    outside = stroke_warnings(nominal, measurements.encoders, ACTUATOR_UNITS[kind])
-    warnings = list(records(WarningCode.STROKE, outside))
-    warnings += records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(measurements))
-    warnings += result.warnings
-    result, more, warnings = honest_step(
-        obs, ChainEstimate(chains_of(result.design, model), result.frames),
-        dataclasses.replace(result, warnings=tuple(warnings)), method, frame, noise,
-        ASSUMED_NOISE, (), exact_fit_warning(len(measurements), model),
-    )  # fmt: skip
-    return dataclasses.replace(
-        result,
-        notes=tuple(notes + more) + result.notes if method != "paper" else result.notes,
-        warnings=tuple(warnings),
-        noise_origin=choice_kind(noise),
+    campaign = ChainCampaign(
+        nominal, chains, measurements, source, frame, settings or TermSettings()
     )
+    return identify_campaign(campaign, method, noise)
+
+
+@dataclass(frozen=True, eq=False)
+class ChainCampaign:
+    """PUS / RSS pose data for the one procedure (calib.estimation.pipeline.Campaign): the
+    guards of the module docstring, GLS, gls-robust or the paper's per-chain method on
+    the chain observation model."""
+
+    nominal: ChainDesign
+    chains: ChainSet
+    measurements: Measurements
+    source: str
+    frame: str
+    settings: TermSettings
+    assumed_noise: PoseNoise = ASSUMED_NOISE
+
+    @property
+    def encoders(self) -> Array:
+        return self.measurements.encoders
+
+    @property
+    def exact_fit(self) -> str | None:
+        return exact_fit_warning(len(self.measurements), self.chains.model)
+
+    def guard(self, method: str) -> None:
+        kind = self.chains.architecture
+        if method not in CHAIN_METHODS:
+            raise CalibError(
+                f"method: {method} is not supported for {kind} machines yet; choose from "
+                + ", ".join(CHAIN_METHODS)
+            )
+        if method == "paper" and self.frame != "base":
+            raise CalibError(
+                f"method: paper on a {kind} machine takes poses in the base frame (--frame "
+                "base); in the tracker frame use gls or gls-robust"
+            )
+        check_distinct_poses(self.measurements, self.chains.model // N_LEGS, self.source)
+        if self.frame == "base":
+            check_chains_consistent(self.chains, self.measurements, self.source)
+
+    def observations(self, noise: PoseNoise) -> ChainObservations:
+        tracker = self.frame == "tracker"
+        return ChainObservations(self.chains, self.measurements, noise, tracker, self.source)
+
+    def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PoseNoise, str]:
+        """REML of the chain model's components: the tracker's and the actuator's."""
+        obs = self.observations(START)
+        obs = obs if rows is None else obs.subset(rows)
+        start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
+        units = UNITS if self.chains.architecture == "PUS" else (*UNITS[:2], ("urad", 1e6))
+        found = ComponentEstimate(*estimate_model_noise(obs, start), COMPONENTS, units)
+        return found.noise, found.describe()
+
+    def check_weights(self, noise: PoseNoise) -> None:
+        """The distinct poses (guard) stand for the rank here."""
+
+    def fit(self, method: str, noise: PoseNoise) -> IdentificationResult[Any]:
+        obs = self.observations(noise)
+        if method == "gls":
+            return identify(obs, SolverOptions())
+        if method == "paper":
+            return identify_chains_paper(obs.reference, obs.measurements)
+        return robust_fit(obs, SolverOptions(), RobustOptions())
+
+    def convergence_hint(self, noise: PoseNoise) -> str | None:
+        return None
+
+    def estimate_of(self, result: IdentificationResult[Any]) -> ChainEstimate:
+        return ChainEstimate(chains_of(result.design, self.chains.model), result.frames)
+
+    def adequacy_at(self, result: IdentificationResult[Any], noise: PoseNoise) -> Adequacy | None:
+        """The paper's objective is unweighted: the adequacy test at its solution, weighted."""
+        obs = self.observations(noise)
+        w = obs.linearise(self.estimate_of(result)).whitened
+        unknowns = free_unknowns(obs)
+        return adequacy_test(w, unknowns) if w.size > unknowns else None
+
+    def data_warnings(self) -> tuple[WarningRecord, ...]:
+        m, unit = self.measurements, ACTUATOR_UNITS[self.chains.architecture]
+        stroke = records(WarningCode.STROKE, stroke_warnings(self.nominal, m.encoders, unit))
+        return (*stroke, *records(WarningCode.DUPLICATE_ROWS, duplicate_warnings(m)))
+
+    def finish(
+        self, result: IdentificationResult[Any], noise: PoseNoise
+    ) -> IdentificationResult[Any]:
+        return result
 
 
 def check_chains_consistent(chains: ChainSet, m: Measurements, source: str) -> None:
@@ -154,20 +208,3 @@ def check_chains_consistent(chains: ChainSet, m: Measurements, source: str) -> N
             f"{PLAUSIBLE_LENGTH_MISMATCH:.0%}): actuators in {unit}? wrong column order, "
             "file or nominal, or poses in the tracker's frame (--frame tracker)?"
         )
-
-
-def _identified(obs: ChainObservations, method: str, source: str) -> IdentificationResult[Any]:
-    """The converged result of `method`, or ConvergenceError naming the file."""
-    try:
-        if method == "gls":
-            result = identify(obs, SolverOptions())
-        elif method == "paper":
-            result = identify_chains_paper(obs.reference, obs.measurements)
-        else:
-            result = robust_fit(obs, SolverOptions(), RobustOptions())
-        why = unconverged(result)
-        if why is None:
-            return result
-    except ConvergenceError as exc:
-        why = str(exc)
-    raise ConvergenceError(f"{source}: {why}; no result written") from None

@@ -31,7 +31,13 @@ from calib.estimation.terms_model import (
 )
 from calib.mechanism.design import Design, Model, chain_size, parameter_names
 from calib.mechanism.frames import Frames
-from calib.mechanism.terms import Covariates, covariate_matrix, term_parameter_names
+from calib.mechanism.terms import (
+    Covariates,
+    Load,
+    covariate_matrix,
+    leg_forces,
+    term_parameter_names,
+)
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
 from calib.statistics.noise_estimate import START, NoiseEstimate, estimate_model_noise
@@ -81,6 +87,12 @@ class PoseLegLengths(PoseObservations):
     def covariate_poses(self, estimate: Estimate, lin: Linearised | None) -> tuple[Array, Array]:
         """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
         return base_poses(self.measurements, estimate.frames)
+
+    def load_forces(
+        self, estimate: Estimate, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array:
+        """The leg forces (n, 6) [N] of the pose masses (n,) [kg] at the covariate poses."""
+        return leg_forces(estimate.design, *self.covariate_poses(estimate, lin), mass, load)
 
     def leg_jacobian(self, estimate: Estimate, lin: Linearised) -> None:
         """dr/dL: the identity (None)."""

@@ -32,6 +32,7 @@ from calib.estimation.observation import Linearised, ObservationModel
 from calib.mechanism.design import N_LEGS, Design, Model, as_model
 from calib.mechanism.terms import (
     Covariates,
+    Load,
     TermCoefficients,
     TermSettings,
     covariate_matrix,
@@ -80,6 +81,9 @@ class LegLengthModel(ObservationModel[E, N], Protocol[E, N]):
         self, estimate: E, previous: Linearised | None = None, leg_offset: Array | None = None
     ) -> Linearised: ...
     def covariate_poses(self, estimate: E, lin: Linearised | None) -> tuple[Array, Array]: ...
+    def load_forces(
+        self, estimate: E, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array | None: ...
     def leg_jacobian(self, estimate: E, lin: Linearised) -> Array | None: ...
     def check_poses(self, extra: int = 0) -> None: ...
     def trends(

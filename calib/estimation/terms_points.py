@@ -20,7 +20,7 @@ from calib.estimation.point_problem import (
 )
 from calib.estimation.terms_model import TermModel, TermObservations
 from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.terms import Covariates, check_covariates, covariate_matrix
+from calib.mechanism.terms import Covariates, Load, check_covariates, covariate_matrix, leg_forces
 from calib.observations.points import PointNoise
 
 Array = NDArray[np.float64]
@@ -54,6 +54,12 @@ class PointLegLengths(PointObservations):
         if not isinstance(lin, PointLinearisation):
             lin = self.linearise(estimate)
         return lin.positions, lin.rotations
+
+    def load_forces(
+        self, estimate: PointEstimate, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array:
+        """The leg forces (n, 6) [N] of the pose masses (n,) [kg] at the covariate poses."""
+        return leg_forces(estimate.design, *self.covariate_poses(estimate, lin), mass, load)
 
     def leg_jacobian(self, estimate: PointEstimate, lin: Linearised) -> Array:
         """dr/dL (n, 3m, 6): minus the encoder lever G = dy/dq over the leg scales."""

@@ -48,12 +48,16 @@ from calib.estimation.terms_model import (
     TermObservations,
     term_jacobian,
 )
-from calib.mechanism.design import N_LEGS, Design
-from calib.mechanism.terms import Covariates, Load, TermSettings, leg_forces, pose_masses
+from calib.mechanism.design import N_LEGS
+from calib.mechanism.terms import Covariates, Load, TermSettings, pose_masses
 
 Array = NDArray[np.float64]
 E = TypeVar("E", bound=HasDesign)
 FALSE_ALARM = 1e-3
+# The models without a scale of the actuator (UPS 36 and 42, PUS 54, RSS 66): the
+# displacement is a nuisance column of the term tests. Every model holds the offset but
+# UPS 36 (a chain's rod or crank parameters take it up).
+WITHOUT_SCALES = frozenset({36, 42, 54, 66})
 
 
 @dataclass(frozen=True)
@@ -76,16 +80,16 @@ class TermTest:
 
 
 def candidate_covariates(
-    design: Design,
     covariates: Covariates | None,
     encoders: Array,
-    poses: Callable[[], tuple[Array, Array]],
+    forces: Callable[[Array, Load], Array | None],
     settings: TermSettings,
 ) -> list[tuple[str, str, Array]]:
     """(term, description, Z (n, 6)) of every candidate the data allow.
 
-    `encoders` (n, 6) the readings in row order; `poses` the platform poses (n, 3),
-    (n, 3, 3) in the base frame, asked for only when a load's forces are a candidate.
+    `encoders` (n, 6) the readings in row order; `forces` the leg forces (n, 6) [N] of the
+    pose masses (n,) [kg] and the load, asked for only when a load is carried (None: the
+    model gives no statics, so no compliance candidate).
     """
     n = len(encoders)
     cov = covariates
@@ -110,9 +114,8 @@ def candidate_covariates(
         d = np.where(np.vstack([step[:1], step]) >= 0, 1.0, -1.0)
         out.append(("backlash", "each leg's direction of motion from the previous row", d))
     mass = pose_masses(cov, settings, n)
-    if mass is not None and np.any(mass > 0):
-        p, R = poses()
-        f = leg_forces(design, p, R, mass, settings.load or Load(0.0))
+    f = None if mass is None or not np.any(mass > 0) else forces(mass, settings.load or Load(0.0))
+    if f is not None:
         out.append(("compliance", "the leg forces of the load", f))
     return out
 
@@ -148,7 +151,7 @@ def term_tests(
     # displacement (a missing scale) is the per-leg trend test's to name, and the motion
     # direction along the rows correlates with the displacement.
     nuisance = [np.ones((n, N_LEGS))] if obs.model == 36 else []
-    nuisance += [encoders] if obs.model < 48 else []
+    nuisance += [encoders] if obs.model in WITHOUT_SCALES else []
     if nuisance:
         A = np.concatenate([A, *(_whitened_legs(lin.cholesky, dL, z) for z in nuisance)], axis=1)
     w = lin.whitened.reshape(-1)
@@ -159,11 +162,11 @@ def term_tests(
     out: list[TermTest] = []
     if dof <= 0 or S <= 0:
         return out
-    design = at.design
     covariates = base.covariates
     for term, what, Z in candidate_covariates(
-        design, covariates, encoders, lambda: base.covariate_poses(at, base_lin), settings
-    ):
+        covariates, encoders, lambda mass, load: base.load_forces(at, base_lin, mass, load),
+        settings,
+    ):  # fmt: skip
         if term in done:
             continue
         B = _whitened_legs(lin.cholesky, dL, Z)
