@@ -34,7 +34,7 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import InputError
-from calib.estimation.chain_validation import chain_holdouts
+from calib.estimation.chain_model import ChainObservations
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.held_out import HeldOut
 from calib.estimation.noise_source import (
@@ -58,7 +58,8 @@ from calib.estimation.validation import (
     validate_warnings,
 )
 from calib.mechanism import design as geometry
-from calib.mechanism.design import Model
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.design import as_model
 from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
     check_not_a_plan,
@@ -236,17 +237,49 @@ def _components(m: Campaign) -> NoiseComponents[Any, Any]:
 
 
 def _campaign(
-    design: Design, m: Campaign, model: Model, noise: Any, frame: Frame, source: str
+    design: Design, m: Campaign, model: int | None, noise: Any, frame: Frame, source: str
 ) -> HeldOutModel[Any, HeldOut]:
-    """The observation model of a later campaign at `design`, the geometry it judges:
-    where the data, read by their header, choose their instrument."""
+    """The observation model of a later campaign at `design`, the geometry it judges
+    (with the parameter model `model`; None: the architecture's smallest): where the data,
+    read by their header, and the geometry's architecture choose the instrument."""
     tracker = frame is Frame.TRACKER
+    if not isinstance(design.geometry, geometry.Design):  # PUS, RSS
+        if isinstance(m, PointMeasurements):
+            raise InputError(f"{source}: PUS and RSS results take pose measurements")
+        return ChainObservations(chains_of(design.geometry, model), m, noise, tracker, source)
+    model = 36 if model is None else as_model(model)
     if isinstance(m, PointMeasurements):
         targets = design.require_targets(TARGETS_NEEDED)
         return PointObservations(
             design.ups_geometry("validate"), m, model, noise, targets, tracker, source
         )
     return PoseObservations(design.ups_geometry("validate"), m, model, noise, tracker, source)
+
+
+def _judged_model(result: Result, variances: tuple[int, Any, Any] | None) -> int | None:
+    """The result's parameter model: its std's for UPS (none: the joints, 36), its
+    `model` field for PUS and RSS (none: the architecture's smallest)."""
+    if isinstance(result.design.geometry, geometry.Design):
+        return 36 if variances is None else variances[0]
+    model = result.content.get("model")
+    return None if model is None else int(model)
+
+
+def _nominal_model(nominal: Design, model: int | None) -> int | None:
+    """The nominal judged with the joints alone (UPS: its offsets and scales are its own
+    geometry), a chain nominal with the result's model (its drive scales nominal)."""
+    return 36 if isinstance(nominal.geometry, geometry.Design) else model
+
+
+def _check_architecture(nominal: Design, result: Result) -> None:
+    """InputError when the nominal is of another architecture than the result."""
+    found, given = result.design.geometry, nominal.geometry
+    if type(given) is not type(found):
+        theirs, ours = (
+            "UPS" if isinstance(d, geometry.Design) else chains_of(d).architecture
+            for d in (given, found)
+        )
+        raise InputError(f"--nominal: its architecture {theirs} is not the result's {ours}")
 
 
 def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Campaign:
@@ -285,24 +318,17 @@ def validate(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    before: HeldOut | None
-    after: HeldOut
-    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        if isinstance(m, PointMeasurements):
-            raise InputError(f"{source}: PUS and RSS results take pose measurements")
-        before, after = chain_holdouts(
-            result.design.geometry, result.content, None if nominal is None else
-            nominal.geometry, m, where.value, choice.noise, source,
-        )  # fmt: skip
-    else:
-        variances = geometry_variances(result.content, result.design.source)
-        model: Model = 36 if variances is None else variances[0]
-        applied = _terms_applied(result, m, where, source)
-        after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
-                         variances)  # fmt: skip
-        before = None
-        if nominal is not None:
-            before = evaluate(_campaign(nominal, m, 36, choice.noise, where, source))
+    variances = geometry_variances(result.content, result.design.source)
+    model = _judged_model(result, variances)
+    applied = _terms_applied(result, m, where, source)
+    after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
+                     variances)  # fmt: skip
+    before = None
+    if nominal is not None:
+        _check_architecture(nominal, result)
+        before = evaluate(
+            _campaign(nominal, m, _nominal_model(nominal, model), choice.noise, where, source)
+        )
     regist = (
         f", {after.registered} re-registered to each geometry" if where is Frame.TRACKER else ""
     )

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from calib.api_types import Result
 from calib.errors import CalibError
-from calib.estimation.chain_validation import chain_registration
+from calib.estimation.chain_model import ChainEstimate, ChainObservations, register_chain_frames
 from calib.estimation.geometry_share import EXACT, GeometryShare
 from calib.estimation.held_out import point_label
 from calib.estimation.point_forward import N_TRACKER
@@ -21,9 +21,10 @@ from calib.estimation.point_register import register_points
 from calib.estimation.pose_model import PoseObservations, register_frames
 from calib.estimation.problem import N_FRAME, Estimate, base_poses
 from calib.estimation.result import Status
-from calib.estimation.validation import campaign_share
+from calib.estimation.validation import campaign_share, geometry_variances
 from calib.mechanism import design as geometry
-from calib.mechanism.design import Model
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.design import as_model
 from calib.mechanism.ik import residuals
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import check_consistent, check_quaternion_order
@@ -32,7 +33,7 @@ from calib.observations.poses import Measurements
 
 TARGETS_NEEDED = "point measurements need the target positions"
 # The result's model and geometry variances (calib.estimation.validation.geometry_variances).
-Variances = tuple[Model, NDArray[np.float64], NDArray[np.float64] | None] | None
+Variances = tuple[int, NDArray[np.float64], NDArray[np.float64] | None] | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,7 +71,7 @@ def pose_registration(
         raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
     share = EXACT
     if variances is not None:
-        obs = PoseObservations(design, m, variances[0], noise, True, source)
+        obs = PoseObservations(design, m, as_model(variances[0]), noise, True, source)
         share = campaign_share(obs, Estimate(design, reg.frames), variances)
     p, R = base_poses(m, reg.frames)
     head = (
@@ -86,11 +87,19 @@ def pose_registration(
 
 
 def chain_registered(result: Result, m: Measurements, noise: PoseNoise, source: str) -> Registered:
-    """The frames of a pose campaign on a PUS or RSS result (calib.estimation.chain_validation)."""
+    """The frames of a pose campaign on a PUS or RSS result: the chains' FK, the closed
+    form and the one core's registration (calib.estimation.chain_model), the geometry's
+    share from the result's std."""
     design = result.design.geometry
     if isinstance(design, geometry.Design):
         raise CalibError(f"{source}: a UPS result is registered by its legs, not its chains")
-    reg, leg_r, share = chain_registration(design, result.content, m, noise, source)
+    model = result.content.get("model")
+    chains = chains_of(design, None if model is None else int(model))
+    obs = ChainObservations(chains, m, noise, True, source, what=f"{source} (registration)")
+    reg = register_chain_frames(obs)
+    at = ChainEstimate(chains, reg.frames)
+    variances = geometry_variances(result.content, result.design.source)
+    share = EXACT if variances is None else campaign_share(obs, at, variances)
     if reg.status != Status.CONVERGED:
         raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
     head = (
@@ -100,7 +109,8 @@ def chain_registered(result: Result, m: Measurements, noise: PoseNoise, source: 
     )
     figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
     return Registered(
-        reg.frames.to_dict(), reg.whitened, leg_r, N_FRAME, lambda c: f"leg {c + 1}", "leg",
+        reg.frames.to_dict(), reg.whitened, obs.linearise(at).residuals, N_FRAME,
+        lambda c: f"leg {c + 1}", "leg",
         share, figures, head,
     )  # fmt: skip
 

@@ -161,7 +161,7 @@ def _campaign(
     resolved = resolve_noise(components, m, m.metadata, side, (None, None, None))
     choice, kind = campaign_noise(resolved, (None, None, None), m.metadata, data, result_path)
     variances = geometry_variances(data) if held_out else None
-    model: Model = 36 if variances is None else variances[0]
+    model: Model = 36 if variances is None else as_model(variances[0])
     tracker, noise = frame == "tracker", choice.noise
 
     def observations(design: Design, which: str, model: Model) -> HeldOutModel[Any, Evaluation]:

@@ -28,10 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError
+from calib.errors import CalibError, ConvergenceError, WorkspaceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import Holdout
 from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseCampaign
@@ -41,10 +43,12 @@ from calib.estimation.registration import (
     Registration,
     frames_from_kinematics,
 )
+from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
+from calib.mechanism.rotations import pose_error
 from calib.mechanism.terms import Covariates, Load
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
@@ -224,6 +228,39 @@ class ChainObservations(PoseCampaign):
             raise CalibError("chain cofactors: not a chain linearisation")
         return lin.cofactors()
 
+    def held_out_start(self) -> ChainEstimate:
+        """The reference and, in the tracker frame, the frames in closed form from the
+        reference's FK of the encoders (calib.estimation.registration)."""
+        if not self.tracker:
+            return ChainEstimate(self.reference)
+        m = self.measurements
+        fk = forward_kinematics(self.reference, m.encoders)
+        return ChainEstimate(
+            self.reference,
+            frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, self.source),
+        )
+
+    def check_held_out(self, estimate: ChainEstimate, lin: Linearised) -> None:
+        """Nothing beyond the FK of every pose (held_out)."""
+
+    def held_out(
+        self, estimate: ChainEstimate, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> Holdout:
+        """The chain residuals and, the pose model's own figure, the pose errors: FK of the
+        measured actuators against the measured pose (WorkspaceError naming the line of the
+        first pose where it fails)."""
+        m, frames = self.measurements, estimate.frames
+        p, R = base_poses(m, frames)
+        fk = forward_kinematics(estimate.chains, m.encoders, p, R)
+        bad = np.flatnonzero(~fk.ok)
+        if bad.size:
+            raise WorkspaceError(
+                f"{self.source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
+                f"({bad.size} of {len(m)} poses): actuators outside the workspace?"
+            )
+        errors = pose_error(fk.positions, fk.rotations, p, R)
+        return Holdout(lin.residuals, errors, frames, lin.whitened, share)
+
     @property
     def covariates(self) -> Covariates | None:
         return self.measurements.covariates
@@ -276,11 +313,9 @@ def register_chain_frames(obs: ChainObservations) -> Registration:
     """The frames of a tracker-frame campaign with the chains `obs.reference` fixed: the
     closed-form start from the chains' FK of the encoders, then the core's Gauss-Newton on
     the frame columns (as calib.estimation.pose_model.register_frames for UPS)."""
-    m, source = obs.measurements, obs.source
-    fk = forward_kinematics(obs.reference, m.encoders)
-    frames = frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, source)
+    source = obs.source
     try:
-        found = register(obs, ChainEstimate(obs.reference, frames), SolverOptions())
+        found = register(obs, obs.held_out_start(), SolverOptions())
     except ConvergenceError as exc:
         raise ConvergenceError(
             f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "

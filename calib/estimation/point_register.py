@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from calib.estimation.held_out import PointRegistration
 from calib.estimation.point_problem import PointObservations
 from calib.estimation.validation import evaluate
-from calib.mechanism.design import Design, Model
+from calib.mechanism.design import Design, Model, as_model
 from calib.observations.points import PointMeasurements, PointNoise
 
 Array = NDArray[np.float64]
@@ -27,10 +27,10 @@ def register_points(
     m: PointMeasurements,
     noise: PointNoise,
     source: str = "point measurements",
-    variances: tuple[Model, Array, Array | None] | None = None,
+    variances: tuple[int, Array, Array | None] | None = None,
 ) -> PointRegistration:
     """base_in_tracker with the geometry and targets (m, 3) [m] fixed (module docstring);
     `variances` (calib.estimation.validation.geometry_variances): the geometry's share."""
-    model: Model = 36 if variances is None else variances[0]
+    model: Model = 36 if variances is None else as_model(variances[0])
     obs = PointObservations(design, m, model, noise, targets, True, source)
     return evaluate(obs, variances)

@@ -41,7 +41,6 @@ from calib.estimation.paper import SolverOptions
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line
-from calib.mechanism.design import Model, as_model
 from calib.statistics.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -67,7 +66,7 @@ class HeldOutModel(ObservationModel[E, Any], Protocol[E, H]):
 
 
 def evaluate(
-    obs: HeldOutModel[E, H], variances: tuple[Model, Array, Array | None] | None = None
+    obs: HeldOutModel[E, H], variances: tuple[int, Array, Array | None] | None = None
 ) -> H:
     """The residuals of the geometry `obs.reference` on its campaign (module docstring),
     the instrument's frame registered to it first when the data are in the tracker's
@@ -101,7 +100,7 @@ _FAR_OUT = 10.0  # then only a pose 10x the median pose's Mahalanobis residual i
 
 def geometry_variances(
     data: object, source: str = "result"
-) -> tuple[Model, Array, Array | None] | None:
+) -> tuple[int, Array, Array | None] | None:
     """The result's (model, theta variances (model,), target variances (3k,) or None), from
     its `parameter_std` and `target_std`; None for a nominal (no `parameter_std`: taken as
     exact). A re-registered result (calib register) keeps its geometry's std, so it needs
@@ -126,11 +125,11 @@ def geometry_variances(
     if targets:
         t = np.array([[0.0 if v is None else v for v in row] for row in targets], dtype=float)
         tvar = t.reshape(-1) ** 2
-    return as_model(model), var, tvar
+    return int(model), var, tvar
 
 
 def campaign_share(
-    obs: ObservationModel[E, Any], estimate: E, variances: tuple[Model, Array, Array | None]
+    obs: ObservationModel[E, Any], estimate: E, variances: tuple[int, Array, Array | None]
 ) -> GeometryShare:
     """GeometryShare of any campaign at `estimate`: the geometry's columns are theta's and,
     when the result has their std (target variances), the unknowns after the frame's;
