@@ -16,7 +16,10 @@ from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.chains.ups import UpsChains
 from calib.mechanism.design import default_design
-from calib.mechanism.rotations import rotvec_to_matrix
+from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
+from calib.observations.noise import PoseNoise
+from calib.observations.poses import Measurements
 
 Array = np.ndarray
 
@@ -67,3 +70,32 @@ def chain_poses(chains: ChainSet, n: int, rng: np.random.Generator) -> tuple[Arr
     if keep.size < n:
         raise RuntimeError(f"only {keep.size} of {4 * n} poses inside the stroke")
     return p[keep], R[keep]
+
+
+def noisy_measurements(
+    true: ChainSet, n: int, noise: PoseNoise, rng: np.random.Generator
+) -> Measurements:
+    """Poses the true chains reach, measured with the pose tracker's and encoders' noise
+    (position per axis, a small rotation R <- exp(w) R in base axes, each actuator)."""
+    p, R = chain_poses(true, n, rng)
+    q = true.inverse_kinematics(p, R)
+    p_meas = p + rng.normal(0.0, noise.sigma_position, p.shape)
+    R_meas = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ R
+    q_meas = q + rng.normal(0.0, noise.sigma_encoder, q.shape)
+    return Measurements(p_meas, matrix_to_quat(R_meas), q_meas)
+
+
+def in_tracker_frame(m: Measurements, frames: Frames) -> Measurements:
+    """Base-frame platform poses as a target's poses in the tracker frame,
+    T_tm = T_tb T_bp T_pm."""
+    tb, pm = frames.base_in_tracker, frames.marker_in_platform
+    R_tm = tb.rotation @ m.rotations @ pm.rotation
+    p_tm = (m.positions + m.rotations @ pm.position) @ tb.rotation.T + tb.position
+    return Measurements(p_tm, matrix_to_quat(R_tm), m.encoders, m.metadata)
+
+
+# A tracker standing in the room and a target off the platform origin.
+HIDDEN_FRAMES = Frames(
+    Transform(np.array([2.0, -1.0, 0.5]), rotvec_to_matrix(np.array([0.3, -0.2, 1.0]))),
+    Transform(np.array([0.05, 0.02, 0.1]), rotvec_to_matrix(np.array([0.1, 0.2, -0.3]))),
+)

@@ -52,7 +52,11 @@ from calib.mechanism.rotations import pose_error
 from calib.mechanism.terms import Covariates, Load
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.actuator_trends import actuator_trends, significant_actuator_trends
+from calib.statistics.actuator_trends import (
+    ActuatorTrend,
+    actuator_trends,
+    significant_actuator_trends,
+)
 from calib.statistics.whiten import inverse_from_whitened, whitening
 
 Array = NDArray[np.float64]
@@ -284,13 +288,11 @@ class ChainObservations(PoseCampaign):
         """None: the chain interface gives no statics (no compliance candidate)."""
         return None
 
-    def trends(
-        self, estimate: ChainEstimate, alpha: float, leg_offset: Array | None = None
-    ) -> tuple[str, ...]:
-        """Per-chain messages where the residuals follow the actuator beyond what the
-        model's parameters take up (calib.statistics.actuator_trends)."""
-        if not self.trend_test():
-            return ()
+    def actuator_tests(
+        self, estimate: ChainEstimate, leg_offset: Array | None = None
+    ) -> list[ActuatorTrend]:
+        """Each chain's added-variable test of a drive scale at `estimate`
+        (calib.statistics.actuator_trends), in the free unknowns."""
         lin = self.linearise(estimate, None, leg_offset)
         A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
         U = self.gauge_basis()
@@ -298,7 +300,16 @@ class ChainObservations(PoseCampaign):
             A = A @ U
         scale = (lin.actuator * self.measurements.encoders)[:, :, None] * np.eye(N_LEGS)[None]
         B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
-        tests = actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+        return actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+
+    def trends(
+        self, estimate: ChainEstimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        """Per-chain messages where the residuals follow the actuator beyond what the
+        model's parameters take up, at family-wise significance alpha."""
+        if not self.trend_test():
+            return ()
+        tests = self.actuator_tests(estimate, leg_offset)
         hint = (
             " (try --model 60)" if self.model == 54 else " (a drive error the model does not hold)"
         )

@@ -31,13 +31,20 @@ from calib.mechanism.chains.rss import RssChains
 from calib.mechanism.chains.rss_design import rss_design
 from calib.mechanism.chains.ups import UpsChains
 from calib.mechanism.design import default_design
-from calib.mechanism.frames import Frames, Transform, transform_from_dict
+from calib.mechanism.frames import transform_from_dict
 from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements, read_csv, write_csv
 from calib.statistics.fisher import gauge_fixed_bound
+from calib.warning_records import WarningCode
 from tests.chain_campaigns import measure_chain, run_main
-from tests.chain_sets import chain_poses, perturbed
+from tests.chain_sets import (
+    HIDDEN_FRAMES,
+    chain_poses,
+    in_tracker_frame,
+    noisy_measurements,
+    perturbed,
+)
 
 
 @pytest.mark.parametrize(
@@ -79,21 +86,6 @@ def test_noise_free_bench_data_give_back_every_hidden_parameter(
     assert content["residual_rms"] <= 1e-12
 
 
-def _in_tracker_frame(m: Measurements, frames: Frames) -> Measurements:
-    """Base-frame platform poses as a target's poses in the tracker frame,
-    T_tm = T_tb T_bp T_pm."""
-    tb, pm = frames.base_in_tracker, frames.marker_in_platform
-    R_tm = tb.rotation @ m.rotations @ pm.rotation
-    p_tm = (m.positions + m.rotations @ pm.position) @ tb.rotation.T + tb.position
-    return Measurements(p_tm, matrix_to_quat(R_tm), m.encoders, m.metadata)
-
-
-HIDDEN_FRAMES = Frames(
-    Transform(np.array([2.0, -1.0, 0.5]), rotvec_to_matrix(np.array([0.3, -0.2, 1.0]))),
-    Transform(np.array([0.05, 0.02, 0.1]), rotvec_to_matrix(np.array([0.1, 0.2, -0.3]))),
-)
-
-
 @pytest.mark.parametrize(("kind", "model"), [("pus", 60), ("rss", 66)])
 def test_tracker_frame_gives_back_the_truth_in_the_gauge(
     kind: str, model: int, tmp_path: Path
@@ -106,7 +98,7 @@ def test_tracker_frame_gives_back_the_truth_in_the_gauge(
         if kind == "pus"
         else measure_chain(tmp_path, kind)
     )
-    write_csv(_in_tracker_frame(read_csv(csv), HIDDEN_FRAMES), tmp_path / "t.csv")
+    write_csv(in_tracker_frame(read_csv(csv), HIDDEN_FRAMES), tmp_path / "t.csv")
     out = tmp_path / "result.json"
     code, _, err = run_main(
         calib_main, "identify", "--nominal", str(tmp_path / "m.nominal.json"),
@@ -134,17 +126,6 @@ def test_tracker_frame_gives_back_the_truth_in_the_gauge(
     assert np.abs(true_gauge.to_theta() - true.theta_in_chart(true_gauge)).max() > 1e-6  # type: ignore[attr-defined]
 
 
-def _noisy(true: ChainSet, n: int, noise: PoseNoise, rng: np.random.Generator) -> Measurements:
-    """Poses the true chains reach, measured with the pose tracker's and encoders' noise
-    (position per axis, a small rotation R <- exp(w) R in base axes, each actuator)."""
-    p, R = chain_poses(true, n, rng)
-    q = true.inverse_kinematics(p, R)
-    p_meas = p + rng.normal(0.0, noise.sigma_position, p.shape)
-    R_meas = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ R
-    q_meas = q + rng.normal(0.0, noise.sigma_encoder, q.shape)
-    return Measurements(p_meas, matrix_to_quat(R_meas), q_meas)
-
-
 @pytest.mark.parametrize(
     ("nominal", "sigma"),
     [(PusChains(default_pus_design(), 60), 2e-6), (RssChains(rss_design()), 2e-7)],
@@ -163,7 +144,7 @@ def test_monte_carlo_errors_match_the_reported_std(nominal: ChainSet, sigma: flo
     true = perturbed(nominal, 3)
     trials, d2, z = 40, 0.0, []
     for k in range(trials):
-        m = _noisy(true, 60, noise, np.random.default_rng([7, k]))
+        m = noisy_measurements(true, 60, noise, np.random.default_rng([7, k]))
         result = identify(ChainObservations(nominal, m, noise), SolverOptions())
         found = chains_of(result.design, nominal.model)
         error = found.theta_in_chart(nominal) - true.theta_in_chart(nominal)  # type: ignore[attr-defined]
@@ -182,7 +163,7 @@ def test_ups_through_the_chain_model_has_the_pose_model_numbers() -> None:
     design = default_design()
     chains = perturbed(UpsChains(design, 48), 2)
     rng = np.random.default_rng(11)
-    m = _noisy(chains, 30, PoseNoise(1e-5, 5e-5, 1e-6), rng)
+    m = noisy_measurements(chains, 30, PoseNoise(1e-5, 5e-5, 1e-6), rng)
     noise = PoseNoise(1e-5, 5e-5, 1e-6)
     generic = chain_linearise(UpsChains(design, 48), m, noise)
     special = linearise(design, m, 48, noise)
@@ -271,7 +252,7 @@ def test_validate_a_chain_result_on_held_out_poses(
     p, R = chain_poses(true, 25, np.random.default_rng(9))
     held = Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R))
     if frame == "tracker":
-        held = _in_tracker_frame(held, HIDDEN_FRAMES)
+        held = in_tracker_frame(held, HIDDEN_FRAMES)
     noise = calib.Noise(1e-5, 5e-5, 1e-6)
     report = calib.validate(result, held, nominal, frame, noise)
     content = report.content
@@ -298,7 +279,7 @@ def test_register_a_later_campaign_of_a_chain_machine(tmp_path: Path) -> None:
     result = calib.identify(nominal, data, model=66)
     true = chains_of(read_chain_design(tmp_path / "m.truth.json"), 66)
     p, R = chain_poses(true, 25, np.random.default_rng(12))
-    later = _in_tracker_frame(
+    later = in_tracker_frame(
         Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R)), HIDDEN_FRAMES
     )
     registered = calib.register(result, later, calib.Noise(1e-5, 5e-5, 1e-6))
@@ -333,7 +314,7 @@ def test_tracker_frame_monte_carlo_matches_the_gauge_fixed_bound(
     for k in range(trials):
         rng = np.random.default_rng([8, k])
         p, R = chain_poses(true, 60, rng)
-        exact = _in_tracker_frame(
+        exact = in_tracker_frame(
             Measurements(p, matrix_to_quat(R), true.inverse_kinematics(p, R)), HIDDEN_FRAMES
         )
         R_t = rotvec_to_matrix(rng.normal(0.0, noise.sigma_rotation, p.shape)) @ exact.rotations
@@ -357,9 +338,9 @@ def test_tracker_frame_monte_carlo_matches_the_gauge_fixed_bound(
 
 def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
     """PUS data with 1 % drive-scale errors fitted without them (model 54): the adequacy
-    test fails and its advice names model 60; with model 60 the data fit. (The per-leg
-    trend test stays silent here: the rail-direction columns q n.t take up most of a
-    residual's linear trend in q.)"""
+    test fails and its advice names model 60, and so does the per-chain trend test (the
+    scale column tested after the model's own columns: the rail-direction columns q n.t
+    take up most of a plain line of the residuals in q); with model 60 the data fit."""
     csv = tmp_path / "s.csv"
     code, _, err = run_main(
         bench_main, "measure", "--architecture", "pus", "--out", str(csv), "--poses", "80",
@@ -372,6 +353,8 @@ def test_a_missing_drive_scale_is_named(tmp_path: Path) -> None:
     texts = " ".join(w.message for w in without.warnings)
     assert without.content["adequacy"]["passed"] is False
     assert "--model 60 (drive scales)" in texts, texts
+    trend = [w.message for w in without.warnings if w.code is WarningCode.MODEL_ERROR]
+    assert trend and "a drive scale error (try --model 60)" in trend[0], texts
     with_scales = calib.identify(nominal, data, model=60)
     assert with_scales.content["adequacy"]["passed"] is True
     assert not any("follow its actuator" in w.message for w in with_scales.warnings)
