@@ -213,21 +213,21 @@ def _identify_chains(
     request: Noise,
     modelled: tuple[str, ...],
 ) -> IdentificationResult[Any]:
-    """identify() for a PUS or RSS nominal: pose data, no terms (refused by name)."""
+    """identify() for a PUS or RSS nominal: pose data, with thermal and backlash terms
+    if asked (compliance refused by name)."""
     geometry_of = nominal.geometry
     if isinstance(geometry_of, UpsDesign):
         raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
     arch = architecture_name(geometry_of)
     if isinstance(data.values, PointMeasurements):
         raise InputError(f"{data.source}: point data of a {arch} machine: not supported yet")
-    if modelled:
-        raise InputError(f"{data.source}: --terms on a {arch} machine: not supported yet")
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
         nominal.source, nominal.settings,
+        TermModel(modelled, nominal.settings) if modelled else None,
     )  # fmt: skip
 
 

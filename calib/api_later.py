@@ -48,7 +48,11 @@ from calib.estimation.point_problem import PointObservations
 from calib.estimation.point_procedure import POINT_NOISE
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.procedure import POSE_NOISE
-from calib.estimation.terms_apply import with_point_terms_applied, with_terms_applied
+from calib.estimation.terms_apply import (
+    with_chain_terms_applied,
+    with_point_terms_applied,
+    with_terms_applied,
+)
 from calib.estimation.validation import (
     HeldOutModel,
     evaluate,
@@ -59,6 +63,8 @@ from calib.estimation.validation import (
 )
 from calib.mechanism import design as geometry
 from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import as_model
 from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
@@ -283,10 +289,12 @@ def _check_architecture(nominal: Design, result: Result) -> None:
 
 
 def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Campaign:
-    """The campaign's encoders corrected by the result's identified terms (UPS results)."""
+    """The campaign's encoders corrected by the result's identified terms."""
     d = result.design
     if not isinstance(d.geometry, geometry.Design):
-        return m
+        if isinstance(m, PointMeasurements):
+            return m  # refused by the chain campaign, naming the file
+        return with_chain_terms_applied(d.terms, d.settings, m, source)
     if isinstance(m, PointMeasurements):
         return with_point_terms_applied(d.geometry, d.terms, d.settings, m, source)
     return with_terms_applied(d.geometry, d.terms, d.settings, m, frame.value, source)
@@ -296,7 +304,7 @@ def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Ca
 def validate(
     result: Result,
     held: Data | Measurements | PointMeasurements,
-    nominal: Design | geometry.Design | None = None,
+    nominal: Design | geometry.Design | PusDesign | RssDesign | None = None,
     frame: Frame | str = Frame.BASE,
     noise: Noise | None = None,
 ) -> Report:

@@ -91,7 +91,7 @@ def in_tracker_frame(m: Measurements, frames: Frames) -> Measurements:
     tb, pm = frames.base_in_tracker, frames.marker_in_platform
     R_tm = tb.rotation @ m.rotations @ pm.rotation
     p_tm = (m.positions + m.rotations @ pm.position) @ tb.rotation.T + tb.position
-    return Measurements(p_tm, matrix_to_quat(R_tm), m.encoders, m.metadata)
+    return Measurements(p_tm, matrix_to_quat(R_tm), m.encoders, m.metadata, m.covariates)
 
 
 # A tracker standing in the room and a target off the platform origin.

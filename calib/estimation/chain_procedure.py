@@ -16,7 +16,7 @@ calib.estimation.chain_gauge).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,16 +30,17 @@ from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.noise_source import NoiseChoice
 from calib.estimation.observation import free_unknowns
 from calib.estimation.paper import SolverOptions, check_distinct_poses
-from calib.estimation.pipeline import identify_campaign
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.result import IdentificationResult
 from calib.estimation.robust import RobustOptions, robust_fit
+from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS
-from calib.mechanism.terms import TermSettings
+from calib.mechanism.terms import TermSettings, check_covariates
 from calib.observations.noise import PoseNoise
 from calib.observations.plausibility import (
     PLAUSIBLE_LENGTH_MISMATCH,
@@ -64,6 +65,8 @@ ChainDesign = PusDesign | RssDesign
 CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
 ACTUATOR_UNITS = {"PUS": "m", "RSS": "rad"}
 CHAIN_METHODS = ("gls", "gls-robust", "paper")
+# The per-chain method takes no terms on chains yet.
+CHAIN_TERM_METHODS = ("gls", "gls-robust")
 
 
 def architecture_name(design: ChainDesign) -> str:
@@ -93,13 +96,20 @@ def identify_chain_measurements(
     frame: str = "base",
     nominal_source: str = "nominal",
     settings: TermSettings | None = None,
+    terms: TermModel | None = None,
 ) -> IdentificationResult[Any]:
     """Guard the data, identify by `method` (CHAIN_METHODS), report honestly (module doc);
     `nominal_source` names the nominal's file in the model's error; `settings`: the
-    nominal's reference temperature, for the test of unmodelled terms."""
+    nominal's reference temperature, for the test of unmodelled terms; `terms`: thermal
+    and backlash identified too, as additive actuator offsets (m or rad per K, per
+    approach direction)."""
     chains = nominal_chains(nominal, model, nominal_source)
-    campaign = ChainCampaign(
-        nominal, chains, measurements, source, frame, settings or TermSettings()
+    campaign = (
+        ChainCampaign(nominal, chains, measurements, source, frame, settings or TermSettings())
+        if terms is None
+        else ChainTermCampaign(
+            nominal, chains, measurements, source, frame, terms.settings, tm=terms
+        )
     )
     return identify_campaign(campaign, method, noise)
 
@@ -142,7 +152,10 @@ class ChainCampaign:
         if self.frame == "base":
             check_chains_consistent(self.chains, self.measurements, self.source)
 
-    def observations(self, noise: PoseNoise) -> ChainObservations:
+    def observations(self, noise: PoseNoise) -> LegModel[PoseNoise]:
+        return self._chains(noise)
+
+    def _chains(self, noise: PoseNoise) -> ChainObservations:
         tracker = self.frame == "tracker"
         return ChainObservations(self.chains, self.measurements, noise, tracker, self.source)
 
@@ -163,19 +176,22 @@ class ChainCampaign:
         if method == "gls":
             return identify(obs, SolverOptions())
         if method == "paper":
-            return identify_chains_paper(obs.reference, obs.measurements)
+            return identify_chains_paper(self.chains, self.measurements)
         return robust_fit(obs, SolverOptions(), RobustOptions())
 
     def convergence_hint(self, noise: PoseNoise) -> str | None:
         return None
 
-    def estimate_of(self, result: IdentificationResult[Any]) -> ChainEstimate:
+    def estimate_of(
+        self, result: IdentificationResult[Any]
+    ) -> ChainEstimate | TermEstimate[ChainEstimate]:
         return ChainEstimate(chains_of(result.design, self.chains.model), result.frames)
 
     def adequacy_at(self, result: IdentificationResult[Any], noise: PoseNoise) -> Adequacy | None:
         """The paper's objective is unweighted: the adequacy test at its solution, weighted."""
         obs = self.observations(noise)
-        w = obs.linearise(self.estimate_of(result)).whitened
+        at: Any = self.estimate_of(result)
+        w = obs.linearise(at).whitened
         unknowns = free_unknowns(obs)
         return adequacy_test(w, unknowns) if w.size > unknowns else None
 
@@ -188,6 +204,43 @@ class ChainCampaign:
         self, result: IdentificationResult[Any], noise: PoseNoise
     ) -> IdentificationResult[Any]:
         return result
+
+
+@dataclass(frozen=True, eq=False)
+class ChainTermCampaign(ChainCampaign):
+    """PUS / RSS pose data with the terms `tm` (thermal, backlash) as additive actuator
+    offsets (calib.estimation.terms_model over the chain observation model): the chain
+    guards and the covariates' (calib.mechanism.terms.check_covariates), GLS or
+    gls-robust."""
+
+    tm: TermModel = field(kw_only=True)
+
+    def guard(self, method: str) -> None:
+        kind = self.chains.architecture
+        if "compliance" in self.tm.terms:
+            raise CalibError(
+                f"--terms compliance on a {kind} machine: not supported (the chain model "
+                "gives no leg forces); thermal and backlash are"
+            )
+        if method not in CHAIN_TERM_METHODS:
+            raise CalibError(
+                f"method: {method} does not take --terms on a {kind} machine; use "
+                + " or ".join(CHAIN_TERM_METHODS)
+            )
+        super().guard(method)
+        m = self.measurements
+        check_covariates(self.tm.terms, m.covariates, self.tm.settings, self.source)
+        check_distinct_poses(m, self.chains.model // N_LEGS + len(self.tm.terms), self.source)
+
+    def observations(self, noise: PoseNoise) -> LegModel[PoseNoise]:
+        return TermObservations(self._chains(noise), self.tm)
+
+    def estimate_of(
+        self, result: IdentificationResult[Any]
+    ) -> ChainEstimate | TermEstimate[ChainEstimate]:
+        coefficients = result.terms.vector() if result.terms else np.zeros(self.tm.size)
+        base = ChainEstimate(chains_of(result.design, self.chains.model), result.frames)
+        return TermEstimate(base, coefficients)
 
 
 def check_chains_consistent(chains: ChainSet, m: Measurements, source: str) -> None:

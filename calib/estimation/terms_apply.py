@@ -20,7 +20,13 @@ from calib.estimation.registration import closed_form_frames
 from calib.files.textfile import csv_line
 from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
-from calib.mechanism.terms import TermCoefficients, TermSettings, check_covariates, covariate_matrix
+from calib.mechanism.terms import (
+    TermCoefficients,
+    TermSettings,
+    check_covariates,
+    covariate_matrix,
+    term_covariates,
+)
 from calib.observations.points import PointMeasurements
 from calib.observations.poses import Measurements
 
@@ -81,3 +87,18 @@ def with_point_terms_applied(
         )
         q = m.encoders + np.einsum("nit,ti->ni", Z, c) / design.leg_scales
     return PointMeasurements(m.points, q, m.metadata, m.covariates)
+
+
+def with_chain_terms_applied(
+    terms: TermCoefficients | None, settings: TermSettings, m: Measurements, source: str
+) -> Measurements:
+    """A PUS / RSS campaign `m` with the actuator readings corrected by the identified
+    terms, `q' = q + sum_t c_ti z_tij` (the chain's terms are additive actuator offsets,
+    m or rad); `m` itself when there are none. CalibError names a covariate it lacks."""
+    if terms is None or not terms.terms:
+        return m
+    check_covariates(terms.terms, m.covariates, settings, source, varying=False)
+    Z = term_covariates(terms.terms, m.covariates, settings, len(m))
+    c = terms.vector().reshape(len(terms.terms), -1)
+    q = m.encoders + np.einsum("nit,ti->ni", Z, c)
+    return Measurements(m.positions, m.quaternions, q, m.metadata, m.covariates)

@@ -27,29 +27,23 @@ from typing import Any, Generic, Protocol, Self, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError
 from calib.estimation.observation import Linearised, ObservationModel
-from calib.mechanism.design import N_LEGS, Design, Model, as_model
+from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.terms import (
     Covariates,
     Load,
     TermCoefficients,
     TermSettings,
-    covariate_matrix,
+    pose_masses,
+    term_covariates,
     term_parameter_names,
 )
 
 Array = NDArray[np.float64]
 
 
-class HasDesign(Protocol):
-    """An estimate that holds a geometry (the leg forces are computed with it)."""
-
-    @property
-    def design(self) -> Design: ...
-
-
-E = TypeVar("E", bound=HasDesign)
+E = TypeVar("E")
 N = TypeVar("N")
 # Rounds of leg forces and forward kinematics for point data with compliance: each shrinks
 # the force's error by ~c df/dx (1e-5), so two reach round-off; the rest are a margin.
@@ -165,15 +159,12 @@ class TermObservations(Generic[E, N]):
     tm: TermModel
 
     @property
-    def reference(self) -> Design:
-        ref = self.base.reference
-        if not isinstance(ref, Design):
-            raise CalibError("non-geometric terms take UPS machines only so far")
-        return ref
+    def reference(self) -> Design | ChainSet:
+        return self.base.reference
 
     @property
-    def model(self) -> Model:
-        return as_model(self.base.model)
+    def model(self) -> int:
+        return self.base.model
 
     @property
     def noise(self) -> N:
@@ -206,14 +197,13 @@ class TermObservations(Generic[E, N]):
 
     def covariates_at(self, estimate: E, lin: Linearised | None) -> Array:
         """Z (n, 6, terms) at the poses of `estimate` (`lin`: the base problem there)."""
-        n = len(self.base)
-        if "compliance" in self.tm.terms:
-            p, R = self.base.covariate_poses(estimate, lin)
-        else:  # no covariate depends on the pose
-            p, R = np.zeros((n, 3)), np.broadcast_to(np.eye(3), (n, 3, 3))
-        return covariate_matrix(
-            self.tm.terms, self.base.covariates, self.tm.settings, estimate.design, p, R
-        )
+        n, tm, covariates = len(self.base), self.tm, self.base.covariates
+        forces = None
+        # Only the leg forces depend on the pose; the base model gives them (its statics).
+        mass = pose_masses(covariates, tm.settings, n) if "compliance" in tm.terms else None
+        if mass is not None:
+            forces = self.base.load_forces(estimate, lin, mass, tm.settings.load or Load(0.0))
+        return term_covariates(tm.terms, covariates, tm.settings, n, forces)
 
     def _linearise(self, estimate: TermEstimate[E], warm: Linearised | None) -> TermLinearisation:
         base, c = estimate.base, estimate.coefficients

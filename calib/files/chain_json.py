@@ -60,8 +60,9 @@ RSS_FIELDS: dict[str, tuple[int, ...]] = {
 }
 _OPTIONAL = {"PUS": ("scales", "stroke", "targets"), "RSS": ("stroke", "targets")}
 # An identification result is a geometry JSON too: its fields (checked by
-# calib.files.result_check) are accepted; the UPS terms' are not results of a chain fit.
-CHAIN_RESULT_FIELDS = RESULT_FIELDS - {"terms", "leg_thermal", "leg_backlash", "leg_compliance"}
+# calib.files.result_check) are accepted, the thermal and backlash terms (additive actuator
+# offsets) and their reference temperature with them; compliance needs a UPS machine's statics.
+CHAIN_RESULT_FIELDS = (RESULT_FIELDS - {"leg_compliance"}) | {"temperature_ref"}
 
 
 def architecture_of(data: Any, source: str) -> str:

@@ -245,17 +245,30 @@ def covariate_matrix(
     Thermal T_i - T_ref [K], backlash d_i [-], compliance f_i [N] with the current geometry.
     """
     n = p.shape[0]
+    mass = pose_masses(covariates, settings, n) if "compliance" in terms else None
+    forces = None if mass is None else leg_forces(design, p, R, mass, settings.load or Load(0.0))
+    return term_covariates(terms, covariates, settings, n, forces)
+
+
+def term_covariates(
+    terms: tuple[str, ...],
+    covariates: Covariates | None,
+    settings: TermSettings,
+    n: int,
+    forces: Array | None = None,
+) -> Array:
+    """Z (n, 6, len(terms)) of n poses (covariate_matrix), the leg forces (n, 6) [N] of
+    the load given (None: not known, no compliance)."""
     Z = np.zeros((n, N_LEGS, len(terms)))
     for k, term in enumerate(terms):
         temperature = None if covariates is None else covariates.temperature
         direction = None if covariates is None else covariates.direction
-        mass = pose_masses(covariates, settings, n) if term == "compliance" else None
         if term == "thermal" and temperature is not None:
             Z[..., k] = temperature - settings.temperature_ref
         elif term == "backlash" and direction is not None:
             Z[..., k] = direction
-        elif term == "compliance" and mass is not None:
-            Z[..., k] = leg_forces(design, p, R, mass, settings.load or Load(0.0))
+        elif term == "compliance" and forces is not None:
+            Z[..., k] = forces
         else:  # check_covariates refuses such data first, naming the column
             raise InputError(f"term {term}: its covariate is not measured")
     return Z

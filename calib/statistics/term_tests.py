@@ -41,7 +41,6 @@ from numpy.typing import NDArray
 from scipy.special import fdtrc
 
 from calib.estimation.terms_model import (
-    HasDesign,
     LegLengthModel,
     TermEstimate,
     TermLinearisation,
@@ -52,7 +51,7 @@ from calib.mechanism.design import N_LEGS
 from calib.mechanism.terms import Covariates, Load, TermSettings, pose_masses
 
 Array = NDArray[np.float64]
-E = TypeVar("E", bound=HasDesign)
+E = TypeVar("E")
 FALSE_ALARM = 1e-3
 # The models without a scale of the actuator (UPS 36 and 42, PUS 54, RSS 66): the
 # displacement is a nuisance column of the term tests. Every model holds the offset but

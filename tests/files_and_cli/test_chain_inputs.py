@@ -52,7 +52,11 @@ def test_plan_names_the_architecture_it_does_not_take_yet(tmp_path: Path) -> Non
     [
         (("--method", "paper", "--frame", "tracker"),
          "error: method: paper on a PUS machine takes poses in the base frame"),
-        (("--terms", "thermal"), "--terms on a PUS machine: not supported yet"),
+        (("--terms", "compliance"), "error: --terms compliance on a PUS machine: not "
+         "supported (the chain model gives no leg forces)"),
+        (("--terms", "backlash", "--method", "paper"),
+         "error: method: paper does not take --terms on a PUS machine"),
+        (("--terms", "thermal"), "--terms thermal needs a column temp"),
     ],
 )  # fmt: skip
 def test_what_chains_do_not_take_yet_is_one_line(
