@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, ConvergenceError, WorkspaceError
+from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.geometry_share import GeometryShare
-from calib.estimation.held_out import Holdout
+from calib.estimation.held_out import Holdout, pose_holdout
 from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseCampaign
@@ -43,12 +43,10 @@ from calib.estimation.registration import (
     Registration,
     frames_from_kinematics,
 )
-from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
-from calib.mechanism.rotations import pose_error
 from calib.mechanism.terms import Covariates, Load
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
@@ -256,14 +254,9 @@ class ChainObservations(PoseCampaign):
         m, frames = self.measurements, estimate.frames
         p, R = base_poses(m, frames)
         fk = forward_kinematics(estimate.chains, m.encoders, p, R)
-        bad = np.flatnonzero(~fk.ok)
-        if bad.size:
-            raise WorkspaceError(
-                f"{self.source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
-                f"({bad.size} of {len(m)} poses): actuators outside the workspace?"
-            )
-        errors = pose_error(fk.positions, fk.rotations, p, R)
-        return Holdout(lin.residuals, errors, frames, lin.whitened, share)
+        return pose_holdout(
+            lin.residuals, fk, p, R, frames, lin.whitened, share, self.source, "actuators"
+        )
 
     @property
     def covariates(self) -> Covariates | None:

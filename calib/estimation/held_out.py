@@ -15,11 +15,15 @@ from typing import Any, Protocol, Self
 import numpy as np
 from numpy.typing import NDArray
 
+from calib.errors import WorkspaceError
 from calib.estimation.geometry_share import GeometryShare
 from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.problem import N_FRAME
+from calib.files.textfile import csv_line
 from calib.mechanism.design import N_LEGS
+from calib.mechanism.fk import FKResult
 from calib.mechanism.frames import Frames, Transform
+from calib.mechanism.rotations import pose_error
 
 Array = NDArray[np.float64]
 AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
@@ -128,6 +132,31 @@ class Holdout:
 def point_label(column: int) -> str:
     """A point residual column named: "target 2 y"."""
     return f"target {column // 3 + 1} {'xyz'[column % 3]}"
+
+
+def pose_holdout(
+    residuals: Array,
+    fk: FKResult,
+    p: Array,
+    R: Array,
+    frames: Frames | None,
+    whitened: Array,
+    share: GeometryShare,
+    source: str,
+    joints: str = "legs",
+) -> Holdout:
+    """A pose campaign's record: its residuals (n, 6) [m] and the pose errors of the
+    forward kinematics `fk` of its readings against the measured poses (p, R) in the base
+    frame; WorkspaceError naming the line of the first pose where the FK fails (`joints`:
+    what is then outside the workspace)."""
+    bad = np.flatnonzero(~fk.ok)
+    if bad.size:
+        raise WorkspaceError(
+            f"{source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
+            f"({bad.size} of {len(p)} poses): {joints} outside the workspace?"
+        )
+    errors = pose_error(fk.positions, fk.rotations, p, R)
+    return Holdout(residuals, errors, frames, whitened, share)
 
 
 @dataclass(frozen=True, eq=False)

@@ -18,7 +18,7 @@ from typing import Any, ClassVar, Self
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError, WorkspaceError
+from calib.errors import CalibError
 from calib.estimation.core import register
 from calib.estimation.gauge import (
     allowed_directions,
@@ -27,7 +27,7 @@ from calib.estimation.gauge import (
     gauge_transforms,
 )
 from calib.estimation.geometry_share import GeometryShare
-from calib.estimation.held_out import Holdout
+from calib.estimation.held_out import Holdout, pose_holdout
 from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.problem import (
@@ -43,12 +43,10 @@ from calib.estimation.registration import (
     Registration,
     closed_form_frames,
 )
-from calib.files.textfile import csv_line
 from calib.mechanism.design import Design, Model, chain_size, parameter_names
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames
 from calib.mechanism.ik import residuals
-from calib.mechanism.rotations import pose_error
 from calib.observations.noise import PoseNoise, estimated_noise
 from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.poses import Measurements
@@ -203,14 +201,7 @@ class PoseObservations(PoseCampaign):
         p, R = base_poses(m, frames)
         r = residuals(design, p, R, m.encoders)
         fk = forward_kinematics(design, m.encoders, p, R)
-        bad = np.flatnonzero(~fk.ok)
-        if bad.size:
-            raise WorkspaceError(
-                f"{self.source}: forward kinematics fails at line {csv_line(int(bad[0]))} "
-                f"({bad.size} of {len(m)} poses): legs outside the workspace?"
-            )
-        errors = pose_error(fk.positions, fk.rotations, p, R)
-        return Holdout(r, errors, frames, lin.whitened, share)
+        return pose_holdout(r, fk, p, R, frames, lin.whitened, share, self.source)
 
 
 def register_frames(
