@@ -6,6 +6,7 @@ coefficient, the result file carries them, and validate applies them to held-out
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pytest
@@ -110,3 +111,36 @@ def test_monte_carlo_term_errors_match_the_reported_std() -> None:
         z.append((found - np.concatenate([thermal, backlash])) / std)
     z_rms = np.sqrt(np.mean(np.square(z), axis=0))
     assert np.all((z_rms > 0.6) & (z_rms < 1.45)), z_rms
+
+
+@pytest.mark.parametrize(
+    ("method", "noise"),
+    [("gls-robust", GIVEN), ("gls", "estimate"), ("gls", None)],
+)
+def test_every_method_and_noise_source_takes_the_terms_in_the_tracker_frame(
+    method: str, noise: calib.Noise | Literal["estimate"] | None
+) -> None:
+    """gls-robust, `--noise estimate` and assumed noise with the terms on noisy PUS data
+    (10 um, 50 urad, 1 um) seen by a tracker in the room: the coefficients within 4.5 of
+    their std (a chance of ~1e-4 for 12 normal errors)."""
+    design = default_pus_design()
+    true = perturbed(chains_of(design, 60), 6)
+    rng = np.random.default_rng(2)
+    thermal, backlash = rng.uniform(5e-6, 15e-6, 6), rng.uniform(5e-6, 30e-6, 6)
+    exact = _campaign(true, thermal, backlash, 80, 9)
+    noise_rng, n = np.random.default_rng(1), len(exact)
+    R = rotvec_to_matrix(noise_rng.normal(0.0, 5e-5, (n, 3))) @ exact.rotations
+    m = Measurements(
+        exact.positions + noise_rng.normal(0.0, 1e-5, (n, 3)), matrix_to_quat(R),
+        exact.encoders + noise_rng.normal(0.0, 1e-6, (n, 6)), covariates=exact.covariates,
+    )  # fmt: skip
+    result = calib.identify(
+        design, in_tracker_frame(m, HIDDEN_FRAMES), model=60, frame="tracker", method=method,
+        noise=noise, terms="thermal,backlash",
+    )  # fmt: skip
+    c = result.content
+    found = np.concatenate([c["leg_thermal"], c["leg_backlash"]])
+    z = (found - np.concatenate([thermal, backlash])) / np.array(c["parameter_std"][60:])
+    assert np.abs(z).max() < 4.5, z
+    origin = "assumed" if noise is None else "estimated" if noise == "estimate" else "given"
+    assert c["noise_origin"] == origin
