@@ -18,7 +18,6 @@ from typing import Any
 
 from calib.api_registration import (
     TARGETS_NEEDED,
-    chain_registered,
     point_registration,
     pose_registration,
 )
@@ -163,16 +162,13 @@ def register(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        if isinstance(m, PointMeasurements):
-            raise InputError(f"{source}: PUS and RSS results take pose measurements")
-        reg = chain_registered(result, m, choice.noise, source)
-    elif isinstance(m, PointMeasurements):
-        variances = geometry_variances(result.content, result.design.source)
+    variances = geometry_variances(result.content, result.design.source)
+    model = _judged_model(result, variances)
+    if isinstance(m, PointMeasurements) and isinstance(result.design.geometry, geometry.Design):
         reg = point_registration(result, m, choice.noise, source, variances)
     else:
-        variances = geometry_variances(result.content, result.design.source)
-        reg = pose_registration(result, m, choice.noise, source, variances)
+        obs = _campaign(result.design, m, model, choice.noise, Frame.TRACKER, source)
+        reg = pose_registration(result, obs, variances)
     content = _carried(result)
     content.update(reg.frames)
     content["frame"] = "tracker"

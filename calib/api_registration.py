@@ -1,6 +1,6 @@
 """What an instrument's registration gives `calib register` (calib.api_later.register):
-the frames of a later campaign with the result's geometry fixed, for pose data on UPS and
-on PUS / RSS results, and for point data."""
+the frames of a later campaign with the result's geometry fixed, for pose data (UPS and
+PUS / RSS results alike, through the held-out observation model) and for point data."""
 
 from __future__ import annotations
 
@@ -13,23 +13,17 @@ from numpy.typing import NDArray
 
 from calib.api_types import Result
 from calib.errors import CalibError
-from calib.estimation.chain_model import ChainEstimate, ChainObservations, register_chain_frames
+from calib.estimation.core import register
 from calib.estimation.geometry_share import EXACT, GeometryShare
-from calib.estimation.held_out import point_label
+from calib.estimation.held_out import HeldOut, point_label
+from calib.estimation.paper import SolverOptions
 from calib.estimation.point_forward import N_TRACKER
 from calib.estimation.point_register import register_points
-from calib.estimation.pose_model import PoseObservations, register_frames
-from calib.estimation.problem import N_FRAME, Estimate, base_poses
+from calib.estimation.problem import N_FRAME
 from calib.estimation.result import Status
-from calib.estimation.validation import campaign_share, geometry_variances
+from calib.estimation.validation import HeldOutModel, campaign_share
 from calib.mechanism import design as geometry
-from calib.mechanism.chains.kinds import chains_of
-from calib.mechanism.design import as_model
-from calib.mechanism.ik import residuals
-from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import check_consistent, check_quaternion_order
 from calib.observations.points import PointMeasurements, PointNoise
-from calib.observations.poses import Measurements
 
 TARGETS_NEEDED = "point measurements need the target positions"
 # The result's model and geometry variances (calib.estimation.validation.geometry_variances).
@@ -59,58 +53,33 @@ class Registered:
 
 
 def pose_registration(
-    result: Result, m: Measurements, noise: PoseNoise, source: str, variances: Variances
+    result: Result, obs: HeldOutModel[Any, HeldOut], variances: Variances
 ) -> Registered:
-    """The frames of a pose campaign (calib.estimation.pose_model.register_frames)."""
-    design = result.design.ups_geometry("register")
-    check_quaternion_order(design, m, source)
-    reg = register_frames(design, m, noise, source=source)
-    # Poses in another unit or frame make the registration fail: name the cause first.
-    check_consistent(design, m, source, reg.frames)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    share = EXACT
-    if variances is not None:
-        obs = PoseObservations(design, m, as_model(variances[0]), noise, True, source)
-        share = campaign_share(obs, Estimate(design, reg.frames), variances)
-    p, R = base_poses(m, reg.frames)
+    """The frames of a pose campaign, UPS or chain data alike: the observation model's
+    closed-form start (HeldOutModel.held_out_start, its guards passed), the one core's
+    registration on the frame columns, the guards at the registered frames (poses in
+    another unit or frame make the registration fail: the cause is named first), the
+    geometry's share from the result's std."""
+    source = obs.source
+    found = register(obs, obs.held_out_start(), SolverOptions())
+    obs.check_held_out(found.estimate, found.lin)
+    iterations, lin = len(found.trace), found.lin
+    if found.status != Status.CONVERGED:
+        raise CalibError(f"{source}: registration did not converge in {iterations} steps")
+    share = EXACT if variances is None else campaign_share(obs, found.estimate, variances)
+    frames = found.estimate.frames
+    if frames is None:
+        raise CalibError(f"{source}: registration lost its frames")
+    rms = float(np.sqrt(np.mean(lin.residuals**2)))
+    what = "leg" if isinstance(result.design.geometry, geometry.Design) else "chain"
     head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
+        f"registered the frames of {len(obs)} poses with the geometry of "
+        f"{result.design.source} fixed: {iterations} iterations, {what} residual RMS "
+        f"{rms * 1e6:.4g} um"
     )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
+    figures = {"iterations": iterations, "residual_rms": rms}
     return Registered(
-        reg.frames.to_dict(), reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
-        lambda c: f"leg {c + 1}", "leg", share, figures, head,
-    )  # fmt: skip
-
-
-def chain_registered(result: Result, m: Measurements, noise: PoseNoise, source: str) -> Registered:
-    """The frames of a pose campaign on a PUS or RSS result: the chains' FK, the closed
-    form and the one core's registration (calib.estimation.chain_model), the geometry's
-    share from the result's std."""
-    design = result.design.geometry
-    if isinstance(design, geometry.Design):
-        raise CalibError(f"{source}: a UPS result is registered by its legs, not its chains")
-    model = result.content.get("model")
-    chains = chains_of(design, None if model is None else int(model))
-    obs = ChainObservations(chains, m, noise, True, source, what=f"{source} (registration)")
-    reg = register_chain_frames(obs)
-    at = ChainEstimate(chains, reg.frames)
-    variances = geometry_variances(result.content, result.design.source)
-    share = EXACT if variances is None else campaign_share(obs, at, variances)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, chain residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
-    )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
-    return Registered(
-        reg.frames.to_dict(), reg.whitened, obs.linearise(at).residuals, N_FRAME,
-        lambda c: f"leg {c + 1}", "leg",
+        frames.to_dict(), lin.whitened, lin.residuals, N_FRAME, lambda c: f"leg {c + 1}", "leg",
         share, figures, head,
     )  # fmt: skip
 
