@@ -215,14 +215,17 @@ def _identify_chains(
     request: Noise,
     modelled: tuple[str, ...],
 ) -> IdentificationResult[Any]:
-    """identify() for a PUS or RSS nominal: pose or point data, no terms (refused by name)."""
+    """identify() for a PUS or RSS nominal: pose data, with thermal and backlash terms
+    if asked (compliance refused by name), or point data (no terms)."""
     geometry_of = nominal.geometry
     if isinstance(geometry_of, UpsDesign):
         raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
     arch = architecture_name(geometry_of)
-    if modelled:
-        raise InputError(f"{data.source}: --terms on a {arch} machine: not supported yet")
     if isinstance(data.values, PointMeasurements):
+        if modelled:
+            raise InputError(
+                f"{data.source}: --terms with point data of a {arch} machine: not supported yet"
+            )
         targets = nominal.require_targets("point measurements need the nominal target positions")
         side = str(metadata_path(data.source))
         points = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
@@ -235,7 +238,8 @@ def _identify_chains(
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
-        nominal.source,
+        nominal.source, nominal.settings,
+        TermModel(modelled, nominal.settings) if modelled else None,
     )  # fmt: skip
 
 

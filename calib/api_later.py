@@ -18,8 +18,6 @@ from typing import Any
 
 from calib.api_registration import (
     TARGETS_NEEDED,
-    chain_point_registered,
-    chain_registered,
     point_registration,
     pose_registration,
 )
@@ -35,7 +33,8 @@ from calib.api_types import (
     as_frame,
 )
 from calib.errors import InputError
-from calib.estimation.chain_validation import chain_holdouts, chain_point_holdouts
+from calib.estimation.chain_model import ChainObservations
+from calib.estimation.chain_points import ChainPointObservations
 from calib.estimation.geometry_share import EXACT
 from calib.estimation.held_out import HeldOut
 from calib.estimation.noise_source import (
@@ -49,7 +48,11 @@ from calib.estimation.point_problem import PointObservations
 from calib.estimation.point_procedure import POINT_NOISE
 from calib.estimation.pose_model import PoseObservations
 from calib.estimation.procedure import POSE_NOISE
-from calib.estimation.terms_apply import with_point_terms_applied, with_terms_applied
+from calib.estimation.terms_apply import (
+    with_chain_terms_applied,
+    with_point_terms_applied,
+    with_terms_applied,
+)
 from calib.estimation.validation import (
     HeldOutModel,
     evaluate,
@@ -59,7 +62,10 @@ from calib.estimation.validation import (
     validate_warnings,
 )
 from calib.mechanism import design as geometry
-from calib.mechanism.design import Model
+from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.pus_design import PusDesign
+from calib.mechanism.chains.rss_design import RssDesign
+from calib.mechanism.design import as_model
 from calib.observations.noise import ORIGIN_KEY
 from calib.observations.plausibility import (
     check_not_a_plan,
@@ -157,17 +163,13 @@ def register(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        if isinstance(m, PointMeasurements):
-            reg = chain_point_registered(result, m, choice.noise, source)
-        else:
-            reg = chain_registered(result, m, choice.noise, source)
-    elif isinstance(m, PointMeasurements):
-        variances = geometry_variances(result.content, result.design.source)
-        reg = point_registration(result, m, choice.noise, source, variances)
+    variances = geometry_variances(result.content, result.design.source)
+    model = _judged_model(result, variances)
+    obs = _campaign(result.design, m, model, choice.noise, Frame.TRACKER, source)
+    if isinstance(m, PointMeasurements):
+        reg = point_registration(result, obs, variances)
     else:
-        variances = geometry_variances(result.content, result.design.source)
-        reg = pose_registration(result, m, choice.noise, source, variances)
+        reg = pose_registration(result, obs, variances)
     content = _carried(result)
     content.update(reg.frames)
     content["frame"] = "tracker"
@@ -238,11 +240,19 @@ def _components(m: Campaign) -> NoiseComponents[Any, Any]:
 
 
 def _campaign(
-    design: Design, m: Campaign, model: Model, noise: Any, frame: Frame, source: str
+    design: Design, m: Campaign, model: int | None, noise: Any, frame: Frame, source: str
 ) -> HeldOutModel[Any, HeldOut]:
-    """The observation model of a later campaign at `design`, the geometry it judges:
-    where the data, read by their header, choose their instrument."""
+    """The observation model of a later campaign at `design`, the geometry it judges
+    (with the parameter model `model`; None: the architecture's smallest): where the data,
+    read by their header, and the geometry's architecture choose the instrument."""
     tracker = frame is Frame.TRACKER
+    if not isinstance(design.geometry, geometry.Design):  # PUS, RSS
+        chains = chains_of(design.geometry, model)
+        if isinstance(m, PointMeasurements):
+            targets = design.require_targets(TARGETS_NEEDED)
+            return ChainPointObservations(chains, m, noise, targets, tracker, source)
+        return ChainObservations(chains, m, noise, tracker, source)
+    model = 36 if model is None else as_model(model)
     if isinstance(m, PointMeasurements):
         targets = design.require_targets(TARGETS_NEEDED)
         return PointObservations(
@@ -251,43 +261,49 @@ def _campaign(
     return PoseObservations(design.ups_geometry("validate"), m, model, noise, tracker, source)
 
 
+def _judged_model(result: Result, variances: tuple[int, Any, Any] | None) -> int | None:
+    """The result's parameter model: its std's for UPS (none: the joints, 36), its
+    `model` field for PUS and RSS (none: the architecture's smallest)."""
+    if isinstance(result.design.geometry, geometry.Design):
+        return 36 if variances is None else variances[0]
+    model = result.content.get("model")
+    return None if model is None else int(model)
+
+
+def _nominal_model(nominal: Design, model: int | None) -> int | None:
+    """The nominal judged with the joints alone (UPS: its offsets and scales are its own
+    geometry), a chain nominal with the result's model (its drive scales nominal)."""
+    return 36 if isinstance(nominal.geometry, geometry.Design) else model
+
+
+def _check_architecture(nominal: Design, result: Result) -> None:
+    """InputError when the nominal is of another architecture than the result."""
+    found, given = result.design.geometry, nominal.geometry
+    if type(given) is not type(found):
+        theirs, ours = (
+            "UPS" if isinstance(d, geometry.Design) else chains_of(d).architecture
+            for d in (given, found)
+        )
+        raise InputError(f"--nominal: its architecture {theirs} is not the result's {ours}")
+
+
 def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Campaign:
-    """The campaign's encoders corrected by the result's identified terms (UPS results)."""
+    """The campaign's encoders corrected by the result's identified terms."""
     d = result.design
     if not isinstance(d.geometry, geometry.Design):
-        return m
+        if isinstance(m, PointMeasurements):
+            return m  # refused by the chain campaign, naming the file
+        return with_chain_terms_applied(d.terms, d.settings, m, source)
     if isinstance(m, PointMeasurements):
         return with_point_terms_applied(d.geometry, d.terms, d.settings, m, source)
     return with_terms_applied(d.geometry, d.terms, d.settings, m, frame.value, source)
-
-
-def _chain_holdouts(
-    result: Result, nominal: Design | None, m: Campaign, frame: Frame, noise: Any, source: str
-) -> tuple[HeldOut | None, HeldOut]:
-    """(before, after) of a PUS or RSS result (calib.estimation.chain_validation), pose or
-    point data."""
-    identified = result.design.geometry
-    if isinstance(identified, geometry.Design):
-        raise InputError(f"{result.design.source}: not a PUS or RSS result")
-    if isinstance(m, PointMeasurements):
-        targets = result.design.require_targets(TARGETS_NEEDED)
-        reference = None
-        if nominal is not None:
-            reference = (nominal.geometry, nominal.require_targets(TARGETS_NEEDED))
-        return chain_point_holdouts(
-            identified, result.content, targets, reference, m, frame.value, noise, source
-        )
-    return chain_holdouts(
-        identified, result.content, None if nominal is None else nominal.geometry, m,
-        frame.value, noise, source,
-    )  # fmt: skip
 
 
 @pinned
 def validate(
     result: Result,
     held: Data | Measurements | PointMeasurements,
-    nominal: Design | geometry.Design | None = None,
+    nominal: Design | geometry.Design | PusDesign | RssDesign | None = None,
     frame: Frame | str = Frame.BASE,
     noise: Noise | None = None,
 ) -> Report:
@@ -309,19 +325,17 @@ def validate(
     components = _components(m)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
-    before: HeldOut | None
-    after: HeldOut
-    if not isinstance(result.design.geometry, geometry.Design):  # PUS, RSS
-        before, after = _chain_holdouts(result, nominal, m, where, choice.noise, source)
-    else:
-        variances = geometry_variances(result.content, result.design.source)
-        model: Model = 36 if variances is None else variances[0]
-        applied = _terms_applied(result, m, where, source)
-        after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
-                         variances)  # fmt: skip
-        before = None
-        if nominal is not None:
-            before = evaluate(_campaign(nominal, m, 36, choice.noise, where, source))
+    variances = geometry_variances(result.content, result.design.source)
+    model = _judged_model(result, variances)
+    applied = _terms_applied(result, m, where, source)
+    after = evaluate(_campaign(result.design, applied, model, choice.noise, where, source),
+                     variances)  # fmt: skip
+    before = None
+    if nominal is not None:
+        _check_architecture(nominal, result)
+        before = evaluate(
+            _campaign(nominal, m, _nominal_model(nominal, model), choice.noise, where, source)
+        )
     regist = (
         f", {after.registered} re-registered to each geometry" if where is Frame.TRACKER else ""
     )

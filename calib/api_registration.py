@@ -1,6 +1,6 @@
 """What an instrument's registration gives `calib register` (calib.api_later.register):
-the frames of a later campaign with the result's geometry fixed, for pose data on UPS and
-on PUS / RSS results, and for point data."""
+the frames of a later campaign with the result's geometry fixed, for pose data (UPS and
+PUS / RSS results alike, through the held-out observation model) and for point data."""
 
 from __future__ import annotations
 
@@ -13,26 +13,19 @@ from numpy.typing import NDArray
 
 from calib.api_types import Result
 from calib.errors import CalibError
-from calib.estimation.chain_validation import chain_point_registration, chain_registration
+from calib.estimation.core import register
 from calib.estimation.geometry_share import EXACT, GeometryShare
-from calib.estimation.held_out import PointRegistration, point_label
+from calib.estimation.held_out import HeldOut, PointRegistration, point_label
+from calib.estimation.paper import SolverOptions
 from calib.estimation.point_forward import N_TRACKER
-from calib.estimation.point_register import register_points
-from calib.estimation.pose_model import PoseObservations, register_frames
-from calib.estimation.problem import N_FRAME, Estimate, base_poses
+from calib.estimation.problem import N_FRAME
 from calib.estimation.result import Status
-from calib.estimation.validation import campaign_share
+from calib.estimation.validation import HeldOutModel, campaign_share, evaluate
 from calib.mechanism import design as geometry
-from calib.mechanism.design import Model
-from calib.mechanism.ik import residuals
-from calib.observations.noise import PoseNoise
-from calib.observations.plausibility import check_consistent, check_quaternion_order
-from calib.observations.points import PointMeasurements, PointNoise
-from calib.observations.poses import Measurements
 
 TARGETS_NEEDED = "point measurements need the target positions"
 # The result's model and geometry variances (calib.estimation.validation.geometry_variances).
-Variances = tuple[Model, NDArray[np.float64], NDArray[np.float64] | None] | None
+Variances = tuple[int, NDArray[np.float64], NDArray[np.float64] | None] | None
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,83 +51,56 @@ class Registered:
 
 
 def pose_registration(
-    result: Result, m: Measurements, noise: PoseNoise, source: str, variances: Variances
+    result: Result, obs: HeldOutModel[Any, HeldOut], variances: Variances
 ) -> Registered:
-    """The frames of a pose campaign (calib.estimation.pose_model.register_frames)."""
-    design = result.design.ups_geometry("register")
-    check_quaternion_order(design, m, source)
-    reg = register_frames(design, m, noise, source=source)
-    # Poses in another unit or frame make the registration fail: name the cause first.
-    check_consistent(design, m, source, reg.frames)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    share = EXACT
-    if variances is not None:
-        obs = PoseObservations(design, m, variances[0], noise, True, source)
-        share = campaign_share(obs, Estimate(design, reg.frames), variances)
-    p, R = base_poses(m, reg.frames)
+    """The frames of a pose campaign, UPS or chain data alike: the observation model's
+    closed-form start (HeldOutModel.held_out_start, its guards passed), the one core's
+    registration on the frame columns, the guards at the registered frames (poses in
+    another unit or frame make the registration fail: the cause is named first), the
+    geometry's share from the result's std."""
+    source = obs.source
+    found = register(obs, obs.held_out_start(), SolverOptions())
+    obs.check_held_out(found.estimate, found.lin)
+    iterations, lin = len(found.trace), found.lin
+    if found.status != Status.CONVERGED:
+        raise CalibError(f"{source}: registration did not converge in {iterations} steps")
+    share = EXACT if variances is None else campaign_share(obs, found.estimate, variances)
+    frames = found.estimate.frames
+    if frames is None:
+        raise CalibError(f"{source}: registration lost its frames")
+    rms = float(np.sqrt(np.mean(lin.residuals**2)))
+    what = "leg" if isinstance(result.design.geometry, geometry.Design) else "chain"
     head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, leg residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
+        f"registered the frames of {len(obs)} poses with the geometry of "
+        f"{result.design.source} fixed: {iterations} iterations, {what} residual RMS "
+        f"{rms * 1e6:.4g} um"
     )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
+    figures = {"iterations": iterations, "residual_rms": rms}
     return Registered(
-        reg.frames.to_dict(), reg.whitened, residuals(design, p, R, m.encoders), N_FRAME,
-        lambda c: f"leg {c + 1}", "leg", share, figures, head,
-    )  # fmt: skip
-
-
-def chain_registered(result: Result, m: Measurements, noise: PoseNoise, source: str) -> Registered:
-    """The frames of a pose campaign on a PUS or RSS result (calib.estimation.chain_validation)."""
-    design = result.design.geometry
-    if isinstance(design, geometry.Design):
-        raise CalibError(f"{source}: a UPS result is registered by its legs, not its chains")
-    reg, leg_r, share = chain_registration(design, result.content, m, noise, source)
-    if reg.status != Status.CONVERGED:
-        raise CalibError(f"{source}: registration did not converge in {reg.iterations} steps")
-    head = (
-        f"registered the frames of {len(m)} poses with the geometry of "
-        f"{result.design.source} fixed: {reg.iterations} iterations, chain residual RMS "
-        f"{reg.residual_rms * 1e6:.4g} um"
-    )
-    figures = {"iterations": reg.iterations, "residual_rms": reg.residual_rms}
-    return Registered(
-        reg.frames.to_dict(), reg.whitened, leg_r, N_FRAME, lambda c: f"leg {c + 1}", "leg",
+        frames.to_dict(), lin.whitened, lin.residuals, N_FRAME, lambda c: f"leg {c + 1}", "leg",
         share, figures, head,
     )  # fmt: skip
 
 
 def point_registration(
-    result: Result, m: PointMeasurements, noise: PointNoise, source: str, variances: Variances
+    result: Result, obs: HeldOutModel[Any, Any], variances: Variances
 ) -> Registered:
-    """base_in_tracker of a point campaign (the one held-out flow's registration)."""
-    targets = result.design.require_targets(TARGETS_NEEDED)
-    reg = register_points(
-        result.design.ups_geometry("register"), targets, m, noise, source, variances
-    )
-    return points_registered(result, m, reg)
+    """base_in_tracker of a point campaign, UPS or chain data alike, with the geometry and
+    the targets fixed: the one held-out flow (calib.estimation.validation.evaluate) on the
+    point observation model in the tracker frame (a Kabsch fit of the points predicted by
+    forward kinematics, then the core's Gauss-Newton on the six frame columns only)."""
+    reg = evaluate(obs, variances)
+    if not isinstance(reg, PointRegistration):
+        raise CalibError(f"{obs.source}: not a point campaign")
+    return points_registered(result, len(obs), reg)
 
 
-def chain_point_registered(
-    result: Result, m: PointMeasurements, noise: PointNoise, source: str
-) -> Registered:
-    """base_in_tracker of a point campaign on a PUS or RSS result
-    (calib.estimation.chain_validation.chain_point_registration)."""
-    design = result.design.geometry
-    if isinstance(design, geometry.Design):
-        raise CalibError(f"{source}: a UPS result is registered by point_registration")
-    targets = result.design.require_targets(TARGETS_NEEDED)
-    reg = chain_point_registration(design, result.content, targets, m, noise, source)
-    return points_registered(result, m, reg)
-
-
-def points_registered(result: Result, m: PointMeasurements, reg: PointRegistration) -> Registered:
-    """What a point registration gives the one register flow."""
+def points_registered(result: Result, poses: int, reg: PointRegistration) -> Registered:
+    """What a point registration of `poses` poses gives the one register flow."""
     figures = reg.to_dict()
     frames = {"base_in_tracker": figures.pop("base_in_tracker")}
     head = (
-        f"registered the tracker of {len(m)} poses with the geometry and targets of "
+        f"registered the tracker of {poses} poses with the geometry and targets of "
         f"{result.design.source} fixed: point residual RMS {reg.rms * 1e6:.4g} um"
     )
     return Registered(

@@ -20,6 +20,7 @@ problem.linearise's numbers (G = -J_x), to round-off.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -31,6 +32,9 @@ from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
 from calib.estimation.core import register
 from calib.estimation.gauge import frames_in_gauge
+from calib.estimation.geometry_share import GeometryShare
+from calib.estimation.held_out import Holdout, pose_holdout
+from calib.estimation.observation import Linearised
 from calib.estimation.paper import SolverOptions, check_distinct_poses
 from calib.estimation.pose_model import PoseCampaign
 from calib.estimation.problem import N_FRAME, base_poses, frame_pose_derivatives, update_frames
@@ -43,13 +47,17 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
+from calib.mechanism.terms import Covariates, Load
 from calib.observations.noise import PoseNoise
 from calib.observations.poses import Measurements
-from calib.statistics.leg_trends import critical_t, leg_trends
+from calib.statistics.actuator_trends import (
+    ActuatorTrend,
+    actuator_trends,
+    significant_actuator_trends,
+)
 from calib.statistics.whiten import inverse_from_whitened, whitening
 
 Array = NDArray[np.float64]
-_NEGLIGIBLE = 1e-6  # of the noise model's std: a trend's effect that no data can show
 _HINT = (
     "the data do not fit the nominal design (swapped or mislabelled encoder columns, wrong "
     "units: m for PUS carriages, rad for RSS motors, wrong nominal?) or the noise figures "
@@ -142,6 +150,8 @@ class ChainObservations(PoseCampaign):
     tracker: bool = False
     source: str = "measurements"
     what: str = "measurements (joint GLS)"
+    leg_offset: Array | None = None
+    poses_follow_lengths = False  # the poses are measured, not implied by the actuators
 
     @property
     def model(self) -> int:
@@ -159,8 +169,16 @@ class ChainObservations(PoseCampaign):
     def frame_columns(self) -> slice | None:
         return slice(self.model, self.model + N_FRAME) if self.tracker else None
 
-    def linearise(self, estimate: ChainEstimate, previous: Any = None) -> ChainLinearisation:
-        return chain_linearise(estimate.chains, self.measurements, self.noise, estimate.frames)
+    def linearise(
+        self, estimate: ChainEstimate, previous: Any = None, leg_offset: Array | None = None
+    ) -> ChainLinearisation:
+        """The problem at `estimate`; `leg_offset` e (n, 6) [m or rad] added to the
+        actuator readings (else the model's own, `self.leg_offset`)."""
+        e = self.leg_offset if leg_offset is None else leg_offset
+        m = self.measurements
+        if e is not None:
+            m = dataclasses.replace(m, encoders=m.encoders + e)
+        return chain_linearise(estimate.chains, m, self.noise, estimate.frames)
 
     def update(self, estimate: ChainEstimate, step: Array) -> ChainEstimate:
         chains = estimate.chains.with_theta(estimate.chains.to_theta() + step[: self.model])
@@ -203,44 +221,100 @@ class ChainObservations(PoseCampaign):
     def divergence_hint(self) -> str:
         return _HINT
 
-    def check_poses(self) -> None:
-        check_distinct_poses(self.measurements, self.model // N_LEGS)
+    def check_poses(self, extra: int = 0) -> None:
+        """Enough distinct poses for the chain's parameters and `extra` more per chain."""
+        check_distinct_poses(self.measurements, self.model // N_LEGS + extra)
 
     def cofactors(self, lin: Any) -> Array:
         if not isinstance(lin, ChainLinearisation):
             raise CalibError("chain cofactors: not a chain linearisation")
         return lin.cofactors()
 
-    def trends(self, estimate: ChainEstimate, alpha: float) -> tuple[str, ...]:
-        if not self.trend_test():
-            return ()
-        lin = self.linearise(estimate)
-        variance = np.diagonal(lin.cholesky @ np.swapaxes(lin.cholesky, -1, -2), axis1=1, axis2=2)
-        return chain_trend_messages(
-            lin.residuals, self.measurements.encoders, variance, self.model, alpha
+    def held_out_start(self) -> ChainEstimate:
+        """The reference and, in the tracker frame, the frames in closed form from the
+        reference's FK of the encoders (calib.estimation.registration)."""
+        if not self.tracker:
+            return ChainEstimate(self.reference)
+        m = self.measurements
+        fk = forward_kinematics(self.reference, m.encoders)
+        return ChainEstimate(
+            self.reference,
+            frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, self.source),
         )
 
+    def check_held_out(self, estimate: ChainEstimate, lin: Linearised) -> None:
+        """Nothing beyond the FK of every pose (held_out)."""
 
-def chain_trend_messages(
-    r: Array, q: Array, variance: Array, model: int, alpha: float
+    def held_out(
+        self, estimate: ChainEstimate, lin: Linearised, iterations: int, share: GeometryShare
+    ) -> Holdout:
+        """The chain residuals and, the pose model's own figure, the pose errors: FK of the
+        measured actuators against the measured pose (WorkspaceError naming the line of the
+        first pose where it fails)."""
+        m, frames = self.measurements, estimate.frames
+        p, R = base_poses(m, frames)
+        fk = forward_kinematics(estimate.chains, m.encoders, p, R)
+        return pose_holdout(
+            lin.residuals, fk, p, R, frames, lin.whitened, share, self.source, "actuators"
+        )
+
+    @property
+    def covariates(self) -> Covariates | None:
+        return self.measurements.covariates
+
+    def covariate_poses(
+        self, estimate: ChainEstimate, lin: Linearised | None
+    ) -> tuple[Array, Array]:
+        """The platform poses (n, 3), (n, 3, 3) in the base frame at `estimate`."""
+        return base_poses(self.measurements, estimate.frames)
+
+    def leg_jacobian(self, estimate: ChainEstimate, lin: Linearised) -> Array:
+        """dr/de (n, 6, 6) of an additive actuator offset e: diag(dr_i/dq_i)."""
+        if not isinstance(lin, ChainLinearisation):
+            raise CalibError("chain leg Jacobian: not a chain linearisation")
+        out: Array = lin.actuator[:, :, None] * np.eye(N_LEGS)[None]
+        return out
+
+    def load_forces(
+        self, estimate: ChainEstimate, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array | None:
+        """None: the chain interface gives no statics (no compliance candidate)."""
+        return None
+
+    def actuator_tests(
+        self, estimate: ChainEstimate, leg_offset: Array | None = None
+    ) -> list[ActuatorTrend]:
+        """Each chain's added-variable test of a drive scale at `estimate`
+        (calib.statistics.actuator_trends), in the free unknowns."""
+        lin = self.linearise(estimate, None, leg_offset)
+        A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
+        U = self.gauge_basis()
+        if U is not None:
+            A = A @ U
+        scale = (lin.actuator * self.measurements.encoders)[:, :, None] * np.eye(N_LEGS)[None]
+        B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
+        return actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+
+    def trends(
+        self, estimate: ChainEstimate, alpha: float, leg_offset: Array | None = None
+    ) -> tuple[str, ...]:
+        """Per-chain messages where the residuals follow the actuator beyond what the
+        model's parameters take up, at family-wise significance alpha."""
+        if not self.trend_test():
+            return ()
+        return actuator_trend_messages(self.actuator_tests(estimate, leg_offset), self.model, alpha)
+
+
+def actuator_trend_messages(
+    tests: list[ActuatorTrend], model: int, alpha: float
 ) -> tuple[str, ...]:
-    """Per-chain messages where the residuals r (n, 6) [m] follow the actuator q (n, 6)
-    [m or rad] at family-wise significance alpha. Only slopes: every chain model holds
-    its rod length, which takes up an offset."""
-    try:
-        trends = leg_trends(r, q, variance)
-    except CalibError:
-        return ()
-    limit = critical_t(np.shape(r)[0], alpha)
-    # A slope whose whole effect over the poses is a millionth of the noise model's std
-    # is round-off (noise-free data fit to 1e-13 m), not a drive error.
-    floor = _NEGLIGIBLE * np.sqrt(np.median(variance, axis=0)) / np.ptp(q, axis=0)
+    """The per-chain messages of the drive-scale tests significant at family-wise `alpha`
+    (pose or point data of a chain machine of parameter model `model`)."""
     hint = " (try --model 60)" if model == 54 else " (a drive error the model does not hold)"
     return tuple(
-        f"leg {t.leg}: residuals follow its actuator (slope {t.slope:.3g} m per unit of q, "
-        f"t = {t.t:.3g}): a drive scale error{hint}"
-        for t in trends
-        if abs(t.t) > limit and abs(t.slope) > floor[t.leg - 1]
+        f"leg {t.leg}: residuals follow its actuator beyond the model's parameters "
+        f"(relative scale {t.scale:.3g}, t = {t.t:.3g}): a drive scale error{hint}"
+        for t in significant_actuator_trends(tests, alpha)
     )
 
 
@@ -248,11 +322,9 @@ def register_chain_frames(obs: ChainObservations) -> Registration:
     """The frames of a tracker-frame campaign with the chains `obs.reference` fixed: the
     closed-form start from the chains' FK of the encoders, then the core's Gauss-Newton on
     the frame columns (as calib.estimation.pose_model.register_frames for UPS)."""
-    m, source = obs.measurements, obs.source
-    fk = forward_kinematics(obs.reference, m.encoders)
-    frames = frames_from_kinematics(fk.positions, fk.rotations, fk.ok, m, source)
+    source = obs.source
     try:
-        found = register(obs, ChainEstimate(obs.reference, frames), SolverOptions())
+        found = register(obs, obs.held_out_start(), SolverOptions())
     except ConvergenceError as exc:
         raise ConvergenceError(
             f"{source}: registration diverged ({exc}); swapped or mislabelled encoder "

@@ -102,8 +102,7 @@ class ChainPointCampaign:
     settings: TermSettings = dataclasses.field(default_factory=TermSettings)
     assumed_noise: PointNoise = ASSUMED_POINT_NOISE
     exact_fit: str | None = None
-    # No terms on chains: a test naming one would advise a --terms they refuse (as the
-    # chains' pose data, calib.estimation.chain_procedure, which runs none).
+    # No terms on chains' point data: a test naming one would advise a --terms they refuse.
     models_terms = False
 
     @property

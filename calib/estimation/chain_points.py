@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
-from calib.estimation.chain_model import chain_trend_messages
+from calib.estimation.chain_model import actuator_trend_messages
 from calib.estimation.gauge import poses_in_gauge
 from calib.estimation.observation import Linearised
 from calib.estimation.point_forward import PointLinearisation, chain_point_linearise
@@ -42,7 +42,6 @@ from calib.estimation.point_instrument import (
     PointInstrument,
     frame_of_points,
     instrument_names,
-    leg_space_errors,
     start_frame_and_targets,
     stepped_instrument,
 )
@@ -51,11 +50,12 @@ from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
-from calib.mechanism.design import Design
+from calib.mechanism.design import N_LEGS, Design
 from calib.mechanism.frames import Transform
-from calib.mechanism.terms import Covariates
+from calib.mechanism.terms import Covariates, Load
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
+from calib.statistics.actuator_trends import actuator_trends
 
 Array = NDArray[np.float64]
 
@@ -213,6 +213,12 @@ class ChainPointObservations(PointInstrument):
             lin = self.linearise(estimate)
         return lin.positions, lin.rotations
 
+    def load_forces(
+        self, estimate: ChainPointEstimate, lin: Linearised | None, mass: Array, load: Load
+    ) -> Array | None:
+        """None: the chain interface gives no statics (no compliance candidate)."""
+        return None
+
     def leg_jacobian(self, estimate: ChainPointEstimate, lin: Linearised) -> Array:
         """d(point residuals)/d(additive chain length) (n, 3m, 6): minus the actuator lever
         dy/dq over dr/dq (module docstring)."""
@@ -226,15 +232,17 @@ class ChainPointObservations(PointInstrument):
     def trends(
         self, estimate: ChainPointEstimate, alpha: float, leg_offset: Array | None = None
     ) -> tuple[str, ...]:
-        """The per-chain trend test on chain-space residuals: each pose's points explained
-        by six chain-length errors (calib.estimation.point_problem.leg_space_errors with
-        dr/dq per chain), tested against the actuators as pose data's chains are."""
+        """The per-chain drive-scale test on the point residuals: each chain's column
+        `dy/dq_i q_i` after the model's own columns are projected out
+        (calib.statistics.actuator_trends), as pose data's chains are tested."""
         if not self.trend_test():
             return ()
         lin = self.linearise(estimate, None, leg_offset)
-        q = self.measurements.encoders
-        dq = estimate.chains.actuator_derivative(lin.positions, lin.rotations, q)
-        found = leg_space_errors(lin, dq)
-        if found is None:
-            return ()
-        return chain_trend_messages(found[0], q, found[1], self.model, alpha)
+        A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
+        U = self.gauge_basis()
+        if U is not None:
+            A = A @ U
+        scale = lin.encoder_lever * self.measurements.encoders[:, None, :]
+        B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
+        tests = actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+        return actuator_trend_messages(tests, self.model, alpha)

@@ -41,7 +41,6 @@ from calib.estimation.paper import SolverOptions
 from calib.estimation.result import Status
 from calib.files.result_check import check_result
 from calib.files.textfile import csv_line
-from calib.mechanism.design import Model, as_model
 from calib.statistics.adequacy import Adequacy, adequacy_from_chi2, too_small_warnings
 from calib.warning_records import WarningCode, WarningRecord, records
 
@@ -101,7 +100,7 @@ _FAR_OUT = 10.0  # then only a pose 10x the median pose's Mahalanobis residual i
 
 def geometry_variances(
     data: object, source: str = "result"
-) -> tuple[Model, Array, Array | None] | None:
+) -> tuple[int, Array, Array | None] | None:
     """The result's (model, theta variances (model,), target variances (3k,) or None), from
     its `parameter_std` and `target_std`; None for a nominal (no `parameter_std`: taken as
     exact). A re-registered result (calib register) keeps its geometry's std, so it needs
@@ -121,7 +120,7 @@ def geometry_variances(
         return None
     # The terms' std follow theta's (DESIGN.md); the allowance covers the geometry's.
     var = np.array([0.0 if v is None else v for v in std], dtype=float)[: int(model)] ** 2
-    return as_model(model), var, target_variances(data)
+    return int(model), var, target_variances(data)
 
 
 def target_variances(data: dict[str, Any]) -> Array | None:

@@ -106,7 +106,8 @@ def test_noise_free_run_is_exact_after_calibration(
 
 
 @pytest.mark.parametrize(
-    "option", [["--offset-error", "1e-3"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]]
+    "option",
+    [["--offset-error", "1e-3"], ["--terms", "thermal"], ["--gravity"], ["--payload", "5"]],
 )
 def test_ups_only_options_are_refused_by_name(option: list[str], tmp_path: Path) -> None:
     code, out, err = _run(

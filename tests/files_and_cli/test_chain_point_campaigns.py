@@ -71,7 +71,7 @@ def test_validate_and_register_a_later_point_campaign(tmp_path: Path) -> None:
     ("model", "extra", "poses", "message"),
     [
         (54, ("--method", "paper"), 40, "method: 'paper' needs full poses"),
-        (54, ("--terms", "thermal"), 40, "--terms on a PUS machine: not supported yet"),
+        (54, ("--terms", "thermal"), 40, "--terms with point data of a PUS machine: not supported"),
         (66, (), 40, "model: 66 does not fit the nominal's architecture PUS"),
         (
             54,
@@ -172,4 +172,8 @@ def test_a_missing_drive_scale_fails_the_adequacy_test_and_names_model_60(tmp_pa
         fits[model] = (json.loads(out.read_text()), err)
     assert fits["54"][0]["adequacy"]["passed"] is False
     assert "--model 60 (drive scales)" in fits["54"][1]
-    assert fits["60"][0]["adequacy"]["passed"] is True and not fits["60"][1]
+    assert fits["60"][0]["adequacy"]["passed"] is True
+    # Model 60 fits; its only warning says the first-order std of these weakly determined
+    # joints (60 poses in a small box) are optimistic.
+    lines = fits["60"][1].splitlines()
+    assert lines and all(line.startswith("warning: the std are optimistic") for line in lines)
