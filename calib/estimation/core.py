@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
+from calib.estimation.least_squares import least_squares_step
 from calib.estimation.observation import Linearised, ObservationModel, free_unknowns
 from calib.estimation.paper import SolverOptions
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
@@ -87,11 +88,8 @@ def weighted_system(
 def gauss_newton_step(w: Array, A: Array, U: Array | None) -> tuple[Array, float]:
     """The Gauss-Newton step minimising |w + A step|^2, in the full parameters (through
     the gauge basis U when given), and its norm; A has full column rank (checked)."""
-    # Full column rank is checked by the callers, so QR solves as accurately as lstsq.
-    # One factorisation of [A | w] gives R and Q^T w without forming Q (twice as fast).
-    k = A.shape[1]
-    Rw = np.asarray(np.linalg.qr(np.column_stack([A, w]), mode="r"), dtype=np.float64)
-    step = np.asarray(np.linalg.solve(Rw[:k, :k], -Rw[:k, k]), dtype=np.float64)
+    # Full column rank is checked by the callers, so the step is as accurate as lstsq's.
+    step = least_squares_step(A, w)
     if U is not None:
         step = U @ step
     return step, float(np.linalg.norm(step))
