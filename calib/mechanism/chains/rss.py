@@ -42,24 +42,47 @@ def wrap(angle: Array) -> Array:
     return out
 
 
-def _basis_derivatives(w: Array, k: Array, u: Array) -> tuple[Array, Array]:
-    """du/dc, dv/dc (6, 2, 3) for the axis w (6, 3) moving along its tangent basis."""
+@dataclass(frozen=True)
+class CrankFrame:
+    """What the kinematics of six cranks need of their axes w (6, 3), computed once.
+
+    Attributes:
+        u, v: (6, 3) the phi = 0 and phi = pi / 2 crank directions.
+        tangents: (6, 2, 3) the tangent basis of w (its chart, calib.mechanism.chains.tangent).
+        dots: (3, 6, 6) the vectors a rod direction n is dotted with, by coordinate:
+        n . [du/dc_1, du/dc_2, dv/dc_1, dv/dc_2, u, v] = sum_k n_k dots[k].
+    """
+
+    u: Array
+    v: Array
+    tangents: Array
+    dots: Array
+
+
+def crank_frame(w: Array, k: Array) -> CrankFrame:
+    """The crank frame of unit axes w (6, 3) and crank references k (6, 3), with
+    u = unit(k - (k.w) w), du = (I - u u^T) dm / |m| for dm = -(k.dw) w - (k.w) dw and
+    dv = dw x u + w x du along the tangent basis."""
     t = np.stack(tangent_basis(w), axis=1)  # (6, 2, 3)
     kw = np.einsum("ik,ik->i", k, w)
     m = k - kw[:, None] * w
+    norm = vector_norms(m)
+    u = m / norm[:, None]
     dm = -np.einsum("ik,ijk->ij", k, t)[..., None] * w[:, None, :] - kw[:, None, None] * t
-    dm /= vector_norms(m)[:, None, None]
+    dm /= norm[:, None, None]
     du = dm - np.einsum("ijk,ik->ij", dm, u)[..., None] * u[:, None, :]
     dv = cross3(t, u[:, None, :]) + cross3(w[:, None, :], du)
-    return du, dv
+    v = cross3(w, u)
+    vectors = np.concatenate([du, dv, u[:, None, :], v[:, None, :]], axis=1)  # (6, 6, 3)
+    return CrankFrame(u, v, t, np.ascontiguousarray(np.moveaxis(vectors, -1, 0)))
 
 
 def _dots(n: Array, M: Array) -> Array:
-    """n_i . M_ij (n, 6, 2) for n (n, 6, 3), M (6, 2, 3); unrolled over the 3 coordinates
-    (einsum takes ~20x longer on these shapes)."""
-    out: Array = n[..., 0, None] * M[:, :, 0]
-    out += n[..., 1, None] * M[:, :, 1]
-    out += n[..., 2, None] * M[:, :, 2]
+    """n_i . M_ij (n, 6, j) for n (n, 6, 3) and M (3, 6, j) by coordinate; unrolled over
+    the 3 coordinates (einsum takes ~20x longer on these shapes)."""
+    out: Array = n[..., 0, None] * M[0]
+    out += n[..., 1, None] * M[1]
+    out += n[..., 2, None] * M[2]
     return out
 
 
@@ -69,16 +92,13 @@ class RssChains:
 
     design: RssDesign
     model: int = RSS_MODEL
-    # The crank basis u, v (6, 3) and its derivatives in the axes' chart (6, 2, 3), once.
-    _basis: tuple[Array, Array, Array, Array] = field(init=False, repr=False)
+    _frame: CrankFrame = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.model != RSS_MODEL:
             raise DesignError(f"model: RSS takes 66, got {self.model!r}")
         d = self.design
-        u, v = d.crank_basis()
-        du, dv = _basis_derivatives(d.motor_axes, d.crank_references, u)
-        object.__setattr__(self, "_basis", (u, v, du, dv))
+        object.__setattr__(self, "_frame", crank_frame(d.motor_axes, d.crank_references))
 
     @property
     def architecture(self) -> str:
@@ -95,10 +115,10 @@ class RssChains:
     def _cranks(self, q: Array) -> tuple[Array, Array, Array]:
         """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
         phi = q + self.design.crank_offsets
-        u, v = self._basis[:2]
+        f = self._frame
         cos, sin = np.cos(phi), np.sin(phi)
-        g = cos[..., None] * u
-        g += sin[..., None] * v
+        g = cos[..., None] * f.u
+        g += sin[..., None] * f.v
         return cos, sin, g
 
     def _rods(
@@ -121,45 +141,50 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._actuator(n, cos, sin)
+        return self._actuator(_dots(n, self._frame.dots), cos, sin)
 
-    def _actuator(self, n: Array, cos: Array, sin: Array) -> Array:
-        u, v = self._basis[:2]
-        # n . (w x g) = cos phi (n . v) - sin phi (n . u)
-        n_u, n_v = np.einsum("nik,ik->ni", n, u), np.einsum("nik,ik->ni", n, v)
-        out: Array = self.design.crank_lengths * (cos * n_v - sin * n_u)
+    def _actuator(self, dots: Array, cos: Array, sin: Array) -> Array:
+        """dr/dq (n, 6) from the rod directions' dots (n, 6, 6) with the crank frame:
+        n . (w x g) = cos phi (n . v) - sin phi (n . u)."""
+        out: Array = self.design.crank_lengths * (cos * dots[..., 5] - sin * dots[..., 4])
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._blocks(np.asarray(R, dtype=float), n, cos, sin)
+        dots = _dots(n, self._frame.dots)
+        return self._blocks(
+            np.asarray(R, dtype=float), n, dots, cos, sin, self._actuator(dots, cos, sin)
+        )
 
-    def _blocks(self, R: Array, n: Array, cos: Array, sin: Array) -> Array:
-        u, v, du, dv = self._basis
-        n_du, n_dv = _dots(n, du), _dots(n, dv)  # (n, 6, 2)
-        n_u = np.einsum("nik,ik->ni", n, u)
-        n_v = np.einsum("nik,ik->ni", n, v)
+    def _blocks(
+        self, R: Array, n: Array, dots: Array, cos: Array, sin: Array, actuator: Array
+    ) -> Array:
+        """(n, 6, 11) in the chain's order: a_i, b_i, c_i, r_i, phi0_i, l_i."""
         r = self.design.crank_lengths
-        blocks = [
-            -(n @ R),
-            n,
-            r[:, None] * (cos[..., None] * n_du + sin[..., None] * n_dv),
-            (cos * n_u + sin * n_v)[..., None],
-            (r * (cos * n_v - sin * n_u))[..., None],
-            np.ones((*cos.shape, 1)),
-        ]
-        out: Array = np.concatenate(blocks, axis=-1)
+        out = np.empty((*cos.shape, CHAIN))
+        np.matmul(n, R, out=out[..., 0:3])
+        np.negative(out[..., 0:3], out=out[..., 0:3])
+        out[..., 3:6] = n
+        crank = cos[..., None] * dots[..., 0:2]
+        crank += sin[..., None] * dots[..., 2:4]
+        np.multiply(r[:, None], crank, out=out[..., 6:8])
+        np.multiply(cos, dots[..., 4], out=out[..., 8])
+        out[..., 8] += sin * dots[..., 5]
+        out[..., 9] = actuator
+        out[..., 10] = 1.0
         return out
 
     def linearisation(
         self, p: ArrayLike, R: ArrayLike, q: ArrayLike
     ) -> tuple[Array, Array, Array, Array]:
         Ra, length, n, cos, sin = self._rods(p, R, q)
+        dots = _dots(n, self._frame.dots)
+        actuator = self._actuator(dots, cos, sin)
         return (
             self.design.rod_lengths - length,
             rod_pose_jacobian(Ra, n),
-            self._actuator(n, cos, sin),
-            self._blocks(np.asarray(R, dtype=float), n, cos, sin),
+            actuator,
+            self._blocks(np.asarray(R, dtype=float), n, dots, cos, sin, actuator),
         )
 
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
@@ -167,7 +192,7 @@ class RssChains:
         d = self.design
         d0 = rotate_points(d.platform_joints, R_arr) + p_arr[:, None, :]
         d0 -= d.motor_centres
-        u, v = self._basis[:2]
+        u, v = self._frame.u, self._frame.v
         A = np.einsum("nik,ik->ni", d0, u)
         B = np.einsum("nik,ik->ni", d0, v)
         r, rod = d.crank_lengths, d.rod_lengths
@@ -210,7 +235,8 @@ class RssChains:
             raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
         blk = t.reshape(N_LEGS, CHAIN)
         d = self.design
-        w = from_tangent(d.motor_axes, blk[:, 6:8])
+        t = self._frame.tangents
+        w = from_tangent(d.motor_axes, blk[:, 6:8], (t[:, 0], t[:, 1]))
         return RssChains(
             RssDesign(
                 blk[:, 3:6], w, d.crank_references, blk[:, 8], blk[:, 9], blk[:, 10],

@@ -29,9 +29,10 @@ def tangent_basis(e: Array) -> tuple[Array, Array]:
     return t1, cross3(e, t1)
 
 
-def from_tangent(e0: Array, coords: Array) -> Array:
-    """Unit vectors (k, 3) at chart coordinates (k, 2) around the reference e0 (k, 3)."""
-    t1, t2 = tangent_basis(e0)
+def from_tangent(e0: Array, coords: Array, basis: tuple[Array, Array] | None = None) -> Array:
+    """Unit vectors (k, 3) at chart coordinates (k, 2) around the reference e0 (k, 3);
+    `basis`: e0's tangent_basis when at hand."""
+    t1, t2 = tangent_basis(e0) if basis is None else basis
     e = e0 + coords[:, :1] * t1 + coords[:, 1:] * t2
     out: Array = e / vector_norms(e)[..., None]
     return out
