@@ -11,14 +11,16 @@ it attains the Cramer-Rao bound.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Generic, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
-from calib.estimation.least_squares import least_squares_step
+from calib.estimation.least_squares import normal_equations_step, qr_step
 from calib.estimation.observation import Linearised, ObservationModel, free_unknowns
 from calib.estimation.paper import SolverOptions
 from calib.estimation.result import IdentificationResult, IterationRecord, Status
@@ -85,11 +87,20 @@ def weighted_system(
     return w * rows, A * rows[:, None]
 
 
-def gauss_newton_step(w: Array, A: Array, U: Array | None) -> tuple[Array, float]:
+def gauss_newton_step(
+    w: Array, A: Array, U: Array | None, before_qr: Callable[[], object] | None = None
+) -> tuple[Array, float]:
     """The Gauss-Newton step minimising |w + A step|^2, in the full parameters (through
-    the gauge basis U when given), and its norm; A has full column rank (checked)."""
-    # Full column rank is checked by the callers, so the step is as accurate as lstsq's.
-    step = least_squares_step(A, w)
+    the gauge basis U when given), and its norm; A has full column rank (checked).
+
+    The refined normal equations where they are safe (calib.estimation.least_squares),
+    else QR after `before_qr` (the rank check: a normal-equations step certifies it).
+    """
+    step = normal_equations_step(A, w)
+    if step is None:
+        if before_qr is not None:
+            before_qr()
+        step = qr_step(A, w)
     if U is not None:
         step = U @ step
     return step, float(np.linalg.norm(step))
@@ -119,9 +130,10 @@ def gauss_newton(
     previous = np.inf
     for it in range(1, options.max_iter + 1):
         w, A = weighted_system(lin, U, P, rows)
-        if it == 1:
-            check_rank(A, obs.names, obs.what, U)
-        step, step_norm = gauss_newton_step(w, A, U)
+        # The first system is checked for rank unless the normal equations certify it
+        # (cond(A) <= ~1e7, three orders inside the rank tolerance's 1e10).
+        check = partial(check_rank, A, obs.names, obs.what, U) if it == 1 else None
+        step, step_norm = gauss_newton_step(w, A, U, check)
         if not np.isfinite(step_norm):
             raise ConvergenceError(
                 f"identification diverged at iteration {it}: the step is not finite"

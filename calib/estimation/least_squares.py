@@ -24,14 +24,12 @@ MAX_CONDITION = 1e6
 REFINEMENTS = 2
 
 
-def least_squares_step(A: Array, w: Array) -> Array:
-    """The step s (k,) minimising |w + A s| for A (m, k) of full column rank, w (m,)."""
-    step = normal_equations_step(A, w)
-    return qr_step(A, w) if step is None else step
-
-
 def normal_equations_step(A: Array, w: Array) -> Array | None:
-    """The refined normal-equations step (module doc), or None where it is not safe."""
+    """The refined normal-equations step (module doc), or None where it is not safe.
+
+    A step it gives certifies cond(A) <= ~MAX_CONDITION (LAPACK's estimate is a lower
+    bound, rarely by more than 10x): far inside full rank.
+    """
     factor, info = lapack.dpotrf(A.T @ A, lower=1, clean=1)
     if info != 0:
         return None

@@ -7,7 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import IdentifiabilityError
-from calib.statistics.whiten import inverse_from_whitened
+from calib.statistics.whiten import inverse_from_triangle, triangular_factor
 
 Array = NDArray[np.float64]
 
@@ -43,6 +43,12 @@ def check_rank(J: Array, names: tuple[str, ...], where: str, basis: Array | None
     With `basis` (P, p), J is a Jacobian restricted to the directions `basis` spans (the
     gauge-fixed ones) and lost directions are named in the P original `names`.
     """
+    _check_rows(J, where)
+    return _full_rank_singular_values(J, names, where, basis)
+
+
+def _check_rows(J: Array, where: str) -> None:
+    """IdentifiabilityError when J (m, p) has fewer rows than columns or is not finite."""
     m, p = J.shape
     if m < p:
         raise IdentifiabilityError(
@@ -50,6 +56,13 @@ def check_rank(J: Array, names: tuple[str, ...], where: str, basis: Array | None
         )
     if not np.all(np.isfinite(J)):
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
+
+
+def _full_rank_singular_values(
+    J: Array, names: tuple[str, ...], where: str, basis: Array | None
+) -> Array:
+    """check_rank's test of a finite J (m >= p) or of its triangular factor R (p, p), whose
+    singular values and right singular vectors are J's."""
     s: Array = np.asarray(np.linalg.svd(J, compute_uv=False), dtype=np.float64)  # no vectors yet
     if s[0] == 0:
         raise IdentifiabilityError(f"{where}: the residual Jacobian is zero or not finite")
@@ -75,10 +88,13 @@ def gauge_fixed_covariance(
     Whatever the instrument (pose residuals, reflector points): `(W^T W)^-1`, or with
     `basis` U (P, p) of the steps the gauge allows `U (U^T W^T W U)^-1 U^T`, the bound of
     the gauge-fixed unknowns. IdentifiabilityError (check_rank) names lost directions.
+    One QR gives both: the singular values are those of its triangle (p, p).
     """
     A = W if basis is None else W @ basis
-    s = check_rank(A, names, where, basis)
-    cov = inverse_from_whitened(A)
+    _check_rows(A, where)
+    R = triangular_factor(A)
+    s = _full_rank_singular_values(R, names, where, basis)
+    cov = inverse_from_triangle(R)
     return (cov if basis is None else basis @ cov @ basis.T), s
 
 

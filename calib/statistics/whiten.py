@@ -37,7 +37,16 @@ def whitening(C: Array, rows: ArrayLike | None = None) -> Array:
 
 def inverse_from_whitened(W: Array) -> Array:
     """(W^T W)^-1 (p, p) from a full-rank whitened Jacobian W (m, p), via QR for accuracy."""
-    Rq = np.asarray(np.linalg.qr(W, mode="r"), dtype=float)
-    Rinv = np.linalg.solve(Rq, np.eye(Rq.shape[0]))
+    return inverse_from_triangle(triangular_factor(W))
+
+
+def triangular_factor(W: Array) -> Array:
+    """R (p, p) of the QR factorisation of W (m, p), m >= p."""
+    return np.asarray(np.linalg.qr(W, mode="r"), dtype=float)
+
+
+def inverse_from_triangle(R: Array) -> Array:
+    """(R^T R)^-1 (p, p) from a non-singular triangular factor R (p, p)."""
+    Rinv = np.linalg.solve(R, np.eye(R.shape[0]))
     out: Array = Rinv @ Rinv.T
     return out

@@ -6,9 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from calib.estimation.least_squares import least_squares_step, normal_equations_step, qr_step
+from calib.errors import IdentifiabilityError
+from calib.estimation.core import gauss_newton_step
+from calib.estimation.least_squares import normal_equations_step, qr_step
+from calib.statistics.rank import check_rank
 
 EPS = float(np.finfo(float).eps)
+NAMES = tuple(f"x{k}" for k in range(66))
 
 
 def _system(cond: float, residual: float, seed: int) -> tuple[np.ndarray, np.ndarray, float]:
@@ -37,19 +41,31 @@ def test_normal_equations_step_is_as_accurate_as_lstsq(cond: float, residual: fl
     # the dimension-dependent constants).
     error = np.linalg.norm(step - reference) / np.linalg.norm(reference)
     assert error <= 10 * bound, (error, bound)
-    np.testing.assert_allclose(least_squares_step(A, w), step, rtol=0, atol=0)
 
 
-def test_ill_conditioned_systems_take_the_qr_step() -> None:
+def test_ill_conditioned_systems_take_the_qr_step_after_the_rank_check() -> None:
     A, w, _ = _system(1e8, 1e-3, 4)
     assert normal_equations_step(A, w) is None
-    np.testing.assert_array_equal(least_squares_step(A, w), qr_step(A, w))
+    checked: list[bool] = []
+    step, norm = gauss_newton_step(w, A, None, lambda: checked.append(True))
+    assert checked == [True]
+    np.testing.assert_array_equal(step, qr_step(A, w))
+    assert norm == np.linalg.norm(step)
 
 
-def test_rank_deficient_normal_matrix_takes_the_qr_step() -> None:
+def test_a_certified_step_skips_the_rank_check() -> None:
+    A, w, _ = _system(1e4, 1e-3, 6)
+    checked: list[bool] = []
+    step, _ = gauss_newton_step(w, A, None, lambda: checked.append(True))
+    assert not checked
+    np.testing.assert_array_equal(step, normal_equations_step(A, w))
+
+
+def test_rank_deficient_systems_are_not_certified() -> None:
     """A zero column makes A^T A singular: the Cholesky fails (or its condition is
-    infinite) and the QR path answers (its step is then not finite: the callers check
-    the rank first)."""
+    infinite), so the caller's rank check runs before any QR step."""
     A, w, _ = _system(1e2, 0.0, 5)
     A[:, 7] = 0.0
     assert normal_equations_step(A, w) is None
+    with pytest.raises(IdentifiabilityError, match="1 unidentifiable parameter direction"):
+        gauss_newton_step(w, A, None, lambda: check_rank(A, NAMES, "test"))
