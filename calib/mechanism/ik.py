@@ -38,7 +38,8 @@ def vector_norms(v: Array) -> Array:
 
 def cross3(x: Array, y: Array) -> Array:
     """x x y over the last axis (..., 3); cheaper than np.cross for many small vectors."""
-    out = np.empty(np.broadcast_shapes(x.shape, y.shape))
+    # broadcast_shapes costs as much as one of the products below on small arrays.
+    out = np.empty(x.shape if x.shape == y.shape else np.broadcast_shapes(x.shape, y.shape))
     out[..., 0] = x[..., 1] * y[..., 2] - x[..., 2] * y[..., 1]
     out[..., 1] = x[..., 2] * y[..., 0] - x[..., 0] * y[..., 2]
     out[..., 2] = x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]

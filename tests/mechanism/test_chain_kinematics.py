@@ -136,6 +136,41 @@ def test_designs_refuse_bad_fields_naming_them() -> None:
         PusDesign(pus.rail_origins, pus.rail_directions, -pus.rod_lengths, pus.platform_joints)
 
 
+def test_rss_parameter_steps_refuse_what_construction_refuses() -> None:
+    """with_theta checks a stepped design without construction's copies, with its errors,
+    and its arrays are read-only, not the caller's theta."""
+    chains = RssChains(rss_design())
+    theta = chains.to_theta()
+    stepped = chains.with_theta(theta)
+    theta[0] += 1.0
+    assert stepped.design.platform_joints[0, 0] == chains.design.platform_joints[0, 0]
+    with pytest.raises(ValueError, match="read-only"):
+        stepped.design.rod_lengths[0] = 1.0
+    cases = [
+        (10, -1.0, "rod_lengths: leg 1 has non-positive length"),
+        (11 + 8, -0.1, "crank_lengths: leg 2 has non-positive length"),
+        (22 + 2, np.nan, r"platform_joints: non-finite value at index \(2, 2\)"),
+        (33 + 3, np.inf, r"motor_centres: non-finite value at index \(3, 0\)"),
+    ]
+    for index, value, message in cases:
+        bad = chains.to_theta()
+        bad[index] = value
+        with pytest.raises(DesignError, match=message):
+            chains.with_theta(bad)
+    same = chains.to_theta()
+    same[3:6] = chains.design.motor_centres[1]  # chain 1's motor centre on chain 2's
+    with pytest.raises(DesignError, match="motor_centres: joints of legs 1 and 2 coincide"):
+        chains.with_theta(same)
+    # A motor axis turned onto its crank reference (chart coordinate along it: tan 90 deg
+    # is out of reach, 1e5 is 10 urad from it).
+    k = chains.design.crank_references[4]
+    t = np.stack(tangent_basis(chains.design.motor_axes), axis=1)[4]
+    along = chains.to_theta()
+    along[44 + 6 : 44 + 8] = 1e5 * (t @ k) / np.linalg.norm(t @ k)
+    with pytest.raises(DesignError, match="crank_references: leg 5 is zero or along its motor"):
+        chains.with_theta(along)
+
+
 @pytest.mark.parametrize("name", sorted(SETS))
 def test_condition_numbers_are_numpys_scaled_ones(name: str) -> None:
     chains = perturbed(SETS[name], 14)

@@ -9,8 +9,10 @@
     dr/dr_i = n_i . g_i       dr/dphi0_i = dr/dq_i = r_i n_i . (w_i x g_i)
     dr/dl_i = 1
 
-with u = unit(k - (k.w) w): du = (I - u u^T) dm / |m|, dm = -(k.dw) w - (k.w) dw, and
-dv = dw x u + w x du. theta (66) = chain by chain [a_i, b_i, c_i (2), r_i, phi0_i, l_i].
+with u = unit(k - (k.w) w), v = w x u. Along the chart's tangent t_k = alpha_k u + beta_k v
+(dw = t_k): du = -alpha_k w - gamma beta_k v, dv = -beta_k w + gamma beta_k u, gamma =
+(k.w) / |k - (k.w) w|, so that dr/dc_k = -r_i (alpha_k cos phi + beta_k sin phi) n.w -
+gamma beta_k dr/dq_i. theta (66) = chain by chain [a_i, b_i, c_i (2), r_i, phi0_i, l_i].
 Inverse kinematics: A cos phi + B sin phi = C (A = d0.u, B = d0.v, d0 = p + R a - b,
 C = (|d0|^2 + r^2 - l^2) / (2 r)) has phi = atan2(B, A) -/+ acos(C / hypot(A, B)); the
 assembly taken is the one with the smaller |wrap(phi)|, and q = wrap(phi - phi0).
@@ -48,41 +50,40 @@ class CrankFrame:
 
     Attributes:
         u, v: (6, 3) the phi = 0 and phi = pi / 2 crank directions.
-        tangents: (6, 2, 3) the tangent basis of w (its chart, calib.mechanism.chains.tangent).
-        dots: (3, 6, 6) the vectors a rod direction n is dotted with, by coordinate:
-        n . [du/dc_1, du/dc_2, dv/dc_1, dv/dc_2, u, v] = sum_k n_k dots[k].
+        tangents: (6, 2, 3) the tangent basis t_k of w (its chart,
+        calib.mechanism.chains.tangent). alpha, beta: (6, 2) t_k = alpha_k u + beta_k v.
+        gamma: (6,) (k.w) / |k - (k.w) w| for the crank references k.
+        axes: (3, 6, 3) u, v, w by coordinate: n . u = sum_j n_j axes[j, :, 0].
     """
 
     u: Array
     v: Array
     tangents: Array
-    dots: Array
+    alpha: Array
+    beta: Array
+    gamma: Array
+    axes: Array
 
 
 def crank_frame(w: Array, k: Array) -> CrankFrame:
-    """The crank frame of unit axes w (6, 3) and crank references k (6, 3), with
-    u = unit(k - (k.w) w), du = (I - u u^T) dm / |m| for dm = -(k.dw) w - (k.w) dw and
-    dv = dw x u + w x du along the tangent basis."""
+    """The crank frame of unit axes w (6, 3) and crank references k (6, 3) (module doc)."""
     t = np.stack(tangent_basis(w), axis=1)  # (6, 2, 3)
     kw = np.einsum("ik,ik->i", k, w)
     m = k - kw[:, None] * w
     norm = vector_norms(m)
     u = m / norm[:, None]
-    dm = -np.einsum("ik,ijk->ij", k, t)[..., None] * w[:, None, :] - kw[:, None, None] * t
-    dm /= norm[:, None, None]
-    du = dm - np.einsum("ijk,ik->ij", dm, u)[..., None] * u[:, None, :]
-    dv = cross3(t, u[:, None, :]) + cross3(w[:, None, :], du)
     v = cross3(w, u)
-    vectors = np.concatenate([du, dv, u[:, None, :], v[:, None, :]], axis=1)  # (6, 6, 3)
-    return CrankFrame(u, v, t, np.ascontiguousarray(np.moveaxis(vectors, -1, 0)))
+    alpha, beta = np.einsum("ijk,ik->ij", t, u), np.einsum("ijk,ik->ij", t, v)
+    axes = np.ascontiguousarray(np.stack([u, v, w], axis=0).transpose(2, 1, 0))
+    return CrankFrame(u, v, t, alpha, beta, kw / norm, axes)
 
 
-def _dots(n: Array, M: Array) -> Array:
-    """n_i . M_ij (n, 6, j) for n (n, 6, 3) and M (3, 6, j) by coordinate; unrolled over
-    the 3 coordinates (einsum takes ~20x longer on these shapes)."""
-    out: Array = n[..., 0, None] * M[0]
-    out += n[..., 1, None] * M[1]
-    out += n[..., 2, None] * M[2]
+def _axis_dots(n: Array, axes: Array) -> Array:
+    """n . (u, v, w) (n, 6, 3) for rod directions n (n, 6, 3); unrolled over the 3
+    coordinates (einsum takes ~20x longer on these shapes)."""
+    out: Array = n[..., 0, None] * axes[0]
+    out += n[..., 1, None] * axes[1]
+    out += n[..., 2, None] * axes[2]
     return out
 
 
@@ -141,35 +142,35 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._actuator(_dots(n, self._frame.dots), cos, sin)
+        return self._actuator(_axis_dots(n, self._frame.axes), cos, sin)
 
     def _actuator(self, dots: Array, cos: Array, sin: Array) -> Array:
-        """dr/dq (n, 6) from the rod directions' dots (n, 6, 6) with the crank frame:
-        n . (w x g) = cos phi (n . v) - sin phi (n . u)."""
-        out: Array = self.design.crank_lengths * (cos * dots[..., 5] - sin * dots[..., 4])
+        """dr/dq (n, 6) from n . (u, v, w) (n, 6, 3): n . (w x g) = cos phi (n . v) -
+        sin phi (n . u)."""
+        out: Array = self.design.crank_lengths * (cos * dots[..., 1] - sin * dots[..., 0])
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        dots = _dots(n, self._frame.dots)
-        return self._blocks(
-            np.asarray(R, dtype=float), n, dots, cos, sin, self._actuator(dots, cos, sin)
-        )
+        dots = _axis_dots(n, self._frame.axes)
+        actuator = self._actuator(dots, cos, sin)
+        return self._blocks(np.asarray(R, dtype=float), n, dots, cos, sin, actuator)
 
     def _blocks(
         self, R: Array, n: Array, dots: Array, cos: Array, sin: Array, actuator: Array
     ) -> Array:
         """(n, 6, 11) in the chain's order: a_i, b_i, c_i, r_i, phi0_i, l_i."""
-        r = self.design.crank_lengths
+        f, r = self._frame, self.design.crank_lengths
         out = np.empty((*cos.shape, CHAIN))
         np.matmul(n, R, out=out[..., 0:3])
         np.negative(out[..., 0:3], out=out[..., 0:3])
         out[..., 3:6] = n
-        crank = cos[..., None] * dots[..., 0:2]
-        crank += sin[..., None] * dots[..., 2:4]
-        np.multiply(r[:, None], crank, out=out[..., 6:8])
-        np.multiply(cos, dots[..., 4], out=out[..., 8])
-        out[..., 8] += sin * dots[..., 5]
+        chart = cos[..., None] * f.alpha
+        chart += sin[..., None] * f.beta
+        chart *= (-r * dots[..., 2])[..., None]
+        np.subtract(chart, (f.gamma[:, None] * f.beta) * actuator[..., None], out=out[..., 6:8])
+        np.multiply(cos, dots[..., 0], out=out[..., 8])
+        out[..., 8] += sin * dots[..., 1]
         out[..., 9] = actuator
         out[..., 10] = 1.0
         return out
@@ -178,7 +179,7 @@ class RssChains:
         self, p: ArrayLike, R: ArrayLike, q: ArrayLike
     ) -> tuple[Array, Array, Array, Array]:
         Ra, length, n, cos, sin = self._rods(p, R, q)
-        dots = _dots(n, self._frame.dots)
+        dots = _axis_dots(n, self._frame.axes)
         actuator = self._actuator(dots, cos, sin)
         return (
             self.design.rod_lengths - length,
@@ -230,19 +231,17 @@ class RssChains:
         return out
 
     def with_theta(self, theta: ArrayLike) -> RssChains:
-        t = np.asarray(theta, dtype=float)
+        # One read-only copy of theta: the design's parameter arrays are views of it.
+        t = np.array(theta, dtype=float)
         if t.shape != (self.model,):
             raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
+        t.setflags(write=False)
         blk = t.reshape(N_LEGS, CHAIN)
-        d = self.design
-        t = self._frame.tangents
-        w = from_tangent(d.motor_axes, blk[:, 6:8], (t[:, 0], t[:, 1]))
-        return RssChains(
-            RssDesign(
-                blk[:, 3:6], w, d.crank_references, blk[:, 8], blk[:, 9], blk[:, 10],
-                blk[:, :3], d.stroke,
-            )
-        )  # fmt: skip
+        tangents = self._frame.tangents
+        w = from_tangent(self.design.motor_axes, blk[:, 6:8], (tangents[:, 0], tangents[:, 1]))
+        w.setflags(write=False)
+        design = self.design.stepped(blk[:, 3:6], w, blk[:, 8], blk[:, 9], blk[:, 10], blk[:, :3])
+        return RssChains(design)
 
     def parameter_names(self) -> tuple[str, ...]:
         parts = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")

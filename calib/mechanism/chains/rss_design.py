@@ -10,6 +10,7 @@ offset [rad], l_i the rod length, q_i the motor angle commanded and read [rad].
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -31,6 +32,22 @@ def crank_basis(axes: Array, references: Array) -> tuple[Array, Array]:
     m = references - np.einsum("ik,ik->i", references, axes)[:, None] * axes
     u = m / vector_norms(m)[:, None]
     return u, cross3(axes, u)
+
+
+_PARAMETER_FIELDS = (
+    "motor_centres", "motor_axes", "crank_lengths", "crank_offsets", "rod_lengths",
+    "platform_joints",
+)  # fmt: skip
+
+
+def _check_references(axes: Array, references: Array) -> None:
+    """DesignError naming the first leg whose crank reference (6, 3) is zero or within
+    _MIN_REFERENCE_ANGLE of its unit motor axis (6, 3)."""
+    norms = vector_norms(references)
+    sine = vector_norms(cross3(axes, references)) / np.where(norms > 0, norms, 1.0)
+    if not (sine > _MIN_REFERENCE_ANGLE).all():
+        i = int(np.argmin(sine > _MIN_REFERENCE_ANGLE))
+        raise DesignError(f"crank_references: leg {i + 1} is zero or along its motor axis")
 
 
 @dataclass(frozen=True, eq=False)
@@ -64,11 +81,7 @@ class RssDesign:
         check_distinct("platform_joints", a)
         w = unit_vectors("motor_axes", self.motor_axes)
         k = checked_array("crank_references", self.crank_references, (N_LEGS, 3))
-        norms = vector_norms(k)
-        sine = vector_norms(cross3(w, k)) / np.where(norms > 0, norms, 1.0)
-        if not (sine > _MIN_REFERENCE_ANGLE).all():
-            i = int(np.argmin(sine > _MIN_REFERENCE_ANGLE))
-            raise DesignError(f"crank_references: leg {i + 1} is zero or along its motor axis")
+        _check_references(w, k)
         for name, value in (
             ("motor_centres", b),
             ("motor_axes", w),
@@ -80,6 +93,36 @@ class RssDesign:
             ("stroke", stroke_pair(self.stroke, 2.0 * math.pi)),
         ):
             object.__setattr__(self, name, value)
+
+    def stepped(
+        self,
+        motor_centres: Array,
+        motor_axes: Array,
+        crank_lengths: Array,
+        crank_offsets: Array,
+        rod_lengths: Array,
+        platform_joints: Array,
+    ) -> RssDesign:
+        """This design at new parameter values, as RssChains.with_theta makes them: float
+        arrays of the fields' shapes, read-only, unit axes (from their chart). Checked for
+        what new values can break (finite, positive lengths, distinct joints, references
+        off the axes), without construction's copies and shape checks; any failure is
+        construction's DesignError."""
+        values = (motor_centres, motor_axes, crank_lengths, crank_offsets, rod_lengths,
+                  platform_joints)  # fmt: skip
+        finite = np.isfinite(np.concatenate([x.reshape(-1) for x in values])).all()
+        if not (finite and (crank_lengths > 0).all() and (rod_lengths > 0).all()):
+            return RssDesign(
+                motor_centres, motor_axes, self.crank_references, crank_lengths, crank_offsets,
+                rod_lengths, platform_joints, self.stroke,
+            )  # fmt: skip
+        check_distinct("motor_centres", motor_centres)
+        check_distinct("platform_joints", platform_joints)
+        _check_references(motor_axes, self.crank_references)
+        out = copy.copy(self)  # every other field (references, stroke) kept as validated
+        for name, value in zip(_PARAMETER_FIELDS, values, strict=True):
+            object.__setattr__(out, name, value)
+        return out
 
     def crank_basis(self) -> tuple[Array, Array]:
         """u_i, v_i (6, 3): phi = 0 and phi = pi / 2 directions of the cranks."""
