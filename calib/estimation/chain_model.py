@@ -101,7 +101,7 @@ def chain_linearise(
         Gr = Gr + Gp @ skew_rows(R @ frames.marker_in_platform.position)
     C = noise.sigma_position**2 * (Gp @ np.swapaxes(Gp, -1, -2))
     C += noise.sigma_rotation**2 * (Gr @ np.swapaxes(Gr, -1, -2))
-    C += noise.sigma_encoder**2 * (dq[:, :, None] ** 2 * np.eye(N_LEGS)[None])
+    C.reshape(-1, N_LEGS * N_LEGS)[:, :: N_LEGS + 1] += noise.sigma_encoder**2 * dq**2
     L = whitening(C)
     Linv = np.linalg.inv(L)
     w: Array = np.einsum("nij,nj->ni", Linv, r)
@@ -109,7 +109,8 @@ def chain_linearise(
     if frames is not None:
         J[..., chains.model :] = G @ frame_pose_derivatives(frames, p, R)
     W: Array = Linv @ J
-    return ChainLinearisation(r, J, L, w, W, np.concatenate([Gp, Gr], axis=-1), dq)
+    pose = G if frames is None else np.concatenate([Gp, Gr], axis=-1)
+    return ChainLinearisation(r, J, L, w, W, pose, dq)
 
 
 def skew_rows(v: Array) -> Array:
