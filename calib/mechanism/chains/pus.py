@@ -16,7 +16,7 @@ rail; the one taken is the root nearer mid-stroke (q = 0 without a stroke).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
 from calib.mechanism.chains.pus_design import PusDesign
-from calib.mechanism.chains.rods import rod_pose_jacobian, rod_state
+from calib.mechanism.chains.rods import axis_dots, by_coordinate, rod_pose_jacobian, rod_state
 from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.ik import rotate_points
@@ -40,10 +40,17 @@ class PusChains:
 
     design: PusDesign
     model: int = 54
+    # The rails' chart tangents t1, t2 (6, 3) and t1, t2, e by coordinate (3, 6, 3), once.
+    _tangents: tuple[Array, Array] = field(init=False, repr=False)
+    _axes: Array = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.model not in PUS_MODELS:
             raise DesignError(f"model: PUS takes 54 or 60, got {self.model!r}")
+        e = self.design.rail_directions
+        t1, t2 = tangent_basis(e)
+        object.__setattr__(self, "_tangents", (t1, t2))
+        object.__setattr__(self, "_axes", by_coordinate(t1, t2, e))
 
     @property
     def architecture(self) -> str:
@@ -71,43 +78,41 @@ class PusChains:
         return rod_pose_jacobian(Ra, u)
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
-        return self._actuator(self._rods(p, R, q)[2])
+        return self._actuator(axis_dots(self._rods(p, R, q)[2], self._axes))
 
-    def _actuator(self, u: Array) -> Array:
-        out: Array = self.design.scales * np.einsum("nik,ik->ni", u, self.design.rail_directions)
+    def _actuator(self, dots: Array) -> Array:
+        """dr/dq (n, 6) from n . (t1, t2, e) (n, 6, 3)."""
+        out: Array = self.design.scales * dots[..., 2]
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         q_arr = actuators(q)
-        return self._blocks(np.asarray(R, dtype=float), q_arr, self._rods(p, R, q_arr)[2])
+        u = self._rods(p, R, q_arr)[2]
+        return self._blocks(np.asarray(R, dtype=float), q_arr, u, axis_dots(u, self._axes))
 
     def linearisation(
         self, p: ArrayLike, R: ArrayLike, q: ArrayLike
     ) -> tuple[Array, Array, Array, Array]:
         q_arr = actuators(q)
         Ra, length, u = self._rods(p, R, q_arr)
+        dots = axis_dots(u, self._axes)
         return (
             self.design.rod_lengths - length,
             rod_pose_jacobian(Ra, u),
-            self._actuator(u),
-            self._blocks(np.asarray(R, dtype=float), q_arr, u),
+            self._actuator(dots),
+            self._blocks(np.asarray(R, dtype=float), q_arr, u, dots),
         )
 
-    def _blocks(self, R_arr: Array, q_arr: Array, u: Array) -> Array:
-        t1, t2 = tangent_basis(self.design.rail_directions)
-        x = self.design.scales * q_arr
-        blocks = [
-            -(u @ R_arr),
-            u,
-            (x * np.einsum("nik,ik->ni", u, t1))[..., None],
-            (x * np.einsum("nik,ik->ni", u, t2))[..., None],
-            np.ones((*q_arr.shape, 1)),
-        ]
+    def _blocks(self, R_arr: Array, q_arr: Array, u: Array, dots: Array) -> Array:
+        """(n, 6, 9 or 10) in the chain's order: a_i, b_i, c_i, l_i (, s_i)."""
+        out = np.empty((*q_arr.shape, CHAIN + (self.model == 60)))
+        np.matmul(u, R_arr, out=out[..., 0:3])
+        np.negative(out[..., 0:3], out=out[..., 0:3])
+        out[..., 3:6] = u
+        np.multiply((self.design.scales * q_arr)[..., None], dots[..., 0:2], out=out[..., 6:8])
+        out[..., 8] = 1.0
         if self.model == 60:
-            blocks.append(
-                (q_arr * np.einsum("nik,ik->ni", u, self.design.rail_directions))[..., None]
-            )
-        out: Array = np.concatenate(blocks, axis=-1)
+            np.multiply(q_arr, dots[..., 2], out=out[..., 9])
         return out
 
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
@@ -155,7 +160,7 @@ class PusChains:
             raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
         blocks = t[: N_LEGS * CHAIN].reshape(N_LEGS, CHAIN)
         d = self.design
-        e = from_tangent(d.rail_directions, blocks[:, 6:8])
+        e = from_tangent(d.rail_directions, blocks[:, 6:8], self._tangents)
         scales = t[N_LEGS * CHAIN :] if self.model == 60 else d.scales
         return PusChains(
             PusDesign(blocks[:, 3:6], e, blocks[:, 8], blocks[:, :3], scales, d.stroke), self.model

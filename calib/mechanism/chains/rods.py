@@ -30,3 +30,18 @@ def rod_pose_jacobian(Ra: Array, n: Array) -> Array:
     """dr/dx (n, 6, 6) = -[n, R a x n] from R a and n (n, 6, 3)."""
     out: Array = -np.concatenate([n, cross3(Ra, n)], axis=-1)
     return out
+
+
+def axis_dots(n: Array, axes: Array) -> Array:
+    """n_i . e_ik (n, 6, k) of rod directions n (n, 6, 3) with k fixed vectors per chain
+    given by coordinate, axes (3, 6, k); unrolled over the 3 coordinates (einsum takes
+    ~20x longer on these shapes)."""
+    out: Array = n[..., 0, None] * axes[0]
+    out += n[..., 1, None] * axes[1]
+    out += n[..., 2, None] * axes[2]
+    return out
+
+
+def by_coordinate(*vectors: Array) -> Array:
+    """(3, 6, k) of k vector sets (6, 3) each, for axis_dots."""
+    return np.ascontiguousarray(np.stack(vectors, axis=0).transpose(2, 1, 0))

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
-from calib.mechanism.chains.rods import rod_pose_jacobian, rod_state
+from calib.mechanism.chains.rods import axis_dots, by_coordinate, rod_pose_jacobian, rod_state
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
@@ -74,17 +74,7 @@ def crank_frame(w: Array, k: Array) -> CrankFrame:
     u = m / norm[:, None]
     v = cross3(w, u)
     alpha, beta = np.einsum("ijk,ik->ij", t, u), np.einsum("ijk,ik->ij", t, v)
-    axes = np.ascontiguousarray(np.stack([u, v, w], axis=0).transpose(2, 1, 0))
-    return CrankFrame(u, v, t, alpha, beta, kw / norm, axes)
-
-
-def _axis_dots(n: Array, axes: Array) -> Array:
-    """n . (u, v, w) (n, 6, 3) for rod directions n (n, 6, 3); unrolled over the 3
-    coordinates (einsum takes ~20x longer on these shapes)."""
-    out: Array = n[..., 0, None] * axes[0]
-    out += n[..., 1, None] * axes[1]
-    out += n[..., 2, None] * axes[2]
-    return out
+    return CrankFrame(u, v, t, alpha, beta, kw / norm, by_coordinate(u, v, w))
 
 
 @dataclass(frozen=True, eq=False)
@@ -142,7 +132,7 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._actuator(_axis_dots(n, self._frame.axes), cos, sin)
+        return self._actuator(axis_dots(n, self._frame.axes), cos, sin)
 
     def _actuator(self, dots: Array, cos: Array, sin: Array) -> Array:
         """dr/dq (n, 6) from n . (u, v, w) (n, 6, 3): n . (w x g) = cos phi (n . v) -
@@ -152,7 +142,7 @@ class RssChains:
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        dots = _axis_dots(n, self._frame.axes)
+        dots = axis_dots(n, self._frame.axes)
         actuator = self._actuator(dots, cos, sin)
         return self._blocks(np.asarray(R, dtype=float), n, dots, cos, sin, actuator)
 
@@ -179,7 +169,7 @@ class RssChains:
         self, p: ArrayLike, R: ArrayLike, q: ArrayLike
     ) -> tuple[Array, Array, Array, Array]:
         Ra, length, n, cos, sin = self._rods(p, R, q)
-        dots = _axis_dots(n, self._frame.axes)
+        dots = axis_dots(n, self._frame.axes)
         actuator = self._actuator(dots, cos, sin)
         return (
             self.design.rod_lengths - length,
