@@ -20,7 +20,7 @@ problem.linearise's numbers (G = -J_x), to round-off.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -65,6 +65,7 @@ class ChainLinearisation:
         residuals: (n, 6) r_ij [m]. jacobian: (n, 6, P) dr/dtheta.
         cholesky: (n, 6, 6) lower factors of C_j. whitened: (n, 6). whitened_jacobian:
         (n, 6, P). pose_jacobian: (n, 6, 6) G. actuator: (n, 6) dr/dq.
+        inputs: the chains, measurements, noise and frames it was computed from.
     """
 
     residuals: Array
@@ -74,6 +75,13 @@ class ChainLinearisation:
     whitened_jacobian: Array
     pose_jacobian: Array
     actuator: Array
+    inputs: tuple[object, ...] = field(default=(), repr=False)
+
+    def computed_from(self, *inputs: object) -> bool:
+        """True when computed from these very objects (identity: frozen values)."""
+        return len(inputs) == len(self.inputs) and all(
+            a is b for a, b in zip(inputs, self.inputs, strict=True)
+        )
 
     def cofactors(self) -> Array:
         """(3, n, 6, 6) Q_k with C_j = sum_k sigma_k^2 Q_kj (position, rotation, encoder)."""
@@ -110,7 +118,7 @@ def chain_linearise(
         J[..., chains.model :] = G @ frame_pose_derivatives(frames, p, R)
     W: Array = Linv @ J
     pose = G if frames is None else np.concatenate([Gp, Gr], axis=-1)
-    return ChainLinearisation(r, J, L, w, W, pose, dq)
+    return ChainLinearisation(r, J, L, w, W, pose, dq, (chains, measurements, noise, frames))
 
 
 def skew_rows(v: Array) -> Array:
@@ -185,6 +193,10 @@ class ChainObservations(PoseCampaign):
             estimate = ChainEstimate(
                 chains_in_gauge(estimate.chains, G, H), frames_in_gauge(estimate.frames, G, H)
             )
+        elif isinstance(previous, ChainLinearisation) and previous.computed_from(
+            estimate.chains, self.measurements, self.noise, None
+        ):
+            return estimate, previous  # the base frame has no gauge: the problem is at hand
         return estimate, self.linearise(estimate)
 
     def start(self) -> ChainEstimate:
