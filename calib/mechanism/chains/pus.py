@@ -34,6 +34,18 @@ PUS_MODELS = (54, 60)
 CHAIN = 9  # a (3), b (3), e (2), l
 
 
+_NAMES_54 = tuple(
+    f"{what}{i}{suffix}"
+    for i in range(1, N_LEGS + 1)
+    for what, suffix in zip(
+        ("a", "a", "a", "b", "b", "b", "e", "e", "l_"),
+        ("x", "y", "z", "x", "y", "z", "t1", "t2", ""),
+        strict=True,
+    )
+)
+_NAMES_60 = _NAMES_54 + tuple(f"s_{i}" for i in range(1, N_LEGS + 1))
+
+
 @dataclass(frozen=True, eq=False)
 class PusChains:
     """Six PUS chains of `design` with the parameter model 54 or 60 (with drive scales)."""
@@ -167,16 +179,7 @@ class PusChains:
         )
 
     def parameter_names(self) -> tuple[str, ...]:
-        names = [
-            f"{what}{i}"
-            for i in range(1, N_LEGS + 1)
-            for what in ("a", "a", "a", "b", "b", "b", "e", "e", "l_")
-        ]
-        suffix = ("x", "y", "z", "x", "y", "z", "t1", "t2", "")
-        out = [n + suffix[k % CHAIN] for k, n in enumerate(names)]
-        if self.model == 60:
-            out += [f"s_{i}" for i in range(1, N_LEGS + 1)]
-        return tuple(out)
+        return _NAMES_60 if self.model == 60 else _NAMES_54
 
     def chain_indices(self, leg: int) -> NDArray[np.intp]:
         idx = list(range(CHAIN * leg, CHAIN * leg + CHAIN))

@@ -44,6 +44,14 @@ def wrap(angle: Array) -> Array:
     return out
 
 
+_PARTS = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")
+_NAMES = tuple(
+    f"{n[0]}{i}{n[1:]}" if len(n) > 1 and n[0] in "abw" else f"{n}_{i}"
+    for i in range(1, N_LEGS + 1)
+    for n in _PARTS
+)
+
+
 @dataclass(frozen=True)
 class CrankFrame:
     """What the kinematics of six cranks need of their axes w (6, 3), computed once.
@@ -234,12 +242,7 @@ class RssChains:
         return RssChains(design)
 
     def parameter_names(self) -> tuple[str, ...]:
-        parts = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")
-        return tuple(
-            f"{n[0]}{i}{n[1:]}" if len(n) > 1 and n[0] in "abw" else f"{n}_{i}"
-            for i in range(1, N_LEGS + 1)
-            for n in parts
-        )
+        return _NAMES
 
     def chain_indices(self, leg: int) -> NDArray[np.intp]:
         return np.arange(CHAIN * leg, CHAIN * leg + CHAIN, dtype=np.intp)
