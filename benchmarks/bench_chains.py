@@ -45,15 +45,20 @@ from calib.mechanism.rotations import matrix_to_quat, rotvec_to_matrix
 Array = np.ndarray
 
 
-def interleaved(repeat: int, work: dict[str, Callable[[], object]]) -> dict[str, float]:
+def interleaved(
+    repeat: int,
+    work: dict[str, Callable[[], object]],
+    clock: Callable[[], float] = time.perf_counter,
+) -> dict[str, float]:
     """The fastest of `repeat` rounds [s] of each entry, the entries run in turn each round
-    (a load on the shared machine then weighs on all of them alike)."""
+    (a load on the shared machine then weighs on all of them alike); `clock` the timer
+    (time.process_time: this process's CPU time, steadier on a loaded machine)."""
     times: dict[str, list[float]] = {name: [] for name in work}
     for _ in range(repeat):
         for name, run in work.items():
-            t0 = time.perf_counter()
+            t0 = clock()
             run()
-            times[name].append(time.perf_counter() - t0)
+            times[name].append(clock() - t0)
     return {name: min(values) for name, values in times.items()}
 
 
