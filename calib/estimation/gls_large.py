@@ -54,8 +54,8 @@ from calib.statistics.small_cholesky import cholesky_inverse
 Array = NDArray[np.float64]
 CHUNK = 4096  # poses per chunk: 4096 x 6 x 60 doubles = 12 MB of Jacobian at most
 # From this many poses on identify_gls takes this path: the dense one holds 6 n P doubles
-# and is 3-4x slower already at 2000 poses (benchmarks/bench_gls_scale.py); below, its QR
-# keeps the full precision on ill-conditioned sets (N squares the condition number).
+# and is as fast at 2000 poses, 2.8x slower at 10000 (benchmarks/bench_gls_scale.py);
+# below, its refined normal equations (QR on ill-conditioned sets) keep the full precision.
 LARGE = 2000
 # Singular values from eigenvalues of N are resolved to ~sqrt(eps) of the largest: a
 # direction below 1e-7 of it is lost (the dense path's 1e-10 cannot be resolved here).
