@@ -146,6 +146,13 @@ def test_rss_parameter_steps_refuse_what_construction_refuses() -> None:
     assert stepped.design.platform_joints[0, 0] == chains.design.platform_joints[0, 0]
     with pytest.raises(ValueError, match="read-only"):
         stepped.design.rod_lengths[0] = 1.0
+    # Construction from a stepped design's own values changes no bit (files round-trip).
+    d = chains.with_theta(chains.to_theta() + 1e-3).design
+    again = RssDesign(d.motor_centres, d.motor_axes, d.crank_references, d.crank_lengths,
+                      d.crank_offsets, d.rod_lengths, d.platform_joints, d.stroke)  # fmt: skip
+    for name in ("motor_centres", "motor_axes", "crank_lengths", "crank_offsets", "rod_lengths",
+                 "platform_joints", "crank_references"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(again, name), getattr(d, name))
     cases = [
         (10, -1.0, "rod_lengths: leg 1 has non-positive length"),
         (11 + 8, -0.1, "crank_lengths: leg 2 has non-positive length"),

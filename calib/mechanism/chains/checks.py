@@ -28,7 +28,13 @@ def unit_vectors(name: str, value: ArrayLike) -> Array:
         raise DesignError(
             f"{name}: leg {i + 1} has length {float(norms[i]):.6g}, not a unit vector"
         )
-    out = arr / norms[:, None]
+    return normalised(arr, norms)
+
+
+def normalised(vectors: Array, norms: Array | None = None) -> Array:
+    """vectors (6, 3) divided by their norms (given, or computed), read-only: the one
+    normalisation every unit field goes through (a file round trip then keeps its bits)."""
+    out = vectors / (vector_norms(vectors) if norms is None else norms)[:, None]
     out.setflags(write=False)
     return out
 

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from calib.errors import DesignError
-from calib.mechanism.chains.checks import positive_lengths, stroke_pair, unit_vectors
+from calib.mechanism.chains.checks import normalised, positive_lengths, stroke_pair, unit_vectors
 from calib.mechanism.design import N_LEGS, check_distinct, checked_array, hexapod_design
 from calib.mechanism.ik import cross3, vector_norms
 
@@ -104,12 +104,12 @@ class RssDesign:
         platform_joints: Array,
     ) -> RssDesign:
         """This design at new parameter values, as RssChains.with_theta makes them: float
-        arrays of the fields' shapes, read-only, unit axes (from their chart). Checked for
-        what new values can break (finite, positive lengths, distinct joints, references
-        off the axes), without construction's copies and shape checks; any failure is
-        construction's DesignError."""
-        values = (motor_centres, motor_axes, crank_lengths, crank_offsets, rod_lengths,
-                  platform_joints)  # fmt: skip
+        arrays of the fields' shapes, read-only, unit axes (from their chart; normalised
+        as construction does). Checked for what new values can break (finite, positive
+        lengths, distinct joints, references off the axes), without construction's copies
+        and shape checks; any failure is construction's DesignError."""
+        values = (motor_centres, normalised(motor_axes), crank_lengths, crank_offsets,
+                  rod_lengths, platform_joints)  # fmt: skip
         finite = np.isfinite(np.concatenate([x.reshape(-1) for x in values])).all()
         if not (finite and (crank_lengths > 0).all() and (rod_lengths > 0).all()):
             return RssDesign(
@@ -118,7 +118,7 @@ class RssDesign:
             )  # fmt: skip
         check_distinct("motor_centres", motor_centres)
         check_distinct("platform_joints", platform_joints)
-        _check_references(motor_axes, self.crank_references)
+        _check_references(values[1], self.crank_references)
         out = copy.copy(self)  # every other field (references, stroke) kept as validated
         for name, value in zip(_PARAMETER_FIELDS, values, strict=True):
             object.__setattr__(out, name, value)
