@@ -5,7 +5,8 @@ dense path in the same run.
 
 Each (size, path) runs in its own process (peak RSS is per process): it simulates the
 poses (base frame, model 36, 10 um / 50 urad / 1 um noise), then times identify_gls.
-The dense path (calib.estimation.gls, QR of the stacked whitened Jacobian) is the baseline; the
+The dense path (calib.estimation.gls, the stacked whitened Jacobian's refined normal
+equations, calib.estimation.least_squares) is the baseline; the
 chunked one (calib.estimation.gls_large) is what identify_gls uses from 2000 poses on. Targets:
 1e5 poses in <= 3 s and <= 0.5 GB peak; 1e6 must run.
 """
