@@ -21,7 +21,7 @@ problem.linearise's numbers (G = -J_x), to round-off.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any
 
@@ -73,6 +73,7 @@ class ChainLinearisation:
         residuals: (n, 6) r_ij [m]. jacobian: (n, 6, P) dr/dtheta.
         cholesky: (n, 6, 6) lower factors of C_j. whitened: (n, 6). whitened_jacobian:
         (n, 6, P). pose_jacobian: (n, 6, 6) G. actuator: (n, 6) dr/dq.
+        inputs: the chains, measurements, noise and frames it was computed from.
     """
 
     residuals: Array
@@ -82,6 +83,13 @@ class ChainLinearisation:
     whitened_jacobian: Array
     pose_jacobian: Array
     actuator: Array
+    inputs: tuple[object, ...] = field(default=(), repr=False)
+
+    def computed_from(self, *inputs: object) -> bool:
+        """True when computed from these very objects (identity: frozen values)."""
+        return len(inputs) == len(self.inputs) and all(
+            a is b for a, b in zip(inputs, self.inputs, strict=True)
+        )
 
     def cofactors(self) -> Array:
         """(3, n, 6, 6) Q_k with C_j = sum_k sigma_k^2 Q_kj (position, rotation, encoder)."""
@@ -109,7 +117,7 @@ def chain_linearise(
         Gr = Gr + Gp @ skew_rows(R @ frames.marker_in_platform.position)
     C = noise.sigma_position**2 * (Gp @ np.swapaxes(Gp, -1, -2))
     C += noise.sigma_rotation**2 * (Gr @ np.swapaxes(Gr, -1, -2))
-    C += noise.sigma_encoder**2 * (dq[:, :, None] ** 2 * np.eye(N_LEGS)[None])
+    C.reshape(-1, N_LEGS * N_LEGS)[:, :: N_LEGS + 1] += noise.sigma_encoder**2 * dq**2
     L = whitening(C)
     Linv = np.linalg.inv(L)
     w: Array = np.einsum("nij,nj->ni", Linv, r)
@@ -117,7 +125,8 @@ def chain_linearise(
     if frames is not None:
         J[..., chains.model :] = G @ frame_pose_derivatives(frames, p, R)
     W: Array = Linv @ J
-    return ChainLinearisation(r, J, L, w, W, np.concatenate([Gp, Gr], axis=-1), dq)
+    pose = G if frames is None else np.concatenate([Gp, Gr], axis=-1)
+    return ChainLinearisation(r, J, L, w, W, pose, dq, (chains, measurements, noise, frames))
 
 
 def skew_rows(v: Array) -> Array:
@@ -202,6 +211,10 @@ class ChainObservations(PoseCampaign):
             estimate = ChainEstimate(
                 chains_in_gauge(estimate.chains, G, H), frames_in_gauge(estimate.frames, G, H)
             )
+        elif isinstance(previous, ChainLinearisation) and previous.computed_from(
+            estimate.chains, self.measurements, self.noise, None
+        ):
+            return estimate, previous  # the base frame has no gauge: the problem is at hand
         return estimate, self.linearise(estimate)
 
     def start(self) -> ChainEstimate:

@@ -9,8 +9,10 @@
     dr/dr_i = n_i . g_i       dr/dphi0_i = dr/dq_i = r_i n_i . (w_i x g_i)
     dr/dl_i = 1
 
-with u = unit(k - (k.w) w): du = (I - u u^T) dm / |m|, dm = -(k.dw) w - (k.w) dw, and
-dv = dw x u + w x du. theta (66) = chain by chain [a_i, b_i, c_i (2), r_i, phi0_i, l_i].
+with u = unit(k - (k.w) w), v = w x u. Along the chart's tangent t_k = alpha_k u + beta_k v
+(dw = t_k): du = -alpha_k w - gamma beta_k v, dv = -beta_k w + gamma beta_k u, gamma =
+(k.w) / |k - (k.w) w|, so that dr/dc_k = -r_i (alpha_k cos phi + beta_k sin phi) n.w -
+gamma beta_k dr/dq_i. theta (66) = chain by chain [a_i, b_i, c_i (2), r_i, phi0_i, l_i].
 Inverse kinematics: A cos phi + B sin phi = C (A = d0.u, B = d0.v, d0 = p + R a - b,
 C = (|d0|^2 + r^2 - l^2) / (2 r)) has phi = atan2(B, A) -/+ acos(C / hypot(A, B)); the
 assembly taken is the one with the smaller |wrap(phi)|, and q = wrap(phi - phi0).
@@ -25,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from calib.errors import DesignError
 from calib.mechanism.chains.interface import actuators, poses, unreachable
-from calib.mechanism.chains.rods import rod_pose_jacobian, rod_state
+from calib.mechanism.chains.rods import axis_dots, by_coordinate, rod_pose_jacobian, rod_state
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.chains.tangent import chart_coordinates, from_tangent, tangent_basis
 from calib.mechanism.design import N_LEGS
@@ -42,25 +44,45 @@ def wrap(angle: Array) -> Array:
     return out
 
 
-def _basis_derivatives(w: Array, k: Array, u: Array) -> tuple[Array, Array]:
-    """du/dc, dv/dc (6, 2, 3) for the axis w (6, 3) moving along its tangent basis."""
+_PARTS = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")
+_NAMES = tuple(
+    f"{n[0]}{i}{n[1:]}" if len(n) > 1 and n[0] in "abw" else f"{n}_{i}"
+    for i in range(1, N_LEGS + 1)
+    for n in _PARTS
+)
+
+
+@dataclass(frozen=True)
+class CrankFrame:
+    """What the kinematics of six cranks need of their axes w (6, 3), computed once.
+
+    Attributes:
+        u, v: (6, 3) the phi = 0 and phi = pi / 2 crank directions.
+        tangents: (6, 2, 3) the tangent basis t_k of w (its chart,
+        calib.mechanism.chains.tangent). alpha, beta: (6, 2) t_k = alpha_k u + beta_k v.
+        gamma: (6,) (k.w) / |k - (k.w) w| for the crank references k.
+        axes: (3, 6, 3) u, v, w by coordinate: n . u = sum_j n_j axes[j, :, 0].
+    """
+
+    u: Array
+    v: Array
+    tangents: Array
+    alpha: Array
+    beta: Array
+    gamma: Array
+    axes: Array
+
+
+def crank_frame(w: Array, k: Array) -> CrankFrame:
+    """The crank frame of unit axes w (6, 3) and crank references k (6, 3) (module doc)."""
     t = np.stack(tangent_basis(w), axis=1)  # (6, 2, 3)
     kw = np.einsum("ik,ik->i", k, w)
     m = k - kw[:, None] * w
-    dm = -np.einsum("ik,ijk->ij", k, t)[..., None] * w[:, None, :] - kw[:, None, None] * t
-    dm /= vector_norms(m)[:, None, None]
-    du = dm - np.einsum("ijk,ik->ij", dm, u)[..., None] * u[:, None, :]
-    dv = cross3(t, u[:, None, :]) + cross3(w[:, None, :], du)
-    return du, dv
-
-
-def _dots(n: Array, M: Array) -> Array:
-    """n_i . M_ij (n, 6, 2) for n (n, 6, 3), M (6, 2, 3); unrolled over the 3 coordinates
-    (einsum takes ~20x longer on these shapes)."""
-    out: Array = n[..., 0, None] * M[:, :, 0]
-    out += n[..., 1, None] * M[:, :, 1]
-    out += n[..., 2, None] * M[:, :, 2]
-    return out
+    norm = vector_norms(m)
+    u = m / norm[:, None]
+    v = cross3(w, u)
+    alpha, beta = np.einsum("ijk,ik->ij", t, u), np.einsum("ijk,ik->ij", t, v)
+    return CrankFrame(u, v, t, alpha, beta, kw / norm, by_coordinate(u, v, w))
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,16 +91,13 @@ class RssChains:
 
     design: RssDesign
     model: int = RSS_MODEL
-    # The crank basis u, v (6, 3) and its derivatives in the axes' chart (6, 2, 3), once.
-    _basis: tuple[Array, Array, Array, Array] = field(init=False, repr=False)
+    _frame: CrankFrame = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.model != RSS_MODEL:
             raise DesignError(f"model: RSS takes 66, got {self.model!r}")
         d = self.design
-        u, v = d.crank_basis()
-        du, dv = _basis_derivatives(d.motor_axes, d.crank_references, u)
-        object.__setattr__(self, "_basis", (u, v, du, dv))
+        object.__setattr__(self, "_frame", crank_frame(d.motor_axes, d.crank_references))
 
     @property
     def architecture(self) -> str:
@@ -95,10 +114,10 @@ class RssChains:
     def _cranks(self, q: Array) -> tuple[Array, Array, Array]:
         """cos phi, sin phi (n, 6) and the crank directions g (n, 6, 3)."""
         phi = q + self.design.crank_offsets
-        u, v = self._basis[:2]
+        f = self._frame
         cos, sin = np.cos(phi), np.sin(phi)
-        g = cos[..., None] * u
-        g += sin[..., None] * v
+        g = cos[..., None] * f.u
+        g += sin[..., None] * f.v
         return cos, sin, g
 
     def _rods(
@@ -121,45 +140,50 @@ class RssChains:
 
     def actuator_derivative(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._actuator(n, cos, sin)
+        return self._actuator(axis_dots(n, self._frame.axes), cos, sin)
 
-    def _actuator(self, n: Array, cos: Array, sin: Array) -> Array:
-        u, v = self._basis[:2]
-        # n . (w x g) = cos phi (n . v) - sin phi (n . u)
-        n_u, n_v = np.einsum("nik,ik->ni", n, u), np.einsum("nik,ik->ni", n, v)
-        out: Array = self.design.crank_lengths * (cos * n_v - sin * n_u)
+    def _actuator(self, dots: Array, cos: Array, sin: Array) -> Array:
+        """dr/dq (n, 6) from n . (u, v, w) (n, 6, 3): n . (w x g) = cos phi (n . v) -
+        sin phi (n . u)."""
+        out: Array = self.design.crank_lengths * (cos * dots[..., 1] - sin * dots[..., 0])
         return out
 
     def parameter_blocks(self, p: ArrayLike, R: ArrayLike, q: ArrayLike) -> Array:
         _, _, n, cos, sin = self._rods(p, R, q)
-        return self._blocks(np.asarray(R, dtype=float), n, cos, sin)
+        dots = axis_dots(n, self._frame.axes)
+        actuator = self._actuator(dots, cos, sin)
+        return self._blocks(np.asarray(R, dtype=float), n, dots, cos, sin, actuator)
 
-    def _blocks(self, R: Array, n: Array, cos: Array, sin: Array) -> Array:
-        u, v, du, dv = self._basis
-        n_du, n_dv = _dots(n, du), _dots(n, dv)  # (n, 6, 2)
-        n_u = np.einsum("nik,ik->ni", n, u)
-        n_v = np.einsum("nik,ik->ni", n, v)
-        r = self.design.crank_lengths
-        blocks = [
-            -(n @ R),
-            n,
-            r[:, None] * (cos[..., None] * n_du + sin[..., None] * n_dv),
-            (cos * n_u + sin * n_v)[..., None],
-            (r * (cos * n_v - sin * n_u))[..., None],
-            np.ones((*cos.shape, 1)),
-        ]
-        out: Array = np.concatenate(blocks, axis=-1)
+    def _blocks(
+        self, R: Array, n: Array, dots: Array, cos: Array, sin: Array, actuator: Array
+    ) -> Array:
+        """(n, 6, 11) in the chain's order: a_i, b_i, c_i, r_i, phi0_i, l_i."""
+        f, r = self._frame, self.design.crank_lengths
+        out = np.empty((*cos.shape, CHAIN))
+        np.matmul(n, R, out=out[..., 0:3])
+        np.negative(out[..., 0:3], out=out[..., 0:3])
+        out[..., 3:6] = n
+        chart = cos[..., None] * f.alpha
+        chart += sin[..., None] * f.beta
+        chart *= (-r * dots[..., 2])[..., None]
+        np.subtract(chart, (f.gamma[:, None] * f.beta) * actuator[..., None], out=out[..., 6:8])
+        np.multiply(cos, dots[..., 0], out=out[..., 8])
+        out[..., 8] += sin * dots[..., 1]
+        out[..., 9] = actuator
+        out[..., 10] = 1.0
         return out
 
     def linearisation(
         self, p: ArrayLike, R: ArrayLike, q: ArrayLike
     ) -> tuple[Array, Array, Array, Array]:
         Ra, length, n, cos, sin = self._rods(p, R, q)
+        dots = axis_dots(n, self._frame.axes)
+        actuator = self._actuator(dots, cos, sin)
         return (
             self.design.rod_lengths - length,
             rod_pose_jacobian(Ra, n),
-            self._actuator(n, cos, sin),
-            self._blocks(np.asarray(R, dtype=float), n, cos, sin),
+            actuator,
+            self._blocks(np.asarray(R, dtype=float), n, dots, cos, sin, actuator),
         )
 
     def inverse_kinematics(self, p: ArrayLike, R: ArrayLike, strict: bool = True) -> Array:
@@ -167,7 +191,7 @@ class RssChains:
         d = self.design
         d0 = rotate_points(d.platform_joints, R_arr) + p_arr[:, None, :]
         d0 -= d.motor_centres
-        u, v = self._basis[:2]
+        u, v = self._frame.u, self._frame.v
         A = np.einsum("nik,ik->ni", d0, u)
         B = np.einsum("nik,ik->ni", d0, v)
         r, rod = d.crank_lengths, d.rod_lengths
@@ -205,26 +229,20 @@ class RssChains:
         return out
 
     def with_theta(self, theta: ArrayLike) -> RssChains:
-        t = np.asarray(theta, dtype=float)
+        # One read-only copy of theta: the design's parameter arrays are views of it.
+        t = np.array(theta, dtype=float)
         if t.shape != (self.model,):
             raise ValueError(f"theta: expected shape ({self.model},), got {t.shape}")
+        t.setflags(write=False)
         blk = t.reshape(N_LEGS, CHAIN)
-        d = self.design
-        w = from_tangent(d.motor_axes, blk[:, 6:8])
-        return RssChains(
-            RssDesign(
-                blk[:, 3:6], w, d.crank_references, blk[:, 8], blk[:, 9], blk[:, 10],
-                blk[:, :3], d.stroke,
-            )
-        )  # fmt: skip
+        tangents = self._frame.tangents
+        w = from_tangent(self.design.motor_axes, blk[:, 6:8], (tangents[:, 0], tangents[:, 1]))
+        w.setflags(write=False)
+        design = self.design.stepped(blk[:, 3:6], w, blk[:, 8], blk[:, 9], blk[:, 10], blk[:, :3])
+        return RssChains(design)
 
     def parameter_names(self) -> tuple[str, ...]:
-        parts = ("ax", "ay", "az", "bx", "by", "bz", "wt1", "wt2", "r", "phi0", "l")
-        return tuple(
-            f"{n[0]}{i}{n[1:]}" if len(n) > 1 and n[0] in "abw" else f"{n}_{i}"
-            for i in range(1, N_LEGS + 1)
-            for n in parts
-        )
+        return _NAMES
 
     def chain_indices(self, leg: int) -> NDArray[np.intp]:
         return np.arange(CHAIN * leg, CHAIN * leg + CHAIN, dtype=np.intp)
