@@ -228,14 +228,17 @@ def _identify_chains(
             )
         targets = nominal.require_targets("point measurements need the nominal target positions")
         side = str(metadata_path(data.source))
-        points = resolve_point_noise(data.values, side, *request.sigmas, request.estimate)
+        points = resolve_point_noise(
+            data.values, side, *request.sigmas, request.estimate, rotary=arch == "RSS"
+        )
         return identify_chain_points(
             geometry_of, targets, data.values, int(kind), how.value, points, data.source,
             where.value, nominal.source,
         )  # fmt: skip
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
-    choice = resolve_noise(data.values, side, *request.sigmas, request.estimate)
+    rotary = arch == "RSS"
+    choice = resolve_noise(data.values, side, *request.sigmas, request.estimate, rotary)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
         nominal.source, nominal.settings,

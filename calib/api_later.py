@@ -45,9 +45,9 @@ from calib.estimation.noise_source import (
     resolve_noise,
 )
 from calib.estimation.point_problem import PointObservations
-from calib.estimation.point_procedure import POINT_NOISE
+from calib.estimation.point_procedure import POINT_NOISE, ROTARY_POINT_NOISE
 from calib.estimation.pose_model import PoseObservations
-from calib.estimation.procedure import POSE_NOISE
+from calib.estimation.procedure import POSE_NOISE, ROTARY_POSE_NOISE
 from calib.estimation.terms_apply import (
     with_chain_terms_applied,
     with_point_terms_applied,
@@ -99,7 +99,10 @@ def _weighting(
     """The noise a later campaign is weighed by and its "noise_origin": the options', the
     campaign sidecar's, else the result's own stated noise (calib.estimation.noise_source),
     else the assumed tracker."""
-    return campaign_noise(resolved, given.sigmas, metadata, result.content, result.design.source)
+    unit = "urad" if _rotary(result) else "um"
+    return campaign_noise(
+        resolved, given.sigmas, metadata, result.content, result.design.source, unit
+    )
 
 
 def _notes(choice: Any, kind: str) -> tuple[str, ...]:
@@ -160,7 +163,7 @@ def register(
     m, source = data.values, data.source
     check_not_a_plan(m.metadata, source)
     m = _terms_applied(result, m, Frame.TRACKER, source)
-    components = _components(m)
+    components = _components(m, result)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
     variances = geometry_variances(result.content, result.design.source)
@@ -234,9 +237,21 @@ def _report(
 Campaign = Measurements | PointMeasurements
 
 
-def _components(m: Campaign) -> NoiseComponents[Any, Any]:
-    """The instrument's noise model (calib.estimation.noise_source.NoiseComponents)."""
+def _components(m: Campaign, result: Result) -> NoiseComponents[Any, Any]:
+    """The instrument's noise model (calib.estimation.noise_source.NoiseComponents), its
+    encoder sigma in urad for a result whose actuators read rad (RSS)."""
+    if _rotary(result):
+        return ROTARY_POINT_NOISE if isinstance(m, PointMeasurements) else ROTARY_POSE_NOISE
     return POINT_NOISE if isinstance(m, PointMeasurements) else POSE_NOISE
+
+
+def _rotary(result: Result) -> bool:
+    """Whether the result's actuators are read in rad (an RSS machine)."""
+    geometry_of = result.design.geometry
+    return (
+        not isinstance(geometry_of, geometry.Design)
+        and chains_of(geometry_of).architecture == "RSS"
+    )
 
 
 def _campaign(
@@ -322,7 +337,7 @@ def validate(
     given = _given(noise, "validation")
     m, source = held.values, held.source
     check_not_a_plan(m.metadata, source)
-    components = _components(m)
+    components = _components(m, result)
     resolved = resolve_noise(components, m, m.metadata, str(metadata_path(source)), given.sigmas)
     choice, kind = _weighting(resolved, given, m.metadata, result)
     variances = geometry_variances(result.content, result.design.source)

@@ -231,6 +231,10 @@ class ChainObservations(PoseCampaign):
             "noise": self.noise,
         }
 
+    def weighting_note(self) -> str:
+        unit = "urad" if self.reference.architecture == "RSS" else "um"
+        return f"weighted by {self.noise.describe(unit)}"
+
     def divergence_hint(self) -> str:
         return _HINT
 

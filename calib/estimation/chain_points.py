@@ -213,6 +213,11 @@ class ChainPointObservations(PointInstrument):
             lin = self.linearise(estimate)
         return lin.positions, lin.rotations
 
+    def weighting_note(self) -> str:
+        unit = "urad" if self.reference.architecture == "RSS" else "um"
+        k = self.measurements.n_targets
+        return f"point measurements: {k} target(s), weighted by {self.noise.describe(unit)}"
+
     def load_forces(
         self, estimate: ChainPointEstimate, lin: Linearised | None, mass: Array, load: Load
     ) -> Array | None:

@@ -81,11 +81,12 @@ def campaign_noise(
     metadata: Any,
     data: object,
     path: str,
+    encoder_unit: str = "um",
 ) -> tuple[NoiseChoice[N], str]:
     """The noise a later campaign is weighed by and its "noise_origin": `choice` (the
     resolver's, from the options, the campaign's sidecar or the assumed tracker) unless
     neither options nor sidecar gave any noise and the result at `path` (`data`) states
-    its own (result_noise); then the result's."""
+    its own (result_noise); then the result's (the encoder sigma in `encoder_unit`)."""
     points = isinstance(choice.noise, PointNoise)
     recorded = isinstance(metadata, Mapping) and (POINT_KEY if points else METADATA_KEY) in metadata
     own = (
@@ -96,7 +97,8 @@ def campaign_noise(
     if own is None:
         return choice, choice_kind(choice)
     noise, kind = own
-    origin = f"noise from the result {path} ({kind} at its identification): {noise.describe()}"
+    origin = f"noise from the result {path} ({kind} at its identification): "
+    origin += noise.describe(encoder_unit)
     # result_noise read the kind of `choice.noise` (`points`), which mypy cannot follow.
     same: N = noise  # type: ignore[assignment]
     return dataclasses.replace(choice, noise=same, origin=origin, assumed=False), f"result: {kind}"
@@ -124,6 +126,8 @@ class NoiseComponents(Generic[N, M]):
         remedy: how to give a noise that weights the residuals.
         plausible: InputError for sigmas larger than the motion (noise, measurements,
             where each field came from).
+        encoder_unit: the unit the sentences give the encoder sigma in ("um"; "urad"
+            for rotary actuators read in rad).
     """
 
     fields: Mapping[str, str]
@@ -135,6 +139,7 @@ class NoiseComponents(Generic[N, M]):
     level: frozenset[str]
     remedy: str
     plausible: Callable[[N, M, Mapping[str, str]], None]
+    encoder_unit: str = "um"
 
 
 def resolve_noise(
@@ -155,6 +160,7 @@ def resolve_noise(
     Given sigmas but not all of `components.level` and no metadata: the level is still
     the assumed tracker's, so the std are rescaled by the variance factor (`assumed`).
     """
+    unit = components.encoder_unit
     given = dict(zip(OPTIONS, options, strict=True))
     for option, value in given.items():
         if value is not None and option not in components.fields:
@@ -179,13 +185,13 @@ def resolve_noise(
         origin = "options" if len(overrides) == len(components.fields) else f"options and {origin}"
     if not noise.can_weight and overrides:
         raise CalibError(
-            f"noise options: {noise.describe()} cannot weight residuals; {components.remedy}"
+            f"noise options: {noise.describe(unit)} cannot weight residuals; {components.remedy}"
         )
     if not noise.can_weight:
         return NoiseChoice(
             assumed,
-            f"{noise.describe()} ({origin}) cannot weight residuals; assumed "
-            f"{assumed.describe()} instead (any positive weighting solves noise-free data "
+            f"{noise.describe(unit)} ({origin}) cannot weight residuals; assumed "
+            f"{assumed.describe(unit)} instead (any positive weighting solves noise-free data "
             "exactly)",
             kind="assumed",
         )
@@ -196,12 +202,12 @@ def resolve_noise(
     components.plausible(noise, measurements, names)
     if origin == "assumed":
         return NoiseChoice(
-            noise, f"noise not given, assumed {noise.describe()}", assumed=True, kind="assumed"
+            noise, f"noise not given, assumed {noise.describe(unit)}", assumed=True, kind="assumed"
         )
     if recorded is None and not components.level <= set(overrides):
         return NoiseChoice(
-            noise, f"noise partly given ({origin}): {noise.describe()}", assumed=True,
+            noise, f"noise partly given ({origin}): {noise.describe(unit)}", assumed=True,
             kind="assumed",
         )  # fmt: skip
     kind = "given" if overrides else "sidecar"
-    return NoiseChoice(noise, f"noise from {origin}: {noise.describe()}", kind=kind)
+    return NoiseChoice(noise, f"noise from {origin}: {noise.describe(unit)}", kind=kind)

@@ -85,6 +85,8 @@ POINT_NOISE = NoiseComponents[PointNoise, PointMeasurements](
     remedy="give a positive point sigma (--noise-pos, per coordinate)",
     plausible=_plausible,
 )  # fmt: skip
+# The same for actuators read in rad (RSS motors): only the sentences' encoder unit differs.
+ROTARY_POINT_NOISE = dataclasses.replace(POINT_NOISE, encoder_unit="urad")
 
 
 def resolve_point_noise(
@@ -94,10 +96,13 @@ def resolve_point_noise(
     sigma_rotation: float | None = None,
     sigma_encoder: float | None = None,
     estimate: bool = False,
+    rotary: bool = False,
 ) -> PointNoiseChoice:
-    """The noise of a point campaign (calib.estimation.noise_source.resolve_noise)."""
+    """The noise of a point campaign (calib.estimation.noise_source.resolve_noise);
+    `rotary`: the actuators are read in rad."""
     options = (sigma_point, sigma_rotation, sigma_encoder)
-    return resolve_noise(POINT_NOISE, m, m.metadata, source, options, estimate)
+    components = ROTARY_POINT_NOISE if rotary else POINT_NOISE
+    return resolve_noise(components, m, m.metadata, source, options, estimate)
 
 
 def point_observations(

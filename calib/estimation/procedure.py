@@ -12,6 +12,7 @@ same function, so a recorded run reproduces exactly through the command line.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
@@ -79,6 +80,8 @@ POSE_NOISE = NoiseComponents[PoseNoise, Measurements](
     "use the paper's unweighted method)",
     plausible=_plausible,
 )  # fmt: skip
+# The same for actuators read in rad (RSS motors): only the sentences' encoder unit differs.
+ROTARY_POSE_NOISE = dataclasses.replace(POSE_NOISE, encoder_unit="urad")
 
 
 def resolve_noise(
@@ -88,10 +91,13 @@ def resolve_noise(
     sigma_rotation: float | None = None,
     sigma_encoder: float | None = None,
     estimate: bool = False,
+    rotary: bool = False,
 ) -> PoseNoiseChoice:
-    """The noise of a pose campaign (calib.estimation.noise_source.resolve_noise)."""
+    """The noise of a pose campaign (calib.estimation.noise_source.resolve_noise);
+    `rotary`: the actuators are read in rad."""
     options = (sigma_position, sigma_rotation, sigma_encoder)
-    return resolve(POSE_NOISE, measurements, measurements.metadata, source, options, estimate)
+    components = ROTARY_POSE_NOISE if rotary else POSE_NOISE
+    return resolve(components, measurements, measurements.metadata, source, options, estimate)
 
 
 def _check_choices(model: Model, frame: str, method: str) -> None:

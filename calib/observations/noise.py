@@ -101,12 +101,13 @@ class PoseNoise:
         """`{"noise": {...}}`, to merge into a measurement file's metadata."""
         return {METADATA_KEY: {name: getattr(self, name) for name in FIELDS}}
 
-    def describe(self) -> str:
-        """A one-line description in report units (um, urad)."""
+    def describe(self, encoder_unit: str = "um") -> str:
+        """A one-line description in report units (um, urad; the encoder's in
+        `encoder_unit`, "urad" for a rotary actuator read in rad)."""
         return (
             f"tracker position sigma {self.sigma_position * 1e6:.4g} um, "
             f"orientation sigma {self.sigma_rotation * 1e6:.4g} urad, "
-            f"encoder sigma {self.sigma_encoder * 1e6:.4g} um"
+            f"encoder sigma {self.sigma_encoder * 1e6:.4g} {encoder_unit}"
         )
 
 

@@ -80,11 +80,13 @@ class PointNoise:
                 "cannot be weighted (give a positive point sigma)"
             )
 
-    def describe(self) -> str:
+    def describe(self, encoder_unit: str = "um") -> str:
+        """A one-line description in um (the encoder's in `encoder_unit`, "urad" for a
+        rotary actuator read in rad)."""
         text = f"point sigma {self.sigma_point * 1e6:.4g} um"
         if self.distance_coefficient:
             text += f" + {self.distance_coefficient * 1e6:.4g} um/m of range"
-        return text + f", encoder sigma {self.sigma_encoder * 1e6:.4g} um"
+        return text + f", encoder sigma {self.sigma_encoder * 1e6:.4g} {encoder_unit}"
 
     def to_metadata(self) -> dict[str, Any]:
         return {NOISE_KEY: {name: getattr(self, name) for name in NOISE_FIELDS}}
