@@ -44,13 +44,35 @@ def quat_to_matrix(quat: ArrayLike) -> Array:
 
 
 def matrix_to_quat(R: ArrayLike) -> Array:
-    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) wxyz with w >= 0."""
-    from scipy.spatial.transform import Rotation
+    """Rotation matrices (..., 3, 3) -> unit quaternions (..., 4) wxyz with w >= 0.
 
+    Shepperd's method, as scipy's Rotation.from_matrix: the quaternion from the largest
+    of trace, R_00, R_11, R_22 (no division by a small component), then normalised. In
+    numpy: scipy.spatial's import alone costs a command line a fifth of a second.
+    """
     M = np.asarray(R, dtype=float)
-    flat = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_quat()
-    q = xyzw_to_wxyz(flat).reshape(*M.shape[:-2], 4)
-    return np.where(q[..., :1] < 0, -q, q)
+    F = M.reshape(-1, 3, 3)
+    diag = np.stack([F[:, 0, 0], F[:, 1, 1], F[:, 2, 2]], axis=1)
+    trace = diag.sum(axis=1)
+    choice = np.argmax(np.column_stack([diag, trace]), axis=1)
+    q = np.empty((F.shape[0], 4))  # xyzw
+    for i in range(3):
+        rows = choice == i
+        j, k = (i + 1) % 3, (i + 2) % 3
+        G = F[rows]
+        q[rows, i] = 1.0 - trace[rows] + 2.0 * G[:, i, i]
+        q[rows, j] = G[:, j, i] + G[:, i, j]
+        q[rows, k] = G[:, k, i] + G[:, i, k]
+        q[rows, 3] = G[:, k, j] - G[:, j, k]
+    rows = choice == 3
+    G = F[rows]
+    q[rows, 0] = G[:, 2, 1] - G[:, 1, 2]
+    q[rows, 1] = G[:, 0, 2] - G[:, 2, 0]
+    q[rows, 2] = G[:, 1, 0] - G[:, 0, 1]
+    q[rows, 3] = 1.0 + trace[rows]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    out = xyzw_to_wxyz(q).reshape(*M.shape[:-2], 4)
+    return np.where(out[..., :1] < 0, -out, out)
 
 
 def skew(v: ArrayLike) -> Array:
@@ -93,11 +115,19 @@ def rotvec_to_matrix(rotvec: ArrayLike) -> Array:
 
 
 def matrix_to_rotvec(R: ArrayLike) -> Array:
-    """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3) [rad]."""
-    from scipy.spatial.transform import Rotation
+    """Rotation matrices (..., 3, 3) -> rotation vectors (..., 3) [rad], angle in [0, pi].
 
-    M = np.asarray(R, dtype=float)
-    out: Array = Rotation.from_matrix(M.reshape(-1, 3, 3)).as_rotvec().reshape(*M.shape[:-2], 3)
+    Through the quaternion (w >= 0): angle 2 atan2(|v|, w), the vector v times
+    angle / sin(angle / 2), its Taylor series below 1e-3 rad (as scipy's as_rotvec).
+    """
+    q = matrix_to_quat(R)
+    w, v = q[..., 0], q[..., 1:]
+    angle = 2.0 * np.arctan2(np.linalg.norm(v, axis=-1), w)
+    small = angle <= 1e-3
+    a2 = angle * angle
+    safe = np.where(small, 1.0, angle)
+    scale = np.where(small, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, safe / np.sin(safe / 2.0))
+    out: Array = scale[..., None] * v
     return out
 
 

@@ -41,6 +41,26 @@ def test_rotvec_matches_scipy_including_tiny_angles() -> None:
     )
 
 
+def test_matrix_conversions_are_scipys_in_every_branch() -> None:
+    """The numpy Shepperd conversion gives scipy's quaternions bit for bit, and its
+    rotation vectors to round-off, whichever of trace and diagonal is largest: random
+    rotations, angles near 0 and near pi (where the vector's sign is the quaternion's)."""
+    rng = np.random.default_rng(73)
+    axes = rng.normal(size=(300, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.concatenate([rng.uniform(0, np.pi, 100), rng.uniform(0, 1e-6, 100),
+                             np.pi - rng.uniform(0, 1e-6, 100)])  # fmt: skip
+    R = Rotation.from_rotvec(axes * angles[:, None]).as_matrix()
+    expected = xyzw_to_wxyz(Rotation.from_matrix(R).as_quat())
+    np.testing.assert_array_equal(
+        matrix_to_quat(R), np.where(expected[:, :1] < 0, -expected, expected)
+    )
+    np.testing.assert_allclose(matrix_to_rotvec(R), Rotation.from_matrix(R).as_rotvec(), atol=4e-15)
+    assert matrix_to_quat(np.eye(3)).shape == (4,) and matrix_to_rotvec(
+        R[:4].reshape(2, 2, 3, 3)
+    ).shape == (2, 2, 3)
+
+
 def test_rpy_and_skew() -> None:
     rng = np.random.default_rng(72)
     a = rng.uniform(-1, 1, (10, 3))
