@@ -154,7 +154,8 @@ def identify(
         data: the calibration campaign (read_measurements).
         model: 36 (joints), 42 (+ leg offsets), 48 (+ leg scales) for UPS; 54 (joints,
             rail directions, rod lengths), 60 (+ drive scales) for PUS; 66 for RSS
-            (DESIGN.md "Other architectures"; PUS and RSS: pose or point data, no terms).
+            (DESIGN.md "Other architectures"; PUS and RSS: pose or point data, the terms
+            thermal and backlash as actuator offsets, no compliance).
         frame: "base" (poses of the platform in the base frame) or "tracker" (in the
             tracker's own frame: base_in_tracker and marker_in_platform identified too).
         method: "gls" (efficient), "gls-robust" (rejects poses standing out), "paper".
@@ -215,17 +216,14 @@ def _identify_chains(
     request: Noise,
     modelled: tuple[str, ...],
 ) -> IdentificationResult[Any]:
-    """identify() for a PUS or RSS nominal: pose data, with thermal and backlash terms
-    if asked (compliance refused by name), or point data (no terms)."""
+    """identify() for a PUS or RSS nominal: pose or point data, with thermal and
+    backlash terms if asked (compliance refused by name)."""
     geometry_of = nominal.geometry
     if isinstance(geometry_of, UpsDesign):
         raise InputError(f"{nominal.source}: not a PUS or RSS geometry")
     arch = architecture_name(geometry_of)
+    terms = TermModel(modelled, nominal.settings) if modelled else None
     if isinstance(data.values, PointMeasurements):
-        if modelled:
-            raise InputError(
-                f"{data.source}: --terms with point data of a {arch} machine: not supported yet"
-            )
         targets = nominal.require_targets("point measurements need the nominal target positions")
         side = str(metadata_path(data.source))
         points = resolve_point_noise(
@@ -233,7 +231,7 @@ def _identify_chains(
         )
         return identify_chain_points(
             geometry_of, targets, data.values, int(kind), how.value, points, data.source,
-            where.value, nominal.source,
+            where.value, nominal.source, nominal.settings, terms,
         )  # fmt: skip
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
@@ -241,8 +239,7 @@ def _identify_chains(
     choice = resolve_noise(data.values, side, *request.sigmas, request.estimate, rotary)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
-        nominal.source, nominal.settings,
-        TermModel(modelled, nominal.settings) if modelled else None,
+        nominal.source, nominal.settings, terms,
     )  # fmt: skip
 
 

@@ -306,8 +306,6 @@ def _terms_applied(result: Result, m: Campaign, frame: Frame, source: str) -> Ca
     """The campaign's encoders corrected by the result's identified terms."""
     d = result.design
     if not isinstance(d.geometry, geometry.Design):
-        if isinstance(m, PointMeasurements):
-            return m  # refused by the chain campaign, naming the file
         return with_chain_terms_applied(d.terms, d.settings, m, source)
     if isinstance(m, PointMeasurements):
         return with_point_terms_applied(d.geometry, d.terms, d.settings, m, source)

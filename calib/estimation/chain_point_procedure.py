@@ -7,6 +7,9 @@ one, enough distinct poses; the noise (options, sidecar's "point_noise", the ass
 laser tracker, or estimated: REML of the point and actuator components, the actuator's
 in um for PUS carriages and urad for RSS motors); GLS or gls-robust; then the
 procedure's tests and honest-uncertainty step, and the Cramer-Rao check of the result.
+With `--terms thermal,backlash` the model is extended by the terms
+(calib.estimation.terms_model) as additive actuator offsets (m or rad per K, per approach
+direction), as for pose data of chains; compliance is refused (no statics).
 """
 
 from __future__ import annotations
@@ -20,19 +23,25 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError
 from calib.estimation.chain_points import ChainPointEstimate, ChainPointObservations
-from calib.estimation.chain_procedure import ACTUATOR_UNITS, ChainDesign, nominal_chains
+from calib.estimation.chain_procedure import (
+    ACTUATOR_UNITS,
+    ChainDesign,
+    check_chain_terms,
+    nominal_chains,
+)
 from calib.estimation.methods import POINT_METHODS
 from calib.estimation.noise_source import NoiseChoice
-from calib.estimation.pipeline import identify_campaign
+from calib.estimation.pipeline import LegModel, identify_campaign
 from calib.estimation.point_procedure import (
     ASSUMED_POINT_NOISE,
     estimated_point_noise,
     fit_points,
 )
 from calib.estimation.result import IdentificationResult
+from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
-from calib.mechanism.terms import TermSettings
+from calib.mechanism.terms import TermSettings, check_covariates
 from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import PointMeasurements, PointNoise
 from calib.statistics.adequacy import Adequacy
@@ -77,11 +86,16 @@ def identify_chain_points(
     source: str,
     frame: str,
     nominal_source: str = "nominal",
+    settings: TermSettings | None = None,
+    terms: TermModel | None = None,
 ) -> IdentificationResult:
     """Identify a PUS or RSS machine's chains, the tracker (tracker frame) and the targets
-    from points, report honestly (module docstring)."""
+    from points, report honestly (module docstring); `settings`: the nominal's reference
+    temperature, for the test of unmodelled terms; `terms`: thermal and backlash
+    identified too."""
+    at = terms.settings if terms else settings or TermSettings()
     campaign = ChainPointCampaign(
-        nominal, targets, m, model, noise.noise, source, frame, nominal_source
+        nominal, targets, m, model, noise.noise, source, frame, nominal_source, at, terms
     )
     return identify_campaign(campaign, method, noise)
 
@@ -89,7 +103,8 @@ def identify_chain_points(
 @dataclass(frozen=True, eq=False)
 class ChainPointCampaign:
     """Point data of a PUS or RSS machine for the one procedure
-    (calib.estimation.pipeline.Campaign); `noise` the choice's, to check the data with."""
+    (calib.estimation.pipeline.Campaign), with the terms `terms` (thermal, backlash) if
+    given; `noise` the choice's, to check the data with."""
 
     nominal: ChainDesign
     targets: Array
@@ -100,10 +115,12 @@ class ChainPointCampaign:
     frame: str
     nominal_source: str = "nominal"
     settings: TermSettings = dataclasses.field(default_factory=TermSettings)
+    terms: TermModel | None = None
     assumed_noise: PointNoise = ASSUMED_POINT_NOISE
     exact_fit: str | None = None
-    # No terms on chains' point data: a test naming one would advise a --terms they refuse.
-    models_terms = False
+    # Thermal growth and backlash are actuator offsets the chains model: the procedure
+    # tests for them (no compliance candidate: the chain interface has no statics).
+    models_terms = True
 
     @property
     def encoders(self) -> Array:
@@ -120,6 +137,19 @@ class ChainPointCampaign:
             self.chains, self.targets, self.measurements, self.noise, self.frame, self.source
         )
 
+    @cached_property
+    def _legs(self) -> LegModel[PointNoise]:
+        """The observation model, extended by the terms once the campaign's covariates
+        carry them and the poses are enough for them (one-line errors)."""
+        if self.terms is None:
+            return self._points
+        check_covariates(
+            self.terms.terms, self.measurements.covariates, self.terms.settings, self.source
+        )
+        extended = TermObservations(self._points, self.terms)
+        extended.check_poses()
+        return extended
+
     def guard(self, method: str) -> None:
         kind = self.chains.architecture
         if method not in POINT_METHODS:
@@ -127,10 +157,12 @@ class ChainPointCampaign:
                 f"method: {method!r} needs full poses; point measurements of a {kind} "
                 f"machine take {' or '.join(POINT_METHODS)}"
             )
-        self._points  # noqa: B018 (the checks of the model's construction)
+        if self.terms is not None:
+            check_chain_terms(self.terms, kind)
+        self._legs  # noqa: B018 (the checks of the model's construction)
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
-        obs = self._points if rows is None else self._points.subset(rows)
+        obs = self._legs if rows is None else self._legs.subset(rows)
         return estimated_point_noise(obs, _UNITS[ACTUATOR_UNITS[self.chains.architecture]])
 
     def check_weights(self, noise: PointNoise) -> None:
@@ -142,14 +174,19 @@ class ChainPointCampaign:
     def convergence_hint(self, noise: PointNoise) -> str | None:
         return None
 
-    def observations(self, noise: PointNoise) -> ChainPointObservations:
-        return self._points.with_noise(noise)
+    def observations(self, noise: PointNoise) -> LegModel[PointNoise]:
+        return self._legs.with_noise(noise)
 
-    def estimate_of(self, result: IdentificationResult) -> ChainPointEstimate:
+    def estimate_of(
+        self, result: IdentificationResult
+    ) -> ChainPointEstimate | TermEstimate[ChainPointEstimate]:
         if result.targets is None:
             raise CalibError(f"{self.source}: the point identification returned no targets")
         tb = None if result.frames is None else result.frames.base_in_tracker
-        return ChainPointEstimate(chains_of(result.design, self.model), tb, result.targets)
+        estimate = ChainPointEstimate(chains_of(result.design, self.model), tb, result.targets)
+        if result.terms is None:
+            return estimate
+        return TermEstimate(estimate, result.terms.vector())
 
     def adequacy_at(self, result: IdentificationResult, noise: PointNoise) -> Adequacy | None:
         """GLS gives the test wherever there are residual degrees of freedom."""

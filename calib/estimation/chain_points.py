@@ -16,10 +16,11 @@ the targets with the platform frame; in the base frame only the platform's six. 
 nominal chains, the nominal targets and, in the tracker frame, the frame and targets by
 point_problem's alternation of Kabsch and least squares at the nominal's forward kinematics.
 
-As a model that takes an additive leg length (calib.estimation.terms_model.LegLengthModel,
-for the procedure's tests of unmodelled terms) the chains' own length is the rod's: an
-additive e_i moves r_i by e_i, so dr_points/dL = dy/dx (dr/dx)^-1. The terms themselves are
-not modelled on chains.
+As a model that takes an additive leg length (calib.estimation.terms_model.LegLengthModel:
+the thermal and backlash terms, and the procedure's tests of unmodelled ones) the chains'
+length is an additive actuator offset e_i [m or rad], as for pose data of chains
+(calib.estimation.chain_model): the forward kinematics closes on q + e, so
+d(point residual)/de = -dy/dq. No statics: no leg forces, no compliance.
 """
 
 from __future__ import annotations
@@ -94,7 +95,10 @@ class ChainPointObservations(PointInstrument):
     poses: tuple[Array, Array] | None = None  # warm start (n, 3), (n, 3, 3) of the FK
 
     poses_follow_lengths = True  # the poses are the forward kinematics of the actuators
-    covariates: Covariates | None = None  # no terms on chains: nothing to carry
+
+    @property
+    def covariates(self) -> Covariates | None:
+        return self.measurements.covariates
 
     @property
     def model(self) -> int:
@@ -111,15 +115,17 @@ class ChainPointObservations(PointInstrument):
         previous: Linearised | None = None,
         leg_offset: Array | None = None,
     ) -> PointLinearisation:
-        if leg_offset is not None:
-            raise CalibError(f"{self.source}: non-geometric terms are not modelled on chains")
+        """The problem at `estimate`; `leg_offset` e (n, 6) [m or rad] added to the
+        actuator readings (the terms')."""
         warm = self.poses
         if isinstance(previous, PointLinearisation):
             warm = (previous.positions, previous.rotations)
+        m = self.measurements
+        if leg_offset is not None:
+            m = dataclasses.replace(m, encoders=m.encoders + leg_offset)
         return chain_point_linearise(
-            estimate.chains, estimate.targets, estimate.base_in_tracker, self.measurements,
-            self.noise, warm,
-        )  # fmt: skip
+            estimate.chains, estimate.targets, estimate.base_in_tracker, m, self.noise, warm
+        )
 
     def update(self, estimate: ChainPointEstimate, step: Array) -> ChainPointEstimate:
         model = self.model
@@ -225,13 +231,11 @@ class ChainPointObservations(PointInstrument):
         return None
 
     def leg_jacobian(self, estimate: ChainPointEstimate, lin: Linearised) -> Array:
-        """d(point residuals)/d(additive chain length) (n, 3m, 6): minus the actuator lever
-        dy/dq over dr/dq (module docstring)."""
+        """d(point residuals)/d(additive actuator offset) (n, 3m, 6): minus the actuator
+        lever dy/dq (module docstring)."""
         if not isinstance(lin, PointLinearisation):
             raise CalibError("chain point leg Jacobian: not a point linearisation")
-        p, R, q = lin.positions, lin.rotations, self.measurements.encoders
-        dq = estimate.chains.actuator_derivative(p, R, q)
-        out: Array = -lin.encoder_lever / dq[:, None, :]
+        out: Array = -lin.encoder_lever
         return out
 
     def trends(

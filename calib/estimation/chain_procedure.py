@@ -220,11 +220,7 @@ class ChainTermCampaign(ChainCampaign):
 
     def guard(self, method: str) -> None:
         kind = self.chains.architecture
-        if "compliance" in self.tm.terms:
-            raise CalibError(
-                f"--terms compliance on a {kind} machine: not supported (the chain model "
-                "gives no leg forces); thermal and backlash are"
-            )
+        check_chain_terms(self.tm, kind)
         if method not in CHAIN_TERM_METHODS:
             raise CalibError(
                 f"method: {method} does not take --terms on a {kind} machine; use "
@@ -244,6 +240,15 @@ class ChainTermCampaign(ChainCampaign):
         coefficients = result.terms.vector() if result.terms else np.zeros(self.tm.size)
         base = ChainEstimate(chains_of(result.design, self.chains.model), result.frames)
         return TermEstimate(base, coefficients)
+
+
+def check_chain_terms(tm: TermModel, kind: str) -> None:
+    """CalibError naming compliance, which chains cannot model (no statics)."""
+    if "compliance" in tm.terms:
+        raise CalibError(
+            f"--terms compliance on a {kind} machine: not supported (the chain model "
+            "gives no leg forces); thermal and backlash are"
+        )
 
 
 def check_chains_consistent(chains: ChainSet, m: Measurements, source: str) -> None:

@@ -11,6 +11,8 @@ kinematics of the corrected encoders, iterated to their fixed point.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from calib.errors import ConvergenceError
@@ -90,15 +92,18 @@ def with_point_terms_applied(
 
 
 def with_chain_terms_applied(
-    terms: TermCoefficients | None, settings: TermSettings, m: Measurements, source: str
-) -> Measurements:
-    """A PUS / RSS campaign `m` with the actuator readings corrected by the identified
-    terms, `q' = q + sum_t c_ti z_tij` (the chain's terms are additive actuator offsets,
-    m or rad); `m` itself when there are none. CalibError names a covariate it lacks."""
+    terms: TermCoefficients | None,
+    settings: TermSettings,
+    m: Measurements | PointMeasurements,
+    source: str,
+) -> Measurements | PointMeasurements:
+    """A PUS / RSS campaign `m` (poses or points) with the actuator readings corrected by
+    the identified terms, `q' = q + sum_t c_ti z_tij` (the chain's terms are additive
+    actuator offsets, m or rad, that need no pose); `m` itself when there are none.
+    CalibError names a covariate it lacks."""
     if terms is None or not terms.terms:
         return m
     check_covariates(terms.terms, m.covariates, settings, source, varying=False)
     Z = term_covariates(terms.terms, m.covariates, settings, len(m))
     c = terms.vector().reshape(len(terms.terms), -1)
-    q = m.encoders + np.einsum("nit,ti->ni", Z, c)
-    return Measurements(m.positions, m.quaternions, q, m.metadata, m.covariates)
+    return dataclasses.replace(m, encoders=m.encoders + np.einsum("nit,ti->ni", Z, c))

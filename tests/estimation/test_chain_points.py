@@ -92,8 +92,9 @@ def test_noise_free_points_give_back_every_parameter(
 @pytest.mark.parametrize("kind", ["pus", "rss"])
 @pytest.mark.parametrize("tracker", [False, True])
 def test_chain_point_jacobian_matches_central_differences(kind: str, tracker: bool) -> None:
-    """Every column (theta in the chart, the tracker, the targets) and the actuator lever
-    dy/dq against central differences of the residuals."""
+    """Every column (theta in the chart, the tracker, the targets), the actuator lever
+    dy/dq and the leg Jacobian (an additive actuator offset) against central differences
+    of the residuals."""
     rng = np.random.default_rng(5)
     nominal = NOMINALS[(kind, 60 if kind == "pus" else 66)]
     c = reflectors(nominal, 2, rng)
@@ -125,11 +126,14 @@ def test_chain_point_jacobian_matches_central_differences(kind: str, tracker: bo
         r = [o.linearise(est).residuals for o in shifted]
         lever[..., i] = -(r[0] - r[1]) / (2 * h)
     np.testing.assert_allclose(lin.encoder_lever, lever, rtol=0, atol=1e-6)
-    # An additive chain length is the rod length's column (r = l - |d| for both kinds).
-    rods = [nominal.parameter_names().index(f"l_{i + 1}") for i in range(6)]
-    np.testing.assert_allclose(
-        obs.leg_jacobian(est, lin), lin.jacobian[..., rods], rtol=1e-9, atol=1e-12
-    )
+    # The terms' additive actuator offset, through linearise's own leg_offset.
+    offset = np.empty_like(lin.encoder_lever)
+    for i in range(6):
+        e = np.zeros((len(m), 6))
+        e[:, i] = h
+        r = [obs.linearise(est, None, s * e).residuals for s in (1.0, -1.0)]
+        offset[..., i] = (r[0] - r[1]) / (2 * h)
+    np.testing.assert_allclose(obs.leg_jacobian(est, lin), offset, rtol=0, atol=1e-6)
 
 
 def test_ups_chains_give_the_ups_point_numbers() -> None:

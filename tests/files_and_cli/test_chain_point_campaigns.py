@@ -71,7 +71,9 @@ def test_validate_and_register_a_later_point_campaign(tmp_path: Path) -> None:
     ("model", "extra", "poses", "message"),
     [
         (54, ("--method", "paper"), 40, "method: 'paper' needs full poses"),
-        (54, ("--terms", "thermal"), 40, "--terms with point data of a PUS machine: not supported"),
+        (54, ("--terms", "compliance"), 40, "--terms compliance on a PUS machine: not supported"),
+        (54, ("--terms", "thermal"), 40, "--terms thermal needs a column temp"),
+        (54, ("--terms", "backlash", "--method", "paper"), 40, "method: 'paper' needs full poses"),
         (66, (), 40, "model: 66 does not fit the nominal's architecture PUS"),
         (
             54,
