@@ -34,7 +34,7 @@ Array = NDArray[np.float64]
 _HELD = 1e-8
 # A trend whose fitted part is below this many whitened units per residual (RMS) is
 # round-off (noise-free data fit to 1e-13 m), not a drive error: a millionth of the noise.
-_NEGLIGIBLE = 1e-6
+NEGLIGIBLE_EFFECT = 1e-6
 
 
 @dataclass(frozen=True)
@@ -87,5 +87,5 @@ def significant_actuator_trends(trends: list[ActuatorTrend], alpha: float) -> li
         trend
         for trend in trends
         if abs(trend.t) > float(stdtrit(trend.dof, 1.0 - alpha / (2 * N_LEGS)))
-        and trend.effect > _NEGLIGIBLE
+        and trend.effect > NEGLIGIBLE_EFFECT
     ]

@@ -23,7 +23,9 @@ names it), and the row-order motion direction correlates with the displacement.
 
 Each candidate is tested at `alpha / candidates` (Bonferroni): on data without terms the
 probability that any term is named is at most `alpha` (FALSE_ALARM, 1e-3, the adequacy
-test's).
+test's). A candidate whose fitted part is round-off (below NEGLIGIBLE_EFFECT of the noise
+model's std per residual, as the actuator trend test's: noise-free data fit to 1e-15 m)
+is not named, however small its p-value.
 
 Covariates: the recorded ones when present (temp columns, dir1..dir6, mass column or
 the nominal's load); otherwise a drift along the row order (the campaign's time) for
@@ -49,6 +51,7 @@ from calib.estimation.terms_model import (
 )
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.terms import Covariates, Load, TermSettings, pose_masses
+from calib.statistics.actuator_trends import NEGLIGIBLE_EFFECT
 
 Array = NDArray[np.float64]
 E = TypeVar("E")
@@ -61,13 +64,15 @@ WITHOUT_SCALES = frozenset({36, 42, 54, 66})
 
 @dataclass(frozen=True)
 class TermTest:
-    """One candidate's test: the term, what its covariate was, F, its dof and p-value."""
+    """One candidate's test: the term, what its covariate was, F, its dof and p-value,
+    and the fitted part's RMS per residual (whitened: in units of the noise model's std)."""
 
     term: str
     covariate: str
     f: float
     dof: int
     p_value: float
+    effect: float
 
     def describe(self) -> str:
         """The warning's sentence naming the term and what to do."""
@@ -176,7 +181,8 @@ def term_tests(
         fitted = B_perp @ coef
         D = float(fitted @ fitted)
         F = (D / N_LEGS) / ((S - D) / dof)
-        out.append(TermTest(term, what, F, dof, float(fdtrc(N_LEGS, dof, F))))
+        p_value = float(fdtrc(N_LEGS, dof, F))
+        out.append(TermTest(term, what, F, dof, p_value, float(np.sqrt(D / w.size))))
     return out
 
 
@@ -191,8 +197,10 @@ def _whitened_legs(cholesky: Array, leg_jacobian: Array | None, Z: Array) -> Arr
 
 
 def missing_terms(tests: list[TermTest], alpha: float = FALSE_ALARM) -> list[TermTest]:
-    """The candidates significant at alpha / len(tests) (family-wise alpha), most first."""
+    """The candidates significant at alpha / len(tests) (family-wise alpha) whose fitted
+    part is more than round-off, most first."""
     if not tests:
         return []
     level = alpha / len(tests)
-    return sorted((t for t in tests if t.p_value < level), key=lambda t: t.p_value)
+    named = (t for t in tests if t.p_value < level and t.effect > NEGLIGIBLE_EFFECT)
+    return sorted(named, key=lambda t: t.p_value)

@@ -13,20 +13,25 @@ from typing import Literal
 
 import numpy as np
 import pytest
-from scipy.stats import chi2
+from scipy.stats import chi2, kstest
 
 import calib
 from calib.cli.main import main as calib_main
+from calib.estimation.chain_point_procedure import ChainPointCampaign, identify_chain_points
+from calib.estimation.noise_source import NoiseChoice
 from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import chains_of
 from calib.mechanism.frames import Transform
-from calib.mechanism.terms import Covariates
+from calib.mechanism.terms import Covariates, TermSettings
 from calib.observations.points import PointMeasurements, PointNoise, write_point_csv
+from calib.statistics.actuator_trends import NEGLIGIBLE_EFFECT
+from calib.statistics.term_tests import missing_terms, term_tests
 from calib.warning_records import WarningCode
 from tests.chain_campaigns import run_main
 from tests.chain_point_data import (
     NOMINALS,
     identify_files,
+    measure,
     reflectors,
     tracker_at,
     truth_in_gauge,
@@ -159,6 +164,7 @@ def test_validate_without_the_terms_misses_where_with_them_it_fits(tmp_path: Pat
     assert without.content["after"]["point_rms_m"] >= 5e-6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "model", "tracker"), [("pus", 60, False), ("rss", 66, True)])
 def test_monte_carlo_term_errors_match_the_reported_std(
     kind: str, model: int, tracker: bool
@@ -226,3 +232,103 @@ def test_every_method_and_noise_source_takes_the_terms_in_the_tracker_frame(
     assert np.abs(z).max() < 4.5, z
     assert got["noise_origin"] == ("estimated" if noise == "estimate" else "given")
     assert not any(w.code is WarningCode.MISSING_TERM for w in result.warnings)
+
+
+def _with_reading_error(m: PointMeasurements, term: str, size: float) -> PointMeasurements:
+    """The actuators read with an unmodelled error of `size` [m or rad] per leg: a drift
+    along the campaign (thermal) or an offset by each leg's direction of motion from the
+    previous row (backlash), different on every leg; no covariate columns."""
+    n, legs = len(m), np.linspace(0.5, 1.0, 6) * np.array([1, -1, 1, -1, 1, -1])
+    if term == "thermal":
+        z = np.linspace(-0.5, 0.5, n)[:, None] * np.ones(6)
+    else:
+        step = np.diff(m.encoders, axis=0)
+        z = np.where(np.vstack([step[:1], step]) >= 0, 0.5, -0.5)
+    return PointMeasurements(m.points, m.encoders + size * legs * z)
+
+
+# Point sigma and the unmodelled error per kind: a few point sigmas through the lever
+# (RSS at 2 um: at 10 um, 80 poses leave one crank direction undetermined).
+ADVICE = {"pus": (10e-6, 30e-6), "rss": (2e-6, 3e-4)}
+
+
+@pytest.mark.parametrize(("kind", "model"), [("pus", 60), ("rss", 66)])
+@pytest.mark.parametrize("frame", ["base", "tracker"])
+def test_unmodelled_terms_are_named_on_chain_points(kind: str, model: int, frame: str) -> None:
+    """A reading drift or a backlash of a few noise std on the actuators of point data:
+    the term test names that term (and only it) through the chain point model's dy/dq;
+    clean data name none."""
+    sigma, size = ADVICE[kind]
+    nominal = NOMINALS[(kind, model)]
+    rng = np.random.default_rng([31, model])
+    c = reflectors(nominal, 3, rng)
+    clean = measure(
+        perturbed(nominal, 4), c, tracker_at(frame == "tracker"), 80, rng,
+        PointNoise(sigma, 0.0, 1e-6),
+    )  # fmt: skip
+    for term in ("thermal", "backlash", None):
+        m = clean if term is None else _with_reading_error(clean, term, size)
+        found = calib.identify(
+            _nominal_with_targets(nominal, c), m, model=model, frame=frame,
+            noise=calib.Noise(sigma, None, 1e-6),
+        )  # fmt: skip
+        named = [w.message for w in found.warnings if w.code is WarningCode.MISSING_TERM]
+        if term is None:
+            assert named == [], named
+        else:
+            assert len(named) == 1 and f"a {term} term is likely missing" in named[0], named
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("kind", "model", "frame"), [("pus", 54, "base"), ("rss", 66, "tracker")])
+def test_term_tests_are_uniform_on_clean_chain_points(kind: str, model: int, frame: str) -> None:
+    """On clean point data the candidates' p-values (thermal, backlash) are uniform: over
+    20 seeded campaigns the 40 of them pass a Kolmogorov-Smirnov test at 1e-3, so the
+    procedure's family-wise alpha is the false-alarm rate it states."""
+    sigma = ADVICE[kind][0]
+    noise = PointNoise(sigma, 0.0, 1e-6)
+    nominal = NOMINALS[(kind, model)]
+    truth = perturbed(nominal, 4)
+    p_values: list[float] = []
+    for seed in range(20):
+        rng = np.random.default_rng([59, seed])
+        c = reflectors(nominal, 3, rng)
+        m = measure(truth, c, tracker_at(frame == "tracker"), 60, rng, noise)
+        campaign = ChainPointCampaign(nominal.design, c, m, model, noise, "clean", frame)
+        result = identify_chain_points(
+            nominal.design, c, m, model, "gls", NoiseChoice(noise, "given"), "clean", frame
+        )
+        tests = term_tests(
+            campaign.observations(noise), campaign.estimate_of(result), m.encoders,
+            TermSettings(),
+        )  # fmt: skip
+        assert sorted(t.term for t in tests) == ["backlash", "thermal"]
+        p_values += [t.p_value for t in tests]
+    assert kstest(p_values, "uniform").pvalue > 1e-3, sorted(p_values)
+
+
+def test_a_round_off_term_is_not_named() -> None:
+    """Noise-free points with a reading drift of 1e-12 m weighted by a 10 um tracker: the
+    F test finds it (the rest is round-off), but its fitted part is a 1e-7 of the noise
+    model's std, below NEGLIGIBLE_EFFECT: not a term to name; at 1e-9 m it is named."""
+    nominal = NOMINALS[("pus", 60)]
+    rng = np.random.default_rng(61)
+    c = reflectors(nominal, 3, rng)
+    exact = measure(perturbed(nominal, 4), c, tracker_at(False), 60, rng)
+    noise = PointNoise(10e-6, 0.0, 1e-6)
+    named = {}
+    for size in (1e-12, 1e-9):
+        m = _with_reading_error(exact, "thermal", size)
+        campaign = ChainPointCampaign(nominal.design, c, m, 60, noise, "drift", "base")
+        result = identify_chain_points(
+            nominal.design, c, m, 60, "gls", NoiseChoice(noise, "given"), "drift", "base"
+        )
+        tests = term_tests(
+            campaign.observations(noise), campaign.estimate_of(result), m.encoders,
+            TermSettings(),
+        )  # fmt: skip
+        thermal = next(t for t in tests if t.term == "thermal")
+        assert thermal.p_value < 1e-10, thermal
+        named[size] = [t.term for t in missing_terms(tests)]
+        assert (thermal.effect < NEGLIGIBLE_EFFECT) == (size == 1e-12), thermal
+    assert named == {1e-12: [], 1e-9: ["thermal"]}, named
