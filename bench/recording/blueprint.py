@@ -151,7 +151,14 @@ def _plan_views(layout: RunLayout) -> list[rrb.View]:
     views: list[rrb.View] = [
         rrb.Spatial3DView(
             origin="/world",
-            contents=["+ /world/plan/**", "+ /world/base/outline", "+ /world/base/joints/nominal"],
+            # The base as each scene draws it: the UPS outline, a PUS's rails or an RSS's
+            # crank circles, and the nominal base joints.
+            contents=[
+                "+ /world/plan/**",
+                "+ /world/base/outline",
+                "+ /world/base/paths/nominal",
+                "+ /world/base/joints/nominal",
+            ],
             name=f"plan [m]: {planned} planned poses (magenta), {random} random validation (cyan)",
             eye_controls=_bench_eye(layout),
             line_grid=rrb.LineGrid3D(visible=True, spacing=0.1),

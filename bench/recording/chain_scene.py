@@ -12,7 +12,9 @@ a_i; the axis arrows move the tip of each rail or motor axis drawn AXIS_LENGTH l
 Per pose (log_chain_poses, on the pose timeline): the rods, the platform outline and the
 carriages (PUS) or cranks (RSS) of the machine at that pose. The residual chart
 (log_chain_residuals) plots each chain's residual against its actuator, as the UPS one
-does against the leg displacement.
+does against the leg displacement. A run with planned calibration poses records through
+ChainPlanRecorder: the plan's tab and criterion chart of bench.recording.plan, the
+chains' rails or crank circles under the planned poses.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from bench.recording.analysis import leg_residual_chart
 from bench.recording.blueprint import LEG_RESIDUALS
 from bench.recording.columns import leg_columns, pose_indexes, strip_array
 from bench.recording.common import DESIGN_COLORS, LEG_COLORS, closed, magnification
+from bench.recording.plan import PlanRecorder
 from bench.recording.recorder import JOINT_ARROW_LENGTH, Recorder
 from calib.mechanism.chains.fk import home_pose, mid_stroke
 from calib.mechanism.chains.interface import ChainSet
@@ -229,3 +232,7 @@ class ChainRecorder(Recorder):
         caption = "lines: fit per chain; a slope is an error the model does not hold"
         chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption))
         self.log_chart(LEG_RESIDUALS, f"chain residual [µm] vs {what}", chart)
+
+
+class ChainPlanRecorder(ChainRecorder, PlanRecorder):
+    """A ChainRecorder with the plan's content (bench.recording.plan.PlanRecorder)."""

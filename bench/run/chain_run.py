@@ -10,7 +10,8 @@ true poses in the gauge frames; the parameter errors against the truth in the ga
 the nominal's chart (lengths mm, directions and angles mrad, drive scales ppm), and the
 frames' registration errors. Writes the CSV (+ sidecar), nominal, truth, result and
 summary JSON beside --save's stem, and the Rerun recording (bench.recording.chain_scene:
-rails or cranks in 3D, the table, iterations, residuals, validations).
+rails or cranks in 3D, the table, iterations, residuals, validations, and planned
+poses in the plan's tab as a UPS run's).
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import calib
 from bench.common.outputs import Output, check_folder, check_outputs, make_folder
 from bench.measure.campaign import MeasurePaths, measure, sample_poses, write_campaign_files
 from bench.recording.accuracy import chain_workspace_accuracy
-from bench.recording.chain_scene import ChainRecorder
+from bench.recording.chain_scene import ChainPlanRecorder, ChainRecorder
 from bench.recording.common import config_text
 from bench.run.chain_points import (
     hidden_chain_targets,
@@ -37,6 +38,7 @@ from bench.run.chain_points import (
 )
 from bench.run.chain_poses import calibration_poses, planned_arrays, planned_text
 from bench.run.planned import PlannedPoses
+from bench.run.record import record_plan
 from bench.run.validation import (
     PoseErrors,
     Validation,
@@ -177,7 +179,7 @@ def run_chain_experiment(config: ChainRunConfig) -> tuple[calib.Result, str, dic
     found.to_json(files["result"])
     _record(
         config, (platform, identified, true_gauge), found, table, (targets, validations),
-        theta_errors, (m, target_errors, gauge[1]),
+        theta_errors, (m, target_errors, gauge[1]), planned,
     )  # fmt: skip
     summary = {
         "architecture": config.architecture, "model": config.model, "method": config.method,
@@ -221,6 +223,7 @@ def _record(
     validated: tuple[Array, tuple[Validation, Validation]],
     theta_errors: dict[str, Array],
     campaign: tuple[Measurements | PointMeasurements, TargetErrors | None, Transform],
+    plan: PlannedPoses | None,
 ) -> None:
     """The run's recording (bench.recording.chain_scene), written atomically: the
     calibration poses on the pose timeline first, then each validation's (`validated`:
@@ -228,13 +231,16 @@ def _record(
     _theta_errors) as the Recorder's bars, lengths in um, angles in urad, scales in ppm;
     the true machine at each calibration pose, by its FK at the campaign's encoders (n, 6);
     a point tracker's readings and reflectors (`campaign`: the measurements, the target
-    errors and the platform's gauge change H; bench.run.chain_points.log_chain_targets)."""
+    errors and the platform's gauge change H; bench.run.chain_points.log_chain_targets);
+    the `plan` of planned calibration poses as a UPS run's (bench.run.record.record_plan:
+    its poses beside the validation targets, the criterion per exchange pass)."""
     targets, validations = validated
     platform, identified, true = machine
     m, target_errors, H = campaign
     encoders, points = m.encoders, isinstance(m, PointMeasurements)
     ident = found.identification
-    with ChainRecorder(config.recording) as rec:
+    recorder = ChainRecorder if plan is None else ChainPlanRecorder
+    with recorder(config.recording) as rec:
         rec.log_text("table", table)
         settings = {k: str(v) if isinstance(v, Path) else v for k, v in vars(config).items()}
         settings["plan"] = None if config.plan is None else config.plan.source
@@ -263,6 +269,8 @@ def _record(
             rec.log_accuracy_map(*chain_workspace_accuracy(
                 identified, ident.covariance, ACCURACY_REACH * radius
             ))  # fmt: skip
+        if plan is not None and isinstance(rec, ChainPlanRecorder):
+            record_plan(rec, plan, platform.nominal.platform_joints, targets)
 
 
 def _check_outputs(files: dict[str, Path], config: ChainRunConfig) -> None:

@@ -7,7 +7,7 @@ bench.recording imports rerun (DESIGN.md); this module imports bench.recording l
 when a recording is written, so a run without one never loads rerun. A run with a plan
 records through bench.recording.plan.PlanRecorder: the planned poses, the exchange's
 criterion per iteration (or a note that the plan CSV came without one) and the
-predicted/achieved table.
+predicted/achieved table; a PUS or RSS run records its plan by the same record_plan.
 """
 
 from __future__ import annotations
@@ -97,7 +97,7 @@ def record_run(path: Path, run: RunOutcome, reached: Settled, val_p: Array) -> d
             ))  # fmt: skip
         rec.log_text("table", run.table)
         if run.plan is not None and isinstance(rec, PlanRecorder):  # PlanRecorder with a plan
-            _record_plan(rec, run.plan, run.platform.nominal.platform_joints, val_p)
+            record_plan(rec, run.plan, run.platform.nominal.platform_joints, val_p)
         info = rec.close()
     return info.rows
 
@@ -140,10 +140,10 @@ def _record_terms(rec: Recorder, run: RunOutcome, m: Measurements) -> None:
     log_terms(rec, views, before, np.asarray(result.residuals, dtype=float))
 
 
-def _record_plan(rec: PlanRecorder, plan: PlannedPoses, joints: Array, val_p: Array) -> None:
+def record_plan(rec: PlanRecorder, plan: PlannedPoses, joints: Array, val_p: Array) -> None:
     """The planned poses beside the random validation targets (`joints` (6, 3): the nominal
     platform joints [m]), the exchange's criterion per iteration when known, and a text
-    saying where the plan came from."""
+    saying where the plan came from; UPS and chain runs alike."""
     R = quat_to_matrix(plan.quaternions)
     rec.log_planned_poses(plan.positions, R, joints, val_p)
     lines = [f"plan: {len(plan)} calibration poses, {plan.source}"]

@@ -1,6 +1,7 @@
 """`bench run --architecture pus|rss` with planned calibration poses: a plan CSV's
 (`--plan`), planned in the run (the default, `--plan-poses K`), or the random ones
-before; bad plans refused in one line before anything is written."""
+before; bad plans refused in one line before anything is written; the recording draws a plan
+CSV's poses and its sidecar's trace."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.cli import main
+from bench.recording.readback import layout_problems
 from bench.run.chain_run import ChainRunConfig, run_chain_experiment
 from bench.run.planned import PLANNED_IN_RUN
 from calib.cli.main import main as calib_main
@@ -19,6 +21,7 @@ from calib.files.chain_json import write_chain_design
 from calib.mechanism.chains.pus_design import default_pus_design
 from calib.mechanism.chains.rss_design import rss_design
 from calib.observations.poses import read_csv
+from tests.rrd_read import rrd_column
 
 PLAN = ["--candidates", "400", "--random-sets", "10", "--restarts", "2", "--validation", "20"]
 
@@ -51,6 +54,14 @@ def test_a_run_with_a_plan_commands_its_poses(tmp_path: Path) -> None:
     assert summary["poses"] == 14
     assert summary["calibration_poses"]["source"] == str(plan)
     assert summary["calibration_poses"]["settings"]["architecture"] == "RSS"
+    # The recording draws the plan's poses and its sidecar's criterion per exchange pass.
+    assert layout_problems(rrd) == []
+    (origins,) = rrd_column(rrd, "/world/plan/planned/origins", "Points3D:positions")
+    np.testing.assert_allclose(np.asarray(origins), planned.positions, rtol=0, atol=1e-6)
+    assert rrd_column(rrd, "/plan/criterion_um/start_0", "Scalars:scalars")
+    ((log,),) = rrd_column(rrd, "/log/plan", "TextLog:text")
+    assert f"plan: 14 calibration poses, {plan}" in log
+    assert "exchange trace from the plan's sidecar" in log
 
 
 def test_a_plan_for_another_machine_is_refused_naming_the_row(tmp_path: Path) -> None:
