@@ -35,8 +35,9 @@ class Registered:
     Attributes:
         frames: the result JSON's frame fields. whitened, residuals: (n, d) [m] at the
         registered frame. unknowns: the frame's. label: a residual column's name.
-        what: "leg" or "point". share: the geometry's own uncertainty. figures: the
-        "registration" entry's fit figures. head: the summary's first line.
+        what: "leg", "chain" (PUS, RSS) or "point". share: the geometry's own
+        uncertainty. figures: the "registration" entry's fit figures. head: the summary's
+        first line.
     """
 
     frames: dict[str, Any]
@@ -77,8 +78,8 @@ def pose_registration(
     )
     figures = {"iterations": iterations, "residual_rms": rms}
     return Registered(
-        frames.to_dict(), lin.whitened, lin.residuals, N_FRAME, lambda c: f"leg {c + 1}", "leg",
-        share, figures, head,
+        frames.to_dict(), lin.whitened, lin.residuals, N_FRAME,
+        lambda c: f"{what} {c + 1}", what, share, figures, head,
     )  # fmt: skip
 
 
