@@ -120,7 +120,8 @@ def _build_parser(out: TextIO, err: TextIO) -> argparse.ArgumentParser:
     _noise_options(reg, estimate=False)
     val = sub.add_parser(
         "validate",
-        help="held-out leg residuals and pose errors before (nominal) and after (result)",
+        help="held-out leg (PUS, RSS: chain) residuals and pose errors before (nominal) and "
+        "after (result)",
         out=out,
         err=err,
     )
