@@ -70,12 +70,14 @@ def leg_residual_chart(
     marks: Sequence[int] = (),
     marks_name: str = "",
     against: tuple[str, float, str] | None = None,
+    part: str = "leg",
 ) -> Chart:
     """Leg residuals r (n, 6) [m] against the leg displacements q (n, 6) [m], one colour a
     leg, with each leg's fitted line (a scale error shows as a slope, an offset error as
     an offset); the poses `marks` (row indices) ringed in black, named `marks_name`.
     `against`: (x title, scale to display units, caption) for another per-leg quantity
-    in place of q (a term's covariate, bench.recording.terms)."""
+    in place of q (a term's covariate, bench.recording.terms); `part` names a column
+    ("chain" on PUS and RSS)."""
     title, scale, caption = against or (
         "leg displacement q [mm]",
         1e3,
@@ -86,7 +88,7 @@ def leg_residual_chart(
     series = []
     for i in range(N_LEGS):
         color = LEG_COLORS[i % len(LEG_COLORS)]
-        series.append(Series(f"leg {i + 1}", q[:, i], r_um[:, i], color, line=False,
+        series.append(Series(f"{part} {i + 1}", q[:, i], r_um[:, i], color, line=False,
                              marker=2.2))  # fmt: skip
     for i in range(N_LEGS):
         color = LEG_COLORS[i % len(LEG_COLORS)]

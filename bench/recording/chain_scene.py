@@ -92,7 +92,7 @@ class ChainRecorder(Recorder):
             self._log(
                 f"world/base/joints/{name}",
                 rr.Points3D(c.base_side_joints(q0)[0], colors=[color],
-                            labels=[f"{i + 1}" if numbers else f"leg {i + 1} ({name})"
+                            labels=[f"{i + 1}" if numbers else f"chain {i + 1} ({name})"
                                     for i in range(N_LEGS)],
                             show_labels=numbers),
                 static=True,
@@ -181,7 +181,7 @@ class ChainRecorder(Recorder):
                 path,
                 rr.Arrows3D(
                     origins=origin, vectors=factor * delta, colors=[color], radii=0.0025,
-                    labels=[f"{kind} error {what} x{factor:g}, leg {i + 1}"
+                    labels=[f"{kind} error {what} x{factor:g}, chain {i + 1}"
                             for i in range(N_LEGS)],
                     show_labels=False,
                 ),
@@ -230,7 +230,7 @@ class ChainRecorder(Recorder):
         the model does not hold)."""
         what = "carriage travel q [mm]" if isinstance(chains, PusChains) else "motor angle q [mrad]"
         caption = "lines: fit per chain; a slope is an error the model does not hold"
-        chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption))
+        chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption), part="chain")
         self.log_chart(LEG_RESIDUALS, f"chain residual [µm] vs {what}", chart)
 
 

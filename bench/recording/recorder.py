@@ -285,12 +285,14 @@ class Recorder(TrackerContent):
 
     def log_residuals(self, first_index: int, residuals: ArrayLike, points: bool = False) -> None:
         """Final residuals in um on the pose timeline: inverse-kinematic (n, 6) [m] per
-        leg under /residuals/legs_um, or with `points` a point tracker's (n, 3m) [m] per
-        target coordinate under /residuals/points_um."""
+        leg (per chain on PUS and RSS: layout.residual_part) under /residuals/legs_um, or
+        with `points` a point tracker's (n, 3m) [m] per target coordinate under
+        /residuals/points_um."""
         r = np.asarray(residuals, dtype=float) * 1e6
         idx = first_index + np.arange(r.shape[0])
         if not points:
-            entity, names = "residuals/legs_um", [f"leg {i + 1}" for i in range(N_LEGS)]
+            part = self.layout.residual_part
+            entity, names = "residuals/legs_um", [f"{part} {i + 1}" for i in range(N_LEGS)]
             colors = list(LEG_COLORS)
         else:
             entity = "residuals/points_um"

@@ -1,7 +1,8 @@
 """The recording of a PUS or RSS run with planned calibration poses, read back from the
 `.rrd`: the plan's tab as a UPS run's (the planned poses over the chains' rails or crank
 circles, the random validation targets, the criterion per exchange pass) and a first
-screen without an empty view; a run with random poses has no plan in its recording."""
+screen without an empty view, the residuals named per chain; a run with random poses
+has no plan in its recording."""
 
 from __future__ import annotations
 
@@ -76,6 +77,16 @@ def test_a_planned_chain_run_records_its_plan(kind: str, model: int, tmp_path: P
     ((text,),) = rrd_column(rrd, "/log/plan", "TextLog:text")
     assert f"plan: {POSES} calibration poses, planned in the run" in text
     assert "exchange trace from the planner in this run" in text
+    # The residuals are a chain's: the series, the chart's legend and the hover labels.
+    chains = [f"chain {i}" for i in range(1, 7)]
+    assert rrd_column(rrd, "/residuals/legs_um", "SeriesLines:names") == [chains]
+    (legend,) = rrd_column(rrd, "/charts/leg_residuals/text", "Points2D:labels")
+    assert set(chains) <= set(legend)
+    (labels,) = rrd_column(rrd, "/world/base/joints/true", "Points3D:labels")
+    assert labels == [f"{c} (true)" for c in chains]
+    (labels,) = rrd_column(rrd, "/world/base/errors/joints", "Arrows3D:labels")
+    assert all(label.endswith(f", {c}") for label, c in zip(labels, chains, strict=True))
+    assert not any("leg" in str(t) for t in legend)
 
 
 def test_a_chain_run_of_random_poses_records_no_plan(tmp_path: Path) -> None:
