@@ -12,7 +12,9 @@ a_i; the axis arrows move the tip of each rail or motor axis drawn AXIS_LENGTH l
 Per pose (log_chain_poses, on the pose timeline): the rods, the platform outline and the
 carriages (PUS) or cranks (RSS) of the machine at that pose. The residual chart
 (log_chain_residuals) plots each chain's residual against its actuator, as the UPS one
-does against the leg displacement.
+does against the leg displacement. A run with planned calibration poses records through
+ChainPlanRecorder: the plan's tab and criterion chart of bench.recording.plan, the
+chains' rails or crank circles under the planned poses.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from bench.recording.analysis import leg_residual_chart
 from bench.recording.blueprint import LEG_RESIDUALS
 from bench.recording.columns import leg_columns, pose_indexes, strip_array
 from bench.recording.common import DESIGN_COLORS, LEG_COLORS, closed, magnification
+from bench.recording.plan import PlanRecorder
 from bench.recording.recorder import JOINT_ARROW_LENGTH, Recorder
 from calib.mechanism.chains.fk import home_pose, mid_stroke
 from calib.mechanism.chains.interface import ChainSet
@@ -89,7 +92,7 @@ class ChainRecorder(Recorder):
             self._log(
                 f"world/base/joints/{name}",
                 rr.Points3D(c.base_side_joints(q0)[0], colors=[color],
-                            labels=[f"{i + 1}" if numbers else f"leg {i + 1} ({name})"
+                            labels=[f"{i + 1}" if numbers else f"chain {i + 1} ({name})"
                                     for i in range(N_LEGS)],
                             show_labels=numbers),
                 static=True,
@@ -178,7 +181,7 @@ class ChainRecorder(Recorder):
                 path,
                 rr.Arrows3D(
                     origins=origin, vectors=factor * delta, colors=[color], radii=0.0025,
-                    labels=[f"{kind} error {what} x{factor:g}, leg {i + 1}"
+                    labels=[f"{kind} error {what} x{factor:g}, chain {i + 1}"
                             for i in range(N_LEGS)],
                     show_labels=False,
                 ),
@@ -227,5 +230,9 @@ class ChainRecorder(Recorder):
         the model does not hold)."""
         what = "carriage travel q [mm]" if isinstance(chains, PusChains) else "motor angle q [mrad]"
         caption = "lines: fit per chain; a slope is an error the model does not hold"
-        chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption))
+        chart = leg_residual_chart(q, residuals, against=(what, 1e3, caption), part="chain")
         self.log_chart(LEG_RESIDUALS, f"chain residual [µm] vs {what}", chart)
+
+
+class ChainPlanRecorder(ChainRecorder, PlanRecorder):
+    """A ChainRecorder with the plan's content (bench.recording.plan.PlanRecorder)."""
