@@ -13,11 +13,6 @@ from dataclasses import dataclass, fields
 
 from calib.estimation.held_out import Holdout
 
-# Holdout.table's words for a leg, as it writes them, and a chain's in the same widths
-# (the column headers are right-aligned in 10 characters: "  leg 3" becomes "chain 3").
-_HEADER = ("  leg ", "chain ")
-_ROW = ("leg residual RMS", "chain residual RMS")
-
 
 @dataclass(frozen=True, eq=False)
 class ChainHoldout(Holdout):
@@ -29,14 +24,3 @@ class ChainHoldout(Holdout):
     def of(cls, record: Holdout) -> ChainHoldout:
         """The same record, worded for chains."""
         return cls(**{f.name: getattr(record, f.name) for f in fields(record)})
-
-    def label(self, column: int) -> str:
-        """A chain residual column named: "chain 3"."""
-        return f"chain {column + 1}"
-
-    def table(self, before: Holdout | None, title: str) -> str:
-        """Holdout.table with its leg words a chain's (the title as given)."""
-        lines = super().table(before, title).split("\n")
-        header = lines[1].replace(*_HEADER)
-        rows = [line.replace(*_ROW, 1) for line in lines[2:]]
-        return "\n".join([lines[0], header, *rows])

@@ -80,8 +80,8 @@ class Holdout:
         return self.leg_rms_all
 
     def label(self, column: int) -> str:
-        """A leg residual column named: "leg 3"."""
-        return f"leg {column + 1}"
+        """A residual column named by `what`: "leg 3" (a chain machine's "chain 3")."""
+        return f"{self.what} {column + 1}"
 
     def frame_unknowns(self, frame: str) -> int:
         """The frame parameters the registration fitted to these residuals."""
@@ -112,20 +112,22 @@ class Holdout:
         return out
 
     def table(self, before: Holdout | None, title: str) -> str:
-        """The before/after table (mm, mrad), like `bench run`'s."""
+        """The before/after table (mm, mrad), like `bench run`'s; its residual columns
+        named by `what` ("leg 3", "chain 3"), the labels in a column that holds them."""
         lines = [title]
-        header = f"{'':24}" + "".join(f"{'leg ' + str(i + 1):>10}" for i in range(N_LEGS))
-        lines.append(header + f"{'all':>10}")
         rows = [("after", self)] if before is None else [("before", before), ("after", self)]
+        width = len(f"{self.what} residual RMS [mm] before ")
+        header = "".join(f"{self.label(i):>10}" for i in range(N_LEGS))
+        lines.append(f"{'':{width}}" + header + f"{'all':>10}")
         for name, h in rows:
             vals = "".join(f"{v * 1e3:10.4f}" for v in h.leg_rms)
-            lines.append(
-                f"{'leg residual RMS [mm] ' + name:<24}" + vals + f"{h.leg_rms_all * 1e3:10.4f}"
-            )
-        lines.append(f"{'':24}" + "".join(f"{a:>10}" for a in AXES))
+            label = f"{self.what} residual RMS [mm] {name}"
+            lines.append(f"{label:<{width}}" + vals + f"{h.leg_rms_all * 1e3:10.4f}")
+        lines.append(f"{'':{width}}" + "".join(f"{a:>10}" for a in AXES))
         for name, h in rows:
             rms = np.sqrt(np.mean(h.pose_errors**2, axis=0)) * np.array([1e3] * 3 + [1e3] * 3)
-            lines.append(f"{'pose RMS [mm|mrad] ' + name:<24}" + "".join(f"{v:10.4f}" for v in rms))
+            label = f"pose RMS [mm|mrad] {name}"
+            lines.append(f"{label:<{width}}" + "".join(f"{v:10.4f}" for v in rms))
         return "\n".join(lines)
 
 
