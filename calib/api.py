@@ -57,6 +57,7 @@ from calib.files.chain_json import chain_design_from_dict
 from calib.files.plan_csv import write_plan
 from calib.files.textfile import csv_line, read_json
 from calib.mechanism import design as geometry
+from calib.mechanism.chains.kinds import reported_actuator_unit
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.terms import coefficients_from_dict, parse_terms, settings_from_dict
@@ -227,7 +228,7 @@ def _identify_chains(
         targets = nominal.require_targets("point measurements need the nominal target positions")
         side = str(metadata_path(data.source))
         points = resolve_point_noise(
-            data.values, side, *request.sigmas, request.estimate, rotary=arch == "RSS"
+            data.values, side, *request.sigmas, request.estimate, reported_actuator_unit(arch)
         )
         return identify_chain_points(
             geometry_of, targets, data.values, int(kind), how.value, points, data.source,
@@ -235,8 +236,8 @@ def _identify_chains(
         )  # fmt: skip
     check_not_a_plan(data.values.metadata, data.source)
     side = str(metadata_path(data.source))
-    rotary = arch == "RSS"
-    choice = resolve_noise(data.values, side, *request.sigmas, request.estimate, rotary)
+    unit = reported_actuator_unit(arch)
+    choice = resolve_noise(data.values, side, *request.sigmas, request.estimate, unit)
     return identify_chain_measurements(
         geometry_of, data.values, int(kind), how.value, choice, data.source, where.value,
         nominal.source, nominal.settings, terms,

@@ -14,6 +14,7 @@ and for `validate` an "after" worse than the "before". Warnings are typed record
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 from calib.api_registration import (
@@ -46,9 +47,9 @@ from calib.estimation.noise_source import (
     resolve_noise,
 )
 from calib.estimation.point_problem import PointObservations
-from calib.estimation.point_procedure import POINT_NOISE, ROTARY_POINT_NOISE
+from calib.estimation.point_procedure import POINT_NOISE
 from calib.estimation.pose_model import PoseObservations
-from calib.estimation.procedure import POSE_NOISE, ROTARY_POSE_NOISE
+from calib.estimation.procedure import POSE_NOISE
 from calib.estimation.terms_apply import (
     with_chain_terms_applied,
     with_point_terms_applied,
@@ -63,7 +64,7 @@ from calib.estimation.validation import (
     validate_warnings,
 )
 from calib.mechanism import design as geometry
-from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.kinds import chains_of, reported_actuator_unit
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import as_model
@@ -100,7 +101,7 @@ def _weighting(
     """The noise a later campaign is weighed by and its "noise_origin": the options', the
     campaign sidecar's, else the result's own stated noise (calib.estimation.noise_source),
     else the assumed tracker."""
-    unit = "urad" if _rotary(result) else "um"
+    unit = _encoder_unit(result)
     return campaign_noise(
         resolved, given.sigmas, metadata, result.content, result.design.source, unit
     )
@@ -240,19 +241,17 @@ Campaign = Measurements | PointMeasurements
 
 def _components(m: Campaign, result: Result) -> NoiseComponents[Any, Any]:
     """The instrument's noise model (calib.estimation.noise_source.NoiseComponents), its
-    encoder sigma in urad for a result whose actuators read rad (RSS)."""
-    if _rotary(result):
-        return ROTARY_POINT_NOISE if isinstance(m, PointMeasurements) else ROTARY_POSE_NOISE
-    return POINT_NOISE if isinstance(m, PointMeasurements) else POSE_NOISE
+    sentences giving the encoder sigma in the result's actuator unit."""
+    components = POINT_NOISE if isinstance(m, PointMeasurements) else POSE_NOISE
+    return dataclasses.replace(components, encoder_unit=_encoder_unit(result))
 
 
-def _rotary(result: Result) -> bool:
-    """Whether the result's actuators are read in rad (an RSS machine)."""
+def _encoder_unit(result: Result) -> str:
+    """The unit reports give the result's actuator sigma in (um; urad for RSS motors)."""
     geometry_of = result.design.geometry
-    return (
-        not isinstance(geometry_of, geometry.Design)
-        and chains_of(geometry_of).architecture == "RSS"
-    )
+    if isinstance(geometry_of, geometry.Design):
+        return reported_actuator_unit("UPS")
+    return reported_actuator_unit(chains_of(geometry_of).architecture)
 
 
 def _campaign(

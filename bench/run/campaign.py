@@ -30,7 +30,6 @@ from bench.sim.points import measure_points
 from bench.sim.real import HiddenFrames, PointTargets, RealPlatform
 from bench.sim.session import Session, Settled
 from calib.errors import InputError, WorkspaceError
-from calib.estimation.chain_procedure import ACTUATOR_UNITS
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import (
     ASSUMED_POINT_NOISE,
@@ -47,6 +46,7 @@ from calib.files.plan_csv import METADATA_KEY
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics as chain_forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import ACTUATOR_UNITS
 from calib.mechanism.design import Design
 from calib.mechanism.fk import forward_kinematics
 from calib.mechanism.frames import Frames, Transform

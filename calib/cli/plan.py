@@ -30,7 +30,6 @@ from calib.cli.plan_terms import (
     write_terms,
 )
 from calib.errors import InputError
-from calib.estimation.chain_procedure import ACTUATOR_UNITS
 from calib.estimation.methods import ASSUMED_NOISE
 from calib.estimation.point_procedure import ASSUMED_POINT_NOISE
 from calib.files.atomic import check_output_path
@@ -38,6 +37,7 @@ from calib.files.chain_json import chain_design_from_dict
 from calib.files.design_json import read_targets
 from calib.files.plan_csv import METADATA_KEY, read_pose_set, write_plan
 from calib.files.textfile import read_json
+from calib.mechanism.chains.kinds import ACTUATOR_UNITS
 from calib.mechanism.design import Design
 from calib.observations.noise import PoseNoise
 from calib.observations.points import PointNoise

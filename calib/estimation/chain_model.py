@@ -45,6 +45,7 @@ from calib.estimation.registration import (
 )
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet, placed_blocks
+from calib.mechanism.chains.kinds import reported_actuator_unit
 from calib.mechanism.design import N_LEGS
 from calib.mechanism.frames import Frames
 from calib.mechanism.terms import Covariates, Load
@@ -232,7 +233,7 @@ class ChainObservations(PoseCampaign):
         }
 
     def weighting_note(self) -> str:
-        unit = "urad" if self.reference.architecture == "RSS" else "um"
+        unit = reported_actuator_unit(self.reference.architecture)
         return f"weighted by {self.noise.describe(unit)}"
 
     def divergence_hint(self) -> str:

@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 from calib.errors import CalibError
 from calib.estimation.chain_points import ChainPointEstimate, ChainPointObservations
 from calib.estimation.chain_procedure import (
-    ACTUATOR_UNITS,
     ChainDesign,
     check_chain_terms,
     nominal_chains,
@@ -40,7 +39,7 @@ from calib.estimation.point_procedure import (
 from calib.estimation.result import IdentificationResult
 from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
 from calib.mechanism.chains.interface import ChainSet
-from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.kinds import ACTUATOR_UNITS, chains_of, reported_actuator_unit
 from calib.mechanism.terms import TermSettings, check_covariates
 from calib.observations.plausibility import stroke_warnings
 from calib.observations.points import PointMeasurements, PointNoise
@@ -49,8 +48,6 @@ from calib.statistics.rank import check_determined
 from calib.warning_records import WarningCode, WarningRecord, records
 
 Array = NDArray[np.float64]
-# The description's units of the estimated sigmas: points, and the actuators' own.
-_UNITS = {"m": (("um", 1e6), ("um", 1e6)), "rad": (("um", 1e6), ("urad", 1e6))}
 
 
 def chain_point_observations(
@@ -163,7 +160,8 @@ class ChainPointCampaign:
 
     def estimated_noise(self, rows: NDArray[np.intp] | None) -> tuple[PointNoise, str]:
         obs = self._legs if rows is None else self._legs.subset(rows)
-        return estimated_point_noise(obs, _UNITS[ACTUATOR_UNITS[self.chains.architecture]])
+        unit = reported_actuator_unit(self.chains.architecture)
+        return estimated_point_noise(obs, (("um", 1e6), (unit, 1e6)))
 
     def check_weights(self, noise: PointNoise) -> None:
         """The Cramer-Rao check needs the fit's covariance: `finish` makes it."""

@@ -49,6 +49,7 @@ from calib.estimation.point_instrument import (
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.fk import forward_kinematics
 from calib.mechanism.chains.interface import ChainSet
+from calib.mechanism.chains.kinds import reported_actuator_unit
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS, Design
@@ -220,7 +221,7 @@ class ChainPointObservations(PointInstrument):
         return lin.positions, lin.rotations
 
     def weighting_note(self) -> str:
-        unit = "urad" if self.reference.architecture == "RSS" else "um"
+        unit = reported_actuator_unit(self.reference.architecture)
         k = self.measurements.n_targets
         return f"point measurements: {k} target(s), weighted by {self.noise.describe(unit)}"
 

@@ -36,7 +36,7 @@ from calib.estimation.robust import RobustOptions, robust_fit
 from calib.estimation.terms_model import TermEstimate, TermModel, TermObservations
 from calib.files.textfile import csv_line
 from calib.mechanism.chains.interface import ChainSet
-from calib.mechanism.chains.kinds import chains_of
+from calib.mechanism.chains.kinds import ACTUATOR_UNITS, chains_of, reported_actuator_unit
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
 from calib.mechanism.design import N_LEGS
@@ -63,7 +63,6 @@ Array = NDArray[np.float64]
 ChainDesign = PusDesign | RssDesign
 # The parameter models of each chain architecture (DESIGN.md "Other architectures").
 CHAIN_MODELS = {"PUS": (54, 60), "RSS": (66,)}
-ACTUATOR_UNITS = {"PUS": "m", "RSS": "rad"}
 CHAIN_METHODS = ("gls", "gls-robust", "paper")
 # The per-chain method takes no terms on chains yet.
 CHAIN_TERM_METHODS = ("gls", "gls-robust")
@@ -167,7 +166,7 @@ class ChainCampaign:
         obs = self.observations(START)
         obs = obs if rows is None else obs.subset(rows)
         start = np.array([START.sigma_position, START.sigma_rotation, START.sigma_encoder])
-        units = UNITS if self.chains.architecture == "PUS" else (*UNITS[:2], ("urad", 1e6))
+        units = (*UNITS[:2], (reported_actuator_unit(self.chains.architecture), 1e6))
         found = ComponentEstimate(*estimate_model_noise(obs, start), COMPONENTS, units)
         return found.noise, found.describe()
 

@@ -85,8 +85,6 @@ POINT_NOISE = NoiseComponents[PointNoise, PointMeasurements](
     remedy="give a positive point sigma (--noise-pos, per coordinate)",
     plausible=_plausible,
 )  # fmt: skip
-# The same for actuators read in rad (RSS motors): only the sentences' encoder unit differs.
-ROTARY_POINT_NOISE = dataclasses.replace(POINT_NOISE, encoder_unit="urad")
 
 
 def resolve_point_noise(
@@ -96,12 +94,12 @@ def resolve_point_noise(
     sigma_rotation: float | None = None,
     sigma_encoder: float | None = None,
     estimate: bool = False,
-    rotary: bool = False,
+    encoder_unit: str = "um",
 ) -> PointNoiseChoice:
-    """The noise of a point campaign (calib.estimation.noise_source.resolve_noise);
-    `rotary`: the actuators are read in rad."""
+    """The noise of a point campaign (calib.estimation.noise_source.resolve_noise), its
+    sentences giving the encoder sigma in `encoder_unit` (reported_actuator_unit)."""
     options = (sigma_point, sigma_rotation, sigma_encoder)
-    components = ROTARY_POINT_NOISE if rotary else POINT_NOISE
+    components = dataclasses.replace(POINT_NOISE, encoder_unit=encoder_unit)
     return resolve_noise(components, m, m.metadata, source, options, estimate)
 
 

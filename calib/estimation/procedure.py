@@ -80,8 +80,6 @@ POSE_NOISE = NoiseComponents[PoseNoise, Measurements](
     "use the paper's unweighted method)",
     plausible=_plausible,
 )  # fmt: skip
-# The same for actuators read in rad (RSS motors): only the sentences' encoder unit differs.
-ROTARY_POSE_NOISE = dataclasses.replace(POSE_NOISE, encoder_unit="urad")
 
 
 def resolve_noise(
@@ -91,12 +89,12 @@ def resolve_noise(
     sigma_rotation: float | None = None,
     sigma_encoder: float | None = None,
     estimate: bool = False,
-    rotary: bool = False,
+    encoder_unit: str = "um",
 ) -> PoseNoiseChoice:
-    """The noise of a pose campaign (calib.estimation.noise_source.resolve_noise);
-    `rotary`: the actuators are read in rad."""
+    """The noise of a pose campaign (calib.estimation.noise_source.resolve_noise), its
+    sentences giving the encoder sigma in `encoder_unit` (reported_actuator_unit)."""
     options = (sigma_position, sigma_rotation, sigma_encoder)
-    components = ROTARY_POSE_NOISE if rotary else POSE_NOISE
+    components = dataclasses.replace(POSE_NOISE, encoder_unit=encoder_unit)
     return resolve(components, measurements, measurements.metadata, source, options, estimate)
 
 

@@ -13,6 +13,15 @@ from calib.mechanism.design import Design, as_model
 
 # The smallest model of each architecture: joints and rod (leg) lengths, no drive scales.
 DEFAULT_MODELS = {"UPS": 36, "PUS": 54, "RSS": 66}
+# What each architecture's actuators read (DESIGN.md "Other architectures"), and the unit
+# reports give an actuator figure in (its sigma, an error): micro of the SI unit.
+ACTUATOR_UNITS = {"UPS": "m", "PUS": "m", "RSS": "rad"}
+_REPORTED = {"m": "um", "rad": "urad"}
+
+
+def reported_actuator_unit(architecture: str) -> str:
+    """ "um" for actuators read in m (UPS legs, PUS carriages), "urad" in rad (RSS motors)."""
+    return _REPORTED[ACTUATOR_UNITS[architecture]]
 
 
 def chains_of(design: Design | PusDesign | RssDesign, model: int | None = None) -> ChainSet:
