@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError, ConvergenceError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
-from calib.estimation.core import register
+from calib.estimation.core import register, weighted_system
 from calib.estimation.gauge import frames_in_gauge
 from calib.estimation.geometry_share import GeometryShare
 from calib.estimation.held_out import Holdout, pose_holdout
@@ -305,13 +305,8 @@ class ChainObservations(PoseCampaign):
         """Each chain's added-variable test of a drive scale at `estimate`
         (calib.statistics.actuator_trends), in the free unknowns."""
         lin = self.linearise(estimate, None, leg_offset)
-        A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
-        U = self.gauge_basis()
-        if U is not None:
-            A = A @ U
         scale = (lin.actuator * self.measurements.encoders)[:, :, None] * np.eye(N_LEGS)[None]
-        B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
-        return actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+        return drive_scale_tests(lin, self.gauge_basis(), scale)
 
     def trends(
         self, estimate: ChainEstimate, alpha: float, leg_offset: Array | None = None
@@ -321,6 +316,16 @@ class ChainObservations(PoseCampaign):
         if not self.trend_test():
             return ()
         return actuator_trend_messages(self.actuator_tests(estimate, leg_offset), self.model, alpha)
+
+
+def drive_scale_tests(lin: Linearised, U: Array | None, scale: Array) -> list[ActuatorTrend]:
+    """Each chain's added-variable test of a drive scale (calib.statistics.actuator_trends)
+    on the problem `lin` of pose or point data: `scale` (n, d, 6) the residuals' change per
+    relative scale of each chain's drive [m], whitened by lin's factors; the model's own
+    columns in the free unknowns (U: the gauge basis, None without a gauge)."""
+    w, A = weighted_system(lin, U, lin.whitened_jacobian.shape[-1], None)
+    B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
+    return actuator_trends(w, A, B.reshape(-1, N_LEGS))
 
 
 def actuator_trend_messages(

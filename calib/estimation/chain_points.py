@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from calib.errors import CalibError, IdentifiabilityError
 from calib.estimation.chain_gauge import chain_gauge_basis, chain_gauge_transforms, chains_in_gauge
-from calib.estimation.chain_model import actuator_trend_messages
+from calib.estimation.chain_model import actuator_trend_messages, drive_scale_tests
 from calib.estimation.gauge import poses_in_gauge
 from calib.estimation.observation import Linearised
 from calib.estimation.point_forward import PointLinearisation, chain_point_linearise
@@ -52,12 +52,11 @@ from calib.mechanism.chains.interface import ChainSet
 from calib.mechanism.chains.kinds import reported_actuator_unit
 from calib.mechanism.chains.pus_design import PusDesign
 from calib.mechanism.chains.rss_design import RssDesign
-from calib.mechanism.design import N_LEGS, Design
+from calib.mechanism.design import Design
 from calib.mechanism.frames import Transform
 from calib.mechanism.terms import Covariates, Load
 from calib.observations.plausibility import check_point_misfit
 from calib.observations.points import PointMeasurements, PointNoise
-from calib.statistics.actuator_trends import actuator_trends
 
 Array = NDArray[np.float64]
 
@@ -248,11 +247,6 @@ class ChainPointObservations(PointInstrument):
         if not self.trend_test():
             return ()
         lin = self.linearise(estimate, None, leg_offset)
-        A = lin.whitened_jacobian.reshape(-1, lin.whitened_jacobian.shape[-1])
-        U = self.gauge_basis()
-        if U is not None:
-            A = A @ U
         scale = lin.encoder_lever * self.measurements.encoders[:, None, :]
-        B = np.asarray(np.linalg.solve(lin.cholesky, scale), dtype=np.float64)
-        tests = actuator_trends(lin.whitened.reshape(-1), A, B.reshape(-1, N_LEGS))
+        tests = drive_scale_tests(lin, self.gauge_basis(), scale)
         return actuator_trend_messages(tests, self.model, alpha)

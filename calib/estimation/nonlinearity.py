@@ -21,8 +21,8 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from calib.errors import CalibError
-from calib.estimation.core import gauss_newton_step
+from calib.errors import CalibError, IdentifiabilityError
+from calib.estimation.core import covariance_at, gauss_newton_step, weighted_system
 from calib.estimation.observation import ObservationModel, free_unknowns
 
 E = TypeVar("E")
@@ -69,9 +69,7 @@ def bootstrap_spread(
     U, P = obs.gauge_basis(), len(obs.names)
     lin = obs.linearise(estimate)
     A = lin.whitened_jacobian.reshape(-1, P)
-    # The reported std: rows of C^(1/2) = U (A U)^+ (U = I without a gauge).
-    root = np.linalg.pinv(A if U is None else A @ U)
-    std = np.sqrt(np.sum((root if U is None else U @ root) ** 2, axis=1))
+    std = np.sqrt(np.diag(covariance_at(obs, lin)[0]))  # the reported std
     deviations: list[Array] = []
     failed = 0
     for count in (FIRST, MORE):
@@ -113,8 +111,7 @@ def _replicate(
     current, at = lin, estimate
     for _ in range(ITERATIONS):
         w = np.linalg.solve(current.cholesky, (current.residuals + shift)[..., None])[..., 0]
-        A = current.whitened_jacobian.reshape(-1, P)
-        step, _ = gauss_newton_step(w.reshape(-1), A if U is None else A @ U, U)
+        step, _ = gauss_newton_step(w.reshape(-1), weighted_system(current, U, P, None)[1], U)
         at = obs.update(at, step)
         current = obs.linearise(at, current)
         total += step
@@ -134,7 +131,10 @@ def optimistic_std_warning(
     if rows.size > SAMPLE:
         rows = rows[np.linspace(0, rows.size - 1, SAMPLE).round().astype(np.intp)]
     sub = obs if rows.size == len(obs) else obs.subset(rows)
-    found = bootstrap_spread(sub, estimate, variance_factor)
+    try:
+        found = bootstrap_spread(sub, estimate, variance_factor)
+    except IdentifiabilityError:
+        return None  # an even sample that does not determine the model tests nothing
     shrink = rows.size / inliers.size
     ratio = 1.0 + (found.variance_ratio - 1.0) * shrink
     if ratio < VARIANCE_LIMIT and not found.failed:
