@@ -33,12 +33,11 @@ from calib.api_types import (
     as_design,
     as_frame,
 )
-from calib.chain_holdout import ChainHoldout
 from calib.errors import InputError
 from calib.estimation.chain_model import ChainObservations
 from calib.estimation.chain_points import ChainPointObservations
 from calib.estimation.geometry_share import EXACT
-from calib.estimation.held_out import HeldOut, Holdout
+from calib.estimation.held_out import HeldOut
 from calib.estimation.noise_source import (
     N,
     NoiseChoice,
@@ -276,12 +275,6 @@ def _campaign(
     return PoseObservations(design.ups_geometry("validate"), m, model, noise, tracker, source)
 
 
-def _worded(result: Result, record: HeldOut) -> HeldOut:
-    """A chain machine's pose record worded for chains (calib.chain_holdout)."""
-    chains = not isinstance(result.design.geometry, geometry.Design)
-    return ChainHoldout.of(record) if chains and isinstance(record, Holdout) else record
-
-
 def _judged_model(result: Result, variances: tuple[int, Any, Any] | None) -> int | None:
     """The result's parameter model: its std's for UPS (none: the joints, 36), its
     `model` field for PUS and RSS (none: the architecture's smallest)."""
@@ -347,15 +340,15 @@ def validate(
     variances = geometry_variances(result.content, result.design.source)
     model = _judged_model(result, variances)
     applied = _terms_applied(result, m, where, source)
-    after = _worded(result, evaluate(
+    after = evaluate(
         _campaign(result.design, applied, model, choice.noise, where, source), variances
-    ))  # fmt: skip
+    )
     before = None
     if nominal is not None:
         _check_architecture(nominal, result)
-        before = _worded(result, evaluate(
+        before = evaluate(
             _campaign(nominal, m, _nominal_model(nominal, model), choice.noise, where, source)
-        ))  # fmt: skip
+        )
     regist = (
         f", {after.registered} re-registered to each geometry" if where is Frame.TRACKER else ""
     )

@@ -273,7 +273,16 @@ class ChainObservations(PoseCampaign):
         p, R = base_poses(m, frames)
         fk = forward_kinematics(estimate.chains, m.encoders, p, R)
         return pose_holdout(
-            lin.residuals, fk, p, R, frames, lin.whitened, share, self.source, "actuators"
+            lin.residuals,
+            fk,
+            p,
+            R,
+            frames,
+            lin.whitened,
+            share,
+            self.source,
+            "actuators",
+            "chain",
         )
 
     @property

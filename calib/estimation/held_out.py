@@ -58,6 +58,7 @@ class Holdout:
         leg_residuals: (n, 6) [m]. pose_errors: (n, 6) [m, rad].
         frames: the campaign's frames registered to this geometry (tracker frame), or None.
         whitened: (n, 6). share: the geometry's own uncertainty on these poses.
+        what: what a residual column is ("leg"; "chain" on PUS and RSS machines).
     """
 
     leg_residuals: Array
@@ -65,8 +66,8 @@ class Holdout:
     frames: Frames | None
     whitened: Array
     share: GeometryShare | None = None
+    what: str = "leg"
 
-    what = "leg"
     registered = "frames"  # what the tracker frame re-registers
 
     @property
@@ -146,11 +147,12 @@ def pose_holdout(
     share: GeometryShare,
     source: str,
     joints: str = "legs",
+    what: str = "leg",
 ) -> Holdout:
-    """A pose campaign's record: its residuals (n, 6) [m] and the pose errors of the
-    forward kinematics `fk` of its readings against the measured poses (p, R) in the base
-    frame; WorkspaceError naming the line of the first pose where the FK fails (`joints`:
-    what is then outside the workspace)."""
+    """A pose campaign's record: its residuals (n, 6) [m] (each a `what`'s) and the pose
+    errors of the forward kinematics `fk` of its readings against the measured poses
+    (p, R) in the base frame; WorkspaceError naming the line of the first pose where the
+    FK fails (`joints`: what is then outside the workspace)."""
     bad = np.flatnonzero(~fk.ok)
     if bad.size:
         raise WorkspaceError(
@@ -158,7 +160,7 @@ def pose_holdout(
             f"({bad.size} of {len(p)} poses): {joints} outside the workspace?"
         )
     errors = pose_error(fk.positions, fk.rotations, p, R)
-    return Holdout(residuals, errors, frames, whitened, share)
+    return Holdout(residuals, errors, frames, whitened, share, what)
 
 
 @dataclass(frozen=True, eq=False)
